@@ -1,0 +1,94 @@
+"""Shared benchmark machinery: timing with medians and spread, the matmul reference, tables, JSON.
+
+The machine's speed drifts (up to 1.5x within a session), so every benchmark reports the
+4096^2 fp32 matmul throughput measured in the same run, and compares a fast path against a
+reference timed in the same run (ratios, not only absolute times).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+
+@dataclass
+class Timing:
+    name: str
+    median_ms: float
+    p10_ms: float
+    p90_ms: float
+    repeats: int
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def spread_ms(self) -> float:
+        return self.p90_ms - self.p10_ms
+
+
+def time_fn(name: str, fn: Callable[[], Any], *, repeats: int = 10, warmup: int = 1,
+            min_time_s: float = 0.0, **extra: Any) -> Timing:
+    """Run ``fn`` warmup + repeats times; wall-clock per call in ms (median, 10th/90th percentile)."""
+    for _ in range(warmup):
+        fn()
+    samples: list[float] = []
+    t_start = time.perf_counter()
+    while len(samples) < repeats or (time.perf_counter() - t_start) < min_time_s:
+        t0 = time.perf_counter()
+        fn()
+        samples.append((time.perf_counter() - t0) * 1e3)
+        if len(samples) > 10 * max(repeats, 1) and len(samples) >= repeats:
+            break
+    a = np.asarray(samples)
+    return Timing(name, float(np.median(a)), float(np.percentile(a, 10)), float(np.percentile(a, 90)),
+                  len(a), dict(extra))
+
+
+def matmul_gflops(n: int = 4096, repeats: int = 3) -> float:
+    """Measured fp32 GEMM throughput (GFLOP/s) of this machine right now (torch, all threads)."""
+    import torch
+
+    a = torch.randn(n, n)
+    b = torch.randn(n, n)
+    torch.mm(a, b)
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        torch.mm(a, b)
+        best = min(best, time.perf_counter() - t0)
+    return 2.0 * n**3 / best / 1e9
+
+
+def print_table(title: str, rows: list[dict[str, Any]], columns: list[str]) -> None:
+    """A plain fixed-width table for people."""
+    def fmt(v: Any) -> str:
+        if isinstance(v, float):
+            return f"{v:.3g}" if abs(v) < 1000 else f"{v:.0f}"
+        return str(v)
+
+    cells = [[fmt(r.get(c, "")) for c in columns] for r in rows]
+    widths = [max(len(c), *(len(row[i]) for row in cells)) if cells else len(c) for i, c in enumerate(columns)]
+    print(f"\n{title}")
+    print("  ".join(c.ljust(w) for c, w in zip(columns, widths)))
+    print("  ".join("-" * w for w in widths))
+    for row in cells:
+        print("  ".join(v.ljust(w) for v, w in zip(row, widths)))
+
+
+def write_json(path: str | Path | None, payload: dict[str, Any]) -> None:
+    """Write benchmark figures (Timing objects become dicts)."""
+    if not path:
+        return
+
+    def default(o: Any) -> Any:
+        if isinstance(o, Timing):
+            return asdict(o)
+        if isinstance(o, (np.floating, np.integer)):
+            return o.item()
+        raise TypeError(type(o))
+
+    Path(path).write_text(json.dumps(payload, indent=2, default=default))

@@ -1,0 +1,218 @@
+"""Rigid transforms, quaternions and box geometry (numpy, vectorised).
+
+Conventions (see DESIGN.md):
+    rig frame: x forward, y left, z up.  Poses are 4x4 ``world_from_rig``; extrinsics
+    ``rig_from_sensor``.  Quaternions are stored **w, x, y, z** (nuScenes order).
+    Boxes: centre (x, y, z), size (length, width, height) with length along the heading,
+    yaw about +z counter-clockwise from +x.
+
+            y (left)
+            ^
+            |   +-------+      length along heading (yaw from +x, CCW)
+            |   |   >   |
+            |   +-------+
+            +-----------> x (forward)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "se3", "se3_inv", "apply", "apply_rot", "rot_z", "yaw_of", "quat_to_rot", "rot_to_quat",
+    "quat_slerp", "interpolate_poses", "points_in_boxes", "box_corners_bev", "wrap_angle",
+]
+
+
+def se3(R: np.ndarray | None = None, t: np.ndarray | None = None) -> np.ndarray:
+    """4x4 transform from rotation (3,3) and translation (3,) (defaults: identity, zero)."""
+    T = np.eye(4)
+    if R is not None:
+        T[:3, :3] = R
+    if t is not None:
+        T[:3, 3] = np.asarray(t, dtype=np.float64).reshape(3)
+    return T
+
+
+def se3_inv(T: np.ndarray) -> np.ndarray:
+    """Inverse of one (4,4) or a stack (...,4,4) of rigid transforms."""
+    T = np.asarray(T, dtype=np.float64)
+    R = T[..., :3, :3]
+    t = T[..., :3, 3]
+    Rt = np.swapaxes(R, -1, -2)
+    out = np.zeros_like(T)
+    out[..., :3, :3] = Rt
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, t)
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def apply(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Apply (4,4) to points (N,3), or a stack (N,4,4) to (N,3) row by row. Keeps float dtype of pts."""
+    pts = np.asarray(pts)
+    dtype = pts.dtype if np.issubdtype(pts.dtype, np.floating) else np.float64
+    T = np.asarray(T, dtype=np.float64)
+    if T.ndim == 2:
+        out = pts.astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+    else:
+        out = np.einsum("nij,nj->ni", T[:, :3, :3], pts.astype(np.float64)) + T[:, :3, 3]
+    return out.astype(dtype, copy=False)
+
+
+def apply_rot(T: np.ndarray, vec: np.ndarray) -> np.ndarray:
+    """Rotate direction vectors (N,3) by the rotation part of T (no translation)."""
+    vec = np.asarray(vec)
+    return (vec.astype(np.float64) @ np.asarray(T, dtype=np.float64)[:3, :3].T).astype(
+        vec.dtype if np.issubdtype(vec.dtype, np.floating) else np.float64, copy=False
+    )
+
+
+def rot_z(yaw: float | np.ndarray) -> np.ndarray:
+    """Rotation about +z by yaw radians (CCW). Scalar -> (3,3); array (N,) -> (N,3,3)."""
+    yaw = np.asarray(yaw, dtype=np.float64)
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.zeros(yaw.shape + (3, 3))
+    R[..., 0, 0] = c
+    R[..., 0, 1] = -s
+    R[..., 1, 0] = s
+    R[..., 1, 1] = c
+    R[..., 2, 2] = 1.0
+    return R
+
+
+def yaw_of(R: np.ndarray) -> np.ndarray:
+    """Heading (rad) of rotation(s) (...,3,3) or transform(s) (...,4,4): atan2(R10, R00)."""
+    R = np.asarray(R)
+    return np.arctan2(R[..., 1, 0], R[..., 0, 0])
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray:
+    """Wrap angles to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def quat_to_rot(q: np.ndarray) -> np.ndarray:
+    """Quaternion(s) **w, x, y, z** (...,4) -> rotation matrices (...,3,3). Normalises first."""
+    q = np.asarray(q, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    R = np.empty(q.shape[:-1] + (3, 3))
+    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    R[..., 0, 1] = 2 * (x * y - w * z)
+    R[..., 0, 2] = 2 * (x * z + w * y)
+    R[..., 1, 0] = 2 * (x * y + w * z)
+    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    R[..., 1, 2] = 2 * (y * z - w * x)
+    R[..., 2, 0] = 2 * (x * z - w * y)
+    R[..., 2, 1] = 2 * (y * z + w * x)
+    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def rot_to_quat(R: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3,3) or (...,3,3) -> quaternion **w, x, y, z** with w >= 0."""
+    R = np.asarray(R, dtype=np.float64)
+    flat = R.reshape(-1, 3, 3)
+    out = np.empty((flat.shape[0], 4))
+    for i, m in enumerate(flat):  # small batches only (poses, extrinsics); not a hot path
+        tr = m[0, 0] + m[1, 1] + m[2, 2]
+        if tr > 0:
+            s = np.sqrt(tr + 1.0) * 2
+            q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
+        elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+            s = np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
+            q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
+        elif m[1, 1] > m[2, 2]:
+            s = np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
+            q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
+        else:
+            s = np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
+            q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
+        q = np.asarray(q)
+        out[i] = q if q[0] >= 0 else -q
+    out /= np.linalg.norm(out, axis=-1, keepdims=True)
+    return out.reshape(R.shape[:-2] + (4,))
+
+
+def quat_slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Spherical interpolation between quaternions (N,4) w,x,y,z at fractions u (N,)."""
+    q0 = np.asarray(q0, dtype=np.float64)
+    q1 = np.asarray(q1, dtype=np.float64).copy()
+    u = np.asarray(u, dtype=np.float64)[..., None]
+    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
+    q1 = np.where(dot < 0, -q1, q1)
+    dot = np.abs(dot).clip(-1.0, 1.0)
+    theta = np.arccos(dot)
+    sin_t = np.sin(theta)
+    small = sin_t < 1e-6
+    w0 = np.where(small, 1 - u, np.sin((1 - u) * theta) / np.where(small, 1, sin_t))
+    w1 = np.where(small, u, np.sin(u * theta) / np.where(small, 1, sin_t))
+    q = w0 * q0 + w1 * q1
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def interpolate_poses(times: np.ndarray, poses: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Poses (K,4,4) at sorted times (K,) evaluated at t (N,) -> (N,4,4).
+
+    Linear in translation, slerp in rotation; clamps outside [times[0], times[-1]].
+    """
+    times = np.asarray(times, dtype=np.float64)
+    poses = np.asarray(poses, dtype=np.float64)
+    t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+    if len(times) == 1:
+        return np.repeat(poses[:1], len(t), axis=0)
+    tc = np.clip(t, times[0], times[-1])
+    i1 = np.clip(np.searchsorted(times, tc, side="right"), 1, len(times) - 1)
+    i0 = i1 - 1
+    span = times[i1] - times[i0]
+    u = np.where(span > 0, (tc - times[i0]) / np.where(span > 0, span, 1), 0.0)
+    q = rot_to_quat(poses[:, :3, :3])
+    qi = quat_slerp(q[i0], q[i1], u)
+    out = np.zeros((len(t), 4, 4))
+    out[:, :3, :3] = quat_to_rot(qi)
+    out[:, :3, 3] = poses[i0, :3, 3] * (1 - u[:, None]) + poses[i1, :3, 3] * u[:, None]
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def points_in_boxes(
+    pts: np.ndarray, center: np.ndarray, size: np.ndarray, yaw: np.ndarray, *, use_z: bool = True,
+    margin: float = 0.0,
+) -> np.ndarray:
+    """Membership matrix (M boxes, N points) bool: point inside the rotated box.
+
+    pts (N,3) and boxes (centre (M,3), size (M,3) = l,w,h, yaw (M,)) in the same frame.
+    ``use_z=False`` tests the BEV footprint only (radar elevation is unreliable).
+    ``margin`` (m) grows every box side. Memory is M*N booleans; callers chunk large inputs.
+    """
+    pts = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
+    center = np.asarray(center, dtype=np.float64).reshape(-1, 3)
+    size = np.asarray(size, dtype=np.float64).reshape(-1, 3)
+    yaw = np.asarray(yaw, dtype=np.float64).reshape(-1)
+    if len(center) == 0 or len(pts) == 0:
+        return np.zeros((len(center), len(pts)), dtype=bool)
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    dx = pts[None, :, 0] - center[:, None, 0]
+    dy = pts[None, :, 1] - center[:, None, 1]
+    lx = c * dx + s * dy  # along the heading
+    ly = -s * dx + c * dy
+    half = size / 2 + margin
+    inside = (np.abs(lx) <= half[:, 0:1]) & (np.abs(ly) <= half[:, 1:2])
+    if use_z:
+        inside &= np.abs(pts[None, :, 2] - center[:, None, 2]) <= half[:, 2:3]
+    return inside
+
+
+def box_corners_bev(center: np.ndarray, size: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """BEV corners (M,4,2), counter-clockwise: front-right, front-left, rear-left, rear-right."""
+    center = np.asarray(center, dtype=np.float64).reshape(-1, 3)
+    size = np.asarray(size, dtype=np.float64).reshape(-1, 3)
+    yaw = np.asarray(yaw, dtype=np.float64).reshape(-1)
+    hl, hw = size[:, 0] / 2, size[:, 1] / 2
+    local = np.stack(
+        [np.stack([hl, -hw], -1), np.stack([hl, hw], -1), np.stack([-hl, hw], -1), np.stack([-hl, -hw], -1)], 1
+    )  # (M,4,2)
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    x = c * local[..., 0] - s * local[..., 1] + center[:, None, 0]
+    y = s * local[..., 0] + c * local[..., 1] + center[:, None, 1]
+    return np.stack([x, y], -1)

@@ -1,0 +1,27 @@
+"""``radarviz bench [TARGET]``: dispatches to the benchmark modules (each prints a table; --json writes figures)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+TARGETS: dict[str, str] = {
+    "frame": "core.bench.frame",  # default: one frame end to end (accumulate -> RDM)
+    "sim": "core.bench.sim",
+    "preprocess": "core.bench.preprocess",
+    "model": "core.bench.model",
+    "ingest": "core.bench.ingest",
+    "app": "radarviz.bench_app",
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("target", nargs="?", default="frame", choices=list(TARGETS))
+    p.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+    p.add_argument("--repeats", type=int, default=None, help="timed repetitions (default: per benchmark)")
+    p.add_argument("--quick", action="store_true", help="fewer sizes / repeats (smoke run)")
+
+
+def run(args: argparse.Namespace) -> int:
+    module = importlib.import_module(TARGETS[args.target])
+    return int(module.main(args) or 0)
