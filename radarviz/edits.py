@@ -1,0 +1,401 @@
+"""Label edits: a pure model of the user's corrections to a sequence's labels.
+
+An edit is a plain record (:class:`Edit`, JSON-serialisable) addressed to a label by a stable key:
+
+* ``"f{frame}:b{box}"`` — box ``box`` of the source labels of frame ``frame`` (the source order);
+* ``"n:{edit_id}"``     — a box the user added (the id of its ``add`` edit).
+
+``scope="track"`` makes a pose / size / class / delete / ignore edit apply to every frame's box with
+the same ``track_id`` as the clicked one (track id -1 = unknown: refused).
+
+Frames: the GUI works in the rig frame of the frame shown; edits are **stored in the world frame**
+(``world`` = centre (m) and yaw (rad) in world, from ``frame.world_from_rig``). A pose edit also stores
+its ``delta``: the motion relative to the object's own pose before the edit (offset in the object's
+frame: x along its heading, y to its left, z up; yaw change). A box-scope pose edit puts the box at the
+absolute world pose; a track-scope pose edit applies ``delta`` to the object's pose in every frame of
+the track, so a correction follows the object as it moves.
+
+Edits apply in their order; later edits see earlier ones (last write wins). Undo / redo move edits
+between the applied list and a redo stack; a new edit clears the redo stack.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+import uuid
+from dataclasses import dataclass, field
+from typing import Any, Callable, Literal
+
+import numpy as np
+
+from core import geometry
+from core.errors import DataError
+from core.types import CLASS_NAMES, Boxes
+
+__all__ = ["Edit", "EditError", "EditModel", "OPS", "source_key", "parse_key", "validate_edit",
+           "Corrected"]
+
+OPS = ("add", "pose", "size", "class", "delete", "ignore", "unignore")
+Op = Literal["add", "pose", "size", "class", "delete", "ignore", "unignore"]
+
+
+class EditError(DataError):
+    """An edit that cannot be applied (NaN, negative size, unknown label, ...); the GUI shows the message."""
+
+
+def source_key(frame: int, box: int) -> str:
+    """Key of box ``box`` (source order) of frame ``frame``'s labels."""
+    return f"f{int(frame)}:b{int(box)}"
+
+
+def parse_key(key: str) -> tuple[str, Any]:
+    """``"f3:b1"`` -> ("source", (3, 1)); ``"n:abc"`` -> ("added", "abc"). EditError otherwise."""
+    if isinstance(key, str):
+        if key.startswith("n:") and len(key) > 2:
+            return "added", key[2:]
+        if key.startswith("f") and ":b" in key:
+            a, b = key[1:].split(":b", 1)
+            if a.isdigit() and b.isdigit():
+                return "source", (int(a), int(b))
+    raise EditError(f"bad label key {key!r} (expected 'f<frame>:b<box>' or 'n:<id>')")
+
+
+@dataclass(frozen=True)
+class Edit:
+    """One label edit. Units: metres, radians; ``world`` / ``size`` / ``delta`` as in the module doc.
+
+    op: add | pose | size | class | delete | ignore | unignore. frame: the frame the user edited on.
+    key: the label's key (for ``add``: ``"n:" + id``). scope: "box" or "track" (track: ``track`` set).
+    world: {"center": [x, y, z], "yaw": a} in the world frame (add, pose).
+    delta: {"offset": [dx, dy, dz], "yaw": da} relative to the object's pose before the edit (pose).
+    size: [length, width, height] (add, size). label: class id (add, class).
+    """
+
+    op: str
+    frame: int
+    key: str
+    id: str = field(default_factory=lambda: uuid.uuid4().hex[:12])
+    scope: str = "box"
+    track: int | None = None
+    world: dict | None = None
+    delta: dict | None = None
+    size: tuple[float, float, float] | None = None
+    label: int | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
+        if self.size is not None:
+            d["size"] = [float(v) for v in self.size]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Any) -> "Edit":
+        """Build and validate; EditError names the problem."""
+        if not isinstance(d, dict):
+            raise EditError(f"edit must be a JSON object, got {type(d).__name__}")
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise EditError(f"edit has unknown keys {sorted(unknown)}")
+        for k in ("op", "frame", "key"):
+            if k not in d:
+                raise EditError(f"edit lacks '{k}'")
+        kw = dict(d)
+        if kw.get("size") is not None:
+            if not isinstance(kw["size"], (list, tuple)) or len(kw["size"]) != 3:
+                raise EditError(f"size must be [length, width, height], got {kw['size']!r}")
+            kw["size"] = tuple(_num(v, "size") for v in kw["size"])
+        if not isinstance(kw["frame"], int) or isinstance(kw["frame"], bool):
+            raise EditError(f"frame must be an integer, got {kw['frame']!r}")
+        if not isinstance(kw.get("id", ""), str):
+            raise EditError("id must be a string")
+        e = cls(**kw)
+        validate_edit(e)
+        return e
+
+
+def _num(v: Any, what: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise EditError(f"{what}: expected a number, got {v!r}")
+    return float(v)
+
+
+def _finite(values: Any, what: str) -> None:
+    arr = np.asarray(values, dtype=np.float64)
+    if not np.all(np.isfinite(arr)):
+        raise EditError(f"{what} must be finite numbers, got {np.asarray(values).tolist()}")
+
+
+def validate_edit(e: Edit) -> None:
+    """Refuse edits that cannot make a valid box: NaN / inf, size <= 0, unknown class, bad scope."""
+    if e.op not in OPS:
+        raise EditError(f"unknown edit op {e.op!r} (one of {', '.join(OPS)})")
+    if e.frame < 0:
+        raise EditError(f"frame must be >= 0, got {e.frame}")
+    kind, _ = parse_key(e.key)
+    if e.scope not in ("box", "track"):
+        raise EditError(f"scope must be 'box' or 'track', got {e.scope!r}")
+    if e.scope == "track":
+        if e.op == "add":
+            raise EditError("an added box has no track; 'add' is box scope only")
+        if e.track is None or int(e.track) < 0:
+            raise EditError(f"label {e.key} has no track id; cannot apply to its track")
+    if e.op == "add" and kind != "added":
+        raise EditError(f"an added box needs an 'n:' key, got {e.key!r}")
+    if e.op in ("add", "pose"):
+        w = e.world
+        if not isinstance(w, dict) or "center" not in w or "yaw" not in w:
+            raise EditError(f"{e.op} edit needs world = {{center, yaw}}")
+        if len(w["center"]) != 3:
+            raise EditError("world.center must have 3 values")
+        _finite(list(w["center"]) + [w["yaw"]], "position and yaw")
+    if e.op == "pose":
+        d = e.delta
+        if not isinstance(d, dict) or "offset" not in d or "yaw" not in d or len(d["offset"]) != 3:
+            raise EditError("pose edit needs delta = {offset: [dx, dy, dz], yaw}")
+        _finite(list(d["offset"]) + [d["yaw"]], "pose change")
+    if e.op in ("add", "size"):
+        if e.size is None or len(e.size) != 3:
+            raise EditError(f"{e.op} edit needs size = [length, width, height]")
+        _finite(e.size, "length, width and height")
+        if min(e.size) <= 0:
+            raise EditError(f"length, width and height must be positive, got {list(e.size)}")
+    if e.op in ("add", "class"):
+        if e.label is None or isinstance(e.label, bool) or not isinstance(e.label, (int, np.integer)) \
+                or not 0 <= int(e.label) < len(CLASS_NAMES):
+            raise EditError(f"class must be 0..{len(CLASS_NAMES) - 1} ({', '.join(CLASS_NAMES)}), got {e.label!r}")
+
+
+@dataclass
+class Corrected:
+    """A frame's labels after the edits: boxes (rig frame), their keys (one per row) and what was deleted."""
+
+    boxes: Boxes
+    keys: list[str]
+    deleted: list[str]
+
+    def index_of(self, key: str) -> int | None:
+        try:
+            return self.keys.index(key)
+        except ValueError:
+            return None
+
+
+FrameSource = Callable[[int], "tuple[Boxes | None, np.ndarray]"]
+"""frame index -> (source labels in the rig frame or None, world_from_rig (4,4))."""
+
+
+def _yaw_wrap(a: float) -> float:
+    return float(geometry.wrap_angle(a))
+
+
+def _apply_one(e: Edit, boxes: Boxes, keys: list[str], deleted: list[str], frame: int,
+               world_from_rig: np.ndarray) -> tuple[Boxes, list[str]]:
+    """Apply one edit to a frame's (already partly corrected) boxes; returns new boxes and keys."""
+    if e.op == "add":
+        if e.frame != frame:
+            return boxes, keys
+        rig_from_world = geometry.se3_inv(world_from_rig)
+        c = geometry.apply(rig_from_world, np.asarray([e.world["center"]], np.float64))[0]
+        yaw = _yaw_wrap(e.world["yaw"] + geometry.yaw_of(rig_from_world))
+        new = Boxes(center=c[None], size=np.asarray([e.size]), yaw=np.asarray([yaw]),
+                    label=np.asarray([e.label]), num_lidar_pts=np.asarray([-1]), num_radar_pts=np.asarray([-1]))
+        return Boxes.concat([boxes, new]), keys + [e.key]
+    if e.scope == "track":
+        rows = np.flatnonzero(boxes.track_id == int(e.track))
+    else:
+        if e.frame != frame or e.key not in keys:
+            return boxes, keys
+        rows = np.asarray([keys.index(e.key)])
+    if len(rows) == 0:
+        return boxes, keys
+    out = boxes.select(slice(None))
+    out.center = out.center.copy()
+    out.yaw = out.yaw.copy()
+    out.size = out.size.copy()
+    out.label = out.label.copy()
+    out.ignore = out.ignore.copy()
+    if e.op == "delete":
+        keep = np.ones(len(boxes), bool)
+        keep[rows] = False
+        deleted.extend(keys[i] for i in rows)
+        return out.select(keep), [k for k, m in zip(keys, keep) if m]
+    if e.op == "pose":
+        if e.scope == "box":
+            rig_from_world = geometry.se3_inv(world_from_rig)
+            c = geometry.apply(rig_from_world, np.asarray([e.world["center"]], np.float64))[0]
+            out.center[rows] = c
+            out.yaw[rows] = _yaw_wrap(e.world["yaw"] + geometry.yaw_of(rig_from_world))
+        else:
+            off = np.asarray(e.delta["offset"], np.float64)
+            yaw0 = out.yaw[rows].astype(np.float64)
+            R = geometry.rot_z(yaw0)  # (n,3,3): object -> rig rotation
+            out.center[rows] = out.center[rows] + np.einsum("nij,j->ni", R, off)
+            out.yaw[rows] = geometry.wrap_angle(yaw0 + float(e.delta["yaw"]))
+    elif e.op == "size":
+        out.size[rows] = np.asarray(e.size, np.float32)
+    elif e.op == "class":
+        out.label[rows] = int(e.label)
+    elif e.op in ("ignore", "unignore"):
+        out.ignore[rows] = e.op == "ignore"
+    return out, keys
+
+
+class EditModel:
+    """The applied edits of a session plus the redo stack; thread-safe (one lock).
+
+    ``source(i)`` gives frame i's source labels (rig frame) and world_from_rig. ``make_*`` build a
+    validated :class:`Edit` against the current corrected labels without applying it; ``push`` applies
+    it (callers journal it first, see radarviz.journal.LabelStore). ``corrected(i)`` is cached per frame
+    and invalidated by every change.
+    """
+
+    def __init__(self, source: FrameSource) -> None:
+        self._source = source
+        self._lock = threading.RLock()
+        self.applied: list[Edit] = []
+        self.redo_stack: list[Edit] = []
+        self._cache: dict[int, Corrected] = {}
+        self.version = 0  # bumps on every change
+
+    # ---- state changes -------------------------------------------------------------------------
+    def push(self, e: Edit) -> None:
+        validate_edit(e)
+        with self._lock:
+            self.applied.append(e)
+            self.redo_stack.clear()
+            self._changed()
+
+    def undo(self) -> Edit | None:
+        """Take back the last applied edit (None when there is none)."""
+        with self._lock:
+            if not self.applied:
+                return None
+            e = self.applied.pop()
+            self.redo_stack.append(e)
+            self._changed()
+            return e
+
+    def redo(self) -> Edit | None:
+        with self._lock:
+            if not self.redo_stack:
+                return None
+            e = self.redo_stack.pop()
+            self.applied.append(e)
+            self._changed()
+            return e
+
+    def _changed(self) -> None:
+        self._cache.clear()
+        self.version += 1
+
+    def edits_on(self, frame: int) -> list[Edit]:
+        with self._lock:
+            return [e for e in self.applied if e.frame == frame]
+
+    # ---- queries --------------------------------------------------------------------------------
+    def corrected(self, frame: int) -> Corrected:
+        """Frame ``frame``'s labels after all applied edits (rig frame), with row keys."""
+        with self._lock:
+            hit = self._cache.get(frame)
+            if hit is not None:
+                return hit
+            edits = list(self.applied)
+        src, world_from_rig = self._source(frame)
+        boxes = Boxes.empty() if src is None else src.select(slice(None))
+        keys = [source_key(frame, j) for j in range(len(boxes))]
+        deleted: list[str] = []
+        tracks = set(np.asarray(boxes.track_id).tolist())
+        for e in edits:
+            if e.frame == frame or (e.scope == "track" and e.track in tracks):
+                boxes, keys = _apply_one(e, boxes, keys, deleted, frame, world_from_rig)
+        out = Corrected(boxes=boxes, keys=keys, deleted=deleted)
+        with self._lock:
+            self._cache[frame] = out
+        return out
+
+    def _current(self, frame: int, key: str) -> tuple[Corrected, int, np.ndarray]:
+        cur = self.corrected(frame)
+        i = cur.index_of(key)
+        if i is None:
+            raise EditError(f"label {key} does not exist on frame {frame} (deleted or never there)")
+        _, world_from_rig = self._source(frame)
+        return cur, i, np.asarray(world_from_rig, np.float64)
+
+    def _track_of(self, cur: Corrected, i: int, scope: str, key: str) -> int | None:
+        if scope == "box":
+            return None
+        t = int(cur.boxes.track_id[i])
+        if t < 0:
+            raise EditError(f"label {key} has no track id; cannot apply to its track")
+        return t
+
+    # ---- edit builders (validated, not applied) -------------------------------------------------
+    def make_add(self, frame: int, center_rig: Any, yaw_rig: float, size: Any, label: int) -> Edit:
+        """A new box at ``center_rig`` (m, rig frame of ``frame``) with yaw (rad), size (l, w, h), class."""
+        _finite(list(np.ravel(center_rig)) + [yaw_rig], "position and yaw")
+        _, world_from_rig = self._source(frame)
+        cw = geometry.apply(np.asarray(world_from_rig, np.float64), np.asarray([center_rig], np.float64))[0]
+        yw = _yaw_wrap(float(yaw_rig) + float(geometry.yaw_of(np.asarray(world_from_rig))))
+        eid = uuid.uuid4().hex[:12]
+        e = Edit(op="add", frame=int(frame), key=f"n:{eid}", id=eid,
+                 world={"center": [float(v) for v in cw], "yaw": yw},
+                 size=tuple(float(v) for v in np.ravel(size)), label=_as_label(label))
+        validate_edit(e)
+        return e
+
+    def make_pose(self, frame: int, key: str, center_rig: Any, yaw_rig: float, scope: str = "box") -> Edit:
+        """Move / rotate label ``key`` to ``center_rig`` (m) and ``yaw_rig`` (rad) in frame's rig frame."""
+        _finite(list(np.ravel(center_rig)) + [yaw_rig], "position and yaw")
+        cur, i, world_from_rig = self._current(frame, key)
+        c0 = cur.boxes.center[i].astype(np.float64)
+        y0 = float(cur.boxes.yaw[i])
+        c1 = np.asarray(center_rig, np.float64).reshape(3)
+        off = geometry.rot_z(-y0) @ (c1 - c0)  # in the object's own frame
+        cw = geometry.apply(world_from_rig, c1[None])[0]
+        yw = _yaw_wrap(float(yaw_rig) + float(geometry.yaw_of(world_from_rig)))
+        e = Edit(op="pose", frame=int(frame), key=key, scope=scope, track=self._track_of(cur, i, scope, key),
+                 world={"center": [float(v) for v in cw], "yaw": yw},
+                 delta={"offset": [float(v) for v in off], "yaw": _yaw_wrap(float(yaw_rig) - y0)})
+        validate_edit(e)
+        return e
+
+    def make_size(self, frame: int, key: str, size: Any, scope: str = "box") -> Edit:
+        cur, i, _ = self._current(frame, key)
+        vals = np.ravel(np.asarray(size, dtype=np.float64))
+        e = Edit(op="size", frame=int(frame), key=key, scope=scope, track=self._track_of(cur, i, scope, key),
+                 size=tuple(float(v) for v in vals))
+        validate_edit(e)
+        return e
+
+    def make_class(self, frame: int, key: str, label: int, scope: str = "box") -> Edit:
+        cur, i, _ = self._current(frame, key)
+        e = Edit(op="class", frame=int(frame), key=key, scope=scope, track=self._track_of(cur, i, scope, key),
+                 label=_as_label(label))
+        validate_edit(e)
+        return e
+
+    def make_flag(self, op: str, frame: int, key: str, scope: str = "box") -> Edit:
+        """delete / ignore / unignore."""
+        if op not in ("delete", "ignore", "unignore"):
+            raise EditError(f"not a flag op: {op!r}")
+        cur, i, _ = self._current(frame, key)
+        e = Edit(op=op, frame=int(frame), key=key, scope=scope, track=self._track_of(cur, i, scope, key))
+        validate_edit(e)
+        return e
+
+
+def _as_label(label: Any) -> int:
+    if isinstance(label, str):
+        if label not in CLASS_NAMES:
+            raise EditError(f"unknown class {label!r} (one of {', '.join(CLASS_NAMES)})")
+        return CLASS_NAMES.index(label)
+    if isinstance(label, float):
+        if not math.isfinite(label) or label != int(label):
+            raise EditError(f"class must be an integer, got {label!r}")
+    try:
+        return int(label)
+    except (TypeError, ValueError) as e:
+        raise EditError(f"class must be an integer, got {label!r}") from e

@@ -1,0 +1,256 @@
+"""The label journal: an append-only JSON-lines file (sessions/NAME/labels.journal), fsync'ed per entry.
+
+One JSON object per line::
+
+    {"seq": 7, "time": 1765755123.41, "kind": "edit", "edit": {...radarviz.edits.Edit...}}
+    {"seq": 8, "time": 1765755125.02, "kind": "undo"}
+    {"seq": 9, "time": 1765755126.77, "kind": "redo"}
+
+``seq`` increases by one per entry (strictly increasing is what loading checks); ``time`` is wall-clock
+seconds (UTC epoch). :meth:`Journal.append` returns only after the line is written and ``os.fsync``'ed,
+so an edit the GUI confirms survives a kill -9 or power cut. Loading replays the lines in order; a line
+that is torn (a crash mid-write), not JSON, out of sequence or not a valid edit is reported as a warning
+naming the file and line number and skipped; the rest loads.
+
+:class:`LabelStore` ties an :class:`~radarviz.edits.EditModel` to a journal: build -> append (durable)
+-> apply -> notify listeners (the GUI broadcasts to every tab). Its lock serialises writers, so two tabs
+editing the same box are applied in arrival order: the later one wins and nothing is dropped.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from core.errors import DataError
+from radarviz.edits import Edit, EditError, EditModel
+
+__all__ = ["Journal", "JournalEntry", "LabelStore", "replay", "JOURNAL_NAME"]
+
+JOURNAL_NAME = "labels.journal"
+
+
+@dataclass(frozen=True)
+class JournalEntry:
+    seq: int
+    time: float
+    kind: str  # "edit" | "undo" | "redo"
+    edit: Edit | None = None
+
+
+def fsync_dir(path: Path) -> None:
+    """fsync a directory so a new / renamed entry in it is durable (no-op where unsupported)."""
+    try:
+        fd = os.open(str(path), os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+@dataclass
+class Journal:
+    """An append-only journal file. ``load()`` first (it sets the next sequence number), then ``append``."""
+
+    path: Path
+    warnings: list[str] = field(default_factory=list)
+    next_seq: int = 1
+
+    def __post_init__(self) -> None:
+        self.path = Path(self.path)
+        self._lock = threading.Lock()
+        self._fd: int | None = None
+
+    def load(self) -> list[JournalEntry]:
+        """Parse the file (missing file: empty). Bad lines go to ``self.warnings`` and are skipped."""
+        self.warnings = []
+        entries: list[JournalEntry] = []
+        if not self.path.exists():
+            return entries
+        try:
+            raw = self.path.read_bytes()
+        except OSError as e:
+            raise DataError(f"cannot read journal: {e.strerror}", path=self.path) from e
+        last = 0
+        lines = raw.split(b"\n")
+        torn_tail = not raw.endswith(b"\n") and raw != b""
+        for n, line in enumerate(lines, start=1):
+            if not line.strip():
+                continue
+            where = f"{self.path}: line {n}"
+            try:
+                obj = json.loads(line.decode("utf-8"))
+            except (UnicodeDecodeError, json.JSONDecodeError) as e:
+                tail = " (torn last line: the write was cut off)" if torn_tail and n == len(lines) else ""
+                self.warnings.append(f"{where}: not valid JSON{tail}, skipped ({e.__class__.__name__})")
+                continue
+            try:
+                entry = _entry_from(obj)
+            except (EditError, DataError, KeyError, TypeError, ValueError) as e:
+                self.warnings.append(f"{where}: {e}, skipped")
+                continue
+            if entry.seq <= last:
+                self.warnings.append(f"{where}: sequence number {entry.seq} not above {last}, skipped")
+                continue
+            last = entry.seq
+            entries.append(entry)
+        self.next_seq = last + 1
+        self._torn_tail = torn_tail
+        return entries
+
+    def _open(self) -> int:
+        if self._fd is None:
+            new = not self.path.exists()
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fd = os.open(str(self.path), os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+            if getattr(self, "_torn_tail", False):
+                os.write(self._fd, b"\n")  # end the torn line so the next entry starts clean
+                self._torn_tail = False
+            if new:
+                os.fsync(self._fd)
+                fsync_dir(self.path.parent)
+        return self._fd
+
+    def append(self, kind: str, edit: Edit | None = None) -> JournalEntry:
+        """Write one entry and fsync it; returns when it is durable."""
+        if kind not in ("edit", "undo", "redo"):
+            raise ValueError(f"unknown journal entry kind {kind!r}")
+        with self._lock:
+            entry = JournalEntry(seq=self.next_seq, time=time.time(), kind=kind, edit=edit)
+            obj: dict[str, Any] = {"seq": entry.seq, "time": round(entry.time, 6), "kind": kind}
+            if edit is not None:
+                obj["edit"] = edit.to_dict()
+            data = (json.dumps(obj, separators=(",", ":")) + "\n").encode()
+            fd = self._open()
+            try:
+                os.write(fd, data)
+                os.fsync(fd)
+            except OSError as e:
+                raise DataError(f"cannot write journal: {e.strerror}", path=self.path) from e
+            self.next_seq += 1
+            return entry
+
+    def close(self) -> None:
+        with self._lock:
+            if self._fd is not None:
+                os.close(self._fd)
+                self._fd = None
+
+
+def _entry_from(obj: Any) -> JournalEntry:
+    if not isinstance(obj, dict):
+        raise ValueError("entry is not a JSON object")
+    seq, t, kind = obj.get("seq"), obj.get("time"), obj.get("kind")
+    if not isinstance(seq, int) or isinstance(seq, bool):
+        raise ValueError(f"'seq' must be an integer, got {seq!r}")
+    if not isinstance(t, (int, float)) or isinstance(t, bool):
+        raise ValueError(f"'time' must be a number, got {t!r}")
+    if kind not in ("edit", "undo", "redo"):
+        raise ValueError(f"'kind' must be edit, undo or redo, got {kind!r}")
+    edit = Edit.from_dict(obj.get("edit")) if kind == "edit" else None
+    return JournalEntry(seq=seq, time=float(t), kind=kind, edit=edit)
+
+
+def replay(entries: list[JournalEntry], model: EditModel) -> None:
+    """Apply journal entries to a model in order (undo / redo with nothing to act on are no-ops)."""
+    for e in entries:
+        if e.kind == "edit":
+            model.push(e.edit)  # type: ignore[arg-type]
+        elif e.kind == "undo":
+            model.undo()
+        else:
+            model.redo()
+
+
+Listener = Callable[[str, Edit | None], None]
+
+
+class LabelStore:
+    """Durable label edits of one session: EditModel + Journal + listeners, safe from any thread.
+
+    Every mutating method validates (EditError on bad input, nothing written), appends to the journal
+    with fsync, applies, then calls listeners ``fn(kind, edit)`` outside the lock. ``last_commit_s`` is
+    the time (perf_counter seconds) the last durable write took, for the app benchmark.
+    """
+
+    def __init__(self, folder: str | Path, source: Callable, journal_name: str = JOURNAL_NAME) -> None:
+        self.folder = Path(folder)
+        self.model = EditModel(source)
+        self.journal = Journal(self.folder / journal_name)
+        replay(self.journal.load(), self.model)
+        self.warnings = list(self.journal.warnings)
+        self._lock = threading.RLock()
+        self._listeners: list[Listener] = []
+        self.last_commit_s = 0.0
+
+    def on_change(self, fn: Listener) -> Listener:
+        self._listeners.append(fn)
+        return fn
+
+    def _notify(self, kind: str, edit: Edit | None) -> None:
+        for fn in list(self._listeners):
+            try:
+                fn(kind, edit)
+            except Exception:  # a broken listener must not undo a durable edit
+                import logging
+                logging.getLogger(__name__).exception("label listener failed")
+
+    def commit(self, build: Callable[[EditModel], Edit]) -> Edit:
+        """``build(model) -> Edit`` under the lock (so it sees the latest state), journal, apply."""
+        with self._lock:
+            t0 = time.perf_counter()
+            edit = build(self.model)
+            self.journal.append("edit", edit)
+            self.model.push(edit)
+            self.last_commit_s = time.perf_counter() - t0
+        self._notify("edit", edit)
+        return edit
+
+    def undo(self) -> Edit | None:
+        with self._lock:
+            if not self.model.applied:
+                return None
+            self.journal.append("undo")
+            e = self.model.undo()
+        self._notify("undo", e)
+        return e
+
+    def redo(self) -> Edit | None:
+        with self._lock:
+            if not self.model.redo_stack:
+                return None
+            self.journal.append("redo")
+            e = self.model.redo()
+        self._notify("redo", e)
+        return e
+
+    # conveniences mirroring EditModel.make_*
+    def add(self, frame: int, center_rig, yaw_rig: float, size, label: int) -> Edit:
+        return self.commit(lambda m: m.make_add(frame, center_rig, yaw_rig, size, label))
+
+    def move(self, frame: int, key: str, center_rig, yaw_rig: float, scope: str = "box") -> Edit:
+        return self.commit(lambda m: m.make_pose(frame, key, center_rig, yaw_rig, scope))
+
+    def resize(self, frame: int, key: str, size, scope: str = "box") -> Edit:
+        return self.commit(lambda m: m.make_size(frame, key, size, scope))
+
+    def set_class(self, frame: int, key: str, label, scope: str = "box") -> Edit:
+        return self.commit(lambda m: m.make_class(frame, key, label, scope))
+
+    def flag(self, op: str, frame: int, key: str, scope: str = "box") -> Edit:
+        return self.commit(lambda m: m.make_flag(op, frame, key, scope))
+
+    def corrected(self, frame: int):
+        return self.model.corrected(frame)
+
+    def close(self) -> None:
+        self.journal.close()

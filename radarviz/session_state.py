@@ -1,0 +1,200 @@
+"""What a user changed in a session besides labels: state.toml, written atomically; open / new / save-as.
+
+state.toml (written by the app, read on open)::
+
+    frame = 12                       # current frame index
+    checkpoint = "bundled"           # or a path relative to the session folder (runs/<job>/...)
+    [thresholds]                     # free-form: name -> number (score thresholds, p_occ, ...)
+    [layers]                         # free-form: layer name -> {visible = true, ...}
+    [extra]                          # anything else a panel keeps
+
+Every rewrite goes through :func:`write_atomic`: write a temp file in the same folder, fsync it,
+``os.replace`` it over the target, fsync the folder. A crash at any point leaves either the old or the
+new file, never a torn one. A leftover temp file from a crash is ignored (and overwritten next time).
+
+Sessions: :func:`new_session` creates a folder with a session.toml; :func:`save_as` copies a session's
+session.toml + labels.journal + state.toml (+ reports/) to a new folder, rewriting relative paths in
+[source] / [model] and the state's checkpoint so they still point at the same files.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import threading
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from core.errors import DataError
+from radarviz.journal import JOURNAL_NAME, fsync_dir
+
+__all__ = ["write_atomic", "load_state", "save_state", "StateFile", "new_session", "save_as",
+           "STATE_NAME", "SESSION_NAME"]
+
+STATE_NAME = "state.toml"
+SESSION_NAME = "session.toml"
+_STATE_KEYS = {"frame": int, "checkpoint": str, "thresholds": dict, "layers": dict, "extra": dict}
+
+
+def write_atomic(path: str | Path, data: bytes | str) -> None:
+    """Replace ``path`` by ``data`` so that readers see the old or the new content, never a mix."""
+    path = Path(path)
+    if isinstance(data, str):
+        data = data.encode()
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    try:
+        fd = os.open(str(tmp), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            view = memoryview(data)
+            while view:
+                n = os.write(fd, view)
+                view = view[n:]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except OSError as e:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise DataError(f"cannot write: {e.strerror}", path=path) from e
+    fsync_dir(path.parent)
+
+
+def load_state(folder: str | Path) -> dict[str, Any]:
+    """state.toml of a session as a dict (missing file: {}). Bad TOML / wrong types -> DataError."""
+    path = Path(folder) / STATE_NAME
+    if not path.exists():
+        return {}
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as e:
+        raise DataError(f"cannot read state: {e.strerror}", path=path) from e
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise DataError(f"not valid TOML: {e}", path=path) from e
+    for k, v in data.items():
+        tp = _STATE_KEYS.get(k)
+        if tp is None:
+            raise DataError(f"unknown key '{k}' (known: {', '.join(_STATE_KEYS)})", path=path)
+        if not isinstance(v, tp) or isinstance(v, bool) and tp is int:
+            raise DataError(f"key '{k}': expected {tp.__name__}, got {v!r}", path=path)
+    return data
+
+
+def save_state(folder: str | Path, state: dict[str, Any]) -> None:
+    """Rewrite state.toml atomically. Keys: frame, checkpoint, thresholds, layers, extra."""
+    for k in state:
+        if k not in _STATE_KEYS:
+            raise DataError(f"unknown state key '{k}'", path=Path(folder) / STATE_NAME)
+    clean = {k: v for k, v in state.items() if v is not None}
+    write_atomic(Path(folder) / STATE_NAME, tomli_w.dumps(clean))
+
+
+class StateFile:
+    """The session's state held in memory and written through on every ``update`` (thread-safe).
+
+    ``update(frame=3)`` or ``update_section("thresholds", p_occ=0.4)``; each call rewrites the file
+    atomically (about one fsync; the GUI's 50 ms update rate keeps this cheap).
+    """
+
+    def __init__(self, folder: str | Path) -> None:
+        self.folder = Path(folder)
+        self.data: dict[str, Any] = load_state(self.folder)
+        self._lock = threading.Lock()
+
+    def get(self, key: str, default: Any = None) -> Any:
+        with self._lock:
+            return self.data.get(key, default)
+
+    def update(self, **values: Any) -> None:
+        with self._lock:
+            self.data.update(values)
+            save_state(self.folder, self.data)
+
+    def update_section(self, section: str, **values: Any) -> None:
+        with self._lock:
+            sec = dict(self.data.get(section) or {})
+            sec.update(values)
+            self.data[section] = sec
+            save_state(self.folder, self.data)
+
+
+def _read_session_toml(folder: Path) -> dict[str, Any]:
+    path = folder / SESSION_NAME
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError as e:
+        raise DataError("no session.toml here (not a session folder)", path=folder) from e
+    except OSError as e:
+        raise DataError(f"cannot read: {e.strerror}", path=path) from e
+    except tomllib.TOMLDecodeError as e:
+        raise DataError(f"not valid TOML: {e}", path=path) from e
+
+
+def _rebase(value: Any, src: Path, dst: Path) -> Any:
+    """A relative path string that exists under ``src`` -> the same file seen from ``dst``."""
+    if not isinstance(value, str) or not value or os.path.isabs(value) or value == "bundled":
+        return value
+    target = src / value
+    if not target.exists():
+        return value
+    return os.path.relpath(target.resolve(), dst.resolve())
+
+
+def new_session(dest: str | Path, *, name: str | None = None, source: dict[str, Any] | None = None,
+                model: dict[str, Any] | None = None, config: dict[str, Any] | None = None) -> Path:
+    """Create session folder ``dest`` with a session.toml (default source: synthetic urban, seed 0).
+
+    Refuses an existing session folder (DataError). Returns the folder.
+    """
+    dest = Path(dest)
+    if (dest / SESSION_NAME).exists():
+        raise DataError("a session already exists here", path=dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    doc: dict[str, Any] = {
+        "session": {"name": name or dest.name},
+        "source": dict(source or {"kind": "synthetic", "scenario": "urban", "seed": 0, "duration_s": 20.0,
+                                  "rig": "paper8", "lidar_beams": 32}),
+        "model": dict(model or {"checkpoint": "bundled"}),
+    }
+    if config:
+        doc["config"] = config
+    write_atomic(dest / SESSION_NAME, tomli_w.dumps(doc))
+    return dest
+
+
+def save_as(src: str | Path, dest: str | Path, *, name: str | None = None) -> Path:
+    """Copy session ``src`` to a new folder ``dest``: session.toml (renamed, paths rebased),
+    labels.journal, state.toml and reports/. Refuses an existing destination session."""
+    src, dest = Path(src), Path(dest)
+    doc = _read_session_toml(src)
+    if (dest / SESSION_NAME).exists():
+        raise DataError("a session already exists here", path=dest)
+    if src.resolve() == dest.resolve():
+        raise DataError("save-as needs a different folder", path=dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    doc.setdefault("session", {})["name"] = name or dest.name
+    for section in ("source", "model"):
+        if isinstance(doc.get(section), dict):
+            doc[section] = {k: _rebase(v, src, dest) for k, v in doc[section].items()}
+    journal = src / JOURNAL_NAME
+    if journal.exists():
+        tmp = dest / (JOURNAL_NAME + ".copy")
+        shutil.copyfile(journal, tmp)
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, dest / JOURNAL_NAME)
+    state = load_state(src)
+    if state:
+        if "checkpoint" in state:
+            state["checkpoint"] = _rebase(state["checkpoint"], src, dest)
+        save_state(dest, state)
+    if (src / "reports").is_dir():
+        shutil.copytree(src / "reports", dest / "reports", dirs_exist_ok=True)
+    write_atomic(dest / SESSION_NAME, tomli_w.dumps(doc))  # last: its presence marks a complete copy
+    fsync_dir(dest)
+    return dest

@@ -1,0 +1,85 @@
+import os
+
+import pytest
+
+from core.errors import DataError
+from radarviz import session_state as ss
+from radarviz.journal import LabelStore
+
+
+def test_state_roundtrip(tmp_path):
+    st = ss.StateFile(tmp_path)
+    st.update(frame=4, checkpoint="bundled")
+    st.update_section("thresholds", p_occ=0.4)
+    st.update_section("layers", radar={"visible": False})
+    assert ss.load_state(tmp_path) == {"frame": 4, "checkpoint": "bundled", "thresholds": {"p_occ": 0.4},
+                                       "layers": {"radar": {"visible": False}}}
+
+
+def test_crash_between_write_and_replace_keeps_old_file(tmp_path, monkeypatch):
+    ss.save_state(tmp_path, {"frame": 1})
+
+    def boom(a, b):
+        raise OSError(5, "simulated crash")
+
+    monkeypatch.setattr(ss.os, "replace", boom)
+    with pytest.raises(DataError, match="cannot write"):
+        ss.save_state(tmp_path, {"frame": 2})
+    monkeypatch.undo()
+    assert ss.load_state(tmp_path) == {"frame": 1}
+    assert [p.name for p in tmp_path.iterdir()] == ["state.toml"]  # no temp left behind
+
+
+def test_leftover_temp_is_ignored(tmp_path):
+    ss.save_state(tmp_path, {"frame": 3})
+    (tmp_path / ".state.toml.999.1.tmp").write_text("frame = ")  # a torn temp from a killed process
+    assert ss.load_state(tmp_path) == {"frame": 3}
+    ss.save_state(tmp_path, {"frame": 5})
+    assert ss.load_state(tmp_path)["frame"] == 5
+
+
+def test_fsync_before_replace(tmp_path, monkeypatch):
+    calls = []
+    real_fsync, real_replace = os.fsync, os.replace
+    monkeypatch.setattr(ss.os, "fsync", lambda fd: (calls.append("fsync"), real_fsync(fd))[1])
+    monkeypatch.setattr(ss.os, "replace", lambda a, b: (calls.append("replace"), real_replace(a, b))[1])
+    ss.save_state(tmp_path, {"frame": 1})
+    assert calls.index("fsync") < calls.index("replace")
+
+
+def test_bad_state_files(tmp_path):
+    (tmp_path / "state.toml").write_text("frame = [")
+    with pytest.raises(DataError, match="state.toml: not valid TOML"):
+        ss.load_state(tmp_path)
+    (tmp_path / "state.toml").write_text("bogus = 1")
+    with pytest.raises(DataError, match="unknown key 'bogus'"):
+        ss.load_state(tmp_path)
+    (tmp_path / "state.toml").write_text('frame = "x"')
+    with pytest.raises(DataError, match="key 'frame': expected int"):
+        ss.load_state(tmp_path)
+
+
+def test_new_and_save_as(tmp_path, world):
+    a = ss.new_session(tmp_path / "a", source={"kind": "rosbag", "path": "bag.mcap"})
+    (a / "bag.mcap").write_text("x")
+    with pytest.raises(DataError, match="already exists"):
+        ss.new_session(a)
+    (a / "runs" / "j1").mkdir(parents=True)
+    (a / "runs" / "j1" / "model.pt").write_text("w")
+    ss.save_state(a, {"frame": 2, "checkpoint": "runs/j1/model.pt"})
+    s = LabelStore(a, world)
+    s.resize(0, "f0:b0", [2, 2, 2])
+    s.close()
+    b = ss.save_as(a, tmp_path / "sub" / "b")
+    import tomllib
+    doc = tomllib.loads((b / "session.toml").read_text())
+    assert doc["session"]["name"] == "b"
+    assert (b / doc["source"]["path"]).resolve() == (a / "bag.mcap").resolve()
+    st = ss.load_state(b)
+    assert (b / st["checkpoint"]).resolve() == (a / "runs/j1/model.pt").resolve()
+    s2 = LabelStore(b, world)
+    assert s2.corrected(0).boxes.size[0].tolist() == [2, 2, 2]
+    with pytest.raises(DataError, match="already exists"):
+        ss.save_as(a, b)
+    with pytest.raises(DataError, match="not a session folder"):
+        ss.save_as(tmp_path / "nothing", tmp_path / "c")
