@@ -26,7 +26,8 @@ over ``EvalConfig.match_thresholds_m``. Two documented choices:
 F-score / precision / recall per class and range bin (``EvalConfig.range_bins_m``, [lo, hi) in
 metres) with matching at ``EvalConfig.fscore_match_m``: true positives and misses are binned by
 the label's distance, false positives by the prediction's. Boxes beyond the last bin edge are not
-binned. A ratio with a zero denominator is NaN (e.g. precision of a bin without predictions);
+binned. With ``score_thresholds`` (the decoder's per-class operating point) the F-score tables use
+only predictions at or above them, while AP uses every prediction. A ratio with a zero denominator is NaN (e.g. precision of a bin without predictions);
 F = 2 TP / (2 TP + FP + FN).
 """
 
@@ -137,8 +138,12 @@ class DetectionEvaluator:
     scores, match flags and per-bin counts; ``evaluate`` sorts each class once by score.
     """
 
-    def __init__(self, cfg: EvalConfig | None = None, class_names: tuple[str, ...] = CLASS_NAMES) -> None:
+    def __init__(self, cfg: EvalConfig | None = None, class_names: tuple[str, ...] = CLASS_NAMES,
+                 score_thresholds: tuple[float, ...] | None = None) -> None:
         self.cfg = cfg or EvalConfig()
+        # F-score / precision / recall count only predictions at or above the class's operating
+        # threshold (decode thresholds); AP always uses every prediction (the whole score range).
+        self.score_thresholds = None if score_thresholds is None else tuple(float(t) for t in score_thresholds)
         self.class_names = tuple(class_names)
         ap_th = [float(t) for t in self.cfg.match_thresholds_m]
         f_th = float(self.cfg.fscore_match_m)
@@ -187,6 +192,14 @@ class DetectionEvaluator:
             # F-score counts at fscore_match_m
             st = status[self._f_idx]
             mg = matched[self._f_idx]
+            if self.score_thresholds is not None and c < len(self.score_thresholds):
+                # match again with the operating point's predictions only
+                op = psc >= self.score_thresholds[c]
+                st_op, mg_op = match_frame(pxy[op], psc[op], gxy, gign, self._thresholds[self._f_idx:self._f_idx + 1])
+                st = np.full(len(psc), _IGNORED, np.int8)
+                st[op] = st_op[0]
+                mg = np.full(len(psc), -1, np.int64)
+                mg[op] = mg_op[0]
             cnt = self._counts[c]
             g_bins = self._bin(gxy)
             hit = np.zeros(len(gxy), bool)
@@ -234,17 +247,19 @@ class DetectionEvaluator:
         return out
 
 
-def evaluate(preds: list[Boxes], gts: list[Boxes], cfg: EvalConfig | None = None) -> dict:
+def evaluate(preds: list[Boxes], gts: list[Boxes], cfg: EvalConfig | None = None, *,
+             score_thresholds: tuple[float, ...] | None = None) -> dict:
     """Detection metrics over a dataset: one Boxes of predictions and one of labels per frame.
 
     Returns {"ap": {cls: float}, "ap_by_threshold": {cls: {0.5: .., 1.0: .., 2.0: .., 4.0: ..}},
     "fscore" / "precision" / "recall": {cls: {"0-10": .., ...}}, "pr_curve": {cls: {"recall": [101],
     "precision": {threshold: [101]}}}, "counts": {cls: {bin: {"tp", "fp", "fn"}}}, "n_labels",
     "n_frames", "map"} with cls in "vehicle", "pedestrian", "cyclist".
+    score_thresholds: per-class operating thresholds for the F-score tables (None: every prediction).
     """
     if len(preds) != len(gts):
         raise ValueError(f"evaluate: {len(preds)} prediction frames but {len(gts)} label frames")
-    ev = DetectionEvaluator(cfg)
+    ev = DetectionEvaluator(cfg, score_thresholds=score_thresholds)
     for p, g in zip(preds, gts):
         ev.process(p, g)
     return ev.evaluate()

@@ -167,3 +167,14 @@ def test_average_precision_matches_devkit_formula_on_distinct_scores():
     p[p < 0] = 0
     ap, _, _ = average_precision(s, tp, n_pos)
     assert ap == pytest.approx(float(np.mean(p)) / 0.9)
+
+
+def test_fscore_uses_operating_threshold_ap_uses_all():
+    gts = [boxes([[5, 0], [20, 0]])]
+    preds = [boxes([[5, 0], [20, 0], [40, 0]], score=[0.9, 0.3, 0.6])]
+    full = evaluate(preds, gts)
+    op = evaluate(preds, gts, score_thresholds=(0.5, 0.5, 0.5))
+    assert op["ap"] == full["ap"]
+    assert full["counts"]["vehicle"]["10-25"] == {"tp": 1, "fp": 0, "fn": 0}
+    assert op["counts"]["vehicle"]["10-25"] == {"tp": 0, "fp": 0, "fn": 1}  # 0.3 is below the operating point
+    assert op["counts"]["vehicle"]["40-70"] == {"tp": 0, "fp": 1, "fn": 0}
