@@ -1,0 +1,220 @@
+"""``radarviz export-labels SESSION --format json|nuscenes --output PATH``: a session's corrected labels.
+
+The labels are the source's labels with the session's journal (labels.journal) applied.
+
+``--format json`` (our schema, ``"format": "radarviz-labels/1"``)::
+
+    {"format": "radarviz-labels/1", "session": "demo", "sequence": "<name>", "classes": [...],
+     "frames": [{"index": 0, "t": 0.0, "world_from_rig": [[4x4]],
+                 "boxes": [{"key": "f0:b3", "center": [x, y, z], "size": [l, w, h], "yaw": a,
+                            "label": "vehicle", "label_id": 0, "track_id": 7, "velocity": [vx, vy],
+                            "ignore": false, "edited": true, "num_lidar_pts": 40, "num_radar_pts": 5}]}],
+     "deleted": ["f3:b1", ...], "journal_warnings": [...]}
+
+  Boxes in the rig frame of their frame (x forward, y left, z up; metres, radians, m/s);
+  ``ignore`` = kept out of training and evaluation; ``edited`` = touched by an edit.
+
+``--format nuscenes``:
+
+* ``--output FILE.json``: a nuScenes ``sample_annotation``-like table (a JSON list): per box
+  ``token, sample_token (<sequence>-<frame>), instance_token (track), translation`` (world, m),
+  ``size`` [width, length, height] (nuScenes order), ``rotation`` (w, x, y, z), ``category_name``,
+  ``num_lidar_pts, num_radar_pts, prev, next``, plus ``radarviz_ignore`` and ``radarviz_key``.
+* ``--output DIR``: a complete nuScenes-format folder through core.sources.nuscenes.write (helper E's
+  writer) with the corrected labels; ignored labels are listed in ``DIR/radarviz_ignored.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from core import geometry
+from core.errors import DataError
+from core.types import CLASS_NAMES, Boxes
+
+NUSCENES_CATEGORY = {0: "vehicle.car", 1: "human.pedestrian.adult", 2: "vehicle.bicycle"}
+FORMAT_ID = "radarviz-labels/1"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("session", help="session folder (with session.toml)")
+    p.add_argument("--format", choices=("json", "nuscenes"), default="json")
+    p.add_argument("--output", required=True, help="output file (.json) or, for nuscenes, a folder")
+
+
+def open_labels(session_dir: str | Path):
+    """(Session, Sequence, LabelStore) of a session folder; the store replays its journal."""
+    from radarviz.journal import LabelStore
+    from radarviz.session import Session
+
+    session = Session.load(session_dir)
+    seq = session.open_sequence()
+    store = LabelStore(session.dir, frame_source(seq))
+    return session, seq, store
+
+
+def frame_source(seq):
+    """EditModel source for a Sequence: i -> (frame.boxes, frame.world_from_rig)."""
+    def source(i: int):
+        f = seq[i]
+        return f.boxes, f.world_from_rig
+    return source
+
+
+def corrected_frames(seq, store) -> list[tuple[int, float, np.ndarray, Any]]:
+    """(index, t, world_from_rig, Corrected) for every frame."""
+    out = []
+    for i in range(len(seq)):
+        f = seq[i]
+        out.append((i, float(f.t), np.asarray(f.world_from_rig), store.corrected(i)))
+    return out
+
+
+def _edited_keys(store) -> set[str]:
+    keys = set()
+    for e in store.model.applied:
+        keys.add(e.key)
+    return keys
+
+
+def to_json_doc(session_name: str, seq, store) -> dict[str, Any]:
+    edited = _edited_keys(store)
+    edited_tracks = {e.track for e in store.model.applied if e.scope == "track"}
+    frames, deleted = [], []
+    for i, t, T, cur in corrected_frames(seq, store):
+        b = cur.boxes
+        boxes = []
+        for j, key in enumerate(cur.keys):
+            boxes.append({
+                "key": key, "center": [float(v) for v in b.center[j]], "size": [float(v) for v in b.size[j]],
+                "yaw": float(b.yaw[j]), "label": CLASS_NAMES[int(b.label[j])], "label_id": int(b.label[j]),
+                "track_id": int(b.track_id[j]), "velocity": [float(v) for v in b.velocity[j]],
+                "ignore": bool(b.ignore[j]),
+                "edited": key in edited or int(b.track_id[j]) in edited_tracks,
+                "num_lidar_pts": int(b.num_lidar_pts[j]), "num_radar_pts": int(b.num_radar_pts[j]),
+            })
+        frames.append({"index": i, "t": t, "world_from_rig": T.tolist(), "boxes": boxes})
+        deleted.extend(cur.deleted)
+    return {"format": FORMAT_ID, "session": session_name, "sequence": getattr(seq, "name", ""),
+            "classes": list(CLASS_NAMES), "frames": frames, "deleted": deleted,
+            "journal_warnings": list(store.warnings)}
+
+
+def load_labels_json(path: str | Path) -> dict[int, Boxes]:
+    """Read our JSON back: frame index -> Boxes (rig frame; ignore flags set). DataError on bad files."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except OSError as e:
+        raise DataError(f"cannot read labels: {e.strerror}", path=path) from e
+    except json.JSONDecodeError as e:
+        raise DataError(f"not valid JSON: {e}", path=path) from e
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT_ID:
+        raise DataError(f"not a {FORMAT_ID} file (key 'format')", path=path)
+    out: dict[int, Boxes] = {}
+    for fr in doc.get("frames", []):
+        bs = fr["boxes"]
+        if not bs:
+            out[int(fr["index"])] = Boxes.empty()
+            continue
+        out[int(fr["index"])] = Boxes(
+            center=np.array([b["center"] for b in bs]), size=np.array([b["size"] for b in bs]),
+            yaw=np.array([b["yaw"] for b in bs]), label=np.array([b["label_id"] for b in bs]),
+            track_id=np.array([b["track_id"] for b in bs]), velocity=np.array([b["velocity"] for b in bs]),
+            num_lidar_pts=np.array([b["num_lidar_pts"] for b in bs]),
+            num_radar_pts=np.array([b["num_radar_pts"] for b in bs]), ignore=np.array([b["ignore"] for b in bs]))
+    return out
+
+
+def to_nuscenes_table(seq, store) -> list[dict[str, Any]]:
+    """sample_annotation-like rows (world frame) with prev / next linked along each track."""
+    rows: list[dict[str, Any]] = []
+    last_of_track: dict[int, dict] = {}
+    name = getattr(seq, "name", "seq")
+    for i, t, T, cur in corrected_frames(seq, store):
+        b = cur.boxes
+        if len(b) == 0:
+            continue
+        w = b.transformed(T)
+        for j, key in enumerate(cur.keys):
+            tid = int(b.track_id[j])
+            token = f"{name}-{i}-{key}"
+            q = geometry.rot_to_quat(geometry.rot_z(float(w.yaw[j])))
+            row = {"token": token, "sample_token": f"{name}-{i}",
+                   "instance_token": f"{name}-track-{tid}" if tid >= 0 else f"{name}-{key}",
+                   "translation": [float(v) for v in w.center[j]],
+                   "size": [float(b.size[j, 1]), float(b.size[j, 0]), float(b.size[j, 2])],
+                   "rotation": [float(v) for v in q], "category_name": NUSCENES_CATEGORY[int(b.label[j])],
+                   "attribute_tokens": [], "visibility_token": "",
+                   "num_lidar_pts": int(b.num_lidar_pts[j]), "num_radar_pts": int(b.num_radar_pts[j]),
+                   "prev": "", "next": "", "radarviz_ignore": bool(b.ignore[j]), "radarviz_key": key,
+                   "timestamp_us": int(round(t * 1e6))}
+            if tid >= 0 and tid in last_of_track:
+                row["prev"] = last_of_track[tid]["token"]
+                last_of_track[tid]["next"] = token
+            if tid >= 0:
+                last_of_track[tid] = row
+            rows.append(row)
+    return rows
+
+
+class _CorrectedSequence:
+    """A Sequence view whose frames carry the corrected labels (for core.sources.nuscenes.write)."""
+
+    def __new__(cls, seq, store):
+        from core.types import Sequence
+
+        class View(Sequence):
+            def __init__(self) -> None:
+                self.name, self.sensors, self.times = seq.name, seq.sensors, seq.times
+                self.pose_times, self.pose_matrices = seq.pose_times, seq.pose_matrices
+
+            def frame(self, i: int):
+                import dataclasses
+                f = seq[i]
+                return dataclasses.replace(f, boxes=store.corrected(i).boxes)
+
+            def radar_between(self, t0: float, t1: float):
+                return seq.radar_between(t0, t1)
+
+        return View()
+
+
+def write_labels(session_dir: str | Path, fmt: str, output: str | Path) -> Path:
+    session, seq, store = open_labels(session_dir)
+    output = Path(output)
+    if fmt == "json":
+        doc = to_json_doc(session.name, seq, store)
+        _write_json(output, doc)
+    elif output.suffix == ".json":
+        _write_json(output, to_nuscenes_table(seq, store))
+    else:
+        try:
+            from core.sources.nuscenes import write as nus_write
+        except ImportError as e:
+            raise DataError("the nuScenes folder writer (core.sources.nuscenes.write) is not available; "
+                            "use --output FILE.json for the annotation table", path=output) from e
+        output.mkdir(parents=True, exist_ok=True)
+        nus_write(_CorrectedSequence(seq, store), output)
+        ignored = [{"frame": i, "key": k} for i, _, _, cur in corrected_frames(seq, store)
+                   for k, ig in zip(cur.keys, cur.boxes.ignore) if ig]
+        _write_json(output / "radarviz_ignored.json", ignored)
+    return output
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    from radarviz.session_state import write_atomic
+    if path.parent and not path.parent.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, json.dumps(obj, indent=1))
+
+
+def run(args: argparse.Namespace) -> int:
+    out = write_labels(args.session, args.format, args.output)
+    print(f"wrote {args.format} labels to {out}")
+    return 0

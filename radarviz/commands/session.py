@@ -1,0 +1,64 @@
+"""``radarviz session new DEST [...]`` and ``radarviz session save-as SRC DEST``.
+
+new: a fresh session folder with a session.toml. ``--like SESSION`` copies another session's [source],
+[model] and [config] (paths rebased) without its labels or state; otherwise a synthetic source
+(``--scenario``, ``--seed``, ``--duration``, ``--rig``). save-as: copy session.toml, labels.journal,
+state.toml and reports/ to DEST (see radarviz.session_state.save_as).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tomllib
+from pathlib import Path
+
+from core.errors import DataError
+from radarviz import session_state
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    sub = p.add_subparsers(dest="action", required=True)
+    n = sub.add_parser("new", help="create a session folder")
+    n.add_argument("dest")
+    n.add_argument("--name")
+    n.add_argument("--like", metavar="SESSION", help="take source, model and config from this session")
+    n.add_argument("--scenario", default="urban", choices=("urban", "highway"))
+    n.add_argument("--seed", type=int, default=0)
+    n.add_argument("--duration", type=float, default=20.0, help="seconds of synthetic drive")
+    n.add_argument("--rig", default="paper8", choices=("paper8", "nuscenes5"))
+    s = sub.add_parser("save-as", help="copy a session (labels, state, reports) to a new folder")
+    s.add_argument("src")
+    s.add_argument("dest")
+    s.add_argument("--name")
+
+
+def new_like(src: str | Path, dest: str | Path, name: str | None = None) -> Path:
+    """A new empty session with ``src``'s source / model / config (relative paths rebased)."""
+    src, dest = Path(src), Path(dest)
+    path = src / session_state.SESSION_NAME
+    try:
+        doc = tomllib.loads(path.read_text())
+    except FileNotFoundError as e:
+        raise DataError("no session.toml here (not a session folder)", path=src) from e
+    except tomllib.TOMLDecodeError as e:
+        raise DataError(f"not valid TOML: {e}", path=path) from e
+    dest.mkdir(parents=True, exist_ok=True)
+    rebase = lambda t: {k: session_state._rebase(v, src, dest) for k, v in (doc.get(t) or {}).items()}
+    return session_state.new_session(dest, name=name, source=rebase("source"), model=rebase("model") or None,
+                                     config=doc.get("config"))
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.action == "new":
+        if args.like:
+            out = new_like(args.like, args.dest, args.name)
+        else:
+            out = session_state.new_session(args.dest, name=args.name, source={
+                "kind": "synthetic", "scenario": args.scenario, "seed": args.seed,
+                "duration_s": float(args.duration), "rig": args.rig, "lidar_beams": 32})
+        print(f"created session {out}")
+    else:
+        out = session_state.save_as(args.src, args.dest, name=args.name)
+        print(f"saved session {args.src} as {out}")
+    return 0

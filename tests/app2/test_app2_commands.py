@@ -1,0 +1,99 @@
+import json
+import tomllib
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from core import geometry
+from core.errors import DataError
+from radarviz import cli
+from radarviz.commands import export_labels as ex
+from radarviz.journal import LabelStore
+
+
+class FakeSeq:
+    def __init__(self, world):
+        self.world, self.name = world, "fake"
+
+    def __len__(self):
+        return self.world.n
+
+    def __getitem__(self, i):
+        b, T = self.world(i)
+        return SimpleNamespace(boxes=b, world_from_rig=T, t=0.1 * i)
+
+
+@pytest.fixture
+def labelled(tmp_path, world, monkeypatch):
+    seq = FakeSeq(world)
+    store = LabelStore(tmp_path, ex.frame_source(seq))
+    store.resize(1, "f1:b0", [5.0, 2.1, 1.7], scope="track")
+    store.flag("ignore", 2, "f2:b1")
+    store.flag("delete", 0, "f0:b2")
+    store.close()
+    monkeypatch.setattr(ex, "open_labels",
+                        lambda d: (SimpleNamespace(name="s"), seq, LabelStore(d, ex.frame_source(seq))))
+    return tmp_path, seq
+
+
+def test_export_json_roundtrip_via_cli(labelled, tmp_path):
+    d, seq = labelled
+    out = tmp_path / "o" / "labels.json"
+    assert cli.main(["export-labels", str(d), "--format", "json", "--output", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["format"] == "radarviz-labels/1"
+    assert doc["deleted"] == ["f0:b2"]
+    f2 = doc["frames"][2]["boxes"]
+    assert [b["ignore"] for b in f2] == [False, True, False]
+    assert all(b["size"] == pytest.approx([5.0, 2.1, 1.7]) for fr in doc["frames"] for b in fr["boxes"]
+               if b["track_id"] == 7)
+    assert [b["edited"] for b in f2] == [True, True, False]
+    back = ex.load_labels_json(out)
+    assert len(back[0]) == 2 and len(back[1]) == 3
+    assert back[2].ignore.tolist() == [False, True, False]
+
+
+def test_export_nuscenes_table(labelled, tmp_path):
+    d, seq = labelled
+    out = tmp_path / "ann.json"
+    assert cli.main(["export-labels", str(d), "--format", "nuscenes", "--output", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    car = [r for r in rows if r["instance_token"] == "fake-track-7"]
+    assert len(car) == 4
+    assert car[0]["prev"] == "" and car[0]["next"] == car[1]["token"] and car[1]["prev"] == car[0]["token"]
+    assert car[0]["size"] == pytest.approx([2.1, 5.0, 1.7])  # width, length, height
+    # world-frame translation: the object is fixed in the world
+    np.testing.assert_allclose([r["translation"] for r in car], [[20.0, 3.0, 0.8]] * 4, atol=1e-4)
+    yaw = [float(geometry.yaw_of(geometry.quat_to_rot(np.array(r["rotation"])))) for r in car]
+    np.testing.assert_allclose(yaw, 0.3, atol=1e-5)
+    assert car[0]["category_name"] == "vehicle.car"
+    assert sum(r["radarviz_ignore"] for r in rows) == 1
+
+
+def test_load_labels_json_errors(tmp_path):
+    p = tmp_path / "x.json"
+    p.write_text("{")
+    with pytest.raises(DataError, match="x.json: not valid JSON"):
+        ex.load_labels_json(p)
+    p.write_text("{}")
+    with pytest.raises(DataError, match="key 'format'"):
+        ex.load_labels_json(p)
+
+
+def test_session_cli_new_and_save_as(tmp_path, capsys):
+    a = tmp_path / "a"
+    assert cli.main(["session", "new", str(a), "--scenario", "highway", "--seed", "3"]) == 0
+    doc = tomllib.loads((a / "session.toml").read_text())
+    assert doc["source"] == {"kind": "synthetic", "scenario": "highway", "seed": 3, "duration_s": 20.0,
+                             "rig": "paper8", "lidar_beams": 32}
+    assert cli.main(["session", "new", str(a)]) == 2
+    assert "already exists" in capsys.readouterr().err
+    (a / "labels.journal").write_text('{"seq":1,"time":1.0,"kind":"undo"}\n')
+    assert cli.main(["session", "save-as", str(a), str(tmp_path / "b")]) == 0
+    assert (tmp_path / "b" / "labels.journal").read_text() == (a / "labels.journal").read_text()
+    assert cli.main(["session", "new", str(tmp_path / "c"), "--like", str(a)]) == 0
+    c = tomllib.loads((tmp_path / "c" / "session.toml").read_text())
+    assert c["source"]["scenario"] == "highway" and c["session"]["name"] == "c"
+    assert not (tmp_path / "c" / "labels.journal").exists()
+    assert cli.main(["session", "save-as", str(tmp_path / "none"), str(tmp_path / "d")]) == 2
