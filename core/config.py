@@ -87,6 +87,14 @@ class FreespaceConfig:
     partial_min_fraction: float = 0.2  # a cell hit by rays both free and blocked beyond it...
     use_drivable: bool = True  # clean the estimate with drivable-area polygons when available
     partial_weight: float = 0.5  # loss weight of partially observed cells
+    ground_azimuth_bins: int = 1024  # azimuth columns in which adjacent rings are compared
+    ground_noise_m: float = 0.05  # height jitter allowed between adjacent rings on flat ground
+    ground_z_m: float = 0.0  # ground level under the ego in the rig frame (origin on the ground)
+    ground_fallback_cell_m: float = 1.0  # no ring indices: BEV cell of the lowest-point ground estimate
+    ground_fallback_band_m: float = 0.15  # ...and points this close above the cell's lowest point are ground
+    min_range_m: float = 1.0  # returns closer than this to the origin are the ego's own body
+    subsamples: int = 3  # per cell side: sub x sub ray samples decide free / partial / unobserved
+    ray_fill_max: int = 3  # rays without any return borrow their neighbour's (LiDAR azimuth gaps)
 
 
 @dataclass(frozen=True)
