@@ -1,0 +1,197 @@
+"""Training data: (input features, targets) for frames of any Sequence source, with a disk cache.
+
+A frame is prepared once -- accumulate the radar (``core.preprocess.accumulate``), rasterise it
+(``rasterize``), propagate and clean the labels (``core.labels.propagate``) and build the free-space
+states (``core.labels.freespace_target`` at ``grid.scaled(2)``) -- and stored as one compressed
+``.npz`` in the cache folder, keyed by the source, the frame index and every config section the
+preparation reads (grid, norm, accum, labels, freespace). Later epochs (and other processes: DataLoader
+workers, DDP ranks) only read the file; head targets (``core.labels.targets.make_targets``) are rebuilt
+on load because they are cheap and depend only on the grid.
+
+Sources are source specs (the dicts of ``core.sources.open_source``) or Sequence objects; specs are
+opened lazily in whichever process needs a frame that is not cached yet.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from core.config import Config, to_dict
+from core.errors import DataError
+from core.labels.targets import make_targets
+from core.types import Boxes, Sequence
+
+__all__ = ["FrameDataset", "prepare_frame", "collate", "synthetic_specs", "CACHE_VERSION"]
+
+CACHE_VERSION = 1  # bump when the stored layout or the preparation changes
+_BOX_FIELDS = ("center", "size", "yaw", "label", "track_id", "velocity", "ignore")
+
+
+def synthetic_specs(scenarios: Iterable[str], seeds: Iterable[int], duration_s: float, rig: str) -> list[dict]:
+    """Source specs for every (scenario, seed) of the synthetic world."""
+    return [{"kind": "synthetic", "scenario": s, "seed": int(k), "duration_s": float(duration_s), "rig": rig}
+            for s in scenarios for k in seeds]
+
+
+def prepare_frame(seq: Sequence, index: int, cfg: Config) -> dict[str, np.ndarray]:
+    """The expensive, cacheable part of one training sample (numpy arrays, see module docstring).
+
+    features (5, H, W) f16 in [0, 1]; occ (H/2, W/2) u8 free-space states; boxes_* the labels moved to
+    the radar frame time; kept (M,) bool from propagation.
+    """
+    from core.labels.freespace import freespace_target
+    from core.labels.propagate import propagate
+    from core.preprocess import accumulate, rasterize
+
+    frame = seq[index]
+    points = accumulate(seq, index, cfg.accum)
+    features, _ = rasterize(points, cfg.grid, cfg.norm, doppler=cfg.accum.doppler)
+    boxes = frame.boxes if frame.boxes is not None else Boxes.empty()
+    prop = propagate(boxes, points, cfg.labels)
+    moved = prop.boxes_moved if prop.boxes_moved is not None else boxes
+    occ = freespace_target(frame.lidar, moved, cfg.grid.scaled(2), cfg.freespace, drivable=frame.drivable)
+    out = {"features": features.astype(np.float16), "occ": np.asarray(occ, np.uint8),
+           "kept": np.asarray(prop.kept, bool)}
+    for f in _BOX_FIELDS:
+        out[f"boxes_{f}"] = np.asarray(getattr(moved, f))
+    return out
+
+
+def _boxes_from(d: Mapping[str, np.ndarray]) -> Boxes:
+    return Boxes(**{f: d[f"boxes_{f}"] for f in _BOX_FIELDS})
+
+
+def _source_key(source: Mapping[str, Any] | Sequence) -> str:
+    if isinstance(source, Sequence):
+        return f"seq:{source.name}"
+    return json.dumps(dict(source), sort_keys=True, default=str)
+
+
+class FrameDataset(Dataset):
+    """Frames of several sources as training samples.
+
+    sources: source specs (open_source dicts) or Sequence objects. frame_stride: use every n-th frame
+    (adjacent 10 Hz frames are nearly identical). cache_dir: where prepared frames go (None: no
+    cache). prepare: the preparation function (tests pass fakes). Item i -> dict with
+    "features" (5, H, W) f32 tensor, "targets" (a core.labels.targets.Targets), "key" str.
+    """
+
+    def __init__(self, sources: list[Mapping[str, Any] | Sequence], cfg: Config, *,
+                 cache_dir: str | Path | None = None, frame_stride: int = 1, base_dir: str | Path | None = None,
+                 prepare: Callable[[Sequence, int, Config], dict] = prepare_frame) -> None:
+        if not sources:
+            raise DataError("no training sources given")
+        self.cfg = cfg
+        self.sources = list(sources)
+        self.cache_dir = None if cache_dir is None else Path(cache_dir)
+        self.base_dir = base_dir
+        self.prepare = prepare
+        self._seqs: dict[int, Sequence] = {}
+        cfg_part = {k: to_dict(getattr(cfg, k)) for k in ("grid", "norm", "accum", "labels", "freespace")}
+        self._cfg_hash = hashlib.sha1(json.dumps([CACHE_VERSION, cfg_part], sort_keys=True).encode()).hexdigest()[:12]
+        self.items: list[tuple[int, int]] = []
+        for si in range(len(self.sources)):
+            n = self._n_frames(si)
+            self.items += [(si, fi) for fi in range(0, n, max(1, int(frame_stride)))]
+
+    # -- sources --------------------------------------------------------------------------------
+    def sequence(self, si: int) -> Sequence:
+        src = self.sources[si]
+        if isinstance(src, Sequence):
+            return src
+        if si not in self._seqs:
+            from core.sources import open_source
+
+            seq_cache = None if self.cache_dir is None else self.cache_dir / "sources"
+            self._seqs[si] = open_source(src, base_dir=self.base_dir, cache_dir=seq_cache)
+        return self._seqs[si]
+
+    def _n_frames(self, si: int) -> int:
+        src = self.sources[si]
+        if isinstance(src, Sequence):
+            return len(src)
+        index = None if self.cache_dir is None else self.cache_dir / "lengths.json"
+        key = _source_key(src)
+        known = json.loads(index.read_text()) if index is not None and index.exists() else {}
+        if key in known:
+            return int(known[key])
+        n = len(self.sequence(si))
+        if index is not None:
+            index.parent.mkdir(parents=True, exist_ok=True)
+            known = json.loads(index.read_text()) if index.exists() else {}
+            known[key] = n
+            tmp = index.with_name(f"lengths.{os.getpid()}.tmp")
+            tmp.write_text(json.dumps(known, indent=1))
+            tmp.replace(index)
+        return n
+
+    # -- cache ----------------------------------------------------------------------------------
+    def cache_path(self, i: int) -> Path | None:
+        if self.cache_dir is None:
+            return None
+        si, fi = self.items[i]
+        h = hashlib.sha1(f"{_source_key(self.sources[si])}|{fi}|{self._cfg_hash}".encode()).hexdigest()[:20]
+        return self.cache_dir / "frames" / f"{h}.npz"
+
+    def raw(self, i: int) -> dict[str, np.ndarray]:
+        """The prepared arrays of item i (from the cache when there)."""
+        path = self.cache_path(i)
+        if path is not None and path.exists():
+            try:
+                with np.load(path) as z:
+                    return {k: z[k] for k in z.files}
+            except (OSError, ValueError, EOFError):
+                pass  # a partly written or damaged file: prepare again
+        si, fi = self.items[i]
+        d = self.prepare(self.sequence(si), fi, self.cfg)
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
+            np.savez_compressed(tmp, **d)
+            tmp.replace(path)
+        return d
+
+    def prepare_all(self, progress: bool = False) -> None:
+        """Fill the cache for every item (call once before training in the main process)."""
+        it: Iterable[int] = range(len(self))
+        if progress:
+            from tqdm import tqdm
+
+            it = tqdm(it, desc="preparing frames", unit="frame")
+        for i in it:
+            p = self.cache_path(i)
+            if p is None or not p.exists():
+                self.raw(i)
+
+    # -- Dataset --------------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        d = self.raw(i)
+        targets = make_targets(_boxes_from(d), self.cfg.grid, freespace=d["occ"], kept=d["kept"])
+        si, fi = self.items[i]
+        return {"features": torch.from_numpy(d["features"].astype(np.float32)), "targets": targets,
+                "key": f"{si}:{fi}"}
+
+    def __getstate__(self) -> dict:  # worker processes reopen sources lazily
+        state = dict(self.__dict__)
+        state["_seqs"] = {}
+        return state
+
+
+def collate(items: list[dict[str, Any]]) -> dict[str, Any]:
+    """Batch: "features" (B, 5, H, W), "targets" dict of tensors for the loss, "boxes" list of kept labels."""
+    from core.model.loss import collate_targets
+
+    return {"features": torch.stack([it["features"] for it in items]),
+            "targets": collate_targets([it["targets"] for it in items]),
+            "boxes": [it["targets"].boxes for it in items], "keys": [it["key"] for it in items]}

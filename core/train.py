@@ -1,0 +1,304 @@
+"""Train NVRadarNet: ``radarviz train --config FILE [--resume CKPT] [--out DIR] [--steps N]``.
+
+Also ``python -m core.train ...`` and, for several processes / machines,
+``torchrun --nproc_per_node=N -m core.train ...`` (DistributedDataParallel; gloo on CPU, nccl on GPU;
+a DistributedSampler splits the frames; only rank 0 writes files).
+
+Writes into the out folder (rank 0):
+    config.toml      the config trained with
+    checkpoint.pt    every ``train.ckpt_every`` steps and at the end: weights + config + optimiser /
+                     scheduler / task-weight state + step (``--resume`` reads it)
+    model.pt         at the end: weights + config only (what the app and ``load_checkpoint`` read)
+    metrics.jsonl    one JSON object per logged step (see docs/model.md)
+and prints one ``PROGRESS {json}`` line per logged step on stdout for the app to parse.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.distributed as dist
+from torch import nn
+from torch.utils.data import DataLoader, Dataset, DistributedSampler, RandomSampler
+
+from core.config import Config
+from core.errors import DataError
+from core.model.checkpoint import read_checkpoint, save_checkpoint
+from core.model.loss import TASKS, NVRadarNetLoss
+from core.model.net import NVRadarNet
+
+__all__ = ["add_arguments", "run", "train", "lr_factor", "TrainModule", "PROGRESS_PREFIX"]
+
+PROGRESS_PREFIX = "PROGRESS "
+
+
+class TrainModule(nn.Module):
+    """Network + loss in one module, so DDP all-reduces the task log-variances with the weights."""
+
+    def __init__(self, cfg: Config) -> None:
+        super().__init__()
+        self.net = NVRadarNet(cfg.model)
+        self.criterion = NVRadarNetLoss(cfg.train, cfg.freespace)
+
+    def forward(self, x: torch.Tensor, targets: dict[str, torch.Tensor]):
+        out = self.net(x)
+        return self.criterion(out, targets)
+
+
+def lr_factor(step: int, total: int, warmup: int, schedule: str = "cosine") -> float:
+    """Multiplier of the base learning rate: linear warmup, then cosine to 1 % (or constant)."""
+    if warmup > 0 and step < warmup:
+        return (step + 1) / warmup
+    if schedule == "constant":
+        return 1.0
+    p = min(1.0, (step - warmup) / max(1, total - warmup))
+    return 0.01 + 0.99 * 0.5 * (1.0 + math.cos(math.pi * p))
+
+
+def _autocast(device: torch.device, precision: str):
+    if precision != "bf16":
+        return contextlib.nullcontext()
+    if device.type == "cuda" and not torch.cuda.is_bf16_supported():
+        return contextlib.nullcontext()
+    return torch.autocast(device.type, dtype=torch.bfloat16)
+
+
+@dataclasses.dataclass
+class _Dist:
+    rank: int = 0
+    world: int = 1
+    local_rank: int = 0
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def _setup_distributed() -> tuple[_Dist, torch.device]:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        dev = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+        return _Dist(), dev
+    rank, local = int(os.environ["RANK"]), int(os.environ.get("LOCAL_RANK", "0"))
+    if torch.cuda.is_available():
+        torch.cuda.set_device(local)
+        dev, backend = torch.device("cuda", local), "nccl"
+    else:
+        dev, backend = torch.device("cpu"), "gloo"
+    if not dist.is_initialized():
+        dist.init_process_group(backend)
+    return _Dist(rank, world, local), dev
+
+
+def _sync_buffers(module: nn.Module, d: _Dist) -> None:
+    """Average batch-norm running statistics over ranks so every rank ends with the same model."""
+    if d.world <= 1:
+        return
+    for b in module.buffers():
+        if b.is_floating_point():
+            dist.all_reduce(b, op=dist.ReduceOp.SUM)
+            b /= d.world
+        else:
+            dist.broadcast(b, 0)
+
+
+def _param_groups(module: nn.Module, weight_decay: float) -> list[dict]:
+    decay, no_decay = [], []
+    for name, p in module.named_parameters():
+        (no_decay if p.ndim <= 1 or name.endswith("log_vars") else decay).append(p)
+    return [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+
+
+def default_dataset(cfg: Config, cache_dir: Path | None, data_specs: list[dict] | None = None,
+                    frame_stride: int = 1) -> Dataset:
+    from core.data import FrameDataset, synthetic_specs
+
+    specs = data_specs or synthetic_specs(cfg.train.scenarios, cfg.train.train_seeds, cfg.train.duration_s,
+                                          cfg.train.rig)
+    return FrameDataset(specs, cfg, cache_dir=cache_dir, frame_stride=frame_stride)
+
+
+def train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume: str | Path | None = None,
+          dataset: Dataset | None = None, cache_dir: str | Path | None = None,
+          data_specs: list[dict] | None = None, frame_stride: int = 1, progress: bool = True) -> TrainModule:
+    """Run training; returns the trained module (network in ``.net``) on every rank."""
+    from core.data import collate
+
+    cfg.validate()
+    d, device = _setup_distributed()
+    out = Path(out_dir)
+    total = int(steps if steps is not None else cfg.train.steps)
+    if total <= 0:
+        raise DataError(f"steps must be positive, got {total}")
+    torch.manual_seed(cfg.train.seed)  # same initial weights on every rank
+    module = TrainModule(cfg).to(device)
+    if cfg.train.channels_last:
+        module = module.to(memory_format=torch.channels_last)
+    opt = torch.optim.AdamW(_param_groups(module, cfg.train.weight_decay), lr=cfg.train.lr)
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda s: lr_factor(s, total, cfg.train.warmup_steps, cfg.train.schedule))
+    start = 0
+    if resume is not None:
+        ck = read_checkpoint(resume)
+        try:
+            module.net.load_state_dict(ck["state_dict"])
+            if "loss_state" in ck:
+                module.criterion.load_state_dict(ck["loss_state"])
+            if "optimizer" in ck:
+                opt.load_state_dict(ck["optimizer"])
+            if "scheduler" in ck:
+                sched.load_state_dict(ck["scheduler"])
+        except (RuntimeError, KeyError, ValueError) as e:
+            raise DataError(f"cannot resume: checkpoint does not match this config "
+                            f"({str(e).splitlines()[0][:200]})", path=resume) from None
+        start = int(ck.get("step", 0))
+
+    if d.main:
+        out.mkdir(parents=True, exist_ok=True)
+        cfg.save(out / "config.toml")
+    if dataset is None:
+        cache = Path(cache_dir) if cache_dir is not None else out / "cache"
+        if d.main:
+            dataset = default_dataset(cfg, cache, data_specs, frame_stride)
+            dataset.prepare_all(progress=progress)  # fill the cache once; ranks and workers then read it
+        if d.world > 1:
+            dist.barrier()
+        if not d.main:
+            dataset = default_dataset(cfg, cache, data_specs, frame_stride)
+    if len(dataset) == 0:
+        raise DataError("the training set has no frames")
+    sampler = (DistributedSampler(dataset, d.world, d.rank, shuffle=True, seed=cfg.train.seed, drop_last=True)
+               if d.world > 1 else RandomSampler(dataset, generator=torch.Generator().manual_seed(cfg.train.seed)))
+    workers = int(cfg.train.workers)
+    loader = DataLoader(dataset, batch_size=cfg.train.batch_size, sampler=sampler, num_workers=workers,
+                        collate_fn=collate, drop_last=len(dataset) // d.world >= cfg.train.batch_size,
+                        persistent_workers=workers > 0, pin_memory=device.type == "cuda")
+    model: nn.Module = module
+    if d.world > 1:
+        model = nn.parallel.DistributedDataParallel(module, device_ids=[d.local_rank] if device.type == "cuda" else None)
+
+    metrics_file = open(out / "metrics.jsonl", "a") if d.main else None
+    bar = None
+    if d.main and progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, initial=start, desc="train", unit="step", file=sys.stderr, dynamic_ncols=True)
+
+    def checkpoint(step: int) -> Path | None:
+        _sync_buffers(module, d)
+        if not d.main:
+            return None
+        return save_checkpoint(out / "checkpoint.pt", module.net, cfg, step=step, optimizer=opt.state_dict(),
+                               scheduler=sched.state_dict(), loss_state=module.criterion.state_dict())
+
+    model.train()
+    step, epoch = start, start * cfg.train.batch_size * d.world // max(1, len(dataset))
+    t0 = time.perf_counter()
+    t_log, n_log = t0, 0
+    while step < total:
+        if isinstance(sampler, DistributedSampler):
+            sampler.set_epoch(epoch)
+        for batch in loader:
+            if step >= total:
+                break
+            x = batch["features"].to(device, non_blocking=True)
+            if cfg.train.channels_last:
+                x = x.contiguous(memory_format=torch.channels_last)
+            tg = {k: v.to(device, non_blocking=True) for k, v in batch["targets"].items()}
+            with _autocast(device, cfg.train.precision):
+                loss, info = model(x, tg)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            step += 1
+            n_log += x.shape[0] * d.world
+            loss_value = float(loss.detach())
+            if not math.isfinite(loss_value):
+                raise DataError(f"training diverged at step {step}: loss is {loss_value}")
+            if bar is not None:
+                bar.update(1)
+            if d.main and (step % cfg.train.log_every == 0 or step == total or step == start + 1):
+                now = time.perf_counter()
+                rec: dict[str, Any] = {"step": step, "time": round(now - t0, 3), "epoch": epoch,
+                                       "loss": loss_value}
+                rec.update({k: float(info[k]) for k in TASKS})
+                rec.update({f"w_{k}": float(info[f"w_{k}"]) for k in TASKS})
+                rec.update({"n_pos": float(info["n_pos"]), "lr": sched.get_last_lr()[0],
+                            "samples_per_s": n_log / max(now - t_log, 1e-9)})
+                t_log, n_log = now, 0
+                metrics_file.write(json.dumps(rec) + "\n")
+                metrics_file.flush()
+                line = dict(rec, steps=total, eta_s=round((total - step) * (now - t0) / max(1, step - start), 1))
+                if bar is not None:
+                    bar.set_postfix({k: f"{rec[k]:.3g}" for k in ("loss", *TASKS, *(f"w_{t}" for t in TASKS))})
+                    bar.write(PROGRESS_PREFIX + json.dumps(line), file=sys.stdout)
+                else:
+                    print(PROGRESS_PREFIX + json.dumps(line), flush=True)
+            if step % cfg.train.ckpt_every == 0 and step < total:
+                checkpoint(step)
+        epoch += 1
+    checkpoint(step)
+    if d.main:
+        final = save_checkpoint(out / "model.pt", module.net, cfg)
+        print(PROGRESS_PREFIX + json.dumps({"event": "done", "step": step, "steps": total,
+                                            "model": str(final), "checkpoint": str(out / "checkpoint.pt")}),
+              flush=True)
+    if bar is not None:
+        bar.close()
+    if metrics_file is not None:
+        metrics_file.close()
+    if d.world > 1:
+        dist.barrier()
+    return module
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", required=True, help="TOML config (sections of core.config.Config)")
+    p.add_argument("--resume", default=None, help="checkpoint.pt of an earlier run to continue")
+    p.add_argument("--out", default=None, help="output folder (default: train.out_dir of the config)")
+    p.add_argument("--steps", type=int, default=None, help="total optimiser steps (default: train.steps)")
+    p.add_argument("--data", action="append", default=None,
+                   help="source spec (repeatable), e.g. synthetic:urban:seed=3 or nuscenes:/data/nuscenes; "
+                        "default: the synthetic scenarios x train.train_seeds of the config")
+    p.add_argument("--cache", default=None, help="prepared-frame cache folder (default: OUT/cache)")
+    p.add_argument("--frame-stride", type=int, default=1, help="use every n-th frame of each source")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (PROGRESS lines still printed)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from core.sources import parse_spec
+
+    cfg = Config.load(args.config)
+    out = args.out or cfg.train.out_dir
+    specs = [parse_spec(s) for s in args.data] if args.data else None
+    train(cfg, out, steps=args.steps, resume=args.resume, cache_dir=args.cache, data_specs=specs,
+          frame_stride=args.frame_stride, progress=not args.no_progress)
+    if dist.is_initialized():
+        dist.destroy_process_group()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m core.train", description="train NVRadarNet")
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except DataError as e:
+        print(f"train: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
