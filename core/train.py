@@ -230,7 +230,7 @@ def train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume:
                 bar.update(1)
             if d.main and (step % cfg.train.log_every == 0 or step == total or step == start + 1):
                 now = time.perf_counter()
-                rec: dict[str, Any] = {"step": step, "time": round(now - t0, 3), "epoch": epoch,
+                rec: dict[str, Any] = {"step": step, "steps": total, "time": round(now - t0, 3), "epoch": epoch,
                                        "loss": loss_value}
                 rec.update({k: float(info[k]) for k in TASKS})
                 rec.update({f"w_{k}": float(info[f"w_{k}"]) for k in TASKS})
@@ -239,7 +239,7 @@ def train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume:
                 t_log, n_log = now, 0
                 metrics_file.write(json.dumps(rec) + "\n")
                 metrics_file.flush()
-                line = dict(rec, steps=total, eta_s=round((total - step) * (now - t0) / max(1, step - start), 1))
+                line = dict(rec, eta_s=round((total - step) * (now - t0) / max(1, step - start), 1))
                 if bar is not None:
                     bar.set_postfix({k: f"{rec[k]:.3g}" for k in ("loss", *TASKS, *(f"w_{t}" for t in TASKS))})
                     bar.write(PROGRESS_PREFIX + json.dumps(line), file=sys.stdout)

@@ -34,7 +34,7 @@ from core.config import FreespaceConfig, TrainConfig
 __all__ = ["NVRadarNetLoss", "select_positives", "freespace_loss", "collate_targets", "TASKS", "PARTIAL_TARGET"]
 
 TASKS = ("cls", "reg", "occ")
-PARTIAL_TARGET = 1.0  # a partially observed cell holds an obstacle edge: occupied, with a lower weight
+PARTIAL_TARGET = 0.25  # a shadow-edge cell: partly seen free (0), partly unobserved (0.5)
 _OCC_TARGET = (0.0, 1.0, 0.5, PARTIAL_TARGET)  # by free-space state 0 free, 1 occupied, 2 unobserved, 3 partial
 
 

@@ -102,7 +102,7 @@ def test_cross_entropy_is_divided_by_the_number_of_positives_with_class_weights(
 def test_freespace_loss_soft_targets_and_partial_weight():
     states = torch.tensor([[[0, 1, 2, 3]]])
     logits = torch.zeros(1, 2, 1, 4)  # p_occ = 0.5 everywhere
-    ln2 = np.log(2.0)
+    ln2 = np.log(2.0)  # p_occ = 0.5 vs targets 0, 1, 0.5, 0.25
     assert freespace_loss(logits, states, 0.5).item() == pytest.approx(ln2, rel=1e-5)
     # the unobserved cell's loss is minimal at p_occ = 0.5
     def cell(p):
