@@ -76,9 +76,9 @@ def test_unobserved_target_ends_the_target_rdm():
     g = Grid(size_px=40, extent_m=10.0)
     x, y = g.rc_to_xy(*np.meshgrid(np.arange(40), np.arange(40), indexing="ij"))
     t = np.where(np.hypot(x, y) < 4.0, 0, 2).astype(np.uint8)  # free, then unobserved
-    p = np.zeros((40, 40), np.float32)  # predicted all free -> RDM at max range (10 m)
+    p = np.where(np.hypot(x, y) < 8.0, 0.0, 1.0).astype(np.float32)  # predicted free out to 8 m
     r = evaluate([p], [t], CFG, grid=g, rdm_factory=rdm_factory)
-    assert r["rdm_mae"] == pytest.approx(6.0, abs=0.5)
+    assert r["rdm_mae"] == pytest.approx(4.0, abs=0.5)  # the target's free space ends at 4 m
 
 
 def test_occnet_box_mask():
