@@ -175,6 +175,7 @@ class Corrected:
     boxes: Boxes
     keys: list[str]
     deleted: list[str]
+    fingerprint: tuple[str, ...] = ()  # ids of the edits that touched this frame (a cache key)
 
     def index_of(self, key: str) -> int | None:
         try:
@@ -308,10 +309,12 @@ class EditModel:
         keys = [source_key(frame, j) for j in range(len(boxes))]
         deleted: list[str] = []
         tracks = set(np.asarray(boxes.track_id).tolist())
+        touched: list[str] = []
         for e in edits:
             if e.frame == frame or (e.scope == "track" and e.track in tracks):
                 boxes, keys = _apply_one(e, boxes, keys, deleted, frame, world_from_rig)
-        out = Corrected(boxes=boxes, keys=keys, deleted=deleted)
+                touched.append(e.id)
+        out = Corrected(boxes=boxes, keys=keys, deleted=deleted, fingerprint=tuple(touched))
         with self._lock:
             self._cache[frame] = out
         return out

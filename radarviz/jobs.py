@@ -1,17 +1,19 @@
 """Training and evaluation jobs: child processes launched from the app, one at a time per session.
 
 A job is ``python -m radarviz.cli train|eval ...`` (or any argv, for tests) run in its own process
-group, with stdout and stderr going to ``<session>/jobs/<id>/job.log``. The job folder also holds
+group, with stdout and stderr going to ``job.log`` in its folder (training: ``<session>/runs/<id>/``,
+where the model dropdown finds checkpoints; evaluation: ``<session>/jobs/<id>/``). The folder also holds
 ``job.json`` (status, argv, times; rewritten atomically), the corrected labels (``labels.json``) and
 the config (``config.toml``) the job was given, and whatever the child writes (checkpoints, reports).
 
 Progress (read by a monitor thread that polls files; nothing here blocks viser's event loop):
 
-* ``metrics.jsonl`` anywhere under the job folder: one JSON object per line. ``step`` and ``total``
-  (or ``steps`` / ``total_steps``) give the progress; ``progress`` (0..1) overrides; keys starting with
-  ``loss`` (``loss``, ``loss_cls``, ``loss/reg`` ...) are loss curves, keys starting with ``weight`` or
-  ``w_`` / ``s_`` task weights; ``checkpoint`` / ``report`` name the files produced.
-* otherwise lines of job.log like ``step 12/300`` or ``12/300`` or ``progress 0.4`` or ``40%``.
+* ``metrics.jsonl`` anywhere under the job folder (core.train writes one per logged step, see
+  docs/model.md): ``step`` and ``steps`` (or ``total``) give the progress; ``progress`` (0..1)
+  overrides; every other numeric key except ``NOT_CURVES`` is a curve (``loss``, the per-head losses
+  ``cls`` / ``reg`` / ``occ``, the task weights ``w_cls`` ...); ``checkpoint`` / ``report`` name files.
+* otherwise lines of job.log: ``PROGRESS {json}`` (core.train), ``progress: 12/300 name``
+  (core.evaluate), ``step 12/300``, ``progress 0.4`` or ``40%``.
 
 ETA = elapsed since the first progress report x (1 - p) / (p - p_first). Cancel: SIGTERM to the
 process group, SIGKILL after ``grace_s``. A job that exits non-zero is "failed" with ``error`` = the
@@ -35,7 +37,8 @@ from typing import Any, Callable
 
 from core.errors import DataError
 
-__all__ = ["Job", "JobRunner", "JobError", "PRESETS", "preset_overrides", "check_config",
+__all__ = ["Job", "JobRunner", "JobError", "PRESETS", "preset_overrides", "check_config", "prepare_train",
+           "prepare_eval", "job_config", "source_spec_text", "supports_option", "python_argv",
            "parse_progress_line", "read_metrics", "find_outputs"]
 
 
@@ -45,12 +48,11 @@ class JobError(DataError):
 
 # name -> Config section overrides (merged over the session's config)
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    # the session's own grid (so the app can draw the new model's predictions), a thin network, few steps
     "quick demo": {
-        "grid": {"size_px": 64, "extent_m": 32.0},
-        "model": {"width": 0.125, "input_size": 64},
-        "train": {"steps": 40, "batch_size": 2, "precision": "fp32", "channels_last": False, "workers": 0,
-                  "log_every": 2, "ckpt_every": 40, "warmup_steps": 4, "train_seeds": (1,),
-                  "val_seeds": (101,), "duration_s": 3.0, "scenarios": ("urban",)},
+        "model": {"width": 0.125},
+        "train": {"steps": 20, "batch_size": 1, "precision": "fp32", "channels_last": False, "workers": 0,
+                  "log_every": 1, "ckpt_every": 20, "warmup_steps": 2, "lr": 3e-3},
     },
     "paper 800": {
         "grid": {"size_px": 800, "extent_m": 100.0},
@@ -63,6 +65,8 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "train": {},
     },
 }
+# every n-th frame of the session's data goes into the job (quick demo: a handful of frames)
+PRESET_FRAME_STRIDE = {"quick demo": 20, "paper 800": 1, "paper 1024": 1}
 
 
 def preset_overrides(name: str) -> dict[str, dict[str, Any]]:
@@ -92,13 +96,20 @@ _PROG_RE = re.compile(r"\bprogress\s*[:=]?\s*(\d*\.?\d+)", re.I)
 
 def parse_progress_line(line: str) -> float | None:
     """Progress 0..1 from one log line (``step 3/10``, ``3/10``, ``progress 0.3``, ``30%``) or None."""
+    if line.startswith("PROGRESS {"):  # core.train: PROGRESS {"step": .., "steps": ..}
+        try:
+            obj = json.loads(line[len("PROGRESS "):])
+        except json.JSONDecodeError:
+            obj = None
+        if isinstance(obj, dict):
+            return _progress_of(obj)
+    m = _STEP_RE.search(line)
+    if m and int(m.group(2)) > 0:
+        return min(1.0, int(m.group(1)) / int(m.group(2)))
     m = _PROG_RE.search(line)
     if m:
         v = float(m.group(1))
         return min(1.0, v / 100.0 if v > 1.0 else v)
-    m = _STEP_RE.search(line)
-    if m and int(m.group(2)) > 0:
-        return min(1.0, int(m.group(1)) / int(m.group(2)))
     m = _PCT_RE.search(line)
     if m:
         return min(1.0, float(m.group(1)) / 100.0)
@@ -136,6 +147,10 @@ def read_metrics(path: Path, start: int = 0) -> tuple[list[dict], int]:
             out.append(obj)
     return out, start + end + 1
 
+
+# numeric metrics.jsonl keys that are not loss / task-weight curves
+NOT_CURVES = frozenset({"step", "steps", "total", "total_steps", "progress", "time", "epoch", "n_pos", "lr",
+                        "samples_per_s", "eta_s"})
 
 _CKPT_NAMES = ("final.pt", "model.pt", "last.pt", "best.pt")
 
@@ -233,8 +248,10 @@ class JobRunner:
         return fn
 
     def new_job_dir(self, kind: str) -> tuple[str, Path]:
+        """A fresh folder: training runs under <session>/runs/ (where the model dropdown looks),
+        other jobs under <session>/jobs/."""
         jid = time.strftime("%Y%m%d-%H%M%S") + f"-{kind}-{uuid.uuid4().hex[:4]}"
-        d = self.jobs_dir / jid
+        d = (self.session_dir / "runs" if kind == "train" else self.jobs_dir) / jid
         d.mkdir(parents=True, exist_ok=True)
         return jid, d
 
@@ -415,9 +432,7 @@ class JobRunner:
                     prog = p
                 step = obj.get("step", len(job.curves.get("loss", [])))
                 for k, v in obj.items():
-                    if isinstance(v, (int, float)) and not isinstance(v, bool) and (
-                            k.startswith("loss") or k.startswith("weight") or k.startswith("w_")
-                            or k.startswith("s_") or k.startswith("task_weight")):
+                    if isinstance(v, (int, float)) and not isinstance(v, bool) and k not in NOT_CURVES:
                         job.curves.setdefault(k, []).append((float(step), float(v)))
                 if isinstance(obj.get("checkpoint"), str):
                     job.checkpoint = str((path.parent / obj["checkpoint"]).resolve())
@@ -469,3 +484,88 @@ def _error_line(tail: list[str], rc: int) -> str:
 def python_argv(*args: str) -> list[str]:
     """``python -m radarviz.cli ARGS`` with this interpreter."""
     return [sys.executable, "-m", "radarviz.cli", *args]
+
+
+# ---- building the train / eval jobs of a session ---------------------------------------------------
+
+EVAL_FRAMES = {"quick demo": 6, "paper 800": None, "paper 1024": None}
+
+
+def source_spec_text(source: dict[str, Any]) -> str:
+    """A session's [source] table (absolute paths) as the ``--data`` short form of core.sources.parse_spec."""
+    kind = source.get("kind")
+    items = [f"{k}={v}" for k, v in source.items() if k != "kind"]
+    for k, v in source.items():
+        if isinstance(v, str) and ("," in v or ":" in v or "=" in v) and k != "kind":
+            raise JobError(f"source key '{k}' = {v!r} has ',', ':' or '=' and cannot be passed to a job")
+    return f"{kind}:" + ",".join(items)
+
+
+def supports_option(module_name: str, option: str) -> bool:
+    """Whether a CLI module's add_arguments defines ``option`` (e.g. core.train ``--labels``)."""
+    import argparse
+    import importlib
+    try:
+        mod = importlib.import_module(module_name)
+        p = argparse.ArgumentParser(add_help=False)
+        mod.add_arguments(p)
+    except Exception:
+        return False
+    return any(option in a.option_strings for a in p._actions)
+
+
+def job_config(base, preset: str):
+    """The session's Config with a preset's overrides (core.config.Config)."""
+    import dataclasses
+    ov = preset_overrides(preset)
+    sections = {name: dataclasses.replace(getattr(base, name), **fields) for name, fields in ov.items() if fields}
+    cfg = base.replace(**sections)
+    if "input_size" not in ov.get("model", {}):  # the network follows the (session's) grid
+        cfg = cfg.replace(model=dataclasses.replace(cfg.model, input_size=cfg.grid.size_px))
+    return cfg
+
+
+def prepare_train(runner: JobRunner, *, base_config, source: dict[str, Any], preset: str,
+                  labels_doc: dict | None, n_frames: int | None) -> Job:
+    """Check, write config.toml + labels.json into a new job folder, queue ``radarviz train``.
+
+    The job trains on the session's data (``--data``); the corrected labels go with ``--labels FILE``
+    when core.train has that option (otherwise the file is still written, for the record).
+    """
+    cfg = job_config(base_config, preset)
+    check_config(cfg, n_frames, where=f"preset {preset!r}")
+    data = source_spec_text(source)
+    jid, d = runner.new_job_dir("train")
+    cfg.save(d / "config.toml")
+    argv = python_argv("train", "--config", str(d / "config.toml"), "--out", str(d / "out"), "--data", data,
+                       "--no-progress", "--frame-stride", str(PRESET_FRAME_STRIDE.get(preset, 1)),
+                       "--cache", str(runner.session_dir / "cache" / "train"))
+    if labels_doc is not None:
+        from radarviz.session_state import write_atomic
+        write_atomic(d / "labels.json", json.dumps(labels_doc))
+        if supports_option("core.train", "--labels"):
+            argv += ["--labels", str(d / "labels.json")]
+    return runner.submit("train", argv, job_id=jid, job_dir=d, preset=preset, env={"OMP_NUM_THREADS": "1"})
+
+
+def prepare_eval(runner: JobRunner, *, checkpoint: str, session_dir: str | Path, preset: str,
+                 n_frames: int | None, labels_doc: dict | None = None) -> Job:
+    """Queue ``radarviz eval`` of ``checkpoint`` on the session's data; the report lands in the job folder."""
+    preset_overrides(preset)
+    if n_frames is not None and n_frames <= 0:
+        raise JobError("the session has no labelled frames: nothing to evaluate", path=session_dir)
+    if not checkpoint:
+        raise JobError("no checkpoint chosen to evaluate")
+    if checkpoint != "bundled" and not Path(checkpoint).is_file():
+        raise JobError(f"checkpoint {checkpoint} does not exist")
+    jid, d = runner.new_job_dir("eval")
+    argv = python_argv("eval", "--checkpoint", str(checkpoint), "--data", str(Path(session_dir).resolve()),
+                       "--out", str(d / "report"))
+    if EVAL_FRAMES.get(preset):
+        argv += ["--frames", str(EVAL_FRAMES[preset]), "--every", str(PRESET_FRAME_STRIDE.get(preset, 1))]
+    if labels_doc is not None:
+        from radarviz.session_state import write_atomic
+        write_atomic(d / "labels.json", json.dumps(labels_doc))
+        if supports_option("core.evaluate", "--labels"):
+            argv += ["--labels", str(d / "labels.json")]
+    return runner.submit("eval", argv, job_id=jid, job_dir=d, preset=preset, env={"OMP_NUM_THREADS": "1"})

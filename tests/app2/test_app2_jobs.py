@@ -46,7 +46,7 @@ def test_progress_from_log_lines(runner):
 
 
 @pytest.mark.parametrize("line,p", [("step 3/12", 0.25), ("12/48 it", 0.25), ("progress 0.5", 0.5),
-                                    ("progress: 40", 0.4), ("epoch done 30%", 0.3), ("nothing here", None)])
+                                    ("progress: 40", 0.4), ("progress: 3/12 run", 0.25), ('PROGRESS {"step": 5, "steps": 20}', 0.25), ("epoch done 30%", 0.3), ("nothing here", None)])
 def test_parse_progress_line(line, p):
     assert parse_progress_line(line) == (None if p is None else pytest.approx(p))
 
