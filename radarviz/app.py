@@ -1,0 +1,318 @@
+"""The radarviz viser app: one Pipeline per session, layers that draw its results, panels that set
+its parameters.
+
+Threads: GUI callbacks (viser's pool) only record what changed and call ``request_redraw()``. One
+draw worker takes the newest (frame, params), asks the pipeline for that frame's result and
+rebuilds every layer and panel from that one result inside ``server.atomic()``, so a picture never
+mixes two frames or two parameter sets, however many tabs move sliders at once. A player thread
+advances the frame while playing and has the pipeline prepare the next frames ahead.
+
+Hooks for other parts (documented in docs/app.md): ``app.pipeline``, ``app.layers`` /
+``app.layer(name)``, ``app.add_panel(factory)``, ``app.on_frame_change(cb)``, ``app.on_draw(cb)``,
+``app.set_frame(i)``, ``app.params`` / ``app.set_params(p)`` / ``app.update_config(section, **kw)``,
+``app.notify(...)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import threading
+import time
+from typing import Any, Callable
+
+import viser
+
+from core.errors import DataError
+from radarviz.inference import ModelRunner
+from radarviz.layers import LAYERS
+from radarviz.pipeline import FrameResult, Params, Pipeline
+from radarviz.session import Session
+
+__all__ = ["App", "TOPDOWN_CAMERA"]
+
+log = logging.getLogger("radarviz.app")
+
+# (position, look_at, up): straight down from 140 m, the front (+x) facing up on the screen
+TOPDOWN_CAMERA = ((-0.5, 0.0, 140.0), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+
+
+@dataclasses.dataclass
+class _State:
+    frame: int = 0
+    params: Params = dataclasses.field(default_factory=Params)
+    playing: bool = False
+    speed: float = 1.0
+
+
+class App:
+    """The app on one session. ``App(session).start()`` serves it; ``stop()`` ends it.
+
+    ``sequence`` / ``runner_factory`` let tests pass a small world and a fake network.
+    """
+
+    def __init__(self, session: Session | None, *, host: str = "127.0.0.1", port: int = 8080,
+                 sequence=None, runner_factory: Callable = ModelRunner, verbose: bool = False) -> None:
+        self.session = session
+        self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
+        self.server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
+        pos, look, up = TOPDOWN_CAMERA
+        self.server.initial_camera.position = pos
+        self.server.initial_camera.look_at = look
+        self.server.initial_camera.up = up
+        self.layers: list[Any] = []
+        self.panels: list[Any] = []
+        self.pipeline: Pipeline | None = None
+        self.problem: str | None = None
+        self.last_result: FrameResult | None = None
+        self.draw_count = 0
+        self.play_times: list[float] = []  # perf_counter of each frame drawn while playing
+        self._state = _State()
+        self._lock = threading.RLock()
+        self._drawn = threading.Condition()
+        self._dirty = threading.Event()
+        self._stop = threading.Event()
+        self._frame_cbs: list[Callable[[FrameResult], None]] = []
+        self._draw_cbs: list[Callable[[FrameResult], None]] = []
+        self._last_frame_drawn = -1
+        self._notified: set[str] = set()
+        self._threads: list[threading.Thread] = []
+
+        if sequence is None and session is not None:
+            try:
+                sequence = session.open_sequence()
+            except DataError as e:
+                self.problem = str(e)
+        elif session is None and sequence is None:
+            self.problem = "no session given"
+        if self.problem is not None:
+            self._build_problem_view(self.problem)
+            return
+        self.sequence = sequence
+        self.pipeline = Pipeline(sequence, runner_factory=runner_factory)
+        cfg = session.config if session is not None else Params().config
+        ckpt = session.checkpoint_path() if session is not None else None
+        self._state.params = Params(config=cfg, checkpoint=None if ckpt is None else str(ckpt))
+        self.default_config = cfg
+        self._build()
+
+    # -- construction --------------------------------------------------------------------------
+    def _build_problem_view(self, message: str) -> None:
+        gui = self.server.gui
+        gui.add_markdown("## radarviz: this session cannot be shown")
+        self.gui_problem = gui.add_markdown(f"**{message}**")
+        gui.add_markdown("Fix the session's `session.toml` (or restore the data) and restart "
+                         "`radarviz serve --session DIR`.")
+
+        @self.server.on_client_connect
+        def _(client: viser.ClientHandle) -> None:
+            client.add_notification("Session data missing", message, color="red", auto_close_seconds=None)
+
+    def _build(self) -> None:
+        from radarviz.panels import facts, metrics, model, polar, thresholds, timeline, views
+
+        gui = self.server.gui
+        self.timeline = timeline.TimelinePanel(self)
+        self.panels.append(self.timeline)
+        tabs = gui.add_tab_group()
+        self.tabs = tabs
+        with tabs.add_tab("Layers", viser.Icon.STACK_2):
+            for cls in LAYERS:
+                self.layers.append(cls(self))
+        with tabs.add_tab("Thresholds", viser.Icon.ADJUSTMENTS):
+            self.panels.append(thresholds.ThresholdsPanel(self))
+        with tabs.add_tab("Model", viser.Icon.CPU):
+            self.panels.append(model.ModelPanel(self))
+        with tabs.add_tab("Facts", viser.Icon.LIST_DETAILS):
+            self.panels.append(facts.FactsPanel(self))
+            self.panels.append(metrics.MetricsPanel(self))
+        with tabs.add_tab("Polar", viser.Icon.CHART_DOTS):
+            self.panels.append(polar.PolarPanel(self))
+        with tabs.add_tab("View", viser.Icon.CAMERA):
+            self.panels.append(views.ViewsPanel(self))
+        self.extras_tab = tabs.add_tab("More", viser.Icon.PLUS)
+
+    def add_panel(self, factory: Callable[["App"], Any], *, tab: str | None = None) -> Any:
+        """Build a panel ``factory(app)`` in a new tab ``tab`` (or the "More" tab); if it has
+        ``update(result)`` it is called on every draw inside the atomic update. Returns the panel."""
+        if self.pipeline is None:
+            return None
+        ctx = self.tabs.add_tab(tab) if tab else self.extras_tab
+        with ctx:
+            panel = factory(self)
+        with self._lock:
+            self.panels.append(panel)
+        self.request_redraw()
+        return panel
+
+    def layer(self, name: str):
+        """The layer whose scene root is /name (e.g. "labels", "radar")."""
+        return next(l for l in self.layers if l.name == name)
+
+    def on_frame_change(self, cb: Callable[[FrameResult], None]) -> None:
+        """cb(result) after a draw that shows a different frame than the one before."""
+        self._frame_cbs.append(cb)
+
+    def on_draw(self, cb: Callable[[FrameResult], None]) -> None:
+        """cb(result) after every draw (frame or parameter change)."""
+        self._draw_cbs.append(cb)
+
+    # -- state -------------------------------------------------------------------------------------
+    @property
+    def frame(self) -> int:
+        with self._lock:
+            return self._state.frame
+
+    @property
+    def params(self) -> Params:
+        with self._lock:
+            return self._state.params
+
+    @property
+    def playing(self) -> bool:
+        with self._lock:
+            return self._state.playing
+
+    def set_frame(self, i: int, *, from_gui: bool = False) -> None:
+        n = len(self.pipeline)
+        i = int(min(max(i, 0), n - 1))
+        with self._lock:
+            self._state.frame = i
+        if not from_gui:
+            self.timeline.show_frame(i)
+        self.request_redraw()
+
+    def set_params(self, p: Params) -> None:
+        with self._lock:
+            self._state.params = p
+        self.request_redraw()
+
+    def update_config(self, section: str, **fields: Any) -> None:
+        """Replace fields of one Config section (e.g. update_config("accum", rcs_min_dbsm=-20))."""
+        with self._lock:
+            p = self._state.params
+            sec = dataclasses.replace(getattr(p.config, section), **fields)
+            self._state.params = p.with_config(**{section: sec})
+        self.request_redraw()
+
+    def set_playing(self, playing: bool, speed: float | None = None) -> None:
+        with self._lock:
+            self._state.playing = playing
+            if speed is not None:
+                self._state.speed = speed
+            if playing:
+                self.play_times = []
+
+    def request_redraw(self) -> None:
+        self._dirty.set()
+
+    def notify(self, title: str, body: str, *, color: str = "red", once: bool = False) -> None:
+        """A notification in every open tab (``once``: only the first time this body is seen)."""
+        if once:
+            if body in self._notified:
+                return
+            self._notified.add(body)
+        for client in self.server.get_clients().values():
+            client.add_notification(title, body, color=color, auto_close_seconds=10.0)
+
+    # -- running -----------------------------------------------------------------------------------
+    @property
+    def url(self) -> str:
+        host = self.server.get_host()
+        return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{self.server.get_port()}"
+
+    def start(self) -> "App":
+        if self.pipeline is not None:
+            for target, name in ((self._draw_loop, "radarviz-draw"), (self._play_loop, "radarviz-play")):
+                t = threading.Thread(target=target, name=name, daemon=True)
+                t.start()
+                self._threads.append(t)
+            self.request_redraw()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._dirty.set()
+        for t in self._threads:
+            t.join(timeout=5)
+        if self.pipeline is not None:
+            self.pipeline.close()
+        self.server.stop()
+
+    def wait_drawn(self, pred: Callable[[FrameResult], bool], timeout: float = 10.0) -> FrameResult:
+        """Block until a draw whose result satisfies pred (tests and the benchmark use it)."""
+        deadline = time.monotonic() + timeout
+        with self._drawn:
+            while self.last_result is None or not pred(self.last_result):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError("the app did not draw the expected state in time")
+                self._drawn.wait(left)
+            return self.last_result
+
+    def _draw_loop(self) -> None:
+        while not self._stop.is_set():
+            if not self._dirty.wait(0.5):
+                continue
+            self._dirty.clear()
+            if self._stop.is_set():
+                break
+            with self._lock:
+                i, p = self._state.frame, self._state.params
+            try:
+                self.draw(i, p)
+            except Exception as e:  # keep the app alive; say what happened
+                log.exception("draw failed")
+                self.notify("Drawing failed", f"{type(e).__name__}: {e}", once=True)
+
+    def draw(self, i: int, p: Params) -> FrameResult:
+        """Compute frame i at p (cached) and redraw every layer and panel from that one result."""
+        r = self.pipeline.result(i, p)
+        if r.net_error is not None:
+            self.notify("Inference switched off", r.net_error, once=True)
+            with self._lock:
+                if self._state.params == p:
+                    self._state.params = dataclasses.replace(p, inference=False)
+            for panel in self.panels:
+                if hasattr(panel, "inference_failed"):
+                    panel.inference_failed(r.net_error)
+        with self._lock:
+            layers, panels = list(self.layers), list(self.panels)
+        with self.server.atomic():
+            for layer in layers:
+                layer.draw(r)
+            for panel in panels:
+                if hasattr(panel, "update"):
+                    panel.update(r)
+        changed = r.index != self._last_frame_drawn
+        self._last_frame_drawn = r.index
+        with self._drawn:
+            self.last_result = r
+            self.draw_count += 1
+            if self.playing:
+                self.play_times.append(time.perf_counter())
+            self._drawn.notify_all()
+        for cb in self._draw_cbs + (self._frame_cbs if changed else []):
+            try:
+                cb(r)
+            except Exception:
+                log.exception("callback failed")
+        return r
+
+    def _play_loop(self) -> None:
+        while not self._stop.is_set():
+            with self._lock:
+                playing, speed, i, p = self._state.playing, self._state.speed, self._state.frame, self._state.params
+            if not playing:
+                time.sleep(0.05)
+                continue
+            t0 = time.perf_counter()
+            n = len(self.pipeline)
+            nxt = (i + 1) % n
+            self.pipeline.prefetch([(nxt + k) % n for k in range(1, 4)], p)
+            self.set_frame(nxt)
+            try:
+                self.wait_drawn(lambda r: r.index == nxt, timeout=30)
+            except TimeoutError:
+                continue
+            time.sleep(max(0.0, 0.1 / max(speed, 1e-3) - (time.perf_counter() - t0)))

@@ -1,0 +1,1 @@
+"""Assets built in code (no binary files)."""

@@ -1,0 +1,66 @@
+"""Layer base: one overlay with its own GUI folder (visibility, colour-by, opacity) and scene root.
+
+A layer draws only what the pipeline computed (``draw(result)``); its controls just record the
+choice and ask the app for a redraw. All of a layer's scene nodes live under ``/<name>`` so hiding
+the root hides everything it drew.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from radarviz.app import App
+    from radarviz.pipeline import FrameResult
+
+__all__ = ["Layer"]
+
+
+class Layer:
+    name: str = "layer"  # scene root /name
+    title: str = "Layer"  # GUI folder title; the checkbox is "Show <title>"
+    color_modes: tuple[str, ...] = ()
+    default_visible: bool = True
+    default_opacity: float = 1.0
+
+    def __init__(self, app: "App") -> None:
+        self.app = app
+        self.server = app.server
+        self.scene = app.server.scene
+        self.root = self.scene.add_frame(f"/{self.name}", show_axes=False, visible=self.default_visible)
+        gui = app.server.gui
+        with gui.add_folder(self.title, expand_by_default=False):
+            self.gui_visible = gui.add_checkbox(f"Show {self.title.lower()}", self.default_visible)
+            self.gui_color = (gui.add_dropdown("Colour by", self.color_modes, initial_value=self.color_modes[0])
+                              if self.color_modes else None)
+            self.gui_opacity = gui.add_slider("Opacity", 0.0, 1.0, 0.05, self.default_opacity)
+            self.build_gui(gui)
+        for h in (self.gui_visible, self.gui_color, self.gui_opacity):
+            if h is not None:
+                h.on_update(lambda _e: self.app.request_redraw())
+
+    # -- what subclasses provide -------------------------------------------------------------
+    def build_gui(self, gui: Any) -> None:
+        """Extra controls (inside this layer's folder)."""
+
+    def render(self, r: "FrameResult") -> None:
+        """Draw result r (only called while visible, inside server.atomic())."""
+        raise NotImplementedError
+
+    # -- used by the app -----------------------------------------------------------------------
+    @property
+    def visible(self) -> bool:
+        return bool(self.gui_visible.value)
+
+    @property
+    def color_by(self) -> str | None:
+        return None if self.gui_color is None else str(self.gui_color.value)
+
+    @property
+    def opacity(self) -> float:
+        return float(self.gui_opacity.value)
+
+    def draw(self, r: "FrameResult") -> None:
+        self.root.visible = self.visible
+        if self.visible:
+            self.render(r)

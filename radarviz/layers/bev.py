@@ -1,0 +1,49 @@
+"""The radar BEV raster (the network's input) as a textured ground plane, one channel at a time."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from radarviz.layers import colors
+from radarviz.layers.base import Layer
+from radarviz.layers.draw import ground_image
+
+CHANNELS = ("doppler", "elevation", "rcs", "azimuth", "age", "count")
+_CMAP = {"doppler": "coolwarm", "elevation": "viridis", "rcs": "turbo", "azimuth": "turbo", "age": "magma",
+         "count": "viridis"}
+
+
+class BevLayer(Layer):
+    name, title = "bev", "BEV raster"
+    color_modes = CHANNELS
+    default_opacity = 0.9
+
+    def build_gui(self, gui) -> None:
+        self.gui_bar = gui.add_image(colors.colorbar("coolwarm"), label="colour bar", format="png")
+        self.gui_range = gui.add_markdown("")
+        self.handle = None
+
+    def image(self, r) -> np.ndarray:
+        """(H,W,4) RGBA of the chosen channel; empty pixels transparent."""
+        ch = self.color_by or "doppler"
+        occupied = r.count > 0
+        if ch == "count":
+            v, lo, hi = r.count.astype(np.float32), 0.0, max(4.0, float(r.count.max()))
+        else:
+            v, lo, hi = r.features[CHANNELS.index(ch)], 0.0, 1.0
+        rgb = colors.colormap(v, _CMAP[ch], lo, hi)
+        return colors.rgba(rgb, occupied * self.opacity)
+
+    def render(self, r) -> None:
+        ch = self.color_by or "doppler"
+        img = self.image(r)
+        if self.handle is None:
+            self.handle = ground_image(self.scene, f"/{self.name}/raster", img, r.params.config.grid.extent_m, 0.03)
+        else:
+            self.handle.image = img
+        self.gui_bar.image = colors.colorbar(_CMAP[ch])
+        norm = r.params.config.norm
+        span = {"doppler": norm.doppler, "elevation": norm.elevation, "rcs": norm.rcs, "azimuth": norm.azimuth,
+                "age": norm.age}.get(ch, (0, max(4, int(r.count.max()))))
+        unit = {"doppler": "m/s", "elevation": "rad", "rcs": "dBsm", "azimuth": "rad", "age": "s", "count": "detections"}
+        self.gui_range.content = f"{ch}: {span[0]:g} … {span[1]:g} {unit[ch]}"

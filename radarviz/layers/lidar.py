@@ -1,0 +1,29 @@
+"""LiDAR points coloured by height or by ground / not ground."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from radarviz.layers import colors
+from radarviz.layers.base import Layer
+
+
+class LidarLayer(Layer):
+    name, title = "lidar", "LiDAR points"
+    color_modes = ("height", "ground")
+    default_opacity = 0.7
+
+    def build_gui(self, gui) -> None:
+        self.points = None
+
+    def render(self, r) -> None:
+        xyz = r.frame.lidar.xyz
+        if self.color_by == "ground":
+            rgb = np.where(r.ground[:, None], np.array([150, 110, 60], np.uint8), np.array([30, 30, 200], np.uint8))
+        else:
+            rgb = colors.colormap(xyz[:, 2], "viridis", -1.0, 3.0)
+        if len(xyz) == 0:
+            xyz, rgb = np.zeros((1, 3), np.float32), np.full((1, 3), 255, np.uint8)
+        self.points = self.scene.add_point_cloud(f"/{self.name}/points", xyz.astype(np.float32),
+                                                 colors.fade(rgb, self.opacity), point_size=0.12,
+                                                 point_shape="circle", precision="float32")

@@ -1,0 +1,125 @@
+"""Network outputs: class heat map, predicted boxes with scores, occupancy probability (red to yellow),
+predicted RDM boundary against the target's RDM. Each is its own layer (own toggle)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from radarviz.layers import colors
+from radarviz.layers.base import Layer
+from radarviz.layers.draw import LabelPool, box_segments, ground_image, polyline_segments
+
+
+class _ImageLayer(Layer):
+    z = 0.05
+
+    def build_gui(self, gui) -> None:
+        self.handle = None
+
+    def picture(self, r) -> np.ndarray:
+        raise NotImplementedError
+
+    def render(self, r) -> None:
+        if r.net is None:
+            if self.handle is not None:
+                self.handle.visible = False
+            return
+        img = self.picture(r)
+        if self.handle is None:
+            self.handle = ground_image(self.scene, f"/{self.name}/image", img, r.params.config.grid.extent_m, self.z)
+        else:
+            self.handle.image = img
+            self.handle.visible = True
+
+
+class HeatmapLayer(_ImageLayer):
+    name, title = "heatmap", "Class heat map"
+    color_modes = ("probability", "class")
+    default_visible = False
+    default_opacity = 0.7
+    z = 0.07
+
+    def picture(self, r) -> np.ndarray:
+        h = r.net.heat
+        if self.color_by == "class":
+            rgb = colors.CLASS_COLORS[np.clip(r.net.heat_cls, 0, 2)]
+        else:
+            rgb = colors.colormap(h, "magma", 0, 1)
+        return colors.rgba(rgb, np.clip(h * 2, 0, 1) * self.opacity)
+
+
+class OccupancyLayer(_ImageLayer):
+    name, title = "occupancy", "Occupancy probability"
+    color_modes = ("probability", "3-class split")
+    default_visible = False
+    default_opacity = 0.6
+    z = 0.05
+
+    def picture(self, r) -> np.ndarray:
+        p = r.net.p_occ
+        if self.color_by == "3-class split":
+            lo, hi = r.params.config.model.free_split
+            state = np.where(p < lo, 0, np.where(p > hi, 1, 2))  # free, occupied, don't know
+            rgb = colors.FREESPACE_COLORS[state]
+        else:
+            rgb = colors.colormap(p, "redyellow", 0, 1)
+        return colors.rgba(rgb, self.opacity)
+
+
+class PredBoxLayer(Layer):
+    name, title = "pred_boxes", "Predicted boxes"
+    color_modes = ("class", "score")
+
+    def build_gui(self, gui) -> None:
+        self.gui_scores = gui.add_checkbox("Scores", True)
+        self.gui_scores.on_update(lambda _e: self.app.request_redraw())
+        self.pool = LabelPool(self.scene, f"/{self.name}/scores")
+        self.lines = None
+        self.n_drawn = 0
+
+    def render(self, r) -> None:
+        boxes = r.preds
+        if boxes is None or len(boxes) == 0:
+            self.n_drawn = 0
+            seg, col = np.zeros((1, 2, 3), np.float32), np.full((1, 2, 3), 255, np.uint8)
+            self.lines = self.scene.add_line_segments(f"/{self.name}/boxes", seg, col, thickness=0.1)
+            self.pool.show([], np.zeros((0, 3)))
+            return
+        self.n_drawn = len(boxes)
+        if self.color_by == "score":
+            c = colors.colormap(boxes.score, "turbo", 0, 1)
+        else:
+            c = colors.CLASS_COLORS[np.clip(boxes.label, 0, 2)]
+        seg, col = box_segments(boxes, colors.fade(c, self.opacity))
+        self.lines = self.scene.add_line_segments(f"/{self.name}/boxes", seg, col, thickness=0.1)
+        if self.gui_scores.value and len(boxes) <= 200:
+            pos = boxes.center.copy()
+            pos[:, 2] += boxes.size[:, 2] / 2 + 0.6
+            self.pool.show([f"{s:.2f}" for s in boxes.score], pos)
+        else:
+            self.pool.show([], np.zeros((0, 3)))
+
+
+class RdmLayer(Layer):
+    name, title = "rdm", "Radial distance map"
+    color_modes = ()
+
+    def build_gui(self, gui) -> None:
+        gui.add_markdown("red: predicted (p_occ threshold) · green: target")
+        self.pred = None
+        self.target = None
+        self.last_pred: np.ndarray | None = None
+
+    def _line(self, angles, dist, name, rgb):
+        xy = np.c_[np.cos(angles) * dist, np.sin(angles) * dist]
+        return self.scene.add_line_segments(f"/{self.name}/{name}", polyline_segments(xy, 0.2), rgb, thickness=0.25)
+
+    def render(self, r) -> None:
+        self.target = self._line(r.rdm_angles, r.rdm_target, "target", colors.fade(np.array([0, 180, 60]), self.opacity))
+        if r.rdm_pred is not None:
+            self.last_pred = r.rdm_pred
+            self.pred = self._line(r.rdm_angles, r.rdm_pred, "pred", colors.fade(np.array([230, 0, 0]), self.opacity))
+        elif self.pred is not None:
+            self.pred.remove()
+            self.pred = None
+            self.last_pred = None

@@ -1,0 +1,71 @@
+"""Accumulated radar detections: points by sensor / doppler / RCS / age, doppler arrows, cut ones greyed."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from radarviz.layers import colors
+from radarviz.layers.base import Layer
+
+
+class RadarLayer(Layer):
+    name, title = "radar", "Radar points"
+    color_modes = ("sensor", "doppler", "rcs", "age")
+
+    def build_gui(self, gui) -> None:
+        self.gui_cut = gui.add_checkbox("Show cut detections (grey)", False)
+        self.gui_arrows = gui.add_checkbox("Doppler arrows", False)
+        self.gui_size = gui.add_slider("Point size (m)", 0.1, 1.5, 0.05, 0.45)
+        for h in (self.gui_cut, self.gui_arrows, self.gui_size):
+            h.on_update(lambda _e: self.app.request_redraw())
+        self.n_drawn = 0
+        self.n_cut_drawn = 0
+        self.points = None
+        self.arrows = None
+
+    def point_colors(self, r, pts) -> np.ndarray:
+        mode = self.color_by
+        if mode == "sensor":
+            return colors.SENSOR_COLORS[pts.sensor % len(colors.SENSOR_COLORS)]
+        if mode == "doppler":
+            return colors.colormap(pts.doppler_comp if r.params.config.accum.doppler == "comp" else pts.doppler,
+                                   "coolwarm", -10, 10)
+        if mode == "rcs":
+            return colors.colormap(pts.rcs, "turbo", -60, 30)
+        age = pts.age if pts.age is not None else np.zeros(len(pts))
+        return colors.colormap(age, "magma", r.params.config.accum.window_s, 0)
+
+    def render(self, r) -> None:
+        pts = r.radar
+        xyz = pts.xyz
+        rgb = colors.fade(self.point_colors(r, pts), self.opacity)
+        self.n_drawn = len(pts)
+        self.n_cut_drawn = 0
+        if self.gui_cut.value:
+            cut = r.radar_all.select(~r.kept)
+            self.n_cut_drawn = len(cut)
+            xyz = np.concatenate([xyz, cut.xyz])
+            rgb = np.concatenate([rgb, np.tile(colors.fade(colors.GREY, self.opacity), (len(cut), 1))])
+        if len(xyz) == 0:  # viser needs at least the shapes right; draw nothing visible
+            xyz, rgb = np.zeros((1, 3), np.float32), np.full((1, 3), 255, np.uint8)
+        self.points = self.scene.add_point_cloud(f"/{self.name}/points", xyz.astype(np.float32), rgb,
+                                                 point_size=float(self.gui_size.value), point_shape="circle",
+                                                 precision="float32")
+        if self.gui_arrows.value and len(pts):
+            rng = np.linalg.norm(pts.xyz[:, :2], axis=1, keepdims=True)
+            radial = pts.xyz[:, :2] / np.maximum(rng, 1e-6)
+            v = pts.doppler_comp if r.params.config.accum.doppler == "comp" else pts.doppler
+            tip = pts.xyz.copy()
+            tip[:, :2] += radial * v[:, None] * 0.5  # 0.5 s of motion along the ray
+            seg = np.stack([pts.xyz, tip], 1).astype(np.float32)
+            self.arrows = self.scene.add_arrows(f"/{self.name}/arrows", seg, colors.fade(
+                colors.colormap(v, "coolwarm", -10, 10), self.opacity), shaft_radius=0.05, head_radius=0.15,
+                head_length=0.3)
+        elif self.arrows is not None:
+            self.arrows.remove()
+            self.arrows = None
+
+    @property
+    def drawn_count(self) -> int:
+        """Detections drawn in colour (after the cut) in the last draw."""
+        return self.n_drawn

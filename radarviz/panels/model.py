@@ -1,0 +1,68 @@
+"""Model: checkpoint (default: the bundled demo model), precision fp32 / bf16 / INT8 where available,
+live inference on / off, and the measured latency of each pipeline stage."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from radarviz.inference import available_precisions
+
+_REPO = Path(__file__).resolve().parents[2]
+
+
+def find_checkpoints(app) -> dict[str, str]:
+    """Display name -> path: the session's own, then runs/ of the session, then models/ of the repo."""
+    out: dict[str, str] = {}
+    p = app.params.checkpoint
+    if p:
+        out["session: " + Path(p).name] = p
+    roots = []
+    if app.session is not None:
+        roots.append(app.session.dir / "runs")
+    roots.append(_REPO / "models")
+    for root in roots:
+        if root.is_dir():
+            for f in sorted(root.rglob("*.pt"))[:50]:
+                if str(f) not in out.values():
+                    out[str(f.relative_to(root.parent))] = str(f)
+    return out
+
+
+class ModelPanel:
+    def __init__(self, app) -> None:
+        self.app = app
+        gui = app.server.gui
+        self.checkpoints = find_checkpoints(app)
+        names = list(self.checkpoints) or ["(no checkpoint found)"]
+        with gui.add_folder("Model"):
+            self.gui_ckpt = gui.add_dropdown("Checkpoint", names, initial_value=names[0])
+            self.gui_precision = gui.add_dropdown("Precision", available_precisions(), initial_value="fp32")
+            self.gui_live = gui.add_checkbox("Live inference", bool(self.checkpoints))
+            self.gui_status = gui.add_markdown("" if self.checkpoints else "No checkpoint: inference is off.")
+            self.gui_latency = gui.add_markdown("")
+        if not self.checkpoints:
+            app.set_params(dataclasses.replace(app.params, inference=False))
+            self.gui_live.disabled = True
+
+        def changed(_e) -> None:
+            path = self.checkpoints.get(self.gui_ckpt.value)
+            self.gui_status.content = ""
+            app.set_params(dataclasses.replace(app.params, checkpoint=path, precision=str(self.gui_precision.value),
+                                               inference=bool(self.gui_live.value) and path is not None))
+
+        for h in (self.gui_ckpt, self.gui_precision, self.gui_live):
+            h.on_update(changed)
+
+    def inference_failed(self, message: str) -> None:
+        self.gui_status.content = f"**Inference off:** {message}"
+        if self.gui_live.value:
+            self.gui_live.value = False
+
+    def update(self, r) -> None:
+        lat = dict(self.app.pipeline.latency_ms)
+        if r.net is not None:
+            lat["network (forward)"] = r.net.latency_ms
+            lat["decode (candidates)"] = r.net.decode_ms
+        rows = [f"| {k} | {v:.1f} |" for k, v in lat.items() if not k.startswith("_")]
+        self.gui_latency.content = "| stage (last run) | ms |\n|---|---:|\n" + "\n".join(rows)

@@ -1,0 +1,348 @@
+"""The app's per-frame pipeline: every stage cached by (frame, the config sections it reads).
+
+    accumulate -> rasterize -> network -> decode ------> metrics
+         \\-> propagate ---------------------------------/
+    ground, freespace target -> target RDM      network -> RDM (p_occ)
+
+Stage keys (``Pipeline.keys``) hold only the frozen config sections a stage reads, so moving the
+RCS cutoff (accum) recomputes from accumulate on, moving p_occ recomputes only the RDM, and a
+class score threshold only decode and metrics. Every stage has an LRU cache and a run counter
+(``Pipeline.counts``; tests read it). Thread safe: callbacks on viser's pool and the prefetch
+thread may ask for the same stage at once; one computes, the others wait for its value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import threading
+import time
+from collections import Counter, OrderedDict
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from core.config import Config
+from core.errors import DataError
+from core.types import Boxes, Frame, RadarPoints, Sequence
+from radarviz import stages as default_stages
+from radarviz.inference import SCORE_FLOOR, ModelRunner, NetResult
+
+__all__ = ["Params", "FrameResult", "Pipeline", "STAGES"]
+
+STAGES = ("frame", "accumulate", "rasterize", "propagate", "ground", "target", "network", "decode",
+          "rdm", "rdm_target", "metrics")
+
+
+@dataclass(frozen=True)
+class Params:
+    """Everything a frame's result depends on besides the frame index (frozen, hashable).
+
+    checkpoint: path of the checkpoint (None: no model); precision "fp32" | "bf16" | "INT8";
+    inference: run the network at all.
+    """
+
+    config: Config = field(default_factory=Config)
+    checkpoint: str | None = None
+    precision: str = "fp32"
+    inference: bool = True
+
+    def with_config(self, **sections: Any) -> "Params":
+        return dataclasses.replace(self, config=self.config.replace(**sections))
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """One consistent pipeline result for frame ``index`` at ``params`` (all in the rig frame at t).
+
+    radar_all: accumulated detections before the RCS cut, kept (N,) bool the cut's mask, radar the
+    kept ones. features (5,H,W) / count (H,W): the BEV input. prop: label propagation (None when the
+    frame has no labels). ground (L,) bool per LiDAR point. target (H/2,W/2) u8 free-space states.
+    net: network outputs (None: inference off or failed, see net_error). preds: boxes passing the
+    class thresholds. rdm_pred / rdm_target (A,) metres along ``rdm_angles`` (rad, CCW from +x).
+    metrics: core.metrics.detection.evaluate of this frame (None when unavailable).
+    """
+
+    index: int
+    t: float
+    frame: Frame
+    params: Params
+    radar_all: RadarPoints
+    kept: np.ndarray
+    radar: RadarPoints
+    features: np.ndarray
+    count: np.ndarray
+    prop: Any
+    ground: np.ndarray
+    target: np.ndarray
+    net: NetResult | None
+    net_error: str | None
+    preds: Boxes | None
+    rdm_angles: np.ndarray
+    rdm_pred: np.ndarray | None
+    rdm_target: np.ndarray
+    metrics: dict | None
+    fs_metrics: dict | None = None
+
+    @property
+    def labels(self) -> Boxes:
+        return self.frame.boxes if self.frame.boxes is not None else Boxes.empty()
+
+
+class _LRU:
+    def __init__(self, size: int) -> None:
+        self.size, self.data = size, OrderedDict()
+
+    def get(self, key):
+        if key in self.data:
+            self.data.move_to_end(key)
+            return True, self.data[key]
+        return False, None
+
+    def put(self, key, value) -> None:
+        self.data[key] = value
+        self.data.move_to_end(key)
+        while len(self.data) > self.size:
+            self.data.popitem(last=False)
+
+
+class Pipeline:
+    """Cached per-frame computation over one Sequence.
+
+    ``result(i, params)`` computes (or finds) every stage of frame i; ``prefetch(indices, params)``
+    prepares frames in a background thread; ``counts`` says how often each stage ran;
+    ``latency_ms`` the last time each stage took.
+    """
+
+    def __init__(self, seq: Sequence, *, stages=default_stages, runner_factory: Callable = ModelRunner,
+                 cache_size: int = 48, net_cache_size: int = 256) -> None:
+        self.seq = seq
+        self.stages = stages
+        self.runner_factory = runner_factory
+        self._lock = threading.RLock()
+        self._caches = {s: _LRU(net_cache_size if s in ("network", "decode", "metrics", "propagate", "frame")
+                                else cache_size) for s in STAGES}
+        self._caches["_rdm_tables"] = _LRU(4)  # precomputed polar index tables per (grid, angles)
+        self._pending: dict[tuple, threading.Event] = {}
+        self._runners: dict[tuple, Any] = {}
+        self.counts: Counter = Counter()
+        self.latency_ms: dict[str, float] = {}
+        self._prefetcher = ThreadPoolExecutor(1, thread_name_prefix="radarviz-prefetch")
+        self._prefetch_gen = 0
+
+    def __len__(self) -> int:
+        return len(self.seq)
+
+    # -- caching -------------------------------------------------------------------------------
+    def _memo(self, stage: str, key: tuple, fn: Callable[[], Any]) -> Any:
+        cache = self._caches[stage]
+        while True:
+            with self._lock:
+                hit, value = cache.get(key)
+                if hit:
+                    return value
+                ev = self._pending.get((stage, key))
+                if ev is None:
+                    ev = threading.Event()
+                    self._pending[(stage, key)] = ev
+                    break
+            ev.wait()  # someone else computes it; then look again
+        try:
+            t0 = time.perf_counter()
+            value = fn()
+            dt = (time.perf_counter() - t0) * 1e3
+            with self._lock:
+                cache.put(key, value)
+                self.counts[stage] += 1
+                self.latency_ms[stage] = dt
+            return value
+        finally:
+            with self._lock:
+                self._pending.pop((stage, key), None)
+            ev.set()
+
+    def reset_counts(self) -> None:
+        with self._lock:
+            self.counts.clear()
+
+    def clear(self) -> None:
+        with self._lock:
+            for c in self._caches.values():
+                c.data.clear()
+
+    # -- keys: the frame plus exactly the config a stage reads ------------------------------
+    @staticmethod
+    def keys(i: int, p: Params) -> dict[str, tuple]:
+        c = p.config
+        acc = (i, c.accum)
+        ras = acc + (c.grid, c.norm)
+        net = ras + (p.checkpoint, p.precision)
+        tgt = (i, c.freespace, c.grid)
+        prop = acc + (c.labels,)
+        dec = net + (c.model.score_thresholds,)
+        return {"frame": (i,), "accumulate": acc, "rasterize": ras, "propagate": prop, "ground": (i, c.freespace),
+                "target": tgt, "network": net, "decode": dec, "rdm": net + (c.model.p_occ, c.eval.rdm_angles),
+                "rdm_target": tgt + (c.eval.rdm_angles,), "metrics": dec + prop + (c.eval,)}
+
+    # -- stages ------------------------------------------------------------------------------
+    def frame(self, i: int) -> Frame:
+        return self._memo("frame", (i,), lambda: self.seq[i])
+
+    def runner(self, p: Params):
+        """The ModelRunner for (checkpoint, precision); raises DataError (cached) when it cannot load."""
+        key = (p.checkpoint, p.precision, p.config.grid)
+        with self._lock:
+            r = self._runners.get(key)
+        if r is None:
+            try:
+                calib = (lambda: self.calibration_inputs(p)) if p.precision == "INT8" else None
+                r = self.runner_factory(p.checkpoint, p.config.grid, p.precision, calib=calib)
+            except DataError as e:
+                r = e
+            except Exception as e:  # a broken checkpoint file: say so, keep the app alive
+                r = DataError(f"cannot load checkpoint: {type(e).__name__}: {e}", path=p.checkpoint)
+            with self._lock:
+                self._runners[key] = r
+        if isinstance(r, DataError):
+            raise r
+        return r
+
+    def calibration_inputs(self, p: Params, n: int = 4) -> list[np.ndarray]:
+        """Input rasters of n frames spread over the sequence (INT8 calibration)."""
+        idx = np.linspace(0, len(self.seq) - 1, n).astype(int)
+        out = []
+        for i in dict.fromkeys(idx.tolist()):
+            k = self.keys(i, p)
+            radar_all, kept = self._memo("accumulate", k["accumulate"],
+                                         lambda: self.stages.accumulate_all(self.seq, i, p.config.accum))
+            feats, _ = self._memo("rasterize", k["rasterize"], lambda: self.stages.rasterize(
+                radar_all.select(kept), p.config.grid, p.config.norm, doppler=p.config.accum.doppler))
+            out.append(feats)
+        return out
+
+    def result(self, i: int, p: Params, *, need_rdm: bool = True) -> FrameResult:
+        """Every stage of frame i at params p (cached)."""
+        if not 0 <= i < len(self.seq):
+            raise IndexError(f"frame {i} out of range 0..{len(self.seq) - 1}")
+        c, k, st = p.config, self.keys(i, p), self.stages
+        frame = self.frame(i)
+        radar_all, kept = self._memo("accumulate", k["accumulate"], lambda: st.accumulate_all(self.seq, i, c.accum))
+        radar = radar_all.select(kept)
+        features, count = self._memo("rasterize", k["rasterize"],
+                                     lambda: st.rasterize(radar, c.grid, c.norm, doppler=c.accum.doppler))
+        prop = None
+        if frame.boxes is not None:
+            prop = self._memo("propagate", k["propagate"], lambda: st.propagate(frame.boxes, radar, c.labels))
+        ground = self._memo("ground", k["ground"], lambda: st.ground_mask(frame.lidar, c.freespace))
+        head = c.grid.scaled(2)
+        target = self._memo("target", k["target"], lambda: st.freespace_target(
+            frame.lidar, frame.boxes, head, c.freespace, drivable=frame.drivable))
+        rdm_target_fn = lambda: self._rdm(head, c.eval.rdm_angles, (target == 1).astype(np.float32), 0.5)
+        angles, rdm_target = self._memo("rdm_target", k["rdm_target"], rdm_target_fn)
+
+        net = preds = rdm_pred = metrics = fs_metrics = None
+        net_error = None
+        if p.inference and p.checkpoint:
+            try:
+                runner = self.runner(p)
+                net = self._memo("network", k["network"], lambda: runner.run(features))
+            except DataError as e:
+                net_error = str(e)
+        if net is not None:
+            th = c.model.score_thresholds
+            preds = self._memo("decode", k["decode"], lambda: _filter_scores(net.candidates, th))
+            if need_rdm:
+                _, rdm_pred = self._memo("rdm", k["rdm"], lambda: self._rdm(head, c.eval.rdm_angles, net.p_occ,
+                                                                            c.model.p_occ))
+            gts = _eval_labels(frame.boxes, prop)
+            metrics = self._memo("metrics", k["metrics"], lambda: _frame_metrics(preds, gts, c))
+        return FrameResult(index=i, t=float(frame.t), frame=frame, params=p, radar_all=radar_all, kept=kept,
+                           radar=radar, features=features, count=count, prop=prop, ground=ground, target=target,
+                           net=net, net_error=net_error, preds=preds, rdm_angles=angles, rdm_pred=rdm_pred,
+                           rdm_target=rdm_target, metrics=metrics, fs_metrics=fs_metrics)
+
+    def _rdm(self, grid, n_angles, p_occ, threshold):
+        rdm = self._memo("_rdm_tables", (grid, n_angles), lambda: self.stages.rdm_for(grid, n_angles))
+        return np.asarray(rdm.angles, np.float32), np.asarray(rdm(p_occ, threshold), np.float32)
+
+    def polar(self, r: FrameResult) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """(polar p_occ (A, bins), angles (A,), bin_m) of a result's occupancy map (None: no network)."""
+        if r.net is None:
+            return None
+        head = r.params.config.grid.scaled(2)
+        n = r.params.config.eval.rdm_angles
+        rdm = self._memo("_rdm_tables", (head, n), lambda: self.stages.rdm_for(head, n))
+        return np.asarray(rdm.polar(r.net.p_occ)), np.asarray(rdm.angles), float(rdm.bin_m)
+
+    # -- background work ----------------------------------------------------------------------
+    def prefetch(self, indices: list[int], p: Params) -> None:
+        """Prepare these frames in the background (a newer call supersedes an older one)."""
+        with self._lock:
+            self._prefetch_gen += 1
+            gen = self._prefetch_gen
+
+        def work() -> None:
+            for i in indices:
+                if self._prefetch_gen != gen:
+                    return
+                if 0 <= i < len(self.seq):
+                    try:
+                        self.result(i, p)
+                    except Exception:  # surfaced when the frame is shown; never kill the thread
+                        return
+
+        self._prefetcher.submit(work)
+
+    def sequence_metrics(self, p: Params, *, cancel: threading.Event | None = None,
+                         progress: Callable[[int, int], None] | None = None) -> dict | None:
+        """Detection metrics over every frame at params p (None when cancelled or unavailable)."""
+        evaluate = _detection_evaluate()
+        if evaluate is None or not (p.inference and p.checkpoint):
+            return None
+        preds, gts = [], []
+        n = len(self.seq)
+        for i in range(n):
+            if cancel is not None and cancel.is_set():
+                return None
+            r = self.result(i, p, need_rdm=False)
+            if r.preds is None:
+                return None
+            preds.append(r.preds)
+            gts.append(_eval_labels(r.frame.boxes, r.prop))
+            if progress:
+                progress(i + 1, n)
+        return evaluate(preds, gts, p.config.eval)
+
+    def close(self) -> None:
+        self._prefetcher.shutdown(wait=False, cancel_futures=True)
+
+
+def _filter_scores(cands: Boxes, thresholds: tuple[float, ...]) -> Boxes:
+    th = np.asarray(thresholds, np.float32)
+    lab = np.clip(cands.label.astype(int), 0, len(th) - 1)
+    return cands.select(cands.score >= np.maximum(th[lab], SCORE_FLOOR))
+
+
+def _eval_labels(boxes: Boxes | None, prop) -> Boxes:
+    """Ground truth for metrics: labels kept by propagation and not marked ignore."""
+    if boxes is None:
+        return Boxes.empty()
+    keep = ~boxes.ignore
+    if prop is not None:
+        keep &= np.asarray(prop.kept, bool)
+    return boxes.select(keep)
+
+
+def _detection_evaluate():
+    try:
+        return importlib.import_module("core.metrics.detection").evaluate
+    except (ImportError, AttributeError):
+        return None
+
+
+def _frame_metrics(preds: Boxes, gts: Boxes, c: Config) -> dict | None:
+    evaluate = _detection_evaluate()
+    return None if evaluate is None else evaluate([preds], [gts], c.eval)

@@ -1,0 +1,169 @@
+"""A session folder: ``session.toml`` parsed and validated, plus where the session keeps its files.
+
+Schema (DESIGN.md / helper brief)::
+
+    [session] name = "..."                       (optional; default: the folder name)
+    [source]  open_source() spec: kind = "synthetic" | "nuscenes" | "rosbag" plus that kind's keys;
+              relative paths resolve against the session folder
+    [model]   checkpoint = "bundled" or a path relative to the session folder
+    [config.<section>] overrides of core.config.Config sections
+
+Everything wrong in the file (unknown key, wrong type, missing checkpoint / mapping file) raises
+:class:`core.errors.DataError` naming the file and the key, before anything starts. A recording
+folder that is missing is *not* an error of the file: the session loads with ``data_problem`` set,
+so the app can start and say so in the GUI.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from core.config import Config, from_dict
+from core.errors import DataError
+
+__all__ = ["Session", "SOURCE_KEYS"]
+
+# kind -> {key: (accepted python types, is a path that must exist, required)}
+SOURCE_KEYS: dict[str, dict[str, tuple[tuple[type, ...], bool, bool]]] = {
+    "synthetic": {
+        "scenario": ((str,), False, False), "seed": ((int,), False, False),
+        "duration_s": ((int, float), False, False), "rig": ((str,), False, False),
+        "lidar_beams": ((int,), False, False),
+    },
+    "nuscenes": {
+        "dataroot": ((str,), True, True), "version": ((str,), False, False),
+        "scene": ((str,), False, False), "filter_states": ((bool,), False, False),
+    },
+    "rosbag": {"path": ((str,), True, True), "mapping": ((str,), False, False)},
+}
+_TABLES = {"session": {"name": (str,), "description": (str,)}, "model": {"checkpoint": (str,)}}
+_SYNTH_CHOICES = {"scenario": ("urban", "highway"), "rig": ("paper8", "nuscenes5"), "lidar_beams": (32, 128)}
+
+
+@dataclass(frozen=True)
+class Session:
+    """A loaded, validated session folder.
+
+    ``source``: the [source] table with relative paths made absolute. ``checkpoint``: "bundled"
+    or an absolute path. ``config``: core Config with the [config.*] overrides applied.
+    ``data_problem``: None, or a sentence saying why the recording cannot be opened (missing folder).
+    """
+
+    dir: Path
+    name: str
+    source: dict[str, Any]
+    checkpoint: str = "bundled"
+    config: Config = field(default_factory=Config)
+    data_problem: str | None = None
+
+    @property
+    def toml_path(self) -> Path:
+        return self.dir / "session.toml"
+
+    @property
+    def cache_dir(self) -> Path:
+        return self.dir / "cache"
+
+    @property
+    def reports_dir(self) -> Path:
+        return self.dir / "reports"
+
+    @classmethod
+    def load(cls, directory: str | Path) -> "Session":
+        """Read ``directory/session.toml`` (a path to the toml itself is accepted too)."""
+        d = Path(directory)
+        path = d if d.suffix == ".toml" else d / "session.toml"
+        d = path.parent.resolve()
+        if not path.is_file():
+            raise DataError("no session.toml here (is this a session folder?)", path=path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except OSError as e:
+            raise DataError(f"cannot read: {e.strerror}", path=path) from e
+        except tomllib.TOMLDecodeError as e:
+            raise DataError(f"not valid TOML: {e}", path=path) from e
+
+        known = {"session", "source", "model", "config"}
+        for k, v in data.items():
+            if k not in known:
+                raise DataError(f"unknown key '{k}' (known tables: {', '.join(sorted(known))})", path=path)
+            if not isinstance(v, dict):
+                raise DataError(f"key '{k}': expected a table, got {v!r}", path=path)
+        for table, keys in _TABLES.items():
+            for k, v in data.get(table, {}).items():
+                if k not in keys:
+                    raise DataError(f"unknown key '{table}.{k}' (known: {', '.join(sorted(keys))})", path=path)
+                if not isinstance(v, keys[k]):
+                    raise DataError(f"key '{table}.{k}': expected a string, got {v!r}", path=path)
+
+        source, problem = _check_source(data.get("source"), d, path)
+        checkpoint = data.get("model", {}).get("checkpoint", "bundled")
+        if checkpoint != "bundled":
+            cp = Path(checkpoint)
+            cp = cp if cp.is_absolute() else d / cp
+            if not cp.is_file():
+                raise DataError(f"key 'model.checkpoint': file {cp} does not exist", path=path)
+            checkpoint = str(cp)
+        config = from_dict(Config, data.get("config", {}), where=path, prefix="config.").validate(path)
+        name = data.get("session", {}).get("name", d.name)
+        return cls(dir=d, name=name, source=source, checkpoint=checkpoint, config=config, data_problem=problem)
+
+    def open_sequence(self):
+        """The session's core.types.Sequence (generated data cached under cache/). DataError when
+        the recording is missing or unreadable."""
+        from core.sources import open_source
+
+        if self.data_problem:
+            raise DataError(self.data_problem, path=self.toml_path)
+        return open_source(self.source, base_dir=self.dir, cache_dir=self.cache_dir, where=self.toml_path)
+
+    def checkpoint_path(self) -> Path | None:
+        """Absolute checkpoint path; "bundled" -> core.model.bundled_checkpoint() (None if unavailable)."""
+        if self.checkpoint != "bundled":
+            return Path(self.checkpoint)
+        try:
+            from core.model import bundled_checkpoint
+        except ImportError:
+            return None
+        p = Path(bundled_checkpoint())
+        return p if p.is_file() else None
+
+
+def _check_source(src: Any, d: Path, path: Path) -> tuple[dict[str, Any], str | None]:
+    if src is None:
+        raise DataError("missing table [source] (e.g. kind = \"synthetic\")", path=path)
+    kind = src.get("kind")
+    if kind not in SOURCE_KEYS:
+        raise DataError(f"key 'source.kind': {kind!r} is not one of {list(SOURCE_KEYS)}", path=path)
+    spec: dict[str, Any] = {"kind": kind}
+    problem = None
+    keys = SOURCE_KEYS[kind]
+    for k, v in src.items():
+        if k == "kind":
+            continue
+        if k not in keys:
+            raise DataError(f"unknown key 'source.{k}' for a {kind} source (known: {', '.join(sorted(keys))})",
+                            path=path)
+        types, is_path, _ = keys[k]
+        if isinstance(v, bool) and bool not in types or not isinstance(v, types):
+            raise DataError(f"key 'source.{k}': expected {' or '.join(t.__name__ for t in types)}, got {v!r}",
+                            path=path)
+        if kind == "synthetic" and k in _SYNTH_CHOICES and v not in _SYNTH_CHOICES[k]:
+            raise DataError(f"key 'source.{k}': {v!r} is not one of {list(_SYNTH_CHOICES[k])}", path=path)
+        if isinstance(v, str) and (is_path or k == "mapping"):
+            p = Path(v)
+            p = p if p.is_absolute() else d / p
+            v = str(p)
+            if not p.exists():
+                if k == "mapping":  # a file the session.toml names: its absence is an error of the file
+                    raise DataError(f"key 'source.{k}': file {p} does not exist", path=path)
+                problem = (f"the recording named by 'source.{k}' is missing: {p} does not exist "
+                           "(moved or deleted?). Fix session.toml or restore the data.")
+        spec[k] = float(v) if k == "duration_s" else v
+    for k, (_, _, required) in keys.items():
+        if required and k not in spec:
+            raise DataError(f"missing key 'source.{k}' for a {kind} source", path=path)
+    return spec, problem

@@ -1,0 +1,72 @@
+"""Small stand-ins for the app tests: a tiny deterministic world and a model runner without torch."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from core import geometry
+from core.config import Grid
+from core.errors import DataError
+from core.types import Boxes, Frame, LidarSweep, MemorySequence, RadarPoints, SensorInfo
+from radarviz.inference import NetResult
+
+
+def make_fake_sequence(n_frames: int = 12, seed: int = 0, n_boxes: int = 6) -> MemorySequence:
+    """Ego driving +x at 5 m/s; boxes with radar detections (RCS spread over -50..10 dBsm) and LiDAR hits."""
+    rng = np.random.default_rng(seed)
+    sensors = [SensorInfo(name=f"radar{k}", kind="radar", rig_from_sensor=geometry.se3(geometry.rot_z(k * np.pi / 2)))
+               for k in range(4)]
+    sensors.append(SensorInfo(name="lidar", kind="lidar", rig_from_sensor=np.eye(4)))
+    times = 0.5 + np.arange(n_frames) * 0.1
+    pose_t = np.linspace(0, times[-1] + 0.1, 50)
+    poses = np.stack([geometry.se3(t=np.array([5.0 * t, 0, 0])) for t in pose_t])
+    centers = np.c_[rng.uniform(-40, 40, n_boxes), rng.uniform(-30, 30, n_boxes), np.full(n_boxes, 0.8)]
+    radar, frames = [], []
+    rt = np.arange(0.0, times[-1] + 1e-9, 0.02)
+    for t in rt:  # one radar "sweep" every 20 ms; boxes static in the world
+        k = int(round(t / 0.02)) % 4
+        m = 8
+        idx = rng.integers(0, n_boxes, m)
+        xyz = centers[idx] + rng.normal(0, 0.5, (m, 3))
+        n_cl = 4
+        xyz = np.r_[xyz, np.c_[rng.uniform(-60, 60, (n_cl, 2)), np.zeros(n_cl)]]
+        rcs = np.r_[rng.uniform(-30, 10, m), rng.uniform(-55, -35, n_cl)]
+        N = len(xyz)
+        radar.append(RadarPoints(xyz=xyz, doppler=rng.normal(0, 2, N), doppler_comp=rng.normal(0, 0.5, N), rcs=rcs,
+                                 azimuth=rng.uniform(-1, 1, N), elevation=rng.uniform(-0.1, 0.1, N),
+                                 t=np.full(N, t), sensor=np.full(N, k)))
+    for i, t in enumerate(times):
+        w_from_r = geometry.interpolate_poses(pose_t, poses, np.array([t]))[0]
+        r_from_w = geometry.se3_inv(w_from_r)
+        c = geometry.apply(r_from_w, centers)
+        boxes = Boxes(center=c, size=np.tile([4.5, 1.9, 1.6], (n_boxes, 1)), yaw=np.zeros(n_boxes),
+                      label=np.arange(n_boxes) % 3, track_id=np.arange(n_boxes))
+        ground = np.c_[rng.uniform(-50, 50, (400, 2)), rng.normal(0, 0.03, 400)]
+        hits = np.repeat(c, 30, 0) + rng.normal(0, 0.6, (30 * n_boxes, 3))
+        xyz = np.r_[ground, hits]
+        lidar = LidarSweep(xyz=xyz, intensity=np.ones(len(xyz)), ring=np.zeros(len(xyz)), t=t)
+        frames.append(Frame(index=i, t=float(t), world_from_rig=w_from_r, lidar=lidar, boxes=boxes, drivable=None))
+    return MemorySequence(name="fake", sensors=sensors, radar=RadarPoints.concat(radar), frames=frames,
+                          pose_times=pose_t, pose_matrices=poses)
+
+
+class FakeRunner:
+    """Model runner stand-in: p_occ from the radar count map, one candidate box per label-ish blob."""
+
+    def __init__(self, path, grid: Grid, precision: str = "fp32", calib=None) -> None:
+        if str(path).endswith("mismatch.pt"):
+            raise DataError("checkpoint grid 512 px does not match the session grid", path=path)
+        self.grid, self.precision = grid, precision
+
+    def run(self, features: np.ndarray) -> NetResult:
+        H = features.shape[1]
+        occ = features[:, : H // 2 * 2, : H // 2 * 2].reshape(5, H // 2, 2, H // 2, 2).max((0, 2, 4))
+        p_occ = np.clip(occ * 3, 0, 1).astype(np.float32)
+        heat = features[2].reshape(H // 4, 4, H // 4, 4).max((1, 3)).astype(np.float32)
+        rr, cc = np.nonzero(heat > 0.3)
+        x, y = self.grid.scaled(4).rc_to_xy(rr, cc)
+        n = len(x)
+        cands = Boxes(center=np.c_[x, y, np.zeros(n)], size=np.tile([4.0, 2.0, 1.5], (n, 1)), yaw=np.zeros(n),
+                      label=np.arange(n) % 3, score=heat[rr, cc])
+        return NetResult(heat=heat, heat_cls=np.zeros_like(heat, np.uint8), p_occ=p_occ, candidates=cands,
+                         latency_ms=1.0, decode_ms=0.1)
