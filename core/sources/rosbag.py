@@ -1,0 +1,758 @@
+"""ROS bags (ROS 1 ``.bag``, ROS 2 sqlite3 / mcap) as a :class:`core.types.Sequence`, via rosbags' AnyReader.
+
+``load(path, mapping=None)``; ``mapping`` is a dict, a TOML file, or None to detect one (see
+:func:`detect_mapping`, and ``radarviz inspect-bag BAG`` which prints the proposal). Mapping schema::
+
+    [radar]
+    topics = ["/radar/front/points", "/radar/rear/points"]  # PointCloud2 or radar_msgs/RadarScan, one sensor each
+    filter_states = true            # nuScenes 18-field layout only: the devkit's state filters
+    [radar.fields]                  # optional: our column -> the driver's field name, beside the built-in aliases
+    rcs = "snr"
+    [lidar]
+    topic = "/lidar/points"         # optional; frames are LiDAR times (10 Hz over the radar span without one)
+    [ego]
+    source = "tf"                   # "tf" (world_frame -> base_frame chain in /tf) | "odometry" | "none" (static)
+    world_frame = "odom"
+    base_frame = "base_link"
+    odometry_topic = "/odom"        # nav_msgs/Odometry, when source = "odometry"
+    [extrinsics]
+    source = "tf_static"            # or "yaml": file maps a frame id (or topic) to rig_from_sensor:
+    file = "extrinsics.yaml"        #   radar_front: {translation: [x, y, z], quaternion_wxyz: [w, x, y, z]}
+                                    #   (or quaternion_xyzw: [...], or rpy_deg: [roll, pitch, yaw])
+    [labels]
+    file = "drive.labels.json"      # optional; default: <bag>.labels.json beside the bag when present
+
+Relative files resolve against the mapping file's folder (or the bag's folder for a dict).
+
+Radar columns: PointCloud2 fields by alias (x y z | range + azimuth [+ elevation]; rcs / RCS / rcs0;
+v_r / doppler / doppler_velocity / vel / v; azimuth / az; elevation / el; range / r; doppler_comp when the
+driver gives it), the nuScenes 18-field layout (vx, vy, vx_comp, vy_comp -> radial components, devkit
+filters), or radar_msgs/RadarScan (range, azimuth, elevation, doppler_velocity, amplitude taken as RCS).
+Without a compensated column, doppler_comp = doppler + the sensor's own velocity (from the ego poses
+and the extrinsic) along the line of sight. Time = header stamp (ns -> s); non-finite points are dropped.
+Radar is decoded once on open (all of it); LiDAR messages are indexed on open and decoded per frame.
+A message that does not decode is skipped with a :class:`SkippedSweepWarning` counting the skips.
+"""
+
+from __future__ import annotations
+
+import struct
+import threading
+import tomllib
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from core import geometry
+from core.errors import DataError
+from core.sources import labels_json, ros_msgs
+from core.sources.nuscenes import SkippedSweepWarning
+from core.sources.ros_pointcloud import to_columns
+from core.types import Boxes, Frame, LidarSweep, RadarPoints, Sequence, SensorInfo
+
+__all__ = ["load", "write", "detect_mapping", "read_mapping", "probe", "TopicInfo", "BagSequence",
+           "mapping_toml", "ALIASES", "SkippedSweepWarning"]
+
+ALIASES: dict[str, tuple[str, ...]] = {
+    "x": ("x",), "y": ("y",), "z": ("z",),
+    "rcs": ("rcs", "RCS", "rcs0", "rcs_dbsm"),
+    "doppler": ("doppler", "v_r", "doppler_velocity", "vel", "v", "vr", "radial_velocity"),
+    "doppler_comp": ("doppler_comp", "v_r_comp", "vr_comp", "doppler_compensated", "v_comp"),
+    "azimuth": ("azimuth", "az", "azimuth_angle"),
+    "elevation": ("elevation", "el", "elevation_angle"),
+    "range": ("range", "r", "distance"),
+}
+_LIDAR_INTENSITY = ("intensity", "i", "reflectivity")
+_LIDAR_RING = ("ring", "channel", "laser_id", "line")
+_BASE_CANDIDATES = ("base_link", "base_footprint", "ego_vehicle", "ego", "vehicle")
+_WORLD_CANDIDATES = ("map", "world", "odom")
+_MAPPING_KEYS: dict[str, set[str]] = {
+    "radar": {"topics", "filter_states", "fields"}, "lidar": {"topic"},
+    "ego": {"source", "world_frame", "base_frame", "odometry_topic"}, "extrinsics": {"source", "file"},
+    "labels": {"file"},
+}
+
+
+# ---------------------------------------------------------------------------------------------------
+# opening and probing
+
+
+def _open_reader(path: Path) -> Any:
+    from rosbags.highlevel import AnyReader
+
+    if not path.exists():
+        raise DataError("bag not found", path=path)
+    ros1 = path.is_file() and path.suffix == ".bag"
+    try:
+        reader = AnyReader([path], default_typestore=ros_msgs.typestore(ros1=False))
+        reader.open()
+    except Exception as e:  # rosbags raises its own error types for every kind of corruption
+        raise DataError(f"cannot open bag ({type(e).__name__}: {e})", path=path) from None
+    return reader
+
+
+@dataclass
+class TopicInfo:
+    topic: str
+    msgtype: str
+    count: int
+    t_first_s: float
+    t_last_s: float
+    fields: tuple[str, ...] = ()
+    points: int = 0  # in the first message
+    frame_id: str = ""
+
+    @property
+    def rate_hz(self) -> float:
+        span = self.t_last_s - self.t_first_s
+        return (self.count - 1) / span if self.count > 1 and span > 0 else 0.0
+
+    @property
+    def is_radar(self) -> bool:
+        if self.msgtype == ros_msgs.RADARSCAN:
+            return True
+        if self.msgtype != ros_msgs.POINTCLOUD2:
+            return False
+        f = set(self.fields)
+        return bool(f & set(ALIASES["doppler"])) or {"vx", "vy"} <= f
+
+
+def probe(path: str | Path, *, count_messages: bool = True) -> list[TopicInfo]:
+    """Topics of a bag with type, message count, first/last time and (point clouds) the first message's fields."""
+    path = Path(path)
+    reader = _open_reader(path)
+    try:
+        out = []
+        for topic in dict.fromkeys(c.topic for c in reader.connections):  # bag order
+            conns = [c for c in reader.connections if c.topic == topic]
+            msgtype = conns[0].msgtype
+            times: list[int] = []
+            fields: tuple[str, ...] = ()
+            points = 0
+            frame_id = ""
+            try:
+                for k, (conn, t, raw) in enumerate(reader.messages(connections=conns)):
+                    times.append(t)
+                    if k == 0 and msgtype in (ros_msgs.POINTCLOUD2, ros_msgs.RADARSCAN):
+                        msg = reader.deserialize(raw, conn.msgtype)
+                        frame_id = str(msg.header.frame_id)
+                        if msgtype == ros_msgs.POINTCLOUD2:
+                            fields = tuple(str(f.name) for f in msg.fields)
+                            points = int(msg.width) * int(msg.height)
+                        else:
+                            points = len(msg.returns)
+                    if not count_messages and k > 0:
+                        break
+            except Exception as e:
+                raise DataError(f"topic {topic}: cannot read messages ({type(e).__name__}: {e})", path=path) from None
+            cnt = len(times) if count_messages else sum(int(getattr(c, "msgcount", 0)) for c in conns)
+            out.append(TopicInfo(topic, msgtype, cnt, times[0] / 1e9 if times else 0.0,
+                                 times[-1] / 1e9 if times else 0.0, fields, points, frame_id))
+        return out
+    finally:
+        reader.close()
+
+
+def detect_mapping(path: str | Path, topics: list[TopicInfo] | None = None) -> dict[str, Any]:
+    """Propose a mapping from what the bag holds: radar = RadarScan topics and PointCloud2 topics with a
+    doppler-like field; LiDAR = the other PointCloud2 topic with the most points; ego from /tf when it
+    has a world -> base chain, else the first nav_msgs/Odometry topic, else static."""
+    topics = probe(path) if topics is None else topics
+    radar = [t.topic for t in topics if t.is_radar]
+    if not radar:
+        raise DataError("no radar topic found (looked for radar_msgs/RadarScan and PointCloud2 with a doppler "
+                        f"field); topics: {', '.join(f'{t.topic} [{t.msgtype}]' for t in topics) or 'none'}",
+                        path=path)
+    mapping: dict[str, Any] = {"radar": {"topics": radar}}
+    lidar = [t for t in topics if t.msgtype == ros_msgs.POINTCLOUD2 and not t.is_radar]
+    if lidar:
+        mapping["lidar"] = {"topic": max(lidar, key=lambda t: t.points).topic}
+    has_tf = any(t.topic == "/tf" and t.msgtype == ros_msgs.TFMESSAGE for t in topics)
+    odo = [t.topic for t in topics if t.msgtype == ros_msgs.ODOMETRY]
+    if has_tf:
+        mapping["ego"] = {"source": "tf"}
+    elif odo:
+        mapping["ego"] = {"source": "odometry", "odometry_topic": odo[0]}
+    else:
+        mapping["ego"] = {"source": "none"}
+    mapping["extrinsics"] = {"source": "tf_static"}
+    side = labels_json.sidecar_path(path)
+    if side.exists():
+        mapping["labels"] = {"file": side.name}
+    return mapping
+
+
+def mapping_toml(mapping: Mapping[str, Any]) -> str:
+    """The mapping as TOML text (for inspect-bag / import)."""
+    import tomli_w
+
+    return tomli_w.dumps({k: dict(v) for k, v in mapping.items()})
+
+
+def read_mapping(mapping: Mapping[str, Any] | str | Path | None, bag: Path) -> tuple[dict[str, Any], Path, str]:
+    """-> (validated mapping dict, folder relative files resolve against, where-name for errors)."""
+    if mapping is None:
+        return detect_mapping(bag), bag.parent, "detected mapping"
+    if isinstance(mapping, (str, Path)):
+        p = Path(mapping)
+        try:
+            m = tomllib.loads(p.read_text())
+        except FileNotFoundError:
+            raise DataError("mapping file not found", path=p) from None
+        except tomllib.TOMLDecodeError as e:
+            raise DataError(f"mapping is not valid TOML: {e}", path=p) from None
+        base, where = p.parent, str(p)
+    else:
+        m, base, where = dict(mapping), bag.parent, "mapping"
+    for sec, val in m.items():
+        if sec not in _MAPPING_KEYS:
+            raise DataError(f"{where}: unknown section [{sec}] (known: {', '.join(_MAPPING_KEYS)})")
+        if not isinstance(val, Mapping):
+            raise DataError(f"{where}: [{sec}] must be a table")
+        extra = set(val) - _MAPPING_KEYS[sec]
+        if extra:
+            raise DataError(f"{where}: unknown key(s) {sorted(extra)} in [{sec}] (known: {sorted(_MAPPING_KEYS[sec])})")
+    topics = m.get("radar", {}).get("topics")
+    if not topics or not isinstance(topics, list) or not all(isinstance(t, str) for t in topics):
+        raise DataError(f"{where}: [radar] topics must be a non-empty list of topic names")
+    return m, base, where
+
+
+# ---------------------------------------------------------------------------------------------------
+# decoding
+
+
+def _pick(cols: Mapping[str, np.ndarray], canon: str, override: Mapping[str, str]) -> np.ndarray | None:
+    if canon in override:
+        return cols.get(override[canon])
+    for name in ALIASES.get(canon, (canon,)):
+        if name in cols:
+            return cols[name]
+    return None
+
+
+def radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, str] | None = None,
+                  filter_states: bool = True) -> dict[str, np.ndarray]:
+    """One radar message -> sensor-frame columns xyz (N,3) f64, doppler, rcs, azimuth, elevation and, when the
+    driver provides it, doppler_comp. Non-finite points dropped."""
+    fields = dict(fields or {})
+    if msgtype == ros_msgs.RADARSCAN:
+        rs = msg.returns
+        n = len(rs)
+        a = np.array([[r.range, r.azimuth, r.elevation, r.doppler_velocity, r.amplitude] for r in rs],
+                     dtype=np.float64).reshape(n, 5)
+        rng, az, el, dop, rcs = a.T
+        comp = None
+        x = y = z = None
+    elif msgtype == ros_msgs.POINTCLOUD2:
+        cols = to_columns(msg, where=where)
+        n = int(msg.width) * int(msg.height)
+        nusc = {"vx", "vy", "vx_comp", "vy_comp"} <= set(cols) and _pick(cols, "doppler", fields) is None
+        if nusc and filter_states and {"invalid_state", "dyn_prop", "ambig_state"} <= set(cols):
+            keep = (cols["invalid_state"] == 0) & (cols["dyn_prop"] >= 0) & (cols["dyn_prop"] <= 6) \
+                & (cols["ambig_state"] == 3)
+            cols = {k: v[keep] for k, v in cols.items()}
+            n = int(keep.sum())
+        f64 = {k: np.asarray(v, dtype=np.float64) for k, v in cols.items() if v.ndim == 1}
+        x, y, z = (_pick(f64, c, fields) for c in ("x", "y", "z"))
+        rng, az, el = (_pick(f64, c, fields) for c in ("range", "azimuth", "elevation"))
+        rcs = _pick(f64, "rcs", fields)
+        if nusc:
+            r2 = np.hypot(f64["x"], f64["y"])
+            s = np.where(r2 > 0, r2, 1.0)
+            ux, uy = np.where(r2 > 0, f64["x"] / s, 1.0), np.where(r2 > 0, f64["y"] / s, 0.0)
+            dop = f64["vx"] * ux + f64["vy"] * uy
+            comp = f64["vx_comp"] * ux + f64["vy_comp"] * uy
+        else:
+            dop = _pick(f64, "doppler", fields)
+            comp = _pick(f64, "doppler_comp", fields)
+        if dop is None:
+            raise DataError(f"{where}: no doppler field (tried {', '.join(ALIASES['doppler'])}; fields: "
+                            f"{', '.join(cols)})")
+        if rcs is None:
+            raise DataError(f"{where}: no RCS field (tried {', '.join(ALIASES['rcs'])}; fields: {', '.join(cols)}); "
+                            "name one in the mapping's [radar.fields] rcs = \"...\"")
+    else:
+        raise DataError(f"{where}: radar topic has type {msgtype}, expected PointCloud2 or radar_msgs/RadarScan")
+    if x is not None and y is not None:
+        z = np.zeros(n) if z is None else z
+        xyz = np.stack([x, y, z], 1)
+    elif rng is not None and az is not None:
+        e = np.zeros(n) if el is None else el
+        xyz = np.stack([rng * np.cos(e) * np.cos(az), rng * np.cos(e) * np.sin(az), rng * np.sin(e)], 1)
+    else:
+        raise DataError(f"{where}: radar points need x, y[, z] or range + azimuth fields")
+    if az is None:
+        az = np.arctan2(xyz[:, 1], xyz[:, 0])
+    if el is None:
+        el = np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1]))
+    out = {"xyz": xyz, "doppler": dop, "rcs": rcs, "azimuth": az, "elevation": el}
+    if comp is not None:
+        out["comp"] = comp
+    finite = np.ones(n, bool)
+    for v in out.values():
+        finite &= np.isfinite(v).all(axis=1) if v.ndim == 2 else np.isfinite(v)
+    if not finite.all():
+        out = {k: v[finite] for k, v in out.items()}
+    return out
+
+
+def _header_ns(raw: bytes | memoryview, cdr: bool) -> int:
+    """Header stamp of a serialized message whose first field is std_msgs/Header: ROS 1 (seq, sec, nsec) and
+    CDR (4-byte encapsulation, sec, nanosec) both have sec, nanosec at byte 4."""
+    big = cdr and raw[1] == 0
+    sec, nsec = struct.unpack_from(">iI" if big else "<iI", raw, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+# ---------------------------------------------------------------------------------------------------
+# transforms
+
+
+class _TfTree:
+    """Transforms from /tf (time series per edge) and /tf_static (constant), parent_from_child."""
+
+    def __init__(self) -> None:
+        self.dynamic: dict[tuple[str, str], list[tuple[int, np.ndarray]]] = {}
+        self.static: dict[tuple[str, str], np.ndarray] = {}
+
+    def add(self, msg: Any, static: bool) -> None:
+        for tr in msg.transforms:
+            parent = str(tr.header.frame_id).lstrip("/")
+            child = str(tr.child_frame_id).lstrip("/")
+            T = ros_msgs.tf_to_matrix(tr.transform.translation, tr.transform.rotation)
+            if static:
+                self.static[(parent, child)] = T
+            else:
+                self.dynamic.setdefault((parent, child), []).append((ros_msgs.stamp_to_ns(tr.header.stamp), T))
+
+    def frames(self) -> set[str]:
+        return {f for e in list(self.dynamic) + list(self.static) for f in e}
+
+    def path(self, src: str, dst: str, *, static_only: bool = False) -> list[tuple[str, str, bool]] | None:
+        """Edges (parent, child, forward) leading src -> dst (composition gives src_from_dst)."""
+        edges = list(self.static) + ([] if static_only else list(self.dynamic))
+        adj: dict[str, list[tuple[str, tuple[str, str, bool]]]] = {}
+        for p, c in edges:
+            adj.setdefault(p, []).append((c, (p, c, True)))
+            adj.setdefault(c, []).append((p, (p, c, False)))
+        prev: dict[str, tuple[str, tuple[str, str, bool]] | None] = {src: None}
+        todo = [src]
+        while todo:
+            f = todo.pop(0)
+            if f == dst:
+                break
+            for g, e in adj.get(f, []):
+                if g not in prev:
+                    prev[g] = (f, e)
+                    todo.append(g)
+        if dst not in prev:
+            return None
+        out = []
+        f = dst
+        while prev[f] is not None:
+            g, e = prev[f]  # type: ignore[misc]
+            out.append(e)
+            f = g
+        return out[::-1]
+
+    def series(self, path: list[tuple[str, str, bool]]) -> tuple[np.ndarray, np.ndarray]:
+        """Compose a path into (times s, (K,4,4)) at the union of its dynamic edges' times."""
+        dyn = [e for e in path if (e[0], e[1]) in self.dynamic]
+        if dyn:
+            t_ns = np.unique(np.concatenate([[t for t, _ in self.dynamic[(p, c)]] for p, c, _ in dyn]))
+        else:
+            t_ns = np.zeros(1, np.int64)
+        t = t_ns.astype(np.float64) / 1e9
+        out = np.repeat(np.eye(4)[None], len(t), 0)
+        for p, c, fwd in path:
+            if (p, c) in self.dynamic:
+                s = sorted(self.dynamic[(p, c)], key=lambda x: x[0])
+                ts = np.asarray([x[0] for x in s], np.float64) / 1e9
+                Ts = np.stack([x[1] for x in s])
+                E = geometry.interpolate_poses(ts, Ts, t)
+            else:
+                E = np.repeat(self.static[(p, c)][None], len(t), 0)
+            out = out @ (E if fwd else geometry.se3_inv(E))
+        return t, out
+
+
+def _yaml_extrinsics(path: Path) -> dict[str, np.ndarray]:
+    from ruamel.yaml import YAML, YAMLError
+
+    try:
+        doc = YAML(typ="safe").load(path.read_text())
+    except FileNotFoundError:
+        raise DataError("extrinsics YAML not found", path=path) from None
+    except YAMLError as e:
+        raise DataError(f"extrinsics YAML does not parse: {e}", path=path) from None
+    if not isinstance(doc, dict):
+        raise DataError("extrinsics YAML must map frame ids (or topics) to {translation, quaternion_*|rpy_deg}",
+                        path=path)
+    out = {}
+    for name, v in doc.items():
+        try:
+            t = np.asarray(v.get("translation", [0, 0, 0]), dtype=np.float64).reshape(3)
+            if "quaternion_wxyz" in v:
+                R = geometry.quat_to_rot(np.asarray(v["quaternion_wxyz"], dtype=np.float64).reshape(4))
+            elif "quaternion_xyzw" in v:
+                q = np.asarray(v["quaternion_xyzw"], dtype=np.float64).reshape(4)
+                R = geometry.quat_to_rot(q[[3, 0, 1, 2]])
+            elif "rpy_deg" in v:
+                r, p, y = np.deg2rad(np.asarray(v["rpy_deg"], dtype=np.float64).reshape(3))
+                Rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
+                Ry = np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
+                R = geometry.rot_z(y) @ Ry @ Rx
+            else:
+                R = np.eye(3)
+        except (AttributeError, ValueError, TypeError) as e:
+            raise DataError(f"entry {name!r}: expected translation [x, y, z] and quaternion_wxyz / quaternion_xyzw / "
+                            f"rpy_deg ({e})", path=path) from None
+        out[str(name).lstrip("/") if not str(name).startswith("/") else str(name)] = geometry.se3(R, t)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------
+# the sequence
+
+
+def load(path: str | Path, mapping: Mapping[str, Any] | str | Path | None = None,
+         on_bad_message: str = "skip") -> "BagSequence":
+    """Open a bag as a Sequence (radar decoded now, LiDAR per frame). See the module docstring."""
+    return BagSequence(Path(path), mapping, on_bad_message=on_bad_message)
+
+
+class BagSequence(Sequence):
+    """A ROS bag as a Sequence. ``sensors``: one radar per radar topic (mapping order), then the LiDAR."""
+
+    def __init__(self, path: Path, mapping: Mapping[str, Any] | str | Path | None = None, *,
+                 on_bad_message: str = "skip") -> None:
+        self.path = Path(path)
+        self.name = self.path.stem if self.path.is_file() else self.path.name
+        self.on_bad_message = on_bad_message
+        self.skipped: list[str] = []
+        self._lock = threading.Lock()
+        self.mapping, self._base, self._where = read_mapping(mapping, self.path)
+        self._reader = _open_reader(self.path)
+        self._ros1 = bool(getattr(self._reader, "is2", True)) is False
+        try:
+            self._index()
+        except BaseException:
+            self._reader.close()
+            raise
+
+    def close(self) -> None:
+        with self._lock:
+            if self._reader is not None:
+                self._reader.close()
+                self._reader = None
+
+    def __del__(self) -> None:  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    # ---- open-time passes -------------------------------------------------------------------------
+
+    def _conns(self, topic: str, *, required: bool = True) -> list[Any]:
+        conns = [c for c in self._reader.connections if c.topic == topic]
+        if not conns and required:
+            have = ", ".join(sorted({f"{c.topic} [{c.msgtype}]" for c in self._reader.connections}))
+            raise DataError(f"topic {topic} is not in the bag (topics: {have})", path=self.path)
+        return conns
+
+    def _messages(self, conns: list[Any], what: str, **kw: Any):
+        try:
+            yield from self._reader.messages(connections=conns, **kw)
+        except DataError:
+            raise
+        except Exception as e:
+            raise DataError(f"{what}: the bag is corrupt or unreadable ({type(e).__name__}: {e})", path=self.path) \
+                from None
+
+    def _skip(self, what: str, err: Exception) -> None:
+        if self.on_bad_message == "raise":
+            raise err
+        self.skipped.append(f"{what}: {err}")
+        warnings.warn(f"{self.path}: skipped {what} ({err}); {len(self.skipped)} bad message(s) skipped so far",
+                      SkippedSweepWarning, stacklevel=3)
+
+    def _index(self) -> None:
+        m = self.mapping
+        ego = dict(m.get("ego", {}))
+        self._tf = _TfTree()
+        for topic, static in (("/tf", False), ("/tf_static", True)):
+            conns = [c for c in self._conns(topic, required=False) if c.msgtype == ros_msgs.TFMESSAGE]
+            for conn, _, raw in self._messages(conns, topic):
+                self._tf.add(self._reader.deserialize(raw, conn.msgtype), static)
+        self._ego_poses(ego)
+
+        ext = dict(m.get("extrinsics", {"source": "tf_static"}))
+        src = ext.get("source", "tf_static")
+        if src not in ("tf_static", "yaml"):
+            raise DataError(f"{self._where}: [extrinsics] source must be 'tf_static' or 'yaml', got {src!r}")
+        self._yaml = _yaml_extrinsics(self._resolve(ext["file"])) if src == "yaml" or "file" in ext else None
+
+        radar_cfg = m["radar"]
+        fields = dict(radar_cfg.get("fields", {}))
+        filt = bool(radar_cfg.get("filter_states", True))
+        sensors: list[SensorInfo] = []
+        raw_parts: list[tuple[int, int, dict[str, np.ndarray]]] = []  # (sensor, t_ns, cols)
+        n_msgs = 0
+        frame_ids: dict[int, str] = {}
+        for si, topic in enumerate(radar_cfg["topics"]):
+            conns = self._conns(topic)
+            rig_from_sensor = None
+            stamps = []
+            for conn, bag_t, raw in self._messages(conns, topic):
+                n_msgs += 1
+                where = f"{self.path}: topic {topic} at t={bag_t / 1e9:.6f} s"
+                try:
+                    msg = self._reader.deserialize(raw, conn.msgtype)
+                    cols = radar_columns(msg, conn.msgtype, where=where, fields=fields, filter_states=filt)
+                except DataError as e:
+                    self._skip(f"radar message on {topic} at {bag_t / 1e9:.6f} s", e)
+                    continue
+                except Exception as e:
+                    self._skip(f"radar message on {topic} at {bag_t / 1e9:.6f} s",
+                               DataError(f"{where}: cannot decode ({type(e).__name__}: {e})"))
+                    continue
+                if rig_from_sensor is None:
+                    frame_ids[si] = str(msg.header.frame_id).lstrip("/")
+                    rig_from_sensor = self._extrinsic(topic, frame_ids[si])
+                t_ns = ros_msgs.stamp_to_ns(msg.header.stamp) or bag_t
+                stamps.append(t_ns)
+                raw_parts.append((si, t_ns, cols))
+            if rig_from_sensor is None:
+                rig_from_sensor = np.eye(4)
+            rate = float(1e9 / np.median(np.diff(np.sort(stamps)))) if len(stamps) > 1 and \
+                np.median(np.diff(np.sort(stamps))) > 0 else 0.0
+            name = frame_ids.get(si) or topic.strip("/").replace("/", "_") or f"radar{si}"
+            sensors.append(SensorInfo(name, "radar", rig_from_sensor, rate_hz=rate))
+        if n_msgs and not raw_parts:
+            raise DataError(f"none of the {n_msgs} radar messages could be decoded ({self.skipped[0]})", path=self.path)
+        self.radar = self._radar_to_world(raw_parts, sensors)
+
+        # LiDAR index (header stamps straight from the serialized bytes; decode per frame)
+        lidar_topic = m.get("lidar", {}).get("topic")
+        self._lidar_conns: list[Any] = []
+        self._lidar_index: list[tuple[int, int]] = []  # (bag time ns, occurrence among equal bag times)
+        self._rig_from_lidar = np.eye(4)
+        stamps_ns: list[int] = []
+        if lidar_topic:
+            self._lidar_conns = self._conns(lidar_topic)
+            last_t, occ, frame_id = None, 0, None
+            for conn, bag_t, raw in self._messages(self._lidar_conns, lidar_topic):
+                occ = occ + 1 if bag_t == last_t else 0
+                last_t = bag_t
+                if frame_id is None:
+                    msg = self._reader.deserialize(raw, conn.msgtype)
+                    frame_id = str(msg.header.frame_id)
+                try:
+                    st = _header_ns(raw, cdr=not self._ros1)
+                except struct.error:
+                    st = bag_t
+                stamps_ns.append(st or bag_t)
+                self._lidar_index.append((bag_t, occ))
+            if frame_id is not None:
+                self._rig_from_lidar = self._extrinsic(lidar_topic, frame_id)
+            sensors.append(SensorInfo(frame_id or lidar_topic.strip("/").replace("/", "_"), "lidar", self._rig_from_lidar,
+                                      rate_hz=0.0))
+        self.sensors = sensors
+        if stamps_ns:
+            order = np.argsort(np.asarray(stamps_ns), kind="stable")
+            self._lidar_index = [self._lidar_index[i] for i in order]
+            self.times = np.asarray(stamps_ns, dtype=np.float64)[order] / 1e9
+            if len(self.times) > 1:
+                object.__setattr__(self.sensors[-1], "rate_hz", float(1 / np.median(np.diff(self.times))))
+        else:
+            t = self.radar.t
+            self.times = np.arange(t[0], t[-1] + 1e-9, 0.1) if len(t) else np.zeros(0)
+        self._labels = self._read_labels()
+
+    def _resolve(self, f: str) -> Path:
+        p = Path(f)
+        return p if p.is_absolute() else self._base / p
+
+    def _ego_poses(self, ego: dict[str, Any]) -> None:
+        source = ego.get("source", "tf")
+        if source == "odometry":
+            topic = ego.get("odometry_topic")
+            if not topic:
+                raise DataError(f"{self._where}: [ego] source = 'odometry' needs odometry_topic")
+            ts, Ps = [], []
+            for conn, bag_t, raw in self._messages(self._conns(topic), topic):
+                msg = self._reader.deserialize(raw, conn.msgtype)
+                p = msg.pose.pose
+                ts.append(ros_msgs.stamp_to_ns(msg.header.stamp) or bag_t)
+                Ps.append(ros_msgs.tf_to_matrix(p.position, p.orientation))
+            if not ts:
+                raise DataError(f"odometry topic {topic} has no messages", path=self.path)
+            order = np.argsort(ts, kind="stable")
+            self.pose_times = np.asarray(ts, np.float64)[order] / 1e9
+            self.pose_matrices = np.stack(Ps)[order]
+        elif source == "tf":
+            frames = self._tf.frames()
+            base = ego.get("base_frame") or next((b for b in _BASE_CANDIDATES if b in frames), None)
+            worlds = [ego["world_frame"]] if ego.get("world_frame") else [w for w in _WORLD_CANDIDATES if w in frames]
+            path = None
+            for w in worlds:
+                if base is not None:
+                    path = self._tf.path(w, base)
+                    if path is not None:
+                        break
+            if path is None:
+                raise DataError(f"/tf has no chain from {worlds or list(_WORLD_CANDIDATES)} to "
+                                f"{base or list(_BASE_CANDIDATES)} (frames in /tf: {sorted(frames) or 'none'}); set "
+                                "[ego] world_frame / base_frame, or source = 'odometry' / 'none'", path=self.path)
+            self.world_frame, self.base_frame = w, base
+            self.pose_times, self.pose_matrices = self._tf.series(path)
+            return
+        elif source == "none":
+            self.pose_times, self.pose_matrices = np.zeros(1), np.eye(4)[None]
+        else:
+            raise DataError(f"{self._where}: [ego] source must be 'tf', 'odometry' or 'none', got {source!r}")
+        self.world_frame = ego.get("world_frame", "odom")
+        self.base_frame = ego.get("base_frame", "base_link")
+
+    def _extrinsic(self, topic: str, frame_id: str) -> np.ndarray:
+        frame_id = frame_id.lstrip("/")
+        if frame_id in ("", self.base_frame):
+            return np.eye(4)
+        if self._yaml is not None:
+            for key in (frame_id, topic, topic.lstrip("/")):
+                if key in self._yaml:
+                    return self._yaml[key]
+            raise DataError(f"extrinsics YAML has no entry for frame {frame_id!r} or topic {topic}",
+                            path=self._resolve(self.mapping["extrinsics"]["file"]))
+        path = self._tf.path(self.base_frame, frame_id, static_only=True)
+        if path is None:
+            raise DataError(f"topic {topic}: no /tf_static chain {self.base_frame} -> {frame_id} (sensor extrinsic); "
+                            "give an [extrinsics] YAML file", path=self.path)
+        return self._tf.series(path)[1][0]
+
+    def _radar_to_world(self, parts: list[tuple[int, int, dict[str, np.ndarray]]],
+                        sensors: list[SensorInfo]) -> RadarPoints:
+        if not parts:
+            return RadarPoints.empty()
+        counts = np.asarray([len(c["doppler"]) for _, _, c in parts])
+        msg_t = np.asarray([t for _, t, _ in parts], np.float64) / 1e9
+        msg_s = np.asarray([s for s, _, _ in parts])
+        rig = np.stack([s.rig_from_sensor for s in sensors])[msg_s]
+        W = self.pose_at(msg_t) @ rig  # world_from_sensor per message
+        dt = 1e-3
+        v = ((self.pose_at(msg_t + dt) @ rig)[:, :3, 3] - (self.pose_at(msg_t - dt) @ rig)[:, :3, 3]) / (2 * dt)
+        rep = np.repeat(np.arange(len(parts)), counts)
+        xyz_s = np.concatenate([c["xyz"] for _, _, c in parts])
+        xyz_w = geometry.apply(W[rep], xyz_s)
+        dop = np.concatenate([c["doppler"] for _, _, c in parts])
+        rng = np.linalg.norm(xyz_s, axis=1)
+        u_s = xyz_s / np.where(rng > 0, rng, 1.0)[:, None]
+        u_w = np.einsum("nij,nj->ni", W[rep, :3, :3], u_s)
+        comp_est = dop + np.einsum("ni,ni->n", u_w, v[rep])
+        comp = np.concatenate([c["comp"] if "comp" in c else comp_est[a:b] for (_, _, c), a, b in
+                               zip(parts, np.r_[0, np.cumsum(counts)[:-1]], np.cumsum(counts))])
+        pts = RadarPoints(xyz=xyz_w, doppler=dop, doppler_comp=comp,
+                          rcs=np.concatenate([c["rcs"] for _, _, c in parts]),
+                          azimuth=np.concatenate([c["azimuth"] for _, _, c in parts]),
+                          elevation=np.concatenate([c["elevation"] for _, _, c in parts]),
+                          t=msg_t[rep], sensor=msg_s[rep])
+        order = np.argsort(pts.t, kind="stable")
+        return pts.select(order)
+
+    def _read_labels(self) -> list[Boxes | None]:
+        lab = self.mapping.get("labels", {})
+        if "file" in lab:
+            p = self._resolve(lab["file"])
+        else:
+            p = labels_json.sidecar_path(self.path)
+            if not p.exists():
+                return [None] * len(self.times)
+        frame_id, tol, entries = labels_json.read(p)
+        out: list[Boxes | None] = [None] * len(self.times)
+        if not len(self.times):
+            return out
+        unmatched = 0
+        for t, b in entries:
+            i = int(np.clip(np.searchsorted(self.times, t), 1, len(self.times) - 1)) if len(self.times) > 1 else 0
+            if len(self.times) > 1 and abs(self.times[i - 1] - t) <= abs(self.times[i] - t):
+                i -= 1
+            if abs(self.times[i] - t) > tol:
+                unmatched += 1
+                continue
+            if frame_id.lstrip("/") not in (self.base_frame, ""):
+                if frame_id.lstrip("/") != self.world_frame:
+                    raise DataError(f"labels are in frame {frame_id!r}, which is neither the base frame "
+                                    f"{self.base_frame!r} nor the world frame {self.world_frame!r}", path=p)
+                W = self.pose_at(self.times[i])
+                c64 = geometry.apply(geometry.se3_inv(W), b.center.astype(np.float64))
+                b = b.transformed(geometry.se3_inv(W))
+                b.center = c64.astype(np.float32)
+            out[i] = b
+        if unmatched:
+            warnings.warn(f"{p}: {unmatched} labelled frame(s) have no LiDAR frame within {tol} s; ignored",
+                          SkippedSweepWarning, stacklevel=2)
+        return out
+
+    # ---- Sequence API -----------------------------------------------------------------------------
+
+    def frame(self, i: int) -> Frame:
+        t = float(self.times[i])
+        W = self.pose_at(t)
+        lidar = LidarSweep.empty(t)
+        if self._lidar_conns:
+            lidar = self._read_lidar(i, t)
+        b = self._labels[i]
+        return Frame(index=i, t=t, world_from_rig=W, lidar=lidar,
+                     boxes=None if b is None else b.select(slice(None)), drivable=None)
+
+    def _read_lidar(self, i: int, t: float) -> LidarSweep:
+        bag_t, occ = self._lidar_index[i]
+        topic = self._lidar_conns[0].topic
+        with self._lock:
+            if self._reader is None:
+                self._reader = _open_reader(self.path)
+            got = None
+            k = 0
+            for conn, bt, raw in self._messages(self._lidar_conns, topic, start=bag_t, stop=bag_t + 1):
+                if k == occ:
+                    got = (conn, raw)
+                    break
+                k += 1
+            if got is None:
+                self._skip(f"LiDAR frame {i}", DataError(f"topic {topic}: message at {bag_t} ns vanished",
+                                                         path=self.path))
+                return LidarSweep.empty(t)
+            msg = self._reader.deserialize(got[1], got[0].msgtype)
+        where = f"{self.path}: topic {topic} frame {i}"
+        try:
+            cols = to_columns(msg, where=where)
+            if not {"x", "y", "z"} <= set(cols):
+                raise DataError(f"{where}: LiDAR cloud needs x, y, z fields (has {', '.join(cols)})")
+        except DataError as e:
+            self._skip(f"LiDAR frame {i}", e)
+            return LidarSweep.empty(t)
+        xyz = np.stack([cols["x"], cols["y"], cols["z"]], 1).astype(np.float64)
+        inten = next((cols[k] for k in _LIDAR_INTENSITY if k in cols), np.zeros(len(xyz)))
+        ring = next((cols[k] for k in _LIDAR_RING if k in cols), np.full(len(xyz), -1))
+        ok = np.isfinite(xyz).all(1)
+        if not ok.all():
+            xyz, inten, ring = xyz[ok], inten[ok], ring[ok]
+        return LidarSweep(xyz=geometry.apply(self._rig_from_lidar, xyz).astype(np.float32),
+                          intensity=np.asarray(inten, np.float32), ring=np.asarray(ring).astype(np.int16), t=t)
+
+    def radar_between(self, t0: float, t1: float) -> RadarPoints:
+        lo = np.searchsorted(self.radar.t, t0, side="right")
+        hi = np.searchsorted(self.radar.t, t1, side="right")
+        return self.radar.select(slice(lo, hi))
+
+
+def write(seq: Sequence, path: str | Path, storage: str = "mcap", **kw: Any) -> Path:
+    """Write a Sequence as a ROS bag (see :mod:`core.sources.rosbag_writer`)."""
+    from core.sources.rosbag_writer import write as _write
+
+    return _write(seq, path, storage, **kw)

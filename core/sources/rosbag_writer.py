@@ -1,0 +1,174 @@
+"""Write any :class:`core.types.Sequence` as a ROS bag that :func:`core.sources.rosbag.load` reads back.
+
+``write(seq, path, storage)`` with storage "mcap" or "sqlite3" (ROS 2, ``path`` is the bag folder) or
+"ros1" (``path`` is the ``.bag`` file). Topics (time order, header stamps = capture times, ns):
+
+* ``/tf_static``: base_link -> one frame per sensor (its rig_from_sensor), once at the start;
+* ``/tf``: odom -> base_link at every pose of ``seq.pose_times``;
+* ``/radar/<sensor>/points``: one message per radar sweep (distinct sensor and time), points in the
+  sensor frame. ``radar_format`` = "pointcloud2" (float32 x y z doppler doppler_comp rcs azimuth
+  elevation), "nuscenes" (the 18-field layout, velocities as vx = doppler * cos(az) ...) or
+  "radarscan" (radar_msgs/RadarScan: range, azimuth, elevation, doppler_velocity, amplitude = RCS;
+  no compensated doppler, the reader recomputes it from the ego motion);
+* ``/lidar/points``: one PointCloud2 per frame (float32 x y z intensity, uint16 ring) in the LiDAR frame;
+* the labels as the JSON sidecar ``<bag>.labels.json`` (rig frame, one entry per labelled frame).
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from core import geometry
+from core.errors import DataError
+from core.sources import labels_json, ros_msgs
+from core.sources.pcd import RADAR_DTYPE
+from core.sources.ros_pointcloud import from_columns
+from core.types import Sequence
+
+__all__ = ["write", "topic_of"]
+
+
+def _frame_name(name: str) -> str:
+    return "".join(ch if ch.isalnum() or ch == "_" else "_" for ch in name.lower())
+
+
+def topic_of(sensor_name: str, kind: str = "radar") -> str:
+    return f"/radar/{_frame_name(sensor_name)}/points" if kind == "radar" else "/lidar/points"
+
+
+def write(seq: Sequence, path: str | Path, storage: str = "mcap", *, radar_format: str = "pointcloud2",
+          labels: bool = True, overwrite: bool = False, world_frame: str = "odom",
+          base_frame: str = "base_link") -> Path:
+    """Write ``seq`` to ``path`` and return it. The labels sidecar goes to ``labels_json.sidecar_path(path)``."""
+    path = Path(path)
+    if storage not in ("mcap", "sqlite3", "ros1"):
+        raise DataError(f"storage must be 'mcap', 'sqlite3' or 'ros1', got {storage!r}")
+    if radar_format not in ("pointcloud2", "nuscenes", "radarscan"):
+        raise DataError(f"radar_format must be 'pointcloud2', 'nuscenes' or 'radarscan', got {radar_format!r}")
+    if path.exists():
+        if not overwrite:
+            raise DataError("bag already exists (pass overwrite=True to replace it)", path=path)
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    ros1 = storage == "ros1"
+    ts = ros_msgs.typestore(ros1=ros1)
+    ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
+
+    def ns(t: float) -> int:
+        v = int(round(float(t) * 1e9))
+        if v < 0:
+            raise DataError(f"sequence {seq.name!r} has a negative time {t} s; ROS times start at 0")
+        return v
+
+    if ros1:
+        from rosbags.rosbag1 import Writer as W1
+
+        writer = W1(path)
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer as W2
+
+        writer = W2(path, version=9, storage_plugin=StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3)
+    events: list[tuple[int, int, Any, bytes]] = []  # (ns, order, conn, bytes) — radar/tf/static; LiDAR streamed
+    with writer:
+        c_static = writer.add_connection("/tf_static", ros_msgs.TFMESSAGE, typestore=ts,
+                                         **({"latching": 1} if ros1 else {}))
+        c_tf = writer.add_connection("/tf", ros_msgs.TFMESSAGE, typestore=ts)
+        radar_type = ros_msgs.RADARSCAN if radar_format == "radarscan" else ros_msgs.POINTCLOUD2
+        conns: dict[int, Any] = {}
+        frames: dict[int, str] = {}
+        for i, s in enumerate(seq.sensors):
+            frames[i] = _frame_name(s.name)
+            if s.kind == "radar":
+                conns[i] = writer.add_connection(topic_of(s.name), radar_type, typestore=ts)
+        lidar_i = next((i for i, s in enumerate(seq.sensors) if s.kind == "lidar"), None)
+        c_lidar = writer.add_connection("/lidar/points", ros_msgs.POINTCLOUD2, typestore=ts) if len(seq) else None
+        rig_from_lidar = seq.sensors[lidar_i].rig_from_sensor if lidar_i is not None else np.eye(4)
+        lidar_frame = frames[lidar_i] if lidar_i is not None else base_frame
+
+        t_start = ns(min(float(np.min(seq.pose_times)), float(seq.times[0]) if len(seq) else np.inf))
+        TF = ts.types[ros_msgs.TFMESSAGE]
+        statics = [ros_msgs.transform_stamped(ts, t_start, base_frame, frames[i], s.rig_from_sensor, ros1)
+                   for i, s in enumerate(seq.sensors)]
+        events.append((t_start, 0, c_static, ser(TF(transforms=statics), ros_msgs.TFMESSAGE)))
+        for t, P in zip(seq.pose_times, seq.pose_matrices):
+            tr = ros_msgs.transform_stamped(ts, ns(t), world_frame, base_frame, P, ros1)
+            events.append((ns(t), 1, c_tf, ser(TF(transforms=[tr]), ros_msgs.TFMESSAGE)))
+
+        lo = min(float(np.min(seq.pose_times)), float(seq.times[0]) if len(seq) else 0.0) - 3600.0
+        hi = max(float(np.max(seq.pose_times)), float(seq.times[-1]) if len(seq) else 0.0) + 3600.0
+        radar = seq.radar_between(lo, hi)
+        if len(radar):
+            order = np.lexsort((radar.t, radar.sensor))
+            radar = radar.select(order)
+            cut = np.flatnonzero(np.r_[True, (np.diff(radar.sensor.astype(int)) != 0) | (np.diff(radar.t) != 0), True])
+            starts, ends = cut[:-1], cut[1:]
+            sweep_t = radar.t[starts]
+            sweep_s = radar.sensor[starts].astype(int)
+            rig = np.stack([seq.sensors[s].rig_from_sensor for s in sweep_s])
+            S_from_W = geometry.se3_inv(seq.pose_at(sweep_t) @ rig)
+            for k, (a, b) in enumerate(zip(starts, ends)):
+                si = int(sweep_s[k])
+                if si not in conns:
+                    raise DataError(f"radar points name sensor {si}, which is not a radar of sequence {seq.name!r}")
+                p = geometry.apply(S_from_W[k], radar.xyz[a:b].astype(np.float64))
+                hdr = ros_msgs.header(ts, ns(sweep_t[k]), frames[si], ros1)
+                msg = _radar_msg(ts, hdr, radar_format, p, radar, int(a), int(b))
+                events.append((ns(sweep_t[k]), 2, conns[si], ser(msg, radar_type)))
+        events.sort(key=lambda e: (e[0], e[1]))
+
+        lidar_from_rig = geometry.se3_inv(rig_from_lidar)
+        ei = 0
+        label_frames = []
+        for i in range(len(seq)):
+            fr = seq[i]
+            t_ns = ns(fr.t)
+            while ei < len(events) and events[ei][0] <= t_ns:
+                writer.write(events[ei][2], events[ei][0], events[ei][3])
+                ei += 1
+            lid = fr.lidar
+            xyz = geometry.apply(lidar_from_rig, lid.xyz.astype(np.float64)).astype(np.float32)
+            cols = {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], "intensity": lid.intensity.astype(np.float32),
+                    "ring": lid.ring.astype(np.uint16)}
+            msg = from_columns(ts, ros_msgs.header(ts, t_ns, lidar_frame, ros1), cols, pad_to=32)
+            writer.write(c_lidar, t_ns, ser(msg, ros_msgs.POINTCLOUD2))
+            if fr.boxes is not None:
+                label_frames.append((fr.t, fr.boxes))
+        for e in events[ei:]:
+            writer.write(e[2], e[0], e[3])
+    if labels and label_frames:
+        labels_json.write(labels_json.sidecar_path(path), label_frames, frame_id=base_frame, time_tolerance_s=1e-3)
+    return path
+
+
+def _radar_msg(ts: Any, hdr: Any, fmt: str, p: np.ndarray, radar: Any, a: int, b: int) -> Any:
+    az = np.arctan2(p[:, 1], p[:, 0])
+    if fmt == "pointcloud2":
+        cols = {"x": p[:, 0].astype(np.float32), "y": p[:, 1].astype(np.float32), "z": p[:, 2].astype(np.float32),
+                "doppler": radar.doppler[a:b], "doppler_comp": radar.doppler_comp[a:b], "rcs": radar.rcs[a:b],
+                "azimuth": radar.azimuth[a:b], "elevation": radar.elevation[a:b]}
+        return from_columns(ts, hdr, {k: np.asarray(v, np.float32) for k, v in cols.items()})
+    if fmt == "nuscenes":
+        d = radar.doppler[a:b].astype(np.float64)
+        dc = radar.doppler_comp[a:b].astype(np.float64)
+        pf = p.astype(np.float32)
+        az = np.arctan2(pf[:, 1].astype(np.float64), pf[:, 0].astype(np.float64))
+        cols: dict[str, np.ndarray] = {}
+        for name in RADAR_DTYPE.names:
+            cols[name] = np.zeros(b - a, dtype=RADAR_DTYPE[name].newbyteorder("="))
+        cols["x"], cols["y"], cols["z"] = pf[:, 0], pf[:, 1], pf[:, 2]
+        cols["rcs"] = radar.rcs[a:b].astype(np.float32)
+        cols["vx"], cols["vy"] = (d * np.cos(az)).astype(np.float32), (d * np.sin(az)).astype(np.float32)
+        cols["vx_comp"], cols["vy_comp"] = (dc * np.cos(az)).astype(np.float32), (dc * np.sin(az)).astype(np.float32)
+        cols["ambig_state"] = np.full(b - a, 3, np.int8)
+        cols["dyn_prop"] = np.where(np.abs(dc) > 0.5, 0, 1).astype(np.int8)
+        return from_columns(ts, hdr, cols)
+    Ret = ts.types["radar_msgs/msg/RadarReturn"]
+    Scan = ts.types[ros_msgs.RADARSCAN]
+    rng = np.linalg.norm(p, axis=1)
+    el = np.arctan2(p[:, 2], np.hypot(p[:, 0], p[:, 1]))
+    rets = [Ret(range=float(r), azimuth=float(z), elevation=float(e), doppler_velocity=float(d), amplitude=float(c))
+            for r, z, e, d, c in zip(rng, az, el, radar.doppler[a:b], radar.rcs[a:b])]
+    return Scan(header=hdr, returns=rets)
