@@ -57,7 +57,7 @@ def _probe_table(grid: Grid, n_rays: int, sub: int) -> tuple[np.ndarray, np.ndar
     sector of its centre (int32). Depends only on the grid and the ray count."""
     n = grid.size_px
     off = ((np.arange(sub) + 0.5) / sub - 0.5) * grid.res  # probe offsets inside a cell
-    x, y = grid.rc_to_xy(np.arange(n)[:, None], np.arange(n)[None, :])  # (n,n) cell centres
+    x, y = np.broadcast_arrays(*grid.rc_to_xy(np.arange(n)[:, None], np.arange(n)[None, :]))  # (n,n) centres
     px = (x[:, :, None, None] + off[None, None, None, :])  # (n,n,1,sub) col offsets along x
     py = (y[:, :, None, None] - off[None, None, :, None])  # (n,n,sub,1) row offsets along -y
     px, py = np.broadcast_arrays(px, py)
@@ -228,7 +228,7 @@ def freespace_target(lidar: LidarSweep, boxes: Boxes | None, grid: Grid, cfg: Fr
     if drivable is not None and cfg.use_drivable:
         inside = polygon_mask(drivable, grid)
         state[(state == FREE) & ~inside] = OCCUPIED
-        x, y = grid.rc_to_xy(np.arange(n)[:, None], np.arange(n)[None, :])
+        x, y = np.broadcast_arrays(*grid.rc_to_xy(np.arange(n)[:, None], np.arange(n)[None, :]))
         within = (np.hypot(x, y).reshape(-1) < reach[centre_sec]).reshape(n, n)
         state[((state == UNOBSERVED) | (state == PARTIAL)) & inside & within & ~boxed] = FREE
     state[boxed] = OCCUPIED
