@@ -1,0 +1,165 @@
+"""radarviz eval: the report folder end to end on a tiny drive and tiny models, and the bad-input paths."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import core.evaluate as ev
+from core.config import Config, Grid, ModelConfig
+from core.errors import DataError
+from core.model import NVRadarNet, save_checkpoint
+from core.sources.fake import tiny_sequence
+from core.types import MemorySequence
+from radarviz.cli import main as cli
+
+CFG = Config(grid=Grid(size_px=64, extent_m=32.0), model=ModelConfig(width=0.125, input_size=64))
+
+
+@pytest.fixture
+def ckpt(tmp_path):
+    torch.manual_seed(0)
+    p = tmp_path / "tiny.pt"
+    save_checkpoint(p, NVRadarNet(CFG.model), CFG)
+    return p
+
+
+@pytest.fixture
+def drive(monkeypatch):
+    seqs = {"fake:a": tiny_sequence(1.0, seed=4)}
+
+    def open_data(spec):
+        if spec not in seqs:
+            raise DataError("unknown test source", path=spec)
+        return seqs[spec], spec
+    monkeypatch.setattr(ev, "open_data", open_data)
+    return seqs
+
+
+def _leftovers(parent: Path):
+    return [p.name for p in parent.iterdir() if ".tmp-" in p.name or ".old-" in p.name]
+
+
+def test_report_folder_two_checkpoints(tmp_path, ckpt, drive, capsys):
+    torch.manual_seed(1)
+    other = tmp_path / "other.pt"
+    save_checkpoint(other, NVRadarNet(CFG.model), CFG)
+    out = tmp_path / "rep"
+    rc = cli(["eval", "--checkpoint", str(ckpt), "--checkpoint", str(other), "--data", "fake:a",
+              "--out", str(out), "--frames", "3"])
+    assert rc == 0
+    stdout = capsys.readouterr().out
+    prog = [ln for ln in stdout.splitlines() if ln.startswith("progress: ")]
+    assert prog[-1].split()[1] == "6/6"  # 3 frames x 2 checkpoints
+    assert f"report: {out}" in stdout
+    data = json.loads((out / "report.json").read_text())
+    assert [r["name"] for r in data["runs"]] == ["tiny 64x64", "other 64x64"]
+    r = data["runs"][0]
+    assert r["n_frames"] == 3
+    assert set(r["detection"]["ap"]) == {"vehicle", "pedestrian", "cyclist"}
+    assert set(r["freespace"]["occnet"]) == {"occupied", "free", "unobserved", "miou"}
+    md = (out / "report.md").read_text()
+    assert "F-score, tiny 64x64 | F-score, other 64x64" in md
+    assert {"pr_curves.png", "fscore_by_range.png", "rdm_error_by_angle.png"} <= {p.name for p in out.iterdir()}
+    assert _leftovers(tmp_path) == []
+
+
+def test_existing_report_needs_overwrite(tmp_path, ckpt, drive, capsys):
+    out = tmp_path / "rep"
+    out.mkdir()
+    (out / "keep.txt").write_text("old")
+    rc = cli(["eval", "--checkpoint", str(ckpt), "--data", "fake:a", "--out", str(out), "--frames", "1"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "exists" in err and "--overwrite" in err and len(err.strip().splitlines()) == 1
+    assert (out / "keep.txt").read_text() == "old"
+    rc = cli(["eval", "--checkpoint", str(ckpt), "--data", "fake:a", "--out", str(out), "--frames", "1",
+              "--overwrite"])
+    assert rc == 0 and not (out / "keep.txt").exists() and (out / "report.json").exists()
+    assert _leftovers(tmp_path) == []
+
+
+def test_checkpoint_that_does_not_load(tmp_path, drive, capsys):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint at all")
+    out = tmp_path / "rep"
+    rc = cli(["eval", "--checkpoint", str(bad), "--data", "fake:a", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "bad.pt" in err
+    assert not out.exists() and _leftovers(tmp_path) == []
+    with pytest.raises(DataError, match="does not exist"):
+        ev.load_model(str(tmp_path / "missing.pt"))
+
+
+def test_empty_dataset_and_frames_without_labels(tmp_path, ckpt, drive, capsys):
+    seq = drive["fake:a"]
+    drive["fake:empty"] = MemorySequence("empty", seq.sensors, seq.radar, [], seq.pose_times, seq.pose_matrices)
+    frames = [seq[i] for i in range(len(seq))]
+    for f in frames:
+        f.boxes = None
+    drive["fake:nolabels"] = MemorySequence("nolabels", seq.sensors, seq.radar, frames, seq.pose_times,
+                                            seq.pose_matrices)
+    out = tmp_path / "rep"
+    for spec, msg in (("fake:empty", "no frames"), ("fake:nolabels", "has labels")):
+        rc = cli(["eval", "--checkpoint", str(ckpt), "--data", spec, "--out", str(out)])
+        err = capsys.readouterr().err
+        assert rc == 2 and msg in err, err
+        assert not out.exists()
+    with pytest.raises(DataError, match="unknown test source"):
+        ev.run(_args(ckpt, "fake:nope", out))
+
+
+def _args(ckpt, data, out, **kw):
+    import argparse
+
+    p = argparse.ArgumentParser()
+    ev.add_arguments(p)
+    argv = ["--checkpoint", str(ckpt), "--data", data, "--out", str(out)]
+    for k, v in kw.items():
+        argv += [f"--{k.replace('_', '-')}", str(v)]
+    return p.parse_args(argv)
+
+
+def test_failure_midway_leaves_nothing(tmp_path, ckpt, drive, monkeypatch):
+    out = tmp_path / "rep"
+
+    def boom(*a, **k):
+        raise RuntimeError("disk full")
+    monkeypatch.setattr("core.metrics.report.write_report", boom)
+    with pytest.raises(RuntimeError, match="disk full"):
+        ev.run(_args(ckpt, "fake:a", out, frames=1))
+    assert not out.exists() and _leftovers(tmp_path) == []
+
+
+def test_bad_spec_and_session_folder_errors(tmp_path):
+    with pytest.raises(DataError, match="kind must be one of"):
+        ev.open_data("bogus:thing")
+    d = tmp_path / "sess"
+    d.mkdir()
+    with pytest.raises(DataError, match="no session.toml"):
+        ev.open_data(str(d))
+    (d / "session.toml").write_text("[session]\nname = 'x'\n")
+    with pytest.raises(DataError, match=r"no \[source\] table"):
+        ev.open_data(str(d))
+
+
+def test_prepared_frames_mark_dropped_labels_ignored(drive):
+    seq = drive["fake:a"]
+    f = next(ev.prepared_frames(seq, CFG, [len(seq) - 1]))
+    assert f.x.shape == (5, 64, 64) and f.target.shape == (32, 32)
+    assert f.gts.ignore.dtype == bool and len(f.gts) <= len(seq[len(seq) - 1].boxes)
+
+
+def test_precisions_give_the_same_output_dict(ckpt, drive):
+    model, cfg, _ = ev.load_model(str(ckpt))
+    seq = drive["fake:a"]
+    frames = list(ev.prepared_frames(seq, cfg, range(len(seq) - 2, len(seq))))
+    x = torch.from_numpy(frames[0].x)[None]
+    ref = ev.make_forward(model, "fp32")(x)
+    for prec in ("bf16", "int8"):
+        out = ev.make_forward(model, prec, [f.x for f in frames])(x)
+        assert {k: v.shape for k, v in out.items()} == {k: v.shape for k, v in ref.items()}
+        assert all(v.dtype == torch.float32 for v in out.values())
+    with pytest.raises(DataError, match="calibration"):
+        ev.make_forward(model, "int8", [])
