@@ -61,7 +61,9 @@ class FakeRunner:
     def run(self, features: np.ndarray) -> NetResult:
         H = features.shape[1]
         occ = features[:, : H // 2 * 2, : H // 2 * 2].reshape(5, H // 2, 2, H // 2, 2).max((0, 2, 4))
-        p_occ = np.clip(occ * 3, 0, 1).astype(np.float32)
+        g = self.grid.scaled(2)
+        yy, xx = g.rc_to_xy(*np.meshgrid(np.arange(H // 2), np.arange(H // 2), indexing="ij"))
+        p_occ = np.maximum(np.clip(occ * 3, 0, 1), np.hypot(xx, yy) / 150.0).astype(np.float32)  # graded with range
         heat = features[2].reshape(H // 4, 4, H // 4, 4).max((1, 3)).astype(np.float32)
         rr, cc = np.nonzero(heat > 0.3)
         x, y = self.grid.scaled(4).rc_to_xy(rr, cc)

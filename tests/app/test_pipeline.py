@@ -1,0 +1,115 @@
+"""The pipeline recomputes only what a changed threshold reads (checked through its counters)."""
+
+import dataclasses
+import threading
+
+import numpy as np
+import pytest
+from fakes import FakeRunner, make_fake_sequence
+
+from radarviz.pipeline import Params, Pipeline
+
+DOWNSTREAM_OF_ACCUM = {"accumulate", "rasterize", "propagate", "network", "decode", "rdm", "metrics"}
+
+
+@pytest.fixture(scope="module")
+def seq():
+    return make_fake_sequence(n_frames=8)
+
+
+@pytest.fixture()
+def pipe(seq):
+    p = Pipeline(seq, runner_factory=FakeRunner)
+    yield p
+    p.close()
+
+
+P0 = Params(checkpoint="fake.pt")
+
+
+def ran(pipe, fn):
+    before = dict(pipe.counts)
+    fn()
+    return {k for k, v in pipe.counts.items() if v != before.get(k, 0)}
+
+
+def test_first_result_runs_every_stage_once(pipe):
+    r = pipe.result(2, P0)
+    assert r.net is not None and r.preds is not None and r.rdm_pred is not None
+    assert all(pipe.counts[s] == 1 for s in ("accumulate", "rasterize", "propagate", "target", "network", "decode",
+                                             "rdm", "rdm_target", "metrics"))
+    assert ran(pipe, lambda: pipe.result(2, P0)) == set()  # all cached
+
+
+def test_rcs_cutoff_recomputes_from_accumulate_on(pipe):
+    pipe.result(2, P0)
+    p = P0.with_config(accum=dataclasses.replace(P0.config.accum, rcs_min_dbsm=-20.0))
+    changed = ran(pipe, lambda: pipe.result(2, p))
+    assert changed == DOWNSTREAM_OF_ACCUM
+    r0, r1 = pipe.result(2, P0), pipe.result(2, p)
+    assert len(r1.radar) < len(r0.radar)
+    assert np.all(r1.radar.rcs >= -20.0) and np.all(r1.radar_all.rcs[~r1.kept] < -20.0)
+
+
+def test_p_occ_recomputes_only_the_rdm(pipe):
+    r0 = pipe.result(2, P0)
+    p = P0.with_config(model=dataclasses.replace(P0.config.model, p_occ=0.1))
+    assert ran(pipe, lambda: pipe.result(2, p)) == {"rdm"}
+    r1 = pipe.result(2, p)
+    assert r1.rdm_pred is not None and not np.array_equal(r0.rdm_pred, r1.rdm_pred)
+
+
+def test_class_threshold_reruns_only_decode_and_metrics(pipe):
+    r0 = pipe.result(2, P0)
+    p = P0.with_config(model=dataclasses.replace(P0.config.model, score_thresholds=(0.9, 0.5, 0.5)))
+    assert ran(pipe, lambda: pipe.result(2, p)) == {"decode", "metrics"}
+    r1 = pipe.result(2, p)
+    assert len(r1.preds) < len(r0.preds)
+    assert np.all(r1.preds.score[r1.preds.label == 0] >= 0.9)
+
+
+def test_label_thresholds_rerun_only_propagation_and_metrics(pipe):
+    pipe.result(2, P0)
+    p = P0.with_config(labels=dataclasses.replace(P0.config.labels, min_radar_points=50))
+    assert ran(pipe, lambda: pipe.result(2, p)) == {"propagate", "metrics"}
+    assert not pipe.result(2, p).prop.kept[np.hypot(*pipe.result(2, p).labels.center[:, :2].T) < 70].any()
+
+
+def test_lru_bound(seq):
+    pipe = Pipeline(seq, runner_factory=FakeRunner, cache_size=3, net_cache_size=3)
+    for i in range(len(seq)):
+        pipe.result(i, P0)
+    assert all(len(c.data) <= 4 for c in pipe._caches.values())
+    n = pipe.counts["accumulate"]
+    pipe.result(0, P0)  # evicted: computed again
+    assert pipe.counts["accumulate"] == n + 1
+    pipe.close()
+
+
+def test_concurrent_requests_compute_once(pipe):
+    results = []
+    threads = [threading.Thread(target=lambda: results.append(pipe.result(5, P0))) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(results) == 8 and pipe.counts["network"] == 1 and pipe.counts["accumulate"] == 1
+    assert all(r.net is results[0].net for r in results)
+
+
+def test_prefetch_prepares_frames_ahead(pipe):
+    pipe.prefetch([3, 4], P0)
+    pipe._prefetcher.submit(lambda: None).result(timeout=30)  # wait for the queue to drain
+    assert ran(pipe, lambda: (pipe.result(3, P0), pipe.result(4, P0))) == set()
+
+
+def test_mismatched_checkpoint_turns_inference_off_rest_works(pipe):
+    p = dataclasses.replace(P0, checkpoint="mismatch.pt")
+    r = pipe.result(1, p)
+    assert r.net is None and r.preds is None and "does not match" in r.net_error
+    assert len(r.radar) > 0 and r.prop is not None and r.target.shape == (400, 400)
+
+
+def test_inference_off_skips_the_network(pipe):
+    r = pipe.result(1, dataclasses.replace(P0, inference=False))
+    assert r.net is None and r.net_error is None and pipe.counts["network"] == 0
