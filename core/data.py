@@ -29,7 +29,7 @@ from core.errors import DataError
 from core.labels.targets import make_targets
 from core.types import Boxes, Sequence
 
-__all__ = ["FrameDataset", "prepare_frame", "collate", "synthetic_specs", "CACHE_VERSION"]
+__all__ = ["FrameDataset", "prepare_frame", "collate", "mirror_y", "synthetic_specs", "CACHE_VERSION"]
 
 CACHE_VERSION = 1  # bump when the stored layout or the preparation changes
 _BOX_FIELDS = ("center", "size", "yaw", "label", "track_id", "velocity", "ignore")
@@ -65,6 +65,32 @@ def prepare_frame(seq: Sequence, index: int, cfg: Config) -> dict[str, np.ndarra
     return out
 
 
+def mirror_y(d: dict[str, np.ndarray], norm) -> dict[str, np.ndarray]:
+    """The prepared frame mirrored about the rig x axis (y -> -y): rows flipped, boxes' y and yaw negated.
+
+    Doppler, elevation, RCS and age do not change under the mirror; the azimuth channel (sensor frame)
+    changes sign, i.e. a -> lo + hi - a in normalised units -- exact for a rig whose radars are mounted
+    symmetrically about x (paper8, nuScenes5), and still a plausible input otherwise.
+    """
+    out = dict(d)
+    f = d["features"][:, ::-1, :].copy()
+    lo, hi = norm.azimuth
+    a = f[3].astype(np.float32)
+    occupied = f.any(axis=0)
+    az = a * (hi - lo) + lo
+    f[3] = np.where(occupied, np.clip((-az - lo) / (hi - lo), 0.0, 1.0), 0.0).astype(f.dtype)
+    out["features"] = f
+    out["occ"] = d["occ"][::-1, :].copy()
+    c = d["boxes_center"].copy()
+    c[:, 1] *= -1
+    out["boxes_center"] = c
+    out["boxes_yaw"] = -d["boxes_yaw"]
+    v = d["boxes_velocity"].copy()
+    v[:, 1] *= -1
+    out["boxes_velocity"] = v
+    return out
+
+
 def _boxes_from(d: Mapping[str, np.ndarray]) -> Boxes:
     return Boxes(**{f: d[f"boxes_{f}"] for f in _BOX_FIELDS})
 
@@ -80,13 +106,14 @@ class FrameDataset(Dataset):
 
     sources: source specs (open_source dicts) or Sequence objects. frame_stride: use every n-th frame
     (adjacent 10 Hz frames are nearly identical). cache_dir: where prepared frames go (None: no
-    cache). prepare: the preparation function (tests pass fakes). Item i -> dict with
+    cache). prepare: the preparation function (tests pass fakes). flip: augment by mirroring about the
+    x axis with probability 1/2 (see :func:`mirror_y`). Item i -> dict with
     "features" (5, H, W) f32 tensor, "targets" (a core.labels.targets.Targets), "key" str.
     """
 
     def __init__(self, sources: list[Mapping[str, Any] | Sequence], cfg: Config, *,
                  cache_dir: str | Path | None = None, frame_stride: int = 1, base_dir: str | Path | None = None,
-                 prepare: Callable[[Sequence, int, Config], dict] = prepare_frame) -> None:
+                 prepare: Callable[[Sequence, int, Config], dict] = prepare_frame, flip: bool = False) -> None:
         if not sources:
             raise DataError("no training sources given")
         self.cfg = cfg
@@ -94,6 +121,7 @@ class FrameDataset(Dataset):
         self.cache_dir = None if cache_dir is None else Path(cache_dir)
         self.base_dir = base_dir
         self.prepare = prepare
+        self.flip = flip
         self._seqs: dict[int, Sequence] = {}
         cfg_part = {k: to_dict(getattr(cfg, k)) for k in ("grid", "norm", "accum", "labels", "freespace")}
         self._cfg_hash = hashlib.sha1(json.dumps([CACHE_VERSION, cfg_part], sort_keys=True).encode()).hexdigest()[:12]
@@ -177,6 +205,8 @@ class FrameDataset(Dataset):
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         d = self.raw(i)
+        if self.flip and float(torch.rand(())) < 0.5:  # torch RNG: seeded per DataLoader worker
+            d = mirror_y(d, self.cfg.norm)
         targets = make_targets(_boxes_from(d), self.cfg.grid, freespace=d["occ"], kept=d["kept"])
         si, fi = self.items[i]
         return {"features": torch.from_numpy(d["features"].astype(np.float32)), "targets": targets,

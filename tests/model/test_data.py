@@ -65,3 +65,21 @@ def test_dataloader_with_worker_processes(tmp_path):
 def test_no_sources_is_refused():
     with pytest.raises(DataError, match="no training sources"):
         FrameDataset([], CFG)
+
+
+def test_mirror_is_an_involution_and_matches_mirrored_labels():
+    from core.data import mirror_y
+    from core.labels.targets import make_targets
+    from core.types import Boxes
+
+    seq = tiny_sequence(1.0, seed=4)
+    d = prepare_frame(seq, len(seq) - 1, CFG)
+    twice = mirror_y(mirror_y(d, CFG.norm), CFG.norm)
+    for k in d:
+        np.testing.assert_allclose(np.asarray(twice[k], np.float64), np.asarray(d[k], np.float64), atol=2e-3)
+    m = mirror_y(d, CFG.norm)
+    assert np.array_equal(m["occ"], d["occ"][::-1])
+    b = Boxes(center=d["boxes_center"], size=d["boxes_size"], yaw=d["boxes_yaw"], label=d["boxes_label"])
+    bm = Boxes(center=m["boxes_center"], size=m["boxes_size"], yaw=m["boxes_yaw"], label=m["boxes_label"])
+    t, tm = make_targets(b, CFG.grid), make_targets(bm, CFG.grid)
+    assert np.array_equal(tm.cls, t.cls[::-1])
