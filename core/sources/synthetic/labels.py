@@ -1,0 +1,92 @@
+"""Labels as an annotator would draw them from the LiDAR, and drivable-area polygons.
+
+Boxes: every vehicle / pedestrian / cyclist at the frame time, in the rig frame, whose centre
+lies within the BEV extent (|x|, |y| <= 100 m) and that has at least one LiDAR point inside
+(an annotator cannot draw what the LiDAR does not show).
+
+* num_lidar_pts: LiDAR points of the frame inside the 3D box (core.geometry.points_in_boxes).
+* num_radar_pts: radar detections captured within +-RADAR_WINDOW_S of the frame time whose
+  world position, moved along the object's velocity to the frame time (p + v (t_frame - t)),
+  falls inside the box's footprint (BEV; radar elevation is too noisy for a 3D test).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from core import geometry
+from core.sources.synthetic.objects import BoxTable
+from core.sources.synthetic.road import Road
+from core.types import Boxes, LidarSweep
+
+RADAR_WINDOW_S = 0.05  # half window around the label time for num_radar_pts
+EXTENT_M = 100.0
+_CHUNK = 200_000
+
+
+def count_in_boxes(pts: np.ndarray, center: np.ndarray, size: np.ndarray, yaw: np.ndarray, use_z: bool) -> np.ndarray:
+    """Points (N,3) per box (M,), chunked over points to bound memory."""
+    out = np.zeros(len(center), np.int64)
+    for s in range(0, len(pts), _CHUNK):
+        out += geometry.points_in_boxes(pts[s:s + _CHUNK], center, size, yaw, use_z=use_z).sum(1)
+    return out
+
+
+def count_radar(boxes_world: BoxTable, xyz_world: np.ndarray, t_det: np.ndarray, t: float) -> np.ndarray:
+    """Motion-compensated BEV count of detections per box (world frame boxes at time t)."""
+    M = len(boxes_world)
+    if M == 0 or len(xyz_world) == 0:
+        return np.zeros(M, np.int64)
+    dt = (t - t_det)[None, :]  # (1,N)
+    px = xyz_world[None, :, 0] + boxes_world.velocity[:, 0:1] * dt - boxes_world.center[:, 0:1]
+    py = xyz_world[None, :, 1] + boxes_world.velocity[:, 1:2] * dt - boxes_world.center[:, 1:2]
+    c, s = np.cos(boxes_world.yaw)[:, None], np.sin(boxes_world.yaw)[:, None]
+    lx, ly = c * px + s * py, -s * px + c * py
+    inside = (np.abs(lx) <= boxes_world.size[:, 0:1] / 2) & (np.abs(ly) <= boxes_world.size[:, 1:2] / 2)
+    return inside.sum(1)
+
+
+def make_labels(boxes_world: BoxTable, world_from_rig: np.ndarray, lidar: LidarSweep,
+                radar_xyz: np.ndarray, radar_t: np.ndarray, t: float) -> Boxes:
+    """Label boxes in the rig frame at time t (see module docstring)."""
+    lab = boxes_world.select(boxes_world.labelled)
+    rig_from_world = geometry.se3_inv(world_from_rig)
+    b = Boxes(center=lab.center, size=lab.size, yaw=lab.yaw, label=lab.kind, track_id=lab.track_id,
+              velocity=lab.velocity[:, :2]).transformed(rig_from_world)
+    inb = (np.abs(b.center[:, 0]) <= EXTENT_M) & (np.abs(b.center[:, 1]) <= EXTENT_M)
+    b, lab = b.select(inb), lab.select(inb)
+    n_lidar = count_in_boxes(lidar.xyz, b.center, b.size, b.yaw, use_z=True)
+    n_radar = count_radar(lab, radar_xyz, radar_t, t)
+    b.num_lidar_pts = n_lidar.astype(np.int32)
+    b.num_radar_pts = n_radar.astype(np.int32)
+    return b.select(n_lidar >= 1)
+
+
+def drivable_polygons(road: Road, world_from_rig: np.ndarray, reach: float = 140.0) -> list[np.ndarray]:
+    """Drivable area near the ego as (K,2) polygons (x, y metres) in the rig frame."""
+    xe = float(world_from_rig[0, 3])
+    xs = np.arange(xe - reach, xe + reach + 1e-6, 5.0)
+    polys_w: list[np.ndarray] = []
+    edge = road.carriage_half
+
+    def strip(d_lo: float, d_hi: float) -> np.ndarray:
+        right = np.stack([xs, road.to_world(xs, d_lo)], -1)
+        left = np.stack([xs[::-1], road.to_world(xs[::-1], d_hi)], -1)
+        return np.concatenate([right, left], 0)
+
+    if road.kind == "urban":
+        polys_w.append(strip(-edge, edge))
+        for c in road.cross_x:
+            if abs(c - xe) < reach + road.cross_half:
+                h = road.cross_half
+                ye = float(world_from_rig[1, 3])
+                polys_w.append(np.array([[c - h, ye - reach], [c + h, ye - reach], [c + h, ye + reach], [c - h, ye + reach]]))
+    else:
+        polys_w.append(strip(-edge, -road.median_half))
+        polys_w.append(strip(road.median_half, edge))
+    rig_from_world = geometry.se3_inv(world_from_rig)
+    out = []
+    for p in polys_w:
+        p3 = np.concatenate([p, np.full((len(p), 1), world_from_rig[2, 3])], 1)
+        out.append(geometry.apply(rig_from_world, p3)[:, :2].astype(np.float64))
+    return out

@@ -1,0 +1,140 @@
+"""Vectorised ray casting of a spinning sensor's ray grid against oriented boxes (numpy).
+
+Rays form a grid: row b (elevation el[b], ascending) x column c (azimuth az[c]); all start at the
+sensor origin. Boxes are given in the sensor frame (centre (M,3), rotation sensor_from_box (M,3,3),
+half extents (M,3)). Instead of testing every ray against every box, each box is bounded by its
+azimuth / elevation interval as seen from the sensor, and only the rays inside that window are
+slab-tested (pairs are generated with np.repeat, processed in chunks to bound memory).
+``cast_reference`` is the straightforward per-ray Python loop the benchmark compares against.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
+
+
+def grid_dirs(az: np.ndarray, el: np.ndarray) -> np.ndarray:
+    """Unit ray directions (B, C, 3) in the sensor frame for elevations el (B,) and azimuths az (C,)."""
+    ce, se = np.cos(el)[:, None], np.sin(el)[:, None]
+    return np.stack([ce * np.cos(az)[None, :], ce * np.sin(az)[None, :], np.broadcast_to(se, (len(el), len(az)))], -1)
+
+
+def _windows(az: np.ndarray, el: np.ndarray, center: np.ndarray, rot: np.ndarray, half: np.ndarray,
+             max_range: float):
+    """Per box: first column, number of columns, first row, number of rows (conservative)."""
+    C = len(az)
+    step = 2 * np.pi / C
+    corners = center[:, None, :] + np.einsum("mij,mkj->mki", rot, _SIGNS[None] * half[:, None, :])  # (M,8,3)
+    o_local = -np.einsum("mji,mj->mi", rot, center)  # sensor origin in each box frame
+    dx = np.maximum(np.abs(o_local[:, 0]) - half[:, 0], 0.0)
+    dy = np.maximum(np.abs(o_local[:, 1]) - half[:, 1], 0.0)
+    dmin = np.hypot(dx, dy)
+    rh = np.hypot(corners[..., 0], corners[..., 1])
+    dmax = rh.max(1)
+    zmax, zmin = corners[..., 2].max(1), corners[..., 2].min(1)
+    keep = (dmin > 0.05) & (dmin < max_range)
+    dmin_s = np.maximum(dmin, 0.05)
+    el_hi = np.where(zmax > 0, np.arctan2(zmax, dmin_s), np.arctan2(zmax, dmax))
+    el_lo = np.where(zmin < 0, np.arctan2(zmin, dmin_s), np.arctan2(zmin, dmax))
+    ac = np.arctan2(center[:, 1], center[:, 0])
+    rel = np.arctan2(np.sin(np.arctan2(corners[..., 1], corners[..., 0]) - ac[:, None]),
+                     np.cos(np.arctan2(corners[..., 1], corners[..., 0]) - ac[:, None]))
+    amin, amax = ac + rel.min(1), ac + rel.max(1)
+    c_lo = np.floor((amin - az[0]) / step).astype(np.int64) - 1
+    c_hi = np.ceil((amax - az[0]) / step).astype(np.int64) + 1
+    ncol = np.minimum(c_hi - c_lo + 1, C)
+    m = np.deg2rad(0.2)
+    r_lo = np.searchsorted(el, el_lo - m, side="left")
+    r_hi = np.searchsorted(el, el_hi + m, side="right")
+    nrow = np.maximum(r_hi - r_lo, 0)
+    ncol = np.where(keep, ncol, 0)
+    return c_lo, ncol, r_lo, nrow, o_local
+
+
+def cast_grid(az: np.ndarray, el: np.ndarray, center: np.ndarray, rot: np.ndarray, half: np.ndarray,
+              max_range: float = 200.0, chunk: int = 400_000) -> tuple[np.ndarray, np.ndarray]:
+    """First hit of every grid ray against the boxes.
+
+    az (C,) evenly spaced azimuths (rad, ascending, spacing 2 pi / C); el (B,) ascending elevations.
+    Returns range t (B*C,) along the ray (inf: no hit) and the hit box index (B*C,) (-1: none),
+    ray index = row * C + col.
+    """
+    B, C = len(el), len(az)
+    best = np.full(B * C, np.inf)
+    best_id = np.full(B * C, -1, np.int64)
+    M = len(center)
+    if M == 0:
+        return best, best_id
+    dirs = grid_dirs(az, el).reshape(-1, 3)
+    c_lo, ncol, r_lo, nrow, o_local = _windows(az, el, center, rot, half, max_range)
+    cnt = ncol * nrow
+    boxes = np.nonzero(cnt > 0)[0]
+    if len(boxes) == 0:
+        return best, best_id
+    hits_rid, hits_t, hits_b = [], [], []
+    csum = np.cumsum(cnt[boxes])
+    start = 0
+    while start < len(boxes):
+        base = csum[start - 1] if start > 0 else 0
+        stop = max(int(np.searchsorted(csum, base + chunk, side="right")), start + 1)
+        bsel = boxes[start:stop]
+        n = cnt[bsel]
+        b = np.repeat(bsel, n)
+        off = np.repeat(np.cumsum(n) - n, n)
+        k = np.arange(len(b)) - off
+        nc = ncol[b]
+        col = (c_lo[b] + k % nc) % C
+        row = r_lo[b] + k // nc
+        rid = row * C + col
+        d = dirs[rid]
+        R = rot[b]
+        dl = np.einsum("pji,pj->pi", R, d)  # ray direction in the box frame
+        dl = np.where(np.abs(dl) < 1e-12, 1e-12, dl)
+        inv = 1.0 / dl
+        o = o_local[b]
+        h = half[b]
+        t1 = (-h - o) * inv
+        t2 = (h - o) * inv
+        tn = np.minimum(t1, t2).max(1)
+        tf = np.maximum(t1, t2).min(1)
+        hit = (tn <= tf) & (tn > 1e-3) & (tn < max_range)
+        hits_rid.append(rid[hit])
+        hits_t.append(tn[hit])
+        hits_b.append(b[hit])
+        start = stop
+    rid = np.concatenate(hits_rid)
+    t = np.concatenate(hits_t)
+    bb = np.concatenate(hits_b)
+    np.minimum.at(best, rid, t)
+    win = t == best[rid]
+    best_id[rid[win]] = bb[win]
+    return best, best_id
+
+
+def cast_reference(dirs: np.ndarray, center: np.ndarray, rot: np.ndarray, half: np.ndarray,
+                   max_range: float = 200.0) -> np.ndarray:
+    """Per-ray, per-box Python loop (the benchmark's reference): first hit range per ray (inf: none)."""
+    out = np.full(len(dirs), np.inf)
+    boxes = [(rot[m].T.tolist(), (-rot[m].T @ center[m]).tolist(), half[m].tolist()) for m in range(len(center))]
+    for i, d in enumerate(dirs.tolist()):
+        best = math.inf
+        for Rt, o, h in boxes:
+            tn, tf = -math.inf, math.inf
+            for a in range(3):
+                da = Rt[a][0] * d[0] + Rt[a][1] * d[1] + Rt[a][2] * d[2]
+                if abs(da) < 1e-12:
+                    da = 1e-12
+                t1 = (-h[a] - o[a]) / da
+                t2 = (h[a] - o[a]) / da
+                if t1 > t2:
+                    t1, t2 = t2, t1
+                tn = max(tn, t1)
+                tf = min(tf, t2)
+            if tn <= tf and 1e-3 < tn < max_range and tn < best:
+                best = tn
+        out[i] = best
+    return out

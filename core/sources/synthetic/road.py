@@ -1,0 +1,164 @@
+"""Road geometry and the ground surface of the synthetic world (world frame, metres, z up).
+
+The main road's centreline is the graph ``y = f(x) = amp * sin(2 pi x / wavelength)`` (a straight
+street for urban, a gentle curve for highway). Road coordinates are (s, d): s = x, d = signed
+lateral offset, positive to the left of the +x direction::
+
+    world(x, d) = (x, f(x) + d / cos(theta(x)))        road(x, y) = (x, (y - f(x)) * cos(theta(x)))
+
+Ego traffic drives towards +x on the right (d < 0). The ground is not flat: long gentle
+slopes, small bumps, a road camber, kerbs with raised sidewalks (urban), a ditch (highway).
+Urban cross streets run along y at ``cross_x`` and cut the kerbs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# surface codes (LiDAR intensity is drawn per surface)
+ROAD, MARKING, SIDEWALK, GRASS = 0, 1, 2, 3
+SURFACE_INTENSITY = np.array([0.08, 0.55, 0.25, 0.15])
+
+
+@dataclass(frozen=True)
+class Road:
+    """One scenario's road layout plus its ground-height field (all lengths in metres)."""
+
+    kind: str  # "urban" | "highway"
+    amp: float = 0.0  # centreline amplitude (m)
+    wavelength: float = 1000.0  # centreline wavelength (m)
+    lane_w: float = 3.5
+    lanes_each_way: int = 2
+    median_half: float = 0.0  # highway: half width of the median (guard rail at d = 0)
+    parking_w: float = 2.5  # urban parking lane beyond the driving lanes
+    shoulder_w: float = 0.0  # highway hard shoulder
+    sidewalk_w: float = 3.5  # urban sidewalk beyond the kerb
+    kerb_h: float = 0.15
+    camber: float = 0.02  # cross slope of the carriageway (2 %)
+    cross_x: tuple[float, ...] = ()  # urban cross streets (x of their centrelines)
+    cross_half: float = 6.0  # half width of a cross street carriageway
+    # terrain: two long slopes (amplitude m, wavelength m, phase) and bumps
+    slopes: tuple[tuple[float, float, float], ...] = ((1.5, 400.0, 0.0),)
+    lateral_slope: float = 0.005
+    bumps: tuple[tuple[float, float, float, float, float], ...] = ()  # (amp, lx, ly, phx, phy)
+    extra: dict = field(default_factory=dict, compare=False, hash=False)
+
+    # ----- layout ---------------------------------------------------------------------------
+    @property
+    def carriage_half(self) -> float:
+        """|d| of the carriageway edge (kerb in urban, end of the shoulder on the highway)."""
+        if self.kind == "urban":
+            return self.lanes_each_way * self.lane_w + self.parking_w
+        return self.median_half + self.lanes_each_way * self.lane_w + self.shoulder_w
+
+    def lane_center(self, k: int, direction: int) -> float:
+        """d of lane k (0 = innermost) for traffic in +x (direction=+1, right side) or -x (-1)."""
+        d = self.median_half + (k + 0.5) * self.lane_w
+        return -d if direction > 0 else d
+
+    # ----- centreline -----------------------------------------------------------------------
+    def center_y(self, x: np.ndarray) -> np.ndarray:
+        return self.amp * np.sin(2 * np.pi * np.asarray(x) / self.wavelength)
+
+    def slope(self, x: np.ndarray) -> np.ndarray:
+        """f'(x)."""
+        k = 2 * np.pi / self.wavelength
+        return self.amp * k * np.cos(k * np.asarray(x))
+
+    def heading(self, x: np.ndarray) -> np.ndarray:
+        """Direction of +x traffic at x (rad, CCW from world +x)."""
+        return np.arctan(self.slope(x))
+
+    def to_world(self, x: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """Road (x, d) -> world y."""
+        return self.center_y(x) + np.asarray(d) * np.sqrt(1.0 + self.slope(x) ** 2)
+
+    def to_road(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """World (x, y) -> lateral offset d."""
+        return (np.asarray(y) - self.center_y(x)) / np.sqrt(1.0 + self.slope(x) ** 2)
+
+    def in_cross(self, x: np.ndarray) -> np.ndarray:
+        """Boolean: x lies within a cross street's carriageway (urban)."""
+        x = np.asarray(x)
+        if not self.cross_x:
+            return np.zeros(x.shape, bool)
+        cx = np.asarray(self.cross_x)
+        return np.min(np.abs(x[..., None] - cx), axis=-1) < self.cross_half
+
+    # ----- ground -----------------------------------------------------------------------------
+    def terrain(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        z = self.lateral_slope * y
+        for a, lam, ph in self.slopes:
+            z = z + a * np.sin(2 * np.pi * x / lam + ph)
+        for a, lx, ly, px, py in self.bumps:
+            z = z + a * np.sin(2 * np.pi * x / lx + px) * np.sin(2 * np.pi * y / ly + py)
+        return z
+
+    def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Ground height z (m) at world (x, y)."""
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        d = np.abs(self.to_road(x, y))
+        z = self.terrain(x, y)
+        edge = self.carriage_half
+        if self.kind == "urban":
+            road = np.minimum(d, edge)
+            z = z - self.camber * road
+            side = (d > edge) & ~self.in_cross(x)
+            z = z + np.where(side, self.kerb_h + 0.01 * np.minimum(d - edge, self.sidewalk_w), 0.0)
+        else:
+            inner = np.clip(d - self.median_half, 0.0, edge - self.median_half)
+            z = z - self.camber * inner
+            z = z + np.where(d < self.median_half, 0.08, 0.0)  # grassy median, raised
+            beyond = np.clip(d - edge, 0.0, None)
+            ditch = -0.6 * np.sin(np.pi * np.clip(beyond / 6.0, 0.0, 1.0)) + 0.25 * np.clip(beyond - 6.0, 0.0, 4.0) / 4.0
+            z = z + np.where(beyond > 0, ditch, 0.0)
+        return z
+
+    def surface(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Surface code per point (ROAD, MARKING, SIDEWALK, GRASS)."""
+        x = np.asarray(x, dtype=np.float64)
+        ds = self.to_road(x, y)
+        d = np.abs(ds)
+        edge = self.carriage_half
+        out = np.where(d <= edge, ROAD, SIDEWALK if self.kind == "urban" else GRASS).astype(np.int8)
+        if self.kind == "urban":
+            out = np.where(self.in_cross(x) & (d > edge), ROAD, out)
+            out = np.where(d > edge + self.sidewalk_w, GRASS, out)
+            lines = [0.0] + [k * self.lane_w for k in range(1, self.lanes_each_way + 1)]
+        else:
+            out = np.where(d < self.median_half, GRASS, out)
+            lines = [self.median_half + k * self.lane_w for k in range(self.lanes_each_way + 1)]
+        dashed = (np.mod(x, 12.0) < 4.0)
+        for i, ld in enumerate(lines):
+            solid = i == 0 or i == len(lines) - 1
+            on = np.abs(d - ld) < 0.08
+            if not solid:
+                on &= dashed
+            out = np.where(on & (out == ROAD), MARKING, out)
+        return out
+
+
+def make_road(kind: str, rng: np.random.Generator, x_span: tuple[float, float]) -> Road:
+    """A seeded road for scenario ``kind`` covering world x in ``x_span``."""
+    bumps = tuple(
+        (float(rng.uniform(0.02, 0.05)), float(rng.uniform(6.0, 25.0)), float(rng.uniform(6.0, 25.0)),
+         float(rng.uniform(0, 2 * np.pi)), float(rng.uniform(0, 2 * np.pi)))
+        for _ in range(3)
+    )
+    slopes = ((float(rng.uniform(0.8, 2.0)), float(rng.uniform(300.0, 600.0)), float(rng.uniform(0, 2 * np.pi))),
+              (float(rng.uniform(0.2, 0.5)), float(rng.uniform(80.0, 150.0)), float(rng.uniform(0, 2 * np.pi))))
+    if kind == "urban":
+        xs = []
+        x = x_span[0] + float(rng.uniform(20.0, 80.0))
+        while x < x_span[1]:
+            xs.append(round(x, 2))
+            x += float(rng.uniform(80.0, 130.0))
+        return Road(kind="urban", amp=0.0, lane_w=3.5, lanes_each_way=2, parking_w=2.5, sidewalk_w=3.5,
+                    cross_x=tuple(xs), cross_half=6.0, slopes=slopes, bumps=bumps,
+                    lateral_slope=float(rng.uniform(-0.006, 0.006)))
+    return Road(kind="highway", amp=float(rng.uniform(20.0, 45.0)), wavelength=float(rng.uniform(1200.0, 2000.0)),
+                lane_w=3.7, lanes_each_way=3, median_half=2.0, parking_w=0.0, shoulder_w=3.0, sidewalk_w=0.0,
+                kerb_h=0.0, slopes=slopes, bumps=bumps, lateral_slope=float(rng.uniform(-0.004, 0.004)))
