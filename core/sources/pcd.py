@@ -65,6 +65,8 @@ def _split_header(path: Path, blob: bytes) -> tuple[dict[str, list[str]], int]:
     while True:
         end = blob.find(b"\n", pos, _MAX_HEADER)
         if end < 0:
+            if len(blob) < _MAX_HEADER and blob[:1] in (b"#", b"V"):
+                raise DataError(f"truncated PCD: the file ends ({len(blob)} bytes) inside the header", path=path)
             raise DataError("not a PCD file: no 'DATA' line in the first 4 KiB", path=path)
         try:
             line = blob[pos:end].decode("ascii").strip()
