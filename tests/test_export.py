@@ -1,0 +1,131 @@
+"""ONNX export parity, INT8 quantization quality and the export command on tiny models and real frames."""
+
+import json
+
+import numpy as np
+import onnx
+import pytest
+import torch
+
+import core.evaluate as ev
+from core.config import Config, Grid, ModelConfig
+from core.errors import DataError
+from core.export import EncoderPart, check_onnx, correlation, export_onnx, heads, onnx_int8, quantize_int8, _ort_session
+from core.model import NVRadarNet, save_checkpoint
+from core.sources.fake import tiny_sequence
+from radarviz.cli import main as cli
+
+CFG = Config(grid=Grid(size_px=64, extent_m=32.0), model=ModelConfig(width=0.25, input_size=64))
+
+
+@pytest.fixture(scope="module")
+def frames():
+    seq = tiny_sequence(1.5, seed=7, radar_points=120)
+    return [torch.from_numpy(f.x)[None] for f in ev.prepared_frames(seq, CFG, range(len(seq)))]
+
+
+@pytest.fixture(scope="module")
+def model():
+    torch.manual_seed(0)
+    m = NVRadarNet(CFG.model)
+    for head in (m.cls_head, m.reg_head):  # give the heads some spread (fresh ones are near constant)
+        torch.nn.init.normal_(head.weight, std=0.05)
+    # batch-norm statistics of real inputs, as a trained model has
+    m.train()
+    with torch.no_grad():
+        m(torch.from_numpy(np.stack([f.x for f in ev.prepared_frames(tiny_sequence(1.0, seed=8, radar_points=120), CFG, range(8))])))
+    return m.eval()
+
+
+def test_frames_are_real_inputs(frames):
+    assert len(frames) >= 10
+    assert all(0 < float((f > 0).float().mean()) < 0.5 for f in frames)  # sparse, non-empty rasters
+
+
+def test_encoder_and_heads_rebuild_the_forward_exactly(model, frames):
+    x = frames[0]
+    with torch.no_grad():
+        ref = model(x)
+        out = heads(model, *EncoderPart(model)(x))
+    for k in ref:
+        assert torch.equal(ref[k], out[k])
+
+
+def test_onnx_matches_pytorch_and_batch_is_dynamic(tmp_path, model, frames):
+    p = export_onnx(model, tmp_path / "m.onnx", 64)
+    m = onnx.load(str(p))
+    assert max(o.version for o in m.opset_import if o.domain in ("", "ai.onnx")) >= 17
+    assert [o.name for o in m.graph.output] == ["cls", "reg", "occ"]
+    assert m.graph.input[0].type.tensor_type.shape.dim[0].dim_param == "batch"
+    res = check_onnx(model, p, frames[:3])
+    assert res["ok"], res
+    assert max(res["max_rel_err"].values()) <= 1e-4
+    # batch of 2 through ONNX Runtime
+    x2 = torch.cat(frames[:2])
+    got = _ort_session(p).run(["occ"], {"x": x2.numpy()})[0]
+    with torch.no_grad():
+        ref = model(x2)["occ"].numpy()
+    assert got.shape == (2, 2, 32, 32)
+    assert np.abs(got - ref).max() <= 1e-4 * np.abs(ref).max()
+
+
+def test_int8_correlates_with_fp32(model, frames):
+    calib, held = frames[:6], frames[6:]
+    q = quantize_int8(model, calib)
+    with torch.no_grad():
+        for x in held[:4]:
+            ref, out = model(x), q(x)
+            for k in ("cls", "reg", "occ"):
+                assert out[k].dtype == torch.float32 and out[k].shape == ref[k].shape
+                assert correlation(out[k], ref[k]) > 0.99, k
+    # the input model is untouched (still fp32 modules)
+    assert isinstance(model.block6[0][0], torch.nn.Conv2d)
+
+
+def test_onnxruntime_int8_correlates_with_fp32(tmp_path, model, frames):
+    p = export_onnx(model, tmp_path / "m.onnx", 64)
+    q = onnx_int8(p, tmp_path / "m8.onnx", frames[:6])
+    sess = _ort_session(q)
+    with torch.no_grad():
+        ref = model(frames[8])
+    got = dict(zip(("cls", "reg", "occ"), sess.run(None, {"x": frames[8].numpy()})))
+    for k in got:
+        assert correlation(got[k], ref[k]) > 0.99, k
+
+
+def test_quantize_needs_calibration(model):
+    with pytest.raises(DataError, match="at least one"):
+        quantize_int8(model, [])
+
+
+@pytest.fixture
+def drive(monkeypatch):
+    seq = tiny_sequence(1.5, seed=9, radar_points=120)
+    monkeypatch.setattr(ev, "open_data", lambda spec: (seq, spec))
+    return seq
+
+
+def test_export_command_writes_folder(tmp_path, model, drive, capsys):
+    ck = tmp_path / "tiny.pt"
+    save_checkpoint(ck, model, CFG)
+    out = tmp_path / "exp"
+    rc = cli(["export", "--checkpoint", str(ck), "--out", str(out), "--calib-frames", "4", "--eval-frames", "4",
+              "--repeats", "2", "--data", "fake"])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    assert {"model.onnx", "model_int8.onnx", "export.json"} <= {p.name for p in out.iterdir()}
+    rep = json.loads((out / "export.json").read_text())
+    assert rep["onnx_parity"]["ok"]
+    assert set(rep["latency_ms"]) == {"fp32 torch", "int8 torch.ao", "fp32 onnxruntime", "int8 onnxruntime"}
+    assert rep["int8_choice"] in ("int8 torch.ao", "int8 onnxruntime")
+    assert min(rep["metrics"]["int8 torch.ao"]["corr_with_fp32"].values()) > 0.99
+    assert "vehicle AP" in text and "matmul" in text
+    # refuses to overwrite, and a checkpoint that does not load writes nothing
+    assert cli(["export", "--checkpoint", str(ck), "--out", str(out), "--data", "fake"]) == 2
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"\x00" * 10)
+    out2 = tmp_path / "exp2"
+    assert cli(["export", "--checkpoint", str(bad), "--out", str(out2)]) == 2
+    err = capsys.readouterr().err
+    assert "bad.pt" in err and not out2.exists()
+    assert not [p for p in tmp_path.iterdir() if ".tmp-" in p.name]
