@@ -31,8 +31,9 @@ __all__ = ["RadialDistanceMap", "radial_distance_map", "rdm_reference"]
 
 @functools.lru_cache(maxsize=16)
 def _table(grid: Grid, n_angles: int, ref_xy: tuple[float, float], bin_m: float
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(index (n_angles, n_bins) int32 flat pixel, last in-grid bin (n_angles,) int64, angles)."""
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(pixel (A, K) int64 flat index of each run of equal pixels along a ray, start (A, K) int64 the
+    first sample of each run, last in-grid sample (A,), angles (A,), per-sample pixel (A, n_bins) int32)."""
     n = grid.size_px
     rx, ry = ref_xy
     E = grid.extent_m
@@ -52,9 +53,22 @@ def _table(grid: Grid, n_angles: int, ref_xy: tuple[float, float], bin_m: float
     # Past the edge repeat the last in-grid pixel: the first crossing can never be found there first.
     j = np.minimum(np.arange(n_bins)[None], np.maximum(last, 0)[:, None])
     flat = np.take_along_axis(flat, j, axis=1)
-    for a in (flat, last, ang):
+    # Consecutive samples often fall in the same pixel (bins are finer than pixels): keep one entry per
+    # run of equal pixels and the sample index where the run starts. The first crossing over runs is
+    # the first crossing over samples, with ~40 % fewer gathers.
+    new = np.ones(flat.shape, bool)
+    new[:, 1:] = flat[:, 1:] != flat[:, :-1]
+    run = np.cumsum(new, axis=1) - 1  # (A, B) run id per sample
+    k = int(run[:, -1].max()) + 1
+    a_idx, s_idx = np.nonzero(new)
+    runs = np.repeat(flat[:, -1:], k, axis=1).astype(np.int64)  # pad with the last pixel
+    start = np.repeat(np.maximum(last, 0)[:, None], k, axis=1).astype(np.int64)
+    runs[a_idx, run[a_idx, s_idx]] = flat[a_idx, s_idx]
+    start[a_idx, run[a_idx, s_idx]] = s_idx
+    samples = flat.astype(np.int32)
+    for a in (runs, start, last, ang, samples):
         a.setflags(write=False)
-    return flat, last.astype(np.int64), ang
+    return runs, start, last.astype(np.int64), ang, samples
 
 
 class RadialDistanceMap:
@@ -79,8 +93,8 @@ class RadialDistanceMap:
         self.bin_m = float(grid.res / 2 if bin_m is None else bin_m)
         if not (np.isfinite(self.bin_m) and self.bin_m > 0):
             raise DataError(f"RadialDistanceMap: bin_m must be positive, got {bin_m!r}")
-        self._index, self._last, self.angles = _table(grid, self.n_angles, ref, self.bin_m)
-        self.n_bins = self._index.shape[1]
+        self._index, self._start, self._last, self.angles, self._samples = _table(grid, self.n_angles, ref, self.bin_m)
+        self.n_bins = self._samples.shape[1]
         self.ranges = np.arange(self.n_bins) * self.bin_m
         self.max_range = float(self.ranges[-1])
         self.last_range = self._last * self.bin_m  # (A,) where each ray leaves the grid
@@ -99,19 +113,20 @@ class RadialDistanceMap:
         return p.reshape(p.shape[:-2] + (n * n,))
 
     def polar(self, p_occ) -> np.ndarray:
-        """p_occ (..., H, W) -> polar (..., n_angles, n_bins), same dtype."""
+        """p_occ (..., H, W) -> polar (..., n_angles, n_bins), same dtype (nearest neighbour)."""
         flat = self._flat(p_occ)
-        return flat[..., self._index]
+        return np.take(flat, self._samples, axis=-1)
 
     def __call__(self, p_occ, threshold: float = 0.5) -> np.ndarray:
         """Distance (m, float32) per angle to the boundary: see the module docstring."""
         if not np.isfinite(threshold):
             raise DataError(f"RDM threshold {threshold} is not finite")
         occ = self._flat(p_occ) >= threshold  # threshold the map once, gather bytes; NaN never crosses
-        hit = occ[..., self._index]  # (..., A, B)
-        first = np.argmax(hit, axis=-1)
-        any_hit = np.take_along_axis(hit, first[..., None], axis=-1)[..., 0]
-        d = np.where(any_hit, np.maximum(first - 0.5, 0.0), self._last)
+        hit = np.take(occ, self._index, axis=-1)  # (..., A, K) over runs of equal pixels
+        k = np.argmax(hit, axis=-1)  # first run that crosses
+        any_hit = np.take_along_axis(hit, k[..., None], axis=-1)[..., 0]
+        j = np.take_along_axis(np.broadcast_to(self._start, hit.shape), k[..., None], axis=-1)[..., 0]
+        d = np.where(any_hit, np.maximum(j - 0.5, 0.0), self._last)
         return (d * self.bin_m).astype(np.float32)
 
 

@@ -105,3 +105,124 @@ def make_lidar_sweep(beams: int = 128, *, n_azimuth: int = 1800, seed: int = 0, 
     p += rng.normal(0, 0.01, p.shape)
     r = ring[ok] if rings else np.full(int(ok.sum()), -1, np.int16)
     return LidarSweep(xyz=p, intensity=rng.uniform(0, 1, len(p)), ring=r, t=0.0)
+
+
+# ----------------------------------------------------------------------------------- references
+def accumulate_reference(seq, index: int, cfg: AccumConfig) -> RadarPoints:
+    """Plain version: one 4x4 product per detection in a Python loop."""
+    t = float(seq.times[index])
+    pts = seq.radar_between(t - cfg.window_s, t)
+    T = geometry.se3_inv(seq.pose_at(t))
+    xyz = np.empty((len(pts), 3), np.float32)
+    for i in range(len(pts)):
+        xyz[i] = (T @ np.append(pts.xyz[i].astype(np.float64), 1.0))[:3]
+    out = pts.select(slice(None))
+    out.xyz = xyz
+    out.age = (t - pts.t).astype(np.float32)
+    return out.select(out.rcs >= cfg.rcs_min_dbsm)
+
+
+def _p_occ_map(grid: Grid, seed: int = 0) -> np.ndarray:
+    """A plausible occupancy probability map: free road area of irregular radius, noisy."""
+    rng = np.random.default_rng(seed)
+    n = grid.size_px
+    x, y = np.broadcast_arrays(*grid.rc_to_xy(np.arange(n)[:, None], np.arange(n)[None, :]))
+    a = np.arctan2(y, x)
+    radius = 35.0 + 15.0 * np.sin(3 * a) + 8.0 * np.cos(7 * a)
+    p = 1.0 / (1.0 + np.exp(-(np.hypot(x, y) - radius)))
+    return np.clip(p + rng.normal(0, 0.05, p.shape), 0, 1).astype(np.float32)
+
+
+# ----------------------------------------------------------------------------------------- main
+def _row(stage: str, n, fast, ref=None, scale: float = 1.0, **extra) -> dict:
+    r = {"stage": stage, "N": n, "fast_ms": fast.median_ms, "fast_spread_ms": fast.spread_ms, "fast": fast}
+    if ref is not None:
+        ref_ms = ref.median_ms * scale
+        r.update(ref_ms=ref_ms, ref_spread_ms=ref.spread_ms * scale, ratio=ref_ms / max(fast.median_ms, 1e-9), ref=ref,
+                 ref_scale=scale)
+    r.update(extra)
+    return r
+
+
+def run_benchmark(sizes=(2000, 10000, 50000), repeats: int = 20, ref_repeats: int = 5, synthetic: bool = True,
+                  beams=(32, 128)) -> dict:
+    from core.labels.freespace import freespace_reference, freespace_target, ray_profile
+    from core.labels.propagate import count_in_boxes_reference, propagate
+    from core.preprocess import accumulate, rasterize, rasterize_reference
+    from core.rdm import RadialDistanceMap, rdm_reference
+
+    grid, norm = Grid(), FeatureNorm()
+    head = grid.scaled(2)
+    acfg, lcfg, fcfg = AccumConfig(), LabelConfig(), FreespaceConfig()
+    gflops_before = matmul_gflops()
+    rows: list[dict] = []
+    boxes = make_boxes(200, seed=1)
+    for n in sizes:
+        seq = make_radar_sequence(n, seed=n)
+        pts = accumulate(seq, 0, acfg)
+        rows.append(_row("accumulate", n, time_fn("accumulate", lambda: accumulate(seq, 0, acfg), repeats=repeats),
+                         time_fn("accumulate_ref", lambda: accumulate_reference(seq, 0, acfg), repeats=ref_repeats),
+                         kept=len(pts)))
+        rows.append(_row("rasterize", n, time_fn("rasterize", lambda: rasterize(pts, grid, norm), repeats=repeats),
+                         time_fn("rasterize_ref", lambda: rasterize_reference(pts, grid, norm), repeats=ref_repeats)))
+        xy = pts.xyz[:, :2]
+        rows.append(_row("propagate (200 boxes)", n, time_fn("propagate", lambda: propagate(boxes, pts, lcfg), repeats=repeats),
+                         time_fn("propagate_ref", lambda: count_in_boxes_reference(xy, boxes.center, boxes.size, boxes.yaw,
+                                                                                   lcfg.box_margin_m), repeats=ref_repeats)))
+    if synthetic:
+        try:
+            from core.sources.synthetic import make_sequence
+        except ImportError:
+            make_sequence = None
+        if make_sequence is not None:
+            seq = make_sequence("urban", seed=0, duration_s=4.0, rig="paper8", lidar_beams=32)
+            i = len(seq) // 2
+            n_acc = len(accumulate(seq, i, acfg))
+            rows.append(_row("accumulate paper8 urban 0.5 s", n_acc,
+                             time_fn("accumulate_paper8", lambda: accumulate(seq, i, acfg), repeats=repeats),
+                             time_fn("accumulate_paper8_ref", lambda: accumulate_reference(seq, i, acfg), repeats=ref_repeats)))
+    for b in beams:
+        sweep = make_lidar_sweep(b, n_azimuth=2500 if b == 128 else 1100, seed=b)
+        n_obst = int(ray_profile(sweep, fcfg)["obstacle"].sum())
+        sub = min(n_obst, 1000)
+        fast = time_fn(f"freespace{b}", lambda: freespace_target(sweep, boxes, head, fcfg), repeats=max(repeats // 2, 3))
+        ref = time_fn(f"freespace{b}_ref", lambda: freespace_reference(sweep, head, fcfg, max_points=sub),
+                      repeats=max(ref_repeats // 2, 1))
+        rows.append(_row(f"freespace_target {b}-beam @{head.size_px}px", len(sweep), fast, ref,
+                         scale=n_obst / max(sub, 1), obstacle_points=n_obst, ref_points_timed=sub))
+    p = _p_occ_map(grid)
+    rdm = RadialDistanceMap(grid, 720)
+    rows.append(_row("RDM 800px -> 720 angles", grid.size_px ** 2, time_fn("rdm", lambda: rdm(p, 0.5), repeats=repeats),
+                     time_fn("rdm_ref", lambda: rdm_reference(p, grid, 0.5, 720), repeats=max(ref_repeats // 2, 1))))
+    from core.rdm import _table
+
+    t_init = time.perf_counter()
+    _table.__wrapped__(grid, 720, (0.0, 0.0), grid.res / 2)  # the uncached index-table build
+    rdm_init_ms = (time.perf_counter() - t_init) * 1e3
+    return {"matmul_gflops": gflops_before, "matmul_gflops_after": matmul_gflops(), "rows": rows,
+            "rdm_table_build_ms": rdm_init_ms}
+
+
+def main(args: argparse.Namespace | None = None) -> int:
+    args = args or argparse.Namespace(json=None, repeats=None, quick=False)
+    quick = bool(getattr(args, "quick", False))
+    repeats = getattr(args, "repeats", None) or (5 if quick else 20)
+    sizes = (2000, 10000) if quick else (2000, 10000, 50000)
+    res = run_benchmark(sizes=sizes, repeats=repeats, ref_repeats=2 if quick else 5,
+                        beams=(32,) if quick else (32, 128))
+    cols = ["stage", "N", "fast_ms", "fast_spread_ms", "ref_ms", "ratio"]
+    print_table(f"bench preprocess (matmul {res['matmul_gflops']:.0f} -> {res['matmul_gflops_after']:.0f} GFLOP/s; "
+                f"RDM table build {res['rdm_table_build_ms']:.0f} ms once)", res["rows"], cols)
+    print("references: per-detection 4x4 loop (accumulate), np.add.at (rasterize), dense M x N points_in_boxes "
+          "(propagate), per-point Python ray marching on a subset scaled to all obstacle points (freespace), "
+          "per-ray Python loop (RDM). spread = p90 - p10.")
+    write_json(getattr(args, "json", None), {"benchmark": "preprocess", **res})
+    return 0
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--json")
+    p.add_argument("--repeats", type=int)
+    p.add_argument("--quick", action="store_true")
+    raise SystemExit(main(p.parse_args()))
