@@ -1,0 +1,398 @@
+"""Label editing in the browser: select, move / rotate, resize, set class, add, delete, ignore, undo / redo.
+
+Scene: every label of the frame shown gets a translucent pickable box (``/edit/pick/<row>``, viser
+``add_box`` with ``on_click``); clicking one selects it and puts a transform gizmo
+(``/edit/gizmo``, ``add_transform_controls``) on it. Dragging moves the box at once; releasing the
+gizmo commits the move (the yaw is taken from the gizmo's heading, roll / pitch are dropped). With
+"Add box on click" on, a click on the ground (``scene.on_pointer_event("click")``, ray meets z = 0)
+adds a box of the chosen class there.
+
+Panel: the label dropdown (select without the mouse), class, length / width / height, x / y / yaw,
+"Apply to" (this frame or the whole track), Apply, Delete, Ignore / Unignore, Undo / Redo, the
+status line. Values typed into the panel are validated (NaN, size <= 0 -> refused with a
+notification, nothing written).
+
+Every edit goes through :class:`radarviz.journal.LabelStore`: appended to labels.journal with fsync,
+then applied; only then does the status line say "saved". State is server-side and the GUI is the
+server's shared GUI, so every tab shows the same labels and selection; concurrent edits are serialised
+by the store (the later one wins, both tabs show it, each is in the journal).
+
+Keyboard shortcuts: viser 1.1.1 has no key-event API. A small script in an ``add_html`` element
+(run through an ``<img onerror>`` because viser inserts the HTML without running <script> tags) maps
+keys to the panel's buttons in the browser: Delete = Delete, Ctrl+Z = Undo, Ctrl+Y / Ctrl+Shift+Z =
+Redo, I = Ignore, U = Unignore, N = toggle "Add box on click", Esc = Deselect. Keys typed into an
+input field are left alone.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import viser
+import viser.transforms as vtf
+
+from core import geometry
+from core.types import CLASS_NAMES, Boxes
+from radarviz.edits import EditError
+from radarviz.journal import LabelStore
+
+if TYPE_CHECKING:
+    from radarviz.app import App
+
+__all__ = ["LabelsPanel", "SHORTCUTS_HTML", "DEFAULT_SIZE"]
+
+log = logging.getLogger(__name__)
+
+DEFAULT_SIZE = {0: (4.5, 1.9, 1.6), 1: (0.8, 0.8, 1.8), 2: (1.8, 0.7, 1.6)}  # l, w, h per class (m)
+SCOPES = ("this frame", "whole track")
+PICK_COLOR = (90, 160, 255)
+SEL_COLOR = (255, 0, 255)
+
+_KEYMAP = {"Delete": "Delete", "z": "Undo", "y": "Redo", "Z": "Redo", "i": "Ignore", "u": "Unignore",
+           "n": "Add box on click", "Escape": "Deselect"}
+SHORTCUTS_HTML = (
+    '<div style="font-size:0.8em;opacity:0.8">Keys: Del delete · Ctrl+Z undo · Ctrl+Y redo · I ignore · '
+    'U unignore · N add mode · Esc deselect</div>'
+    '<img src="data:," style="display:none" onerror="'
+    "if(!window.__rvKeys){window.__rvKeys=1;document.addEventListener('keydown',function(e){"
+    "var t=e.target;if(t&&(t.tagName==='INPUT'||t.tagName==='TEXTAREA'||t.isContentEditable))return;"
+    "var k=e.key,name=null,ctl=e.ctrlKey||e.metaKey;"
+    "if(k==='Delete')name='Delete';else if(ctl&&(k==='z'||k==='Z'))name=e.shiftKey?'Redo':'Undo';"
+    "else if(ctl&&k==='y')name='Redo';else if(!ctl&&(k==='i'||k==='I'))name='Ignore';"
+    "else if(!ctl&&(k==='u'||k==='U'))name='Unignore';else if(k==='Escape')name='Deselect';"
+    "else if(!ctl&&(k==='n'||k==='N')){var c=[...document.querySelectorAll('label')].find(l=>l.textContent"
+    ".trim()==='Add box on click');if(c){c.click();e.preventDefault();}return;}"
+    "if(!name)return;var b=[...document.querySelectorAll('button')].find(b=>b.textContent.trim()===name);"
+    "if(b){b.click();e.preventDefault();}});}"
+    '">'
+)
+
+
+def _fmt_key(key: str, boxes: Boxes, i: int) -> str:
+    tid = int(boxes.track_id[i])
+    return f"{key} {CLASS_NAMES[int(boxes.label[i])]}" + (f" (track {tid})" if tid >= 0 else "")
+
+
+class LabelsPanel:
+    """The labelling panel of an :class:`radarviz.app.App`; ``store`` holds the durable edits."""
+
+    def __init__(self, app: "App", store: LabelStore) -> None:
+        self.app, self.store = app, store
+        self.server: viser.ViserServer = app.server
+        self.scene = self.server.scene
+        gui = self.server.gui
+        self._lock = threading.RLock()
+        self._syncing = False
+        self.selected: str | None = None
+        self.shown_frame = -1
+        self.shown_version = -1
+        self.pick: dict[str, Any] = {}  # key -> box handle
+        self.gizmo = None
+        self.last_confirm_ms: float | None = None  # action -> durable + status shown
+        self.add_mode_handler = None
+
+        self.md_sel = gui.add_markdown("No label selected. Click a box or pick one below.")
+        self.dd_label = gui.add_dropdown("Label", ("(none)",), initial_value="(none)")
+        self.dd_class = gui.add_dropdown("Class", CLASS_NAMES, initial_value=CLASS_NAMES[0])
+        self.num_l = gui.add_number("Length (m)", 4.5, step=0.05)
+        self.num_w = gui.add_number("Width (m)", 1.9, step=0.05)
+        self.num_h = gui.add_number("Height (m)", 1.6, step=0.05)
+        self.num_x = gui.add_number("x (m)", 0.0, step=0.05)
+        self.num_y = gui.add_number("y (m)", 0.0, step=0.05)
+        self.num_yaw = gui.add_number("Yaw (deg)", 0.0, step=1.0)
+        self.dd_scope = gui.add_dropdown("Apply to", SCOPES, initial_value=SCOPES[0])
+        self.btn_apply = gui.add_button("Apply", icon=viser.Icon.CHECK)
+        self.btn_delete = gui.add_button("Delete", icon=viser.Icon.TRASH, color="red")
+        self.btn_ignore = gui.add_button("Ignore", icon=viser.Icon.EYE_OFF)
+        self.btn_unignore = gui.add_button("Unignore", icon=viser.Icon.EYE)
+        self.btn_undo = gui.add_button("Undo", icon=viser.Icon.ARROW_BACK_UP)
+        self.btn_redo = gui.add_button("Redo", icon=viser.Icon.ARROW_FORWARD_UP)
+        self.btn_deselect = gui.add_button("Deselect", icon=viser.Icon.X)
+        self.cb_add = gui.add_checkbox("Add box on click", False,
+                                       hint="Click on the ground to add a box of the chosen class")
+        self.md_status = gui.add_markdown(self._status_text())
+        self.html_keys = gui.add_html(SHORTCUTS_HTML)
+
+        self.dd_label.on_update(self._on_label_dropdown)
+        self.btn_apply.on_click(self._on_apply)
+        self.btn_delete.on_click(lambda e: self._flag("delete", e))
+        self.btn_ignore.on_click(lambda e: self._flag("ignore", e))
+        self.btn_unignore.on_click(lambda e: self._flag("unignore", e))
+        self.btn_undo.on_click(lambda e: self._undo_redo("undo", e))
+        self.btn_redo.on_click(lambda e: self._undo_redo("redo", e))
+        self.btn_deselect.on_click(lambda e: self.select(None))
+        self.cb_add.on_update(self._on_add_mode)
+        store.on_change(self._on_store_change)
+        if store.warnings:
+            self.md_status.content = "**Journal problems (lines skipped):**\n\n" + "\n\n".join(
+                f"- {w}" for w in store.warnings[:10])
+
+    # ---- helpers ----------------------------------------------------------------------------------
+    @property
+    def frame(self) -> int:
+        return int(self.app.frame)
+
+    def scope(self) -> str:
+        return "track" if self.dd_scope.value == SCOPES[1] else "box"
+
+    def _status_text(self, extra: str = "") -> str:
+        m = self.store.model
+        text = f"{len(m.applied)} edits applied, {len(m.redo_stack)} to redo"
+        return text + (f" · {extra}" if extra else "")
+
+    def _error(self, event, message: str) -> None:
+        self.md_status.content = f"**Refused:** {message}"
+        clients = [event.client] if event is not None and getattr(event, "client", None) is not None \
+            else list(self.server.get_clients().values())
+        for c in clients:
+            try:
+                c.add_notification("Edit refused", message, color="red", auto_close_seconds=8.0)
+            except Exception:
+                pass
+
+    def _commit(self, event, build) -> None:
+        t0 = time.perf_counter()
+        try:
+            e = self.store.commit(build)
+        except EditError as err:
+            self._error(event, str(err))
+            return
+        except Exception as err:  # the journal could not be written: say so, keep the app alive
+            log.exception("edit failed")
+            self._error(event, f"{type(err).__name__}: {err}")
+            return
+        self.last_confirm_ms = (time.perf_counter() - t0) * 1e3
+        self.md_status.content = self._status_text(
+            f"saved {e.op} of {e.key} (journal #{self.store.journal.next_seq - 1}, durable) "
+            f"in {self.last_confirm_ms:.1f} ms")
+
+    # ---- store -> GUI -----------------------------------------------------------------------------
+    def _on_store_change(self, kind: str, edit) -> None:
+        """Any tab's edit (or undo / redo): redraw labels and the pipeline's result of that frame."""
+        if kind != "edit":
+            self.md_status.content = self._status_text(f"{kind} saved (durable)")
+        self.refresh(force=True)
+        self.app.request_redraw()
+
+    def refresh(self, force: bool = False) -> None:
+        """Rebuild pick boxes, the label dropdown and the selection fields for the frame shown."""
+        with self._lock:
+            i = self.frame
+            ver = self.store.model.version
+            if not force and i == self.shown_frame and ver == self.shown_version:
+                return
+            cur = self.store.corrected(i)
+            self.shown_frame, self.shown_version = i, ver
+            keys = list(cur.keys)
+            with self.server.atomic():
+                for k in [k for k in self.pick if k not in keys]:
+                    self.pick.pop(k).remove()
+                for j, k in enumerate(keys):
+                    self._draw_pick(k, cur.boxes, j)
+                options = ["(none)"] + [_fmt_key(k, cur.boxes, j) for j, k in enumerate(keys)]
+                self._syncing = True
+                try:
+                    self.dd_label.options = tuple(options)
+                    if self.selected not in keys:
+                        self.selected = None
+                    self._sync_fields(cur)
+                finally:
+                    self._syncing = False
+
+    def _draw_pick(self, key: str, boxes: Boxes, j: int) -> None:
+        c = boxes.center[j]
+        wxyz = vtf.SO3.from_z_radians(float(boxes.yaw[j])).wxyz
+        sel = key == self.selected
+        color = SEL_COLOR if sel else ((150, 150, 150) if boxes.ignore[j] else PICK_COLOR)
+        h = self.pick.get(key)
+        dims = tuple(float(v) for v in boxes.size[j])
+        if h is None:
+            h = self.scene.add_box(f"/edit/pick/{key.replace(':', '_')}", color=color, dimensions=dims,
+                                   opacity=0.35 if sel else 0.18, position=tuple(float(v) for v in c), wxyz=wxyz,
+                                   cast_shadow=False, receive_shadow=False)
+            h.on_click(lambda ev, k=key: self.select(k, ev))
+            self.pick[key] = h
+        else:
+            h.dimensions, h.position, h.wxyz = dims, tuple(float(v) for v in c), wxyz
+            h.color, h.opacity = color, 0.35 if sel else 0.18
+
+    def _sync_fields(self, cur) -> None:
+        """Panel fields and gizmo from the selected label (called with _syncing set)."""
+        j = None if self.selected is None else cur.index_of(self.selected)
+        if j is None:
+            self.dd_label.value = "(none)"
+            self.md_sel.content = "No label selected. Click a box or pick one below."
+            if self.gizmo is not None:
+                self.gizmo.visible = False
+            self._highlight([])
+            return
+        b = cur.boxes
+        self.dd_label.value = _fmt_key(self.selected, b, j)
+        self.dd_class.value = CLASS_NAMES[int(b.label[j])]
+        self.num_l.value, self.num_w.value, self.num_h.value = (round(float(v), 3) for v in b.size[j])
+        self.num_x.value, self.num_y.value = round(float(b.center[j, 0]), 3), round(float(b.center[j, 1]), 3)
+        self.num_yaw.value = round(float(np.rad2deg(b.yaw[j])), 2)
+        tid = int(b.track_id[j])
+        self.md_sel.content = (f"**{self.selected}** · {CLASS_NAMES[int(b.label[j])]}"
+                               + (f" · track {tid}" if tid >= 0 else " · no track")
+                               + (" · **ignored**" if b.ignore[j] else ""))
+        pos = tuple(float(v) for v in b.center[j])
+        wxyz = vtf.SO3.from_z_radians(float(b.yaw[j])).wxyz
+        if self.gizmo is None:
+            self.gizmo = self.scene.add_transform_controls("/edit/gizmo", scale=2.5, position=pos, wxyz=wxyz,
+                                                           depth_test=False)
+            self.gizmo.on_update(self._on_gizmo_event)
+        else:
+            self.gizmo.position, self.gizmo.wxyz = pos, wxyz
+            self.gizmo.visible = True
+        self._highlight([j])
+
+    def _highlight(self, rows: list[int]) -> None:
+        try:
+            layer = self.app.layer("labels")
+        except StopIteration:
+            return
+        if set(rows) != getattr(layer, "selected", set()):
+            layer.set_selection(rows)
+
+    # ---- GUI -> store -----------------------------------------------------------------------------
+    def select(self, key: str | None, event=None) -> None:
+        with self._lock:
+            self.selected = key
+            self.refresh(force=True)
+
+    def _on_label_dropdown(self, event) -> None:
+        if self._syncing:
+            return
+        value = self.dd_label.value
+        self.select(None if value == "(none)" else value.split(" ", 1)[0], event)
+
+    def _on_apply(self, event) -> None:
+        key, i = self.selected, self.frame
+        if key is None:
+            self._error(event, "select a label first")
+            return
+        cur = self.store.corrected(i)
+        j = cur.index_of(key)
+        if j is None:
+            self._error(event, f"label {key} is gone (deleted in another tab?)")
+            return
+        b, scope = cur.boxes, self.scope()
+        size = [self.num_l.value, self.num_w.value, self.num_h.value]
+        label = CLASS_NAMES.index(self.dd_class.value)
+        pose = [self.num_x.value, self.num_y.value, float(b.center[j, 2])]
+        yaw = float(np.deg2rad(self.num_yaw.value)) if self.num_yaw.value is not None else float("nan")
+        did = False
+        if not np.allclose(np.asarray(size, dtype=float), b.size[j], atol=1e-4):
+            self._commit(event, lambda m: m.make_size(i, key, size, scope))
+            did = True
+        if label != int(b.label[j]):
+            self._commit(event, lambda m: m.make_class(i, key, label, scope))
+            did = True
+        if (not np.allclose(np.asarray(pose, dtype=float)[:2], b.center[j, :2], atol=1e-4)
+                or abs(float(geometry.wrap_angle(yaw - float(b.yaw[j])))) > 1e-4 or not np.isfinite(yaw)):
+            self._commit(event, lambda m: m.make_pose(i, key, pose, yaw, scope))
+            did = True
+        if not did:
+            self.md_status.content = self._status_text("nothing changed")
+
+    def _flag(self, op: str, event) -> None:
+        key, i = self.selected, self.frame
+        if key is None:
+            self._error(event, "select a label first")
+            return
+        self._commit(event, lambda m: m.make_flag(op, i, key, self.scope()))
+
+    def _undo_redo(self, kind: str, event) -> None:
+        t0 = time.perf_counter()
+        try:
+            e = self.store.undo() if kind == "undo" else self.store.redo()
+        except Exception as err:
+            self._error(event, f"{type(err).__name__}: {err}")
+            return
+        if e is None:
+            self.md_status.content = self._status_text(f"nothing to {kind}")
+            return
+        self.last_confirm_ms = (time.perf_counter() - t0) * 1e3
+        self.md_status.content = self._status_text(f"{kind} of {e.op} {e.key} saved (durable) "
+                                                   f"in {self.last_confirm_ms:.1f} ms")
+
+    def _on_gizmo_event(self, event) -> None:
+        """viser 1.1.1: one callback per drag phase (start / update / end)."""
+        if getattr(event, "phase", "update") == "end":
+            self._on_gizmo_release(event)
+        else:
+            self._on_gizmo_move(event)
+
+    def _on_gizmo_move(self, handle) -> None:
+        """While dragging: move the picked box with the gizmo (no edit yet)."""
+        key = self.selected
+        if key is None or key not in self.pick or self._syncing:
+            return
+        g = self.gizmo
+        self.pick[key].position = g.position
+        self.pick[key].wxyz = g.wxyz
+
+    def _on_gizmo_release(self, handle) -> None:
+        key, i = self.selected, self.frame
+        if key is None or self._syncing:
+            return
+        g = self.gizmo
+        yaw = float(geometry.yaw_of(vtf.SO3(np.asarray(g.wxyz)).as_matrix()))
+        pos = np.asarray(g.position, np.float64)
+        self._commit(None, lambda m: m.make_pose(i, key, pos, yaw, self.scope()))
+        self.refresh(force=True)  # snap the gizmo back to yaw-only
+
+    def _on_add_mode(self, event) -> None:
+        if self.cb_add.value:
+            if self.add_mode_handler is None:
+                @self.scene.on_pointer_event("click")
+                def _(ev: viser.ScenePointerEvent) -> None:
+                    self.add_at_ray(ev.ray_origin, ev.ray_direction, ev)
+                self.add_mode_handler = _
+        elif self.add_mode_handler is not None:
+            self.scene.remove_pointer_callback()
+            self.add_mode_handler = None
+
+    def add_at_ray(self, origin, direction, event=None) -> None:
+        """Add a box of the chosen class where the ray meets the ground plane z = 0 (rig frame)."""
+        if origin is None or direction is None:
+            return
+        o, d = np.asarray(origin, float), np.asarray(direction, float)
+        if abs(d[2]) < 1e-6 or -o[2] / d[2] <= 0:
+            self._error(event, "that click does not hit the ground")
+            return
+        p = o + d * (-o[2] / d[2])
+        label = CLASS_NAMES.index(self.dd_class.value)
+        size = DEFAULT_SIZE[label]
+        i = self.frame
+        center = [p[0], p[1], size[2] / 2]
+        self._commit(event, lambda m: m.make_add(i, center, 0.0, size, label))
+        added = self.store.model.applied[-1] if self.store.model.applied else None
+        if added is not None and added.op == "add":
+            self.select(added.key)
+
+    # ---- app hooks -------------------------------------------------------------------------------
+    def update(self, r) -> None:
+        """Called by the app on every draw: follow frame changes."""
+        if r.index != self.shown_frame:
+            if self.selected is not None and not self.selected.startswith("n:"):
+                # keep a tracked object selected across frames: the same track's box in the new frame
+                self.selected = self._same_track(self.selected, self.shown_frame, r.index)
+            self.refresh()
+
+    def _same_track(self, key: str, old: int, new: int) -> str | None:
+        try:
+            a = self.store.corrected(old)
+            j = a.index_of(key)
+            if j is None or int(a.boxes.track_id[j]) < 0:
+                return None
+            b = self.store.corrected(new)
+            hit = np.flatnonzero(b.boxes.track_id == a.boxes.track_id[j])
+            return b.keys[int(hit[0])] if len(hit) else None
+        except Exception:
+            return None

@@ -1,0 +1,354 @@
+"""Session panel and the glue that installs the app's part 2 (labelling, jobs, sessions) into an App.
+
+``install(app)`` (called once after ``App(...)`` is built) does:
+
+* a :class:`radarviz.journal.LabelStore` on the session folder (replays labels.journal), and hooks it
+  into the app's Pipeline: the pipeline's ``frame(i)`` then returns the frame with the corrected labels,
+  and the cache keys of the stages that read labels (propagate, free-space target, metrics) carry the
+  frame's edit fingerprint, so an edit re-runs exactly those stages of the frames it touches;
+* the Labels, Jobs and Session tabs (``app.add_panel``);
+* :class:`AppStateSync`: restores state.toml (frame, thresholds, layers, checkpoint) and rewrites it
+  atomically (radarviz.session_state) whenever those change, from a background thread.
+
+Session panel: the folder shown, journal problems, "Save as" (copy to a new folder and keep working
+there after a restart), "New session" (a fresh folder with this session's data and no edits) and
+"Open": all three validate the folder and then restart the server process on it when the app runs
+under ``radarviz serve`` / ``app.py`` (``os.execv``; open tabs reconnect by themselves), or say which
+command opens it otherwise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import viser
+
+from core.errors import DataError
+from radarviz import session_state
+from radarviz.journal import LabelStore
+
+if TYPE_CHECKING:
+    from radarviz.app import App
+
+__all__ = ["install", "Part2", "AppStateSync", "SessionsPanel", "attach_labels"]
+
+log = logging.getLogger(__name__)
+
+# F's thresholds panel handles -> (config section, field)
+_THRESHOLD_HANDLES = {"gui_rcs": ("accum", "rcs_min_dbsm"), "gui_window": ("accum", "window_s"),
+                      "gui_min_det": ("labels", "min_radar_points"), "gui_range": ("labels", "filter_range_m"),
+                      "gui_p_occ": ("model", "p_occ")}
+_LABEL_STAGES = ("propagate", "target", "rdm_target", "metrics")
+
+
+def attach_labels(pipeline, store_factory):
+    """Make ``pipeline`` use corrected labels. ``store_factory(raw_source)`` builds the LabelStore from
+    the raw frame source ``i -> (boxes, world_from_rig)``. Returns the store."""
+    raw_frame = pipeline.frame
+    raw_keys = pipeline.keys
+
+    def source(i: int):
+        f = raw_frame(i)
+        return f.boxes, f.world_from_rig
+
+    store = store_factory(source)
+
+    def frame(i: int):
+        f = raw_frame(i)
+        cur = store.corrected(i)
+        if f.boxes is None and not cur.fingerprint:
+            return f
+        return dataclasses.replace(f, boxes=cur.boxes)
+
+    def keys(i: int, p):
+        k = raw_keys(i, p)
+        fp = store.corrected(i).fingerprint
+        if fp:
+            k = {s: (v + (("edits",) + fp,) if s in _LABEL_STAGES else v) for s, v in k.items()}
+        return k
+
+    pipeline.frame = frame
+    pipeline.keys = keys
+    return store
+
+
+@dataclasses.dataclass
+class Part2:
+    store: LabelStore
+    runner: Any
+    labels: Any
+    jobs: Any
+    sessions: Any
+    state: "AppStateSync"
+
+    def close(self) -> None:
+        self.state.close()
+        self.runner.close()
+        self.store.close()
+
+
+def install(app: "App", *, restart=None) -> Part2 | None:
+    """Add labelling, jobs and sessions to an App (None when the app shows a problem page)."""
+    from radarviz.commands.export_labels import to_json_doc
+    from radarviz.jobs import JobRunner
+    from radarviz.panels.jobs import JobsPanel
+    from radarviz.panels.labels import LabelsPanel
+
+    if app.pipeline is None:
+        return None
+    folder = app.session.dir if app.session is not None else None
+    if folder is None:
+        raise DataError("labelling needs a session folder")
+    store = attach_labels(app.pipeline, lambda src: LabelStore(folder, src))
+    runner = JobRunner(folder)
+    labels = app.add_panel(lambda a: LabelsPanel(a, store), tab="Labels")
+    name = app.session.name if app.session is not None else "session"
+    jobs = app.add_panel(lambda a: JobsPanel(a, runner, labels_doc=lambda: to_json_doc(name, a.pipeline.seq, store)),
+                         tab="Jobs")
+    sessions = app.add_panel(lambda a: SessionsPanel(a, store, restart=restart), tab="Session")
+    state = AppStateSync(app, folder)
+    state.restore()
+    part = Part2(store=store, runner=runner, labels=labels, jobs=jobs, sessions=sessions, state=state)
+    app.part2 = part
+    labels.refresh(force=True)
+    app.request_redraw()
+    return part
+
+
+class AppStateSync:
+    """state.toml <-> the app: restore once, then save (atomically, coalesced) after draws that changed it."""
+
+    def __init__(self, app: "App", folder: Path, min_interval_s: float = 0.3) -> None:
+        self.app, self.folder, self.min_interval_s = app, Path(folder), min_interval_s
+        try:
+            self.saved = session_state.load_state(folder)
+            self.problem = None
+        except DataError as e:  # a broken state.toml: start from defaults, say so, rewrite it later
+            self.saved, self.problem = {}, str(e)
+        self._want: dict | None = None
+        self._cv = threading.Condition()
+        self._stop = False
+        self.writes = 0
+        self._thread = threading.Thread(target=self._loop, name="radarviz-state", daemon=True)
+        self._thread.start()
+        app.on_draw(self._on_draw)
+
+    def snapshot(self) -> dict[str, Any]:
+        app = self.app
+        c = app.params.config
+        th = {f"{sec}.{k}": getattr(getattr(c, sec), k) for sec, k in _THRESHOLD_HANDLES.values()}
+        th["model.free_split"] = list(c.model.free_split)
+        th["model.score_thresholds"] = list(c.model.score_thresholds)
+        layers = {}
+        for l in getattr(app, "layers", []):
+            d = {"visible": bool(l.visible), "opacity": float(l.opacity)}
+            if l.color_by is not None:
+                d["color_by"] = str(l.color_by)
+            layers[l.name] = d
+        out = {"frame": int(app.frame), "thresholds": th, "layers": layers}
+        if app.params.checkpoint:
+            out["checkpoint"] = _rel(app.params.checkpoint, self.folder)
+        return out
+
+    def _on_draw(self, _r) -> None:
+        snap = self.snapshot()
+        if snap != self.saved:
+            with self._cv:
+                self._want = snap
+                self._cv.notify()
+
+    def _loop(self) -> None:
+        last = 0.0
+        while True:
+            with self._cv:
+                while self._want is None and not self._stop:
+                    self._cv.wait(1.0)
+                if self._stop and self._want is None:
+                    return
+                wait = self.min_interval_s - (time.monotonic() - last)
+            if wait > 0 and not self._stop:
+                time.sleep(wait)
+            with self._cv:
+                snap, self._want = self._want, None
+            if snap is None or snap == self.saved:
+                continue
+            try:
+                session_state.save_state(self.folder, snap)
+                self.saved = snap
+                self.writes += 1
+            except DataError as e:
+                log.warning("cannot save state: %s", e)
+            last = time.monotonic()
+
+    def flush(self, timeout: float = 5.0) -> None:
+        """Wait until the latest change is on disk (tests)."""
+        self._on_draw(None)
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            with self._cv:
+                if self._want is None and self.saved == self.snapshot():
+                    return
+            time.sleep(0.02)
+
+    def close(self) -> None:
+        with self._cv:
+            self._stop = True
+            self._cv.notify()
+        self._thread.join(timeout=3.0)
+
+    def restore(self) -> None:
+        """Apply state.toml to the app: thresholds and layers through their GUI handles, frame, checkpoint."""
+        st, app = self.saved, self.app
+        th = st.get("thresholds") or {}
+        panel = next((p for p in app.panels if hasattr(p, "gui_p_occ")), None)
+        for attr, (sec, k) in _THRESHOLD_HANDLES.items():
+            key = f"{sec}.{k}"
+            if key not in th:
+                continue
+            h = getattr(panel, attr, None)
+            try:
+                if h is not None:
+                    h.value = th[key]
+                else:
+                    app.update_config(sec, **{k: th[key]})
+            except Exception as e:
+                log.warning("state.toml %s: %s", key, e)
+        for key, attr in (("model.score_thresholds", "gui_scores"),):
+            vals = th.get(key)
+            hs = getattr(panel, attr, None)
+            if vals and hs and len(vals) == len(hs):
+                for h, v in zip(hs, vals):
+                    h.value = float(v)
+            elif vals:
+                app.update_config("model", score_thresholds=tuple(float(v) for v in vals))
+        if th.get("model.free_split"):
+            fs = th["model.free_split"]
+            if panel is not None and hasattr(panel, "gui_free"):
+                panel.gui_free.value, panel.gui_occ.value = float(fs[0]), float(fs[1])
+            else:
+                app.update_config("model", free_split=(float(fs[0]), float(fs[1])))
+        for l in getattr(app, "layers", []):
+            d = (st.get("layers") or {}).get(l.name)
+            if not isinstance(d, dict):
+                continue
+            try:
+                if "visible" in d:
+                    l.gui_visible.value = bool(d["visible"])
+                if "opacity" in d:
+                    l.gui_opacity.value = float(d["opacity"])
+                if "color_by" in d and l.gui_color is not None and d["color_by"] in l.color_modes:
+                    l.gui_color.value = d["color_by"]
+            except Exception as e:
+                log.warning("state.toml layer %s: %s", l.name, e)
+        ck = st.get("checkpoint")
+        if ck:
+            path = ck if ck == "bundled" or os.path.isabs(ck) else str((self.folder / ck).resolve())
+            if ck == "bundled" or Path(path).is_file():
+                mp = next((p for p in app.panels if hasattr(p, "gui_ckpt") and hasattr(p, "checkpoints")), None)
+                if mp is not None and path != "bundled":
+                    name = next((n for n, v in mp.checkpoints.items() if Path(v).resolve() == Path(path)), None)
+                    if name is None:
+                        name = f"saved: {Path(path).parent.name}/{Path(path).name}"
+                        mp.checkpoints[name] = path
+                        mp.gui_ckpt.options = tuple(k for k in mp.checkpoints if not k.startswith("(no checkpoint"))
+                    mp.gui_ckpt.value = name
+        if "frame" in st and app.pipeline is not None:
+            app.set_frame(int(st["frame"]))
+
+
+def _rel(path: str, folder: Path) -> str:
+    try:
+        p = Path(path).resolve()
+        return str(p.relative_to(folder.resolve()))
+    except ValueError:
+        return str(path)
+
+
+def _default_restart(folder: Path) -> str | None:
+    """Re-exec this server on another session when it runs as `radarviz serve` / app.py; else None."""
+    argv = list(sys.argv)
+    prog = Path(argv[0]).name if argv else ""
+    if not (prog in ("app.py", "radarviz") or "serve" in argv[:3] or prog == "cli.py"):
+        return None
+    if "--session" in argv:
+        i = argv.index("--session")
+        argv[i + 1] = str(folder)
+    else:
+        argv += ["--session", str(folder)]
+
+    def later() -> None:
+        time.sleep(0.5)
+        os.execv(sys.executable, [sys.executable] + argv)
+
+    threading.Thread(target=later, daemon=True).start()
+    return "restarting"
+
+
+class SessionsPanel:
+    def __init__(self, app: "App", store: LabelStore, restart=None) -> None:
+        self.app, self.store = app, store
+        self.restart = restart or _default_restart
+        gui = app.server.gui
+        d = app.session.dir if app.session is not None else Path(".")
+        self.md_info = gui.add_markdown(self._info())
+        self.txt_path = gui.add_text("Folder", str(d.parent / (d.name + "-copy")))
+        self.btn_save_as = gui.add_button("Save session as", icon=viser.Icon.DEVICE_FLOPPY)
+        self.btn_new = gui.add_button("New session", icon=viser.Icon.FILE_PLUS)
+        self.btn_open = gui.add_button("Open session", icon=viser.Icon.FOLDER_OPEN)
+        self.md_result = gui.add_markdown("")
+        self.btn_save_as.on_click(self._on_save_as)
+        self.btn_new.on_click(self._on_new)
+        self.btn_open.on_click(self._on_open)
+
+    def _info(self) -> str:
+        s = self.app.session
+        lines = [f"Session **{s.name if s else '?'}** at `{s.dir if s else '?'}`",
+                 f"{len(self.store.model.applied)} label edits in labels.journal"]
+        if self.store.warnings:
+            lines.append("**Journal lines skipped:**\n" + "\n".join(f"- {w}" for w in self.store.warnings[:10]))
+        return "\n\n".join(lines)
+
+    def _switch(self, folder: Path, what: str) -> None:
+        from radarviz.session import Session
+        Session.load(folder)  # validate before anything else
+        r = self.restart(folder)
+        if r:
+            self.md_result.content = f"{what} `{folder}`; the server is reopening on it…"
+        else:
+            self.md_result.content = f"{what} `{folder}`. Open it with `radarviz serve --session {folder}`."
+
+    def _run(self, event, fn) -> None:
+        try:
+            fn()
+        except DataError as e:
+            self.md_result.content = f"**Refused:** {e}"
+            if event is not None and getattr(event, "client", None) is not None:
+                event.client.add_notification("Session", str(e), color="red", auto_close_seconds=8.0)
+
+    def _on_save_as(self, event) -> None:
+        def go():
+            part = getattr(self.app, "part2", None)
+            if part is not None:
+                part.state.flush()
+            dest = Path(self.txt_path.value).expanduser()
+            session_state.save_as(self.app.session.dir, dest)
+            self._switch(dest, "Saved as")
+        self._run(event, go)
+
+    def _on_new(self, event) -> None:
+        def go():
+            from radarviz.commands.session import new_like
+            dest = Path(self.txt_path.value).expanduser()
+            new_like(self.app.session.dir, dest)
+            self._switch(dest, "Created")
+        self._run(event, go)
+
+    def _on_open(self, event) -> None:
+        self._run(event, lambda: self._switch(Path(self.txt_path.value).expanduser(), "Opening"))

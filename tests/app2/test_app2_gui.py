@@ -1,0 +1,110 @@
+"""The part-2 panels inside a real App (viser server on an ephemeral port, no browser)."""
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from radarviz import session_state
+
+fakes = pytest.importorskip("tests.app.fakes")
+
+
+@pytest.fixture
+def app(tmp_path):
+    from radarviz.app import App
+    from radarviz.panels.sessions import install
+    from radarviz.session import Session
+
+    session_state.new_session(tmp_path / "s", source={"kind": "synthetic", "scenario": "urban", "seed": 1})
+    sess = Session.load(tmp_path / "s")
+    a = App(sess, port=0, sequence=fakes.make_fake_sequence(n_frames=6), runner_factory=fakes.FakeRunner)
+    part = install(a, restart=lambda folder: None)
+    a.start()
+    a.wait_drawn(lambda r: True, timeout=30)
+    yield a, part
+    part.close()
+    a.stop()
+
+
+def test_move_via_panel_updates_labels_and_propagation(app):
+    a, part = app
+    panel = part.labels
+    a.wait_drawn(lambda r: r.index == 0)
+    panel.select("f0:b1")
+    assert panel.dd_label.value.startswith("f0:b1")
+    x0 = panel.num_x.value
+    before = a.pipeline.counts["propagate"]
+    panel.num_x.value = x0 + 3.0
+    panel._on_apply(None)
+    assert "durable" in panel.md_status.content
+    line = json.loads((a.session.dir / "labels.journal").read_text().splitlines()[-1])
+    assert line["edit"]["op"] == "pose" and line["edit"]["key"] == "f0:b1"
+    r = a.wait_drawn(lambda r: abs(float(r.labels.center[1, 0]) - (x0 + 3.0)) < 1e-3, timeout=20)
+    assert a.pipeline.counts["propagate"] == before + 1  # only this frame's propagation re-ran
+    assert r.prop is not None and len(r.prop.kept) == len(r.labels)
+    # undo restores it, and the journal has the undo
+    panel._undo_redo("undo", None)
+    a.wait_drawn(lambda r: abs(float(r.labels.center[1, 0]) - x0) < 1e-3, timeout=20)
+    assert json.loads((a.session.dir / "labels.journal").read_text().splitlines()[-1])["kind"] == "undo"
+
+
+def test_bad_size_refused_in_panel(app):
+    a, part = app
+    panel = part.labels
+    panel.select("f0:b0")
+    panel.num_l.value = -2.0
+    panel._on_apply(None)
+    assert "Refused" in panel.md_status.content and "positive" in panel.md_status.content
+    assert not (a.session.dir / "labels.journal").exists() or "size" not in (a.session.dir / "labels.journal").read_text()
+
+
+def test_gizmo_release_commits_pose(app):
+    a, part = app
+    panel = part.labels
+    panel.select("f0:b2")
+    g = panel.gizmo
+    import viser.transforms as vtf
+    g.position = (1.0, 2.0, 0.8)
+    g.wxyz = vtf.SO3.from_z_radians(0.5).wxyz
+    panel._on_gizmo_release(g)
+    cur = part.store.corrected(0)
+    j = cur.index_of("f0:b2")
+    np.testing.assert_allclose(cur.boxes.center[j, :2], [1.0, 2.0], atol=1e-5)
+    assert float(cur.boxes.yaw[j]) == pytest.approx(0.5, abs=1e-5)
+
+
+def test_add_on_ground_click_and_delete(app):
+    a, part = app
+    panel = part.labels
+    n0 = len(part.store.corrected(0).boxes)
+    panel.dd_class.value = "pedestrian"
+    panel.add_at_ray((5.0, 5.0, 50.0), (0.0, 0.0, -1.0))
+    cur = part.store.corrected(0)
+    assert len(cur.boxes) == n0 + 1 and cur.boxes.label[-1] == 1
+    np.testing.assert_allclose(cur.boxes.center[-1, :2], [5.0, 5.0], atol=1e-5)
+    assert panel.selected == cur.keys[-1]
+    panel._flag("delete", None)
+    assert len(part.store.corrected(0).boxes) == n0
+
+
+def test_state_saved_and_restored(app, tmp_path):
+    a, part = app
+    a.set_frame(3)
+    a.update_config("model", p_occ=0.3)
+    a.wait_drawn(lambda r: r.index == 3 and r.params.config.model.p_occ == 0.3)
+    part.state.flush()
+    st = session_state.load_state(a.session.dir)
+    assert st["frame"] == 3 and st["thresholds"]["model.p_occ"] == pytest.approx(0.3)
+
+
+def test_start_job_refused_on_bad_grid(app):
+    a, part = app
+    import dataclasses
+    from core.config import Grid
+    a.set_params(a.params.with_config(grid=Grid(size_px=100, extent_m=50.0)))
+    part.jobs.dd_train.value = "quick demo"
+    part.jobs._on_train(None)
+    assert "not divisible by 16" in part.jobs.md_job.content
+    assert part.runner.jobs == []
