@@ -187,17 +187,38 @@ class FrameDataset(Dataset):
             tmp.replace(path)
         return d
 
-    def prepare_all(self, progress: bool = False) -> None:
-        """Fill the cache for every item (call once before training in the main process)."""
-        it: Iterable[int] = range(len(self))
+    def prepare_all(self, progress: bool = False, workers: int = 1) -> None:
+        """Fill the cache for every item (call once before training, in the main process).
+
+        workers > 1 prepares whole sources in parallel processes (each sequence is opened once).
+        """
+        todo = [i for i in range(len(self)) if (p := self.cache_path(i)) is None or not p.exists()]
+        if not todo:
+            return
+        by_source: dict[int, list[int]] = {}
+        for i in todo:
+            by_source.setdefault(self.items[i][0], []).append(i)
+        bar = None
         if progress:
             from tqdm import tqdm
 
-            it = tqdm(it, desc="preparing frames", unit="frame")
-        for i in it:
-            p = self.cache_path(i)
-            if p is None or not p.exists():
-                self.raw(i)
+            bar = tqdm(total=len(todo), desc="preparing frames", unit="frame")
+        if workers > 1 and len(by_source) > 1 and self.cache_dir is not None:
+            import multiprocessing as mp
+
+            with mp.get_context("spawn").Pool(min(workers, len(by_source))) as pool:
+                for n in pool.imap_unordered(_prepare_items, [(self, idx) for idx in by_source.values()]):
+                    if bar is not None:
+                        bar.update(n)
+        else:
+            for idx in by_source.values():
+                for i in idx:
+                    self.raw(i)
+                    if bar is not None:
+                        bar.update(1)
+                self._seqs.clear()  # one generated sequence in memory at a time
+        if bar is not None:
+            bar.close()
 
     # -- Dataset --------------------------------------------------------------------------------
     def __len__(self) -> int:
@@ -216,6 +237,13 @@ class FrameDataset(Dataset):
         state = dict(self.__dict__)
         state["_seqs"] = {}
         return state
+
+
+def _prepare_items(job: tuple[FrameDataset, list[int]]) -> int:
+    ds, idx = job
+    for i in idx:
+        ds.raw(i)
+    return len(idx)
 
 
 def collate(items: list[dict[str, Any]]) -> dict[str, Any]:

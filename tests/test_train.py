@@ -170,3 +170,23 @@ def test_ddp_two_cpu_ranks_end_with_identical_weights(tmp_path):
     recs = (tmp_path / "metrics.jsonl").read_text().splitlines()
     assert len(recs) == 4  # only rank 0 wrote
     assert (tmp_path / "model.pt").exists()
+
+
+def test_cli_refuses_a_config_not_divisible_by_16(tmp_path, capsys):
+    from radarviz.cli import main
+
+    (tmp_path / "bad.toml").write_text("[grid]\nsize_px = 100\nextent_m = 25.0\n[model]\ninput_size = 100\n")
+    assert main(["train", "--config", str(tmp_path / "bad.toml"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "not divisible by 16" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    (tmp_path / "typo.toml").write_text("[train]\nstepz = 3\n")
+    assert main(["train", "--config", str(tmp_path / "typo.toml")]) == 2
+    assert "unknown key 'train.stepz'" in capsys.readouterr().err
+
+
+def test_python_m_core_train_help():
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "core.train", "--help"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "--resume" in r.stdout and "--steps" in r.stdout
