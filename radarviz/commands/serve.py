@@ -25,7 +25,12 @@ def run(args: argparse.Namespace) -> int:
 
     session = Session.load(args.session)  # raises DataError before the server exists
     print(f"radarviz: opening session {session.name!r} ({session.dir}) ...", flush=True)
-    app = App(session, host=args.host, port=args.port).start()
+    app = App(session, host=args.host, port=args.port)
+    if app.pipeline is not None:  # labelling, jobs, sessions (radarviz.panels.sessions, docs/labelling.md)
+        from radarviz.panels.sessions import install
+
+        install(app)
+    app.start()
     if app.problem:
         print(f"radarviz: warning: {app.problem} (the app shows this message)", flush=True)
     print(f"radarviz: serving {app.url}", flush=True)
