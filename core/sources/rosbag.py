@@ -466,6 +466,8 @@ class BagSequence(Sequence):
         return conns
 
     def _messages(self, conns: list[Any], what: str, **kw: Any):
+        if not conns:  # AnyReader reads *every* topic when given no connections
+            return
         try:
             yield from self._reader.messages(connections=conns, **kw)
         except DataError:

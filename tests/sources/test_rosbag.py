@@ -1,0 +1,255 @@
+"""ROS bags: round trips through ROS 2 mcap / sqlite3 and ROS 1, field aliases, PointCloud2 layouts, bad input."""
+
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core import geometry
+from core.errors import DataError
+from core.sources import labels_json, ros_msgs, rosbag
+from core.sources.fake import tiny_sequence
+from core.sources.ros_pointcloud import from_columns, to_columns
+
+
+@pytest.fixture(scope="module")
+def seq():
+    return tiny_sequence(1.0, seed=5)
+
+
+def _sorted(p):
+    return p.select(np.lexsort((p.xyz[:, 1], p.xyz[:, 0], p.t)))
+
+
+@pytest.mark.parametrize("storage,fmt", [("mcap", "pointcloud2"), ("sqlite3", "nuscenes"), ("ros1", "pointcloud2"),
+                                         ("ros1", "radarscan")])
+def test_roundtrip(seq, tmp_path, storage, fmt):
+    path = tmp_path / ("drive.bag" if storage == "ros1" else "drive")
+    rosbag.write(seq, path, storage, radar_format=fmt)
+    assert labels_json.sidecar_path(path).exists()
+    r = rosbag.load(path)
+    assert len(r) == len(seq) and [s.kind for s in r.sensors] == ["radar"] * 5 + ["lidar"]
+    assert [s.name for s in r.sensors][:2] == ["radar_front", "radar_front_left"]
+    np.testing.assert_allclose(r.times, seq.times, atol=1e-9)
+    np.testing.assert_allclose(r.pose_matrices, seq.pose_matrices, atol=1e-9)
+    for a, b in zip(seq.sensors, r.sensors):
+        np.testing.assert_allclose(b.rig_from_sensor, a.rig_from_sensor, atol=1e-9)
+    a, b = _sorted(seq.radar_between(-1, 99)), _sorted(r.radar_between(-1, 99))
+    assert len(a) == len(b) > 0
+    np.testing.assert_array_equal(b.sensor, a.sensor)
+    np.testing.assert_allclose(b.xyz, a.xyz, atol=2e-5)
+    np.testing.assert_allclose(b.t, a.t, atol=1e-9)
+    for col in ("doppler", "rcs", "azimuth", "elevation"):
+        np.testing.assert_allclose(getattr(b, col), getattr(a, col), atol=2e-5, err_msg=col)
+    # RadarScan has no compensated doppler: recomputed from the ego motion (the fake drive computes it the same way)
+    np.testing.assert_allclose(b.doppler_comp, a.doppler_comp, atol=2e-5 if fmt != "radarscan" else 1e-3)
+    for i in (0, len(seq) - 1):
+        fa, fb = seq[i], r[i]
+        np.testing.assert_allclose(fb.lidar.xyz, fa.lidar.xyz, atol=1e-5)
+        np.testing.assert_array_equal(fb.lidar.ring, fa.lidar.ring)
+        np.testing.assert_allclose(fb.world_from_rig, fa.world_from_rig, atol=1e-9)
+        np.testing.assert_allclose(fb.boxes.center, fa.boxes.center, atol=1e-5)
+        np.testing.assert_allclose(fb.boxes.size, fa.boxes.size)
+        np.testing.assert_allclose(fb.boxes.velocity, fa.boxes.velocity, atol=1e-6)
+        np.testing.assert_array_equal(fb.boxes.track_id, fa.boxes.track_id)
+        np.testing.assert_array_equal(fb.boxes.label, fa.boxes.label)
+
+
+def _custom_bag(path, topics, ros1=False):
+    """topics: list of (topic, msgtype, [(t_ns, msg)]) written as they come."""
+    ts = ros_msgs.typestore(ros1=ros1)
+    ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
+    if ros1:
+        from rosbags.rosbag1 import Writer
+        w = Writer(path)
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        w = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+    with w:
+        for topic, typ, msgs in topics:
+            c = w.add_connection(topic, typ, typestore=ts)
+            for t, m in msgs:
+                w.write(c, t, ser(m, typ))
+    return path
+
+
+def _tf(ts, t_ns, parent, child, T):
+    return ts.types[ros_msgs.TFMESSAGE](transforms=[ros_msgs.transform_stamped(ts, t_ns, parent, child, T, False)])
+
+
+def test_aliases_odometry_yaml_and_world_labels(tmp_path):
+    """Driver-style fields (range, az, el, v_r, RCS), ego from nav_msgs/Odometry, extrinsics from YAML,
+    labels in the world frame, a mapping TOML with relative paths."""
+    ts = ros_msgs.typestore()
+    rng = np.array([10.0, 20.0], np.float32)
+    az = np.array([0.0, np.pi / 2], np.float32)
+    cols = {"range": rng, "az": az, "el": np.zeros(2, np.float32), "v_r": np.array([-5.0, 0.0], np.float32),
+            "RCS": np.array([3.0, -7.0], np.float32)}
+    radar = [(int(1e9 * (1 + 0.1 * k)), from_columns(ts, ros_msgs.header(ts, int(1e9 * (1 + 0.1 * k)), "radar_a", False),
+                                                     cols)) for k in range(3)]
+    Odo = ts.types[ros_msgs.ODOMETRY]
+    PoseWC = ts.types["geometry_msgs/msg/PoseWithCovariance"]
+    TwistWC = ts.types["geometry_msgs/msg/TwistWithCovariance"]
+    Pose, Point, Quat = (ts.types[f"geometry_msgs/msg/{n}"] for n in ("Pose", "Point", "Quaternion"))
+    Twist, Vec = ts.types["geometry_msgs/msg/Twist"], ts.types["geometry_msgs/msg/Vector3"]
+    odo = []
+    for k in range(5):  # driving +x at 5 m/s, heading +x
+        t = int(1e9 * (0.9 + 0.1 * k))
+        odo.append((t, Odo(header=ros_msgs.header(ts, t, "odom", False), child_frame_id="base_link",
+                           pose=PoseWC(pose=Pose(position=Point(x=5.0 * (0.9 + 0.1 * k), y=0.0, z=0.0),
+                                                 orientation=Quat(x=0.0, y=0.0, z=0.0, w=1.0)), covariance=np.zeros(36)),
+                           twist=TwistWC(twist=Twist(linear=Vec(x=5.0, y=0.0, z=0.0), angular=Vec(x=0.0, y=0.0, z=0.0)),
+                                         covariance=np.zeros(36)))))
+    bag = _custom_bag(tmp_path / "drv", [("/odom", ros_msgs.ODOMETRY, odo), ("/sensors/radar_a", ros_msgs.POINTCLOUD2, radar)])
+    (tmp_path / "cfg").mkdir()
+    (tmp_path / "cfg" / "ext.yaml").write_text("radar_a:\n  translation: [2.0, 0.0, 0.5]\n  rpy_deg: [0, 0, 90]\n")
+    labels_json.write(tmp_path / "cfg" / "lab.json", [(1.1, _box_world())], frame_id="odom", time_tolerance_s=0.06)
+    (tmp_path / "cfg" / "m.toml").write_text(
+        '[radar]\ntopics = ["/sensors/radar_a"]\n[ego]\nsource = "odometry"\nodometry_topic = "/odom"\n'
+        '[extrinsics]\nsource = "yaml"\nfile = "ext.yaml"\n[labels]\nfile = "lab.json"\n')
+    seq = rosbag.load(bag, tmp_path / "cfg" / "m.toml")
+    pts = seq.radar_between(0.95, 1.05)
+    # sensor yawed 90 deg at (2, 0, 0.5): sensor +x -> rig +y; ego at x = 5 m at t = 1 s
+    np.testing.assert_allclose(pts.xyz, [[7.0, 10.0, 0.5], [-13.0, 0.0, 0.5]], atol=1e-4)
+    np.testing.assert_allclose(pts.rcs, [3.0, -7.0])
+    np.testing.assert_allclose(pts.azimuth, [0.0, np.pi / 2], atol=1e-6)
+    # comp = v_r + v_sensor . u (sensor moves +x at 5 m/s): point 1 lies along world +y -> comp = v_r = -5;
+    # point 2 lies behind (world -x) with v_r = 0, so it must itself move at -5 m/s along that line of sight
+    np.testing.assert_allclose(pts.doppler_comp, [-5.0, -5.0], atol=1e-3)
+    # no LiDAR topic: 10 Hz frames over the radar span; the world-frame label moved into the rig frame
+    assert len(seq) == 3 and len(seq[0].lidar) == 0
+    b = seq[1].boxes
+    np.testing.assert_allclose(b.center, [[20.0 - 5.5, 3.0, 1.0]], atol=1e-4)
+    assert seq[0].boxes is None and seq[2].boxes is None
+
+
+def _box_world():
+    from core.types import Boxes
+    return Boxes(center=np.array([[20.0, 3.0, 1.0]]), size=np.array([[4.0, 2.0, 1.5]]), yaw=np.array([0.3]),
+                 label=np.array([0]), track_id=np.array([9]))
+
+
+def _lidar_only_bag(tmp_path):
+    ts = ros_msgs.typestore()
+    cols = {"x": np.ones(4, np.float32), "y": np.zeros(4, np.float32), "z": np.zeros(4, np.float32)}
+    msgs = [(int(1e9), from_columns(ts, ros_msgs.header(ts, int(1e9), "lidar", False), cols))]
+    tf = [(int(1e9), _tf(ts, int(1e9), "odom", "base_link", np.eye(4)))]
+    return _custom_bag(tmp_path / "nolidar", [("/points", ros_msgs.POINTCLOUD2, msgs), ("/tf", ros_msgs.TFMESSAGE, tf)])
+
+
+def test_bag_with_no_radar_topic(tmp_path):
+    bag = _lidar_only_bag(tmp_path)
+    with pytest.raises(DataError, match=r"nolidar: no radar topic found.*/points \[sensor_msgs/msg/PointCloud2\]"):
+        rosbag.load(bag)
+    with pytest.raises(DataError, match=r"topic /radar is not in the bag \(topics: /points"):
+        rosbag.load(bag, {"radar": {"topics": ["/radar"]}})
+
+
+def test_corrupt_bags(tmp_path, seq):
+    (tmp_path / "junk.bag").write_bytes(b"#ROSBAG V2.0\n" + b"\x07" * 500)
+    with pytest.raises(DataError, match=r"junk\.bag: cannot open bag"):
+        rosbag.load(tmp_path / "junk.bag")
+    p = rosbag.write(seq, tmp_path / "c", "mcap")
+    f = next(p.glob("*.mcap"))
+    blob = bytearray(f.read_bytes())
+    f.write_bytes(bytes(blob[: len(blob) // 2]))  # cut in half: no summary, chunks cut
+    with pytest.raises(DataError, match=r"c\b.*(cannot open bag|corrupt or unreadable)"):
+        rosbag.load(p)
+    with pytest.raises(DataError, match="bag not found"):
+        rosbag.load(tmp_path / "absent.bag")
+
+
+def test_mapping_validation(tmp_path, seq):
+    p = rosbag.write(seq, tmp_path / "m.bag", "ros1")
+    with pytest.raises(DataError, match=r"unknown key\(s\) \['topix'\] in \[radar\]"):
+        rosbag.load(p, {"radar": {"topix": []}})
+    with pytest.raises(DataError, match=r"unknown section \[camera\]"):
+        rosbag.load(p, {"radar": {"topics": ["/radar/radar_front/points"]}, "camera": {}})
+    (tmp_path / "bad.toml").write_text("[radar\n")
+    with pytest.raises(DataError, match=r"bad\.toml: mapping is not valid TOML"):
+        rosbag.load(p, tmp_path / "bad.toml")
+    with pytest.raises(DataError, match=r"no chain from \['earth'\]"):
+        rosbag.load(p, {"radar": {"topics": ["/radar/radar_front/points"]}, "ego": {"world_frame": "earth"}})
+    one = rosbag.load(p, {"radar": {"topics": ["/radar/radar_back_left/points"]}, "lidar": {"topic": "/lidar/points"}})
+    assert [s.name for s in one.sensors] == ["radar_back_left", "lidar_top"]
+    assert (one.radar.sensor == 0).all() and len(one.radar) == int((seq.radar_between(-1, 99).sensor == 3).sum())
+
+
+def _cloud(ts, cols, **kw):
+    return from_columns(ts, ros_msgs.header(ts, 5, "f", False), cols, **kw)
+
+
+def test_pointcloud2_big_endian_and_padding():
+    ts = ros_msgs.typestore()
+    cols = {"x": np.array([1.5, -2.0], np.float32), "ring": np.array([3, 258], np.uint16),
+            "v": np.array([1e-3, 7.0], np.float64), "c": np.array([-1, 2], np.int8)}
+    for big in (False, True):
+        msg = _cloud(ts, cols, is_bigendian=big, pad_to=40)
+        assert msg.point_step == 40
+        out = to_columns(msg, where="t")
+        for k, v in cols.items():
+            np.testing.assert_array_equal(out[k], v)
+            assert out[k].dtype.isnative
+    # row_step padding: 2 rows of 2 points with 6 spare bytes per row
+    msg = _cloud(ts, {"x": np.arange(4, dtype=np.float32)})
+    rows = np.frombuffer(bytes(msg.data), np.uint8).reshape(2, 8)
+    msg.data = np.concatenate([rows, np.full((2, 6), 0xEE, np.uint8)], 1).reshape(-1)
+    msg.height, msg.width, msg.row_step = 2, 2, 14
+    np.testing.assert_array_equal(to_columns(msg, where="t")["x"], [0, 1, 2, 3])
+
+
+def test_pointcloud2_layout_errors():
+    ts = ros_msgs.typestore()
+    msg = _cloud(ts, {"x": np.arange(4, dtype=np.float32), "y": np.arange(4, dtype=np.float32)})
+    msg.data = msg.data[:-3]
+    with pytest.raises(DataError, match=r"bag.bag: topic /r: data has 29 bytes, the layout needs 32"):
+        to_columns(msg, where="bag.bag: topic /r")
+    msg = _cloud(ts, {"x": np.arange(4, dtype=np.float32)})
+    msg.point_step = 2
+    msg.row_step = 8
+    with pytest.raises(DataError, match=r"field 'x' \(offset 0, 4 bytes\) runs past point_step 2"):
+        to_columns(msg, where="t")
+    msg = _cloud(ts, {"x": np.arange(4, dtype=np.float32)})
+    msg.fields[0].datatype = 9
+    with pytest.raises(DataError, match="unknown PointField datatype 9"):
+        to_columns(msg, where="t")
+    msg = _cloud(ts, {"x": np.arange(4, dtype=np.float32)})
+    msg.row_step = 3
+    with pytest.raises(DataError, match="row_step 3 < width 4 x point_step 4"):
+        to_columns(msg, where="t")
+
+
+def test_bad_radar_message_skipped_with_count(tmp_path):
+    ts = ros_msgs.typestore()
+    good = {"x": np.ones(3, np.float32), "y": np.zeros(3, np.float32), "doppler": np.zeros(3, np.float32),
+            "rcs": np.zeros(3, np.float32)}
+    msgs = [(int(1e9 * (1 + 0.1 * k)), _cloud(ts, good)) for k in range(4)]
+    for _, m in msgs:
+        m.header = ros_msgs.header(ts, 0, "base_link", False)
+    msgs[1][1].data = msgs[1][1].data[:-5]  # one truncated cloud
+    msgs[2][1].data = msgs[2][1].data[:-5]
+    tf = [(int(1e9), _tf(ts, int(1e9), "odom", "base_link", np.eye(4)))]
+    bag = _custom_bag(tmp_path / "skip", [("/tf", ros_msgs.TFMESSAGE, tf), ("/radar", ros_msgs.POINTCLOUD2, msgs)])
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        seq = rosbag.load(bag)
+    msgs_w = [str(x.message) for x in w if issubclass(x.category, rosbag.SkippedSweepWarning)]
+    assert len(msgs_w) == 2 and "2 bad message(s) skipped so far" in msgs_w[-1] and "truncated message" in msgs_w[0]
+    assert len(seq.radar) == 6
+    with pytest.raises(DataError, match=r"skip: topic /radar at t=1.1.*truncated"):
+        rosbag.load(bag, on_bad_message="raise")
+
+
+def test_label_sidecar_errors(tmp_path):
+    p = tmp_path / "x.labels.json"
+    p.write_text(json.dumps({"schema": "radarviz.labels/1", "frames": [{"t": 1.0, "boxes": [
+        {"center": [0, 0, 0], "size": [1, 1, 1], "yaw": 0, "label": "truck"}]}]}))
+    with pytest.raises(DataError, match=r"x\.labels\.json: frames\[0\]\.boxes\[0\]\.label 'truck' is not one of"):
+        labels_json.read(p)
+    p.write_text(json.dumps({"frames": []}))
+    with pytest.raises(DataError, match="schema"):
+        labels_json.read(p)
+    assert labels_json.sidecar_path(Path("/a/drive.bag")) == Path("/a/drive.labels.json")
+    assert labels_json.sidecar_path(Path("/a/drive")) == Path("/a/drive.labels.json")
