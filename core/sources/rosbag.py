@@ -181,7 +181,7 @@ def detect_mapping(path: str | Path, topics: list[TopicInfo] | None = None) -> d
     mapping["extrinsics"] = {"source": "tf_static"}
     side = labels_json.sidecar_path(path)
     if side.exists():
-        mapping["labels"] = {"file": side.name}
+        mapping["labels"] = {"file": str(side.resolve())}
     return mapping
 
 
