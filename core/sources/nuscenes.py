@@ -262,8 +262,11 @@ class NuScenesSequence(Sequence):
                       velocity=vel,
                       num_lidar_pts=np.asarray([a.get("num_lidar_pts", -1) for a in keep]),
                       num_radar_pts=np.asarray([a.get("num_radar_pts", -1) for a in keep]))
-        out = world.transformed(geometry.se3_inv(self._lidar.ego_pose[i]))
-        out.center = geometry.apply(geometry.se3_inv(self._lidar.ego_pose[i]), center).astype(np.float32)
+        rig_from_world = geometry.se3_inv(self._lidar.ego_pose[i])
+        out = world.transformed(rig_from_world)
+        out.center = geometry.apply(rig_from_world, center).astype(np.float32)
+        # heading from the full rotation (the ego pose may pitch / roll): yaw of R_rig_from_world @ R_box
+        out.yaw = geometry.yaw_of(rig_from_world[:3, :3] @ geometry.quat_to_rot(q)).astype(np.float32)
         return out
 
     def _velocity(self, a: dict[str, Any]) -> np.ndarray:

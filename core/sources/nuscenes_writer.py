@@ -303,7 +303,8 @@ def _add_annotations(tb: dict[str, list], S: str, sample: str, fr: Any, have_cat
                      pending: dict[str, dict[str, Any]]) -> None:
     b = fr.boxes.transformed(np.asarray(fr.world_from_rig, np.float64))
     center = geometry.apply(np.asarray(fr.world_from_rig, np.float64), fr.boxes.center.astype(np.float64))
-    yaw = geometry.wrap_angle(fr.boxes.yaw.astype(np.float64) + geometry.yaw_of(np.asarray(fr.world_from_rig)))
+    # box rotation in the world: the ego's full rotation (it may pitch / roll) times the yaw in the rig frame
+    R_box = np.asarray(fr.world_from_rig, np.float64)[:3, :3] @ geometry.rot_z(fr.boxes.yaw.astype(np.float64))
     for j in range(len(b)):
         tid = int(b.track_id[j])
         inst_key = f"track{tid}" if tid >= 0 else f"frame{fr.index}box{j}"
@@ -317,7 +318,7 @@ def _add_annotations(tb: dict[str, list], S: str, sample: str, fr: Any, have_cat
         atok = _tok(S, "sample_annotation", fr.index, j)
         ann = {"token": atok, "sample_token": sample, "instance_token": itok, "visibility_token": "4",
                "attribute_tokens": [], "translation": [float(v) for v in center[j]], "size": [w, l, h],
-               "rotation": [float(v) for v in geometry.rot_to_quat(geometry.rot_z(yaw[j]))],
+               "rotation": [float(v) for v in geometry.rot_to_quat(R_box[j])],
                "prev": "", "next": "", "num_lidar_pts": int(b.num_lidar_pts[j]),
                "num_radar_pts": int(b.num_radar_pts[j])}
         inst["_anns"].append(ann)

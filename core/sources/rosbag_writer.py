@@ -42,8 +42,13 @@ def topic_of(sensor_name: str, kind: str = "radar") -> str:
 
 def write(seq: Sequence, path: str | Path, storage: str = "mcap", *, radar_format: str = "pointcloud2",
           labels: bool = True, overwrite: bool = False, world_frame: str = "odom",
-          base_frame: str = "base_link") -> Path:
-    """Write ``seq`` to ``path`` and return it. The labels sidecar goes to ``labels_json.sidecar_path(path)``."""
+          base_frame: str = "base_link", time_offset_s: float | None = None) -> Path:
+    """Write ``seq`` to ``path`` and return it. The labels sidecar goes to ``labels_json.sidecar_path(path)``.
+
+    ROS times cannot be negative: every time is shifted by ``time_offset_s`` (default: 0 when the sequence
+    starts at t >= 0, else the whole number of seconds that makes its first pose / frame / sweep t >= 0;
+    the synthetic world starts its pose history before 0).
+    """
     path = Path(path)
     if storage not in ("mcap", "sqlite3", "ros1"):
         raise DataError(f"storage must be 'mcap', 'sqlite3' or 'ros1', got {storage!r}")
@@ -57,8 +62,13 @@ def write(seq: Sequence, path: str | Path, storage: str = "mcap", *, radar_forma
     ts = ros_msgs.typestore(ros1=ros1)
     ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
 
+    t_min = min(float(np.min(seq.pose_times)), float(seq.times[0]) if len(seq) else np.inf)
+    if time_offset_s is None:
+        time_offset_s = 0.0 if t_min >= 0 else float(np.ceil(-t_min))
+    off_ns = int(round(time_offset_s * 1e9))
+
     def ns(t: float) -> int:
-        v = int(round(float(t) * 1e9))
+        v = int(round(float(t) * 1e9)) + off_ns
         if v < 0:
             raise DataError(f"sequence {seq.name!r} has a negative time {t} s; ROS times start at 0")
         return v
@@ -135,7 +145,7 @@ def write(seq: Sequence, path: str | Path, storage: str = "mcap", *, radar_forma
             msg = from_columns(ts, ros_msgs.header(ts, t_ns, lidar_frame, ros1), cols, pad_to=32)
             writer.write(c_lidar, t_ns, ser(msg, ros_msgs.POINTCLOUD2))
             if fr.boxes is not None:
-                label_frames.append((fr.t, fr.boxes))
+                label_frames.append((fr.t + off_ns / 1e9, fr.boxes))
         for e in events[ei:]:
             writer.write(e[2], e[0], e[3])
     if labels and label_frames:
