@@ -41,7 +41,7 @@ import numpy as np
 
 from core.config import FreespaceConfig, Grid
 from core.errors import DataError
-from core.labels.ground import ground_segmentation
+from core.labels.ground import finite_rows, ground_segmentation
 from core.labels.propagate import valid_boxes
 from core.types import Boxes, LidarSweep
 
@@ -51,19 +51,20 @@ __all__ = ["FREE", "OCCUPIED", "UNOBSERVED", "PARTIAL", "freespace_target", "pol
 FREE, OCCUPIED, UNOBSERVED, PARTIAL = 0, 1, 2, 3
 
 
-@functools.lru_cache(maxsize=8)
+@functools.lru_cache(maxsize=4)
 def _probe_table(grid: Grid, n_rays: int, sub: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per probe (H*W*sub*sub, cell-major): sector index (int32), range (float32); and per cell the
-    sector of its centre (int32). Depends only on the grid and the ray count."""
+    """Probe-major tables (sub*sub, H*W): sector index (intp, what np.take is fastest with) and range
+    (float32) of every probe; and per cell the sector of its centre (intp). Depends only on the grid
+    and the ray count, so it is built once."""
     n = grid.size_px
     off = ((np.arange(sub) + 0.5) / sub - 0.5) * grid.res  # probe offsets inside a cell
     x, y = np.broadcast_arrays(*grid.rc_to_xy(np.arange(n)[:, None], np.arange(n)[None, :]))  # (n,n) centres
-    px = (x[:, :, None, None] + off[None, None, None, :])  # (n,n,1,sub) col offsets along x
-    py = (y[:, :, None, None] - off[None, None, :, None])  # (n,n,sub,1) row offsets along -y
-    px, py = np.broadcast_arrays(px, py)
-    sec = _sector(px.reshape(-1), py.reshape(-1), n_rays)
-    rng = np.hypot(px, py).reshape(-1).astype(np.float32)
-    centre = _sector(x.reshape(-1), y.reshape(-1), n_rays)
+    px = x.reshape(1, 1, -1) + off[None, :, None]  # (1, sub, n*n): offsets along x
+    py = y.reshape(1, 1, -1) - off[:, None, None]  # (sub, 1, n*n): offsets along -y
+    px, py = (a.reshape(sub * sub, n * n) for a in np.broadcast_arrays(px, py))
+    sec = _sector(px, py, n_rays).astype(np.intp)
+    rng = np.sqrt(px * px + py * py).astype(np.float32)
+    centre = _sector(x.reshape(-1), y.reshape(-1), n_rays).astype(np.intp)
     for a in (sec, rng, centre):
         a.setflags(write=False)
     return sec, rng, centre
@@ -106,22 +107,24 @@ def ray_profile(lidar: LidarSweep, cfg: FreespaceConfig = FreespaceConfig()) -> 
     obstacle mask (N,) and the ray sector edges; step 1-2 of the module docstring."""
     xyz = lidar.xyz
     ground, height = ground_segmentation(lidar, cfg)
+    x, y = xyz[:, 0], xyz[:, 1]
+    rho = np.sqrt(x * x + y * y)  # float32; np.hypot is several times slower
     with np.errstate(invalid="ignore"):
-        finite = np.isfinite(xyz).all(1)
-        x, y = xyz[:, 0].astype(np.float64), xyz[:, 1].astype(np.float64)
-        rho = np.hypot(x, y)
-        use = finite & (rho >= cfg.min_range_m)
-        obst = (use & ~ground & (height >= cfg.obstacle_min_height_m) & (height <= cfg.obstacle_max_height_m))
+        use = finite_rows(xyz) & (rho >= cfg.min_range_m)  # NaN compares False
+        obst = use & ~ground & (height >= cfg.obstacle_min_height_m) & (height <= cfg.obstacle_max_height_m)
     nr = int(cfg.n_rays)
     hit = np.full(nr, np.inf)
     reach = np.zeros(nr)
     has = np.zeros(nr, bool)
     if use.any():
-        sec = _sector(x[use], y[use], nr)
-        np.maximum.at(reach, sec, rho[use])
-        has[np.unique(sec)] = True
-        if obst.any():
-            np.minimum.at(hit, _sector(x[obst], y[obst], nr), rho[obst])
+        iu = np.flatnonzero(use)
+        sec = _sector(x[iu], y[iu], nr)
+        rho_u = rho[iu].astype(np.float64)  # same dtype as the target: ufunc.at is ~50x slower otherwise
+        np.maximum.at(reach, sec, rho_u)
+        has[sec] = True
+        o = obst[iu]
+        if o.any():
+            np.minimum.at(hit, sec[o], rho_u[o])
     src = _fill_gaps(has, int(cfg.ray_fill_max))
     ok = src >= 0
     hit = np.where(ok, hit[np.maximum(src, 0)], np.inf)
@@ -210,7 +213,9 @@ def freespace_target(lidar: LidarSweep, boxes: Boxes | None, grid: Grid, cfg: Fr
     sec, rng, centre_sec = _probe_table(grid, int(cfg.n_rays), int(cfg.subsamples))
     lim = np.minimum(hit, reach).astype(np.float32)
     S = int(cfg.subsamples) ** 2
-    seen = (rng < lim[sec]).reshape(n * n, S).sum(1)  # probes seen through, per cell
+    seen = np.zeros(n * n, np.uint8)  # probes seen through, per cell
+    for k in range(S):  # probe-major: S vector passes over the cells
+        seen += rng[k] < np.take(lim, sec[k])
     p = float(cfg.partial_min_fraction)
     f = seen / S
     state = np.full(n * n, PARTIAL, np.uint8)
@@ -229,7 +234,7 @@ def freespace_target(lidar: LidarSweep, boxes: Boxes | None, grid: Grid, cfg: Fr
         inside = polygon_mask(drivable, grid)
         state[(state == FREE) & ~inside] = OCCUPIED
         x, y = np.broadcast_arrays(*grid.rc_to_xy(np.arange(n)[:, None], np.arange(n)[None, :]))
-        within = (np.hypot(x, y).reshape(-1) < reach[centre_sec]).reshape(n, n)
+        within = (np.hypot(x, y).reshape(-1) < np.take(reach, centre_sec)).reshape(n, n)
         state[((state == UNOBSERVED) | (state == PARTIAL)) & inside & within & ~boxed] = FREE
     state[boxed] = OCCUPIED
     return state

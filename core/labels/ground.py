@@ -43,24 +43,30 @@ def _check(lidar: LidarSweep) -> np.ndarray:
     return xyz
 
 
+def finite_rows(xyz: np.ndarray) -> np.ndarray:
+    """(N,) bool: x, y and z all finite (column-wise tests; ``isfinite(xyz).all(1)`` is much slower)."""
+    return np.isfinite(xyz[:, 0]) & np.isfinite(xyz[:, 1]) & np.isfinite(xyz[:, 2])
+
+
 def ground_segmentation(lidar: LidarSweep, cfg: FreespaceConfig = FreespaceConfig()) -> tuple[np.ndarray, np.ndarray]:
     """(ground (N,) bool, height (N,) f32 above the local ground level in metres; NaN where unknown)."""
     xyz = _check(lidar)
     n = len(xyz)
     if n == 0:
         return np.zeros(0, bool), np.zeros(0, np.float32)
-    finite = np.isfinite(xyz).all(1)
+    finite = finite_rows(xyz)
+    if finite.all():  # the usual case: work on views, no copies
+        idx, p, ring = None, xyz, lidar.ring
+    else:
+        idx = np.flatnonzero(finite)
+        if len(idx) == 0:
+            return np.zeros(n, bool), np.full(n, np.nan, np.float32)
+        p, ring = xyz[idx], lidar.ring[idx]
+    g, h = _by_rings(p, ring, cfg) if lidar.has_rings else _by_grid(p.astype(np.float64), cfg)
+    if idx is None:
+        return g, h
     ground = np.zeros(n, bool)
     height = np.full(n, np.nan, np.float32)
-    if not finite.any():
-        return ground, height
-    idx = np.flatnonzero(finite)
-    p = xyz[idx].astype(np.float64)
-    ring = lidar.ring[idx]
-    if lidar.has_rings:
-        g, h = _by_rings(p, ring.astype(np.int64), cfg)
-    else:
-        g, h = _by_grid(p, cfg)
     ground[idx] = g
     height[idx] = h
     return ground, height
@@ -73,13 +79,15 @@ def ground_mask(lidar: LidarSweep, cfg: FreespaceConfig = FreespaceConfig()) -> 
 
 
 def _by_rings(p: np.ndarray, ring: np.ndarray, cfg: FreespaceConfig) -> tuple[np.ndarray, np.ndarray]:
+    # float32 throughout: centimetres at kilometres are plenty, and half the memory traffic.
     n_az = max(int(cfg.ground_azimuth_bins), 1)
-    rho = np.hypot(p[:, 0], p[:, 1])
-    z = p[:, 2]
-    az = ((np.arctan2(p[:, 1], p[:, 0]) + np.pi) * (n_az / (2 * np.pi))).astype(np.int64)
+    x, y, z = (np.asarray(p[:, k], dtype=np.float32) for k in range(3))
+    rho = np.sqrt(x * x + y * y)  # (np.hypot is several times slower)
+    az = ((np.arctan2(y, x) + np.float32(np.pi)) * np.float32(n_az / (2 * np.pi))).astype(np.int64)
     np.clip(az, 0, n_az - 1, out=az)
-    rings, rix = np.unique(ring, return_inverse=True)  # compact ring ids, ascending
-    n_r = len(rings)
+    r0 = int(ring.min())
+    rix = ring.astype(np.int64) - r0  # ring ids are small integers: offsets, ascending (empty rings skipped)
+    n_r = int(rix.max()) + 1
     cell = rix * n_az + az
     cnt = np.bincount(cell, minlength=n_r * n_az).reshape(n_r, n_az)
     zc = np.bincount(cell, weights=z, minlength=n_r * n_az).reshape(n_r, n_az)
@@ -87,23 +95,24 @@ def _by_rings(p: np.ndarray, ring: np.ndarray, cfg: FreespaceConfig) -> tuple[np
     has = cnt > 0
     np.divide(zc, cnt, out=zc, where=has)
     np.divide(rc, cnt, out=rc, where=has)
-    tan = np.tan(np.deg2rad(cfg.ground_max_slope_deg))
-    noise, hmax = cfg.ground_noise_m, cfg.ground_max_height_m
+    tan = np.float32(np.tan(np.deg2rad(cfg.ground_max_slope_deg)))
+    noise, hmax = np.float32(cfg.ground_noise_m), np.float32(cfg.ground_max_height_m)
     zg = np.full(n_az, float(cfg.ground_z_m))
     rg = np.zeros(n_az)
     ZG = np.empty((n_r, n_az))
     RG = np.empty((n_r, n_az))
     for k in range(n_r):  # rings outwards; vectorised over azimuth columns
         ZG[k], RG[k] = zg, rg
+        if not has[k].any():
+            continue
         dz = np.abs(zc[k] - zg)
         ok = has[k] & (dz <= tan * np.maximum(rc[k] - rg, 0.0) + noise) & (dz <= hmax)
         zg = np.where(ok, zc[k], zg)
         rg = np.where(ok, rc[k], rg)
-    zref = ZG[rix, az]
-    dz = z - zref
+    dz = z - ZG.astype(np.float32).reshape(-1)[cell]
     adz = np.abs(dz)
-    g = (adz <= tan * np.maximum(rho - RG[rix, az], 0.0) + noise) & (adz <= hmax)
-    return g, dz.astype(np.float32)
+    g = (adz <= tan * np.maximum(rho - RG.astype(np.float32).reshape(-1)[cell], np.float32(0)) + noise) & (adz <= hmax)
+    return g, dz
 
 
 def _by_grid(p: np.ndarray, cfg: FreespaceConfig) -> tuple[np.ndarray, np.ndarray]:

@@ -4,7 +4,7 @@ All radars of the rig are gathered over the last ``AccumConfig.window_s`` second
 (``frame.t - window_s < t <= frame.t``). Sources deliver each detection in the WORLD frame,
 already placed with the ego pose at its own capture time (``Sequence.radar_between``), so
 ego-motion compensation is one rigid transform for every detection: world -> rig at the frame
-time, ``rig_from_world = inv(seq.pose_at(frame.t))``. A static world point therefore lands at
+time, ``rig_from_world = inv(seq.pose_at(frame.t))`` (evaluated by :func:`pose_at`). A static world point therefore lands at
 the same rig position whatever its capture time; moving objects keep the smear of their own
 motion (the paper does not extrapolate them, neither do we).
 
@@ -22,7 +22,7 @@ from core.config import AccumConfig
 from core.errors import DataError
 from core.types import RadarPoints, Sequence
 
-__all__ = ["accumulate", "accumulate_all", "to_rig"]
+__all__ = ["accumulate", "accumulate_all", "to_rig", "pose_at"]
 
 
 def to_rig(points: RadarPoints, rig_from_world: np.ndarray, t_frame: float) -> RadarPoints:
@@ -38,6 +38,27 @@ def to_rig(points: RadarPoints, rig_from_world: np.ndarray, t_frame: float) -> R
     out.xyz = (points.xyz.astype(np.float64) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
     out.age = (float(t_frame) - points.t).astype(np.float32)
     return out
+
+
+def pose_at(seq: Sequence, t: float) -> np.ndarray:
+    """``seq.pose_at(t)`` (4x4 world_from_rig), computed from the two bracketing poses only.
+
+    ``core.geometry.interpolate_poses`` converts every pose of the trajectory to a quaternion on
+    each call (milliseconds for a 20 s drive at 100 Hz); interpolation only needs the two poses
+    around t, so the stock ``Sequence.pose_at`` is evaluated on that slice (same result). A subclass
+    that overrides ``pose_at`` is called as is.
+    """
+    if type(seq).pose_at is not Sequence.pose_at:
+        return np.asarray(seq.pose_at(t), dtype=np.float64)
+    times = np.asarray(seq.pose_times, dtype=np.float64)
+    mats = np.asarray(seq.pose_matrices, dtype=np.float64)
+    if len(times) == 0:
+        raise DataError(f"sequence {getattr(seq, 'name', '?')!r} has no ego poses")
+    i = int(np.searchsorted(times, t, side="right"))
+    lo, hi = max(i - 1, 0), min(i + 1, len(times))
+    if hi - lo < 2 and len(times) >= 2:  # at or past an end: keep two poses so clamping matches
+        lo, hi = (0, 2) if i == 0 else (len(times) - 2, len(times))
+    return geometry.interpolate_poses(times[lo:hi], mats[lo:hi], np.array([t]))[0]
 
 
 def _frame_time(seq: Sequence, index: int) -> float:
@@ -66,7 +87,7 @@ def accumulate_all(seq: Sequence, index: int, cfg: AccumConfig = AccumConfig()) 
         empty = RadarPoints.empty()
         empty.age = np.zeros(0, np.float32)
         return empty, np.zeros(0, bool)
-    rig_from_world = geometry.se3_inv(seq.pose_at(t))
+    rig_from_world = geometry.se3_inv(pose_at(seq, t))
     out = to_rig(pts, rig_from_world, t)
     with np.errstate(invalid="ignore"):
         kept = (out.rcs >= np.float32(cfg.rcs_min_dbsm)) & np.isfinite(out.xyz).all(axis=1)

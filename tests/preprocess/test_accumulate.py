@@ -93,3 +93,11 @@ def test_bad_frame_index_and_window():
         accumulate(seq, 3)
     with pytest.raises(DataError, match="window_s"):
         accumulate(seq, 0, AccumConfig(window_s=0.0))
+
+
+@pytest.mark.parametrize("t", [-1.0, 0.0, 1e-4, 0.73, 1.0, 1.9999, 2.0, 3.0])
+def test_fast_pose_lookup_equals_sequence_pose_at(t):
+    from core.preprocess.accumulate import pose_at
+
+    seq = _seq(np.zeros((1, 3)), np.array([1.4]))
+    np.testing.assert_allclose(pose_at(seq, t), seq.pose_at(t), atol=1e-12)
