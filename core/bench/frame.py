@@ -1,0 +1,198 @@
+"""``radarviz bench`` (default target): one frame end to end at 800x800 -- accumulate, rasterize,
+network (fp32, bf16, INT8), decode, radial distance map -- with medians and spread over repeats.
+
+The frame is a real one: the last frame of a 2 s synthetic urban drive with the paper's 8-radar rig
+(``--quick``: the tiny fake drive, no world generation). The network is the bundled checkpoint when
+its config is 800x800, else a fresh full-width NVRadarNet (latency does not depend on the weights).
+INT8 is :func:`core.export.quantize_int8` (torch.ao FX, x86 kernels, heads fp32) calibrated on the
+drive's frames. The reference timed in the same run is the fp32 network; every line also shows the
+achieved GFLOP/s and its share of the 4096^2 fp32 matmul throughput measured in the same run (taken
+before and after; the mean is used). The whole frame with INT8 is timed as one call.
+
+On a CUDA machine it also times the GPU path (fp16 and bf16, channels-last, a CUDA graph of the
+forward when capture works, else eager) with CUDA events, against the paper's 1.5 ms on DRIVE AGX.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from core.bench.common import Timing, matmul_gflops, print_table, time_fn, write_json
+
+__all__ = ["main", "FRAME_TARGET_MS", "INT8_TARGET_MS", "PAPER_GPU_MS"]
+
+INT8_TARGET_MS = 60.0
+FRAME_TARGET_MS = 80.0
+PAPER_GPU_MS = 1.5
+
+
+def _frame_source(quick: bool):
+    if quick:
+        from core.sources.fake import tiny_sequence
+
+        return tiny_sequence(1.0, seed=0, radar_points=400), "fake tiny drive (5 radars)"
+    from core.sources.synthetic import make_sequence
+
+    return make_sequence("urban", seed=0, duration_s=2.0, rig="paper8"), "synthetic urban seed 0, paper8 rig"
+
+
+def _model(size: int, width: float | None = None):
+    from core.config import Config, Grid, ModelConfig
+    from core.model import NVRadarNet, bundled_checkpoint, load_checkpoint
+
+    path = bundled_checkpoint()
+    if path.is_file():
+        try:
+            model, cfg = load_checkpoint(path)
+            if cfg.grid.size_px == size and width is None:
+                return model, cfg, f"bundled {path.name} (width {cfg.model.width})"
+        except Exception:  # a broken bundled file must not stop the benchmark
+            pass
+    cfg = Config(grid=Grid(size_px=size), model=ModelConfig(input_size=size, width=width or 1.0))
+    torch.manual_seed(0)
+    return NVRadarNet(cfg.model).eval(), cfg, f"fresh NVRadarNet (width {cfg.model.width})"
+
+
+def _cuda_rows(model, x: torch.Tensor, repeats: int, flops: float) -> list[dict[str, Any]]:
+    """GPU path timed with CUDA events (guarded: only called when CUDA is available)."""
+    import copy
+
+    rows = []
+    dev = torch.device("cuda")
+    for dtype in (torch.float16, torch.bfloat16):
+        m = copy.deepcopy(model).to(dev, dtype=dtype).to(memory_format=torch.channels_last).eval()
+        xi = x.to(dev, dtype=dtype).contiguous(memory_format=torch.channels_last)
+        call: Callable[[], Any] = lambda: m(xi)  # noqa: E731
+        mode = "eager"
+        try:  # CUDA graph of the forward: removes launch overhead for this small batch
+            s = torch.cuda.Stream()
+            s.wait_stream(torch.cuda.current_stream())
+            with torch.cuda.stream(s), torch.inference_mode():
+                for _ in range(3):
+                    m(xi)
+            torch.cuda.current_stream().wait_stream(s)
+            g = torch.cuda.CUDAGraph()
+            with torch.inference_mode(), torch.cuda.graph(g):
+                static_out = m(xi)  # noqa: F841
+            call, mode = g.replay, "cuda graph"
+        except Exception:
+            pass
+        with torch.inference_mode():
+            for _ in range(10):
+                call()
+            torch.cuda.synchronize()
+            ms = []
+            for _ in range(max(repeats, 20)):
+                a, b = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
+                a.record()
+                call()
+                b.record()
+                torch.cuda.synchronize()
+                ms.append(a.elapsed_time(b))
+        med = float(np.median(ms))
+        rows.append({"stage": f"network {str(dtype).split('.')[-1]} GPU ({mode})", "median ms": med,
+                     "p10 ms": float(np.percentile(ms, 10)), "p90 ms": float(np.percentile(ms, 90)),
+                     "GFLOP/s": flops / med / 1e6, "vs paper 1.5 ms": med / PAPER_GPU_MS,
+                     "device": torch.cuda.get_device_name(0)})
+    return rows
+
+
+def main(args: argparse.Namespace, *, size: int = 800, width: float | None = None) -> int:
+    """Run the benchmark (args.quick, args.repeats, args.json); size / width only for smoke tests."""
+    from core.evaluate import prepared_frames
+    from core.export import quantize_int8
+    from core.model import count_flops, decode
+    from core.preprocess import accumulate, rasterize
+    from core.rdm import RadialDistanceMap
+
+    quick = bool(getattr(args, "quick", False))
+    repeats = args.repeats or (3 if quick else 10)
+    gf_before = matmul_gflops()
+    seq, src = _frame_source(quick)
+    model, cfg, model_desc = _model(size, width)
+    idx = len(seq) - 1
+    grid, head = cfg.grid, cfg.grid.scaled(2)
+    rdm = RadialDistanceMap(head, cfg.eval.rdm_angles, (0.0, 0.0))
+    flops = float(count_flops(model, size))
+
+    pts = accumulate(seq, idx, cfg.accum)
+    feats, _ = rasterize(pts, grid, cfg.norm, doppler=cfg.accum.doppler)
+    x = torch.from_numpy(np.ascontiguousarray(feats))[None]
+    calib_ix = list(range(max(0, idx - 8), idx))
+    calib = [torch.from_numpy(f.x)[None] for f in prepared_frames(seq, cfg, calib_ix)] or [x]
+    q = quantize_int8(model, calib)
+
+    with torch.inference_mode():
+        out = model(x)
+
+    def bf16():
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            return model(x)
+
+    def rdm_of(o):
+        p = torch.softmax(o["occ"].float(), dim=1)[0, 1].numpy()
+        return rdm(p, cfg.eval.rdm_p_occ)
+
+    def whole_frame_int8():
+        p = accumulate(seq, idx, cfg.accum)
+        f, _ = rasterize(p, grid, cfg.norm, doppler=cfg.accum.doppler)
+        o = q(torch.from_numpy(f)[None])
+        boxes = decode(o, grid, cfg.model)
+        return boxes, rdm_of(o)
+
+    timings: list[tuple[Timing, bool]] = []  # (timing, is a network pass)
+    with torch.inference_mode():
+        timings.append((time_fn("accumulate", lambda: accumulate(seq, idx, cfg.accum), repeats=repeats), False))
+        timings.append((time_fn("rasterize", lambda: rasterize(pts, grid, cfg.norm, doppler=cfg.accum.doppler),
+                                repeats=repeats), False))
+        timings.append((time_fn("network fp32 (reference)", lambda: model(x), repeats=repeats, warmup=2), True))
+        timings.append((time_fn("network bf16 autocast", bf16, repeats=repeats, warmup=2), True))
+        timings.append((time_fn("network INT8 (torch.ao, heads fp32)", lambda: q(x), repeats=repeats, warmup=2), True))
+        timings.append((time_fn("decode", lambda: decode(out, grid, cfg.model), repeats=repeats), False))
+        timings.append((time_fn("RDM (softmax + polar + first crossing)", lambda: rdm_of(out), repeats=repeats), False))
+        timings.append((time_fn("whole frame, INT8 network", whole_frame_int8, repeats=repeats, warmup=2), False))
+    gf_after = matmul_gflops()
+    gf = 0.5 * (gf_before + gf_after)
+    ref_ms = timings[2][0].median_ms
+    rows = []
+    for t, is_net in timings:
+        r = {"stage": t.name, "median ms": t.median_ms, "p10 ms": t.p10_ms, "p90 ms": t.p90_ms}
+        if is_net:
+            achieved = flops / t.median_ms / 1e6
+            r.update({"GFLOP/s": achieved, "share of matmul": achieved / gf, "speedup vs fp32": ref_ms / t.median_ms})
+        rows.append(r)
+    int8_ms = timings[4][0].median_ms
+    frame_ms = timings[7][0].median_ms
+    cuda_rows = []
+    if torch.cuda.is_available():
+        cuda_rows = _cuda_rows(model, x, repeats, flops)
+    print_table(f"one frame at {size}x{size}: {src}; {len(pts)} radar detections; {model_desc}; "
+                f"{flops / 1e9:.1f} GFLOP per pass; matmul {gf_before:.0f} / {gf_after:.0f} GFLOP/s (before / after); "
+                f"{torch.get_num_threads()} threads", rows + cuda_rows,
+                ["stage", "median ms", "p10 ms", "p90 ms", "GFLOP/s", "share of matmul", "speedup vs fp32",
+                 "vs paper 1.5 ms"])
+    ok8, okf = int8_ms <= INT8_TARGET_MS, frame_ms <= FRAME_TARGET_MS
+    print(f"\nINT8 network {int8_ms:.1f} ms (target <= {INT8_TARGET_MS:.0f} ms: {'met' if ok8 else 'NOT met'}); "
+          f"whole frame {frame_ms:.1f} ms = {1000 / frame_ms:.1f} Hz (target <= {FRAME_TARGET_MS:.0f} ms: "
+          f"{'met' if okf else 'NOT met'}); matmul {gf:.0f} GFLOP/s in this run")
+    if not torch.cuda.is_available():
+        print("no CUDA device: GPU path (fp16/bf16 with CUDA graphs, CUDA events) not timed")
+    write_json(getattr(args, "json", None), {
+        "benchmark": "frame", "size": size, "source": src, "model": model_desc, "n_points": len(pts),
+        "gflop_per_pass": flops / 1e9, "matmul_gflops": {"before": gf_before, "after": gf_after, "mean": gf},
+        "threads": torch.get_num_threads(), "rows": rows, "cuda_rows": cuda_rows,
+        "timings": [t for t, _ in timings], "targets": {"int8_ms": INT8_TARGET_MS, "frame_ms": FRAME_TARGET_MS,
+                                                         "int8_met": ok8, "frame_met": okf}})
+    return 0
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--json")
+    p.add_argument("--repeats", type=int, default=None)
+    p.add_argument("--quick", action="store_true")
+    raise SystemExit(main(p.parse_args()))
