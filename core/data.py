@@ -26,10 +26,10 @@ from torch.utils.data import Dataset
 
 from core.config import Config, to_dict
 from core.errors import DataError
-from core.labels.targets import make_targets
+from core.labels.targets import Targets, make_targets
 from core.types import Boxes, Sequence
 
-__all__ = ["FrameDataset", "prepare_frame", "collate", "mirror_y", "synthetic_specs", "CACHE_VERSION"]
+__all__ = ["FrameDataset", "prepare_frame", "collate", "mirror_y", "crop_targets", "synthetic_specs", "CACHE_VERSION"]
 
 CACHE_VERSION = 1  # bump when the stored layout or the preparation changes
 _BOX_FIELDS = ("center", "size", "yaw", "label", "track_id", "velocity", "ignore")
@@ -91,6 +91,19 @@ def mirror_y(d: dict[str, np.ndarray], norm) -> dict[str, np.ndarray]:
     return out
 
 
+def crop_targets(t: Targets, r0: int, c0: int, size: int) -> Targets:
+    """Targets of the input window rows r0.., cols c0.. (input pixels, multiples of 4) of size x size.
+
+    Objects cut by the window keep their pixels inside it (their regression still points at the true
+    centre); ``boxes`` is left as is (the full frame's labels).
+    """
+    a, b, n = r0 // 4, c0 // 4, size // 4
+    o, p, m = r0 // 2, c0 // 2, size // 2
+    return Targets(cls=t.cls[a:a + n, b:b + n].copy(), obj=t.obj[a:a + n, b:b + n].copy(),
+                   reg=t.reg[:, a:a + n, b:b + n].copy(), ignore=t.ignore[a:a + n, b:b + n].copy(),
+                   occ=t.occ[o:o + m, p:p + m].copy(), boxes=t.boxes)
+
+
 def _boxes_from(d: Mapping[str, np.ndarray]) -> Boxes:
     return Boxes(**{f: d[f"boxes_{f}"] for f in _BOX_FIELDS})
 
@@ -107,13 +120,16 @@ class FrameDataset(Dataset):
     sources: source specs (open_source dicts) or Sequence objects. frame_stride: use every n-th frame
     (adjacent 10 Hz frames are nearly identical). cache_dir: where prepared frames go (None: no
     cache). prepare: the preparation function (tests pass fakes). flip: augment by mirroring about the
-    x axis with probability 1/2 (see :func:`mirror_y`). Item i -> dict with
+    x axis with probability 1/2 (see :func:`mirror_y`). crop: train on random crop x crop windows
+    (multiples of 16 px, so the 1/16 feature grid stays aligned; the model is fully convolutional and
+    runs on the whole grid at inference). Item i -> dict with
     "features" (5, H, W) f32 tensor, "targets" (a core.labels.targets.Targets), "key" str.
     """
 
     def __init__(self, sources: list[Mapping[str, Any] | Sequence], cfg: Config, *,
                  cache_dir: str | Path | None = None, frame_stride: int = 1, base_dir: str | Path | None = None,
-                 prepare: Callable[[Sequence, int, Config], dict] = prepare_frame, flip: bool = False) -> None:
+                 prepare: Callable[[Sequence, int, Config], dict] = prepare_frame, flip: bool = False,
+                 crop: int | None = None) -> None:
         if not sources:
             raise DataError("no training sources given")
         self.cfg = cfg
@@ -122,6 +138,9 @@ class FrameDataset(Dataset):
         self.base_dir = base_dir
         self.prepare = prepare
         self.flip = flip
+        if crop is not None and (crop % 16 or not 16 <= crop <= cfg.grid.size_px):
+            raise DataError(f"crop {crop} px must be a multiple of 16 between 16 and grid.size_px = {cfg.grid.size_px}")
+        self.crop = crop
         self._seqs: dict[int, Sequence] = {}
         cfg_part = {k: to_dict(getattr(cfg, k)) for k in ("grid", "norm", "accum", "labels", "freespace")}
         self._cfg_hash = hashlib.sha1(json.dumps([CACHE_VERSION, cfg_part], sort_keys=True).encode()).hexdigest()[:12]
@@ -229,8 +248,14 @@ class FrameDataset(Dataset):
         if self.flip and float(torch.rand(())) < 0.5:  # torch RNG: seeded per DataLoader worker
             d = mirror_y(d, self.cfg.norm)
         targets = make_targets(_boxes_from(d), self.cfg.grid, freespace=d["occ"], kept=d["kept"])
+        feats = d["features"]
+        if self.crop is not None and self.crop < self.cfg.grid.size_px:
+            steps = (self.cfg.grid.size_px - self.crop) // 16 + 1
+            r0, c0 = (16 * int(v) for v in torch.randint(0, steps, (2,)))
+            feats = feats[:, r0:r0 + self.crop, c0:c0 + self.crop]
+            targets = crop_targets(targets, r0, c0, self.crop)
         si, fi = self.items[i]
-        return {"features": torch.from_numpy(d["features"].astype(np.float32)), "targets": targets,
+        return {"features": torch.from_numpy(feats.astype(np.float32)), "targets": targets,
                 "key": f"{si}:{fi}"}
 
     def __getstate__(self) -> dict:  # worker processes reopen sources lazily

@@ -120,22 +120,24 @@ def _param_groups(module: nn.Module, weight_decay: float) -> list[dict]:
 
 
 def default_dataset(cfg: Config, cache_dir: Path | None, data_specs: list[dict] | None = None,
-                    frame_stride: int = 1, flip: bool = False) -> Dataset:
+                    frame_stride: int = 1, flip: bool = False,
+                    crop: int | None = None) -> Dataset:
     from core.data import FrameDataset, synthetic_specs
 
     specs = data_specs or synthetic_specs(cfg.train.scenarios, cfg.train.train_seeds, cfg.train.duration_s,
                                           cfg.train.rig)
-    return FrameDataset(specs, cfg, cache_dir=cache_dir, frame_stride=frame_stride, flip=flip)
+    return FrameDataset(specs, cfg, cache_dir=cache_dir, frame_stride=frame_stride, flip=flip, crop=crop)
 
 
 def train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume: str | Path | None = None,
           dataset: Dataset | None = None, cache_dir: str | Path | None = None,
           data_specs: list[dict] | None = None, frame_stride: int = 1, flip: bool = False,
-          progress: bool = True) -> TrainModule:
+          crop: int | None = None, progress: bool = True) -> TrainModule:
     """Run training; returns the trained module (network in ``.net``) on every rank."""
     from core.data import collate
 
     cfg.validate()
+    torch.set_flush_denormal(True)  # tiny activations of sparse inputs must not hit slow denormal paths
     d, device = _setup_distributed()
     out = Path(out_dir)
     total = int(steps if steps is not None else cfg.train.steps)
@@ -170,12 +172,12 @@ def train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume:
     if dataset is None:
         cache = Path(cache_dir) if cache_dir is not None else out / "cache"
         if d.main:
-            dataset = default_dataset(cfg, cache, data_specs, frame_stride, flip)
+            dataset = default_dataset(cfg, cache, data_specs, frame_stride, flip, crop)
             dataset.prepare_all(progress=progress)  # fill the cache once; ranks and workers then read it
         if d.world > 1:
             dist.barrier()
         if not d.main:
-            dataset = default_dataset(cfg, cache, data_specs, frame_stride, flip)
+            dataset = default_dataset(cfg, cache, data_specs, frame_stride, flip, crop)
     if len(dataset) == 0:
         raise DataError("the training set has no frames")
     sampler = (DistributedSampler(dataset, d.world, d.rank, shuffle=True, seed=cfg.train.seed, drop_last=True)
@@ -275,6 +277,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cache", default=None, help="prepared-frame cache folder (default: OUT/cache)")
     p.add_argument("--frame-stride", type=int, default=1, help="use every n-th frame of each source")
     p.add_argument("--flip", action="store_true", help="augment: mirror frames about the x axis (p = 1/2)")
+    p.add_argument("--crop", type=int, default=None, metavar="PX",
+                   help="train on random PX x PX windows (multiple of 16; e.g. 400 on the 800 grid: 4x cheaper)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (PROGRESS lines still printed)")
 
 
@@ -285,7 +289,7 @@ def run(args: argparse.Namespace) -> int:
     out = args.out or cfg.train.out_dir
     specs = [parse_spec(s) for s in args.data] if args.data else None
     train(cfg, out, steps=args.steps, resume=args.resume, cache_dir=args.cache, data_specs=specs,
-          frame_stride=args.frame_stride, flip=args.flip, progress=not args.no_progress)
+          frame_stride=args.frame_stride, flip=args.flip, crop=args.crop, progress=not args.no_progress)
     if dist.is_initialized():
         dist.destroy_process_group()
     return 0

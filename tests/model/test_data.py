@@ -83,3 +83,24 @@ def test_mirror_is_an_involution_and_matches_mirrored_labels():
     bm = Boxes(center=m["boxes_center"], size=m["boxes_size"], yaw=m["boxes_yaw"], label=m["boxes_label"])
     t, tm = make_targets(b, CFG.grid), make_targets(bm, CFG.grid)
     assert np.array_equal(tm.cls, t.cls[::-1])
+
+
+def test_random_crops_are_aligned_windows_of_the_full_targets(tmp_path):
+    seq = tiny_sequence(1.0, seed=5)
+    full = FrameDataset([seq], CFG, cache_dir=tmp_path)
+    crop = FrameDataset([seq], CFG, cache_dir=tmp_path, crop=64)
+    i = len(full) - 1
+    a = full[i]
+    torch.manual_seed(0)
+    for _ in range(3):
+        b = crop[i]
+        assert b["features"].shape == (5, 64, 64)
+        assert b["targets"].cls.shape == (16, 16) and b["targets"].occ.shape == (32, 32)
+        # find the window: features must equal a 16-aligned window of the full frame
+        hits = [(r, c) for r in range(0, 65, 16) for c in range(0, 65, 16)
+                if torch.equal(a["features"][:, r:r + 64, c:c + 64], b["features"])
+                and np.array_equal(a["targets"].cls[r // 4:r // 4 + 16, c // 4:c // 4 + 16], b["targets"].cls)
+                and np.array_equal(a["targets"].occ[r // 2:r // 2 + 32, c // 2:c // 2 + 32], b["targets"].occ)]
+        assert hits
+    with pytest.raises(DataError, match="multiple of 16"):
+        FrameDataset([seq], CFG, crop=40)
