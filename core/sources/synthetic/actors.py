@@ -54,7 +54,8 @@ class Actors:
     def __len__(self) -> int:
         return int(len(self.mode))
 
-    def _xy_yaw(self, road: Road, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _xy_yaw(self, road: Road, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions and headings at t: a scalar gives (A,), an array (K,1) gives (K,A)."""
         om = np.where(self.omega > 0, self.omega, 1.0)
         walk = self.mode == WALK
         cross_dur = np.abs(self.d1 - self.d0) / np.maximum(self.u_cross, 1e-3)
@@ -73,18 +74,22 @@ class Actors:
         yaw = np.where(is_cross, self.direction * np.pi / 2, yaw)
         return x, y, yaw
 
-    def at(self, road: Road, t: float, oid0: int) -> BoxTable:
-        """World boxes of all actors at time t; oid = oid0 + row, track_id = oid."""
+    def states(self, road: Road, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """center (...,A,3), yaw (...,A), velocity (...,A,3) at t (scalar or (K,1))."""
         x, y, yaw = self._xy_yaw(road, t)
         xp, yp, _ = self._xy_yaw(road, t + _DT)
         xm, ym, _ = self._xy_yaw(road, t - _DT)
-        z = road.height(x, y) + self.size[:, 2] / 2
-        zp = road.height(xp, yp)
-        zm = road.height(xm, ym)
-        vel = np.stack([(xp - xm), (yp - ym), (zp - zm)], -1) / (2 * _DT)
+        g = road.height(np.stack([x, xp, xm]), np.stack([y, yp, ym])).astype(np.float64)
+        center = np.stack([x, y, g[0] + self.size[:, 2] / 2], -1)
+        vel = np.stack([(xp - xm), (yp - ym), (g[1] - g[2])], -1) / (2 * _DT)
+        return center, np.arctan2(np.sin(yaw), np.cos(yaw)), vel
+
+    def at(self, road: Road, t: float, oid0: int) -> BoxTable:
+        """World boxes of all actors at time t; oid = oid0 + row, track_id = oid."""
+        center, yaw, vel = self.states(road, float(t))
         n = len(self)
         oid = oid0 + np.arange(n, dtype=np.int32)
-        return BoxTable(center=np.stack([x, y, z], -1), size=self.size, yaw=np.arctan2(np.sin(yaw), np.cos(yaw)),
+        return BoxTable(center=center, size=self.size, yaw=yaw,
                         velocity=vel, kind=self.kind, rcs=self.rcs, intensity=self.intensity,
                         track_id=oid.astype(np.int64), oid=oid)
 

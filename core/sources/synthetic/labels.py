@@ -21,29 +21,38 @@ from core.types import Boxes, LidarSweep
 
 RADAR_WINDOW_S = 0.05  # half window around the label time for num_radar_pts
 EXTENT_M = 100.0
-_CHUNK = 200_000
 
 
 def count_in_boxes(pts: np.ndarray, center: np.ndarray, size: np.ndarray, yaw: np.ndarray, use_z: bool) -> np.ndarray:
-    """Points (N,3) per box (M,), chunked over points to bound memory."""
+    """Points (N,3) inside each box (M,): points sorted by x, each box tests only the slice of
+    points within its bounding radius in x (exactly core.geometry.points_in_boxes on that slice)."""
     out = np.zeros(len(center), np.int64)
-    for s in range(0, len(pts), _CHUNK):
-        out += geometry.points_in_boxes(pts[s:s + _CHUNK], center, size, yaw, use_z=use_z).sum(1)
+    if len(pts) == 0 or len(center) == 0:
+        return out
+    order = np.argsort(pts[:, 0], kind="stable")
+    xs = pts[order, 0]
+    rad = np.linalg.norm(np.asarray(size)[:, :2], axis=1) / 2 + 1e-3
+    lo = np.searchsorted(xs, center[:, 0] - rad, side="left")
+    hi = np.searchsorted(xs, center[:, 0] + rad, side="right")
+    for m in range(len(center)):
+        if hi[m] > lo[m]:
+            sub = pts[order[lo[m]:hi[m]]]
+            out[m] = int(geometry.points_in_boxes(sub, center[m:m + 1], size[m:m + 1], yaw[m:m + 1], use_z=use_z).sum())
     return out
 
 
-def count_radar(boxes_world: BoxTable, xyz_world: np.ndarray, t_det: np.ndarray, t: float) -> np.ndarray:
-    """Motion-compensated BEV count of detections per box (world frame boxes at time t)."""
-    M = len(boxes_world)
-    if M == 0 or len(xyz_world) == 0:
-        return np.zeros(M, np.int64)
-    dt = (t - t_det)[None, :]  # (1,N)
-    px = xyz_world[None, :, 0] + boxes_world.velocity[:, 0:1] * dt - boxes_world.center[:, 0:1]
-    py = xyz_world[None, :, 1] + boxes_world.velocity[:, 1:2] * dt - boxes_world.center[:, 1:2]
-    c, s = np.cos(boxes_world.yaw)[:, None], np.sin(boxes_world.yaw)[:, None]
-    lx, ly = c * px + s * py, -s * px + c * py
-    inside = (np.abs(lx) <= boxes_world.size[:, 0:1] / 2) & (np.abs(ly) <= boxes_world.size[:, 1:2] / 2)
-    return inside.sum(1)
+def count_radar(boxes: Boxes, xyz_rig: np.ndarray, t_det: np.ndarray, t: float) -> np.ndarray:
+    """Per box (rig frame at t): detections (rig frame at t) moved along the box velocity to t,
+    inside the footprint (BEV)."""
+    out = np.zeros(len(boxes), np.int64)
+    if len(boxes) == 0 or len(xyz_rig) == 0:
+        return out
+    dt = (t - np.asarray(t_det, dtype=np.float64))[:, None]
+    for m in range(len(boxes)):
+        q = xyz_rig[:, :2] + boxes.velocity[m][None, :].astype(np.float64) * dt
+        out[m] = int(geometry.points_in_boxes(np.c_[q, np.zeros(len(q))], boxes.center[m:m + 1], boxes.size[m:m + 1],
+                                              boxes.yaw[m:m + 1], use_z=False).sum())
+    return out
 
 
 def make_labels(boxes_world: BoxTable, world_from_rig: np.ndarray, lidar: LidarSweep,
@@ -54,9 +63,9 @@ def make_labels(boxes_world: BoxTable, world_from_rig: np.ndarray, lidar: LidarS
     b = Boxes(center=lab.center, size=lab.size, yaw=lab.yaw, label=lab.kind, track_id=lab.track_id,
               velocity=lab.velocity[:, :2]).transformed(rig_from_world)
     inb = (np.abs(b.center[:, 0]) <= EXTENT_M) & (np.abs(b.center[:, 1]) <= EXTENT_M)
-    b, lab = b.select(inb), lab.select(inb)
+    b = b.select(inb)
     n_lidar = count_in_boxes(lidar.xyz, b.center, b.size, b.yaw, use_z=True)
-    n_radar = count_radar(lab, radar_xyz, radar_t, t)
+    n_radar = count_radar(b, geometry.apply(rig_from_world, radar_xyz), radar_t, t)
     b.num_lidar_pts = n_lidar.astype(np.int32)
     b.num_radar_pts = n_radar.astype(np.int32)
     return b.select(n_lidar >= 1)

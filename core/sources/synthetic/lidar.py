@@ -65,11 +65,13 @@ def _ground_hits(road: Road, o: np.ndarray, R: np.ndarray, az: np.ndarray, dirs_
     B, C = dirs_w.shape[:2]
     hz = np.stack([np.cos(az), np.sin(az), np.zeros_like(az)], -1) @ R.T  # horizontal sensor dirs in world
     alpha = np.arctan2(hz[:, 1], hz[:, 0])  # (C,)
-    px = o[0] + np.cos(alpha)[:, None] * _GROUND_R[None, :]
-    py = o[1] + np.sin(alpha)[:, None] * _GROUND_R[None, :]
-    phi = np.arctan2(road.height(px, py) - o[2], _GROUND_R[None, :])  # (C, J) elevation of the ground
+    r32 = _GROUND_R.astype(np.float32)
+    px = np.float32(o[0]) + np.cos(alpha).astype(np.float32)[:, None] * r32[None, :]
+    py = np.float32(o[1]) + np.sin(alpha).astype(np.float32)[:, None] * r32[None, :]
+    # float32 throughout (SIMD transcendental functions); angles good to ~1e-7 rad
+    phi = np.arctan2(road.height(px, py) - np.float32(o[2]), r32[None, :]).astype(np.float64)  # (C, J)
     cm = np.maximum.accumulate(phi, axis=1)
-    eps = np.arcsin(np.clip(dirs_w[..., 2], -1, 1))  # (B, C) world elevation of each ray
+    eps = np.arcsin(np.clip(dirs_w[..., 2], -1, 1).astype(np.float32)).astype(np.float64)  # (B, C) world elevation
     offs = 4.0 * np.arange(C)
     keys = (cm + offs[:, None]).reshape(-1)
     j = np.searchsorted(keys, (eps + offs[None, :]).reshape(-1), side="left").reshape(B, C) - np.arange(C)[None, :] * _N_GROUND
@@ -80,7 +82,7 @@ def _ground_hits(road: Road, o: np.ndarray, R: np.ndarray, az: np.ndarray, dirs_
     f = np.clip((eps - pa) / np.where(pb - pa > 1e-12, pb - pa, 1e-12), 0.0, 1.0)
     r = _GROUND_R[jj - 1] + f * (_GROUND_R[jj] - _GROUND_R[jj - 1])
     r = np.where(j <= 0, _GROUND_R[0], r)
-    return np.where(hit, r / np.maximum(np.cos(eps), 1e-6), np.inf)
+    return np.where(hit, r / np.maximum(np.sqrt(1.0 - dirs_w[..., 2] ** 2), 1e-6), np.inf)
 
 
 def simulate_lidar(road: Road, boxes: BoxTable, world_from_rig: np.ndarray, sensor: SensorInfo,

@@ -60,12 +60,20 @@ class Road:
 
     # ----- centreline -----------------------------------------------------------------------
     def center_y(self, x: np.ndarray) -> np.ndarray:
-        return self.amp * np.sin(2 * np.pi * np.asarray(x) / self.wavelength)
+        """f(x); keeps a float32 input float32 (fast SIMD sin)."""
+        x = np.asarray(x)
+        if self.amp == 0.0:
+            return np.zeros_like(x, dtype=x.dtype if x.dtype.kind == "f" else np.float64)
+        k = np.asarray(2 * np.pi / self.wavelength, dtype=x.dtype if x.dtype.kind == "f" else np.float64)
+        return self.amp * np.sin(k * x)
 
     def slope(self, x: np.ndarray) -> np.ndarray:
         """f'(x)."""
-        k = 2 * np.pi / self.wavelength
-        return self.amp * k * np.cos(k * np.asarray(x))
+        x = np.asarray(x)
+        if self.amp == 0.0:
+            return np.zeros_like(x, dtype=x.dtype if x.dtype.kind == "f" else np.float64)
+        k = np.asarray(2 * np.pi / self.wavelength, dtype=x.dtype if x.dtype.kind == "f" else np.float64)
+        return self.amp * k * np.cos(k * x)
 
     def heading(self, x: np.ndarray) -> np.ndarray:
         """Direction of +x traffic at x (rad, CCW from world +x)."""
@@ -84,22 +92,29 @@ class Road:
         x = np.asarray(x)
         if not self.cross_x:
             return np.zeros(x.shape, bool)
-        cx = np.asarray(self.cross_x)
-        return np.min(np.abs(x[..., None] - cx), axis=-1) < self.cross_half
+        cx = np.asarray(self.cross_x)  # sorted ascending
+        i = np.clip(np.searchsorted(cx, x), 1, max(len(cx) - 1, 1))
+        near = np.minimum(np.abs(x - cx[i - 1]), np.abs(x - cx[np.minimum(i, len(cx) - 1)]))
+        return near < self.cross_half
 
     # ----- ground -----------------------------------------------------------------------------
+    # Evaluated in float32: numpy's float32 sin/cos are SIMD and ~10x faster than float64 on the
+    # large arguments here; heights stay accurate to well below a millimetre.
     def terrain(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        z = self.lateral_slope * y
+        x = np.asarray(x, dtype=np.float32)
+        y = np.asarray(y, dtype=np.float32)
+        z = np.float32(self.lateral_slope) * y
+        f = np.float32
         for a, lam, ph in self.slopes:
-            z = z + a * np.sin(2 * np.pi * x / lam + ph)
+            z = z + f(a) * np.sin(x * f(2 * np.pi / lam) + f(ph))
         for a, lx, ly, px, py in self.bumps:
-            z = z + a * np.sin(2 * np.pi * x / lx + px) * np.sin(2 * np.pi * y / ly + py)
+            z = z + f(a) * np.sin(x * f(2 * np.pi / lx) + f(px)) * np.sin(y * f(2 * np.pi / ly) + f(py))
         return z
 
     def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Ground height z (m) at world (x, y)."""
-        x = np.asarray(x, dtype=np.float64)
-        y = np.asarray(y, dtype=np.float64)
+        """Ground height z (m, float32) at world (x, y)."""
+        x = np.asarray(x, dtype=np.float32)
+        y = np.asarray(y, dtype=np.float32)
         d = np.abs(self.to_road(x, y))
         z = self.terrain(x, y)
         edge = self.carriage_half
@@ -119,7 +134,8 @@ class Road:
 
     def surface(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Surface code per point (ROAD, MARKING, SIDEWALK, GRASS)."""
-        x = np.asarray(x, dtype=np.float64)
+        x = np.asarray(x, dtype=np.float32)
+        y = np.asarray(y, dtype=np.float32)
         ds = self.to_road(x, y)
         d = np.abs(ds)
         edge = self.carriage_half

@@ -17,7 +17,7 @@ import numpy as np
 from core.errors import DataError
 from core.sources.synthetic.labels import RADAR_WINDOW_S, drivable_polygons, make_labels
 from core.sources.synthetic.lidar import PRESETS, LidarPreset, simulate_lidar
-from core.sources.synthetic.radar import RIG_MODELS, RadarModel, SweepDetections, simulate_sweep
+from core.sources.synthetic.radar import RIG_MODELS, RadarModel, SweepDetections, simulate_sweeps
 from core.sources.synthetic.rigs import RIGS, make_rig, sweep_times
 from core.sources.synthetic.world import RADAR_LEAD_S, SCENARIOS, World, build_world, rng_for
 from core.types import Boxes, Frame, LidarSweep, MemorySequence, RadarPoints, SensorInfo
@@ -26,6 +26,7 @@ FRAME_RATE_HZ = 10.0
 POSE_RATE_HZ = 100.0
 CACHE_VERSION = 1
 _EPS_T = 1e-3
+_BATCH = 32  # radar sweeps simulated together (fixed: the random streams depend on it)
 
 
 def generate_radar(world: World, sensors: list[SensorInfo], model: RadarModel, t_start: float,
@@ -45,10 +46,12 @@ def generate_radar(world: World, sensors: list[SensorInfo], model: RadarModel, t
         Tp = world.ego_poses(times + _EPS_T) @ s.rig_from_sensor
         Tm = world.ego_poses(times - _EPS_T) @ s.rig_from_sensor
         vel = (Tp[:, :3, 3] - Tm[:, :3, 3]) / (2 * _EPS_T)
-        for k, t in enumerate(times):
-            boxes = world.boxes_at(float(t), near_xy=T[k, :3, 3], radius=s.max_range_m)
-            det = simulate_sweep(boxes, T[k], vel[k], s, model, rng_for(world.seed, world.scenario, 10, si, k))
-            parts.append((si, np.full(len(det), t), det))
+        model_rng = rng_for(world.seed, world.scenario, 10, si)
+        for b0 in range(0, len(times), _BATCH):
+            sl = slice(b0, b0 + _BATCH)
+            boxes, bsw = world.boxes_batch(times[sl], T[sl, :3, 3], s.max_range_m)
+            det = simulate_sweeps(boxes, bsw, T[sl], vel[sl], s, model, model_rng)
+            parts.append((si, times[sl][det.sweep], det))
     if not parts:
         return RadarPoints.empty(), np.zeros(0, np.int64)
     t_all = np.concatenate([p[1] for p in parts])

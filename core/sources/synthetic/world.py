@@ -49,6 +49,34 @@ class World:
             moving = moving.select(np.sum((moving.center[:, :2] - near_xy[:2]) ** 2, 1) < r2)
         return BoxTable.concat([st, moving])
 
+    def boxes_batch(self, times: np.ndarray, origins: np.ndarray, radius: float) -> tuple[BoxTable, np.ndarray]:
+        """Boxes near origins[k] (K,3) at times[k] for K instants at once: one table sorted by
+        instant, and the instant index of each row."""
+        times = np.asarray(times, dtype=np.float64)
+        st = self.static
+        A = len(self.actors)
+        K = len(times)
+        lim = radius + 1.0
+        diag = np.sqrt(np.sum(st.size[:, :2] ** 2, 1)) / 2
+        d = np.sqrt((st.center[None, :, 0] - origins[:, None, 0]) ** 2 + (st.center[None, :, 1] - origins[:, None, 1]) ** 2)
+        ks, ss = np.nonzero(d - diag[None] < lim)
+        parts, sw = [st.select(ss)], [ks]
+        if A:
+            center, yaw, vel = self.actors.states(self.road, times[:, None])  # (K,A,...)
+            adiag = np.sqrt(np.sum(self.actors.size[:, :2] ** 2, 1)) / 2
+            da = np.sqrt(np.sum((center[..., :2] - origins[:, None, :2]) ** 2, -1))
+            ka, aa = np.nonzero(da - adiag[None] < lim)
+            oid = (len(st) + aa).astype(np.int32)
+            a = self.actors
+            parts.append(BoxTable(center=center[ka, aa], size=a.size[aa], yaw=yaw[ka, aa], velocity=vel[ka, aa],
+                                  kind=a.kind[aa], rcs=a.rcs[aa], intensity=a.intensity[aa],
+                                  track_id=oid.astype(np.int64), oid=oid))
+            sw.append(ka)
+        table = BoxTable.concat(parts)
+        sw_all = np.concatenate(sw)
+        order = np.argsort(sw_all, kind="stable")
+        return table.select(order), sw_all[order]
+
     def ego_poses(self, t: np.ndarray) -> np.ndarray:
         return ego_poses(self.road, self.ego, t)
 
