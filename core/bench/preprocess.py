@@ -6,10 +6,10 @@ for rasterisation, a dense M x N membership matrix for propagate, per-point Pyth
 on a subset (scaled to all points) for freespace, a per-ray Python loop for the RDM), with the
 median, the 10-90 % spread, the ratio and the machine's matmul GFLOP/s.
 
-Data: the synthetic world (``core.sources.synthetic.make_sequence``) when it is importable and
-``--synthetic`` is given; otherwise self-made data (random detections with a moving ego, and a
-ray-cast LiDAR-like sweep of a simple scene), which is what the default run uses so the figures
-do not depend on another module.
+Data: detections for the N sweep are random (uniform in a disc, a moving and turning ego) so N
+can be set exactly; accumulate on a real paper8 frame and the 32- / 128-beam LiDAR sweeps (with
+labels and drivable polygons) come from the synthetic world (``core.sources.synthetic``); without
+it, a self-made ray-cast sweep of a simple scene stands in.
 """
 
 from __future__ import annotations
@@ -169,26 +169,36 @@ def run_benchmark(sizes=(2000, 10000, 50000), repeats: int = 20, ref_repeats: in
         rows.append(_row("propagate (200 boxes)", n, time_fn("propagate", lambda: propagate(boxes, pts, lcfg), repeats=repeats),
                          time_fn("propagate_ref", lambda: count_in_boxes_reference(xy, boxes.center, boxes.size, boxes.yaw,
                                                                                    lcfg.box_margin_m), repeats=ref_repeats)))
+    make_sequence = None
     if synthetic:
         try:
             from core.sources.synthetic import make_sequence
         except ImportError:
             make_sequence = None
-        if make_sequence is not None:
-            seq = make_sequence("urban", seed=0, duration_s=4.0, rig="paper8", lidar_beams=32)
-            i = len(seq) // 2
-            n_acc = len(accumulate(seq, i, acfg))
-            rows.append(_row("accumulate paper8 urban 0.5 s", n_acc,
-                             time_fn("accumulate_paper8", lambda: accumulate(seq, i, acfg), repeats=repeats),
-                             time_fn("accumulate_paper8_ref", lambda: accumulate_reference(seq, i, acfg), repeats=ref_repeats)))
+    scenes = {}
     for b in beams:
-        sweep = make_lidar_sweep(b, n_azimuth=2500 if b == 128 else 1100, seed=b)
+        if make_sequence is not None:  # the synthetic world: ray-cast LiDAR, labels and drivable polygons
+            seq = make_sequence("urban", seed=0, duration_s=2.0, rig="paper8", lidar_beams=b)
+            fr = seq[len(seq) // 2]
+            scenes[b] = ("synthetic urban", fr.lidar, fr.boxes if fr.boxes is not None else boxes, fr.drivable, seq, fr.index)
+        else:
+            sweep = make_lidar_sweep(b, n_azimuth=2500 if b == 128 else 1100, seed=b)
+            scenes[b] = ("self-made sweep", sweep, boxes, None, None, None)
+    for b, (src, sweep, bx, drivable, seq, i) in scenes.items():
+        if seq is None or b != beams[0]:
+            continue
+        n_acc = len(accumulate(seq, i, acfg))
+        rows.append(_row("accumulate paper8 urban 0.5 s", n_acc,
+                         time_fn("accumulate_paper8", lambda: accumulate(seq, i, acfg), repeats=repeats),
+                         time_fn("accumulate_paper8_ref", lambda: accumulate_reference(seq, i, acfg), repeats=ref_repeats)))
+    for b, (src, sweep, bx, drivable, _, _) in scenes.items():
         n_obst = int(ray_profile(sweep, fcfg)["obstacle"].sum())
         sub = min(n_obst, 1000)
-        fast = time_fn(f"freespace{b}", lambda: freespace_target(sweep, boxes, head, fcfg), repeats=max(repeats // 2, 3))
+        fast = time_fn(f"freespace{b}", lambda: freespace_target(sweep, bx, head, fcfg, drivable=drivable),
+                       repeats=max(repeats // 2, 3))
         ref = time_fn(f"freespace{b}_ref", lambda: freespace_reference(sweep, head, fcfg, max_points=sub),
                       repeats=max(ref_repeats // 2, 1))
-        rows.append(_row(f"freespace_target {b}-beam @{head.size_px}px", len(sweep), fast, ref,
+        rows.append(_row(f"freespace_target {b}-beam @{head.size_px}px ({src})", len(sweep), fast, ref,
                          scale=n_obst / max(sub, 1), obstacle_points=n_obst, ref_points_timed=sub))
     p = _p_occ_map(grid)
     rdm = RadialDistanceMap(grid, 720)
