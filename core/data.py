@@ -31,7 +31,7 @@ from core.types import Boxes, Sequence
 
 __all__ = ["FrameDataset", "prepare_frame", "collate", "mirror_y", "crop_targets", "synthetic_specs", "CACHE_VERSION"]
 
-CACHE_VERSION = 1  # bump when the stored layout or the preparation changes
+CACHE_VERSION = 2  # bump when the stored layout or the preparation changes
 _BOX_FIELDS = ("center", "size", "yaw", "label", "track_id", "velocity", "ignore")
 
 
@@ -102,6 +102,30 @@ def crop_targets(t: Targets, r0: int, c0: int, size: int) -> Targets:
     return Targets(cls=t.cls[a:a + n, b:b + n].copy(), obj=t.obj[a:a + n, b:b + n].copy(),
                    reg=t.reg[:, a:a + n, b:b + n].copy(), ignore=t.ignore[a:a + n, b:b + n].copy(),
                    occ=t.occ[o:o + m, p:p + m].copy(), boxes=t.boxes)
+
+
+def _to_stored(d: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Features are sparse (a few % of pixels hold detections): store flat indices + values."""
+    out = dict(d)
+    f = d["features"]
+    flat = f.reshape(f.shape[0], -1)
+    idx = np.flatnonzero(flat.any(axis=0)).astype(np.int32)
+    out.pop("features")
+    out["features_shape"] = np.asarray(f.shape, np.int64)
+    out["features_idx"] = idx
+    out["features_val"] = flat[:, idx].astype(np.float16)
+    return out
+
+
+def _from_stored(z: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    if "features" in z:
+        return z
+    shape = tuple(int(v) for v in z.pop("features_shape"))
+    idx, val = z.pop("features_idx"), z.pop("features_val")
+    f = np.zeros((shape[0], shape[1] * shape[2]), np.float16)
+    f[:, idx] = val
+    z["features"] = f.reshape(shape)
+    return z
 
 
 def _boxes_from(d: Mapping[str, np.ndarray]) -> Boxes:
@@ -194,15 +218,15 @@ class FrameDataset(Dataset):
         if path is not None and path.exists():
             try:
                 with np.load(path) as z:
-                    return {k: z[k] for k in z.files}
-            except (OSError, ValueError, EOFError):
+                    return _from_stored({k: z[k] for k in z.files})
+            except (OSError, ValueError, EOFError, KeyError):
                 pass  # a partly written or damaged file: prepare again
         si, fi = self.items[i]
         d = self.prepare(self.sequence(si), fi, self.cfg)
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
-            np.savez_compressed(tmp, **d)
+            np.savez_compressed(tmp, **_to_stored(d))
             tmp.replace(path)
         return d
 

@@ -132,7 +132,7 @@ def default_dataset(cfg: Config, cache_dir: Path | None, data_specs: list[dict] 
 def train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume: str | Path | None = None,
           dataset: Dataset | None = None, cache_dir: str | Path | None = None,
           data_specs: list[dict] | None = None, frame_stride: int = 1, flip: bool = False,
-          crop: int | None = None, progress: bool = True) -> TrainModule:
+          crop: int | None = None, prepare_workers: int = 1, progress: bool = True) -> TrainModule:
     """Run training; returns the trained module (network in ``.net``) on every rank."""
     from core.data import collate
 
@@ -173,7 +173,7 @@ def train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume:
         cache = Path(cache_dir) if cache_dir is not None else out / "cache"
         if d.main:
             dataset = default_dataset(cfg, cache, data_specs, frame_stride, flip, crop)
-            dataset.prepare_all(progress=progress)  # fill the cache once; ranks and workers then read it
+            dataset.prepare_all(progress=progress, workers=prepare_workers)  # fill the cache once; ranks and workers then read it
         if d.world > 1:
             dist.barrier()
         if not d.main:
@@ -279,6 +279,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--flip", action="store_true", help="augment: mirror frames about the x axis (p = 1/2)")
     p.add_argument("--crop", type=int, default=None, metavar="PX",
                    help="train on random PX x PX windows (multiple of 16; e.g. 400 on the 800 grid: 4x cheaper)")
+    p.add_argument("--prepare-workers", type=int, default=1, metavar="N",
+                   help="processes that fill the frame cache before training (one source each at a time)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (PROGRESS lines still printed)")
 
 
@@ -289,7 +291,7 @@ def run(args: argparse.Namespace) -> int:
     out = args.out or cfg.train.out_dir
     specs = [parse_spec(s) for s in args.data] if args.data else None
     train(cfg, out, steps=args.steps, resume=args.resume, cache_dir=args.cache, data_specs=specs,
-          frame_stride=args.frame_stride, flip=args.flip, crop=args.crop, progress=not args.no_progress)
+          frame_stride=args.frame_stride, flip=args.flip, crop=args.crop, prepare_workers=args.prepare_workers, progress=not args.no_progress)
     if dist.is_initialized():
         dist.destroy_process_group()
     return 0
