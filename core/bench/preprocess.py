@@ -135,11 +135,13 @@ def _p_occ_map(grid: Grid, seed: int = 0) -> np.ndarray:
 
 # ----------------------------------------------------------------------------------------- main
 def _row(stage: str, n, fast, ref=None, scale: float = 1.0, **extra) -> dict:
-    r = {"stage": stage, "N": n, "fast_ms": fast.median_ms, "fast_spread_ms": fast.spread_ms, "fast": fast}
+    r = {"stage": stage, "N": n, "fast_ms": fast.median_ms, "fast_p10_ms": fast.p10_ms,
+         "fast_spread_ms": fast.spread_ms, "fast": fast}
     if ref is not None:
         ref_ms = ref.median_ms * scale
-        r.update(ref_ms=ref_ms, ref_spread_ms=ref.spread_ms * scale, ratio=ref_ms / max(fast.median_ms, 1e-9), ref=ref,
-                 ref_scale=scale)
+        r.update(ref_ms=ref_ms, ref_p10_ms=ref.p10_ms * scale, ref_spread_ms=ref.spread_ms * scale,
+                 ratio=ref_ms / max(fast.median_ms, 1e-9), ratio_p10=ref.p10_ms * scale / max(fast.p10_ms, 1e-9),
+                 ref=ref, ref_scale=scale)
     r.update(extra)
     return r
 
@@ -220,12 +222,13 @@ def main(args: argparse.Namespace | None = None) -> int:
     sizes = (2000, 10000) if quick else (2000, 10000, 50000)
     res = run_benchmark(sizes=sizes, repeats=repeats, ref_repeats=2 if quick else 5,
                         beams=(32,) if quick else (32, 128))
-    cols = ["stage", "N", "fast_ms", "fast_spread_ms", "ref_ms", "ratio"]
+    cols = ["stage", "N", "fast_ms", "fast_p10_ms", "fast_spread_ms", "ref_ms", "ratio", "ratio_p10"]
     print_table(f"bench preprocess (matmul {res['matmul_gflops']:.0f} -> {res['matmul_gflops_after']:.0f} GFLOP/s; "
                 f"RDM table build {res['rdm_table_build_ms']:.0f} ms once)", res["rows"], cols)
     print("references: per-detection 4x4 loop (accumulate), np.add.at (rasterize), dense M x N points_in_boxes "
           "(propagate), per-point Python ray marching on a subset scaled to all obstacle points (freespace), "
-          "per-ray Python loop (RDM). spread = p90 - p10.")
+          "per-ray Python loop (RDM). fast_ms / ref_ms: medians; p10: 10th percentile (closest to an unloaded "
+          "machine); spread = p90 - p10; ratio = ref / fast.")
     write_json(getattr(args, "json", None), {"benchmark": "preprocess", **res})
     return 0
 

@@ -176,11 +176,14 @@ def count_in_boxes_reference(xy: np.ndarray, center: np.ndarray, size: np.ndarra
 def propagate(boxes: Boxes, points, cfg: LabelConfig = LabelConfig(), dt: float = 0.0) -> Propagation:
     """Move labels to the radar frame, count detections inside, apply the paper's clean-up.
 
-    boxes: labels in the rig frame at label time (velocity in m/s, rig frame). points:
+    boxes: labels in the rig frame at label time (velocity in m/s, rig frame; None = unlabelled
+    frame, gives an empty result). points:
     RadarPoints (or an (N,2|3) array) in the rig frame at the radar frame time, usually the
     output of ``accumulate`` (RCS cut already applied). dt (s) = radar frame time - label time;
     ``|dt| > cfg.max_time_gap_s`` raises DataError (the labels are too far from that frame).
     """
+    if boxes is None:  # an unlabelled frame: nothing to propagate
+        boxes = Boxes.empty()
     if not isinstance(boxes, Boxes):
         raise DataError(f"propagate expects Boxes, got {type(boxes).__name__}")
     dt = float(dt)

@@ -86,6 +86,8 @@ def test_margin_counts_detections_just_outside():
 def test_empty_and_nonfinite_inputs():
     p = propagate(Boxes.empty(), _radar([[1, 2]]))
     assert p.kept.shape == (0,) and p.reason.shape == (0,)
+    p = propagate(None, _radar([[1, 2]]))  # unlabelled frame
+    assert len(p) == 0 and len(p.boxes_moved) == 0
     boxes = _boxes([[5, 0, 0]], [[4, 2, 1]], [0.0])
     p = propagate(boxes, RadarPoints.empty())
     assert p.radar_count[0] == 0 and p.reason[0] == Reason.TOO_FEW
