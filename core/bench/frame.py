@@ -2,8 +2,9 @@
 network (fp32, bf16, INT8), decode, radial distance map -- with medians and spread over repeats.
 
 The frame is a real one: the last frame of a 2 s synthetic urban drive with the paper's 8-radar rig
-(``--quick``: the tiny fake drive, no world generation). The network is the bundled checkpoint when
-its config is 800x800, else a fresh full-width NVRadarNet (latency does not depend on the weights).
+(``--quick``: the tiny fake drive, no world generation). The network is a full-width NVRadarNet (the
+targets are for full width; latency does not depend on the weights); the bundled demo model, when
+present, is timed as extra rows.
 INT8 is :func:`core.export.quantize_int8` (torch.ao FX, x86 kernels, heads fp32) calibrated on the
 drive's frames. The reference timed in the same run is the fp32 network; every line also shows the
 achieved GFLOP/s and its share of the 4096^2 fp32 matmul throughput measured in the same run (taken
@@ -41,20 +42,27 @@ def _frame_source(quick: bool):
 
 
 def _model(size: int, width: float | None = None):
+    """The full-width network of the targets (fresh weights: latency does not depend on them)."""
     from core.config import Config, Grid, ModelConfig
-    from core.model import NVRadarNet, bundled_checkpoint, load_checkpoint
+    from core.model import NVRadarNet
 
-    path = bundled_checkpoint()
-    if path.is_file():
-        try:
-            model, cfg = load_checkpoint(path)
-            if cfg.grid.size_px == size and width is None:
-                return model, cfg, f"bundled {path.name} (width {cfg.model.width})"
-        except Exception:  # a broken bundled file must not stop the benchmark
-            pass
     cfg = Config(grid=Grid(size_px=size), model=ModelConfig(input_size=size, width=width or 1.0))
     torch.manual_seed(0)
-    return NVRadarNet(cfg.model).eval(), cfg, f"fresh NVRadarNet (width {cfg.model.width})"
+    return NVRadarNet(cfg.model).eval(), cfg, f"NVRadarNet width {cfg.model.width}"
+
+
+def _bundled(size: int):
+    """The bundled demo model when it exists at this size (timed as extra rows), else None."""
+    from core.model import bundled_checkpoint, load_checkpoint
+
+    path = bundled_checkpoint()
+    if not path.is_file():
+        return None
+    try:
+        model, cfg = load_checkpoint(path)
+    except Exception:  # a broken bundled file must not stop the benchmark
+        return None
+    return (model, cfg) if cfg.grid.size_px == size else None
 
 
 def _cuda_rows(model, x: torch.Tensor, repeats: int, flops: float) -> list[dict[str, Any]]:
@@ -155,6 +163,14 @@ def main(args: argparse.Namespace, *, size: int = 800, width: float | None = Non
         timings.append((time_fn("decode", lambda: decode(out, grid, cfg.model), repeats=repeats), False))
         timings.append((time_fn("RDM (softmax + polar + first crossing)", lambda: rdm_of(out), repeats=repeats), False))
         timings.append((time_fn("whole frame, INT8 network", whole_frame_int8, repeats=repeats, warmup=2), False))
+        extra = _bundled(size) if width is None else None
+        if extra is not None:
+            bm, bcfg = extra
+            bq = quantize_int8(bm, calib)
+            bflops = float(count_flops(bm, size))
+            for name, fn in ((f"bundled demo (width {bcfg.model.width}) fp32", lambda: bm(x)),
+                             (f"bundled demo (width {bcfg.model.width}) INT8", lambda: bq(x))):
+                timings.append((time_fn(name, fn, repeats=repeats, warmup=2, flops=bflops), True))
     gf_after = matmul_gflops()
     gf = 0.5 * (gf_before + gf_after)
     ref_ms = timings[2][0].median_ms
@@ -162,8 +178,10 @@ def main(args: argparse.Namespace, *, size: int = 800, width: float | None = Non
     for t, is_net in timings:
         r = {"stage": t.name, "median ms": t.median_ms, "p10 ms": t.p10_ms, "p90 ms": t.p90_ms}
         if is_net:
-            achieved = flops / t.median_ms / 1e6
-            r.update({"GFLOP/s": achieved, "share of matmul": achieved / gf, "speedup vs fp32": ref_ms / t.median_ms})
+            achieved = t.extra.get("flops", flops) / t.median_ms / 1e6
+            r.update({"GFLOP/s": achieved, "share of matmul": achieved / gf})
+            if "flops" not in t.extra:
+                r["speedup vs fp32"] = ref_ms / t.median_ms
         rows.append(r)
     int8_ms = timings[4][0].median_ms
     frame_ms = timings[7][0].median_ms
