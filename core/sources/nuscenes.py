@@ -41,6 +41,7 @@ from core import geometry
 from core.errors import DataError
 from core.sources import pcd
 from core.sources.nuscenes_tables import TABLES, Tables
+from core.sources.poses import PoseTrack
 from core.types import Boxes, Frame, LidarSweep, RadarPoints, Sequence, SensorInfo
 
 __all__ = ["load", "scenes", "write", "NuScenesSequence", "CATEGORY_TO_CLASS", "RADAR_CHANNELS",
@@ -336,8 +337,9 @@ class NuScenesSequence(Sequence):
 
     def _convert(self, arr: np.ndarray, ci: int, k: int) -> RadarPoints:
         c = self._radar[ci]
-        if self.filter_states:
-            arr = arr[pcd.devkit_filter_mask(arr)]
+        if self.filter_states:  # devkit defaults: invalid_state == 0, dyn_prop in 0..6, ambig_state == 3
+            dp = arr["dyn_prop"]
+            arr = arr[(arr["invalid_state"] == 0) & (dp >= 0) & (dp <= 6) & (arr["ambig_state"] == 3)]
         x, y, z = (arr[f].astype(np.float64) for f in ("x", "y", "z"))
         r2 = np.hypot(x, y)
         safe = np.where(r2 > 0, r2, 1.0)
@@ -360,6 +362,13 @@ class NuScenesSequence(Sequence):
                       SkippedSweepWarning, stacklevel=3)
 
     # ---- extras --------------------------------------------------------------------------------
+
+    def pose_at(self, t: np.ndarray | float) -> np.ndarray:
+        track = getattr(self, "_track", None)
+        if track is None:
+            track = self._track = PoseTrack(self.pose_times, self.pose_matrices)
+        out = track.at(t)
+        return out[0] if np.ndim(t) == 0 else out
 
     def key_frames(self) -> np.ndarray:
         """Indices of the frames that are nuScenes key frames (have annotations)."""

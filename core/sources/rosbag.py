@@ -50,6 +50,7 @@ from core import geometry
 from core.errors import DataError
 from core.sources import labels_json, ros_msgs
 from core.sources.nuscenes import SkippedSweepWarning
+from core.sources.poses import PoseTrack
 from core.sources.ros_pointcloud import to_columns
 from core.types import Boxes, Frame, LidarSweep, RadarPoints, Sequence, SensorInfo
 
@@ -120,10 +121,13 @@ class TopicInfo:
         return bool(f & set(ALIASES["doppler"])) or {"vx", "vy"} <= f
 
 
-def probe(path: str | Path, *, count_messages: bool = True) -> list[TopicInfo]:
-    """Topics of a bag with type, message count, first/last time and (point clouds) the first message's fields."""
+def probe(path: str | Path, *, count_messages: bool = True, reader: Any = None) -> list[TopicInfo]:
+    """Topics of a bag with type, message count, first/last time and (point clouds) the first message's fields.
+
+    ``count_messages=False`` reads only each topic's first message (counts from the bag's index; no rates)."""
     path = Path(path)
-    reader = _open_reader(path)
+    own = reader is None
+    reader = _open_reader(path) if own else reader
     try:
         out = []
         for topic in dict.fromkeys(c.topic for c in reader.connections):  # bag order
@@ -153,14 +157,15 @@ def probe(path: str | Path, *, count_messages: bool = True) -> list[TopicInfo]:
                                  times[-1] / 1e9 if times else 0.0, fields, points, frame_id))
         return out
     finally:
-        reader.close()
+        if own:
+            reader.close()
 
 
-def detect_mapping(path: str | Path, topics: list[TopicInfo] | None = None) -> dict[str, Any]:
+def detect_mapping(path: str | Path, topics: list[TopicInfo] | None = None, *, reader: Any = None) -> dict[str, Any]:
     """Propose a mapping from what the bag holds: radar = RadarScan topics and PointCloud2 topics with a
     doppler-like field; LiDAR = the other PointCloud2 topic with the most points; ego from /tf when it
     has a world -> base chain, else the first nav_msgs/Odometry topic, else static."""
-    topics = probe(path) if topics is None else topics
+    topics = probe(path, count_messages=False, reader=reader) if topics is None else topics
     radar = [t.topic for t in topics if t.is_radar]
     if not radar:
         raise DataError("no radar topic found (looked for radar_msgs/RadarScan and PointCloud2 with a doppler "
@@ -192,10 +197,11 @@ def mapping_toml(mapping: Mapping[str, Any]) -> str:
     return tomli_w.dumps({k: dict(v) for k, v in mapping.items()})
 
 
-def read_mapping(mapping: Mapping[str, Any] | str | Path | None, bag: Path) -> tuple[dict[str, Any], Path, str]:
+def read_mapping(mapping: Mapping[str, Any] | str | Path | None, bag: Path, *,
+                 reader: Any = None) -> tuple[dict[str, Any], Path, str]:
     """-> (validated mapping dict, folder relative files resolve against, where-name for errors)."""
     if mapping is None:
-        return detect_mapping(bag), bag.parent, "detected mapping"
+        return detect_mapping(bag, reader=reader), bag.parent, "detected mapping"
     if isinstance(mapping, (str, Path)):
         p = Path(mapping)
         try:
@@ -428,6 +434,8 @@ def load(path: str | Path, mapping: Mapping[str, Any] | str | Path | None = None
 class BagSequence(Sequence):
     """A ROS bag as a Sequence. ``sensors``: one radar per radar topic (mapping order), then the LiDAR."""
 
+    _READ_AHEAD = 8
+
     def __init__(self, path: Path, mapping: Mapping[str, Any] | str | Path | None = None, *,
                  on_bad_message: str = "skip") -> None:
         self.path = Path(path)
@@ -435,10 +443,11 @@ class BagSequence(Sequence):
         self.on_bad_message = on_bad_message
         self.skipped: list[str] = []
         self._lock = threading.Lock()
-        self.mapping, self._base, self._where = read_mapping(mapping, self.path)
+        self._raw_cache: dict[int, tuple[Any, bytes]] = {}
         self._reader = _open_reader(self.path)
         self._ros1 = bool(getattr(self._reader, "is2", True)) is False
         try:
+            self.mapping, self._base, self._where = read_mapping(mapping, self.path, reader=self._reader)
             self._index()
         except BaseException:
             self._reader.close()
@@ -484,93 +493,107 @@ class BagSequence(Sequence):
                       SkippedSweepWarning, stacklevel=3)
 
     def _index(self) -> None:
+        """One pass over the bag: /tf, /tf_static, odometry, radar (decoded), LiDAR (indexed only)."""
         m = self.mapping
         ego = dict(m.get("ego", {}))
-        self._tf = _TfTree()
-        for topic, static in (("/tf", False), ("/tf_static", True)):
-            conns = [c for c in self._conns(topic, required=False) if c.msgtype == ros_msgs.TFMESSAGE]
-            for conn, _, raw in self._messages(conns, topic):
-                self._tf.add(self._reader.deserialize(raw, conn.msgtype), static)
-        self._ego_poses(ego)
-
-        ext = dict(m.get("extrinsics", {"source": "tf_static"}))
-        src = ext.get("source", "tf_static")
-        if src not in ("tf_static", "yaml"):
-            raise DataError(f"{self._where}: [extrinsics] source must be 'tf_static' or 'yaml', got {src!r}")
-        self._yaml = _yaml_extrinsics(self._resolve(ext["file"])) if src == "yaml" or "file" in ext else None
-
         radar_cfg = m["radar"]
         fields = dict(radar_cfg.get("fields", {}))
         filt = bool(radar_cfg.get("filter_states", True))
-        sensors: list[SensorInfo] = []
-        raw_parts: list[tuple[int, int, dict[str, np.ndarray]]] = []  # (sensor, t_ns, cols)
-        n_msgs = 0
-        frame_ids: dict[int, str] = {}
-        for si, topic in enumerate(radar_cfg["topics"]):
-            conns = self._conns(topic)
-            rig_from_sensor = None
-            stamps = []
-            for conn, bag_t, raw in self._messages(conns, topic):
-                n_msgs += 1
-                where = f"{self.path}: topic {topic} at t={bag_t / 1e9:.6f} s"
-                try:
-                    msg = self._reader.deserialize(raw, conn.msgtype)
-                    cols = radar_columns(msg, conn.msgtype, where=where, fields=fields, filter_states=filt)
-                except DataError as e:
-                    self._skip(f"radar message on {topic} at {bag_t / 1e9:.6f} s", e)
-                    continue
-                except Exception as e:
-                    self._skip(f"radar message on {topic} at {bag_t / 1e9:.6f} s",
-                               DataError(f"{where}: cannot decode ({type(e).__name__}: {e})"))
-                    continue
-                if rig_from_sensor is None:
-                    frame_ids[si] = str(msg.header.frame_id).lstrip("/")
-                    rig_from_sensor = self._extrinsic(topic, frame_ids[si])
-                t_ns = ros_msgs.stamp_to_ns(msg.header.stamp) or bag_t
-                stamps.append(t_ns)
-                raw_parts.append((si, t_ns, cols))
-            if rig_from_sensor is None:
-                rig_from_sensor = np.eye(4)
-            rate = float(1e9 / np.median(np.diff(np.sort(stamps)))) if len(stamps) > 1 and \
-                np.median(np.diff(np.sort(stamps))) > 0 else 0.0
-            name = frame_ids.get(si) or topic.strip("/").replace("/", "_") or f"radar{si}"
-            sensors.append(SensorInfo(name, "radar", rig_from_sensor, rate_hz=rate))
-        if n_msgs and not raw_parts:
-            raise DataError(f"none of the {n_msgs} radar messages could be decoded ({self.skipped[0]})", path=self.path)
-        self.radar = self._radar_to_world(raw_parts, sensors)
-
-        # LiDAR index (header stamps straight from the serialized bytes; decode per frame)
+        radar_topics = list(radar_cfg["topics"])
         lidar_topic = m.get("lidar", {}).get("topic")
-        self._lidar_conns: list[Any] = []
+        odo_topic = ego.get("odometry_topic") if ego.get("source") == "odometry" else None
+        if ego.get("source") == "odometry" and not odo_topic:
+            raise DataError(f"{self._where}: [ego] source = 'odometry' needs odometry_topic")
+        conns: list[Any] = []
+        for t in radar_topics + [x for x in (lidar_topic, odo_topic) if x]:
+            conns += self._conns(t)
+        for t in ("/tf", "/tf_static"):
+            conns += [c for c in self._conns(t, required=False) if c.msgtype == ros_msgs.TFMESSAGE]
+        radar_si = {t: i for i, t in enumerate(radar_topics)}
+
+        self._tf = _TfTree()
+        odo: list[tuple[int, np.ndarray]] = []
+        raw_parts: list[tuple[int, int, dict[str, np.ndarray]]] = []  # (sensor, t_ns, cols)
+        n_radar = 0
+        frame_ids: dict[int, str] = {}
+        self._lidar_conns = [c for c in conns if c.topic == lidar_topic] if lidar_topic else []
         self._lidar_index: list[tuple[int, int]] = []  # (bag time ns, occurrence among equal bag times)
-        self._rig_from_lidar = np.eye(4)
         stamps_ns: list[int] = []
-        if lidar_topic:
-            self._lidar_conns = self._conns(lidar_topic)
-            last_t, occ, frame_id = None, 0, None
-            for conn, bag_t, raw in self._messages(self._lidar_conns, lidar_topic):
+        lidar_frame: str | None = None
+        last_t, occ = None, 0
+        for conn, bag_t, raw in self._messages(conns, "messages"):
+            topic = conn.topic
+            if topic == lidar_topic:
                 occ = occ + 1 if bag_t == last_t else 0
                 last_t = bag_t
-                if frame_id is None:
-                    msg = self._reader.deserialize(raw, conn.msgtype)
-                    frame_id = str(msg.header.frame_id)
+                if lidar_frame is None:
+                    lidar_frame = str(self._reader.deserialize(raw, conn.msgtype).header.frame_id)
                 try:
                     st = _header_ns(raw, cdr=not self._ros1)
                 except struct.error:
                     st = bag_t
                 stamps_ns.append(st or bag_t)
                 self._lidar_index.append((bag_t, occ))
-            if frame_id is not None:
-                self._rig_from_lidar = self._extrinsic(lidar_topic, frame_id)
-            sensors.append(SensorInfo(frame_id or lidar_topic.strip("/").replace("/", "_"), "lidar", self._rig_from_lidar,
-                                      rate_hz=0.0))
+            elif topic in radar_si:
+                si = radar_si[topic]
+                n_radar += 1
+                what = f"radar message on {topic} at {bag_t / 1e9:.6f} s"
+                where = f"{self.path}: topic {topic} at t={bag_t / 1e9:.6f} s"
+                try:
+                    msg = self._reader.deserialize(raw, conn.msgtype)
+                    cols = radar_columns(msg, conn.msgtype, where=where, fields=fields, filter_states=filt)
+                except DataError as e:
+                    self._skip(what, e)
+                    continue
+                except Exception as e:
+                    self._skip(what, DataError(f"{where}: cannot decode ({type(e).__name__}: {e})"))
+                    continue
+                frame_ids.setdefault(si, str(msg.header.frame_id).lstrip("/"))
+                raw_parts.append((si, ros_msgs.stamp_to_ns(msg.header.stamp) or bag_t, cols))
+            elif topic == odo_topic:
+                msg = self._reader.deserialize(raw, conn.msgtype)
+                p = msg.pose.pose
+                odo.append((ros_msgs.stamp_to_ns(msg.header.stamp) or bag_t,
+                            ros_msgs.tf_to_matrix(p.position, p.orientation)))
+            else:
+                self._tf.add(self._reader.deserialize(raw, conn.msgtype), topic == "/tf_static")
+        self._ego_poses(ego, odo)
+
+        ext = dict(m.get("extrinsics", {"source": "tf_static"}))
+        src = ext.get("source", "tf_static")
+        if src not in ("tf_static", "yaml"):
+            raise DataError(f"{self._where}: [extrinsics] source must be 'tf_static' or 'yaml', got {src!r}")
+        if src == "yaml" and "file" not in ext:
+            raise DataError(f"{self._where}: [extrinsics] source = 'yaml' needs file")
+        self._yaml = _yaml_extrinsics(self._resolve(ext["file"])) if "file" in ext else None
+
+        sensors: list[SensorInfo] = []
+        for si, topic in enumerate(radar_topics):
+            rig_from_sensor = self._extrinsic(topic, frame_ids[si]) if si in frame_ids else np.eye(4)
+            st = np.sort([t for s_, t, _ in raw_parts if s_ == si])
+            d = np.median(np.diff(st)) if len(st) > 1 else 0
+            name = frame_ids.get(si) or topic.strip("/").replace("/", "_") or f"radar{si}"
+            sensors.append(SensorInfo(name, "radar", rig_from_sensor, rate_hz=float(1e9 / d) if d > 0 else 0.0))
+        if n_radar and not raw_parts:
+            raise DataError(f"none of the {n_radar} radar messages could be decoded ({self.skipped[0]})",
+                            path=self.path)
+        self.radar = self._radar_to_world(raw_parts, sensors)
+
+        self._rig_from_lidar = np.eye(4)
+        if lidar_topic:
+            if lidar_frame is not None:
+                self._rig_from_lidar = self._extrinsic(lidar_topic, lidar_frame)
+            rate = 0.0
+            if len(stamps_ns) > 1:
+                d = float(np.median(np.diff(np.sort(stamps_ns))))
+                rate = 1e9 / d if d > 0 else 0.0
+            sensors.append(SensorInfo(lidar_frame or lidar_topic.strip("/").replace("/", "_"), "lidar",
+                                      self._rig_from_lidar, rate_hz=rate))
         self.sensors = sensors
         if stamps_ns:
             order = np.argsort(np.asarray(stamps_ns), kind="stable")
             self._lidar_index = [self._lidar_index[i] for i in order]
             self.times = np.asarray(stamps_ns, dtype=np.float64)[order] / 1e9
-            if len(self.times) > 1:
-                object.__setattr__(self.sensors[-1], "rate_hz", float(1 / np.median(np.diff(self.times))))
         else:
             t = self.radar.t
             self.times = np.arange(t[0], t[-1] + 1e-9, 0.1) if len(t) else np.zeros(0)
@@ -580,23 +603,14 @@ class BagSequence(Sequence):
         p = Path(f)
         return p if p.is_absolute() else self._base / p
 
-    def _ego_poses(self, ego: dict[str, Any]) -> None:
+    def _ego_poses(self, ego: dict[str, Any], odo: list[tuple[int, np.ndarray]]) -> None:
         source = ego.get("source", "tf")
         if source == "odometry":
-            topic = ego.get("odometry_topic")
-            if not topic:
-                raise DataError(f"{self._where}: [ego] source = 'odometry' needs odometry_topic")
-            ts, Ps = [], []
-            for conn, bag_t, raw in self._messages(self._conns(topic), topic):
-                msg = self._reader.deserialize(raw, conn.msgtype)
-                p = msg.pose.pose
-                ts.append(ros_msgs.stamp_to_ns(msg.header.stamp) or bag_t)
-                Ps.append(ros_msgs.tf_to_matrix(p.position, p.orientation))
-            if not ts:
-                raise DataError(f"odometry topic {topic} has no messages", path=self.path)
-            order = np.argsort(ts, kind="stable")
-            self.pose_times = np.asarray(ts, np.float64)[order] / 1e9
-            self.pose_matrices = np.stack(Ps)[order]
+            if not odo:
+                raise DataError(f"odometry topic {ego.get('odometry_topic')} has no messages", path=self.path)
+            order = np.argsort([t for t, _ in odo], kind="stable")
+            self.pose_times = np.asarray([odo[i][0] for i in order], np.float64) / 1e9
+            self.pose_matrices = np.stack([odo[i][1] for i in order])
         elif source == "tf":
             frames = self._tf.frames()
             base = ego.get("base_frame") or next((b for b in _BASE_CANDIDATES if b in frames), None)
@@ -702,6 +716,13 @@ class BagSequence(Sequence):
 
     # ---- Sequence API -----------------------------------------------------------------------------
 
+    def pose_at(self, t: np.ndarray | float) -> np.ndarray:
+        track = getattr(self, "_track", None)
+        if track is None or track.times is not self.pose_times:
+            track = self._track = PoseTrack(self.pose_times, self.pose_matrices)
+        out = track.at(t)
+        return out[0] if np.ndim(t) == 0 else out
+
     def frame(self, i: int) -> Frame:
         t = float(self.times[i])
         W = self.pose_at(t)
@@ -713,23 +734,12 @@ class BagSequence(Sequence):
                      boxes=None if b is None else b.select(slice(None)), drivable=None)
 
     def _read_lidar(self, i: int, t: float) -> LidarSweep:
-        bag_t, occ = self._lidar_index[i]
         topic = self._lidar_conns[0].topic
-        with self._lock:
-            if self._reader is None:
-                self._reader = _open_reader(self.path)
-            got = None
-            k = 0
-            for conn, bt, raw in self._messages(self._lidar_conns, topic, start=bag_t, stop=bag_t + 1):
-                if k == occ:
-                    got = (conn, raw)
-                    break
-                k += 1
-            if got is None:
-                self._skip(f"LiDAR frame {i}", DataError(f"topic {topic}: message at {bag_t} ns vanished",
-                                                         path=self.path))
-                return LidarSweep.empty(t)
-            msg = self._reader.deserialize(got[1], got[0].msgtype)
+        got = self._lidar_raw(i)
+        if got is None:
+            self._skip(f"LiDAR frame {i}", DataError(f"topic {topic}: message {i} vanished", path=self.path))
+            return LidarSweep.empty(t)
+        msg = self._reader.deserialize(got[1], got[0].msgtype)
         where = f"{self.path}: topic {topic} frame {i}"
         try:
             cols = to_columns(msg, where=where)
@@ -738,14 +748,40 @@ class BagSequence(Sequence):
         except DataError as e:
             self._skip(f"LiDAR frame {i}", e)
             return LidarSweep.empty(t)
-        xyz = np.stack([cols["x"], cols["y"], cols["z"]], 1).astype(np.float64)
-        inten = next((cols[k] for k in _LIDAR_INTENSITY if k in cols), np.zeros(len(xyz)))
-        ring = next((cols[k] for k in _LIDAR_RING if k in cols), np.full(len(xyz), -1))
-        ok = np.isfinite(xyz).all(1)
+        n = len(cols["x"])
+        xyz = np.empty((n, 3), np.float64)
+        xyz[:, 0], xyz[:, 1], xyz[:, 2] = cols["x"], cols["y"], cols["z"]
+        inten = next((cols[k] for k in _LIDAR_INTENSITY if k in cols), np.zeros(n))
+        ring = next((cols[k] for k in _LIDAR_RING if k in cols), np.full(n, -1))
+        ok = np.isfinite(cols["x"] + cols["y"] + cols["z"])  # NaN / inf in any coordinate (non-dense clouds)
         if not ok.all():
             xyz, inten, ring = xyz[ok], inten[ok], ring[ok]
         return LidarSweep(xyz=geometry.apply(self._rig_from_lidar, xyz).astype(np.float32),
                           intensity=np.asarray(inten, np.float32), ring=np.asarray(ring).astype(np.int16), t=t)
+
+    def _lidar_raw(self, i: int) -> tuple[Any, bytes] | None:
+        """Serialized LiDAR message i. Reads ahead (frames i..i+7 in one pass over the bag's chunks) and keeps
+        them, so sequential playback touches each chunk about once."""
+        with self._lock:
+            hit = self._raw_cache.pop(i, None)
+            if hit is not None:
+                return hit
+            if self._reader is None:
+                self._reader = _open_reader(self.path)
+            topic = self._lidar_conns[0].topic
+            j_end = min(i + self._READ_AHEAD, len(self._lidar_index))
+            want = {self._lidar_index[j]: j for j in range(i, j_end)}
+            start = min(b for b, _ in want)
+            stop = max(b for b, _ in want) + 1
+            self._raw_cache.clear()
+            last_t, occ = None, 0
+            for conn, bt, raw in self._messages(self._lidar_conns, topic, start=start, stop=stop):
+                occ = occ + 1 if bt == last_t else 0
+                last_t = bt
+                j = want.get((bt, occ))
+                if j is not None:
+                    self._raw_cache[j] = (conn, raw)
+            return self._raw_cache.pop(i, None)
 
     def radar_between(self, t0: float, t1: float) -> RadarPoints:
         lo = np.searchsorted(self.radar.t, t0, side="right")
