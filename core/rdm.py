@@ -106,6 +106,8 @@ class RadialDistanceMap:
         return _instance(grid, int(n_angles), (float(ref_xy[0]), float(ref_xy[1])), bin_m)
 
     def _flat(self, p_occ) -> np.ndarray:
+        if hasattr(p_occ, "detach"):  # a torch tensor straight from the network
+            p_occ = p_occ.detach().cpu().numpy()
         p = np.asarray(p_occ)
         n = self.grid.size_px
         if p.ndim < 2 or p.shape[-2:] != (n, n):

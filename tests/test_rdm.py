@@ -97,3 +97,11 @@ def test_bad_input():
         RadialDistanceMap(g, 16, (9.0, 0.0))
     with pytest.raises(DataError, match="n_angles"):
         RadialDistanceMap(g, 0)
+
+
+def test_accepts_torch_tensors():
+    torch = pytest.importorskip("torch")
+    g = Grid(size_px=32, extent_m=8.0)
+    p = torch.zeros(1, 32, 32, requires_grad=True)
+    d = RadialDistanceMap(g, 16)(p, 0.5)
+    assert d.shape == (1, 16)

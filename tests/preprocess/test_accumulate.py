@@ -101,3 +101,11 @@ def test_fast_pose_lookup_equals_sequence_pose_at(t):
 
     seq = _seq(np.zeros((1, 3)), np.array([1.4]))
     np.testing.assert_allclose(pose_at(seq, t), seq.pose_at(t), atol=1e-12)
+
+
+def test_sequence_without_poses():
+    seq = _seq(np.zeros((1, 3)), np.array([1.4]))
+    seq.pose_times = np.zeros(0)
+    seq.pose_matrices = np.zeros((0, 4, 4))
+    with pytest.raises(DataError, match="has no ego poses"):
+        accumulate(seq, 0)
