@@ -67,3 +67,22 @@ def test_bad_input():
     sweep.ring = np.zeros(2, np.int16)
     with pytest.raises(DataError, match="ring has shape"):
         ground_mask(sweep, CFG)
+
+
+@pytest.mark.parametrize("scenario", ["urban", "highway"])
+def test_against_the_synthetic_worlds_true_ground(scenario):
+    synthetic = pytest.importorskip("core.sources.synthetic")
+    from core import geometry
+
+    seq = synthetic.make_sequence(scenario, seed=1, duration_s=1.0, rig="paper8", lidar_beams=32)
+    road = getattr(getattr(seq, "world", None), "road", None)
+    if road is None or not hasattr(road, "height"):
+        pytest.skip("synthetic world does not expose its ground height")
+    fr = seq[len(seq) // 2]
+    w = geometry.apply(fr.world_from_rig, fr.lidar.xyz.astype(np.float64))
+    truth = np.abs(w[:, 2] - road.height(w[:, 0], w[:, 1])) < 0.08
+    g = ground_mask(fr.lidar, CFG)
+    assert np.mean(g == truth) > 0.9  # measured 0.93-0.96 (32 beams), 0.97-0.99 (128 beams)
+    fallback = ground_mask(type(fr.lidar)(xyz=fr.lidar.xyz, intensity=fr.lidar.intensity,
+                                          ring=np.full(len(fr.lidar), -1)), CFG)
+    assert np.mean(fallback == truth) > 0.8
