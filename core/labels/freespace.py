@@ -103,8 +103,9 @@ def _check_inputs(lidar: LidarSweep, grid: Grid, cfg: FreespaceConfig) -> None:
 
 
 def ray_profile(lidar: LidarSweep, cfg: FreespaceConfig = FreespaceConfig()) -> dict[str, np.ndarray]:
-    """Per-ray ``hit`` and ``reach`` (n_rays,) float64 metres (hit = inf without obstacle), the
-    obstacle mask (N,) and the ray sector edges; step 1-2 of the module docstring."""
+    """Steps 1-2 of the module docstring: ``{"hit", "reach"}`` (n_rays,) float64 metres (hit = inf
+    without an obstacle, reach = 0 where the ray saw nothing) and ``"obstacle"`` (N,) bool.
+    Ray k covers azimuths [-pi + k * 2 pi / n_rays, -pi + (k + 1) * 2 pi / n_rays)."""
     xyz = lidar.xyz
     ground, height = ground_segmentation(lidar, cfg)
     x, y = xyz[:, 0], xyz[:, 1]
