@@ -43,16 +43,23 @@ def count_in_boxes(pts: np.ndarray, center: np.ndarray, size: np.ndarray, yaw: n
 
 def count_radar(boxes: Boxes, xyz_rig: np.ndarray, t_det: np.ndarray, t: float) -> np.ndarray:
     """Per box (rig frame at t): detections (rig frame at t) moved along the box velocity to t,
-    inside the footprint (BEV)."""
-    out = np.zeros(len(boxes), np.int64)
-    if len(boxes) == 0 or len(xyz_rig) == 0:
-        return out
-    dt = (t - np.asarray(t_det, dtype=np.float64))[:, None]
-    for m in range(len(boxes)):
-        q = xyz_rig[:, :2] + boxes.velocity[m][None, :].astype(np.float64) * dt
-        out[m] = int(geometry.points_in_boxes(np.c_[q, np.zeros(len(q))], boxes.center[m:m + 1], boxes.size[m:m + 1],
-                                              boxes.yaw[m:m + 1], use_z=False).sum())
-    return out
+    inside the footprint (BEV). Same arithmetic as core.geometry.points_in_boxes, all boxes at once."""
+    M, N = len(boxes), len(xyz_rig)
+    if M == 0 or N == 0:
+        return np.zeros(M, np.int64)
+    dt = (t - np.asarray(t_det, dtype=np.float64))[None, :]  # (1,N)
+    v = boxes.velocity.astype(np.float64)
+    qx = xyz_rig[None, :, 0] + v[:, 0:1] * dt  # (M,N)
+    qy = xyz_rig[None, :, 1] + v[:, 1:2] * dt
+    center = boxes.center.astype(np.float64)
+    yaw = boxes.yaw.astype(np.float64)
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    dx = qx - center[:, 0:1]
+    dy = qy - center[:, 1:2]
+    lx = c * dx + s * dy
+    ly = -s * dx + c * dy
+    half = boxes.size.astype(np.float64) / 2
+    return ((np.abs(lx) <= half[:, 0:1]) & (np.abs(ly) <= half[:, 1:2])).sum(1)
 
 
 def make_labels(boxes_world: BoxTable, world_from_rig: np.ndarray, lidar: LidarSweep,

@@ -56,7 +56,7 @@ PRESETS = {
     128: LidarPreset("os128", np.linspace(-22.5, 22.5, 128), 2048),
 }
 
-_N_GROUND = 192
+_N_GROUND = 128
 _GROUND_R = np.geomspace(0.5, 130.0, _N_GROUND)
 
 
@@ -96,9 +96,7 @@ def simulate_lidar(road: Road, boxes: BoxTable, world_from_rig: np.ndarray, sens
     diag = np.linalg.norm(boxes.size[:, :2], axis=1) / 2
     near = np.hypot(boxes.center[:, 0] - o[0], boxes.center[:, 1] - o[1]) - diag < preset.max_range_m
     bx = boxes.select(near)
-    c_s = (bx.center - o) @ R
-    rot_s = np.einsum("ji,mjk->mik", R, geometry.rot_z(bx.yaw)) if len(bx) else np.zeros((0, 3, 3))
-    t_box, id_box = cast_grid(az, el, c_s, rot_s, bx.size / 2, preset.max_range_m)
+    t_box, id_box = cast_grid(az, el, R, bx.center - o, bx.yaw, bx.size / 2, preset.max_range_m)
     dirs = grid_dirs(az, el)  # (B, C, 3) sensor frame
     dirs_w = dirs @ R.T
     t_gnd = _ground_hits(road, o, R, az, dirs_w).reshape(-1)

@@ -86,6 +86,12 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return np.where(a < -np.pi, a + 2 * np.pi, a)
 
 
+def _lexsort2(minor: np.ndarray, major: np.ndarray) -> np.ndarray:
+    """np.lexsort((minor, major)) by two stable argsorts (much faster for int majors)."""
+    o = np.argsort(minor, kind="stable")
+    return o[np.argsort(major[o], kind="stable")]
+
+
 def _dirs(az: np.ndarray, el: np.ndarray) -> np.ndarray:
     az32, el32 = az.astype(np.float32), el.astype(np.float32)
     ce = np.cos(el32)
@@ -137,17 +143,18 @@ def scatterers(boxes: BoxTable, o: np.ndarray, rng: np.random.Generator):
     return np.concatenate([xy, z[:, None]], 1), m, cos_i[m, f]
 
 
-def _facing(boxes: BoxTable, sw: np.ndarray, R: np.ndarray, o: np.ndarray, half_az: float) -> np.ndarray:
-    """Mask of boxes whose footprint reaches into their sweep's azimuth field of view (occluders)."""
-    if len(boxes) == 0:
+def _facing(center: np.ndarray, size: np.ndarray, yaw: np.ndarray, sw: np.ndarray, R: np.ndarray, o: np.ndarray,
+            half_az: float) -> np.ndarray:
+    """Mask of boxes whose footprint reaches into their sweep's azimuth field of view."""
+    if len(center) == 0:
         return np.zeros(0, bool)
-    corners = geometry.box_corners_bev(boxes.center, boxes.size, boxes.yaw) - o[sw, None, :2]  # (M,4,2)
+    corners = geometry.box_corners_bev(center, size, yaw) - o[sw, None, :2]  # (M,4,2)
     fx, fy = R[sw, 0, 0][:, None], R[sw, 1, 0][:, None]  # boresight in the world xy plane
     along = corners[..., 0] * fx + corners[..., 1] * fy
     across = -corners[..., 0] * fy + corners[..., 1] * fx
     az = _atan2(across, along)
-    cx = boxes.center[:, 0] - o[sw, 0]
-    cy = boxes.center[:, 1] - o[sw, 1]
+    cx = center[:, 0] - o[sw, 0]
+    cy = center[:, 1] - o[sw, 1]
     ac = _atan2(-cx * fy[:, 0] + cy * fx[:, 0], cx * fx[:, 0] + cy * fy[:, 0])
     rel = _wrap(az - ac[:, None])
     lo, hi = ac + rel.min(1), ac + rel.max(1)
@@ -183,15 +190,29 @@ def _occluded(boxes: BoxTable, bsw: np.ndarray, o: np.ndarray, p: np.ndarray, ps
     dxy = p[:, :2] - op[:, :2]
     rxy = np.sqrt(np.sum(dxy * dxy, 1))
     bearing = _atan2(dxy[:, 1], dxy[:, 0])
-    # all (point, box of the same sweep) pairs
-    first = np.searchsorted(bsw, psw, side="left")
-    cnt = np.searchsorted(bsw, psw, side="right") - first
-    ni = np.repeat(np.arange(N), cnt)
-    mi = np.repeat(first - np.cumsum(cnt) + cnt, cnt) + np.arange(len(ni))
-    keep = (dmin[mi] < rxy[ni] - tol) & outside[mi] & (own[ni] != boxes.oid[mi])
-    ni, mi = ni[keep], mi[keep]
-    d = _wrap(bearing[ni] - ac[mi])
-    keep = (d >= lo[mi]) & (d <= hi[mi])
+    # candidate pairs: points of the box's sweep whose bearing falls in the box's angular interval,
+    # found by searchsorted on points sorted by (sweep, bearing); intervals crossing +-pi are split
+    key = psw * 8.0 + bearing  # bearing in [-pi, pi]: sweeps never overlap
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    a_lo, a_hi = ac + lo, ac + hi
+    base = bsw * 8.0
+    lo1, hi1 = np.maximum(a_lo, -np.pi), np.minimum(a_hi, np.pi)
+    lo2 = np.where(a_lo < -np.pi, a_lo + 2 * np.pi, np.where(a_hi > np.pi, -np.pi, 1.0))
+    hi2 = np.where(a_lo < -np.pi, np.pi, np.where(a_hi > np.pi, a_hi - 2 * np.pi, 0.0))
+    box_ids, starts, counts = [], [], []
+    for l_, h_ in ((lo1, hi1), (lo2, hi2)):
+        s0 = np.searchsorted(ks, base + l_, side="left")
+        s1 = np.searchsorted(ks, base + h_, side="right")
+        c_ = np.where(outside & (h_ >= l_), np.maximum(s1 - s0, 0), 0)
+        box_ids.append(np.arange(M))
+        starts.append(s0)
+        counts.append(c_)
+    bid, st, cn = np.concatenate(box_ids), np.concatenate(starts), np.concatenate(counts)
+    mi = np.repeat(bid, cn)
+    pos = np.repeat(st - np.cumsum(cn) + cn, cn) + np.arange(len(mi))
+    ni = order[pos]
+    keep = (dmin[mi] < rxy[ni] - tol) & (own[ni] != boxes.oid[mi])
     ni, mi = ni[keep], mi[keep]
     if len(ni) == 0:
         return np.zeros(N, bool)
@@ -229,6 +250,8 @@ def simulate_sweeps(boxes: BoxTable, bsw: np.ndarray, world_from_sensor: np.ndar
     diag = np.sqrt(np.sum(boxes.size[:, :2] ** 2, 1)) / 2
     dc = boxes.center[:, :2] - o[bsw, :2]
     near = np.sqrt(np.sum(dc * dc, 1)) - diag < rmax
+    idx = np.nonzero(near)[0]
+    near[idx] = _facing(boxes.center[idx], boxes.size[idx], boxes.yaw[idx], bsw[idx], R, o, half_az)
     bx, bsw = boxes.select(near), bsw[near]
     p, m, cos_i = scatterers(bx, o[bsw], rng)
     sw = bsw[m]
@@ -251,15 +274,14 @@ def simulate_sweeps(boxes: BoxTable, bsw: np.ndarray, world_from_sensor: np.ndar
     key = ((sw.astype(np.int64) * 1024 + np.round(r / model.res_range_m).astype(np.int64)) * 512
            + np.round((az + np.pi) / model.res_az_rad).astype(np.int64)) * 1024 \
         + np.round(dop_true / model.res_doppler).astype(np.int64) % 1024
-    order = np.lexsort((-snr, key))
+    order = _lexsort2(-snr, key)
     first = np.ones(len(order), bool)
     first[1:] = key[order][1:] != key[order][:-1]
     sel = order[first]
     pd = 1.0 / (1.0 + np.exp((-snr[sel] / model.snr_width_db).astype(np.float32)))
     det = sel[rng.uniform(size=len(sel)) < pd]
     # occlusion multiplies Pd by occluded_pd: test only the drawn detections, keep occluded ones rarely
-    fac = _facing(bx, bsw, R, o, half_az)
-    occ = _occluded(bx.select(fac), bsw[fac], o, p[det], sw[det], bx.oid[m[det]], model.occlusion_tol_m)
+    occ = _occluded(bx, bsw, o, p[det], sw[det], bx.oid[m[det]], model.occlusion_tol_m)
     det = det[~occ | (rng.uniform(size=len(det)) < model.occluded_pd)]
     nd = len(det)
     noise = rng.standard_normal(size=(5, nd))
@@ -290,7 +312,7 @@ def simulate_sweeps(boxes: BoxTable, bsw: np.ndarray, world_from_sensor: np.ndar
     ok = (np.abs(az_m) <= half_az) & (np.abs(el_m) <= half_el) & (r_m <= rmax) & (r_m > 0.3)
     idx = np.nonzero(ok)[0]
     # per-sweep cap: the strongest detections of each sweep
-    order = idx[np.lexsort((-snr_d[idx], dsw[idx]))]
+    order = idx[_lexsort2(-snr_d[idx], dsw[idx])]
     ssw = dsw[order]
     start = np.searchsorted(ssw, ssw, side="left")
     idx = np.sort(order[(np.arange(len(order)) - start) < model.cap])

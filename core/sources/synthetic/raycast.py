@@ -55,26 +55,36 @@ def _windows(az: np.ndarray, el: np.ndarray, center: np.ndarray, rot: np.ndarray
     return c_lo, ncol, r_lo, nrow, o_local
 
 
-def cast_grid(az: np.ndarray, el: np.ndarray, center: np.ndarray, rot: np.ndarray, half: np.ndarray,
-              max_range: float = 200.0, chunk: int = 400_000) -> tuple[np.ndarray, np.ndarray]:
-    """First hit of every grid ray against the boxes.
+def cast_grid(az: np.ndarray, el: np.ndarray, R: np.ndarray, rel_center: np.ndarray, yaw: np.ndarray,
+              half: np.ndarray, max_range: float = 200.0, chunk: int = 400_000) -> tuple[np.ndarray, np.ndarray]:
+    """First hit of every grid ray against upright boxes.
 
-    az (C,) evenly spaced azimuths (rad, ascending, spacing 2 pi / C); el (B,) ascending elevations.
+    az (C,) evenly spaced sensor-frame azimuths (rad, ascending, spacing 2 pi / C); el (B,)
+    ascending elevations; R (3,3) world_from_sensor rotation; boxes upright in the world:
+    rel_center (M,3) = centre - sensor origin (world axes), yaw (M,), half extents (M,3).
     Returns range t (B*C,) along the ray (inf: no hit) and the hit box index (B*C,) (-1: none),
-    ray index = row * C + col.
+    ray index = row * C + col. Pair arithmetic runs in float32 (ranges good to ~1e-5 m).
     """
     B, C = len(el), len(az)
     best = np.full(B * C, np.inf)
     best_id = np.full(B * C, -1, np.int64)
-    M = len(center)
+    M = len(rel_center)
     if M == 0:
         return best, best_id
-    dirs = grid_dirs(az, el).reshape(-1, 3)
-    c_lo, ncol, r_lo, nrow, o_local = _windows(az, el, center, rot, half, max_range)
+    c_s = rel_center @ R  # sensor frame, for the ray windows
+    rot_s = np.einsum("ji,mjk->mik", R, _rot_z(yaw))
+    c_lo, ncol, r_lo, nrow, _ = _windows(az, el, c_s, rot_s, half, max_range)
     cnt = ncol * nrow
     boxes = np.nonzero(cnt > 0)[0]
     if len(boxes) == 0:
         return best, best_id
+    dirs_w = (grid_dirs(az, el).reshape(-1, 3) @ R.T).astype(np.float32)  # (B*C,3) world axes
+    cy, sy = np.cos(yaw).astype(np.float32), np.sin(yaw).astype(np.float32)
+    # sensor origin in each box frame (box axes: x along yaw, z up)
+    ox = (-(cy * rel_center[:, 0] + sy * rel_center[:, 1])).astype(np.float32)
+    oy = (-(-sy * rel_center[:, 0] + cy * rel_center[:, 1])).astype(np.float32)
+    oz = (-rel_center[:, 2]).astype(np.float32)
+    h32 = half.astype(np.float32)
     hits_rid, hits_t, hits_b = [], [], []
     csum = np.cumsum(cnt[boxes])
     start = 0
@@ -84,35 +94,48 @@ def cast_grid(az: np.ndarray, el: np.ndarray, center: np.ndarray, rot: np.ndarra
         bsel = boxes[start:stop]
         n = cnt[bsel]
         b = np.repeat(bsel, n)
-        off = np.repeat(np.cumsum(n) - n, n)
-        k = np.arange(len(b)) - off
+        k = np.arange(len(b)) - np.repeat(np.cumsum(n) - n, n)
         nc = ncol[b]
-        col = (c_lo[b] + k % nc) % C
-        row = r_lo[b] + k // nc
-        rid = row * C + col
-        d = dirs[rid]
-        R = rot[b]
-        dl = np.einsum("pji,pj->pi", R, d)  # ray direction in the box frame
-        dl = np.where(np.abs(dl) < 1e-12, 1e-12, dl)
-        inv = 1.0 / dl
-        o = o_local[b]
-        h = half[b]
-        t1 = (-h - o) * inv
-        t2 = (h - o) * inv
-        tn = np.minimum(t1, t2).max(1)
-        tf = np.maximum(t1, t2).min(1)
-        hit = (tn <= tf) & (tn > 1e-3) & (tn < max_range)
+        q = k // nc
+        col = c_lo[b] + (k - q * nc)
+        col = np.where(col < 0, col + C, np.where(col >= C, col - C, col))
+        rid = (r_lo[b] + q) * C + col
+        d = dirs_w[rid]
+        cb, sb = cy[b], sy[b]
+        t_near = np.full(len(b), -np.inf, np.float32)
+        t_far = np.full(len(b), np.inf, np.float32)
+        for da, oa, ha in ((cb * d[:, 0] + sb * d[:, 1], ox[b], h32[b, 0]),
+                           (-sb * d[:, 0] + cb * d[:, 1], oy[b], h32[b, 1]),
+                           (d[:, 2], oz[b], h32[b, 2])):
+            da = np.where(np.abs(da) < 1e-9, np.float32(1e-9), da)
+            t1 = (-ha - oa) / da
+            t2 = (ha - oa) / da
+            np.maximum(t_near, np.minimum(t1, t2), out=t_near)
+            np.minimum(t_far, np.maximum(t1, t2), out=t_far)
+        hit = (t_near <= t_far) & (t_near > 1e-3) & (t_near < max_range)
         hits_rid.append(rid[hit])
-        hits_t.append(tn[hit])
+        hits_t.append(t_near[hit])
         hits_b.append(b[hit])
         start = stop
     rid = np.concatenate(hits_rid)
-    t = np.concatenate(hits_t)
+    t = np.concatenate(hits_t).astype(np.float64)
     bb = np.concatenate(hits_b)
-    np.minimum.at(best, rid, t)
-    win = t == best[rid]
+    # nearest hit per ray: sort by (ray, range) with one float key (t < 1000 m; ulp ~1e-7 m)
+    order = np.argsort(rid * 1000.0 + t)
+    rs = rid[order]
+    first = np.ones(len(order), bool)
+    first[1:] = rs[1:] != rs[:-1]
+    win = order[first]
+    best[rid[win]] = t[win]
     best_id[rid[win]] = bb[win]
     return best, best_id
+
+
+def _rot_z(yaw: np.ndarray) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.zeros((len(yaw), 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
+    return R
 
 
 def cast_reference(dirs: np.ndarray, center: np.ndarray, rot: np.ndarray, half: np.ndarray,
