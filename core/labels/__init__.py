@@ -3,7 +3,7 @@ removal and free-space targets. (``core.labels.targets`` builds the head-resolut
 
 from core.labels.freespace import FREE, OCCUPIED, PARTIAL, UNOBSERVED, freespace_target, polygon_mask
 from core.labels.ground import ground_mask, ground_segmentation
-from core.labels.propagate import Propagation, Reason, closest_label_frame, propagate
+from core.labels.propagate import Propagation, Reason, closest_label_frame, labels_for, propagate
 
-__all__ = ["propagate", "Propagation", "Reason", "closest_label_frame", "ground_mask", "ground_segmentation",
+__all__ = ["propagate", "Propagation", "Reason", "closest_label_frame", "labels_for", "ground_mask", "ground_segmentation",
            "freespace_target", "polygon_mask", "FREE", "OCCUPIED", "UNOBSERVED", "PARTIAL"]

@@ -31,7 +31,7 @@ from core.errors import DataError
 from core.types import Boxes
 
 __all__ = ["Reason", "Propagation", "propagate", "move_boxes", "count_in_boxes", "count_in_boxes_reference",
-           "closest_label_frame", "valid_boxes"]
+           "closest_label_frame", "labels_for", "valid_boxes"]
 
 
 class Reason(enum.IntEnum):
@@ -82,6 +82,21 @@ def closest_label_frame(label_times: np.ndarray, t: float) -> int:
     if not np.isfinite(t):
         raise DataError(f"radar time {t} is not finite")
     return int(np.argmin(np.abs(lt - float(t))))
+
+
+def labels_for(seq, t: float, max_gap_s: float | None = None) -> tuple[Boxes | None, float]:
+    """The labels of the labelled frame closest in time to radar time t, and ``dt = t - label time``
+    (what :func:`propagate` takes). (None, 0.0) when no frame is labelled or the closest labelled
+    frame is more than ``max_gap_s`` away. Frames are loaded nearest first until one has labels."""
+    times = np.asarray(seq.times, dtype=np.float64)
+    order = np.argsort(np.abs(times - float(t)), kind="stable")
+    for i in order:
+        if max_gap_s is not None and abs(times[i] - t) > max_gap_s:
+            break
+        fr = seq[int(i)]
+        if fr.boxes is not None:
+            return fr.boxes, float(t) - float(fr.t)
+    return None, 0.0
 
 
 def valid_boxes(boxes: Boxes) -> np.ndarray:

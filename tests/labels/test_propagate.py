@@ -117,3 +117,18 @@ def test_closest_label_frame():
     assert closest_label_frame(np.zeros(0), 1.0) == -1
     with pytest.raises(DataError, match="not finite"):
         closest_label_frame(times, float("nan"))
+
+
+def test_labels_for_picks_the_closest_labelled_frame():
+    from core.labels.propagate import labels_for
+    from core.types import Frame, LidarSweep, MemorySequence
+
+    b = _boxes([[5, 0, 0]], [[4, 2, 1]], [0.0])
+    frames = [Frame(index=k, t=0.1 * k, world_from_rig=np.eye(4), lidar=LidarSweep.empty(),
+                    boxes=b if k in (0, 3) else None) for k in range(5)]
+    seq = MemorySequence(name="s", sensors=[], radar=RadarPoints.empty(), frames=frames,
+                         pose_times=np.zeros(1), pose_matrices=np.eye(4)[None])
+    boxes, dt = labels_for(seq, 0.22)
+    assert boxes is b and dt == pytest.approx(0.22 - 0.3)
+    boxes, dt = labels_for(seq, 0.22, max_gap_s=0.05)
+    assert boxes is None and dt == 0.0
