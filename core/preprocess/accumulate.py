@@ -4,9 +4,9 @@ All radars of the rig are gathered over the last ``AccumConfig.window_s`` second
 (``frame.t - window_s < t <= frame.t``). Sources deliver each detection in the WORLD frame,
 already placed with the ego pose at its own capture time (``Sequence.radar_between``), so
 ego-motion compensation is one rigid transform for every detection: world -> rig at the frame
-time, ``rig_from_world = inv(seq.pose_at(frame.t))`` (evaluated by :func:`pose_at`). A static world point therefore lands at
-the same rig position whatever its capture time; moving objects keep the smear of their own
-motion (the paper does not extrapolate them, neither do we).
+time, ``rig_from_world = inv(seq.pose_at(frame.t))`` (evaluated by :func:`pose_at`). A static
+world point therefore lands at the same rig position whatever its capture time; moving objects
+keep the smear of their own motion (the paper does not extrapolate them, neither do we).
 
 ``age = frame.t - t`` (s, >= 0). The RCS cut drops detections below ``rcs_min_dbsm``; the
 dropped ones stay available through :func:`accumulate_all` so the app can show what the
