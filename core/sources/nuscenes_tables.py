@@ -57,15 +57,25 @@ class Tables:
         self.by_token: dict[str, dict[str, dict[str, Any]]] = {}
         for name in TABLES:
             self.rows[name] = rows = self._load(name)
-            index: dict[str, dict[str, Any]] = {}
-            for i, r in enumerate(rows):
-                tok = r.get("token") if isinstance(r, dict) else None
-                if not isinstance(tok, str):
-                    raise DataError(f"record {i} has no string 'token'", path=self.path(name))
-                index[tok] = r
-            self.by_token[name] = index
+            try:
+                index = {r["token"]: r for r in rows}
+            except (KeyError, TypeError):
+                index = None
+            if index is None or len(index) != len(rows):
+                self._bad_tokens(name, rows)
+            self.by_token[name] = index  # type: ignore[assignment]
         if check:
             self.check_foreign_keys()
+
+    def _bad_tokens(self, name: str, rows: list[Any]) -> None:
+        seen: set[str] = set()
+        for i, r in enumerate(rows):
+            tok = r.get("token") if isinstance(r, dict) else None
+            if not isinstance(tok, str):
+                raise DataError(f"record {i} has no string 'token'", path=self.path(name))
+            if tok in seen:
+                raise DataError(f"token {tok!r} appears twice (record {i})", path=self.path(name))
+            seen.add(tok)
 
     def path(self, table: str) -> Path:
         return self.folder / f"{table}.json"
@@ -101,19 +111,30 @@ class Tables:
             raise DataError(f"record {rec.get('token')!r} has no key {key!r}", path=self.path(table)) from None
 
     def check_foreign_keys(self) -> None:
-        """Every token-valued key resolves (``prev``/``next``/``visibility_token`` may be "")."""
+        """Every token-valued key resolves (``prev``/``next``/``visibility_token`` may be ""). Set differences
+        first (fast); the offending record is looked up only when something is missing."""
         for table, keys in _FOREIGN.items():
+            rows = self.rows[table]
             for key, target, may_be_empty in keys:
                 index = self.by_token[target]
-                for r in self.rows[table]:
-                    if key not in r:
-                        if may_be_empty and key == "visibility_token":
-                            continue
-                        raise DataError(f"record {r['token']!r} has no key {key!r}", path=self.path(table))
-                    v = r[key]
-                    if v in index or (may_be_empty and v == ""):
-                        continue
-                    raise DataError(f"dangling token: record {r['token']!r} has {key} = {v!r}, which is not a "
+                try:
+                    values = {r[key] for r in rows}
+                except KeyError:
+                    if key == "visibility_token":
+                        values = {r.get(key, "") for r in rows}
+                    else:
+                        bad = next(r for r in rows if key not in r)
+                        raise DataError(f"record {bad['token']!r} has no key {key!r}", path=self.path(table)) from None
+                except TypeError:
+                    bad = next(r for r in rows if not isinstance(r.get(key), str))
+                    raise DataError(f"record {bad['token']!r} has a non-string {key}", path=self.path(table)) from None
+                missing = values - index.keys()
+                if may_be_empty:
+                    missing.discard("")
+                if missing:
+                    v = sorted(missing)[0]
+                    bad = next(r for r in rows if r.get(key, "") == v)
+                    raise DataError(f"dangling token: record {bad['token']!r} has {key} = {v!r}, which is not a "
                                     f"token of {target}.json", path=self.path(table))
         for table, keys in _FOREIGN_LISTS.items():
             for key, target in keys:
