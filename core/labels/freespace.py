@@ -52,10 +52,10 @@ FREE, OCCUPIED, UNOBSERVED, PARTIAL = 0, 1, 2, 3
 
 
 @functools.lru_cache(maxsize=4)
-def _probe_table(grid: Grid, n_rays: int, sub: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _probe_table(grid: Grid, n_rays: int, sub: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Probe-major tables (sub*sub, H*W): sector index (intp, what np.take is fastest with) and range
-    (float32) of every probe; and per cell the sector of its centre (intp). Depends only on the grid
-    and the ray count, so it is built once."""
+    (float32) of every probe; per cell (H*W,) the sector (intp) and range (float32) of its centre.
+    Depends only on the grid and the ray count, so it is built once."""
     n = grid.size_px
     off = ((np.arange(sub) + 0.5) / sub - 0.5) * grid.res  # probe offsets inside a cell
     x, y = np.broadcast_arrays(*grid.rc_to_xy(np.arange(n)[:, None], np.arange(n)[None, :]))  # (n,n) centres
@@ -65,9 +65,10 @@ def _probe_table(grid: Grid, n_rays: int, sub: int) -> tuple[np.ndarray, np.ndar
     sec = _sector(px, py, n_rays).astype(np.intp)
     rng = np.sqrt(px * px + py * py).astype(np.float32)
     centre = _sector(x.reshape(-1), y.reshape(-1), n_rays).astype(np.intp)
-    for a in (sec, rng, centre):
+    centre_rng = np.sqrt(x * x + y * y).reshape(-1).astype(np.float32)
+    for a in (sec, rng, centre, centre_rng):
         a.setflags(write=False)
-    return sec, rng, centre
+    return sec, rng, centre, centre_rng
 
 
 def _sector(x: np.ndarray, y: np.ndarray, n_rays: int) -> np.ndarray:
@@ -160,14 +161,15 @@ def box_mask(boxes: Boxes | None, grid: Grid) -> np.ndarray:
 def polygon_mask(polygons: Seq[np.ndarray] | None, grid: Grid, where: str = "drivable") -> np.ndarray:
     """(H,W) bool: cell centre inside any polygon ((K,2) x, y metres, rig frame; even-odd rule).
 
-    Scanline fill: per polygon, the crossings of its edges with every row's centre line, sorted,
-    filled pairwise with a difference array. Polygons with fewer than 3 finite vertices -> DataError.
+    Scanline fill: per polygon, the crossings of its edges with the centre line of each row it spans,
+    sorted, filled pairwise into one difference array. Fewer than 3 finite vertices -> DataError.
     """
     n = grid.size_px
     out = np.zeros((n, n), bool)
     if not polygons:
         return out
     yc = grid.extent_m - (np.arange(n) + 0.5) * grid.res  # row centre y
+    diff = np.zeros((n, n + 1), np.int32)  # +1 where a span starts, -1 after it ends; all polygons
     for k, poly in enumerate(polygons):
         P = np.asarray(poly, dtype=np.float64)
         if P.ndim != 2 or P.shape[1] != 2 or len(P) < 3:
@@ -176,25 +178,29 @@ def polygon_mask(polygons: Seq[np.ndarray] | None, grid: Grid, where: str = "dri
             raise DataError(f"{where} polygon {k}: vertices must be finite")
         a, b = P, np.roll(P, -1, axis=0)
         ylo, yhi = np.minimum(a[:, 1], b[:, 1]), np.maximum(a[:, 1], b[:, 1])
-        cross = (yc[:, None] >= ylo[None]) & (yc[:, None] < yhi[None])  # (n, E) half-open: no double count
+        rows_in = np.flatnonzero((yc >= ylo.min()) & (yc < yhi.max()))
+        if len(rows_in) == 0:
+            continue
+        y_r = yc[rows_in]
+        cross = (y_r[:, None] >= ylo[None]) & (y_r[:, None] < yhi[None])  # (R, E) half-open: no double count
         dy = b[:, 1] - a[:, 1]
         with np.errstate(divide="ignore", invalid="ignore"):
-            xs = a[None, :, 0] + (yc[:, None] - a[None, :, 1]) * (b[None, :, 0] - a[None, :, 0]) / dy[None]
+            xs = a[None, :, 0] + (y_r[:, None] - a[None, :, 1]) * (b[None, :, 0] - a[None, :, 0]) / dy[None]
         xs = np.where(cross, xs, np.inf)
         xs.sort(axis=1)
         m = cross.sum(1) // 2  # pairs per row
-        if m.max(initial=0) == 0:
-            continue
         rows, pairs = np.nonzero(np.arange(xs.shape[1] // 2)[None] < m[:, None])
+        if len(rows) == 0:
+            continue
         x_in, x_out = xs[rows, 2 * pairs], xs[rows, 2 * pairs + 1]
         c_in = np.clip(np.ceil((x_in + grid.extent_m) / grid.res - 0.5), 0, n).astype(np.int64)
         c_out = np.clip(np.floor((x_out + grid.extent_m) / grid.res - 0.5) + 1, 0, n).astype(np.int64)
-        diff = np.zeros((n, n + 1), np.int32)
         good = c_out > c_in
-        np.add.at(diff, (rows[good], c_in[good]), 1)
-        np.add.at(diff, (rows[good], c_out[good]), -1)
-        out |= np.cumsum(diff[:, :n], axis=1) > 0
-    return out
+        r = rows_in[rows[good]]
+        np.add.at(diff, (r, c_in[good]), 1)
+        np.add.at(diff, (r, c_out[good]), -1)
+    # spans of one polygon never overlap, so a positive running sum is the union of all polygons
+    return np.cumsum(diff[:, :n], axis=1) > 0
 
 
 def freespace_target(lidar: LidarSweep, boxes: Boxes | None, grid: Grid, cfg: FreespaceConfig = FreespaceConfig(),
@@ -211,17 +217,17 @@ def freespace_target(lidar: LidarSweep, boxes: Boxes | None, grid: Grid, cfg: Fr
     n = grid.size_px
     prof = ray_profile(lidar, cfg)
     hit, reach = prof["hit"], prof["reach"]
-    sec, rng, centre_sec = _probe_table(grid, int(cfg.n_rays), int(cfg.subsamples))
+    sec, rng, centre_sec, centre_rng = _probe_table(grid, int(cfg.n_rays), int(cfg.subsamples))
     lim = np.minimum(hit, reach).astype(np.float32)
     S = int(cfg.subsamples) ** 2
     seen = np.zeros(n * n, np.uint8)  # probes seen through, per cell
     for k in range(S):  # probe-major: S vector passes over the cells
         seen += rng[k] < np.take(lim, sec[k])
-    p = float(cfg.partial_min_fraction)
-    f = seen / S
+    # f = seen / S; free: 1 - f < p, unobserved: f < p (compared in probe counts, exactly)
+    pS = float(cfg.partial_min_fraction) * S
     state = np.full(n * n, PARTIAL, np.uint8)
-    state[(1.0 - f) < p] = FREE
-    state[f < p] = UNOBSERVED
+    state[(S - seen.astype(np.int16)) < pS] = FREE
+    state[seen < pS] = UNOBSERVED
     # Cells holding obstacle points were observed occupied.
     obst = prof["obstacle"]
     if obst.any():
@@ -234,8 +240,7 @@ def freespace_target(lidar: LidarSweep, boxes: Boxes | None, grid: Grid, cfg: Fr
     if drivable is not None and cfg.use_drivable:
         inside = polygon_mask(drivable, grid)
         state[(state == FREE) & ~inside] = OCCUPIED
-        x, y = np.broadcast_arrays(*grid.rc_to_xy(np.arange(n)[:, None], np.arange(n)[None, :]))
-        within = (np.hypot(x, y).reshape(-1) < np.take(reach, centre_sec)).reshape(n, n)
+        within = (centre_rng < np.take(reach, centre_sec)).reshape(n, n)
         state[((state == UNOBSERVED) | (state == PARTIAL)) & inside & within & ~boxed] = FREE
     state[boxed] = OCCUPIED
     return state

@@ -137,6 +137,12 @@ def test_polygon_mask_matches_point_in_polygon():
                             inside = not inside
                 ref[i, j] = inside
         assert np.mean(m == ref) > 0.995  # may differ only for centres exactly on an edge
+    # several polygons: their union (overlaps stay inside, not even-odd across polygons)
+    a = np.array([[-5.0, -5.0], [5.0, -5.0], [5.0, 5.0], [-5.0, 5.0]])
+    b = a + 3.0
+    both = polygon_mask([a, b], grid)
+    np.testing.assert_array_equal(both, polygon_mask([a], grid) | polygon_mask([b], grid))
+    assert both.sum() > polygon_mask([a], grid).sum()
 
 
 def test_bad_input():
