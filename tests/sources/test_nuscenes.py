@@ -256,3 +256,27 @@ def test_filter_states_option(root, tmp_path):
 def test_writer_refuses_duplicate_scene(root, seq):
     with pytest.raises(DataError, match="scene 'scene-0001' already exists"):
         nuscenes.write(seq, root, scene_name="scene-0001")
+
+
+def test_duplicate_or_missing_token(root, tmp_path):
+    r0 = _copy(root, tmp_path)
+    inst = _table(r0, "instance")
+    inst.append(dict(inst[0]))
+    _put(r0, "instance", inst)
+    with pytest.raises(DataError, match=r"instance\.json: token '[0-9a-f]{32}' appears twice"):
+        nuscenes.load(r0)
+    del inst[-1]["token"]
+    _put(r0, "instance", inst)
+    with pytest.raises(DataError, match=r"instance\.json: record \d+ has no string 'token'"):
+        nuscenes.scenes(r0)
+
+
+def test_sweeps_point_to_the_following_sample(root):
+    samples = {s["token"]: s["timestamp"] for s in _table(root, "sample")}
+    scene_last = {s["last_sample_token"] for s in _table(root, "scene")}
+    for sd in _table(root, "sample_data"):
+        ts = samples[sd["sample_token"]]
+        if sd["is_key_frame"] and "LIDAR" in sd["filename"]:
+            assert ts == sd["timestamp"]
+        elif not sd["is_key_frame"]:
+            assert ts >= sd["timestamp"] or sd["sample_token"] in scene_last
