@@ -301,16 +301,16 @@ class NuScenesSequence(Sequence):
         return out
 
     def radar_between(self, t0: float, t1: float) -> RadarPoints:
+        idx = self.sweeps_between(t0, t1)
+        idx.sort(key=lambda ck: (self._radar[ck[0]].times_us[ck[1]], ck[0]))  # time order: no sort of points
         parts = []
-        for ci, k in self.sweeps_between(t0, t1):
+        for ci, k in idx:
             p = self._sweep(ci, k)
             if p is not None and len(p):
                 parts.append(p)
         if not parts:
             return RadarPoints.empty()
-        out = RadarPoints.concat(parts)
-        order = np.argsort(out.t, kind="stable")
-        return out.select(order)
+        return RadarPoints.concat(parts)
 
     def _sweep(self, ci: int, k: int) -> RadarPoints | None:
         key = (ci, k)

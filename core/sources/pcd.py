@@ -138,8 +138,10 @@ def read_radar_pcd(path: str | Path, *, check_finite: bool = True) -> np.ndarray
                         path=path)
     arr = np.frombuffer(blob, dtype=RADAR_DTYPE, count=n, offset=offset).copy()
     if check_finite and n:
-        floats = np.stack([arr[f] for f in ("x", "y", "z", "rcs", "vx", "vy", "vx_comp", "vy_comp")], 1)
-        bad = ~np.isfinite(floats).all(axis=1)
+        total = np.zeros(n)  # the float64 sum of the float fields is finite iff every one is
+        for f in ("x", "y", "z", "rcs", "vx", "vy", "vx_comp", "vy_comp"):
+            total += arr[f]
+        bad = ~np.isfinite(total)
         if bad.any():
             raise DataError(f"{int(bad.sum())} of {n} points have NaN or inf values (first at record "
                             f"{int(np.argmax(bad))})", path=path)
