@@ -3,17 +3,20 @@ Head Output to a Radial Distance Map").
 
 The occupancy probability map is resampled into polar coordinates around a reference point by
 nearest-neighbour lookup; the lookup depends only on the grid, the number of angles and the
-reference point, so the flat pixel index of every polar cell is computed once (``__init__``) and
-a call is one gather plus a first-crossing search along each ray.
+reference point, so the flat pixel index of every polar cell is computed once (``__init__``, and
+cached per (grid, angles, reference)) and a call is one gather plus a first-crossing search.
 
 Angles: ``angles[k] = 2 pi k / n_angles`` rad, counter-clockwise from +x (0 = straight ahead).
-Ranges: bin j samples the point at ``j * bin_m`` from the reference (default ``bin_m`` = half a
-pixel). For a ray whose first bin with p_occ >= threshold is j, the distance is the midpoint
-between that sample and the previous (free) one, ``(j - 0.5) * bin_m`` (0 when the reference pixel
-itself is occupied): the boundary lies between them. With nearest-neighbour lookup each sample can
-land in a pixel whose centre is up to half a pixel diagonal (0.71 px) away, so against a boundary
-drawn by pixel centres the error is below ``0.71 px + bin_m / 2`` = 0.96 px at the default bin.
-A ray that never reaches the threshold returns the range of its last in-grid sample.
+Each ray is sampled every ``step_m = bin_m / oversample`` (default bin_m = one pixel, 8 samples
+per bin); runs of consecutive samples that fall in the same pixel are merged, so the table holds
+the pixels a ray passes through, in order, with the range at which it enters each. A call gathers
+those pixels (about 650 per ray at 800 px) and returns, per ray, the range at which it enters the
+first pixel with ``p_occ >= threshold``; a ray that never reaches it returns its last in-grid
+range (``last_range``). Against a boundary drawn by pixel centres (a disc of radius R: pixels
+whose centre is within R free) the error is below half a pixel diagonal plus one step,
+0.71 px + 0.125 px, i.e. within one bin on every ray.
+
+``polar(p_occ)`` gives the plain nearest-neighbour polar image (n_angles, n_bins) at ``bin_m``.
 Frames: rig frame, metres; ``ref_xy`` in the rig frame.
 """
 
@@ -29,81 +32,91 @@ from core.errors import DataError
 __all__ = ["RadialDistanceMap", "radial_distance_map", "rdm_reference"]
 
 
+def _pixels_along(grid: Grid, ang: np.ndarray, ref_xy: tuple[float, float], step: float, n_steps: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Flat pixel index (A, n_steps) int64 of the samples ``j * step`` along each ray (clipped to the
+    grid) and the last in-grid sample per ray (A,)."""
+    n, E, res = grid.size_px, grid.extent_m, grid.res
+    r = np.arange(n_steps) * step
+    x = ref_xy[0] + np.cos(ang)[:, None] * r[None]  # (A, S)
+    y = ref_xy[1] + np.sin(ang)[:, None] * r[None]
+    col = np.floor((x + E) / res)
+    row = np.floor((E - y) / res)
+    inside = (col >= 0) & (col < n) & (row >= 0) & (row < n)
+    last = inside.sum(1) - 1  # rays are straight and start inside: the in-grid samples are a prefix
+    flat = np.clip(row, 0, n - 1).astype(np.int64) * n + np.clip(col, 0, n - 1).astype(np.int64)
+    # past the edge repeat the last in-grid pixel: the first crossing is never found there first
+    j = np.minimum(np.arange(n_steps)[None], last[:, None])
+    return np.take_along_axis(flat, j, axis=1), last
+
+
 @functools.lru_cache(maxsize=16)
-def _table(grid: Grid, n_angles: int, ref_xy: tuple[float, float], bin_m: float
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(pixel (A, K) int64 flat index of each run of equal pixels along a ray, start (A, K) int64 the
-    first sample of each run, last in-grid sample (A,), angles (A,), per-sample pixel (A, n_bins) int32)."""
-    n = grid.size_px
-    rx, ry = ref_xy
+def _table(grid: Grid, n_angles: int, ref_xy: tuple[float, float], bin_m: float, oversample: int):
+    """(runs (A, K) int64 pixel of each run of equal pixels along a ray, start (A, K) int64 first
+    sample of each run, last (A,) int64 last in-grid sample, angles (A,), polar (A, n_bins) int32)."""
     E = grid.extent_m
     ang = 2.0 * np.pi * np.arange(n_angles) / n_angles
     corners = np.array([[-E, -E], [-E, E], [E, -E], [E, E]])
-    max_r = float(np.max(np.hypot(corners[:, 0] - rx, corners[:, 1] - ry)))
+    max_r = float(np.max(np.hypot(corners[:, 0] - ref_xy[0], corners[:, 1] - ref_xy[1])))
     n_bins = int(np.ceil(max_r / bin_m)) + 1
-    r = np.arange(n_bins) * bin_m
-    x = rx + np.cos(ang)[:, None] * r[None]  # (A, B)
-    y = ry + np.sin(ang)[:, None] * r[None]
-    col = np.floor((x + E) / grid.res)
-    row = np.floor((E - y) / grid.res)
-    inside = (col >= 0) & (col < n) & (row >= 0) & (row < n)
-    # Rays are straight, so the in-grid bins of a ray are one prefix (the reference is in the grid).
-    last = inside.sum(1) - 1  # (A,) -1 if the reference itself is outside
-    flat = (np.clip(row, 0, n - 1) * n + np.clip(col, 0, n - 1)).astype(np.int32)
-    # Past the edge repeat the last in-grid pixel: the first crossing can never be found there first.
-    j = np.minimum(np.arange(n_bins)[None], np.maximum(last, 0)[:, None])
-    flat = np.take_along_axis(flat, j, axis=1)
-    # Consecutive samples often fall in the same pixel (bins are finer than pixels): keep one entry per
-    # run of equal pixels and the sample index where the run starts. The first crossing over runs is
-    # the first crossing over samples, with ~40 % fewer gathers.
-    new = np.ones(flat.shape, bool)
-    new[:, 1:] = flat[:, 1:] != flat[:, :-1]
-    run = np.cumsum(new, axis=1) - 1  # (A, B) run id per sample
+    step = bin_m / oversample
+    fine, last = _pixels_along(grid, ang, ref_xy, step, n_bins * oversample)
+    new = np.ones(fine.shape, bool)
+    new[:, 1:] = fine[:, 1:] != fine[:, :-1]
+    run = np.cumsum(new, axis=1) - 1  # (A, S) run id of each sample
     k = int(run[:, -1].max()) + 1
     a_idx, s_idx = np.nonzero(new)
-    runs = np.repeat(flat[:, -1:], k, axis=1).astype(np.int64)  # pad with the last pixel
-    start = np.repeat(np.maximum(last, 0)[:, None], k, axis=1).astype(np.int64)
-    runs[a_idx, run[a_idx, s_idx]] = flat[a_idx, s_idx]
+    runs = np.repeat(fine[:, -1:], k, axis=1)  # pad with the last pixel (never a first crossing)
+    start = np.repeat(last[:, None], k, axis=1).astype(np.int64)
+    runs[a_idx, run[a_idx, s_idx]] = fine[a_idx, s_idx]
     start[a_idx, run[a_idx, s_idx]] = s_idx
-    samples = flat.astype(np.int32)
-    for a in (runs, start, last, ang, samples):
+    polar = fine[:, ::oversample].astype(np.int32)  # samples at j * bin_m
+    last = last.astype(np.int64)
+    for a in (runs, start, last, ang, polar):
         a.setflags(write=False)
-    return runs, start, last.astype(np.int64), ang, samples
+    return runs, start, last, ang, polar
 
 
 class RadialDistanceMap:
     """Precomputed polar resampling of an (H,W) map on ``grid`` around ``ref_xy`` (rig frame, m).
 
     ``rdm(p_occ, threshold)`` -> (n_angles,) metres (or (..., n_angles) for a stack (..., H, W)).
+    Attributes: angles (rad), bin_m (range step of ``polar``), step_m (sampling step of the
+    distance), n_bins, ranges (n_bins,), max_range, last_range (n_angles,).
     """
 
     def __init__(self, grid: Grid, n_angles: int = 720, ref_xy: tuple[float, float] = (0.0, 0.0),
-                 bin_m: float | None = None) -> None:
+                 bin_m: float | None = None, oversample: int = 8) -> None:
         if not isinstance(grid, Grid) or grid.size_px <= 0 or not grid.extent_m > 0:
             raise DataError(f"RadialDistanceMap needs a Grid with positive size and extent, got {grid!r}")
         if int(n_angles) != n_angles or n_angles < 1:
             raise DataError(f"RadialDistanceMap: n_angles must be a positive integer, got {n_angles!r}")
+        if int(oversample) != oversample or oversample < 1:
+            raise DataError(f"RadialDistanceMap: oversample must be a positive integer, got {oversample!r}")
         ref = (float(ref_xy[0]), float(ref_xy[1]))
         E = grid.extent_m
         if not (np.isfinite(ref).all() and -E <= ref[0] < E and -E < ref[1] <= E):
             raise DataError(f"RadialDistanceMap: reference point {ref} is outside the grid (+-{E} m)")
+        self.bin_m = float(grid.res if bin_m is None else bin_m)
+        if not (np.isfinite(self.bin_m) and self.bin_m > 0):
+            raise DataError(f"RadialDistanceMap: bin_m must be positive, got {bin_m!r}")
         self.grid = grid
         self.n_angles = int(n_angles)
         self.ref_xy = ref
-        self.bin_m = float(grid.res / 2 if bin_m is None else bin_m)
-        if not (np.isfinite(self.bin_m) and self.bin_m > 0):
-            raise DataError(f"RadialDistanceMap: bin_m must be positive, got {bin_m!r}")
-        self._index, self._start, self._last, self.angles, self._samples = _table(grid, self.n_angles, ref, self.bin_m)
-        self.n_bins = self._samples.shape[1]
+        self.oversample = int(oversample)
+        self.step_m = self.bin_m / self.oversample
+        self._index, self._start, self._last, self.angles, self._polar = _table(
+            grid, self.n_angles, ref, self.bin_m, self.oversample)
+        self.n_bins = self._polar.shape[1]
         self.ranges = np.arange(self.n_bins) * self.bin_m
         self.max_range = float(self.ranges[-1])
-        self.last_range = self._last * self.bin_m  # (A,) where each ray leaves the grid
+        self.last_range = (self._last * self.step_m).astype(np.float32)  # (A,) where each ray leaves the grid
 
     @classmethod
     def cached(cls, grid: Grid, n_angles: int = 720, ref_xy: tuple[float, float] = (0.0, 0.0),
-               bin_m: float | None = None) -> "RadialDistanceMap":
-        """A shared instance per (grid, n_angles, ref_xy, bin_m)."""
-        return _instance(grid, int(n_angles), (float(ref_xy[0]), float(ref_xy[1])), bin_m)
+               bin_m: float | None = None, oversample: int = 8) -> "RadialDistanceMap":
+        """A shared instance per (grid, n_angles, ref_xy, bin_m, oversample)."""
+        return _instance(grid, int(n_angles), (float(ref_xy[0]), float(ref_xy[1])), bin_m, int(oversample))
 
     def _flat(self, p_occ) -> np.ndarray:
         if hasattr(p_occ, "detach"):  # a torch tensor straight from the network
@@ -115,57 +128,56 @@ class RadialDistanceMap:
         return p.reshape(p.shape[:-2] + (n * n,))
 
     def polar(self, p_occ) -> np.ndarray:
-        """p_occ (..., H, W) -> polar (..., n_angles, n_bins), same dtype (nearest neighbour)."""
-        flat = self._flat(p_occ)
-        return np.take(flat, self._samples, axis=-1)
+        """p_occ (..., H, W) -> polar (..., n_angles, n_bins) nearest-neighbour image, same dtype."""
+        return np.take(self._flat(p_occ), self._polar, axis=-1)
 
     def __call__(self, p_occ, threshold: float = 0.5) -> np.ndarray:
-        """Distance (m, float32) per angle to the boundary: see the module docstring."""
+        """Distance (m, float32) per angle to the first pixel with p_occ >= threshold (see module doc)."""
         if not np.isfinite(threshold):
             raise DataError(f"RDM threshold {threshold} is not finite")
         occ = self._flat(p_occ) >= threshold  # threshold the map once, gather bytes; NaN never crosses
-        hit = np.take(occ, self._index, axis=-1)  # (..., A, K) over runs of equal pixels
-        k = np.argmax(hit, axis=-1)  # first run that crosses
+        hit = np.take(occ, self._index, axis=-1)  # (..., A, K) over the pixels along each ray
+        k = np.argmax(hit, axis=-1)  # first pixel that crosses
         any_hit = np.take_along_axis(hit, k[..., None], axis=-1)[..., 0]
         j = np.take_along_axis(np.broadcast_to(self._start, hit.shape), k[..., None], axis=-1)[..., 0]
-        d = np.where(any_hit, np.maximum(j - 0.5, 0.0), self._last)
-        return (d * self.bin_m).astype(np.float32)
+        return (np.where(any_hit, j, self._last) * self.step_m).astype(np.float32)
 
 
 @functools.lru_cache(maxsize=16)
-def _instance(grid: Grid, n_angles: int, ref_xy: tuple[float, float], bin_m: float | None) -> RadialDistanceMap:
-    return RadialDistanceMap(grid, n_angles, ref_xy, bin_m)
+def _instance(grid: Grid, n_angles: int, ref_xy: tuple[float, float], bin_m: float | None,
+              oversample: int) -> RadialDistanceMap:
+    return RadialDistanceMap(grid, n_angles, ref_xy, bin_m, oversample)
 
 
 def radial_distance_map(p_occ, grid: Grid, threshold: float = 0.5, n_angles: int = 720,
-                        ref_xy: tuple[float, float] = (0.0, 0.0), bin_m: float | None = None) -> np.ndarray:
+                        ref_xy: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """One-call form using the cached table."""
-    return RadialDistanceMap.cached(grid, n_angles, ref_xy, bin_m)(p_occ, threshold)
+    return RadialDistanceMap.cached(grid, n_angles, ref_xy)(p_occ, threshold)
 
 
 def rdm_reference(p_occ: np.ndarray, grid: Grid, threshold: float = 0.5, n_angles: int = 720,
-                  ref_xy: tuple[float, float] = (0.0, 0.0), bin_m: float | None = None) -> np.ndarray:
-    """Plain per-ray Python loop (the benchmark's and tests' reference): march bin by bin until the
-    pixel under the sample reaches the threshold or the ray leaves the grid."""
+                  ref_xy: tuple[float, float] = (0.0, 0.0), bin_m: float | None = None,
+                  oversample: int = 8) -> np.ndarray:
+    """Plain per-ray Python loop (the benchmark's and tests' reference): march sample by sample
+    until the pixel under the sample reaches the threshold or the ray leaves the grid."""
     p = np.asarray(p_occ)
     n = grid.size_px
     E, res = grid.extent_m, grid.res
-    step = grid.res / 2 if bin_m is None else float(bin_m)
+    step = (grid.res if bin_m is None else float(bin_m)) / oversample
     out = np.zeros(n_angles, np.float32)
     for k in range(n_angles):
         a = 2.0 * np.pi * k / n_angles
         ca, sa = np.cos(a), np.sin(a)
-        j, last = 0, -1
+        j = 0
         while True:
             r = j * step
             x, y = ref_xy[0] + ca * r, ref_xy[1] + sa * r
             c, rr = int(np.floor((x + E) / res)), int(np.floor((E - y) / res))
             if not (0 <= c < n and 0 <= rr < n):
-                out[k] = max(last, 0) * step
+                out[k] = max(j - 1, 0) * step
                 break
             if p[rr, c] >= threshold:
-                out[k] = max(j - 0.5, 0.0) * step
+                out[k] = j * step
                 break
-            last = j
             j += 1
     return out

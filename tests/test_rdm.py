@@ -28,8 +28,8 @@ def test_disc_radius_on_every_ray(size, extent, frac, n_angles, ref):
     rdm = RadialDistanceMap(grid, n_angles, ref_xy)
     d = rdm(p_occ, 0.5)
     assert d.shape == (n_angles,) and d.dtype == np.float32
-    # one pixel: nearest-neighbour lookup (<= 0.71 px) plus half a bin (0.25 px) - see core/rdm.py
-    assert np.max(np.abs(d - R)) <= grid.res
+    # within one bin (= one pixel): half a pixel diagonal (0.71 px) plus one step (1/8 px), core/rdm.py
+    assert np.max(np.abs(d - R)) <= rdm.bin_m
     np.testing.assert_array_equal(d, rdm_reference(p_occ, grid, 0.5, n_angles, ref_xy))
 
 
@@ -49,7 +49,8 @@ def test_never_crossing_rays_return_last_in_grid_range():
     rdm = RadialDistanceMap(grid, 8)
     d = rdm(np.zeros((100, 100)), 0.5)
     np.testing.assert_allclose(d, rdm.last_range)
-    assert rdm.last_range[0] == pytest.approx(49.5, abs=rdm.bin_m)  # ahead: to the right edge
+    np.testing.assert_array_equal(d, rdm_reference(np.zeros((100, 100)), grid, 0.5, 8))
+    assert rdm.last_range[0] == pytest.approx(50.0, abs=rdm.step_m)  # ahead: to the right edge
     assert rdm.last_range[1] == pytest.approx(50 * np.sqrt(2), abs=2 * rdm.bin_m)  # 45 deg: the corner
     assert rdm.max_range >= rdm.last_range.max()
     p = np.zeros((100, 100))
