@@ -24,17 +24,18 @@ from core.bench.common import matmul_gflops, print_table, time_fn, write_json
 def _generate(scenario: str, rig: str, beams: int, duration: float) -> dict:
     from core.sources.synthetic import make_sequence
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     seq = make_sequence(scenario, seed=0, duration_s=duration, rig=rig, lidar_beams=beams)
     t_radar = time.perf_counter() - t0
     seq.materialize()
     total = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     span = float(seq.radar.t.max() - seq.radar.t.min()) if len(seq.radar) else 1.0
     per_sensor = np.bincount(seq.radar.sensor, minlength=len(seq.radar_sensors))[: len(seq.radar_sensors)] / span
     pts = [len(seq[i].lidar) for i in range(len(seq))]
     labels = [len(seq[i].boxes) for i in range(len(seq))]
     fa = float(np.mean(seq.radar_oid == -1)) if len(seq.radar) else 0.0
-    return {"case": f"{scenario}/{rig}/{beams}b/{duration:g}s", "total_s": total, "radar_s": t_radar,
+    return {"case": f"{scenario}/{rig}/{beams}b/{duration:g}s", "total_s": total, "cpu_s": cpu, "radar_s": t_radar,
             "lidar_labels_s": total - t_radar, "frames": len(seq), "detections": len(seq.radar),
             "det_per_s_per_sensor": float(per_sensor.mean()), "det_per_s_min": float(per_sensor.min()),
             "det_per_s_max": float(per_sensor.max()), "points_per_sweep": float(np.mean(pts)),
@@ -107,7 +108,7 @@ def main(args: argparse.Namespace) -> int:
         gen.append(_generate(sc, rig, beams, duration))
         print(f"  generated {gen[-1]['case']} in {gen[-1]['total_s']:.1f} s")
     print_table("synthetic drive, full generation (radar + all LiDAR frames + labels)", gen,
-                ["case", "total_s", "radar_s", "lidar_labels_s", "frames", "detections", "det_per_s_per_sensor",
+                ["case", "total_s", "cpu_s", "radar_s", "lidar_labels_s", "frames", "detections", "det_per_s_per_sensor",
                  "det_per_s_min", "det_per_s_max", "points_per_sweep", "labels_per_frame", "false_alarm_share"])
     target = gen[0]["total_s"]
     print(f"target: 20 s urban/paper8/32 beams generated in <= 30 s: {target:.1f} s "
@@ -123,7 +124,8 @@ def main(args: argparse.Namespace) -> int:
     cmp = _caster_vs_reference(seq32, repeats)
     print_table("box ray caster vs per-ray Python loop (same rays)", [cmp],
                 ["case", "vectorised_ms", "reference_ms", "ratio", "max_abs_diff_m", "same_hits"])
-    print("(2-core machine shared with other jobs: absolute times are noisy; compare against the matmul figure)")
+    print("(total_s is wall clock, cpu_s the process CPU time across its threads; on a 2-core machine shared with\n"
+          " other jobs wall times are noisy: compare them against the matmul figure measured in the same run)")
     write_json(getattr(args, "json", None), {"matmul_gflops": gflops, "generation": gen, "lidar_sweep": sweeps,
                                              "raycast_vs_reference": cmp, "quick": quick})
     return 0

@@ -329,3 +329,16 @@ def test_open_source_synthetic():
 def test_bad_parameters(kw, match):
     with pytest.raises(DataError, match=match):
         make_sequence(**kw)
+
+
+def test_threads_and_pickle_do_not_change_frames():
+    import pickle
+
+    a = make_sequence("urban", seed=4, duration_s=0.6)
+    b = make_sequence("urban", seed=4, duration_s=0.6).materialize(workers=2)
+    for i in range(len(a)):
+        assert np.array_equal(a[i].lidar.xyz, b[i].lidar.xyz)
+        assert np.array_equal(a[i].boxes.num_lidar_pts, b[i].boxes.num_lidar_pts)
+    c = pickle.loads(pickle.dumps(a))
+    assert np.array_equal(c[2].lidar.xyz, a[2].lidar.xyz)
+    assert np.array_equal(c.radar_between(0.0, 0.3).xyz, a.radar_between(0.0, 0.3).xyz)

@@ -13,6 +13,7 @@ running maximum, is monotonic, so the first ground hit of every beam is one ``se
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,7 +29,7 @@ _VLP32 = np.array([-25.0, -15.639, -11.31, -8.843, -7.254, -6.148, -5.333, -4.66
                    1.667, 2.333, 3.333, 4.667, 7.0, 10.333, 15.0])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # hashed by identity (the presets are singletons)
 class LidarPreset:
     name: str
     elevations_deg: np.ndarray  # (B,) ascending
@@ -57,32 +58,50 @@ PRESETS = {
 }
 
 _N_GROUND = 128
+_SHARE = 2  # azimuth columns per ground profile
 _GROUND_R = np.geomspace(0.5, 130.0, _N_GROUND)
 
 
-def _ground_hits(road: Road, o: np.ndarray, R: np.ndarray, az: np.ndarray, dirs_w: np.ndarray) -> np.ndarray:
-    """Range along every ray (B, C) to the ground (inf: no hit). o sensor origin (world), R world_from_sensor."""
+def _ground_hits(road: Road, o: np.ndarray, R: np.ndarray, az: np.ndarray, dirs_w: np.ndarray,
+                 share: int = _SHARE) -> np.ndarray:
+    """Range along every ray (B, C) to the ground (inf: no hit). o sensor origin (world), R world_from_sensor.
+
+    One ground profile serves ``share`` neighbouring azimuth columns (0.4 deg apart for 32 beams);
+    the hit point itself is always on the ray's own line.
+    """
     B, C = dirs_w.shape[:2]
-    hz = np.stack([np.cos(az), np.sin(az), np.zeros_like(az)], -1) @ R.T  # horizontal sensor dirs in world
-    alpha = np.arctan2(hz[:, 1], hz[:, 0])  # (C,)
+    P = C // share
+    az_p = az[: P * share].reshape(P, share).mean(1)
+    hz = np.stack([np.cos(az_p), np.sin(az_p), np.zeros_like(az_p)], -1) @ R.T  # profile dirs in world
+    alpha = np.arctan2(hz[:, 1], hz[:, 0])  # (P,)
     r32 = _GROUND_R.astype(np.float32)
-    px = np.float32(o[0]) + np.cos(alpha).astype(np.float32)[:, None] * r32[None, :]
-    py = np.float32(o[1]) + np.sin(alpha).astype(np.float32)[:, None] * r32[None, :]
+    # (J, P) layout: the running maximum along distance is then one vectorised pass per sample
+    px = np.float32(o[0]) + r32[:, None] * np.cos(alpha).astype(np.float32)[None, :]
+    py = np.float32(o[1]) + r32[:, None] * np.sin(alpha).astype(np.float32)[None, :]
     # float32 throughout (SIMD transcendental functions); angles good to ~1e-7 rad
-    phi = np.arctan2(road.height(px, py) - np.float32(o[2]), r32[None, :]).astype(np.float64)  # (C, J)
-    cm = np.maximum.accumulate(phi, axis=1)
+    phi_t = np.arctan2(road.height(px, py) - np.float32(o[2]), r32[:, None])  # (J, P) ground elevation angle
+    cm = np.maximum.accumulate(phi_t, axis=0).T.astype(np.float64)  # (P, J), non-decreasing per row
+    phi = phi_t.T.astype(np.float64)
     eps = np.arcsin(np.clip(dirs_w[..., 2], -1, 1).astype(np.float32)).astype(np.float64)  # (B, C) world elevation
-    offs = 4.0 * np.arange(C)
-    keys = (cm + offs[:, None]).reshape(-1)
-    j = np.searchsorted(keys, (eps + offs[None, :]).reshape(-1), side="left").reshape(B, C) - np.arange(C)[None, :] * _N_GROUND
+    prof = np.minimum(np.arange(C) // share, P - 1)  # (C,) profile of each column
+    keys = (cm + 4.0 * np.arange(P)[:, None]).reshape(-1)
+    j = np.searchsorted(keys, (eps + 4.0 * prof[None, :]).reshape(-1), side="left").reshape(B, C) \
+        - prof[None, :] * _N_GROUND
     hit = j < _N_GROUND
     jj = np.clip(j, 1, _N_GROUND - 1)
-    cc = np.broadcast_to(np.arange(C)[None, :], (B, C))
-    pa, pb = phi[cc, jj - 1], phi[cc, jj]
+    pp = np.broadcast_to(prof[None, :], (B, C))
+    pa, pb = phi[pp, jj - 1], phi[pp, jj]
     f = np.clip((eps - pa) / np.where(pb - pa > 1e-12, pb - pa, 1e-12), 0.0, 1.0)
     r = _GROUND_R[jj - 1] + f * (_GROUND_R[jj] - _GROUND_R[jj - 1])
     r = np.where(j <= 0, _GROUND_R[0], r)
     return np.where(hit, r / np.maximum(np.sqrt(1.0 - dirs_w[..., 2] ** 2), 1e-6), np.inf)
+
+
+@functools.lru_cache(maxsize=4)
+def _preset_dirs(preset: LidarPreset) -> np.ndarray:
+    d = grid_dirs(preset.azimuths, preset.elevations)
+    d.setflags(write=False)
+    return d
 
 
 def simulate_lidar(road: Road, boxes: BoxTable, world_from_rig: np.ndarray, sensor: SensorInfo,
@@ -96,14 +115,15 @@ def simulate_lidar(road: Road, boxes: BoxTable, world_from_rig: np.ndarray, sens
     diag = np.linalg.norm(boxes.size[:, :2], axis=1) / 2
     near = np.hypot(boxes.center[:, 0] - o[0], boxes.center[:, 1] - o[1]) - diag < preset.max_range_m
     bx = boxes.select(near)
-    t_box, id_box = cast_grid(az, el, R, bx.center - o, bx.yaw, bx.size / 2, preset.max_range_m)
-    dirs = grid_dirs(az, el)  # (B, C, 3) sensor frame
+    dirs = _preset_dirs(preset)  # (B, C, 3) sensor frame
     dirs_w = dirs @ R.T
+    t_box, id_box = cast_grid(az, el, R, bx.center - o, bx.yaw, bx.size / 2, preset.max_range_m,
+                              dirs_w=dirs_w.reshape(-1, 3).astype(np.float32))
     t_gnd = _ground_hits(road, o, R, az, dirs_w).reshape(-1)
     use_box = t_box < t_gnd
     rng_t = np.where(use_box, t_box, t_gnd)
     keep = np.isfinite(rng_t) & (rng_t < preset.max_range_m) & (rng.uniform(size=B * C) >= preset.dropout)
-    noise = rng.normal(0.0, preset.range_sigma_m, size=B * C)
+    noise = preset.range_sigma_m * rng.standard_normal(size=B * C, dtype=np.float32)
     idx = np.nonzero(keep)[0]
     tt = rng_t[idx] + noise[idx]
     p_s = dirs.reshape(-1, 3)[idx] * tt[:, None]

@@ -56,7 +56,8 @@ def _windows(az: np.ndarray, el: np.ndarray, center: np.ndarray, rot: np.ndarray
 
 
 def cast_grid(az: np.ndarray, el: np.ndarray, R: np.ndarray, rel_center: np.ndarray, yaw: np.ndarray,
-              half: np.ndarray, max_range: float = 200.0, chunk: int = 400_000) -> tuple[np.ndarray, np.ndarray]:
+              half: np.ndarray, max_range: float = 200.0, chunk: int = 400_000,
+              dirs_w: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """First hit of every grid ray against upright boxes.
 
     az (C,) evenly spaced sensor-frame azimuths (rad, ascending, spacing 2 pi / C); el (B,)
@@ -64,6 +65,7 @@ def cast_grid(az: np.ndarray, el: np.ndarray, R: np.ndarray, rel_center: np.ndar
     rel_center (M,3) = centre - sensor origin (world axes), yaw (M,), half extents (M,3).
     Returns range t (B*C,) along the ray (inf: no hit) and the hit box index (B*C,) (-1: none),
     ray index = row * C + col. Pair arithmetic runs in float32 (ranges good to ~1e-5 m).
+    dirs_w: the grid's ray directions in world axes (B*C,3) float32, if the caller has them.
     """
     B, C = len(el), len(az)
     best = np.full(B * C, np.inf)
@@ -78,13 +80,15 @@ def cast_grid(az: np.ndarray, el: np.ndarray, R: np.ndarray, rel_center: np.ndar
     boxes = np.nonzero(cnt > 0)[0]
     if len(boxes) == 0:
         return best, best_id
-    dirs_w = (grid_dirs(az, el).reshape(-1, 3) @ R.T).astype(np.float32)  # (B*C,3) world axes
+    if dirs_w is None:
+        dirs_w = (grid_dirs(az, el).reshape(-1, 3) @ R.T).astype(np.float32)  # (B*C,3) world axes
     cy, sy = np.cos(yaw).astype(np.float32), np.sin(yaw).astype(np.float32)
     # sensor origin in each box frame (box axes: x along yaw, z up)
     ox = (-(cy * rel_center[:, 0] + sy * rel_center[:, 1])).astype(np.float32)
     oy = (-(-sy * rel_center[:, 0] + cy * rel_center[:, 1])).astype(np.float32)
     oz = (-rel_center[:, 2]).astype(np.float32)
     h32 = half.astype(np.float32)
+    ncol32, c_lo32, r_lo32 = ncol.astype(np.int32), c_lo.astype(np.int32), r_lo.astype(np.int32)
     hits_rid, hits_t, hits_b = [], [], []
     csum = np.cumsum(cnt[boxes])
     start = 0
@@ -93,13 +97,13 @@ def cast_grid(az: np.ndarray, el: np.ndarray, R: np.ndarray, rel_center: np.ndar
         stop = max(int(np.searchsorted(csum, base + chunk, side="right")), start + 1)
         bsel = boxes[start:stop]
         n = cnt[bsel]
-        b = np.repeat(bsel, n)
-        k = np.arange(len(b)) - np.repeat(np.cumsum(n) - n, n)
-        nc = ncol[b]
+        b = np.repeat(bsel.astype(np.int32), n)
+        k = np.arange(len(b), dtype=np.int32) - np.repeat((np.cumsum(n) - n).astype(np.int32), n)
+        nc = ncol32[b]
         q = k // nc
-        col = c_lo[b] + (k - q * nc)
-        col = np.where(col < 0, col + C, np.where(col >= C, col - C, col))
-        rid = (r_lo[b] + q) * C + col
+        col = c_lo32[b] + (k - q * nc)
+        col += np.int32(C) * ((col < 0).astype(np.int32) - (col >= C).astype(np.int32))
+        rid = (r_lo32[b] + q) * np.int32(C) + col
         d = dirs_w[rid]
         cb, sb = cy[b], sy[b]
         t_near = np.full(len(b), -np.inf, np.float32)

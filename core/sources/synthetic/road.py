@@ -85,6 +85,8 @@ class Road:
 
     def to_road(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """World (x, y) -> lateral offset d."""
+        if self.amp == 0.0:
+            return np.asarray(y)
         return (np.asarray(y) - self.center_y(x)) / np.sqrt(1.0 + self.slope(x) ** 2)
 
     def in_cross(self, x: np.ndarray) -> np.ndarray:
@@ -92,7 +94,7 @@ class Road:
         x = np.asarray(x)
         if not self.cross_x:
             return np.zeros(x.shape, bool)
-        cx = np.asarray(self.cross_x)  # sorted ascending
+        cx = np.asarray(self.cross_x, dtype=x.dtype if x.dtype.kind == "f" else np.float64)  # sorted ascending
         i = np.clip(np.searchsorted(cx, x), 1, max(len(cx) - 1, 1))
         near = np.minimum(np.abs(x - cx[i - 1]), np.abs(x - cx[np.minimum(i, len(cx) - 1)]))
         return near < self.cross_half
@@ -115,13 +117,17 @@ class Road:
         """Ground height z (m, float32) at world (x, y)."""
         x = np.asarray(x, dtype=np.float32)
         y = np.asarray(y, dtype=np.float32)
+        if x.ndim == 0 and y.ndim == 0:
+            return self.height(x[None], y[None])[0]
         d = np.abs(self.to_road(x, y))
         z = self.terrain(x, y)
         edge = self.carriage_half
         if self.kind == "urban":
             road = np.minimum(d, edge)
             z = z - self.camber * road
-            side = (d > edge) & ~self.in_cross(x)
+            side = d > edge
+            if self.cross_x:
+                side[side] = ~self.in_cross(x[side])
             z = z + np.where(side, self.kerb_h + 0.01 * np.minimum(d - edge, self.sidewalk_w), 0.0)
         else:
             inner = np.clip(d - self.median_half, 0.0, edge - self.median_half)

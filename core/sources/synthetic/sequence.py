@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -104,6 +105,17 @@ class SyntheticSequence(MemorySequence):
     def __post_init__(self) -> None:
         self.times = self._frame_times
 
+    def __getstate__(self) -> dict:  # picklable for worker processes (locks are recreated)
+        state = self.__dict__.copy()
+        state.pop("_lock", None)
+        state.pop("_frame_locks", None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
+        self._frame_locks = [threading.Lock() for _ in range(len(self._frame_times))]
+
     def __repr__(self) -> str:
         return f"SyntheticSequence({self.name!r}, frames={len(self)}, detections={len(self.radar)})"
 
@@ -127,10 +139,17 @@ class SyntheticSequence(MemorySequence):
                 self._frames[i] = f
         return f
 
-    def materialize(self) -> "SyntheticSequence":
-        """Build (or load) every frame now; returns self."""
-        for i in range(len(self)):
-            self.frame(i)
+    def materialize(self, workers: int | None = None) -> "SyntheticSequence":
+        """Build (or load) every frame now, on ``workers`` threads (default: up to 2; numpy releases
+        the GIL in the heavy array work). Frames have their own random streams, so the result does
+        not depend on the number of workers. Returns self."""
+        n = workers if workers is not None else min(2, os.cpu_count() or 1)
+        if n <= 1 or len(self) < 4:
+            for i in range(len(self)):
+                self.frame(i)
+        else:
+            with ThreadPoolExecutor(max_workers=n) as pool:
+                list(pool.map(self.frame, range(len(self))))
         return self
 
     # ----- building ---------------------------------------------------------------------------
