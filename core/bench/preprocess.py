@@ -209,7 +209,7 @@ def run_benchmark(sizes=(2000, 10000, 50000), repeats: int = 20, ref_repeats: in
     from core.rdm import _table
 
     t_init = time.perf_counter()
-    _table.__wrapped__(grid, 720, (0.0, 0.0), grid.res / 2)  # the uncached index-table build
+    _table.__wrapped__(grid, 720, (0.0, 0.0), grid.res, 8)  # the uncached index-table build
     rdm_init_ms = (time.perf_counter() - t_init) * 1e3
     return {"matmul_gflops": gflops_before, "matmul_gflops_after": matmul_gflops(), "rows": rows,
             "rdm_table_build_ms": rdm_init_ms}
