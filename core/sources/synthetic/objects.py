@@ -29,6 +29,7 @@ class KindParams:
     aspect: np.ndarray  # RCS loss exponent: + aspect * 10 log10(cos incidence)
     intensity_lo: np.ndarray  # LiDAR reflectivity per object
     intensity_hi: np.ndarray
+    transmit: np.ndarray  # radar detection-probability factor for what lies behind this kind
 
 
 KINDS = KindParams(
@@ -43,6 +44,7 @@ KINDS = KindParams(
     aspect=np.array([1.0, 0.0, 0.5, 2.0, 0.0, 1.5, 0.0, 2.0]),
     intensity_lo=np.array([0.3, 0.2, 0.25, 0.15, 0.35, 0.5, 0.1, 0.2]),
     intensity_hi=np.array([0.8, 0.4, 0.5, 0.45, 0.6, 0.8, 0.25, 0.4]),
+    transmit=np.array([0.03, 0.3, 0.3, 0.03, 0.5, 0.3, 0.4, 0.03]),
 )
 
 

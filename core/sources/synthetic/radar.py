@@ -9,7 +9,9 @@ Physics, in order:
 3. RCS per scatterer: the object's mean RCS (drawn per object, per class) + a fluctuation
    + an aspect loss ``aspect * 10 log10(cos incidence)`` (specular walls fade at grazing angles).
 4. Occlusion: the line of sight from the sensor to a scatterer that crosses another box (at
-   a height inside that box) makes the scatterer almost undetectable (``occluded_pd``).
+   a height inside that box) multiplies its detection probability by the occluder's
+   transmission (objects.KINDS.transmit: 3 % behind cars, buildings and walls; more behind
+   guard rails, poles, trees and people, which the wide radar beam partly sees around).
 5. Resolution: scatterers in one range / azimuth / doppler cell merge into one peak (strongest
    kept), so far objects give fewer detections than near ones.
 6. Detection probability from the radar equation:
@@ -54,7 +56,6 @@ class RadarModel:
     fa_rcs_sigma: float = 5.0
     fa_random_doppler: float = 0.3  # fraction of false alarms with random doppler (ghosts)
     cap: int = 200  # detections per sweep (strongest kept)
-    occluded_pd: float = 0.03  # detection probability factor behind an occluder
     occlusion_tol_m: float = 0.5  # an occluder must be this much closer than the scatterer
 
 
@@ -163,9 +164,9 @@ def _facing(center: np.ndarray, size: np.ndarray, yaw: np.ndarray, sw: np.ndarra
 
 def _occluded(boxes: BoxTable, bsw: np.ndarray, o: np.ndarray, p: np.ndarray, psw: np.ndarray, own: np.ndarray,
               tol: float) -> np.ndarray:
-    """Line of sight from the sensor (o[sweep]) to each point p crosses a box of the same sweep other
-    than its own (own: oid per point), entering it at least tol closer than the point, at a height
-    inside it.
+    """Transmission (N,) in (0, 1] of the line of sight from the sensor (o[sweep]) to each point p:
+    the smallest ``transmit`` of the boxes of the same sweep (other than the point's own, own: oid
+    per point) that it crosses, entering at least tol closer than the point, at a height inside them.
 
     A ray from outside a convex footprint crosses it exactly when its bearing lies inside the
     footprint's angular interval, so point-box pairs of a sweep get a cheap interval test first;
@@ -174,7 +175,7 @@ def _occluded(boxes: BoxTable, bsw: np.ndarray, o: np.ndarray, p: np.ndarray, ps
     """
     N, M = len(p), len(boxes)
     if N == 0 or M == 0:
-        return np.zeros(N, bool)
+        return np.ones(N)
     ob = o[bsw]
     corners = geometry.box_corners_bev(boxes.center, boxes.size, boxes.yaw) - ob[:, None, :2]  # (M,4,2)
     ac = _atan2(boxes.center[:, 1] - ob[:, 1], boxes.center[:, 0] - ob[:, 0])
@@ -215,7 +216,7 @@ def _occluded(boxes: BoxTable, bsw: np.ndarray, o: np.ndarray, p: np.ndarray, ps
     keep = (dmin[mi] < rxy[ni] - tol) & (own[ni] != boxes.oid[mi])
     ni, mi = ni[keep], mi[keep]
     if len(ni) == 0:
-        return np.zeros(N, bool)
+        return np.ones(N)
     ux, uy = dxy[ni, 0] / np.maximum(rxy[ni], 1e-6), dxy[ni, 1] / np.maximum(rxy[ni], 1e-6)
     ulx = ux * cyaw[mi] + uy * syaw[mi]
     uly = -ux * syaw[mi] + uy * cyaw[mi]
@@ -232,8 +233,8 @@ def _occluded(boxes: BoxTable, bsw: np.ndarray, o: np.ndarray, p: np.ndarray, ps
     top = boxes.center[mi, 2] + boxes.size[mi, 2] / 2
     bot = boxes.center[mi, 2] - boxes.size[mi, 2] / 2
     ok &= (np.minimum(z_in, z_out) <= top) & (np.maximum(z_in, z_out) >= bot)
-    out = np.zeros(N, bool)
-    out[ni[ok]] = True
+    out = np.ones(N)
+    np.minimum.at(out, ni[ok], KINDS.transmit[boxes.kind[mi[ok]].astype(np.int64)])
     return out
 
 
@@ -280,9 +281,9 @@ def simulate_sweeps(boxes: BoxTable, bsw: np.ndarray, world_from_sensor: np.ndar
     sel = order[first]
     pd = 1.0 / (1.0 + np.exp((-snr[sel] / model.snr_width_db).astype(np.float32)))
     det = sel[rng.uniform(size=len(sel)) < pd]
-    # occlusion multiplies Pd by occluded_pd: test only the drawn detections, keep occluded ones rarely
-    occ = _occluded(bx, bsw, o, p[det], sw[det], bx.oid[m[det]], model.occlusion_tol_m)
-    det = det[~occ | (rng.uniform(size=len(det)) < model.occluded_pd)]
+    # occlusion multiplies Pd by the occluder's transmission: test only the drawn detections
+    trans = _occluded(bx, bsw, o, p[det], sw[det], bx.oid[m[det]], model.occlusion_tol_m)
+    det = det[rng.uniform(size=len(det)) < trans]
     nd = len(det)
     noise = rng.standard_normal(size=(5, nd))
     r_m = r[det] + model.sigma_range_m * noise[0]
