@@ -440,6 +440,8 @@ class BagSequence(Sequence):
                  on_bad_message: str = "skip") -> None:
         self.path = Path(path)
         self.name = self.path.stem if self.path.is_file() else self.path.name
+        if on_bad_message not in ("skip", "raise"):
+            raise DataError(f"on_bad_message must be 'skip' or 'raise', got {on_bad_message!r}")
         self.on_bad_message = on_bad_message
         self.skipped: list[str] = []
         self._lock = threading.Lock()
@@ -527,7 +529,11 @@ class BagSequence(Sequence):
                 occ = occ + 1 if bag_t == last_t else 0
                 last_t = bag_t
                 if lidar_frame is None:
-                    lidar_frame = str(self._reader.deserialize(raw, conn.msgtype).header.frame_id)
+                    try:
+                        lidar_frame = str(self._reader.deserialize(raw, conn.msgtype).header.frame_id)
+                    except Exception as e:
+                        raise DataError(f"topic {topic}: cannot decode the first LiDAR message "
+                                        f"({type(e).__name__}: {e})", path=self.path) from None
                 try:
                     st = _header_ns(raw, cdr=not self._ros1)
                 except struct.error:
@@ -550,13 +556,18 @@ class BagSequence(Sequence):
                     continue
                 frame_ids.setdefault(si, str(msg.header.frame_id).lstrip("/"))
                 raw_parts.append((si, ros_msgs.stamp_to_ns(msg.header.stamp) or bag_t, cols))
-            elif topic == odo_topic:
-                msg = self._reader.deserialize(raw, conn.msgtype)
-                p = msg.pose.pose
-                odo.append((ros_msgs.stamp_to_ns(msg.header.stamp) or bag_t,
-                            ros_msgs.tf_to_matrix(p.position, p.orientation)))
             else:
-                self._tf.add(self._reader.deserialize(raw, conn.msgtype), topic == "/tf_static")
+                try:
+                    msg = self._reader.deserialize(raw, conn.msgtype)
+                    if topic == odo_topic:
+                        p = msg.pose.pose
+                        odo.append((ros_msgs.stamp_to_ns(msg.header.stamp) or bag_t,
+                                    ros_msgs.tf_to_matrix(p.position, p.orientation)))
+                    else:
+                        self._tf.add(msg, topic == "/tf_static")
+                except Exception as e:
+                    raise DataError(f"topic {topic} at t={bag_t / 1e9:.6f} s: cannot decode the message "
+                                    f"({type(e).__name__}: {e})", path=self.path) from None
         self._ego_poses(ego, odo)
 
         ext = dict(m.get("extrinsics", {"source": "tf_static"}))
@@ -739,9 +750,12 @@ class BagSequence(Sequence):
         if got is None:
             self._skip(f"LiDAR frame {i}", DataError(f"topic {topic}: message {i} vanished", path=self.path))
             return LidarSweep.empty(t)
-        msg = self._reader.deserialize(got[1], got[0].msgtype)
         where = f"{self.path}: topic {topic} frame {i}"
         try:
+            try:
+                msg = self._reader.deserialize(got[1], got[0].msgtype)
+            except Exception as e:
+                raise DataError(f"{where}: cannot decode ({type(e).__name__}: {e})") from None
             cols = to_columns(msg, where=where)
             if not {"x", "y", "z"} <= set(cols):
                 raise DataError(f"{where}: LiDAR cloud needs x, y, z fields (has {', '.join(cols)})")

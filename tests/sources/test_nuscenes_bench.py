@@ -1,0 +1,20 @@
+"""Smoke run of `radarviz bench ingest` on a very short drive (figures present and consistent, not timed)."""
+
+import json
+
+import pytest
+
+
+@pytest.mark.slow
+def test_bench_ingest_smoke(tmp_path, monkeypatch, capsys):
+    from core.bench import ingest
+
+    monkeypatch.setattr(ingest, "matmul_gflops", lambda: 1.0)  # the 4096^2 GEMM is not what is tested here
+    res = ingest.run_benchmark(duration_s=1.0, repeats=1, quick=True)
+    cases = [r["case"] for r in res["rows"]]
+    assert len(cases) == 3 and cases[0] == "open 10-scene folder"
+    for r in res["rows"]:
+        assert r["ms"] > 0 and r["ref_ms"] > 0 and r["ratio"] == pytest.approx(r["ms"] / r["ref_ms"])
+    assert res["tables"]["scene"] == 10 and res["mcap_pointcloud_mb"] > 1
+    assert res["key_frame_points"] > 1000 and res["matmul_gflops"] > 0
+    json.dumps(res, default=str)
