@@ -88,6 +88,9 @@ def _by_rings(p: np.ndarray, ring: np.ndarray, cfg: FreespaceConfig) -> tuple[np
     r0 = int(ring.min())
     rix = ring.astype(np.int64) - r0  # ring ids are small integers: offsets, ascending (empty rings skipped)
     n_r = int(rix.max()) + 1
+    if n_r > 1024:  # sparse or odd ring numbering: compact it (sorting costs more, so only then)
+        _, rix = np.unique(rix, return_inverse=True)
+        n_r = int(rix.max()) + 1
     cell = rix * n_az + az
     cnt = np.bincount(cell, minlength=n_r * n_az).reshape(n_r, n_az)
     zc = np.bincount(cell, weights=z, minlength=n_r * n_az).reshape(n_r, n_az)

@@ -44,6 +44,12 @@ def test_pole_on_flat_ground():
     np.testing.assert_allclose(h[-3:], [0.3, 0.8, 1.5], atol=1e-5)  # height above the last ground ring
 
 
+def test_sparse_ring_numbering_gives_the_same_mask():
+    sweep = make_lidar_sweep(32, n_azimuth=600, seed=7)
+    odd = LidarSweep(xyz=sweep.xyz, intensity=sweep.intensity, ring=sweep.ring.astype(np.int32) * 1000)
+    np.testing.assert_array_equal(ground_mask(odd, CFG), ground_mask(sweep, CFG))
+
+
 def test_without_rings_falls_back_to_grid():
     sweep = make_lidar_sweep(32, n_azimuth=900, seed=3, rings=False)
     assert not sweep.has_rings
