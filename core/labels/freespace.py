@@ -213,6 +213,8 @@ def freespace_target(lidar: LidarSweep, boxes: Boxes | None, grid: Grid, cfg: Fr
     """
     if not isinstance(lidar, LidarSweep):
         raise DataError(f"freespace_target expects a LidarSweep, got {type(lidar).__name__}")
+    if boxes is not None and not isinstance(boxes, Boxes):
+        raise DataError(f"freespace_target expects Boxes or None for the labels, got {type(boxes).__name__}")
     _check_inputs(lidar, grid, cfg)
     n = grid.size_px
     prof = ray_profile(lidar, cfg)

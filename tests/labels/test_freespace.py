@@ -153,5 +153,7 @@ def test_bad_input():
         freespace_target(sweep, None, GRID, FreespaceConfig(n_rays=0))
     with pytest.raises(DataError, match="expects a LidarSweep"):
         freespace_target(np.zeros((5, 3)), None, GRID, CFG)
+    with pytest.raises(DataError, match="Boxes or None"):
+        freespace_target(sweep, np.zeros((2, 7)), GRID, CFG)
     with pytest.raises(DataError, match="drivable polygon 0"):
         freespace_target(sweep, None, GRID, CFG, drivable=[np.zeros((2, 2))])
