@@ -105,6 +105,7 @@ def drive(monkeypatch):
     return seq
 
 
+@pytest.mark.slow  # ~20-60 s on the shared 2-core machine
 def test_export_command_writes_folder(tmp_path, model, drive, capsys):
     ck = tmp_path / "tiny.pt"
     save_checkpoint(ck, model, CFG)

@@ -3,9 +3,12 @@
 import argparse
 import json
 
+import pytest
+
 from core.bench import frame
 
 
+@pytest.mark.slow  # ~20-60 s on the shared 2-core machine
 def test_frame_bench_runs_and_writes_json(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(frame, "matmul_gflops", lambda: 50.0)  # the 4096^2 reference is slow; not tested here
     out = tmp_path / "f.json"
