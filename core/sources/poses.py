@@ -16,10 +16,13 @@ __all__ = ["PoseTrack"]
 class PoseTrack:
     """world_from_rig (K,4,4) at sorted times (K,) s; ``at(t)`` -> (N,4,4)."""
 
-    def __init__(self, times: np.ndarray, poses: np.ndarray) -> None:
+    def __init__(self, times: np.ndarray, poses: np.ndarray, quats: np.ndarray | None = None) -> None:
         self.times = np.asarray(times, dtype=np.float64)
         self.poses = np.asarray(poses, dtype=np.float64)
-        self.quats = geometry.rot_to_quat(self.poses[:, :3, :3]) if len(self.poses) else np.zeros((0, 4))
+        if quats is not None:
+            self.quats = np.asarray(quats, dtype=np.float64)
+        else:
+            self.quats = geometry.rot_to_quat(self.poses[:, :3, :3]) if len(self.poses) else np.zeros((0, 4))
 
     def at(self, t: np.ndarray | float) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, dtype=np.float64))

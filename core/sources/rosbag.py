@@ -322,18 +322,36 @@ class _TfTree:
     """Transforms from /tf (time series per edge) and /tf_static (constant), parent_from_child."""
 
     def __init__(self) -> None:
-        self.dynamic: dict[tuple[str, str], list[tuple[int, np.ndarray]]] = {}
+        # raw (t_ns, tx, ty, tz, qw, qx, qy, qz) per edge; matrices are built vectorised in series()
+        self.dynamic: dict[tuple[str, str], list[tuple[float, ...]]] = {}
         self.static: dict[tuple[str, str], np.ndarray] = {}
 
     def add(self, msg: Any, static: bool) -> None:
         for tr in msg.transforms:
             parent = str(tr.header.frame_id).lstrip("/")
             child = str(tr.child_frame_id).lstrip("/")
-            T = ros_msgs.tf_to_matrix(tr.transform.translation, tr.transform.rotation)
             if static:
-                self.static[(parent, child)] = T
+                self.static[(parent, child)] = ros_msgs.tf_to_matrix(tr.transform.translation, tr.transform.rotation)
             else:
-                self.dynamic.setdefault((parent, child), []).append((ros_msgs.stamp_to_ns(tr.header.stamp), T))
+                a, q = tr.transform.translation, tr.transform.rotation
+                self.dynamic.setdefault((parent, child), []).append(
+                    (ros_msgs.stamp_to_ns(tr.header.stamp), a.x, a.y, a.z, q.w, q.x, q.y, q.z))
+
+    def _edge(self, key: tuple[str, str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(times s, quaternions w x y z (K,4), (K,4,4)) of a dynamic edge, sorted by time."""
+        a = np.asarray(self.dynamic[key], dtype=np.float64)
+        t_ns = np.asarray([r[0] for r in self.dynamic[key]], dtype=np.int64)
+        order = np.argsort(t_ns, kind="stable")
+        a, t_ns = a[order], t_ns[order]
+        q = a[:, 4:8]
+        nrm = np.linalg.norm(q, axis=1)
+        bad = ~np.isfinite(nrm) | (nrm < 1e-9)
+        q = np.where(bad[:, None], [1.0, 0.0, 0.0, 0.0], q) / np.where(bad, 1.0, nrm)[:, None]
+        T = np.zeros((len(a), 4, 4))
+        T[:, :3, :3] = geometry.quat_to_rot(q)
+        T[:, :3, 3] = a[:, 1:4]
+        T[:, 3, 3] = 1.0
+        return t_ns.astype(np.float64) / 1e9, q, T
 
     def frames(self) -> set[str]:
         return {f for e in list(self.dynamic) + list(self.static) for f in e}
@@ -368,18 +386,19 @@ class _TfTree:
     def series(self, path: list[tuple[str, str, bool]]) -> tuple[np.ndarray, np.ndarray]:
         """Compose a path into (times s, (K,4,4)) at the union of its dynamic edges' times."""
         dyn = [e for e in path if (e[0], e[1]) in self.dynamic]
+        edges = {(p, c): self._edge((p, c)) for p, c, _ in dyn}
         if dyn:
-            t_ns = np.unique(np.concatenate([[t for t, _ in self.dynamic[(p, c)]] for p, c, _ in dyn]))
+            t = np.unique(np.concatenate([edges[(p, c)][0] for p, c, _ in dyn]))
         else:
-            t_ns = np.zeros(1, np.int64)
-        t = t_ns.astype(np.float64) / 1e9
+            t = np.zeros(1)
         out = np.repeat(np.eye(4)[None], len(t), 0)
         for p, c, fwd in path:
-            if (p, c) in self.dynamic:
-                s = sorted(self.dynamic[(p, c)], key=lambda x: x[0])
-                ts = np.asarray([x[0] for x in s], np.float64) / 1e9
-                Ts = np.stack([x[1] for x in s])
-                E = geometry.interpolate_poses(ts, Ts, t)
+            if (p, c) in edges:
+                ts, q, Ts = edges[(p, c)]
+                if len(ts) == len(t) and np.array_equal(ts, t):
+                    E = Ts
+                else:
+                    E = PoseTrack(ts, Ts, quats=q).at(t)
             else:
                 E = np.repeat(self.static[(p, c)][None], len(t), 0)
             out = out @ (E if fwd else geometry.se3_inv(E))
