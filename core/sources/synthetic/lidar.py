@@ -125,11 +125,15 @@ def simulate_lidar(road: Road, boxes: BoxTable, world_from_rig: np.ndarray, sens
     keep = np.isfinite(rng_t) & (rng_t < preset.max_range_m) & (rng.uniform(size=B * C) >= preset.dropout)
     noise = preset.range_sigma_m * rng.standard_normal(size=B * C, dtype=np.float32)
     idx = np.nonzero(keep)[0]
-    tt = rng_t[idx] + noise[idx]
-    p_s = dirs.reshape(-1, 3)[idx] * tt[:, None]
-    p_w = p_s @ R.T + o
-    inten = np.empty(len(idx))
+    d_w = dirs_w.reshape(-1, 3)[idx]
+    p_w = o + d_w * rng_t[idx][:, None]
     ib = use_box[idx]
+    # ground hits come from sampled profiles: put them exactly on the surface (a few cm at most)
+    g = ~ib
+    p_w[g, 2] = road.height(p_w[g, 0], p_w[g, 1])
+    p_w += d_w * noise[idx][:, None]
+    p_s = (p_w - o) @ R
+    inten = np.empty(len(idx))
     hit_oid = np.full(len(idx), -1, np.int64)
     hit_oid[ib] = bx.oid[id_box[idx[ib]]]
     inten[ib] = bx.intensity[id_box[idx[ib]]]
