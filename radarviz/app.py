@@ -71,6 +71,8 @@ class App:
         self._lock = threading.RLock()
         self._drawn = threading.Condition()
         self._dirty = threading.Event()
+        self._full = True
+        self._dirty_layers: set = set()
         self._stop = threading.Event()
         self._frame_cbs: list[Callable[[FrameResult], None]] = []
         self._draw_cbs: list[Callable[[FrameResult], None]] = []
@@ -203,7 +205,13 @@ class App:
             if playing:
                 self.play_times = []
 
-    def request_redraw(self) -> None:
+    def request_redraw(self, layer: Any = None) -> None:
+        """Ask the draw worker for a redraw; ``layer``: only that layer's look changed."""
+        with self._lock:
+            if layer is None:
+                self._full = True
+            else:
+                self._dirty_layers.add(layer)
         self._dirty.set()
 
     def notify(self, title: str, body: str, *, color: str = "red", once: bool = False) -> None:
@@ -259,8 +267,16 @@ class App:
                 break
             with self._lock:
                 i, p = self._state.frame, self._state.params
+                full, only = self._full, self._dirty_layers
+                self._full, self._dirty_layers = False, set()
+            last = self.last_result
             try:
-                self.draw(i, p)
+                if not full and last is not None and (last.index, last.params) == (i, p):
+                    with self.server.atomic():
+                        for layer in only:
+                            layer.draw(last)
+                else:
+                    self.draw(i, p)
             except Exception as e:  # keep the app alive; say what happened
                 log.exception("draw failed")
                 self.notify("Drawing failed", f"{type(e).__name__}: {e}", once=True)

@@ -37,7 +37,11 @@ class Layer:
             self.build_gui(gui)
         for h in (self.gui_visible, self.gui_color, self.gui_opacity):
             if h is not None:
-                h.on_update(lambda _e: self.app.request_redraw())
+                h.on_update(lambda _e: self.changed())
+
+    def changed(self) -> None:
+        """This layer's own look changed: redraw only it (from the result on screen)."""
+        self.app.request_redraw(layer=self)
 
     # -- what subclasses provide -------------------------------------------------------------
     def build_gui(self, gui: Any) -> None:

@@ -24,15 +24,18 @@ class BevLayer(Layer):
         self.handle = None
 
     def image(self, r) -> np.ndarray:
-        """(H,W,4) RGBA of the chosen channel; empty pixels transparent."""
+        """(H,W,4) RGBA of the chosen channel; empty pixels transparent (only occupied pixels coloured:
+        the raster is sparse)."""
         ch = self.color_by or "doppler"
-        occupied = r.count > 0
+        rr, cc = np.nonzero(r.count > 0)
         if ch == "count":
-            v, lo, hi = r.count.astype(np.float32), 0.0, max(4.0, float(r.count.max()))
+            v, lo, hi = r.count[rr, cc].astype(np.float32), 0.0, max(4.0, float(r.count.max(initial=0)))
         else:
-            v, lo, hi = r.features[CHANNELS.index(ch)], 0.0, 1.0
-        rgb = colors.colormap(v, _CMAP[ch], lo, hi)
-        return colors.rgba(rgb, occupied * self.opacity)
+            v, lo, hi = r.features[CHANNELS.index(ch)][rr, cc], 0.0, 1.0
+        img = np.zeros(r.count.shape + (4,), np.uint8)
+        img[rr, cc, :3] = colors.colormap(v, _CMAP[ch], lo, hi)
+        img[rr, cc, 3] = int(255 * self.opacity)
+        return img
 
     def render(self, r) -> None:
         ch = self.color_by or "doppler"

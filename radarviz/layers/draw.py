@@ -57,11 +57,14 @@ class LabelPool:
                 self.handles.append(self.scene.add_label(f"{self.prefix}/{k}", text, position=tuple(pos),
                                                          font_screen_scale=0.7, anchor="bottom-center"))
             h = self.handles[k]
-            h.text = text
+            if h.text != text:  # text layout is the expensive part in the browser
+                h.text = text
             h.position = tuple(float(v) for v in pos)
-            h.visible = True
+            if not h.visible:
+                h.visible = True
         for h in self.handles[len(texts):]:
-            h.visible = False
+            if h.visible:
+                h.visible = False
 
     @property
     def n_visible(self) -> int:

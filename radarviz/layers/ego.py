@@ -29,7 +29,7 @@ class RingsLayer(Layer):
         t = np.linspace(0, 2 * np.pi, 121)[:-1]
         segs = [polyline_segments(np.c_[np.cos(t), np.sin(t)] * rad, 0.05) for rad in RING_RADII_M]
         self.rings = self.scene.add_line_segments(f"/{self.name}/rings", np.concatenate(segs), (110, 110, 110),
-                                                  thickness=0.08)
+                                                  thickness=1.2, thickness_units="screen")
         for rad in RING_RADII_M:
             self.scene.add_label(f"/{self.name}/label_{int(rad)}", f"{rad:g} m",
                                  position=(rad * 0.7071, -rad * 0.7071, 0.1), font_screen_scale=0.6)
@@ -37,7 +37,7 @@ class RingsLayer(Layer):
         x0, y0 = -95.0, -95.0
         bar = np.array([[[x0, y0, 0.1], [x0 + 10, y0, 0.1]], [[x0, y0 - 1, 0.1], [x0, y0 + 1, 0.1]],
                         [[x0 + 10, y0 - 1, 0.1], [x0 + 10, y0 + 1, 0.1]]], np.float32)
-        self.bar = self.scene.add_line_segments(f"/{self.name}/scale_bar", bar, (0, 0, 0), thickness=0.3)
+        self.bar = self.scene.add_line_segments(f"/{self.name}/scale_bar", bar, (0, 0, 0), thickness=3.0, thickness_units="screen")
         self.scene.add_label(f"/{self.name}/scale_label", "10 m", position=(x0 + 5, y0 + 1.5, 0.1),
                              font_screen_scale=0.7)
 

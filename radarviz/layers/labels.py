@@ -28,7 +28,7 @@ class LabelLayer(Layer):
 
     def build_gui(self, gui) -> None:
         self.gui_counts = gui.add_checkbox("Detection counts", True)
-        self.gui_counts.on_update(lambda _e: self.app.request_redraw())
+        self.gui_counts.on_update(lambda _e: self.changed())
         gui.add_markdown("green kept · red too few · orange beyond range · grey ignored · purple invalid")
         self.pool = LabelPool(self.scene, f"/{self.name}/counts")
         self.selected: set[int] = set()
@@ -62,7 +62,7 @@ class LabelLayer(Layer):
         seg, col = box_segments(boxes, colors.fade(self.box_colors(r), self.opacity))
         if len(seg) == 0:
             seg, col = np.zeros((1, 2, 3), np.float32), np.full((1, 2, 3), 255, np.uint8)
-        self.lines = self.scene.add_line_segments(f"/{self.name}/boxes", seg, col, thickness=0.12)
+        self.lines = self.scene.add_line_segments(f"/{self.name}/boxes", seg, col, thickness=2.5, thickness_units="screen")
         if self.gui_counts.value and r.prop is not None and len(boxes):
             top = boxes.center.copy()
             top[:, 2] += boxes.size[:, 2] / 2 + 0.2

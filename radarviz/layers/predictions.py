@@ -72,7 +72,7 @@ class PredBoxLayer(Layer):
 
     def build_gui(self, gui) -> None:
         self.gui_scores = gui.add_checkbox("Scores", True)
-        self.gui_scores.on_update(lambda _e: self.app.request_redraw())
+        self.gui_scores.on_update(lambda _e: self.changed())
         self.pool = LabelPool(self.scene, f"/{self.name}/scores")
         self.lines = None
         self.n_drawn = 0
@@ -82,7 +82,7 @@ class PredBoxLayer(Layer):
         if boxes is None or len(boxes) == 0:
             self.n_drawn = 0
             seg, col = np.zeros((1, 2, 3), np.float32), np.full((1, 2, 3), 255, np.uint8)
-            self.lines = self.scene.add_line_segments(f"/{self.name}/boxes", seg, col, thickness=0.1)
+            self.lines = self.scene.add_line_segments(f"/{self.name}/boxes", seg, col, thickness=2.0, thickness_units="screen")
             self.pool.show([], np.zeros((0, 3)))
             return
         self.n_drawn = len(boxes)
@@ -91,7 +91,7 @@ class PredBoxLayer(Layer):
         else:
             c = colors.CLASS_COLORS[np.clip(boxes.label, 0, 2)]
         seg, col = box_segments(boxes, colors.fade(c, self.opacity))
-        self.lines = self.scene.add_line_segments(f"/{self.name}/boxes", seg, col, thickness=0.1)
+        self.lines = self.scene.add_line_segments(f"/{self.name}/boxes", seg, col, thickness=2.0, thickness_units="screen")
         if self.gui_scores.value and len(boxes) <= 200:
             pos = boxes.center.copy()
             pos[:, 2] += boxes.size[:, 2] / 2 + 0.6
@@ -112,7 +112,7 @@ class RdmLayer(Layer):
 
     def _line(self, angles, dist, name, rgb):
         xy = np.c_[np.cos(angles) * dist, np.sin(angles) * dist]
-        return self.scene.add_line_segments(f"/{self.name}/{name}", polyline_segments(xy, 0.2), rgb, thickness=0.25)
+        return self.scene.add_line_segments(f"/{self.name}/{name}", polyline_segments(xy, 0.2), rgb, thickness=3.0, thickness_units="screen")
 
     def render(self, r) -> None:
         self.target = self._line(r.rdm_angles, r.rdm_target, "target", colors.fade(np.array([0, 180, 60]), self.opacity))

@@ -15,9 +15,9 @@ class RadarLayer(Layer):
     def build_gui(self, gui) -> None:
         self.gui_cut = gui.add_checkbox("Show cut detections (grey)", False)
         self.gui_arrows = gui.add_checkbox("Doppler arrows", False)
-        self.gui_size = gui.add_slider("Point size (m)", 0.1, 1.5, 0.05, 0.45)
+        self.gui_size = gui.add_slider("Point size (m)", 0.1, 1.5, 0.05, 0.6)
         for h in (self.gui_cut, self.gui_arrows, self.gui_size):
-            h.on_update(lambda _e: self.app.request_redraw())
+            h.on_update(lambda _e: self.changed())
         self.n_drawn = 0
         self.n_cut_drawn = 0
         self.points = None

@@ -49,15 +49,17 @@ class TimelinePanel:
     def speed(self) -> float:
         return float(self.gui_speed.value.rstrip("x"))
 
-    def _marker_text(self, i: int, t: float) -> str:
-        return f"**Frame {i} / {self.n - 1}** · t = {t:.2f} s"
+    def _marker_text(self, i: int, t: float, p_occ: float | None = None) -> str:
+        tail = "" if p_occ is None else f" · p_occ {p_occ:.2f}"
+        return f"**Frame {i} / {self.n - 1}** · t = {t:.2f} s{tail}"
 
     def show_frame(self, i: int) -> None:
         if int(self.gui_frame.value) != i:
             self.gui_frame.value = i
 
     def update(self, r) -> None:
-        self.gui_marker.content = self._marker_text(r.index, r.t - float(self.app.pipeline.seq.times[0]))
+        self.gui_marker.content = self._marker_text(r.index, r.t - float(self.app.pipeline.seq.times[0]),
+                                                    r.params.config.model.p_occ)
         times = self.app.play_times[-11:]
         if self.app.playing and len(times) >= 2:
             self.gui_fps.content = f"playing at {(len(times) - 1) / (times[-1] - times[0]):.1f} fps"

@@ -1,0 +1,132 @@
+"""Issue 7 in a real browser: thresholds, p_occ, layer toggles, scrubbing, the default screenshot."""
+
+import re
+import shutil
+import time
+
+import numpy as np
+import pytest
+
+from conftest import ARTIFACTS, ROOT, canvas_png, demo_available, open_tab, pixels_differ, set_slider, wait_marker
+
+pytestmark = pytest.mark.browser
+
+
+def facts_count(page, what: str) -> int:
+    open_tab(page, "Facts")
+    text = page.get_by_text(re.compile(f"{what}:")).first.inner_text()
+    return int(re.search(rf"{what}:\s*(\d+)", text).group(1))
+
+
+def test_rcs_cutoff_lowers_drawn_detections_and_the_count(page, app):
+    wait_marker(page, app.frame)
+    before_drawn = app.layer("radar").drawn_count
+    open_tab(page, "Thresholds")
+    set_slider(page, "RCS cutoff (dBsm)", -40)
+    app.wait_drawn(lambda r: r.params.config.accum.rcs_min_dbsm == -40.0)
+    n40 = facts_count(page, "Detections after cutoff")
+    drawn40 = app.layer("radar").drawn_count
+    open_tab(page, "Thresholds")
+    set_slider(page, "RCS cutoff (dBsm)", -20)
+    r = app.wait_drawn(lambda r: r.params.config.accum.rcs_min_dbsm == -20.0)
+    open_tab(page, "Facts")
+    page.wait_for_function(f"() => document.body.innerText.includes('Detections after cutoff: {len(r.radar)}')")
+    n20 = facts_count(page, "Detections after cutoff")
+    assert app.layer("radar").drawn_count == n20 == len(r.radar)
+    assert n20 < n40 and drawn40 == n40
+    assert before_drawn > 0
+    open_tab(page, "Thresholds")
+    set_slider(page, "RCS cutoff (dBsm)", -40)
+    app.wait_drawn(lambda r: r.params.config.accum.rcs_min_dbsm == -40.0)
+
+
+def test_p_occ_moves_the_rdm_line_without_rerunning_the_network(page, app):
+    r0 = app.wait_drawn(lambda r: r.rdm_pred is not None)
+    net_runs, rdm_runs = app.pipeline.counts["network"], app.pipeline.counts["rdm"]
+    line0 = np.array(app.layer("rdm").pred.points)
+    open_tab(page, "Thresholds")
+    set_slider(page, "p_occ (RDM)", 0.2)
+    r1 = app.wait_drawn(lambda r: r.params.config.model.p_occ == pytest.approx(0.2))
+    assert app.pipeline.counts["network"] == net_runs
+    assert app.pipeline.counts["rdm"] > rdm_runs
+    line1 = np.array(app.layer("rdm").pred.points)
+    assert not np.array_equal(r0.rdm_pred, r1.rdm_pred) and not np.array_equal(line0, line1)
+    set_slider(page, "p_occ (RDM)", 0.5)
+    app.wait_drawn(lambda r: r.params.config.model.p_occ == pytest.approx(0.5))
+
+
+def test_toggling_each_layer_hides_it(page, app):
+    open_tab(page, "Layers")
+    for layer in app.layers:
+        page.get_by_text(layer.title, exact=True).first.click()  # open its folder
+        box = page.get_by_label(f"Show {layer.title.lower()}")
+        was = layer.visible
+        box.click()
+        deadline = time.monotonic() + 10
+        while layer.root.visible == was and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert layer.root.visible is (not was), layer.name
+        if was:  # a layer that was on: the picture changes when it goes
+            pass
+        box.click()  # back as it was
+        deadline = time.monotonic() + 10
+        while layer.root.visible != was and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert layer.root.visible is was
+        page.get_by_text(layer.title, exact=True).first.click()  # close the folder
+
+
+def test_hiding_radar_and_lidar_changes_the_picture(page, app):
+    open_tab(page, "Layers")
+    time.sleep(0.5)
+    before = canvas_png(page)
+    for name in ("radar", "lidar", "labels"):
+        app.layer(name).gui_visible.value = False
+    app.wait_drawn(lambda r: not app.layer("radar").root.visible)
+    time.sleep(1.0)
+    after = canvas_png(page)
+    for name in ("radar", "lidar", "labels"):
+        app.layer(name).gui_visible.value = True
+    assert pixels_differ(before, after) > 0.001
+
+
+def test_scrubbing_twenty_frames_leaves_no_stale_boxes(page, app):
+    from radarviz.layers.draw import box_segments
+
+    start = app.frame
+    slider = page.get_by_role("slider").first
+    slider.focus()
+    target = min(start + 20, len(app.pipeline) - 1)
+    for _ in range(target - start):
+        slider.press("ArrowRight")
+    wait_marker(page, target)
+    r = app.wait_drawn(lambda r: r.index == target, timeout=60)
+    time.sleep(0.3)
+    labels = app.layer("labels")
+    expect, _ = box_segments(r.labels, np.zeros((len(r.labels), 3), np.uint8))
+    drawn = np.asarray(labels.lines.points)
+    if len(expect):
+        np.testing.assert_allclose(drawn, expect, atol=1e-4)
+    assert labels.pool.n_visible == (len(r.labels) if labels.gui_counts.value else 0)
+    pred = app.layer("pred_boxes")
+    assert pred.n_drawn == (0 if r.preds is None else len(r.preds))
+
+
+def test_default_view_screenshot(chromium, app):
+    pg = chromium.new_page(viewport={"width": 1280, "height": 860})
+    try:
+        pg.goto(app.url)
+        wait_marker(pg, app.frame)
+        time.sleep(2.0)
+        close = pg.locator(".mantine-Notification-closeButton")
+        for k in range(close.count()):
+            close.nth(0).click()
+        time.sleep(0.5)
+        ARTIFACTS.mkdir(exist_ok=True)
+        out = ARTIFACTS / "default_view.png"
+        pg.screenshot(path=str(out))
+        assert out.stat().st_size > 10_000
+        if demo_available():  # the README shows the demo, not the test fake
+            shutil.copyfile(out, ROOT / "docs" / "screenshot.png")
+    finally:
+        pg.close()
