@@ -23,22 +23,56 @@ RADAR_WINDOW_S = 0.05  # half window around the label time for num_radar_pts
 EXTENT_M = 100.0
 
 
+_CELL_M = 2.0  # bucket size of the point hash used by count_in_boxes
+
+
 def count_in_boxes(pts: np.ndarray, center: np.ndarray, size: np.ndarray, yaw: np.ndarray, use_z: bool) -> np.ndarray:
-    """Points (N,3) inside each box (M,): points sorted by x, each box tests only the slice of
-    points within its bounding radius in x (exactly core.geometry.points_in_boxes on that slice)."""
-    out = np.zeros(len(center), np.int64)
-    if len(pts) == 0 or len(center) == 0:
+    """Points (N,3) inside each box (M,) - the same test as core.geometry.points_in_boxes.
+
+    Points are bucketed into 6 m cells (one radix sort); each box is tested only against the
+    points of the cells its bounding circle touches, all (box, point) pairs at once.
+    """
+    M, N = len(center), len(pts)
+    out = np.zeros(M, np.int64)
+    if N == 0 or M == 0:
         return out
-    order = np.argsort(pts[:, 0], kind="stable")
-    xs = pts[order, 0]
-    rad = np.linalg.norm(np.asarray(size)[:, :2], axis=1) / 2 + 1e-3
-    lo = np.searchsorted(xs, center[:, 0] - rad, side="left")
-    hi = np.searchsorted(xs, center[:, 0] + rad, side="right")
-    for m in range(len(center)):
-        if hi[m] > lo[m]:
-            sub = pts[order[lo[m]:hi[m]]]
-            out[m] = int(geometry.points_in_boxes(sub, center[m:m + 1], size[m:m + 1], yaw[m:m + 1], use_z=use_z).sum())
-    return out
+    pts = np.asarray(pts, dtype=np.float64)
+    center = np.asarray(center, dtype=np.float64)
+    size = np.asarray(size, dtype=np.float64)
+    yaw = np.asarray(yaw, dtype=np.float64)
+    x0, y0 = pts[:, 0].min() - 1.0, pts[:, 1].min() - 1.0
+    nx = int((pts[:, 0].max() - x0) // _CELL_M) + 2
+    ny = int((pts[:, 1].max() - y0) // _CELL_M) + 2
+    cx = ((pts[:, 0] - x0) // _CELL_M).astype(np.int64)
+    cy = ((pts[:, 1] - y0) // _CELL_M).astype(np.int64)
+    cell = cx * ny + cy
+    order = np.argsort(cell, kind="stable")
+    starts = np.searchsorted(cell[order], np.arange(nx * ny + 1))
+    rad = np.sqrt(np.sum(size[:, :2] ** 2, 1)) / 2 + 1e-3
+    bx0 = np.clip(((center[:, 0] - rad - x0) // _CELL_M).astype(np.int64), 0, nx - 1)
+    bx1 = np.clip(((center[:, 0] + rad - x0) // _CELL_M).astype(np.int64), 0, nx - 1)
+    by0 = np.clip(((center[:, 1] - rad - y0) // _CELL_M).astype(np.int64), 0, ny - 1)
+    by1 = np.clip(((center[:, 1] + rad - y0) // _CELL_M).astype(np.int64), 0, ny - 1)
+    wx, wy = bx1 - bx0 + 1, by1 - by0 + 1
+    # (box, cell) combinations, then (box, point) pairs
+    nb = wx * wy
+    bm = np.repeat(np.arange(M), nb)
+    k = np.arange(len(bm)) - np.repeat(np.cumsum(nb) - nb, nb)
+    c = (bx0[bm] + k // wy[bm]) * ny + by0[bm] + k % wy[bm]
+    lo, hi = starts[c], starts[c + 1]
+    n = hi - lo
+    pm = np.repeat(bm, n)
+    pi = order[np.repeat(lo - np.cumsum(n) + n, n) + np.arange(int(n.sum()))]
+    cos_y, sin_y = np.cos(yaw), np.sin(yaw)
+    dx = pts[pi, 0] - center[pm, 0]
+    dy = pts[pi, 1] - center[pm, 1]
+    lx = cos_y[pm] * dx + sin_y[pm] * dy
+    ly = -sin_y[pm] * dx + cos_y[pm] * dy
+    half = size / 2
+    inside = (np.abs(lx) <= half[pm, 0]) & (np.abs(ly) <= half[pm, 1])
+    if use_z:
+        inside &= np.abs(pts[pi, 2] - center[pm, 2]) <= half[pm, 2]
+    return np.bincount(pm[inside], minlength=M).astype(np.int64)
 
 
 def count_radar(boxes: Boxes, xyz_rig: np.ndarray, t_det: np.ndarray, t: float) -> np.ndarray:
@@ -72,10 +106,10 @@ def make_labels(boxes_world: BoxTable, world_from_rig: np.ndarray, lidar: LidarS
     inb = (np.abs(b.center[:, 0]) <= EXTENT_M) & (np.abs(b.center[:, 1]) <= EXTENT_M)
     b = b.select(inb)
     n_lidar = count_in_boxes(lidar.xyz, b.center, b.size, b.yaw, use_z=True)
-    n_radar = count_radar(b, geometry.apply(rig_from_world, radar_xyz), radar_t, t)
     b.num_lidar_pts = n_lidar.astype(np.int32)
-    b.num_radar_pts = n_radar.astype(np.int32)
-    return b.select(n_lidar >= 1)
+    b = b.select(n_lidar >= 1)
+    b.num_radar_pts = count_radar(b, geometry.apply(rig_from_world, radar_xyz), radar_t, t).astype(np.int32)
+    return b
 
 
 def drivable_polygons(road: Road, world_from_rig: np.ndarray, reach: float = 140.0) -> list[np.ndarray]:

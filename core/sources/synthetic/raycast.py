@@ -88,6 +88,10 @@ def cast_grid(az: np.ndarray, el: np.ndarray, R: np.ndarray, rel_center: np.ndar
     oy = (-(-sy * rel_center[:, 0] + cy * rel_center[:, 1])).astype(np.float32)
     oz = (-rel_center[:, 2]).astype(np.float32)
     h32 = half.astype(np.float32)
+    # slab bounds relative to the sensor, per box and axis: t = bound / direction component
+    lo_x, hi_x = -h32[:, 0] - ox, h32[:, 0] - ox
+    lo_y, hi_y = -h32[:, 1] - oy, h32[:, 1] - oy
+    lo_z, hi_z = -h32[:, 2] - oz, h32[:, 2] - oz
     ncol32, c_lo32, r_lo32 = ncol.astype(np.int32), c_lo.astype(np.int32), r_lo.astype(np.int32)
     hits_rid, hits_t, hits_b = [], [], []
     csum = np.cumsum(cnt[boxes])
@@ -106,17 +110,20 @@ def cast_grid(az: np.ndarray, el: np.ndarray, R: np.ndarray, rel_center: np.ndar
         rid = (r_lo32[b] + q) * np.int32(C) + col
         d = dirs_w[rid]
         cb, sb = cy[b], sy[b]
-        t_near = np.full(len(b), -np.inf, np.float32)
-        t_far = np.full(len(b), np.inf, np.float32)
-        for da, oa, ha in ((cb * d[:, 0] + sb * d[:, 1], ox[b], h32[b, 0]),
-                           (-sb * d[:, 0] + cb * d[:, 1], oy[b], h32[b, 1]),
-                           (d[:, 2], oz[b], h32[b, 2])):
-            da = np.where(np.abs(da) < 1e-9, np.float32(1e-9), da)
-            t1 = (-ha - oa) / da
-            t2 = (ha - oa) / da
-            np.maximum(t_near, np.minimum(t1, t2), out=t_near)
-            np.minimum(t_far, np.maximum(t1, t2), out=t_far)
-        hit = (t_near <= t_far) & (t_near > 1e-3) & (t_near < max_range)
+        dx, dy = d[:, 0], d[:, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):  # parallel to a slab: inf, or NaN = miss
+            t_near = t_far = None
+            for inv, lo, hi in ((1.0 / (cb * dx + sb * dy), lo_x, hi_x), (1.0 / (cb * dy - sb * dx), lo_y, hi_y),
+                                (1.0 / d[:, 2], lo_z, hi_z)):
+                t1 = lo[b] * inv
+                t2 = hi[b] * inv
+                tmin, tmax = np.minimum(t1, t2), np.maximum(t1, t2)
+                if t_near is None:
+                    t_near, t_far = tmin, tmax
+                else:
+                    np.maximum(t_near, tmin, out=t_near)
+                    np.minimum(t_far, tmax, out=t_far)
+            hit = (t_near <= t_far) & (t_near > 1e-3) & (t_near < max_range)
         hits_rid.append(rid[hit])
         hits_t.append(t_near[hit])
         hits_b.append(b[hit])
