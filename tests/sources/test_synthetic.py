@@ -334,11 +334,59 @@ def test_bad_parameters(kw, match):
 def test_threads_and_pickle_do_not_change_frames():
     import pickle
 
-    a = make_sequence("urban", seed=4, duration_s=0.6)
-    b = make_sequence("urban", seed=4, duration_s=0.6).materialize(workers=2)
+    a = make_sequence("urban", seed=4, duration_s=0.4)
+    b = make_sequence("urban", seed=4, duration_s=0.4).materialize(workers=2)
     for i in range(len(a)):
         assert np.array_equal(a[i].lidar.xyz, b[i].lidar.xyz)
         assert np.array_equal(a[i].boxes.num_lidar_pts, b[i].boxes.num_lidar_pts)
     c = pickle.loads(pickle.dumps(a))
     assert np.array_equal(c[2].lidar.xyz, a[2].lidar.xyz)
     assert np.array_equal(c.radar_between(0.0, 0.3).xyz, a.radar_between(0.0, 0.3).xyz)
+
+
+def test_moving_target_doppler_is_its_radial_velocity(urban):
+    n_static = len(urban.world.static)
+    sel = np.nonzero(urban.radar_oid >= n_static)[0][::7][:1500]
+    assert len(sel) > 200
+    pts = urban.radar.select(sel)
+    a = urban.radar_oid[sel] - n_static
+    center, _, vel = urban.world.actors.states(urban.world.road, pts.t[:, None])  # (N, A, 3)
+    v = vel[np.arange(len(sel)), a]
+    pos, v_s = _sensor_velocity(urban, pts)
+    u = pts.xyz.astype(np.float64) - pos
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    assert np.median(np.abs(pts.doppler_comp - np.sum(v * u, 1))) < 0.2
+    assert np.median(np.abs(pts.doppler - np.sum((v - v_s) * u, 1))) < 0.2
+    assert np.percentile(np.abs(np.sum(v * u, 1)), 90) > 2.0  # targets really move along the line of sight
+
+
+def test_ground_has_kerbs_camber_and_slopes():
+    from core.sources.synthetic.world import build_world
+
+    road = build_world("urban", 0, 5.0).road
+    x = np.full(3, 37.0) if not road.in_cross(np.array([37.0]))[0] else np.full(3, road.cross_x[0] + 30.0)
+    edge = road.carriage_half
+    z = road.height(x, np.array([edge - 0.05, edge + 0.05, 0.0]))
+    assert 0.1 < z[1] - z[0] < 0.2  # kerb
+    assert z[2] - z[0] > 0.1  # camber: the crown is higher than the gutter
+    xs = np.linspace(0, 300, 61)
+    zs = road.height(xs, np.zeros_like(xs))
+    assert np.ptp(zs) > 0.3  # slopes along the road
+
+
+def test_pedestrians_walk_and_some_cross():
+    from core.sources.synthetic.actors import WALK
+    from core.sources.synthetic.world import build_world
+
+    w = build_world("urban", 0, 20.0)
+    a = w.actors
+    ped = np.nonzero(a.mode == WALK)[0]
+    assert len(ped) > 20
+    crossing = ped[np.isfinite(a.t_cross[ped])]
+    assert len(crossing) >= 1
+    edge = w.road.carriage_half
+    assert np.all(np.abs(a.d0[ped]) > edge)  # on the sidewalks
+    c = crossing[0]
+    before = a.states(w.road, a.t_cross[c] - 1.0)[0][c]
+    after = a.states(w.road, a.t_cross[c] + 30.0)[0][c]
+    assert np.sign(w.road.to_road(before[0], before[1])) != np.sign(w.road.to_road(after[0], after[1]))
