@@ -390,3 +390,13 @@ def test_pedestrians_walk_and_some_cross():
     before = a.states(w.road, a.t_cross[c] - 1.0)[0][c]
     after = a.states(w.road, a.t_cross[c] + 30.0)[0][c]
     assert np.sign(w.road.to_road(before[0], before[1])) != np.sign(w.road.to_road(after[0], after[1]))
+
+
+def test_evicted_frames_come_back_identical():
+    seq = make_sequence("highway", seed=9, duration_s=0.5)
+    first = seq[1].lidar.xyz.copy()
+    seq.max_frames_in_memory = 2
+    for i in (2, 3, 4):
+        seq.frame(i)
+    assert 1 not in seq._frames and len(seq._frames) == 2
+    assert np.array_equal(seq[1].lidar.xyz, first)

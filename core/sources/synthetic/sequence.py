@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import threading
+from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -27,6 +28,7 @@ FRAME_RATE_HZ = 10.0
 POSE_RATE_HZ = 100.0
 CACHE_VERSION = 1
 _EPS_T = 1e-3
+MAX_FRAMES_IN_MEMORY = 256  # LRU bound (~1 MB per 32-beam frame, ~4 MB per 128-beam frame); settable per sequence
 _BATCH = 32  # radar sweeps simulated together (fixed: the random streams depend on it)
 
 
@@ -85,7 +87,9 @@ class SyntheticSequence(MemorySequence):
     """A MemorySequence whose frames are simulated on first access (thread-safe) and cached.
 
     Extra attributes: ``world`` (the generating World), ``radar_oid`` (N,) source object id of
-    each detection (-1 false alarm), ``lidar_preset``, ``cache_path`` (or None).
+    each detection (-1 false alarm), ``lidar_preset``, ``cache_path`` (or None),
+    ``max_frames_in_memory`` (LRU bound on built frames kept in memory; evicted frames come back
+    from ``cache_path`` or are rebuilt identically).
     """
 
     def __init__(self, *, name: str, sensors: list[SensorInfo], radar: RadarPoints, radar_oid: np.ndarray,
@@ -96,7 +100,8 @@ class SyntheticSequence(MemorySequence):
         self.lidar_preset = lidar_preset
         self.cache_path = cache_path
         self._frame_times = np.asarray(frame_times, dtype=np.float64)
-        self._frames: dict[int, Frame] = {}
+        self._frames: OrderedDict[int, Frame] = OrderedDict()
+        self.max_frames_in_memory = MAX_FRAMES_IN_MEMORY
         self._lock = threading.Lock()
         self._frame_locks = [threading.Lock() for _ in range(len(self._frame_times))]
         super().__init__(name=name, sensors=sensors, radar=radar, frames=[], pose_times=pose_times,
@@ -129,14 +134,20 @@ class SyntheticSequence(MemorySequence):
         return next(s for s in self.sensors if s.kind == "lidar")
 
     def frame(self, i: int) -> Frame:
-        f = self._frames.get(i)
-        if f is not None:
-            return f
-        with self._frame_locks[i]:
+        with self._lock:
             f = self._frames.get(i)
+            if f is not None:
+                self._frames.move_to_end(i)
+                return f
+        with self._frame_locks[i]:
+            with self._lock:
+                f = self._frames.get(i)
             if f is None:
                 f = self._load_frame(i) or self._build_frame(i)
-                self._frames[i] = f
+                with self._lock:
+                    self._frames[i] = f
+                    while len(self._frames) > max(1, int(self.max_frames_in_memory)):
+                        self._frames.popitem(last=False)  # least recently used; reloaded or rebuilt on demand
         return f
 
     def materialize(self, workers: int | None = None) -> "SyntheticSequence":
