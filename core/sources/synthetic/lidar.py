@@ -85,12 +85,14 @@ def _ground_hits(road: Road, o: np.ndarray, R: np.ndarray, az: np.ndarray, dirs_
     eps = np.arcsin(np.clip(dirs_w[..., 2], -1, 1).astype(np.float32)).astype(np.float64)  # (B, C) world elevation
     prof = np.minimum(np.arange(C) // share, P - 1)  # (C,) profile of each column
     keys = (cm + 4.0 * np.arange(P)[:, None]).reshape(-1)
-    j = np.searchsorted(keys, (eps + 4.0 * prof[None, :]).reshape(-1), side="left").reshape(B, C) \
-        - prof[None, :] * _N_GROUND
+    # queries column by column (beams ascending): nearly sorted, so the search walks the keys in order
+    q = (eps.T + 4.0 * prof[:, None]).reshape(-1)
+    j = np.searchsorted(keys, q, side="left").reshape(C, B).T - prof[None, :] * _N_GROUND
     hit = j < _N_GROUND
     jj = np.clip(j, 1, _N_GROUND - 1)
-    pp = np.broadcast_to(prof[None, :], (B, C))
-    pa, pb = phi[pp, jj - 1], phi[pp, jj]
+    flat = phi.reshape(-1)
+    base = prof[None, :] * _N_GROUND
+    pa, pb = flat[base + jj - 1], flat[base + jj]
     f = np.clip((eps - pa) / np.where(pb - pa > 1e-12, pb - pa, 1e-12), 0.0, 1.0)
     r = _GROUND_R[jj - 1] + f * (_GROUND_R[jj] - _GROUND_R[jj - 1])
     r = np.where(j <= 0, _GROUND_R[0], r)
