@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from core.bench.common import matmul_gflops, print_table, time_fn, write_json
+from core.bench.common import Timing, matmul_gflops, print_table, write_json
 from core.types import Frame, LidarSweep, Sequence
 
 
@@ -46,6 +46,25 @@ class _ThinLidar(Sequence):
 
     def radar_between(self, t0: float, t1: float):
         return self.base.radar_between(t0, t1)
+
+
+def _paired(name_a: str, fn_a, name_b: str, fn_b, repeats: int) -> tuple[Timing, Timing]:
+    """Time two functions alternately (a, b, a, b, ...) after one warm-up each, so a load change on the
+    shared machine hits both alike; medians and p10 / p90 in ms."""
+    fn_a()
+    fn_b()
+    sa: list[float] = []
+    sb: list[float] = []
+    for _ in range(repeats):
+        for fn, out in ((fn_a, sa), (fn_b, sb)):
+            t0 = time.perf_counter()
+            fn()
+            out.append((time.perf_counter() - t0) * 1e3)
+
+    def timing(name: str, v: list[float]) -> Timing:
+        a = np.asarray(v)
+        return Timing(name, float(np.median(a)), float(np.percentile(a, 10)), float(np.percentile(a, 90)), len(a))
+    return timing(name_a, sa), timing(name_b, sb)
 
 
 def _table_counts(root: Path, version: str) -> dict[str, int]:
@@ -95,9 +114,8 @@ def run_benchmark(*, duration_s: float = 20.0, repeats: int = 10, quick: bool = 
             for f in sorted((root / "v1.0-mini").glob("*.json")):
                 with open(f, "rb") as fh:
                     json.load(fh)
-        t_ref = time_fn("json.load 13 tables", ref_open, repeats=max(3, repeats // 2))
-        t_open = time_fn("nuscenes.load (10 scenes)", lambda: nuscenes.load(root, scene="scene-0005"),
-                         repeats=max(3, repeats // 2))
+        t_open, t_ref = _paired("nuscenes.load (10 scenes)", lambda: nuscenes.load(root, scene="scene-0005"),
+                                "json.load 13 tables", ref_open, max(3, repeats // 2))
         res["rows"].append({"case": "open 10-scene folder", "ms": t_open.median_ms, "spread_ms": t_open.spread_ms,
                             "ref": "json.load tables", "ref_ms": t_ref.median_ms,
                             "ratio": t_open.median_ms / t_ref.median_ms, "target": "< 2000 ms"})
@@ -115,10 +133,9 @@ def run_benchmark(*, duration_s: float = 20.0, repeats: int = 10, quick: bool = 
         n_pts = read_key()
         sweeps = ns.sweeps_between(t_k - 0.5, t_k)
         files = [ns._radar[c].files[j] for c, j in sweeps]
-        t_key = time_fn("key frame", read_key, repeats=repeats)
-        t_naive = time_fn("naive", lambda: _naive_key_frame(root, files, ns._lidar.files[k],
-                                                            ns._lidar.rig_from_sensor[k]),
-                          repeats=2 if quick else 3)
+        t_key, t_naive = _paired("key frame", read_key, "naive",
+                                 lambda: _naive_key_frame(root, files, ns._lidar.files[k], ns._lidar.rig_from_sensor[k]),
+                                 repeats)
         res["rows"].append({"case": f"key frame: LiDAR {len(ns[k].lidar)} pts + {len(sweeps)} radar sweeps",
                             "ms": t_key.median_ms, "spread_ms": t_key.spread_ms, "ref": "struct.unpack parser",
                             "ref_ms": t_naive.median_ms, "ratio": t_key.median_ms / t_naive.median_ms,
@@ -146,8 +163,7 @@ def run_benchmark(*, duration_s: float = 20.0, repeats: int = 10, quick: bool = 
             b.close()
             return n
         rep_bag = 2 if quick else 3
-        t_raw = time_fn("raw", raw_read, repeats=rep_bag)
-        t_bag = time_fn("bag", read_bag, repeats=rep_bag)
+        t_bag, t_raw = _paired("bag", read_bag, "raw", raw_read, rep_bag)
         mb = pc_bytes / 1e6
         res["mcap_pointcloud_mb"] = mb
         res["rows"].append({"case": f"mcap bag: {mb:.0f} MB of PointCloud2", "ms": t_bag.median_ms,
@@ -170,7 +186,8 @@ def main(args: argparse.Namespace | None = None) -> int:
                 res["rows"], ["case", "ms", "spread_ms", "MB_s", "ref", "ref_ms", "ratio", "target"])
     print("tables of the 10-scene folder: " + ", ".join(f"{k} {v}" for k, v in res["tables"].items())
           + "  (v1.0-mini for scale: sample_data 31206, sample_annotation 18538)")
-    print("ratio = ours / reference (lower is faster); spread = p90 - p10; files in the OS page cache.")
+    print("ratio = ours / reference (lower is faster), timed alternately; spread = p90 - p10; "
+          "files in the OS page cache.")
     write_json(getattr(args, "json", None), {"benchmark": "ingest", **res})
     return 0
 
