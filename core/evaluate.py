@@ -1,7 +1,7 @@
 """``radarviz eval``: run checkpoints over labelled frames and write a report folder.
 
     radarviz eval --checkpoint CKPT [--checkpoint CKPT2 ...] --data SOURCE [--data ...] --out DIR
-                  [--overwrite] [--frames N] [--every K] [--precision fp32|bf16|int8]
+                  [--overwrite] [--frames N] [--every K] [--precision fp32|bf16|int8[,...]]
 
 SOURCE is the short form of ``core.sources.parse_spec`` (``synthetic:urban:seed=101``) or a session
 folder (its session.toml ``[source]`` table). CKPT is a checkpoint path or ``bundled``.
@@ -229,7 +229,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing report folder")
     p.add_argument("--frames", type=int, default=None, metavar="N", help="at most N frames per source")
     p.add_argument("--every", type=int, default=1, metavar="K", help="use every K-th frame")
-    p.add_argument("--precision", choices=PRECISIONS, default="fp32", help="network precision")
+    p.add_argument("--precision", default="fp32", metavar="P[,P...]",
+                   help="network precision: fp32, bf16 or int8; a comma list gives one run per precision "
+                        "and checkpoint (e.g. fp32,int8)")
     p.add_argument("--calib-frames", type=int, default=8, metavar="N",
                    help="int8: frames (inputs only) for calibration, taken from the first source")
     p.add_argument("--min-score", type=float, default=DEFAULT_MIN_SCORE,
@@ -252,6 +254,10 @@ def run(args: argparse.Namespace) -> int:
         raise DataError(f"--frames must be at least 1, got {args.frames}")
     if args.every < 1:
         raise DataError(f"--every must be at least 1, got {args.every}")
+    precisions = [x.strip() for x in str(args.precision).split(",") if x.strip()]
+    bad = [x for x in precisions if x not in PRECISIONS]
+    if bad or not precisions:
+        raise DataError(f"--precision {args.precision!r}: each must be one of {list(PRECISIONS)}")
     models = [load_model(c) for c in args.checkpoint]  # fail early on a bad checkpoint
     sources = [open_data(d) for d in args.data]
     plan: list[tuple[Sequence, str, list[int]]] = []
@@ -267,17 +273,19 @@ def run(args: argparse.Namespace) -> int:
     if n_per_model == 0:
         raise DataError("none of the selected frames has labels (nothing to evaluate)",
                         path=", ".join(n for _, n, _ in plan))
-    total = n_per_model * len(models)
+    total = n_per_model * len(models) * len(precisions)
     done = 0
     runs = []
     stems = [p.stem for _, _, p in models]
-    for mi, (model, cfg, path) in enumerate(models):
+    jobs = [(mi, prec) for mi in range(len(models)) for prec in precisions]
+    for mi, precision in jobs:
+        model, cfg, path = models[mi]
         res = f"{cfg.grid.size_px}x{cfg.grid.size_px}"
         name = f"{stems[mi]} {res}" if stems.count(stems[mi]) == 1 else f"{stems[mi]}#{mi + 1} {res}"
-        if args.precision != "fp32":
-            name += f" {args.precision}"
+        if precision != "fp32" or len(precisions) > 1:
+            name += f" {precision}"
         calib = None
-        if args.precision == "int8":
+        if precision == "int8":
             seq0, src0, ix0 = plan[0]
             calib = [f.x for f in prepared_frames(seq0, cfg, ix0[: args.calib_frames], src0)]
 
@@ -289,10 +297,10 @@ def run(args: argparse.Namespace) -> int:
             _progress_line(base + k, total, name)
 
         t0 = time.perf_counter()
-        forward = make_forward(model, args.precision, calib)
+        forward = make_forward(model, precision, calib)
         result = evaluate_frames(forward, frames(), cfg, min_score=args.min_score, progress=tick)
         done += result["n_frames"]
-        runs.append({"name": name, "checkpoint": str(path), "resolution": res, "precision": args.precision,
+        runs.append({"name": name, "checkpoint": str(path), "resolution": res, "precision": precision,
                      "data": [n for _, n, _ in plan], "frames": {n: ix for _, n, ix in plan},
                      "n_frames": result["n_frames"], "seconds": time.perf_counter() - t0,
                      "score_thresholds": list(cfg.model.score_thresholds), "min_score": args.min_score,
