@@ -188,12 +188,21 @@ def test_false_alarms_low_rcs(urban):
     assert 0.35 < np.mean(r > rmax / 2) < 0.65
 
 
-def test_per_sweep_cap():
-    seq = make_sequence("urban", seed=1, duration_s=0.5)
-    cap = 200
-    key = seq.radar.t * 100 + seq.radar.sensor
-    _, counts = np.unique(key, return_counts=True)
-    assert counts.max() <= cap
+def test_per_sweep_cap_keeps_the_strongest(urban):
+    _, counts = np.unique(np.c_[urban.radar.t, urban.radar.sensor], axis=0, return_counts=True)
+    assert counts.max() <= 200
+    # a crafted crowd: the cap binds and keeps a subset of what an uncapped sensor reports
+    sensor = make_rig("paper8", 32)[0]
+    T = geometry.se3(t=[0.0, 0.0, 0.5])
+    cars = BoxTable.concat([_one_vehicle(x) for x in (8.0, 12.0, 16.0, 20.0)])
+    cars.center[:, 1] = [-4.0, 4.0, -8.0, 8.0]
+    cars.oid = np.arange(4, dtype=np.int32)
+    free = simulate_sweep(cars, T, np.zeros(3), sensor, RadarModel(cap=10_000), np.random.default_rng(1))
+    capped = simulate_sweep(cars, T, np.zeros(3), sensor, RadarModel(cap=15), np.random.default_rng(1))
+    assert len(free) > 15 and len(capped) == 15
+    free_rows = {tuple(r) for r in np.round(free.xyz, 9)}
+    assert all(tuple(r) in free_rows for r in np.round(capped.xyz, 9))
+    assert np.median(capped.rcs) > np.median(free.rcs)  # the strongest were kept
 
 
 def test_radar_sensors_not_synchronised(urban):
@@ -400,3 +409,13 @@ def test_evicted_frames_come_back_identical():
         seq.frame(i)
     assert 1 not in seq._frames and len(seq._frames) == 2
     assert np.array_equal(seq[1].lidar.xyz, first)
+
+
+def test_bench_sim_pieces_run():
+    from core.bench import sim
+
+    row = sim._generate("highway", "nuscenes5", 32, 0.3)
+    assert row["frames"] == 3 and row["detections"] > 0 and row["points_per_sweep"] > 10_000
+    seq = make_sequence("urban", seed=0, duration_s=0.2)
+    cmp = sim._caster_vs_reference(seq, 1)
+    assert cmp["same_hits"] and cmp["max_abs_diff_m"] < 1e-3
