@@ -84,10 +84,14 @@ def _caster_vs_reference(seq, repeats: int) -> dict:
     dirs = grid_dirs(az, el).reshape(-1, 3)
     rel = boxes.center - o
     fast = time_fn("vectorised", lambda: cast_grid(az, el, R, rel, boxes.yaw, half, 120.0), repeats=repeats, warmup=1)
-    ref = time_fn("python loop", lambda: cast_reference(dirs, c_s, rot, half, 120.0), repeats=max(1, repeats // 5),
-                  warmup=0)
+    out: dict[str, np.ndarray] = {}
+
+    def reference() -> None:
+        out["b"] = cast_reference(dirs, c_s, rot, half, 120.0)
+
+    ref = time_fn("python loop", reference, repeats=max(1, repeats // 5), warmup=0)
     a, _ = cast_grid(az, el, R, rel, boxes.yaw, half, 120.0)
-    b = cast_reference(dirs, c_s, rot, half, 120.0)
+    b = out["b"]
     both = np.isfinite(a) & np.isfinite(b)
     agree = bool(np.array_equal(np.isfinite(a), np.isfinite(b)))
     return {"case": f"{len(dirs)} rays x {len(boxes)} boxes", "vectorised_ms": fast.median_ms,
