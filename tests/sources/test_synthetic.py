@@ -419,3 +419,19 @@ def test_bench_sim_pieces_run():
     seq = make_sequence("urban", seed=0, duration_s=0.2)
     cmp = sim._caster_vs_reference(seq, 1)
     assert cmp["same_hits"] and cmp["max_abs_diff_m"] < 1e-3
+
+
+def test_nobody_walks_or_drives_through_the_ego():
+    from core.sources.synthetic.world import build_world
+
+    for sc in ("urban", "highway"):
+        w = build_world(sc, 2, 20.0)
+        ts = np.linspace(0.0, 20.0, 201)
+        ego_xy = w.ego_poses(ts)[:, :2, 3]
+        center, _, _ = w.actors.states(w.road, ts[:, None])
+        d = np.linalg.norm(center[..., :2] - ego_xy[:, None, :], axis=-1)  # (T, A)
+        reach = w.actors.size[:, 1] / 2 + 1.2  # half widths of both plus a little: no overlap side by side
+        assert np.all(d > reach[None, :]), sc
+        parked = w.static.select(w.static.kind == VEHICLE)
+        dp = np.linalg.norm(parked.center[None, :, :2] - ego_xy[:, None, :], axis=-1)
+        assert np.all(dp > 1.5), sc

@@ -150,12 +150,20 @@ def build_actors(road: Road, ego: Ego, rng: np.random.Generator, t0: float, t1: 
                 standing = rng.uniform() < 0.25
                 d0 = side * (edge + float(rng.uniform(0.8, walk - 1.2)))
                 crosses = rng.uniform() < 0.12
+                direction = 1 if rng.uniform() < 0.5 else -1
+                u0 = 0.0 if standing else float(rng.uniform(0.9, 1.6))
+                u_cross = float(rng.uniform(1.0, 1.6))
+                t_cross = np.inf
+                if crosses:  # pick a moment when the ego is not passing that spot
+                    for tc in rng.uniform(t0, t1, size=6):
+                        xc = x + direction * u0 * tc
+                        tt = np.linspace(tc, tc + 2 * abs(d0) / u_cross, 24)
+                        if np.min(np.abs(ego.profile.x(tt) - xc)) > 25.0:
+                            t_cross = float(tc)
+                            break
                 rows.append(dict(mode=WALK, kind=PEDESTRIAN, size=_size(rng, PED_SIZE), a0=x,
-                                 direction=1 if rng.uniform() < 0.5 else -1,
-                                 u0=0.0 if standing else float(rng.uniform(0.9, 1.6)), amp=0.0, omega=1.0,
-                                 phase=0.0, d0=d0, d1=-d0 if crosses else d0,
-                                 t_cross=float(rng.uniform(t0, t1)) if crosses else np.inf,
-                                 u_cross=float(rng.uniform(1.0, 1.6))))
+                                 direction=direction, u0=u0, amp=0.0, omega=1.0, phase=0.0, d0=d0,
+                                 d1=-d0 if np.isfinite(t_cross) else d0, t_cross=t_cross, u_cross=u_cross))
                 x += float(rng.uniform(5.0, 30.0))
         # cars leaving the intersections along the cross streets
         for c in road.cross_x:
