@@ -435,3 +435,10 @@ def test_nobody_walks_or_drives_through_the_ego():
         parked = w.static.select(w.static.kind == VEHICLE)
         dp = np.linalg.norm(parked.center[None, :, :2] - ego_xy[:, None, :], axis=-1)
         assert np.all(dp > 1.5), sc
+
+
+def test_cache_dir_that_is_a_file(tmp_path):
+    f = tmp_path / "not_a_folder"
+    f.write_text("x")
+    with pytest.raises(DataError, match="cannot create the synthetic cache folder"):
+        make_sequence("urban", seed=0, duration_s=0.2, cache_dir=f)
