@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.sources.synthetic.objects import (BUILDING, CYCLIST, PEDESTRIAN, POLE, RAIL, TREE, VEHICLE, WALL,
+from core.sources.synthetic.objects import (BUILDING, POLE, RAIL, TREE, VEHICLE, WALL,
                                             BoxTable, draw_object_props)
 from core.sources.synthetic.road import Road
 
@@ -178,4 +178,4 @@ def build_scene(road: Road, rng: np.random.Generator, x_span: tuple[float, float
     return build_urban(road, rng, x_span) if road.kind == "urban" else build_highway(road, rng, x_span)
 
 
-__all__ = ["build_scene", "CAR_SIZE", "VAN_SIZE", "PEDESTRIAN", "CYCLIST"]
+__all__ = ["build_scene", "CAR_SIZE", "VAN_SIZE"]
