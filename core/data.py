@@ -3,7 +3,7 @@
 A frame is prepared once -- accumulate the radar (``core.preprocess.accumulate``), rasterise it
 (``rasterize``), propagate and clean the labels (``core.labels.propagate``) and build the free-space
 states (``core.labels.freespace_target`` at ``grid.scaled(2)``) -- and stored as one compressed
-``.npz`` in the cache folder, keyed by the source, the frame index and every config section the
+``.npz`` in the cache folder, keyed by the source (and, for the synthetic world, a fingerprint of its code), the frame index and every config section the
 preparation reads (grid, norm, accum, labels, freespace). Later epochs (and other processes: DataLoader
 workers, DDP ranks) only read the file; head targets (``core.labels.targets.make_targets``) are rebuilt
 on load because they are cheap and depend only on the grid.
@@ -138,6 +138,19 @@ def _source_key(source: Mapping[str, Any] | Sequence) -> str:
     return json.dumps(dict(source), sort_keys=True, default=str)
 
 
+def _code_version(source: Mapping[str, Any] | Sequence) -> str:
+    """A fingerprint of the code that generates a source's data: the synthetic world's package sources
+    (a changed world must not reuse frames prepared from the old one); '' for recordings."""
+    if isinstance(source, Mapping) and source.get("kind") == "synthetic":
+        pkg = Path(__file__).resolve().parent / "sources" / "synthetic"
+        h = hashlib.sha1()
+        for f in sorted(pkg.glob("*.py")):
+            h.update(f.name.encode())
+            h.update(f.read_bytes())
+        return h.hexdigest()[:12]
+    return ""
+
+
 class FrameDataset(Dataset):
     """Frames of several sources as training samples.
 
@@ -166,6 +179,7 @@ class FrameDataset(Dataset):
             raise DataError(f"crop {crop} px must be a multiple of 16 between 16 and grid.size_px = {cfg.grid.size_px}")
         self.crop = crop
         self._seqs: dict[int, Sequence] = {}
+        self._versions: dict[int, str] = {}
         cfg_part = {k: to_dict(getattr(cfg, k)) for k in ("grid", "norm", "accum", "labels", "freespace")}
         self._cfg_hash = hashlib.sha1(json.dumps([CACHE_VERSION, cfg_part], sort_keys=True).encode()).hexdigest()[:12]
         self.items: list[tuple[int, int]] = []
@@ -209,7 +223,11 @@ class FrameDataset(Dataset):
         if self.cache_dir is None:
             return None
         si, fi = self.items[i]
-        h = hashlib.sha1(f"{_source_key(self.sources[si])}|{fi}|{self._cfg_hash}".encode()).hexdigest()[:20]
+        src = self.sources[si]
+        if si not in self._versions:
+            self._versions[si] = _code_version(src)
+        key = f"{_source_key(src)}|{self._versions[si]}|{fi}|{self._cfg_hash}"
+        h = hashlib.sha1(key.encode()).hexdigest()[:20]
         return self.cache_dir / "frames" / f"{h}.npz"
 
     def raw(self, i: int) -> dict[str, np.ndarray]:

@@ -104,3 +104,11 @@ def test_random_crops_are_aligned_windows_of_the_full_targets(tmp_path):
         assert hits
     with pytest.raises(DataError, match="multiple of 16"):
         FrameDataset([seq], CFG, crop=40)
+
+
+def test_synthetic_frames_are_keyed_by_the_world_code():
+    from core.data import _code_version
+
+    v = _code_version({"kind": "synthetic", "scenario": "urban", "seed": 1})
+    assert len(v) == 12 and v == _code_version({"kind": "synthetic", "scenario": "highway", "seed": 2})
+    assert _code_version({"kind": "nuscenes", "dataroot": "/x"}) == ""
