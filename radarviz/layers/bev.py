@@ -7,6 +7,7 @@ import numpy as np
 from radarviz.layers import colors
 from radarviz.layers.base import Layer
 from radarviz.layers.draw import ground_image
+from radarviz.panels import set_content
 
 CHANNELS = ("doppler", "elevation", "rcs", "azimuth", "age", "count")
 _CMAP = {"doppler": "coolwarm", "elevation": "viridis", "rcs": "turbo", "azimuth": "turbo", "age": "magma",
@@ -44,9 +45,11 @@ class BevLayer(Layer):
             self.handle = ground_image(self.scene, f"/{self.name}/raster", img, r.params.config.grid.extent_m, 0.03)
         else:
             self.handle.image = img
-        self.gui_bar.image = colors.colorbar(_CMAP[ch])
+        if getattr(self, "_bar_ch", None) != ch:
+            self.gui_bar.image = colors.colorbar(_CMAP[ch])
+            self._bar_ch = ch
         norm = r.params.config.norm
         span = {"doppler": norm.doppler, "elevation": norm.elevation, "rcs": norm.rcs, "azimuth": norm.azimuth,
                 "age": norm.age}.get(ch, (0, max(4, int(r.count.max()))))
         unit = {"doppler": "m/s", "elevation": "rad", "rcs": "dBsm", "azimuth": "rad", "age": "s", "count": "detections"}
-        self.gui_range.content = f"{ch}: {span[0]:g} … {span[1]:g} {unit[ch]}"
+        set_content(self.gui_range, f"{ch}: {span[0]:g} … {span[1]:g} {unit[ch]}")

@@ -26,4 +26,4 @@ class LidarLayer(Layer):
             xyz, rgb = np.zeros((1, 3), np.float32), np.full((1, 3), 255, np.uint8)
         self.points = self.scene.add_point_cloud(f"/{self.name}/points", xyz.astype(np.float32),
                                                  colors.fade(rgb, self.opacity), point_size=0.12,
-                                                 point_shape="circle", precision="float32")
+                                                 point_shape="circle", precision="float16")  # rig frame, |x| <= ~100 m: 6 cm steps at most

@@ -6,6 +6,7 @@ import numpy as np
 
 from core.types import CLASS_NAMES
 from radarviz.layers.colors import REASON_NAMES
+from radarviz.panels import set_content
 
 
 class FactsPanel:
@@ -35,4 +36,4 @@ class FactsPanel:
         return "  \n".join(lines)
 
     def update(self, r) -> None:
-        self.gui_md.content = self.text(r)
+        set_content(self.gui_md, self.text(r))

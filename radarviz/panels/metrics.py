@@ -7,6 +7,7 @@ from __future__ import annotations
 import threading
 
 from core.types import CLASS_NAMES
+from radarviz.panels import set_content
 
 
 def fscore_table(metrics: dict | None) -> str:
@@ -41,7 +42,7 @@ class MetricsPanel:
         self.gui_auto.on_update(lambda _e: self._maybe_start(self.app.params))
 
     def update(self, r) -> None:
-        self.gui_frame.content = fscore_table(r.metrics)
+        set_content(self.gui_frame, fscore_table(r.metrics))
         self._maybe_start(r.params)
 
     def _maybe_start(self, p) -> None:

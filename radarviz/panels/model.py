@@ -7,6 +7,7 @@ import dataclasses
 from pathlib import Path
 
 from radarviz.inference import available_precisions
+from radarviz.panels import set_content
 
 _REPO = Path(__file__).resolve().parents[2]
 
@@ -64,5 +65,5 @@ class ModelPanel:
         if r.net is not None:
             lat["network (forward)"] = r.net.latency_ms
             lat["decode (candidates)"] = r.net.decode_ms
-        rows = [f"| {k} | {v:.1f} |" for k, v in lat.items() if not k.startswith("_")]
-        self.gui_latency.content = "| stage (last run) | ms |\n|---|---:|\n" + "\n".join(rows)
+        rows = [f"| {k} | {v:.0f} |" for k, v in lat.items() if not k.startswith("_")]
+        set_content(self.gui_latency, "| stage (last run) | ms |\n|---|---:|\n" + "\n".join(rows))

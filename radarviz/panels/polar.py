@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from radarviz.layers import colors
+from radarviz.panels import set_content
 
 
 def polar_image(polar: np.ndarray, angles: np.ndarray, bin_m: float, rdm_pred, rdm_target,
@@ -41,8 +42,12 @@ class PolarPanel:
             return
         pol = self.app.pipeline.polar(r)
         if pol is None:
-            self.gui_note.content = "(inference off: no occupancy map)"
+            set_content(self.gui_note, "(inference off: no occupancy map)")
             return
+        key = (r.index, r.params)
+        if key == getattr(self, "_shown", None):
+            return
+        self._shown = key
         polar, angles, bin_m = pol
         self.gui_image.image = polar_image(polar, angles, bin_m, r.rdm_pred, r.rdm_target)
-        self.gui_note.content = "cyan: predicted RDM · green: target RDM"
+        set_content(self.gui_note, "cyan: predicted RDM · green: target RDM")

@@ -6,7 +6,7 @@ it changes in the same atomic update as the scene.
 
 from __future__ import annotations
 
-import viser
+from radarviz.panels import set_content
 
 
 class TimelinePanel:
@@ -58,10 +58,10 @@ class TimelinePanel:
             self.gui_frame.value = i
 
     def update(self, r) -> None:
-        self.gui_marker.content = self._marker_text(r.index, r.t - float(self.app.pipeline.seq.times[0]),
-                                                    r.params.config.model.p_occ)
+        set_content(self.gui_marker, self._marker_text(r.index, r.t - float(self.app.pipeline.seq.times[0]),
+                                                          r.params.config.model.p_occ))
         times = self.app.play_times[-11:]
         if self.app.playing and len(times) >= 2:
-            self.gui_fps.content = f"playing at {(len(times) - 1) / (times[-1] - times[0]):.1f} fps"
+            set_content(self.gui_fps, f"playing at {(len(times) - 1) / (times[-1] - times[0]):.1f} fps")
         elif not self.app.playing:
-            self.gui_fps.content = ""
+            set_content(self.gui_fps, "")

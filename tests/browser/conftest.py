@@ -74,19 +74,23 @@ def app():
 @pytest.fixture(scope="module")
 def page(chromium, app):
     pg = chromium.new_page(viewport={"width": 1280, "height": 860})
+    pg.set_default_timeout(120_000)  # software WebGL on a shared 2-core machine can be slow
     pg.goto(app.url)
     wait_marker(pg, app.frame)
     yield pg
     pg.close()
 
 
-def wait_marker(pg, frame: int, timeout_ms: float = 30000) -> None:
+def wait_marker(pg, frame: int, timeout_ms: float = 120_000) -> None:
     """Wait until the page shows "Frame <frame> /" (the timeline's marker, updated with the scene)."""
     pg.get_by_text(f"Frame {frame} /", exact=False).first.wait_for(timeout=timeout_ms)
 
 
 def canvas_png(pg) -> bytes:
-    return pg.locator("canvas").first.screenshot()
+    """The 3D view left of the control panel, below where notifications pop up (PNG bytes)."""
+    vw = pg.viewport_size["width"]
+    return pg.screenshot(clip={"x": 320, "y": 160, "width": max(200, vw - 420 - 320), "height": 600},
+                         timeout=60000)
 
 
 def open_tab(pg, name: str) -> None:

@@ -66,14 +66,11 @@ def test_toggling_each_layer_hides_it(page, app):
         while layer.root.visible == was and time.monotonic() < deadline:
             time.sleep(0.02)
         assert layer.root.visible is (not was), layer.name
-        if was:  # a layer that was on: the picture changes when it goes
-            pass
         box.click()  # back as it was
         deadline = time.monotonic() + 10
         while layer.root.visible != was and time.monotonic() < deadline:
             time.sleep(0.02)
         assert layer.root.visible is was
-        page.get_by_text(layer.title, exact=True).first.click()  # close the folder
 
 
 def test_hiding_radar_and_lidar_changes_the_picture(page, app):
@@ -113,7 +110,16 @@ def test_scrubbing_twenty_frames_leaves_no_stale_boxes(page, app):
 
 
 def test_default_view_screenshot(chromium, app):
+    import dataclasses
+
+    real_model = app.session.checkpoint_path() is not None
+    if not real_model:  # never show the test's fake network in the README
+        app.set_params(dataclasses.replace(app.params, inference=False))
+        app.wait_drawn(lambda r: not r.params.inference)
+    app.set_frame(0)
+    app.wait_drawn(lambda r: r.index == 0)
     pg = chromium.new_page(viewport={"width": 1280, "height": 860})
+    pg.set_default_timeout(120_000)
     try:
         pg.goto(app.url)
         wait_marker(pg, app.frame)
@@ -126,7 +132,7 @@ def test_default_view_screenshot(chromium, app):
         out = ARTIFACTS / "default_view.png"
         pg.screenshot(path=str(out))
         assert out.stat().st_size > 10_000
-        if demo_available():  # the README shows the demo, not the test fake
+        if demo_available():  # the README shows the demo, not the test's fake world
             shutil.copyfile(out, ROOT / "docs" / "screenshot.png")
     finally:
         pg.close()
