@@ -132,6 +132,8 @@ class Pipeline:
         self.latency_ms: dict[str, float] = {}
         self._prefetcher = ThreadPoolExecutor(1, thread_name_prefix="radarviz-prefetch")
         self._prefetch_gen = 0
+        self._boxes_for: Callable | None = None
+        self._labels_version: Callable[[], Any] = lambda: 0
 
     def __len__(self) -> int:
         return len(self.seq)
@@ -174,22 +176,39 @@ class Pipeline:
                 c.data.clear()
 
     # -- keys: the frame plus exactly the config a stage reads ------------------------------
-    @staticmethod
-    def keys(i: int, p: Params) -> dict[str, tuple]:
+    def set_label_source(self, boxes_for: Callable[[int, Frame], Boxes | None] | None,
+                         version: Callable[[], Any] = lambda: 0) -> None:
+        """Labels from elsewhere (e.g. the labelling tools' corrected boxes): ``boxes_for(i, frame)``
+        replaces frame i's boxes; ``version()`` changes whenever any correction changes, so the stages
+        that read labels (frame, propagate, target, metrics) recompute and nothing else does."""
+        with self._lock:
+            self._boxes_for, self._labels_version = boxes_for, version
+
+    def keys(self, i: int, p: Params) -> dict[str, tuple]:
         c = p.config
+        lv = (self._labels_version(),) if self._boxes_for is not None else ()
         acc = (i, c.accum)
         ras = acc + (c.grid, c.norm)
         net = ras + (p.checkpoint, p.precision)
-        tgt = (i, c.freespace, c.grid)
-        prop = acc + (c.labels,)
+        tgt = (i, c.freespace, c.grid) + lv
+        prop = acc + (c.labels,) + lv
         dec = net + (c.model.score_thresholds,)
-        return {"frame": (i,), "accumulate": acc, "rasterize": ras, "propagate": prop, "ground": (i, c.freespace),
+        return {"frame": (i,) + lv, "accumulate": acc, "rasterize": ras, "propagate": prop, "ground": (i, c.freespace),
                 "target": tgt, "network": net, "decode": dec, "rdm": net + (c.model.p_occ, c.eval.rdm_angles),
                 "rdm_target": tgt + (c.eval.rdm_angles,), "metrics": dec + prop + (c.eval,)}
 
     # -- stages ------------------------------------------------------------------------------
     def frame(self, i: int) -> Frame:
-        return self._memo("frame", (i,), lambda: self.seq[i])
+        """Frame i of the sequence, its boxes replaced by the label source when one is set."""
+        boxes_for = self._boxes_for
+        if boxes_for is None:
+            return self._memo("frame", (i,), lambda: self.seq[i])
+
+        def load() -> Frame:
+            f = self.seq[i]
+            return dataclasses.replace(f, boxes=boxes_for(i, f))
+
+        return self._memo("frame", (i, self._labels_version()), load)
 
     def runner(self, p: Params):
         """The ModelRunner for (checkpoint, precision); raises DataError (cached) when it cannot load."""

@@ -113,3 +113,18 @@ def test_mismatched_checkpoint_turns_inference_off_rest_works(pipe):
 def test_inference_off_skips_the_network(pipe):
     r = pipe.result(1, dataclasses.replace(P0, inference=False))
     assert r.net is None and r.net_error is None and pipe.counts["network"] == 0
+
+
+def test_label_source_reruns_only_label_stages(pipe):
+    version = [0]
+    pipe.result(2, P0)
+
+    def boxes_for(i, frame):
+        return frame.boxes.select(slice(0, 2)) if version[0] else frame.boxes
+
+    pipe.set_label_source(boxes_for, lambda: version[0])
+    base = pipe.result(2, P0)
+    version[0] = 1
+    changed = ran(pipe, lambda: pipe.result(2, P0))
+    assert changed == {"frame", "propagate", "target", "rdm_target", "metrics"}
+    assert len(pipe.result(2, P0).labels) == 2 < len(base.labels)
