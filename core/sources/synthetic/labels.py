@@ -46,6 +46,8 @@ def count_in_boxes(pts: np.ndarray, center: np.ndarray, size: np.ndarray, yaw: n
     cx = ((pts[:, 0] - x0) // _CELL_M).astype(np.int64)
     cy = ((pts[:, 1] - y0) // _CELL_M).astype(np.int64)
     cell = cx * ny + cy
+    if nx * ny < 65536:
+        cell = cell.astype(np.uint16)  # 16-bit keys: numpy's stable argsort is then a radix sort
     order = np.argsort(cell, kind="stable")
     starts = np.searchsorted(cell[order], np.arange(nx * ny + 1))
     rad = np.sqrt(np.sum(size[:, :2] ** 2, 1)) / 2 + 1e-3
@@ -59,7 +61,7 @@ def count_in_boxes(pts: np.ndarray, center: np.ndarray, size: np.ndarray, yaw: n
     bm = np.repeat(np.arange(M), nb)
     k = np.arange(len(bm)) - np.repeat(np.cumsum(nb) - nb, nb)
     c = (bx0[bm] + k // wy[bm]) * ny + by0[bm] + k % wy[bm]
-    lo, hi = starts[c], starts[c + 1]
+    lo, hi = starts[c], starts[c + 1]  # starts: (nx*ny+1,) first sorted position of each cell
     n = hi - lo
     pm = np.repeat(bm, n)
     pi = order[np.repeat(lo - np.cumsum(n) + n, n) + np.arange(int(n.sum()))]
