@@ -14,7 +14,7 @@ returns one scene:
   At sweeps (non-key LiDAR records) ``frame.boxes`` is **None**: nuScenes has no human label there and
   we do not invent one (interpolated boxes would look like labels to training and evaluation).
 * ``radar_between(t0, t1)``: the RADAR_* sweeps with t0 < t <= t1 (per-channel sorted timestamps),
-  parsed lazily (LRU cache of converted sweeps), the devkit's default state filters on by default,
+  parsed lazily (LRU cache of parsed sweeps; the conversion is one vectorised pass per call), the devkit's default state filters on by default,
   moved sensor -> world with calibrated_sensor and the ego_pose *of that sweep*. doppler = radial
   component of (vx, vy), doppler_comp of (vx_comp, vy_comp); azimuth = atan2(y, x) and elevation =
   atan2(z, hypot(x, y)) in the sensor frame (0 for real nuScenes, a 2-D sensor); t = sweep time.
@@ -41,7 +41,7 @@ from core import geometry
 from core.errors import DataError
 from core.sources import pcd
 from core.sources.nuscenes_tables import TABLES, Tables
-from core.sources.poses import PoseTrack
+from core.sources.poses import PoseTrack, transform_points
 from core.types import Boxes, Frame, LidarSweep, RadarPoints, Sequence, SensorInfo
 
 __all__ = ["load", "scenes", "write", "NuScenesSequence", "CATEGORY_TO_CLASS", "RADAR_CHANNELS",
@@ -120,7 +120,7 @@ class NuScenesSequence(Sequence):
         self.db = db
         self.filter_states = bool(filter_states)
         self.on_bad_sweep = on_bad_sweep
-        self._cache: OrderedDict[tuple[int, int], RadarPoints] = OrderedDict()
+        self._cache: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
         self._cache_size = int(cache_sweeps)
         self._lock = threading.Lock()
         self.bad_sweeps: dict[str, str] = {}  # file -> reason
@@ -233,7 +233,7 @@ class NuScenesSequence(Sequence):
         except DataError as e:
             self._skip(str(path), e, f"LiDAR frame {i}")
             return LidarSweep.empty(t)
-        xyz = geometry.apply(c.rig_from_sensor[i], arr[:, :3].astype(np.float64)).astype(np.float32)
+        xyz = transform_points(c.rig_from_sensor[i], arr[:, 0], arr[:, 1], arr[:, 2])
         return LidarSweep(xyz=xyz, intensity=arr[:, 3], ring=arr[:, 4].astype(np.int16), t=t)
 
     def boxes_at(self, i: int) -> Boxes:
@@ -303,16 +303,18 @@ class NuScenesSequence(Sequence):
     def radar_between(self, t0: float, t1: float) -> RadarPoints:
         idx = self.sweeps_between(t0, t1)
         idx.sort(key=lambda ck: (self._radar[ck[0]].times_us[ck[1]], ck[0]))  # time order: no sort of points
-        parts = []
+        arrs, used = [], []
         for ci, k in idx:
-            p = self._sweep(ci, k)
-            if p is not None and len(p):
-                parts.append(p)
-        if not parts:
+            a = self._sweep(ci, k)
+            if a is not None and len(a):
+                arrs.append(a)
+                used.append((ci, k))
+        if not arrs:
             return RadarPoints.empty()
-        return RadarPoints.concat(parts)
+        return self._convert(np.concatenate(arrs), used, [len(a) for a in arrs])
 
-    def _sweep(self, ci: int, k: int) -> RadarPoints | None:
+    def _sweep(self, ci: int, k: int) -> np.ndarray | None:
+        """The parsed (and, with filter_states, filtered) records of one sweep, from the LRU cache or the file."""
         key = (ci, k)
         with self._lock:
             hit = self._cache.get(key)
@@ -328,29 +330,30 @@ class NuScenesSequence(Sequence):
         except DataError as e:
             self._skip(str(path), e, f"{c.name} sweep {c.tokens[k]}")
             return None
-        pts = self._convert(arr, ci, k)
-        with self._lock:
-            self._cache[key] = pts
-            while len(self._cache) > self._cache_size:
-                self._cache.popitem(last=False)
-        return pts
-
-    def _convert(self, arr: np.ndarray, ci: int, k: int) -> RadarPoints:
-        c = self._radar[ci]
         if self.filter_states:  # devkit defaults: invalid_state == 0, dyn_prop in 0..6, ambig_state == 3
             dp = arr["dyn_prop"]
             arr = arr[(arr["invalid_state"] == 0) & (dp >= 0) & (dp <= 6) & (arr["ambig_state"] == 3)]
+        with self._lock:
+            self._cache[key] = arr
+            while len(self._cache) > self._cache_size:
+                self._cache.popitem(last=False)
+        return arr
+
+    def _convert(self, arr: np.ndarray, sweeps: list[tuple[int, int]], counts: list[int]) -> RadarPoints:
+        """Records of several sweeps (concatenated, ``counts`` each) -> world-frame RadarPoints, vectorised."""
+        W = np.stack([self._radar[ci].world_from_sensor[k] for ci, k in sweeps])
+        t = np.asarray([self._radar[ci].times_us[k] / 1e6 for ci, k in sweeps])
+        sensor = np.asarray([self._radar[ci].sensor_index for ci, _ in sweeps])
+        rep = np.repeat(np.arange(len(sweeps)), counts)
         x, y, z = (arr[f].astype(np.float64) for f in ("x", "y", "z"))
         r2 = np.hypot(x, y)
         safe = np.where(r2 > 0, r2, 1.0)
         ux, uy = np.where(r2 > 0, x / safe, 1.0), np.where(r2 > 0, y / safe, 0.0)
-        p_s = np.stack([x, y, z], 1)
+        Wr = W[rep]
+        xyz = (Wr[:, :3, 0] * x[:, None] + Wr[:, :3, 1] * y[:, None] + Wr[:, :3, 2] * z[:, None] + Wr[:, :3, 3])
         return RadarPoints(
-            xyz=geometry.apply(c.world_from_sensor[k], p_s),
-            doppler=arr["vx"] * ux + arr["vy"] * uy,
-            doppler_comp=arr["vx_comp"] * ux + arr["vy_comp"] * uy,
-            rcs=arr["rcs"], azimuth=np.arctan2(y, x), elevation=np.arctan2(z, r2),
-            t=np.full(len(arr), c.times_us[k] / 1e6), sensor=np.full(len(arr), c.sensor_index))
+            xyz=xyz, doppler=arr["vx"] * ux + arr["vy"] * uy, doppler_comp=arr["vx_comp"] * ux + arr["vy_comp"] * uy,
+            rcs=arr["rcs"], azimuth=np.arctan2(y, x), elevation=np.arctan2(z, r2), t=t[rep], sensor=sensor[rep])
 
     def _skip(self, file: str, err: DataError, what: str) -> None:
         if self.on_bad_sweep == "raise":

@@ -197,9 +197,9 @@ def read_lidar_bin(path: str | Path, *, check_finite: bool = True) -> np.ndarray
     if len(blob) % 20:
         raise DataError(f"LiDAR .pcd.bin has {len(blob)} bytes, not a multiple of 20 (5 float32 per point): "
                         "truncated or not a nuScenes LiDAR file", path=path)
-    arr = np.frombuffer(blob, dtype="<f4").reshape(-1, 5).astype(np.float32)
+    arr = np.frombuffer(blob, dtype="<f4").reshape(-1, 5)  # read-only view of the file's bytes
     if check_finite and len(arr):
-        bad = ~np.isfinite(arr[:, :4]).all(axis=1)
+        bad = ~np.isfinite(arr[:, 0] + arr[:, 1] + arr[:, 2] + arr[:, 3])  # NaN / inf in any of x y z intensity
         if bad.any():
             raise DataError(f"{int(bad.sum())} of {len(arr)} LiDAR points have NaN or inf values", path=path)
     return arr

@@ -40,3 +40,14 @@ class PoseTrack:
         out[:, :3, 3] = poses[i0, :3, 3] * (1 - u[:, None]) + poses[i1, :3, 3] * u[:, None]
         out[:, 3, 3] = 1.0
         return out
+
+
+def transform_points(T: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Apply one 4x4 transform to points given as columns -> (N,3) float32, computed in float64 per column
+    (several times faster than a (N,3) @ (3,3) matmul for large clouds; same values)."""
+    T = np.asarray(T, dtype=np.float64)
+    x, y, z = (np.asarray(c, dtype=np.float64) for c in (x, y, z))
+    out = np.empty((len(x), 3), np.float32)
+    for i in range(3):
+        out[:, i] = T[i, 0] * x + T[i, 1] * y + T[i, 2] * z + T[i, 3]
+    return out

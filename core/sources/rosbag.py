@@ -50,7 +50,7 @@ from core import geometry
 from core.errors import DataError
 from core.sources import labels_json, ros_msgs
 from core.sources.nuscenes import SkippedSweepWarning
-from core.sources.poses import PoseTrack
+from core.sources.poses import PoseTrack, transform_points
 from core.sources.ros_pointcloud import to_columns
 from core.types import Boxes, Frame, LidarSweep, RadarPoints, Sequence, SensorInfo
 
@@ -781,15 +781,14 @@ class BagSequence(Sequence):
         except DataError as e:
             self._skip(f"LiDAR frame {i}", e)
             return LidarSweep.empty(t)
-        n = len(cols["x"])
-        xyz = np.empty((n, 3), np.float64)
-        xyz[:, 0], xyz[:, 1], xyz[:, 2] = cols["x"], cols["y"], cols["z"]
+        x, y, z = cols["x"], cols["y"], cols["z"]
+        n = len(x)
         inten = next((cols[k] for k in _LIDAR_INTENSITY if k in cols), np.zeros(n))
         ring = next((cols[k] for k in _LIDAR_RING if k in cols), np.full(n, -1))
-        ok = np.isfinite(cols["x"] + cols["y"] + cols["z"])  # NaN / inf in any coordinate (non-dense clouds)
+        ok = np.isfinite(x + y + z)  # NaN / inf in any coordinate (non-dense clouds)
         if not ok.all():
-            xyz, inten, ring = xyz[ok], inten[ok], ring[ok]
-        return LidarSweep(xyz=geometry.apply(self._rig_from_lidar, xyz).astype(np.float32),
+            x, y, z, inten, ring = x[ok], y[ok], z[ok], inten[ok], ring[ok]
+        return LidarSweep(xyz=transform_points(self._rig_from_lidar, x, y, z),
                           intensity=np.asarray(inten, np.float32), ring=np.asarray(ring).astype(np.int16), t=t)
 
     def _lidar_raw(self, i: int) -> tuple[Any, bytes] | None:
