@@ -72,6 +72,10 @@ SHORTCUTS_HTML = (
 )
 
 
+def _deg2rad(v: float) -> float:
+    return float(np.deg2rad(v))
+
+
 def _fmt_key(key: str, boxes: Boxes, i: int) -> str:
     tid = int(boxes.track_id[i])
     return f"{key} {CLASS_NAMES[int(boxes.label[i])]}" + (f" (track {tid})" if tid >= 0 else "")
@@ -96,7 +100,7 @@ class LabelsPanel:
         self.add_mode_handler = None
 
         self.md_sel = gui.add_markdown("No label selected. Click a box or pick one below.")
-        self.dd_label = gui.add_dropdown("Label", ("(none)",), initial_value="(none)")
+        self.dd_label = gui.add_dropdown("Selected label", ("(none)",), initial_value="(none)")
         self.dd_class = gui.add_dropdown("Class", CLASS_NAMES, initial_value=CLASS_NAMES[0])
         self.num_l = gui.add_number("Length (m)", 4.5, step=0.05)
         self.num_w = gui.add_number("Width (m)", 1.9, step=0.05)
@@ -236,6 +240,7 @@ class LabelsPanel:
         self.num_l.value, self.num_w.value, self.num_h.value = (round(float(v), 3) for v in b.size[j])
         self.num_x.value, self.num_y.value = round(float(b.center[j, 0]), 3), round(float(b.center[j, 1]), 3)
         self.num_yaw.value = round(float(np.rad2deg(b.yaw[j])), 2)
+        self.shown = self._field_values()
         tid = int(b.track_id[j])
         self.md_sel.content = (f"**{self.selected}** · {CLASS_NAMES[int(b.label[j])]}"
                                + (f" · track {tid}" if tid >= 0 else " · no track")
@@ -282,23 +287,34 @@ class LabelsPanel:
             self._error(event, f"label {key} is gone (deleted in another tab?)")
             return
         b, scope = cur.boxes, self.scope()
-        size = [self.num_l.value, self.num_w.value, self.num_h.value]
-        label = CLASS_NAMES.index(self.dd_class.value)
-        pose = [self.num_x.value, self.num_y.value, float(b.center[j, 2])]
-        yaw = float(np.deg2rad(self.num_yaw.value)) if self.num_yaw.value is not None else float("nan")
+        now, shown = self._field_values(), getattr(self, "shown", {})
+        changed = {k for k, v in now.items() if shown.get(k) != v}
         did = False
-        if not np.allclose(np.asarray(size, dtype=float), b.size[j], atol=1e-4):
+        if changed & {"l", "w", "h"}:
+            size = [b.size[j, n] if k not in changed else now[k] for n, k in enumerate("lwh")]
             self._commit(event, lambda m: m.make_size(i, key, size, scope))
             did = True
-        if label != int(b.label[j]):
+        if "class" in changed:
+            label = CLASS_NAMES.index(now["class"])
             self._commit(event, lambda m: m.make_class(i, key, label, scope))
             did = True
-        if (not np.allclose(np.asarray(pose, dtype=float)[:2], b.center[j, :2], atol=1e-4)
-                or abs(float(geometry.wrap_angle(yaw - float(b.yaw[j])))) > 1e-4 or not np.isfinite(yaw)):
+        if changed & {"x", "y", "yaw"}:
+            x = now["x"] if "x" in changed else float(b.center[j, 0])
+            y = now["y"] if "y" in changed else float(b.center[j, 1])
+            yaw = _deg2rad(now["yaw"]) if "yaw" in changed else float(b.yaw[j])
+            pose = [x, y, float(b.center[j, 2])]
             self._commit(event, lambda m: m.make_pose(i, key, pose, yaw, scope))
             did = True
         if not did:
             self.md_status.content = self._status_text("nothing changed")
+        self.shown = self._field_values() if self.selected is not None else {}
+
+    def _field_values(self) -> dict:
+        def num(h):
+            v = h.value
+            return float("nan") if v is None else float(v)
+        return {"l": num(self.num_l), "w": num(self.num_w), "h": num(self.num_h), "x": num(self.num_x),
+                "y": num(self.num_y), "yaw": num(self.num_yaw), "class": str(self.dd_class.value)}
 
     def _flag(self, op: str, event) -> None:
         key, i = self.selected, self.frame

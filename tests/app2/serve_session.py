@@ -1,0 +1,33 @@
+"""Serve one session with the part-2 panels, for browser tests that need a separate process
+(kill -9, restart). usage: serve_session.py SESSION_DIR PORT_FILE
+
+Writes the port to PORT_FILE once the first frame is drawn, then serves until killed.
+"""
+
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from radarviz.app import App  # noqa: E402
+from radarviz.panels.sessions import install  # noqa: E402
+from radarviz.session import Session  # noqa: E402
+
+
+def main() -> None:
+    session = Session.load(sys.argv[1])
+    app = App(session, port=0)
+    install(app, restart=lambda folder: None)
+    app.start()
+    app.wait_drawn(lambda r: True, timeout=300)
+    tmp = Path(sys.argv[2] + ".tmp")
+    tmp.write_text(str(app.server.get_port()))
+    tmp.replace(sys.argv[2])
+    while True:
+        time.sleep(3600)
+
+
+if __name__ == "__main__":
+    main()
