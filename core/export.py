@@ -280,7 +280,8 @@ def run(args: argparse.Namespace) -> int:
         report["matmul_gflops"] = matmul_gflops()
         # accuracy on the held-out frames, and output correlation with fp32
         metrics = {}
-        ref_out = [model(torch.from_numpy(f.x)[None]) for f in held[:4]] if held else []
+        with torch.inference_mode():
+            ref_out = [model(torch.from_numpy(f.x)[None]) for f in held[:4]]
         for name, fwd in variants.items():
             with torch.inference_mode():
                 res = evaluate_frames(fwd, held, cfg)
