@@ -253,3 +253,32 @@ def test_label_sidecar_errors(tmp_path):
         labels_json.read(p)
     assert labels_json.sidecar_path(Path("/a/drive.bag")) == Path("/a/drive.labels.json")
     assert labels_json.sidecar_path(Path("/a/drive")) == Path("/a/drive.labels.json")
+
+
+def test_radar_columns_nan_dropped_and_nuscenes_layout_filters():
+    ts = ros_msgs.typestore()
+    cols = {"x": np.array([10.0, np.nan, 5.0], np.float32), "y": np.array([0.0, 1.0, 5.0], np.float32),
+            "vel": np.array([-1.0, 2.0, 3.0], np.float32), "rcs0": np.array([1.0, 2.0, 3.0], np.float32)}
+    out = rosbag.radar_columns(_cloud(ts, cols), ros_msgs.POINTCLOUD2, where="w")
+    np.testing.assert_allclose(out["doppler"], [-1.0, 3.0])
+    np.testing.assert_allclose(out["azimuth"], [0.0, np.pi / 4], atol=1e-7)
+    assert "comp" not in out
+    from core.sources.pcd import RADAR_DTYPE
+    n = 4
+    nus = {name: np.zeros(n, RADAR_DTYPE[name].newbyteorder("=")) for name in RADAR_DTYPE.names}
+    nus["x"][:] = 10.0
+    nus["vx"][:] = -2.0
+    nus["vx_comp"][:] = 0.5
+    nus["ambig_state"][:] = 3
+    nus["invalid_state"][1] = 1
+    nus["dyn_prop"][2] = 7
+    nus["ambig_state"][3] = 4
+    msg = _cloud(ts, nus)
+    kept = rosbag.radar_columns(msg, ros_msgs.POINTCLOUD2, where="w")
+    np.testing.assert_allclose(kept["doppler"], [-2.0])
+    np.testing.assert_allclose(kept["comp"], [0.5])
+    assert len(rosbag.radar_columns(msg, ros_msgs.POINTCLOUD2, where="w", filter_states=False)["doppler"]) == 4
+    with pytest.raises(DataError, match=r"w: no RCS field .*fields: x, y, vel"):
+        rosbag.radar_columns(_cloud(ts, {k: cols[k] for k in ("x", "y", "vel")}), ros_msgs.POINTCLOUD2, where="w")
+    with pytest.raises(DataError, match=r"w: no doppler field"):
+        rosbag.radar_columns(_cloud(ts, {k: cols[k] for k in ("x", "y", "rcs0")}), ros_msgs.POINTCLOUD2, where="w")
