@@ -5,7 +5,6 @@ import json
 import pytest
 
 
-@pytest.mark.slow
 def test_bench_ingest_smoke(tmp_path, monkeypatch, capsys):
     from core.bench import ingest
 
