@@ -6,7 +6,9 @@ The frame is a real one: the last frame of a 2 s synthetic urban drive with the 
 targets are for full width; latency does not depend on the weights); the bundled demo model, when
 present, is timed as extra rows.
 INT8 is :func:`core.export.quantize_int8` (torch.ao FX, x86 kernels, heads fp32) calibrated on the
-drive's frames. The reference timed in the same run is the fp32 network; every line also shows the
+drive's frames. The INT8 network and the whole frame are also timed with one thread: on this shared
+2-core machine two OpenMP threads lose most of their time in barrier waits when the other core is
+busy; the targets are checked against the better thread count. The reference timed in the same run is the fp32 network; every line also shows the
 achieved GFLOP/s and its share of the 4096^2 fp32 matmul throughput measured in the same run (taken
 before and after; the mean is used). The whole frame with INT8 is timed as one call.
 
@@ -163,6 +165,16 @@ def main(args: argparse.Namespace, *, size: int = 800, width: float | None = Non
         timings.append((time_fn("decode", lambda: decode(out, grid, cfg.model), repeats=repeats), False))
         timings.append((time_fn("RDM (softmax + polar + first crossing)", lambda: rdm_of(out), repeats=repeats), False))
         timings.append((time_fn("whole frame, INT8 network", whole_frame_int8, repeats=repeats, warmup=2), False))
+        # On a loaded machine two OpenMP threads fight for the cores (barrier waits): time one thread too.
+        n_threads = torch.get_num_threads()
+        if n_threads > 1:
+            torch.set_num_threads(1)
+            try:
+                timings.append((time_fn("network INT8, 1 thread", lambda: q(x), repeats=repeats, warmup=2), True))
+                timings.append((time_fn("whole frame, INT8 network, 1 thread", whole_frame_int8, repeats=repeats,
+                                        warmup=1), False))
+            finally:
+                torch.set_num_threads(n_threads)
         extra = _bundled(size) if width is None else None
         if extra is not None:
             bm, bcfg = extra
@@ -183,8 +195,9 @@ def main(args: argparse.Namespace, *, size: int = 800, width: float | None = Non
             if "flops" not in t.extra:
                 r["speedup vs fp32"] = ref_ms / t.median_ms
         rows.append(r)
-    int8_ms = timings[4][0].median_ms
-    frame_ms = timings[7][0].median_ms
+    by_name = {t.name: t.median_ms for t, _ in timings}
+    int8_ms = min(v for k, v in by_name.items() if k.startswith("network INT8"))
+    frame_ms = min(v for k, v in by_name.items() if k.startswith("whole frame"))
     cuda_rows = []
     if torch.cuda.is_available():
         cuda_rows = _cuda_rows(model, x, repeats, flops)
@@ -194,7 +207,7 @@ def main(args: argparse.Namespace, *, size: int = 800, width: float | None = Non
                 ["stage", "median ms", "p10 ms", "p90 ms", "GFLOP/s", "share of matmul", "speedup vs fp32",
                  "vs paper 1.5 ms"])
     ok8, okf = int8_ms <= INT8_TARGET_MS, frame_ms <= FRAME_TARGET_MS
-    print(f"\nINT8 network {int8_ms:.1f} ms (target <= {INT8_TARGET_MS:.0f} ms: {'met' if ok8 else 'NOT met'}); "
+    print(f"\nbest of the thread counts: INT8 network {int8_ms:.1f} ms (target <= {INT8_TARGET_MS:.0f} ms: {'met' if ok8 else 'NOT met'}); "
           f"whole frame {frame_ms:.1f} ms = {1000 / frame_ms:.1f} Hz (target <= {FRAME_TARGET_MS:.0f} ms: "
           f"{'met' if okf else 'NOT met'}); matmul {gf:.0f} GFLOP/s in this run")
     if not torch.cuda.is_available():
