@@ -197,6 +197,7 @@ class Job:
     _cancel_at: float | None = field(default=None, repr=False)
     _metrics_pos: dict = field(default_factory=dict, repr=False)
     _first_progress: tuple[float, float] | None = field(default=None, repr=False)
+    _settled: threading.Event = field(default_factory=threading.Event, repr=False)  # finished + hooks run
 
     @property
     def log_path(self) -> Path:
@@ -276,6 +277,7 @@ class JobRunner:
                 return False
             if job.status == "queued":
                 job.status, job.ended = "cancelled", time.time()
+                job._settled.set()
             else:
                 job._cancel_at = time.time()
                 self._signal(job, signal.SIGTERM)
@@ -302,7 +304,7 @@ class JobRunner:
         t_end = time.time() + timeout
         while time.time() < t_end:
             j = self.get(job_id)
-            if j is not None and j.finished:
+            if j is not None and j.finished and j._settled.wait(0.05):
                 return j
             time.sleep(0.05)
         raise TimeoutError(f"job {job_id} still {self.get(job_id).status} after {timeout} s")
@@ -405,6 +407,7 @@ class JobRunner:
                 except Exception:
                     import logging
                     logging.getLogger(__name__).exception("job finish hook failed")
+            j._settled.set()
 
     def _finish(self, job: Job, rc: int) -> None:
         job.returncode, job.ended = rc, time.time()
@@ -526,7 +529,7 @@ def job_config(base, preset: str):
 
 
 def prepare_train(runner: JobRunner, *, base_config, source: dict[str, Any], preset: str,
-                  labels_doc: dict | None, n_frames: int | None) -> Job:
+                  labels_doc: dict | None, n_frames: int | None, steps: int | None = None) -> Job:
     """Check, write config.toml + labels.json into a new job folder, queue ``radarviz train``.
 
     The job trains on the session's data (``--data``); the corrected labels go with ``--labels FILE``
@@ -540,6 +543,8 @@ def prepare_train(runner: JobRunner, *, base_config, source: dict[str, Any], pre
     argv = python_argv("train", "--config", str(d / "config.toml"), "--out", str(d / "out"), "--data", data,
                        "--no-progress", "--frame-stride", str(PRESET_FRAME_STRIDE.get(preset, 1)),
                        "--cache", str(runner.session_dir / "cache" / "train"))
+    if steps is not None:
+        argv += ["--steps", str(int(steps))]
     if labels_doc is not None:
         from radarviz.session_state import write_atomic
         write_atomic(d / "labels.json", json.dumps(labels_doc))

@@ -130,6 +130,9 @@ class LabelsPanel:
         self.btn_redo.on_click(lambda e: self._undo_redo("redo", e))
         self.btn_deselect.on_click(lambda e: self.select(None))
         self.cb_add.on_update(self._on_add_mode)
+        self._refresh_wanted = threading.Event()
+        self._closed = threading.Event()
+        threading.Thread(target=self._refresh_loop, name="radarviz-labels-refresh", daemon=True).start()
         store.on_change(self._on_store_change)
         if store.warnings:
             self.md_status.content = "**Journal problems (lines skipped):**\n\n" + "\n\n".join(
@@ -176,11 +179,23 @@ class LabelsPanel:
 
     # ---- store -> GUI -----------------------------------------------------------------------------
     def _on_store_change(self, kind: str, edit) -> None:
-        """Any tab's edit (or undo / redo): redraw labels and the pipeline's result of that frame."""
-        if kind != "edit":
-            self.md_status.content = self._status_text(f"{kind} saved (durable)")
-        self.refresh(force=True)
+        """Any tab's edit (or undo / redo): the app redraws (propagation of that frame re-runs) and the
+        pick boxes / fields are rebuilt on the refresher thread, so the confirmation is not held up."""
         self.app.request_redraw()
+        self._refresh_wanted.set()
+
+    def _refresh_loop(self) -> None:
+        while not self._closed.is_set():
+            if not self._refresh_wanted.wait(0.5):
+                continue
+            self._refresh_wanted.clear()
+            try:
+                self.refresh(force=True)
+            except Exception:
+                log.exception("label refresh failed")
+
+    def close(self) -> None:
+        self._closed.set()
 
     def refresh(self, force: bool = False) -> None:
         """Rebuild pick boxes, the label dropdown and the selection fields for the frame shown."""
