@@ -204,32 +204,39 @@ class LabelStore:
                 import logging
                 logging.getLogger(__name__).exception("label listener failed")
 
-    def commit(self, build: Callable[[EditModel], Edit]) -> Edit:
-        """``build(model) -> Edit`` under the lock (so it sees the latest state), journal, apply."""
+    def commit(self, build: Callable[[EditModel], Edit], on_durable: Callable[[Edit], None] | None = None) -> Edit:
+        """``build(model) -> Edit`` under the lock (so it sees the latest state), journal, apply;
+        ``on_durable(edit)`` (the GUI's confirmation) runs next, before the listeners redraw."""
         with self._lock:
             t0 = time.perf_counter()
             edit = build(self.model)
             self.journal.append("edit", edit)
             self.model.push(edit)
             self.last_commit_s = time.perf_counter() - t0
+        if on_durable is not None:
+            on_durable(edit)
         self._notify("edit", edit)
         return edit
 
-    def undo(self) -> Edit | None:
+    def undo(self, on_durable: Callable[[Edit], None] | None = None) -> Edit | None:
         with self._lock:
             if not self.model.applied:
                 return None
             self.journal.append("undo")
             e = self.model.undo()
+        if on_durable is not None:
+            on_durable(e)
         self._notify("undo", e)
         return e
 
-    def redo(self) -> Edit | None:
+    def redo(self, on_durable: Callable[[Edit], None] | None = None) -> Edit | None:
         with self._lock:
             if not self.model.redo_stack:
                 return None
             self.journal.append("redo")
             e = self.model.redo()
+        if on_durable is not None:
+            on_durable(e)
         self._notify("redo", e)
         return e
 

@@ -163,8 +163,15 @@ class LabelsPanel:
 
     def _commit(self, event, build) -> None:
         t0 = time.perf_counter()
+
+        def confirm(e) -> None:  # runs once the edit is fsync'ed and applied, before any redraw
+            self.last_confirm_ms = (time.perf_counter() - t0) * 1e3
+            self.md_status.content = self._status_text(
+                f"saved {e.op} of {e.key} (journal #{self.store.journal.next_seq - 1}, durable) "
+                f"in {self.last_confirm_ms:.1f} ms")
+
         try:
-            e = self.store.commit(build)
+            self.store.commit(build, on_durable=confirm)
         except EditError as err:
             self._error(event, str(err))
             return
@@ -172,10 +179,6 @@ class LabelsPanel:
             log.exception("edit failed")
             self._error(event, f"{type(err).__name__}: {err}")
             return
-        self.last_confirm_ms = (time.perf_counter() - t0) * 1e3
-        self.md_status.content = self._status_text(
-            f"saved {e.op} of {e.key} (journal #{self.store.journal.next_seq - 1}, durable) "
-            f"in {self.last_confirm_ms:.1f} ms")
 
     # ---- store -> GUI -----------------------------------------------------------------------------
     def _on_store_change(self, kind: str, edit) -> None:
@@ -340,17 +343,19 @@ class LabelsPanel:
 
     def _undo_redo(self, kind: str, event) -> None:
         t0 = time.perf_counter()
+
+        def confirm(e) -> None:
+            self.last_confirm_ms = (time.perf_counter() - t0) * 1e3
+            self.md_status.content = self._status_text(f"{kind} of {e.op} {e.key} saved (durable) "
+                                                       f"in {self.last_confirm_ms:.1f} ms")
+
         try:
-            e = self.store.undo() if kind == "undo" else self.store.redo()
+            e = self.store.undo(confirm) if kind == "undo" else self.store.redo(confirm)
         except Exception as err:
             self._error(event, f"{type(err).__name__}: {err}")
             return
         if e is None:
             self.md_status.content = self._status_text(f"nothing to {kind}")
-            return
-        self.last_confirm_ms = (time.perf_counter() - t0) * 1e3
-        self.md_status.content = self._status_text(f"{kind} of {e.op} {e.key} saved (durable) "
-                                                   f"in {self.last_confirm_ms:.1f} ms")
 
     def _on_gizmo_event(self, event) -> None:
         """viser 1.1.1: one callback per drag phase (start / update / end)."""
