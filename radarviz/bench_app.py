@@ -109,14 +109,18 @@ def main(args: argparse.Namespace) -> int:
         app.set_frame(0)
         page.get_by_text("Frame 0 /").first.wait_for(timeout=60000)
         time.sleep(2.0)
-        slider = page.get_by_role("slider").first
+        def number_box(label: str):  # typing in a slider's number box (arrow keys also move the camera)
+            row = page.get_by_text(label, exact=True).first.locator("xpath=ancestor::div[.//input][1]")
+            return row.locator("input.mantine-NumberInput-input").first
+
+        frame_box = number_box("Frame")
 
         # -- frame change seen in the browser ---------------------------------------------------
         lat = []
         for i in frames[1:]:
-            slider.focus()
+            frame_box.fill(str(i))
             t = time.perf_counter()
-            slider.press("ArrowRight")
+            frame_box.press("Enter")
             page.wait_for_function(f"() => document.body.innerText.includes('Frame {i} /')", polling="raf",
                                    timeout=60000)
             page.evaluate(RAF2)
@@ -125,8 +129,7 @@ def main(args: argparse.Namespace) -> int:
 
         # -- p_occ move seen in the browser --------------------------------------------------------
         page.get_by_role("tab", name="Thresholds").click()
-        row = page.get_by_text("p_occ (RDM)", exact=True).first.locator("xpath=ancestor::div[.//input][1]")
-        box = row.locator("input.mantine-NumberInput-input").first
+        box = number_box("p_occ (RDM)")
         net_before = app.pipeline.counts["network"]
         occ = []
         for k in range(repeats):

@@ -69,3 +69,24 @@ class LabelPool:
     @property
     def n_visible(self) -> int:
         return sum(1 for h in self.handles if h.visible)
+
+
+def update_points(scene, handle, name: str, points: np.ndarray, colors: np.ndarray, **kw):
+    """Create the point cloud once, then assign its arrays in place (no scene node re-created in the
+    browser each frame). Returns the handle."""
+    if handle is None:
+        return scene.add_point_cloud(name, points, colors, **kw)
+    handle.points = points
+    handle.colors = colors
+    if "point_size" in kw and handle.point_size != kw["point_size"]:
+        handle.point_size = kw["point_size"]
+    return handle
+
+
+def update_lines(scene, handle, name: str, points: np.ndarray, colors: np.ndarray, **kw):
+    """Line segments, created once and then updated in place."""
+    if handle is None:
+        return scene.add_line_segments(name, points, colors, **kw)
+    handle.points = points
+    handle.colors = colors
+    return handle

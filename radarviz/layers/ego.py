@@ -33,13 +33,14 @@ class RingsLayer(Layer):
         for rad in RING_RADII_M:
             self.scene.add_label(f"/{self.name}/label_{int(rad)}", f"{rad:g} m",
                                  position=(rad * 0.7071, -rad * 0.7071, 0.1), font_screen_scale=0.6)
-        # scale bar: 10 m, bottom left of the BEV
-        x0, y0 = -95.0, -95.0
-        bar = np.array([[[x0, y0, 0.1], [x0 + 10, y0, 0.1]], [[x0, y0 - 1, 0.1], [x0, y0 + 1, 0.1]],
-                        [[x0 + 10, y0 - 1, 0.1], [x0 + 10, y0 + 1, 0.1]]], np.float32)
-        self.bar = self.scene.add_line_segments(f"/{self.name}/scale_bar", bar, (0, 0, 0), thickness=3.0, thickness_units="screen")
-        self.scene.add_label(f"/{self.name}/scale_label", "10 m", position=(x0 + 5, y0 + 1.5, 0.1),
-                             font_screen_scale=0.7)
+        # scale bar: 10 m across the screen (along -y), bottom left of the top-down view
+        x0, y0 = -92.0, 95.0
+        bar = np.array([[[x0, y0, 0.1], [x0, y0 - 10, 0.1]], [[x0 - 1, y0, 0.1], [x0 + 1, y0, 0.1]],
+                        [[x0 - 1, y0 - 10, 0.1], [x0 + 1, y0 - 10, 0.1]]], np.float32)
+        self.bar = self.scene.add_line_segments(f"/{self.name}/scale_bar", bar, (0, 0, 0), thickness=3.0,
+                                                thickness_units="screen")
+        self.scene.add_label(f"/{self.name}/scale_label", "10 m", position=(x0 + 1.5, y0 - 5, 0.1),
+                             font_screen_scale=0.7, anchor="bottom-center")
 
     def render(self, r) -> None:
         pass

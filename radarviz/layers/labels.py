@@ -17,7 +17,7 @@ import numpy as np
 
 from radarviz.layers import colors
 from radarviz.layers.base import Layer
-from radarviz.layers.draw import LabelPool, box_segments
+from radarviz.layers.draw import LabelPool, box_segments, update_lines
 
 SELECTED_COLOR = np.array([255, 0, 255], np.uint8)
 
@@ -62,7 +62,8 @@ class LabelLayer(Layer):
         seg, col = box_segments(boxes, colors.fade(self.box_colors(r), self.opacity))
         if len(seg) == 0:
             seg, col = np.zeros((1, 2, 3), np.float32), np.full((1, 2, 3), 255, np.uint8)
-        self.lines = self.scene.add_line_segments(f"/{self.name}/boxes", seg, col, thickness=2.5, thickness_units="screen")
+        self.lines = update_lines(self.scene, self.lines, f"/{self.name}/boxes", seg, col, thickness=2.5,
+                                  thickness_units="screen")
         if self.gui_counts.value and r.prop is not None and len(boxes):
             top = boxes.center.copy()
             top[:, 2] += boxes.size[:, 2] / 2 + 0.2

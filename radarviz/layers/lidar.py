@@ -6,6 +6,7 @@ import numpy as np
 
 from radarviz.layers import colors
 from radarviz.layers.base import Layer
+from radarviz.layers.draw import update_points
 
 
 class LidarLayer(Layer):
@@ -14,7 +15,10 @@ class LidarLayer(Layer):
     default_opacity = 0.7
 
     def build_gui(self, gui) -> None:
+        self.gui_max = gui.add_slider("Max points shown", 5000, 200000, 5000, 30000)
+        self.gui_max.on_update(lambda _e: self.changed())
         self.points = None
+        self.n_drawn = 0
 
     def render(self, r) -> None:
         xyz = r.frame.lidar.xyz
@@ -22,8 +26,12 @@ class LidarLayer(Layer):
             rgb = np.where(r.ground[:, None], np.array([150, 110, 60], np.uint8), np.array([30, 30, 200], np.uint8))
         else:
             rgb = colors.colormap(xyz[:, 2], "viridis", -1.0, 3.0)
+        step = int(np.ceil(len(xyz) / max(int(self.gui_max.value), 1)))
+        if step > 1:  # a regular stride keeps every ring's shape; the browser draws a fraction
+            xyz, rgb = xyz[::step], rgb[::step]
+        self.n_drawn = len(xyz)
         if len(xyz) == 0:
             xyz, rgb = np.zeros((1, 3), np.float32), np.full((1, 3), 255, np.uint8)
-        self.points = self.scene.add_point_cloud(f"/{self.name}/points", xyz.astype(np.float32),
-                                                 colors.fade(rgb, self.opacity), point_size=0.12,
-                                                 point_shape="circle", precision="float16")  # rig frame, |x| <= ~100 m: 6 cm steps at most
+        self.points = update_points(self.scene, self.points, f"/{self.name}/points", xyz.astype(np.float32),
+                                    colors.fade(rgb, self.opacity), point_size=0.15, point_shape="circle",
+                                    precision="float16")  # rig frame, |x| <= ~100 m: 6 cm steps at most

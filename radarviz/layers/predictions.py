@@ -7,7 +7,9 @@ import numpy as np
 
 from radarviz.layers import colors
 from radarviz.layers.base import Layer
-from radarviz.layers.draw import LabelPool, box_segments, ground_image, polyline_segments
+from radarviz.layers.draw import LabelPool, box_segments, ground_image, polyline_segments, update_lines
+
+MAX_SCORE_LABELS = 30
 
 
 class _ImageLayer(Layer):
@@ -82,7 +84,8 @@ class PredBoxLayer(Layer):
         if boxes is None or len(boxes) == 0:
             self.n_drawn = 0
             seg, col = np.zeros((1, 2, 3), np.float32), np.full((1, 2, 3), 255, np.uint8)
-            self.lines = self.scene.add_line_segments(f"/{self.name}/boxes", seg, col, thickness=2.0, thickness_units="screen")
+            self.lines = update_lines(self.scene, self.lines, f"/{self.name}/boxes", seg, col, thickness=2.0,
+                                      thickness_units="screen")
             self.pool.show([], np.zeros((0, 3)))
             return
         self.n_drawn = len(boxes)
@@ -91,11 +94,13 @@ class PredBoxLayer(Layer):
         else:
             c = colors.CLASS_COLORS[np.clip(boxes.label, 0, 2)]
         seg, col = box_segments(boxes, colors.fade(c, self.opacity))
-        self.lines = self.scene.add_line_segments(f"/{self.name}/boxes", seg, col, thickness=2.0, thickness_units="screen")
-        if self.gui_scores.value and len(boxes) <= 200:
-            pos = boxes.center.copy()
-            pos[:, 2] += boxes.size[:, 2] / 2 + 0.6
-            self.pool.show([f"{s:.2f}" for s in boxes.score], pos)
+        self.lines = update_lines(self.scene, self.lines, f"/{self.name}/boxes", seg, col, thickness=2.0,
+                                  thickness_units="screen")
+        if self.gui_scores.value:  # text is costly in the browser: the best MAX_SCORE_LABELS only
+            top = np.argsort(-boxes.score, kind="stable")[:MAX_SCORE_LABELS]
+            pos = boxes.center[top].copy()
+            pos[:, 2] += boxes.size[top, 2] / 2 + 0.6
+            self.pool.show([f"{s:.2f}" for s in boxes.score[top]], pos)
         else:
             self.pool.show([], np.zeros((0, 3)))
 
@@ -112,7 +117,10 @@ class RdmLayer(Layer):
 
     def _line(self, angles, dist, name, rgb):
         xy = np.c_[np.cos(angles) * dist, np.sin(angles) * dist]
-        return self.scene.add_line_segments(f"/{self.name}/{name}", polyline_segments(xy, 0.2), rgb, thickness=3.0, thickness_units="screen")
+        seg = polyline_segments(xy, 0.2)
+        col = np.broadcast_to(np.asarray(rgb, np.uint8), seg.shape).copy()
+        return update_lines(self.scene, getattr(self, name), f"/{self.name}/{name}", seg, col, thickness=3.0,
+                            thickness_units="screen")
 
     def render(self, r) -> None:
         self.target = self._line(r.rdm_angles, r.rdm_target, "target", colors.fade(np.array([0, 180, 60]), self.opacity))

@@ -6,6 +6,7 @@ import numpy as np
 
 from radarviz.layers import colors
 from radarviz.layers.base import Layer
+from radarviz.layers.draw import update_points
 
 
 class RadarLayer(Layer):
@@ -48,9 +49,8 @@ class RadarLayer(Layer):
             rgb = np.concatenate([rgb, np.tile(colors.fade(colors.GREY, self.opacity), (len(cut), 1))])
         if len(xyz) == 0:  # viser needs at least the shapes right; draw nothing visible
             xyz, rgb = np.zeros((1, 3), np.float32), np.full((1, 3), 255, np.uint8)
-        self.points = self.scene.add_point_cloud(f"/{self.name}/points", xyz.astype(np.float32), rgb,
-                                                 point_size=float(self.gui_size.value), point_shape="circle",
-                                                 precision="float32")
+        self.points = update_points(self.scene, self.points, f"/{self.name}/points", xyz.astype(np.float32), rgb,
+                                    point_size=float(self.gui_size.value), point_shape="circle", precision="float32")
         if self.gui_arrows.value and len(pts):
             rng = np.linalg.norm(pts.xyz[:, :2], axis=1, keepdims=True)
             radial = pts.xyz[:, :2] / np.maximum(rng, 1e-6)
