@@ -97,6 +97,13 @@ def open_tab(pg, name: str) -> None:
     pg.get_by_role("tab", name=name).click()
 
 
+def slider_box(pg, label: str):
+    """The number box beside a viser slider (typing there moves the slider). Arrow keys on a focused
+    slider also reach viser's keyboard camera controls, so tests type values instead."""
+    row = pg.get_by_text(label, exact=True).first.locator("xpath=ancestor::div[.//input][1]")
+    return row.locator("input.mantine-NumberInput-input").first
+
+
 def set_slider(pg, label: str, value: float) -> None:
     """Type a value into a viser slider's number box (found by its label's row)."""
     row = pg.get_by_text(label, exact=True).first.locator("xpath=ancestor::div[.//input][1]")

@@ -7,7 +7,8 @@ import time
 import numpy as np
 import pytest
 
-from conftest import ARTIFACTS, ROOT, canvas_png, demo_available, open_tab, pixels_differ, set_slider, wait_marker
+from conftest import (ARTIFACTS, ROOT, canvas_png, demo_available, open_tab, pixels_differ, set_slider, slider_box,
+                      wait_marker)
 
 pytestmark = pytest.mark.browser
 
@@ -91,11 +92,11 @@ def test_scrubbing_twenty_frames_leaves_no_stale_boxes(page, app):
     from radarviz.layers.draw import box_segments
 
     start = app.frame
-    slider = page.get_by_role("slider").first
-    slider.focus()
+    box = slider_box(page, "Frame")
     target = min(start + 20, len(app.pipeline) - 1)
-    for _ in range(target - start):
-        slider.press("ArrowRight")
+    for k in range(start + 1, target + 1):  # one frame after the other, as fast as the page takes them
+        box.fill(str(k))
+        box.press("Enter")
     wait_marker(page, target)
     r = app.wait_drawn(lambda r: r.index == target, timeout=60)
     time.sleep(0.3)
@@ -136,3 +137,28 @@ def test_default_view_screenshot(chromium, app):
             shutil.copyfile(out, ROOT / "docs" / "screenshot.png")
     finally:
         pg.close()
+
+
+def test_two_tabs_moving_sliders_at_once(chromium, page, app):
+    """Two tabs: one scrubs frames, the other moves the RCS cutoff; no crash, every draw one frame."""
+    seen = []
+    app.on_draw(lambda r: seen.append((r.index, r.params.config.accum.rcs_min_dbsm, app.layer("radar").drawn_count,
+                                       len(r.radar), app.layer("labels").n_drawn, len(r.labels))))
+    other = chromium.new_page(viewport={"width": 1280, "height": 860})
+    other.set_default_timeout(120_000)
+    try:
+        other.goto(app.url)
+        wait_marker(other, app.frame)
+        open_tab(other, "Thresholds")
+        for k, v in enumerate((-30, -20, -35, -25)):
+            set_slider(page, "Frame", (app.frame + 1) % len(app.pipeline))
+            set_slider(other, "RCS cutoff (dBsm)", v)
+        r = app.wait_drawn(lambda r: r.params.config.accum.rcs_min_dbsm == -25.0, timeout=120)
+        wait_marker(other, r.index)
+        wait_marker(page, r.index)
+    finally:
+        other.close()
+    assert seen
+    for index, cut, n_drawn, n_radar, n_boxes, n_labels in seen:
+        assert n_drawn == n_radar and n_boxes == n_labels
+    app.update_config("accum", rcs_min_dbsm=-40.0)

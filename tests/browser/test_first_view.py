@@ -4,7 +4,7 @@ import time
 
 import pytest
 
-from conftest import ARTIFACTS, canvas_png, pixels_differ, wait_marker
+from conftest import ARTIFACTS, canvas_png, pixels_differ, set_slider, wait_marker
 
 pytestmark = pytest.mark.browser
 
@@ -20,10 +20,7 @@ def test_page_loads_with_a_topdown_view(page, app):
 def test_frame_slider_changes_the_picture(page, app):
     time.sleep(1.0)  # let the first frame render
     before = canvas_png(page)
-    slider = page.get_by_role("slider").first
-    slider.focus()
-    for _ in range(5):
-        slider.press("ArrowRight")
+    set_slider(page, "Frame", 5)
     wait_marker(page, 5)
     assert app.wait_drawn(lambda r: r.index == 5).index == 5
     time.sleep(1.0)
