@@ -50,6 +50,7 @@ log = logging.getLogger(__name__)
 DEFAULT_SIZE = {0: (4.5, 1.9, 1.6), 1: (0.8, 0.8, 1.8), 2: (1.8, 0.7, 1.6)}  # l, w, h per class (m)
 SCOPES = ("this frame", "whole track")
 PICK_COLOR = (90, 160, 255)
+REDRAW_DELAY_S = 0.08  # after an edit: the status line is shown first, then the frame is redrawn
 SEL_COLOR = (255, 0, 255)
 
 _KEYMAP = {"Delete": "Delete", "z": "Undo", "y": "Redo", "Z": "Redo", "i": "Ignore", "u": "Unignore",
@@ -184,14 +185,24 @@ class LabelsPanel:
     def _on_store_change(self, kind: str, edit) -> None:
         """Any tab's edit (or undo / redo): the app redraws (propagation of that frame re-runs) and the
         pick boxes / fields are rebuilt on the refresher thread, so the confirmation is not held up."""
-        self.app.request_redraw()
+        # let the confirmation reach the browser before the (heavy) redraw messages queue up behind it
+        try:
+            self.server.flush()
+        except Exception:
+            pass
+        t = threading.Timer(REDRAW_DELAY_S, self.app.request_redraw)
+        t.daemon = True
+        t.start()
         self._refresh_wanted.set()
 
     def _refresh_loop(self) -> None:
         while not self._closed.is_set():
             if not self._refresh_wanted.wait(0.5):
                 continue
+            time.sleep(REDRAW_DELAY_S)
             self._refresh_wanted.clear()
+            if self._closed.is_set():
+                return
             try:
                 self.refresh(force=True)
             except Exception:
@@ -254,11 +265,17 @@ class LabelsPanel:
             return
         b = cur.boxes
         self.dd_label.value = _fmt_key(self.selected, b, j)
-        self.dd_class.value = CLASS_NAMES[int(b.label[j])]
-        self.num_l.value, self.num_w.value, self.num_h.value = (round(float(v), 3) for v in b.size[j])
-        self.num_x.value, self.num_y.value = round(float(b.center[j, 0]), 3), round(float(b.center[j, 1]), 3)
-        self.num_yaw.value = round(float(np.rad2deg(b.yaw[j])), 2)
-        self.shown = self._field_values()
+        vals = {"class": CLASS_NAMES[int(b.label[j])], "l": round(float(b.size[j, 0]), 3),
+                "w": round(float(b.size[j, 1]), 3), "h": round(float(b.size[j, 2]), 3),
+                "x": round(float(b.center[j, 0]), 3), "y": round(float(b.center[j, 1]), 3),
+                "yaw": round(float(np.rad2deg(b.yaw[j])), 2)}
+        # only fields whose value changed are written, so a late refresh never overwrites what the
+        # user is typing into another field (or the same field, when the label did not change)
+        prev = self.shown if getattr(self, "_shown_key", None) == self.selected else {}
+        for k, h in self._field_handles().items():
+            if prev.get(k) != vals[k]:
+                h.value = vals[k]
+        self.shown, self._shown_key = vals, self.selected
         tid = int(b.track_id[j])
         self.md_sel.content = (f"**{self.selected}** · {CLASS_NAMES[int(b.label[j])]}"
                                + (f" · track {tid}" if tid >= 0 else " · no track")
@@ -325,7 +342,13 @@ class LabelsPanel:
             did = True
         if not did:
             self.md_status.content = self._status_text("nothing changed")
-        self.shown = self._field_values() if self.selected is not None else {}
+        else:  # what the fields show now is what was saved: a late refresh must not rewrite them
+            with self._lock:
+                self.shown = {**getattr(self, "shown", {}), **{k: now[k] for k in changed}}
+
+    def _field_handles(self) -> dict:
+        return {"class": self.dd_class, "l": self.num_l, "w": self.num_w, "h": self.num_h, "x": self.num_x,
+                "y": self.num_y, "yaw": self.num_yaw}
 
     def _field_values(self) -> dict:
         def num(h):
