@@ -130,3 +130,25 @@ def test_export_command_writes_folder(tmp_path, model, drive, capsys):
     err = capsys.readouterr().err
     assert "bad.pt" in err and not out2.exists()
     assert not [p for p in tmp_path.iterdir() if ".tmp-" in p.name]
+
+
+@pytest.mark.slow  # the bundled 800x800 model on synthetic-world frames (~30 s)
+def test_bundled_model_onnx_parity_and_int8_on_synthetic_frames(tmp_path):
+    from core.model import bundled_checkpoint
+    from core.sources.synthetic import make_sequence
+
+    if not bundled_checkpoint().is_file():
+        pytest.skip("no bundled checkpoint")
+    model, cfg, _ = ev.load_model("bundled")
+    seq = make_sequence("urban", seed=301, duration_s=1.5, rig="paper8")
+    xs = [torch.from_numpy(f.x)[None] for f in ev.prepared_frames(seq, cfg, range(5, len(seq)))]
+    assert len(xs) >= 6
+    p = export_onnx(model, tmp_path / "m.onnx", cfg.grid.size_px)
+    res = check_onnx(model, p, xs[-2:])
+    assert res["ok"], res
+    q = quantize_int8(model, xs[:4])
+    with torch.no_grad():
+        for x in xs[-2:]:
+            ref, out = model(x), q(x)
+            for k in ("cls", "reg", "occ"):
+                assert correlation(out[k], ref[k]) > 0.99, k
