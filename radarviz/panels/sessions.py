@@ -433,6 +433,13 @@ def bench_part2(quick: bool = False, workdir: str | Path | None = None) -> tuple
             lines = (folder / "labels.journal").read_text().count("\n")
             durable_ok += lines >= want
             server_ms.append(panel.last_confirm_ms or float("nan"))
+            # let the redraw this edit causes finish in the browser before the next one (a person
+            # edits seconds apart; back-to-back edits would measure the previous redraw)
+            drawn = app.draw_count
+            t_end = time.time() + 30
+            while app.draw_count == drawn and time.time() < t_end:
+                time.sleep(0.05)
+            time.sleep(1.0)
         r_edit = stats("browser: Apply click -> 'saved ... durable' shown", lat,
                        durable_when_shown=f"{durable_ok}/{n_rep}")
         noop = []  # reference: the same click with nothing to save (browser -> server -> browser only)
