@@ -457,26 +457,25 @@ def bench_part2(quick: bool = False, workdir: str | Path | None = None) -> tuple
         fig.update(edit_browser=r_edit, edit_server=r_srv, fsync_ref_ms=t_ref.median_ms, roundtrip_ref=r_noop)
 
         def slider_run(label: str) -> dict:
-            pg.get_by_role("tab", name="Layers").click()
-            slider = pg.get_by_role("slider").first
+            """Move the p_occ slider (its number box) and wait until the new value is shown in the
+            timeline marker, which the app rewrites with the redrawn scene."""
+            pg.get_by_role("tab", name="Thresholds").click()
+            row = pg.get_by_text("p_occ (RDM)", exact=True).first.locator("xpath=ancestor::div[.//input][1]")
+            box = row.locator("input.mantine-NumberInput-input").first
             ms = []
-            start = app.frame
             for k in range(n_rep):
-                i = (start + k + 1) % n
-                if i == 0:
-                    app.set_frame(0)
-                    pg.get_by_text("Frame 0 /").first.wait_for()
-                    continue
-                slider.focus()
+                v = (0.3, 0.6)[k % 2]
+                box.fill(f"{v}")
                 t0 = time.perf_counter()
-                slider.press("ArrowRight")
-                pg.wait_for_function(f"() => document.body.innerText.includes('Frame {i} /')", polling="raf")
+                box.press("Enter")
+                pg.wait_for_function(f"() => document.body.innerText.includes('p_occ {v:.2f}')", polling="raf")
                 ms.append((time.perf_counter() - t0) * 1e3)
+                time.sleep(0.3)
             return stats(label, ms)
 
         app.set_frame(0)
         pg.get_by_text("Frame 0 /").first.wait_for()
-        r_idle = slider_run("browser: frame slider step shown, no job")
+        r_idle = slider_run("browser: p_occ slider move shown, no job")
         job = prepare_train(part.runner, base_config=app.params.config, source=app.session.source,
                             preset="quick demo", labels_doc=None, n_frames=n, steps=100000)
         t_end = time.time() + 300
@@ -485,7 +484,7 @@ def bench_part2(quick: bool = False, workdir: str | Path | None = None) -> tuple
         busy = part.runner.get(job.id).status == "running"
         app.set_frame(0)
         pg.get_by_text("Frame 0 /").first.wait_for()
-        r_busy = slider_run("browser: frame slider step shown, training job running")
+        r_busy = slider_run("browser: p_occ slider move shown, training job running")
         r_busy["job_running"] = busy and part.runner.get(job.id).status == "running"
         part.runner.cancel(job.id)
         part.runner.wait(job.id, 30)
@@ -508,7 +507,7 @@ def main_bench(quick: bool = False) -> int:
           f"{fig['fsync_ref_ms']:.1f} ms")
     print(f"browser round trip with nothing to save (reference, same run): median "
           f"{fig['roundtrip_ref']['median_ms']:.0f} ms")
-    print(f"slider step shown while training: median {s['median_ms']:.0f} ms, p90 {s['p90_ms']:.0f} ms "
+    print(f"p_occ slider move shown while training: median {s['median_ms']:.0f} ms, p90 {s['p90_ms']:.0f} ms "
           f"(idle: median {fig['slider_idle']['median_ms']:.0f} ms; ratio "
           f"{s['median_ms'] / max(fig['slider_idle']['median_ms'], 1e-9):.2f}x)")
     return 0
