@@ -50,7 +50,7 @@ log = logging.getLogger(__name__)
 DEFAULT_SIZE = {0: (4.5, 1.9, 1.6), 1: (0.8, 0.8, 1.8), 2: (1.8, 0.7, 1.6)}  # l, w, h per class (m)
 SCOPES = ("this frame", "whole track")
 PICK_COLOR = (90, 160, 255)
-REDRAW_DELAY_S = float(__import__("os").environ.get("RADARVIZ_REDRAW_DELAY_S", "0.08"))  # after an edit: the status line is shown first, then the frame is redrawn
+REDRAW_DELAY_S = 0.08  # after an edit: the status line is shown first, then the frame is redrawn
 SEL_COLOR = (255, 0, 255)
 
 _KEYMAP = {"Delete": "Delete", "z": "Undo", "y": "Redo", "Z": "Redo", "i": "Ignore", "u": "Unignore",

@@ -108,3 +108,45 @@ def test_start_job_refused_on_bad_grid(app):
     part.jobs._on_train(None)
     assert "not divisible by 16" in part.jobs.md_job.content
     assert part.runner.jobs == []
+
+
+def test_session_panel_save_as_new_open(app, tmp_path):
+    a, part = app
+    opened = []
+    sp = part.sessions
+    sp.restart = lambda folder: opened.append(folder) or "restarting"
+    part.labels.select("f0:b0")
+    part.labels.num_h.value = 2.5
+    part.labels._on_apply(None)
+    sp.txt_path.value = str(tmp_path / "copy")
+    sp._on_save_as(None)
+    assert opened == [tmp_path / "copy"] and "reopening" in sp.md_result.content
+    assert (tmp_path / "copy" / "labels.journal").read_text() == (a.session.dir / "labels.journal").read_text()
+    assert (tmp_path / "copy" / "state.toml").exists()
+    sp._on_save_as(None)  # the same folder again: refused with a message
+    assert "Refused" in sp.md_result.content and "already exists" in sp.md_result.content
+    sp.txt_path.value = str(tmp_path / "fresh")
+    sp._on_new(None)
+    assert opened[-1] == tmp_path / "fresh" and not (tmp_path / "fresh" / "labels.journal").exists()
+    sp.txt_path.value = str(tmp_path / "nowhere")
+    sp._on_open(None)
+    assert "Refused" in sp.md_result.content and len(opened) == 2
+
+
+def test_torn_journal_reported_in_gui(tmp_path):
+    from radarviz.app import App
+    from radarviz.panels.sessions import install
+    from radarviz.session import Session
+
+    d = session_state.new_session(tmp_path / "t", source={"kind": "synthetic", "scenario": "urban", "seed": 1})
+    (d / "labels.journal").write_text('{"seq":1,"time":1.0,"kind":"edit","edit":{"op":"size","frame":0,'
+                                      '"key":"f0:b0","size":[3,2,1]}}\n{"seq":2,"time":1.0,"ki')
+    a = App(Session.load(d), port=0, sequence=fakes.make_fake_sequence(n_frames=3), runner_factory=fakes.FakeRunner)
+    part = install(a, restart=lambda f: None)
+    try:
+        assert "line 2" in part.labels.md_status.content and "skipped" in part.labels.md_status.content
+        assert "line 2" in part.sessions.md_info.content
+        assert part.store.corrected(0).boxes.size[0].tolist() == [3, 2, 1]
+    finally:
+        part.close()
+        a.stop()
