@@ -26,6 +26,7 @@ import viser
 from core.errors import DataError
 from radarviz.inference import ModelRunner
 from radarviz.layers import LAYERS
+from radarviz.layers.ground import GroundCompositor
 from radarviz.pipeline import FrameResult, Params, Pipeline
 from radarviz.session import Session
 
@@ -118,6 +119,7 @@ class App:
         self.panels.append(self.timeline)
         tabs = gui.add_tab_group()
         self.tabs = tabs
+        self.ground = GroundCompositor(self.server.scene, [cls.name for cls in LAYERS if cls.on_ground])
         with tabs.add_tab("Layers", viser.Icon.STACK_2):
             for cls in LAYERS:
                 self.layers.append(cls(self))
@@ -275,6 +277,7 @@ class App:
                     with self.server.atomic():
                         for layer in only:
                             layer.draw(last)
+                        self.ground.flush()
                 else:
                     self.draw(i, p)
             except Exception as e:  # keep the app alive; say what happened
@@ -297,6 +300,7 @@ class App:
         with self.server.atomic():
             for layer in layers:
                 layer.draw(r)
+            self.ground.flush()
             for panel in panels:
                 if hasattr(panel, "update"):
                     panel.update(r)

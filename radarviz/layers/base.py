@@ -22,6 +22,7 @@ class Layer:
     color_modes: tuple[str, ...] = ()
     default_visible: bool = True
     default_opacity: float = 1.0
+    on_ground: bool = False  # a raster: drawn through app.ground (one composited texture)
 
     def __init__(self, app: "App") -> None:
         self.app = app
@@ -41,6 +42,7 @@ class Layer:
 
     def changed(self) -> None:
         """This layer's own look changed: redraw only it (from the result on screen)."""
+        self.invalidate()
         self.app.request_redraw(layer=self)
 
     # -- what subclasses provide -------------------------------------------------------------
@@ -64,7 +66,45 @@ class Layer:
     def opacity(self) -> float:
         return float(self.gui_opacity.value)
 
+    def inputs(self, r: "FrameResult") -> tuple:
+        """The parts of a result this layer draws (cached pipeline objects, compared by identity);
+        when they and the layer's controls are unchanged, the layer sends nothing."""
+        return (r,)
+
+    def controls(self) -> tuple:
+        return tuple(getattr(self, n).value for n in sorted(vars(self))
+                     if n.startswith("gui_") and hasattr(getattr(self, n), "value"))
+
     def draw(self, r: "FrameResult") -> None:
-        self.root.visible = self.visible
-        if self.visible:
-            self.render(r)
+        vis = self.visible
+        if self.root.visible != vis:
+            self.root.visible = vis
+        if not vis:
+            self._drawn_key = None
+            if self.on_ground:
+                self.app.ground.set(self.name, None)
+            return
+        key = (self.inputs(r), self.controls())
+        if _same(key, getattr(self, "_drawn_key", None)):
+            return
+        self.render(r)
+        self._drawn_key = key
+
+    def invalidate(self) -> None:
+        """Draw again on the next draw even if the inputs look the same."""
+        self._drawn_key = None
+
+    def show_picture(self, r: "FrameResult", rgba) -> None:
+        """A raster layer's picture (H,W,4) on the shared ground texture (None: nothing)."""
+        self.app.ground.set(self.name, rgba, r.params.config.grid.extent_m)
+
+
+def _same(a, b) -> bool:
+    """Structural equality where arrays and records compare by identity (they come from caches)."""
+    if a is b:
+        return True
+    if isinstance(a, tuple) and isinstance(b, tuple):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if isinstance(a, (int, float, str, bool, type(None), frozenset)) and type(a) is type(b):
+        return a == b
+    return False

@@ -6,7 +6,6 @@ import numpy as np
 
 from radarviz.layers import colors
 from radarviz.layers.base import Layer
-from radarviz.layers.draw import ground_image
 from radarviz.panels import set_content
 
 CHANNELS = ("doppler", "elevation", "rcs", "azimuth", "age", "count")
@@ -18,11 +17,15 @@ class BevLayer(Layer):
     name, title = "bev", "BEV raster"
     color_modes = CHANNELS
     default_opacity = 0.9
+    on_ground = True
 
     def build_gui(self, gui) -> None:
         self.gui_bar = gui.add_image(colors.colorbar("coolwarm"), label="colour bar", format="png")
         self.gui_range = gui.add_markdown("")
         self.handle = None
+
+    def inputs(self, r) -> tuple:
+        return (r.features, r.count, r.params.config.norm)
 
     def image(self, r) -> np.ndarray:
         """(H,W,4) RGBA of the chosen channel; empty pixels transparent (only occupied pixels coloured:
@@ -40,11 +43,7 @@ class BevLayer(Layer):
 
     def render(self, r) -> None:
         ch = self.color_by or "doppler"
-        img = self.image(r)
-        if self.handle is None:
-            self.handle = ground_image(self.scene, f"/{self.name}/raster", img, r.params.config.grid.extent_m, 0.03)
-        else:
-            self.handle.image = img
+        self.show_picture(r, self.image(r))
         if getattr(self, "_bar_ch", None) != ch:
             self.gui_bar.image = colors.colorbar(_CMAP[ch])
             self._bar_ch = ch

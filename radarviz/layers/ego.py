@@ -17,6 +17,9 @@ class EgoLayer(Layer):
     def build_gui(self, gui) -> None:
         self.mesh = self.scene.add_mesh_trimesh(f"/{self.name}/mesh", ego_mesh())
 
+    def inputs(self, r) -> tuple:
+        return ()
+
     def render(self, r) -> None:
         pass  # static in the rig frame
 
@@ -41,6 +44,9 @@ class RingsLayer(Layer):
                                                 thickness_units="screen")
         self.scene.add_label(f"/{self.name}/scale_label", "10 m", position=(x0 + 1.5, y0 - 5, 0.1),
                              font_screen_scale=0.7, anchor="bottom-center")
+
+    def inputs(self, r) -> tuple:
+        return ()
 
     def render(self, r) -> None:
         pass

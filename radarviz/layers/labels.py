@@ -37,9 +37,12 @@ class LabelLayer(Layer):
         self.lines = None
         self.n_drawn = 0
 
+    def inputs(self, r) -> tuple:
+        return (r.frame, r.prop, frozenset(self.selected), len(self.renderers))
+
     def set_selection(self, indices) -> None:
         self.selected = {int(i) for i in indices}
-        self.app.request_redraw()
+        self.changed()
 
     def box_colors(self, r) -> np.ndarray:
         boxes = r.labels

@@ -20,6 +20,9 @@ class LidarLayer(Layer):
         self.points = None
         self.n_drawn = 0
 
+    def inputs(self, r) -> tuple:
+        return (r.frame, r.ground)
+
     def render(self, r) -> None:
         xyz = r.frame.lidar.xyz
         if self.color_by == "ground":

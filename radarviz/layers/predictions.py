@@ -7,31 +7,22 @@ import numpy as np
 
 from radarviz.layers import colors
 from radarviz.layers.base import Layer
-from radarviz.layers.draw import LabelPool, box_segments, ground_image, polyline_segments, update_lines
+from radarviz.layers.draw import LabelPool, box_segments, polyline_segments, update_lines
 
 MAX_SCORE_LABELS = 30
 
 
 class _ImageLayer(Layer):
-    z = 0.05
-
-    def build_gui(self, gui) -> None:
-        self.handle = None
+    on_ground = True
 
     def picture(self, r) -> np.ndarray:
         raise NotImplementedError
 
+    def inputs(self, r) -> tuple:
+        return (r.net, r.params.config.model.free_split)
+
     def render(self, r) -> None:
-        if r.net is None:
-            if self.handle is not None:
-                self.handle.visible = False
-            return
-        img = self.picture(r)
-        if self.handle is None:
-            self.handle = ground_image(self.scene, f"/{self.name}/image", img, r.params.config.grid.extent_m, self.z)
-        else:
-            self.handle.image = img
-            self.handle.visible = True
+        self.show_picture(r, None if r.net is None else self.picture(r))
 
 
 class HeatmapLayer(_ImageLayer):
@@ -39,7 +30,6 @@ class HeatmapLayer(_ImageLayer):
     color_modes = ("probability", "class")
     default_visible = False
     default_opacity = 0.7
-    z = 0.07
 
     def picture(self, r) -> np.ndarray:
         h = r.net.heat
@@ -55,7 +45,6 @@ class OccupancyLayer(_ImageLayer):
     color_modes = ("probability", "3-class split")
     default_visible = False
     default_opacity = 0.6
-    z = 0.05
 
     def picture(self, r) -> np.ndarray:
         p = r.net.p_occ
@@ -78,6 +67,9 @@ class PredBoxLayer(Layer):
         self.pool = LabelPool(self.scene, f"/{self.name}/scores")
         self.lines = None
         self.n_drawn = 0
+
+    def inputs(self, r) -> tuple:
+        return (r.preds,)
 
     def render(self, r) -> None:
         boxes = r.preds
@@ -121,6 +113,9 @@ class RdmLayer(Layer):
         col = np.broadcast_to(np.asarray(rgb, np.uint8), seg.shape).copy()
         return update_lines(self.scene, getattr(self, name), f"/{self.name}/{name}", seg, col, thickness=3.0,
                             thickness_units="screen")
+
+    def inputs(self, r) -> tuple:
+        return (r.rdm_pred, r.rdm_target)
 
     def render(self, r) -> None:
         self.target = self._line(r.rdm_angles, r.rdm_target, "target", colors.fade(np.array([0, 180, 60]), self.opacity))

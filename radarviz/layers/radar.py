@@ -24,6 +24,9 @@ class RadarLayer(Layer):
         self.points = None
         self.arrows = None
 
+    def inputs(self, r) -> tuple:
+        return (r.radar_all, r.kept)
+
     def point_colors(self, r, pts) -> np.ndarray:
         mode = self.color_by
         if mode == "sensor":

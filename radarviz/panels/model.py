@@ -46,7 +46,11 @@ class ModelPanel:
             app.set_params(dataclasses.replace(app.params, inference=False))
             self.gui_live.disabled = True
 
+        self._quiet = False
+
         def changed(_e) -> None:
+            if self._quiet:  # the app itself switched inference off; params already say so
+                return
             path = self.checkpoints.get(self.gui_ckpt.value)
             self.gui_status.content = ""
             app.set_params(dataclasses.replace(app.params, checkpoint=path, precision=str(self.gui_precision.value),
@@ -58,7 +62,11 @@ class ModelPanel:
     def inference_failed(self, message: str) -> None:
         self.gui_status.content = f"**Inference off:** {message}"
         if self.gui_live.value:
-            self.gui_live.value = False
+            self._quiet = True
+            try:
+                self.gui_live.value = False
+            finally:
+                self._quiet = False
 
     def update(self, r) -> None:
         lat = dict(self.app.pipeline.latency_ms)
