@@ -110,28 +110,33 @@ def quat_to_rot(q: np.ndarray) -> np.ndarray:
 
 
 def rot_to_quat(R: np.ndarray) -> np.ndarray:
-    """Rotation matrix (3,3) or (...,3,3) -> quaternion **w, x, y, z** with w >= 0."""
+    """Rotation matrix (3,3) or (...,3,3) -> quaternion **w, x, y, z** with w >= 0 (vectorised).
+
+    Shepperd's method: per matrix, the largest of (trace, R00, R11, R22) picks the stable formula.
+    """
     R = np.asarray(R, dtype=np.float64)
-    flat = R.reshape(-1, 3, 3)
-    out = np.empty((flat.shape[0], 4))
-    for i, m in enumerate(flat):  # small batches only (poses, extrinsics); not a hot path
-        tr = m[0, 0] + m[1, 1] + m[2, 2]
-        if tr > 0:
-            s = np.sqrt(tr + 1.0) * 2
-            q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
-        elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-            s = np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
-            q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
-        elif m[1, 1] > m[2, 2]:
-            s = np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
-            q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
-        else:
-            s = np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
-            q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
-        q = np.asarray(q)
-        out[i] = q if q[0] >= 0 else -q
-    out /= np.linalg.norm(out, axis=-1, keepdims=True)
-    return out.reshape(R.shape[:-2] + (4,))
+    m = R.reshape(-1, 3, 3)
+    m00, m11, m22 = m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]
+    tr = m00 + m11 + m22
+    case = np.argmax(np.stack([tr, m00, m11, m22], 1), axis=1)
+    d = np.stack([tr, m00 - m11 - m22, m11 - m00 - m22, m22 - m00 - m11], 1)  # 4 q_k^2 - 1 per case
+    s = 2.0 * np.sqrt(np.maximum(1.0 + d[np.arange(len(m)), case], 1e-300))  # 4 |q_case|
+    a = m[:, 2, 1] - m[:, 1, 2]
+    b = m[:, 0, 2] - m[:, 2, 0]
+    c = m[:, 1, 0] - m[:, 0, 1]
+    xy = m[:, 0, 1] + m[:, 1, 0]
+    xz = m[:, 0, 2] + m[:, 2, 0]
+    yz = m[:, 1, 2] + m[:, 2, 1]
+    cand = np.stack([
+        np.stack([0.25 * s, a / s, b / s, c / s], 1),
+        np.stack([a / s, 0.25 * s, xy / s, xz / s], 1),
+        np.stack([b / s, xy / s, 0.25 * s, yz / s], 1),
+        np.stack([c / s, xz / s, yz / s, 0.25 * s], 1),
+    ], 1)  # (N, case, 4)
+    q = cand[np.arange(len(m)), case]
+    q = np.where(q[:, :1] < 0, -q, q)
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    return q.reshape(R.shape[:-2] + (4,))
 
 
 def quat_slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -151,10 +156,13 @@ def quat_slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
-def interpolate_poses(times: np.ndarray, poses: np.ndarray, t: np.ndarray) -> np.ndarray:
+def interpolate_poses(times: np.ndarray, poses: np.ndarray, t: np.ndarray,
+                      quats: np.ndarray | None = None) -> np.ndarray:
     """Poses (K,4,4) at sorted times (K,) evaluated at t (N,) -> (N,4,4).
 
     Linear in translation, slerp in rotation; clamps outside [times[0], times[-1]].
+    ``quats`` (K,4) w,x,y,z may be given when known; otherwise only the two poses bracketing
+    each query are converted, so a call costs O(N), not O(K).
     """
     times = np.asarray(times, dtype=np.float64)
     poses = np.asarray(poses, dtype=np.float64)
@@ -166,8 +174,11 @@ def interpolate_poses(times: np.ndarray, poses: np.ndarray, t: np.ndarray) -> np
     i0 = i1 - 1
     span = times[i1] - times[i0]
     u = np.where(span > 0, (tc - times[i0]) / np.where(span > 0, span, 1), 0.0)
-    q = rot_to_quat(poses[:, :3, :3])
-    qi = quat_slerp(q[i0], q[i1], u)
+    if quats is None:
+        q0, q1 = rot_to_quat(poses[i0, :3, :3]), rot_to_quat(poses[i1, :3, :3])
+    else:
+        q0, q1 = np.asarray(quats)[i0], np.asarray(quats)[i1]
+    qi = quat_slerp(q0, q1, u)
     out = np.zeros((len(t), 4, 4))
     out[:, :3, :3] = quat_to_rot(qi)
     out[:, :3, 3] = poses[i0, :3, 3] * (1 - u[:, None]) + poses[i1, :3, 3] * u[:, None]

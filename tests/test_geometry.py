@@ -60,3 +60,25 @@ def test_point_in_rotated_box(yaw, l, w, u, v):
 def test_box_corners_ccw():
     corners = g.box_corners_bev(np.zeros((1, 3)), np.array([[4.0, 2.0, 1.5]]), np.array([0.0]))[0]
     np.testing.assert_allclose(corners, [[2, -1], [2, 1], [-2, 1], [-2, -1]])
+
+
+def test_rot_to_quat_every_branch_and_batch():
+    # trace-dominant, and 180-degree turns about x, y, z (each diagonal entry dominant once)
+    rots = [np.eye(3), np.diag([1.0, -1, -1]), np.diag([-1.0, 1, -1]), np.diag([-1.0, -1, 1])]
+    rng = np.random.default_rng(3)
+    rots += [g.quat_to_rot(rng.normal(size=4)) for _ in range(20)]
+    R = np.stack(rots)
+    q = g.rot_to_quat(R)
+    assert q.shape == (len(rots), 4)
+    np.testing.assert_allclose(g.quat_to_rot(q), R, atol=1e-12)
+    assert np.all(q[:, 0] >= 0)
+
+
+def test_interpolate_poses_with_known_quaternions_matches():
+    rng = np.random.default_rng(4)
+    poses = np.stack([g.se3(g.quat_to_rot(rng.normal(size=4)), rng.normal(size=3)) for _ in range(6)])
+    times = np.arange(6.0)
+    t = rng.uniform(-1, 7, size=40)
+    a = g.interpolate_poses(times, poses, t)
+    b = g.interpolate_poses(times, poses, t, quats=g.rot_to_quat(poses[:, :3, :3]))
+    np.testing.assert_allclose(a, b, atol=1e-12)

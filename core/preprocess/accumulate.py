@@ -41,24 +41,10 @@ def to_rig(points: RadarPoints, rig_from_world: np.ndarray, t_frame: float) -> R
 
 
 def pose_at(seq: Sequence, t: float) -> np.ndarray:
-    """``seq.pose_at(t)`` (4x4 world_from_rig), computed from the two bracketing poses only.
-
-    ``core.geometry.interpolate_poses`` converts every pose of the trajectory to a quaternion on
-    each call (milliseconds for a 20 s drive at 100 Hz); interpolation only needs the two poses
-    around t, so the stock ``Sequence.pose_at`` is evaluated on that slice (same result). A subclass
-    that overrides ``pose_at`` is called as is.
-    """
-    if type(seq).pose_at is not Sequence.pose_at:
-        return np.asarray(seq.pose_at(t), dtype=np.float64)
-    times = np.asarray(seq.pose_times, dtype=np.float64)
-    mats = np.asarray(seq.pose_matrices, dtype=np.float64)
-    if len(times) == 0:
+    """``seq.pose_at(t)`` as a float64 (4,4) world_from_rig; DataError when the drive has no poses."""
+    if len(getattr(seq, "pose_times", ())) == 0 and type(seq).pose_at is Sequence.pose_at:
         raise DataError(f"sequence {getattr(seq, 'name', '?')!r} has no ego poses")
-    i = int(np.searchsorted(times, t, side="right"))
-    lo, hi = max(i - 1, 0), min(i + 1, len(times))
-    if hi - lo < 2 and len(times) >= 2:  # at or past an end: keep two poses so clamping matches
-        lo, hi = (0, 2) if i == 0 else (len(times) - 2, len(times))
-    return geometry.interpolate_poses(times[lo:hi], mats[lo:hi], np.array([t]))[0]
+    return np.asarray(seq.pose_at(t), dtype=np.float64)
 
 
 def _frame_time(seq: Sequence, index: int) -> float:

@@ -1,7 +1,7 @@
 """Pose interpolation with the quaternions computed once (recording readers call ``pose_at`` per frame).
 
-Same maths as :func:`core.geometry.interpolate_poses` (linear translation, slerp rotation, clamped at
-the ends), which recomputes the quaternions of the whole trajectory on every call.
+Thin holder over :func:`core.geometry.interpolate_poses` (linear translation, slerp rotation, clamped
+at the ends) for tracks whose quaternions are known already (ROS /tf messages carry them).
 """
 
 from __future__ import annotations
@@ -25,21 +25,7 @@ class PoseTrack:
             self.quats = geometry.rot_to_quat(self.poses[:, :3, :3]) if len(self.poses) else np.zeros((0, 4))
 
     def at(self, t: np.ndarray | float) -> np.ndarray:
-        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
-        times, poses = self.times, self.poses
-        if len(times) == 1:
-            return np.repeat(poses[:1], len(t), axis=0)
-        tc = np.clip(t, times[0], times[-1])
-        i1 = np.clip(np.searchsorted(times, tc, side="right"), 1, len(times) - 1)
-        i0 = i1 - 1
-        span = times[i1] - times[i0]
-        u = np.where(span > 0, (tc - times[i0]) / np.where(span > 0, span, 1), 0.0)
-        qi = geometry.quat_slerp(self.quats[i0], self.quats[i1], u)
-        out = np.zeros((len(t), 4, 4))
-        out[:, :3, :3] = geometry.quat_to_rot(qi)
-        out[:, :3, 3] = poses[i0, :3, 3] * (1 - u[:, None]) + poses[i1, :3, 3] * u[:, None]
-        out[:, 3, 3] = 1.0
-        return out
+        return geometry.interpolate_poses(self.times, self.poses, t, quats=self.quats)
 
 
 def transform_points(T: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
