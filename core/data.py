@@ -159,14 +159,17 @@ class FrameDataset(Dataset):
     cache). prepare: the preparation function (tests pass fakes). flip: augment by mirroring about the
     x axis with probability 1/2 (see :func:`mirror_y`). crop: train on random crop x crop windows
     (multiples of 16 px, so the 1/16 feature grid stays aligned; the model is fully convolutional and
-    runs on the whole grid at inference). Item i -> dict with
+    runs on the whole grid at inference). labels: source index -> corrected labels
+    (``core.sources.relabel.CorrectedLabels``, from ``--labels FILE``): that source's frames carry them
+    (``with_labels``) and the cache key of each relabelled frame includes the hash of its boxes, so
+    frames prepared with other labels are not reused. Item i -> dict with
     "features" (5, H, W) f32 tensor, "targets" (a core.labels.targets.Targets), "key" str.
     """
 
     def __init__(self, sources: list[Mapping[str, Any] | Sequence], cfg: Config, *,
                  cache_dir: str | Path | None = None, frame_stride: int = 1, base_dir: str | Path | None = None,
                  prepare: Callable[[Sequence, int, Config], dict] = prepare_frame, flip: bool = False,
-                 crop: int | None = None) -> None:
+                 crop: int | None = None, labels: Mapping[int, Any] | None = None) -> None:
         if not sources:
             raise DataError("no training sources given")
         self.cfg = cfg
@@ -178,6 +181,10 @@ class FrameDataset(Dataset):
         if crop is not None and (crop % 16 or not 16 <= crop <= cfg.grid.size_px):
             raise DataError(f"crop {crop} px must be a multiple of 16 between 16 and grid.size_px = {cfg.grid.size_px}")
         self.crop = crop
+        self.labels = dict(labels or {})
+        bad = [k for k in self.labels if not 0 <= k < len(self.sources)]
+        if bad:
+            raise DataError(f"labels given for source {bad[0]} but there are {len(self.sources)} sources")
         self._seqs: dict[int, Sequence] = {}
         self._versions: dict[int, str] = {}
         cfg_part = {k: to_dict(getattr(cfg, k)) for k in ("grid", "norm", "accum", "labels", "freespace")}
@@ -185,24 +192,34 @@ class FrameDataset(Dataset):
         self.items: list[tuple[int, int]] = []
         for si in range(len(self.sources)):
             n = self._n_frames(si)
+            past = sorted(i for i in self.labels.get(si, {}) if i >= n)
+            if past:
+                raise DataError(f"frame index {past[0]} is past the end of source {si} ({n} frames)",
+                                path=getattr(self.labels[si], "path", None))
             self.items += [(si, fi) for fi in range(0, n, max(1, int(frame_stride)))]
 
     # -- sources --------------------------------------------------------------------------------
     def sequence(self, si: int) -> Sequence:
         src = self.sources[si]
-        if isinstance(src, Sequence):
-            return src
         if si not in self._seqs:
-            from core.sources import open_source
+            if isinstance(src, Sequence):
+                seq = src
+            else:
+                from core.sources import open_source
 
-            seq_cache = None if self.cache_dir is None else self.cache_dir / "sources"
-            self._seqs[si] = open_source(src, base_dir=self.base_dir, cache_dir=seq_cache)
+                seq_cache = None if self.cache_dir is None else self.cache_dir / "sources"
+                seq = open_source(src, base_dir=self.base_dir, cache_dir=seq_cache)
+            if si in self.labels:
+                from core.sources.relabel import with_labels
+
+                seq = with_labels(seq, self.labels[si])
+            self._seqs[si] = seq
         return self._seqs[si]
 
     def _n_frames(self, si: int) -> int:
         src = self.sources[si]
         if isinstance(src, Sequence):
-            return len(src)
+            return len(self.sequence(si)) if si in self.labels else len(src)
         index = None if self.cache_dir is None else self.cache_dir / "lengths.json"
         key = _source_key(src)
         known = json.loads(index.read_text()) if index is not None and index.exists() else {}
@@ -227,6 +244,9 @@ class FrameDataset(Dataset):
         if si not in self._versions:
             self._versions[si] = _code_version(src)
         key = f"{_source_key(src)}|{self._versions[si]}|{fi}|{self._cfg_hash}"
+        digest = getattr(self.labels.get(si), "digests", {}).get(fi)
+        if digest is not None:  # a relabelled frame: keyed on its corrected boxes
+            key += f"|labels:{digest}"
         h = hashlib.sha1(key.encode()).hexdigest()[:20]
         return self.cache_dir / "frames" / f"{h}.npz"
 

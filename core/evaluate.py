@@ -1,7 +1,7 @@
 """``radarviz eval``: run checkpoints over labelled frames and write a report folder.
 
     radarviz eval --checkpoint CKPT [--checkpoint CKPT2 ...] --data SOURCE [--data ...] --out DIR
-                  [--overwrite] [--frames N] [--every K] [--precision fp32|bf16|int8[,...]]
+                  [--overwrite] [--frames N] [--every K] [--precision fp32|bf16|int8[,...]] [--labels FILE]
 
 SOURCE is the short form of ``core.sources.parse_spec`` (``synthetic:urban:seed=101``) or a session
 folder (its session.toml ``[source]`` table). CKPT is a checkpoint path or ``bundled``.
@@ -13,7 +13,9 @@ head grid), the network, ``core.model.decode`` with a low score floor (``--min-s
 the whole precision-recall curve; the F-score tables use the checkpoint's ``model.score_thresholds``)
 and p_occ = softmax(occ)[:, 1]. Labels that propagation drops (fewer than 4 detections within 70 m,
 or marked ignored) are evaluated as *ignored* (neither misses nor false positives); boxes with
-invalid size are left out.
+invalid size are left out. ``--labels FILE`` (a ``radarviz-labels/1`` file, see ``core.sources.relabel``)
+replaces the labels of the frames it lists with the corrected ones (their ``ignore`` marks are
+evaluated as ignored); it applies to exactly one ``--data`` source (more -> DataError).
 
 Progress for the app: lines ``progress: I/N <run name>`` on stdout (I frames done of N in all runs),
 then ``report: DIR`` when the folder is in place. The folder is written into ``.DIR.tmp-PID`` beside
@@ -236,6 +238,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="int8: frames (inputs only) for calibration, taken from the first source")
     p.add_argument("--min-score", type=float, default=DEFAULT_MIN_SCORE,
                    help="score floor of the decoded boxes for AP (F-score uses the checkpoint's thresholds)")
+    p.add_argument("--labels", default=None, metavar="FILE",
+                   help="corrected labels (radarviz-labels/1 JSON, e.g. from radarviz export-labels) of the one "
+                        "--data source; they replace its labels on the frames they list")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
 
 
@@ -258,8 +263,20 @@ def run(args: argparse.Namespace) -> int:
     bad = [x for x in precisions if x not in PRECISIONS]
     if bad or not precisions:
         raise DataError(f"--precision {args.precision!r}: each must be one of {list(PRECISIONS)}")
+    corrected = None
+    if getattr(args, "labels", None):
+        from core.sources.relabel import load_corrected_labels
+
+        corrected = load_corrected_labels(args.labels)
+        if len(args.data) != 1:
+            raise DataError(f"--labels applies to exactly one --data source, got {len(args.data)} "
+                            f"(pass the one sequence the labels were made on)", path=args.labels)
     models = [load_model(c) for c in args.checkpoint]  # fail early on a bad checkpoint
     sources = [open_data(d) for d in args.data]
+    if corrected is not None:
+        from core.sources.relabel import with_labels
+
+        sources = [(with_labels(seq, corrected), name) for seq, name in sources]
     plan: list[tuple[Sequence, str, list[int]]] = []
     for seq, name in sources:
         idx = list(range(0, len(seq), args.every))

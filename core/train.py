@@ -1,4 +1,4 @@
-"""Train NVRadarNet: ``radarviz train --config FILE [--resume CKPT] [--out DIR] [--steps N]``.
+"""Train NVRadarNet: ``radarviz train --config FILE [--resume CKPT] [--out DIR] [--steps N] [--data SRC --labels FILE]``.
 
 Also ``python -m core.train ...`` and, for several processes / machines,
 ``torchrun --nproc_per_node=N -m core.train ...`` (DistributedDataParallel; gloo on CPU, nccl on GPU;
@@ -121,22 +121,46 @@ def _param_groups(module: nn.Module, weight_decay: float) -> list[dict]:
 
 def default_dataset(cfg: Config, cache_dir: Path | None, data_specs: list[dict] | None = None,
                     frame_stride: int = 1, flip: bool = False,
-                    crop: int | None = None) -> Dataset:
+                    crop: int | None = None, labels=None) -> Dataset:
+    """The FrameDataset of ``data_specs`` (default: the config's synthetic scenarios x train seeds).
+
+    labels: corrected labels (``core.sources.relabel.CorrectedLabels``) for the single source; more
+    than one source with labels -> DataError (the file names one sequence)."""
     from core.data import FrameDataset, synthetic_specs
 
     specs = data_specs or synthetic_specs(cfg.train.scenarios, cfg.train.train_seeds, cfg.train.duration_s,
                                           cfg.train.rig)
-    return FrameDataset(specs, cfg, cache_dir=cache_dir, frame_stride=frame_stride, flip=flip, crop=crop)
+    if labels is not None and len(specs) != 1:
+        raise DataError(f"--labels applies to exactly one --data source, got {len(specs)} sources "
+                        f"(pass the one sequence the labels were made on)", path=labels.path)
+    return FrameDataset(specs, cfg, cache_dir=cache_dir, frame_stride=frame_stride, flip=flip, crop=crop,
+                        labels=None if labels is None else {0: labels})
 
 
 def train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume: str | Path | None = None,
           dataset: Dataset | None = None, cache_dir: str | Path | None = None,
           data_specs: list[dict] | None = None, frame_stride: int = 1, flip: bool = False,
-          crop: int | None = None, prepare_workers: int = 1, progress: bool = True) -> TrainModule:
-    """Run training; returns the trained module (network in ``.net``) on every rank."""
+          crop: int | None = None, prepare_workers: int = 1, progress: bool = True,
+          labels: str | Path | None = None) -> TrainModule:
+    """Run training; returns the trained module (network in ``.net``) on every rank.
+
+    labels: a ``radarviz-labels/1`` file (``core.sources.relabel``) of corrected labels for the one
+    data source; its ignored boxes become ignore regions of the targets.
+    """
     from core.data import collate
 
     cfg.validate()
+    corrected = None
+    if labels is not None:
+        from core.sources.relabel import load_corrected_labels
+
+        corrected = load_corrected_labels(labels)
+        n_src = len(data_specs) if data_specs else len(cfg.train.scenarios) * len(cfg.train.train_seeds)
+        if dataset is not None:
+            raise DataError("labels cannot be applied to a ready-made dataset (pass data_specs)", path=labels)
+        if n_src != 1:
+            raise DataError(f"--labels applies to exactly one --data source, got {n_src} sources "
+                            f"(pass the one sequence the labels were made on)", path=labels)
     torch.set_flush_denormal(True)  # tiny activations of sparse inputs must not hit slow denormal paths
     d, device = _setup_distributed()
     out = Path(out_dir)
@@ -172,12 +196,12 @@ def train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume:
     if dataset is None:
         cache = Path(cache_dir) if cache_dir is not None else out / "cache"
         if d.main:
-            dataset = default_dataset(cfg, cache, data_specs, frame_stride, flip, crop)
+            dataset = default_dataset(cfg, cache, data_specs, frame_stride, flip, crop, corrected)
             dataset.prepare_all(progress=progress, workers=prepare_workers)  # fill the cache once; ranks and workers then read it
         if d.world > 1:
             dist.barrier()
         if not d.main:
-            dataset = default_dataset(cfg, cache, data_specs, frame_stride, flip, crop)
+            dataset = default_dataset(cfg, cache, data_specs, frame_stride, flip, crop, corrected)
     if len(dataset) == 0:
         raise DataError("the training set has no frames")
     sampler = (DistributedSampler(dataset, d.world, d.rank, shuffle=True, seed=cfg.train.seed, drop_last=True)
@@ -281,6 +305,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="train on random PX x PX windows (multiple of 16; e.g. 400 on the 800 grid: 4x cheaper)")
     p.add_argument("--prepare-workers", type=int, default=1, metavar="N",
                    help="processes that fill the frame cache before training (one source each at a time)")
+    p.add_argument("--labels", default=None, metavar="FILE",
+                   help="corrected labels (radarviz-labels/1 JSON, e.g. from radarviz export-labels) of the one "
+                        "--data source; they replace its labels on the frames they list")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (PROGRESS lines still printed)")
 
 
@@ -291,7 +318,8 @@ def run(args: argparse.Namespace) -> int:
     out = args.out or cfg.train.out_dir
     specs = [parse_spec(s) for s in args.data] if args.data else None
     train(cfg, out, steps=args.steps, resume=args.resume, cache_dir=args.cache, data_specs=specs,
-          frame_stride=args.frame_stride, flip=args.flip, crop=args.crop, prepare_workers=args.prepare_workers, progress=not args.no_progress)
+          frame_stride=args.frame_stride, flip=args.flip, crop=args.crop, prepare_workers=args.prepare_workers, progress=not args.no_progress,
+          labels=args.labels)
     if dist.is_initialized():
         dist.destroy_process_group()
     return 0

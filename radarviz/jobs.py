@@ -532,8 +532,7 @@ def prepare_train(runner: JobRunner, *, base_config, source: dict[str, Any], pre
                   labels_doc: dict | None, n_frames: int | None, steps: int | None = None) -> Job:
     """Check, write config.toml + labels.json into a new job folder, queue ``radarviz train``.
 
-    The job trains on the session's data (``--data``); the corrected labels go with ``--labels FILE``
-    when core.train has that option (otherwise the file is still written, for the record).
+    The job trains on the session's data (``--data``); the corrected labels go with ``--labels FILE``.
     """
     cfg = job_config(base_config, preset)
     check_config(cfg, n_frames, where=f"preset {preset!r}")
@@ -548,8 +547,7 @@ def prepare_train(runner: JobRunner, *, base_config, source: dict[str, Any], pre
     if labels_doc is not None:
         from radarviz.session_state import write_atomic
         write_atomic(d / "labels.json", json.dumps(labels_doc))
-        if supports_option("core.train", "--labels"):
-            argv += ["--labels", str(d / "labels.json")]
+        argv += ["--labels", str(d / "labels.json")]
     return runner.submit("train", argv, job_id=jid, job_dir=d, preset=preset, env={"OMP_NUM_THREADS": "1"})
 
 
@@ -571,6 +569,5 @@ def prepare_eval(runner: JobRunner, *, checkpoint: str, session_dir: str | Path,
     if labels_doc is not None:
         from radarviz.session_state import write_atomic
         write_atomic(d / "labels.json", json.dumps(labels_doc))
-        if supports_option("core.evaluate", "--labels"):
-            argv += ["--labels", str(d / "labels.json")]
+        argv += ["--labels", str(d / "labels.json")]
     return runner.submit("eval", argv, job_id=jid, job_dir=d, preset=preset, env={"OMP_NUM_THREADS": "1"})

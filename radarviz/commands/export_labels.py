@@ -35,10 +35,10 @@ import numpy as np
 
 from core import geometry
 from core.errors import DataError
+from core.sources.relabel import FORMAT_ID, load_corrected_labels
 from core.types import CLASS_NAMES, Boxes
 
 NUSCENES_CATEGORY = {0: "vehicle.car", 1: "human.pedestrian.adult", 2: "vehicle.bicycle"}
-FORMAT_ID = "radarviz-labels/1"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -106,29 +106,12 @@ def to_json_doc(session_name: str, seq, store) -> dict[str, Any]:
 
 
 def load_labels_json(path: str | Path) -> dict[int, Boxes]:
-    """Read our JSON back: frame index -> Boxes (rig frame; ignore flags set). DataError on bad files."""
-    path = Path(path)
-    try:
-        doc = json.loads(path.read_text())
-    except OSError as e:
-        raise DataError(f"cannot read labels: {e.strerror}", path=path) from e
-    except json.JSONDecodeError as e:
-        raise DataError(f"not valid JSON: {e}", path=path) from e
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT_ID:
-        raise DataError(f"not a {FORMAT_ID} file (key 'format')", path=path)
-    out: dict[int, Boxes] = {}
-    for fr in doc.get("frames", []):
-        bs = fr["boxes"]
-        if not bs:
-            out[int(fr["index"])] = Boxes.empty()
-            continue
-        out[int(fr["index"])] = Boxes(
-            center=np.array([b["center"] for b in bs]), size=np.array([b["size"] for b in bs]),
-            yaw=np.array([b["yaw"] for b in bs]), label=np.array([b["label_id"] for b in bs]),
-            track_id=np.array([b["track_id"] for b in bs]), velocity=np.array([b["velocity"] for b in bs]),
-            num_lidar_pts=np.array([b["num_lidar_pts"] for b in bs]),
-            num_radar_pts=np.array([b["num_radar_pts"] for b in bs]), ignore=np.array([b["ignore"] for b in bs]))
-    return out
+    """Read our JSON back: frame index -> Boxes (rig frame; ignore flags set). DataError on bad files.
+
+    The reader lives in core (``core.sources.relabel.load_corrected_labels``, also used by
+    ``radarviz train/eval --labels``); this returns its CorrectedLabels mapping.
+    """
+    return load_corrected_labels(path)
 
 
 def to_nuscenes_table(seq, store) -> list[dict[str, Any]]:
