@@ -38,7 +38,7 @@ from typing import Any, Callable
 from core.errors import DataError
 
 __all__ = ["Job", "JobRunner", "JobError", "PRESETS", "preset_overrides", "check_config", "prepare_train",
-           "prepare_eval", "job_config", "source_spec_text", "supports_option", "python_argv",
+           "prepare_eval", "job_config", "source_spec_text", "python_argv",
            "parse_progress_line", "read_metrics", "find_outputs"]
 
 
@@ -502,19 +502,6 @@ def source_spec_text(source: dict[str, Any]) -> str:
         if isinstance(v, str) and ("," in v or ":" in v or "=" in v) and k != "kind":
             raise JobError(f"source key '{k}' = {v!r} has ',', ':' or '=' and cannot be passed to a job")
     return f"{kind}:" + ",".join(items)
-
-
-def supports_option(module_name: str, option: str) -> bool:
-    """Whether a CLI module's add_arguments defines ``option`` (e.g. core.train ``--labels``)."""
-    import argparse
-    import importlib
-    try:
-        mod = importlib.import_module(module_name)
-        p = argparse.ArgumentParser(add_help=False)
-        mod.add_arguments(p)
-    except Exception:
-        return False
-    return any(option in a.option_strings for a in p._actions)
 
 
 def job_config(base, preset: str):
