@@ -57,6 +57,8 @@ class App:
         self.session = session
         self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         self.server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
+        # a bird's-eye view needs no shadow maps; they cost a second scene pass in software WebGL
+        self.server.scene.configure_default_lights(True, cast_shadow=False)
         pos, look, up = TOPDOWN_CAMERA
         self.server.initial_camera.position = pos
         self.server.initial_camera.look_at = look
