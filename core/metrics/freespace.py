@@ -37,6 +37,7 @@ from typing import Any, Callable, Iterable
 import numpy as np
 
 from core.config import EvalConfig, Grid
+from core.rdm import RadialDistanceMap
 
 __all__ = ["FreespaceEvaluator", "evaluate", "rdm_iou", "occnet_box_mask", "FREE", "OCCUPIED",
            "UNOBSERVED", "PARTIAL"]
@@ -45,10 +46,8 @@ FREE, OCCUPIED, UNOBSERVED, PARTIAL = 0, 1, 2, 3
 _OCCNET_CLASSES = ("free", "occupied", "unobserved")
 
 
-def _default_rdm_factory(grid: Grid, n_angles: int):
-    from core.rdm import RadialDistanceMap  # helper B's module; imported lazily
-
-    return RadialDistanceMap(grid, n_angles, (0.0, 0.0))
+def _default_rdm_factory(grid: Grid, n_angles: int) -> RadialDistanceMap:
+    return RadialDistanceMap.cached(grid, n_angles, (0.0, 0.0))
 
 
 def rdm_iou(d_pred: np.ndarray, d_target: np.ndarray) -> float:

@@ -7,7 +7,7 @@ import pytest
 
 from core.config import EvalConfig, Grid
 from core.metrics.freespace import FreespaceEvaluator, evaluate, occnet_box_mask, rdm_iou
-from tests.metrics.rdm_fallback import FallbackRDM, rdm_factory
+from core.rdm import RadialDistanceMap
 
 CFG = EvalConfig(rdm_angles=90)
 
@@ -22,7 +22,7 @@ def test_free_region_accuracy_and_iou_on_observed_cells():
     p[:, :6] = 0.1  # predicted free: columns 0..5
     p[0, :] = 0.0  # whatever is predicted on unobserved cells is ignored
     p[7, 6:] = 0.0
-    r = evaluate([p], [t], CFG, grid=g, rdm_factory=FallbackRDM)
+    r = evaluate([p], [t], CFG, grid=g, rdm_factory=RadialDistanceMap)
     # 6 observed rows: target free 6*4 = 24, predicted free 6*6 = 36, intersection 24
     assert r["iou"] == pytest.approx(24 / 36)
     assert r["accuracy"] == pytest.approx((48 - 12) / 48)
@@ -33,9 +33,9 @@ def test_free_threshold_is_strict():
     g = Grid(size_px=4, extent_m=2.0)
     t = np.zeros((4, 4), np.uint8)
     p = np.full((4, 4), 0.4, np.float32)  # exactly the threshold: not free
-    r = evaluate([p], [t], CFG, grid=g, rdm_factory=FallbackRDM)
+    r = evaluate([p], [t], CFG, grid=g, rdm_factory=RadialDistanceMap)
     assert r["accuracy"] == 0.0 and r["iou"] == 0.0
-    r = evaluate([p - 1e-3], [t], CFG, grid=g, rdm_factory=FallbackRDM)
+    r = evaluate([p - 1e-3], [t], CFG, grid=g, rdm_factory=RadialDistanceMap)
     assert r["accuracy"] == 1.0 and r["iou"] == 1.0
 
 
@@ -44,7 +44,7 @@ def test_counts_accumulate_over_frames():
     t1 = np.zeros((4, 4), np.uint8)
     t2 = np.ones((4, 4), np.uint8)
     p = np.zeros((4, 4), np.float32)  # all free
-    r = evaluate([p, p], [t1, t2], CFG, grid=g, rdm_factory=FallbackRDM)
+    r = evaluate([p, p], [t1, t2], CFG, grid=g, rdm_factory=RadialDistanceMap)
     assert r["accuracy"] == pytest.approx(0.5)
     assert r["iou"] == pytest.approx(16 / 32)
     assert r["n_frames"] == 2
@@ -61,14 +61,14 @@ def test_rdm_mae_and_iou_on_discs():
     rad = np.hypot(x, y)
     t = np.where(rad < 10.0, 0, 1).astype(np.uint8)  # free disc of 10 m
     p = np.where(rad < 6.0, 0.0, 1.0).astype(np.float32)  # predicted 6 m
-    r = evaluate([p], [t], CFG, grid=g, rdm_factory=rdm_factory)
+    r = evaluate([p], [t], CFG, grid=g, rdm_factory=RadialDistanceMap)
     assert r["rdm_mae"] == pytest.approx(4.0, abs=0.5)
     assert r["rdm_iou"] == pytest.approx(36 / 100, abs=0.05)
     by = r["rdm_error_by_angle"]
     assert len(by["mae_m"]) == 90 and len(by["angles_rad"]) == 90
     assert np.mean(by["bias_m"]) == pytest.approx(-4.0, abs=0.5)  # prediction short
     # a perfect prediction: zero error, IoU 1
-    r = evaluate([t.astype(np.float32)], [t], CFG, grid=g, rdm_factory=rdm_factory)
+    r = evaluate([t.astype(np.float32)], [t], CFG, grid=g, rdm_factory=RadialDistanceMap)
     assert r["rdm_mae"] == pytest.approx(0.0, abs=1e-6) and r["rdm_iou"] == pytest.approx(1.0)
 
 
@@ -77,7 +77,7 @@ def test_unobserved_target_ends_the_target_rdm():
     x, y = g.rc_to_xy(*np.meshgrid(np.arange(40), np.arange(40), indexing="ij"))
     t = np.where(np.hypot(x, y) < 4.0, 0, 2).astype(np.uint8)  # free, then unobserved
     p = np.where(np.hypot(x, y) < 8.0, 0.0, 1.0).astype(np.float32)  # predicted free out to 8 m
-    r = evaluate([p], [t], CFG, grid=g, rdm_factory=rdm_factory)
+    r = evaluate([p], [t], CFG, grid=g, rdm_factory=RadialDistanceMap)
     assert r["rdm_mae"] == pytest.approx(4.0, abs=0.5)  # the target's free space ends at 4 m
 
 
@@ -99,7 +99,7 @@ def test_occnet_three_class_iou_partial_counts_as_unobserved():
     p[rows, 10:13] = 0.1  # free (one column too many)
     p[rows, 13] = 0.9  # occupied
     p[rows, 14] = 0.5  # unobserved
-    r = evaluate([p], [t], cfg, grid=g, rdm_factory=FallbackRDM)["occnet"]
+    r = evaluate([p], [t], cfg, grid=g, rdm_factory=RadialDistanceMap)["occnet"]
     assert r["free"] == pytest.approx(8 / 12)
     assert r["occupied"] == pytest.approx(4 / 8)
     assert r["unobserved"] == pytest.approx(1.0)
@@ -107,9 +107,9 @@ def test_occnet_three_class_iou_partial_counts_as_unobserved():
 
 
 def test_empty_and_mismatched_inputs():
-    r = evaluate([], [], CFG, rdm_factory=FallbackRDM)
+    r = evaluate([], [], CFG, rdm_factory=RadialDistanceMap)
     assert math.isnan(r["accuracy"]) and math.isnan(r["rdm_mae"]) and math.isnan(r["occnet"]["miou"])
-    ev = FreespaceEvaluator(CFG, rdm_factory=FallbackRDM)
+    ev = FreespaceEvaluator(CFG, rdm_factory=RadialDistanceMap)
     with pytest.raises(ValueError, match="differ in shape"):
         ev.process(np.zeros((4, 4)), np.zeros((8, 8), np.uint8))
     with pytest.raises(ValueError, match="targets"):

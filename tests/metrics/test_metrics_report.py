@@ -9,7 +9,7 @@ from core.config import EvalConfig, Grid
 from core.metrics import detection, freespace
 from core.metrics.report import render_markdown, to_jsonable, write_report
 from core.types import Boxes
-from tests.metrics.rdm_fallback import FallbackRDM
+from core.rdm import RadialDistanceMap
 
 
 def _boxes(xy, score=None):
@@ -25,7 +25,7 @@ def _run(name, shift):
     t = np.zeros((20, 20), np.uint8)
     t[:, 15:] = 1
     p = np.where(t == 1, 0.9, 0.1).astype(np.float32)
-    fs = freespace.evaluate([p], [t], EvalConfig(rdm_angles=36), grid=g, rdm_factory=FallbackRDM)
+    fs = freespace.evaluate([p], [t], EvalConfig(rdm_angles=36), grid=g, rdm_factory=RadialDistanceMap)
     return {"name": name, "checkpoint": "x.pt", "resolution": "80x80", "precision": "fp32", "data": ["synthetic:urban"],
             "n_frames": 1, "detection": det, "freespace": fs}
 
