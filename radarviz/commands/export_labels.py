@@ -20,8 +20,8 @@ The labels are the source's labels with the session's journal (labels.journal) a
   ``token, sample_token (<sequence>-<frame>), instance_token (track), translation`` (world, m),
   ``size`` [width, length, height] (nuScenes order), ``rotation`` (w, x, y, z), ``category_name``,
   ``num_lidar_pts, num_radar_pts, prev, next``, plus ``radarviz_ignore`` and ``radarviz_key``.
-* ``--output DIR``: a complete nuScenes-format folder through core.sources.nuscenes.write (helper E's
-  writer) with the corrected labels; ignored labels are listed in ``DIR/radarviz_ignored.json``.
+* ``--output DIR``: a complete nuScenes-format folder through core.sources.nuscenes.write (the project's
+  nuScenes writer) with the corrected labels; ignored labels are listed in ``DIR/radarviz_ignored.json``.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Label boxes coloured by label propagation (kept / too few detections / beyond range / ignored /
 invalid) or by class, with the radar detection count as a text label.
 
-API for the labelling tools (helper G's modules call these; see docs/app.md):
+API for the labelling tools (radarviz.edits and panels/labels.py call these; see docs/app.md):
   ``layer.selected``            set of selected label indices (into ``result.frame.boxes``)
   ``layer.set_selection(idx)``  select (drawn thicker, in the selection colour) and redraw
   ``layer.box_colors(r)``       (M,3) uint8 colours used in the last draw mode
