@@ -7,6 +7,7 @@ reference timed in the same run (ratios, not only absolute times).
 
 from __future__ import annotations
 
+import argparse
 import json
 import time
 from dataclasses import asdict, dataclass, field
@@ -92,3 +93,17 @@ def write_json(path: str | Path | None, payload: dict[str, Any]) -> None:
         raise TypeError(type(o))
 
     Path(path).write_text(json.dumps(payload, indent=2, default=default))
+
+
+def add_bench_arguments(p: argparse.ArgumentParser) -> None:
+    """The options every benchmark's ``main(args)`` reads (shared by ``radarviz bench`` and ``python -m``)."""
+    p.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
+    p.add_argument("--repeats", type=int, default=None, help="timed repetitions (default: per benchmark)")
+    p.add_argument("--quick", action="store_true", help="fewer sizes / repeats (smoke run)")
+
+
+def run_standalone(main: Callable[[argparse.Namespace], int], description: str | None = None) -> None:
+    """``python -m core.bench.X``: parse the shared options and exit with ``main``'s code."""
+    p = argparse.ArgumentParser(description=(description or "").strip().splitlines()[0] if description else None)
+    add_bench_arguments(p)
+    raise SystemExit(main(p.parse_args()))

@@ -24,7 +24,7 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from core.bench.common import Timing, matmul_gflops, print_table, time_fn, write_json
+from core.bench.common import Timing, matmul_gflops, print_table, time_fn, write_json, run_standalone
 
 __all__ = ["main", "FRAME_TARGET_MS", "INT8_TARGET_MS", "PAPER_GPU_MS"]
 
@@ -222,8 +222,4 @@ def main(args: argparse.Namespace, *, size: int = 800, width: float | None = Non
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--json")
-    p.add_argument("--repeats", type=int, default=None)
-    p.add_argument("--quick", action="store_true")
-    raise SystemExit(main(p.parse_args()))
+    run_standalone(main, __doc__)

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from core.bench.common import Timing, matmul_gflops, print_table, write_json
+from core.bench.common import Timing, matmul_gflops, print_table, write_json, run_standalone
 from core.types import Frame, LidarSweep, Sequence
 
 
@@ -193,8 +193,4 @@ def main(args: argparse.Namespace | None = None) -> int:
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--json")
-    p.add_argument("--repeats", type=int)
-    p.add_argument("--quick", action="store_true")
-    raise SystemExit(main(p.parse_args()))
+    run_standalone(main, __doc__)

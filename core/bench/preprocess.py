@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from core import geometry
-from core.bench.common import matmul_gflops, print_table, time_fn, write_json
+from core.bench.common import matmul_gflops, print_table, time_fn, write_json, run_standalone
 from core.config import AccumConfig, FeatureNorm, FreespaceConfig, Grid, LabelConfig
 from core.types import Boxes, Frame, LidarSweep, MemorySequence, RadarPoints, SensorInfo
 
@@ -234,8 +234,4 @@ def main(args: argparse.Namespace | None = None) -> int:
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--json")
-    p.add_argument("--repeats", type=int)
-    p.add_argument("--quick", action="store_true")
-    raise SystemExit(main(p.parse_args()))
+    run_standalone(main, __doc__)

@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from core import geometry
-from core.bench.common import matmul_gflops, print_table, time_fn, write_json
+from core.bench.common import matmul_gflops, print_table, time_fn, write_json, run_standalone
 
 
 def _generate(scenario: str, rig: str, beams: int, duration: float) -> dict:
@@ -136,8 +136,4 @@ def main(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser()
-    p.add_argument("--json")
-    p.add_argument("--repeats", type=int)
-    p.add_argument("--quick", action="store_true")
-    raise SystemExit(main(p.parse_args()))
+    run_standalone(main, __doc__)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import importlib
 
+from core.bench.common import add_bench_arguments
+
 TARGETS: dict[str, str] = {
     "frame": "core.bench.frame",  # default: one frame end to end (accumulate -> RDM)
     "sim": "core.bench.sim",
@@ -17,9 +19,7 @@ TARGETS: dict[str, str] = {
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("target", nargs="?", default="frame", choices=list(TARGETS))
-    p.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
-    p.add_argument("--repeats", type=int, default=None, help="timed repetitions (default: per benchmark)")
-    p.add_argument("--quick", action="store_true", help="fewer sizes / repeats (smoke run)")
+    add_bench_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
