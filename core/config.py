@@ -19,8 +19,25 @@ import tomli_w
 
 from core.errors import DataError
 
-__all__ = ["Grid", "FeatureNorm", "AccumConfig", "LabelConfig", "FreespaceConfig", "ModelConfig",
+__all__ = ["read_toml", "Grid", "FeatureNorm", "AccumConfig", "LabelConfig", "FreespaceConfig", "ModelConfig",
            "TrainConfig", "EvalConfig", "Config", "from_dict", "to_dict"]
+
+
+def read_toml(path: str | Path, what: str = "") -> dict[str, Any]:
+    """Parse a TOML file; a missing, unreadable or malformed file raises DataError naming it.
+
+    ``what`` names the file's role in the messages ("mapping" -> "mapping is not valid TOML: ...").
+    """
+    path = Path(path)
+    label = f"{what} " if what else ""
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError as e:
+        raise DataError(f"{label}file not found", path=path) from e
+    except OSError as e:
+        raise DataError(f"cannot read {label or 'file '}({e.strerror})", path=path) from e
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise DataError(f"{label}is not valid TOML: {e}" if what else f"not valid TOML: {e}", path=path) from e
 
 
 @dataclass(frozen=True)
@@ -176,13 +193,7 @@ class Config:
     def load(cls, path: str | Path) -> "Config":
         """Read a TOML file; unknown keys and wrong types raise DataError naming file and key."""
         path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text())
-        except OSError as e:
-            raise DataError(f"cannot read config: {e.strerror}", path=path) from e
-        except tomllib.TOMLDecodeError as e:
-            raise DataError(f"not valid TOML: {e}", path=path) from e
-        return from_dict(cls, data, where=path).validate(path)
+        return from_dict(cls, read_toml(path), where=path).validate(path)
 
     def save(self, path: str | Path) -> None:
         """Write as TOML (atomic: temp file then rename)."""

@@ -32,14 +32,13 @@ import os
 import shutil
 import sys
 import time
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator
+from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
-from core.config import Config
+from core.config import Config, read_toml
 from core.errors import DataError
 from core.types import Boxes, Sequence
 
@@ -73,10 +72,7 @@ def open_data(spec_text: str) -> tuple[Sequence, str]:
             toml = p / "session.toml"
             if not toml.is_file():
                 raise DataError("is a folder but has no session.toml", path=p)
-            try:
-                data = tomllib.loads(toml.read_text())
-            except tomllib.TOMLDecodeError as e:
-                raise DataError(f"not valid TOML: {e}", path=toml) from None
+            data = read_toml(toml)
             src = data.get("source")
             if not isinstance(src, dict):
                 raise DataError("no [source] table", path=toml)
@@ -108,7 +104,6 @@ def prepared_frames(seq: Sequence, cfg: Config, indices: Iterable[int], source: 
     Unlabelled frames (``frame.boxes is None``) are skipped. Dropped labels become ignored ones.
     """
     from core.data import prepare_frame
-    from core.labels.propagate import Reason  # noqa: F401  (documented codes; INVALID is dropped below)
 
     for i in indices:
         if seq[i].boxes is None:

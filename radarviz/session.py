@@ -16,12 +16,11 @@ so the app can start and say so in the GUI.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from core.config import Config, from_dict
+from core.config import Config, from_dict, read_toml
 from core.errors import DataError
 
 __all__ = ["Session", "SOURCE_KEYS"]
@@ -79,12 +78,7 @@ class Session:
         d = path.parent.resolve()
         if not path.is_file():
             raise DataError("no session.toml here (is this a session folder?)", path=path)
-        try:
-            data = tomllib.loads(path.read_text())
-        except OSError as e:
-            raise DataError(f"cannot read: {e.strerror}", path=path) from e
-        except tomllib.TOMLDecodeError as e:
-            raise DataError(f"not valid TOML: {e}", path=path) from e
+        data = read_toml(path)
 
         known = {"session", "source", "model", "config"}
         for k, v in data.items():

@@ -22,12 +22,12 @@ from __future__ import annotations
 import os
 import shutil
 import threading
-import tomllib
 from pathlib import Path
 from typing import Any
 
 import tomli_w
 
+from core.config import read_toml
 from core.errors import DataError
 from radarviz.journal import JOURNAL_NAME, fsync_dir
 
@@ -70,12 +70,7 @@ def load_state(folder: str | Path) -> dict[str, Any]:
     path = Path(folder) / STATE_NAME
     if not path.exists():
         return {}
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as e:
-        raise DataError(f"cannot read state: {e.strerror}", path=path) from e
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise DataError(f"not valid TOML: {e}", path=path) from e
+    data = read_toml(path)
     for k, v in data.items():
         tp = _STATE_KEYS.get(k)
         if tp is None:
@@ -123,16 +118,12 @@ class StateFile:
             save_state(self.folder, self.data)
 
 
-def _read_session_toml(folder: Path) -> dict[str, Any]:
-    path = folder / SESSION_NAME
-    try:
-        return tomllib.loads(path.read_text())
-    except FileNotFoundError as e:
-        raise DataError("no session.toml here (not a session folder)", path=folder) from e
-    except OSError as e:
-        raise DataError(f"cannot read: {e.strerror}", path=path) from e
-    except tomllib.TOMLDecodeError as e:
-        raise DataError(f"not valid TOML: {e}", path=path) from e
+def read_session_toml(folder: Path) -> dict[str, Any]:
+    """The raw tables of ``folder/session.toml`` (DataError when the folder is not a session)."""
+    path = Path(folder) / SESSION_NAME
+    if not path.is_file():
+        raise DataError("no session.toml here (not a session folder)", path=folder)
+    return read_toml(path)
 
 
 def _rebase(value: Any, src: Path, dst: Path) -> Any:
@@ -171,7 +162,7 @@ def save_as(src: str | Path, dest: str | Path, *, name: str | None = None) -> Pa
     """Copy session ``src`` to a new folder ``dest``: session.toml (renamed, paths rebased),
     labels.journal, state.toml and reports/. Refuses an existing destination session."""
     src, dest = Path(src), Path(dest)
-    doc = _read_session_toml(src)
+    doc = read_session_toml(src)
     if (dest / SESSION_NAME).exists():
         raise DataError("a session already exists here", path=dest)
     if src.resolve() == dest.resolve():

@@ -15,7 +15,6 @@ it, a self-made ray-cast sweep of a simple scene stands in.
 from __future__ import annotations
 
 import argparse
-import math
 import time
 
 import numpy as np

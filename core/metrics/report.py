@@ -79,7 +79,7 @@ def render_markdown(runs: list[dict], title: str = "NVRadarNet evaluation") -> s
         first = next(d for d in det if d is not None)
         bins = list(next(iter(first["fscore"].values())).keys())
         m = first.get("fscore_match_m", 2.0)
-        lines += [f"## Obstacle detection F-score by class and range (as paper Tables III and VI)", "",
+        lines += ["## Obstacle detection F-score by class and range (as paper Tables III and VI)", "",
                   f"Greedy matching by BEV centre distance below {m:g} m; true positives and misses binned by the "
                   "label's distance from the ego, false positives by the prediction's.", ""]
         rows = []

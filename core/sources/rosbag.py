@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import struct
 import threading
-import tomllib
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,6 +46,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from core import geometry
+from core.config import read_toml
 from core.errors import DataError
 from core.sources import labels_json, ros_msgs
 from core.sources.nuscenes import SkippedSweepWarning
@@ -86,7 +86,6 @@ def _open_reader(path: Path) -> Any:
 
     if not path.exists():
         raise DataError("bag not found", path=path)
-    ros1 = path.is_file() and path.suffix == ".bag"
     try:
         reader = AnyReader([path], default_typestore=ros_msgs.typestore(ros1=False))
         reader.open()
@@ -204,12 +203,7 @@ def read_mapping(mapping: Mapping[str, Any] | str | Path | None, bag: Path, *,
         return detect_mapping(bag, reader=reader), bag.parent, "detected mapping"
     if isinstance(mapping, (str, Path)):
         p = Path(mapping)
-        try:
-            m = tomllib.loads(p.read_text())
-        except FileNotFoundError:
-            raise DataError("mapping file not found", path=p) from None
-        except tomllib.TOMLDecodeError as e:
-            raise DataError(f"mapping is not valid TOML: {e}", path=p) from None
+        m = read_toml(p, "mapping")
         base, where = p.parent, str(p)
     else:
         m, base, where = dict(mapping), bag.parent, "mapping"

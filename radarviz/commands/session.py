@@ -9,11 +9,8 @@ state.toml and reports/ to DEST (see radarviz.session_state.save_as).
 from __future__ import annotations
 
 import argparse
-import os
-import tomllib
 from pathlib import Path
 
-from core.errors import DataError
 from radarviz import session_state
 
 
@@ -36,13 +33,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def new_like(src: str | Path, dest: str | Path, name: str | None = None) -> Path:
     """A new empty session with ``src``'s source / model / config (relative paths rebased)."""
     src, dest = Path(src), Path(dest)
-    path = src / session_state.SESSION_NAME
-    try:
-        doc = tomllib.loads(path.read_text())
-    except FileNotFoundError as e:
-        raise DataError("no session.toml here (not a session folder)", path=src) from e
-    except tomllib.TOMLDecodeError as e:
-        raise DataError(f"not valid TOML: {e}", path=path) from e
+    doc = session_state.read_session_toml(src)
     dest.mkdir(parents=True, exist_ok=True)
     rebase = lambda t: {k: session_state._rebase(v, src, dest) for k, v in (doc.get(t) or {}).items()}
     return session_state.new_session(dest, name=name, source=rebase("source"), model=rebase("model") or None,

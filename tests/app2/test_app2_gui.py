@@ -1,7 +1,6 @@
 """The part-2 panels inside a real App (viser server on an ephemeral port, no browser)."""
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -101,7 +100,6 @@ def test_state_saved_and_restored(app, tmp_path):
 
 def test_start_job_refused_on_bad_grid(app):
     a, part = app
-    import dataclasses
     from core.config import Grid
     a.set_params(a.params.with_config(grid=Grid(size_px=100, extent_m=50.0)))
     part.jobs.dd_train.value = "quick demo"

@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from core import geometry
 from core.errors import DataError
 from core.sources import labels_json, ros_msgs, rosbag
 from core.sources.fake import tiny_sequence

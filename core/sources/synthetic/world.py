@@ -55,7 +55,6 @@ class World:
         times = np.asarray(times, dtype=np.float64)
         st = self.static
         A = len(self.actors)
-        K = len(times)
         lim = radius + 1.0
         diag = np.sqrt(np.sum(st.size[:, :2] ** 2, 1)) / 2
         d = np.sqrt((st.center[None, :, 0] - origins[:, None, 0]) ** 2 + (st.center[None, :, 1] - origins[:, None, 1]) ** 2)
