@@ -14,6 +14,7 @@ TARGETS: dict[str, str] = {
     "model": "core.bench.model",
     "ingest": "core.bench.ingest",
     "app": "radarviz.bench_app",
+    "labelling": "radarviz.bench_labelling",  # edit confirmation, responsiveness during a job
 }
 
 
