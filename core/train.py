@@ -137,16 +137,39 @@ def default_dataset(cfg: Config, cache_dir: Path | None, data_specs: list[dict] 
                         labels=None if labels is None else {0: labels})
 
 
+@contextlib.contextmanager
+def _flush_denormals():
+    """Denormals flushed to zero while training (tiny activations of sparse inputs must not hit slow
+    denormal paths), restored afterwards: the flag is process-wide CPU state and would leak into the
+    caller (hypothesis, for one, refuses to run with it set)."""
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
+
+
 def train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume: str | Path | None = None,
           dataset: Dataset | None = None, cache_dir: str | Path | None = None,
           data_specs: list[dict] | None = None, frame_stride: int = 1, flip: bool = False,
           crop: int | None = None, prepare_workers: int = 1, progress: bool = True,
-          labels: str | Path | None = None) -> TrainModule:
+          labels: str | Path | None = None) -> "TrainModule":
     """Run training; returns the trained module (network in ``.net``) on every rank.
 
     labels: a ``radarviz-labels/1`` file (``core.sources.relabel``) of corrected labels for the one
     data source; its ignored boxes become ignore regions of the targets.
     """
+    with _flush_denormals():
+        return _train(cfg, out_dir, steps=steps, resume=resume, dataset=dataset, cache_dir=cache_dir,
+                      data_specs=data_specs, frame_stride=frame_stride, flip=flip, crop=crop,
+                      prepare_workers=prepare_workers, progress=progress, labels=labels)
+
+
+def _train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume: str | Path | None = None,
+          dataset: Dataset | None = None, cache_dir: str | Path | None = None,
+          data_specs: list[dict] | None = None, frame_stride: int = 1, flip: bool = False,
+          crop: int | None = None, prepare_workers: int = 1, progress: bool = True,
+          labels: str | Path | None = None) -> TrainModule:
     from core.data import collate
 
     cfg.validate()
@@ -161,7 +184,6 @@ def train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume:
         if n_src != 1:
             raise DataError(f"--labels applies to exactly one --data source, got {n_src} sources "
                             f"(pass the one sequence the labels were made on)", path=labels)
-    torch.set_flush_denormal(True)  # tiny activations of sparse inputs must not hit slow denormal paths
     d, device = _setup_distributed()
     out = Path(out_dir)
     total = int(steps if steps is not None else cfg.train.steps)

@@ -190,3 +190,15 @@ def test_python_m_core_train_help():
 
     r = subprocess.run([sys.executable, "-m", "core.train", "--help"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and "--resume" in r.stdout and "--steps" in r.stdout
+
+
+def test_train_leaves_denormals_as_they_were(tmp_path):
+    """Flushing denormals is process-wide CPU state: training may use it, callers must not inherit it."""
+    import numpy as np
+
+    from core.train import _flush_denormals
+
+    tiny = np.float32(1e-40)  # a float32 subnormal
+    with _flush_denormals():
+        pass
+    assert np.float32(tiny * np.float32(1.0)) != 0.0
