@@ -158,8 +158,8 @@ def bench_part2(quick: bool = False, workdir: str | Path | None = None) -> tuple
 def main(args: argparse.Namespace) -> int:
     """``radarviz bench labelling``."""
     rows, fig = bench_part2(bool(getattr(args, "quick", False)))
-    print_table(f"radarviz part 2: edits and responsiveness (matmul {fig['gflops']:.0f} GFLOP/s; "
-                "shared 2-core machine, under load)", rows, ["what", "median_ms", "p90_ms", "max_ms", "n"])
+    print_table(f"radarviz bench labelling: edits and responsiveness (matmul {fig['gflops']:.0f} GFLOP/s in the same run; "
+                "the slider rows wait for the panel text)", rows, ["what", "median_ms", "p90_ms", "max_ms", "n"])
     e, s = fig["edit_browser"], fig["slider_training"]
     print(f"\nedit confirmed in the browser: median {e['median_ms']:.0f} ms (durable when shown: "
           f"{e['durable_when_shown']}); server part {fig['edit_server']['median_ms']:.1f} ms vs bare fsync "
