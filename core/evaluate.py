@@ -38,6 +38,7 @@ from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
+from core.cli import run_cli
 from core.config import Config, read_toml
 from core.errors import DataError
 from core.types import Boxes, Sequence
@@ -329,14 +330,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m core.evaluate", description=__doc__.splitlines()[0])
-    add_arguments(p)
-    args = p.parse_args(argv)
-    try:
-        return run(args)
-    except DataError as e:
-        print(f"eval: error: {e}", file=sys.stderr)
-        return 2
+    return run_cli("evaluate", add_arguments, run, __doc__, argv)
 
 
 if __name__ == "__main__":

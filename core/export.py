@@ -34,6 +34,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from core.cli import run_cli
 from core.errors import DataError
 
 __all__ = ["add_arguments", "run", "quantize_int8", "export_onnx", "check_onnx", "onnx_int8",
@@ -326,14 +327,7 @@ def _pooled_f(det: dict, cls: str) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m core.export", description=__doc__.splitlines()[0])
-    add_arguments(p)
-    args = p.parse_args(argv)
-    try:
-        return run(args)
-    except DataError as e:
-        print(f"export: error: {e}", file=sys.stderr)
-        return 2
+    return run_cli("export", add_arguments, run, __doc__, argv)
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ import torch.distributed as dist
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, RandomSampler
 
+from core.cli import run_cli
 from core.config import Config
 from core.errors import DataError
 from core.model.checkpoint import read_checkpoint, save_checkpoint
@@ -348,14 +349,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m core.train", description="train NVRadarNet")
-    add_arguments(parser)
-    args = parser.parse_args(argv)
-    try:
-        return run(args)
-    except DataError as e:
-        print(f"train: error: {e}", file=sys.stderr)
-        return 2
+    return run_cli("train", add_arguments, run, "train NVRadarNet", argv)
 
 
 if __name__ == "__main__":

@@ -116,6 +116,16 @@ def _check_header(path: Path, h: dict[str, list[str]]) -> int:
     return points
 
 
+def _read_bytes(path: Path, what: str) -> bytes:
+    """The whole file; a missing or unreadable one is a DataError naming it ("<what> file is missing")."""
+    try:
+        return path.read_bytes()
+    except FileNotFoundError:
+        raise DataError(f"{what} file is missing", path=path) from None
+    except OSError as e:
+        raise DataError(f"cannot read {what}: {e.strerror or e}", path=path) from None
+
+
 def read_radar_pcd(path: str | Path, *, check_finite: bool = True) -> np.ndarray:
     """Parse one nuScenes radar ``.pcd`` -> structured array (N,) of :data:`RADAR_DTYPE` (a copy).
 
@@ -123,12 +133,7 @@ def read_radar_pcd(path: str | Path, *, check_finite: bool = True) -> np.ndarray
     a truncated body, or (``check_finite``) NaN / inf in x, y, z, rcs or the velocities.
     """
     path = Path(path)
-    try:
-        blob = path.read_bytes()
-    except FileNotFoundError:
-        raise DataError("radar sweep file is missing", path=path) from None
-    except OSError as e:
-        raise DataError(f"cannot read radar sweep: {e.strerror or e}", path=path) from None
+    blob = _read_bytes(path, "radar sweep")
     header, offset = _split_header(path, blob)
     n = _check_header(path, header)
     need = n * RADAR_DTYPE.itemsize
@@ -188,12 +193,7 @@ def devkit_filter_mask(points: np.ndarray, *, invalid_states=(0,), dynprop_state
 def read_lidar_bin(path: str | Path, *, check_finite: bool = True) -> np.ndarray:
     """nuScenes LiDAR ``.pcd.bin`` -> (N,5) float32: x, y, z (m, sensor frame), intensity, ring."""
     path = Path(path)
-    try:
-        blob = path.read_bytes()
-    except FileNotFoundError:
-        raise DataError("LiDAR sweep file is missing", path=path) from None
-    except OSError as e:
-        raise DataError(f"cannot read LiDAR sweep: {e.strerror or e}", path=path) from None
+    blob = _read_bytes(path, "LiDAR sweep")
     if len(blob) % 20:
         raise DataError(f"LiDAR .pcd.bin has {len(blob)} bytes, not a multiple of 20 (5 float32 per point): "
                         "truncated or not a nuScenes LiDAR file", path=path)
