@@ -24,11 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from core.bench.common import Timing, matmul_gflops, print_table, write_json
+from radarviz import browser as web
 
 ROOT = Path(__file__).resolve().parents[1]
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync", "--no-first-run"]
-RAF2 = "() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(() => r(0))))"
 
 
 def _timing(name: str, samples_ms: list[float], **extra) -> Timing:
@@ -103,44 +101,28 @@ def main(args: argparse.Namespace) -> int:
     figures.update(server_switch=t_srv, server_switch_uncached=t_ref, server_ratio=t_ref.median_ms / t_srv.median_ms)
 
     with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path="/usr/bin/chromium", headless=True, args=CHROMIUM_ARGS)
+        browser = web.launch(pw)
         page = browser.new_page(viewport={"width": 1280, "height": 860})
         page.goto(app.url)
         app.set_frame(0)
         page.get_by_text("Frame 0 /").first.wait_for(timeout=60000)
         time.sleep(2.0)
-        def number_box(label: str):  # typing in a slider's number box (arrow keys also move the camera)
-            row = page.get_by_text(label, exact=True).first.locator("xpath=ancestor::div[.//input][1]")
-            return row.locator("input.mantine-NumberInput-input").first
-
-        frame_box = number_box("Frame")
+        frame_box = web.slider_box(page, "Frame")
 
         # -- frame change seen in the browser ---------------------------------------------------
         lat = []
         for i in frames[1:]:
-            frame_box.fill(str(i))
-            t = time.perf_counter()
-            frame_box.press("Enter")
-            page.wait_for_function(f"() => document.body.innerText.includes('Frame {i} /')", polling="raf",
-                                   timeout=60000)
-            page.evaluate(RAF2)
-            lat.append((time.perf_counter() - t) * 1e3)
+            lat.append(web.time_until_shown(page, frame_box, str(i), f"Frame {i} /", rendered=True))
         t_frame = _timing("browser: frame change visible (cached, all layers)", lat)
 
         # -- p_occ move seen in the browser --------------------------------------------------------
         page.get_by_role("tab", name="Thresholds").click()
-        box = number_box("p_occ (RDM)")
+        box = web.slider_box(page, "p_occ (RDM)")
         net_before = app.pipeline.counts["network"]
         occ = []
         for k in range(repeats):
             v = (0.3, 0.6)[k % 2]
-            box.fill(f"{v}")
-            t = time.perf_counter()
-            box.press("Enter")
-            page.wait_for_function(f"() => document.body.innerText.includes('p_occ {v:.2f}')", polling="raf",
-                                   timeout=60000)
-            page.evaluate(RAF2)
-            occ.append((time.perf_counter() - t) * 1e3)
+            occ.append(web.time_until_shown(page, box, f"{v}", f"p_occ {v:.2f}", rendered=True))
         t_occ = _timing("browser: p_occ move visible", occ, network_reruns=app.pipeline.counts["network"] - net_before)
         rows += [dict(what=t.name, median_ms=t.median_ms, p10_ms=t.p10_ms, p90_ms=t.p90_ms, n=t.repeats)
                  for t in (t_frame, t_occ)]
@@ -184,7 +166,7 @@ def main(args: argparse.Namespace) -> int:
         browser.close()
     app.stop()
     print(f"demo: {n} frames, checkpoint {ckpt_note}; prepared {len(frames)} frames in {prep_s:.1f} s")
-    print_table(f"radarviz bench app (matmul {gflops:.0f} GFLOP/s; shared 2-core machine, under load)", rows,
+    print_table(f"radarviz bench app (matmul {gflops:.0f} GFLOP/s in the same run)", rows,
                 ["what", "median_ms", "p10_ms", "p90_ms", "n"])
     print(f"\nserver frame switch cached vs caches cleared: {figures['server_ratio']:.1f}x faster")
     write_json(getattr(args, "json", None), figures)

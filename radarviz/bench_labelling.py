@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from core.bench.common import print_table, run_standalone, write_json
+from radarviz import browser as web
 from radarviz import session_state
 from radarviz.panels.sessions import install
 
@@ -62,10 +63,8 @@ def bench_part2(quick: bool = False, workdir: str | Path | None = None) -> tuple
     os.close(fd)
     ref_path.unlink()
 
-    args = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-            "--disable-component-update", "--disable-sync", "--no-first-run"]
     with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path="/usr/bin/chromium", headless=True, args=args)
+        browser = web.launch(pw)
         pg = browser.new_page(viewport={"width": 1280, "height": 900})
         pg.set_default_timeout(120000)
         pg.goto(app.url)
@@ -120,16 +119,11 @@ def bench_part2(quick: bool = False, workdir: str | Path | None = None) -> tuple
             """Move the p_occ slider (its number box) and wait until the new value is shown in the
             timeline marker, which the app rewrites with the redrawn scene."""
             pg.get_by_role("tab", name="Thresholds").click()
-            row = pg.get_by_text("p_occ (RDM)", exact=True).first.locator("xpath=ancestor::div[.//input][1]")
-            box = row.locator("input.mantine-NumberInput-input").first
+            box = web.slider_box(pg, "p_occ (RDM)")
             ms = []
             for k in range(n_rep):
                 v = (0.3, 0.6)[k % 2]
-                box.fill(f"{v}")
-                t0 = time.perf_counter()
-                box.press("Enter")
-                pg.wait_for_function(f"() => document.body.innerText.includes('p_occ {v:.2f}')", polling="raf")
-                ms.append((time.perf_counter() - t0) * 1e3)
+                ms.append(web.time_until_shown(pg, box, f"{v}", f"p_occ {v:.2f}", timeout_ms=120000))
                 time.sleep(0.3)
             return stats(label, ms)
 

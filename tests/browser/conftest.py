@@ -7,22 +7,15 @@ layer handles while driving the page like a user.
 
 from __future__ import annotations
 
-import dataclasses
-import sys
 from pathlib import Path
 
 import pytest
 
+from radarviz.browser import CHROMIUM, slider_box  # noqa: F401  (slider_box re-exported to the tests)
+from radarviz.browser import launch as launch_browser
+
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "tests" / "app"))  # fakes.py
 ARTIFACTS = ROOT / "test-artifacts"
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync", "--no-first-run"]
-
-
-def launch_browser(p):
-    return p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
 
 
 @pytest.fixture(scope="module")
@@ -36,31 +29,12 @@ def chromium():
         browser.close()
 
 
-def demo_available() -> bool:
-    try:
-        from core.sources.synthetic import make_sequence  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-def start_app(*, demo: bool = True, n_frames: int = 24):
-    """The demo session (or, while the synthetic world is missing, the test fake) with a model:
-    the bundled checkpoint when it exists, else the fake runner."""
-    from fakes import FakeRunner, make_fake_sequence
-
+def start_app():
+    """The demo session with the bundled model."""
     from radarviz.app import App
-    from radarviz.inference import ModelRunner
     from radarviz.session import Session
 
-    session = Session.load(ROOT / "sessions" / "demo")
-    seq = None if (demo and demo_available()) else make_fake_sequence(n_frames=n_frames)
-    ckpt = session.checkpoint_path()
-    runner = ModelRunner if ckpt is not None else FakeRunner
-    app = App(session, port=0, sequence=seq, runner_factory=runner)
-    if ckpt is None:  # no bundled model yet: the fake network
-        app.set_params(dataclasses.replace(app.params, checkpoint="fake.pt", inference=True))
-    return app.start()
+    return App(Session.load(ROOT / "sessions" / "demo"), port=0).start()
 
 
 @pytest.fixture(scope="module")
@@ -97,17 +71,9 @@ def open_tab(pg, name: str) -> None:
     pg.get_by_role("tab", name=name).click()
 
 
-def slider_box(pg, label: str):
-    """The number box beside a viser slider (typing there moves the slider). Arrow keys on a focused
-    slider also reach viser's keyboard camera controls, so tests type values instead."""
-    row = pg.get_by_text(label, exact=True).first.locator("xpath=ancestor::div[.//input][1]")
-    return row.locator("input.mantine-NumberInput-input").first
-
-
 def set_slider(pg, label: str, value: float) -> None:
     """Type a value into a viser slider's number box (found by its label's row)."""
-    row = pg.get_by_text(label, exact=True).first.locator("xpath=ancestor::div[.//input][1]")
-    box = row.locator("input.mantine-NumberInput-input").first
+    box = slider_box(pg, label)
     box.fill(str(value))
     box.press("Enter")
 

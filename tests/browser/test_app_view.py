@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import (ARTIFACTS, ROOT, canvas_png, demo_available, open_tab, pixels_differ, set_slider, slider_box,
+from conftest import (ARTIFACTS, ROOT, canvas_png, open_tab, pixels_differ, set_slider, slider_box,
                       wait_marker)
 
 pytestmark = pytest.mark.browser
@@ -133,8 +133,7 @@ def test_default_view_screenshot(chromium, app):
         out = ARTIFACTS / "default_view.png"
         pg.screenshot(path=str(out))
         assert out.stat().st_size > 10_000
-        if demo_available():  # the README shows the demo, not the test's fake world
-            shutil.copyfile(out, ROOT / "docs" / "screenshot.png")
+        shutil.copyfile(out, ROOT / "docs" / "screenshot.png")  # the README's picture
     finally:
         pg.close()
 
