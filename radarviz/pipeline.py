@@ -125,6 +125,7 @@ class Pipeline:
         self._caches = {s: _LRU(net_cache_size if s in ("network", "decode", "metrics", "propagate", "frame")
                                 else cache_size) for s in STAGES}
         self._caches["_rdm_tables"] = _LRU(4)  # precomputed polar index tables per (grid, angles)
+        self._caches["_source_frame"] = _LRU(net_cache_size)  # frames before label corrections
         self._pending: dict[tuple, threading.Event] = {}
         self._runners: dict[tuple, Any] = {}
         self.counts: Counter = Counter()
@@ -132,7 +133,7 @@ class Pipeline:
         self._prefetcher = ThreadPoolExecutor(1, thread_name_prefix="radarviz-prefetch")
         self._prefetch_gen = 0
         self._boxes_for: Callable | None = None
-        self._labels_version: Callable[[], Any] = lambda: 0
+        self._labels_version: Callable[[int], Any] = lambda i: 0
 
     def __len__(self) -> int:
         return len(self.seq)
@@ -176,16 +177,17 @@ class Pipeline:
 
     # -- keys: the frame plus exactly the config a stage reads ------------------------------
     def set_label_source(self, boxes_for: Callable[[int, Frame], Boxes | None] | None,
-                         version: Callable[[], Any] = lambda: 0) -> None:
+                         version: Callable[[int], Any] = lambda i: 0) -> None:
         """Labels from elsewhere (e.g. the labelling tools' corrected boxes): ``boxes_for(i, frame)``
-        replaces frame i's boxes; ``version()`` changes whenever any correction changes, so the stages
-        that read labels (frame, propagate, target, metrics) recompute and nothing else does."""
+        replaces frame i's boxes (``frame`` is the source's); ``version(i)`` changes whenever frame i's
+        corrections change, so that frame's label stages (frame, propagate, target, metrics)
+        recompute and nothing else does."""
         with self._lock:
             self._boxes_for, self._labels_version = boxes_for, version
 
     def keys(self, i: int, p: Params) -> dict[str, tuple]:
         c = p.config
-        lv = (self._labels_version(),) if self._boxes_for is not None else ()
+        lv = (self._labels_version(i),) if self._boxes_for is not None else ()
         acc = (i, c.accum)
         ras = acc + (c.grid, c.norm)
         net = ras + (p.checkpoint, p.precision)
@@ -197,17 +199,21 @@ class Pipeline:
                 "rdm_target": tgt + (c.eval.rdm_angles,), "metrics": dec + prop + (c.eval,)}
 
     # -- stages ------------------------------------------------------------------------------
+    def source_frame(self, i: int) -> Frame:
+        """Frame i as the sequence gives it (the labels before any correction), cached."""
+        return self._memo("_source_frame", (i,), lambda: self.seq[i])
+
     def frame(self, i: int) -> Frame:
         """Frame i of the sequence, its boxes replaced by the label source when one is set."""
         boxes_for = self._boxes_for
         if boxes_for is None:
-            return self._memo("frame", (i,), lambda: self.seq[i])
+            return self._memo("frame", (i,), lambda: self.source_frame(i))
 
         def load() -> Frame:
-            f = self.seq[i]
+            f = self.source_frame(i)
             return dataclasses.replace(f, boxes=boxes_for(i, f))
 
-        return self._memo("frame", (i, self._labels_version()), load)
+        return self._memo("frame", (i, self._labels_version(i)), load)
 
     def runner(self, p: Params):
         """The ModelRunner for (checkpoint, precision); raises DataError (cached) when it cannot load."""

@@ -45,37 +45,22 @@ log = logging.getLogger(__name__)
 _THRESHOLD_HANDLES = {"gui_rcs": ("accum", "rcs_min_dbsm"), "gui_window": ("accum", "window_s"),
                       "gui_min_det": ("labels", "min_radar_points"), "gui_range": ("labels", "filter_range_m"),
                       "gui_p_occ": ("model", "p_occ")}
-_LABEL_STAGES = ("propagate", "target", "rdm_target", "metrics")
 
 
 def attach_labels(pipeline, store_factory):
-    """Make ``pipeline`` use corrected labels. ``store_factory(raw_source)`` builds the LabelStore from
-    the raw frame source ``i -> (boxes, world_from_rig)``. Returns the store."""
-    raw_frame = pipeline.frame
-    raw_keys = pipeline.keys
-
+    """Make ``pipeline`` use corrected labels through its label-source hook. ``store_factory(source)``
+    builds the LabelStore from the uncorrected frames ``i -> (boxes, world_from_rig)``. Returns the store."""
     def source(i: int):
-        f = raw_frame(i)
+        f = pipeline.source_frame(i)
         return f.boxes, f.world_from_rig
 
     store = store_factory(source)
 
-    def frame(i: int):
-        f = raw_frame(i)
+    def boxes_for(i: int, f):
         cur = store.corrected(i)
-        if f.boxes is None and not cur.fingerprint:
-            return f
-        return dataclasses.replace(f, boxes=cur.boxes)
+        return f.boxes if f.boxes is None and not cur.fingerprint else cur.boxes
 
-    def keys(i: int, p):
-        k = raw_keys(i, p)
-        fp = store.corrected(i).fingerprint
-        if fp:
-            k = {s: (v + (("edits",) + fp,) if s in _LABEL_STAGES else v) for s, v in k.items()}
-        return k
-
-    pipeline.frame = frame
-    pipeline.keys = keys
+    pipeline.set_label_source(boxes_for, lambda i: store.corrected(i).fingerprint)
     return store
 
 

@@ -122,7 +122,7 @@ def test_label_source_reruns_only_label_stages(pipe):
     def boxes_for(i, frame):
         return frame.boxes.select(slice(0, 2)) if version[0] else frame.boxes
 
-    pipe.set_label_source(boxes_for, lambda: version[0])
+    pipe.set_label_source(boxes_for, lambda i: version[0])
     base = pipe.result(2, P0)
     version[0] = 1
     changed = ran(pipe, lambda: pipe.result(2, P0))
