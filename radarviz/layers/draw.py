@@ -1,4 +1,14 @@
-"""Small drawing helpers shared by layers: box edges as line segments, ground images, polylines."""
+"""Small drawing helpers shared by layers: box edges as line segments, ground images, polylines,
+flat ribbons.
+
+Why ribbons: viser's line segments are "fat lines" (three's LineSegments2, a heavy vertex shader per
+segment instance). In software WebGL (SwiftShader, what the headless browser and GPU-less laptops
+use) one 720-segment line node cost ~12 ms of every rendered frame, the same polyline as a flat
+triangle ribbon with the "toon3" material ~0 ms (measured with viser 1.1.1, 1280x860; the default
+"standard" PBR material is the expensive part of a mesh there: a full-view quad took 127 ms a frame
+with it, 36 ms with toon3). Lines that lie on the ground (the RDM boundaries, range rings, the scale
+bar) are therefore drawn as toon-shaded ribbon meshes, with a width in metres.
+"""
 
 from __future__ import annotations
 
@@ -39,6 +49,38 @@ def polyline_segments(xy: np.ndarray, z: float, closed: bool = True) -> np.ndarr
     return np.stack([p if closed else p[:-1], q], 1)
 
 
+def ribbon(segments: np.ndarray, width_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Flat quads along (K,2,3) segments (rig frame, metres), ``width_m`` wide across each segment in
+    the ground plane: vertices (4K,3) f32 and faces (2K,3) u32, wound to face +z. Zero-length
+    segments give degenerate (invisible) quads. K = 0 gives one degenerate quad (viser needs a mesh)."""
+    seg = np.asarray(segments, np.float32).reshape(-1, 2, 3)
+    if len(seg) == 0:
+        seg = np.zeros((1, 2, 3), np.float32)
+    d = seg[:, 1, :2] - seg[:, 0, :2]
+    n = np.stack([-d[:, 1], d[:, 0]], 1) / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+    off = np.zeros((len(seg), 3), np.float32)
+    off[:, :2] = n * (width_m / 2)
+    v = np.stack([seg[:, 0] - off, seg[:, 1] - off, seg[:, 1] + off, seg[:, 0] + off], 1).reshape(-1, 3)
+    base = 4 * np.arange(len(seg), dtype=np.uint32)[:, None]
+    f = np.concatenate([base + np.array([0, 1, 2], np.uint32), base + np.array([0, 2, 3], np.uint32)], 1)
+    return v.astype(np.float32), f.reshape(-1, 3)
+
+
+def update_ribbon(scene, handle, name: str, segments: np.ndarray, color, width_m: float):
+    """A ground-plane polyline as one flat mesh of one colour, created once and then updated in
+    place (vertices, faces, colour). Returns the handle."""
+    v, f = ribbon(segments, width_m)
+    rgb = tuple(int(c) for c in np.asarray(color).reshape(3))
+    if handle is None:
+        return scene.add_mesh_simple(name, v, f, color=rgb, side="double", material="toon3",
+                                     cast_shadow=False, receive_shadow=False)
+    handle.vertices = v
+    handle.faces = f
+    if tuple(handle.color) != rgb:
+        handle.color = rgb
+    return handle
+
+
 def ground_image(scene, name: str, rgba: np.ndarray, extent_m: float, z: float):
     """A square image covering +-extent_m around the ego on the ground at height z (PNG keeps alpha)."""
     return scene.add_image(name, rgba, 2 * extent_m, 2 * extent_m, format="png", wxyz=TOPDOWN_WXYZ,
@@ -69,6 +111,18 @@ class LabelPool:
     @property
     def n_visible(self) -> int:
         return sum(1 for h in self.handles if h.visible)
+
+
+def keep_point_shader(scene, name: str = "/_keep/points"):
+    """A two-point cloud that is never updated or removed, so viser's point shader stays compiled.
+
+    viser 1.1.1 builds a new point material whenever a cloud's colours change and disposes the old
+    one; three.js deletes a shader program when no material uses it, so every LiDAR / radar update
+    recompiled and relinked the point shader (seen in a trace of playback: one link per update; in
+    software WebGL a compile costs tens of ms). This cloud's material holds the program. Its points
+    sit at the origin, under the ego vehicle, and are far smaller than a pixel."""
+    pts = np.zeros((2, 3), np.float32)
+    return scene.add_point_cloud(name, pts, np.full((2, 3), 255, np.uint8), point_size=1e-4, point_shape="square")
 
 
 def update_points(scene, handle, name: str, points: np.ndarray, colors: np.ndarray, **kw):

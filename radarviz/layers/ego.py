@@ -6,7 +6,7 @@ import numpy as np
 
 from radarviz.assets.ego import ego_mesh
 from radarviz.layers.base import Layer
-from radarviz.layers.draw import polyline_segments
+from radarviz.layers.draw import polyline_segments, update_ribbon
 
 RING_RADII_M = (10.0, 25.0, 40.0, 70.0, 100.0)  # the evaluation's range bins
 
@@ -31,8 +31,9 @@ class RingsLayer(Layer):
     def build_gui(self, gui) -> None:
         t = np.linspace(0, 2 * np.pi, 121)[:-1]
         segs = [polyline_segments(np.c_[np.cos(t), np.sin(t)] * rad, 0.05) for rad in RING_RADII_M]
-        self.rings = self.scene.add_line_segments(f"/{self.name}/rings", np.concatenate(segs), (110, 110, 110),
-                                                  thickness=1.2, thickness_units="screen")
+        # flat ribbons, not fat lines: see layers/draw.py (software WebGL pays per line segment)
+        self.rings = update_ribbon(self.scene, None, f"/{self.name}/rings", np.concatenate(segs), (110, 110, 110),
+                                   0.3)
         for rad in RING_RADII_M:
             self.scene.add_label(f"/{self.name}/label_{int(rad)}", f"{rad:g} m",
                                  position=(rad * 0.7071, -rad * 0.7071, 0.1), font_screen_scale=0.6)
@@ -40,8 +41,7 @@ class RingsLayer(Layer):
         x0, y0 = -92.0, 95.0
         bar = np.array([[[x0, y0, 0.1], [x0, y0 - 10, 0.1]], [[x0 - 1, y0, 0.1], [x0 + 1, y0, 0.1]],
                         [[x0 - 1, y0 - 10, 0.1], [x0 + 1, y0 - 10, 0.1]]], np.float32)
-        self.bar = self.scene.add_line_segments(f"/{self.name}/scale_bar", bar, (0, 0, 0), thickness=3.0,
-                                                thickness_units="screen")
+        self.bar = update_ribbon(self.scene, None, f"/{self.name}/scale_bar", bar, (0, 0, 0), 0.6)
         self.scene.add_label(f"/{self.name}/scale_label", "10 m", position=(x0 + 1.5, y0 - 5, 0.1),
                              font_screen_scale=0.7, anchor="bottom-center")
 

@@ -7,7 +7,7 @@ import numpy as np
 
 from radarviz.layers import colors
 from radarviz.layers.base import Layer
-from radarviz.layers.draw import LabelPool, box_segments, polyline_segments, update_lines
+from radarviz.layers.draw import LabelPool, box_segments, polyline_segments, update_lines, update_ribbon
 
 MAX_SCORE_LABELS = 30
 
@@ -97,6 +97,9 @@ class PredBoxLayer(Layer):
             self.pool.show([], np.zeros((0, 3)))
 
 
+RDM_WIDTH_M = 0.6  # ~3 px in the default top-down view (0.23 m per pixel at 1280x860)
+
+
 class RdmLayer(Layer):
     name, title = "rdm", "Radial distance map"
     color_modes = ()
@@ -106,13 +109,15 @@ class RdmLayer(Layer):
         self.pred = None
         self.target = None
         self.last_pred: np.ndarray | None = None
+        self.segments: dict[str, np.ndarray] = {}  # "pred" / "target": (K,2,3) what the ribbons show
 
     def _line(self, angles, dist, name, rgb):
+        """The boundary as a flat ribbon (see layers/draw.py: fat lines are slow in software WebGL);
+        ``self.segments[name]`` keeps its (K,2,3) segments for tests and tools."""
         xy = np.c_[np.cos(angles) * dist, np.sin(angles) * dist]
-        seg = polyline_segments(xy, 0.2)
-        col = np.broadcast_to(np.asarray(rgb, np.uint8), seg.shape).copy()
-        return update_lines(self.scene, getattr(self, name), f"/{self.name}/{name}", seg, col, thickness=3.0,
-                            thickness_units="screen")
+        seg = polyline_segments(xy, 0.2 if name == "pred" else 0.15)
+        self.segments[name] = seg
+        return update_ribbon(self.scene, getattr(self, name), f"/{self.name}/{name}", seg, rgb, RDM_WIDTH_M)
 
     def inputs(self, r) -> tuple:
         return (r.rdm_pred, r.rdm_target)
@@ -126,3 +131,4 @@ class RdmLayer(Layer):
             self.pred.remove()
             self.pred = None
             self.last_pred = None
+            self.segments.pop("pred", None)
