@@ -26,9 +26,11 @@ import viser
 from core.errors import DataError
 from radarviz.inference import ModelRunner
 from radarviz.layers import LAYERS
+from radarviz.layers.draw import keep_point_shader
 from radarviz.layers.ground import GroundCompositor
 from radarviz.pipeline import FrameResult, Params, Pipeline
 from radarviz.session import Session
+from radarviz.shown import MAX_LAG, ShownTracker, lag
 
 __all__ = ["App", "TOPDOWN_CAMERA"]
 
@@ -57,6 +59,9 @@ class App:
         self.session = session
         self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         self.server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
+        # docked, not floating over the scene: nothing is hidden under the panel, and the 3D canvas is
+        # only the rest of the window (software WebGL pays for every canvas pixel on every frame)
+        self.server.gui.main_panel.dock_right()
         # a bird's-eye view needs no shadow maps; they cost a second scene pass in software WebGL
         self.server.scene.configure_default_lights(True, cast_shadow=False)
         pos, look, up = TOPDOWN_CAMERA
@@ -70,6 +75,8 @@ class App:
         self.last_result: FrameResult | None = None
         self.draw_count = 0
         self.play_times: list[float] = []  # perf_counter of each frame drawn while playing
+        self.played: list[int] = []  # frame indices drawn while playing, oldest first (the last 64)
+        self.shown: ShownTracker | None = None
         self._state = _State()
         self._lock = threading.RLock()
         self._drawn = threading.Condition()
@@ -119,9 +126,12 @@ class App:
         gui = self.server.gui
         self.timeline = timeline.TimelinePanel(self)
         self.panels.append(self.timeline)
+        self.shown = ShownTracker(gui)  # what each tab has shown: playback waits for slow browsers
+        self.server.on_client_disconnect(lambda client: self.shown.forget(client.client_id))
         tabs = gui.add_tab_group()
         self.tabs = tabs
         self.ground = GroundCompositor(self.server.scene, [cls.name for cls in LAYERS if cls.on_ground])
+        keep_point_shader(self.server.scene)
         with tabs.add_tab("Layers", viser.Icon.STACK_2):
             for cls in LAYERS:
                 self.layers.append(cls(self))
@@ -208,6 +218,7 @@ class App:
                 self._state.speed = speed
             if playing:
                 self.play_times = []
+                self.played = []
 
     def request_redraw(self, layer: Any = None) -> None:
         """Ask the draw worker for a redraw; ``layer``: only that layer's look changed."""
@@ -313,6 +324,7 @@ class App:
             self.draw_count += 1
             if self.playing:
                 self.play_times.append(time.perf_counter())
+                self.played = self.played[-63:] + [r.index]
             self._drawn.notify_all()
         for cb in self._draw_cbs + (self._frame_cbs if changed else []):
             try:
@@ -331,7 +343,12 @@ class App:
             t0 = time.perf_counter()
             n = len(self.pipeline)
             nxt = (i + 1) % n
-            self.pipeline.prefetch([(nxt + k) % n for k in range(1, 4)], p)
+            self.pipeline.prefetch([(nxt + k) % n for k in range(0, 4)], p)
+            # at most MAX_LAG drawn frames ahead of what each tab has shown (see radarviz/shown.py)
+            played = list(self.played)
+            self.shown.wait(lambda shown: lag(played, shown) <= MAX_LAG)
+            if not self.playing:
+                continue
             self.set_frame(nxt)
             try:
                 self.wait_drawn(lambda r: r.index == nxt, timeout=30)

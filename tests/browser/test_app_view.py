@@ -44,14 +44,16 @@ def test_rcs_cutoff_lowers_drawn_detections_and_the_count(page, app):
 def test_p_occ_moves_the_rdm_line_without_rerunning_the_network(page, app):
     r0 = app.wait_drawn(lambda r: r.rdm_pred is not None)
     net_runs, rdm_runs = app.pipeline.counts["network"], app.pipeline.counts["rdm"]
-    line0 = np.array(app.layer("rdm").pred.points)
+    line0 = app.layer("rdm").segments["pred"].copy()
+    mesh0 = np.array(app.layer("rdm").pred.vertices)
     open_tab(page, "Thresholds")
     set_slider(page, "p_occ (RDM)", 0.2)
     r1 = app.wait_drawn(lambda r: r.params.config.model.p_occ == pytest.approx(0.2))
     assert app.pipeline.counts["network"] == net_runs
     assert app.pipeline.counts["rdm"] > rdm_runs
-    line1 = np.array(app.layer("rdm").pred.points)
+    line1 = app.layer("rdm").segments["pred"].copy()
     assert not np.array_equal(r0.rdm_pred, r1.rdm_pred) and not np.array_equal(line0, line1)
+    assert not np.array_equal(mesh0, np.array(app.layer("rdm").pred.vertices))  # the ribbon sent moved too
     set_slider(page, "p_occ (RDM)", 0.5)
     app.wait_drawn(lambda r: r.params.config.model.p_occ == pytest.approx(0.5))
 
@@ -161,3 +163,22 @@ def test_two_tabs_moving_sliders_at_once(chromium, page, app):
     for index, cut, n_drawn, n_radar, n_boxes, n_labels in seen:
         assert n_drawn == n_radar and n_boxes == n_labels
     app.update_config("accum", rcs_min_dbsm=-40.0)
+
+
+def test_the_page_acknowledges_shown_frames_and_playback_waits_for_it(page, app):
+    """radarviz/shown.py: the tab reports each frame it has rendered; the field it uses is hidden."""
+    app.set_frame(3)
+    wait_marker(page, 3)
+    deadline = time.time() + 30
+    while 3 not in app.shown.active().values() and time.time() < deadline:
+        time.sleep(0.05)
+    assert 3 in app.shown.active().values()
+    assert not page.get_by_text("radarviz-shown", exact=True).first.is_visible()
+    app.set_playing(True, 1000.0)  # as fast as it can: only the tab's acknowledgements pace it
+    time.sleep(4.0)
+    app.set_playing(False)
+    played, shown = list(app.played), app.shown.active()
+    assert len(played) >= 3 and shown
+    from radarviz.shown import MAX_LAG, lag
+    # the player never ran more than MAX_LAG + 1 frames ahead of this tab (one more is in flight)
+    assert all(lag(played, f) <= MAX_LAG + 2 for f in shown.values())

@@ -1,0 +1,115 @@
+"""What each browser tab has actually shown, so that playback does not outrun the browser.
+
+viser 1.1.1 tells the server nothing about rendering: a tab that renders slowly (software WebGL on
+a machine without a GPU took 100-150 ms a frame with every layer on) is sent frames faster than it
+can show them, and on a small machine the server's work for frames nobody will see takes the CPU
+the browser needs (measured on 2 cores: the server drew 10.9 frames/s with INT8 while the browser
+showed 0.9). So each tab acknowledges what it has shown:
+
+- a small script (run from an ``add_html`` element through ``<img onerror>``, as the keyboard
+  shortcuts are, because viser inserts HTML without running ``<script>`` tags) watches the timeline
+  marker; two animation frames after "Frame i / n" appears (the first renders the update, the
+  second starts once that frame is on screen) it types ``i`` into a hidden text field;
+- viser sends that like any GUI edit, and :class:`ShownTracker` records (tab, frame, time);
+- the player (``App``) draws the next frame only when every tab that acknowledged anything in the
+  last ``ACTIVE_S`` seconds is at most ``MAX_LAG`` drawn frames behind, or ``WAIT_S`` has passed.
+
+A tab without the script (or hidden, or with the panel collapsed) stops acknowledging and is no
+longer waited for after ``ACTIVE_S``: it can slow playback down, never stop it.
+
+The viser client sends every GUI edit of a panel through one sender throttled to 50 ms that keeps
+only the newest message: an acknowledgement typed just after a click would replace the click (seen
+in a browser test: Pause was lost while playing). So the script never acknowledges within
+``QUIET_MS`` of the user's last input event; it waits, and then sends only the newest frame.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Callable
+
+__all__ = ["ShownTracker", "FIELD_LABEL", "MAX_LAG", "WAIT_S", "ACTIVE_S"]
+
+FIELD_LABEL = "radarviz-shown"
+MAX_LAG = 3  # drawn frames a tab may be behind before the player waits
+WAIT_S = 1.0  # longest wait for one frame
+ACTIVE_S = 3.0  # a tab that acknowledged nothing for this long is not waited for
+QUIET_MS = 150  # no acknowledgement this soon after a user input event (viser throttles at 50 ms)
+
+_SCRIPT = (
+    "if(!window.__rvShown){window.__rvShown=1;var last=null,user=0,LABEL='" + FIELD_LABEL + "';"
+    "['pointerdown','pointerup','click','keydown','keyup','input','change','wheel'].forEach(function(t){"
+    "document.addEventListener(t,function(e){if(e.isTrusted)user=performance.now();},true);});"
+    "var field=function(){var l=[...document.querySelectorAll('label')].find(function(x){"
+    "return x.textContent===LABEL;});if(!l)return null;var row=l;"
+    "while(row&&!row.querySelector('input'))row=row.parentElement;"
+    "if(!row)return null;row.style.display='none';return row.querySelector('input');};"
+    "var send=function(i){if(i!==last)return;var w=user+" + str(QUIET_MS) + "-performance.now();"
+    "if(w>0){setTimeout(function(){send(i);},w);return;}var f=field();if(!f)return;"
+    "Object.getOwnPropertyDescriptor(HTMLInputElement.prototype,'value').set.call(f,String(i));"
+    "f.dispatchEvent(new Event('input',{bubbles:true}));};"
+    "new MutationObserver(function(){var m=document.body.textContent.match(/Frame (\\d+) \\/ \\d+/);"
+    "if(!m||m[1]===last)return;last=m[1];var i=m[1];"
+    "requestAnimationFrame(function(){requestAnimationFrame(function(){send(i);});});})"
+    ".observe(document.body,{subtree:true,childList:true,characterData:true});field();}"
+)
+SCRIPT_HTML = '<img src="data:," style="display:none" onerror="' + _SCRIPT + '">'
+
+
+class ShownTracker:
+    """The last frame each tab (viser client id) has shown, and when it said so."""
+
+    def __init__(self, gui=None, *, clock: Callable[[], float] = time.monotonic) -> None:
+        self._clock = clock
+        self._shown: dict[int, tuple[int, float]] = {}
+        self._cond = threading.Condition()
+        if gui is not None:
+            self.field = gui.add_text(FIELD_LABEL, "")
+            self.html = gui.add_html(SCRIPT_HTML)
+
+            @self.field.on_update
+            def _(event) -> None:
+                text = str(self.field.value).strip()
+                if event.client is not None and text.isdigit():
+                    self.record(event.client.client_id, int(text))
+
+    def record(self, client_id: int, frame: int) -> None:
+        with self._cond:
+            self._shown[client_id] = (frame, self._clock())
+            self._cond.notify_all()
+
+    def forget(self, client_id: int) -> None:
+        with self._cond:
+            self._shown.pop(client_id, None)
+            self._cond.notify_all()
+
+    def active(self) -> dict[int, int]:
+        """{client id: last frame shown} of the tabs that acknowledged within ACTIVE_S."""
+        now = self._clock()
+        with self._cond:
+            return {c: f for c, (f, t) in self._shown.items() if now - t <= ACTIVE_S}
+
+    def wait(self, caught_up: Callable[[int], bool], timeout: float = WAIT_S) -> bool:
+        """Block until ``caught_up(frame shown)`` holds for every active tab (True), or ``timeout``
+        seconds passed (False). No active tab: True at once."""
+        deadline = self._clock() + timeout
+        with self._cond:
+            while True:
+                now = self._clock()
+                behind = [f for f, t in self._shown.values() if now - t <= ACTIVE_S and not caught_up(f)]
+                if not behind:
+                    return True
+                left = deadline - now
+                if left <= 0:
+                    return False
+                self._cond.wait(min(left, 0.1))
+
+
+def lag(played: list[int], shown: int) -> int:
+    """How many frames of the play order ``played`` (oldest first, the newest drawn last) come after
+    the last time ``shown`` was drawn; len(played) when it is not among them."""
+    for k in range(len(played) - 1, -1, -1):
+        if played[k] == shown:
+            return len(played) - 1 - k
+    return len(played)
