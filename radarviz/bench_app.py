@@ -1,15 +1,22 @@
 """``radarviz bench app``: the app driven through a real headless browser (Debian chromium).
 
-Measures, on the demo session (800x800 grid):
-  - frame change with every layer on and predictions cached: from the key press on the frame slider
-    until the page shows the new frame's marker and has rendered two animation frames after it
-    (server compute + transfer + render), browser-side;
-  - a p_occ move: from typing the value until the marker shows it (the RDM line comes in the same
-    atomic update) and two animation frames;
+Measures, on the demo session (800x800 grid), in a 1280x860 window:
+  - frame change with every layer on and predictions cached, timed inside the page
+    (radarviz.browser.latency_in_page): from the input event of the typed frame number until the new
+    frame's marker is in the page, every image it brought has loaded, and two animation frames have
+    run after that (server compute + transfer + render). The same span timed from Python is printed
+    too ("wall"): it adds playwright's round trips through a busy renderer;
+  - a p_occ move, timed the same way (the RDM line comes in the same atomic update as the marker);
+  - the reference for both, in the same run: the same p_occ move with every layer hidden (what the
+    page costs when there is nothing to draw);
+  - the software-WebGL cost of one rendered frame (median time the renderer waits for the frame's
+    pixels, GLES2::ReadPixels in a Chrome trace) with every layer on and with none;
   - switching frames on the server, data generated (issue 2): App.draw of a frame whose stages
     are cached, against the reference of the same draw with every cache cleared (timed in the same run);
-  - live playback with inference at the demo model's size, per precision (fp32, bf16, INT8): the
-    rate of drawn frames on the server and of frame markers seen by the browser.
+  - live playback with inference at the demo model's size, per precision (fp32, bf16, INT8), from
+    cold caches: the rate of frames drawn by the server and of distinct frames the page showed,
+    with every layer on, with the default layers (fastest precision), and with no browser connected
+    (the player is paced by what the tab has shown, radarviz/shown.py; without a tab it runs free).
 Medians and 10th/90th percentiles; the matmul GFLOP/s of this run for scale.
 """
 
@@ -33,6 +40,56 @@ def _timing(name: str, samples_ms: list[float], **extra) -> Timing:
     a = np.asarray(samples_ms, float)
     return Timing(name, float(np.median(a)), float(np.percentile(a, 10)), float(np.percentile(a, 90)), len(a),
                   dict(extra))
+
+
+def _latency(name: str, samples: list[dict], **extra) -> Timing:
+    """Timing of in-page ``visible_ms`` with the medians of ``marker_ms`` and ``wall_ms`` beside it."""
+    return _timing(name, [x["visible_ms"] for x in samples],
+                   marker_ms=float(np.median([x["marker_ms"] for x in samples])),
+                   wall_ms=float(np.median([x["wall_ms"] for x in samples])), **extra)
+
+
+_MARKER_TIMES_JS = """() => { window.__t = []; if (window.__playObs) return; window.__playObs = 1; let last = null;
+    new MutationObserver(() => { const m = document.body.textContent.match(/Frame (\\d+) \\/ \\d+/);
+      if (m && m[1] !== last) { last = m[1]; window.__t.push(performance.now()); } })
+      .observe(document.body, {subtree: true, childList: true, characterData: true}); }"""
+
+
+def _playback(app, page, prec: str, play_s: float, rows: list, figures: dict, tag: str) -> None:
+    """Play ``play_s`` seconds as fast as the player goes, from cold caches: frames drawn by the server
+    per second and, with a ``page``, distinct frames that page showed per second."""
+    app.set_playing(False)
+    app.set_params(dataclasses.replace(app.params, precision=prec, inference=True))
+    start = 100 % len(app.pipeline)
+    app.pipeline.clear()
+    app.set_frame(start)
+    name = f"playback with inference, {prec}, {tag}"
+    try:
+        app.wait_drawn(lambda r: r.index == start and r.params.precision == prec, timeout=300)
+    except TimeoutError:
+        rows.append(dict(what=name, median_ms="failed to start"))
+        return
+    if app.last_result.net is None:
+        rows.append(dict(what=name, median_ms=f"no inference: {app.last_result.net_error}"))
+        return
+    if page is not None:
+        page.evaluate(_MARKER_TIMES_JS)
+    runs0 = app.pipeline.counts["network"]
+    app.set_playing(True, 1000.0)  # as fast as it goes
+    time.sleep(play_s)
+    app.set_playing(False)
+    times = np.asarray(app.play_times)
+    fps = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 2 else 0.0
+    bfps = float("nan")
+    if page is not None:
+        bt = np.asarray(page.evaluate("() => window.__t"), float) / 1e3
+        bfps = (len(bt) - 1) / (bt[-1] - bt[0]) if len(bt) > 2 else 0.0
+    net_ms = app.last_result.net.latency_ms if app.last_result.net is not None else float("nan")
+    runs = app.pipeline.counts["network"] - runs0
+    rows.append(dict(what=name, median_ms=f"server {fps:.1f} fps",
+                     p10_ms="-" if page is None else f"browser {bfps:.1f} fps", p90_ms=f"net {net_ms:.0f} ms", n=runs))
+    figures[f"playback_{prec}_{tag.replace(' ', '_')}"] = dict(server_fps=fps, browser_fps=bfps, network_ms=net_ms,
+                                                                 network_runs=runs)
 
 
 def _checkpoint(session, tmp: Path) -> tuple[str, str]:
@@ -110,64 +167,76 @@ def main(args: argparse.Namespace) -> int:
         frame_box = web.slider_box(page, "Frame")
 
         # -- frame change seen in the browser ---------------------------------------------------
+        web.install_latency_probe(page)
         lat = []
         for i in frames[1:]:
-            lat.append(web.time_until_shown(page, frame_box, str(i), f"Frame {i} /", rendered=True))
-        t_frame = _timing("browser: frame change visible (cached, all layers)", lat)
+            lat.append(web.latency_in_page(page, frame_box, str(i), f"Frame {i} /"))
+            time.sleep(0.3)
+        t_frame = _latency("browser: frame change visible (cached, all layers)", lat)
 
-        # -- p_occ move seen in the browser --------------------------------------------------------
+        # -- p_occ move seen in the browser, every layer on, then every layer hidden (reference) ----
         page.get_by_role("tab", name="Thresholds").click()
         box = web.slider_box(page, "p_occ (RDM)")
         net_before = app.pipeline.counts["network"]
-        occ = []
-        for k in range(repeats):
-            v = (0.3, 0.6)[k % 2]
-            occ.append(web.time_until_shown(page, box, f"{v}", f"p_occ {v:.2f}", rendered=True))
-        t_occ = _timing("browser: p_occ move visible", occ, network_reruns=app.pipeline.counts["network"] - net_before)
-        rows += [dict(what=t.name, median_ms=t.median_ms, p10_ms=t.p10_ms, p90_ms=t.p90_ms, n=t.repeats)
-                 for t in (t_frame, t_occ)]
-        figures.update(browser_frame_change=t_frame, browser_p_occ=t_occ)
+        occ_runs, j = {}, 0
+        for tag in ("all", "none"):
+            if tag == "none":
+                for layer in app.layers:
+                    layer.gui_visible.value = False
+                app.wait_drawn(lambda r: True, timeout=60)
+                time.sleep(1.0)
+            trace = tmp / f"trace_{tag}.json"
+            browser.start_tracing(page=page, path=str(trace), categories=["gpu"])
+            occ = []
+            for _ in range(repeats):
+                v, j = (0.3, 0.6)[j % 2], j + 1
+                occ.append(web.latency_in_page(page, box, f"{v}", f"p_occ {v:.2f}"))
+                time.sleep(0.3)
+            browser.stop_tracing()
+            occ_runs[tag] = (occ, web.frame_render_ms(trace))
+        t_occ = _latency("browser: p_occ move visible (all layers)", occ_runs["all"][0],
+                         network_reruns=app.pipeline.counts["network"] - net_before)
+        t_occ0 = _latency("reference: p_occ move visible, every layer hidden", occ_runs["none"][0])
+        f_all, f_none = occ_runs["all"][1], occ_runs["none"][1]
+        for layer in app.layers:
+            layer.gui_visible.value = True
+        for t in (t_frame, t_occ, t_occ0):
+            rows.append(dict(what=t.name, median_ms=t.median_ms, p10_ms=t.p10_ms, p90_ms=t.p90_ms, n=t.repeats,
+                             marker_ms=t.extra["marker_ms"], wall_ms=t.extra["wall_ms"]))
+        for tag, f in (("all layers", f_all), ("every layer hidden", f_none)):
+            rows.append(dict(what=f"browser: one rendered frame (software WebGL), {tag}", median_ms=f.median_ms,
+                             p10_ms=f.p10_ms, p90_ms=f.p90_ms, n=f.repeats))
+        figures.update(browser_frame_change=t_frame, browser_p_occ=t_occ, browser_p_occ_no_layers=t_occ0,
+                       frame_render_all=f_all, frame_render_none=f_none,
+                       p_occ_ratio_to_reference=t_occ.median_ms / t_occ0.median_ms)
 
         # -- live playback with inference, per precision ------------------------------------------
-        page.evaluate("""() => { window.__frames = new Set(); window.__t = [];
-            new MutationObserver(() => { const m = document.body.innerText.match(/Frame (\\d+) \\//);
-              if (m && !window.__frames.has(m[1])) { window.__frames.add(m[1]); window.__t.push(performance.now()); } })
-              .observe(document.body, {subtree: true, childList: true, characterData: true}); }""")
+        # Each run starts from cold caches (live playback); the player is paced by what the tab has
+        # shown (radarviz/shown.py). The reference: the same playback with no browser connected.
         from radarviz.inference import available_precisions
+        from radarviz.shown import ACTIVE_S
 
         play_s = 6.0 if quick else 15.0
-        for prec in available_precisions():
-            app.set_playing(False)
-            app.set_params(dataclasses.replace(app.params, precision=prec, inference=True))
-            start = 100 if n > 150 else 0  # frames not seen yet: the network really runs
-            app.set_frame(start)
-            try:
-                app.wait_drawn(lambda r: r.index == start and r.params.precision == prec, timeout=300)
-            except TimeoutError:
-                rows.append(dict(what=f"playback {prec}", median_ms="failed to start"))
-                continue
-            if app.last_result.net is None:
-                rows.append(dict(what=f"playback {prec}", median_ms=f"no inference: {app.last_result.net_error}"))
-                continue
-            page.evaluate("() => { window.__frames = new Set(); window.__t = []; }")
-            runs0 = app.pipeline.counts["network"]
-            app.set_playing(True, 1000.0)  # as fast as it goes
-            time.sleep(play_s)
-            app.set_playing(False)
-            times = np.asarray(app.play_times)
-            fps = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 2 else 0.0
-            bt = np.asarray(page.evaluate("() => window.__t"), float) / 1e3
-            bfps = (len(bt) - 1) / (bt[-1] - bt[0]) if len(bt) > 2 else 0.0
-            net_ms = app.last_result.net.latency_ms if app.last_result.net is not None else float("nan")
-            runs = app.pipeline.counts["network"] - runs0
-            rows.append(dict(what=f"playback with inference, {prec}: server fps", median_ms=f"{fps:.1f} fps",
-                             p10_ms=f"browser {bfps:.1f} fps", p90_ms=f"net {net_ms:.0f} ms", n=runs))
-            figures[f"playback_{prec}"] = dict(server_fps=fps, browser_fps=bfps, network_ms=net_ms, network_runs=runs)
+        precisions = available_precisions()
+        for prec in precisions:
+            _playback(app, page, prec, play_s, rows, figures, "all layers")
+        default_on = {cls.name for cls in app.layers if cls.default_visible}
+        for layer in app.layers:
+            layer.gui_visible.value = layer.name in default_on
+        _playback(app, page, precisions[-1], play_s, rows, figures, "default layers")
+        for layer in app.layers:
+            layer.gui_visible.value = True
+        page.close()
+        time.sleep(ACTIVE_S + 0.5)  # the closed tab is no longer waited for
+        for prec in precisions:
+            _playback(app, None, prec, play_s, rows, figures, "no browser")
         browser.close()
     app.stop()
     print(f"demo: {n} frames, checkpoint {ckpt_note}; prepared {len(frames)} frames in {prep_s:.1f} s")
     print_table(f"radarviz bench app (matmul {gflops:.0f} GFLOP/s in the same run)", rows,
-                ["what", "median_ms", "p10_ms", "p90_ms", "n"])
+                ["what", "median_ms", "p10_ms", "p90_ms", "n", "marker_ms", "wall_ms"])
     print(f"\nserver frame switch cached vs caches cleared: {figures['server_ratio']:.1f}x faster")
+    print(f"browser p_occ move, all layers vs every layer hidden: {figures['p_occ_ratio_to_reference']:.1f}x slower; "
+          f"one frame {figures['frame_render_all'].median_ms:.0f} ms vs {figures['frame_render_none'].median_ms:.0f} ms")
     write_json(getattr(args, "json", None), figures)
     return 0
