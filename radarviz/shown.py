@@ -32,7 +32,7 @@ from typing import Callable
 __all__ = ["ShownTracker", "FIELD_LABEL", "MAX_LAG", "WAIT_S", "ACTIVE_S"]
 
 FIELD_LABEL = "radarviz-shown"
-MAX_LAG = 3  # drawn frames a tab may be behind before the player waits
+MAX_LAG = 2  # drawn frames a tab may be behind before the player waits
 WAIT_S = 1.0  # longest wait for one frame
 ACTIVE_S = 3.0  # a tab that acknowledged nothing for this long is not waited for
 QUIET_MS = 150  # no acknowledgement this soon after a user input event (viser throttles at 50 ms)

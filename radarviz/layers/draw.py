@@ -1,5 +1,5 @@
-"""Small drawing helpers shared by layers: box edges as line segments, ground images, polylines,
-flat ribbons.
+"""Small drawing helpers shared by layers: box edges, ground images, polylines, flat ribbons and
+prisms.
 
 Why ribbons: viser's line segments are "fat lines" (three's LineSegments2, a heavy vertex shader per
 segment instance). In software WebGL (SwiftShader, what the headless browser and GPU-less laptops
@@ -7,7 +7,8 @@ use) one 720-segment line node cost ~12 ms of every rendered frame, the same pol
 triangle ribbon with the "toon3" material ~0 ms (measured with viser 1.1.1, 1280x860; the default
 "standard" PBR material is the expensive part of a mesh there: a full-view quad took 127 ms a frame
 with it, 36 ms with toon3). Lines that lie on the ground (the RDM boundaries, range rings, the scale
-bar) are therefore drawn as toon-shaded ribbon meshes, with a width in metres.
+bar) are therefore drawn as toon-shaded ribbon meshes, and box edges as toon-shaded thin prisms
+(``EdgeMeshes``), all with a width in metres.
 """
 
 from __future__ import annotations
@@ -81,6 +82,70 @@ def update_ribbon(scene, handle, name: str, segments: np.ndarray, color, width_m
     return handle
 
 
+def prisms(segments: np.ndarray, width_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Thin square prisms (no end caps) around (K,2,3) segments, ``width_m`` thick: vertices (8K,3)
+    f32 and faces (8K,3) u32. A 3D line that is cheap in software WebGL (see the module docstring)."""
+    seg = np.asarray(segments, np.float32).reshape(-1, 2, 3)
+    if len(seg) == 0:
+        seg = np.zeros((1, 2, 3), np.float32)
+    d = seg[:, 1] - seg[:, 0]
+    d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+    ref = np.where(np.abs(d[:, 2:3]) < 0.9, np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 0.0, 0.0]]))
+    a = np.cross(d, ref)
+    a /= np.maximum(np.linalg.norm(a, axis=1, keepdims=True), 1e-9)
+    b = np.cross(d, a)
+    h = width_m / 2
+    ring = np.stack([a + b, a - b, -a - b, -a + b], 1) * h  # (K,4,3) corners around the axis
+    v = np.concatenate([seg[:, :1] + ring, seg[:, 1:] + ring], 1).reshape(-1, 3)  # 0-3 at p0, 4-7 at p1
+    quad = np.array([[0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]],
+                    np.uint32)
+    f = quad[None] + 8 * np.arange(len(seg), dtype=np.uint32)[:, None, None]
+    return v.astype(np.float32), f.reshape(-1, 3)
+
+
+class EdgeMeshes:
+    """Box edges (or any 3D segments) as toon-shaded prisms, one mesh per colour, re-used between
+    draws: a mesh has one colour in viser, and fat lines are slow in software WebGL (module
+    docstring). Meshes not needed by a draw are hidden, never left with stale geometry.
+
+    ``segments`` / ``colors`` are what the last ``show`` drew, in its input order."""
+
+    def __init__(self, scene, prefix: str, width_m: float) -> None:
+        self.scene, self.prefix, self.width_m = scene, prefix, width_m
+        self.handles: list = []
+        self.segments = np.zeros((0, 2, 3), np.float32)
+        self.colors = np.zeros((0, 3), np.uint8)
+
+    def show(self, segments: np.ndarray, colors: np.ndarray) -> None:
+        """Draw (K,2,3) segments with (K,3) uint8 colours (one per segment)."""
+        seg = np.asarray(segments, np.float32).reshape(-1, 2, 3)
+        col = np.asarray(colors, np.uint8).reshape(-1, 3)
+        uniq, inv = (np.unique(col, axis=0, return_inverse=True) if len(col)
+                     else (np.zeros((0, 3), np.uint8), np.zeros(0, int)))
+        inv = np.asarray(inv).reshape(-1)
+        for k, c in enumerate(uniq):
+            v, f = prisms(seg[inv == k], self.width_m)
+            if k == len(self.handles):
+                self.handles.append(self.scene.add_mesh_simple(
+                    f"{self.prefix}/{k}", v, f, color=tuple(int(x) for x in c), side="double", material="toon3",
+                    cast_shadow=False, receive_shadow=False))
+                continue
+            h = self.handles[k]
+            h.vertices, h.faces = v, f
+            if tuple(h.color) != tuple(int(x) for x in c):
+                h.color = tuple(int(x) for x in c)
+            if not h.visible:
+                h.visible = True
+        for h in self.handles[len(uniq):]:
+            if h.visible:
+                h.visible = False
+        self.segments, self.colors = seg, col
+
+    @property
+    def n_visible(self) -> int:
+        return sum(1 for h in self.handles if h.visible)
+
+
 def ground_image(scene, name: str, rgba: np.ndarray, extent_m: float, z: float):
     """A square image covering +-extent_m around the ego on the ground at height z (PNG keeps alpha)."""
     return scene.add_image(name, rgba, 2 * extent_m, 2 * extent_m, format="png", wxyz=TOPDOWN_WXYZ,
@@ -136,11 +201,3 @@ def update_points(scene, handle, name: str, points: np.ndarray, colors: np.ndarr
         handle.point_size = kw["point_size"]
     return handle
 
-
-def update_lines(scene, handle, name: str, points: np.ndarray, colors: np.ndarray, **kw):
-    """Line segments, created once and then updated in place."""
-    if handle is None:
-        return scene.add_line_segments(name, points, colors, **kw)
-    handle.points = points
-    handle.colors = colors
-    return handle

@@ -17,9 +17,10 @@ import numpy as np
 
 from radarviz.layers import colors
 from radarviz.layers.base import Layer
-from radarviz.layers.draw import LabelPool, box_segments, update_lines
+from radarviz.layers.draw import EdgeMeshes, LabelPool, box_segments
 
 SELECTED_COLOR = np.array([255, 0, 255], np.uint8)
+EDGE_WIDTH_M = 0.25  # ~1 px in the default top-down view; prisms, not fat lines (layers/draw.py)
 
 
 class LabelLayer(Layer):
@@ -34,7 +35,7 @@ class LabelLayer(Layer):
         self.selected: set[int] = set()
         self.renderers: list[Callable] = []
         self.last_boxes = None
-        self.lines = None
+        self.edges = EdgeMeshes(self.scene, f"/{self.name}/boxes", EDGE_WIDTH_M)
         self.n_drawn = 0
 
     def inputs(self, r) -> tuple:
@@ -63,10 +64,7 @@ class LabelLayer(Layer):
         self.last_boxes = boxes
         self.n_drawn = len(boxes)
         seg, col = box_segments(boxes, colors.fade(self.box_colors(r), self.opacity))
-        if len(seg) == 0:
-            seg, col = np.zeros((1, 2, 3), np.float32), np.full((1, 2, 3), 255, np.uint8)
-        self.lines = update_lines(self.scene, self.lines, f"/{self.name}/boxes", seg, col, thickness=2.5,
-                                  thickness_units="screen")
+        self.edges.show(seg, col[:, 0])
         if self.gui_counts.value and r.prop is not None and len(boxes):
             top = boxes.center.copy()
             top[:, 2] += boxes.size[:, 2] / 2 + 0.2

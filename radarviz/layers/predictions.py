@@ -7,7 +7,7 @@ import numpy as np
 
 from radarviz.layers import colors
 from radarviz.layers.base import Layer
-from radarviz.layers.draw import LabelPool, box_segments, polyline_segments, update_lines, update_ribbon
+from radarviz.layers.draw import EdgeMeshes, LabelPool, box_segments, polyline_segments, update_ribbon
 
 MAX_SCORE_LABELS = 30
 
@@ -65,7 +65,7 @@ class PredBoxLayer(Layer):
         self.gui_scores = gui.add_checkbox("Scores", True)
         self.gui_scores.on_update(lambda _e: self.changed())
         self.pool = LabelPool(self.scene, f"/{self.name}/scores")
-        self.lines = None
+        self.edges = EdgeMeshes(self.scene, f"/{self.name}/boxes", 0.2)
         self.n_drawn = 0
 
     def inputs(self, r) -> tuple:
@@ -75,9 +75,7 @@ class PredBoxLayer(Layer):
         boxes = r.preds
         if boxes is None or len(boxes) == 0:
             self.n_drawn = 0
-            seg, col = np.zeros((1, 2, 3), np.float32), np.full((1, 2, 3), 255, np.uint8)
-            self.lines = update_lines(self.scene, self.lines, f"/{self.name}/boxes", seg, col, thickness=2.0,
-                                      thickness_units="screen")
+            self.edges.show(np.zeros((0, 2, 3), np.float32), np.zeros((0, 3), np.uint8))
             self.pool.show([], np.zeros((0, 3)))
             return
         self.n_drawn = len(boxes)
@@ -85,9 +83,10 @@ class PredBoxLayer(Layer):
             c = colors.colormap(boxes.score, "turbo", 0, 1)
         else:
             c = colors.CLASS_COLORS[np.clip(boxes.label, 0, 2)]
+        if self.color_by == "score":  # one mesh per colour: a continuous colour map in 10 steps
+            c = colors.colormap(np.round(boxes.score * 10) / 10, "turbo", 0, 1)
         seg, col = box_segments(boxes, colors.fade(c, self.opacity))
-        self.lines = update_lines(self.scene, self.lines, f"/{self.name}/boxes", seg, col, thickness=2.0,
-                                  thickness_units="screen")
+        self.edges.show(seg, col[:, 0])
         if self.gui_scores.value:  # text is costly in the browser: the best MAX_SCORE_LABELS only
             top = np.argsort(-boxes.score, kind="stable")[:MAX_SCORE_LABELS]
             pos = boxes.center[top].copy()

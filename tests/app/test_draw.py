@@ -39,3 +39,50 @@ def test_ribbon_covers_each_segment_midline(points, width):
     length = np.linalg.norm(seg[:, 1, :2] - seg[:, 0, :2], axis=1)
     side = np.linalg.norm(quads[:, 3, :2] - quads[:, 0, :2], axis=1)
     np.testing.assert_allclose(side[length > 1e-3], width, rtol=1e-3, atol=1e-4)
+
+
+def test_prisms_surround_each_segment():
+    from radarviz.layers.draw import prisms
+
+    seg = np.array([[[0, 0, 0], [4, 0, 0]], [[1, 1, 0], [1, 1, 2]]], np.float32)  # along x, then vertical
+    v, f = prisms(seg, 0.2)
+    assert v.shape == (16, 3) and f.shape == (16, 3) and f.max() == 15
+    for k, (p0, p1) in enumerate(seg):
+        q = v[8 * k: 8 * k + 8]
+        d = (p1 - p0) / np.linalg.norm(p1 - p0)
+        # every corner is 0.1 * sqrt(2) from the axis, and the two rings sit at the two ends
+        rel = q - p0
+        off = rel - np.outer(rel @ d, d)
+        np.testing.assert_allclose(np.linalg.norm(off, axis=1), 0.1 * np.sqrt(2), rtol=1e-5)
+        np.testing.assert_allclose(sorted(set(np.round(rel @ d, 5))), [0.0, np.linalg.norm(p1 - p0)], atol=1e-5)
+
+
+class FakeMesh:
+    def __init__(self, v, f, color):
+        self.vertices, self.faces, self.color, self.visible = v, f, color, True
+
+
+class FakeScene:
+    def __init__(self):
+        self.added = []
+
+    def add_mesh_simple(self, name, v, f, color, **kw):
+        self.added.append(name)
+        return FakeMesh(v, f, color)
+
+
+def test_edge_meshes_one_mesh_per_colour_and_hide_the_rest():
+    from radarviz.layers.draw import EdgeMeshes
+
+    sc = FakeScene()
+    em = EdgeMeshes(sc, "/x", 0.2)
+    seg = np.random.default_rng(0).uniform(-5, 5, (6, 2, 3)).astype(np.float32)
+    col = np.array([[255, 0, 0]] * 3 + [[0, 255, 0]] * 2 + [[0, 0, 255]], np.uint8)
+    em.show(seg, col)
+    assert len(sc.added) == 3 and em.n_visible == 3
+    assert sorted(len(h.vertices) for h in em.handles) == [8, 16, 24]
+    em.show(seg[:2], col[:2])  # one colour left: the other meshes are hidden, not left stale
+    assert em.n_visible == 1 and len(sc.added) == 3 and len(em.handles[0].vertices) == 16
+    assert em.handles[0].color == (255, 0, 0)
+    em.show(np.zeros((0, 2, 3)), np.zeros((0, 3)))
+    assert em.n_visible == 0

@@ -104,9 +104,12 @@ def test_scrubbing_twenty_frames_leaves_no_stale_boxes(page, app):
     time.sleep(0.3)
     labels = app.layer("labels")
     expect, _ = box_segments(r.labels, np.zeros((len(r.labels), 3), np.uint8))
-    drawn = np.asarray(labels.lines.points)
-    if len(expect):
-        np.testing.assert_allclose(drawn, expect, atol=1e-4)
+    drawn = labels.edges.segments
+    np.testing.assert_allclose(drawn, expect.reshape(-1, 2, 3), atol=1e-4)
+    # one visible mesh per colour drawn, 8 prism vertices per edge: nothing left from earlier frames
+    visible = [h for h in labels.edges.handles if h.visible]
+    assert len(visible) == len(np.unique(labels.edges.colors, axis=0))
+    assert sum(len(h.vertices) for h in visible) == 8 * len(expect)
     assert labels.pool.n_visible == (len(r.labels) if labels.gui_counts.value else 0)
     pred = app.layer("pred_boxes")
     assert pred.n_drawn == (0 if r.preds is None else len(r.preds))
