@@ -7,10 +7,10 @@ Measures, on the demo session (800x800 grid), in a 1280x860 window:
     run after that (server compute + transfer + render). The same span timed from Python is printed
     too ("wall"): it adds playwright's round trips through a busy renderer;
   - a p_occ move, timed the same way (the RDM line comes in the same atomic update as the marker);
-  - the reference for both, in the same run: the same p_occ move with every layer hidden (what the
-    page costs when there is nothing to draw);
+  - the reference for both, in the same run: the same p_occ move with only the layer it changes
+    shown (the RDM boundaries; what the page costs for a scene change that is cheap to draw);
   - the software-WebGL cost of one rendered frame (median time the renderer waits for the frame's
-    pixels, GLES2::ReadPixels in a Chrome trace) with every layer on and with none;
+    pixels, GLES2::ReadPixels in a Chrome trace) with every layer on and with only the RDM layer;
   - switching frames on the server, data generated (issue 2): App.draw of a frame whose stages
     are cached, against the reference of the same draw with every cache cleared (timed in the same run);
   - live playback with inference at the demo model's size, per precision (fp32, bf16, INT8), from
@@ -179,10 +179,10 @@ def main(args: argparse.Namespace) -> int:
         box = web.slider_box(page, "p_occ (RDM)")
         net_before = app.pipeline.counts["network"]
         occ_runs, j = {}, 0
-        for tag in ("all", "none"):
-            if tag == "none":
+        for tag in ("all", "rdm"):
+            if tag == "rdm":
                 for layer in app.layers:
-                    layer.gui_visible.value = False
+                    layer.gui_visible.value = layer.name == "rdm"
                 app.wait_drawn(lambda r: True, timeout=60)
                 time.sleep(1.0)
             trace = tmp / f"trace_{tag}.json"
@@ -196,18 +196,18 @@ def main(args: argparse.Namespace) -> int:
             occ_runs[tag] = (occ, web.frame_render_ms(trace))
         t_occ = _latency("browser: p_occ move visible (all layers)", occ_runs["all"][0],
                          network_reruns=app.pipeline.counts["network"] - net_before)
-        t_occ0 = _latency("reference: p_occ move visible, every layer hidden", occ_runs["none"][0])
-        f_all, f_none = occ_runs["all"][1], occ_runs["none"][1]
+        t_occ0 = _latency("reference: p_occ move visible, only the RDM layer shown", occ_runs["rdm"][0])
+        f_all, f_none = occ_runs["all"][1], occ_runs["rdm"][1]
         for layer in app.layers:
             layer.gui_visible.value = True
         for t in (t_frame, t_occ, t_occ0):
             rows.append(dict(what=t.name, median_ms=t.median_ms, p10_ms=t.p10_ms, p90_ms=t.p90_ms, n=t.repeats,
                              marker_ms=t.extra["marker_ms"], wall_ms=t.extra["wall_ms"]))
-        for tag, f in (("all layers", f_all), ("every layer hidden", f_none)):
+        for tag, f in (("all layers", f_all), ("only the RDM layer", f_none)):
             rows.append(dict(what=f"browser: one rendered frame (software WebGL), {tag}", median_ms=f.median_ms,
                              p10_ms=f.p10_ms, p90_ms=f.p90_ms, n=f.repeats))
-        figures.update(browser_frame_change=t_frame, browser_p_occ=t_occ, browser_p_occ_no_layers=t_occ0,
-                       frame_render_all=f_all, frame_render_none=f_none,
+        figures.update(browser_frame_change=t_frame, browser_p_occ=t_occ, browser_p_occ_rdm_only=t_occ0,
+                       frame_render_all=f_all, frame_render_rdm_only=f_none,
                        p_occ_ratio_to_reference=t_occ.median_ms / t_occ0.median_ms)
 
         # -- live playback with inference, per precision ------------------------------------------
@@ -236,7 +236,7 @@ def main(args: argparse.Namespace) -> int:
     print_table(f"radarviz bench app (matmul {gflops:.0f} GFLOP/s in the same run)", rows,
                 ["what", "median_ms", "p10_ms", "p90_ms", "n", "marker_ms", "wall_ms"])
     print(f"\nserver frame switch cached vs caches cleared: {figures['server_ratio']:.1f}x faster")
-    print(f"browser p_occ move, all layers vs every layer hidden: {figures['p_occ_ratio_to_reference']:.1f}x slower; "
-          f"one frame {figures['frame_render_all'].median_ms:.0f} ms vs {figures['frame_render_none'].median_ms:.0f} ms")
+    print(f"browser p_occ move, all layers vs only the RDM layer: {figures['p_occ_ratio_to_reference']:.1f}x slower; "
+          f"one frame {figures['frame_render_all'].median_ms:.0f} ms vs {figures['frame_render_rdm_only'].median_ms:.0f} ms")
     write_json(getattr(args, "json", None), figures)
     return 0
