@@ -8,12 +8,14 @@ reach viser's keyboard camera controls.
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from core.bench.common import Timing
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
-RAF2 = "() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(() => r(0))))"
-"""Resolves after two animation frames: what was received has also been rendered."""
 
 
 def launch(playwright):
@@ -27,22 +29,19 @@ def slider_box(page, label: str):
     return row.locator("input.mantine-NumberInput-input").first
 
 
-def time_until_shown(page, box, value: str, shown: str, *, rendered: bool = False,
-                     timeout_ms: float = 60000) -> float:
-    """Type ``value`` into ``box``, press Enter, and return the milliseconds until the page text
-    contains ``shown`` (and, with ``rendered``, two animation frames later)."""
+def time_until_shown(page, box, value: str, shown: str, *, timeout_ms: float = 60000) -> float:
+    """Type ``value`` into ``box``, press Enter, and return the milliseconds, seen from Python, until
+    the page text contains ``shown`` (for what is visible, see ``latency_in_page``)."""
     box.fill(value)
     t0 = time.perf_counter()
     box.press("Enter")
     page.wait_for_function("s => document.body.innerText.includes(s)", arg=shown, polling="raf",
                            timeout=timeout_ms)
-    if rendered:
-        page.evaluate(RAF2)
     return (time.perf_counter() - t0) * 1e3
 
 
 # In-page latency probe. Timing from Python (playwright) adds the CDP round trips of a renderer
-# that is busy rendering software-WebGL frames (measured: 200-400 ms on top of what the page
+# that is busy rendering software-WebGL frames (measured: 170-250 ms on top of what the page
 # shows), so the browser benchmark times inside the page instead:
 #   start   = the `input` event of the typed value (what the user did),
 #   marker  = the page text contains the expected marker (the app rewrites it in the same atomic
@@ -123,7 +122,7 @@ def latency_in_page(page, box, value: str, shown: str, *, timeout_ms: float = 60
     return dict(visible_ms=s["visible"] - s["tInput"], marker_ms=s["marker"] - s["tInput"], wall_ms=wall)
 
 
-def frame_render_ms(trace_path) -> "Timing":
+def frame_render_ms(trace_path) -> Timing:
     """Per-frame software-WebGL cost from a Chrome trace (``browser.start_tracing(categories=["gpu"])``):
     the durations of GLES2::ReadPixels, where the renderer waits for SwiftShader to finish a frame and
     copies it out for the software compositor (one per rendered WebGL frame)."""

@@ -3,7 +3,7 @@ invalid) or by class, with the radar detection count as a text label.
 
 API for the labelling tools (radarviz.edits and panels/labels.py call these; see docs/app.md):
   ``layer.selected``            set of selected label indices (into ``result.frame.boxes``)
-  ``layer.set_selection(idx)``  select (drawn thicker, in the selection colour) and redraw
+  ``layer.set_selection(idx)``  select (drawn in the selection colour) and redraw
   ``layer.box_colors(r)``       (M,3) uint8 colours used in the last draw mode
   ``layer.renderers``           list of ``fn(layer, result)`` called after each draw (extra nodes)
   ``layer.last_boxes``          the Boxes drawn last (None before the first draw)

@@ -79,12 +79,10 @@ class PredBoxLayer(Layer):
             self.pool.show([], np.zeros((0, 3)))
             return
         self.n_drawn = len(boxes)
-        if self.color_by == "score":
-            c = colors.colormap(boxes.score, "turbo", 0, 1)
+        if self.color_by == "score":  # one mesh per colour: the colour map in 10 steps
+            c = colors.colormap(np.round(boxes.score * 10) / 10, "turbo", 0, 1)
         else:
             c = colors.CLASS_COLORS[np.clip(boxes.label, 0, 2)]
-        if self.color_by == "score":  # one mesh per colour: a continuous colour map in 10 steps
-            c = colors.colormap(np.round(boxes.score * 10) / 10, "turbo", 0, 1)
         seg, col = box_segments(boxes, colors.fade(c, self.opacity))
         self.edges.show(seg, col[:, 0])
         if self.gui_scores.value:  # text is costly in the browser: the best MAX_SCORE_LABELS only

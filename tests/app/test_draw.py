@@ -1,7 +1,6 @@
 """layers/draw.py: the ribbon meshes that replace fat lines on the ground."""
 
 import numpy as np
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
