@@ -244,9 +244,11 @@ class LabelsPanel:
         h = self.pick.get(key)
         dims = tuple(float(v) for v in boxes.size[j])
         if h is None:
+            # toon, not the default PBR material: 47 translucent standard boxes cost 3-9 ms a frame in
+            # software WebGL, toon ones ~0 (radarviz/layers/draw.py says why)
             h = self.scene.add_box(f"/edit/pick/{key.replace(':', '_')}", color=color, dimensions=dims,
                                    opacity=0.35 if sel else 0.18, position=tuple(float(v) for v in c), wxyz=wxyz,
-                                   cast_shadow=False, receive_shadow=False)
+                                   material="toon3", cast_shadow=False, receive_shadow=False)
             h.on_click(lambda ev, k=key: self.select(k, ev))
             self.pick[key] = h
         else:
