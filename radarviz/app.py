@@ -126,8 +126,7 @@ class App:
         gui = self.server.gui
         self.timeline = timeline.TimelinePanel(self)
         self.panels.append(self.timeline)
-        self.shown = ShownTracker(gui)  # what each tab has shown: playback waits for slow browsers
-        self.server.on_client_disconnect(lambda client: self.shown.forget(client.client_id))
+        self.shown = ShownTracker(self.server)  # what each tab has shown: playback waits for slow browsers
         tabs = gui.add_tab_group()
         self.tabs = tabs
         self.ground = GroundCompositor(self.server.scene, [cls.name for cls in LAYERS if cls.on_ground])

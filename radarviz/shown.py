@@ -58,21 +58,28 @@ SCRIPT_HTML = '<img src="data:," style="display:none" onerror="' + _SCRIPT + '">
 
 
 class ShownTracker:
-    """The last frame each tab (viser client id) has shown, and when it said so."""
+    """The last frame each tab (viser client id) has shown, and when it said so.
 
-    def __init__(self, gui=None, *, clock: Callable[[], float] = time.monotonic) -> None:
+    With a ``server``, every tab that connects gets its own hidden field and script (viser's
+    per-client GUI), so one tab's acknowledgements are never mixed with another's."""
+
+    def __init__(self, server=None, *, clock: Callable[[], float] = time.monotonic) -> None:
         self._clock = clock
         self._shown: dict[int, tuple[int, float]] = {}
         self._cond = threading.Condition()
-        if gui is not None:
-            self.field = gui.add_text(FIELD_LABEL, "")
-            self.html = gui.add_html(SCRIPT_HTML)
+        if server is not None:
+            server.on_client_connect(self._attach)
+            server.on_client_disconnect(lambda client: self.forget(client.client_id))
 
-            @self.field.on_update
-            def _(event) -> None:
-                text = str(self.field.value).strip()
-                if event.client is not None and text.isdigit():
-                    self.record(event.client.client_id, int(text))
+    def _attach(self, client) -> None:
+        field = client.gui.add_text(FIELD_LABEL, "")
+        client.gui.add_html(SCRIPT_HTML)
+
+        @field.on_update
+        def _(_event) -> None:
+            text = str(field.value).strip()
+            if text.isdigit():
+                self.record(client.client_id, int(text))
 
     def record(self, client_id: int, frame: int) -> None:
         with self._cond:
