@@ -103,16 +103,37 @@ def prisms(segments: np.ndarray, width_m: float) -> tuple[np.ndarray, np.ndarray
     return v.astype(np.float32), f.reshape(-1, 3)
 
 
-class EdgeMeshes:
+class _NodePool:
+    """Scene nodes re-used between draws; those a draw does not need are hidden, never left stale."""
+
+    def __init__(self, scene, prefix: str) -> None:
+        self.scene, self.prefix, self.handles = scene, prefix, []
+
+    @staticmethod
+    def _unhide(h) -> None:
+        if not h.visible:
+            h.visible = True
+
+    def _hide_from(self, used: int) -> None:
+        for h in self.handles[used:]:
+            if h.visible:
+                h.visible = False
+
+    @property
+    def n_visible(self) -> int:
+        return sum(1 for h in self.handles if h.visible)
+
+
+class EdgeMeshes(_NodePool):
     """Box edges (or any 3D segments) as toon-shaded prisms, one mesh per colour, re-used between
     draws: a mesh has one colour in viser, and fat lines are slow in software WebGL (module
-    docstring). Meshes not needed by a draw are hidden, never left with stale geometry.
+    docstring).
 
     ``segments`` / ``colors`` are what the last ``show`` drew, in its input order."""
 
     def __init__(self, scene, prefix: str, width_m: float) -> None:
-        self.scene, self.prefix, self.width_m = scene, prefix, width_m
-        self.handles: list = []
+        super().__init__(scene, prefix)
+        self.width_m = width_m
         self.segments = np.zeros((0, 2, 3), np.float32)
         self.colors = np.zeros((0, 3), np.uint8)
 
@@ -134,16 +155,9 @@ class EdgeMeshes:
             h.vertices, h.faces = v, f
             if tuple(h.color) != tuple(int(x) for x in c):
                 h.color = tuple(int(x) for x in c)
-            if not h.visible:
-                h.visible = True
-        for h in self.handles[len(uniq):]:
-            if h.visible:
-                h.visible = False
+            self._unhide(h)
+        self._hide_from(len(uniq))
         self.segments, self.colors = seg, col
-
-    @property
-    def n_visible(self) -> int:
-        return sum(1 for h in self.handles if h.visible)
 
 
 def ground_image(scene, name: str, rgba: np.ndarray, extent_m: float, z: float):
@@ -152,11 +166,8 @@ def ground_image(scene, name: str, rgba: np.ndarray, extent_m: float, z: float):
                            position=(0.0, 0.0, z), cast_shadow=False, receive_shadow=False)
 
 
-class LabelPool:
+class LabelPool(_NodePool):
     """Re-used text labels (one scene node each); extras are hidden, never left with stale text."""
-
-    def __init__(self, scene, prefix: str) -> None:
-        self.scene, self.prefix, self.handles = scene, prefix, []
 
     def show(self, texts: list[str], positions: np.ndarray) -> None:
         for k, (text, pos) in enumerate(zip(texts, positions)):
@@ -167,15 +178,8 @@ class LabelPool:
             if h.text != text:  # text layout is the expensive part in the browser
                 h.text = text
             h.position = tuple(float(v) for v in pos)
-            if not h.visible:
-                h.visible = True
-        for h in self.handles[len(texts):]:
-            if h.visible:
-                h.visible = False
-
-    @property
-    def n_visible(self) -> int:
-        return sum(1 for h in self.handles if h.visible)
+            self._unhide(h)
+        self._hide_from(len(texts))
 
 
 def keep_point_shader(scene, name: str = "/_keep/points"):
