@@ -15,7 +15,7 @@ import numpy as np
 
 from core import geometry
 
-__all__ = ["RadarPoints", "LidarSweep", "Boxes", "Frame", "SensorInfo", "Sequence", "MemorySequence",
+__all__ = ["RadarPoints", "LidarSweep", "Boxes", "Frame", "SensorInfo", "Sequence", "SequenceView", "MemorySequence",
            "CLASS_NAMES"]
 
 CLASS_NAMES: tuple[str, ...] = ("vehicle", "pedestrian", "cyclist")
@@ -277,6 +277,25 @@ class Sequence(abc.ABC):
     @property
     def radar_sensors(self) -> list[int]:
         return [i for i, s in enumerate(self.sensors) if s.kind == "radar"]
+
+
+class SequenceView(Sequence):
+    """A Sequence over ``base`` that changes only ``frame(i)``: name, sensors, times, poses,
+    ``radar_between`` and ``pose_at`` are the base's. Subclasses override ``frame``."""
+
+    def __init__(self, base: Sequence) -> None:
+        self.base = base
+        self.name, self.sensors, self.times = base.name, base.sensors, base.times
+        self.pose_times, self.pose_matrices = base.pose_times, base.pose_matrices
+
+    def frame(self, i: int) -> Frame:
+        return self.base[i]
+
+    def radar_between(self, t0: float, t1: float) -> RadarPoints:
+        return self.base.radar_between(t0, t1)
+
+    def pose_at(self, t: np.ndarray | float) -> np.ndarray:
+        return self.base.pose_at(t)
 
 
 @dataclass

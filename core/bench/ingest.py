@@ -27,25 +27,21 @@ from typing import Any
 import numpy as np
 
 from core.bench.common import Timing, matmul_gflops, print_table, write_json, run_standalone
-from core.types import Frame, LidarSweep, Sequence
+from core.types import Frame, LidarSweep, Sequence, SequenceView
 
 
-class _ThinLidar(Sequence):
+class _ThinLidar(SequenceView):
     """The same drive with every ``step``-th LiDAR point (keeps tables full size, point files small)."""
 
     def __init__(self, base: Sequence, step: int) -> None:
-        self.base, self.step = base, step
-        self.name, self.sensors, self.times = base.name, base.sensors, base.times
-        self.pose_times, self.pose_matrices = base.pose_times, base.pose_matrices
+        super().__init__(base)
+        self.step = step
 
     def frame(self, i: int) -> Frame:
         f = self.base[i]
         lid = f.lidar.select(slice(None, None, self.step))
         return Frame(f.index, f.t, f.world_from_rig, LidarSweep(lid.xyz, lid.intensity, lid.ring, f.t), f.boxes,
                      f.drivable)
-
-    def radar_between(self, t0: float, t1: float):
-        return self.base.radar_between(t0, t1)
 
 
 def _paired(name_a: str, fn_a, name_b: str, fn_b, repeats: int) -> tuple[Timing, Timing]:

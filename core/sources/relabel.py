@@ -34,7 +34,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from core.errors import DataError
-from core.types import CLASS_NAMES, Boxes, Frame, Sequence
+from core.types import CLASS_NAMES, Boxes, Frame, Sequence, SequenceView
 
 __all__ = ["FORMAT_ID", "CorrectedLabels", "load_corrected_labels", "with_labels", "LabelledSequence"]
 
@@ -179,24 +179,17 @@ def load_corrected_labels(path: str | Path) -> CorrectedLabels:
                            digests={i: _boxes_digest(b) for i, b in boxes.items()})
 
 
-class LabelledSequence(Sequence):
+class LabelledSequence(SequenceView):
     """``seq`` with the frames listed in ``labels`` carrying the corrected boxes; all else delegated."""
 
     def __init__(self, seq: Sequence, labels: CorrectedLabels) -> None:
-        self.base, self.labels = seq, labels
-        self.name, self.sensors, self.times = seq.name, seq.sensors, seq.times
-        self.pose_times, self.pose_matrices = seq.pose_times, seq.pose_matrices
+        super().__init__(seq)
+        self.labels = labels
 
     def frame(self, i: int) -> Frame:
         f = self.base[i]
         b = self.labels.boxes.get(i)
         return f if b is None else dataclasses.replace(f, boxes=b.select(slice(None)))
-
-    def radar_between(self, t0: float, t1: float):
-        return self.base.radar_between(t0, t1)
-
-    def pose_at(self, t):
-        return self.base.pose_at(t)
 
     def __getattr__(self, name: str):  # anything else a source offers (only called for missing attributes)
         if name in ("base", "labels"):

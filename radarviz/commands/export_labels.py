@@ -2,17 +2,9 @@
 
 The labels are the source's labels with the session's journal (labels.journal) applied.
 
-``--format json`` (our schema, ``"format": "radarviz-labels/1"``)::
-
-    {"format": "radarviz-labels/1", "session": "demo", "sequence": "<name>", "classes": [...],
-     "frames": [{"index": 0, "t": 0.0, "world_from_rig": [[4x4]],
-                 "boxes": [{"key": "f0:b3", "center": [x, y, z], "size": [l, w, h], "yaw": a,
-                            "label": "vehicle", "label_id": 0, "track_id": 7, "velocity": [vx, vy],
-                            "ignore": false, "edited": true, "num_lidar_pts": 40, "num_radar_pts": 5}]}],
-     "deleted": ["f3:b1", ...], "journal_warnings": [...]}
-
-  Boxes in the rig frame of their frame (x forward, y left, z up; metres, radians, m/s);
-  ``ignore`` = kept out of training and evaluation; ``edited`` = touched by an edit.
+``--format json``: our ``radarviz-labels/1`` schema, documented once in ``core.sources.relabel``
+(which reads it back for ``train --labels`` / ``eval --labels``). ``ignore`` = kept out of training
+and evaluation; ``edited`` = touched by an edit.
 
 ``--format nuscenes``:
 
