@@ -22,3 +22,15 @@ class DataError(ValueError):
 def data_error(path: str | Path | None, message: str) -> DataError:
     """Build (not raise) a DataError; lets callers write ``raise data_error(p, "...") from e``."""
     return DataError(message, path=path)
+
+
+class SkippedRecordWarning(UserWarning):
+    """A record of the input (a table row, a message, a journal line) was left out, and why.
+
+    Readers warn with it where the reference tool would skip the record too; commands collect these
+    warnings and list them in what they report (eval's report, the app's notifications).
+    """
+
+
+class SkippedSweepWarning(SkippedRecordWarning):
+    """A radar or LiDAR sweep could not be read and was left out."""

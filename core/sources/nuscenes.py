@@ -38,7 +38,7 @@ from typing import Any, Literal
 import numpy as np
 
 from core import geometry
-from core.errors import DataError
+from core.errors import DataError, SkippedSweepWarning
 from core.sources import pcd
 from core.sources.nuscenes_tables import TABLES, Tables
 from core.sources.poses import PoseTrack, transform_points
@@ -59,10 +59,6 @@ CATEGORY_TO_CLASS: dict[str, int] = {
     "vehicle.bicycle": 2, "vehicle.motorcycle": 2,
 }
 _MAX_VEL_DT_S = 1.5  # the devkit's box_velocity max_time_diff
-
-
-class SkippedSweepWarning(UserWarning):
-    """A radar or LiDAR sweep could not be read and was left out."""
 
 
 def _pose_matrix(rec: dict[str, Any]) -> np.ndarray:

@@ -49,7 +49,7 @@ from core import geometry
 from core.config import read_toml
 from core.errors import DataError
 from core.sources import labels_json, ros_msgs
-from core.sources.nuscenes import SkippedSweepWarning
+from core.errors import SkippedSweepWarning
 from core.sources.poses import PoseTrack, transform_points
 from core.sources.ros_pointcloud import to_columns
 from core.types import Boxes, Frame, LidarSweep, RadarPoints, Sequence, SensorInfo
