@@ -21,9 +21,35 @@ returns one scene:
 * ``sensors``: the radar channels (RADAR_FRONT, _FRONT_LEFT, _FRONT_RIGHT, _BACK_LEFT, _BACK_RIGHT, then
   any other radar channel in table order) and LIDAR_TOP; poses from the scene's ego_pose records.
 
-A bad sweep (missing, truncated, wrong header, NaN) is skipped with a :class:`SkippedSweepWarning`
-that counts how many were skipped so far (``on_bad_sweep="raise"`` raises the DataError instead);
-a bad LiDAR file gives an empty sweep the same way.
+Bad records. Every record the scene uses (its scene, samples, sample_data of radar and LiDAR
+channels, their ego_pose, calibrated_sensor and sensor, the annotations of its samples with their
+prev / next neighbours, instances and categories) is checked once on open against
+:data:`core.sources.nuscenes_tables.SCHEMA`; records of other scenes are not read. What the official
+devkit (1.2.0, checked) does with each problem, and what happens here:
+
+* missing key (``rotation`` of an ego_pose, ``size`` of an annotation, ``timestamp``, ``channel``, ...):
+  the devkit raises a bare KeyError; here a DataError naming the table file, the record's token and
+  the key. Optional here: ``num_lidar_pts`` / ``num_radar_pts`` (-1 = unknown), ``is_key_frame``
+  (false), a scene's ``name`` (its token).
+* wrong type (a string translation, a float timestamp, a non-string token or filename): devkit
+  TypeErrors or silent garbage; here a DataError (file, token, key, what was expected).
+* NaN / inf in a translation, size or rotation: the devkit's eval refuses them in annotations (an
+  AssertionError) and passes them through ego poses and extrinsics (NaN points and boxes); here a
+  DataError for all of them. Huge values (|translation| > 1e7 m, sizes outside (0, 1000] m,
+  |timestamp| >= 2**53 us) likewise: they would overflow float32 frames.
+* zero quaternion: the devkit builds a zero rotation matrix for an annotation (yaw 0, silently) and
+  raises ZeroDivisionError for an ego pose; here a DataError. A non-unit quaternion is normalised
+  by the devkit; here it is accepted (and normalised) when its norm is within 1e-3 of 1 (rounding
+  in a writer) and a DataError beyond (a broken record, not rounding).
+* dangling token, duplicate token, a table that is not a list, bad JSON or bytes that are not UTF-8:
+  DataError on open (:class:`~core.sources.nuscenes_tables.Tables`).
+* skipped, as the devkit does: sample_data of camera channels, annotations of categories outside the
+  three classes (the devkit's detection eval drops them too) — not problems, nothing is reported.
+* a bad point file (missing, truncated, wrong header, NaN / inf or out-of-range values): the devkit
+  raises or returns NaN points; here the sweep is skipped with a :class:`SkippedSweepWarning` (a
+  :class:`core.errors.SkippedRecordWarning`) that counts how many were skipped so far
+  (``on_bad_sweep="raise"`` raises the DataError instead); a bad LiDAR file gives an empty sweep the
+  same way. Nothing non-finite reaches a frame, a box or the radar.
 """
 
 from __future__ import annotations
@@ -134,9 +160,11 @@ class NuScenesSequence(Sequence):
         if not rows:
             raise DataError("scene table is empty", path=self.db.path("scene"))
         if scene is None:
+            self.db.check("scene", rows[:1])
             return rows[0]
         for s in rows:
             if s.get("name") == scene or s["token"] == scene:
+                self.db.check("scene", [s])
                 return s
         names = [str(s.get("name")) for s in rows]
         raise DataError(f"no scene named {scene!r} (scenes: {', '.join(names[:12])}"
@@ -144,9 +172,12 @@ class NuScenesSequence(Sequence):
 
     def _index_scene(self) -> None:
         db = self.db
-        samples = {s["token"] for s in db.rows["sample"] if s["scene_token"] == self.scene_token}
-        if not samples:
+        # foreign keys are checked on open (Tables); every other key used is checked here, per record used
+        sample_recs = [s for s in db.rows["sample"] if s["scene_token"] == self.scene_token]
+        if not sample_recs:
             raise DataError(f"scene {self.name!r} has no samples", path=db.path("sample"))
+        db.check("sample", sample_recs)
+        samples = {s["token"] for s in sample_recs}
         self._samples = samples
         calib = db.by_token["calibrated_sensor"]
         sensor = db.by_token["sensor"]
@@ -157,15 +188,20 @@ class NuScenesSequence(Sequence):
                 continue
             cs = calib[sd["calibrated_sensor_token"]]
             sen = sensor[cs["sensor_token"]]
-            ch = sen.get("channel", "")
-            mod = sen.get("modality", "")
+            db.check("sensor", [sen])
+            ch, mod = sen["channel"], sen["modality"]
             if mod not in ("radar", "lidar"):
                 continue
+            if modality.setdefault(ch, mod) != mod:
+                raise DataError(f"channel {ch!r} is both {modality[ch]} and {mod} (sensor {sen['token']!r})",
+                                path=db.path("sensor"))
+            db.check("sample_data", [sd])
+            db.check("calibrated_sensor", [cs])
+            db.check("ego_pose", [db.by_token["ego_pose"][sd["ego_pose_token"]]])
             by_channel.setdefault(ch, []).append(sd)
-            modality[ch] = mod
         radar_names = [c for c in RADAR_CHANNELS if c in by_channel]
-        radar_names += [s["channel"] for s in db.rows["sensor"] if s.get("modality") == "radar"
-                        and s["channel"] in by_channel and s["channel"] not in radar_names]
+        radar_names += [s.get("channel") for s in db.rows["sensor"] if s.get("modality") == "radar"
+                        and s.get("channel") in by_channel and s.get("channel") not in radar_names]
         if LIDAR_CHANNEL not in by_channel:
             lidars = [c for c, m in modality.items() if m == "lidar"]
             if not lidars:
@@ -206,9 +242,17 @@ class NuScenesSequence(Sequence):
 
         # annotations by sample; instance row numbers as track ids
         self._ann_by_sample: dict[str, list[dict[str, Any]]] = {}
-        for a in db.rows["sample_annotation"]:
-            if a["sample_token"] in samples:
-                self._ann_by_sample.setdefault(a["sample_token"], []).append(a)
+        anns = [a for a in db.rows["sample_annotation"] if a["sample_token"] in samples]
+        db.check("sample_annotation", anns)
+        sa = db.by_token["sample_annotation"]
+        neighbours = [sa[a[k]] for a in anns for k in ("prev", "next") if a[k]]  # used by the box velocity
+        db.check("sample_annotation", neighbours, keys=("sample_token", "translation"))
+        db.check("sample", [db.by_token["sample"][a["sample_token"]] for a in neighbours], keys=("timestamp",))
+        insts = [db.by_token["instance"][a["instance_token"]] for a in anns]
+        db.check("instance", insts)
+        db.check("category", [db.by_token["category"][i["category_token"]] for i in insts])
+        for a in anns:
+            self._ann_by_sample.setdefault(a["sample_token"], []).append(a)
         self._instance_row = {r["token"]: i for i, r in enumerate(db.rows["instance"])}
 
     # ---- frames --------------------------------------------------------------------------------
@@ -245,13 +289,9 @@ class NuScenesSequence(Sequence):
                 labels.append(CATEGORY_TO_CLASS[cat])
         if not keep:
             return Boxes.empty()
-        try:
-            center = np.asarray([a["translation"] for a in keep], dtype=np.float64)
-            wlh = np.asarray([a["size"] for a in keep], dtype=np.float64)
-            q = np.asarray([a["rotation"] for a in keep], dtype=np.float64)
-        except (KeyError, ValueError) as e:
-            raise DataError(f"annotation of sample {self._lidar.sample_tokens[i]!r} lacks or has a malformed "
-                            f"translation/size/rotation: {e}", path=db.path("sample_annotation")) from None
+        center = np.asarray([a["translation"] for a in keep], dtype=np.float64)  # checked on open
+        wlh = np.asarray([a["size"] for a in keep], dtype=np.float64)
+        q = np.asarray([a["rotation"] for a in keep], dtype=np.float64)
         yaw = geometry.yaw_of(geometry.quat_to_rot(q))
         vel = np.stack([self._velocity(a) for a in keep])
         world = Boxes(center=center, size=wlh[:, [1, 0, 2]], yaw=yaw, label=np.asarray(labels),

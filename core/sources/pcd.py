@@ -7,7 +7,10 @@ x, y, z in metres in the radar's own frame (z = 0: the ARS408 is a 2-D sensor), 
 vx_comp, vy_comp in m/s in the sensor frame, rcs in dBsm.
 
 The parsers check the header strictly (fields, sizes, types, counts, point count, DATA binary)
-and raise :class:`core.errors.DataError` naming the file and what is wrong.
+and the values (finite and within :data:`BOUNDS`: positions within 10 km, speeds within 1000 m/s, RCS
+within +-1000 dBsm, LiDAR rings in -1..32767) and raise :class:`core.errors.DataError` naming the file,
+the field and the first bad record: a file with a NaN or absurd point is refused whole (the nuScenes
+reader then skips that sweep with a reported warning), never returned with non-finite values.
 """
 
 from __future__ import annotations
@@ -38,6 +41,26 @@ assert RADAR_DTYPE.itemsize == 43
 
 LIDAR_COLUMNS: tuple[str, ...] = ("x", "y", "z", "intensity", "ring")
 _MAX_HEADER = 4096
+
+# field -> (low, high), inclusive: the physical range a value must lie in (NaN / inf never do).
+BOUNDS: dict[str, tuple[float, float]] = {
+    "x": (-1e4, 1e4), "y": (-1e4, 1e4), "z": (-1e4, 1e4),                          # m
+    "rcs": (-1e3, 1e3),                                                             # dBsm
+    "vx": (-1e3, 1e3), "vy": (-1e3, 1e3), "vx_comp": (-1e3, 1e3), "vy_comp": (-1e3, 1e3),  # m/s
+    "intensity": (-1e6, 1e6), "ring": (-1, 32767),
+}
+
+
+def _check_values(path: Path, columns: dict[str, np.ndarray], what: str) -> None:
+    """DataError naming the first field with a non-finite or out-of-range value (and its record)."""
+    for name, col in columns.items():
+        lo, hi = BOUNDS[name]
+        bad = ~((col >= lo) & (col <= hi))  # NaN compares False: it is bad too
+        if bad.any():
+            k = int(np.argmax(bad))
+            kind = f"NaN or inf {name}" if not np.isfinite(col[k]) else f"{name} out of range [{lo:g}, {hi:g}]"
+            raise DataError(f"{int(bad.sum())} of {len(col)} {what} have {kind} (first at record {k}: "
+                            f"{float(col[k])!r})", path=path)
 
 
 def radar_header(n_points: int) -> bytes:
@@ -130,7 +153,8 @@ def read_radar_pcd(path: str | Path, *, check_finite: bool = True) -> np.ndarray
     """Parse one nuScenes radar ``.pcd`` -> structured array (N,) of :data:`RADAR_DTYPE` (a copy).
 
     Raises DataError for a missing / unreadable file, a header other than the 18-field layout,
-    a truncated body, or (``check_finite``) NaN / inf in x, y, z, rcs or the velocities.
+    a truncated body, or (``check_finite``) NaN / inf or a value outside :data:`BOUNDS` in x, y, z,
+    rcs or the velocities.
     """
     path = Path(path)
     blob = _read_bytes(path, "radar sweep")
@@ -143,13 +167,8 @@ def read_radar_pcd(path: str | Path, *, check_finite: bool = True) -> np.ndarray
                         path=path)
     arr = np.frombuffer(blob, dtype=RADAR_DTYPE, count=n, offset=offset).copy()
     if check_finite and n:
-        total = np.zeros(n)  # the float64 sum of the float fields is finite iff every one is
-        for f in ("x", "y", "z", "rcs", "vx", "vy", "vx_comp", "vy_comp"):
-            total += arr[f]
-        bad = ~np.isfinite(total)
-        if bad.any():
-            raise DataError(f"{int(bad.sum())} of {n} points have NaN or inf values (first at record "
-                            f"{int(np.argmax(bad))})", path=path)
+        _check_values(path, {f: arr[f] for f in ("x", "y", "z", "rcs", "vx", "vy", "vx_comp", "vy_comp")},
+                      "points")
     return arr
 
 
@@ -191,7 +210,9 @@ def devkit_filter_mask(points: np.ndarray, *, invalid_states=(0,), dynprop_state
 
 
 def read_lidar_bin(path: str | Path, *, check_finite: bool = True) -> np.ndarray:
-    """nuScenes LiDAR ``.pcd.bin`` -> (N,5) float32: x, y, z (m, sensor frame), intensity, ring."""
+    """nuScenes LiDAR ``.pcd.bin`` -> (N,5) float32: x, y, z (m, sensor frame), intensity, ring.
+
+    ``check_finite``: DataError for NaN / inf or a value outside :data:`BOUNDS` in any column."""
     path = Path(path)
     blob = _read_bytes(path, "LiDAR sweep")
     if len(blob) % 20:
@@ -199,9 +220,7 @@ def read_lidar_bin(path: str | Path, *, check_finite: bool = True) -> np.ndarray
                         "truncated or not a nuScenes LiDAR file", path=path)
     arr = np.frombuffer(blob, dtype="<f4").reshape(-1, 5)  # read-only view of the file's bytes
     if check_finite and len(arr):
-        bad = ~np.isfinite(arr[:, 0] + arr[:, 1] + arr[:, 2] + arr[:, 3])  # NaN / inf in any of x y z intensity
-        if bad.any():
-            raise DataError(f"{int(bad.sum())} of {len(arr)} LiDAR points have NaN or inf values", path=path)
+        _check_values(path, {name: arr[:, i] for i, name in enumerate(LIDAR_COLUMNS)}, "LiDAR points")
     return arr
 
 
