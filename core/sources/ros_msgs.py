@@ -15,12 +15,16 @@ import numpy as np
 from core import geometry
 
 __all__ = ["typestore", "POINTCLOUD2", "RADARSCAN", "TFMESSAGE", "ODOMETRY", "header", "transform_stamped",
-           "tf_to_matrix", "stamp_to_ns", "ns_to_stamp"]
+           "tf_to_matrix", "transform_problem", "stamp_to_ns", "ns_to_stamp", "MAX_ABS_TRANSLATION_M",
+           "QUAT_NORM_TOL"]
 
 POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"
 RADARSCAN = "radar_msgs/msg/RadarScan"
 TFMESSAGE = "tf2_msgs/msg/TFMessage"
 ODOMETRY = "nav_msgs/msg/Odometry"
+
+MAX_ABS_TRANSLATION_M = 1e7  # beyond any map frame, well inside float32 after composition
+QUAT_NORM_TOL = 0.01  # tf2's own check: it ignores a transform whose |‖q‖ - 1| exceeds this
 
 _RADAR_RETURN = """float32 range
 float32 azimuth
@@ -80,9 +84,28 @@ def transform_stamped(ts: Any, ns: int, parent: str, child: str, T: np.ndarray, 
                            rotation=Quat(x=float(q[1]), y=float(q[2]), z=float(q[3]), w=float(q[0]))))
 
 
+def transform_problem(translation: Any, rotation: Any) -> str | None:
+    """Why tf2 would ignore this transform (None: usable): NaN / inf (tf2's TF_NAN_INPUT), a quaternion
+    whose norm is not 1 within :data:`QUAT_NORM_TOL` (TF_DENORMALIZED_QUATERNION), or, beyond tf2, a
+    translation farther than :data:`MAX_ABS_TRANSLATION_M`."""
+    t = np.array([translation.x, translation.y, translation.z], dtype=np.float64)
+    q = np.array([rotation.w, rotation.x, rotation.y, rotation.z], dtype=np.float64)
+    if not (np.isfinite(t).all() and np.isfinite(q).all()):
+        return f"NaN or inf in the transform (translation {t.tolist()}, quaternion wxyz {q.tolist()})"
+    norm = float(np.linalg.norm(q))
+    if abs(norm - 1.0) > QUAT_NORM_TOL:
+        return f"quaternion wxyz {q.tolist()} is not normalised (norm {norm:.6g})"
+    if np.abs(t).max() > MAX_ABS_TRANSLATION_M:
+        return f"translation {t.tolist()} is out of range (> {MAX_ABS_TRANSLATION_M:g} m)"
+    return None
+
+
 def tf_to_matrix(translation: Any, rotation: Any) -> np.ndarray:
-    """geometry_msgs Vector3 + Quaternion (x, y, z, w) -> 4x4."""
+    """geometry_msgs Vector3 + Quaternion (x, y, z, w) -> 4x4 (the quaternion normalised).
+
+    Callers check the values with :func:`transform_problem` first; a zero or non-finite quaternion
+    here is a programming error."""
     q = np.array([rotation.w, rotation.x, rotation.y, rotation.z], dtype=np.float64)
     if not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-9:
-        q = np.array([1.0, 0.0, 0.0, 0.0])
+        raise ValueError(f"unusable quaternion {q.tolist()} (check transform_problem first)")
     return geometry.se3(geometry.quat_to_rot(q), [translation.x, translation.y, translation.z])

@@ -29,9 +29,25 @@ v_r / doppler / doppler_velocity / vel / v; azimuth / az; elevation / el; range 
 driver gives it), the nuScenes 18-field layout (vx, vy, vx_comp, vy_comp -> radial components, devkit
 filters), or radar_msgs/RadarScan (range, azimuth, elevation, doppler_velocity, amplitude taken as RCS).
 Without a compensated column, doppler_comp = doppler + the sensor's own velocity (from the ego poses
-and the extrinsic) along the line of sight. Time = header stamp (ns -> s); non-finite points are dropped.
+and the extrinsic) along the line of sight. Time = header stamp (ns -> s).
 Radar is decoded once on open (all of it); LiDAR messages are indexed on open and decoded per frame.
-A message that does not decode is skipped with a :class:`SkippedSweepWarning` counting the skips.
+
+Bad input, and what happens (never an exception other than DataError, never a non-finite output):
+
+* a message that does not decode (truncated data, a PointCloud2 layout that does not fit its bytes,
+  a field of the wrong type or count) is skipped with a :class:`SkippedSweepWarning` counting the skips;
+* points with NaN / inf are dropped: silently where the cloud says so (``is_dense = false`` is how
+  PointCloud2 announces NaN placeholders, e.g. no-return beams), with a reported skip where it
+  claims to be dense and for RadarScan; finite values outside :data:`core.sources.pcd.BOUNDS`
+  (positions beyond 10 km, speeds beyond 1000 m/s, |RCS| > 1000 dBsm) are dropped and reported;
+  LiDAR rings outside 0..32767 become -1 (unknown);
+* a /tf, /tf_static or odometry transform that tf2 ignores (NaN / inf, a quaternion whose norm is
+  not 1 within 0.01, a transform of a frame to itself or with an empty frame id) is ignored too,
+  and reported; so is a translation beyond 1e7 m;
+* with ``on_bad_message="raise"`` every reported skip is a DataError instead;
+* everything else (a bag that does not open, a mapping that does not fit the bag, no usable pose
+  chain, a label sidecar with bad or non-finite entries, radar stamps spanning more than
+  :data:`MAX_SPAN_S` without a LiDAR topic): a DataError naming the bag (and topic).
 """
 
 from __future__ import annotations
@@ -41,7 +57,7 @@ import threading
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -50,6 +66,7 @@ from core.config import read_toml
 from core.errors import DataError
 from core.sources import labels_json, ros_msgs
 from core.errors import SkippedSweepWarning
+from core.sources.pcd import BOUNDS
 from core.sources.poses import PoseTrack, transform_points
 from core.sources.ros_pointcloud import to_columns
 from core.types import Boxes, Frame, LidarSweep, RadarPoints, Sequence, SensorInfo
@@ -70,6 +87,7 @@ _LIDAR_INTENSITY = ("intensity", "i", "reflectivity")
 _LIDAR_RING = ("ring", "channel", "laser_id", "line")
 _BASE_CANDIDATES = ("base_link", "base_footprint", "ego_vehicle", "ego", "vehicle")
 _WORLD_CANDIDATES = ("map", "world", "odom")
+MAX_SPAN_S = 1e5  # a recording longer than ~ 28 h without LiDAR frames is a broken stamp, not a drive
 _MAPPING_KEYS: dict[str, set[str]] = {
     "radar": {"topics", "filter_states", "fields"}, "lidar": {"topic"},
     "ego": {"source", "world_frame", "base_frame", "odometry_topic"}, "extrinsics": {"source", "file"},
@@ -86,10 +104,16 @@ def _open_reader(path: Path) -> Any:
 
     if not path.exists():
         raise DataError("bag not found", path=path)
+    reader = None
     try:
         reader = AnyReader([path], default_typestore=ros_msgs.typestore(ros1=False))
         reader.open()
     except Exception as e:  # rosbags raises its own error types for every kind of corruption
+        if reader is not None:
+            try:
+                reader.close()
+            except Exception:
+                pass
         raise DataError(f"cannot open bag ({type(e).__name__}: {e})", path=path) from None
     return reader
 
@@ -234,10 +258,26 @@ def _pick(cols: Mapping[str, np.ndarray], canon: str, override: Mapping[str, str
     return None
 
 
+def _in_bounds(name: str, v: np.ndarray) -> np.ndarray:
+    lo, hi = BOUNDS[name]
+    ok = (v >= lo) & (v <= hi)
+    return ok.all(axis=1) if v.ndim == 2 else ok
+
+
 def radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, str] | None = None,
-                  filter_states: bool = True) -> dict[str, np.ndarray]:
+                  filter_states: bool = True, report: Callable[[str], None] | None = None) -> dict[str, np.ndarray]:
     """One radar message -> sensor-frame columns xyz (N,3) f64, doppler, rcs, azimuth, elevation and, when the
-    driver provides it, doppler_comp. Non-finite points dropped."""
+    driver provides it, doppler_comp.
+
+    Points with NaN / inf or values outside :data:`core.sources.pcd.BOUNDS` are dropped; ``report`` is called
+    with a sentence saying how many, unless every dropped point is a NaN placeholder of a PointCloud2 with
+    ``is_dense = false`` (see the module docstring)."""
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN / inf / huge inputs: those points are dropped
+        return _radar_columns(msg, msgtype, where=where, fields=fields, filter_states=filter_states, report=report)
+
+
+def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, str] | None,
+                   filter_states: bool, report: Callable[[str], None] | None) -> dict[str, np.ndarray]:
     fields = dict(fields or {})
     if msgtype == ros_msgs.RADARSCAN:
         rs = msg.returns
@@ -295,8 +335,17 @@ def radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, st
     finite = np.ones(n, bool)
     for v in out.values():
         finite &= np.isfinite(v).all(axis=1) if v.ndim == 2 else np.isfinite(v)
-    if not finite.all():
-        out = {k: v[finite] for k, v in out.items()}
+    ok = finite & _in_bounds("x", xyz) & _in_bounds("rcs", rcs) & _in_bounds("vx", dop)
+    if comp is not None:
+        ok &= _in_bounds("vx_comp", comp)
+    if not ok.all():
+        out = {k: v[ok] for k, v in out.items()}
+        placeholders = msgtype == ros_msgs.POINTCLOUD2 and not bool(msg.is_dense)
+        n_range = int((finite & ~ok).sum())
+        n_nan = int((~finite).sum())
+        if report is not None and (n_range or (n_nan and not placeholders)):
+            report(f"{where}: dropped {n_nan} point(s) with NaN / inf and {n_range} with values out of range "
+                   f"of {n}")
     return out
 
 
@@ -315,15 +364,26 @@ def _header_ns(raw: bytes | memoryview, cdr: bool) -> int:
 class _TfTree:
     """Transforms from /tf (time series per edge) and /tf_static (constant), parent_from_child."""
 
-    def __init__(self) -> None:
+    def __init__(self, report: Callable[[str], None] | None = None) -> None:
         # raw (t_ns, tx, ty, tz, qw, qx, qy, qz) per edge; matrices are built vectorised in series()
         self.dynamic: dict[tuple[str, str], list[tuple[float, ...]]] = {}
         self.static: dict[tuple[str, str], np.ndarray] = {}
+        self.report = report
 
-    def add(self, msg: Any, static: bool) -> None:
+    def add(self, msg: Any, static: bool, where: str = "/tf") -> None:
+        """Add the transforms of one TFMessage; those tf2 would ignore are left out and reported."""
         for tr in msg.transforms:
             parent = str(tr.header.frame_id).lstrip("/")
             child = str(tr.child_frame_id).lstrip("/")
+            why = ros_msgs.transform_problem(tr.transform.translation, tr.transform.rotation)
+            if why is None and (not parent or not child):
+                why = "empty frame id"
+            elif why is None and parent == child:
+                why = f"transform of frame {parent!r} to itself"
+            if why is not None:
+                if self.report is not None:
+                    self.report(f"{where}: transform {parent!r} -> {child!r} ignored: {why}")
+                continue
             if static:
                 self.static[(parent, child)] = ros_msgs.tf_to_matrix(tr.transform.translation, tr.transform.rotation)
             else:
@@ -526,12 +586,17 @@ class BagSequence(Sequence):
             conns += [c for c in self._conns(t, required=False) if c.msgtype == ros_msgs.TFMESSAGE]
         radar_si = {t: i for i, t in enumerate(radar_topics)}
 
-        self._tf = _TfTree()
+        self._tf = _TfTree(report=lambda text: self._skip("transform", DataError(text, path=self.path)))
         odo: list[tuple[int, np.ndarray]] = []
         raw_parts: list[tuple[int, int, dict[str, np.ndarray]]] = []  # (sensor, t_ns, cols)
         n_radar = 0
+        drops: list[str] = []
         frame_ids: dict[int, str] = {}
         self._lidar_conns = [c for c in conns if c.topic == lidar_topic] if lidar_topic else []
+        for c in self._lidar_conns:
+            if c.msgtype != ros_msgs.POINTCLOUD2:
+                raise DataError(f"LiDAR topic {c.topic} has type {c.msgtype}, expected {ros_msgs.POINTCLOUD2}",
+                                path=self.path)
         self._lidar_index: list[tuple[int, int]] = []  # (bag time ns, occurrence among equal bag times)
         stamps_ns: list[int] = []
         lidar_frame: str | None = None
@@ -560,13 +625,17 @@ class BagSequence(Sequence):
                 where = f"{self.path}: topic {topic} at t={bag_t / 1e9:.6f} s"
                 try:
                     msg = self._reader.deserialize(raw, conn.msgtype)
-                    cols = radar_columns(msg, conn.msgtype, where=where, fields=fields, filter_states=filt)
+                    cols = radar_columns(msg, conn.msgtype, where=where, fields=fields, filter_states=filt,
+                                         report=lambda text: drops.append(text))
                 except DataError as e:
                     self._skip(what, e)
                     continue
                 except Exception as e:
                     self._skip(what, DataError(f"{where}: cannot decode ({type(e).__name__}: {e})"))
                     continue
+                for text in drops:
+                    self._skip(f"points of a radar message on {topic}", DataError(text))
+                drops.clear()
                 frame_ids.setdefault(si, str(msg.header.frame_id).lstrip("/"))
                 raw_parts.append((si, ros_msgs.stamp_to_ns(msg.header.stamp) or bag_t, cols))
             else:
@@ -574,13 +643,21 @@ class BagSequence(Sequence):
                     msg = self._reader.deserialize(raw, conn.msgtype)
                     if topic == odo_topic:
                         p = msg.pose.pose
-                        odo.append((ros_msgs.stamp_to_ns(msg.header.stamp) or bag_t,
-                                    ros_msgs.tf_to_matrix(p.position, p.orientation)))
+                        why = ros_msgs.transform_problem(p.position, p.orientation)
+                        if why is None:
+                            odo.append((ros_msgs.stamp_to_ns(msg.header.stamp) or bag_t,
+                                        ros_msgs.tf_to_matrix(p.position, p.orientation)))
                     else:
-                        self._tf.add(msg, topic == "/tf_static")
+                        why = None
+                        self._tf.add(msg, topic == "/tf_static", where=f"topic {topic} at t={bag_t / 1e9:.6f} s")
+                except DataError:
+                    raise
                 except Exception as e:
                     raise DataError(f"topic {topic} at t={bag_t / 1e9:.6f} s: cannot decode the message "
                                     f"({type(e).__name__}: {e})", path=self.path) from None
+                if why is not None:
+                    self._skip(f"odometry message on {topic} at {bag_t / 1e9:.6f} s",
+                               DataError(f"topic {topic}: pose ignored: {why}", path=self.path))
         self._ego_poses(ego, odo)
 
         ext = dict(m.get("extrinsics", {"source": "tf_static"}))
@@ -620,6 +697,9 @@ class BagSequence(Sequence):
             self.times = np.asarray(stamps_ns, dtype=np.float64)[order] / 1e9
         else:
             t = self.radar.t
+            if len(t) and t[-1] - t[0] > MAX_SPAN_S:
+                raise DataError(f"radar stamps span {t[-1] - t[0]:.6g} s ({t[0]:.6f} to {t[-1]:.6f} s) and there is no "
+                                f"LiDAR topic to take frame times from: a header stamp is wrong", path=self.path)
             self.times = np.arange(t[0], t[-1] + 1e-9, 0.1) if len(t) else np.zeros(0)
         self._labels = self._read_labels()
 
@@ -712,7 +792,20 @@ class BagSequence(Sequence):
             p = labels_json.sidecar_path(self.path)
             if not p.exists():
                 return [None] * len(self.times)
-        frame_id, tol, entries = labels_json.read(p)
+        try:
+            frame_id, tol, entries = labels_json.read(p)
+        except DataError:
+            raise
+        except (TypeError, ValueError, AttributeError) as e:
+            raise DataError(f"label sidecar is malformed ({type(e).__name__}: {e})", path=p) from None
+        if not (isinstance(tol, float) and np.isfinite(tol) and tol >= 0):
+            raise DataError(f"time_tolerance_s must be a finite number >= 0, got {tol!r}", path=p)
+        for k, (t, b) in enumerate(entries):
+            if not np.isfinite(t):
+                raise DataError(f"a labelled frame has time {t!r}", path=p)
+            bad = [f for f in ("center", "size", "yaw", "velocity") if not np.isfinite(getattr(b, f)).all()]
+            if bad or (b.size <= 0).any() or (np.abs(b.center) > BOUNDS["x"][1]).any():
+                raise DataError(f"the labelled frame at t={t} has a box with {'non-finite ' + ', '.join(bad) if bad else 'a size <= 0 or a centre beyond 10 km'}", path=p)
         out: list[Boxes | None] = [None] * len(self.times)
         if not len(self.times):
             return out
@@ -769,21 +862,31 @@ class BagSequence(Sequence):
                 msg = self._reader.deserialize(got[1], got[0].msgtype)
             except Exception as e:
                 raise DataError(f"{where}: cannot decode ({type(e).__name__}: {e})") from None
+            if getattr(msg, "fields", None) is None:
+                raise DataError(f"{where}: not a PointCloud2")
             cols = to_columns(msg, where=where)
-            if not {"x", "y", "z"} <= set(cols):
-                raise DataError(f"{where}: LiDAR cloud needs x, y, z fields (has {', '.join(cols)})")
+            if not {"x", "y", "z"} <= set(cols) or any(cols[k].ndim != 1 for k in "xyz"):
+                raise DataError(f"{where}: LiDAR cloud needs x, y, z fields of count 1 (has {', '.join(cols)})")
         except DataError as e:
             self._skip(f"LiDAR frame {i}", e)
             return LidarSweep.empty(t)
-        x, y, z = cols["x"], cols["y"], cols["z"]
-        n = len(x)
-        inten = next((cols[k] for k in _LIDAR_INTENSITY if k in cols), np.zeros(n))
-        ring = next((cols[k] for k in _LIDAR_RING if k in cols), np.full(n, -1))
-        ok = np.isfinite(x + y + z)  # NaN / inf in any coordinate (non-dense clouds)
+        with np.errstate(invalid="ignore"):  # signalling NaNs in the message: dropped below
+            x, y, z = (cols[k].astype(np.float64) for k in "xyz")
+            n = len(x)
+            inten = next((cols[k] for k in _LIDAR_INTENSITY if k in cols and cols[k].ndim == 1), np.zeros(n))
+            inten = inten.astype(np.float64)
+        ring = next((cols[k] for k in _LIDAR_RING if k in cols and cols[k].ndim == 1), np.full(n, -1))
+        ring = np.where((ring >= 0) & (ring <= 32767), ring, -1).astype(np.int16)  # NaN / out of range: unknown
+        finite = np.isfinite(x) & np.isfinite(y) & np.isfinite(z) & np.isfinite(inten)
+        ok = finite & _in_bounds("x", x) & _in_bounds("y", y) & _in_bounds("z", z) & _in_bounds("intensity", inten)
         if not ok.all():
+            n_range, n_nan = int((finite & ~ok).sum()), int((~finite).sum())
+            if n_range or (n_nan and bool(msg.is_dense)):
+                self._skip(f"points of LiDAR frame {i}", DataError(
+                    f"{where}: dropped {n_nan} point(s) with NaN / inf and {n_range} with values out of range of {n}"))
             x, y, z, inten, ring = x[ok], y[ok], z[ok], inten[ok], ring[ok]
         return LidarSweep(xyz=transform_points(self._rig_from_lidar, x, y, z),
-                          intensity=np.asarray(inten, np.float32), ring=np.asarray(ring).astype(np.int16), t=t)
+                          intensity=inten.astype(np.float32), ring=ring, t=t)
 
     def _lidar_raw(self, i: int) -> tuple[Any, bytes] | None:
         """Serialized LiDAR message i. Reads ahead (frames i..i+7 in one pass over the bag's chunks) and keeps

@@ -1,0 +1,320 @@
+"""Fuzz the ROS bag reader (ROS 2 mcap / sqlite3, ROS 1) with mutated bags, messages and label sidecars.
+
+Bags are written once with :func:`core.sources.rosbag.write` from a short synthetic drive (LiDAR
+thinned). Cases mutate the bag file's bytes (truncation, bit flips, overwritten bytes), one message
+(PointCloud2 layout fields, point values set to NaN / inf / huge, header stamps, /tf and /tf_static
+transforms with NaN, zero or non-unit quaternions, self transforms, RadarScan returns), or the label
+sidecar; the bag is loaded and every frame and all the radar walked. Each case must end in a
+DataError, a reported skip (:class:`core.errors.SkippedRecordWarning`) or finite data.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import shutil
+import tempfile
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+
+from core.errors import DataError, SkippedRecordWarning
+from core.sources import labels_json, ros_msgs, rosbag
+from core.sources.synthetic import make_sequence
+from core.types import Frame, SequenceView
+
+HEALTH = [HealthCheck.function_scoped_fixture, HealthCheck.too_slow]
+PHASES = [Phase.explicit, Phase.reuse, Phase.generate]  # no shrinking: a failing case is printed as found
+VALUES = [float("nan"), float("inf"), -float("inf"), 1e30, -1e30, 3e4]
+
+
+def strict(fn):
+    """Run ``fn``; only SkippedRecordWarning may be emitted (re-emitted), any other warning fails the case."""
+    def run():
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            out = fn()
+        for w in caught:
+            if not issubclass(w.category, SkippedRecordWarning):
+                raise AssertionError(f"unexpected {w.category.__name__}: {w.message}")
+            warnings.warn(w.message, w.category)
+        return out
+    return run
+
+
+class _Thin(SequenceView):
+    """Every 100th LiDAR point: bags stay small and cases fast."""
+
+    def frame(self, i: int) -> Frame:
+        f = self.base[i]
+        return Frame(index=f.index, t=f.t, world_from_rig=f.world_from_rig, lidar=f.lidar.select(slice(None, None, 100)),
+                     boxes=f.boxes, drivable=f.drivable)
+
+
+class _Bags(dict):
+    """{name: (path, messages)} with a short repr (hypothesis prints the arguments of a failing case)."""
+
+    def __repr__(self) -> str:
+        return f"bags({', '.join(self)})"
+
+
+def _read_all(path: Path) -> list[tuple[str, str, int, bytes]]:
+    reader = rosbag._open_reader(path)
+    try:
+        return [(c.topic, c.msgtype, t, bytes(raw)) for c, t, raw in reader.messages()]
+    finally:
+        reader.close()
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory) -> _Bags:
+    seq = _Thin(make_sequence("urban", seed=3, duration_s=0.6, rig="nuscenes5"))
+    base = tmp_path_factory.mktemp("fuzz_bags")
+    out = _Bags()
+    for name, storage, fmt in (("mcap", "mcap", "pointcloud2"), ("sqlite3", "sqlite3", "nuscenes"),
+                               ("ros1", "ros1", "pointcloud2"), ("radarscan", "mcap", "radarscan")):
+        p = rosbag.write(seq, base / (f"{name}.bag" if storage == "ros1" else name), storage, radar_format=fmt)
+        out[name] = (p, _read_all(p))
+    return out
+
+
+def walk(seq: rosbag.BagSequence) -> list[Any]:
+    """Everything a consumer reads: every frame, all radar, the poses and extrinsics."""
+    try:
+        out: list[Any] = [seq[i] for i in range(len(seq))]
+        out += [seq.radar, seq.pose_matrices, np.asarray(seq.times)] + [s.rig_from_sensor for s in seq.sensors]
+        if len(seq.times):
+            out.append(seq.pose_at(np.asarray(seq.times)))
+        return out
+    finally:
+        seq.close()
+
+
+def _case_dir(bags: _Bags) -> Path:
+    return Path(tempfile.mkdtemp(dir=next(iter(bags.values()))[0].parent))
+
+
+def _storage_file(p: Path) -> Path:
+    return p if p.is_file() else next(q for q in sorted(p.iterdir()) if q.suffix in (".mcap", ".db3"))
+
+
+@settings(max_examples=36, deadline=None, derandomize=True, suppress_health_check=HEALTH, phases=PHASES)
+@given(name=st.sampled_from(["mcap", "sqlite3", "ros1"]), how=st.sampled_from(["truncate", "flip", "overwrite"]),
+       pos=st.floats(0, 1), bit=st.integers(0, 7), n=st.integers(1, 16))
+def test_fuzz_bag_bytes(bags, fuzz, name, how, pos, bit, n):
+    src, _ = bags[name]
+    case = _case_dir(bags)
+    try:
+        dst = case / src.name
+        (shutil.copytree if src.is_dir() else shutil.copy)(src, dst)
+        f = _storage_file(dst)
+        b = bytearray(f.read_bytes())
+        i = min(int(pos * len(b)), len(b) - 1)
+        if how == "truncate":
+            b = b[:i]
+        elif how == "flip":
+            b[i] ^= 1 << bit
+        else:
+            b[i:i + n] = bytes([(bit * 37 + k * 101) % 256 for k in range(len(b[i:i + n]))])
+        f.write_bytes(bytes(b))
+        fuzz("rosbag", strict(lambda: walk(rosbag.load(dst))))
+    finally:
+        shutil.rmtree(case)
+
+
+def _mutate_cloud(msg: Any, op: str, k: int, value: float) -> None:
+    f = msg.fields[k % len(msg.fields)] if msg.fields else None
+    if op == "width":
+        msg.width = [0, 1, msg.width + 1, 2 ** 31, 2 ** 32 - 1][k % 5]
+    elif op == "height":
+        msg.height = [0, 2, 3, 2 ** 20][k % 4]
+    elif op == "point_step":
+        msg.point_step = [0, 1, msg.point_step - 1, msg.point_step + 4, 2 ** 31][k % 5]
+    elif op == "row_step":
+        msg.row_step = [0, 1, msg.row_step - 1, msg.row_step * 2][k % 4]
+    elif op == "bigendian":
+        msg.is_bigendian = not msg.is_bigendian
+    elif op == "dense":
+        msg.is_dense = not msg.is_dense
+    elif op == "datatype" and f is not None:
+        f.datatype = [0, 1, 2, 6, 8, 9, 255][k % 7]
+    elif op == "offset" and f is not None:
+        f.offset = [0, 1, 3, msg.point_step, 2 ** 31][k % 5]
+    elif op == "count" and f is not None:
+        f.count = [0, 2, 3, 2 ** 16][k % 4]
+    elif op == "name" and f is not None:
+        f.name = ["x", "y", "", "doppler", "rcs", "ring", "intensity"][k % 7]
+    elif op == "drop_field" and msg.fields:
+        msg.fields = [g for j, g in enumerate(msg.fields) if j != k % len(msg.fields)]
+    elif op == "truncate":
+        msg.data = msg.data[: (len(msg.data) * (k % 8)) // 8]
+    elif op == "value" and f is not None and msg.width:
+        a = msg.data.copy()
+        j = (k * 7919) % max(int(msg.width), 1)
+        off = j * int(msg.point_step) + int(f.offset)
+        dt = ros_msgs_dtype(f.datatype, msg.is_bigendian)
+        if dt is not None and off + dt.itemsize <= len(a):
+            with np.errstate(invalid="ignore", over="ignore"):
+                a[off:off + dt.itemsize] = np.frombuffer(np.asarray([value]).astype(dt).tobytes(), np.uint8)
+        msg.data = a
+
+
+def ros_msgs_dtype(datatype: int, big: bool) -> np.dtype | None:
+    from core.sources.ros_pointcloud import DATATYPES
+
+    dt = DATATYPES.get(int(datatype))
+    return None if dt is None else np.dtype((">" if big else "<") + dt)
+
+
+def _mutate_tf(msg: Any, op: str, k: int, value: float) -> None:
+    if not msg.transforms:
+        return
+    tr = msg.transforms[k % len(msg.transforms)]
+    t, q = tr.transform.translation, tr.transform.rotation
+    if op == "translation":
+        setattr(t, "xyz"[k % 3], value)
+    elif op == "zero_q":
+        q.x = q.y = q.z = q.w = 0.0
+    elif op == "nan_q":
+        setattr(q, "xyzw"[k % 4], value)
+    elif op == "scale_q":
+        s = [0.5, 1.005, 2.0, 1e-12][k % 4]
+        q.x, q.y, q.z, q.w = q.x * s, q.y * s, q.z * s, q.w * s
+    elif op == "self":
+        tr.child_frame_id = tr.header.frame_id
+    elif op == "empty":
+        tr.child_frame_id = ""
+    elif op == "empty_list":
+        msg.transforms = []
+
+
+def _mutate_scan(msg: Any, op: str, k: int, value: float) -> None:
+    if msg.returns:
+        r = msg.returns[k % len(msg.returns)]
+        setattr(r, ["range", "azimuth", "elevation", "doppler_velocity", "amplitude"][k % 5], value)
+    if op == "empty_list":
+        msg.returns = []
+
+
+CLOUD_OPS = ["width", "height", "point_step", "row_step", "bigendian", "dense", "datatype", "offset", "count", "name",
+             "drop_field", "truncate", "value", "value", "value", "stamp"]
+TF_OPS = ["translation", "zero_q", "nan_q", "scale_q", "self", "empty", "empty_list", "stamp"]
+
+
+@settings(max_examples=64, deadline=None, derandomize=True, suppress_health_check=HEALTH, phases=PHASES)
+@given(name=st.sampled_from(["mcap", "ros1", "radarscan"]),
+       topic=st.sampled_from(["radar", "lidar", "/tf", "/tf_static"]), pick=st.floats(0, 1),
+       op_pick=st.integers(0, 1000), k=st.integers(0, 1000), value=st.sampled_from(VALUES),
+       stamp=st.sampled_from([0, 1, 2 ** 31 - 1, -(2 ** 31)]))
+def test_fuzz_bag_messages(bags, fuzz, name, topic, pick, op_pick, k, value, stamp):
+    src, msgs = bags[name]
+    ros1 = name == "ros1"
+    ts = ros_msgs.typestore(ros1=ros1)
+    want = (lambda m: m[0].startswith("/radar")) if topic == "radar" else \
+        (lambda m: m[0] == "/lidar/points") if topic == "lidar" else (lambda m: m[0] == topic)
+    idx = [j for j, m in enumerate(msgs) if want(m)]
+    j = idx[min(int(pick * len(idx)), len(idx) - 1)]
+    tp, msgtype, t_ns, raw = msgs[j]
+    de = ts.deserialize_ros1 if ros1 else ts.deserialize_cdr
+    se = ts.serialize_ros1 if ros1 else ts.serialize_cdr
+    msg = copy.deepcopy(de(raw, msgtype))
+    if msgtype == ros_msgs.TFMESSAGE:
+        op = TF_OPS[op_pick % len(TF_OPS)]
+        if op == "stamp" and msg.transforms:
+            msg.transforms[0].header.stamp.sec = stamp
+        else:
+            _mutate_tf(msg, op, k, value)
+    else:
+        op = CLOUD_OPS[op_pick % len(CLOUD_OPS)]
+        if op == "stamp":
+            msg.header.stamp.sec = stamp
+        elif msgtype == ros_msgs.RADARSCAN:
+            _mutate_scan(msg, op, k, value)
+        else:
+            _mutate_cloud(msg, op, k, value)
+    new_raw = se(msg, msgtype)
+
+    case = _case_dir(bags)
+    try:
+        dst = case / src.name
+        _rewrite(dst, msgs, {j: new_raw}, ros1=ros1, storage=name)
+        side = labels_json.sidecar_path(src)
+        if side.exists():
+            shutil.copy(side, labels_json.sidecar_path(dst))
+        fuzz("rosbag", strict(lambda: walk(rosbag.load(dst))))
+    finally:
+        shutil.rmtree(case)
+
+
+def _rewrite(dst: Path, msgs: list[tuple[str, str, int, bytes]], replace: dict[int, bytes], *, ros1: bool,
+             storage: str) -> None:
+    ts = ros_msgs.typestore(ros1=ros1)
+    if ros1:
+        from rosbags.rosbag1 import Writer as W1
+
+        writer = W1(dst)
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer as W2
+
+        writer = W2(dst, version=9, storage_plugin=StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP)
+    with writer:
+        conns: dict[str, Any] = {}
+        for j, (topic, msgtype, t_ns, raw) in enumerate(msgs):
+            if topic not in conns:
+                kw = {"latching": 1} if ros1 and topic == "/tf_static" else {}
+                conns[topic] = writer.add_connection(topic, msgtype, typestore=ts, **kw)
+            writer.write(conns[topic], t_ns, replace.get(j, raw))
+
+
+@settings(max_examples=12, deadline=None, derandomize=True, suppress_health_check=HEALTH, phases=PHASES)
+@given(op=st.sampled_from(["drop", "set", "frame_set", "doc_set", "truncate"]), pick=st.integers(0, 1000),
+       value=st.sampled_from([None, "x", float("nan"), float("inf"), 1e300, -1.0, [], {}, [1.0, 2.0], True, 0]))
+def test_fuzz_label_sidecar(bags, fuzz, op, pick, value):
+    src, _ = bags["mcap"]
+    case = _case_dir(bags)
+    try:
+        dst = case / src.name
+        shutil.copytree(src, dst)
+        text = labels_json.sidecar_path(src).read_text()
+        doc = json.loads(text)
+        frames = [f for f in doc["frames"] if f["boxes"]]
+        fr = frames[pick % len(frames)]
+        box = fr["boxes"][pick % len(fr["boxes"])]
+        keys = sorted(box)
+        if op == "drop":
+            box.pop(keys[pick % len(keys)])
+        elif op == "set":
+            box[keys[pick % len(keys)]] = value
+        elif op == "frame_set":
+            fr["t"] = value
+        elif op == "doc_set":
+            doc[["frame_id", "time_tolerance_s", "frames", "schema"][pick % 4]] = value
+        out = json.dumps(doc)
+        if op == "truncate":
+            out = out[: pick % len(out)]
+        labels_json.sidecar_path(dst).write_text(out)
+        fuzz("rosbag", strict(lambda: walk(rosbag.load(dst))))
+    finally:
+        shutil.rmtree(case)
+
+
+def test_tf2_rules_ignore_and_report_bad_transforms(bags, tmp_path):
+    """A /tf transform with a zero quaternion is ignored and reported (tf2 ignores it too), not made identity."""
+    src, msgs = bags["mcap"]
+    ts = ros_msgs.typestore()
+    j = next(i for i, m in enumerate(msgs) if m[0] == "/tf")
+    msg = copy.deepcopy(ts.deserialize_cdr(msgs[j][3], ros_msgs.TFMESSAGE))
+    q = msg.transforms[0].transform.rotation
+    q.x = q.y = q.z = q.w = 0.0
+    _rewrite(tmp_path / "b", msgs, {j: ts.serialize_cdr(msg, ros_msgs.TFMESSAGE)}, ros1=False, storage="mcap")
+    with pytest.warns(SkippedRecordWarning, match=r"transform 'odom' -> 'base_link' ignored: quaternion wxyz "
+                                                  r"\[0\.0, 0\.0, 0\.0, 0\.0\] is not normalised"):
+        seq = rosbag.load(tmp_path / "b")
+    assert len(seq.pose_times) == sum(m[0] == "/tf" for m in msgs) - 1
+    with pytest.raises(DataError, match="is not normalised"):
+        rosbag.load(tmp_path / "b", on_bad_message="raise")
