@@ -280,3 +280,37 @@ def test_sweeps_point_to_the_following_sample(root):
             assert ts == sd["timestamp"]
         elif not sd["is_key_frame"]:
             assert ts >= sd["timestamp"] or sd["sample_token"] in scene_last
+
+
+def test_bad_records_name_table_and_token(root, tmp_path):
+    """Every record a scene uses is checked on open; a quaternion within 1e-3 of unit norm is rounding."""
+    r = _copy(root, tmp_path)
+    rows = _table(r, "sample_annotation")
+    q = np.asarray(rows[0]["rotation"])
+    rows[0]["rotation"] = list(q * (1 + 5e-4))
+    _put(r, "sample_annotation", rows)
+    ref = nuscenes.load(root, scene="scene-0001")
+    got = nuscenes.load(r, scene="scene-0001")
+    k = int(ref.key_frames()[0])
+    np.testing.assert_allclose(got.boxes_at(k).yaw, ref.boxes_at(k).yaw, atol=1e-6)
+    rows[0]["rotation"] = list(q * 1.01)
+    _put(r, "sample_annotation", rows)
+    with pytest.raises(DataError, match=rf"sample_annotation\.json: record '{rows[0]['token']}': rotation is not a "
+                                        r"unit quaternion \(norm 1\.01\)"):
+        nuscenes.load(r, scene="scene-0001")
+    rows[0]["rotation"] = list(q)
+    rows[0]["size"] = [1.0, 0.0, 2.0]
+    _put(r, "sample_annotation", rows)
+    with pytest.raises(DataError, match=r"size must be 3 sizes in \(0, 1000\] m"):
+        nuscenes.load(r, scene="scene-0001")
+    _put(r, "sample_annotation", _table(root, "sample_annotation"))
+    sd = _table(r, "sample_data")
+    sd[0]["timestamp"] = 1.5
+    _put(r, "sample_data", sd)
+    with pytest.raises(DataError, match=rf"sample_data\.json: record '{sd[0]['token']}': timestamp must be an integer"):
+        nuscenes.load(r, scene="scene-0001")
+    sd[0]["timestamp"] = _table(root, "sample_data")[0]["timestamp"]
+    sd[0]["filename"] = "../../etc/passwd"
+    _put(r, "sample_data", sd)
+    with pytest.raises(DataError, match=r"filename must be a relative path inside the dataroot"):
+        nuscenes.load(r, scene="scene-0001")

@@ -281,3 +281,95 @@ def test_radar_columns_nan_dropped_and_nuscenes_layout_filters():
         rosbag.radar_columns(_cloud(ts, {k: cols[k] for k in ("x", "y", "vel")}), ros_msgs.POINTCLOUD2, where="w")
     with pytest.raises(DataError, match=r"w: no doppler field"):
         rosbag.radar_columns(_cloud(ts, {k: cols[k] for k in ("x", "y", "rcs0")}), ros_msgs.POINTCLOUD2, where="w")
+
+
+def _radar_lidar_bag(tmp_path, radar_cols, lidar_cols=None, *, dense=True, name="b", radar_stamps=None):
+    ts = ros_msgs.typestore()
+    radar = []
+    for k, t in enumerate(radar_stamps or [int(1e9), int(1.1e9)]):
+        m = _cloud(ts, radar_cols)
+        m.header = ros_msgs.header(ts, t, "base_link", False)
+        m.is_dense = dense
+        radar.append((t, m))
+    topics = [("/tf", ros_msgs.TFMESSAGE, [(int(1e9), _tf(ts, int(1e9), "odom", "base_link", np.eye(4)))]),
+              ("/radar", ros_msgs.POINTCLOUD2, radar)]
+    if lidar_cols is not None:
+        lid = _cloud(ts, lidar_cols)
+        lid.header = ros_msgs.header(ts, int(1e9), "base_link", False)
+        lid.is_dense = dense
+        topics.append(("/lidar", ros_msgs.POINTCLOUD2, [(int(1e9), lid)]))
+    return _custom_bag(tmp_path / name, topics)
+
+
+def test_nan_and_out_of_range_points_dropped_and_reported(tmp_path):
+    cols = {"x": np.array([10.0, np.nan, 5.0, 3e4], np.float32), "y": np.zeros(4, np.float32),
+            "doppler": np.zeros(4, np.float32), "rcs": np.zeros(4, np.float32)}
+    lid = {"x": np.array([1.0, np.nan, 2.0], np.float32), "y": np.zeros(3, np.float32),
+           "z": np.zeros(3, np.float32), "intensity": np.array([1.0, 2.0, np.inf], np.float32)}
+    bag = _radar_lidar_bag(tmp_path, cols, lid)
+    m = {"radar": {"topics": ["/radar"]}, "lidar": {"topic": "/lidar"}}
+    with pytest.warns(rosbag.SkippedSweepWarning) as rec:
+        seq = rosbag.load(bag, m)
+        frame = seq[0]
+    texts = [str(w.message) for w in rec]
+    assert sum("dropped 1 point(s) with NaN / inf and 1 with values out of range of 4" in t for t in texts) == 2
+    assert any("LiDAR frame 0" in t and "dropped 2 point(s) with NaN / inf and 0" in t for t in texts)
+    assert len(seq.radar) == 4 and np.isfinite(seq.radar.xyz).all()
+    np.testing.assert_array_equal(frame.lidar.xyz[:, 0], [1.0])
+    with pytest.raises(DataError, match=r"topic /radar at t=1\.0.*dropped 1 point\(s\) with NaN"):
+        rosbag.load(bag, m, on_bad_message="raise")
+    # a cloud that says it is not dense announces NaN placeholders: dropped without a report
+    quiet = _radar_lidar_bag(tmp_path, {k: v[:3] for k, v in cols.items()}, lid, dense=False, name="q")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        seq = rosbag.load(quiet, m)
+        assert len(seq.radar) == 4 and len(seq[0].lidar) == 1
+
+
+def test_lidar_field_with_count_2_is_a_skipped_frame(tmp_path):
+    cols = {"x": np.ones(2, np.float32), "y": np.zeros(2, np.float32), "doppler": np.zeros(2, np.float32),
+            "rcs": np.zeros(2, np.float32)}
+    lid = {"x": np.ones(4, np.float32), "y": np.zeros(4, np.float32), "z": np.zeros(4, np.float32)}
+    bag = _radar_lidar_bag(tmp_path, cols, lid)
+    from rosbags.highlevel import AnyReader  # rewrite the LiDAR message with x of count 2
+    seq = rosbag.load(bag, {"radar": {"topics": ["/radar"]}, "lidar": {"topic": "/lidar"}})
+    ts = ros_msgs.typestore()
+    with AnyReader([bag], default_typestore=ts) as r:
+        msgs = [(c.topic, c.msgtype, t, r.deserialize(raw, c.msgtype)) for c, t, raw in r.messages()]
+    for topic, _, _, m in msgs:
+        if topic == "/lidar":
+            m.fields[0].count = 2
+            m.fields = [m.fields[0], m.fields[2]]
+            m.fields[1].name = "y"
+            m.fields.append(type(m.fields[0])(name="z", offset=8, datatype=7, count=1))
+    by_topic: dict = {}
+    for topic, typ, t, m in msgs:
+        by_topic.setdefault((topic, typ), []).append((t, m))
+    bag2 = _custom_bag(tmp_path / "c2", [(tp, typ, ms) for (tp, typ), ms in by_topic.items()])
+    seq = rosbag.load(bag2, {"radar": {"topics": ["/radar"]}, "lidar": {"topic": "/lidar"}})
+    with pytest.warns(rosbag.SkippedSweepWarning, match=r"LiDAR cloud needs x, y, z fields of count 1"):
+        assert len(seq[0].lidar) == 0
+
+
+def test_radar_only_stamps_spanning_years_refused(tmp_path):
+    cols = {"x": np.ones(2, np.float32), "y": np.zeros(2, np.float32), "doppler": np.zeros(2, np.float32),
+            "rcs": np.zeros(2, np.float32)}
+    bag = _radar_lidar_bag(tmp_path, cols, radar_stamps=[int(1e9), int(2e9) * 10 ** 5])
+    with pytest.raises(DataError, match=r"b: radar stamps span 199999 s \(1\.000000 to 200000\.000000 s\) "
+                                        r"and there is no LiDAR topic"):
+        rosbag.load(bag, {"radar": {"topics": ["/radar"]}})
+
+
+def test_label_sidecar_with_nan_refused(tmp_path, seq):
+    p = rosbag.write(seq, tmp_path / "l", "mcap")
+    side = labels_json.sidecar_path(p)
+    doc = json.loads(side.read_text())
+    fr = next(f for f in doc["frames"] if f["boxes"])
+    fr["boxes"][0]["center"] = [float("nan"), 0.0, 0.0]
+    side.write_text(json.dumps(doc))
+    with pytest.raises(DataError, match=r"l\.labels\.json: the labelled frame at t=.* has a box with non-finite center"):
+        rosbag.load(p)
+    doc["time_tolerance_s"] = "soon"
+    side.write_text(json.dumps(doc))
+    with pytest.raises(DataError, match=r"l\.labels\.json: label sidecar is malformed \(ValueError"):
+        rosbag.load(p)
