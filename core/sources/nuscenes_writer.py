@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import struct
 import zlib
 from pathlib import Path
@@ -31,6 +30,7 @@ import numpy as np
 
 from core import geometry
 from core.errors import DataError
+from core.fsio import atomic_write
 from core.sources import pcd
 from core.sources.nuscenes_tables import TABLES
 from core.types import Sequence
@@ -291,11 +291,15 @@ def write(seq: Sequence, dataroot: str | Path, version: str = "v1.0-mini", *, sc
                         "first_sample_token": sample_tok[0], "last_sample_token": sample_tok[-1], "name": name,
                         "description": f"exported by radarviz from sequence {seq.name!r}"})
     _finish_instances(tb, pending)
+    texts = {}
+    for t in TABLES:  # all serialised before any is replaced: a refused table leaves the folder as it was
+        try:
+            texts[t] = json.dumps(tb[t], separators=(",", ":"), allow_nan=False)
+        except ValueError:
+            raise DataError(f"sequence {seq.name!r} has NaN or inf values that would go into {t}.json (nothing "
+                            "written to the tables)", path=folder) from None
     for t in TABLES:
-        p = folder / f"{t}.json"
-        tmp = p.with_name(p.name + ".tmp")
-        tmp.write_text(json.dumps(tb[t], separators=(",", ":")))
-        os.replace(tmp, p)
+        atomic_write(folder / f"{t}.json", texts[t])
     return name
 
 

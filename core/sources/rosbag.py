@@ -93,6 +93,10 @@ _MAPPING_KEYS: dict[str, set[str]] = {
     "ego": {"source", "world_frame", "base_frame", "odometry_topic"}, "extrinsics": {"source", "file"},
     "labels": {"file"},
 }
+_MAPPING_TYPES: dict[tuple[str, str], tuple[type, str]] = {  # everything else is a string
+    ("radar", "topics"): (list, "a list of topic names"), ("radar", "filter_states"): (bool, "true or false"),
+    ("radar", "fields"): (Mapping, "a table of column = \"driver field name\""),
+}
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -239,6 +243,13 @@ def read_mapping(mapping: Mapping[str, Any] | str | Path | None, bag: Path, *,
         extra = set(val) - _MAPPING_KEYS[sec]
         if extra:
             raise DataError(f"{where}: unknown key(s) {sorted(extra)} in [{sec}] (known: {sorted(_MAPPING_KEYS[sec])})")
+        for key, v in val.items():
+            typ, what = _MAPPING_TYPES.get((sec, key), (str, "a string"))
+            if not isinstance(v, typ):
+                raise DataError(f"{where}: [{sec}] {key} must be {what}, got {v!r}"[:300])
+        fields = val.get("fields", {}) if sec == "radar" else {}
+        if not all(isinstance(k, str) and isinstance(v, str) for k, v in fields.items()):
+            raise DataError(f"{where}: [radar.fields] maps column names to driver field names (strings)")
     topics = m.get("radar", {}).get("topics")
     if not topics or not isinstance(topics, list) or not all(isinstance(t, str) for t in topics):
         raise DataError(f"{where}: [radar] topics must be a non-empty list of topic names")
@@ -468,6 +479,10 @@ def _yaml_extrinsics(path: Path) -> dict[str, np.ndarray]:
         raise DataError("extrinsics YAML not found", path=path) from None
     except YAMLError as e:
         raise DataError(f"extrinsics YAML does not parse: {e}", path=path) from None
+    except UnicodeDecodeError:
+        raise DataError("extrinsics YAML is not UTF-8 text", path=path) from None
+    except OSError as e:
+        raise DataError(f"cannot read extrinsics YAML: {e.strerror or e}", path=path) from None
     if not isinstance(doc, dict):
         raise DataError("extrinsics YAML must map frame ids (or topics) to {translation, quaternion_*|rpy_deg}",
                         path=path)
@@ -475,13 +490,21 @@ def _yaml_extrinsics(path: Path) -> dict[str, np.ndarray]:
     for name, v in doc.items():
         try:
             t = np.asarray(v.get("translation", [0, 0, 0]), dtype=np.float64).reshape(3)
-            if "quaternion_wxyz" in v:
-                R = geometry.quat_to_rot(np.asarray(v["quaternion_wxyz"], dtype=np.float64).reshape(4))
-            elif "quaternion_xyzw" in v:
-                q = np.asarray(v["quaternion_xyzw"], dtype=np.float64).reshape(4)
-                R = geometry.quat_to_rot(q[[3, 0, 1, 2]])
+            why = None
+            if "quaternion_wxyz" in v or "quaternion_xyzw" in v:
+                key = "quaternion_wxyz" if "quaternion_wxyz" in v else "quaternion_xyzw"
+                q = np.asarray(v[key], dtype=np.float64).reshape(4)
+                q = q if key == "quaternion_wxyz" else q[[3, 0, 1, 2]]  # w x y z
+                norm = float(np.linalg.norm(q))
+                if not np.isfinite(norm) or abs(norm - 1.0) > ros_msgs.QUAT_NORM_TOL:
+                    why = f"{key} {v[key]} is not a unit quaternion (norm {norm:.6g})"
+                    R = np.eye(3)
+                else:
+                    R = geometry.quat_to_rot(q)
             elif "rpy_deg" in v:
                 r, p, y = np.deg2rad(np.asarray(v["rpy_deg"], dtype=np.float64).reshape(3))
+                if not np.isfinite([r, p, y]).all():
+                    raise ValueError(f"rpy_deg {v['rpy_deg']} has NaN or inf")
                 Rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
                 Ry = np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
                 R = geometry.rot_z(y) @ Ry @ Rx
@@ -490,6 +513,10 @@ def _yaml_extrinsics(path: Path) -> dict[str, np.ndarray]:
         except (AttributeError, ValueError, TypeError) as e:
             raise DataError(f"entry {name!r}: expected translation [x, y, z] and quaternion_wxyz / quaternion_xyzw / "
                             f"rpy_deg ({e})", path=path) from None
+        if why is not None or not np.isfinite(t).all() or not np.isfinite(R).all():
+            raise DataError(f"entry {name!r}: {why or 'NaN or inf in the translation or angles'}", path=path)
+        if np.abs(t).max() > ros_msgs.MAX_ABS_TRANSLATION_M:
+            raise DataError(f"entry {name!r}: translation {t.tolist()} is out of range", path=path)
         out[str(name).lstrip("/") if not str(name).startswith("/") else str(name)] = geometry.se3(R, t)
     return out
 
@@ -614,7 +641,7 @@ class BagSequence(Sequence):
                                         f"({type(e).__name__}: {e})", path=self.path) from None
                 try:
                     st = _header_ns(raw, cdr=not self._ros1)
-                except struct.error:
+                except (struct.error, IndexError):
                     st = bag_t
                 stamps_ns.append(st or bag_t)
                 self._lidar_index.append((bag_t, occ))
@@ -793,10 +820,11 @@ class BagSequence(Sequence):
             if not p.exists():
                 return [None] * len(self.times)
         try:
-            frame_id, tol, entries = labels_json.read(p)
+            with np.errstate(all="raise"):  # a number that does not fit its column is an error, not a warning
+                frame_id, tol, entries = labels_json.read(p)
         except DataError:
             raise
-        except (TypeError, ValueError, AttributeError) as e:
+        except (TypeError, ValueError, AttributeError, FloatingPointError, OverflowError) as e:
             raise DataError(f"label sidecar is malformed ({type(e).__name__}: {e})", path=p) from None
         if not (isinstance(tol, float) and np.isfinite(tol) and tol >= 0):
             raise DataError(f"time_tolerance_s must be a finite number >= 0, got {tol!r}", path=p)

@@ -59,6 +59,10 @@ class _Thin(SequenceView):
 class _Bags(dict):
     """{name: (path, messages)} with a short repr (hypothesis prints the arguments of a failing case)."""
 
+    def __init__(self) -> None:
+        super().__init__()
+        self.extra: dict[str, Any] = {}  # derived once, on first use
+
     def __repr__(self) -> str:
         return f"bags({', '.join(self)})"
 
@@ -318,3 +322,63 @@ def test_tf2_rules_ignore_and_report_bad_transforms(bags, tmp_path):
     assert len(seq.pose_times) == sum(m[0] == "/tf" for m in msgs) - 1
     with pytest.raises(DataError, match="is not normalised"):
         rosbag.load(tmp_path / "b", on_bad_message="raise")
+
+
+def _extrinsics_yaml(seq_sensors: list[Any]) -> str:
+    from core import geometry
+    from core.sources.rosbag_writer import _frame_name
+
+    lines = []
+    for s in seq_sensors:
+        q = [float(v) for v in geometry.rot_to_quat(s.rig_from_sensor[:3, :3])]
+        t = [float(v) for v in s.rig_from_sensor[:3, 3]]
+        lines.append(f"{_frame_name(s.name)}: {{translation: [{t[0]!r}, {t[1]!r}, {t[2]!r}], "
+                     f"quaternion_wxyz: [{q[0]!r}, {q[1]!r}, {q[2]!r}, {q[3]!r}]}}")
+    return "\n".join(lines) + "\n"
+
+
+@settings(max_examples=30, deadline=None, derandomize=True, suppress_health_check=HEALTH, phases=PHASES)
+@given(section=st.sampled_from(["radar", "lidar", "ego", "extrinsics", "labels", "new"]), pick=st.integers(0, 1000),
+       op=st.sampled_from(["drop", "set", "yaml_value", "yaml_bytes"]),
+       value=st.sampled_from([None, 5, 1.5, True, "", "/nope", "odometry", "none", "yaml", [], ["/nope"], {}, {"rcs": 3},
+                              float("nan"), ".nan", "[0, 0, 0, 0]", "[1e300, 0, 0]"]))
+def test_fuzz_mapping_and_extrinsics(bags, fuzz, section, pick, op, value):
+    """The mapping (as a dict) and an extrinsics YAML file, mutated; the bag itself is intact."""
+    src, _ = bags["ros1"]
+    case = _case_dir(bags)
+    try:
+        if "yaml" not in bags.extra:
+            seq0 = rosbag.load(src)
+            bags.extra["yaml"] = _extrinsics_yaml(seq0.sensors)
+            bags.extra["mapping"] = rosbag.detect_mapping(src)
+            seq0.close()
+        yaml_path = case / "extrinsics.yaml"
+        text = bags.extra["yaml"]
+        mapping: dict[str, Any] = {k: dict(v) for k, v in bags.extra["mapping"].items()}
+        mapping["extrinsics"] = {"source": "yaml", "file": str(yaml_path)}
+        if op == "yaml_value":
+            lines = text.splitlines()
+            line = lines[pick % len(lines)]
+            nums = line.split("[", 2)
+            target = 1 + pick % 2  # translation or quaternion
+            head, rest = nums[target].split("]", 1)
+            nums[target] = (str(value) if isinstance(value, str) and value.startswith("[") else
+                            ".nan, 0, 0" if value in (".nan", float("nan")) else head) + "]" + rest
+            lines[pick % len(lines)] = "[".join(nums)
+            text = "\n".join(lines)
+        elif op == "yaml_bytes":
+            b = bytearray(text.encode())
+            b[pick % len(b)] ^= 1 << (pick % 8)
+            text = bytes(b).decode("utf-8", errors="surrogateescape")
+        else:
+            sec = mapping.setdefault(section, {}) if section != "new" else mapping
+            keys = sorted(sec) or ["topic"]
+            key = keys[pick % len(keys)]
+            if op == "drop":
+                sec.pop(key, None)
+            else:
+                sec[key] = value
+        yaml_path.write_bytes(text.encode("utf-8", errors="surrogateescape"))
+        fuzz("rosbag", strict(lambda: walk(rosbag.load(src, mapping))))
+    finally:
+        shutil.rmtree(case)
