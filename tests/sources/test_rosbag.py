@@ -373,3 +373,26 @@ def test_label_sidecar_with_nan_refused(tmp_path, seq):
     side.write_text(json.dumps(doc))
     with pytest.raises(DataError, match=r"l\.labels\.json: label sidecar is malformed \(ValueError"):
         rosbag.load(p)
+
+
+def test_mapping_value_types_and_bad_extrinsics_yaml(tmp_path, seq):
+    p = rosbag.write(seq, tmp_path / "y.bag", "ros1")
+    topic = "/radar/radar_front/points"
+    with pytest.raises(DataError, match=r"mapping: \[radar\] filter_states must be true or false, got 'no'"):
+        rosbag.load(p, {"radar": {"topics": [topic], "filter_states": "no"}})
+    with pytest.raises(DataError, match=r"mapping: \[radar\] fields must be a table"):
+        rosbag.load(p, {"radar": {"topics": [topic], "fields": "rcs"}})
+    with pytest.raises(DataError, match=r"mapping: \[lidar\] topic must be a string, got 5"):
+        rosbag.load(p, {"radar": {"topics": [topic]}, "lidar": {"topic": 5}})
+    y = tmp_path / "ext.yaml"
+    m = {"radar": {"topics": [topic]}, "extrinsics": {"source": "yaml", "file": str(y)}}
+    y.write_text("radar_front: {translation: [1, 0, 0], quaternion_wxyz: [0, 0, 0, 0]}\n")
+    with pytest.raises(DataError, match=r"ext\.yaml: entry 'radar_front': quaternion_wxyz \[0, 0, 0, 0\] is not a unit "
+                                        r"quaternion \(norm 0\)"):
+        rosbag.load(p, m)
+    y.write_text("radar_front: {translation: [.nan, 0, 0], rpy_deg: [0, 0, 90]}\n")
+    with pytest.raises(DataError, match=r"entry 'radar_front': NaN or inf in the translation"):
+        rosbag.load(p, m)
+    y.write_bytes(b"radar_front: {translation: [1, 0, 0]}\n\xff\xfe")
+    with pytest.raises(DataError, match=r"ext\.yaml: extrinsics YAML is not UTF-8 text"):
+        rosbag.load(p, m)
