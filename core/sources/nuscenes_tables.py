@@ -97,12 +97,16 @@ def _problem(value: Any, kind: str) -> str | None:
             return f"must be an integer, got {value!r}"
         if kind == "time" and abs(value) >= MAX_ABS_TIMESTAMP_US:
             return f"timestamp {value} us is out of range"
-        if kind == "count" and value < -1:
-            return f"must be a count (>= 0, or -1 for unknown), got {value}"
+        if kind == "count" and not -1 <= value < 2 ** 31:
+            return f"must be a count (0 .. 2**31 - 1, or -1 for unknown), got {value}"[:200]
         return None
     n = 4 if kind == "quat" else 3
     if not isinstance(value, list) or len(value) != n or not all(_is_num(v) for v in value):
         return f"must be a list of {n} numbers, got {value!r}"[:200]
+    try:
+        value = [float(v) for v in value]
+    except OverflowError:
+        return "has a number too large for a float"
     if not all(math.isfinite(v) for v in value):
         return f"has a non-finite number: {value}"
     if kind == "vec3" and max(abs(v) for v in value) > MAX_ABS_POSITION_M:
@@ -174,6 +178,8 @@ class Tables:
             raise DataError(f"not valid JSON: bytes that are not UTF-8 at byte {e.start}", path=p) from None
         except RecursionError:
             raise DataError("not valid JSON: nested too deeply", path=p) from None
+        except ValueError as e:  # e.g. an integer literal longer than Python's int parsing limit
+            raise DataError(f"not valid JSON: {e}"[:300], path=p) from None
         except OSError as e:
             raise DataError(f"cannot read table: {e.strerror or e}", path=p) from None
         if not isinstance(data, list):

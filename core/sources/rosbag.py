@@ -833,7 +833,8 @@ class BagSequence(Sequence):
                 raise DataError(f"a labelled frame has time {t!r}", path=p)
             bad = [f for f in ("center", "size", "yaw", "velocity") if not np.isfinite(getattr(b, f)).all()]
             if bad or (b.size <= 0).any() or (np.abs(b.center) > BOUNDS["x"][1]).any():
-                raise DataError(f"the labelled frame at t={t} has a box with {'non-finite ' + ', '.join(bad) if bad else 'a size <= 0 or a centre beyond 10 km'}", path=p)
+                why = "non-finite " + ", ".join(bad) if bad else "a size <= 0 or a centre beyond 10 km"
+                raise DataError(f"the labelled frame at t={t} has a box with {why}", path=p)
         out: list[Boxes | None] = [None] * len(self.times)
         if not len(self.times):
             return out

@@ -52,8 +52,8 @@ class _Thin(SequenceView):
 
     def frame(self, i: int) -> Frame:
         f = self.base[i]
-        return Frame(index=f.index, t=f.t, world_from_rig=f.world_from_rig, lidar=f.lidar.select(slice(None, None, 100)),
-                     boxes=f.boxes, drivable=f.drivable)
+        return Frame(index=f.index, t=f.t, world_from_rig=f.world_from_rig,
+                     lidar=f.lidar.select(slice(None, None, 100)), boxes=f.boxes, drivable=f.drivable)
 
 
 class _Bags(dict):
@@ -84,6 +84,29 @@ def bags(tmp_path_factory) -> _Bags:
                                ("ros1", "ros1", "pointcloud2"), ("radarscan", "mcap", "radarscan")):
         p = rosbag.write(seq, base / (f"{name}.bag" if storage == "ros1" else name), storage, radar_format=fmt)
         out[name] = (p, _read_all(p))
+    # the mcap bag with its /tf poses as nav_msgs/Odometry on /odom (the reader's other ego source)
+    ts = ros_msgs.typestore()
+    msgs = []
+    for topic, msgtype, t_ns, raw in out["mcap"][1]:
+        if topic == "/tf":
+            tr = ts.deserialize_cdr(raw, msgtype).transforms[0]
+            T = ts.types
+            pose = T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=tr.transform.translation.x, y=tr.transform.translation.y,
+                                                      z=tr.transform.translation.z),
+                orientation=tr.transform.rotation)
+            zero3 = T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+            odo = T[ros_msgs.ODOMETRY](
+                header=tr.header, child_frame_id=tr.child_frame_id,
+                pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36)),
+                twist=T["geometry_msgs/msg/TwistWithCovariance"](
+                    twist=T["geometry_msgs/msg/Twist"](linear=zero3, angular=zero3), covariance=np.zeros(36)))
+            msgs.append(("/odom", ros_msgs.ODOMETRY, t_ns, bytes(ts.serialize_cdr(odo, ros_msgs.ODOMETRY))))
+        else:
+            msgs.append((topic, msgtype, t_ns, raw))
+    _rewrite(base / "odometry", msgs, {}, ros1=False, storage="mcap")
+    shutil.copy(labels_json.sidecar_path(out["mcap"][0]), labels_json.sidecar_path(base / "odometry"))
+    out["odometry"] = (base / "odometry", msgs)
     return out
 
 
@@ -127,6 +150,7 @@ def test_fuzz_bag_bytes(bags, fuzz, name, how, pos, bit, n):
             b[i:i + n] = bytes([(bit * 37 + k * 101) % 256 for k in range(len(b[i:i + n]))])
         f.write_bytes(bytes(b))
         fuzz("rosbag", strict(lambda: walk(rosbag.load(dst))))
+        fuzz("rosbag", strict(lambda: [(t.topic, t.count, t.t_first_s, t.t_last_s) for t in rosbag.probe(dst)]))
     finally:
         shutil.rmtree(case)
 
@@ -211,7 +235,7 @@ TF_OPS = ["translation", "zero_q", "nan_q", "scale_q", "self", "empty", "empty_l
 
 
 @settings(max_examples=64, deadline=None, derandomize=True, suppress_health_check=HEALTH, phases=PHASES)
-@given(name=st.sampled_from(["mcap", "ros1", "radarscan"]),
+@given(name=st.sampled_from(["mcap", "ros1", "radarscan", "odometry"]),
        topic=st.sampled_from(["radar", "lidar", "/tf", "/tf_static"]), pick=st.floats(0, 1),
        op_pick=st.integers(0, 1000), k=st.integers(0, 1000), value=st.sampled_from(VALUES),
        stamp=st.sampled_from([0, 1, 2 ** 31 - 1, -(2 ** 31)]))
@@ -219,6 +243,8 @@ def test_fuzz_bag_messages(bags, fuzz, name, topic, pick, op_pick, k, value, sta
     src, msgs = bags[name]
     ros1 = name == "ros1"
     ts = ros_msgs.typestore(ros1=ros1)
+    if name == "odometry" and topic == "/tf":
+        topic = "/odom"
     want = (lambda m: m[0].startswith("/radar")) if topic == "radar" else \
         (lambda m: m[0] == "/lidar/points") if topic == "lidar" else (lambda m: m[0] == topic)
     idx = [j for j, m in enumerate(msgs) if want(m)]
@@ -227,7 +253,14 @@ def test_fuzz_bag_messages(bags, fuzz, name, topic, pick, op_pick, k, value, sta
     de = ts.deserialize_ros1 if ros1 else ts.deserialize_cdr
     se = ts.serialize_ros1 if ros1 else ts.serialize_cdr
     msg = copy.deepcopy(de(raw, msgtype))
-    if msgtype == ros_msgs.TFMESSAGE:
+    if msgtype == ros_msgs.ODOMETRY:
+        op = TF_OPS[op_pick % 4]
+        pose = msg.pose.pose
+        fake = type("Tr", (), {})()  # the transform mutations, applied to the odometry pose
+        fake.header, fake.child_frame_id = msg.header, msg.child_frame_id
+        fake.transform = type("T", (), {"translation": pose.position, "rotation": pose.orientation})()
+        _mutate_tf(type("M", (), {"transforms": [fake]})(), op, k, value)
+    elif msgtype == ros_msgs.TFMESSAGE:
         op = TF_OPS[op_pick % len(TF_OPS)]
         if op == "stamp" and msg.transforms:
             msg.transforms[0].header.stamp.sec = stamp
@@ -265,7 +298,8 @@ def _rewrite(dst: Path, msgs: list[tuple[str, str, int, bytes]], replace: dict[i
     else:
         from rosbags.rosbag2 import StoragePlugin, Writer as W2
 
-        writer = W2(dst, version=9, storage_plugin=StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP)
+        plugin = StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP
+        writer = W2(dst, version=9, storage_plugin=plugin)
     with writer:
         conns: dict[str, Any] = {}
         for j, (topic, msgtype, t_ns, raw) in enumerate(msgs):
@@ -340,8 +374,8 @@ def _extrinsics_yaml(seq_sensors: list[Any]) -> str:
 @settings(max_examples=30, deadline=None, derandomize=True, suppress_health_check=HEALTH, phases=PHASES)
 @given(section=st.sampled_from(["radar", "lidar", "ego", "extrinsics", "labels", "new"]), pick=st.integers(0, 1000),
        op=st.sampled_from(["drop", "set", "yaml_value", "yaml_bytes"]),
-       value=st.sampled_from([None, 5, 1.5, True, "", "/nope", "odometry", "none", "yaml", [], ["/nope"], {}, {"rcs": 3},
-                              float("nan"), ".nan", "[0, 0, 0, 0]", "[1e300, 0, 0]"]))
+       value=st.sampled_from([None, 5, 1.5, True, "", "/nope", "odometry", "none", "yaml", [], ["/nope"], {},
+                              {"rcs": 3}, float("nan"), ".nan", "[0, 0, 0, 0]", "[1e300, 0, 0]"]))
 def test_fuzz_mapping_and_extrinsics(bags, fuzz, section, pick, op, value):
     """The mapping (as a dict) and an extrinsics YAML file, mutated; the bag itself is intact."""
     src, _ = bags["ros1"]

@@ -34,7 +34,8 @@ SETTINGS = settings(max_examples=250, deadline=None, derandomize=True,
 BAD_VALUES: list[Any] = [None, "", "x", 7, -1, 1.5, True, [], {}, [1.0], [0.0, 0.0, 0.0, 0.0], [2.0, 0.0, 0.0, 0.0],
                          [float("nan"), 0.0, 0.0], [0.0, float("inf"), 0.0], [1e300, 0.0, 0.0],
                          [0.0, 0.0, 0.0], [-1.0, 2.0, 1.0], ["1", "2", "3"], float("nan"), 1e300, 2 ** 60,
-                         "0" * 32, [float("nan"), 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, float("inf")]]
+                         "0" * 32, [float("nan"), 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, float("inf")], 10 ** 400,
+                         [10 ** 400, 0, 0], [1, 0, 0, 10 ** 400]]
 
 
 def strict(fn):
