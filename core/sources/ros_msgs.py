@@ -92,7 +92,8 @@ def transform_problem(translation: Any, rotation: Any) -> str | None:
     q = np.array([rotation.w, rotation.x, rotation.y, rotation.z], dtype=np.float64)
     if not (np.isfinite(t).all() and np.isfinite(q).all()):
         return f"NaN or inf in the transform (translation {t.tolist()}, quaternion wxyz {q.tolist()})"
-    norm = float(np.linalg.norm(q))
+    with np.errstate(over="ignore"):  # a norm of 1e300s is inf: not normalised
+        norm = float(np.linalg.norm(q))
     if abs(norm - 1.0) > QUAT_NORM_TOL:
         return f"quaternion wxyz {q.tolist()} is not normalised (norm {norm:.6g})"
     if np.abs(t).max() > MAX_ABS_TRANSLATION_M:

@@ -495,7 +495,8 @@ def _yaml_extrinsics(path: Path) -> dict[str, np.ndarray]:
                 key = "quaternion_wxyz" if "quaternion_wxyz" in v else "quaternion_xyzw"
                 q = np.asarray(v[key], dtype=np.float64).reshape(4)
                 q = q if key == "quaternion_wxyz" else q[[3, 0, 1, 2]]  # w x y z
-                norm = float(np.linalg.norm(q))
+                with np.errstate(over="ignore", invalid="ignore"):
+                    norm = float(np.linalg.norm(q))
                 if not np.isfinite(norm) or abs(norm - 1.0) > ros_msgs.QUAT_NORM_TOL:
                     why = f"{key} {v[key]} is not a unit quaternion (norm {norm:.6g})"
                     R = np.eye(3)
