@@ -104,7 +104,7 @@ def _run_case(fuzz, root: Path, tables: dict[str, bytes], edit) -> str:
         for t, data in tables.items():
             (case / "v1.0-mini" / f"{t}.json").write_bytes(data)
         edit(case)
-        return fuzz("nuscenes", strict(lambda: walk(nuscenes.load(case))))
+        return fuzz("nuscenes", strict(lambda: (nuscenes.scenes(case), walk(nuscenes.load(case)))))
     finally:
         shutil.rmtree(case)
 
