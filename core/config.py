@@ -3,23 +3,32 @@
 Every default is the paper's value where the paper gives one (comment says so), otherwise
 ours with a one-line reason. ``Config`` is the root with sections
 ``grid, norm, accum, labels, freespace, model, train, eval``.
+
+Validation: each field declares its type and bounds next to its default (``_f(default, ge=..., ...)``);
+constructing a section (directly, by ``dataclasses.replace``, or from TOML through :func:`from_dict`)
+checks every field in ``__post_init__`` and raises :class:`core.errors.DataError` whose message starts
+with the dotted key, e.g. ``accum.window_s: must be finite and > 0 (got -1.0)``. Every float must be
+finite. :meth:`Config.validate` adds what the network needs of the sections together (the grid a
+multiple of 16 and equal to the model's input); :meth:`Config.load` and the checkpoint loader call it
+and prefix the file.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import tomllib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import tomli_w
 
 from core.errors import DataError
 
-__all__ = ["read_toml", "Grid", "FeatureNorm", "AccumConfig", "LabelConfig", "FreespaceConfig", "ModelConfig",
+__all__ = ["read_toml", "FieldError", "Grid", "FeatureNorm", "AccumConfig", "LabelConfig", "FreespaceConfig", "ModelConfig",
            "TrainConfig", "EvalConfig", "Config", "from_dict", "to_dict"]
 
 
@@ -40,15 +49,192 @@ def read_toml(path: str | Path, what: str = "") -> dict[str, Any]:
         raise DataError(f"{label}is not valid TOML: {e}" if what else f"not valid TOML: {e}", path=path) from e
 
 
+# ----------------------------------------------------------------------------------------- validation
+
+class FieldError(DataError):
+    """A config field out of its bounds or of the wrong type; ``key`` is ``section.field``."""
+
+    def __init__(self, key: str, reason: str) -> None:
+        self.key, self.reason = key, reason
+        super().__init__(f"{key}: {reason}")
+
+
 @dataclass(frozen=True)
-class Grid:
+class _Rule:
+    """Bounds of one field (of each element for a tuple field). Floats must always be finite."""
+
+    gt: float | None = None
+    ge: float | None = None
+    lt: float | None = None
+    le: float | None = None
+    multiple: int | None = None  # int: a multiple of this
+    choices: tuple | None = None  # int: one of these
+    min_len: int = 0  # tuple / str: at least this many elements / characters
+    order: str | None = None  # tuple: "<" strictly increasing, "<=" non-decreasing
+    why: str = ""  # appended to the message
+
+    def _lower(self) -> str:
+        return f"> {_num(self.gt)}" if self.gt is not None else f">= {_num(self.ge)}" if self.ge is not None else ""
+
+    def _upper(self) -> str:
+        return f"< {_num(self.lt)}" if self.lt is not None else f"<= {_num(self.le)}" if self.le is not None else ""
+
+    def interval(self) -> str:
+        """Both bounds, e.g. ``in (0, 1)``, or the one there is (``> 0``)."""
+        lo, hi = self._lower(), self._upper()
+        if lo and hi:
+            return (f"in {'(' if lo[1] == ' ' else '['}{lo.split()[-1]}, "
+                    f"{hi.split()[-1]}{')' if hi[1] == ' ' else ']'}")
+        return lo or hi
+
+    def violated(self, v: float) -> str:
+        """The bound ``v`` breaks: the lower or the upper one, both when ``v`` is not finite."""
+        if not math.isfinite(v):
+            return self.interval()
+        if (self.gt is not None and not v > self.gt) or (self.ge is not None and not v >= self.ge):
+            return self._lower()
+        return self._upper()
+
+    def ok(self, v: float) -> bool:
+        return ((self.gt is None or v > self.gt) and (self.ge is None or v >= self.ge)
+                and (self.lt is None or v < self.lt) and (self.le is None or v <= self.le))
+
+
+def _num(v: float) -> str:
+    if isinstance(v, float) and v.is_integer() and abs(v) < 1e16:
+        return str(int(v))
+    return repr(v)
+
+
+def _f(default: Any, **rule: Any) -> Any:
+    """A field with its default and its bounds (see :class:`_Rule`)."""
+    return field(default=default, metadata={"rule": _Rule(**rule)})
+
+
+_NO_RULE = _Rule()
+
+
+def _show(v: Any) -> str:
+    return repr(tuple(v)) if isinstance(v, list) else repr(v)
+
+
+def _typed(tp: Any, value: Any, key: str) -> Any:
+    """``value`` as an instance of annotation ``tp`` (int / float / bool / str / Literal / tuple), or
+    FieldError. Integral and real numbers of other types (numpy scalars) become int / float."""
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        if value not in typing.get_args(tp) or isinstance(value, bool):
+            raise FieldError(key, f"must be one of {list(typing.get_args(tp))} (got {value!r})")
+        return value
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise FieldError(key, f"expected a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_typed(args[0], v, key) for v in value)
+        if len(value) != len(args):
+            raise FieldError(key, f"expected {len(args)} values, got {len(value)} ({_show(value)})")
+        return tuple(_typed(a, v, key) for a, v in zip(args, value))
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+        if type(value).__name__ == "bool_":  # numpy bool
+            return bool(value)
+        raise FieldError(key, f"expected true or false, got {value!r}")
+    if tp is int:
+        if isinstance(value, numbers.Integral) and not isinstance(value, bool) and type(value).__name__ != "bool_":
+            return int(value)
+        raise FieldError(key, f"expected an integer, got {value!r}")
+    if tp is float:
+        if isinstance(value, numbers.Real) and not isinstance(value, bool) and type(value).__name__ != "bool_":
+            return float(value)
+        raise FieldError(key, f"expected a number, got {value!r}")
+    if tp is str:
+        if not isinstance(value, str):
+            raise FieldError(key, f"expected a string, got {value!r}")
+        return value
+    return value
+
+
+def _check_scalar(v: Any, rule: _Rule, key: str, whole: Any, each: bool) -> None:
+    what = "each value must be" if each else "must be"
+    got = f"(got {_show(whole)})"
+    why = f"; {rule.why}" if rule.why else ""
+    if isinstance(v, float):
+        if not math.isfinite(v) or not rule.ok(v):
+            iv = rule.violated(v)
+            raise FieldError(key, f"{what} finite{' and ' + iv if iv else ''} {got}{why}")
+    elif isinstance(v, int) and not isinstance(v, bool):
+        if rule.choices is not None and v not in rule.choices:
+            opts = " or ".join(str(c) for c in rule.choices)
+            raise FieldError(key, f"{what} {opts} {got}{why}")
+        if rule.multiple is not None and (v % rule.multiple or not rule.ok(v)):
+            iv = rule.interval()
+            tail = f", not divisible by {rule.multiple}" if v % rule.multiple else ""
+            raise FieldError(key, f"{what} a multiple of {rule.multiple}{' ' + iv if iv else ''} "
+                                  f"(got {_show(whole)}{tail}){why}")
+        if not rule.ok(v):
+            raise FieldError(key, f"{what} an integer {rule.violated(v)} {got}{why}")
+    elif isinstance(v, str):
+        if len(v) < rule.min_len:
+            raise FieldError(key, f"{what} a non-empty string {got}{why}")
+
+
+def _check_value(v: Any, rule: _Rule, key: str) -> None:
+    if isinstance(v, tuple):
+        if len(v) < rule.min_len:
+            n = rule.min_len
+            raise FieldError(key, f"needs at least {n} value{'s' if n > 1 else ''} (got {_show(v)})")
+        for x in v:
+            _check_scalar(x, rule, key, v, each=True)
+        if rule.order is not None:
+            bad = any(not (a < b if rule.order == "<" else a <= b) for a, b in zip(v, v[1:]))
+            if bad:
+                word = "strictly increasing" if rule.order == "<" else "in increasing order"
+                why = f"; {rule.why}" if rule.why else ""
+                raise FieldError(key, f"values must be {word} (got {_show(v)}){why}")
+    else:
+        _check_scalar(v, rule, key, v, each=False)
+
+
+class _Section:
+    """Mixin: ``__post_init__`` converts and checks every field against its declared type and rule."""
+
+    SECTION: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        hints = typing.get_type_hints(type(self))
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            key = f"{self.SECTION}.{f.name}" if self.SECTION else f.name
+            v = getattr(self, f.name)
+            tp = hints[f.name]
+            if dataclasses.is_dataclass(tp):
+                if not isinstance(v, tp):
+                    raise FieldError(key, f"expected a {tp.__name__} section, got {type(v).__name__}")
+                continue
+            v = _typed(tp, v, key)
+            _check_value(v, f.metadata.get("rule", _NO_RULE), key)
+            object.__setattr__(self, f.name, v)
+        self._check_fields()
+
+    def _check_fields(self) -> None:
+        """Checks between fields of the section (after each field passed its own)."""
+
+
+# -------------------------------------------------------------------------------------------- sections
+
+@dataclass(frozen=True)
+class Grid(_Section):
     """Square BEV grid centred on the ego, front facing right (+x -> columns), +y -> up (rows decrease).
 
     Pixel (r, c) centre: x = -extent + (c + 0.5) * res, y = extent - (r + 0.5) * res.
+    Any positive size is a grid (head grids are 1/4 and 1/2 of the input); the network's input grid
+    must also be a multiple of 16 (:meth:`Config.validate`).
     """
 
-    size_px: int = 800  # paper: 800 x 800 (1024 is its "large resolution")
-    extent_m: float = 100.0  # paper: +-100 m -> 0.25 m per pixel
+    SECTION: ClassVar[str] = "grid"
+    size_px: int = _f(800, ge=1, le=16384)  # paper: 800 x 800 (1024 is its "large resolution")
+    extent_m: float = _f(100.0, gt=0.0, le=100_000.0)  # paper: +-100 m -> 0.25 m per pixel
 
     @property
     def res(self) -> float:
@@ -68,106 +254,130 @@ class Grid:
         return -self.extent_m + (c + 0.5) * self.res, self.extent_m - (r + 0.5) * self.res
 
 
+_SPAN = dict(ge=-1e6, le=1e6, order="<", why="(min, max) with min < max")
+
+
 @dataclass(frozen=True)
-class FeatureNorm:
+class FeatureNorm(_Section):
     """Min / max per input feature from the sensor spec; features are mapped to [0, 1] and clipped."""
 
-    doppler: tuple[float, float] = (-40.0, 40.0)  # m/s, ARS430-class radial velocity span
-    elevation: tuple[float, float] = (-0.35, 0.35)  # rad, about +-20 deg vertical FoV
-    rcs: tuple[float, float] = (-60.0, 40.0)  # dBsm
-    azimuth: tuple[float, float] = (-math.pi, math.pi)  # rad, sensor frame
-    age: tuple[float, float] = (0.0, 0.5)  # s, the accumulation window
+    SECTION: ClassVar[str] = "norm"
+    doppler: tuple[float, float] = _f((-40.0, 40.0), **_SPAN)  # m/s, ARS430-class radial velocity span
+    elevation: tuple[float, float] = _f((-0.35, 0.35), **_SPAN)  # rad, about +-20 deg vertical FoV
+    rcs: tuple[float, float] = _f((-60.0, 40.0), **_SPAN)  # dBsm
+    azimuth: tuple[float, float] = _f((-math.pi, math.pi), **_SPAN)  # rad, sensor frame
+    age: tuple[float, float] = _f((0.0, 0.5), **_SPAN)  # s, the accumulation window
 
 
 @dataclass(frozen=True)
-class AccumConfig:
-    window_s: float = 0.5  # paper: 0.5 s temporal accumulation
-    rcs_min_dbsm: float = -40.0  # paper: detections below -40 dBsm are removed
+class AccumConfig(_Section):
+    SECTION: ClassVar[str] = "accum"
+    window_s: float = _f(0.5, gt=0.0, le=60.0)  # paper: 0.5 s temporal accumulation
+    rcs_min_dbsm: float = _f(-40.0, ge=-200.0, le=200.0)  # paper: detections below -40 dBsm are removed
     doppler: Literal["comp", "raw"] = "comp"  # input channel: ego-motion compensated (default) or measured
 
 
 @dataclass(frozen=True)
-class LabelConfig:
-    min_radar_points: int = 4  # paper: drop labels with fewer than 4 detections inside...
-    filter_range_m: float = 70.0  # ...among labels within 70 m; farther labels are kept
-    box_margin_m: float = 0.25  # detections this close outside a box still count (radar range noise)
-    max_time_gap_s: float = 0.2  # label time to frame time beyond which propagation refuses
+class LabelConfig(_Section):
+    SECTION: ClassVar[str] = "labels"
+    min_radar_points: int = _f(4, ge=0, le=1_000_000)  # paper: drop labels with fewer than 4 detections inside...
+    filter_range_m: float = _f(70.0, ge=0.0, le=100_000.0)  # ...among labels within 70 m; farther labels are kept
+    box_margin_m: float = _f(0.25, ge=0.0, le=100.0)  # detections this close outside a box still count (radar range noise)
+    max_time_gap_s: float = _f(0.2, ge=0.0, le=60.0)  # label time to frame time beyond which propagation refuses
 
 
 @dataclass(frozen=True)
-class FreespaceConfig:
-    ground_max_slope_deg: float = 12.0  # adjacent-ring slope below this is drivable surface
-    ground_max_height_m: float = 0.4  # and the point lies this close to the local ground level
-    obstacle_min_height_m: float = 0.2  # non-ground points below this over ground are ignored
-    obstacle_max_height_m: float = 3.0  # and above this (overhangs, trees) too
-    n_rays: int = 1440  # rays traced from the ego origin (0.25 deg)
-    partial_min_fraction: float = 0.2  # a cell hit by rays both free and blocked beyond it...
+class FreespaceConfig(_Section):
+    SECTION: ClassVar[str] = "freespace"
+    ground_max_slope_deg: float = _f(12.0, gt=0.0, lt=90.0)  # adjacent-ring slope below this is drivable surface
+    ground_max_height_m: float = _f(0.4, gt=0.0, le=100.0)  # and the point lies this close to the local ground level
+    obstacle_min_height_m: float = _f(0.2, ge=0.0, le=100.0)  # non-ground points below this over ground are ignored
+    obstacle_max_height_m: float = _f(3.0, gt=0.0, le=1000.0)  # and above this (overhangs, trees) too
+    n_rays: int = _f(1440, ge=8, le=1 << 20)  # rays traced from the ego origin (0.25 deg)
+    partial_min_fraction: float = _f(0.2, gt=0.0, le=0.5)  # a cell hit by rays both free and blocked beyond it...
     use_drivable: bool = True  # clean the estimate with drivable-area polygons when available
-    partial_weight: float = 0.5  # loss weight of partially observed cells
-    ground_azimuth_bins: int = 1024  # azimuth columns in which adjacent rings are compared
-    ground_noise_m: float = 0.05  # height jitter allowed between adjacent rings on flat ground
-    ground_z_m: float = 0.0  # ground level under the ego in the rig frame (origin on the ground)
-    ground_fallback_cell_m: float = 1.0  # no ring indices: BEV cell of the lowest-point ground estimate
-    ground_fallback_band_m: float = 0.15  # ...and points this close above the cell's lowest point are ground
-    min_range_m: float = 1.0  # returns closer than this to the origin are the ego's own body
-    subsamples: int = 3  # per cell side: sub x sub ray samples decide free / partial / unobserved
-    ray_fill_max: int = 3  # rays without any return borrow their neighbour's (LiDAR azimuth gaps)
+    partial_weight: float = _f(0.5, ge=0.0, le=1.0)  # loss weight of partially observed cells (observed: 1)
+    ground_azimuth_bins: int = _f(1024, ge=1, le=1 << 20)  # azimuth columns in which adjacent rings are compared
+    ground_noise_m: float = _f(0.05, ge=0.0, le=10.0)  # height jitter allowed between adjacent rings on flat ground
+    ground_z_m: float = _f(0.0, ge=-100.0, le=100.0)  # ground level under the ego in the rig frame (origin on the ground)
+    ground_fallback_cell_m: float = _f(1.0, ge=0.01, le=100.0)  # no ring indices: BEV cell of the lowest-point ground estimate
+    ground_fallback_band_m: float = _f(0.15, ge=0.0, le=10.0)  # ...and points this close above the cell's lowest point are ground
+    min_range_m: float = _f(1.0, ge=0.0, le=100.0)  # returns closer than this to the origin are the ego's own body
+    subsamples: int = _f(3, ge=1, le=16)  # per cell side: sub x sub ray samples decide free / partial / unobserved
+    ray_fill_max: int = _f(3, ge=0, le=1 << 20)  # rays without any return borrow their neighbour's (LiDAR azimuth gaps)
+
+    def _check_fields(self) -> None:
+        if not self.obstacle_min_height_m < self.obstacle_max_height_m:
+            raise FieldError("freespace.obstacle_max_height_m",
+                             f"must be greater than obstacle_min_height_m = {self.obstacle_min_height_m} "
+                             f"(got {self.obstacle_max_height_m!r})")
+
+
+_PROB = dict(gt=0.0, lt=1.0)
 
 
 @dataclass(frozen=True)
-class ModelConfig:
-    width: float = 1.0  # channel multiplier over the paper's 64-128-256-512
-    input_size: int = 800  # must equal grid.size_px and be divisible by 16
-    in_channels: int = 5  # doppler, elevation, rcs, azimuth, age
-    num_classes: int = 3  # vehicle, pedestrian, cyclist (+ background channel)
-    score_thresholds: tuple[float, float, float] = (0.5, 0.5, 0.5)  # decode: per class probability
-    p_occ: float = 0.5  # RDM threshold on the occupancy probability
-    free_split: tuple[float, float] = (0.35, 0.65)  # paper: free < 0.35, occupied > 0.65
+class ModelConfig(_Section):
+    SECTION: ClassVar[str] = "model"
+    width: float = _f(1.0, gt=0.0, le=16.0)  # channel multiplier over the paper's 64-128-256-512
+    input_size: int = _f(800, multiple=16, ge=16, le=16384)  # must equal grid.size_px (encoder downsamples by 16)
+    in_channels: int = _f(5, ge=1, le=64)  # doppler, elevation, rcs, azimuth, age
+    num_classes: int = _f(3, choices=(3,), why="vehicle, pedestrian, cyclist: score_thresholds and "
+                          "train.class_weights hold one entry per class")  # (+ background channel)
+    score_thresholds: tuple[float, float, float] = _f((0.5, 0.5, 0.5), **_PROB)  # decode: per class probability
+    p_occ: float = _f(0.5, **_PROB)  # RDM threshold on the occupancy probability
+    free_split: tuple[float, float] = _f((0.35, 0.65), **_PROB, order="<=")  # paper: free < 0.35, occupied > 0.65
+
+
+_SEED = dict(ge=0, le=2**32 - 1)
 
 
 @dataclass(frozen=True)
-class TrainConfig:
-    steps: int = 20000
-    batch_size: int = 4
-    lr: float = 2e-3
-    weight_decay: float = 1e-4
-    warmup_steps: int = 200
+class TrainConfig(_Section):
+    SECTION: ClassVar[str] = "train"
+    steps: int = _f(20000, ge=1, le=10**9)
+    batch_size: int = _f(4, ge=1, le=4096)
+    lr: float = _f(2e-3, gt=0.0, le=10.0)
+    weight_decay: float = _f(1e-4, ge=0.0, le=10.0)
+    warmup_steps: int = _f(200, ge=0, le=10**9)
     schedule: Literal["cosine", "constant"] = "cosine"
-    class_weights: tuple[float, float, float, float] = (1.0, 1.0, 4.0, 4.0)  # bg, veh, ped, cyc
-    cls_cost_weight: float = 1.0  # ClassWeight in the OneNet positive selection
-    hard_negative_ratio: int = 100  # background pixels kept per positive
-    min_hard_negatives: int = 256
+    class_weights: tuple[float, float, float, float] = _f((1.0, 1.0, 4.0, 4.0), ge=0.0, le=1e6)  # bg, veh, ped, cyc
+    cls_cost_weight: float = _f(1.0, ge=0.0, le=1e6)  # ClassWeight in the OneNet positive selection
+    hard_negative_ratio: int = _f(100, ge=0, le=10**6)  # background pixels kept per positive
+    min_hard_negatives: int = _f(256, ge=0, le=10**9)
     task_weighting: Literal["uncertainty", "paper", "fixed"] = "uncertainty"
     precision: Literal["bf16", "fp32"] = "bf16"
     channels_last: bool = True
-    workers: int = 2
-    ckpt_every: int = 1000
-    log_every: int = 10
-    seed: int = 0
-    scenarios: tuple[str, ...] = ("urban", "highway")
-    train_seeds: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7, 8)
-    val_seeds: tuple[int, ...] = (101, 102)
-    duration_s: float = 20.0
-    rig: str = "paper8"
-    out_dir: str = "runs/train"
+    workers: int = _f(2, ge=0, le=256)  # DataLoader worker processes
+    ckpt_every: int = _f(1000, ge=1, le=10**9)
+    log_every: int = _f(10, ge=1, le=10**9)
+    seed: int = _f(0, **_SEED)
+    scenarios: tuple[str, ...] = _f(("urban", "highway"), min_len=1)
+    train_seeds: tuple[int, ...] = _f((1, 2, 3, 4, 5, 6, 7, 8), **_SEED)
+    val_seeds: tuple[int, ...] = _f((101, 102), **_SEED)
+    duration_s: float = _f(20.0, gt=0.0, le=3600.0)  # length of each synthetic recording
+    rig: str = _f("paper8", min_len=1)
+    out_dir: str = _f("runs/train", min_len=1)
 
 
 @dataclass(frozen=True)
-class EvalConfig:
-    match_thresholds_m: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)  # nuScenes AP thresholds
-    fscore_match_m: float = 2.0  # centre distance for F-score matching
-    range_bins_m: tuple[float, ...] = (0.0, 10.0, 25.0, 40.0, 70.0, 100.0)  # paper's table rows
-    min_recall: float = 0.1
-    min_precision: float = 0.1
-    free_threshold: float = 0.4  # paper: free region p_occ < 0.4
-    occ_split: tuple[float, float] = (0.35, 0.65)  # OccupancyNet comparison
-    occnet_box_m: tuple[float, float] = (86.0, 10.0)  # 0..86 m ahead, +-10 m sideways
-    rdm_angles: int = 720
-    rdm_p_occ: float = 0.5
+class EvalConfig(_Section):
+    SECTION: ClassVar[str] = "eval"
+    match_thresholds_m: tuple[float, ...] = _f((0.5, 1.0, 2.0, 4.0), gt=0.0, le=1000.0, min_len=1)  # nuScenes AP thresholds
+    fscore_match_m: float = _f(2.0, gt=0.0, le=1000.0)  # centre distance for F-score matching
+    range_bins_m: tuple[float, ...] = _f((0.0, 10.0, 25.0, 40.0, 70.0, 100.0), ge=0.0, le=100_000.0,
+                                         min_len=2, order="<")  # paper's table rows
+    min_recall: float = _f(0.1, ge=0.0, lt=1.0)
+    min_precision: float = _f(0.1, ge=0.0, lt=1.0)
+    free_threshold: float = _f(0.4, **_PROB)  # paper: free region p_occ < 0.4
+    occ_split: tuple[float, float] = _f((0.35, 0.65), **_PROB, order="<=")  # OccupancyNet comparison
+    occnet_box_m: tuple[float, float] = _f((86.0, 10.0), gt=0.0, le=10_000.0)  # 0..86 m ahead, +-10 m sideways
+    rdm_angles: int = _f(720, ge=1, le=1 << 16)
+    rdm_p_occ: float = _f(0.5, **_PROB)
 
 
 @dataclass(frozen=True)
-class Config:
+class Config(_Section):
     grid: Grid = field(default_factory=Grid)
     norm: FeatureNorm = field(default_factory=FeatureNorm)
     accum: AccumConfig = field(default_factory=AccumConfig)
@@ -177,30 +387,30 @@ class Config:
     train: TrainConfig = field(default_factory=TrainConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
 
-    def validate(self, where: str | Path = "config") -> "Config":
-        """Cross-section checks; raises DataError naming the key."""
-        if self.grid.size_px % 16:
-            raise DataError(f"grid.size_px = {self.grid.size_px} is not divisible by 16 "
-                            "(the encoder downsamples by 16)", path=where)
-        if self.model.input_size != self.grid.size_px:
-            raise DataError(f"model.input_size = {self.model.input_size} differs from grid.size_px = "
-                            f"{self.grid.size_px}", path=where)
-        if self.grid.extent_m <= 0:
-            raise DataError("grid.extent_m must be positive", path=where)
+    def validate(self, where: str | Path | None = None) -> "Config":
+        """What the network needs of the sections together (each field was checked on construction):
+        the grid a multiple of 16 and the model's input the grid. DataError naming ``where`` and the key."""
+        size = self.grid.size_px
+        if size % 16:
+            raise DataError(f"grid.size_px: must be a multiple of 16 for the network (got {size}, not "
+                            "divisible by 16: the encoder downsamples by 16)", path=where)
+        if self.model.input_size != size:
+            raise DataError(f"model.input_size: must equal grid.size_px = {size} (got {self.model.input_size})",
+                            path=where)
         return self
 
     @classmethod
     def load(cls, path: str | Path) -> "Config":
-        """Read a TOML file; unknown keys and wrong types raise DataError naming file and key."""
+        """Read a TOML file; unknown keys, wrong types and values out of bounds raise DataError naming
+        file and key."""
         path = Path(path)
         return from_dict(cls, read_toml(path), where=path).validate(path)
 
     def save(self, path: str | Path) -> None:
-        """Write as TOML (atomic: temp file then rename)."""
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(tomli_w.dumps(to_dict(self)))
-        tmp.replace(path)
+        """Write as TOML (atomic and durable: core.fsio.atomic_write)."""
+        from core.fsio import atomic_write
+
+        atomic_write(path, tomli_w.dumps(to_dict(self)))
 
     def replace(self, **sections: Any) -> "Config":
         return dataclasses.replace(self, **sections)
@@ -224,7 +434,7 @@ def _coerce(tp: Any, value: Any, key: str, where: str | Path) -> Any:
     origin = typing.get_origin(tp)
     bad = DataError(f"key '{key}': expected {_type_name(tp)}, got {value!r}", path=where)
     if origin is Literal:
-        if value not in typing.get_args(tp):
+        if value not in typing.get_args(tp) or isinstance(value, bool):
             raise DataError(f"key '{key}': {value!r} is not one of {list(typing.get_args(tp))}", path=where)
         return value
     if origin is tuple:
@@ -267,11 +477,19 @@ def _type_name(tp: Any) -> str:
 
 
 def from_dict(cls: type, data: dict[str, Any], *, where: str | Path = "config", prefix: str = ""):
-    """Build dataclass ``cls`` from a dict; unknown keys / wrong types -> DataError naming the key."""
+    """Build dataclass ``cls`` from a dict; unknown keys, wrong types and values out of bounds ->
+    DataError naming ``where`` and the key (``prefix`` + field, e.g. ``config.accum.window_s``)."""
+    if not isinstance(data, dict):
+        raise DataError(f"section '{prefix.rstrip('.') or cls.__name__}': expected a table, got {data!r}",
+                        path=where)
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     for k in data:
         if k not in names:
             raise DataError(f"unknown key '{prefix}{k}' (known: {', '.join(sorted(names))})", path=where)
     kw = {k: _coerce(hints[k], v, prefix + k, where) for k, v in data.items()}
-    return cls(**kw)
+    try:
+        return cls(**kw)
+    except FieldError as e:
+        name = e.key.rsplit(".", 1)[-1]
+        raise DataError(f"{prefix}{name}: {e.reason}", path=where) from None

@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 
 from core.config import Config, Grid, ModelConfig
+from core.errors import DataError
 from radarviz.jobs import JobError, JobRunner, check_config, parse_progress_line, preset_overrides
 
 CHILD = str(Path(__file__).with_name("fake_child.py"))
@@ -94,7 +95,9 @@ def test_one_at_a_time_and_queue(runner):
 
 
 def test_refuse_bad_configs():
-    cfg = Config(grid=Grid(size_px=100, extent_m=50.0), model=ModelConfig(input_size=100))
+    with pytest.raises(DataError, match=r"model\.input_size: .*not divisible by 16"):  # refused by the config
+        ModelConfig(input_size=100)
+    cfg = Config(grid=Grid(size_px=100, extent_m=50.0))  # a grid to view, not one the network takes
     with pytest.raises(JobError, match="not divisible by 16"):
         check_config(cfg, 10)
     cfg = Config(grid=Grid(size_px=64, extent_m=50.0), model=ModelConfig(input_size=800))

@@ -100,7 +100,12 @@ def test_config_with_input_size_not_divisible_by_16_is_refused(tmp_path):
     cfg["model"]["input_size"] = 810
     import tomli_w
     (tmp_path / "c.toml").write_text(tomli_w.dumps(cfg))
-    with pytest.raises(DataError, match="grid.size_px = 810 is not divisible by 16"):
+    with pytest.raises(DataError, match=r"c\.toml: model\.input_size: must be a multiple of 16 .*got 810, "
+                                        "not divisible by 16"):
+        Config.load(tmp_path / "c.toml")
+    cfg["model"]["input_size"] = 800  # the model alone is fine: the grid is what the network cannot take
+    (tmp_path / "c.toml").write_text(tomli_w.dumps(cfg))
+    with pytest.raises(DataError, match=r"c\.toml: grid\.size_px: must be a multiple of 16 .*got 810"):
         Config.load(tmp_path / "c.toml")
 
 
