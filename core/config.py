@@ -123,7 +123,7 @@ def _typed(tp: Any, value: Any, key: str) -> Any:
     FieldError. Integral and real numbers of other types (numpy scalars) become int / float."""
     origin = typing.get_origin(tp)
     if origin is Literal:
-        if value not in typing.get_args(tp) or isinstance(value, bool):
+        if not isinstance(value, str) or value not in typing.get_args(tp):
             raise FieldError(key, f"must be one of {list(typing.get_args(tp))} (got {value!r})")
         return value
     if origin is tuple:
@@ -430,11 +430,11 @@ def to_dict(obj: Any) -> dict[str, Any]:
     return out
 
 
-def _coerce(tp: Any, value: Any, key: str, where: str | Path) -> Any:
+def _coerce(tp: Any, value: Any, key: str, where: str | Path | None) -> Any:
     origin = typing.get_origin(tp)
     bad = DataError(f"key '{key}': expected {_type_name(tp)}, got {value!r}", path=where)
     if origin is Literal:
-        if value not in typing.get_args(tp) or isinstance(value, bool):
+        if not isinstance(value, str) or value not in typing.get_args(tp):
             raise DataError(f"key '{key}': {value!r} is not one of {list(typing.get_args(tp))}", path=where)
         return value
     if origin is tuple:
@@ -476,7 +476,7 @@ def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", str(tp))
 
 
-def from_dict(cls: type, data: dict[str, Any], *, where: str | Path = "config", prefix: str = ""):
+def from_dict(cls: type, data: dict[str, Any], *, where: str | Path | None = "config", prefix: str = ""):
     """Build dataclass ``cls`` from a dict; unknown keys, wrong types and values out of bounds ->
     DataError naming ``where`` and the key (``prefix`` + field, e.g. ``config.accum.window_s``)."""
     if not isinstance(data, dict):

@@ -116,3 +116,60 @@ def test_bundled_checkpoint_path():
         model, cfg = load_checkpoint(p)
         assert p.stat().st_size <= 12 * 1024 * 1024
         assert cfg.model.input_size == cfg.grid.size_px
+
+
+@pytest.mark.parametrize("section, key, value, message", [
+    ("grid", "size_px", 0, r"grid\.size_px: must be an integer >= 1 \(got 0\)"),
+    ("model", "score_thresholds", [0.5, float("nan"), 0.5], r"model\.score_thresholds: each value must be finite"),
+    ("model", "p_occ", float("nan"), r"model\.p_occ: must be finite"),
+    ("eval", "free_threshold", 1.5, r"eval\.free_threshold: must be finite and < 1"),
+    ("model", "input_size", 48, r"model\.input_size: must equal grid\.size_px = 64 \(got 48\)"),
+])
+def test_stored_config_out_of_bounds_is_refused_naming_file_and_key(tmp_path, section, key, value, message):
+    _, path = saved(tmp_path)
+    data = torch.load(path, weights_only=True)
+    data["config"][section][key] = value
+    torch.save(data, tmp_path / "bad.pt")
+    with pytest.raises(DataError, match=rf"^{tmp_path}/bad\.pt: checkpoint holds a bad config: {message}") as e:
+        load_checkpoint(tmp_path / "bad.pt")
+    assert "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), float("-inf")])
+def test_non_finite_weights_are_refused(tmp_path, bad):
+    _, path = saved(tmp_path)
+    data = torch.load(path, weights_only=True)
+    data["state_dict"]["block4.1.0.weight"].view(-1)[7] = bad
+    torch.save(data, tmp_path / "nan.pt")
+    with pytest.raises(DataError, match=rf"nan\.pt: checkpoint weights are not finite: block4\.1\.0\.weight has 1 "
+                                        r"NaN / inf value of \d+"):
+        load_checkpoint(tmp_path / "nan.pt")
+
+
+def test_state_dict_entry_that_is_no_tensor_and_bad_step(tmp_path):
+    _, path = saved(tmp_path)
+    data = torch.load(path, weights_only=True)
+    data["state_dict"]["stem.0.weight"] = [1.0, 2.0]
+    torch.save(data, tmp_path / "list.pt")
+    with pytest.raises(DataError, match=r"entry 'stem\.0\.weight' is a list, not a tensor"):
+        load_checkpoint(tmp_path / "list.pt")
+    data = torch.load(path, weights_only=True)
+    data["step"] = -3
+    torch.save(data, tmp_path / "step.pt")
+    with pytest.raises(DataError, match=r"step\.pt: checkpoint 'step' must be a non-negative integer, got -3"):
+        load_checkpoint(tmp_path / "step.pt")
+
+
+def test_save_is_atomic_and_leaves_no_temp(tmp_path, monkeypatch):
+    model, path = saved(tmp_path)
+    before = path.read_bytes()
+
+    def failing_save(obj, f, *a, **kw):
+        open(f, "wb").write(b"half a checkpoint")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(torch, "save", failing_save)
+    with pytest.raises(DataError, match=r"m\.pt: cannot write: No space left on device"):
+        save_checkpoint(path, model, CFG, step=4)
+    assert path.read_bytes() == before  # the old checkpoint is untouched
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.pt"]  # and no temp file is left
