@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
@@ -26,6 +25,7 @@ from torch.utils.data import Dataset
 
 from core.config import Config, to_dict
 from core.errors import DataError
+from core.fsio import atomic_path, atomic_write, clean_stale_temps
 from core.labels.targets import Targets, make_targets
 from core.types import Boxes, Sequence
 
@@ -222,17 +222,15 @@ class FrameDataset(Dataset):
             return len(self.sequence(si)) if si in self.labels else len(src)
         index = None if self.cache_dir is None else self.cache_dir / "lengths.json"
         key = _source_key(src)
-        known = json.loads(index.read_text()) if index is not None and index.exists() else {}
-        if key in known:
+        known = _read_lengths(index)
+        if isinstance(known.get(key), int) and known[key] >= 0:
             return int(known[key])
         n = len(self.sequence(si))
         if index is not None:
             index.parent.mkdir(parents=True, exist_ok=True)
-            known = json.loads(index.read_text()) if index.exists() else {}
+            known = _read_lengths(index)
             known[key] = n
-            tmp = index.with_name(f"lengths.{os.getpid()}.tmp")
-            tmp.write_text(json.dumps(known, indent=1))
-            tmp.replace(index)
+            atomic_write(index, json.dumps(known, indent=1))
         return n
 
     # -- cache ----------------------------------------------------------------------------------
@@ -263,9 +261,8 @@ class FrameDataset(Dataset):
         d = self.prepare(self.sequence(si), fi, self.cfg)
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
-            np.savez_compressed(tmp, **_to_stored(d))
-            tmp.replace(path)
+            with atomic_path(path) as tmp, open(tmp, "wb") as f:  # a file object: no ".npz" appended
+                np.savez_compressed(f, **_to_stored(d))
         return d
 
     def prepare_all(self, progress: bool = False, workers: int = 1) -> None:
@@ -273,6 +270,8 @@ class FrameDataset(Dataset):
 
         workers > 1 prepares whole sources in parallel processes (each sequence is opened once).
         """
+        if self.cache_dir is not None:
+            _clean_cache_temps(self.cache_dir)
         todo = [i for i in range(len(self)) if (p := self.cache_path(i)) is None or not p.exists()]
         if not todo:
             return
@@ -324,6 +323,27 @@ class FrameDataset(Dataset):
         state = dict(self.__dict__)
         state["_seqs"] = {}
         return state
+
+
+def _read_lengths(index: Path | None) -> dict[str, Any]:
+    """The cache's frame counts per source; an unreadable or damaged index counts as empty."""
+    if index is None or not index.is_file():
+        return {}
+    try:
+        known = json.loads(index.read_text())
+    except (OSError, ValueError):
+        return {}
+    return known if isinstance(known, dict) else {}
+
+
+def _clean_cache_temps(cache_dir: Path) -> None:
+    """Remove the temp files a killed preparation left in the cache (core.fsio's, of dead processes)."""
+    for folder in (cache_dir, cache_dir / "frames"):
+        if not folder.is_dir():
+            continue
+        targets = {p.name[1:].rsplit(".", 3)[0] for p in folder.glob(".*.tmp")}
+        for name in targets:
+            clean_stale_temps(folder / name)
 
 
 def _prepare_items(job: tuple[FrameDataset, list[int]]) -> int:

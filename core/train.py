@@ -4,13 +4,21 @@ Also ``python -m core.train ...`` and, for several processes / machines,
 ``torchrun --nproc_per_node=N -m core.train ...`` (DistributedDataParallel; gloo on CPU, nccl on GPU;
 a DistributedSampler splits the frames; only rank 0 writes files).
 
-Writes into the out folder (rank 0):
+Writes into the out folder (rank 0), which is marked as radarviz's (core.fsio.OWNED_MARKER):
     config.toml      the config trained with
-    checkpoint.pt    every ``train.ckpt_every`` steps and at the end: weights + config + optimiser /
-                     scheduler / task-weight state + step (``--resume`` reads it)
+    checkpoint.pt    every ``train.ckpt_every`` steps, at the end and when stopped: weights + config +
+                     optimiser / scheduler / task-weight state + step (``--resume`` reads it)
     model.pt         at the end: weights + config only (what the app and ``load_checkpoint`` read)
-    metrics.jsonl    one JSON object per logged step (see docs/model.md)
+    metrics.jsonl    one JSON object per logged step (see docs/model.md); each step once, also after a
+                     resume (lines past the resumed step are dropped)
 and prints one ``PROGRESS {json}`` line per logged step on stdout for the app to parse.
+
+Durability: every file is written with core.fsio (temp file fsync'ed, renamed, folder fsync'ed), and the
+temp files a killed run left are removed on the next start. SIGTERM (the app's Cancel, a scheduler's
+preemption, torchrun passing it on) is taken at the next step boundary: every rank stops at the same
+step, rank 0 writes ``checkpoint.pt`` and the process exits with status 143 (128 + SIGTERM) after one
+line saying where the checkpoint is. A second SIGTERM ends the process at once. SIGTERM before the
+first step (while frames are prepared) ends it at once too: there is nothing to save yet.
 """
 
 from __future__ import annotations
@@ -21,7 +29,9 @@ import dataclasses
 import json
 import math
 import os
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -34,13 +44,19 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler, RandomSamp
 from core.cli import run_cli
 from core.config import Config
 from core.errors import DataError
-from core.model.checkpoint import read_checkpoint, save_checkpoint
+from core.fsio import OWNED_MARKER, atomic_write, clean_stale_temps, is_owned, mark_owned
+from core.model.checkpoint import check_state_dict, read_checkpoint, save_checkpoint
 from core.model.loss import TASKS, NVRadarNetLoss
 from core.model.net import NVRadarNet
 
-__all__ = ["add_arguments", "run", "train", "lr_factor", "TrainModule", "PROGRESS_PREFIX"]
+__all__ = ["add_arguments", "run", "train", "lr_factor", "TrainModule", "PROGRESS_PREFIX", "STOPPED_EXIT_CODE"]
 
 PROGRESS_PREFIX = "PROGRESS "
+STOPPED_EXIT_CODE = 128 + signal.SIGTERM  # what a shell reports for a process ended by SIGTERM
+# what a training run writes into its out folder (an unmarked folder holding only these is a run of an
+# earlier radarviz and may be taken over)
+RUN_FILES = ("config.toml", "checkpoint.pt", "model.pt", "metrics.jsonl", "cache", "checkpoint.pt.tmp",
+             "model.pt.tmp", "config.toml.tmp", OWNED_MARKER)
 
 
 class TrainModule(nn.Module):
@@ -50,6 +66,8 @@ class TrainModule(nn.Module):
         super().__init__()
         self.net = NVRadarNet(cfg.model)
         self.criterion = NVRadarNetLoss(cfg.train, cfg.freespace)
+        self.stopped = False  # set by train(): ended early by SIGTERM (checkpoint.pt written)
+        self.step = 0  # set by train(): the last step made
 
     def forward(self, x: torch.Tensor, targets: dict[str, torch.Tensor]):
         out = self.net(x)
@@ -150,12 +168,98 @@ def _flush_denormals():
         torch.set_flush_denormal(False)
 
 
+class _StopSignal:
+    """SIGTERM -> ``requested`` (the training loop stops at its next step boundary); a second SIGTERM
+    takes the default action. Installed only in the main thread (elsewhere ``signal`` cannot)."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: Any = None
+        self._installed = False
+
+    def __enter__(self) -> "_StopSignal":
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGTERM, self._handle)
+            self._installed = True
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.requested = True
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM ends the process
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._installed:
+            signal.signal(signal.SIGTERM, self._previous if self._previous is not None else signal.SIG_DFL)
+
+
+def _ignore_sigterm(_worker_id: int) -> None:
+    """DataLoader worker init: the app's Cancel signals the whole process group; workers leave it to the
+    main process, which stops at a step boundary and shuts them down (a worker killed mid-batch would
+    make the loader raise instead)."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
+def _stop_agreed(stop: _StopSignal, d: _Dist, device: torch.device) -> bool:
+    """True on every rank when any rank was asked to stop (so all stop at the same step)."""
+    if d.world <= 1:
+        return stop.requested
+    flag = torch.tensor([1.0 if stop.requested else 0.0], device=device)
+    dist.all_reduce(flag, op=dist.ReduceOp.MAX)
+    return bool(flag.item() > 0)
+
+
+def _prepare_out(out: Path) -> None:
+    """Create / take over the run folder (rank 0): a new or empty folder, one radarviz marked, or an
+    unmarked one holding only a run's files gets the marker; anything else is refused (DataError), so
+    the marker never lands on a folder of someone else's. Temp files a killed run left are removed."""
+    if out.exists() and not out.is_dir():
+        raise DataError("exists and is not a folder; choose another --out", path=out)
+    if out.is_dir() and not is_owned(out):
+        other = sorted(p.name for p in out.iterdir() if p.name not in RUN_FILES and not p.name.startswith("."))
+        if other:
+            raise DataError(f"is not a training folder radarviz wrote (no {OWNED_MARKER} marker; holds "
+                            f"{', '.join(other[:3])}{' ...' if len(other) > 3 else ''}); choose a new --out",
+                            path=out)
+    out.mkdir(parents=True, exist_ok=True)
+    if not is_owned(out):
+        mark_owned(out, "run")
+    for name in ("checkpoint.pt", "model.pt", "config.toml", "metrics.jsonl"):
+        clean_stale_temps(out / name)
+        legacy = out / f"{name}.tmp"  # the temp name of earlier versions
+        if legacy.is_file():
+            legacy.unlink()
+
+
+def _truncate_metrics(path: Path, step: int) -> None:
+    """Keep the lines of metrics.jsonl up to ``step`` (a resume from ``step`` logs the later ones
+    again); a torn or unreadable line ends what is kept."""
+    if not path.is_file():
+        return
+    kept: list[str] = []
+    for line in path.read_text(errors="replace").splitlines(keepends=True):
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            break
+        if not line.endswith("\n") or not isinstance(rec, dict) or not isinstance(rec.get("step"), int):
+            break
+        if rec["step"] > step:
+            break
+        kept.append(line)
+    text = "".join(kept)
+    if text != path.read_text(errors="replace"):
+        atomic_write(path, text)
+
+
 def train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume: str | Path | None = None,
           dataset: Dataset | None = None, cache_dir: str | Path | None = None,
           data_specs: list[dict] | None = None, frame_stride: int = 1, flip: bool = False,
           crop: int | None = None, prepare_workers: int = 1, progress: bool = True,
           labels: str | Path | None = None) -> "TrainModule":
     """Run training; returns the trained module (network in ``.net``) on every rank.
+
+    SIGTERM stops it at the next step boundary with ``checkpoint.pt`` written; the module then has
+    ``stopped = True`` and ``step`` the step reached (see the module docstring).
 
     labels: a ``radarviz-labels/1`` file (``core.sources.relabel``) of corrected labels for the one
     data source; its ignored boxes become ignore regions of the targets.
@@ -200,6 +304,7 @@ def _train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume
     start = 0
     if resume is not None:
         ck = read_checkpoint(resume)
+        check_state_dict(ck["state_dict"], resume)
         try:
             module.net.load_state_dict(ck["state_dict"])
             if "loss_state" in ck:
@@ -214,7 +319,8 @@ def _train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume
         start = int(ck.get("step", 0))
 
     if d.main:
-        out.mkdir(parents=True, exist_ok=True)
+        _prepare_out(out)
+        _truncate_metrics(out / "metrics.jsonl", start)
         cfg.save(out / "config.toml")
     if dataset is None:
         cache = Path(cache_dir) if cache_dir is not None else out / "cache"
@@ -232,7 +338,8 @@ def _train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume
     workers = int(cfg.train.workers)
     loader = DataLoader(dataset, batch_size=cfg.train.batch_size, sampler=sampler, num_workers=workers,
                         collate_fn=collate, drop_last=len(dataset) // d.world >= cfg.train.batch_size,
-                        persistent_workers=workers > 0, pin_memory=device.type == "cuda")
+                        persistent_workers=workers > 0, pin_memory=device.type == "cuda",
+                        worker_init_fn=_ignore_sigterm if workers > 0 else None)
     model: nn.Module = module
     if d.world > 1:
         model = nn.parallel.DistributedDataParallel(module, device_ids=[d.local_rank] if device.type == "cuda" else None)
@@ -251,6 +358,35 @@ def _train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume
         return save_checkpoint(out / "checkpoint.pt", module.net, cfg, step=step, optimizer=opt.state_dict(),
                                scheduler=sched.state_dict(), loss_state=module.criterion.state_dict())
 
+    with _StopSignal() as stop:
+        step = _loop(cfg, d, device, model, module, loader, sampler, dataset, opt, sched, stop, metrics_file, bar,
+                     start, total, checkpoint)
+    module.step, module.stopped = step, step < total
+    if module.stopped:
+        checkpoint(step)
+        if d.main:
+            print(PROGRESS_PREFIX + json.dumps({"event": "stopped", "step": step, "steps": total,
+                                                "checkpoint": str(out / "checkpoint.pt")}), flush=True)
+    else:
+        checkpoint(step)
+        if d.main:
+            final = save_checkpoint(out / "model.pt", module.net, cfg)
+            print(PROGRESS_PREFIX + json.dumps({"event": "done", "step": step, "steps": total,
+                                                "model": str(final), "checkpoint": str(out / "checkpoint.pt")}),
+                  flush=True)
+    if bar is not None:
+        bar.close()
+    if metrics_file is not None:
+        metrics_file.close()
+    if d.world > 1:
+        dist.barrier()
+    return module
+
+
+def _loop(cfg: Config, d: _Dist, device: torch.device, model: nn.Module, module: TrainModule, loader: DataLoader,
+          sampler: Any, dataset: Dataset, opt: torch.optim.Optimizer, sched: Any, stop: _StopSignal,
+          metrics_file: Any, bar: Any, start: int, total: int, checkpoint: Any) -> int:
+    """The optimiser steps from ``start`` to ``total``; returns the step reached (less when stopped)."""
     model.train()
     step, epoch = start, start * cfg.train.batch_size * d.world // max(1, len(dataset))
     t0 = time.perf_counter()
@@ -297,20 +433,10 @@ def _train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume
                     print(PROGRESS_PREFIX + json.dumps(line), flush=True)
             if step % cfg.train.ckpt_every == 0 and step < total:
                 checkpoint(step)
+            if step < total and _stop_agreed(stop, d, device):
+                return step
         epoch += 1
-    checkpoint(step)
-    if d.main:
-        final = save_checkpoint(out / "model.pt", module.net, cfg)
-        print(PROGRESS_PREFIX + json.dumps({"event": "done", "step": step, "steps": total,
-                                            "model": str(final), "checkpoint": str(out / "checkpoint.pt")}),
-              flush=True)
-    if bar is not None:
-        bar.close()
-    if metrics_file is not None:
-        metrics_file.close()
-    if d.world > 1:
-        dist.barrier()
-    return module
+    return step
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -340,11 +466,17 @@ def run(args: argparse.Namespace) -> int:
     cfg = Config.load(args.config)
     out = args.out or cfg.train.out_dir
     specs = [parse_spec(s) for s in args.data] if args.data else None
-    train(cfg, out, steps=args.steps, resume=args.resume, cache_dir=args.cache, data_specs=specs,
-          frame_stride=args.frame_stride, flip=args.flip, crop=args.crop, prepare_workers=args.prepare_workers, progress=not args.no_progress,
-          labels=args.labels)
+    module = train(cfg, out, steps=args.steps, resume=args.resume, cache_dir=args.cache, data_specs=specs,
+                   frame_stride=args.frame_stride, flip=args.flip, crop=args.crop,
+                   prepare_workers=args.prepare_workers, progress=not args.no_progress, labels=args.labels)
+    rank = dist.get_rank() if dist.is_initialized() else 0
     if dist.is_initialized():
         dist.destroy_process_group()
+    if module.stopped:
+        if rank == 0:
+            print(f"train: stopped by SIGTERM at step {module.step}; resume with --resume "
+                  f"{Path(out) / 'checkpoint.pt'}", file=sys.stderr, flush=True)
+        return STOPPED_EXIT_CODE
     return 0
 
 

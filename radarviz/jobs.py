@@ -16,7 +16,8 @@ Progress (read by a monitor thread that polls files; nothing here blocks viser's
   (core.evaluate), ``step 12/300``, ``progress 0.4`` or ``40%``.
 
 ETA = elapsed since the first progress report x (1 - p) / (p - p_first). Cancel: SIGTERM to the
-process group, SIGKILL after ``grace_s``. A job that exits non-zero is "failed" with ``error`` = the
+process group, SIGKILL after ``grace_s`` (``train_grace_s`` for train jobs: core.train finishes its
+step, writes its final checkpoint and exits by itself); a second Cancel of a job sends SIGKILL at once. A job that exits non-zero is "failed" with ``error`` = the
 last meaningful line of its log (the exception or ``error:`` line) and the log tail kept.
 """
 
@@ -226,10 +227,11 @@ class JobRunner:
     """
 
     def __init__(self, session_dir: str | Path, *, poll_s: float = 0.25, grace_s: float = 3.0,
-                 log_lines: int = 40) -> None:
+                 train_grace_s: float = 120.0, log_lines: int = 40) -> None:
         self.session_dir = Path(session_dir)
         self.jobs_dir = self.session_dir / "jobs"
         self.poll_s, self.grace_s, self.log_lines = poll_s, grace_s, log_lines
+        self.train_grace_s = train_grace_s
         self.jobs: list[Job] = []
         self._lock = threading.RLock()
         self._listeners: list[Listener] = []
@@ -270,7 +272,8 @@ class JobRunner:
         return job
 
     def cancel(self, job_id: str) -> bool:
-        """Cancel a queued (dropped at once) or running job (SIGTERM now, SIGKILL after grace_s)."""
+        """Cancel a queued (dropped at once) or running job (SIGTERM now, SIGKILL after the grace; a
+        second cancel of a running job sends SIGKILL at once)."""
         with self._lock:
             job = self.get(job_id)
             if job is None or job.finished:
@@ -278,6 +281,8 @@ class JobRunner:
             if job.status == "queued":
                 job.status, job.ended = "cancelled", time.time()
                 job._settled.set()
+            elif job._cancel_at is not None:
+                self._signal(job, signal.SIGKILL)
             else:
                 job._cancel_at = time.time()
                 self._signal(job, signal.SIGTERM)
@@ -389,7 +394,8 @@ class JobRunner:
             if self._poll_progress(job):
                 changed.append(job)
             rc = job._proc.poll() if job._proc else None
-            if rc is None and job._cancel_at is not None and time.time() - job._cancel_at > self.grace_s:
+            grace = self.train_grace_s if job.kind == "train" else self.grace_s
+            if rc is None and job._cancel_at is not None and time.time() - job._cancel_at > grace:
                 self._signal(job, signal.SIGKILL)
             if rc is not None:
                 self._poll_progress(job)

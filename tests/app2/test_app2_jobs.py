@@ -18,7 +18,7 @@ def argv(mode, steps=5, delay=0.02):
 
 @pytest.fixture
 def runner(tmp_path):
-    r = JobRunner(tmp_path, poll_s=0.05, grace_s=0.5)
+    r = JobRunner(tmp_path, poll_s=0.05, grace_s=0.5, train_grace_s=0.5)
     yield r
     r.close()
 
