@@ -18,20 +18,25 @@ replaces the labels of the frames it lists with the corrected ones (their ``igno
 evaluated as ignored); it applies to exactly one ``--data`` source (more -> DataError).
 
 Progress for the app: lines ``progress: I/N <run name>`` on stdout (I frames done of N in all runs),
-then ``report: DIR`` when the folder is in place. The folder is written into ``.DIR.tmp-PID`` beside
-DIR and renamed at the end, so DIR is never half-written. Bad input (no frames, no labelled frames,
-DIR exists without ``--overwrite``, a checkpoint that does not load, a bad source) -> DataError
-(exit 2 from the CLI) before anything is written.
+then ``report: DIR`` when the folder is in place. The folder is written with ``core.fsio.atomic_dir``
+(a temp folder beside DIR, marked as radarviz's, renamed at the end), so DIR is never half-written, and
+``--overwrite`` replaces DIR only when radarviz wrote it (its marker file); any other DIR -> exit 2
+naming it, nothing touched. Bad input (no frames, no labelled frames, DIR exists without
+``--overwrite``, a checkpoint that does not load, a bad source) -> DataError (exit 2 from the CLI)
+before anything is written.
+
+Records the readers skipped (``core.errors.SkippedRecordWarning``, e.g. a sweep that cannot be read)
+are collected while the data is read and listed in report.json (``skipped``) and report.md, counted
+and deduplicated by message.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
-import os
-import shutil
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
@@ -40,11 +45,12 @@ import numpy as np
 
 from core.cli import run_cli
 from core.config import Config, read_toml
-from core.errors import DataError
+from core.errors import DataError, SkippedRecordWarning
+from core.fsio import atomic_dir, check_replaceable
 from core.types import Boxes, Sequence
 
 __all__ = ["add_arguments", "run", "open_data", "load_model", "prepared_frames", "PreparedFrame",
-           "evaluate_frames", "make_forward", "write_report_dir", "PRECISIONS"]
+           "evaluate_frames", "make_forward", "write_report_dir", "collect_skips", "PRECISIONS"]
 
 PRECISIONS = ("fp32", "bf16", "int8")
 DEFAULT_MIN_SCORE = 0.05
@@ -178,40 +184,52 @@ def evaluate_frames(forward: Callable, frames: Iterable[PreparedFrame], cfg: Con
 
 # ------------------------------------------------------------------------------------------- output
 
-def check_out_dir(out: Path, overwrite: bool) -> None:
-    if out.exists() and not overwrite:
-        raise DataError("report folder exists (pass --overwrite to replace it)", path=out)
-    if out.exists() and not out.is_dir():
-        raise DataError("exists and is not a folder", path=out)
+check_out_dir = check_replaceable  # the names core.export imports from here; both are core.fsio's
+
+
+class Skips:
+    """The SkippedRecordWarning messages :func:`collect_skips` has caught so far, counted per message."""
+
+    def __init__(self, caught: list[warnings.WarningMessage]) -> None:
+        self._caught = caught
+
+    @property
+    def counts(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for w in self._caught:
+            if issubclass(w.category, SkippedRecordWarning):
+                out[str(w.message)] = out.get(str(w.message), 0) + 1
+        return out
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def summary(self) -> dict:
+        """{"count": N, "messages": [{"message": str, "count": n}, ...]} in first-seen order."""
+        counts = self.counts
+        return {"count": sum(counts.values()), "messages": [{"message": m, "count": n} for m, n in counts.items()]}
 
 
 @contextlib.contextmanager
-def atomic_dir(out: Path, overwrite: bool) -> Iterator[Path]:
-    """Yield a temporary folder beside ``out``; on success it replaces ``out``, on error it is removed."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}-{time.monotonic_ns() % 10**9}"
-    tmp.mkdir()
-    try:
-        yield tmp
-        check_out_dir(out, overwrite)
-        if out.exists():
-            old = out.parent / f".{out.name}.old-{os.getpid()}"
-            out.rename(old)
-            tmp.rename(out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+def collect_skips() -> Iterator[Skips]:
+    """Collect every SkippedRecordWarning (and subclass) raised in the block, each occurrence counted
+    (the warnings module would show a repeated one only once); other warnings pass on as usual."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", SkippedRecordWarning)
+        try:
+            yield Skips(caught)
+        finally:
+            others = [w for w in caught if not issubclass(w.category, SkippedRecordWarning)]
+    for w in others:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
 
 
 def write_report_dir(out: Path, runs: list[dict], overwrite: bool = False, meta: dict | None = None) -> Path:
-    """Write report.json / report.md / PNGs atomically into ``out``."""
+    """Write report.json / report.md / PNGs atomically into ``out`` (marked as radarviz's)."""
     from core.metrics.report import write_report
 
-    with atomic_dir(out, overwrite) as tmp:
+    with atomic_dir(out, overwrite, kind="report") as tmp:
         write_report(tmp, runs, meta=meta)
     return out
 
@@ -245,12 +263,17 @@ def _progress_line(i: int, n: int, name: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    with collect_skips() as skips:
+        return _run(args, skips)
+
+
+def _run(args: argparse.Namespace, skips: Skips) -> int:
     import torch
 
     if args.threads:
         torch.set_num_threads(args.threads)
     out = Path(args.out)
-    check_out_dir(out, args.overwrite)
+    check_replaceable(out, args.overwrite)
     if args.frames is not None and args.frames < 1:
         raise DataError(f"--frames must be at least 1, got {args.frames}")
     if args.every < 1:
@@ -318,8 +341,12 @@ def run(args: argparse.Namespace) -> int:
                      "n_frames": result["n_frames"], "seconds": time.perf_counter() - t0,
                      "score_thresholds": list(cfg.model.score_thresholds), "min_score": args.min_score,
                      "detection": result["detection"], "freespace": result["freespace"]})
-    meta = {"created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "command": " ".join(sys.argv)}
+    meta = {"created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "command": " ".join(sys.argv),
+            "skipped": skips.summary()}
     write_report_dir(out, runs, args.overwrite, meta)
+    if skips.total:
+        print(f"skipped {skips.total} record{'s' if skips.total > 1 else ''} while reading the data "
+              f"({len(skips.counts)} distinct; listed in the report)", file=sys.stderr)
     for r in runs:
         d, f = r["detection"], r["freespace"]
         print(f"{r['name']}: vehicle AP {d['ap']['vehicle']:.3f}, mAP {d['map']:.3f}, free-space IoU "

@@ -1,6 +1,7 @@
 """radarviz eval: the report folder end to end on a tiny drive and tiny models, and the bad-input paths."""
 
 import json
+import warnings
 from pathlib import Path
 
 import pytest
@@ -8,10 +9,11 @@ import torch
 
 import core.evaluate as ev
 from core.config import Config, Grid, ModelConfig
-from core.errors import DataError
+from core.errors import DataError, SkippedRecordWarning, SkippedSweepWarning
+from core.fsio import OWNED_MARKER
 from core.model import NVRadarNet, save_checkpoint
 from core.sources.fake import tiny_sequence
-from core.types import MemorySequence
+from core.types import MemorySequence, SequenceView
 from radarviz.cli import main as cli
 
 CFG = Config(grid=Grid(size_px=64, extent_m=32.0), model=ModelConfig(width=0.125, input_size=64))
@@ -38,7 +40,8 @@ def drive(monkeypatch):
 
 
 def _leftovers(parent: Path):
-    return [p.name for p in parent.iterdir() if ".tmp-" in p.name or ".old-" in p.name]
+    """Temp / old folders of core.fsio.atomic_dir (hidden names beside the report)."""
+    return [p.name for p in parent.iterdir() if p.name.startswith(".") and (".tmp" in p.name or ".old" in p.name)]
 
 
 def test_report_folder_two_checkpoints(tmp_path, ckpt, drive, capsys):
@@ -67,16 +70,77 @@ def test_report_folder_two_checkpoints(tmp_path, ckpt, drive, capsys):
 
 def test_existing_report_needs_overwrite(tmp_path, ckpt, drive, capsys):
     out = tmp_path / "rep"
-    out.mkdir()
-    (out / "keep.txt").write_text("old")
+    rc = cli(["eval", "--checkpoint", str(ckpt), "--data", "fake:a", "--out", str(out), "--frames", "1"])
+    assert rc == 0 and (out / OWNED_MARKER).is_file()  # a report folder is marked as radarviz's
+    capsys.readouterr()
+    (out / "note.txt").write_text("old")
     rc = cli(["eval", "--checkpoint", str(ckpt), "--data", "fake:a", "--out", str(out), "--frames", "1"])
     err = capsys.readouterr().err
     assert rc == 2 and "exists" in err and "--overwrite" in err and len(err.strip().splitlines()) == 1
-    assert (out / "keep.txt").read_text() == "old"
+    assert (out / "note.txt").read_text() == "old"
     rc = cli(["eval", "--checkpoint", str(ckpt), "--data", "fake:a", "--out", str(out), "--frames", "1",
               "--overwrite"])
-    assert rc == 0 and not (out / "keep.txt").exists() and (out / "report.json").exists()
-    assert _leftovers(tmp_path) == []
+    assert rc == 0 and not (out / "note.txt").exists() and (out / "report.json").exists()
+    assert (out / OWNED_MARKER).is_file() and _leftovers(tmp_path) == []
+
+
+def test_overwrite_refuses_a_folder_radarviz_did_not_write(tmp_path, ckpt, drive, capsys):
+    thesis = tmp_path / "thesis"
+    (thesis / "chapters").mkdir(parents=True)
+    (thesis / "chapters" / "one.tex").write_text("precious")
+    rc = cli(["eval", "--checkpoint", str(ckpt), "--data", "fake:a", "--out", str(thesis), "--frames", "1",
+              "--overwrite"])
+    err = capsys.readouterr().err
+    assert rc == 2 and str(thesis) in err and "not a folder radarviz wrote" in err, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert (thesis / "chapters" / "one.tex").read_text() == "precious"
+    assert sorted(p.name for p in thesis.iterdir()) == ["chapters"] and _leftovers(tmp_path) == []
+    target = tmp_path / "elsewhere"
+    target.mkdir()
+    (tmp_path / "link").symlink_to(target, target_is_directory=True)
+    rc = cli(["eval", "--checkpoint", str(ckpt), "--data", "fake:a", "--out", str(tmp_path / "link"),
+              "--frames", "1", "--overwrite"])
+    assert rc == 2 and (tmp_path / "link").is_symlink() and target.is_dir()
+
+
+def test_skipped_records_are_listed_in_the_report(tmp_path, ckpt, drive, capsys):
+    base = drive["fake:a"]
+
+    class Skipping(SequenceView):
+        def frame(self, i):
+            warnings.warn(SkippedSweepWarning(f"radar_front sweep at frame {i % 2}: cannot be read"))
+            return self.base[i]
+
+    def noisy(spec):
+        warnings.warn(SkippedRecordWarning("sample_annotation.json token abc: zero quaternion, skipped"))
+        warnings.warn(UserWarning("an ordinary warning"))
+        return Skipping(base), spec
+
+    ev.open_data = noisy  # the drive fixture's monkeypatch restores it
+    out = tmp_path / "rep"
+    with pytest.warns(UserWarning, match="an ordinary warning"):  # other warnings still reach the caller
+        rc = cli(["eval", "--checkpoint", str(ckpt), "--data", "fake:a", "--out", str(out), "--frames", "3"])
+    assert rc == 0
+    skipped = json.loads((out / "report.json").read_text())["skipped"]
+    n_frame_reads = skipped["count"] - 1
+    assert n_frame_reads >= 3
+    msgs = {m["message"]: m["count"] for m in skipped["messages"]}
+    assert msgs["sample_annotation.json token abc: zero quaternion, skipped"] == 1
+    assert set(msgs) == {"sample_annotation.json token abc: zero quaternion, skipped",
+                         "radar_front sweep at frame 0: cannot be read",
+                         "radar_front sweep at frame 1: cannot be read"}  # deduplicated, each counted
+    assert sum(msgs.values()) == skipped["count"]
+    md = (out / "report.md").read_text()
+    assert f"## Skipped records\n\n{skipped['count']} records were left out" in md
+    assert "- `radar_front sweep at frame 0: cannot be read` (" in md
+    assert "skipped" in capsys.readouterr().err
+
+
+def test_report_without_skips_says_so(tmp_path, ckpt, drive):
+    out = tmp_path / "rep"
+    assert cli(["eval", "--checkpoint", str(ckpt), "--data", "fake:a", "--out", str(out), "--frames", "1"]) == 0
+    assert json.loads((out / "report.json").read_text())["skipped"] == {"count": 0, "messages": []}
+    assert "No records were skipped while reading the data." in (out / "report.md").read_text()
 
 
 def test_checkpoint_that_does_not_load(tmp_path, drive, capsys):

@@ -16,8 +16,8 @@ what opening reads, are full size) and -> :func:`core.sources.rosbag.write` as a
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
-import shutil
 import struct
 import tempfile
 import time
@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from core.bench.common import Timing, matmul_gflops, print_table, write_json, run_standalone
+from core.fsio import mark_owned, remove_owned_tree
 from core.types import Frame, LidarSweep, Sequence, SequenceView
 
 
@@ -90,6 +91,7 @@ def run_benchmark(*, duration_s: float = 20.0, repeats: int = 10, quick: bool = 
 
     res: dict[str, Any] = {"matmul_gflops": matmul_gflops(), "rows": []}
     tmp = Path(tempfile.mkdtemp(prefix="radarviz-bench-ingest-"))
+    mark_owned(tmp, "bench")  # removed at the end through remove_owned_tree, like every tree radarviz deletes
     try:
         t0 = time.perf_counter()
         seq = make_sequence("urban", seed=0, duration_s=duration_s, rig="nuscenes5", lidar_beams=32)
@@ -167,7 +169,8 @@ def run_benchmark(*, duration_s: float = 20.0, repeats: int = 10, quick: bool = 
                             "ref": "raw message read", "ref_ms": t_raw.median_ms,
                             "ratio": t_bag.median_ms / t_raw.median_ms, "target": ">= 50 MB/s"})
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        with contextlib.suppress(OSError):
+            remove_owned_tree(tmp)
     res["matmul_gflops_after"] = matmul_gflops()
     return res
 

@@ -7,7 +7,9 @@ column (or, for the free-space tables, one row, as in the paper) per run. A run 
      "n_frames": int, "detection": core.metrics.detection.evaluate(...),
      "freespace": core.metrics.freespace.evaluate(...)}
 
-report.json holds every number (NaN written as null); report.md the tables.
+report.json holds every number (NaN written as null); report.md the tables. Records the readers
+skipped while the data was read (``meta["skipped"]`` = {"count": N, "messages": [{"message", "count"}]},
+see ``core.evaluate.collect_skips``) are listed in both.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import numpy as np
 
 from core.types import CLASS_NAMES
 
-__all__ = ["to_jsonable", "render_markdown", "write_report", "PAPER_OCCUPANCYNET"]
+__all__ = ["to_jsonable", "render_markdown", "render_skipped", "write_report", "PAPER_OCCUPANCYNET"]
 
 PAPER_OCCUPANCYNET = {"occupied": 0.108, "free": 0.614, "unobserved": 0.593, "miou": 0.439}
 """OccupancyNet on nuScenes as printed in the paper's Table VIII (reference row)."""
@@ -64,8 +66,26 @@ def _range_label(key: str) -> str:
     return f"{a} – {b} m"
 
 
-def render_markdown(runs: list[dict], title: str = "NVRadarNet evaluation") -> str:
-    """The report tables as Markdown (one column per run; free-space tables one row per run)."""
+def render_skipped(skipped: dict | None) -> list[str]:
+    """Markdown lines listing the skipped records (count and each distinct message with its count)."""
+    if skipped is None:
+        return []
+    n = int(skipped.get("count", 0))
+    if n == 0:
+        return ["No records were skipped while reading the data.", ""]
+    lines = ["## Skipped records", "",
+             f"{n} record{'s were' if n > 1 else ' was'} left out while reading the data (where the reference "
+             "tool skips them too):", ""]
+    for m in skipped.get("messages", []):
+        text = str(m.get("message", "")).replace("\n", " ").replace("`", "'")
+        k = int(m.get("count", 1))
+        lines.append(f"- `{text}`" + (f" ({k} times)" if k > 1 else ""))
+    return lines + [""]
+
+
+def render_markdown(runs: list[dict], title: str = "NVRadarNet evaluation", skipped: dict | None = None) -> str:
+    """The report tables as Markdown (one column per run; free-space tables one row per run), with the
+    skipped records (``skipped``, see the module docstring) listed after the runs."""
     names = [r["name"] for r in runs]
     lines = [f"# {title}", ""]
     lines += ["Runs:", ""]
@@ -74,6 +94,7 @@ def render_markdown(runs: list[dict], title: str = "NVRadarNet evaluation") -> s
         lines.append(f"- **{r['name']}**: checkpoint `{r.get('checkpoint', '?')}`, input {r.get('resolution', '?')}"
                      f" x 5, {r.get('precision', 'fp32')}, {r.get('n_frames', '?')} frames of {data}")
     lines.append("")
+    lines += render_skipped(skipped)
     det = [r.get("detection") for r in runs]
     if any(d is not None for d in det):
         first = next(d for d in det if d is not None)
@@ -139,7 +160,7 @@ def write_report(out_dir: str | Path, runs: list[dict], *, plots: bool = True, m
     payload = {"format": "radarviz-report-1", **(meta or {}), "runs": runs}
     (out / "report.json").write_text(json.dumps(to_jsonable(payload), indent=1, allow_nan=False))
     files.append(out / "report.json")
-    md = render_markdown(runs)
+    md = render_markdown(runs, skipped=(meta or {}).get("skipped"))
     if plots:
         from core.metrics import plots as _plots
 

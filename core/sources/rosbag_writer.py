@@ -16,7 +16,6 @@
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +23,7 @@ import numpy as np
 
 from core import geometry
 from core.errors import DataError
+from core.fsio import mark_owned, remove_owned_tree
 from core.sources import labels_json, ros_msgs
 from core.sources.pcd import RADAR_DTYPE
 from core.sources.ros_pointcloud import from_columns
@@ -40,6 +40,25 @@ def topic_of(sensor_name: str, kind: str = "radar") -> str:
     return f"/radar/{_frame_name(sensor_name)}/points" if kind == "radar" else "/lidar/points"
 
 
+_ROS1_MAGIC = b"#ROSBAG V2.0\n"
+
+
+def _remove_old_bag(path: Path) -> None:
+    """Remove a bag this writer is asked to replace: a ROS 2 bag folder only if radarviz wrote it (its
+    core.fsio marker), a file only if it is a ROS 1 bag; anything else -> DataError, nothing touched."""
+    if path.is_dir() and not path.is_symlink():
+        remove_owned_tree(path)  # DataError naming the folder when the marker is missing
+        return
+    try:
+        with open(path, "rb") as f:
+            head = f.read(len(_ROS1_MAGIC))
+    except OSError as e:
+        raise DataError(f"cannot replace the existing bag ({e.strerror})", path=path) from None
+    if path.is_symlink() or head != _ROS1_MAGIC:
+        raise DataError("exists and is not a ROS 1 bag or a bag folder radarviz wrote; not replacing it", path=path)
+    path.unlink()
+
+
 def write(seq: Sequence, path: str | Path, storage: str = "mcap", *, radar_format: str = "pointcloud2",
           labels: bool = True, overwrite: bool = False, world_frame: str = "odom",
           base_frame: str = "base_link", time_offset_s: float | None = None) -> Path:
@@ -54,10 +73,10 @@ def write(seq: Sequence, path: str | Path, storage: str = "mcap", *, radar_forma
         raise DataError(f"storage must be 'mcap', 'sqlite3' or 'ros1', got {storage!r}")
     if radar_format not in ("pointcloud2", "nuscenes", "radarscan"):
         raise DataError(f"radar_format must be 'pointcloud2', 'nuscenes' or 'radarscan', got {radar_format!r}")
-    if path.exists():
+    if path.exists() or path.is_symlink():
         if not overwrite:
             raise DataError("bag already exists (pass overwrite=True to replace it)", path=path)
-        shutil.rmtree(path) if path.is_dir() else path.unlink()
+        _remove_old_bag(path)
     ros1 = storage == "ros1"
     ts = ros_msgs.typestore(ros1=ros1)
     ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
@@ -148,6 +167,8 @@ def write(seq: Sequence, path: str | Path, storage: str = "mcap", *, radar_forma
                 label_frames.append((fr.t + off_ns / 1e9, fr.boxes))
         for e in events[ei:]:
             writer.write(e[2], e[0], e[3])
+    if not ros1:
+        mark_owned(path, "bag")  # so overwrite=True may replace this folder later (and no other)
     if labels and label_frames:
         labels_json.write(labels_json.sidecar_path(path), label_frames, frame_id=base_frame, time_tolerance_s=1e-3)
     return path
