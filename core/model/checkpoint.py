@@ -11,8 +11,6 @@ naming the file.
 
 from __future__ import annotations
 
-import pickle
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +21,7 @@ from core.errors import DataError
 from core.fsio import atomic_path
 from core.model.net import NVRadarNet
 
-__all__ = ["FORMAT", "save_checkpoint", "load_checkpoint", "read_checkpoint", "read_config", "check_state_dict",
+__all__ = ["FORMAT", "MAX_ABS_WEIGHT", "save_checkpoint", "load_checkpoint", "read_checkpoint", "read_config", "check_state_dict",
            "bundled_checkpoint"]
 
 FORMAT = "radarviz-nvradarnet-1"
@@ -58,8 +56,8 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
         raise DataError("checkpoint file does not exist", path=path)
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
-    except (RuntimeError, EOFError, pickle.UnpicklingError, zipfile.BadZipFile, OSError, ValueError,
-            KeyError, AttributeError, TypeError) as e:
+    except Exception as e:  # noqa: BLE001  the weights-only unpickler of a damaged file raises anything
+        # (RuntimeError, UnpicklingError, BadZipFile, EOFError, IndexError from its stack, ...)
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         if path.stat().st_size == 0:
             raise DataError("not a checkpoint: the file is empty", path=path) from None
@@ -86,18 +84,34 @@ def read_config(data: dict[str, Any], path: str | Path) -> Config:
         raise DataError(f"checkpoint holds a bad config: {e}", path=path) from None
 
 
+MAX_ABS_WEIGHT = 1e6
+"""Largest weight or batch-norm statistic accepted. A trained NVRadarNet's are O(1) (the bundled
+model's largest, a running variance, is about 33); values near float32's range are corruption (a
+flipped exponent bit) and would overflow the activations into inf / NaN."""
+
+
 def check_state_dict(state: dict[str, Any], path: str | Path, what: str = "state_dict") -> None:
-    """Every entry a tensor with finite values (floating point ones), else DataError naming the first
-    bad one: NaN / inf weights would make every prediction NaN and every score silently 0."""
+    """Every entry a tensor; floating point ones finite and within +-MAX_ABS_WEIGHT, batch-norm
+    variances >= 0. Else DataError naming the first bad entry: NaN / inf weights would make every
+    prediction NaN and every score silently 0."""
     for k, v in state.items():
         if not isinstance(v, torch.Tensor):
             raise DataError(f"checkpoint {what} entry {k!r} is a {type(v).__name__}, not a tensor", path=path)
-        if v.is_floating_point() or v.is_complex():
-            finite = torch.isfinite(v)
-            if not bool(finite.all()):
-                n = int((~finite).sum())
-                raise DataError(f"checkpoint weights are not finite: {k} has {n} NaN / inf value"
-                                f"{'s' if n > 1 else ''} of {v.numel()}", path=path)
+        if not v.is_floating_point():
+            if v.is_complex():
+                raise DataError(f"checkpoint {what} entry {k!r} is complex", path=path)
+            continue
+        finite = torch.isfinite(v)
+        if not bool(finite.all()):
+            n = int((~finite).sum())
+            raise DataError(f"checkpoint weights are not finite: {k} has {n} NaN / inf value"
+                            f"{'s' if n > 1 else ''} of {v.numel()}", path=path)
+        if v.numel() and float(v.abs().max()) > MAX_ABS_WEIGHT:
+            raise DataError(f"checkpoint weights are corrupt: {k} holds {float(v.abs().max()):.3g}, beyond "
+                            f"+-{MAX_ABS_WEIGHT:g}", path=path)
+        if k.endswith("running_var") and v.numel() and float(v.min()) < 0:
+            raise DataError(f"checkpoint weights are corrupt: {k} holds a negative variance "
+                            f"({float(v.min()):.3g})", path=path)
 
 
 def load_checkpoint(path: str | Path, *, map_location: str = "cpu") -> tuple[NVRadarNet, Config]:

@@ -173,3 +173,17 @@ def test_save_is_atomic_and_leaves_no_temp(tmp_path, monkeypatch):
         save_checkpoint(path, model, CFG, step=4)
     assert path.read_bytes() == before  # the old checkpoint is untouched
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.pt"]  # and no temp file is left
+
+
+def test_corrupt_magnitudes_and_negative_variance_are_refused(tmp_path):
+    _, path = saved(tmp_path)
+    data = torch.load(path, weights_only=True)
+    data["state_dict"]["stem.0.weight"].view(-1)[0] = 2.6e36  # a flipped exponent bit
+    torch.save(data, tmp_path / "big.pt")
+    with pytest.raises(DataError, match=r"big\.pt: checkpoint weights are corrupt: stem\.0\.weight holds 2\.6e\+36"):
+        load_checkpoint(tmp_path / "big.pt")
+    data = torch.load(path, weights_only=True)
+    data["state_dict"]["stem.1.running_var"][3] = -0.5  # a flipped sign bit: sqrt of a negative in eval
+    torch.save(data, tmp_path / "var.pt")
+    with pytest.raises(DataError, match=r"stem\.1\.running_var holds a negative variance"):
+        load_checkpoint(tmp_path / "var.pt")
