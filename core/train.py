@@ -17,8 +17,8 @@ Durability: every file is written with core.fsio (temp file fsync'ed, renamed, f
 temp files a killed run left are removed on the next start. SIGTERM (the app's Cancel, a scheduler's
 preemption, torchrun passing it on) is taken at the next step boundary: every rank stops at the same
 step, rank 0 writes ``checkpoint.pt`` and the process exits with status 143 (128 + SIGTERM) after one
-line saying where the checkpoint is. A second SIGTERM ends the process at once. SIGTERM before the
-first step (while frames are prepared) ends it at once too: there is nothing to save yet.
+line saying where the checkpoint is; more SIGTERMs change nothing (SIGKILL ends a run at once). SIGTERM
+before the first step (while frames are prepared) ends the process at once: there is nothing to save yet.
 """
 
 from __future__ import annotations
@@ -169,8 +169,10 @@ def _flush_denormals():
 
 
 class _StopSignal:
-    """SIGTERM -> ``requested`` (the training loop stops at its next step boundary); a second SIGTERM
-    takes the default action. Installed only in the main thread (elsewhere ``signal`` cannot)."""
+    """SIGTERM -> ``requested`` (the training loop stops at its next step boundary). Repeated SIGTERMs
+    change nothing: under torchrun a worker gets one from the process group and one from the agent, and
+    both must let it write the checkpoint (SIGKILL ends a run at once). Installed only in the main thread
+    (elsewhere ``signal`` cannot)."""
 
     def __init__(self) -> None:
         self.requested = False
@@ -185,7 +187,6 @@ class _StopSignal:
 
     def _handle(self, signum: int, frame: Any) -> None:
         self.requested = True
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM ends the process
 
     def __exit__(self, *exc: Any) -> None:
         if self._installed:

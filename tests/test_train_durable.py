@@ -231,3 +231,31 @@ def test_app_cancel_of_a_real_training_job_keeps_its_final_checkpoint(tmp_path):
     assert job.status == "cancelled" and job.returncode == STOPPED_EXIT_CODE, job.log_tail
     assert job.checkpoint == str(d / "out" / "checkpoint.pt")
     assert torch.load(job.checkpoint, weights_only=True)["step"] == _steps(d / "out")[-1]
+
+
+@pytest.mark.slow
+def test_torchrun_sigterm_to_the_group_rank0_writes_the_final_checkpoint(tmp_path):
+    """Under torchrun each worker gets SIGTERM twice (the group's, then the agent's); both ranks stop at
+    the same step boundary and rank 0 writes the checkpoint before the agent gives up on them."""
+    (tmp_path / "c.toml").write_text(CONFIG.format(workers=0, ckpt_every=1000))
+    out = tmp_path / "run"
+    env = dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1")
+    argv = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", f"--master_port={_free_port()}",
+            "-m", "core.train", "--config", str(tmp_path / "c.toml"), "--out", str(out), "--steps", "100000",
+            "--no-progress", "--cache", str(tmp_path / "cache")]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            start_new_session=True)
+    _wait_until(proc, lambda: len(_steps(out)) >= 3)
+    os.killpg(proc.pid, signal.SIGTERM)
+    try:
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    ours = [ln for ln in err.splitlines() if ln.startswith("train: stopped by SIGTERM at step ")]
+    assert len(ours) == 1, err[-3000:]  # rank 0 only
+    step = int(ours[0].split("at step ")[1].split(";")[0])
+    assert torch.load(out / "checkpoint.pt", weights_only=True)["step"] == step
+    assert _steps(out) == list(range(1, step + 1))
+    assert not (out / "model.pt").exists()
+    assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == [OWNED_MARKER]
