@@ -238,3 +238,17 @@ def test_precision_list_gives_one_run_each(tmp_path, ckpt, drive, capsys):
     assert cli(["eval", "--checkpoint", str(ckpt), "--data", "fake:a", "--out", str(tmp_path / "r2"),
                 "--precision", "fp16"]) == 2
     assert "each must be one of" in capsys.readouterr().err
+
+
+def test_checkpoint_with_a_bad_stored_config_or_nan_weights_is_exit_2(tmp_path, ckpt, drive, capsys):
+    data = torch.load(ckpt, weights_only=True)
+    data["config"]["model"]["score_thresholds"] = [0.5, float("nan"), 0.5]
+    torch.save(data, tmp_path / "nan_thr.pt")
+    data = torch.load(ckpt, weights_only=True)
+    data["state_dict"]["stem.0.weight"].view(-1)[0] = float("nan")
+    torch.save(data, tmp_path / "nan_w.pt")
+    for name, what in (("nan_thr.pt", "model.score_thresholds"), ("nan_w.pt", "not finite")):
+        rc = cli(["eval", "--checkpoint", str(tmp_path / name), "--data", "fake:a", "--out", str(tmp_path / "rep")])
+        err = capsys.readouterr().err
+        assert rc == 2 and name in err and what in err and len(err.strip().splitlines()) == 1, err
+        assert not (tmp_path / "rep").exists()

@@ -202,3 +202,21 @@ def test_train_leaves_denormals_as_they_were(tmp_path):
     with _flush_denormals():
         pass
     assert np.float32(tiny * np.float32(1.0)) != 0.0
+
+
+@pytest.mark.parametrize("text, key", [
+    ("[grid]\nsize_px = -16\n", "grid.size_px"), ("[grid]\nsize_px = 0\n", "grid.size_px"),
+    ("[train]\nlr = nan\n", "train.lr"), ("[train]\nbatch_size = 0\n", "train.batch_size"),
+    ("[train]\nlog_every = 0\n", "train.log_every"), ("[train]\nckpt_every = 0\n", "train.ckpt_every"),
+    ("[model]\nwidth = nan\n", "model.width"), ("[model]\nwidth = -1.0\n", "model.width"),
+    ("[grid]\nextent_m = nan\n", "grid.extent_m"),
+])
+def test_cli_refuses_out_of_bounds_config_before_any_data_preparation(tmp_path, capsys, text, key):
+    from radarviz.cli import main
+
+    (tmp_path / "bad.toml").write_text(text)
+    out = tmp_path / "o"
+    assert main(["train", "--config", str(tmp_path / "bad.toml"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"bad.toml: {key}: must be " in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()  # refused before the run folder or any frame cache was made
