@@ -121,6 +121,10 @@ def _show(v: Any) -> str:
 def _typed(tp: Any, value: Any, key: str) -> Any:
     """``value`` as an instance of annotation ``tp`` (int / float / bool / str / Literal / tuple), or
     FieldError. Integral and real numbers of other types (numpy scalars) become int / float."""
+    if type(value) is tp and tp in (int, float, bool, str):  # the common case, without ABC checks
+        return value
+    if tp is float and type(value) is int:
+        return float(value)
     origin = typing.get_origin(tp)
     if origin is Literal:
         if not isinstance(value, str) or value not in typing.get_args(tp):
@@ -157,27 +161,34 @@ def _typed(tp: Any, value: Any, key: str) -> Any:
 
 
 def _check_scalar(v: Any, rule: _Rule, key: str, whole: Any, each: bool) -> None:
+    if isinstance(v, float):
+        bad = not math.isfinite(v) or not rule.ok(v)
+    elif isinstance(v, int) and not isinstance(v, bool):
+        bad = ((rule.choices is not None and v not in rule.choices)
+               or (rule.multiple is not None and v % rule.multiple) or not rule.ok(v))
+    elif isinstance(v, str):
+        bad = len(v) < rule.min_len
+    else:
+        bad = False
+    if not bad:
+        return
     what = "each value must be" if each else "must be"
     got = f"(got {_show(whole)})"
     why = f"; {rule.why}" if rule.why else ""
     if isinstance(v, float):
-        if not math.isfinite(v) or not rule.ok(v):
-            iv = rule.violated(v)
-            raise FieldError(key, f"{what} finite{' and ' + iv if iv else ''} {got}{why}")
-    elif isinstance(v, int) and not isinstance(v, bool):
-        if rule.choices is not None and v not in rule.choices:
-            opts = " or ".join(str(c) for c in rule.choices)
-            raise FieldError(key, f"{what} {opts} {got}{why}")
-        if rule.multiple is not None and (v % rule.multiple or not rule.ok(v)):
-            iv = rule.interval()
-            tail = f", not divisible by {rule.multiple}" if v % rule.multiple else ""
-            raise FieldError(key, f"{what} a multiple of {rule.multiple}{' ' + iv if iv else ''} "
-                                  f"(got {_show(whole)}{tail}){why}")
-        if not rule.ok(v):
-            raise FieldError(key, f"{what} an integer {rule.violated(v)} {got}{why}")
-    elif isinstance(v, str):
-        if len(v) < rule.min_len:
-            raise FieldError(key, f"{what} a non-empty string {got}{why}")
+        iv = rule.violated(v)
+        raise FieldError(key, f"{what} finite{' and ' + iv if iv else ''} {got}{why}")
+    if isinstance(v, str):
+        raise FieldError(key, f"{what} a non-empty string {got}{why}")
+    if rule.choices is not None and v not in rule.choices:
+        opts = " or ".join(str(c) for c in rule.choices)
+        raise FieldError(key, f"{what} {opts} {got}{why}")
+    if rule.multiple is not None:
+        iv = rule.interval()
+        tail = f", not divisible by {rule.multiple}" if v % rule.multiple else ""
+        raise FieldError(key, f"{what} a multiple of {rule.multiple}{' ' + iv if iv else ''} "
+                              f"(got {_show(whole)}{tail}){why}")
+    raise FieldError(key, f"{what} an integer {rule.violated(v)} {got}{why}")
 
 
 def _check_value(v: Any, rule: _Rule, key: str) -> None:
@@ -197,24 +208,37 @@ def _check_value(v: Any, rule: _Rule, key: str) -> None:
         _check_scalar(v, rule, key, v, each=False)
 
 
+_SPECS: dict[type, list[tuple[str, str, Any, _Rule | None]]] = {}
+
+
+def _spec(cls: type) -> list[tuple[str, str, Any, _Rule | None]]:
+    """(name, dotted key, annotation, rule or None for a nested section) per field, computed once."""
+    spec = _SPECS.get(cls)
+    if spec is None:
+        hints = typing.get_type_hints(cls)
+        section = getattr(cls, "SECTION", "")
+        spec = [(f.name, f"{section}.{f.name}" if section else f.name, hints[f.name],
+                 None if dataclasses.is_dataclass(hints[f.name]) else f.metadata.get("rule", _NO_RULE))
+                for f in dataclasses.fields(cls)]
+        _SPECS[cls] = spec
+    return spec
+
+
 class _Section:
     """Mixin: ``__post_init__`` converts and checks every field against its declared type and rule."""
 
     SECTION: ClassVar[str] = ""
 
     def __post_init__(self) -> None:
-        hints = typing.get_type_hints(type(self))
-        for f in dataclasses.fields(self):  # type: ignore[arg-type]
-            key = f"{self.SECTION}.{f.name}" if self.SECTION else f.name
-            v = getattr(self, f.name)
-            tp = hints[f.name]
-            if dataclasses.is_dataclass(tp):
+        for name, key, tp, rule in _spec(type(self)):
+            v = getattr(self, name)
+            if rule is None:  # a section of Config
                 if not isinstance(v, tp):
                     raise FieldError(key, f"expected a {tp.__name__} section, got {type(v).__name__}")
                 continue
             v = _typed(tp, v, key)
-            _check_value(v, f.metadata.get("rule", _NO_RULE), key)
-            object.__setattr__(self, f.name, v)
+            _check_value(v, rule, key)
+            object.__setattr__(self, name, v)
         self._check_fields()
 
     def _check_fields(self) -> None:
