@@ -1,8 +1,9 @@
 """Shared pieces of the fuzz suite: count the cases each reader ran and check how each case ended.
 
 Every fuzz test hands a mutated input to one reader through :func:`outcome` (the fixture ``fuzz``).
-A case may end in a DataError, in a reported skip (a warning the reader emitted), or in data; data is
-walked and must hold no non-finite float. Any other exception fails the test. The terminal summary
+A case may end in a DataError, in a reported skip (a ``SkippedRecordWarning`` the reader emitted), or in
+data; data is walked and must hold no non-finite float. Any other exception, and any other warning
+(a numpy RuntimeWarning from garbage values, say), fails the test. The terminal summary
 prints, per reader, how many cases ran, how each ended, and the time spent.
 """
 
@@ -19,7 +20,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from core.errors import DataError
+from core.errors import DataError, SkippedRecordWarning
 
 _COUNTS: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
 _TIME: dict[str, float] = defaultdict(float)
@@ -60,7 +61,11 @@ def outcome(reader: str, fn: Callable[[], Any], check: Callable[[Any], None] | N
             warnings.simplefilter("always")
             value = fn()
             (check or assert_finite)(value)
-        if any(not issubclass(w.category, DeprecationWarning) for w in caught):
+        others = [w for w in caught if not issubclass(w.category, SkippedRecordWarning | DeprecationWarning)]
+        if others:
+            raise AssertionError(f"{reader}: a warning that is not a reported skip: "
+                                 f"{others[0].category.__name__}: {others[0].message}")
+        if any(issubclass(w.category, SkippedRecordWarning) for w in caught):
             kind = "skip"
     except DataError:
         kind = "error"
