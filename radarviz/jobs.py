@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from core.errors import DataError
+from core.fsio import mark_owned
 
 __all__ = ["Job", "JobRunner", "JobError", "PRESETS", "preset_overrides", "check_config", "prepare_train",
            "prepare_eval", "job_config", "source_spec_text", "python_argv",
@@ -254,6 +255,7 @@ class JobRunner:
         jid = time.strftime("%Y%m%d-%H%M%S") + f"-{kind}-{uuid.uuid4().hex[:4]}"
         d = (self.session_dir / "runs" if kind == "train" else self.jobs_dir) / jid
         d.mkdir(parents=True, exist_ok=True)
+        mark_owned(d, "run" if kind == "train" else "job")  # ours: a later overwrite may remove it
         return jid, d
 
     def submit(self, kind: str, argv: list[str], *, job_id: str | None = None, job_dir: Path | None = None,

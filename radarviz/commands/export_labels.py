@@ -14,6 +14,11 @@ and evaluation; ``edited`` = touched by an edit.
   ``num_lidar_pts, num_radar_pts, prev, next``, plus ``radarviz_ignore`` and ``radarviz_key``.
 * ``--output DIR``: a complete nuScenes-format folder through core.sources.nuscenes.write (the project's
   nuScenes writer) with the corrected labels; ignored labels are listed in ``DIR/radarviz_ignored.json``.
+  The folder is built beside DIR and renamed into place, with radarviz's owned-folder marker.
+
+An existing output is an error (exit 2) unless ``--overwrite`` is given, and even then only a file or
+folder export-labels wrote is replaced (our JSON format / the marker in core.fsio). Labels with a
+non-finite number are refused before anything is written.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ import numpy as np
 
 from core import geometry
 from core.errors import DataError
+from core.fsio import atomic_dir, atomic_write, check_replaceable
 from core.sources.relabel import FORMAT_ID, load_corrected_labels
 from core.types import CLASS_NAMES, Boxes
 
@@ -37,6 +43,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("session", help="session folder (with session.toml)")
     p.add_argument("--format", choices=("json", "nuscenes"), default="json")
     p.add_argument("--output", required=True, help="output file (.json) or, for nuscenes, a folder")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing output, only if export-labels wrote it")
 
 
 def open_labels(session_dir: str | Path):
@@ -160,36 +168,88 @@ class _CorrectedSequence:
         return View()
 
 
-def write_labels(session_dir: str | Path, fmt: str, output: str | Path) -> Path:
-    session, seq, store = open_labels(session_dir)
+def check_finite_labels(seq, store) -> None:
+    """DataError naming the frame and label key of the first non-finite centre, size, yaw or velocity
+    (nothing is written with a non-finite number)."""
+    for i, _, T, cur in corrected_frames(seq, store):
+        if not np.all(np.isfinite(T)):
+            raise DataError(f"frame {i}: world_from_rig has a non-finite value; nothing written")
+        b = cur.boxes
+        if len(b) == 0:
+            continue
+        bad = ~(np.isfinite(b.center).all(1) & np.isfinite(b.size).all(1) & np.isfinite(b.yaw)
+                & np.isfinite(b.velocity).all(1))
+        if bad.any():
+            j = int(np.flatnonzero(bad)[0])
+            raise DataError(f"frame {i}, label {cur.keys[j]}: a non-finite centre, size, yaw or velocity; "
+                            "nothing written")
+
+
+def _is_our_file(path: Path, fmt: str) -> bool:
+    """True when ``path`` is a JSON file export-labels wrote: a radarviz-labels/1 document, or a
+    nuScenes-like annotation table whose rows all carry ``radarviz_key``."""
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return False
+    if isinstance(doc, dict):
+        return doc.get("format") == FORMAT_ID
+    return (isinstance(doc, list) and len(doc) > 0
+            and all(isinstance(r, dict) and "radarviz_key" in r for r in doc))
+
+
+def check_output(output: str | Path, fmt: str, overwrite: bool) -> None:
+    """Refuse an existing ``output`` unless ``overwrite`` is set and radarviz wrote it (DataError, nothing
+    touched). A file output must be our JSON; a folder output must hold radarviz's marker."""
     output = Path(output)
-    if fmt == "json":
-        doc = to_json_doc(session.name, seq, store)
-        _write_json(output, doc)
-    elif output.suffix == ".json":
-        _write_json(output, to_nuscenes_table(seq, store))
+    if not (output.exists() or output.is_symlink()):
+        return
+    if not overwrite:
+        raise DataError("exists (pass --overwrite to replace it)", path=output)
+    file_output = fmt == "json" or output.suffix == ".json"
+    if file_output:
+        if output.is_symlink() or not output.is_file() or not _is_our_file(output, fmt):
+            raise DataError("exists and is not a labels file radarviz wrote; not replacing it", path=output)
     else:
-        try:
+        check_replaceable(output, overwrite)
+
+
+def write_labels(session_dir: str | Path, fmt: str, output: str | Path, overwrite: bool = False) -> Path:
+    """Export a session's corrected labels to ``output`` (see the module doc). An existing output is
+    replaced only with ``overwrite`` and only when radarviz wrote it; DataError otherwise, before any work."""
+    output = Path(output)
+    check_output(output, fmt, overwrite)
+    session, seq, store = open_labels(session_dir)
+    try:
+        check_finite_labels(seq, store)
+        if fmt == "json":
+            _write_json(output, to_json_doc(session.name, seq, store))
+        elif output.suffix == ".json":
+            _write_json(output, to_nuscenes_table(seq, store))
+        else:
             from core.sources.nuscenes import write as nus_write
-        except ImportError as e:
-            raise DataError("the nuScenes folder writer (core.sources.nuscenes.write) is not available; "
-                            "use --output FILE.json for the annotation table", path=output) from e
-        output.mkdir(parents=True, exist_ok=True)
-        nus_write(_CorrectedSequence(seq, store), output)
-        ignored = [{"frame": i, "key": k} for i, _, _, cur in corrected_frames(seq, store)
-                   for k, ig in zip(cur.keys, cur.boxes.ignore) if ig]
-        _write_json(output / "radarviz_ignored.json", ignored)
+
+            ignored = [{"frame": i, "key": k} for i, _, _, cur in corrected_frames(seq, store)
+                       for k, ig in zip(cur.keys, cur.boxes.ignore) if ig]
+            with atomic_dir(output, overwrite, kind="export") as tmp:
+                nus_write(_CorrectedSequence(seq, store), tmp)
+                _write_json(tmp / "radarviz_ignored.json", ignored)
+    finally:
+        store.close()
     return output
 
 
 def _write_json(path: Path, obj: Any) -> None:
-    from radarviz.session_state import write_atomic
-    if path.parent and not path.parent.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-    write_atomic(path, json.dumps(obj, indent=1))
+    """Atomic JSON write; a non-finite number is a DataError (JSON has none; nothing is written)."""
+    try:
+        text = json.dumps(obj, indent=1, allow_nan=False)
+    except ValueError as e:
+        raise DataError(f"refusing to write a non-finite number ({e})", path=path) from None
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, text)
 
 
 def run(args: argparse.Namespace) -> int:
-    out = write_labels(args.session, args.format, args.output)
+    out = write_labels(args.session, args.format, args.output, overwrite=args.overwrite)
     print(f"wrote {args.format} labels to {out}")
     return 0

@@ -19,6 +19,7 @@ import numpy as np
 import viser
 
 from core.errors import DataError
+from core.fsio import atomic_dir
 from radarviz.jobs import PRESETS, Job, JobRunner, prepare_eval, prepare_train
 
 if TYPE_CHECKING:
@@ -203,11 +204,12 @@ class JobsPanel:
             return None
         dst = s.dir / "reports" / job.id
         try:
-            if dst.exists():
-                shutil.rmtree(dst)
-            shutil.copytree(src, dst)
-        except OSError as e:
+            # a report folder we wrote earlier may be replaced; anything else under that name is kept
+            with atomic_dir(dst, overwrite=True, kind="report") as tmp:
+                shutil.copytree(src, tmp, dirs_exist_ok=True)
+        except (OSError, DataError) as e:
             log.warning("cannot keep report: %s", e)
+            self.app.notify("Report not kept", f"{e}; showing it from the job folder")
             dst = src
         self._show_report(dst)
         return dst

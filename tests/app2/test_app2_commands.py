@@ -97,3 +97,58 @@ def test_session_cli_new_and_save_as(tmp_path, capsys):
     assert c["source"]["scenario"] == "highway" and c["session"]["name"] == "c"
     assert not (tmp_path / "c" / "labels.journal").exists()
     assert cli.main(["session", "save-as", str(tmp_path / "none"), str(tmp_path / "d")]) == 2
+
+
+def test_export_onto_existing_output_needs_overwrite_and_our_file(labelled, tmp_path, capsys):
+    d, seq = labelled
+    theirs = tmp_path / "thesis.json"
+    theirs.write_text('{"chapter": 1}')
+    for fmt in ("json", "nuscenes"):
+        assert cli.main(["export-labels", str(d), "--format", fmt, "--output", str(theirs)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and "thesis.json" in err and "--overwrite" in err
+        assert cli.main(["export-labels", str(d), "--format", fmt, "--output", str(theirs), "--overwrite"]) == 2
+        assert "not a labels file radarviz wrote" in capsys.readouterr().err
+        assert theirs.read_text() == '{"chapter": 1}'
+    ours = tmp_path / "ours.json"
+    assert cli.main(["export-labels", str(d), "--format", "json", "--output", str(ours)]) == 0
+    assert cli.main(["export-labels", str(d), "--format", "json", "--output", str(ours)]) == 2
+    assert cli.main(["export-labels", str(d), "--format", "json", "--output", str(ours), "--overwrite"]) == 0
+    table = tmp_path / "table.json"
+    assert cli.main(["export-labels", str(d), "--format", "nuscenes", "--output", str(table)]) == 0
+    assert cli.main(["export-labels", str(d), "--format", "nuscenes", "--output", str(table), "--overwrite"]) == 0
+
+
+def test_export_nuscenes_folder_replaces_only_our_folder(labelled, tmp_path, capsys):
+    d, seq = labelled
+    theirs = tmp_path / "data"
+    theirs.mkdir()
+    (theirs / "notes.txt").write_text("keep me")
+    assert cli.main(["export-labels", str(d), "--format", "nuscenes", "--output", str(theirs)]) == 2
+    assert cli.main(["export-labels", str(d), "--format", "nuscenes", "--output", str(theirs), "--overwrite"]) == 2
+    err = capsys.readouterr().err
+    assert "not a folder radarviz wrote" in err and str(theirs) in err
+    assert sorted(p.name for p in theirs.iterdir()) == ["notes.txt"]
+    afile = tmp_path / "plain"
+    afile.write_text("x")
+    assert cli.main(["export-labels", str(d), "--format", "nuscenes", "--output", str(afile)]) == 2
+    assert "FileExistsError" not in capsys.readouterr().err and afile.read_text() == "x"
+
+
+def test_export_refuses_non_finite_labels(labelled, tmp_path, monkeypatch):
+    d, seq = labelled
+    real = seq.world.__call__
+
+    class Inf:
+        n = seq.world.n
+
+        def __call__(self, i):
+            b, T = real(i)
+            b.center[0, 0] = np.inf
+            return b, T
+
+    seq.world = Inf()
+    out = tmp_path / "x.json"
+    with pytest.raises(DataError, match="frame 0, label f0:b0: a non-finite"):
+        ex.write_labels(d, "json", out)
+    assert not out.exists()

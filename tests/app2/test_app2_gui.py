@@ -148,3 +148,25 @@ def test_torn_journal_reported_in_gui(tmp_path):
     finally:
         part.close()
         a.stop()
+
+
+def test_keep_report_replaces_only_a_report_folder_radarviz_wrote(app, tmp_path):
+    from types import SimpleNamespace
+
+    from core.fsio import OWNED_MARKER, is_owned
+
+    a, part = app
+    src = tmp_path / "job" / "report"
+    src.mkdir(parents=True)
+    (src / "report.md").write_text("# Report\n\nAP 0.5\n")
+    job = SimpleNamespace(id="j1", report=str(src / "report.md"))
+    dst = part.jobs.keep_report(job)
+    assert dst == a.session.dir / "reports" / "j1" and is_owned(dst) and (dst / "report.md").is_file()
+    (src / "report.md").write_text("# Report\n\nAP 0.7\n")
+    assert "0.7" in (part.jobs.keep_report(job) / "report.md").read_text()  # ours: replaced
+    theirs = a.session.dir / "reports" / "j2"
+    theirs.mkdir()
+    (theirs / "thesis.tex").write_text("keep")
+    shown = part.jobs.keep_report(SimpleNamespace(id="j2", report=str(src / "report.md")))
+    assert shown == src and sorted(p.name for p in theirs.iterdir()) == ["thesis.tex"]
+    assert not (theirs / OWNED_MARKER).exists()
