@@ -32,7 +32,7 @@ from core.errors import DataError
 from radarviz.journal import JOURNAL_NAME, fsync_dir
 
 __all__ = ["write_atomic", "load_state", "save_state", "StateFile", "new_session", "save_as",
-           "STATE_NAME", "SESSION_NAME"]
+           "STATE_NAME", "SESSION_NAME", "under_root", "new_session_dest", "existing_session"]
 
 STATE_NAME = "state.toml"
 SESSION_NAME = "session.toml"
@@ -118,6 +118,57 @@ class StateFile:
             save_state(self.folder, self.data)
 
 
+# ------------------------------------------------------------------------------------ sessions root
+
+def under_root(root: str | Path, path: str | Path) -> Path:
+    """``path`` (relative paths are taken from ``root``) as an absolute, symlink-free path strictly
+    inside ``root``; DataError when it escapes (``..``, an absolute path elsewhere, a symlink that
+    leads out) or names the root itself.
+
+    Resolution follows every symlink of the part that exists, so a link inside the root that points
+    outside is caught; the part that does not exist yet is taken literally (after ``..`` is folded).
+    """
+    root_r = Path(root).expanduser().resolve()
+    text = str(path).strip()
+    if not text:
+        raise DataError(f"no folder given (a folder under the sessions root {root_r})")
+    p = Path(text).expanduser()
+    p = p if p.is_absolute() else root_r / p
+    resolved = p.resolve()
+    if resolved == root_r or not resolved.is_relative_to(root_r):
+        raise DataError(f"is outside the sessions root {root_r} (only folders under it can be opened "
+                        "or written; start the server with --sessions-root to change it)", path=text)
+    return resolved
+
+
+def new_session_dest(root: str | Path, path: str | Path) -> Path:
+    """A destination for save-as / new: under ``root`` (see :func:`under_root`) and not there yet.
+    An existing session is "a session already exists here"; any other existing entry is refused too."""
+    dest = under_root(root, path)
+    if (dest / SESSION_NAME).exists():
+        raise DataError("a session already exists here", path=dest)
+    if dest.exists() or dest.is_symlink():
+        raise DataError("exists and is not a session folder; pick a new folder name", path=dest)
+    return dest
+
+
+def existing_session(root: str | Path, path: str | Path) -> Path:
+    """A session folder to open: under ``root`` and holding a session.toml (DataError otherwise)."""
+    d = under_root(root, path)
+    if not (d / SESSION_NAME).is_file():
+        what = "does not exist" if not d.exists() else "is not a session folder (no session.toml)"
+        raise DataError(what, path=d)
+    return d
+
+
+def _mkdir_under(root: str | Path | None, dest: Path) -> None:
+    """Create ``dest`` (and missing parents); with a ``root``, check again afterwards that nothing
+    on the way was swapped for a link out of it."""
+    dest.mkdir(parents=True, exist_ok=True)
+    if root is not None:
+        under_root(root, dest)
+
+
 def read_session_toml(folder: Path) -> dict[str, Any]:
     """The raw tables of ``folder/session.toml`` (DataError when the folder is not a session)."""
     path = Path(folder) / SESSION_NAME
@@ -137,15 +188,17 @@ def _rebase(value: Any, src: Path, dst: Path) -> Any:
 
 
 def new_session(dest: str | Path, *, name: str | None = None, source: dict[str, Any] | None = None,
-                model: dict[str, Any] | None = None, config: dict[str, Any] | None = None) -> Path:
+                model: dict[str, Any] | None = None, config: dict[str, Any] | None = None,
+                root: str | Path | None = None) -> Path:
     """Create session folder ``dest`` with a session.toml (default source: synthetic urban, seed 0).
 
-    Refuses an existing session folder (DataError). Returns the folder.
+    Refuses an existing session folder (DataError). With ``root`` (the sessions root), ``dest`` must
+    be a new folder under it (:func:`new_session_dest`). Returns the folder.
     """
-    dest = Path(dest)
+    dest = Path(dest) if root is None else new_session_dest(root, dest)
     if (dest / SESSION_NAME).exists():
         raise DataError("a session already exists here", path=dest)
-    dest.mkdir(parents=True, exist_ok=True)
+    _mkdir_under(root, dest)
     doc: dict[str, Any] = {
         "session": {"name": name or dest.name},
         "source": dict(source or {"kind": "synthetic", "scenario": "urban", "seed": 0, "duration_s": 20.0,
@@ -158,16 +211,18 @@ def new_session(dest: str | Path, *, name: str | None = None, source: dict[str, 
     return dest
 
 
-def save_as(src: str | Path, dest: str | Path, *, name: str | None = None) -> Path:
+def save_as(src: str | Path, dest: str | Path, *, name: str | None = None, root: str | Path | None = None) -> Path:
     """Copy session ``src`` to a new folder ``dest``: session.toml (renamed, paths rebased),
-    labels.journal, state.toml and reports/. Refuses an existing destination session."""
-    src, dest = Path(src), Path(dest)
+    labels.journal, state.toml and reports/. Refuses an existing destination session; with ``root``
+    (the sessions root) ``dest`` must be a new folder under it (:func:`new_session_dest`)."""
+    src = Path(src)
     doc = read_session_toml(src)
+    dest = Path(dest) if root is None else new_session_dest(root, dest)
     if (dest / SESSION_NAME).exists():
         raise DataError("a session already exists here", path=dest)
     if src.resolve() == dest.resolve():
         raise DataError("save-as needs a different folder", path=dest)
-    dest.mkdir(parents=True, exist_ok=True)
+    _mkdir_under(root, dest)
     doc.setdefault("session", {})["name"] = name or dest.name
     for section in ("source", "model"):
         if isinstance(doc.get(section), dict):

@@ -17,6 +17,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--session", default=str(DEMO), help="session folder (default: the embedded demo)")
     p.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=8080, help="port (default 8080; a busy port moves to the next free one)")
+    p.add_argument("--sessions-root", metavar="DIR", default=None,
+                   help="the Session tab opens and writes sessions only under this folder "
+                        "(default: the parent of --session)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -29,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     if app.pipeline is not None:  # labelling, jobs, sessions (radarviz.panels.sessions, docs/labelling.md)
         from radarviz.panels.sessions import install
 
-        install(app)
+        install(app, sessions_root=args.sessions_root)
     app.start()
     if app.problem:
         print(f"radarviz: warning: {app.problem} (the app shows this message)", flush=True)

@@ -4,6 +4,10 @@ new: a fresh session folder with a session.toml. ``--like SESSION`` copies anoth
 [model] and [config] (paths rebased) without its labels or state; otherwise a synthetic source
 (``--scenario``, ``--seed``, ``--duration``, ``--rig``). save-as: copy session.toml, labels.journal,
 state.toml and reports/ to DEST (see radarviz.session_state.save_as).
+
+DEST must be a new folder under the sessions root: ``--sessions-root`` or, by default, the parent of
+SRC / the ``--like`` session (for a plain ``new``: DEST's parent). An existing folder, session or not,
+is refused, and nothing is created outside the root (radarviz.session_state.under_root).
 """
 
 from __future__ import annotations
@@ -24,32 +28,40 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     n.add_argument("--seed", type=int, default=0)
     n.add_argument("--duration", type=float, default=20.0, help="seconds of synthetic drive")
     n.add_argument("--rig", default="paper8", choices=("paper8", "nuscenes5"))
+    n.add_argument("--sessions-root", metavar="DIR",
+                   help="DEST must be under this folder (default: the --like session's parent, else DEST's parent)")
     s = sub.add_parser("save-as", help="copy a session (labels, state, reports) to a new folder")
     s.add_argument("src")
     s.add_argument("dest")
     s.add_argument("--name")
+    s.add_argument("--sessions-root", metavar="DIR", help="DEST must be under this folder (default: SRC's parent)")
 
 
-def new_like(src: str | Path, dest: str | Path, name: str | None = None) -> Path:
-    """A new empty session with ``src``'s source / model / config (relative paths rebased)."""
-    src, dest = Path(src), Path(dest)
+def new_like(src: str | Path, dest: str | Path, name: str | None = None, root: str | Path | None = None) -> Path:
+    """A new empty session with ``src``'s source / model / config (relative paths rebased); with
+    ``root``, ``dest`` must be a new folder under it."""
+    src = Path(src)
     doc = session_state.read_session_toml(src)
-    dest.mkdir(parents=True, exist_ok=True)
+    dest = Path(dest) if root is None else session_state.new_session_dest(root, dest)
     rebase = lambda t: {k: session_state._rebase(v, src, dest) for k, v in (doc.get(t) or {}).items()}
     return session_state.new_session(dest, name=name, source=rebase("source"), model=rebase("model") or None,
-                                     config=doc.get("config"))
+                                     config=doc.get("config"), root=root)
 
 
 def run(args: argparse.Namespace) -> int:
+    args.dest = Path(args.dest).expanduser().absolute()  # a shell path: relative to the working folder
     if args.action == "new":
         if args.like:
-            out = new_like(args.like, args.dest, args.name)
+            root = args.sessions_root or Path(args.like).resolve().parent
+            out = new_like(args.like, args.dest, args.name, root=root)
         else:
-            out = session_state.new_session(args.dest, name=args.name, source={
+            root = args.sessions_root or args.dest.parent
+            out = session_state.new_session(args.dest, name=args.name, root=root, source={
                 "kind": "synthetic", "scenario": args.scenario, "seed": args.seed,
                 "duration_s": float(args.duration), "rig": args.rig, "lidar_beams": 32})
         print(f"created session {out}")
     else:
-        out = session_state.save_as(args.src, args.dest, name=args.name)
+        root = args.sessions_root or Path(args.src).resolve().parent
+        out = session_state.save_as(args.src, args.dest, name=args.name, root=root)
         print(f"saved session {args.src} as {out}")
     return 0

@@ -15,6 +15,12 @@ there after a restart), "New session" (a fresh folder with this session's data a
 "Open": all three validate the folder and then restart the server process on it when the app runs
 under ``radarviz serve`` / ``app.py`` (``os.execv``; open tabs reconnect by themselves), or say which
 command opens it otherwise.
+
+The folder field accepts only folders under the sessions root (``serve --sessions-root``, by default
+the parent of the session the server started on; a restart passes it on): a path that escapes it
+(``..``, an absolute path elsewhere, a symlink leading out), an existing non-session folder as a
+destination, or a non-session folder to open is refused with a notification, and nothing is created
+outside the root (radarviz.session_state.under_root).
 """
 
 from __future__ import annotations
@@ -81,8 +87,11 @@ class Part2:
         self.store.close()
 
 
-def install(app: "App", *, restart=None) -> Part2 | None:
-    """Add labelling, jobs and sessions to an App (None when the app shows a problem page)."""
+def install(app: "App", *, restart=None, sessions_root: str | Path | None = None) -> Part2 | None:
+    """Add labelling, jobs and sessions to an App (None when the app shows a problem page).
+
+    ``sessions_root``: the folder under which the Session tab may open and write sessions (default:
+    the parent of the app's session folder)."""
     from radarviz.commands.export_labels import to_json_doc
     from radarviz.jobs import JobRunner
     from radarviz.panels.jobs import JobsPanel
@@ -99,7 +108,8 @@ def install(app: "App", *, restart=None) -> Part2 | None:
     name = app.session.name if app.session is not None else "session"
     jobs = app.add_panel(lambda a: JobsPanel(a, runner, labels_doc=lambda: to_json_doc(name, a.pipeline.seq, store)),
                          tab="Jobs")
-    sessions = app.add_panel(lambda a: SessionsPanel(a, store, restart=restart), tab="Session")
+    root = Path(sessions_root).expanduser().resolve() if sessions_root is not None else Path(folder).resolve().parent
+    sessions = app.add_panel(lambda a: SessionsPanel(a, store, restart=restart, root=root), tab="Session")
     state = AppStateSync(app, folder)
     state.restore()
     part = Part2(store=store, runner=runner, labels=labels, jobs=jobs, sessions=sessions, state=state)
@@ -258,17 +268,20 @@ def _rel(path: str, folder: Path) -> str:
         return str(path)
 
 
-def _default_restart(folder: Path) -> str | None:
-    """Re-exec this server on another session when it runs as `radarviz serve` / app.py; else None."""
+def _default_restart(folder: Path, root: Path | None = None) -> str | None:
+    """Re-exec this server on another session when it runs as `radarviz serve` / app.py; else None.
+    ``root`` goes on as ``--sessions-root`` so the restarted server keeps the same sessions root."""
     argv = list(sys.argv)
     prog = Path(argv[0]).name if argv else ""
     if not (prog in ("app.py", "radarviz") or "serve" in argv[:3] or prog == "cli.py"):
         return None
-    if "--session" in argv:
-        i = argv.index("--session")
-        argv[i + 1] = str(folder)
-    else:
-        argv += ["--session", str(folder)]
+    for flag, value in (("--session", folder), ("--sessions-root", root)):
+        if value is None:
+            continue
+        if flag in argv:
+            argv[argv.index(flag) + 1] = str(value)
+        else:
+            argv += [flag, str(value)]
 
     def later() -> None:
         time.sleep(0.5)
@@ -279,13 +292,17 @@ def _default_restart(folder: Path) -> str | None:
 
 
 class SessionsPanel:
-    def __init__(self, app: "App", store: LabelStore, restart=None) -> None:
+    """Save as / new / open, only for folders under ``root`` (the sessions root, an absolute path)."""
+
+    def __init__(self, app: "App", store: LabelStore, restart=None, root: Path | None = None) -> None:
         self.app, self.store = app, store
-        self.restart = restart or _default_restart
+        d = app.session.dir if app.session is not None else Path(".").resolve()
+        self.root = Path(root).resolve() if root is not None else d.resolve().parent
+        self.restart = restart or (lambda folder: _default_restart(folder, self.root))
         gui = app.server.gui
-        d = app.session.dir if app.session is not None else Path(".")
         self.md_info = gui.add_markdown(self._info())
-        self.txt_path = gui.add_text("Folder", str(d.parent / (d.name + "-copy")))
+        self.txt_path = gui.add_text("Folder", str(self.root / (d.name + "-copy")),
+                                     hint=f"a new or existing session folder under {self.root}")
         self.btn_save_as = gui.add_button("Save session as", icon=viser.Icon.DEVICE_FLOPPY)
         self.btn_new = gui.add_button("New session", icon=viser.Icon.FILE_PLUS)
         self.btn_open = gui.add_button("Open session", icon=viser.Icon.FOLDER_OPEN)
@@ -297,7 +314,8 @@ class SessionsPanel:
     def _info(self) -> str:
         s = self.app.session
         lines = [f"Session **{s.name if s else '?'}** at `{s.dir if s else '?'}`",
-                 f"{len(self.store.model.applied)} label edits in labels.journal"]
+                 f"{len(self.store.model.applied)} label edits in labels.journal",
+                 f"Sessions root: `{self.root}` (open / save as / new only under it)"]
         if self.store.warnings:
             lines.append("**Journal lines skipped:**\n" + "\n".join(f"- {w}" for w in self.store.warnings[:10]))
         return "\n\n".join(lines)
@@ -316,26 +334,30 @@ class SessionsPanel:
             fn()
         except DataError as e:
             self.md_result.content = f"**Refused:** {e}"
-            if event is not None and getattr(event, "client", None) is not None:
-                event.client.add_notification("Session", str(e), color="red", auto_close_seconds=8.0)
+            client = getattr(event, "client", None) if event is not None else None
+            if client is not None:
+                client.add_notification("Session: refused", str(e), color="red", auto_close_seconds=10.0)
+            else:
+                self.app.notify("Session: refused", str(e))
 
     def _on_save_as(self, event) -> None:
         def go():
             part = getattr(self.app, "part2", None)
             if part is not None:
                 part.state.flush()
-            dest = Path(self.txt_path.value).expanduser()
-            session_state.save_as(self.app.session.dir, dest)
+            dest = session_state.new_session_dest(self.root, self.txt_path.value)
+            session_state.save_as(self.app.session.dir, dest, root=self.root)
             self._switch(dest, "Saved as")
         self._run(event, go)
 
     def _on_new(self, event) -> None:
         def go():
             from radarviz.commands.session import new_like
-            dest = Path(self.txt_path.value).expanduser()
-            new_like(self.app.session.dir, dest)
+            dest = session_state.new_session_dest(self.root, self.txt_path.value)
+            new_like(self.app.session.dir, dest, root=self.root)
             self._switch(dest, "Created")
         self._run(event, go)
 
     def _on_open(self, event) -> None:
-        self._run(event, lambda: self._switch(Path(self.txt_path.value).expanduser(), "Opening"))
+        self._run(event, lambda: self._switch(session_state.existing_session(self.root, self.txt_path.value),
+                                              "Opening"))

@@ -152,3 +152,18 @@ def test_export_refuses_non_finite_labels(labelled, tmp_path, monkeypatch):
     with pytest.raises(DataError, match="frame 0, label f0:b0: a non-finite"):
         ex.write_labels(d, "json", out)
     assert not out.exists()
+
+
+def test_session_cli_keeps_to_the_sessions_root(tmp_path, capsys):
+    a = tmp_path / "root" / "a"
+    assert cli.main(["session", "new", str(a)]) == 0
+    out = tmp_path / "elsewhere"
+    assert cli.main(["session", "save-as", str(a), str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "outside the sessions root" in err and err.count("\n") == 0 and not out.exists()
+    assert cli.main(["session", "new", str(out), "--like", str(a)]) == 2
+    assert not out.exists()
+    assert cli.main(["session", "save-as", str(a), str(out), "--sessions-root", str(tmp_path)]) == 0
+    (tmp_path / "root" / "data").mkdir()
+    assert cli.main(["session", "new", str(tmp_path / "root" / "data")]) == 2
+    assert "not a session folder" in capsys.readouterr().err

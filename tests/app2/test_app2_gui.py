@@ -170,3 +170,42 @@ def test_keep_report_replaces_only_a_report_folder_radarviz_wrote(app, tmp_path)
     shown = part.jobs.keep_report(SimpleNamespace(id="j2", report=str(src / "report.md")))
     assert shown == src and sorted(p.name for p in theirs.iterdir()) == ["thesis.tex"]
     assert not (theirs / OWNED_MARKER).exists()
+
+
+def test_session_panel_refuses_folders_outside_the_sessions_root(app, tmp_path, monkeypatch):
+    a, part = app
+    sp = part.sessions
+    opened, notes = [], []
+    sp.restart = lambda folder: opened.append(folder) or "restarting"
+    monkeypatch.setattr(a, "notify", lambda title, body, **kw: notes.append((title, body)))
+    assert sp.root == tmp_path.resolve() and str(tmp_path.resolve()) in sp.md_info.content
+    outside = tmp_path.parent / (tmp_path.name + "-outside")
+    (tmp_path / "data").mkdir()
+    for text in (str(outside), f"../{outside.name}", "data"):
+        for fn in (sp._on_save_as, sp._on_new, sp._on_open):
+            sp.txt_path.value = text
+            notes.clear()
+            fn(None)
+            assert "Refused" in sp.md_result.content
+            assert notes and notes[0][0] == "Session: refused"
+    assert opened == [] and not outside.exists() and list((tmp_path / "data").iterdir()) == []
+    sp.txt_path.value = "inside"  # a relative name is a folder under the root
+    sp._on_save_as(None)
+    assert opened == [tmp_path.resolve() / "inside"]
+
+
+def test_sessions_root_from_install_and_restart_argv(tmp_path, monkeypatch):
+    from radarviz.panels import sessions as sp_mod
+
+    monkeypatch.setattr(sp_mod.sys, "argv", ["app.py", "--session", "/x/demo"])
+    started = []
+    monkeypatch.setattr(sp_mod.threading, "Thread", lambda target, daemon: started.append(target) or
+                        type("T", (), {"start": lambda self: None})())
+    execs = []
+    monkeypatch.setattr(sp_mod.os, "execv", lambda exe, argv: execs.append(argv))
+    monkeypatch.setattr(sp_mod.time, "sleep", lambda s: None)
+    assert sp_mod._default_restart(tmp_path / "b", tmp_path) == "restarting"
+    started[0]()
+    argv = execs[0][1:]
+    assert argv[argv.index("--session") + 1] == str(tmp_path / "b")
+    assert argv[argv.index("--sessions-root") + 1] == str(tmp_path)

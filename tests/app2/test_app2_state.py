@@ -83,3 +83,44 @@ def test_new_and_save_as(tmp_path, world):
         ss.save_as(a, b)
     with pytest.raises(DataError, match="not a session folder"):
         ss.save_as(tmp_path / "nothing", tmp_path / "c")
+
+
+def test_sessions_root_refuses_paths_that_escape(tmp_path):
+    root = tmp_path / "root"
+    a = ss.new_session(root / "a")
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (root / "link").symlink_to(outside)
+    for bad in ("../escaped", str(tmp_path / "elsewhere"), "link/x", "a/../../escaped", "", str(root)):
+        with pytest.raises(DataError, match="sessions root|no folder given"):
+            ss.new_session_dest(root, bad)
+        with pytest.raises(DataError, match="sessions root|no folder given"):
+            ss.save_as(a, bad, root=root)
+        with pytest.raises(DataError, match="sessions root|no folder given"):
+            ss.new_session(bad, root=root)
+        with pytest.raises(DataError, match="sessions root|no folder given"):
+            ss.existing_session(root, bad)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["outside", "root"]
+    assert list(outside.iterdir()) == []
+    # inside the root: relative names are taken from the root, `..` that stays inside is fine
+    assert ss.new_session_dest(root, "b") == (root / "b").resolve()
+    assert ss.save_as(a, "a/../b", root=root) == (root / "b").resolve()
+    assert ss.existing_session(root, str(root / "b")) == (root / "b").resolve()
+
+
+def test_sessions_root_refuses_existing_non_session_folders(tmp_path):
+    root = tmp_path
+    a = ss.new_session(root / "a")
+    (root / "thesis").mkdir()
+    (root / "thesis" / "ch1.tex").write_text("keep")
+    with pytest.raises(DataError, match="exists and is not a session folder"):
+        ss.save_as(a, "thesis", root=root)
+    with pytest.raises(DataError, match="exists and is not a session folder"):
+        ss.new_session("thesis", root=root)
+    with pytest.raises(DataError, match="is not a session folder"):
+        ss.existing_session(root, "thesis")
+    with pytest.raises(DataError, match="does not exist"):
+        ss.existing_session(root, "nothing")
+    with pytest.raises(DataError, match="a session already exists here"):
+        ss.new_session_dest(root, "a")
+    assert [p.name for p in (root / "thesis").iterdir()] == ["ch1.tex"]
