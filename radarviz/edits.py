@@ -17,6 +17,15 @@ the track, so a correction follows the object as it moves.
 
 Edits apply in their order; later edits see earlier ones (last write wins). Undo / redo move edits
 between the applied list and a redo stack; a new edit clears the redo stack.
+
+Physical bounds (an edit outside them is refused, and skipped with a warning when a journal holds it):
+every number finite; length, width and height in (0, :data:`MAX_SIZE_M`] m; world centres within
+:data:`MAX_WORLD_M` of the world origin (UTM-like map frames fit) and, checked against the frame's pose
+by :meth:`EditModel.check_applicable`, within :data:`MAX_RANGE_M` of the ego; yaws and yaw changes
+within +-2 pi; pose offsets within :data:`MAX_RANGE_M`. Edits carry no velocities (label files do, and
+their readers bound speeds). An edit must address a frame that exists and a label that exists on it at
+that point of the history (a source box not deleted, a box added earlier), and a track edit the track
+of that label.
 """
 
 from __future__ import annotations
@@ -35,7 +44,12 @@ from core.errors import DataError
 from core.types import CLASS_NAMES, Boxes
 
 __all__ = ["Edit", "EditError", "EditModel", "OPS", "source_key", "parse_key", "validate_edit",
-           "Corrected"]
+           "Corrected", "MAX_SIZE_M", "MAX_RANGE_M", "MAX_WORLD_M"]
+
+MAX_SIZE_M = 50.0  # longest box side: a road train is ~50 m; anything larger is a typo
+MAX_RANGE_M = 1000.0  # a label farther than this from the ego is beyond any radar or LiDAR
+MAX_WORLD_M = 1.0e7  # |world coordinate|: fits UTM-like map frames, far below float32 trouble
+MAX_YAW = 2.0 * math.pi  # stored yaws are wrapped to [-pi, pi); a little slack for rounding
 
 OPS = ("add", "pose", "size", "class", "delete", "ignore", "unignore")
 Op = Literal["add", "pose", "size", "class", "delete", "ignore", "unignore"]
@@ -128,13 +142,28 @@ def _finite(values: Any, what: str) -> None:
         raise EditError(f"{what} must be finite numbers, got {np.asarray(values).tolist()}")
 
 
+def _bounded(values: Any, limit: float, what: str, unit: str) -> None:
+    arr = np.abs(np.asarray(values, dtype=np.float64))
+    if np.any(arr > limit):
+        raise EditError(f"{what} must be within +-{limit:g} {unit}, got {np.asarray(values).tolist()}")
+
+
 def validate_edit(e: Edit) -> None:
-    """Refuse edits that cannot make a valid box: NaN / inf, size <= 0, unknown class, bad scope."""
+    """Refuse edits that cannot make a valid box: NaN / inf, values outside the physical bounds of the
+    module doc, unknown class, bad scope, frame or key. Needs no frame data (see check_applicable)."""
     if e.op not in OPS:
         raise EditError(f"unknown edit op {e.op!r} (one of {', '.join(OPS)})")
-    if e.frame < 0:
-        raise EditError(f"frame must be >= 0, got {e.frame}")
-    kind, _ = parse_key(e.key)
+    if isinstance(e.frame, bool) or not isinstance(e.frame, (int, np.integer)) or e.frame < 0:
+        raise EditError(f"frame must be an integer >= 0, got {e.frame!r}")
+    if not isinstance(e.key, str):
+        raise EditError(f"bad label key {e.key!r} (expected 'f<frame>:b<box>' or 'n:<id>')")
+    kind, where = parse_key(e.key)
+    if kind == "source" and where[0] != e.frame:
+        raise EditError(f"label {e.key} belongs to frame {where[0]}, not to the edited frame {e.frame}")
+    if e.op == "add" and e.key != f"n:{e.id}":
+        raise EditError(f"an added box's key must be 'n:' + its edit id, got {e.key!r} for id {e.id!r}")
+    if e.track is not None and (isinstance(e.track, bool) or not isinstance(e.track, (int, np.integer))):
+        raise EditError(f"track must be an integer, got {e.track!r}")
     if e.scope not in ("box", "track"):
         raise EditError(f"scope must be 'box' or 'track', got {e.scope!r}")
     if e.scope == "track":
@@ -148,20 +177,32 @@ def validate_edit(e: Edit) -> None:
         w = e.world
         if not isinstance(w, dict) or "center" not in w or "yaw" not in w:
             raise EditError(f"{e.op} edit needs world = {{center, yaw}}")
-        if len(w["center"]) != 3:
+        if not isinstance(w["center"], (list, tuple)) or len(w["center"]) != 3:
             raise EditError("world.center must have 3 values")
+        for v in list(w["center"]) + [w["yaw"]]:
+            _num(v, "position and yaw")
         _finite(list(w["center"]) + [w["yaw"]], "position and yaw")
+        _bounded(w["center"], MAX_WORLD_M, "world position", "m")
+        _bounded([w["yaw"]], MAX_YAW, "yaw", "rad")
     if e.op == "pose":
         d = e.delta
-        if not isinstance(d, dict) or "offset" not in d or "yaw" not in d or len(d["offset"]) != 3:
+        if not isinstance(d, dict) or "offset" not in d or "yaw" not in d \
+                or not isinstance(d["offset"], (list, tuple)) or len(d["offset"]) != 3:
             raise EditError("pose edit needs delta = {offset: [dx, dy, dz], yaw}")
+        for v in list(d["offset"]) + [d["yaw"]]:
+            _num(v, "pose change")
         _finite(list(d["offset"]) + [d["yaw"]], "pose change")
+        _bounded(d["offset"], MAX_RANGE_M, "pose offset", "m")
+        _bounded([d["yaw"]], MAX_YAW, "yaw change", "rad")
     if e.op in ("add", "size"):
         if e.size is None or len(e.size) != 3:
             raise EditError(f"{e.op} edit needs size = [length, width, height]")
+        for v in e.size:
+            _num(v, "length, width and height")
         _finite(e.size, "length, width and height")
-        if min(e.size) <= 0:
-            raise EditError(f"length, width and height must be positive, got {list(e.size)}")
+        if min(e.size) <= 0 or max(e.size) > MAX_SIZE_M:
+            raise EditError(f"length, width and height must be positive and at most {MAX_SIZE_M:g} m, "
+                            f"got {list(e.size)}")
     if e.op in ("add", "class"):
         if e.label is None or isinstance(e.label, bool) or not isinstance(e.label, (int, np.integer)) \
                 or not 0 <= int(e.label) < len(CLASS_NAMES):
@@ -253,8 +294,9 @@ class EditModel:
     and invalidated by every change.
     """
 
-    def __init__(self, source: FrameSource) -> None:
+    def __init__(self, source: FrameSource, n_frames: int | None = None) -> None:
         self._source = source
+        self.n_frames = n_frames  # None: a frame exists when source(i) gives it
         self._lock = threading.RLock()
         self.applied: list[Edit] = []
         self.redo_stack: list[Edit] = []
@@ -267,7 +309,7 @@ class EditModel:
         with self._lock:
             self.applied.append(e)
             self.redo_stack.clear()
-            self._changed()
+            self._changed(e)
 
     def undo(self) -> Edit | None:
         """Take back the last applied edit (None when there is none)."""
@@ -276,7 +318,7 @@ class EditModel:
                 return None
             e = self.applied.pop()
             self.redo_stack.append(e)
-            self._changed()
+            self._changed(e)
             return e
 
     def redo(self) -> Edit | None:
@@ -285,12 +327,51 @@ class EditModel:
                 return None
             e = self.redo_stack.pop()
             self.applied.append(e)
-            self._changed()
+            self._changed(e)
             return e
 
-    def _changed(self) -> None:
-        self._cache.clear()
+    def _changed(self, e: Edit | None = None) -> None:
+        """Forget the corrected labels ``e`` can change: its frame for a box-scope edit, all for a track."""
+        if e is not None and e.scope == "box":
+            self._cache.pop(e.frame, None)
+        else:
+            self._cache.clear()
         self.version += 1
+
+    def frame_exists(self, frame: int) -> bool:
+        if self.n_frames is not None:
+            return 0 <= frame < self.n_frames
+        try:
+            self._source(frame)
+        except (IndexError, KeyError):
+            return False
+        return True
+
+    def check_applicable(self, e: Edit) -> None:
+        """EditError unless ``e`` fits the labels as they are now: its frame exists, its label exists on
+        that frame (an added box's key must not), a track edit names that label's track, and the
+        box it places is within MAX_RANGE_M of the frame's ego. Checked before an edit is journalled
+        and for every edit a journal replays."""
+        validate_edit(e)
+        if not self.frame_exists(e.frame):
+            n = "" if self.n_frames is None else f" (the sequence has frames 0..{self.n_frames - 1})"
+            raise EditError(f"frame {e.frame} does not exist{n}")
+        cur = self.corrected(e.frame)
+        i = cur.index_of(e.key)
+        if e.op == "add":
+            if i is not None:
+                raise EditError(f"label {e.key} already exists on frame {e.frame}")
+        else:
+            if i is None:
+                raise EditError(f"label {e.key} does not exist on frame {e.frame} (deleted or never there)")
+            if e.scope == "track" and int(cur.boxes.track_id[i]) != int(e.track):
+                raise EditError(f"label {e.key} is on track {int(cur.boxes.track_id[i])}, not {e.track}")
+        if e.op in ("add", "pose") and e.world is not None:
+            _, world_from_rig = self._source(e.frame)
+            ego = np.asarray(world_from_rig, np.float64)[:3, 3]
+            dist = float(np.linalg.norm(np.asarray(e.world["center"], np.float64) - ego))
+            if not dist <= MAX_RANGE_M:
+                raise EditError(f"the box would be {dist:.0f} m from the ego (at most {MAX_RANGE_M:g} m)")
 
     def edits_on(self, frame: int) -> list[Edit]:
         with self._lock:

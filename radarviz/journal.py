@@ -9,8 +9,13 @@ One JSON object per line::
 ``seq`` increases by one per entry (strictly increasing is what loading checks); ``time`` is wall-clock
 seconds (UTC epoch). :meth:`Journal.append` returns only after the line is written and ``os.fsync``'ed,
 so an edit the GUI confirms survives a kill -9 or power cut. Loading replays the lines in order; a line
-that is torn (a crash mid-write), not JSON, out of sequence or not a valid edit is reported as a warning
-naming the file and line number and skipped; the rest loads.
+that is torn (a crash mid-write), not JSON, out of sequence, not a valid edit, outside the physical
+bounds (radarviz.edits) or addressed to a frame or label that does not exist at that point is reported
+as a warning naming the file and line number and skipped; the rest loads.
+
+A journal that cannot be written (read-only file or folder) is found when the store opens: the store
+is then read-only (``LabelStore.readonly`` says why; every edit is refused with that reason, nothing
+is written) and the app says so at start.
 
 :class:`LabelStore` ties an :class:`~radarviz.edits.EditModel` to a journal: build -> append (durable)
 -> apply -> notify listeners (the GUI broadcasts to every tab). Its lock serialises writers, so two tabs
@@ -19,8 +24,10 @@ editing the same box are applied in arrival order: the later one wins and nothin
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
+import re
 import threading
 import time
 from dataclasses import dataclass, field
@@ -41,6 +48,7 @@ class JournalEntry:
     time: float
     kind: str  # "edit" | "undo" | "redo"
     edit: Edit | None = None
+    line: int = 0  # line number in the journal file (0: not read from a file)
 
 
 def fsync_dir(path: Path) -> None:
@@ -94,8 +102,8 @@ class Journal:
                 self.warnings.append(f"{where}: not valid JSON{tail}, skipped ({e.__class__.__name__})")
                 continue
             try:
-                entry = _entry_from(obj)
-            except (EditError, DataError, KeyError, TypeError, ValueError) as e:
+                entry = dataclasses.replace(_entry_from(obj), line=n)
+            except (EditError, DataError, KeyError, TypeError, ValueError, OverflowError) as e:
                 self.warnings.append(f"{where}: {e}, skipped")
                 continue
             if entry.seq <= last:
@@ -106,6 +114,28 @@ class Journal:
         self.next_seq = last + 1
         self._torn_tail = torn_tail
         return entries
+
+    def writable(self) -> str | None:
+        """None when entries can be appended, else why not (read-only file, folder or file system).
+        Writes nothing: an existing file is opened for appending and closed, a missing one is checked
+        through its folder."""
+        try:
+            if self.path.exists() or self.path.is_symlink():
+                if not self.path.is_file():
+                    return f"{self.path} is not a file"
+                fd = os.open(str(self.path), os.O_WRONLY | os.O_APPEND)
+                os.close(fd)
+                return None
+            folder = self.path.parent
+            while not folder.exists() and folder.parent != folder:  # created on the first append
+                folder = folder.parent
+            if not folder.is_dir():
+                return f"{folder} is not a folder"
+            if not os.access(str(folder), os.W_OK):
+                return f"its folder {folder} is not writable"
+        except OSError as e:
+            return f"{self.path} cannot be written ({e.strerror or e})"
+        return None
 
     def _open(self) -> int:
         if self._fd is None:
@@ -129,9 +159,9 @@ class Journal:
             obj: dict[str, Any] = {"seq": entry.seq, "time": round(entry.time, 6), "kind": kind}
             if edit is not None:
                 obj["edit"] = edit.to_dict()
-            data = (json.dumps(obj, separators=(",", ":")) + "\n").encode()
-            fd = self._open()
+            data = (json.dumps(obj, separators=(",", ":"), allow_nan=False) + "\n").encode()
             try:
+                fd = self._open()
                 os.write(fd, data)
                 os.fsync(fd)
             except OSError as e:
@@ -160,15 +190,31 @@ def _entry_from(obj: Any) -> JournalEntry:
     return JournalEntry(seq=seq, time=float(t), kind=kind, edit=edit)
 
 
-def replay(entries: list[JournalEntry], model: EditModel) -> None:
-    """Apply journal entries to a model in order (undo / redo with nothing to act on are no-ops)."""
+def replay(entries: list[JournalEntry], model: EditModel, where: str | Path = JOURNAL_NAME) -> list[str]:
+    """Apply journal entries to a model in order (undo / redo with nothing to act on are no-ops).
+
+    An edit that does not apply at its point of the history (:meth:`EditModel.check_applicable`: a
+    frame or label that does not exist, a box placed beyond range) is skipped; returns one warning
+    per skipped line, naming ``where`` and the line number."""
+    warnings = []
     for e in entries:
         if e.kind == "edit":
+            try:
+                model.check_applicable(e.edit)  # type: ignore[arg-type]
+            except EditError as err:
+                warnings.append(f"{where}: line {e.line}: {err}, skipped")
+                continue
             model.push(e.edit)  # type: ignore[arg-type]
         elif e.kind == "undo":
             model.undo()
         else:
             model.redo()
+    return warnings
+
+
+def _line_of(warning: str) -> int:
+    m = re.search(r": line (\d+):", warning)
+    return int(m.group(1)) if m else 0
 
 
 Listener = Callable[[str, Edit | None], None]
@@ -182,12 +228,18 @@ class LabelStore:
     the time (perf_counter seconds) the last durable write took, for the app benchmark.
     """
 
-    def __init__(self, folder: str | Path, source: Callable, journal_name: str = JOURNAL_NAME) -> None:
+    def __init__(self, folder: str | Path, source: Callable, journal_name: str = JOURNAL_NAME,
+                 n_frames: int | None = None) -> None:
         self.folder = Path(folder)
-        self.model = EditModel(source)
+        self.model = EditModel(source, n_frames=n_frames)
         self.journal = Journal(self.folder / journal_name)
-        replay(self.journal.load(), self.model)
+        entries = self.journal.load()
         self.warnings = list(self.journal.warnings)
+        self.warnings += replay(entries, self.model, where=self.journal.path)
+        self.warnings.sort(key=_line_of)
+        why = self.journal.writable()
+        #: None, or why edits are refused (the journal cannot be written); set at open or on a failed write
+        self.readonly: str | None = None if why is None else f"editing is disabled: the label journal {why}"
         self._lock = threading.RLock()
         self._listeners: list[Listener] = []
         self.last_commit_s = 0.0
@@ -208,9 +260,11 @@ class LabelStore:
         """``build(model) -> Edit`` under the lock (so it sees the latest state), journal, apply;
         ``on_durable(edit)`` (the GUI's confirmation) runs next, before the listeners redraw."""
         with self._lock:
+            self._check_writable()
             t0 = time.perf_counter()
             edit = build(self.model)
-            self.journal.append("edit", edit)
+            self.model.check_applicable(edit)
+            self._append("edit", edit)
             self.model.push(edit)
             self.last_commit_s = time.perf_counter() - t0
         if on_durable is not None:
@@ -220,9 +274,10 @@ class LabelStore:
 
     def undo(self, on_durable: Callable[[Edit], None] | None = None) -> Edit | None:
         with self._lock:
+            self._check_writable()
             if not self.model.applied:
                 return None
-            self.journal.append("undo")
+            self._append("undo")
             e = self.model.undo()
         if on_durable is not None:
             on_durable(e)
@@ -231,14 +286,27 @@ class LabelStore:
 
     def redo(self, on_durable: Callable[[Edit], None] | None = None) -> Edit | None:
         with self._lock:
+            self._check_writable()
             if not self.model.redo_stack:
                 return None
-            self.journal.append("redo")
+            self._append("redo")
             e = self.model.redo()
         if on_durable is not None:
             on_durable(e)
         self._notify("redo", e)
         return e
+
+    def _check_writable(self) -> None:
+        if self.readonly is not None:
+            raise EditError(self.readonly)
+
+    def _append(self, kind: str, edit: Edit | None = None) -> None:
+        """Journal one entry; a write that fails makes the store read-only (EditError says why)."""
+        try:
+            self.journal.append(kind, edit)
+        except DataError as e:
+            self.readonly = f"editing is disabled: {e}"
+            raise EditError(self.readonly) from e
 
     # conveniences mirroring EditModel.make_*
     def add(self, frame: int, center_rig, yaw_rig: float, size, label: int) -> Edit:

@@ -8,6 +8,12 @@ state.toml (written by the app, read on open)::
     [layers]                         # free-form: layer name -> {visible = true, ...}
     [extra]                          # anything else a panel keeps
 
+:func:`load_state` checks the file's shape (TOML, known keys, types); :func:`check_state` checks every
+value against the app (thresholds through the core.config dataclasses, which refuse out-of-range and
+non-finite values; frame in range; layer settings), naming ``state.toml`` and the key. A bad file is
+never overwritten: :func:`keep_bad_state` moves it to ``state.toml.bad-<UTC time>`` and the app starts
+from defaults and says so.
+
 Every rewrite goes through :func:`write_atomic`: write a temp file in the same folder, fsync it,
 ``os.replace`` it over the target, fsync the folder. A crash at any point leaves either the old or the
 new file, never a torn one. A leftover temp file from a crash is ignored (and overwritten next time).
@@ -32,7 +38,8 @@ from core.errors import DataError
 from radarviz.journal import JOURNAL_NAME, fsync_dir
 
 __all__ = ["write_atomic", "load_state", "save_state", "StateFile", "new_session", "save_as",
-           "STATE_NAME", "SESSION_NAME", "under_root", "new_session_dest", "existing_session"]
+           "STATE_NAME", "SESSION_NAME", "under_root", "new_session_dest", "existing_session", "check_state",
+           "keep_bad_state", "THRESHOLD_KEYS"]
 
 STATE_NAME = "state.toml"
 SESSION_NAME = "session.toml"
@@ -78,6 +85,95 @@ def load_state(folder: str | Path) -> dict[str, Any]:
         if not isinstance(v, tp) or isinstance(v, bool) and tp is int:
             raise DataError(f"key '{k}': expected {tp.__name__}, got {v!r}", path=path)
     return data
+
+
+# state.toml [thresholds] keys the app writes: "section.field" of core.config.Config
+THRESHOLD_KEYS = ("accum.rcs_min_dbsm", "accum.window_s", "labels.min_radar_points", "labels.filter_range_m",
+                  "model.p_occ", "model.free_split", "model.score_thresholds")
+_LAYER_KEYS = {"visible": bool, "opacity": float, "color_by": str}
+
+
+def check_state(data: dict[str, Any], path: str | Path, config, *, n_frames: int | None = None,
+                layers: dict[str, tuple[str, ...]] | None = None):
+    """Check every value of a loaded state.toml against the app; returns ``config`` with the saved
+    thresholds applied. DataError naming ``path`` and the key for the first bad value.
+
+    ``config``: the session's core.config.Config; a threshold is applied with the section's own
+    dataclass (its validation refuses out-of-range and non-finite values). ``n_frames``: frames of the
+    sequence (``frame`` must be 0..n-1). ``layers``: layer name -> its colour modes (a layer not listed
+    is ignored: it may come from another version of the app).
+    """
+    import dataclasses
+    import math
+
+    from core.config import from_dict, to_dict
+
+    path = Path(path)
+    frame = data.get("frame")
+    if frame is not None and (frame < 0 or n_frames is not None and frame >= n_frames):
+        raise DataError(f"key 'frame': {frame} is not a frame of this session (0..{(n_frames or 1) - 1})",
+                        path=path)
+    th = data.get("thresholds") or {}
+    for key, value in th.items():
+        if key not in THRESHOLD_KEYS:
+            raise DataError(f"unknown key 'thresholds.{key}' (known: {', '.join(THRESHOLD_KEYS)})", path=path)
+        for v in value if isinstance(value, list) else [value]:
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and not math.isfinite(v):
+                raise DataError(f"key 'thresholds.{key}': must be finite (got {v})", path=path)
+        sec_name, field = key.split(".", 1)
+        sec = getattr(config, sec_name)
+        try:
+            new = from_dict(type(sec), {**to_dict(sec), field: value}, where=path, prefix=f"thresholds.{sec_name}.")
+        except DataError as e:
+            if e.path is not None:
+                raise
+            raise DataError(f"thresholds.{e}", path=path) from None
+        config = dataclasses.replace(config, **{sec_name: new})
+    for name, d in (data.get("layers") or {}).items():
+        if not isinstance(d, dict):
+            raise DataError(f"key 'layers.{name}': expected a table, got {d!r}", path=path)
+        for k, v in d.items():
+            tp = _LAYER_KEYS.get(k)
+            if tp is None:
+                raise DataError(f"unknown key 'layers.{name}.{k}' (known: {', '.join(_LAYER_KEYS)})", path=path)
+            ok = isinstance(v, (int, float)) and not isinstance(v, bool) if tp is float else isinstance(v, tp)
+            if not ok:
+                raise DataError(f"key 'layers.{name}.{k}': expected {tp.__name__}, got {v!r}", path=path)
+        op = d.get("opacity")
+        if op is not None and not 0.0 <= op <= 1.0:
+            raise DataError(f"key 'layers.{name}.opacity': must be in [0, 1] (got {op})", path=path)
+        modes = (layers or {}).get(name)
+        if modes is not None and "color_by" in d and d["color_by"] not in modes:
+            raise DataError(f"key 'layers.{name}.color_by': {d['color_by']!r} is not one of {list(modes)}",
+                            path=path)
+    return config
+
+
+def keep_bad_state(folder: str | Path) -> Path:
+    """Move a bad state.toml aside to ``state.toml.bad-<UTC time>`` (never replacing another file)
+    so the app can start from defaults without losing what the user had. Returns the new path;
+    DataError when it cannot be moved."""
+    import time as _time
+
+    path = Path(folder) / STATE_NAME
+    stamp = _time.strftime("%Y%m%d-%H%M%S", _time.gmtime())
+    for k in range(1000):
+        bad = path.with_name(f"{STATE_NAME}.bad-{stamp}" + (f"-{k}" if k else ""))
+        if bad.exists() or bad.is_symlink():
+            continue
+        try:
+            os.link(path, bad)  # fails if ``bad`` appeared meanwhile: nothing is ever replaced
+            path.unlink()
+        except FileExistsError:
+            continue
+        except OSError:
+            try:  # a file system without hard links: a rename onto the (checked) free name
+                os.rename(path, bad)
+            except OSError as e:
+                raise DataError(f"cannot keep the bad file as {bad.name}: {e.strerror or e}", path=path) from e
+        fsync_dir(path.parent)
+        return bad
+    raise DataError("cannot find a free name to keep the bad file", path=path)
 
 
 def save_state(folder: str | Path, state: dict[str, Any]) -> None:

@@ -54,7 +54,7 @@ def open_labels(session_dir: str | Path):
 
     session = Session.load(session_dir)
     seq = session.open_sequence()
-    store = LabelStore(session.dir, frame_source(seq))
+    store = LabelStore(session.dir, frame_source(seq), n_frames=len(seq))
     return session, seq, store
 
 

@@ -138,6 +138,23 @@ class LabelsPanel:
         if store.warnings:
             self.md_status.content = "**Journal problems (lines skipped):**\n\n" + "\n\n".join(
                 f"- {w}" for w in store.warnings[:10])
+        if store.readonly:
+            self.disable_editing(store.readonly)
+
+    @property
+    def edit_handles(self) -> list:
+        """The controls that change labels (disabled when the journal cannot be written)."""
+        return [self.btn_apply, self.btn_delete, self.btn_ignore, self.btn_unignore, self.btn_undo,
+                self.btn_redo, self.cb_add]
+
+    def disable_editing(self, reason: str) -> None:
+        """Grey out every control that edits labels and say why (selection and viewing still work)."""
+        if self.cb_add.value:
+            self.cb_add.value = False
+            self._on_add_mode(None)
+        for h in self.edit_handles:
+            h.disabled = True
+        self.md_status.content = f"**{reason}**"
 
     # ---- helpers ----------------------------------------------------------------------------------
     @property
@@ -175,6 +192,8 @@ class LabelsPanel:
             self.store.commit(build, on_durable=confirm)
         except EditError as err:
             self._error(event, str(err))
+            if self.store.readonly:
+                self.disable_editing(self.store.readonly)
             return
         except Exception as err:  # the journal could not be written: say so, keep the app alive
             log.exception("edit failed")
@@ -376,6 +395,11 @@ class LabelsPanel:
 
         try:
             e = self.store.undo(confirm) if kind == "undo" else self.store.redo(confirm)
+        except EditError as err:
+            self._error(event, str(err))
+            if self.store.readonly:
+                self.disable_editing(self.store.readonly)
+            return
         except Exception as err:
             self._error(event, f"{type(err).__name__}: {err}")
             return

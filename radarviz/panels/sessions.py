@@ -8,7 +8,11 @@
   frame's edit fingerprint, so an edit re-runs exactly those stages of the frames it touches;
 * the Labels, Jobs and Session tabs (``app.add_panel``);
 * :class:`AppStateSync`: restores state.toml (frame, thresholds, layers, checkpoint) and rewrites it
-  atomically (radarviz.session_state) whenever those change, from a background thread.
+  atomically (radarviz.session_state) whenever those change, from a background thread. A state.toml
+  that is not valid TOML, has wrong types or values out of range is moved aside to
+  ``state.toml.bad-<time>`` and the app starts from defaults;
+* start-up notices (a bad state.toml, a journal that cannot be written: editing is then disabled,
+  skipped journal lines) shown as a notification in every tab that connects.
 
 Session panel: the folder shown, journal problems, "Save as" (copy to a new folder and keep working
 there after a restart), "New session" (a fresh folder with this session's data and no edits) and
@@ -78,6 +82,7 @@ class Part2:
     jobs: Any
     sessions: Any
     state: "AppStateSync"
+    notices: list = dataclasses.field(default_factory=list)  # (title, body) shown to every tab at start
 
     def close(self) -> None:
         if hasattr(self.labels, "close"):
@@ -102,7 +107,7 @@ def install(app: "App", *, restart=None, sessions_root: str | Path | None = None
     folder = app.session.dir if app.session is not None else None
     if folder is None:
         raise DataError("labelling needs a session folder")
-    store = attach_labels(app.pipeline, lambda src: LabelStore(folder, src))
+    store = attach_labels(app.pipeline, lambda src: LabelStore(folder, src, n_frames=len(app.pipeline.seq)))
     runner = JobRunner(folder)
     labels = app.add_panel(lambda a: LabelsPanel(a, store), tab="Labels")
     name = app.session.name if app.session is not None else "session"
@@ -113,22 +118,64 @@ def install(app: "App", *, restart=None, sessions_root: str | Path | None = None
     state = AppStateSync(app, folder)
     state.restore()
     part = Part2(store=store, runner=runner, labels=labels, jobs=jobs, sessions=sessions, state=state)
+    part.notices = startup_notices(store, state)
+    if part.notices:
+        for title, body in part.notices:
+            log.warning("%s: %s", title, body)
+            app.notify(title, body)  # tabs already open; later ones get them on connect
+
+        @app.server.on_client_connect
+        def _(client: viser.ClientHandle) -> None:
+            for title, body in part.notices:
+                client.add_notification(title, body, color="red", auto_close_seconds=None)
     app.part2 = part
     labels.refresh(force=True)
     app.request_redraw()
     return part
 
 
+def startup_notices(store: LabelStore, state: "AppStateSync") -> list[tuple[str, str]]:
+    """(title, body) of what a user must know when the session opens."""
+    out = []
+    if state.problem:
+        out.append(("state.toml not used", state.problem))
+    if store.readonly:
+        out.append(("Labels are read-only", store.readonly))
+    if store.warnings:
+        more = f" (and {len(store.warnings) - 1} more, see the Session tab)" if len(store.warnings) > 1 else ""
+        out.append(("Journal lines skipped", store.warnings[0] + more))
+    return out
+
+
 class AppStateSync:
-    """state.toml <-> the app: restore once, then save (atomically, coalesced) after draws that changed it."""
+    """state.toml <-> the app: restore once, then save (atomically, coalesced) after draws that changed it.
+
+    A state.toml with any problem (not TOML, wrong types, a value the config dataclasses refuse, a
+    frame out of range) is moved aside (``state.toml.bad-<time>``), ``problem`` says which file and key,
+    and the app starts from its defaults. If it cannot be moved aside, nothing is ever saved over it."""
 
     def __init__(self, app: "App", folder: Path, min_interval_s: float = 0.3) -> None:
         self.app, self.folder, self.min_interval_s = app, Path(folder), min_interval_s
+        self.problem: str | None = None
+        self.readonly = False  # True: never write state.toml (a bad one could not be moved aside)
+        self.saved: dict[str, Any] = {}
         try:
-            self.saved = session_state.load_state(folder)
-            self.problem = None
-        except DataError as e:  # a broken state.toml: start from defaults, say so, rewrite it later
-            self.saved, self.problem = {}, str(e)
+            saved = session_state.load_state(folder)
+            seq = getattr(app.pipeline, "seq", None)
+            layers = {l.name: tuple(l.color_modes or ()) for l in getattr(app, "layers", [])
+                      if getattr(l, "color_modes", None) is not None}
+            self.config = session_state.check_state(saved, self.folder / session_state.STATE_NAME,
+                                                    app.params.config, n_frames=None if seq is None else len(seq),
+                                                    layers=layers)
+            self.saved = saved
+        except DataError as e:  # start from defaults, say so, keep the user's file beside it
+            self.saved = {}
+            try:
+                bad = session_state.keep_bad_state(folder)
+                self.problem = f"{e}. Started with the defaults; your file is kept as {bad.name}."
+            except DataError as e2:
+                self.readonly = True
+                self.problem = f"{e}. Started with the defaults; {e2}, so state is not saved this session."
         self._want: dict | None = None
         self._cv = threading.Condition()
         self._stop = False
@@ -174,7 +221,7 @@ class AppStateSync:
                 time.sleep(wait)
             with self._cv:
                 snap, self._want = self._want, None
-            if snap is None or snap == self.saved:
+            if snap is None or snap == self.saved or self.readonly:
                 continue
             try:
                 session_state.save_state(self.folder, snap)
@@ -190,7 +237,7 @@ class AppStateSync:
         t_end = time.monotonic() + timeout
         while time.monotonic() < t_end:
             with self._cv:
-                if self._want is None and self.saved == self.snapshot():
+                if self._want is None and (self.saved == self.snapshot() or self.readonly):
                     return
             time.sleep(0.02)
 
@@ -316,6 +363,8 @@ class SessionsPanel:
         lines = [f"Session **{s.name if s else '?'}** at `{s.dir if s else '?'}`",
                  f"{len(self.store.model.applied)} label edits in labels.journal",
                  f"Sessions root: `{self.root}` (open / save as / new only under it)"]
+        if self.store.readonly:
+            lines.append(f"**{self.store.readonly}**")
         if self.store.warnings:
             lines.append("**Journal lines skipped:**\n" + "\n".join(f"- {w}" for w in self.store.warnings[:10]))
         return "\n\n".join(lines)
