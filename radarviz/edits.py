@@ -400,7 +400,12 @@ class EditModel:
             self._cache[frame] = out
         return out
 
+    def _need_frame(self, frame: int) -> None:
+        if not self.frame_exists(frame):
+            raise EditError(f"frame {frame} does not exist")
+
     def _current(self, frame: int, key: str) -> tuple[Corrected, int, np.ndarray]:
+        self._need_frame(frame)
         cur = self.corrected(frame)
         i = cur.index_of(key)
         if i is None:
@@ -420,6 +425,7 @@ class EditModel:
     def make_add(self, frame: int, center_rig: Any, yaw_rig: float, size: Any, label: int) -> Edit:
         """A new box at ``center_rig`` (m, rig frame of ``frame``) with yaw (rad), size (l, w, h), class."""
         _finite(list(np.ravel(center_rig)) + [yaw_rig], "position and yaw")
+        self._need_frame(frame)
         _, world_from_rig = self._source(frame)
         cw = geometry.apply(np.asarray(world_from_rig, np.float64), np.asarray([center_rig], np.float64))[0]
         yw = _yaw_wrap(float(yaw_rig) + float(geometry.yaw_of(np.asarray(world_from_rig))))

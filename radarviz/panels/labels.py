@@ -99,6 +99,7 @@ class LabelsPanel:
         self.gizmo = None
         self.last_confirm_ms: float | None = None  # action -> durable + status shown
         self.add_mode_handler = None
+        self.editing_disabled = False
 
         self.md_sel = gui.add_markdown("No label selected. Click a box or pick one below.")
         self.dd_label = gui.add_dropdown("Selected label", ("(none)",), initial_value="(none)")
@@ -147,14 +148,15 @@ class LabelsPanel:
         return [self.btn_apply, self.btn_delete, self.btn_ignore, self.btn_unignore, self.btn_undo,
                 self.btn_redo, self.cb_add]
 
-    def disable_editing(self, reason: str) -> None:
+    def disable_editing(self, reason: str, refused: str | None = None) -> None:
         """Grey out every control that edits labels and say why (selection and viewing still work)."""
+        self.editing_disabled = True
         if self.cb_add.value:
             self.cb_add.value = False
             self._on_add_mode(None)
         for h in self.edit_handles:
             h.disabled = True
-        self.md_status.content = f"**{reason}**"
+        self.md_status.content = (f"**Refused:** {refused}\n\n" if refused else "") + f"**{reason}**"
 
     # ---- helpers ----------------------------------------------------------------------------------
     @property
@@ -192,8 +194,8 @@ class LabelsPanel:
             self.store.commit(build, on_durable=confirm)
         except EditError as err:
             self._error(event, str(err))
-            if self.store.readonly:
-                self.disable_editing(self.store.readonly)
+            if self.store.readonly and not self.editing_disabled:
+                self.disable_editing(self.store.readonly, refused=str(err))
             return
         except Exception as err:  # the journal could not be written: say so, keep the app alive
             log.exception("edit failed")
@@ -397,8 +399,8 @@ class LabelsPanel:
             e = self.store.undo(confirm) if kind == "undo" else self.store.redo(confirm)
         except EditError as err:
             self._error(event, str(err))
-            if self.store.readonly:
-                self.disable_editing(self.store.readonly)
+            if self.store.readonly and not self.editing_disabled:
+                self.disable_editing(self.store.readonly, refused=str(err))
             return
         except Exception as err:
             self._error(event, f"{type(err).__name__}: {err}")

@@ -209,3 +209,71 @@ def test_sessions_root_from_install_and_restart_argv(tmp_path, monkeypatch):
     argv = execs[0][1:]
     assert argv[argv.index("--session") + 1] == str(tmp_path / "b")
     assert argv[argv.index("--sessions-root") + 1] == str(tmp_path)
+
+
+def _start(folder):
+    from radarviz.app import App
+    from radarviz.panels.sessions import install
+    from radarviz.session import Session
+
+    a = App(Session.load(folder), port=0, sequence=fakes.make_fake_sequence(n_frames=6),
+            runner_factory=fakes.FakeRunner)
+    part = install(a, restart=lambda folder: None)
+    a.start()
+    return a, part
+
+
+@pytest.mark.parametrize("text, key", [('[thresholds]\n"accum.window_s" = -1.0\n', "thresholds.accum.window_s"),
+                                       ("frame = [", "not valid TOML"),
+                                       ('frame = "three"\n', "key 'frame'")])
+def test_bad_state_toml_starts_with_defaults_and_keeps_the_file(tmp_path, text, key):
+    d = session_state.new_session(tmp_path / "s", source={"kind": "synthetic", "scenario": "urban", "seed": 1})
+    (d / "state.toml").write_text(text)
+    a, part = _start(d)
+    try:
+        r = a.wait_drawn(lambda r: r.error is None if hasattr(r, "error") else True, timeout=30)
+        assert a.params.config.accum.window_s == a.default_config.accum.window_s and a.frame == 0
+        assert r.radar is not None  # the draw works: the bad value never reached the pipeline
+        bad = list(d.glob("state.toml.bad-*"))
+        assert len(bad) == 1 and bad[0].read_text() == text
+        titles = [t for t, _ in part.notices]
+        body = dict(part.notices)["state.toml not used"]
+        assert "state.toml" in body and key in body and bad[0].name in body and "defaults" in body
+        a.set_frame(2)
+        a.wait_drawn(lambda r: r.index == 2)
+        part.state.flush()
+        assert session_state.load_state(d)["frame"] == 2 and bad[0].read_text() == text
+        assert titles == ["state.toml not used"]
+    finally:
+        part.close()
+        a.stop()
+
+
+def test_read_only_journal_notifies_and_disables_editing(tmp_path, monkeypatch):
+    from radarviz import journal as jmod
+
+    d = session_state.new_session(tmp_path / "s", source={"kind": "synthetic", "scenario": "urban", "seed": 1})
+    (d / "labels.journal").write_text("")
+    real_open = jmod.os.open
+
+    def deny(path, flags, *a):
+        if str(path).endswith("labels.journal") and flags & (jmod.os.O_WRONLY | jmod.os.O_RDWR):
+            raise PermissionError(13, "Permission denied", str(path))
+        return real_open(path, flags, *a)
+
+    monkeypatch.setattr(jmod.os, "open", deny)
+    a, part = _start(d)
+    try:
+        a.wait_drawn(lambda r: True, timeout=30)
+        assert dict(part.notices)["Labels are read-only"].startswith("editing is disabled")
+        panel = part.labels
+        assert all(h.disabled for h in panel.edit_handles) and "editing is disabled" in panel.md_status.content
+        panel.select("f0:b0")
+        panel.num_l.value = 3.0
+        panel._on_apply(None)  # a click that slips through (keyboard shortcut script): refused, not a traceback
+        assert "Refused" in panel.md_status.content and "editing is disabled" in panel.md_status.content
+        assert (d / "labels.journal").read_text() == ""
+        assert "editing is disabled" in part.sessions.md_info.content
+    finally:
+        part.close()
+        a.stop()

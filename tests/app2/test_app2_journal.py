@@ -112,3 +112,88 @@ def test_listeners_and_concurrent_writers(tmp_path, world):
     # the last journal line is the state shown (last write wins)
     last = json.loads((tmp_path / "labels.journal").read_text().splitlines()[-1])
     assert s2.corrected(0).boxes.size[0].tolist() == last["edit"]["size"]
+
+
+def _edit_line(seq, **edit):
+    return json.dumps({"seq": seq, "time": 1.0, "kind": "edit", "edit": edit})
+
+
+def test_out_of_bounds_and_non_existent_targets_are_skipped(tmp_path, world):
+    path = tmp_path / "labels.journal"
+    pose = {"world": {"center": [20.0, 3.0, 0.8], "yaw": 0.1}, "delta": {"offset": [0, 0, 0], "yaw": 0.0}}
+    lines = [
+        _edit_line(1, op="size", frame=0, key="f0:b0", size=[5.0, 2.0, 1.5]),           # fine
+        _edit_line(2, op="size", frame=0, key="f0:b1", size=[1e308, 1.0, 1.0]),         # huge: never inf
+        _edit_line(3, op="size", frame=0, key="f0:b1", size=[51.0, 1.0, 1.0]),          # above 50 m
+        _edit_line(4, op="pose", frame=0, key="f0:b1", world={"center": [5e3, 0, 0], "yaw": 0.0},
+                   delta={"offset": [0, 0, 0], "yaw": 0.0}),                           # 5 km from the ego
+        _edit_line(5, op="pose", frame=0, key="f0:b1", world={"center": [1, 2, 0], "yaw": 1e9},
+                   delta={"offset": [0, 0, 0], "yaw": 0.0}),                           # yaw out of range
+        _edit_line(6, op="size", frame=99, key="f99:b0", size=[1.0, 1.0, 1.0]),         # no frame 99
+        _edit_line(7, op="size", frame=0, key="f0:b7", size=[1.0, 1.0, 1.0]),           # no box 7
+        _edit_line(8, op="class", frame=0, key="n:nothere", label=1),                   # never added
+        _edit_line(9, op="size", frame=1, key="f0:b0", size=[1.0, 1.0, 1.0]),           # key of frame 0
+        _edit_line(10, op="delete", frame=0, key="f0:b2"),                              # fine
+        _edit_line(11, op="ignore", frame=0, key="f0:b2"),                              # deleted above
+        _edit_line(12, op="pose", frame=0, key="f0:b0", scope="track", track=9, **pose),  # b0 is track 7
+        _edit_line(13, op="size", frame=0, key="f0:b1", size=[float("nan"), 1.0, 1.0]),  # NaN
+    ]
+    path.write_text("\n".join(lines) + "\n")
+    s = LabelStore(tmp_path, world, n_frames=world.n)
+    assert [int(w.split(": line ")[1].split(":")[0]) for w in s.warnings] == [2, 3, 4, 5, 6, 7, 8, 9, 11, 12, 13]
+    text = "\n".join(s.warnings)
+    for what in ("at most 50 m", "from the ego", "yaw must be within", "frame 99 does not exist",
+                 "f0:b7 does not exist", "n:nothere does not exist", "belongs to frame 0", "not 9", "finite"):
+        assert what in text, what
+    assert len(s.model.applied) == 2
+    b = s.corrected(0).boxes
+    assert np.all(np.isfinite(b.size)) and float(b.size.max()) <= 50.0
+    assert b.size[0].tolist() == [5.0, 2.0, 1.5] and len(b) == 2
+    # the same edits made live are refused and nothing is written
+    n_lines = len(path.read_text().splitlines())
+    for bad in (lambda: s.resize(0, "f0:b1", [1e308, 1, 1]), lambda: s.resize(7, "f7:b0", [1, 1, 1]),
+                lambda: s.add(0, [5e3, 0, 0], 0.0, [1, 1, 1], 0), lambda: s.set_class(0, "f0:b2", 1)):
+        with pytest.raises(ValueError):
+            bad()
+    assert len(path.read_text().splitlines()) == n_lines
+
+
+def test_read_only_journal_disables_editing(tmp_path, world, monkeypatch):
+    s = LabelStore(tmp_path, world)
+    s.resize(0, "f0:b0", [5, 2, 2])
+    s.close()
+    before = (tmp_path / "labels.journal").read_bytes()
+    real_open = os.open
+
+    def deny(path, flags, *a):
+        if str(path).endswith("labels.journal") and flags & (os.O_WRONLY | os.O_RDWR):
+            raise PermissionError(13, "Permission denied", str(path))
+        return real_open(path, flags, *a)
+
+    monkeypatch.setattr(jmod.os, "open", deny)
+    ro = LabelStore(tmp_path, world)
+    assert ro.readonly and "Permission denied" in ro.readonly and "editing is disabled" in ro.readonly
+    assert ro.corrected(0).boxes.size[0].tolist() == [5, 2, 2]  # the labels still load
+    from radarviz.edits import EditError
+    for act in (lambda: ro.resize(0, "f0:b1", [1, 1, 1]), ro.undo, ro.redo):
+        with pytest.raises(EditError, match="editing is disabled"):
+            act()
+    assert (tmp_path / "labels.journal").read_bytes() == before and len(ro.model.applied) == 1
+
+
+def test_journal_becoming_unwritable_mid_session(tmp_path, world, monkeypatch):
+    s = LabelStore(tmp_path, world)
+    monkeypatch.setattr(jmod.os, "write", lambda fd, data: (_ for _ in ()).throw(OSError(30, "Read-only file system")))
+    from radarviz.edits import EditError
+    with pytest.raises(EditError, match="Read-only file system"):
+        s.resize(0, "f0:b0", [5, 2, 2])
+    assert s.readonly and len(s.model.applied) == 0  # not applied: never confirmed
+    with pytest.raises(EditError, match="editing is disabled"):
+        s.resize(0, "f0:b0", [5, 2, 2])
+
+
+def test_missing_folder_is_writable_when_an_ancestor_is(tmp_path, world):
+    s = LabelStore(tmp_path / "new" / "session", world)
+    assert s.readonly is None
+    s.resize(0, "f0:b0", [5, 2, 2])
+    assert (tmp_path / "new" / "session" / "labels.journal").exists()

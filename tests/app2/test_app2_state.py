@@ -124,3 +124,46 @@ def test_sessions_root_refuses_existing_non_session_folders(tmp_path):
     with pytest.raises(DataError, match="a session already exists here"):
         ss.new_session_dest(root, "a")
     assert [p.name for p in (root / "thesis").iterdir()] == ["ch1.tex"]
+
+
+@pytest.mark.parametrize("text, key", [
+    ("[thresholds]\n\"accum.window_s\" = -1.0\n", "thresholds.accum.window_s"),
+    ("[thresholds]\n\"model.p_occ\" = nan\n", "thresholds.model.p_occ"),
+    ("[thresholds]\n\"model.p_occ\" = \"high\"\n", "thresholds.model.p_occ"),
+    ("[thresholds]\n\"model.free_split\" = [0.9, 0.1, 3.0]\n", "thresholds.model.free_split"),
+    ("[thresholds]\n\"grid.size_px\" = 0\n", "thresholds.grid.size_px"),
+    ("frame = 99\n", "frame"),
+    ("frame = -1\n", "frame"),
+    ("[layers.radar]\nopacity = 2.0\n", "layers.radar.opacity"),
+    ("[layers.radar]\nvisible = 1\n", "layers.radar.visible"),
+    ("[layers.radar]\ncolor_by = \"smell\"\n", "layers.radar.color_by"),
+    ("[layers]\nradar = 3\n", "layers.radar"),
+])
+def test_check_state_names_file_and_key(tmp_path, text, key):
+    from core.config import Config
+
+    (tmp_path / "state.toml").write_text(text)
+    with pytest.raises(DataError, match=f"state.toml: .*{key}"):
+        data = ss.load_state(tmp_path)
+        ss.check_state(data, tmp_path / "state.toml", Config(), n_frames=10,
+                       layers={"radar": ("sensor", "doppler")})
+
+
+def test_check_state_applies_good_thresholds(tmp_path):
+    from core.config import Config
+
+    (tmp_path / "state.toml").write_text('frame = 3\n[thresholds]\n"accum.window_s" = 0.8\n'
+                                         '"model.score_thresholds" = [0.3, 0.4, 0.5]\n'
+                                         '[layers.unknown_layer]\nvisible = false\n')
+    cfg = ss.check_state(ss.load_state(tmp_path), tmp_path / "state.toml", Config(), n_frames=10, layers={})
+    assert cfg.accum.window_s == 0.8 and cfg.model.score_thresholds == (0.3, 0.4, 0.5)
+
+
+def test_keep_bad_state_never_replaces_a_file(tmp_path):
+    (tmp_path / "state.toml").write_text("frame = [")
+    first = ss.keep_bad_state(tmp_path)
+    assert first.name.startswith("state.toml.bad-") and first.read_text() == "frame = ["
+    (tmp_path / "state.toml").write_text("frame = {")
+    second = ss.keep_bad_state(tmp_path)
+    assert second != first and second.read_text() == "frame = {" and first.read_text() == "frame = ["
+    assert not (tmp_path / "state.toml").exists()
