@@ -8,8 +8,9 @@ Schema (DESIGN.md / helper brief)::
     [model]   checkpoint = "bundled" or a path relative to the session folder
     [config.<section>] overrides of core.config.Config sections
 
-Everything wrong in the file (unknown key, wrong type, missing checkpoint / mapping file) raises
-:class:`core.errors.DataError` naming the file and the key, before anything starts. A recording
+Everything wrong in the file (unknown key, wrong type, a value out of range, a string that is no
+usable path, missing checkpoint / mapping file, a [config] value the core.config dataclasses refuse)
+raises :class:`core.errors.DataError` naming the file and the key, before anything starts. A recording
 folder that is missing is *not* an error of the file: the session loads with ``data_problem`` set,
 so the app can start and say so in the GUI.
 """
@@ -40,6 +41,13 @@ SOURCE_KEYS: dict[str, dict[str, tuple[tuple[type, ...], bool, bool]]] = {
 }
 _TABLES = {"session": {"name": (str,), "description": (str,)}, "model": {"checkpoint": (str,)}}
 _SYNTH_CHOICES = {"scenario": ("urban", "highway"), "rig": ("paper8", "nuscenes5"), "lidar_beams": (32, 128)}
+# the synthetic world's own limits (core.sources.synthetic.make_sequence), checked here to name the key
+_SYNTH_RANGES = {"seed": (0, 2**32 - 1), "duration_s": (0.1, 600.0)}
+
+
+def _check_text(v: str, key: str, path: Path) -> None:
+    if "\x00" in v:
+        raise DataError(f"key '{key}': contains a NUL character", path=path)
 
 
 @dataclass(frozen=True)
@@ -92,6 +100,9 @@ class Session:
                     raise DataError(f"unknown key '{table}.{k}' (known: {', '.join(sorted(keys))})", path=path)
                 if not isinstance(v, keys[k]):
                     raise DataError(f"key '{table}.{k}': expected a string, got {v!r}", path=path)
+                _check_text(v, f"{table}.{k}", path)
+        if not data.get("session", {}).get("name", "x").strip():
+            raise DataError("key 'session.name': must not be empty", path=path)
 
         source, problem = _check_source(data.get("source"), d, path)
         checkpoint = data.get("model", {}).get("checkpoint", "bundled")
@@ -130,7 +141,7 @@ def _check_source(src: Any, d: Path, path: Path) -> tuple[dict[str, Any], str | 
     if src is None:
         raise DataError("missing table [source] (e.g. kind = \"synthetic\")", path=path)
     kind = src.get("kind")
-    if kind not in SOURCE_KEYS:
+    if not isinstance(kind, str) or kind not in SOURCE_KEYS:
         raise DataError(f"key 'source.kind': {kind!r} is not one of {list(SOURCE_KEYS)}", path=path)
     spec: dict[str, Any] = {"kind": kind}
     problem = None
@@ -147,6 +158,14 @@ def _check_source(src: Any, d: Path, path: Path) -> tuple[dict[str, Any], str | 
                             path=path)
         if kind == "synthetic" and k in _SYNTH_CHOICES and v not in _SYNTH_CHOICES[k]:
             raise DataError(f"key 'source.{k}': {v!r} is not one of {list(_SYNTH_CHOICES[k])}", path=path)
+        if kind == "synthetic" and k in _SYNTH_RANGES:
+            lo, hi = _SYNTH_RANGES[k]
+            if not lo <= v <= hi:  # also False for NaN
+                raise DataError(f"key 'source.{k}': must be in [{lo}, {hi}] (got {v!r})", path=path)
+        if isinstance(v, str):
+            _check_text(v, f"source.{k}", path)
+            if (is_path or k == "mapping") and not v.strip():
+                raise DataError(f"key 'source.{k}': must not be empty", path=path)
         if isinstance(v, str) and (is_path or k == "mapping"):
             p = Path(v)
             p = p if p.is_absolute() else d / p

@@ -57,6 +57,20 @@ def test_demo_session_loads():
     ("[source\n", r"not valid TOML"),
     ('[source]\nkind = "rosbag"\n', r"missing key 'source.path'"),
     ('[source]\nkind = "rosbag"\npath = "a.mcap"\nmapping = "m.toml"\n', r"key 'source.mapping': file"),
+    (GOOD.replace("seed = 3", "seed = -1"), r"key 'source.seed': must be in"),
+    (GOOD.replace("seed = 3", "seed = 99999999999"), r"key 'source.seed': must be in"),
+    (GOOD.replace("duration_s = 2", "duration_s = nan"), r"key 'source.duration_s': must be in"),
+    (GOOD.replace("duration_s = 2", "duration_s = 1e300"), r"key 'source.duration_s': must be in"),
+    (GOOD.replace("duration_s = 2", "duration_s = -2"), r"key 'source.duration_s': must be in"),
+    (GOOD.replace('kind = "synthetic"', 'kind = ["synthetic"]'), r"key 'source.kind'"),
+    (GOOD.replace('name = "t"', 'name = " "'), r"key 'session.name': must not be empty"),
+    (GOOD.replace('name = "t"', 'name = "a\\u0000b"'), r"key 'session.name': contains a NUL"),
+    ('[source]\nkind = "rosbag"\npath = "a\\u0000.mcap"\n', r"key 'source.path': contains a NUL"),
+    ('[source]\nkind = "rosbag"\npath = ""\n', r"key 'source.path': must not be empty"),
+    (GOOD.replace("rcs_min_dbsm = -35", "rcs_min_dbsm = nan"), r"config.accum.rcs_min_dbsm"),
+    (GOOD + "\n[config.accum.x]\n", r"config.accum"),
+    (GOOD + "\n[config.grid]\nsize_px = 0\n", r"config.grid.size_px"),
+    (GOOD + "\n[config.model]\np_occ = 1.5\n", r"config.model.p_occ"),
 ])
 def test_bad_session_toml_names_file_and_key(tmp_path, text, match):
     d = write(tmp_path, text)
