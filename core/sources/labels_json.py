@@ -25,13 +25,13 @@ A frame listed with ``"boxes": []`` is labelled and empty; a LiDAR frame with no
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from core.errors import DataError
+from core.fsio import atomic_write
 from core.types import CLASS_NAMES, Boxes
 
 __all__ = ["SCHEMA", "read", "write", "sidecar_path"]
@@ -60,7 +60,12 @@ def read(path: str | Path) -> tuple[str, float, list[tuple[float, Boxes]]]:
     if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
         raise DataError(f"label sidecar must be a JSON object with \"schema\": \"{SCHEMA}\"", path=path)
     frame_id = doc.get("frame_id", "base_link")
-    tol = float(doc.get("time_tolerance_s", 0.02))
+    tol = doc.get("time_tolerance_s", 0.02)
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not 0 <= tol < 10:
+        raise DataError(f"time_tolerance_s must be a number of seconds in [0, 10), got {tol!r}", path=path)
+    tol = float(tol)
+    if not isinstance(frame_id, str):
+        raise DataError(f"frame_id must be a string, got {frame_id!r}", path=path)
     frames = doc.get("frames")
     if not isinstance(frames, list):
         raise DataError("label sidecar needs a \"frames\" list", path=path)
@@ -87,8 +92,17 @@ def read(path: str | Path) -> tuple[str, float, list[tuple[float, Boxes]]]:
                        num_radar_pts=np.array([b.get("num_radar_pts", -1) for b in boxes]))
         except DataError:
             raise
-        except (KeyError, TypeError, ValueError) as e:
+        except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as e:
             raise DataError(f"frames[{i}] is malformed ({type(e).__name__}: {e})", path=path) from None
+        if not np.isfinite(t):
+            raise DataError(f"frames[{i}].t is not finite ({t})", path=path)
+        for name in ("center", "size", "yaw", "velocity"):
+            bad = ~np.isfinite(getattr(bx, name)).reshape(len(bx), -1).all(axis=1)
+            if bad.any():
+                raise DataError(f"frames[{i}].boxes[{int(np.flatnonzero(bad)[0])}].{name} is not finite", path=path)
+        if len(bx) and not np.all(bx.size > 0):
+            j = int(np.flatnonzero(~(bx.size > 0).all(axis=1))[0])
+            raise DataError(f"frames[{i}].boxes[{j}].size must be positive", path=path)
         out.append((t, bx))
     out.sort(key=lambda x: x[0])
     return str(frame_id), tol, out
@@ -96,7 +110,7 @@ def read(path: str | Path) -> tuple[str, float, list[tuple[float, Boxes]]]:
 
 def write(path: str | Path, frames: list[tuple[float, Boxes]], *, frame_id: str = "base_link",
           time_tolerance_s: float = 0.02) -> None:
-    """Write boxes per frame time (s) in ``frame_id`` (atomic replace)."""
+    """Write boxes per frame time (s) in ``frame_id`` (atomic replace; a non-finite number is a DataError)."""
     doc: dict[str, Any] = {"schema": SCHEMA, "frame_id": frame_id, "time_tolerance_s": time_tolerance_s, "frames": []}
     for t, b in frames:
         doc["frames"].append({"t": float(t), "boxes": [
@@ -104,7 +118,8 @@ def write(path: str | Path, frames: list[tuple[float, Boxes]], *, frame_id: str 
              "yaw": float(b.yaw[j]), "label": CLASS_NAMES[int(b.label[j])], "track_id": int(b.track_id[j]),
              "velocity": [float(v) for v in b.velocity[j]], "num_lidar_pts": int(b.num_lidar_pts[j]),
              "num_radar_pts": int(b.num_radar_pts[j])} for j in range(len(b))]})
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=1))
-    os.replace(tmp, path)
+    try:
+        text = json.dumps(doc, indent=1, allow_nan=False)
+    except ValueError as e:
+        raise DataError(f"refusing to write a non-finite number ({e})", path=path) from None
+    atomic_write(path, text)
