@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip
 
-.PHONY: run test test-fast browser-deps clean
+.PHONY: run test test-fast screenshot browser-deps clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +31,13 @@ test: $(VENV)/.installed-test browser-deps
 
 test-fast: $(VENV)/.installed-test
 	$(PY) -m pytest -q -m "not slow and not browser" $(PYTEST_ARGS)
+
+# The README's picture: the browser test takes it into test-artifacts/ (ignored); only this target
+# copies it over the tracked docs/screenshot.png. Tests never write tracked files.
+screenshot: $(VENV)/.installed-test browser-deps
+	$(PY) -m pytest -q -p no:cacheprovider "tests/browser/test_app_view.py::test_default_view_screenshot" $(PYTEST_ARGS)
+	cp test-artifacts/default_view.png docs/screenshot.png
+	@echo "docs/screenshot.png refreshed; review it and commit it"
 
 clean:
 	rm -rf $(VENV) .pytest_cache sessions/*/cache

@@ -1,13 +1,12 @@
 """Issue 7 in a real browser: thresholds, p_occ, layer toggles, scrubbing, the default screenshot."""
 
 import re
-import shutil
 import time
 
 import numpy as np
 import pytest
 
-from conftest import (ARTIFACTS, ROOT, canvas_png, open_tab, pixels_differ, set_slider, slider_box,
+from conftest import (ARTIFACTS, canvas_png, open_tab, pixels_differ, set_slider, slider_box,
                       wait_marker)
 
 pytestmark = pytest.mark.browser
@@ -137,8 +136,7 @@ def test_default_view_screenshot(chromium, app):
         ARTIFACTS.mkdir(exist_ok=True)
         out = ARTIFACTS / "default_view.png"
         pg.screenshot(path=str(out))
-        assert out.stat().st_size > 10_000
-        shutil.copyfile(out, ROOT / "docs" / "screenshot.png")  # the README's picture
+        assert out.stat().st_size > 10_000  # `make screenshot` copies it to docs/ (tests never write tracked files)
     finally:
         pg.close()
 
