@@ -30,11 +30,12 @@ import os
 import re
 import threading
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from core.errors import DataError
+from core.errors import DataError, SkippedRecordWarning
 from radarviz.edits import Edit, EditError, EditModel
 
 __all__ = ["Journal", "JournalEntry", "LabelStore", "replay", "JOURNAL_NAME"]
@@ -237,6 +238,8 @@ class LabelStore:
         self.warnings = list(self.journal.warnings)
         self.warnings += replay(entries, self.model, where=self.journal.path)
         self.warnings.sort(key=_line_of)
+        for w in self.warnings:  # commands (export-labels) list them; the app shows them too
+            warnings.warn(w, SkippedRecordWarning, stacklevel=2)
         why = self.journal.writable()
         #: None, or why edits are refused (the journal cannot be written); set at open or on a failed write
         self.readonly: str | None = None if why is None else f"editing is disabled: the label journal {why}"
