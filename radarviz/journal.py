@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import re
 import threading
@@ -36,6 +37,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from core.errors import DataError, SkippedRecordWarning
+from core.fsio import fsync_dir
 from radarviz.edits import Edit, EditError, EditModel
 
 __all__ = ["Journal", "JournalEntry", "LabelStore", "replay", "JOURNAL_NAME"]
@@ -50,20 +52,6 @@ class JournalEntry:
     kind: str  # "edit" | "undo" | "redo"
     edit: Edit | None = None
     line: int = 0  # line number in the journal file (0: not read from a file)
-
-
-def fsync_dir(path: Path) -> None:
-    """fsync a directory so a new / renamed entry in it is durable (no-op where unsupported)."""
-    try:
-        fd = os.open(str(path), os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
 
 
 @dataclass
@@ -183,8 +171,8 @@ def _entry_from(obj: Any) -> JournalEntry:
     seq, t, kind = obj.get("seq"), obj.get("time"), obj.get("kind")
     if not isinstance(seq, int) or isinstance(seq, bool):
         raise ValueError(f"'seq' must be an integer, got {seq!r}")
-    if not isinstance(t, (int, float)) or isinstance(t, bool):
-        raise ValueError(f"'time' must be a number, got {t!r}")
+    if not isinstance(t, (int, float)) or isinstance(t, bool) or not math.isfinite(t):
+        raise ValueError(f"'time' must be a finite number, got {t!r}")
     if kind not in ("edit", "undo", "redo"):
         raise ValueError(f"'kind' must be edit, undo or redo, got {kind!r}")
     edit = Edit.from_dict(obj.get("edit")) if kind == "edit" else None

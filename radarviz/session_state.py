@@ -35,7 +35,8 @@ import tomli_w
 
 from core.config import read_toml
 from core.errors import DataError
-from radarviz.journal import JOURNAL_NAME, fsync_dir
+from core.fsio import atomic_write, fsync_dir
+from radarviz.journal import JOURNAL_NAME
 
 __all__ = ["write_atomic", "load_state", "save_state", "StateFile", "new_session", "save_as",
            "STATE_NAME", "SESSION_NAME", "under_root", "new_session_dest", "existing_session", "check_state",
@@ -47,29 +48,9 @@ _STATE_KEYS = {"frame": int, "checkpoint": str, "thresholds": dict, "layers": di
 
 
 def write_atomic(path: str | Path, data: bytes | str) -> None:
-    """Replace ``path`` by ``data`` so that readers see the old or the new content, never a mix."""
-    path = Path(path)
-    if isinstance(data, str):
-        data = data.encode()
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    try:
-        fd = os.open(str(tmp), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-        try:
-            view = memoryview(data)
-            while view:
-                n = os.write(fd, view)
-                view = view[n:]
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
-    except OSError as e:
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
-        raise DataError(f"cannot write: {e.strerror}", path=path) from e
-    fsync_dir(path.parent)
+    """Replace ``path`` by ``data`` so that readers see the old or the new content, never a mix
+    (core.fsio.atomic_write: temp file, fsync, rename, folder fsync; DataError when it cannot)."""
+    atomic_write(path, data)
 
 
 def load_state(folder: str | Path) -> dict[str, Any]:

@@ -41,6 +41,7 @@ from typing import TYPE_CHECKING, Any
 import viser
 
 from core.errors import DataError
+from core.fsio import clean_stale_temps
 from radarviz import session_state
 from radarviz.journal import LabelStore
 
@@ -159,6 +160,7 @@ class AppStateSync:
         self.problem: str | None = None
         self.readonly = False  # True: never write state.toml (a bad one could not be moved aside)
         self.saved: dict[str, Any] = {}
+        clean_stale_temps(self.folder / session_state.STATE_NAME)  # what a killed writer left
         try:
             saved = session_state.load_state(folder)
             seq = getattr(app.pipeline, "seq", None)
