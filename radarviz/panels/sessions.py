@@ -166,9 +166,8 @@ class AppStateSync:
             seq = getattr(app.pipeline, "seq", None)
             layers = {l.name: tuple(l.color_modes or ()) for l in getattr(app, "layers", [])
                       if getattr(l, "color_modes", None) is not None}
-            self.config = session_state.check_state(saved, self.folder / session_state.STATE_NAME,
-                                                    app.params.config, n_frames=None if seq is None else len(seq),
-                                                    layers=layers)
+            session_state.check_state(saved, self.folder / session_state.STATE_NAME, app.params.config,
+                                      n_frames=None if seq is None else len(seq), layers=layers)
             self.saved = saved
         except DataError as e:  # start from defaults, say so, keep the user's file beside it
             self.saved = {}
