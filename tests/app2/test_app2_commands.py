@@ -167,3 +167,39 @@ def test_session_cli_keeps_to_the_sessions_root(tmp_path, capsys):
     (tmp_path / "root" / "data").mkdir()
     assert cli.main(["session", "new", str(tmp_path / "root" / "data")]) == 2
     assert "not a session folder" in capsys.readouterr().err
+
+
+def test_serve_passes_sessions_root_to_the_session_tab(tmp_path, monkeypatch):
+    import argparse
+
+    from radarviz.commands import serve
+
+    p = argparse.ArgumentParser()
+    serve.add_arguments(p)
+    assert p.parse_args([]).sessions_root is None
+    args = p.parse_args(["--session", str(tmp_path / "s"), "--sessions-root", str(tmp_path)])
+    assert args.sessions_root == str(tmp_path)
+    seen = {}
+
+    class FakeApp:
+        pipeline, problem, url = object(), None, "http://127.0.0.1:0"
+
+        def __init__(self, *a, **kw):
+            pass
+
+        def start(self):
+            raise KeyboardInterrupt  # stop before serving
+
+        def stop(self):
+            pass
+
+    import radarviz.app
+    import radarviz.panels.sessions
+    import radarviz.session
+
+    monkeypatch.setattr(radarviz.session.Session, "load", classmethod(lambda cls, d: SimpleNamespace(name="s", dir=d)))
+    monkeypatch.setattr(radarviz.app, "App", FakeApp)
+    monkeypatch.setattr(radarviz.panels.sessions, "install", lambda app, **kw: seen.update(kw))
+    with pytest.raises(KeyboardInterrupt):
+        serve.run(args)
+    assert seen["sessions_root"] == str(tmp_path)
