@@ -214,7 +214,7 @@ def under_root(root: str | Path, path: str | Path) -> Path:
     resolved = p.resolve()
     if resolved == root_r or not resolved.is_relative_to(root_r):
         raise DataError(f"is outside the sessions root {root_r} (only folders under it can be opened "
-                        "or written; start the server with --sessions-root to change it)", path=text)
+                        "or written; --sessions-root changes it)", path=text)
     return resolved
 
 
