@@ -8,6 +8,12 @@ state.toml (written by the app, read on open)::
     [layers]                         # free-form: layer name -> {visible = true, ...}
     [extra]                          # anything else a panel keeps
 
+:func:`load_state` checks the file's shape (TOML, known keys, types); :func:`check_state` checks every
+value against the app (thresholds through the core.config dataclasses, which refuse out-of-range and
+non-finite values; frame in range; layer settings), naming ``state.toml`` and the key. A bad file is
+never overwritten: :func:`keep_bad_state` moves it to ``state.toml.bad-<UTC time>`` and the app starts
+from defaults and says so.
+
 Every rewrite goes through :func:`write_atomic`: write a temp file in the same folder, fsync it,
 ``os.replace`` it over the target, fsync the folder. A crash at any point leaves either the old or the
 new file, never a torn one. A leftover temp file from a crash is ignored (and overwritten next time).
@@ -29,10 +35,12 @@ import tomli_w
 
 from core.config import read_toml
 from core.errors import DataError
-from radarviz.journal import JOURNAL_NAME, fsync_dir
+from core.fsio import atomic_write, fsync_dir
+from radarviz.journal import JOURNAL_NAME
 
 __all__ = ["write_atomic", "load_state", "save_state", "StateFile", "new_session", "save_as",
-           "STATE_NAME", "SESSION_NAME"]
+           "STATE_NAME", "SESSION_NAME", "under_root", "new_session_dest", "existing_session", "check_state",
+           "keep_bad_state", "THRESHOLD_KEYS"]
 
 STATE_NAME = "state.toml"
 SESSION_NAME = "session.toml"
@@ -40,29 +48,9 @@ _STATE_KEYS = {"frame": int, "checkpoint": str, "thresholds": dict, "layers": di
 
 
 def write_atomic(path: str | Path, data: bytes | str) -> None:
-    """Replace ``path`` by ``data`` so that readers see the old or the new content, never a mix."""
-    path = Path(path)
-    if isinstance(data, str):
-        data = data.encode()
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    try:
-        fd = os.open(str(tmp), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-        try:
-            view = memoryview(data)
-            while view:
-                n = os.write(fd, view)
-                view = view[n:]
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
-    except OSError as e:
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
-        raise DataError(f"cannot write: {e.strerror}", path=path) from e
-    fsync_dir(path.parent)
+    """Replace ``path`` by ``data`` so that readers see the old or the new content, never a mix
+    (core.fsio.atomic_write: temp file, fsync, rename, folder fsync; DataError when it cannot)."""
+    atomic_write(path, data)
 
 
 def load_state(folder: str | Path) -> dict[str, Any]:
@@ -78,6 +66,95 @@ def load_state(folder: str | Path) -> dict[str, Any]:
         if not isinstance(v, tp) or isinstance(v, bool) and tp is int:
             raise DataError(f"key '{k}': expected {tp.__name__}, got {v!r}", path=path)
     return data
+
+
+# state.toml [thresholds] keys the app writes: "section.field" of core.config.Config
+THRESHOLD_KEYS = ("accum.rcs_min_dbsm", "accum.window_s", "labels.min_radar_points", "labels.filter_range_m",
+                  "model.p_occ", "model.free_split", "model.score_thresholds")
+_LAYER_KEYS = {"visible": bool, "opacity": float, "color_by": str}
+
+
+def check_state(data: dict[str, Any], path: str | Path, config, *, n_frames: int | None = None,
+                layers: dict[str, tuple[str, ...]] | None = None):
+    """Check every value of a loaded state.toml against the app; returns ``config`` with the saved
+    thresholds applied. DataError naming ``path`` and the key for the first bad value.
+
+    ``config``: the session's core.config.Config; a threshold is applied with the section's own
+    dataclass (its validation refuses out-of-range and non-finite values). ``n_frames``: frames of the
+    sequence (``frame`` must be 0..n-1). ``layers``: layer name -> its colour modes (a layer not listed
+    is ignored: it may come from another version of the app).
+    """
+    import dataclasses
+    import math
+
+    from core.config import from_dict, to_dict
+
+    path = Path(path)
+    frame = data.get("frame")
+    if frame is not None and (frame < 0 or n_frames is not None and frame >= n_frames):
+        raise DataError(f"key 'frame': {frame} is not a frame of this session (0..{(n_frames or 1) - 1})",
+                        path=path)
+    th = data.get("thresholds") or {}
+    for key, value in th.items():
+        if key not in THRESHOLD_KEYS:
+            raise DataError(f"unknown key 'thresholds.{key}' (known: {', '.join(THRESHOLD_KEYS)})", path=path)
+        for v in value if isinstance(value, list) else [value]:
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and not math.isfinite(v):
+                raise DataError(f"key 'thresholds.{key}': must be finite (got {v})", path=path)
+        sec_name, field = key.split(".", 1)
+        sec = getattr(config, sec_name)
+        try:
+            new = from_dict(type(sec), {**to_dict(sec), field: value}, where=path, prefix=f"thresholds.{sec_name}.")
+        except DataError as e:
+            if e.path is not None:
+                raise
+            raise DataError(f"thresholds.{e}", path=path) from None
+        config = dataclasses.replace(config, **{sec_name: new})
+    for name, d in (data.get("layers") or {}).items():
+        if not isinstance(d, dict):
+            raise DataError(f"key 'layers.{name}': expected a table, got {d!r}", path=path)
+        for k, v in d.items():
+            tp = _LAYER_KEYS.get(k)
+            if tp is None:
+                raise DataError(f"unknown key 'layers.{name}.{k}' (known: {', '.join(_LAYER_KEYS)})", path=path)
+            ok = isinstance(v, (int, float)) and not isinstance(v, bool) if tp is float else isinstance(v, tp)
+            if not ok:
+                raise DataError(f"key 'layers.{name}.{k}': expected {tp.__name__}, got {v!r}", path=path)
+        op = d.get("opacity")
+        if op is not None and not 0.0 <= op <= 1.0:
+            raise DataError(f"key 'layers.{name}.opacity': must be in [0, 1] (got {op})", path=path)
+        modes = (layers or {}).get(name)
+        if modes is not None and "color_by" in d and d["color_by"] not in modes:
+            raise DataError(f"key 'layers.{name}.color_by': {d['color_by']!r} is not one of {list(modes)}",
+                            path=path)
+    return config
+
+
+def keep_bad_state(folder: str | Path) -> Path:
+    """Move a bad state.toml aside to ``state.toml.bad-<UTC time>`` (never replacing another file)
+    so the app can start from defaults without losing what the user had. Returns the new path;
+    DataError when it cannot be moved."""
+    import time as _time
+
+    path = Path(folder) / STATE_NAME
+    stamp = _time.strftime("%Y%m%d-%H%M%S", _time.gmtime())
+    for k in range(1000):
+        bad = path.with_name(f"{STATE_NAME}.bad-{stamp}" + (f"-{k}" if k else ""))
+        if bad.exists() or bad.is_symlink():
+            continue
+        try:
+            os.link(path, bad)  # fails if ``bad`` appeared meanwhile: nothing is ever replaced
+            path.unlink()
+        except FileExistsError:
+            continue
+        except OSError:
+            try:  # a file system without hard links: a rename onto the (checked) free name
+                os.rename(path, bad)
+            except OSError as e:
+                raise DataError(f"cannot keep the bad file as {bad.name}: {e.strerror or e}", path=path) from e
+        fsync_dir(path.parent)
+        return bad
+    raise DataError("cannot find a free name to keep the bad file", path=path)
 
 
 def save_state(folder: str | Path, state: dict[str, Any]) -> None:
@@ -118,6 +195,57 @@ class StateFile:
             save_state(self.folder, self.data)
 
 
+# ------------------------------------------------------------------------------------ sessions root
+
+def under_root(root: str | Path, path: str | Path) -> Path:
+    """``path`` (relative paths are taken from ``root``) as an absolute, symlink-free path strictly
+    inside ``root``; DataError when it escapes (``..``, an absolute path elsewhere, a symlink that
+    leads out) or names the root itself.
+
+    Resolution follows every symlink of the part that exists, so a link inside the root that points
+    outside is caught; the part that does not exist yet is taken literally (after ``..`` is folded).
+    """
+    root_r = Path(root).expanduser().resolve()
+    text = str(path).strip()
+    if not text:
+        raise DataError(f"no folder given (a folder under the sessions root {root_r})")
+    p = Path(text).expanduser()
+    p = p if p.is_absolute() else root_r / p
+    resolved = p.resolve()
+    if resolved == root_r or not resolved.is_relative_to(root_r):
+        raise DataError(f"is outside the sessions root {root_r} (only folders under it can be opened "
+                        "or written; --sessions-root changes it)", path=text)
+    return resolved
+
+
+def new_session_dest(root: str | Path, path: str | Path) -> Path:
+    """A destination for save-as / new: under ``root`` (see :func:`under_root`) and not there yet.
+    An existing session is "a session already exists here"; any other existing entry is refused too."""
+    dest = under_root(root, path)
+    if (dest / SESSION_NAME).exists():
+        raise DataError("a session already exists here", path=dest)
+    if dest.exists() or dest.is_symlink():
+        raise DataError("exists and is not a session folder; pick a new folder name", path=dest)
+    return dest
+
+
+def existing_session(root: str | Path, path: str | Path) -> Path:
+    """A session folder to open: under ``root`` and holding a session.toml (DataError otherwise)."""
+    d = under_root(root, path)
+    if not (d / SESSION_NAME).is_file():
+        what = "does not exist" if not d.exists() else "is not a session folder (no session.toml)"
+        raise DataError(what, path=d)
+    return d
+
+
+def _mkdir_under(root: str | Path | None, dest: Path) -> None:
+    """Create ``dest`` (and missing parents); with a ``root``, check again afterwards that nothing
+    on the way was swapped for a link out of it."""
+    dest.mkdir(parents=True, exist_ok=True)
+    if root is not None:
+        under_root(root, dest)
+
+
 def read_session_toml(folder: Path) -> dict[str, Any]:
     """The raw tables of ``folder/session.toml`` (DataError when the folder is not a session)."""
     path = Path(folder) / SESSION_NAME
@@ -137,15 +265,17 @@ def _rebase(value: Any, src: Path, dst: Path) -> Any:
 
 
 def new_session(dest: str | Path, *, name: str | None = None, source: dict[str, Any] | None = None,
-                model: dict[str, Any] | None = None, config: dict[str, Any] | None = None) -> Path:
+                model: dict[str, Any] | None = None, config: dict[str, Any] | None = None,
+                root: str | Path | None = None) -> Path:
     """Create session folder ``dest`` with a session.toml (default source: synthetic urban, seed 0).
 
-    Refuses an existing session folder (DataError). Returns the folder.
+    Refuses an existing session folder (DataError). With ``root`` (the sessions root), ``dest`` must
+    be a new folder under it (:func:`new_session_dest`). Returns the folder.
     """
-    dest = Path(dest)
+    dest = Path(dest) if root is None else new_session_dest(root, dest)
     if (dest / SESSION_NAME).exists():
         raise DataError("a session already exists here", path=dest)
-    dest.mkdir(parents=True, exist_ok=True)
+    _mkdir_under(root, dest)
     doc: dict[str, Any] = {
         "session": {"name": name or dest.name},
         "source": dict(source or {"kind": "synthetic", "scenario": "urban", "seed": 0, "duration_s": 20.0,
@@ -158,16 +288,18 @@ def new_session(dest: str | Path, *, name: str | None = None, source: dict[str, 
     return dest
 
 
-def save_as(src: str | Path, dest: str | Path, *, name: str | None = None) -> Path:
+def save_as(src: str | Path, dest: str | Path, *, name: str | None = None, root: str | Path | None = None) -> Path:
     """Copy session ``src`` to a new folder ``dest``: session.toml (renamed, paths rebased),
-    labels.journal, state.toml and reports/. Refuses an existing destination session."""
-    src, dest = Path(src), Path(dest)
+    labels.journal, state.toml and reports/. Refuses an existing destination session; with ``root``
+    (the sessions root) ``dest`` must be a new folder under it (:func:`new_session_dest`)."""
+    src = Path(src)
     doc = read_session_toml(src)
+    dest = Path(dest) if root is None else new_session_dest(root, dest)
     if (dest / SESSION_NAME).exists():
         raise DataError("a session already exists here", path=dest)
     if src.resolve() == dest.resolve():
         raise DataError("save-as needs a different folder", path=dest)
-    dest.mkdir(parents=True, exist_ok=True)
+    _mkdir_under(root, dest)
     doc.setdefault("session", {})["name"] = name or dest.name
     for section in ("source", "model"):
         if isinstance(doc.get(section), dict):

@@ -8,13 +8,23 @@
   frame's edit fingerprint, so an edit re-runs exactly those stages of the frames it touches;
 * the Labels, Jobs and Session tabs (``app.add_panel``);
 * :class:`AppStateSync`: restores state.toml (frame, thresholds, layers, checkpoint) and rewrites it
-  atomically (radarviz.session_state) whenever those change, from a background thread.
+  atomically (radarviz.session_state) whenever those change, from a background thread. A state.toml
+  that is not valid TOML, has wrong types or values out of range is moved aside to
+  ``state.toml.bad-<time>`` and the app starts from defaults;
+* start-up notices (a bad state.toml, a journal that cannot be written: editing is then disabled,
+  skipped journal lines) shown as a notification in every tab that connects.
 
 Session panel: the folder shown, journal problems, "Save as" (copy to a new folder and keep working
 there after a restart), "New session" (a fresh folder with this session's data and no edits) and
 "Open": all three validate the folder and then restart the server process on it when the app runs
 under ``radarviz serve`` / ``app.py`` (``os.execv``; open tabs reconnect by themselves), or say which
 command opens it otherwise.
+
+The folder field accepts only folders under the sessions root (``serve --sessions-root``, by default
+the parent of the session the server started on; a restart passes it on): a path that escapes it
+(``..``, an absolute path elsewhere, a symlink leading out), an existing non-session folder as a
+destination, or a non-session folder to open is refused with a notification, and nothing is created
+outside the root (radarviz.session_state.under_root).
 """
 
 from __future__ import annotations
@@ -31,6 +41,7 @@ from typing import TYPE_CHECKING, Any
 import viser
 
 from core.errors import DataError
+from core.fsio import clean_stale_temps
 from radarviz import session_state
 from radarviz.journal import LabelStore
 
@@ -72,6 +83,7 @@ class Part2:
     jobs: Any
     sessions: Any
     state: "AppStateSync"
+    notices: list = dataclasses.field(default_factory=list)  # (title, body) shown to every tab at start
 
     def close(self) -> None:
         if hasattr(self.labels, "close"):
@@ -81,8 +93,11 @@ class Part2:
         self.store.close()
 
 
-def install(app: "App", *, restart=None) -> Part2 | None:
-    """Add labelling, jobs and sessions to an App (None when the app shows a problem page)."""
+def install(app: "App", *, restart=None, sessions_root: str | Path | None = None) -> Part2 | None:
+    """Add labelling, jobs and sessions to an App (None when the app shows a problem page).
+
+    ``sessions_root``: the folder under which the Session tab may open and write sessions (default:
+    the parent of the app's session folder)."""
     from radarviz.commands.export_labels import to_json_doc
     from radarviz.jobs import JobRunner
     from radarviz.panels.jobs import JobsPanel
@@ -93,32 +108,75 @@ def install(app: "App", *, restart=None) -> Part2 | None:
     folder = app.session.dir if app.session is not None else None
     if folder is None:
         raise DataError("labelling needs a session folder")
-    store = attach_labels(app.pipeline, lambda src: LabelStore(folder, src))
+    store = attach_labels(app.pipeline, lambda src: LabelStore(folder, src, n_frames=len(app.pipeline.seq)))
     runner = JobRunner(folder)
     labels = app.add_panel(lambda a: LabelsPanel(a, store), tab="Labels")
     name = app.session.name if app.session is not None else "session"
     jobs = app.add_panel(lambda a: JobsPanel(a, runner, labels_doc=lambda: to_json_doc(name, a.pipeline.seq, store)),
                          tab="Jobs")
-    sessions = app.add_panel(lambda a: SessionsPanel(a, store, restart=restart), tab="Session")
+    root = Path(sessions_root).expanduser().resolve() if sessions_root is not None else Path(folder).resolve().parent
+    sessions = app.add_panel(lambda a: SessionsPanel(a, store, restart=restart, root=root), tab="Session")
     state = AppStateSync(app, folder)
     state.restore()
     part = Part2(store=store, runner=runner, labels=labels, jobs=jobs, sessions=sessions, state=state)
+    part.notices = startup_notices(store, state)
+    if part.notices:
+        for title, body in part.notices:
+            log.warning("%s: %s", title, body)
+            app.notify(title, body)  # tabs already open; later ones get them on connect
+
+        @app.server.on_client_connect
+        def _(client: viser.ClientHandle) -> None:
+            for title, body in part.notices:
+                client.add_notification(title, body, color="red", auto_close_seconds=None)
     app.part2 = part
     labels.refresh(force=True)
     app.request_redraw()
     return part
 
 
+def startup_notices(store: LabelStore, state: "AppStateSync") -> list[tuple[str, str]]:
+    """(title, body) of what a user must know when the session opens."""
+    out = []
+    if state.problem:
+        out.append(("state.toml not used", state.problem))
+    if store.readonly:
+        out.append(("Labels are read-only", store.readonly))
+    if store.warnings:
+        more = f" (and {len(store.warnings) - 1} more, see the Session tab)" if len(store.warnings) > 1 else ""
+        out.append(("Journal lines skipped", store.warnings[0] + more))
+    return out
+
+
 class AppStateSync:
-    """state.toml <-> the app: restore once, then save (atomically, coalesced) after draws that changed it."""
+    """state.toml <-> the app: restore once, then save (atomically, coalesced) after draws that changed it.
+
+    A state.toml with any problem (not TOML, wrong types, a value the config dataclasses refuse, a
+    frame out of range) is moved aside (``state.toml.bad-<time>``), ``problem`` says which file and key,
+    and the app starts from its defaults. If it cannot be moved aside, nothing is ever saved over it."""
 
     def __init__(self, app: "App", folder: Path, min_interval_s: float = 0.3) -> None:
         self.app, self.folder, self.min_interval_s = app, Path(folder), min_interval_s
+        self.problem: str | None = None
+        self.readonly = False  # True: never write state.toml (a bad one could not be moved aside)
+        self.saved: dict[str, Any] = {}
+        clean_stale_temps(self.folder / session_state.STATE_NAME)  # what a killed writer left
         try:
-            self.saved = session_state.load_state(folder)
-            self.problem = None
-        except DataError as e:  # a broken state.toml: start from defaults, say so, rewrite it later
-            self.saved, self.problem = {}, str(e)
+            saved = session_state.load_state(folder)
+            seq = getattr(app.pipeline, "seq", None)
+            layers = {l.name: tuple(l.color_modes or ()) for l in getattr(app, "layers", [])
+                      if getattr(l, "color_modes", None) is not None}
+            session_state.check_state(saved, self.folder / session_state.STATE_NAME, app.params.config,
+                                      n_frames=None if seq is None else len(seq), layers=layers)
+            self.saved = saved
+        except DataError as e:  # start from defaults, say so, keep the user's file beside it
+            self.saved = {}
+            try:
+                bad = session_state.keep_bad_state(folder)
+                self.problem = f"{e}. Started with the defaults; your file is kept as {bad.name}."
+            except DataError as e2:
+                self.readonly = True
+                self.problem = f"{e}. Started with the defaults; {e2}, so state is not saved this session."
         self._want: dict | None = None
         self._cv = threading.Condition()
         self._stop = False
@@ -164,7 +222,7 @@ class AppStateSync:
                 time.sleep(wait)
             with self._cv:
                 snap, self._want = self._want, None
-            if snap is None or snap == self.saved:
+            if snap is None or snap == self.saved or self.readonly:
                 continue
             try:
                 session_state.save_state(self.folder, snap)
@@ -180,7 +238,7 @@ class AppStateSync:
         t_end = time.monotonic() + timeout
         while time.monotonic() < t_end:
             with self._cv:
-                if self._want is None and self.saved == self.snapshot():
+                if self._want is None and (self.saved == self.snapshot() or self.readonly):
                     return
             time.sleep(0.02)
 
@@ -258,17 +316,20 @@ def _rel(path: str, folder: Path) -> str:
         return str(path)
 
 
-def _default_restart(folder: Path) -> str | None:
-    """Re-exec this server on another session when it runs as `radarviz serve` / app.py; else None."""
+def _default_restart(folder: Path, root: Path | None = None) -> str | None:
+    """Re-exec this server on another session when it runs as `radarviz serve` / app.py; else None.
+    ``root`` goes on as ``--sessions-root`` so the restarted server keeps the same sessions root."""
     argv = list(sys.argv)
     prog = Path(argv[0]).name if argv else ""
     if not (prog in ("app.py", "radarviz") or "serve" in argv[:3] or prog == "cli.py"):
         return None
-    if "--session" in argv:
-        i = argv.index("--session")
-        argv[i + 1] = str(folder)
-    else:
-        argv += ["--session", str(folder)]
+    for flag, value in (("--session", folder), ("--sessions-root", root)):
+        if value is None:
+            continue
+        if flag in argv:
+            argv[argv.index(flag) + 1] = str(value)
+        else:
+            argv += [flag, str(value)]
 
     def later() -> None:
         time.sleep(0.5)
@@ -279,13 +340,17 @@ def _default_restart(folder: Path) -> str | None:
 
 
 class SessionsPanel:
-    def __init__(self, app: "App", store: LabelStore, restart=None) -> None:
+    """Save as / new / open, only for folders under ``root`` (the sessions root, an absolute path)."""
+
+    def __init__(self, app: "App", store: LabelStore, restart=None, root: Path | None = None) -> None:
         self.app, self.store = app, store
-        self.restart = restart or _default_restart
+        d = app.session.dir if app.session is not None else Path(".").resolve()
+        self.root = Path(root).resolve() if root is not None else d.resolve().parent
+        self.restart = restart or (lambda folder: _default_restart(folder, self.root))
         gui = app.server.gui
-        d = app.session.dir if app.session is not None else Path(".")
         self.md_info = gui.add_markdown(self._info())
-        self.txt_path = gui.add_text("Folder", str(d.parent / (d.name + "-copy")))
+        self.txt_path = gui.add_text("Folder", str(self.root / (d.name + "-copy")),
+                                     hint=f"a new or existing session folder under {self.root}")
         self.btn_save_as = gui.add_button("Save session as", icon=viser.Icon.DEVICE_FLOPPY)
         self.btn_new = gui.add_button("New session", icon=viser.Icon.FILE_PLUS)
         self.btn_open = gui.add_button("Open session", icon=viser.Icon.FOLDER_OPEN)
@@ -297,7 +362,10 @@ class SessionsPanel:
     def _info(self) -> str:
         s = self.app.session
         lines = [f"Session **{s.name if s else '?'}** at `{s.dir if s else '?'}`",
-                 f"{len(self.store.model.applied)} label edits in labels.journal"]
+                 f"{len(self.store.model.applied)} label edits in labels.journal",
+                 f"Sessions root: `{self.root}` (open / save as / new only under it)"]
+        if self.store.readonly:
+            lines.append(f"**{self.store.readonly}**")
         if self.store.warnings:
             lines.append("**Journal lines skipped:**\n" + "\n".join(f"- {w}" for w in self.store.warnings[:10]))
         return "\n\n".join(lines)
@@ -316,26 +384,30 @@ class SessionsPanel:
             fn()
         except DataError as e:
             self.md_result.content = f"**Refused:** {e}"
-            if event is not None and getattr(event, "client", None) is not None:
-                event.client.add_notification("Session", str(e), color="red", auto_close_seconds=8.0)
+            client = getattr(event, "client", None) if event is not None else None
+            if client is not None:
+                client.add_notification("Session: refused", str(e), color="red", auto_close_seconds=10.0)
+            else:
+                self.app.notify("Session: refused", str(e))
 
     def _on_save_as(self, event) -> None:
         def go():
             part = getattr(self.app, "part2", None)
             if part is not None:
                 part.state.flush()
-            dest = Path(self.txt_path.value).expanduser()
-            session_state.save_as(self.app.session.dir, dest)
+            dest = session_state.new_session_dest(self.root, self.txt_path.value)
+            session_state.save_as(self.app.session.dir, dest, root=self.root)
             self._switch(dest, "Saved as")
         self._run(event, go)
 
     def _on_new(self, event) -> None:
         def go():
             from radarviz.commands.session import new_like
-            dest = Path(self.txt_path.value).expanduser()
-            new_like(self.app.session.dir, dest)
+            dest = session_state.new_session_dest(self.root, self.txt_path.value)
+            new_like(self.app.session.dir, dest, root=self.root)
             self._switch(dest, "Created")
         self._run(event, go)
 
     def _on_open(self, event) -> None:
-        self._run(event, lambda: self._switch(Path(self.txt_path.value).expanduser(), "Opening"))
+        self._run(event, lambda: self._switch(session_state.existing_session(self.root, self.txt_path.value),
+                                              "Opening"))
