@@ -6,8 +6,9 @@
 
 Stage keys (``Pipeline.keys``) hold only the frozen config sections a stage reads, so moving the
 RCS cutoff (accum) recomputes from accumulate on, moving p_occ recomputes only the RDM, and a
-class score threshold only decode and metrics. Every stage has an LRU cache and a run counter
-(``Pipeline.counts``; tests read it). Thread safe: callbacks on viser's pool and the prefetch
+class score threshold only decode and metrics. Every stage's results (and the source frames) share
+one least-recently-used cache bounded in bytes (:class:`ByteLRU`, ``cache_mb``; the value sizes are
+estimated by :func:`footprint`), and every stage has a run counter (``Pipeline.counts``; tests read it). Thread safe: callbacks on viser's pool and the prefetch
 thread may ask for the same stage at once; one computes, the others wait for its value.
 """
 
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import sys
 import threading
 import time
 from collections import Counter, OrderedDict
@@ -30,7 +32,7 @@ from core.types import Boxes, Frame, RadarPoints, Sequence
 from radarviz import stages as default_stages
 from radarviz.inference import SCORE_FLOOR, ModelRunner, NetResult
 
-__all__ = ["Params", "FrameResult", "Pipeline", "STAGES"]
+__all__ = ["Params", "FrameResult", "Pipeline", "STAGES", "ByteLRU", "footprint", "nbytes", "DEFAULT_CACHE_MB"]
 
 STAGES = ("frame", "accumulate", "rasterize", "propagate", "ground", "target", "network", "decode",
           "rdm", "rdm_target", "metrics")
@@ -91,7 +93,138 @@ class FrameResult:
         return self.frame.boxes if self.frame.boxes is not None else Boxes.empty()
 
 
+DEFAULT_CACHE_MB = 1500.0  # every frame cache of one app together (`radarviz serve --cache-mb`)
+SEQUENCE_FRAMES_IN_MEMORY = 4  # what a sequence's own frame LRU keeps under a Pipeline
+
+
+def footprint(value: Any, *, max_depth: int = 8) -> dict[Any, int]:
+    """Estimated memory of ``value`` as {owner: bytes}: numpy arrays count their whole base buffer
+    (a view keeps it alive), torch tensors their storage, other objects ``sys.getsizeof``; walks
+    dataclasses, dicts, lists / tuples / sets and objects' ``__dict__`` / ``__slots__`` (``max_depth``
+    levels). Owners are identities, so a buffer shared by several values is counted once by
+    :class:`ByteLRU` however many entries hold it."""
+    out: dict[Any, int] = {}
+    stack: list[tuple[Any, int]] = [(value, 0)]
+    seen: set[int] = set()
+    while stack:
+        obj, depth = stack.pop()
+        if id(obj) in seen:
+            continue
+        seen.add(id(obj))
+        if isinstance(obj, np.ndarray):
+            root = obj
+            while isinstance(root.base, np.ndarray):
+                root = root.base
+            if root.base is None:
+                out[id(root)] = int(root.nbytes)
+            else:  # an array over a foreign buffer (bytes, mmap, torch): at least its own extent
+                out[id(root.base)] = max(out.get(id(root.base), 0), int(root.nbytes))
+            continue
+        if _is_tensor(obj):
+            storage = obj.untyped_storage()
+            out[("storage", storage.data_ptr())] = int(storage.nbytes())
+            continue
+        out[id(obj)] = sys.getsizeof(obj)
+        if depth >= max_depth or isinstance(obj, (str, bytes, bytearray, int, float, complex, bool, type(None),
+                                                  type, _FunctionType, _ModuleType)):
+            continue
+        if isinstance(obj, dict):
+            children = [*obj.keys(), *obj.values()]
+        elif isinstance(obj, (list, tuple, set, frozenset)):
+            children = list(obj)
+        else:
+            children = list(getattr(obj, "__dict__", {}).values())
+            for name in getattr(type(obj), "__slots__", ()):
+                if hasattr(obj, name):
+                    children.append(getattr(obj, name))
+        stack.extend((c, depth + 1) for c in children)
+    return out
+
+
+def nbytes(value: Any) -> int:
+    """Estimated bytes of ``value`` (see :func:`footprint`)."""
+    return sum(footprint(value).values())
+
+
+_FunctionType, _ModuleType = type(footprint), type(sys)
+
+
+def _is_tensor(obj: Any) -> bool:
+    torch = sys.modules.get("torch")
+    return torch is not None and isinstance(obj, torch.Tensor)
+
+
+class ByteLRU:
+    """One least-recently-used cache over every stage, bounded by the bytes of what it holds.
+
+    Entries are ``(stage, key) -> value``; each value's :func:`footprint` is taken on ``put``, and a
+    buffer shared by several entries (a frame's LiDAR in the source frame and the corrected frame)
+    is counted once. After a put, the least recently used entries of any stage go until the total
+    is within ``max_bytes``; a value larger than the whole budget is not kept. Not thread safe (the
+    Pipeline calls it under its lock).
+    """
+
+    def __init__(self, max_bytes: int) -> None:
+        self.max_bytes = int(max_bytes)
+        self.data: OrderedDict[tuple, tuple[Any, tuple]] = OrderedDict()  # (stage, key) -> (value, owners)
+        self._owners: dict[Any, list[int]] = {}  # owner -> [entries holding it, bytes]
+        self.bytes = 0
+        self.evictions = 0
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    def get(self, stage: str, key: tuple) -> tuple[bool, Any]:
+        k = (stage, key)
+        hit = self.data.get(k)
+        if hit is None:
+            return False, None
+        self.data.move_to_end(k)
+        return True, hit[0]
+
+    def put(self, stage: str, key: tuple, value: Any) -> None:
+        k = (stage, key)
+        if k in self.data:
+            self._drop(k)
+        fp = footprint(value)
+        new = sum(n for o, n in fp.items() if o not in self._owners)
+        if new > self.max_bytes:
+            return
+        while self.data and self.bytes + new > self.max_bytes:
+            self._drop(next(iter(self.data)))
+            self.evictions += 1
+            new = sum(n for o, n in fp.items() if o not in self._owners)
+        for owner, n in fp.items():
+            ref = self._owners.get(owner)
+            if ref is None:
+                self._owners[owner] = [1, n]
+                self.bytes += n
+            else:
+                ref[0] += 1
+        self.data[k] = (value, tuple(fp))
+
+    def _drop(self, k: tuple) -> None:
+        _, owners = self.data.pop(k)
+        for owner in owners:
+            ref = self._owners[owner]
+            ref[0] -= 1
+            if ref[0] == 0:
+                del self._owners[owner]
+                self.bytes -= ref[1]
+
+    def clear(self) -> None:
+        self.data.clear()
+        self._owners.clear()
+        self.bytes = 0
+
+    def stage_counts(self) -> Counter:
+        """Entries per stage."""
+        return Counter(stage for stage, _ in self.data)
+
+
 class _LRU:
+    """A small count-bounded LRU for tables shared by every frame (not frame data)."""
+
     def __init__(self, size: int) -> None:
         self.size, self.data = size, OrderedDict()
 
@@ -117,15 +250,18 @@ class Pipeline:
     """
 
     def __init__(self, seq: Sequence, *, stages=default_stages, runner_factory: Callable = ModelRunner,
-                 cache_size: int = 48, net_cache_size: int = 256) -> None:
+                 cache_mb: float = DEFAULT_CACHE_MB) -> None:
         self.seq = seq
         self.stages = stages
         self.runner_factory = runner_factory
         self._lock = threading.RLock()
-        self._caches = {s: _LRU(net_cache_size if s in ("network", "decode", "metrics", "propagate", "frame")
-                                else cache_size) for s in STAGES}
-        self._caches["_rdm_tables"] = _LRU(4)  # precomputed polar index tables per (grid, angles)
-        self._caches["_source_frame"] = _LRU(net_cache_size)  # frames before label corrections
+        # every stage's results and the source frames share one budget in bytes
+        self.cache = ByteLRU(int(cache_mb * 2**20))
+        self._tables = _LRU(4)  # precomputed polar index tables per (grid, angles), shared by all frames
+        if hasattr(seq, "max_frames_in_memory"):
+            # the sequence's own frame LRU (entries, not bytes) would hold frames this budget let go:
+            # keep only the few being built; evicted frames come back from its disk cache or are rebuilt
+            seq.max_frames_in_memory = min(int(seq.max_frames_in_memory), SEQUENCE_FRAMES_IN_MEMORY)
         self._pending: dict[tuple, threading.Event] = {}
         self._runners: dict[tuple, Any] = {}
         self.counts: Counter = Counter()
@@ -140,10 +276,13 @@ class Pipeline:
 
     # -- caching -------------------------------------------------------------------------------
     def _memo(self, stage: str, key: tuple, fn: Callable[[], Any]) -> Any:
-        cache = self._caches[stage]
+        if stage == "_rdm_tables":
+            get, put = self._tables.get, self._tables.put
+        else:
+            get, put = (lambda k: self.cache.get(stage, k)), (lambda k, v: self.cache.put(stage, k, v))
         while True:
             with self._lock:
-                hit, value = cache.get(key)
+                hit, value = get(key)
                 if hit:
                     return value
                 ev = self._pending.get((stage, key))
@@ -157,7 +296,7 @@ class Pipeline:
             value = fn()
             dt = (time.perf_counter() - t0) * 1e3
             with self._lock:
-                cache.put(key, value)
+                put(key, value)
                 self.counts[stage] += 1
                 self.latency_ms[stage] = dt
             return value
@@ -172,8 +311,18 @@ class Pipeline:
 
     def clear(self) -> None:
         with self._lock:
-            for c in self._caches.values():
-                c.data.clear()
+            self.cache.clear()
+            self._tables.data.clear()
+
+    @property
+    def cache_bytes(self) -> int:
+        """Estimated bytes the frame caches hold now (at most ``cache_limit``)."""
+        with self._lock:
+            return self.cache.bytes
+
+    @property
+    def cache_limit(self) -> int:
+        return self.cache.max_bytes
 
     # -- keys: the frame plus exactly the config a stage reads ------------------------------
     def set_label_source(self, boxes_for: Callable[[int, Frame], Boxes | None] | None,

@@ -75,12 +75,19 @@ def test_label_thresholds_rerun_only_propagation_and_metrics(pipe):
     assert not pipe.result(2, p).prop.kept[np.hypot(*pipe.result(2, p).labels.center[:, :2].T) < 70].any()
 
 
-def test_lru_bound(seq):
-    pipe = Pipeline(seq, runner_factory=FakeRunner, cache_size=3, net_cache_size=3)
+def test_cache_bound_in_bytes(seq):
+    one = Pipeline(seq, runner_factory=FakeRunner)
+    one.result(0, P0)
+    per_frame = one.cache_bytes  # every stage of one frame
+    one.close()
+    pipe = Pipeline(seq, runner_factory=FakeRunner, cache_mb=3.5 * per_frame / 2**20)
     for i in range(len(seq)):
         pipe.result(i, P0)
-    assert all(len(c.data) <= 4 for c in pipe._caches.values())
+        assert pipe.cache_bytes <= pipe.cache_limit
+    assert pipe.cache.evictions > 0 and pipe.cache.stage_counts()["accumulate"] <= 4
     n = pipe.counts["accumulate"]
+    pipe.result(len(seq) - 1, P0)  # the newest frame is still there
+    assert pipe.counts["accumulate"] == n
     pipe.result(0, P0)  # evicted: computed again
     assert pipe.counts["accumulate"] == n + 1
     pipe.close()
