@@ -28,13 +28,27 @@ from radarviz.inference import ModelRunner
 from radarviz.layers import LAYERS
 from radarviz.layers.draw import keep_point_shader
 from radarviz.layers.ground import GroundCompositor
-from radarviz.pipeline import FrameResult, Params, Pipeline
+from radarviz.pipeline import DEFAULT_CACHE_MB, FrameResult, Params, Pipeline
 from radarviz.session import Session
 from radarviz.shown import MAX_LAG, ShownTracker, lag
+from radarviz.webguard import (Guard, check_bind, check_token, exposure_warning, guarded_server, is_loopback,
+                               new_token, public_host, url_host)
 
 __all__ = ["App", "TOPDOWN_CAMERA"]
 
 log = logging.getLogger("radarviz.app")
+
+def _choose_token(token: str | bool, host: str) -> str | None:
+    """True: a new secret; a string: that secret (checked); False: none, which only a loopback host allows."""
+    if token is True:
+        return new_token()
+    if token is False:
+        if not is_loopback(host):
+            raise DataError(f"--no-token: only with a loopback --host (127.0.0.1, localhost, ::1); {host!r} "
+                            "is reachable from other machines")
+        return None
+    return check_token(str(token), "token")
+
 
 # (position, look_at, up): straight down from 140 m, the front (+x) facing up on the screen
 TOPDOWN_CAMERA = ((-0.5, 0.0, 140.0), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
@@ -49,15 +63,27 @@ class _State:
 
 
 class App:
-    """The app on one session. ``App(session).start()`` serves it; ``stop()`` ends it.
+    """The app on one session. ``App(session).start()`` serves it at ``app.url``; ``stop()`` ends it.
 
+    Only the app's own page, with the token of this start, can use the server (radarviz.webguard):
+    ``token`` True makes a new one, a string is used as given, False has none (loopback hosts only).
+    ``cache_mb`` bounds every frame cache together. Raises DataError for a bad or busy host / port.
     ``sequence`` / ``runner_factory`` let tests pass a small world and a fake network.
     """
 
     def __init__(self, session: Session | None, *, host: str = "127.0.0.1", port: int = 8080,
+                 token: str | bool = True, cache_mb: float = DEFAULT_CACHE_MB,
                  sequence=None, runner_factory: Callable = ModelRunner, verbose: bool = False) -> None:
         self.session = session
-        self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
+        self.host = host
+        self.token = _choose_token(token, host)
+        check_bind(host, port)  # DataError before viser, whose loop would hang or wander off the port
+        self.guard = Guard(bound=host, token=self.token)
+        self.server = guarded_server(host, port, self.guard, verbose=verbose)
+        if port != 0 and self.server.get_port() != port:  # taken between check_bind and viser's bind
+            self.server.stop()
+            raise DataError(f"--port {port}: already in use on {host} (another server?); choose another port, "
+                            "or --port 0 for any free one")
         self.server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
         # docked, not floating over the scene: nothing is hidden under the panel, and the 3D canvas is
         # only the rest of the window (software WebGL pays for every canvas pixel on every frame)
@@ -101,7 +127,7 @@ class App:
             self._build_problem_view(self.problem)
             return
         self.sequence = sequence
-        self.pipeline = Pipeline(sequence, runner_factory=runner_factory)
+        self.pipeline = Pipeline(sequence, runner_factory=runner_factory, cache_mb=cache_mb)
         cfg = session.config if session is not None else Params().config
         ckpt = session.checkpoint_path() if session is not None else None
         self._state.params = Params(config=cfg, checkpoint=None if ckpt is None else str(ckpt))
@@ -240,8 +266,15 @@ class App:
     # -- running -----------------------------------------------------------------------------------
     @property
     def url(self) -> str:
-        host = self.server.get_host()
-        return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{self.server.get_port()}"
+        """The page's URL with this start's token: for an every-interface bind, this machine's
+        address on its default route (what other machines can reach), not 127.0.0.1."""
+        base = f"http://{url_host(public_host(self.host))}:{self.server.get_port()}/"
+        return base + (f"?token={self.token}" if self.token else "")
+
+    @property
+    def exposure_warning(self) -> str | None:
+        """One line saying who can reach this server (None when it listens on loopback only)."""
+        return exposure_warning(self.host, self.server.get_port(), self.token is not None)
 
     def start(self) -> "App":
         if self.pipeline is not None:

@@ -1,6 +1,8 @@
 """The app starts on an ephemeral port and serves its page; bad sessions fail before starting."""
 
+import os
 import re
+import socket
 import subprocess
 import sys
 import time
@@ -42,6 +44,33 @@ def test_default_host_and_port():
     a = p.parse_args([])
     assert (a.host, a.port) == ("127.0.0.1", 8080)
     assert Path(a.session).name == "demo"
+    assert a.cache_mb == 1500 and a.no_token is False
+
+
+def serve_fails(*args: str) -> str:
+    """Run ``radarviz serve ARGS`` on the demo; assert one line on stderr, exit 2, no traceback."""
+    res = subprocess.run([sys.executable, "-m", "radarviz.cli", "serve", *args], cwd=ROOT, capture_output=True,
+                         text=True, timeout=60)
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert "Traceback" not in res.stderr + res.stdout and "serving" not in res.stdout
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("radarviz serve: error: "), res.stderr
+    return lines[0]
+
+
+def test_serve_port_out_of_range_busy_port_and_bad_host_are_one_line():
+    assert "--port 99999: must be 0-65535" in serve_fails("--port", "99999")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        port = s.getsockname()[1]
+        assert f"127.0.0.1:{port} is already in use" in serve_fails("--port", str(port))
+    assert "192.0.2.1 is not an address of this machine" in serve_fails("--host", "192.0.2.1", "--port", "0")
+    assert "only with a loopback --host" in serve_fails("--host", "0.0.0.0", "--no-token")
+    assert "--cache-mb -5.0: must be finite and > 0" in serve_fails("--cache-mb", "-5")
+    env_bad = subprocess.run([sys.executable, "-m", "radarviz.cli", "serve", "--port", "0"], cwd=ROOT,
+                             capture_output=True, text=True, timeout=60, env={**os.environ, "RADARVIZ_TOKEN": "abc"})
+    assert env_bad.returncode == 2 and "RADARVIZ_TOKEN: must be 16-128" in env_bad.stderr
 
 
 def test_serve_with_vanished_data_folder_starts_and_says_so(tmp_path):
@@ -59,9 +88,12 @@ def test_serve_with_vanished_data_folder_starts_and_says_so(tmp_path):
             m = re.search(r"serving (http://\S+)", line)
             url = m.group(1) if m else None
         assert url, "".join(lines)
+        assert "?token=" in url and url.startswith("http://127.0.0.1:")
         assert "<html" in fetch(url).lower()
         out = "".join(lines)
         assert "warning" in out and "gone" in out
+        assert "listening on" not in out  # loopback: no exposure warning
+        assert "Websocket" not in out  # viser's own banner (a URL without the token) is not printed
     finally:
         proc.terminate()
         proc.wait(timeout=20)

@@ -29,7 +29,7 @@ class Server:
 
     def __init__(self, session: Path, timeout_s: float = 300.0) -> None:
         self.session = session
-        self.port_file = session.parent / f".port-{session.name}"
+        self.port_file = session.parent / f".url-{session.name}"
         self.port_file.unlink(missing_ok=True)
         self.log = open(session.parent / f"server-{session.name}.log", "ab")
         self.proc = subprocess.Popen([sys.executable, str(HERE / "serve_session.py"), str(session),
@@ -43,7 +43,8 @@ class Server:
                 self.kill()
                 raise TimeoutError("server did not come up")
             time.sleep(0.1)
-        self.url = f"http://127.0.0.1:{self.port_file.read_text().strip()}"
+        self.url = self.port_file.read_text().strip()  # with the token of this start
+        self.port = int(self.url.split(":")[2].split("/")[0])
 
     def kill(self) -> None:
         """kill -9 the whole server (its job children too)."""

@@ -1,9 +1,12 @@
 """Serve one session with the part-2 panels, for browser tests that need a separate process
-(kill -9, restart). usage: serve_session.py SESSION_DIR PORT_FILE
+(kill -9, restart). usage: serve_session.py SESSION_DIR URL_FILE
 
-Writes the port to PORT_FILE once the first frame is drawn, then serves until killed.
+Writes the page's URL (with this start's token) to URL_FILE once the first frame is drawn, then
+serves until killed. The token comes from RADARVIZ_TOKEN when set, so a restarted server keeps the
+one the open pages hold in their cookie (as ``radarviz serve`` does on a re-exec).
 """
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -18,12 +21,12 @@ from radarviz.session import Session  # noqa: E402
 
 def main() -> None:
     session = Session.load(sys.argv[1])
-    app = App(session, port=0)
+    app = App(session, port=0, token=os.environ.get("RADARVIZ_TOKEN") or True)
     install(app, restart=lambda folder: None)
     app.start()
     app.wait_drawn(lambda r: True, timeout=300)
     tmp = Path(sys.argv[2] + ".tmp")
-    tmp.write_text(str(app.server.get_port()))
+    tmp.write_text(app.url)
     tmp.replace(sys.argv[2])
     while True:
         time.sleep(3600)
