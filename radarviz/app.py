@@ -28,7 +28,7 @@ from radarviz.inference import ModelRunner
 from radarviz.layers import LAYERS
 from radarviz.layers.draw import keep_point_shader
 from radarviz.layers.ground import GroundCompositor
-from radarviz.pipeline import DEFAULT_CACHE_MB, FrameResult, Params, Pipeline
+from radarviz.pipeline import DEFAULT_CACHE_MB, FrameResult, Params, Pipeline, return_large_frees_to_os
 from radarviz.session import Session
 from radarviz.shown import MAX_LAG, ShownTracker, lag
 from radarviz.webguard import (Guard, check_bind, check_token, exposure_warning, guarded_server, is_loopback,
@@ -127,6 +127,7 @@ class App:
             self._build_problem_view(self.problem)
             return
         self.sequence = sequence
+        return_large_frees_to_os()  # evicted frames give their memory back (see the function)
         self.pipeline = Pipeline(sequence, runner_factory=runner_factory, cache_mb=cache_mb)
         cfg = session.config if session is not None else Params().config
         ckpt = session.checkpoint_path() if session is not None else None

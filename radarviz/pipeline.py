@@ -14,6 +14,7 @@ thread may ask for the same stage at once; one computes, the others wait for its
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 import importlib
 import sys
@@ -32,7 +33,8 @@ from core.types import Boxes, Frame, RadarPoints, Sequence
 from radarviz import stages as default_stages
 from radarviz.inference import SCORE_FLOOR, ModelRunner, NetResult
 
-__all__ = ["Params", "FrameResult", "Pipeline", "STAGES", "ByteLRU", "footprint", "nbytes", "DEFAULT_CACHE_MB"]
+__all__ = ["Params", "FrameResult", "Pipeline", "STAGES", "ByteLRU", "footprint", "nbytes", "DEFAULT_CACHE_MB",
+           "return_large_frees_to_os"]
 
 STAGES = ("frame", "accumulate", "rasterize", "propagate", "ground", "target", "network", "decode",
           "rdm", "rdm_target", "metrics")
@@ -152,6 +154,24 @@ _FunctionType, _ModuleType = type(footprint), type(sys)
 def _is_tensor(obj: Any) -> bool:
     torch = sys.modules.get("torch")
     return torch is not None and isinstance(obj, torch.Tensor)
+
+
+def return_large_frees_to_os(threshold_bytes: int = 1 << 20) -> bool:
+    """Have glibc's malloc give every block of ``threshold_bytes`` or more its own mmap, so a freed
+    frame array goes back to the OS (Linux; False where unavailable).
+
+    glibc starts at 128 KiB but raises that threshold to the size of each large block freed (up to
+    32 MiB), after which the frame arrays (0.5-15 MiB) come from the heap arenas of the server's many
+    threads, and what an evicted cache entry frees stays in the process: with the caches at their
+    budget the server's RSS still grew by 719 MiB over a second play of the demo (radarviz.bench_memory),
+    and by 8 MiB with the threshold fixed at 1 MiB. Setting it fixes it (no more raising)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    return bool(mallopt(-3, int(threshold_bytes)))  # -3: M_MMAP_THRESHOLD
 
 
 class ByteLRU:

@@ -98,3 +98,11 @@ def test_the_synthetic_sequence_keeps_only_a_few_frames_under_a_pipeline():
     s = Seq()
     Pipeline(s, runner_factory=FakeRunner).close()
     assert s.max_frames_in_memory <= 4
+
+
+def test_large_frees_go_back_to_the_os_on_linux():
+    import sys
+
+    from radarviz.pipeline import return_large_frees_to_os
+
+    assert return_large_frees_to_os() is sys.platform.startswith("linux")
