@@ -283,6 +283,7 @@ class Pipeline:
             # keep only the few being built; evicted frames come back from its disk cache or are rebuilt
             seq.max_frames_in_memory = min(int(seq.max_frames_in_memory), SEQUENCE_FRAMES_IN_MEMORY)
         self._pending: dict[tuple, threading.Event] = {}
+        self._closed = False
         self._runners: dict[tuple, Any] = {}
         self.counts: Counter = Counter()
         self.latency_ms: dict[str, float] = {}
@@ -305,6 +306,8 @@ class Pipeline:
                 hit, value = get(key)
                 if hit:
                     return value
+                if self._closed:
+                    raise RuntimeError("the pipeline is closed")
                 ev = self._pending.get((stage, key))
                 if ev is None:
                     ev = threading.Event()
@@ -509,8 +512,18 @@ class Pipeline:
                 progress(i + 1, n)
         return evaluate(preds, gts, p.config.eval)
 
-    def close(self) -> None:
+    def close(self, timeout_s: float = 10.0) -> None:
+        """Refuse new computations (``result`` then raises RuntimeError) and wait up to ``timeout_s``
+        for those under way: a thread still inside the network when the process exits can abort it."""
+        self._closed = True
         self._prefetcher.shutdown(wait=False, cancel_futures=True)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                pending = list(self._pending.values())
+            if not pending:
+                return
+            pending[0].wait(max(0.0, deadline - time.monotonic()))
 
 
 def _filter_scores(cands: Boxes, thresholds: tuple[float, ...]) -> Boxes:

@@ -2,6 +2,7 @@
 
 import dataclasses
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -146,3 +147,25 @@ def test_sequence_metrics_over_every_frame_and_cancel(pipe, seq):
     cancel.set()
     assert pipe.sequence_metrics(P0, cancel=cancel) is None
     assert pipe.sequence_metrics(dataclasses.replace(P0, inference=False)) is None
+
+
+def test_close_waits_for_work_under_way_and_refuses_more(seq):
+    started, finished = threading.Event(), threading.Event()
+
+    class SlowRunner(FakeRunner):
+        def run(self, features):
+            started.set()
+            time.sleep(0.5)
+            out = super().run(features)
+            finished.set()
+            return out
+
+    pipe = Pipeline(seq, runner_factory=SlowRunner)
+    t = threading.Thread(target=lambda: pipe.result(1, P0))
+    t.start()
+    assert started.wait(30)
+    pipe.close()
+    assert finished.is_set()  # close returned only after the forward pass under way
+    t.join(10)
+    with pytest.raises(RuntimeError, match="closed"):
+        pipe.result(3, P0)
