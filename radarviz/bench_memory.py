@@ -68,6 +68,8 @@ def main(args: argparse.Namespace) -> int:
     from radarviz.app import App
     from radarviz.session import Session
 
+    defaults = dict(cache_mb=1500.0, plays=2, timeout=1800.0, frames=None, diagnose=False)
+    args = argparse.Namespace(**{**defaults, **vars(args)})  # also under `radarviz bench` (its options only)
     rows = [("python, torch and radarviz imported", *rss_mb(), float("nan"))]
     session = Session.load(ROOT / "sessions" / "demo")
     ckpt = session.checkpoint_path()

@@ -161,11 +161,20 @@ def test_close_waits_for_work_under_way_and_refuses_more(seq):
             return out
 
     pipe = Pipeline(seq, runner_factory=SlowRunner)
-    t = threading.Thread(target=lambda: pipe.result(1, P0))
+    after: list = []
+
+    def work():
+        try:
+            pipe.result(1, P0)
+        except RuntimeError as e:  # the stages after the network are refused once closed
+            after.append(e)
+
+    t = threading.Thread(target=work)
     t.start()
     assert started.wait(30)
     pipe.close()
     assert finished.is_set()  # close returned only after the forward pass under way
     t.join(10)
+    assert after and "closed" in str(after[0])
     with pytest.raises(RuntimeError, match="closed"):
         pipe.result(3, P0)
