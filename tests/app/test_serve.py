@@ -75,8 +75,10 @@ def test_serve_port_out_of_range_busy_port_and_bad_host_are_one_line():
 
 def test_serve_with_vanished_data_folder_starts_and_says_so(tmp_path):
     (tmp_path / "session.toml").write_text('[source]\nkind = "nuscenes"\ndataroot = "gone"\n')
+    token = "kept-across-a-re-exec_0123"  # RADARVIZ_TOKEN: what a re-exec on another session inherits
     proc = subprocess.Popen([sys.executable, "-m", "radarviz.cli", "serve", "--session", str(tmp_path),
-                             "--port", "0"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                             "--port", "0"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**os.environ, "RADARVIZ_TOKEN": token})
     try:
         url, lines = None, []
         deadline = time.monotonic() + 60
@@ -88,7 +90,7 @@ def test_serve_with_vanished_data_folder_starts_and_says_so(tmp_path):
             m = re.search(r"serving (http://\S+)", line)
             url = m.group(1) if m else None
         assert url, "".join(lines)
-        assert "?token=" in url and url.startswith("http://127.0.0.1:")
+        assert url.endswith(f"/?token={token}") and url.startswith("http://127.0.0.1:")
         assert "<html" in fetch(url).lower()
         out = "".join(lines)
         assert "warning" in out and "gone" in out
