@@ -355,6 +355,7 @@ class JobRunner:
         env = dict(os.environ)
         env.update(job.env)
         env.setdefault("PYTHONUNBUFFERED", "1")
+        env.pop("RADARVIZ_TOKEN", None)  # the server's secret stays with the server
         root = str(Path(__file__).resolve().parents[1])  # the repo, so `-m radarviz.cli` / `core` import
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         log = open(job.log_path, "ab")
@@ -541,7 +542,7 @@ def prepare_train(runner: JobRunner, *, base_config, source: dict[str, Any], pre
         argv += ["--steps", str(int(steps))]
     if labels_doc is not None:
         from radarviz.session_state import write_atomic
-        write_atomic(d / "labels.json", json.dumps(labels_doc))
+        write_atomic(d / "labels.json", json.dumps(labels_doc, allow_nan=False))
         argv += ["--labels", str(d / "labels.json")]
     return runner.submit("train", argv, job_id=jid, job_dir=d, preset=preset, env={"OMP_NUM_THREADS": "1"})
 
@@ -563,6 +564,6 @@ def prepare_eval(runner: JobRunner, *, checkpoint: str, session_dir: str | Path,
         argv += ["--frames", str(EVAL_FRAMES[preset]), "--every", str(PRESET_FRAME_STRIDE.get(preset, 1))]
     if labels_doc is not None:
         from radarviz.session_state import write_atomic
-        write_atomic(d / "labels.json", json.dumps(labels_doc))
+        write_atomic(d / "labels.json", json.dumps(labels_doc, allow_nan=False))
         argv += ["--labels", str(d / "labels.json")]
     return runner.submit("eval", argv, job_id=jid, job_dir=d, preset=preset, env={"OMP_NUM_THREADS": "1"})

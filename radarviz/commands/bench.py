@@ -15,6 +15,7 @@ TARGETS: dict[str, str] = {
     "ingest": "core.bench.ingest",
     "app": "radarviz.bench_app",
     "labelling": "radarviz.bench_labelling",  # edit confirmation, responsiveness during a job
+    "memory": "radarviz.bench_memory",  # server RSS after playing the session twice against the cache budget
 }
 
 

@@ -2,6 +2,7 @@
 
 import dataclasses
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -75,12 +76,19 @@ def test_label_thresholds_rerun_only_propagation_and_metrics(pipe):
     assert not pipe.result(2, p).prop.kept[np.hypot(*pipe.result(2, p).labels.center[:, :2].T) < 70].any()
 
 
-def test_lru_bound(seq):
-    pipe = Pipeline(seq, runner_factory=FakeRunner, cache_size=3, net_cache_size=3)
+def test_cache_bound_in_bytes(seq):
+    one = Pipeline(seq, runner_factory=FakeRunner)
+    one.result(0, P0)
+    per_frame = one.cache_bytes  # every stage of one frame
+    one.close()
+    pipe = Pipeline(seq, runner_factory=FakeRunner, cache_mb=3.5 * per_frame / 2**20)
     for i in range(len(seq)):
         pipe.result(i, P0)
-    assert all(len(c.data) <= 4 for c in pipe._caches.values())
+        assert pipe.cache_bytes <= pipe.cache_limit
+    assert pipe.cache.evictions > 0 and pipe.cache.stage_counts()["accumulate"] <= 4
     n = pipe.counts["accumulate"]
+    pipe.result(len(seq) - 1, P0)  # the newest frame is still there
+    assert pipe.counts["accumulate"] == n
     pipe.result(0, P0)  # evicted: computed again
     assert pipe.counts["accumulate"] == n + 1
     pipe.close()
@@ -139,3 +147,34 @@ def test_sequence_metrics_over_every_frame_and_cancel(pipe, seq):
     cancel.set()
     assert pipe.sequence_metrics(P0, cancel=cancel) is None
     assert pipe.sequence_metrics(dataclasses.replace(P0, inference=False)) is None
+
+
+def test_close_waits_for_work_under_way_and_refuses_more(seq):
+    started, finished = threading.Event(), threading.Event()
+
+    class SlowRunner(FakeRunner):
+        def run(self, features):
+            started.set()
+            time.sleep(0.5)
+            out = super().run(features)
+            finished.set()
+            return out
+
+    pipe = Pipeline(seq, runner_factory=SlowRunner)
+    after: list = []
+
+    def work():
+        try:
+            pipe.result(1, P0)
+        except RuntimeError as e:  # the stages after the network are refused once closed
+            after.append(e)
+
+    t = threading.Thread(target=work)
+    t.start()
+    assert started.wait(30)
+    pipe.close()
+    assert finished.is_set()  # close returned only after the forward pass under way
+    t.join(10)
+    assert after and "closed" in str(after[0])
+    with pytest.raises(RuntimeError, match="closed"):
+        pipe.result(3, P0)
