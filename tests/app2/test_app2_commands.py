@@ -182,7 +182,7 @@ def test_serve_passes_sessions_root_to_the_session_tab(tmp_path, monkeypatch):
     seen = {}
 
     class FakeApp:
-        pipeline, problem, url = object(), None, "http://127.0.0.1:0"
+        pipeline, problem, url, token, exposure_warning = object(), None, "http://127.0.0.1:0", None, None
 
         def __init__(self, *a, **kw):
             pass
