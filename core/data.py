@@ -142,12 +142,9 @@ def _code_version(source: Mapping[str, Any] | Sequence) -> str:
     """A fingerprint of the code that generates a source's data: the synthetic world's package sources
     (a changed world must not reuse frames prepared from the old one); '' for recordings."""
     if isinstance(source, Mapping) and source.get("kind") == "synthetic":
-        pkg = Path(__file__).resolve().parent / "sources" / "synthetic"
-        h = hashlib.sha1()
-        for f in sorted(pkg.glob("*.py")):
-            h.update(f.name.encode())
-            h.update(f.read_bytes())
-        return h.hexdigest()[:12]
+        from core.sources.synthetic.sequence import world_fingerprint
+
+        return world_fingerprint()
     return ""
 
 

@@ -16,10 +16,14 @@ import numpy as np
 from core import geometry
 
 __all__ = ["RadarPoints", "LidarSweep", "Boxes", "Frame", "SensorInfo", "Sequence", "SequenceView", "MemorySequence",
-           "CLASS_NAMES"]
+           "CLASS_NAMES", "PROVENANCE_NAMES"]
 
 CLASS_NAMES: tuple[str, ...] = ("vehicle", "pedestrian", "cyclist")
 """Label ids 0, 1, 2. The class head has 4 channels: background first, then these."""
+
+PROVENANCE_NAMES: tuple[str, ...] = ("object", "clutter", "ghost", "false_alarm")
+"""Codes 0..3 of ``RadarPoints.provenance``: a labelled road user, static structure or surface, a
+multipath image, a noise-floor false alarm."""
 
 
 class _Columns:
@@ -77,6 +81,8 @@ class RadarPoints(_Columns):
     (static world ~ 0). rcs in dBsm. azimuth / elevation (rad) in the *sensor* frame.
     t (N,) f64 capture time (s); sensor (N,) u8 index into ``Sequence.sensors``;
     age (N,) f32 = frame time - t, set by accumulation (None before).
+    provenance (N,) i8 where the source knows it (the synthetic world): 0 object, 1 clutter,
+    2 ghost, 3 false alarm (``PROVENANCE_NAMES``); None for recordings.
     """
 
     xyz: np.ndarray
@@ -88,10 +94,11 @@ class RadarPoints(_Columns):
     t: np.ndarray
     sensor: np.ndarray
     age: np.ndarray | None = None
+    provenance: np.ndarray | None = None
 
     _dtypes = {"xyz": np.float32, "doppler": np.float32, "doppler_comp": np.float32, "rcs": np.float32,
                "azimuth": np.float32, "elevation": np.float32, "t": np.float64, "sensor": np.uint8,
-               "age": np.float32}
+               "age": np.float32, "provenance": np.int8}
 
     def __post_init__(self) -> None:
         self._cast()

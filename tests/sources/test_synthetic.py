@@ -11,7 +11,7 @@ from core.sources import open_source
 from core.sources.synthetic import make_sequence
 from core.sources.synthetic.labels import RADAR_WINDOW_S
 from core.sources.synthetic.objects import BUILDING, POLE, RAIL, TREE, VEHICLE, WALL, BoxTable
-from core.sources.synthetic.radar import RadarModel, simulate_sweep
+from core.sources.synthetic.radar import FALSE_ALARM, OBJECT, RadarModel, simulate_sweep
 from core.sources.synthetic.rigs import make_rig
 from core.types import MemorySequence
 
@@ -176,11 +176,16 @@ def test_occluded_vehicle_is_rarely_detected():
     assert hidden < 0.1 * alone
 
 
-def test_false_alarms_low_rcs(urban):
-    fa = urban.radar_oid == -1
+def test_false_alarms_uniform_in_range_and_what_the_cut_removes_is_not_objects(urban):
+    prov = urban.radar.provenance
+    fa = prov == FALSE_ALARM
     assert fa.sum() > 100
-    assert np.mean(urban.radar.rcs[fa] < -40.0) > 0.9
-    assert np.mean(urban.radar.rcs[~fa] < -40.0) < 0.2
+    assert np.all(urban.radar_oid[fa] == -1)
+    # below the paper's -40 dBsm cut: clutter and noise, hardly a labelled object's return
+    low = urban.radar.rcs < -40.0
+    assert low.sum() > 100
+    assert np.mean(prov[low] == OBJECT) < 0.05
+    assert np.mean(urban.radar.rcs[prov == OBJECT] < -40.0) < 0.01
     # uniform in range: as many beyond half the max range as within
     q = _sensor_frame(urban, urban.radar.select(fa))
     r = np.linalg.norm(q, axis=1)

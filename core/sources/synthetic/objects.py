@@ -21,7 +21,7 @@ class KindParams:
 
     rcs_lo: np.ndarray  # per-object mean RCS (dBsm) drawn uniformly in [lo, hi]
     rcs_hi: np.ndarray
-    rcs_sigma: np.ndarray  # per-scatterer fluctuation (dB) around the object's mean
+    rcs_sigma: np.ndarray  # per-scatterer lognormal spread (dB) of the scatterer means around the object's (mean kept)
     spacing: np.ndarray  # metres between scattering points along a visible face
     max_per_face: np.ndarray  # cap of scattering points per face
     z_lo: np.ndarray  # scatterer height above the box bottom (m): uniform in [z_lo, min(z_hi, height)]
@@ -30,13 +30,14 @@ class KindParams:
     intensity_lo: np.ndarray  # LiDAR reflectivity per object
     intensity_hi: np.ndarray
     transmit: np.ndarray  # radar detection-probability factor for what lies behind this kind
+    swerling_dof: np.ndarray  # chi-square degrees of freedom of the per-sweep power fluctuation (2: Swerling 1, 4: Swerling 3)
 
 
 KINDS = KindParams(
     #                    veh    ped    cyc    bldg   pole   rail   tree   wall
     rcs_lo=np.array([5.0, -10.0, -5.0, 0.0, -2.0, -4.0, -15.0, -2.0]),
     rcs_hi=np.array([20.0, 0.0, 5.0, 15.0, 8.0, 6.0, -3.0, 12.0]),
-    rcs_sigma=np.array([4.0, 3.0, 3.0, 5.0, 2.0, 4.0, 4.0, 5.0]),
+    rcs_sigma=np.array([2.0, 1.5, 1.5, 4.0, 2.0, 3.0, 3.0, 4.0]),
     spacing=np.array([1.0, 1.0, 1.2, 2.0, 1.0, 2.5, 2.0, 2.5]),
     max_per_face=np.array([12, 1, 2, 25, 1, 6, 2, 20]),
     z_lo=np.array([0.25, 0.6, 0.4, 0.3, 0.3, 0.3, 0.5, 0.3]),
@@ -45,6 +46,7 @@ KINDS = KindParams(
     intensity_lo=np.array([0.3, 0.2, 0.25, 0.15, 0.35, 0.5, 0.1, 0.2]),
     intensity_hi=np.array([0.8, 0.4, 0.5, 0.45, 0.6, 0.8, 0.25, 0.4]),
     transmit=np.array([0.03, 0.3, 0.3, 0.03, 0.5, 0.3, 0.4, 0.03]),
+    swerling_dof=np.array([4, 2, 2, 2, 4, 4, 2, 2]),
 )
 
 

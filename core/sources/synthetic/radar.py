@@ -1,30 +1,46 @@
 """Radar measurement model: sweeps of one sensor, vectorised over a batch of capture times.
 
-Physics, in order:
+Physics, in order (world frame, metres, dBsm, m/s):
 
-1. Scattering points on the *visible* vertical faces of every box (faces whose outward normal
-   points towards the sensor), spaced per kind (vehicles ~1 m, buildings ~2 m, one per pedestrian
-   face), at heights typical of the kind (bumpers / wheel houses for vehicles).
+1. Scattering centres on the *visible* vertical faces of every box (outward normal towards the
+   sensor). Vehicles: the visible corners, the licence-plate region of the front / rear face, the
+   wheel houses of the sides, and weaker body panels every ~1 m (the side panels flash when seen
+   broadside). Pedestrians: torso and a swinging limb per face. Cyclists: frame, a wheel and the
+   pedalling legs. Structures (buildings, walls, rails, poles, trees): points every 1-2.5 m.
 2. Field of view (azimuth, elevation) and maximum range in the sensor frame.
-3. RCS per scatterer: the object's mean RCS (drawn per object, per class) + a fluctuation
-   + an aspect loss ``aspect * 10 log10(cos incidence)`` (specular walls fade at grazing angles).
-4. Occlusion: the line of sight from the sensor to a scatterer that crosses another box (at
-   a height inside that box) multiplies its detection probability by the occluder's
-   transmission (objects.KINDS.transmit: 3 % behind cars, buildings and walls; more behind
-   guard rails, poles, trees and people, which the wide radar beam partly sees around).
-5. Resolution: scatterers in one range / azimuth / doppler cell merge into one peak (strongest
-   kept), so far objects give fewer detections than near ones.
-6. Detection probability from the radar equation:
+3. RCS per scatterer and sweep: the object's mean RCS (drawn per object, per class) + the centre's
+   offset + a lognormal spread of scatterer means (linear mean kept) + an aspect term
+   ``aspect * 10 log10(cos incidence)`` + a Swerling fluctuation (chi-square power with 2 or 4
+   degrees of freedom and mean 1, drawn anew every sweep: Swerling 1 / 3).
+4. Micro-doppler: a scatterer moves at ``vfac`` times its object's velocity: limbs swing
+   (``1 + 1.6 sin phase``), pedals turn, wheel rims run from 0 (contact) to 2x (top).
+5. Multipath ghosts (``ghosts.py``): images of labelled objects' scatterers mirrored across the
+   visible long faces of guard rails, walls and buildings, attenuated by the reflection, doppler of
+   the mirrored path, occluded along the path to the specular point.
+6. Surface clutter (``clutter.py``): ground and kerb resolution cells (constant-gamma RCS, speckle,
+   texture), static.
+7. Occlusion: a line of sight that crosses another box (at a height inside it) multiplies the
+   detection probability by the occluder's transmission (objects.KINDS.transmit).
+8. Resolution: returns in one range / azimuth / doppler cell merge into one peak (strongest kept).
+9. Detection probability from the radar equation:
    ``SNR = RCS - 40 log10(range) + snr_offset - antenna loss``, ``Pd = sigmoid(SNR / snr_width)``.
-7. Gaussian noise on range, azimuth, elevation, doppler and RCS; detections that the noise pushes
-   out of the field of view or range are dropped (the sensor would not report them).
-8. False alarms: Poisson count per sweep, uniform in range / azimuth / elevation, RCS mostly
-   below -40 dBsm; most carry static-world doppler (ground clutter), some random doppler.
-9. A per-sweep cap keeps the strongest (highest SNR) detections.
+10. Elevation ambiguity near the ground: the direct and the ground-reflected path of a low target
+    fall into one elevation beam; with a probability that grows as they close in angle, the peak is
+    measured at the ground image's elevation.
+11. Gaussian noise on range, azimuth, elevation, doppler and RCS; detections pushed out of the
+    field of view or range are dropped.
+12. False alarms from the CFAR noise floor (``clutter.noise_peaks``): uniform over range cells,
+    reported with the noise-equivalent RCS of their range.
+13. Doppler ambiguity: measured doppler wraps into the sensor's unambiguous interval
+    ``[v_min, v_max)``; ``doppler_comp`` is computed from the wrapped value as a radar's output is.
+14. A per-sweep cap keeps the strongest (highest SNR) detections.
 
 Doppler: measured radial velocity ``(v_target - v_sensor) . u`` (u = unit line of sight, positive
 = moving away); ``doppler_comp = doppler + v_sensor . u_measured`` (the ego's motion removed;
 static world ~ 0). Positions are returned in the world frame through the sensor pose at capture.
+Every detection carries its provenance (``OBJECT``: a labelled road user, ``CLUTTER``: static
+structure or surface, ``GHOST``, ``FALSE_ALARM``), the world object id of its source (the mirrored
+object for a ghost, -1 for surface clutter and false alarms) and, for ghosts, the reflector's id.
 """
 
 from __future__ import annotations
@@ -34,13 +50,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from core import geometry
-from core.sources.synthetic.objects import KINDS, BoxTable
-from core.types import SensorInfo
+from core.sources.synthetic import clutter, ghosts
+from core.sources.synthetic.objects import CYCLIST, KINDS, PEDESTRIAN, VEHICLE, BoxTable
+from core.sources.synthetic.road import Road
+from core.types import PROVENANCE_NAMES, SensorInfo
+
+
+OBJECT, CLUTTER, GHOST, FALSE_ALARM = range(4)  # core.types.PROVENANCE_NAMES order
 
 
 @dataclass(frozen=True)
 class RadarModel:
-    snr_offset_db: float = 70.0  # SNR 0 dB (Pd 0.5) where RCS - 40 log10(r) = -70: 10 dBsm at 100 m
+    snr_offset_db: float = 72.0  # SNR 0 dB (Pd 0.5) where RCS - 40 log10(r) = -72: 10 dBsm at 112 m, -10 at 35 m
     snr_width_db: float = 2.5  # sigmoid width of Pd over SNR
     antenna_loss_db: float = 6.0  # two-way gain loss at the edge of the field of view
     sigma_range_m: float = 0.12
@@ -51,10 +72,14 @@ class RadarModel:
     res_range_m: float = 0.4  # resolution cell: scatterers closer than this merge
     res_az_rad: float = float(np.deg2rad(2.0))
     res_doppler: float = 0.3  # m/s
-    false_alarms: float = 6.0  # mean false alarms per sweep
-    fa_rcs_mean: float = -52.0  # dBsm; with sigma 5 about 99 % fall below -40 dBsm
-    fa_rcs_sigma: float = 5.0
-    fa_random_doppler: float = 0.3  # fraction of false alarms with random doppler (ghosts)
+    false_alarms: float = 4.0  # mean CFAR false alarms per sweep
+    fa_excess_db: float = 1.5  # mean power excess of a false alarm over the CFAR threshold (dB)
+    clutter_cells: int = 400  # ground / kerb resolution cells tested per sweep (0: none)
+    ghosts: bool = True  # multipath images across rails, walls and facades
+    el_ambiguity: float = 0.35  # probability of the ground image's elevation when the paths coincide
+    el_beam_rad: float = float(np.deg2rad(6.0))  # paths closer than this in elevation mix
+    v_min: float = -60.0  # unambiguous doppler interval [v_min, v_max) (m/s)
+    v_max: float = 60.0
     cap: int = 200  # detections per sweep (strongest kept)
     occlusion_tol_m: float = 0.5  # an occluder must be this much closer than the scatterer
 
@@ -62,11 +87,21 @@ class RadarModel:
 RIG_MODELS = {"paper8": RadarModel(cap=200), "nuscenes5": RadarModel(cap=125)}
 
 _FACE_ANGLES = np.array([0.0, np.pi / 2, np.pi, 3 * np.pi / 2])
+# vehicle scattering centres: RCS offset (dB) to the object's mean and aspect exponent
+VEH_CORNER_DB, VEH_PLATE_DB, VEH_WHEEL_DB, VEH_BODY_DB = 3.0, 4.0, 1.0, -3.0
+VEH_PLATE_ASPECT, VEH_WHEEL_ASPECT = 3.0, 1.0
+VEH_FLASH_DB, VEH_FLASH_POWER = 6.0, 20.0  # side-panel flash: + 6 dB * cos(incidence)^20
+LIMB_DB, WHEEL_DB, PEDAL_DB = -3.0, -2.0, -4.0  # pedestrians' limbs, cyclists' wheels and legs
+LIMB_SWING, PEDAL_SWING = 1.6, 0.7  # micro-doppler: vfac = 1 + swing * sin(phase)
 
 
 @dataclass
 class SweepDetections:
-    """Detections of a batch of sweeps (float64 working arrays; world frame xyz)."""
+    """Detections of a batch of sweeps (float64 working arrays; world frame xyz).
+
+    provenance (N,) i8 OBJECT / CLUTTER / GHOST / FALSE_ALARM; oid the source object's world id
+    (for a ghost the mirrored object; -1 for surface clutter and false alarms); via (N,) the
+    reflector's id for a ghost, -1 otherwise."""
 
     xyz: np.ndarray
     doppler: np.ndarray
@@ -74,8 +109,10 @@ class SweepDetections:
     rcs: np.ndarray
     azimuth: np.ndarray
     elevation: np.ndarray
-    oid: np.ndarray  # world object id of the source (-1: false alarm)
+    oid: np.ndarray
     sweep: np.ndarray  # index of the sweep within the batch
+    provenance: np.ndarray
+    via: np.ndarray
 
     def __len__(self) -> int:
         return int(len(self.rcs))
@@ -85,6 +122,21 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     """Differences of two angles in [-pi, pi] (so within [-2 pi, 2 pi]) back into [-pi, pi)."""
     a = np.where(a >= np.pi, a - 2 * np.pi, a)
     return np.where(a < -np.pi, a + 2 * np.pi, a)
+
+
+def wrap_doppler(d: np.ndarray, v_min: float, v_max: float) -> np.ndarray:
+    """Radial velocities (m/s) folded into the unambiguous interval [v_min, v_max)."""
+    span = v_max - v_min
+    return v_min + np.mod(np.asarray(d, dtype=np.float64) - v_min, span)
+
+
+def fluctuate_db(dof: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Swerling power fluctuation in dB: 10 log10 of chi-square(dof) / dof (linear mean 1).
+    dof 2: Swerling 1 (many equal scatterers), 4: Swerling 3 (one dominant), 0: none."""
+    dof = np.asarray(dof, dtype=np.float64)
+    k = np.maximum(dof / 2.0, 1e-3)
+    g = rng.gamma(k, 1.0 / k)
+    return np.where(dof > 0, 10.0 * np.log10(np.maximum(g, 1e-12)), 0.0)
 
 
 def _lexsort2(minor: np.ndarray, major: np.ndarray) -> np.ndarray:
@@ -104,14 +156,18 @@ def _atan2(y: np.ndarray, x: np.ndarray) -> np.ndarray:
     return np.arctan2(y.astype(np.float32), x.astype(np.float32)).astype(np.float64)
 
 
-def scatterers(boxes: BoxTable, o: np.ndarray, rng: np.random.Generator):
-    """Scattering points on the faces of ``boxes`` that face their sensor origin o (M,3) (world).
+def scatterers(boxes: BoxTable, o: np.ndarray, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """Scattering centres on the faces of ``boxes`` that face their sensor origin o (M,3) (world).
 
-    Returns p (N,3) world, box row (N,), cos incidence (N,).
+    Returns p (N,3) world, m (N,) box row, cos_i (N,) cosine of incidence on the face, off (N,) RCS
+    offset to the object's mean (dB), aspect (N,) exponent of the aspect term, vfac (N,) velocity
+    factor (micro-doppler), side (N,) bool on a vehicle's side face.
     """
     M = len(boxes)
+    empty = {"p": np.zeros((0, 3)), "m": np.zeros(0, np.int64), "cos_i": np.zeros(0), "off": np.zeros(0),
+             "aspect": np.zeros(0), "vfac": np.zeros(0), "side": np.zeros(0, bool)}
     if M == 0:
-        return np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0)
+        return empty
     ang = (boxes.yaw[:, None] + _FACE_ANGLES[None, :]).astype(np.float32)  # (M,4)
     n = np.stack([np.cos(ang), np.sin(ang)], -1).astype(np.float64)  # outward normals (M,4,2)
     l, w, h = boxes.size[:, 0:1], boxes.size[:, 1:2], boxes.size[:, 2]
@@ -120,28 +176,71 @@ def scatterers(boxes: BoxTable, o: np.ndarray, rng: np.random.Generator):
     fc = boxes.center[:, None, :2] + n * he[..., None]  # (M,4,2)
     v = o[:, None, :2] - fc
     dist = np.sqrt(np.sum(v * v, -1))
-    cos_i = np.sum(n * v, -1) / np.maximum(dist, 1e-6)
-    vis = cos_i > 0.02
+    cos_f = np.sum(n * v, -1) / np.maximum(dist, 1e-6)
+    vis = cos_f > 0.02
     kind = boxes.kind.astype(np.int64)
+    bottom_all = boxes.center[:, 2] - h / 2
     nf = np.clip(np.ceil(ln / KINDS.spacing[kind][:, None]), 1, KINDS.max_per_face[kind][:, None]).astype(np.int64)
     nf = np.where(vis, nf, 0).reshape(-1)
     face = np.repeat(np.arange(M * 4), nf)
-    if len(face) == 0:
-        return np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0)
-    off = np.repeat(np.cumsum(nf) - nf, nf)
-    i = np.arange(len(face)) - off
-    m, f = face // 4, face % 4
+    off_i = np.repeat(np.cumsum(nf) - nf, nf)
+    i = np.arange(len(face)) - off_i
     rnd = rng.uniform(size=(2, len(face)))
-    u = (i + 0.1 + 0.8 * rnd[0]) / nf[face] - 0.5
+    u_b = (i + 0.1 + 0.8 * rnd[0]) / np.maximum(nf[face], 1) - 0.5
+    kb = kind[face // 4]
+    zl = np.minimum(KINDS.z_lo[kb], 0.5 * h[face // 4])
+    zh = np.minimum(KINDS.z_hi[kb], h[face // 4])
+    z_b = zl + rnd[1] * np.maximum(zh - zl, 0.0)
+    veh_b = kb == VEHICLE
+    parts = {"face": [face], "u": [u_b], "z": [z_b], "off": [np.where(veh_b, VEH_BODY_DB, 0.0)],
+             "aspect": [KINDS.aspect[kb]], "vfac": [np.ones(len(face))],
+             "side": [veh_b & (face % 2 == 1)]}
+
+    def add(fids: np.ndarray, u: np.ndarray, z: np.ndarray, off: float, aspect: float, vfac: np.ndarray) -> None:
+        parts["face"].append(fids)
+        parts["u"].append(u)
+        parts["z"].append(z)
+        parts["off"].append(np.full(len(fids), off))
+        parts["aspect"].append(np.full(len(fids), aspect))
+        parts["vfac"].append(vfac)
+        parts["side"].append(np.zeros(len(fids), bool))
+
+    vis_f = np.nonzero(vis.reshape(-1))[0]
+    kf = kind[vis_f // 4]
+    hf = h[vis_f // 4]
+    vf = vis_f[kf == VEHICLE]
+    if len(vf):
+        zc = np.minimum(0.55, hf[kf == VEHICLE])
+        for end in (-0.5, 0.5):  # the face's two end corners
+            add(vf, np.full(len(vf), end), zc, VEH_CORNER_DB, 0.0, np.ones(len(vf)))
+        ends = vf[vf % 2 == 0]  # front (0) and rear (2): the plate region
+        add(ends, np.zeros(len(ends)), np.minimum(0.5, h[ends // 4]), VEH_PLATE_DB, VEH_PLATE_ASPECT, np.ones(len(ends)))
+        sides = vf[vf % 2 == 1]
+        if len(sides):
+            lv = l[sides // 4, 0]
+            for sgn in (-1.0, 1.0):  # wheel houses near both axles; the rim runs at 0..2x the body speed
+                add(sides, sgn * (0.5 - np.minimum(0.9, lv / 4) / lv), np.minimum(0.35, h[sides // 4]), VEH_WHEEL_DB,
+                    VEH_WHEEL_ASPECT, rng.uniform(0.0, 2.0, size=len(sides)))
+    pf = vis_f[kf == PEDESTRIAN]
+    if len(pf):
+        r2 = rng.uniform(size=(3, len(pf)))
+        add(pf, r2[0] - 0.5, 0.2 + 0.7 * r2[1], LIMB_DB, 0.0, 1.0 + LIMB_SWING * np.sin(2 * np.pi * r2[2]))
+    cf = vis_f[kf == CYCLIST]
+    if len(cf):
+        r3 = rng.uniform(size=(4, len(cf)))
+        add(cf, 0.6 * (r3[0] - 0.5), np.full(len(cf), 0.35), WHEEL_DB, 0.0, 2.0 * r3[1])
+        add(cf, 0.3 * (r3[2] - 0.5), np.full(len(cf), 0.6), PEDAL_DB, 0.0, 1.0 + PEDAL_SWING * np.sin(2 * np.pi * r3[3]))
+    fa = np.concatenate(parts["face"])
+    if len(fa) == 0:
+        return empty
+    m, f = fa // 4, fa % 4
     nn = n[m, f]
     tang = np.stack([-nn[:, 1], nn[:, 0]], -1)
-    xy = fc[m, f] + tang * (u * ln[m, f])[:, None]
-    bottom = boxes.center[m, 2] - h[m] / 2
-    k = kind[m]
-    zl = np.minimum(KINDS.z_lo[k], 0.5 * h[m])
-    zh = np.minimum(KINDS.z_hi[k], h[m])
-    z = bottom + zl + rnd[1] * np.maximum(zh - zl, 0.0)
-    return np.concatenate([xy, z[:, None]], 1), m, cos_i[m, f]
+    xy = fc[m, f] + tang * (np.concatenate(parts["u"]) * ln[m, f])[:, None]
+    z = bottom_all[m] + np.concatenate(parts["z"])
+    return {"p": np.concatenate([xy, z[:, None]], 1), "m": m, "cos_i": cos_f[m, f], "off": np.concatenate(parts["off"]),
+            "aspect": np.concatenate(parts["aspect"]), "vfac": np.concatenate(parts["vfac"]),
+            "side": np.concatenate(parts["side"])}
 
 
 def _facing(center: np.ndarray, size: np.ndarray, yaw: np.ndarray, sw: np.ndarray, R: np.ndarray, o: np.ndarray,
@@ -238,12 +337,24 @@ def _occluded(boxes: BoxTable, bsw: np.ndarray, o: np.ndarray, p: np.ndarray, ps
     return out
 
 
+def _polar(R: np.ndarray, o: np.ndarray, sw: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World points p (N,3) of sweeps sw -> range (m), azimuth, elevation (rad) in their sensor's frame."""
+    q = np.einsum("nji,nj->ni", R[sw], p - o[sw])
+    r = np.sqrt(np.sum(q * q, 1))
+    az = _atan2(q[:, 1], q[:, 0])
+    el = np.arcsin(np.clip(q[:, 2] / np.maximum(r, 1e-6), -1, 1).astype(np.float32)).astype(np.float64)
+    return r, az, el
+
+
 def simulate_sweeps(boxes: BoxTable, bsw: np.ndarray, world_from_sensor: np.ndarray, v_sensor: np.ndarray,
-                    sensor: SensorInfo, model: RadarModel, rng: np.random.Generator) -> SweepDetections:
+                    sensor: SensorInfo, model: RadarModel, rng: np.random.Generator,
+                    road: Road | None = None) -> SweepDetections:
     """Detections of K sweeps of one sensor.
 
     boxes: world frame, each at its sweep's capture time, sorted by bsw (M,) = sweep index;
     world_from_sensor (K,4,4) sensor poses at capture; v_sensor (K,3) world velocity of the sensor (m/s).
+    road: the ground (surface clutter and the ground under targets for the elevation ambiguity);
+    None: no surface clutter, flat ground at z = 0.
     """
     K = len(world_from_sensor)
     R, o = world_from_sensor[:, :3, :3], world_from_sensor[:, :3, 3]
@@ -254,24 +365,86 @@ def simulate_sweeps(boxes: BoxTable, bsw: np.ndarray, world_from_sensor: np.ndar
     idx = np.nonzero(near)[0]
     near[idx] = _facing(boxes.center[idx], boxes.size[idx], boxes.yaw[idx], bsw[idx], R, o, half_az)
     bx, bsw = boxes.select(near), bsw[near]
-    p, m, cos_i = scatterers(bx, o[bsw], rng)
+    sc = scatterers(bx, o[bsw], rng)
+    m = sc["m"]
     sw = bsw[m]
-    q = np.einsum("nji,nj->ni", R[sw], p - o[sw])  # sensor frame
-    r = np.sqrt(np.sum(q * q, 1))
-    az = _atan2(q[:, 1], q[:, 0])
-    el = np.arcsin(np.clip(q[:, 2] / np.maximum(r, 1e-6), -1, 1).astype(np.float32)).astype(np.float64)
+    r, az, el = _polar(R, o, sw, sc["p"])
     inside = (np.abs(az) <= half_az) & (np.abs(el) <= half_el) & (r <= rmax) & (r > 0.5)
-    p, m, cos_i, r, az, el, sw = p[inside], m[inside], cos_i[inside], r[inside], az[inside], el[inside], sw[inside]
+    pairs = None
+    if model.ghosts:
+        faces = ghosts.reflector_faces(bx, bsw, o, rmax)
+        lab = np.nonzero(bx.labelled)[0]
+        oi, fi = ghosts.pair_objects(faces, bx.center[lab, :2], bsw[lab], o, K)
+        row_of = np.full(len(bx), -1, np.int64)
+        row_of[lab] = np.arange(len(lab))
+        src = np.where(sc["off"] > VEH_BODY_DB, row_of[m], -1)  # dominant centres only
+        src = np.where(np.isin(src, oi), src, -1)
+        pairs = (faces, oi, fi)
+        need = np.nonzero(inside | (src >= 0))[0]
+    else:
+        need = np.nonzero(inside)[0]
+    m, sw, r, az, el, inside = m[need], sw[need], r[need], az[need], el[need], inside[need]
+    p = sc["p"][need]
     kind = bx.kind[m].astype(np.int64)
-    n = len(m)
-    rnd = rng.standard_normal(size=n)
-    rcs = (bx.rcs[m] + rnd * KINDS.rcs_sigma[kind]
-           + KINDS.aspect[kind] * 10.0 * np.log10(np.maximum(cos_i, 0.05).astype(np.float32)))
+    # RCS of every scatterer this sweep (dB): object mean + centre offset + spread + aspect + Swerling
+    cos_i = np.maximum(sc["cos_i"][need], 0.05)
+    side = sc["side"][need]
+    rcs = (bx.rcs[m] + sc["off"][need] + clutter.texture_db(KINDS.rcs_sigma[kind], rng)
+           + sc["aspect"][need] * 10.0 * np.log10(cos_i.astype(np.float32))
+           + np.where(side, VEH_FLASH_DB * cos_i ** VEH_FLASH_POWER, 0.0)
+           + fluctuate_db(KINDS.swerling_dof[kind], rng))
+    vel = sc["vfac"][need][:, None] * bx.velocity[m]
+    prov = np.where(kind <= CYCLIST, OBJECT, CLUTTER).astype(np.int8)
+    oid = bx.oid[m].astype(np.int64)
+    cols = {"p": [p[inside]], "vel": [vel[inside]], "rcs": [rcs[inside]], "sw": [sw[inside]], "prov": [prov[inside]],
+            "via": [np.full(int(inside.sum()), -1, np.int64)], "oid": [oid[inside]], "los_p": [p[inside]],
+            "los_own": [oid[inside]], "r": [r[inside]], "az": [az[inside]], "el": [el[inside]]}
+
+    def append(**kw: np.ndarray) -> None:
+        for k, v in kw.items():
+            cols[k].append(v)
+
+    if pairs is not None and len(pairs[1]):
+        faces, oi, fi = pairs
+        # every dominant centre of a paired object, once per pairing face
+        sm = src[need]
+        s_order = np.argsort(sm, kind="stable")
+        s_sorted = sm[s_order]
+        first = np.searchsorted(s_sorted, oi, side="left")
+        cnt = np.searchsorted(s_sorted, oi, side="right") - first
+        pf = np.repeat(fi, cnt)
+        ps = s_order[np.repeat(first - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))]
+        f2, n2 = faces["f"][pf], faces["n"][pf]
+        gp, gv = ghosts.mirror(p[ps], vel[ps], f2, n2)
+        spec, frac = ghosts.specular_points(o[sw[ps]], gp, f2, n2)
+        along = np.sum((spec[:, :2] - f2) * faces["t"][pf], 1)
+        g_sw = sw[ps]
+        gr, gaz, gel = _polar(R, o, g_sw, gp)
+        okg = np.nonzero((frac > 0) & (frac < 1) & (np.abs(along) <= faces["half"][pf]) & (np.abs(gaz) <= half_az)
+                         & (np.abs(gel) <= half_el) & (gr <= rmax))[0]
+        ps, pf = ps[okg], pf[okg]
+        ng = len(ps)
+        g_via = bx.oid[faces["row"][pf]].astype(np.int64)
+        append(p=gp[okg], vel=gv[okg], sw=g_sw[okg], prov=np.full(ng, GHOST, np.int8), via=g_via, oid=oid[ps],
+               los_p=spec[okg], los_own=g_via, r=gr[okg], az=gaz[okg], el=gel[okg],
+               rcs=rcs[ps] - faces["loss"][pf] - ghosts.BISTATIC_LOSS_DB + fluctuate_db(np.full(ng, 2.0), rng))
+    if road is not None and model.clutter_cells > 0:
+        ncl = rng.poisson(model.clutter_cells, size=K)
+        cl = clutter.surface_cells(road, o, R, np.repeat(np.arange(K), ncl), half_az, rmax, model.res_range_m,
+                                   model.res_az_rad, rng)
+        cr, caz, cel = _polar(R, o, cl["sweep"], cl["p"])
+        okc = np.nonzero((np.abs(cel) <= half_el) & (np.abs(caz) <= half_az) & (cr <= rmax) & (cr > 0.5))[0]
+        nc = len(okc)
+        append(p=cl["p"][okc], vel=np.zeros((nc, 3)), rcs=cl["rcs"][okc], sw=cl["sweep"][okc],
+               prov=np.full(nc, CLUTTER, np.int8), via=np.full(nc, -1, np.int64), oid=np.full(nc, -1, np.int64),
+               los_p=cl["p"][okc], los_own=np.full(nc, -1, np.int64), r=cr[okc], az=caz[okc], el=cel[okc])
+    p, vel, rcs, sw, prov, via, oid, los_p, los_own, r, az, el = (
+        np.concatenate(cols[k]) for k in ("p", "vel", "rcs", "sw", "prov", "via", "oid", "los_p", "los_own", "r", "az", "el"))
     u_true = (p - o[sw]) / np.maximum(r, 1e-6)[:, None]
-    dop_true = np.sum((bx.velocity[m] - v_sensor[sw]) * u_true, 1)
+    dop_true = np.sum((vel - v_sensor[sw]) * u_true, 1)
     loss = model.antenna_loss_db * ((az / half_az) ** 2 + (el / half_el) ** 2) / 2
     snr = rcs - 40.0 * np.log10(np.maximum(r, 0.5).astype(np.float32)) + model.snr_offset_db - loss
-    # one peak per resolution cell (sweep, range, azimuth, doppler): the strongest scatterer
+    # one peak per resolution cell (sweep, range, azimuth, doppler): the strongest return
     key = ((sw.astype(np.int64) * 1024 + np.round(r / model.res_range_m).astype(np.int64)) * 512
            + np.round((az + np.pi) / model.res_az_rad).astype(np.int64)) * 1024 \
         + np.round(dop_true / model.res_doppler).astype(np.int64) % 1024
@@ -282,34 +455,39 @@ def simulate_sweeps(boxes: BoxTable, bsw: np.ndarray, world_from_sensor: np.ndar
     pd = 1.0 / (1.0 + np.exp((-snr[sel] / model.snr_width_db).astype(np.float32)))
     det = sel[rng.uniform(size=len(sel)) < pd]
     # occlusion multiplies Pd by the occluder's transmission: test only the drawn detections
-    trans = _occluded(bx, bsw, o, p[det], sw[det], bx.oid[m[det]], model.occlusion_tol_m)
+    trans = _occluded(bx, bsw, o, los_p[det], sw[det], los_own[det], model.occlusion_tol_m)
     det = det[rng.uniform(size=len(det)) < trans]
     nd = len(det)
+    # elevation ambiguity: the ground image of a low target, within one elevation beam of it
+    el_t = el[det]
+    if model.el_ambiguity > 0 and nd:
+        pz = p[det]
+        zg = road.height(pz[:, 0], pz[:, 1]).astype(np.float64) if road is not None else np.zeros(nd)
+        hgt = np.maximum(pz[:, 2] - zg, 0.0)
+        sep = 2.0 * hgt / np.maximum(r[det], 0.5)  # angle between the direct and the ground-image path (rad)
+        p_amb = model.el_ambiguity * np.clip(1.0 - sep / model.el_beam_rad, 0.0, 1.0)
+        flip = (rng.uniform(size=nd) < p_amb) & (prov[det] != CLUTTER)
+        zi = 2.0 * zg - pz[:, 2]
+        el_img = np.arcsin(np.clip((zi - o[sw[det], 2]) / np.maximum(r[det], 0.5), -1, 1))
+        el_t = np.where(flip, el_img, el_t)
     noise = rng.standard_normal(size=(5, nd))
     r_m = r[det] + model.sigma_range_m * noise[0]
     az_m = az[det] + model.sigma_az_rad * noise[1]
-    el_m = el[det] + model.sigma_el_rad * noise[2]
+    el_m = el_t + model.sigma_el_rad * noise[2]
     dop = dop_true[det] + model.sigma_doppler * noise[3]
     rcs_m = rcs[det] + model.sigma_rcs_db * noise[4]
     snr_d = snr[det]
-    oid = bx.oid[m[det]].astype(np.int64)
-    dsw = sw[det]
-    # false alarms: Poisson per sweep, uniform in range / azimuth / elevation
-    nfa_k = rng.poisson(model.false_alarms, size=K)
-    fsw = np.repeat(np.arange(K), nfa_k)
-    nfa = len(fsw)
-    fu = rng.uniform(size=(5, nfa))
-    fr = 1.0 + fu[0] * (rmax - 1.0)
-    faz = (2 * fu[1] - 1) * half_az
-    fel = (2 * fu[2] - 1) * half_el
-    frcs = model.fa_rcs_mean + model.fa_rcs_sigma * rng.standard_normal(size=nfa)
-    fdir = np.einsum("nij,nj->ni", R[fsw], _dirs(faz, fel))
-    static_dop = -np.sum(fdir * v_sensor[fsw], 1) + 0.2 * rng.standard_normal(size=nfa)
-    fdop = np.where(fu[3] < model.fa_random_doppler, -20.0 + 40.0 * fu[4], static_dop)
-    fsnr = frcs - 40.0 * np.log10(fr) + model.snr_offset_db
-    r_m, az_m, el_m = np.concatenate([r_m, fr]), np.concatenate([az_m, faz]), np.concatenate([el_m, fel])
-    dop, rcs_m, snr_d = np.concatenate([dop, fdop]), np.concatenate([rcs_m, frcs]), np.concatenate([snr_d, fsnr])
-    oid, dsw = np.concatenate([oid, np.full(nfa, -1, np.int64)]), np.concatenate([dsw, fsw])
+    oid_d, dsw, prov_d, via_d = oid[det], sw[det], prov[det], via[det]
+    # false alarms of the CFAR noise floor
+    fa = clutter.noise_peaks(rng.poisson(model.false_alarms, size=K), half_az, half_el, rmax, model.snr_offset_db,
+                             model.antenna_loss_db, model.v_min, model.v_max, model.fa_excess_db, rng)
+    nfa = len(fa["sweep"])
+    r_m, az_m, el_m = np.concatenate([r_m, fa["r"]]), np.concatenate([az_m, fa["az"]]), np.concatenate([el_m, fa["el"]])
+    dop, rcs_m = np.concatenate([dop, fa["doppler"]]), np.concatenate([rcs_m, fa["rcs"]])
+    snr_d = np.concatenate([snr_d, fa["snr"]])
+    oid_d, dsw = np.concatenate([oid_d, np.full(nfa, -1, np.int64)]), np.concatenate([dsw, fa["sweep"]])
+    prov_d = np.concatenate([prov_d, np.full(nfa, FALSE_ALARM, np.int8)])
+    via_d = np.concatenate([via_d, np.full(nfa, -1, np.int64)])
     ok = (np.abs(az_m) <= half_az) & (np.abs(el_m) <= half_el) & (r_m <= rmax) & (r_m > 0.3)
     idx = np.nonzero(ok)[0]
     # per-sweep cap: the strongest detections of each sweep
@@ -317,16 +495,18 @@ def simulate_sweeps(boxes: BoxTable, bsw: np.ndarray, world_from_sensor: np.ndar
     ssw = dsw[order]
     start = np.searchsorted(ssw, ssw, side="left")
     idx = np.sort(order[(np.arange(len(order)) - start) < model.cap])
-    r_m, az_m, el_m, dop, rcs_m, oid, dsw = (a[idx] for a in (r_m, az_m, el_m, dop, rcs_m, oid, dsw))
+    r_m, az_m, el_m, dop, rcs_m, oid_d, dsw, prov_d, via_d = (
+        a[idx] for a in (r_m, az_m, el_m, dop, rcs_m, oid_d, dsw, prov_d, via_d))
+    dop = wrap_doppler(dop, model.v_min, model.v_max)  # what the sensor reports
     u_w = np.einsum("nij,nj->ni", R[dsw], _dirs(az_m, el_m))
     xyz = o[dsw] + u_w * r_m[:, None]
     dop_comp = dop + np.sum(u_w * v_sensor[dsw], 1)
     return SweepDetections(xyz=xyz, doppler=dop, doppler_comp=dop_comp, rcs=rcs_m, azimuth=az_m, elevation=el_m,
-                           oid=oid, sweep=dsw)
+                           oid=oid_d, sweep=dsw, provenance=prov_d, via=via_d)
 
 
 def simulate_sweep(boxes: BoxTable, world_from_sensor: np.ndarray, v_sensor: np.ndarray, sensor: SensorInfo,
-                   model: RadarModel, rng: np.random.Generator) -> SweepDetections:
+                   model: RadarModel, rng: np.random.Generator, road: Road | None = None) -> SweepDetections:
     """One sweep (boxes at its capture time; world_from_sensor (4,4); v_sensor (3,))."""
     return simulate_sweeps(boxes, np.zeros(len(boxes), np.int64), np.asarray(world_from_sensor)[None],
-                           np.asarray(v_sensor, dtype=np.float64)[None], sensor, model, rng)
+                           np.asarray(v_sensor, dtype=np.float64)[None], sensor, model, rng, road)

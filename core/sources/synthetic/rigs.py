@@ -39,6 +39,22 @@ _NUSCENES5 = [
 ]
 
 
+# unambiguous doppler interval [v_min, v_max) (m/s, positive = moving away) per radar. paper8: long-range
+# front / rear radars +-60 m/s, corner and side radars (shorter chirps traded for range resolution)
+# +-35 m/s, so oncoming highway traffic wraps in the corners. nuscenes5: the ARS 408-21 datasheet's
+# -400..+200 km/h with "+" approaching, i.e. -55.6..+111.1 m/s here.
+DOPPLER_INTERVAL = {
+    "paper8": {"radar_front": (-60.0, 60.0), "radar_rear": (-60.0, 60.0)},
+    "nuscenes5": {},
+}
+DEFAULT_INTERVAL = {"paper8": (-35.0, 35.0), "nuscenes5": (-55.6, 111.1)}
+
+
+def doppler_interval(rig: str, sensor_name: str) -> tuple[float, float]:
+    """The unambiguous doppler interval (m/s) of one radar of a rig."""
+    return DOPPLER_INTERVAL[rig].get(sensor_name, DEFAULT_INTERVAL[rig])
+
+
 def _info(row, kind: str = "radar") -> SensorInfo:
     name, x, y, z, yaw, fa, fe, rng, rate = row
     T = geometry.se3(geometry.rot_z(np.deg2rad(yaw)), [x, y, z])

@@ -8,9 +8,11 @@ not depend on the access order, and kept in memory (and in ``cache_dir`` when gi
 
 from __future__ import annotations
 
+import hashlib
 import os
 import threading
 from collections import OrderedDict
+from dataclasses import replace
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -20,7 +22,7 @@ from core.errors import DataError
 from core.sources.synthetic.labels import RADAR_WINDOW_S, drivable_polygons, make_labels
 from core.sources.synthetic.lidar import PRESETS, LidarPreset, simulate_lidar
 from core.sources.synthetic.radar import RIG_MODELS, RadarModel, SweepDetections, simulate_sweeps
-from core.sources.synthetic.rigs import RIGS, make_rig, sweep_times
+from core.sources.synthetic.rigs import RIGS, doppler_interval, make_rig, sweep_times
 from core.sources.synthetic.world import RADAR_LEAD_S, SCENARIOS, World, build_world, rng_for
 from core.types import Boxes, Frame, LidarSweep, MemorySequence, RadarPoints, SensorInfo
 
@@ -33,9 +35,11 @@ _BATCH = 32  # radar sweeps simulated together (fixed: the random streams depend
 
 
 def generate_radar(world: World, sensors: list[SensorInfo], model: RadarModel, t_start: float,
-                   t_end: float) -> tuple[RadarPoints, np.ndarray]:
-    """All radar sweeps of the drive in (t_start, t_end]: world-frame detections sorted by time, and
-    the world object id of each detection's source (-1: false alarm)."""
+                   t_end: float, rig: str | None = None) -> tuple[RadarPoints, np.ndarray, np.ndarray]:
+    """All radar sweeps of the drive in (t_start, t_end]: world-frame detections sorted by time (with
+    their ``provenance``), the world object id of each detection's source (-1: surface clutter or
+    false alarm; a ghost: the mirrored object) and the reflector id of each ghost (-1 otherwise).
+    rig: the rig name, for each radar's unambiguous doppler interval (None: the model's)."""
     radars = [i for i, s in enumerate(sensors) if s.kind == "radar"]
     prng = rng_for(world.seed, world.scenario, 5)
     phases = {i: float(prng.uniform(0.0, 1.0 / sensors[i].rate_hz)) for i in radars}
@@ -45,6 +49,10 @@ def generate_radar(world: World, sensors: list[SensorInfo], model: RadarModel, t
         times = sweep_times(s, t_start, t_end, phases[si])
         if len(times) == 0:
             continue
+        m_s = model
+        if rig is not None:
+            v_min, v_max = doppler_interval(rig, s.name)
+            m_s = replace(model, v_min=v_min, v_max=v_max)
         T = world.ego_poses(times) @ s.rig_from_sensor
         Tp = world.ego_poses(times + _EPS_T) @ s.rig_from_sensor
         Tm = world.ego_poses(times - _EPS_T) @ s.rig_from_sensor
@@ -53,19 +61,35 @@ def generate_radar(world: World, sensors: list[SensorInfo], model: RadarModel, t
         for b0 in range(0, len(times), _BATCH):
             sl = slice(b0, b0 + _BATCH)
             boxes, bsw = world.boxes_batch(times[sl], T[sl, :3, 3], s.max_range_m)
-            det = simulate_sweeps(boxes, bsw, T[sl], vel[sl], s, model, model_rng)
+            det = simulate_sweeps(boxes, bsw, T[sl], vel[sl], s, m_s, model_rng, road=world.road)
             parts.append((si, times[sl][det.sweep], det))
     if not parts:
-        return RadarPoints.empty(), np.zeros(0, np.int64)
+        return RadarPoints.empty(), np.zeros(0, np.int64), np.zeros(0, np.int64)
     t_all = np.concatenate([p[1] for p in parts])
     sensor = np.concatenate([np.full(len(p[2]), p[0], np.uint8) for p in parts])
     cat = {k: np.concatenate([getattr(p[2], k) for p in parts]) for k in
-           ("xyz", "doppler", "doppler_comp", "rcs", "azimuth", "elevation", "oid")}
+           ("xyz", "doppler", "doppler_comp", "rcs", "azimuth", "elevation", "oid", "provenance", "via")}
     order = np.lexsort((sensor, t_all))
     pts = RadarPoints(xyz=cat["xyz"][order], doppler=cat["doppler"][order], doppler_comp=cat["doppler_comp"][order],
                       rcs=cat["rcs"][order], azimuth=cat["azimuth"][order], elevation=cat["elevation"][order],
-                      t=t_all[order], sensor=sensor[order])
-    return pts, cat["oid"][order]
+                      t=t_all[order], sensor=sensor[order], provenance=cat["provenance"][order])
+    return pts, cat["oid"][order], cat["via"][order]
+
+
+def world_fingerprint() -> str:
+    """A digest of this package's code (every module of the synthetic world): caches of generated or
+    prepared data keyed by it are not reused once the world changes."""
+    global _FINGERPRINT
+    if _FINGERPRINT is None:
+        h = hashlib.sha1()
+        for f in sorted(Path(__file__).resolve().parent.glob("*.py")):
+            h.update(f.name.encode())
+            h.update(f.read_bytes())
+        _FINGERPRINT = h.hexdigest()[:12]
+    return _FINGERPRINT
+
+
+_FINGERPRINT: str | None = None
 
 
 def _atomic_savez(path: Path, **arrays: np.ndarray) -> None:
@@ -87,16 +111,19 @@ class SyntheticSequence(MemorySequence):
     """A MemorySequence whose frames are simulated on first access (thread-safe) and cached.
 
     Extra attributes: ``world`` (the generating World), ``radar_oid`` (N,) source object id of
-    each detection (-1 false alarm), ``lidar_preset``, ``cache_path`` (or None),
+    each detection (-1 surface clutter and false alarms; a ghost: the object it mirrors),
+    ``radar_via`` (N,) the reflector's object id of each ghost (-1 otherwise; provenance is
+    ``radar.provenance``), ``lidar_preset``, ``cache_path`` (or None),
     ``max_frames_in_memory`` (LRU bound on built frames kept in memory; evicted frames come back
     from ``cache_path`` or are rebuilt identically).
     """
 
     def __init__(self, *, name: str, sensors: list[SensorInfo], radar: RadarPoints, radar_oid: np.ndarray,
-                 world: World, frame_times: np.ndarray, pose_times: np.ndarray, pose_matrices: np.ndarray,
+                 radar_via: np.ndarray, world: World, frame_times: np.ndarray, pose_times: np.ndarray, pose_matrices: np.ndarray,
                  lidar_preset: LidarPreset, cache_path: Path | None = None) -> None:
         self.world = world
         self.radar_oid = radar_oid
+        self.radar_via = radar_via
         self.lidar_preset = lidar_preset
         self.cache_path = cache_path
         self._frame_times = np.asarray(frame_times, dtype=np.float64)
@@ -229,7 +256,8 @@ def _check(scenario: str, seed, duration_s, rig: str, lidar_beams) -> tuple[int,
 
 
 def cache_key(scenario: str, seed: int, duration_s: float, rig: str, lidar_beams: int) -> str:
-    return f"synthetic_{scenario}_seed{seed}_{duration_s:g}s_{rig}_l{lidar_beams}_v{CACHE_VERSION}"
+    """Folder name of one drive's cache: its parameters and the world's code fingerprint."""
+    return f"synthetic_{scenario}_seed{seed}_{duration_s:g}s_{rig}_l{lidar_beams}_v{CACHE_VERSION}_{world_fingerprint()}"
 
 
 def make_sequence(scenario: str = "urban", seed: int = 0, duration_s: float = 20.0, rig: str = "paper8",
@@ -253,7 +281,7 @@ def make_sequence(scenario: str = "urban", seed: int = 0, duration_s: float = 20
     pose_matrices = world.ego_poses(pose_times)
     key = cache_key(scenario, seed, duration_s, rig, lidar_beams)
     cache_path = None
-    radar = oid = None
+    radar = oid = via = None
     if cache_dir is not None:
         cache_path = Path(cache_dir) / key
         try:
@@ -263,21 +291,23 @@ def make_sequence(scenario: str = "urban", seed: int = 0, duration_s: float = 20
         z = _load_npz(cache_path / "radar.npz") if (cache_path / "radar.npz").exists() else None
         if z is not None:
             radar = RadarPoints(xyz=z["xyz"], doppler=z["doppler"], doppler_comp=z["doppler_comp"], rcs=z["rcs"],
-                                azimuth=z["azimuth"], elevation=z["elevation"], t=z["t"], sensor=z["sensor"])
-            oid = z["oid"]
+                                azimuth=z["azimuth"], elevation=z["elevation"], t=z["t"], sensor=z["sensor"],
+                                provenance=z["provenance"])
+            oid, via = z["oid"], z["via"]
     if radar is None:
-        radar, oid = generate_radar(world, sensors, RIG_MODELS[rig], t_start, t_end)
+        radar, oid, via = generate_radar(world, sensors, RIG_MODELS[rig], t_start, t_end, rig)
         if cache_path is not None:
             try:
                 _atomic_savez(cache_path / "radar.npz", xyz=radar.xyz, doppler=radar.doppler,
                               doppler_comp=radar.doppler_comp, rcs=radar.rcs, azimuth=radar.azimuth,
-                              elevation=radar.elevation, t=radar.t, sensor=radar.sensor, oid=oid)
+                              elevation=radar.elevation, t=radar.t, sensor=radar.sensor, oid=oid,
+                              provenance=radar.provenance, via=via)
             except OSError:
                 pass
     name = f"synthetic-{scenario}-seed{seed}-{rig}-l{lidar_beams}"
-    return SyntheticSequence(name=name, sensors=sensors, radar=radar, radar_oid=oid, world=world,
+    return SyntheticSequence(name=name, sensors=sensors, radar=radar, radar_oid=oid, radar_via=via, world=world,
                              frame_times=frame_times, pose_times=pose_times, pose_matrices=pose_matrices,
                              lidar_preset=PRESETS[lidar_beams], cache_path=cache_path)
 
 
-__all__ = ["make_sequence", "SyntheticSequence", "generate_radar", "cache_key"]
+__all__ = ["make_sequence", "SyntheticSequence", "generate_radar", "cache_key", "world_fingerprint"]
