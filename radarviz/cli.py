@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "inspect-bag": ("radarviz.commands.inspect_bag", "list a bag's topics and propose a mapping"),
     "export-labels": ("radarviz.commands.export_labels", "write a session's corrected labels"),
     "session": ("radarviz.commands.session", "create or copy a session folder"),
+    "world-stats": ("radarviz.commands.world_stats", "radar statistics of synthetic drives (RCS, clutter, ghosts, cutoffs)"),
 }
 
 

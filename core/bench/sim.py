@@ -2,11 +2,13 @@
 
 Times (wall clock, this machine, in the same run as the matmul reference):
   * full generation (radar of the whole drive + every LiDAR frame + labels) of a 20 s drive:
-    urban / paper8 / 32 beams (the issue's target: <= 30 s), highway / paper8, urban / nuscenes5;
+    urban / paper8 / 32 beams (target: <= 10 s), highway / paper8, urban / nuscenes5;
   * one 32-beam and one 128-beam LiDAR sweep (median over frames);
   * the vectorised box ray caster against a straightforward per-ray Python loop on the same rays
     (ratio), with the largest disagreement between the two.
-Figures: detections per second per sensor, points per sweep, labels per frame.
+Figures: detections per second per sensor, points per sweep, labels per frame, the share of
+detections by provenance (object, clutter, ghost, false alarm). The radar statistics beside
+published figures are ``radarviz world-stats`` (core.bench.world_stats).
 ``--quick`` shortens the drives to 4 s (smoke run).
 """
 
@@ -34,12 +36,14 @@ def _generate(scenario: str, rig: str, beams: int, duration: float) -> dict:
     per_sensor = np.bincount(seq.radar.sensor, minlength=len(seq.radar_sensors))[: len(seq.radar_sensors)] / span
     pts = [len(seq[i].lidar) for i in range(len(seq))]
     labels = [len(seq[i].boxes) for i in range(len(seq))]
-    fa = float(np.mean(seq.radar_oid == -1)) if len(seq.radar) else 0.0
+    prov = seq.radar.provenance
+    share = np.bincount(prov, minlength=4) / max(len(prov), 1)  # object, clutter, ghost, false alarm
     return {"case": f"{scenario}/{rig}/{beams}b/{duration:g}s", "total_s": total, "cpu_s": cpu, "radar_s": t_radar,
             "lidar_labels_s": total - t_radar, "frames": len(seq), "detections": len(seq.radar),
             "det_per_s_per_sensor": float(per_sensor.mean()), "det_per_s_min": float(per_sensor.min()),
             "det_per_s_max": float(per_sensor.max()), "points_per_sweep": float(np.mean(pts)),
-            "labels_per_frame": float(np.mean(labels)), "false_alarm_share": fa}
+            "labels_per_frame": float(np.mean(labels)), "object_share": float(share[0]),
+            "clutter_share": float(share[1]), "ghost_share": float(share[2]), "false_alarm_share": float(share[3])}
 
 
 def _sweep_timing(beams: int, repeats: int) -> tuple[dict, object]:
@@ -113,10 +117,11 @@ def main(args: argparse.Namespace) -> int:
         print(f"  generated {gen[-1]['case']} in {gen[-1]['total_s']:.1f} s")
     print_table("synthetic drive, full generation (radar + all LiDAR frames + labels)", gen,
                 ["case", "total_s", "cpu_s", "radar_s", "lidar_labels_s", "frames", "detections", "det_per_s_per_sensor",
-                 "det_per_s_min", "det_per_s_max", "points_per_sweep", "labels_per_frame", "false_alarm_share"])
+                 "det_per_s_min", "det_per_s_max", "points_per_sweep", "labels_per_frame", "object_share", "clutter_share",
+                 "ghost_share", "false_alarm_share"])
     target = gen[0]["total_s"]
-    print(f"target: 20 s urban/paper8/32 beams generated in <= 30 s: {target:.1f} s "
-          f"({'met' if target <= 30.0 or quick else 'NOT met'}{', quick run: shorter drive' if quick else ''})")
+    print(f"target: 20 s urban/paper8/32 beams generated in <= 10 s: {target:.1f} s "
+          f"({'met' if target <= 10.0 or quick else 'NOT met'}{', quick run: shorter drive' if quick else ''})")
     sweeps = []
     seq32 = None
     for beams in (32, 128):
