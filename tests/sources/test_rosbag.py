@@ -364,14 +364,16 @@ def test_label_sidecar_with_nan_refused(tmp_path, seq):
     p = rosbag.write(seq, tmp_path / "l", "mcap")
     side = labels_json.sidecar_path(p)
     doc = json.loads(side.read_text())
-    fr = next(f for f in doc["frames"] if f["boxes"])
-    fr["boxes"][0]["center"] = [float("nan"), 0.0, 0.0]
+    i = next(i for i, f in enumerate(doc["frames"]) if f["boxes"])
+    doc["frames"][i]["boxes"][0]["center"] = [float("nan"), 0.0, 0.0]
     side.write_text(json.dumps(doc))
-    with pytest.raises(DataError, match=r"l\.labels\.json: the labelled frame at t=.* has a box with non-finite center"):
+    # the label file's own reader (core.sources.labels_json) refuses it, naming the box
+    with pytest.raises(DataError, match=rf"l\.labels\.json: frames\[{i}\]\.boxes\[0\]\.center is not finite"):
         rosbag.load(p)
+    doc["frames"][i]["boxes"][0]["center"] = [0.0, 0.0, 0.0]
     doc["time_tolerance_s"] = "soon"
     side.write_text(json.dumps(doc))
-    with pytest.raises(DataError, match=r"l\.labels\.json: label sidecar is malformed \(ValueError"):
+    with pytest.raises(DataError, match=r"l\.labels\.json: time_tolerance_s must be a number of seconds"):
         rosbag.load(p)
 
 
