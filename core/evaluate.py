@@ -119,36 +119,25 @@ def prepared_frames(seq: Sequence, cfg: Config, indices: Iterable[int], source: 
                             target=np.asarray(d["occ"], np.uint8), source=source, index=int(i))
 
 
-def make_forward(model, precision: str = "fp32", calib: list[np.ndarray] | None = None) -> Callable:
-    """A callable x (B,5,H,W) float tensor -> output dict of float32 logits, at the given precision.
-
-    int8 builds the statically quantised model with ``core.export.quantize_int8`` (calib: inputs).
-    """
+def make_forward(model, precision: str = "fp32", calib: list[np.ndarray] | None = None,
+                 backend: str = "torch") -> Callable:
+    """A callable x (B,5,H,W) float tensor -> output dict of float32 logit tensors: ``model`` on
+    ``backend`` at ``precision`` through :func:`core.inference.load_session` (calib: int8 inputs)."""
     import torch
 
-    if precision == "fp32":
-        def fwd(x):
-            with torch.inference_mode():
-                return model(x)
-        return fwd
-    if precision == "bf16":
-        def fwd(x):
-            with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
-                out = model(x)
-            return {k: v.float() for k, v in out.items()}
-        return fwd
-    if precision == "int8":
-        from core.export import quantize_int8
+    from core.inference import load_session
 
-        if not calib:
-            raise DataError("int8 needs calibration frames (none were available)")
-        q = quantize_int8(model, [torch.from_numpy(c)[None] for c in calib])
+    precision = precision.lower()
+    if precision not in PRECISIONS:
+        raise DataError(f"precision {precision!r} is not one of {list(PRECISIONS)}")
+    if precision == "int8" and not calib:
+        raise DataError("int8 needs calibration frames (none were available)")
+    session = load_session(model, backend=backend, precision=precision, calib=calib)
 
-        def fwd(x):
-            with torch.inference_mode():
-                return q(x)
-        return fwd
-    raise DataError(f"precision {precision!r} is not one of {list(PRECISIONS)}")
+    def fwd(x):
+        return {k: torch.from_numpy(v) for k, v in session.run(x.detach().cpu().numpy()).items()}
+    fwd.session = session  # type: ignore[attr-defined]
+    return fwd
 
 
 def evaluate_frames(forward: Callable, frames: Iterable[PreparedFrame], cfg: Config, *,
@@ -230,14 +219,122 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--precision", default="fp32", metavar="P[,P...]",
                    help="network precision: fp32, bf16 or int8; a comma list gives one run per precision "
                         "and checkpoint (e.g. fp32,int8)")
+    p.add_argument("--backend", default="torch", metavar="B[,B...]",
+                   help="inference backend: torch or openvino (pip install radarviz[openvino]); a comma list "
+                        "gives one run per backend, precision and checkpoint, side by side with parity "
+                        "against PyTorch fp32")
     p.add_argument("--calib-frames", type=int, default=8, metavar="N",
-                   help="int8: frames (inputs only) for calibration, taken from the first source")
+                   help="int8: frames (inputs only) for calibration, from the first source, outside the "
+                        "evaluated frames where it has any")
+    p.add_argument("--parity-out", default=None, metavar="FILE",
+                   help="also write a parity record (radarviz-parity/1 JSON; the app reads "
+                        "<checkpoint stem>.parity.json beside a checkpoint to pick its default)")
     p.add_argument("--min-score", type=float, default=DEFAULT_MIN_SCORE,
                    help="score floor of the decoded boxes for AP (F-score uses the checkpoint's thresholds)")
     p.add_argument("--labels", default=None, metavar="FILE",
                    help="corrected labels (radarviz-labels/1 JSON, e.g. from radarviz export-labels) of the one "
                         "--data source; they replace its labels on the frames they list")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+
+
+def _backends(text: str, precisions: list[str]) -> list[str]:
+    """--backend list, checked against what this machine offers (DataError naming what is missing)."""
+    from core.inference import BACKENDS
+
+    names = [x.strip().lower() for x in text.split(",") if x.strip()]
+    if not names:
+        raise DataError(f"--backend {text!r}: give at least one of {list(BACKENDS)}")
+    for b in names:
+        if b not in BACKENDS:
+            raise DataError(f"--backend {b!r} is not one of {list(BACKENDS)}")
+        ok, why = BACKENDS[b].available()
+        if not ok:
+            raise DataError(f"--backend {b}: {why}")
+        missing = [p for p in precisions if p not in BACKENDS[b].precisions()]
+        if missing:
+            raise DataError(f"--backend {b} does not offer {missing} here (it offers {list(BACKENDS[b].precisions())})")
+    return names
+
+
+def _calibration(plan, cfg: Config, n: int) -> tuple[list[np.ndarray], str]:
+    """int8 calibration inputs: n labelled frames of the first source that are not evaluated (spread
+    over the sequence), else the first evaluated ones (said in the returned note)."""
+    seq0, src0, ix0 = plan[0]
+    used = set(ix0)
+    spare = [i for i in range(len(seq0)) if i not in used]
+    if spare:
+        pick = [spare[int(j)] for j in np.linspace(0, len(spare) - 1, min(n, len(spare)))]
+        frames = [f.x for f in prepared_frames(seq0, cfg, dict.fromkeys(pick), src0)]
+        if frames:
+            return frames, f"{len(frames)} frames of {src0} outside the evaluated ones"
+    frames = [f.x for f in prepared_frames(seq0, cfg, ix0[:n], src0)]
+    return frames, f"{len(frames)} of the evaluated frames of {src0} (no other labelled frames)"
+
+
+def _compared_forward(model, backend: str, precision: str, calib):
+    """(forward for evaluate_frames, ParityAccumulator against PyTorch fp32 eager, latencies in ms)."""
+    import torch
+
+    from core.inference import load_session
+    from core.inference.parity import ParityAccumulator
+
+    session = load_session(model, backend=backend, precision=precision, calib=calib)
+    acc, latency = ParityAccumulator(), []
+
+    def fwd(x):
+        xn = x.detach().cpu().numpy()
+        out, ms = session.infer(xn)
+        latency.append(ms)
+        with torch.inference_mode():
+            ref = {k: v.float().numpy() for k, v in model(x).items()}
+        acc.process(ref, out)
+        return {k: torch.from_numpy(v) for k, v in out.items()}
+    fwd.session = session  # type: ignore[attr-defined]
+    return fwd, acc, latency
+
+
+def _pooled_f(det: dict, cls: str) -> float:
+    """F-score of one class over all range bins (from the TP/FP/FN counts at the checkpoint's thresholds)."""
+    c = det["counts"][cls]
+    tp = sum(v["tp"] for v in c.values())
+    fp = sum(v["fp"] for v in c.values())
+    fn = sum(v["fn"] for v in c.values())
+    return 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else float("nan")
+
+
+def _parity_entry(r: dict) -> dict:
+    return {"backend": r["backend"], "precision": r["precision"], "latency_ms": r["latency_ms"],
+            "vehicle_ap": r["detection"]["ap"]["vehicle"], "vehicle_f": _pooled_f(r["detection"], "vehicle"),
+            "map": r["detection"]["map"], "freespace_iou": r["freespace"]["iou"], "parity": r["parity"],
+            "n_frames": r["n_frames"]}
+
+
+def _print_parity(runs: list[dict]) -> None:
+    """The side-by-side table: outputs against PyTorch fp32 and the metrics against the torch fp32 run."""
+    from core.bench.common import print_table
+    from core.inference.choice import TOLERANCE, passes
+
+    rows = []
+    for r in runs:
+        e = _parity_entry(r)
+        ref = next((_parity_entry(q) for q in runs if q["checkpoint"] == r["checkpoint"]
+                    and (q["backend"], q["precision"]) == ("torch", "fp32")), None)
+        h = r["parity"]["heads"]
+        row = {"run": r["name"], "fwd ms": e["latency_ms"],
+               "cls max|rel": f"{h['cls']['max_abs']:.2g}|{h['cls']['rel']:.1e}",
+               "reg max|rel": f"{h['reg']['max_abs']:.2g}|{h['reg']['rel']:.1e}",
+               "occ max|rel": f"{h['occ']['max_abs']:.2g}|{h['occ']['rel']:.1e}",
+               "prob max": r["parity"]["cls_prob_max_abs"], "p_occ max": r["parity"]["p_occ_max_abs"],
+               "veh AP": e["vehicle_ap"], "veh F": e["vehicle_f"], "fs IoU": e["freespace_iou"]}
+        if ref is not None:
+            row.update({"dAP": e["vehicle_ap"] - ref["vehicle_ap"], "dF": e["vehicle_f"] - ref["vehicle_f"],
+                        "dIoU": e["freespace_iou"] - ref["freespace_iou"],
+                        "parity": "pass" if passes(e, ref) else "FAIL"})
+        rows.append(row)
+    print_table(f"parity against PyTorch fp32 (outputs: max abs | relative error per head over the frames; "
+                f"metrics: differences to the torch fp32 run, pass = each within {TOLERANCE})", rows,
+                ["run", "fwd ms", "cls max|rel", "reg max|rel", "occ max|rel", "prob max", "p_occ max",
+                 "veh AP", "dAP", "veh F", "dF", "fs IoU", "dIoU", "parity"])
 
 
 def _progress_line(i: int, n: int, name: str) -> None:
@@ -255,10 +352,11 @@ def run(args: argparse.Namespace) -> int:
         raise DataError(f"--frames must be at least 1, got {args.frames}")
     if args.every < 1:
         raise DataError(f"--every must be at least 1, got {args.every}")
-    precisions = [x.strip() for x in str(args.precision).split(",") if x.strip()]
+    precisions = [x.strip().lower() for x in str(args.precision).split(",") if x.strip()]
     bad = [x for x in precisions if x not in PRECISIONS]
     if bad or not precisions:
         raise DataError(f"--precision {args.precision!r}: each must be one of {list(PRECISIONS)}")
+    backends = _backends(str(getattr(args, "backend", "torch") or "torch"), precisions)
     corrected = None
     if getattr(args, "labels", None):
         from core.sources.relabel import load_corrected_labels
@@ -286,21 +384,25 @@ def run(args: argparse.Namespace) -> int:
     if n_per_model == 0:
         raise DataError("none of the selected frames has labels (nothing to evaluate)",
                         path=", ".join(n for _, n, _ in plan))
-    total = n_per_model * len(models) * len(precisions)
+    settings = [(b, p) for b in backends for p in precisions]
+    total = n_per_model * len(models) * len(settings)
     done = 0
     runs = []
     stems = [p.stem for _, _, p in models]
-    jobs = [(mi, prec) for mi in range(len(models)) for prec in precisions]
-    for mi, precision in jobs:
+    jobs = [(mi, be, prec) for mi in range(len(models)) for be, prec in settings]
+    several = len(settings) > 1
+    calib_note = ""
+    for mi, backend, precision in jobs:
         model, cfg, path = models[mi]
         res = f"{cfg.grid.size_px}x{cfg.grid.size_px}"
         name = f"{stems[mi]} {res}" if stems.count(stems[mi]) == 1 else f"{stems[mi]}#{mi + 1} {res}"
-        if precision != "fp32" or len(precisions) > 1:
+        if backend != "torch" or len(backends) > 1:
+            name += f" {backend}"
+        if precision != "fp32" or several:
             name += f" {precision}"
         calib = None
         if precision == "int8":
-            seq0, src0, ix0 = plan[0]
-            calib = [f.x for f in prepared_frames(seq0, cfg, ix0[: args.calib_frames], src0)]
+            calib, calib_note = _calibration(plan, cfg, args.calib_frames)
 
         def frames() -> Iterator[PreparedFrame]:
             for seq, src, ix in plan:
@@ -310,12 +412,15 @@ def run(args: argparse.Namespace) -> int:
             _progress_line(base + k, total, name)
 
         t0 = time.perf_counter()
-        forward = make_forward(model, precision, calib)
+        forward, parity, latency = _compared_forward(model, backend, precision, calib)
         result = evaluate_frames(forward, frames(), cfg, min_score=args.min_score, progress=tick)
         done += result["n_frames"]
-        runs.append({"name": name, "checkpoint": str(path), "resolution": res, "precision": precision,
+        runs.append({"name": name, "checkpoint": str(path), "resolution": res, "backend": backend,
+                     "precision": precision, "session": forward.session.name,
                      "data": [n for _, n, _ in plan], "frames": {n: ix for _, n, ix in plan},
                      "n_frames": result["n_frames"], "seconds": time.perf_counter() - t0,
+                     "latency_ms": float(np.median(latency)) if latency else float("nan"),
+                     "parity": parity.result(), "calibration": calib_note if precision == "int8" else "",
                      "score_thresholds": list(cfg.model.score_thresholds), "min_score": args.min_score,
                      "detection": result["detection"], "freespace": result["freespace"]})
     meta = {"created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "command": " ".join(sys.argv)}
@@ -325,6 +430,18 @@ def run(args: argparse.Namespace) -> int:
         print(f"{r['name']}: vehicle AP {d['ap']['vehicle']:.3f}, mAP {d['map']:.3f}, free-space IoU "
               f"{f['iou']:.3f}, RDM MAE {f['rdm_mae']:.2f} m, OccNet mIoU {f['occnet']['miou']:.3f} "
               f"({r['n_frames']} frames, {r['seconds']:.1f} s)")
+    _print_parity(runs)
+    if getattr(args, "parity_out", None):
+        from core.inference.choice import write_record
+
+        for mi, (_, _, path) in enumerate(models):
+            entries = [_parity_entry(r) for r in runs if r["checkpoint"] == str(path)]
+            dest = Path(args.parity_out)
+            if len(models) > 1:
+                dest = dest.with_name(f"{dest.stem}-{mi + 1}{dest.suffix}")
+            write_record(dest, str(path), entries, meta={"created_utc": meta["created_utc"],
+                                                         "data": [n for _, n, _ in plan]})
+            print(f"parity record: {dest}")
     print(f"report: {out}", flush=True)
     return 0
 

@@ -1,23 +1,21 @@
-"""``radarviz export``: ONNX export (checked against PyTorch) and INT8 static post-training quantization.
+"""``radarviz export``: the inference form as ONNX (checked against PyTorch), INT8 models, and every
+backend x precision measured on the same held-out frames.
 
     radarviz export --checkpoint CKPT [--out DIR] [--calib-frames N] [--eval-frames M] [--data SOURCE]
-                    [--backend torch|onnxruntime|both]
+                    [--backend torch,openvino,onnxruntime] [--precision fp32,bf16,int8]
 
 Writes into DIR (default ``exports/<checkpoint stem>``), atomically (temp folder, then rename):
-``model.onnx`` (opset 17, dynamic batch axis, outputs cls / reg / occ), ``model_int8.onnx`` when the
-ONNX Runtime quantizer is measured, and ``export.json`` with the parity check, latencies and the fp32
-vs INT8 F-score / AP on the same held-out frames.
+``model.onnx`` (the inference form of :mod:`core.inference.deploy`: batch norm folded, heads as
+convs + DepthToSpace; opset 17, dynamic batch axis, input x, outputs cls / reg / occ),
+``model_int8.onnx`` (ONNX Runtime QDQ int8, what TensorRT takes for explicit int8) when the
+onnxruntime backend is measured, ``model_int8_openvino.xml/.bin`` (NNCF int8 IR) when openvino is,
+and ``export.json`` with the ONNX parity check, every setting's latency (median forward through
+:func:`core.inference.load_session`), its output parity against PyTorch fp32 and its vehicle AP /
+F-score / free-space IoU on the held-out frames.
 
 Inputs for the parity check, calibration and held-out evaluation are *real* frames: the ``--data``
 source (default: the synthetic world, ``synthetic:urban:seed=201``) prepared as for training, the
 first N frames for calibration (inputs only), the following M labelled frames held out.
-
-INT8 (:func:`quantize_int8`): torch.ao FX graph mode static quantization (x86 / oneDNN kernels) of
-the encoder (conv + batch norm + ReLU fused, per-channel weights, histogram observers on the
-activations), with every head kept in fp32: the quantized ConvTranspose2d of this torch build gives
-wrong outputs, and the heads are < 5 % of the FLOPs. The same calibration frames also drive ONNX
-Runtime's ``quantize_static`` (QDQ, per-channel, transposed convs excluded) when the backend is
-``onnxruntime`` or ``both``; the faster of the two that keeps accuracy is reported.
 """
 
 from __future__ import annotations
@@ -25,8 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import warnings
-import time
 from pathlib import Path
 from typing import Callable, Sequence as Seq
 
@@ -36,76 +32,29 @@ from torch import nn
 
 from core.cli import run_cli
 from core.errors import DataError
+from core.inference.deploy import OPSET, OUTPUTS, write_onnx
 
-__all__ = ["add_arguments", "run", "quantize_int8", "export_onnx", "check_onnx", "onnx_int8",
-           "EncoderPart", "Int8Model", "correlation", "OPSET"]
-
-OPSET = 17
-OUTPUTS = ("cls", "reg", "occ")
+__all__ = ["add_arguments", "run", "quantize_int8", "export_onnx", "check_onnx", "onnx_int8", "correlation",
+           "OPSET"]
 
 
-class EncoderPart(nn.Module):
-    """The encoder of an NVRadarNet: x (B,5,H,W) -> (f4 (B,c2,H/4,W/4), f16 (B,c6,H/16,W/16)).
-
-    A traceable module (no input checks) sharing the model's layers; what FX quantizes.
-    """
-
-    def __init__(self, net: nn.Module) -> None:
+class _DictOut(nn.Module):
+    def __init__(self, inner: nn.Module) -> None:
         super().__init__()
-        self.stem, self.block2, self.block3 = net.stem, net.block2, net.block3
-        self.block4, self.block5, self.block6 = net.block4, net.block5, net.block6
-
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        f4 = self.block3(self.block2(self.stem(x)))
-        f16 = self.block6(self.block5(self.block4(f4)))
-        return f4, f16
-
-
-def heads(net: nn.Module, f4: torch.Tensor, f16: torch.Tensor) -> dict[str, torch.Tensor]:
-    """The three heads of an NVRadarNet on float encoder features (as NVRadarNet.forward)."""
-    o = net.occ_mid(net.occ_up1(f16) + net.occ_skip(f4))
-    return {"cls": net.cls_head(f16), "reg": net.reg_head(f16), "occ": net.occ_up2(o)}
-
-
-class Int8Model(nn.Module):
-    """INT8 encoder (a converted FX GraphModule) + fp32 heads; same call and output dict as NVRadarNet."""
-
-    def __init__(self, net: nn.Module, q_encoder: nn.Module) -> None:
-        super().__init__()
-        self.net = net
-        self.q_encoder = q_encoder
-        self.cfg = getattr(net, "cfg", None)
+        self.inner = inner
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
-        if hasattr(self.net, "check_input"):
-            self.net.check_input(x)
-        f4, f16 = self.q_encoder(x)
-        return heads(self.net, f4, f16)
+        return dict(zip(OUTPUTS, self.inner(x)))
 
 
-def quantize_int8(model: nn.Module, calib_inputs: Seq[torch.Tensor], backend: str = "x86") -> Int8Model:
-    """Static post-training INT8 quantization of ``model``'s encoder, calibrated on ``calib_inputs``
-    (each (B,5,H,W) float, real rasterised frames); heads stay fp32. Returns a callable model giving the
-    same {"cls", "reg", "occ"} dict of float logits. The input model is not modified."""
-    import copy
+def quantize_int8(model: nn.Module, calib_inputs: Seq[torch.Tensor]) -> nn.Module:
+    """The PyTorch backend's INT8 model (:func:`core.inference.torch_backend.quantize_int8`: torch.ao
+    FX static quantization of the inference form, oneDNN kernels, logit convs fp32), calibrated on
+    ``calib_inputs`` (each (1,5,H,W) float, real rasterised frames), as a module returning the
+    {"cls", "reg", "occ"} dict of float logits. The input model is not modified."""
+    from core.inference.torch_backend import quantize_int8 as _q
 
-    from torch.ao.quantization import get_default_qconfig_mapping
-    from torch.ao.quantization.quantize_fx import convert_fx, prepare_fx
-
-    if not calib_inputs:
-        raise DataError("INT8 calibration needs at least one input frame")
-    net = copy.deepcopy(model).eval().float()
-    torch.backends.quantized.engine = backend
-    enc = EncoderPart(net).eval()
-    qmap = get_default_qconfig_mapping(backend)
-    example = (calib_inputs[0],)
-    with torch.no_grad(), warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # torch.ao deprecation notices; the API is what this torch offers
-        prepared = prepare_fx(enc, qmap, example)
-        for x in calib_inputs:
-            prepared(x)
-        q_enc = convert_fx(prepared)
-    return Int8Model(net, q_enc).eval()
+    return _DictOut(_q(model, list(calib_inputs))).eval()
 
 
 def correlation(a: torch.Tensor | np.ndarray, b: torch.Tensor | np.ndarray) -> float:
@@ -119,48 +68,25 @@ def correlation(a: torch.Tensor | np.ndarray, b: torch.Tensor | np.ndarray) -> f
 
 # --------------------------------------------------------------------------------------------- ONNX
 
-class _TupleOut(nn.Module):
-    def __init__(self, net: nn.Module) -> None:
-        super().__init__()
-        self.net = net
-
-    def forward(self, x: torch.Tensor):
-        f4, f16 = EncoderPart(self.net)(x)
-        out = heads(self.net, f4, f16)
-        return out["cls"], out["reg"], out["occ"]
-
-
 def export_onnx(model: nn.Module, path: str | Path, size: int, opset: int = OPSET) -> Path:
-    """Write ``model`` as ONNX: input "x" (B,5,size,size) with a dynamic batch axis, outputs cls/reg/occ."""
-    path = Path(path)
-    wrapper = _TupleOut(model).eval()
-    c = getattr(getattr(model, "cfg", None), "in_channels", 5)
-    x = torch.zeros(1, c, size, size)
-    dyn = {"x": {0: "batch"}, **{k: {0: "batch"} for k in OUTPUTS}}
-    # the TorchScript exporter: the torch.export-based one needs onnxscript, which is not a dependency here
-    with torch.no_grad(), warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        torch.onnx.export(wrapper, (x,), str(path), input_names=["x"], output_names=list(OUTPUTS),
-                          opset_version=opset, dynamic_axes=dyn, dynamo=False, do_constant_folding=True)
+    """Write the inference form of ``model`` as ONNX (:func:`core.inference.deploy.write_onnx`) and
+    run the ONNX checker on it."""
     import onnx
 
+    path = write_onnx(model, path, size, opset)
     onnx.checker.check_model(str(path))
     return path
 
 
 def _ort_session(path: str | Path, threads: int | None = None):
-    import onnxruntime as ort
+    from core.inference.onnxruntime_backend import ort_session
 
-    so = ort.SessionOptions()
-    so.log_severity_level = 3
-    if threads:
-        so.intra_op_num_threads = threads
-    return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+    return ort_session(path, threads)
 
 
 def check_onnx(model: nn.Module, path: str | Path, inputs: Seq[torch.Tensor]) -> dict:
-    """Run ONNX Runtime and PyTorch on the same inputs; max relative error per output
-    (|a - b|max / |b|max) and whether all are within 1e-4."""
+    """Run ONNX Runtime and PyTorch (the eager NVRadarNet) on the same inputs; max relative error per
+    output (|a - b|max / |b|max) and whether all are within 1e-4."""
     sess = _ort_session(path)
     worst = {k: 0.0 for k in OUTPUTS}
     for x in inputs:
@@ -176,30 +102,10 @@ def check_onnx(model: nn.Module, path: str | Path, inputs: Seq[torch.Tensor]) ->
 
 def onnx_int8(fp32_path: str | Path, out_path: str | Path, calib_inputs: Seq[torch.Tensor]) -> Path:
     """ONNX Runtime static quantization (QDQ, per-channel weights) calibrated on ``calib_inputs``;
-    ConvTranspose nodes (the heads) stay fp32."""
-    import onnx
-    from onnxruntime.quantization import (CalibrationDataReader, QuantFormat, QuantType, quantize_static)
-    from onnxruntime.quantization.shape_inference import quant_pre_process
+    the convs that write logits stay fp32 (:func:`core.inference.onnxruntime_backend.quantize_qdq`)."""
+    from core.inference.onnxruntime_backend import quantize_qdq
 
-    class Reader(CalibrationDataReader):
-        def __init__(self) -> None:
-            self._it = iter([{"x": x.numpy()} for x in calib_inputs])
-
-        def get_next(self):
-            return next(self._it, None)
-
-    m = onnx.load(str(fp32_path))
-    exclude = [n.name for n in m.graph.node if n.op_type == "ConvTranspose"]
-    pre = Path(out_path).with_suffix(".pre.onnx")
-    try:
-        quant_pre_process(str(fp32_path), str(pre), skip_symbolic_shape=True)
-        src = pre
-    except Exception:  # pre-processing is an optimisation only
-        src = Path(fp32_path)
-    quantize_static(str(src), str(out_path), Reader(), quant_format=QuantFormat.QDQ, per_channel=True,
-                    activation_type=QuantType.QInt8, weight_type=QuantType.QInt8, nodes_to_exclude=exclude)
-    pre.unlink(missing_ok=True)
-    return Path(out_path)
+    return quantize_qdq(fp32_path, out_path, [np.asarray(x, np.float32) for x in calib_inputs])
 
 
 # ---------------------------------------------------------------------------------------------- CLI
@@ -212,10 +118,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="frames for the parity check, calibration and held-out evaluation")
     p.add_argument("--calib-frames", type=int, default=16, metavar="N", help="calibration frames (inputs only)")
     p.add_argument("--eval-frames", type=int, default=16, metavar="M", help="held-out frames for F-score / AP")
-    p.add_argument("--backend", choices=("torch", "onnxruntime", "both"), default="both",
-                   help="INT8 quantizers to build and measure")
+    p.add_argument("--backend", default=None, metavar="B[,B...]",
+                   help="inference backends to measure (default: every one available: torch, openvino, onnxruntime)")
+    p.add_argument("--precision", default="fp32,bf16,int8", metavar="P[,P...]",
+                   help="precisions to measure where a backend offers them")
     p.add_argument("--repeats", type=int, default=10, help="timed repetitions per latency")
-    p.add_argument("--threads", type=int, default=None, help="torch / ONNX Runtime threads")
+    p.add_argument("--threads", type=int, default=None, help="torch / OpenVINO / ONNX Runtime threads")
 
 
 def _time(fn: Callable[[], object], repeats: int) -> dict:
@@ -225,9 +133,34 @@ def _time(fn: Callable[[], object], repeats: int) -> dict:
     return {"median_ms": t.median_ms, "p10_ms": t.p10_ms, "p90_ms": t.p90_ms, "repeats": t.repeats}
 
 
+def _settings(args: argparse.Namespace) -> list[tuple[str, str]]:
+    from core.inference import BACKENDS
+
+    precs = [x.strip().lower() for x in str(args.precision).split(",") if x.strip()]
+    if args.backend is None:
+        names = [n for n, b in BACKENDS.items() if b.available()[0]]
+    else:
+        names = [x.strip().lower() for x in str(args.backend).split(",") if x.strip()]
+    out = []
+    for n in names:
+        if n not in BACKENDS:
+            raise DataError(f"--backend {n!r} is not one of {list(BACKENDS)}")
+        ok, why = BACKENDS[n].available()
+        if not ok:
+            raise DataError(f"--backend {n}: {why}")
+        out += [(n, p) for p in precs if p in BACKENDS[n].precisions()]
+    if ("torch", "fp32") not in out:
+        out.insert(0, ("torch", "fp32"))  # the reference of every comparison
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
+    import time
+
     from core.bench.common import matmul_gflops, print_table
-    from core.evaluate import atomic_dir, check_out_dir, evaluate_frames, load_model, open_data, prepared_frames
+    from core.evaluate import (_compared_forward, _pooled_f, atomic_dir, check_out_dir, evaluate_frames,
+                               load_model, open_data, prepared_frames)
+    from core.inference.choice import TOLERANCE, passes
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -236,6 +169,7 @@ def run(args: argparse.Namespace) -> int:
     check_out_dir(out, args.overwrite)
     if args.calib_frames < 1 or args.eval_frames < 1:
         raise DataError("--calib-frames and --eval-frames must be at least 1")
+    settings = _settings(args)
     seq, src = open_data(args.data)
     n_need = args.calib_frames + args.eval_frames
     frames = list(prepared_frames(seq, cfg, range(min(len(seq), n_need)), src))
@@ -245,9 +179,10 @@ def run(args: argparse.Namespace) -> int:
     calib, held = frames[:n_cal], frames[n_cal:]
     print(f"frames: {len(calib)} calibration + {len(held)} held out from {src}", flush=True)
     size = cfg.grid.size_px
-    xs_cal = [torch.from_numpy(f.x)[None] for f in calib]
+    cal = [f.x[None] for f in calib]
     report: dict = {"checkpoint": str(ckpt), "input": [1, cfg.model.in_channels, size, size], "opset": OPSET,
-                    "data": src, "calib_frames": len(calib), "held_out_frames": len(held)}
+                    "data": src, "calib_frames": len(calib), "held_out_frames": len(held), "latency_ms": {},
+                    "metrics": {}, "parity": {}}
     rows = []
     with atomic_dir(out, args.overwrite) as tmp:
         onnx_path = export_onnx(model, tmp / "model.onnx", size)
@@ -255,75 +190,64 @@ def run(args: argparse.Namespace) -> int:
         report["onnx_parity"] = parity
         print(f"onnx: max relative error {max(parity['max_rel_err'].values()):.2e} "
               f"({'ok' if parity['ok'] else 'ABOVE 1e-4'})", flush=True)
-        x1 = xs_cal[0]
-        fwd_fp32 = lambda: model(x1)  # noqa: E731
-        variants: dict[str, Callable] = {}
-        with torch.inference_mode():
-            report["latency_ms"] = {"fp32 torch": _time(fwd_fp32, args.repeats)}
-        variants["fp32 torch"] = lambda x: model(x)  # noqa: E731
-        if args.backend in ("torch", "both"):
+        x1 = cal[0]
+        for backend, precision in settings:
+            name = f"{backend} {precision}"
             t0 = time.perf_counter()
-            q = quantize_int8(model, xs_cal)
-            report["torch_int8_build_s"] = time.perf_counter() - t0
-            with torch.inference_mode():
-                report["latency_ms"]["int8 torch.ao"] = _time(lambda: q(x1), args.repeats)
-            variants["int8 torch.ao"] = lambda x: q(x)  # noqa: E731
-        sess32 = _ort_session(onnx_path, args.threads)
-        report["latency_ms"]["fp32 onnxruntime"] = _time(lambda: sess32.run(None, {"x": x1.numpy()}), args.repeats)
-        if args.backend in ("onnxruntime", "both"):
-            q_path = onnx_int8(onnx_path, tmp / "model_int8.onnx", xs_cal)
-            sess8 = _ort_session(q_path, args.threads)
-            report["latency_ms"]["int8 onnxruntime"] = _time(lambda: sess8.run(None, {"x": x1.numpy()}), args.repeats)
-
-            def ort8(x, s=sess8):
-                return {k: torch.from_numpy(v) for k, v in zip(OUTPUTS, s.run(list(OUTPUTS), {"x": x.numpy()}))}
-            variants["int8 onnxruntime"] = ort8
-        report["matmul_gflops"] = matmul_gflops()
-        # accuracy on the held-out frames, and output correlation with fp32
-        metrics = {}
-        with torch.inference_mode():
-            ref_out = [model(torch.from_numpy(f.x)[None]) for f in held[:4]]
-        for name, fwd in variants.items():
+            fwd, acc, _ = _compared_forward(model, backend, precision, cal if precision == "int8" else None)
+            report.setdefault("build_s", {})[name] = time.perf_counter() - t0
+            session = fwd.session
+            report["latency_ms"][name] = _time(lambda: session.run(x1), args.repeats)
             with torch.inference_mode():
                 res = evaluate_frames(fwd, held, cfg)
-                corr = {k: min(correlation(fwd(torch.from_numpy(f.x)[None])[k], r[k].detach())
-                               for f, r in zip(held[:4], ref_out)) for k in OUTPUTS} if ref_out else {}
+            report["parity"][name] = acc.result()
             d = res["detection"]
-            metrics[name] = {"vehicle_ap": d["ap"]["vehicle"], "vehicle_fscore": d["fscore"]["vehicle"],
-                             "vehicle_fscore_all": _pooled_f(d, "vehicle"), "map": d["map"],
-                             "freespace_iou": res["freespace"]["iou"], "corr_with_fp32": corr}
-            lat = report["latency_ms"].get(name, {})
-            rows.append({"variant": name, "median ms": lat.get("median_ms", float("nan")),
-                         "p10-p90 ms": f"{lat.get('p10_ms', float('nan')):.1f}-{lat.get('p90_ms', float('nan')):.1f}",
-                         "vehicle AP": d["ap"]["vehicle"], "vehicle F": _pooled_f(d, "vehicle"),
-                         "min corr": min(corr.values()) if corr else float("nan")})
-        rows.append({"variant": "fp32 onnxruntime", "median ms": report["latency_ms"]["fp32 onnxruntime"]["median_ms"]})
-        report["metrics"] = metrics
-        int8 = [k for k in report["latency_ms"] if k.startswith("int8")]
-        if int8:
-            ok = [k for k in int8 if abs(metrics[k]["vehicle_ap"] - metrics["fp32 torch"]["vehicle_ap"]) <= 0.01
-                  or np.isnan(metrics[k]["vehicle_ap"])]
-            pick = min(ok or int8, key=lambda k: report["latency_ms"][k]["median_ms"])
-            report["int8_choice"] = pick
+            report["metrics"][name] = {"vehicle_ap": d["ap"]["vehicle"], "vehicle_fscore": d["fscore"]["vehicle"],
+                                       "vehicle_f": _pooled_f(d, "vehicle"), "map": d["map"],
+                                       "freespace_iou": res["freespace"]["iou"]}
+            _save_artifact(session, tmp)
+            print(f"{name}: {report['latency_ms'][name]['median_ms']:.1f} ms", flush=True)
+        report["matmul_gflops"] = matmul_gflops()
+        ref = report["metrics"]["torch fp32"]
+        for name, m in report["metrics"].items():
+            lat, par = report["latency_ms"][name], report["parity"][name]
+            m["passes"] = passes(m, ref)
+            rows.append({"setting": name, "median ms": lat["median_ms"],
+                         "p10-p90 ms": f"{lat['p10_ms']:.1f}-{lat['p90_ms']:.1f}",
+                         "cls rel": par["heads"]["cls"]["rel"], "reg rel": par["heads"]["reg"]["rel"],
+                         "occ rel": par["heads"]["occ"]["rel"], "vehicle AP": m["vehicle_ap"],
+                         "vehicle F": m["vehicle_f"], "fs IoU": m["freespace_iou"],
+                         "parity": "pass" if m["passes"] else "FAIL"})
+        int8 = [k for k in report["metrics"] if k.endswith(" int8")]
+        ok = [k for k in int8 if report["metrics"][k]["passes"]]
+        if ok:
+            report["int8_choice"] = min(ok, key=lambda k: report["latency_ms"][k]["median_ms"])
         from core.metrics.report import to_jsonable
 
         (tmp / "export.json").write_text(json.dumps(to_jsonable(report), indent=1))
-    print_table(f"export {ckpt.name} at {size}x{size} ({len(held)} held-out frames; matmul "
-                f"{report['matmul_gflops']:.0f} GFLOP/s in this run)", rows,
-                ["variant", "median ms", "p10-p90 ms", "vehicle AP", "vehicle F", "min corr"])
+    print_table(f"export {ckpt.name} at {size}x{size} ({len(held)} held-out frames; relative errors against "
+                f"PyTorch fp32 eager; matmul {report['matmul_gflops']:.0f} GFLOP/s in this run)", rows,
+                ["setting", "median ms", "p10-p90 ms", "cls rel", "reg rel", "occ rel", "vehicle AP", "vehicle F",
+                 "fs IoU", "parity"])
     if "int8_choice" in report:
-        print(f"int8: using {report['int8_choice']} (fastest that keeps vehicle AP within 0.01 of fp32)")
+        print(f"int8: {report['int8_choice']} is the fastest that keeps vehicle AP, F and free-space IoU "
+              f"within {TOLERANCE} of fp32")
+    elif int8:
+        print(f"int8: no int8 setting keeps vehicle AP, F and free-space IoU within {TOLERANCE} of fp32")
     print(f"export: {out}", flush=True)
     return 0
 
 
-def _pooled_f(det: dict, cls: str) -> float:
-    """F-score of one class over all range bins (from the TP/FP/FN counts)."""
-    c = det["counts"][cls]
-    tp = sum(v["tp"] for v in c.values())
-    fp = sum(v["fp"] for v in c.values())
-    fn = sum(v["fn"] for v in c.values())
-    return 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else float("nan")
+def _save_artifact(session, folder: Path) -> None:
+    """The int8 model files a session built (ONNX QDQ for TensorRT / ONNX Runtime, OpenVINO IR)."""
+    if session.precision != "int8":
+        return
+    if session.backend == "onnxruntime":
+        (folder / "model_int8.onnx").write_bytes(session.onnx_bytes)
+    elif session.backend == "openvino":
+        import openvino as ov
+
+        ov.save_model(session.ov_model, str(folder / "model_int8_openvino.xml"))
 
 
 def main(argv: list[str] | None = None) -> int:

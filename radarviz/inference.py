@@ -1,13 +1,22 @@
-"""Running the network for the app: checkpoint loading with a grid check, fp32 / bf16 / INT8.
+"""Running the network for the app: a checkpoint on one inference setting (backend + precision) of
+:mod:`core.inference`, with a grid check, and the outputs reduced to what the app shows.
 
-The heavy outputs (logits) are reduced right away to what the app shows and what decoding
-needs: the class heat map, the occupancy probability map and the candidate boxes above a low
-score floor (per-class thresholds then only filter candidates, see radarviz.pipeline).
+A *setting* is a label "BACKEND PRECISION" (``"openvino int8"``, ``"torch fp32"``); a bare precision
+(``"fp32"``, ``"bf16"``, ``"INT8"``) means the PyTorch backend. :func:`default_setting` picks the
+fastest setting that passes parity for a checkpoint (its ``<stem>.parity.json`` record, see
+:mod:`core.inference.choice`), PyTorch fp32 without one.
+
+The logits are reduced right away, in NumPy (:func:`core.inference.outputs.reduce`), to the class
+heat map, the occupancy probability map and the candidate boxes above a low score floor (per-class
+thresholds then only filter candidates, see radarviz.pipeline). Why NumPy: the network stage runs
+on the prefetch thread while the draw thread builds scene messages in Python; every torch op
+releases and re-takes the GIL and so waits behind the drawing (up to the interpreter's 5 ms switch
+interval each time), which made a dozen small post-processing ops cost tens of ms. The forward pass
+itself is one native call on every backend for the same reason.
 """
 
 from __future__ import annotations
 
-import importlib
 import threading
 import time
 from dataclasses import dataclass
@@ -20,7 +29,8 @@ from core.config import Config, Grid
 from core.errors import DataError
 from core.types import Boxes
 
-__all__ = ["ModelRunner", "NetResult", "available_precisions", "SCORE_FLOOR", "MAX_CANDIDATES"]
+__all__ = ["ModelRunner", "NetResult", "available_precisions", "parse_setting", "default_setting",
+           "SCORE_FLOOR", "MAX_CANDIDATES"]
 
 SCORE_FLOOR = 0.05  # candidates are decoded once at this class probability; sliders start here
 MAX_CANDIDATES = 4000  # an untrained network can pass the floor everywhere; keep the best
@@ -32,7 +42,8 @@ class NetResult:
 
     heat (H/4,W/4) f32: highest foreground class probability per pixel; heat_cls (H/4,W/4) u8: its
     class (0 vehicle, 1 pedestrian, 2 cyclist); p_occ (H/2,W/2) f32: occupied probability;
-    candidates: decoded boxes (rig frame) with score >= SCORE_FLOOR; latency_ms: the forward pass.
+    candidates: decoded boxes (rig frame) with score >= SCORE_FLOOR; latency_ms: the forward pass;
+    decode_ms: the reduction (probabilities, occupancy, candidates); setting: "backend precision".
     """
 
     heat: np.ndarray
@@ -41,32 +52,53 @@ class NetResult:
     candidates: Boxes
     latency_ms: float
     decode_ms: float
+    setting: str = "torch fp32"
+
+
+def parse_setting(setting: str) -> tuple[str, str]:
+    """"openvino int8" -> ("openvino", "int8"); a bare precision ("fp32", "INT8") -> torch."""
+    parts = str(setting).split()
+    if len(parts) == 1:
+        return "torch", parts[0].lower()
+    if len(parts) == 2:
+        return parts[0].lower(), parts[1].lower()
+    raise DataError(f"inference setting {setting!r} is not 'BACKEND PRECISION'")
 
 
 def available_precisions() -> list[str]:
-    out = ["fp32", "bf16"]
+    """Every setting this machine runs, as "backend precision" labels (torch first)."""
+    from core.inference import available
+
+    return [f"{b} {p}" for b, p in available() if p in ("fp32", "bf16", "int8")]
+
+
+def default_setting(checkpoint: str | Path | None) -> tuple[str, str]:
+    """(setting label, why) for a checkpoint: the fastest that passes parity in its record here."""
+    from core.inference import available
+    from core.inference.choice import choose, read_record, record_path
+
+    if checkpoint is None:
+        return "torch fp32", "no checkpoint"
     try:
-        if hasattr(importlib.import_module("core.export"), "quantize_int8"):
-            out.append("INT8")
-    except ImportError:
-        pass
-    return out
+        record = read_record(record_path(checkpoint))
+    except DataError as e:
+        return "torch fp32", f"parity record unreadable ({e})"
+    backend, precision, why = choose(record, available())
+    return f"{backend} {precision}", why
 
 
 class ModelRunner:
-    """A loaded checkpoint at one precision. ``run`` is thread safe (one forward at a time)."""
+    """A loaded checkpoint on one setting. ``run`` is thread safe (one forward at a time)."""
 
-    def __init__(self, path: str | Path, grid: Grid, precision: str = "fp32",
+    def __init__(self, path: str | Path, grid: Grid, precision: str = "torch fp32",
                  calib: Callable[[], list[np.ndarray]] | None = None) -> None:
-        """calib: returns a few real input rasters (5,H,W) for INT8 calibration."""
-        import torch
+        """precision: a setting label (see :func:`parse_setting`); calib: returns a few real input
+        rasters (5,H,W) for int8 calibration."""
+        from core.inference import load_session
+        from core.model import load_checkpoint
 
-        try:
-            from core.model import decode, load_checkpoint
-        except ImportError as e:
-            raise DataError(f"the model code (core.model) is not available: {e}", path=path) from e
-        self.path, self.grid, self.precision = Path(path), grid, precision
-        self._decode = decode
+        self.path, self.grid = Path(path), grid
+        self.backend, self.precision = parse_setting(precision)
         model, cfg = load_checkpoint(path)
         ccfg: Config = cfg
         if ccfg.grid != grid or ccfg.model.input_size != grid.size_px:
@@ -76,39 +108,27 @@ class ModelRunner:
                 f"+-{grid.extent_m:g} m; inference switched off", path=path)
         self.config = ccfg
         model.eval()
-        if precision == "INT8":
-            try:
-                quantize = importlib.import_module("core.export").quantize_int8
-                frames = calib() if calib is not None else []
-                if not frames:
-                    frames = [np.zeros((5, grid.size_px, grid.size_px), np.float32)]
-                model = quantize(model, [torch.from_numpy(np.ascontiguousarray(f))[None] for f in frames])
-            except (ImportError, AttributeError) as e:
-                raise DataError(f"INT8 is not available here: {e}", path=path) from e
-        self.model = model
+        frames = None
+        if self.precision == "int8":
+            frames = calib() if calib is not None else []
+            if not frames:
+                raise DataError("int8 needs calibration frames from the session; none were available", path=path)
+        try:
+            self.session = load_session(model, backend=self.backend, precision=self.precision, calib=frames)
+        except DataError as e:
+            raise DataError(str(e), path=path) from None
+        self.setting = f"{self.backend} {self.precision}"
         self._lock = threading.Lock()
-        self._torch = torch
 
     def run(self, features: np.ndarray) -> NetResult:
         """features (5,H,W) f32 -> NetResult."""
-        torch = self._torch
-        x = torch.from_numpy(np.ascontiguousarray(features, np.float32))[None]  # (1,5,H,W)
-        with self._lock, torch.inference_mode():
-            t0 = time.perf_counter()
-            if self.precision == "bf16":
-                with torch.autocast("cpu", dtype=torch.bfloat16):
-                    out = self.model(x)
-            else:
-                out = self.model(x)
-            out = {k: v.float() for k, v in out.items()}
-            t1 = time.perf_counter()
-            prob = torch.softmax(out["cls"][0], 0)  # (4,H/4,W/4)
-            heat, heat_cls = prob[1:].max(0)
-            p_occ = torch.softmax(out["occ"][0], 0)[1]  # (H/2,W/2)
-            boxes = self._decode(out, self.grid, thresholds=(SCORE_FLOOR,) * 3, max_boxes=MAX_CANDIDATES)[0]
-            if len(boxes) > MAX_CANDIDATES:
-                boxes = boxes.select(np.argsort(-boxes.score, kind="stable")[:MAX_CANDIDATES])
-            t2 = time.perf_counter()
-        return NetResult(heat=heat.numpy().astype(np.float32), heat_cls=heat_cls.numpy().astype(np.uint8),
-                         p_occ=p_occ.numpy().astype(np.float32), candidates=boxes,
-                         latency_ms=(t1 - t0) * 1e3, decode_ms=(t2 - t1) * 1e3)
+        from core.inference.outputs import reduce
+
+        x = np.ascontiguousarray(features, np.float32)[None]  # (1,5,H,W)
+        with self._lock:
+            out, fwd_ms = self.session.infer(x)
+        t0 = time.perf_counter()
+        red = reduce(out, self.grid, SCORE_FLOOR, MAX_CANDIDATES)
+        dec_ms = (time.perf_counter() - t0) * 1e3
+        return NetResult(heat=red.heat, heat_cls=red.heat_cls, p_occ=red.p_occ, candidates=red.candidates,
+                         latency_ms=fwd_ms, decode_ms=dec_ms, setting=self.setting)

@@ -40,8 +40,9 @@ STAGES = ("frame", "accumulate", "rasterize", "propagate", "ground", "target", "
 class Params:
     """Everything a frame's result depends on besides the frame index (frozen, hashable).
 
-    checkpoint: path of the checkpoint (None: no model); precision "fp32" | "bf16" | "INT8";
-    inference: run the network at all.
+    checkpoint: path of the checkpoint (None: no model); precision: the inference setting,
+    "BACKEND PRECISION" ("torch fp32", "openvino int8", see radarviz.inference; a bare precision
+    means torch); inference: run the network at all.
     """
 
     config: Config = field(default_factory=Config)
@@ -222,7 +223,7 @@ class Pipeline:
             r = self._runners.get(key)
         if r is None:
             try:
-                calib = (lambda: self.calibration_inputs(p)) if p.precision == "INT8" else None
+                calib = (lambda: self.calibration_inputs(p)) if "int8" in p.precision.lower() else None
                 r = self.runner_factory(p.checkpoint, p.config.grid, p.precision, calib=calib)
             except DataError as e:
                 r = e

@@ -10,7 +10,7 @@ import torch
 import core.evaluate as ev
 from core.config import Config, Grid, ModelConfig
 from core.errors import DataError
-from core.export import EncoderPart, check_onnx, correlation, export_onnx, heads, onnx_int8, quantize_int8, _ort_session
+from core.export import check_onnx, correlation, export_onnx, onnx_int8, quantize_int8, _ort_session
 from core.model import NVRadarNet, save_checkpoint
 from core.sources.fake import tiny_sequence
 from radarviz.cli import main as cli
@@ -40,15 +40,6 @@ def model():
 def test_frames_are_real_inputs(frames):
     assert len(frames) >= 10
     assert all(0 < float((f > 0).float().mean()) < 0.5 for f in frames)  # sparse, non-empty rasters
-
-
-def test_encoder_and_heads_rebuild_the_forward_exactly(model, frames):
-    x = frames[0]
-    with torch.no_grad():
-        ref = model(x)
-        out = heads(model, *EncoderPart(model)(x))
-    for k in ref:
-        assert torch.equal(ref[k], out[k])
 
 
 def test_onnx_matches_pytorch_and_batch_is_dynamic(tmp_path, model, frames):
@@ -117,9 +108,15 @@ def test_export_command_writes_folder(tmp_path, model, drive, capsys):
     assert {"model.onnx", "model_int8.onnx", "export.json"} <= {p.name for p in out.iterdir()}
     rep = json.loads((out / "export.json").read_text())
     assert rep["onnx_parity"]["ok"]
-    assert set(rep["latency_ms"]) == {"fp32 torch", "int8 torch.ao", "fp32 onnxruntime", "int8 onnxruntime"}
-    assert rep["int8_choice"] in ("int8 torch.ao", "int8 onnxruntime")
-    assert min(rep["metrics"]["int8 torch.ao"]["corr_with_fp32"].values()) > 0.99
+    from core.inference import available
+
+    want = {f"{b} {p}" for b, p in available() if p in ("fp32", "bf16", "int8")}
+    assert set(rep["latency_ms"]) == want and set(rep["metrics"]) == want and set(rep["parity"]) == want
+    assert rep["parity"]["torch fp32"]["heads"]["cls"]["rel"] < 1e-4  # the inference form is the same function
+    assert rep["metrics"]["torch fp32"]["passes"]
+    assert rep.get("int8_choice") in {k for k in want if k.endswith("int8")} | {None}
+    if "openvino int8" in want:
+        assert (out / "model_int8_openvino.xml").is_file()
     assert "vehicle AP" in text and "matmul" in text
     # refuses to overwrite, and a checkpoint that does not load writes nothing
     assert cli(["export", "--checkpoint", str(ck), "--out", str(out), "--data", "fake"]) == 2

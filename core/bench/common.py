@@ -49,19 +49,51 @@ def time_fn(name: str, fn: Callable[[], Any], *, repeats: int = 10, warmup: int 
                   len(a), dict(extra))
 
 
-def matmul_gflops(n: int = 4096, repeats: int = 3) -> float:
-    """Measured fp32 GEMM throughput (GFLOP/s) of this machine right now (torch, all threads)."""
+def matmul_gflops(n: int = 4096, repeats: int = 3, dtype: str = "fp32") -> float:
+    """Measured GEMM throughput of this machine right now (GFLOP/s; int8: GOP/s), n x n x n, all threads.
+
+    fp32 / bf16: ``torch.mm``. int8: a quantized linear layer on oneDNN (u8 activations x s8
+    weights, AMX / VNNI where the CPU has them), the kernel family int8 convolutions run on.
+    The best of ``repeats`` calls after one warm-up call.
+    """
+    import warnings
+
     import torch
 
-    a = torch.randn(n, n)
-    b = torch.randn(n, n)
-    torch.mm(a, b)
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        torch.mm(a, b)
-        best = min(best, time.perf_counter() - t0)
+    if dtype in ("fp32", "bf16"):
+        t = torch.float32 if dtype == "fp32" else torch.bfloat16
+        a, b = torch.randn(n, n, dtype=t), torch.randn(n, n, dtype=t)
+        fn = lambda: torch.mm(a, b)  # noqa: E731
+    elif dtype == "int8":
+        engine = torch.backends.quantized.engine
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # torch.ao deprecation notices
+            torch.backends.quantized.engine = "onednn"
+            x = torch.quantize_per_tensor(torch.randn(n, n), 0.05, 64, torch.quint8)
+            lin = torch.ao.nn.quantized.Linear(n, n)
+            lin.set_weight_bias(torch.quantize_per_tensor(torch.randn(n, n), 0.01, 0, torch.qint8), None)
+
+        def fn():
+            torch.backends.quantized.engine = "onednn"
+            try:
+                return lin(x)
+            finally:
+                torch.backends.quantized.engine = engine
+    else:
+        raise ValueError(f"dtype {dtype!r} is not fp32, bf16 or int8")
+    with torch.inference_mode():
+        fn()
+        best = float("inf")
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            best = min(best, time.perf_counter() - t0)
     return 2.0 * n**3 / best / 1e9
+
+
+def matmul_peaks(repeats: int = 3) -> dict[str, float]:
+    """{"fp32", "bf16", "int8"}: :func:`matmul_gflops` of each, measured now."""
+    return {d: matmul_gflops(repeats=repeats, dtype=d) for d in ("fp32", "bf16", "int8")}
 
 
 def print_table(title: str, rows: list[dict[str, Any]], columns: list[str]) -> None:

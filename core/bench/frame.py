@@ -1,35 +1,37 @@
 """``radarviz bench`` (default target): one frame end to end at 800x800 -- accumulate, rasterize,
-network (fp32, bf16, INT8), decode, radial distance map -- with medians and spread over repeats.
+network, decode, radial distance map -- with medians and spread over repeats.
 
 The frame is a real one: the last frame of a 2 s synthetic urban drive with the paper's 8-radar rig
 (``--quick``: the tiny fake drive, no world generation). The network is a full-width NVRadarNet (the
 targets are for full width; latency does not depend on the weights); the bundled demo model, when
 present, is timed as extra rows.
-INT8 is :func:`core.export.quantize_int8` (torch.ao FX, x86 kernels, heads fp32) calibrated on the
-drive's frames. The INT8 network and the whole frame are also timed with one thread: on this shared
-2-core machine two OpenMP threads lose most of their time in barrier waits when the other core is
-busy; the targets are checked against the better thread count. The reference timed in the same run is the fp32 network; every line also shows the
-achieved GFLOP/s and its share of the 4096^2 fp32 matmul throughput measured in the same run (taken
-before and after; the mean is used). The whole frame with INT8 is timed as one call.
 
-On a CUDA machine it also times the GPU path (fp16 and bf16, channels-last, a CUDA graph of the
-forward when capture works, else eager) with CUDA events, against the paper's 1.5 ms on DRIVE AGX.
+Every network row is a :func:`core.inference.load_session` session (the ones the app, eval and export
+run): PyTorch fp32 eager is the reference, then bf16 and int8 on each backend this machine offers,
+int8 calibrated on the drive's frames. The whole frame is timed as one call with the fastest int8
+session, decode in NumPy (:func:`core.inference.outputs.candidates` at the config's thresholds).
+Each network row shows the achieved GFLOP/s, its share of the GEMM peak of its precision and
+the floor (FLOPs over that peak), peaks measured before and after in the same run
+(:func:`core.bench.common.matmul_peaks`; the higher one is used).
+
+On a CUDA machine the PyTorch backend's GPU path (fp16 and bf16, channels-last, a CUDA graph of the
+forward when capture works) is timed too, against the paper's 1.5 ms on DRIVE AGX.
 """
 
 from __future__ import annotations
 
 import argparse
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
 
-from core.bench.common import Timing, matmul_gflops, print_table, time_fn, write_json, run_standalone
+from core.bench.common import Timing, matmul_peaks, print_table, time_fn, write_json, run_standalone
 
 __all__ = ["main", "FRAME_TARGET_MS", "INT8_TARGET_MS", "PAPER_GPU_MS"]
 
-INT8_TARGET_MS = 60.0
-FRAME_TARGET_MS = 80.0
+INT8_TARGET_MS = 35.0
+FRAME_TARGET_MS = 45.0
 PAPER_GPU_MS = 1.5
 
 
@@ -67,158 +69,155 @@ def _bundled(size: int):
     return (model, cfg) if cfg.grid.size_px == size else None
 
 
-def _cuda_rows(model, x: torch.Tensor, repeats: int, flops: float) -> list[dict[str, Any]]:
-    """GPU path timed with CUDA events (guarded: only called when CUDA is available)."""
-    import copy
+def _timed_session(name: str, model, backend: str, precision: str, calib, x: np.ndarray, repeats: int,
+                   flops: float) -> tuple[Timing | None, object]:
+    from core.inference import load_session
 
-    rows = []
-    dev = torch.device("cuda")
-    for dtype in (torch.float16, torch.bfloat16):
-        m = copy.deepcopy(model).to(dev, dtype=dtype).to(memory_format=torch.channels_last).eval()
-        xi = x.to(dev, dtype=dtype).contiguous(memory_format=torch.channels_last)
-        call: Callable[[], Any] = lambda: m(xi)  # noqa: E731
-        mode = "eager"
-        try:  # CUDA graph of the forward: removes launch overhead for this small batch
-            s = torch.cuda.Stream()
-            s.wait_stream(torch.cuda.current_stream())
-            with torch.cuda.stream(s), torch.inference_mode():
-                for _ in range(3):
-                    m(xi)
-            torch.cuda.current_stream().wait_stream(s)
-            g = torch.cuda.CUDAGraph()
-            with torch.inference_mode(), torch.cuda.graph(g):
-                static_out = m(xi)  # noqa: F841
-            call, mode = g.replay, "cuda graph"
-        except Exception:
-            pass
-        with torch.inference_mode():
-            for _ in range(10):
-                call()
-            torch.cuda.synchronize()
-            ms = []
-            for _ in range(max(repeats, 20)):
-                a, b = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
-                a.record()
-                call()
-                b.record()
-                torch.cuda.synchronize()
-                ms.append(a.elapsed_time(b))
-        med = float(np.median(ms))
-        rows.append({"stage": f"network {str(dtype).split('.')[-1]} GPU ({mode})", "median ms": med,
-                     "p10 ms": float(np.percentile(ms, 10)), "p90 ms": float(np.percentile(ms, 90)),
-                     "GFLOP/s": flops / med / 1e6, "vs paper 1.5 ms": med / PAPER_GPU_MS,
-                     "device": torch.cuda.get_device_name(0)})
-    return rows
+    try:
+        s = load_session(model, backend=backend, precision=precision, calib=calib if precision == "int8" else None)
+    except Exception as e:  # noqa: BLE001 - one backend's failure must not hide the others
+        print(f"{name}: not timed ({type(e).__name__}: {e})")
+        return None, None
+    return time_fn(name, lambda: s.run(x), repeats=repeats, warmup=2, flops=flops, precision=precision), s
 
 
 def main(args: argparse.Namespace, *, size: int = 800, width: float | None = None) -> int:
     """Run the benchmark (args.quick, args.repeats, args.json); size / width only for smoke tests."""
+    from core.bench.model import floor_dtype
     from core.evaluate import prepared_frames
-    from core.export import quantize_int8
-    from core.model import count_flops, decode
+    from core.inference import available
+    from core.inference.outputs import candidates, softmax
+    from core.model import count_flops
     from core.preprocess import accumulate, rasterize
     from core.rdm import RadialDistanceMap
 
     quick = bool(getattr(args, "quick", False))
     repeats = args.repeats or (3 if quick else 10)
-    gf_before = matmul_gflops()
+    peaks_before = matmul_peaks()
     seq, src = _frame_source(quick)
     model, cfg, model_desc = _model(size, width)
     idx = len(seq) - 1
     grid, head = cfg.grid, cfg.grid.scaled(2)
     rdm = RadialDistanceMap(head, cfg.eval.rdm_angles, (0.0, 0.0))
     flops = float(count_flops(model, size))
+    thresholds = tuple(cfg.model.score_thresholds)
 
     pts = accumulate(seq, idx, cfg.accum)
     feats, _ = rasterize(pts, grid, cfg.norm, doppler=cfg.accum.doppler)
-    x = torch.from_numpy(np.ascontiguousarray(feats))[None]
+    x = np.ascontiguousarray(feats)[None]
     calib_ix = list(range(max(0, idx - 8), idx))
-    calib = [torch.from_numpy(f.x)[None] for f in prepared_frames(seq, cfg, calib_ix)] or [x]
-    q = quantize_int8(model, calib)
-
+    calib = [f.x[None] for f in prepared_frames(seq, cfg, calib_ix)] or [x]
     with torch.inference_mode():
-        out = model(x)
+        out = {k: v.numpy() for k, v in model(torch.from_numpy(x)).items()}
 
-    def bf16():
-        with torch.autocast("cpu", dtype=torch.bfloat16):
-            return model(x)
+    def decode_np(o):
+        prob = softmax(o["cls"][0])[1:]
+        return candidates(prob, o["reg"][0], grid, thresholds)
 
     def rdm_of(o):
-        p = torch.softmax(o["occ"].float(), dim=1)[0, 1].numpy()
-        return rdm(p, cfg.eval.rdm_p_occ)
-
-    def whole_frame_int8():
-        p = accumulate(seq, idx, cfg.accum)
-        f, _ = rasterize(p, grid, cfg.norm, doppler=cfg.accum.doppler)
-        o = q(torch.from_numpy(f)[None])
-        boxes = decode(o, grid, cfg.model)
-        return boxes, rdm_of(o)
+        occ = o["occ"][0]
+        return rdm(1.0 / (1.0 + np.exp(occ[0] - occ[1])), cfg.eval.rdm_p_occ)
 
     timings: list[tuple[Timing, bool]] = []  # (timing, is a network pass)
+    timings.append((time_fn("accumulate", lambda: accumulate(seq, idx, cfg.accum), repeats=repeats), False))
+    timings.append((time_fn("rasterize", lambda: rasterize(pts, grid, cfg.norm, doppler=cfg.accum.doppler),
+                            repeats=repeats), False))
+    xt = torch.from_numpy(x)
     with torch.inference_mode():
-        timings.append((time_fn("accumulate", lambda: accumulate(seq, idx, cfg.accum), repeats=repeats), False))
-        timings.append((time_fn("rasterize", lambda: rasterize(pts, grid, cfg.norm, doppler=cfg.accum.doppler),
-                                repeats=repeats), False))
-        timings.append((time_fn("network fp32 (reference)", lambda: model(x), repeats=repeats, warmup=2), True))
-        timings.append((time_fn("network bf16 autocast", bf16, repeats=repeats, warmup=2), True))
-        timings.append((time_fn("network INT8 (torch.ao, heads fp32)", lambda: q(x), repeats=repeats, warmup=2), True))
-        timings.append((time_fn("decode", lambda: decode(out, grid, cfg.model), repeats=repeats), False))
-        timings.append((time_fn("RDM (softmax + polar + first crossing)", lambda: rdm_of(out), repeats=repeats), False))
-        timings.append((time_fn("whole frame, INT8 network", whole_frame_int8, repeats=repeats, warmup=2), False))
-        # On a loaded machine two OpenMP threads fight for the cores (barrier waits): time one thread too.
-        n_threads = torch.get_num_threads()
-        if n_threads > 1:
-            torch.set_num_threads(1)
-            try:
-                timings.append((time_fn("network INT8, 1 thread", lambda: q(x), repeats=repeats, warmup=2), True))
-                timings.append((time_fn("whole frame, INT8 network, 1 thread", whole_frame_int8, repeats=repeats,
-                                        warmup=1), False))
-            finally:
-                torch.set_num_threads(n_threads)
-        extra = _bundled(size) if width is None else None
-        if extra is not None:
-            bm, bcfg = extra
-            bq = quantize_int8(bm, calib)
-            bflops = float(count_flops(bm, size))
-            for name, fn in ((f"bundled demo (width {bcfg.model.width}) fp32", lambda: bm(x)),
-                             (f"bundled demo (width {bcfg.model.width}) INT8", lambda: bq(x))):
-                timings.append((time_fn(name, fn, repeats=repeats, warmup=2, flops=bflops), True))
-    gf_after = matmul_gflops()
-    gf = 0.5 * (gf_before + gf_after)
+        timings.append((time_fn("network torch fp32 eager (reference)", lambda: model(xt), repeats=repeats,
+                                warmup=2, precision="fp32"), True))
+    sessions = {}
+    for backend, precision in available():
+        if precision == "fp32" and backend != "openvino":
+            continue  # fp32 is the reference above; OpenVINO fp32 shows the graph compiler's gain
+        t, s = _timed_session(f"network {backend} {precision}", model, backend, precision, calib, x, repeats, flops)
+        if t is not None:
+            timings.append((t, True))
+            sessions[(backend, precision)] = (t.median_ms, s)
+    timings.append((time_fn("decode (NumPy, config thresholds)", lambda: decode_np(out), repeats=repeats), False))
+    timings.append((time_fn("RDM (sigmoid + polar + first crossing)", lambda: rdm_of(out), repeats=repeats), False))
+    int8 = {k: v for k, v in sessions.items() if k[1] == "int8"}
+    best_key = min(int8 or sessions, key=lambda k: (int8 or sessions)[k][0])
+    best = sessions[best_key][1]
+
+    def whole_frame():
+        p = accumulate(seq, idx, cfg.accum)
+        f, _ = rasterize(p, grid, cfg.norm, doppler=cfg.accum.doppler)
+        o = best.run(f[None])
+        return decode_np(o), rdm_of(o)
+
+    whole_name = f"whole frame, {best_key[0]} {best_key[1]} network"
+    timings.append((time_fn(whole_name, whole_frame, repeats=repeats, warmup=2), False))
+    extra = _bundled(size) if width is None else None
+    if extra is not None:
+        bm, bcfg = extra
+        bflops = float(count_flops(bm, size))
+        with torch.inference_mode():
+            timings.append((time_fn(f"bundled demo (width {bcfg.model.width:g}) torch fp32 eager",
+                                    lambda: bm(xt), repeats=repeats, warmup=2, flops=bflops, precision="fp32"), True))
+        t, _ = _timed_session(f"bundled demo (width {bcfg.model.width:g}) {best_key[0]} {best_key[1]}", bm,
+                              best_key[0], best_key[1], calib, x, repeats, bflops)
+        if t is not None:
+            timings.append((t, True))
+    peaks_after = matmul_peaks()
+    peaks = {k: max(peaks_before[k], peaks_after[k]) for k in peaks_before}
     ref_ms = timings[2][0].median_ms
     rows = []
     for t, is_net in timings:
         r = {"stage": t.name, "median ms": t.median_ms, "p10 ms": t.p10_ms, "p90 ms": t.p90_ms}
         if is_net:
-            achieved = t.extra.get("flops", flops) / t.median_ms / 1e6
-            r.update({"GFLOP/s": achieved, "share of matmul": achieved / gf})
+            f = t.extra.get("flops", flops)
+            dt = floor_dtype(t.extra.get("precision", "fp32"))
+            achieved = f / t.median_ms / 1e6
+            floor_ms = f / (peaks[dt] * 1e9) * 1e3
+            r.update({"GFLOP/s": achieved, "share of matmul": achieved / peaks[dt], "floor ms": floor_ms,
+                      "x floor": t.median_ms / floor_ms, "floor of": dt})
             if "flops" not in t.extra:
                 r["speedup vs fp32"] = ref_ms / t.median_ms
         rows.append(r)
     by_name = {t.name: t.median_ms for t, _ in timings}
-    int8_ms = min(v for k, v in by_name.items() if k.startswith("network INT8"))
-    frame_ms = min(v for k, v in by_name.items() if k.startswith("whole frame"))
+    int8_ms = min((v for k, v in by_name.items() if k.startswith("network") and k.endswith("int8")),
+                  default=float("nan"))
+    frame_ms = by_name[whole_name]
     cuda_rows = []
     if torch.cuda.is_available():
         cuda_rows = _cuda_rows(model, x, repeats, flops)
+    mb, ma = peaks_before, peaks_after
     print_table(f"one frame at {size}x{size}: {src}; {len(pts)} radar detections; {model_desc}; "
-                f"{flops / 1e9:.1f} GFLOP per pass; matmul {gf_before:.0f} / {gf_after:.0f} GFLOP/s (before / after); "
+                f"{flops / 1e9:.1f} GFLOP per pass; matmul GFLOP/s before / after: fp32 {mb['fp32']:.0f}/{ma['fp32']:.0f}, "
+                f"bf16 {mb['bf16']:.0f}/{ma['bf16']:.0f}, int8 {mb['int8']:.0f}/{ma['int8']:.0f}; "
                 f"{torch.get_num_threads()} threads", rows + cuda_rows,
-                ["stage", "median ms", "p10 ms", "p90 ms", "GFLOP/s", "share of matmul", "speedup vs fp32",
-                 "vs paper 1.5 ms"])
+                ["stage", "median ms", "p10 ms", "p90 ms", "GFLOP/s", "share of matmul", "floor ms", "x floor",
+                 "speedup vs fp32", "vs paper 1.5 ms"])
     ok8, okf = int8_ms <= INT8_TARGET_MS, frame_ms <= FRAME_TARGET_MS
-    print(f"\nbest of the thread counts: INT8 network {int8_ms:.1f} ms (target <= {INT8_TARGET_MS:.0f} ms: {'met' if ok8 else 'NOT met'}); "
+    print(f"\nINT8 network {int8_ms:.1f} ms (target <= {INT8_TARGET_MS:.0f} ms: {'met' if ok8 else 'NOT met'}); "
           f"whole frame {frame_ms:.1f} ms = {1000 / frame_ms:.1f} Hz (target <= {FRAME_TARGET_MS:.0f} ms: "
-          f"{'met' if okf else 'NOT met'}); matmul {gf:.0f} GFLOP/s in this run")
+          f"{'met' if okf else 'NOT met'}); matmul fp32 / bf16 / int8 {peaks['fp32']:.0f} / {peaks['bf16']:.0f} / "
+          f"{peaks['int8']:.0f} GFLOP/s in this run")
     if not torch.cuda.is_available():
-        print("no CUDA device: GPU path (fp16/bf16 with CUDA graphs, CUDA events) not timed")
+        print("no CUDA device: GPU path (fp16/bf16 with CUDA graphs) not timed")
     write_json(getattr(args, "json", None), {
         "benchmark": "frame", "size": size, "source": src, "model": model_desc, "n_points": len(pts),
-        "gflop_per_pass": flops / 1e9, "matmul_gflops": {"before": gf_before, "after": gf_after, "mean": gf},
+        "gflop_per_pass": flops / 1e9, "matmul_gflops": {"before": mb, "after": ma, "peak": peaks},
         "threads": torch.get_num_threads(), "rows": rows, "cuda_rows": cuda_rows,
         "timings": [t for t, _ in timings], "targets": {"int8_ms": INT8_TARGET_MS, "frame_ms": FRAME_TARGET_MS,
                                                          "int8_met": ok8, "frame_met": okf}})
     return 0
+
+
+def _cuda_rows(model, x: np.ndarray, repeats: int, flops: float) -> list[dict[str, Any]]:
+    """GPU path through the PyTorch backend (guarded: only called when CUDA is available); wall time
+    per call, host-to-device copy of the input and the synchronisation included."""
+    from core.inference import load_session
+
+    rows = []
+    for precision in ("fp16", "bf16"):
+        s = load_session(model, backend="torch", precision=precision)
+        t = time_fn(f"network torch {precision} GPU", lambda: s.run(x), repeats=max(repeats, 20), warmup=10)
+        rows.append({"stage": t.name + " (CUDA graph)", "median ms": t.median_ms, "p10 ms": t.p10_ms,
+                     "p90 ms": t.p90_ms, "GFLOP/s": flops / t.median_ms / 1e6,
+                     "vs paper 1.5 ms": t.median_ms / PAPER_GPU_MS, "device": torch.cuda.get_device_name(0)})
+    return rows
 
 
 if __name__ == "__main__":

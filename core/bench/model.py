@@ -1,93 +1,165 @@
-"""``radarviz bench model``: NVRadarNet forward and training step on this CPU.
+"""``radarviz bench model``: the NVRadarNet forward pass on every backend x precision, against the floor.
 
-Rows (800x800, full width, batch 1 unless --quick): forward fp32 eager (the reference), forward
-fp32 channels-last, forward bf16 channels-last (autocast), and one bf16 channels-last training step
-(forward + loss + backward + AdamW). Each row gives the median time, the achieved GFLOP/s (analytic
-conv FLOPs from core.model.count_flops; a training step counted as 3x the forward), the speed-up over
-fp32 eager, and the fraction of the fp32 4096^2 matmul throughput measured in the same run.
+Rows (800x800, full width, batch 1; ``--quick``: 256x256, width 0.25): the eager PyTorch fp32
+forward of :class:`core.model.NVRadarNet` (the reference), every (backend, precision) that
+:func:`core.inference.available` offers here through :func:`core.inference.load_session` (the same
+sessions the app, ``radarviz eval`` and ``radarviz export`` run), the bundled demo model on the same
+settings (800x800 only), and one bf16 channels-last training step (forward + loss + backward + AdamW).
+
+The floor of a row is the network's FLOPs (analytic conv FLOPs, :func:`core.model.count_flops`)
+over the GEMM peak of its precision measured in the same run (:func:`core.bench.common.matmul_peaks`:
+fp32 and bf16 ``torch.mm``, int8 oneDNN quantized linear; 4096^3, before and after the rows, the
+higher of the two). ``x floor`` = median / floor: 1.0 is the machine's matmul speed.
 """
 
 from __future__ import annotations
 
 import argparse
+import warnings
 
 import numpy as np
 import torch
 
-from core.bench.common import matmul_gflops, print_table, time_fn, write_json
+from core.bench.common import matmul_peaks, print_table, time_fn, write_json
 from core.config import Config, Grid, ModelConfig, TrainConfig
 from core.labels.targets import make_targets
 from core.model import NVRadarNet, count_flops, count_parameters
 from core.model.loss import NVRadarNetLoss, collate_targets
 from core.types import Boxes
 
-__all__ = ["main", "run_bench"]
+__all__ = ["main", "run_bench", "floor_dtype"]
 
 
-def _batch(size: int, extent: float, seed: int = 0):
+def floor_dtype(precision: str) -> str:
+    """The GEMM peak a precision is held against (fp16 on a GPU has no CPU floor: bf16 stands in)."""
+    return {"fp32": "fp32", "bf16": "bf16", "fp16": "bf16", "int8": "int8"}[precision]
+
+
+def _frames(size: int, n: int, seed: int = 0) -> list[np.ndarray]:
+    """n inputs (1,5,size,size) with about 10 000 * (size/800)^2 occupied pixels, as accumulated frames."""
     rng = np.random.default_rng(seed)
-    x = torch.zeros(1, 5, size, size)
-    idx = rng.integers(0, size, (10000, 2))  # about 10 000 occupied pixels, as an accumulated frame
-    x[0, :, idx[:, 0], idx[:, 1]] = torch.from_numpy(rng.random((5, len(idx)), dtype=np.float32))
+    out = []
+    for _ in range(n):
+        x = np.zeros((1, 5, size, size), np.float32)
+        idx = rng.integers(0, size, (max(200, int(10000 * (size / 800) ** 2)), 2))
+        x[0][:, idx[:, 0], idx[:, 1]] = rng.random((5, len(idx)), dtype=np.float32)
+        out.append(x)
+    return out
+
+
+def _targets(size: int, extent: float, seed: int = 0):
+    rng = np.random.default_rng(seed)
     n = 30
     b = Boxes(center=np.c_[rng.uniform(-0.9 * extent, 0.9 * extent, (n, 2)), np.full(n, 0.8)],
               size=np.tile([4.5, 1.9, 1.6], (n, 1)), yaw=rng.uniform(-3, 3, n), label=rng.integers(0, 3, n))
     grid = Grid(size_px=size, extent_m=extent)
     occ = rng.integers(0, 4, (size // 2, size // 2)).astype(np.uint8)
-    return x, collate_targets([make_targets(b, grid, freespace=occ)])
+    return collate_targets([make_targets(b, grid, freespace=occ)])
 
 
-def run_bench(size: int = 800, width: float = 1.0, repeats: int = 5) -> dict:
+def _session_rows(label: str, model: NVRadarNet, x: np.ndarray, calib: list[np.ndarray], flops: float,
+                  repeats: int, settings: list[tuple[str, str]]) -> list[tuple[str, str, object]]:
+    """(label, precision, Timing) per setting; a setting that fails to build is reported, not fatal."""
+    from core.inference import load_session
+
+    out = []
+    for backend, precision in settings:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                s = load_session(model, backend=backend, precision=precision,
+                                 calib=calib if precision == "int8" else None)
+        except Exception as e:  # noqa: BLE001 - one backend's failure must not hide the others
+            print(f"{label} {backend} {precision}: not timed ({type(e).__name__}: {e})")
+            continue
+        t = time_fn(f"{label} {s.name}", lambda: s.run(x), repeats=repeats, warmup=2, flops=flops)
+        out.append((label, precision, t))
+        del s
+    return out
+
+
+def run_bench(size: int = 800, width: float = 1.0, repeats: int = 5, *, demo: bool = True,
+              train: bool = True) -> dict:
+    from core.inference import available
+
     torch.manual_seed(0)
     cfg = Config(grid=Grid(size_px=size, extent_m=100.0 * size / 800), model=ModelConfig(width=width, input_size=size))
-    flops = count_flops(NVRadarNet(cfg.model), size)
-    x, tg = _batch(size, cfg.grid.extent_m)
-    gemm = matmul_gflops()
-    rows: list[dict] = []
-
     model = NVRadarNet(cfg.model).eval()
-    with torch.no_grad():
-        t_ref = time_fn("forward fp32 eager", lambda: model(x), repeats=repeats, warmup=2)
-        cl = NVRadarNet(cfg.model).eval().to(memory_format=torch.channels_last)
-        xcl = x.contiguous(memory_format=torch.channels_last)
-        t_cl = time_fn("forward fp32 channels-last", lambda: cl(xcl), repeats=repeats, warmup=2)
+    flops = float(count_flops(model, size))
+    frames = _frames(size, 5)
+    x, calib = frames[0], frames[1:]
+    settings = available()
+    peaks_before = matmul_peaks()
+    timed: list[tuple[str, str, object]] = []
+    with torch.inference_mode():
+        xt = torch.from_numpy(x)
+        timed.append(("full", "fp32", time_fn("full torch fp32 eager (reference)", lambda: model(xt),
+                                              repeats=repeats, warmup=2, flops=flops)))
+    timed += _session_rows("full", model, x, calib, flops, repeats, settings)
+    extra = {}
+    if demo and size == 800:
+        from core.model import bundled_checkpoint, load_checkpoint
 
-        def fwd_bf16():
+        path = bundled_checkpoint()
+        if path.is_file():
+            dm, dcfg = load_checkpoint(path)
+            dm.eval()
+            if dcfg.grid.size_px == size:
+                dflops = float(count_flops(dm, size))
+                extra["demo"] = {"width": dcfg.model.width, "gflops": dflops / 1e9}
+                timed += _session_rows(f"demo (width {dcfg.model.width:g})", dm, x, calib, dflops, repeats, settings)
+    t_tr = None
+    if train:
+        xcl = torch.from_numpy(x).contiguous(memory_format=torch.channels_last)
+        net = NVRadarNet(cfg.model).train().to(memory_format=torch.channels_last)
+        crit = NVRadarNetLoss(TrainConfig(), cfg.freespace)
+        opt = torch.optim.AdamW(list(net.parameters()) + list(crit.parameters()), lr=1e-4)
+        tg = _targets(size, cfg.grid.extent_m)
+
+        def step():
             with torch.autocast("cpu", dtype=torch.bfloat16):
-                return cl(xcl)
-        t_bf = time_fn("forward bf16 channels-last", fwd_bf16, repeats=repeats, warmup=2)
-
-    net = NVRadarNet(cfg.model).train().to(memory_format=torch.channels_last)
-    crit = NVRadarNetLoss(TrainConfig(), cfg.freespace)
-    opt = torch.optim.AdamW(list(net.parameters()) + list(crit.parameters()), lr=1e-4)
-
-    def step():
-        with torch.autocast("cpu", dtype=torch.bfloat16):
-            loss, _ = crit(net(xcl), tg)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-    t_tr = time_fn("train step bf16 channels-last", step, repeats=max(3, repeats // 2), warmup=2)
-
-    for t, f in ((t_ref, flops), (t_cl, flops), (t_bf, flops), (t_tr, 3 * flops)):
+                loss, _ = crit(net(xcl), tg)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+        t_tr = time_fn("full train step bf16 channels-last", step, repeats=max(3, repeats // 2), warmup=2,
+                       flops=3 * flops)
+    peaks_after = matmul_peaks()
+    peaks = {k: max(peaks_before[k], peaks_after[k]) for k in peaks_before}
+    ref_ms = timed[0][2].median_ms
+    ov_bf16 = {lab: t.median_ms for lab, p, t in timed if t.name.endswith("openvino bf16")}
+    rows = []
+    for label, precision, t in timed + ([("full", "bf16", t_tr)] if t_tr is not None else []):
+        f = t.extra["flops"]
         g = f / (t.median_ms * 1e-3) / 1e9
-        rows.append({"case": t.name, "median_ms": t.median_ms, "p10_ms": t.p10_ms, "p90_ms": t.p90_ms,
-                     "GFLOP/s": g, "vs_matmul": g / gemm,
-                     "speedup_vs_fp32_eager": (t_ref.median_ms / t.median_ms) if t is not t_tr else float("nan")})
+        dt = floor_dtype(precision)
+        floor_ms = f / (peaks[dt] * 1e9) * 1e3
+        r = {"case": t.name, "median_ms": t.median_ms, "p10_ms": t.p10_ms, "p90_ms": t.p90_ms, "GFLOP/s": g,
+             "floor": f"{floor_ms:.1f} ({dt})", "floor_ms": floor_ms, "x_floor": t.median_ms / floor_ms}
+        if label == "full" and t is not t_tr:
+            r["speedup_vs_eager"] = ref_ms / t.median_ms
+        if precision == "bf16" and label in ov_bf16 and t is not t_tr:
+            r["vs_openvino_bf16"] = t.median_ms / ov_bf16[label]
+        rows.append(r)
     return {"size": size, "width": width, "batch": 1, "params": count_parameters(model),
-            "forward_gflops": flops / 1e9, "matmul_gflops": gemm, "rows": rows,
-            "timings": [t_ref, t_cl, t_bf, t_tr], "torch_threads": torch.get_num_threads()}
+            "forward_gflops": flops / 1e9, "matmul_gflops": peaks, "matmul_before": peaks_before,
+            "matmul_after": peaks_after, "rows": rows, "timings": [t for _, _, t in timed] + ([t_tr] if t_tr else []),
+            "torch_threads": torch.get_num_threads(), **extra}
 
 
 def main(args: argparse.Namespace) -> int:
     quick = bool(getattr(args, "quick", False))
     repeats = getattr(args, "repeats", None) or (2 if quick else 7)
     size, width = (256, 0.25) if quick else (800, 1.0)
-    res = run_bench(size, width, repeats)
+    res = run_bench(size, width, repeats, train=not quick)
+    mb, ma = res["matmul_before"], res["matmul_after"]
     title = (f"NVRadarNet {size}x{size}, width {width}, batch 1: {res['params'] / 1e6:.2f} M params, "
-             f"{res['forward_gflops']:.1f} GFLOPs forward; fp32 matmul {res['matmul_gflops']:.0f} GFLOP/s "
-             f"this run, {res['torch_threads']} threads")
-    print_table(title, res["rows"], ["case", "median_ms", "p10_ms", "p90_ms", "GFLOP/s", "vs_matmul",
-                                     "speedup_vs_fp32_eager"])
+             f"{res['forward_gflops']:.1f} GFLOP forward; {res['torch_threads']} threads; matmul GFLOP/s "
+             f"before / after: fp32 {mb['fp32']:.0f}/{ma['fp32']:.0f}, bf16 {mb['bf16']:.0f}/{ma['bf16']:.0f}, "
+             f"int8 {mb['int8']:.0f}/{ma['int8']:.0f} (floors from the higher)")
+    if "demo" in res:
+        title += f"; demo model width {res['demo']['width']:g}, {res['demo']['gflops']:.1f} GFLOP"
+    print_table(title, res["rows"], ["case", "median_ms", "p10_ms", "p90_ms", "GFLOP/s", "floor", "x_floor",
+                                     "vs_openvino_bf16", "speedup_vs_eager"])
     write_json(getattr(args, "json", None), {k: v for k, v in res.items()})
     return 0

@@ -1,12 +1,13 @@
-"""Model: checkpoint (default: the bundled demo model), precision fp32 / bf16 / INT8 where available,
-live inference on / off, and the measured latency of each pipeline stage."""
+"""Model: checkpoint (default: the bundled demo model), inference setting (backend + precision, by
+default the fastest that passes parity for the checkpoint, see radarviz.inference.default_setting),
+live inference on / off, which setting runs and why, and the measured latency of each pipeline stage."""
 
 from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
 
-from radarviz.inference import available_precisions
+from radarviz.inference import available_precisions, default_setting, parse_setting
 from radarviz.panels import set_content
 
 _REPO = Path(__file__).resolve().parents[2]
@@ -36,28 +37,52 @@ class ModelPanel:
         gui = app.server.gui
         self.checkpoints = find_checkpoints(app)
         names = list(self.checkpoints) or ["(no checkpoint found)"]
+        settings = available_precisions()
+        path0 = self.checkpoints.get(names[0])
+        setting, self.why = default_setting(path0)
         with gui.add_folder("Model"):
             self.gui_ckpt = gui.add_dropdown("Checkpoint", names, initial_value=names[0])
-            self.gui_precision = gui.add_dropdown("Precision", available_precisions(), initial_value="fp32")
+            self.gui_precision = gui.add_dropdown("Backend / precision", settings,
+                                                  initial_value=setting if setting in settings else settings[0])
             self.gui_live = gui.add_checkbox("Live inference", bool(self.checkpoints))
+            self.gui_setting = gui.add_markdown("")
             self.gui_status = gui.add_markdown("" if self.checkpoints else "No checkpoint: inference is off.")
             self.gui_latency = gui.add_markdown("")
         if not self.checkpoints:
             app.set_params(dataclasses.replace(app.params, inference=False))
             self.gui_live.disabled = True
+        else:
+            app.set_params(dataclasses.replace(app.params, precision=str(self.gui_precision.value)))
+        self._show_setting(str(self.gui_precision.value), self.why)
 
         self._quiet = False
 
-        def changed(_e) -> None:
+        def changed(e) -> None:
             if self._quiet:  # the app itself switched inference off; params already say so
                 return
             path = self.checkpoints.get(self.gui_ckpt.value)
+            if e is not None and getattr(e, "target", None) is self.gui_ckpt:
+                best, self.why = default_setting(path)  # each checkpoint starts on its own best setting
+                if best in settings and best != self.gui_precision.value:
+                    self._quiet = True
+                    try:
+                        self.gui_precision.value = best
+                    finally:
+                        self._quiet = False
+            elif e is not None and getattr(e, "target", None) is self.gui_precision:
+                self.why = "chosen here"
             self.gui_status.content = ""
-            app.set_params(dataclasses.replace(app.params, checkpoint=path, precision=str(self.gui_precision.value),
+            setting = str(self.gui_precision.value)
+            self._show_setting(setting, self.why)
+            app.set_params(dataclasses.replace(app.params, checkpoint=path, precision=setting,
                                                inference=bool(self.gui_live.value) and path is not None))
 
         for h in (self.gui_ckpt, self.gui_precision, self.gui_live):
             h.on_update(changed)
+
+    def _show_setting(self, setting: str, why: str) -> None:
+        backend, precision = parse_setting(setting)
+        self.gui_setting.content = f"Running **{backend} {precision}** ({why})."
 
     def inference_failed(self, message: str) -> None:
         self.gui_status.content = f"**Inference off:** {message}"

@@ -1,0 +1,103 @@
+"""Which backend and precision to run a checkpoint at: the fastest that passes parity.
+
+``radarviz eval --backend ... --precision ... --parity-out FILE`` writes a *parity record*
+(``radarviz-parity/1`` JSON): per (backend, precision) the median forward latency (ms) measured on
+the evaluated frames, the vehicle AP, the pooled vehicle F-score and the free-space IoU, their
+differences to PyTorch fp32 of the same run, and ``passes``: every difference within the tolerance
+(:data:`TOLERANCE`, 0.01). The app reads ``<checkpoint stem>.parity.json`` beside a checkpoint and
+runs the fastest passing setting this machine offers; without a record it runs PyTorch fp32.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Iterable
+
+from core.errors import DataError
+
+__all__ = ["TOLERANCE", "record_path", "write_record", "read_record", "choose", "passes"]
+
+TOLERANCE = 0.01  # absolute, on vehicle AP, vehicle F-score and free-space IoU
+FORMAT = "radarviz-parity/1"
+
+
+def record_path(checkpoint: str | Path) -> Path:
+    """Where the app looks for a checkpoint's parity record: ``<stem>.parity.json`` beside it."""
+    p = Path(checkpoint)
+    return p.with_name(p.stem + ".parity.json")
+
+
+def passes(entry: dict, ref: dict, tol: float = TOLERANCE) -> bool:
+    """Whether ``entry``'s vehicle AP, vehicle F and free-space IoU are within ``tol`` of ``ref``'s
+    (a metric that is NaN in both, e.g. no vehicle labels, counts as equal)."""
+    def missing(v) -> bool:
+        return v is None or v != v
+
+    for k in ("vehicle_ap", "vehicle_f", "freespace_iou"):
+        a, b = entry.get(k), ref.get(k)
+        if missing(a) and missing(b):
+            continue
+        if missing(a) or missing(b) or abs(float(a) - float(b)) > tol:
+            return False
+    return True
+
+
+def write_record(path: str | Path, checkpoint: str, entries: list[dict], meta: dict | None = None) -> Path:
+    """Write a parity record; entries: dicts with backend, precision, latency_ms, vehicle_ap,
+    vehicle_f, freespace_iou (the torch fp32 one is the reference)."""
+    from core.metrics.report import to_jsonable
+
+    ref = next((e for e in entries if (e["backend"], e["precision"]) == ("torch", "fp32")), None)
+    if ref is None:
+        raise DataError("a parity record needs the torch fp32 run as its reference (add it to --backend / --precision)")
+    out = []
+    for e in entries:
+        e = dict(e)
+        for k in ("vehicle_ap", "vehicle_f", "freespace_iou"):
+            a, b = e.get(k), ref.get(k)
+            e[f"d_{k}"] = None if a is None or b is None else float(a) - float(b)
+        e["passes"] = passes(e, ref)
+        out.append(e)
+    payload = {"format": FORMAT, "checkpoint": Path(checkpoint).name, "tolerance": TOLERANCE, **(meta or {}),
+               "entries": out}
+    path = Path(path)
+    path.write_text(json.dumps(to_jsonable(payload), indent=1))
+    return path
+
+
+def read_record(path: str | Path) -> dict | None:
+    """The parity record at ``path`` (None when there is none); a malformed one -> DataError."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise DataError(f"cannot read parity record: {e}", path=path) from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT or not isinstance(data.get("entries"), list):
+        raise DataError(f"not a {FORMAT} record", path=path)
+    for e in data["entries"]:
+        if not isinstance(e, dict) or not {"backend", "precision", "passes"} <= set(e):
+            raise DataError("an entry lacks backend / precision / passes", path=path)
+    return data
+
+
+def choose(record: dict | None, offered: Iterable[tuple[str, str]]) -> tuple[str, str, str]:
+    """(backend, precision, why) for the fastest passing entry of ``record`` that is ``offered``
+    here; PyTorch fp32 when there is no record or nothing else passes."""
+    offered = set(offered)
+    if record is None:
+        return "torch", "fp32", "no parity record for this checkpoint"
+    ok = [e for e in record["entries"] if e.get("passes") and (e["backend"], e["precision"]) in offered
+          and e.get("latency_ms") is not None]
+    if not ok:
+        return "torch", "fp32", "nothing faster passes parity here"
+    best = min(ok, key=lambda e: float(e["latency_ms"]))
+    why = (f"fastest passing parity ({float(best['latency_ms']):.0f} ms forward in radarviz eval; vehicle AP "
+           f"{_signed(best.get('d_vehicle_ap'))}, F {_signed(best.get('d_vehicle_f'))} vs torch fp32)")
+    return best["backend"], best["precision"], why
+
+
+def _signed(v) -> str:
+    return "?" if v is None else f"{float(v):+.3f}"

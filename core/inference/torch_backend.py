@@ -1,0 +1,175 @@
+"""The PyTorch backend: the inference form of the network, TorchScript-frozen, at fp32 / bf16 / int8.
+
+- fp32: :class:`core.inference.deploy.DeployNet`, channels-last, traced and frozen.
+- bf16: the same with bf16 weights and activations (not autocast: autocast converts the fp32 weights
+  to bf16 on every call and leaves them in the NCHW layout oneDNN has to reorder).
+- int8: torch.ao FX static post-training quantization of the inference form (every conv but the
+  three that write logits, :data:`FP32_MODULES`), per-channel weights, histogram observers on the
+  activations calibrated on real frames, oneDNN kernels (AMX / VNNI where the CPU has them).
+- CUDA (when a device is there): fp16 / bf16, channels-last, a CUDA graph of the forward when
+  capture works (launch overhead dominates at batch 1), else eager.
+
+The frozen TorchScript module runs a forward pass as one native call: Python's GIL is released
+once per pass instead of once per layer.
+"""
+
+from __future__ import annotations
+
+import copy
+import threading
+import warnings
+from typing import Callable
+
+import numpy as np
+import torch
+from torch import nn
+
+from core.errors import DataError
+from core.inference import SessionBase
+from core.inference.deploy import OUTPUTS, deploy_net
+
+__all__ = ["TorchBackend", "TorchSession", "quantize_int8", "INT8_ENGINE"]
+
+FP32_MODULES = ("cls_head", "reg_head", "occ_out")  # < 1 % of the FLOPs
+INT8_ENGINE = "onednn"  # oneDNN's int8 kernels use AMX / VNNI; the "x86" engine picks FBGEMM for most shapes
+
+
+class _Cast(nn.Module):
+    """x f32 -> (cls, reg, occ) f32 NCHW-contiguous around a module running in ``dtype`` / channels-last."""
+
+    def __init__(self, inner: nn.Module, dtype: torch.dtype | None, channels_last: bool) -> None:
+        super().__init__()
+        self.inner, self.dtype, self.channels_last = inner, dtype, channels_last
+
+    def forward(self, x: torch.Tensor):
+        if self.dtype is not None:
+            x = x.to(self.dtype)
+        if self.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        cls, reg, occ = self.inner(x)
+        return cls.float().contiguous(), reg.float().contiguous(), occ.float().contiguous()
+
+
+def _freeze(module: nn.Module, example: torch.Tensor) -> torch.jit.ScriptModule:
+    with torch.inference_mode(False), torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        traced = torch.jit.trace(module.eval(), example, check_trace=False)
+        frozen = torch.jit.freeze(traced)
+        for _ in range(2):  # the profiling executor specialises on the first calls
+            frozen(example)
+    return frozen
+
+
+def quantize_int8(model: nn.Module, calib_inputs: list[torch.Tensor], engine: str = INT8_ENGINE) -> nn.Module:
+    """torch.ao FX static INT8 post-training quantization of ``model``'s inference form, calibrated on
+    ``calib_inputs`` (each (1,5,H,W) f32, real rasterised frames). Returns a module x -> (cls, reg, occ)
+    float logits (not frozen). The input model is not modified."""
+    from torch.ao.quantization import get_default_qconfig_mapping
+    from torch.ao.quantization.quantize_fx import convert_fx, prepare_fx
+
+    if not calib_inputs:
+        raise DataError("INT8 calibration needs at least one input frame")
+    torch.backends.quantized.engine = engine
+    dep = deploy_net(model)
+    qmap = get_default_qconfig_mapping(engine)
+    for name in FP32_MODULES:  # the logits: an 8-bit output grid over their range is too coarse
+        qmap = qmap.set_module_name(name, None)
+    with torch.inference_mode(False), torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # torch.ao deprecation notices; the API is what this torch offers
+        prepared = prepare_fx(dep, qmap, (calib_inputs[0],))
+        for x in calib_inputs:
+            prepared(x)
+        return convert_fx(prepared)
+
+
+class TorchSession(SessionBase):
+    backend = "torch"
+
+    def __init__(self, fn: Callable[[torch.Tensor], tuple], precision: str, device: str = "cpu",
+                 threads: int | None = None, keep: object = None) -> None:
+        self._fn, self.precision, self.device, self._threads = fn, precision, device, threads
+        self._keep = keep  # what a CUDA graph's static buffers belong to
+
+    def run(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        xt = torch.from_numpy(np.ascontiguousarray(x, np.float32))
+        if xt.ndim != 4:
+            raise DataError(f"network input must be (B,5,H,W), got {tuple(xt.shape)}")
+        if self._threads and torch.get_num_threads() != self._threads:
+            torch.set_num_threads(self._threads)
+        with torch.inference_mode():
+            out = self._fn(xt)
+        return {k: v.cpu().numpy() if self.device != "cpu" else v.numpy() for k, v in zip(OUTPUTS, out)}
+
+
+class _CudaGraph:
+    """A CUDA graph of ``module`` for one input shape (re-captured when the shape changes)."""
+
+    def __init__(self, module: nn.Module, dtype: torch.dtype) -> None:
+        self.module, self.dtype = module, dtype
+        self._shape = None
+        self._lock = threading.Lock()
+
+    def __call__(self, x: torch.Tensor):
+        with self._lock:
+            if self._shape != tuple(x.shape):
+                self._capture(x)
+            self._static_in.copy_(x.to(self._static_in.device, self.dtype))
+            if self._graph is not None:
+                self._graph.replay()
+                out = self._static_out
+            else:
+                out = self.module(self._static_in)
+            torch.cuda.synchronize()
+            return tuple(o.float() for o in out)
+
+    def _capture(self, x: torch.Tensor) -> None:
+        dev = torch.device("cuda")
+        self._static_in = x.to(dev, self.dtype).contiguous(memory_format=torch.channels_last)
+        self._shape, self._graph = tuple(x.shape), None
+        s = torch.cuda.Stream()
+        s.wait_stream(torch.cuda.current_stream())
+        with torch.cuda.stream(s):
+            for _ in range(3):
+                self._static_out = self.module(self._static_in)
+        torch.cuda.current_stream().wait_stream(s)
+        try:
+            g = torch.cuda.CUDAGraph()
+            with torch.cuda.graph(g):
+                self._static_out = self.module(self._static_in)
+            self._graph = g
+        except Exception:  # capture not possible on this setup: eager on the static buffer
+            self._graph = None
+
+
+class TorchBackend:
+    name = "torch"
+
+    def available(self) -> tuple[bool, str]:
+        return True, ""
+
+    def precisions(self) -> tuple[str, ...]:
+        return ("fp32", "bf16", "int8") + (("fp16",) if torch.cuda.is_available() else ())
+
+    def load(self, model, precision: str, calib: list[np.ndarray] | None, threads: int | None) -> TorchSession:
+        if threads:
+            torch.set_num_threads(threads)
+        dep = deploy_net(model)
+        if precision == "fp16" or (precision == "bf16" and torch.cuda.is_available()):
+            dtype = torch.float16 if precision == "fp16" else torch.bfloat16
+            m = copy.deepcopy(dep).to("cuda", dtype=dtype).to(memory_format=torch.channels_last).eval()
+            return TorchSession(_CudaGraph(m, dtype), precision, device="cuda", threads=threads)
+        c = getattr(getattr(model, "cfg", None), "in_channels", 5)
+        size = getattr(getattr(model, "cfg", None), "input_size", 800)
+        if calib:
+            example = torch.from_numpy(calib[0])
+        else:
+            example = torch.zeros(1, c, size, size)
+        if precision == "fp32":
+            m = _Cast(dep.to(memory_format=torch.channels_last), None, True)
+        elif precision == "bf16":
+            m = _Cast(dep.to(torch.bfloat16).to(memory_format=torch.channels_last), torch.bfloat16, True)
+        elif precision == "int8":
+            m = _Cast(quantize_int8(model, [torch.from_numpy(a) for a in calib or []]), None, False)
+        else:
+            raise DataError(f"precision {precision!r} is not one of {list(self.precisions())}")
+        return TorchSession(_freeze(m, example), precision, threads=threads)
