@@ -6,19 +6,26 @@ import json
 import pytest
 
 from core.bench import frame
+from core.inference import available
 
 
 @pytest.mark.slow  # ~20-60 s on the shared 2-core machine
 def test_frame_bench_runs_and_writes_json(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(frame, "matmul_gflops", lambda: 50.0)  # the 4096^2 reference is slow; not tested here
+    peaks = {"fp32": 50.0, "bf16": 200.0, "int8": 400.0}
+    monkeypatch.setattr(frame, "matmul_peaks", lambda: dict(peaks))  # the 4096^2 references are slow; not tested here
     out = tmp_path / "f.json"
     assert frame.main(argparse.Namespace(quick=True, repeats=1, json=str(out)), size=64, width=0.125) == 0
     data = json.loads(out.read_text())
     names = [r["stage"] for r in data["rows"]]
-    assert names[0] == "accumulate" and "whole frame, INT8 network" in names
-    assert any("INT8" in n for n in names) and any("bf16" in n for n in names)
+    assert names[:3] == ["accumulate", "rasterize", "network torch fp32 eager (reference)"]
+    for b, p in available():
+        if p != "fp32" or b == "openvino":
+            assert f"network {b} {p}" in names
+    whole = [n for n in names if n.startswith("whole frame, ")]
+    assert len(whole) == 1 and whole[0].endswith("int8 network")
     net = [r for r in data["rows"] if r["stage"].startswith("network")]
-    assert all(r["GFLOP/s"] > 0 and r["share of matmul"] > 0 for r in net)
-    assert data["matmul_gflops"]["mean"] > 0
+    assert all(r["GFLOP/s"] > 0 and r["share of matmul"] > 0 and r["x floor"] > 0 for r in net)
+    assert all(abs(r["share of matmul"] - r["GFLOP/s"] / peaks[r["floor of"]]) < 1e-9 for r in net)
+    assert data["matmul_gflops"]["peak"] == peaks
     text = capsys.readouterr().out
-    assert "target <= 60 ms" in text and "GFLOP/s" in text
+    assert "target <= 35 ms" in text and "target <= 45 ms" in text and "GFLOP/s" in text
