@@ -237,8 +237,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
 
 
-def _backends(text: str, precisions: list[str]) -> list[str]:
-    """--backend list, checked against what this machine offers (DataError naming what is missing)."""
+def _settings(text: str, precisions: list[str]) -> list[tuple[str, str]]:
+    """(backend, precision) runs of --backend x --precision that the backends offer here; DataError
+    for an unknown or unavailable backend, or a precision that none of the given backends offers."""
     from core.inference import BACKENDS
 
     names = [x.strip().lower() for x in text.split(",") if x.strip()]
@@ -250,10 +251,12 @@ def _backends(text: str, precisions: list[str]) -> list[str]:
         ok, why = BACKENDS[b].available()
         if not ok:
             raise DataError(f"--backend {b}: {why}")
-        missing = [p for p in precisions if p not in BACKENDS[b].precisions()]
-        if missing:
-            raise DataError(f"--backend {b} does not offer {missing} here (it offers {list(BACKENDS[b].precisions())})")
-    return names
+    out = [(b, p) for b in names for p in precisions if p in BACKENDS[b].precisions()]
+    missing = [p for p in precisions if all(p not in BACKENDS[b].precisions() for b in names)]
+    if missing:
+        raise DataError(f"--backend {','.join(names)} does not offer {missing} here "
+                        f"({', '.join(f'{b}: {list(BACKENDS[b].precisions())}' for b in names)})")
+    return out
 
 
 def _calibration(plan, cfg: Config, n: int) -> tuple[list[np.ndarray], str]:
@@ -356,7 +359,8 @@ def run(args: argparse.Namespace) -> int:
     bad = [x for x in precisions if x not in PRECISIONS]
     if bad or not precisions:
         raise DataError(f"--precision {args.precision!r}: each must be one of {list(PRECISIONS)}")
-    backends = _backends(str(getattr(args, "backend", "torch") or "torch"), precisions)
+    settings = _settings(str(getattr(args, "backend", "torch") or "torch"), precisions)
+    backends = list(dict.fromkeys(b for b, _ in settings))
     corrected = None
     if getattr(args, "labels", None):
         from core.sources.relabel import load_corrected_labels
@@ -384,7 +388,6 @@ def run(args: argparse.Namespace) -> int:
     if n_per_model == 0:
         raise DataError("none of the selected frames has labels (nothing to evaluate)",
                         path=", ".join(n for _, n, _ in plan))
-    settings = [(b, p) for b in backends for p in precisions]
     total = n_per_model * len(models) * len(settings)
     done = 0
     runs = []

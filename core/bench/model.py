@@ -27,7 +27,7 @@ from core.model import NVRadarNet, count_flops, count_parameters
 from core.model.loss import NVRadarNetLoss, collate_targets
 from core.types import Boxes
 
-__all__ = ["main", "run_bench", "floor_dtype"]
+__all__ = ["main", "run_bench", "floor_dtype", "contention"]
 
 
 def floor_dtype(precision: str) -> str:
@@ -78,6 +78,69 @@ def _session_rows(label: str, model: NVRadarNet, x: np.ndarray, calib: list[np.n
     return out
 
 
+class _BusyPython:
+    """A thread that runs pure Python (it holds the GIL between the interpreter's switch points), as
+    the app's drawing does while the network stage runs on the prefetch thread."""
+
+    def __enter__(self) -> "_BusyPython":
+        import threading
+
+        self._stop = threading.Event()
+
+        def spin() -> None:
+            while not self._stop.is_set():
+                s = 0
+                for i in range(20000):
+                    s += i
+
+        self._t = threading.Thread(target=spin, daemon=True)
+        self._t.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._t.join()
+
+
+def contention(model: NVRadarNet, x: np.ndarray, calib: list[np.ndarray], repeats: int = 5) -> list[dict]:
+    """The app's network stage pieces alone and beside a busy Python thread: eager PyTorch (the
+    interpreter between layers), sessions (one native call), and the logits' reduction with torch ops
+    (each op gives the GIL up and waits to get it back) against NumPy (core.inference.outputs)."""
+    from core.config import Grid
+    from core.inference import available, load_session
+    from core.inference.outputs import reduce
+    from core.model import decode
+
+    grid = Grid(size_px=x.shape[-1], extent_m=100.0 * x.shape[-1] / 800)
+    xt = torch.from_numpy(x)
+    cases = [("forward torch fp32 eager", lambda: model(xt))]
+    offered = available()
+    for b, p in (("torch", "fp32"), ("openvino", "int8"), ("torch", "int8")):
+        if (b, p) in offered:
+            s = load_session(model, backend=b, precision=p, calib=calib if p == "int8" else None)
+            cases.append((f"forward {s.name} session", lambda s=s: s.run(x)))
+    with torch.inference_mode():
+        out = {k: v.numpy() for k, v in model(xt).items()}
+    ot = {k: torch.from_numpy(v) for k, v in out.items()}
+
+    def reduce_torch():
+        prob = torch.softmax(ot["cls"][0], 0)
+        prob[1:].max(0)
+        torch.softmax(ot["occ"][0], 0)[1]
+        return decode(ot, grid, thresholds=(0.05,) * 3, max_boxes=4000)
+
+    cases += [("reduce with torch ops", reduce_torch), ("reduce in NumPy", lambda: reduce(out, grid, 0.05, 4000))]
+    rows = []
+    with torch.inference_mode():
+        for name, fn in cases:
+            alone = time_fn(name, fn, repeats=repeats, warmup=1)
+            with _BusyPython():
+                busy = time_fn(name, fn, repeats=repeats, warmup=1)
+            rows.append({"case": name, "alone_ms": alone.median_ms, "busy_python_ms": busy.median_ms,
+                         "slowdown": busy.median_ms / alone.median_ms})
+    return rows
+
+
 def run_bench(size: int = 800, width: float = 1.0, repeats: int = 5, *, demo: bool = True,
               train: bool = True) -> dict:
     from core.inference import available
@@ -108,6 +171,7 @@ def run_bench(size: int = 800, width: float = 1.0, repeats: int = 5, *, demo: bo
                 dflops = float(count_flops(dm, size))
                 extra["demo"] = {"width": dcfg.model.width, "gflops": dflops / 1e9}
                 timed += _session_rows(f"demo (width {dcfg.model.width:g})", dm, x, calib, dflops, repeats, settings)
+                extra["contention"] = contention(dm, x, calib, repeats)
     t_tr = None
     if train:
         xcl = torch.from_numpy(x).contiguous(memory_format=torch.channels_last)
@@ -161,5 +225,8 @@ def main(args: argparse.Namespace) -> int:
         title += f"; demo model width {res['demo']['width']:g}, {res['demo']['gflops']:.1f} GFLOP"
     print_table(title, res["rows"], ["case", "median_ms", "p10_ms", "p90_ms", "GFLOP/s", "floor", "x_floor",
                                      "vs_openvino_bf16", "speedup_vs_eager"])
+    if "contention" in res:
+        print_table("the demo model's network stage alone and beside a busy Python thread (as the app's drawing "
+                    "thread): medians in ms", res["contention"], ["case", "alone_ms", "busy_python_ms", "slowdown"])
     write_json(getattr(args, "json", None), {k: v for k, v in res.items()})
     return 0

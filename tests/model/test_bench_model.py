@@ -1,6 +1,8 @@
 import argparse
 import json
 
+import pytest
+
 from core.bench import model as bench_model
 from core.inference import available
 
@@ -39,3 +41,20 @@ def test_matmul_peaks_measure_each_precision():
 
     for d in ("fp32", "bf16", "int8"):
         assert matmul_gflops(n=128, repeats=1, dtype=d) > 0
+
+
+@pytest.mark.slow  # a busy Python thread beside each timing
+def test_contention_rows_time_alone_and_busy(monkeypatch):
+    import torch
+
+    from core.config import ModelConfig
+    from core.model import NVRadarNet
+
+    torch.manual_seed(0)
+    m = NVRadarNet(ModelConfig(width=0.125, input_size=64)).eval()
+    frames = bench_model._frames(64, 3)
+    rows = bench_model.contention(m, frames[0], frames[1:], repeats=1)
+    names = [r["case"] for r in rows]
+    assert names[0] == "forward torch fp32 eager" and "forward torch fp32 session" in names
+    assert names[-2:] == ["reduce with torch ops", "reduce in NumPy"]
+    assert all(r["alone_ms"] > 0 and r["busy_python_ms"] > 0 for r in rows)
