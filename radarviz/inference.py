@@ -6,13 +6,14 @@ A *setting* is a label "BACKEND PRECISION" (``"openvino int8"``, ``"torch fp32"`
 fastest setting that passes parity for a checkpoint (its ``<stem>.parity.json`` record, see
 :mod:`core.inference.choice`), PyTorch fp32 without one.
 
-The logits are reduced right away, in NumPy (:func:`core.inference.outputs.reduce`), to the class
-heat map, the occupancy probability map and the candidate boxes above a low score floor (per-class
-thresholds then only filter candidates, see radarviz.pipeline). Why NumPy: the network stage runs
-on the prefetch thread while the draw thread builds scene messages in Python; every torch op
-releases and re-takes the GIL and so waits behind the drawing (up to the interpreter's 5 ms switch
-interval each time), which made a dozen small post-processing ops cost tens of ms. The forward pass
-itself is one native call on every backend for the same reason.
+The session computes the class probabilities and p_occ inside its forward pass (``probs=True``), and
+the rest is reduced right away in a few NumPy calls (:func:`core.inference.outputs.reduce`) to the
+class heat map and the candidate boxes above a low score floor (per-class thresholds then only
+filter candidates, see radarviz.pipeline). Why: the network stage runs on the prefetch thread while
+the draw thread builds scene messages in Python; every torch op (and every large NumPy op) releases
+and re-takes the GIL and so waits behind the drawing (up to the interpreter's 5 ms switch interval
+each time), which made a dozen small post-processing ops cost tens of ms. The forward pass is one
+native call on every backend for the same reason.
 """
 
 from __future__ import annotations
@@ -114,7 +115,8 @@ class ModelRunner:
             if not frames:
                 raise DataError("int8 needs calibration frames from the session; none were available", path=path)
         try:
-            self.session = load_session(model, backend=self.backend, precision=self.precision, calib=frames)
+            self.session = load_session(model, backend=self.backend, precision=self.precision, calib=frames,
+                                        probs=True)
         except DataError as e:
             raise DataError(str(e), path=path) from None
         self.setting = f"{self.backend} {self.precision}"

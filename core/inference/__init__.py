@@ -49,7 +49,8 @@ class InferenceSession(Protocol):
     def name(self) -> str: ...
 
     def run(self, x: np.ndarray) -> dict[str, np.ndarray]:
-        """x (B,5,H,W) f32 -> {"cls" (B,4,H/4,W/4), "reg" (B,6,H/4,W/4), "occ" (B,2,H/2,W/2)} f32 logits."""
+        """x (B,5,H,W) f32 -> {"cls" (B,4,H/4,W/4), "reg" (B,6,H/4,W/4), "occ" (B,2,H/2,W/2)} f32 logits
+        (and "prob", "p_occ" when loaded with probs=True)."""
         ...
 
     def infer(self, x: np.ndarray) -> tuple[dict[str, np.ndarray], float]:
@@ -89,7 +90,8 @@ class Backend(Protocol):
 
     def precisions(self) -> tuple[str, ...]: ...
 
-    def load(self, model, precision: str, calib: list[np.ndarray] | None, threads: int | None) -> InferenceSession: ...
+    def load(self, model, precision: str, calib: list[np.ndarray] | None, threads: int | None,
+             probs: bool = False) -> InferenceSession: ...
 
 
 def as_calibration(frames: Seq[np.ndarray] | None) -> list[np.ndarray]:
@@ -132,10 +134,13 @@ def available() -> list[tuple[str, str]]:
 
 
 def load_session(model, *, backend: str = "torch", precision: str = "fp32",
-                 calib: Seq[np.ndarray] | None = None, threads: int | None = None) -> InferenceSession:
+                 calib: Seq[np.ndarray] | None = None, threads: int | None = None,
+                 probs: bool = False) -> InferenceSession:
     """``model`` (an eval-mode NVRadarNet) on ``backend`` at ``precision``.
 
-    calib: real input frames for int8 calibration. Unknown or unavailable backend / precision, or
+    calib: real input frames for int8 calibration; threads: intra-op threads (None: the backend's
+    default); probs: the outputs also hold "prob" (B,C,H/4,W/4) and "p_occ" (B,H/2,W/2), computed
+    inside the same native call (:class:`core.inference.deploy.WithProbs`). Unknown or unavailable backend / precision, or
     int8 without calibration frames -> DataError saying which.
     """
     b = BACKENDS.get(backend)
@@ -150,4 +155,4 @@ def load_session(model, *, backend: str = "torch", precision: str = "fp32",
     cal = as_calibration(calib)
     if precision == "int8" and not cal:
         raise DataError("int8 needs calibration frames (none were given)")
-    return b.load(model, precision, cal, threads)
+    return b.load(model, precision, cal, threads, probs)

@@ -31,9 +31,10 @@ from torch import nn
 from torch.nn import functional as F
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
-__all__ = ["DeployNet", "deploy_net", "write_onnx", "OUTPUTS", "OPSET"]
+__all__ = ["DeployNet", "WithProbs", "deploy_net", "write_onnx", "output_names", "OUTPUTS", "PROB_OUTPUTS", "OPSET"]
 
 OUTPUTS = ("cls", "reg", "occ")
+PROB_OUTPUTS = ("prob", "p_occ")  # with probs=True: foreground class probabilities, occupied probability
 OPSET = 17
 
 
@@ -133,22 +134,44 @@ class DeployNet(nn.Module):
         return cls, reg, occ
 
 
+class WithProbs(nn.Module):
+    """(cls, reg, occ) -> (cls, reg, occ, prob (B,C,H/4,W/4) foreground class probabilities,
+    p_occ (B,H/2,W/2) occupied probability), all inside the graph: a viewer then needs no
+    element-wise passes over the maps of its own (each would hand Python's GIL over once)."""
+
+    def __init__(self, inner: nn.Module) -> None:
+        super().__init__()
+        self.inner = inner
+
+    def forward(self, x: torch.Tensor):
+        cls, reg, occ = self.inner(x)
+        prob = torch.softmax(cls.float(), dim=1)[:, 1:]
+        p_occ = torch.softmax(occ.float(), dim=1)[:, 1]
+        return cls, reg, occ, prob, p_occ
+
+
+def output_names(probs: bool = False) -> tuple[str, ...]:
+    return OUTPUTS + (PROB_OUTPUTS if probs else ())
+
+
 def deploy_net(net: nn.Module) -> DeployNet:
     """The inference form of an NVRadarNet (the input is not modified)."""
     return DeployNet(net)
 
 
-def write_onnx(model: nn.Module, path: str | Path, size: int, opset: int = OPSET) -> Path:
+def write_onnx(model: nn.Module, path: str | Path, size: int, opset: int = OPSET, probs: bool = False) -> Path:
     """The inference form of ``model`` as ONNX: input "x" (B,5,size,size) f32 with a dynamic batch
-    axis, outputs cls / reg / occ logits (Conv, Relu, Add, DepthToSpace only)."""
+    axis, outputs cls / reg / occ logits (Conv, Relu, Add, DepthToSpace only); ``probs``: also
+    prob / p_occ (:class:`WithProbs`)."""
     path = Path(path)
-    dep = deploy_net(model)
+    dep = WithProbs(deploy_net(model)) if probs else deploy_net(model)
+    names = output_names(probs)
     c = getattr(getattr(model, "cfg", None), "in_channels", 5)
     x = torch.zeros(1, c, size, size)
-    dyn = {"x": {0: "batch"}, **{k: {0: "batch"} for k in OUTPUTS}}
+    dyn = {"x": {0: "batch"}, **{k: {0: "batch"} for k in names}}
     # the TorchScript exporter: the torch.export-based one needs onnxscript, which is not a dependency here
     with torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        torch.onnx.export(dep, (x,), str(path), input_names=["x"], output_names=list(OUTPUTS),
+        torch.onnx.export(dep, (x,), str(path), input_names=["x"], output_names=list(names),
                           opset_version=opset, dynamic_axes=dyn, dynamo=False, do_constant_folding=True)
     return path

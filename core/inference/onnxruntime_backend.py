@@ -17,7 +17,7 @@ import numpy as np
 
 from core.errors import DataError
 from core.inference import SessionBase
-from core.inference.deploy import OUTPUTS, write_onnx
+from core.inference.deploy import output_names, write_onnx
 
 __all__ = ["OnnxRuntimeBackend", "OnnxRuntimeSession", "quantize_qdq", "ort_session"]
 
@@ -52,8 +52,9 @@ def quantize_qdq(fp32_path: str | Path, out_path: str | Path, calib: Seq[np.ndar
         def get_next(self):
             return next(self._it, None)
 
-    names = {n.name for n in onnx.load(str(fp32_path)).graph.node}
-    skip = [n for n in names if any(n == e or n.startswith(e + "_") for e in exclude)]
+    nodes = onnx.load(str(fp32_path)).graph.node
+    skip = [n.name for n in nodes if any(n.name == e or n.name.startswith(e + "_") for e in exclude)
+            or n.op_type in ("Softmax", "Gather", "Slice")]  # probabilities stay fp32
     quantize_static(str(fp32_path), str(out_path), Reader(), quant_format=QuantFormat.QDQ, per_channel=True,
                     activation_type=QuantType.QInt8, weight_type=QuantType.QInt8, nodes_to_exclude=skip)
     return Path(out_path)
@@ -62,8 +63,8 @@ def quantize_qdq(fp32_path: str | Path, out_path: str | Path, calib: Seq[np.ndar
 class OnnxRuntimeSession(SessionBase):
     backend = "onnxruntime"
 
-    def __init__(self, onnx_bytes: bytes, precision: str, threads: int | None = None) -> None:
-        self.precision, self.onnx_bytes = precision, onnx_bytes
+    def __init__(self, onnx_bytes: bytes, precision: str, threads: int | None = None, probs: bool = False) -> None:
+        self.precision, self.onnx_bytes, self.outputs = precision, onnx_bytes, output_names(probs)
         with tempfile.TemporaryDirectory(prefix="radarviz-ort-") as tmp:
             p = Path(tmp) / "model.onnx"
             p.write_bytes(onnx_bytes)
@@ -75,8 +76,8 @@ class OnnxRuntimeSession(SessionBase):
         if x.ndim != 4:
             raise DataError(f"network input must be (B,5,H,W), got {x.shape}")
         with self._lock:
-            out = self._sess.run(list(OUTPUTS), {"x": x})
-        return dict(zip(OUTPUTS, out))
+            out = self._sess.run(list(self.outputs), {"x": x})
+        return dict(zip(self.outputs, out))
 
 
 class OnnxRuntimeBackend:
@@ -92,12 +93,13 @@ class OnnxRuntimeBackend:
     def precisions(self) -> tuple[str, ...]:
         return ("fp32", "int8")
 
-    def load(self, model, precision: str, calib: list[np.ndarray] | None, threads: int | None) -> OnnxRuntimeSession:
+    def load(self, model, precision: str, calib: list[np.ndarray] | None, threads: int | None,
+             probs: bool = False) -> OnnxRuntimeSession:
         size = calib[0].shape[-1] if calib else getattr(getattr(model, "cfg", None), "input_size", None)
         if size is None:
             raise DataError("the ONNX Runtime backend needs the model's input size (model.cfg.input_size)")
         with tempfile.TemporaryDirectory(prefix="radarviz-ort-") as tmp:
-            p = write_onnx(model, Path(tmp) / "model.onnx", int(size))
+            p = write_onnx(model, Path(tmp) / "model.onnx", int(size), probs=probs)
             if precision == "int8":
                 p = quantize_qdq(p, Path(tmp) / "model_int8.onnx", calib or [])
-            return OnnxRuntimeSession(p.read_bytes(), precision, threads)
+            return OnnxRuntimeSession(p.read_bytes(), precision, threads, probs)

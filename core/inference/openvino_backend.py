@@ -22,7 +22,7 @@ import numpy as np
 
 from core.errors import DataError
 from core.inference import SessionBase
-from core.inference.deploy import OUTPUTS, write_onnx
+from core.inference.deploy import output_names, write_onnx
 
 __all__ = ["OpenVINOBackend", "OpenVINOSession", "quantize_int8", "HINTS"]
 
@@ -32,9 +32,10 @@ HINTS = {"fp32": "f32", "bf16": "bf16", "int8": "f32"}
 class OpenVINOSession(SessionBase):
     backend = "openvino"
 
-    def __init__(self, ov_model, precision: str, threads: int | None = None) -> None:
+    def __init__(self, ov_model, precision: str, threads: int | None = None, probs: bool = False) -> None:
         import openvino as ov
 
+        self.outputs = output_names(probs)
         self._core, self.ov_model, self.precision, self._threads = ov.Core(), ov_model, precision, threads
         self._shape: tuple | None = None
         self._lock = threading.Lock()
@@ -47,7 +48,7 @@ class OpenVINOSession(SessionBase):
             cfg["INFERENCE_NUM_THREADS"] = int(self._threads)
         compiled = self._core.compile_model(m, "CPU", cfg)
         self._request = compiled.create_infer_request()
-        self._outs = [compiled.output(k) for k in OUTPUTS]
+        self._outs = [compiled.output(k) for k in self.outputs]
         self._shape = shape
 
     def run(self, x: np.ndarray) -> dict[str, np.ndarray]:
@@ -58,7 +59,7 @@ class OpenVINOSession(SessionBase):
             if self._shape != x.shape:
                 self._compile(x.shape)
             res = self._request.infer({0: x})
-            return {k: np.array(res[o], np.float32) for k, o in zip(OUTPUTS, self._outs)}
+            return {k: np.array(res[o], np.float32) for k, o in zip(self.outputs, self._outs)}
 
 
 class OpenVINOBackend:
@@ -73,7 +74,8 @@ class OpenVINOBackend:
         p = ("fp32", "bf16")
         return p + (("int8",) if importlib.util.find_spec("nncf") is not None else ())
 
-    def load(self, model, precision: str, calib: list[np.ndarray] | None, threads: int | None) -> OpenVINOSession:
+    def load(self, model, precision: str, calib: list[np.ndarray] | None, threads: int | None,
+             probs: bool = False) -> OpenVINOSession:
         import openvino as ov
 
         size = getattr(getattr(model, "cfg", None), "input_size", None)
@@ -82,10 +84,10 @@ class OpenVINOBackend:
         if size is None:
             raise DataError("the OpenVINO backend needs the model's input size (model.cfg.input_size)")
         with tempfile.TemporaryDirectory(prefix="radarviz-ov-") as tmp:
-            ov_model = ov.Core().read_model(str(write_onnx(model, Path(tmp) / "model.onnx", int(size))))
+            ov_model = ov.Core().read_model(str(write_onnx(model, Path(tmp) / "model.onnx", int(size), probs=probs)))
         if precision == "int8":
             ov_model = quantize_int8(ov_model, calib or [])
-        return OpenVINOSession(ov_model, precision, threads)
+        return OpenVINOSession(ov_model, precision, threads, probs)
 
 
 def quantize_int8(ov_model, calib: list[np.ndarray]):

@@ -73,10 +73,14 @@ def candidates(prob: np.ndarray, reg: np.ndarray, grid: Grid, thresholds: Seq[fl
 
 
 def reduce(out: dict[str, np.ndarray], grid: Grid, floor: float, max_boxes: int = 2000, item: int = 0) -> Reduced:
-    """Batch item ``item`` of a session's logits -> :class:`Reduced` (candidates at score >= floor)."""
-    prob = softmax(out["cls"][item].astype(np.float32, copy=False))[1:]  # (C, H/4, W/4)
-    occ = out["occ"][item]
-    p_occ = 1.0 / (1.0 + np.exp(occ[0] - occ[1]))  # softmax over two classes, channel 1
+    """Batch item ``item`` of a session's outputs -> :class:`Reduced` (candidates at score >= floor).
+    Uses the session's "prob" / "p_occ" when it computed them (``load_session(probs=True)``)."""
+    if "prob" in out and "p_occ" in out:
+        prob, p_occ = out["prob"][item], out["p_occ"][item]
+    else:
+        prob = softmax(out["cls"][item].astype(np.float32, copy=False))[1:]  # (C, H/4, W/4)
+        occ = out["occ"][item]
+        p_occ = 1.0 / (1.0 + np.exp(occ[0] - occ[1]))  # softmax over two classes, channel 1
     heat_cls = prob.argmax(0)
     heat = np.take_along_axis(prob, heat_cls[None], 0)[0]
     boxes = candidates(prob, out["reg"][item], grid, (float(floor),) * prob.shape[0], max_boxes)

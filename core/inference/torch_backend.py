@@ -26,7 +26,7 @@ from torch import nn
 
 from core.errors import DataError
 from core.inference import SessionBase
-from core.inference.deploy import OUTPUTS, deploy_net
+from core.inference.deploy import deploy_net, output_names
 
 __all__ = ["TorchBackend", "TorchSession", "quantize_int8", "INT8_ENGINE"]
 
@@ -37,9 +37,9 @@ INT8_ENGINE = "onednn"  # oneDNN's int8 kernels use AMX / VNNI; the "x86" engine
 class _Cast(nn.Module):
     """x f32 -> (cls, reg, occ) f32 NCHW-contiguous around a module running in ``dtype`` / channels-last."""
 
-    def __init__(self, inner: nn.Module, dtype: torch.dtype | None, channels_last: bool) -> None:
+    def __init__(self, inner: nn.Module, dtype: torch.dtype | None, channels_last: bool, probs: bool = False) -> None:
         super().__init__()
-        self.inner, self.dtype, self.channels_last = inner, dtype, channels_last
+        self.inner, self.dtype, self.channels_last, self.probs = inner, dtype, channels_last, probs
 
     def forward(self, x: torch.Tensor):
         if self.dtype is not None:
@@ -47,7 +47,10 @@ class _Cast(nn.Module):
         if self.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
         cls, reg, occ = self.inner(x)
-        return cls.float().contiguous(), reg.float().contiguous(), occ.float().contiguous()
+        cls, reg, occ = cls.float().contiguous(), reg.float().contiguous(), occ.float().contiguous()
+        if not self.probs:
+            return cls, reg, occ
+        return cls, reg, occ, torch.softmax(cls, dim=1)[:, 1:].contiguous(), torch.softmax(occ, dim=1)[:, 1].contiguous()
 
 
 def _freeze(module: nn.Module, example: torch.Tensor) -> torch.jit.ScriptModule:
@@ -86,9 +89,9 @@ class TorchSession(SessionBase):
     backend = "torch"
 
     def __init__(self, fn: Callable[[torch.Tensor], tuple], precision: str, device: str = "cpu",
-                 threads: int | None = None, keep: object = None) -> None:
+                 threads: int | None = None, probs: bool = False) -> None:
         self._fn, self.precision, self.device, self._threads = fn, precision, device, threads
-        self._keep = keep  # what a CUDA graph's static buffers belong to
+        self.outputs = output_names(probs)
 
     def run(self, x: np.ndarray) -> dict[str, np.ndarray]:
         xt = torch.from_numpy(np.ascontiguousarray(x, np.float32))
@@ -98,7 +101,7 @@ class TorchSession(SessionBase):
             torch.set_num_threads(self._threads)
         with torch.inference_mode():
             out = self._fn(xt)
-        return {k: v.cpu().numpy() if self.device != "cpu" else v.numpy() for k, v in zip(OUTPUTS, out)}
+        return {k: v.cpu().numpy() if self.device != "cpu" else v.numpy() for k, v in zip(self.outputs, out)}
 
 
 class _CudaGraph:
@@ -150,14 +153,16 @@ class TorchBackend:
     def precisions(self) -> tuple[str, ...]:
         return ("fp32", "bf16", "int8") + (("fp16",) if torch.cuda.is_available() else ())
 
-    def load(self, model, precision: str, calib: list[np.ndarray] | None, threads: int | None) -> TorchSession:
+    def load(self, model, precision: str, calib: list[np.ndarray] | None, threads: int | None,
+             probs: bool = False) -> TorchSession:
         if threads:
             torch.set_num_threads(threads)
         dep = deploy_net(model)
         if precision == "fp16" or (precision == "bf16" and torch.cuda.is_available()):
             dtype = torch.float16 if precision == "fp16" else torch.bfloat16
             m = copy.deepcopy(dep).to("cuda", dtype=dtype).to(memory_format=torch.channels_last).eval()
-            return TorchSession(_CudaGraph(m, dtype), precision, device="cuda", threads=threads)
+            return TorchSession(_CudaGraph(_Cast(m, None, False, probs), dtype), precision, device="cuda",
+                                threads=threads, probs=probs)
         c = getattr(getattr(model, "cfg", None), "in_channels", 5)
         size = getattr(getattr(model, "cfg", None), "input_size", 800)
         if calib:
@@ -165,11 +170,11 @@ class TorchBackend:
         else:
             example = torch.zeros(1, c, size, size)
         if precision == "fp32":
-            m = _Cast(dep.to(memory_format=torch.channels_last), None, True)
+            m = _Cast(dep.to(memory_format=torch.channels_last), None, True, probs)
         elif precision == "bf16":
-            m = _Cast(dep.to(torch.bfloat16).to(memory_format=torch.channels_last), torch.bfloat16, True)
+            m = _Cast(dep.to(torch.bfloat16).to(memory_format=torch.channels_last), torch.bfloat16, True, probs)
         elif precision == "int8":
-            m = _Cast(quantize_int8(model, [torch.from_numpy(a) for a in calib or []]), None, False)
+            m = _Cast(quantize_int8(model, [torch.from_numpy(a) for a in calib or []]), None, False, probs)
         else:
             raise DataError(f"precision {precision!r} is not one of {list(self.precisions())}")
-        return TorchSession(_freeze(m, example), precision, threads=threads)
+        return TorchSession(_freeze(m, example), precision, threads=threads, probs=probs)

@@ -73,3 +73,19 @@ def test_torch_int8_keeps_the_logit_convs_in_fp32(model, frames):
     for name in FP32_MODULES:
         assert type(mods[name]) is torch.nn.Conv2d, name
     assert any("quantized" in type(m).__module__ for m in mods.values())
+
+
+@pytest.mark.parametrize("backend,precision", [("torch", "fp32"), ("torch", "int8"), ("openvino", "int8"),
+                                               ("onnxruntime", "int8")])
+def test_probabilities_in_the_graph(backend, precision, model, frames):
+    if backend == "openvino":
+        pytest.importorskip("nncf")
+    from core.inference.outputs import softmax
+
+    s = load_session(model, backend=backend, precision=precision, calib=frames[:4], probs=True)
+    out = s.run(frames[8])
+    assert set(out) == {"cls", "reg", "occ", "prob", "p_occ"}
+    assert out["prob"].shape == (1, 3, 16, 16) and out["p_occ"].shape == (1, 32, 32)
+    # the probabilities of the session's own logits
+    assert np.allclose(out["prob"], softmax(out["cls"], axis=1)[:, 1:], atol=1e-4)
+    assert np.allclose(out["p_occ"], softmax(out["occ"], axis=1)[:, 1], atol=1e-4)
