@@ -2,10 +2,15 @@
 
     radarviz eval --checkpoint CKPT [--checkpoint CKPT2 ...] --data SOURCE [--data ...] --out DIR
                   [--overwrite] [--frames N] [--every K] [--precision fp32|bf16|int8[,...]] [--labels FILE]
+                  [--backend torch|openvino|onnxruntime[,...]] [--parity-out FILE]
 
 SOURCE is the short form of ``core.sources.parse_spec`` (``synthetic:urban:seed=101``) or a session
 folder (its session.toml ``[source]`` table). CKPT is a checkpoint path or ``bundled``.
 Each checkpoint is one *run* (one column of the report tables); all ``--data`` sources are pooled.
+``--backend`` x ``--precision`` gives one run per combination a backend offers, each through
+:func:`core.inference.load_session`, with its median forward latency and its parity against PyTorch
+fp32 eager on the same frames (per head; printed as one table beside the metric differences,
+``--parity-out`` writes it as the record the app chooses its default from).
 
 Per frame, with the checkpoint's own Config (grid, norm, accum, labels, freespace, eval):
 ``core.data.prepare_frame`` (accumulate -> rasterize -> propagate labels -> free-space target at the
