@@ -66,11 +66,15 @@ def parse_setting(setting: str) -> tuple[str, str]:
     raise DataError(f"inference setting {setting!r} is not 'BACKEND PRECISION'")
 
 
+APP_BACKENDS = ("torch", "openvino")  # ONNX Runtime stays an export / benchmark backend (slow int8 here)
+
+
 def available_precisions() -> list[str]:
-    """Every setting this machine runs, as "backend precision" labels (torch first)."""
+    """The settings the app offers here, as "backend precision" labels: PyTorch first, OpenVINO
+    int8 (the fastest where it is installed) last."""
     from core.inference import available
 
-    return [f"{b} {p}" for b, p in available() if p in ("fp32", "bf16", "int8")]
+    return [f"{b} {p}" for b, p in available() if b in APP_BACKENDS and p in ("fp32", "bf16", "int8")]
 
 
 def default_setting(checkpoint: str | Path | None) -> tuple[str, str]:
@@ -84,7 +88,7 @@ def default_setting(checkpoint: str | Path | None) -> tuple[str, str]:
         record = read_record(record_path(checkpoint))
     except DataError as e:
         return "torch fp32", f"parity record unreadable ({e})"
-    backend, precision, why = choose(record, available())
+    backend, precision, why = choose(record, [(b, p) for b, p in available() if b in APP_BACKENDS])
     return f"{backend} {precision}", why
 
 

@@ -22,7 +22,8 @@ def test_parse_setting():
     assert parse_setting("INT8") == ("torch", "int8") and parse_setting("fp32") == ("torch", "fp32")
     with pytest.raises(DataError, match="is not 'BACKEND PRECISION'"):
         parse_setting("a b c")
-    assert available_precisions()[0] == "torch fp32"
+    offered = available_precisions()
+    assert offered[0] == "torch fp32" and not any(s.startswith("onnxruntime") for s in offered)
 
 
 def test_runner_outputs_on_each_setting(ckpt, frames):
