@@ -79,6 +79,7 @@ def test_torch_int8_keeps_the_logit_convs_in_fp32(model, frames):
                                                ("onnxruntime", "int8")])
 def test_probabilities_in_the_graph(backend, precision, model, frames):
     if backend == "openvino":
+        pytest.importorskip("openvino")
         pytest.importorskip("nncf")
     from core.inference.outputs import softmax
 
