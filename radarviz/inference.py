@@ -80,14 +80,16 @@ def available_precisions() -> list[str]:
 def default_setting(checkpoint: str | Path | None) -> tuple[str, str]:
     """(setting label, why) for a checkpoint: the fastest that passes parity in its record here."""
     from core.inference import available
-    from core.inference.choice import choose, read_record, record_path
+    from core.inference.choice import choose, record_for
 
     if checkpoint is None:
         return "torch fp32", "no checkpoint"
     try:
-        record = read_record(record_path(checkpoint))
-    except DataError as e:
+        record, stale = record_for(checkpoint)
+    except (DataError, OSError) as e:
         return "torch fp32", f"parity record unreadable ({e})"
+    if record is None:
+        return "torch fp32", stale
     backend, precision, why = choose(record, [(b, p) for b, p in available() if b in APP_BACKENDS])
     return f"{backend} {precision}", why
 

@@ -5,18 +5,22 @@
 the evaluated frames, the vehicle AP, the pooled vehicle F-score and the free-space IoU, their
 differences to PyTorch fp32 of the same run, and ``passes``: every difference within the tolerance
 (:data:`TOLERANCE`, 0.01). The app reads ``<checkpoint stem>.parity.json`` beside a checkpoint and
-runs the fastest passing setting this machine offers; without a record it runs PyTorch fp32.
+runs the fastest passing setting this machine offers; without a record, or with one made for other
+weights (the record keeps the SHA-256 of the checkpoint file it measured), it runs PyTorch fp32.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 from typing import Iterable
 
 from core.errors import DataError
+from core.fsio import atomic_write
 
-__all__ = ["TOLERANCE", "record_path", "write_record", "read_record", "choose", "passes"]
+__all__ = ["TOLERANCE", "record_path", "write_record", "read_record", "record_for", "choose", "passes",
+           "checkpoint_digest"]
 
 TOLERANCE = 0.01  # absolute, on vehicle AP, vehicle F-score and free-space IoU
 FORMAT = "radarviz-parity/1"
@@ -26,6 +30,15 @@ def record_path(checkpoint: str | Path) -> Path:
     """Where the app looks for a checkpoint's parity record: ``<stem>.parity.json`` beside it."""
     p = Path(checkpoint)
     return p.with_name(p.stem + ".parity.json")
+
+
+def checkpoint_digest(checkpoint: str | Path) -> str:
+    """SHA-256 (hex) of a checkpoint file's bytes: what a parity record was measured on."""
+    h = hashlib.sha256()
+    with open(checkpoint, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def passes(entry: dict, ref: dict, tol: float = TOLERANCE) -> bool:
@@ -59,10 +72,11 @@ def write_record(path: str | Path, checkpoint: str, entries: list[dict], meta: d
             e[f"d_{k}"] = None if a is None or b is None else float(a) - float(b)
         e["passes"] = passes(e, ref)
         out.append(e)
-    payload = {"format": FORMAT, "checkpoint": Path(checkpoint).name, "tolerance": TOLERANCE, **(meta or {}),
-               "entries": out}
+    payload = {"format": FORMAT, "checkpoint": Path(checkpoint).name,
+               "checkpoint_sha256": checkpoint_digest(checkpoint) if Path(checkpoint).is_file() else None,
+               "tolerance": TOLERANCE, **(meta or {}), "entries": out}
     path = Path(path)
-    path.write_text(json.dumps(to_jsonable(payload), indent=1))
+    atomic_write(path, json.dumps(to_jsonable(payload), indent=1, allow_nan=False) + "\n")
     return path
 
 
@@ -81,6 +95,17 @@ def read_record(path: str | Path) -> dict | None:
         if not isinstance(e, dict) or not {"backend", "precision", "passes"} <= set(e):
             raise DataError("an entry lacks backend / precision / passes", path=path)
     return data
+
+
+def record_for(checkpoint: str | Path) -> tuple[dict | None, str]:
+    """(record, why) for ``checkpoint``: its parity record when one exists and was measured on these
+    exact weights, else (None, the reason). A malformed record -> DataError."""
+    record = read_record(record_path(checkpoint))
+    if record is None:
+        return None, "no parity record for this checkpoint"
+    if record.get("checkpoint_sha256") != checkpoint_digest(checkpoint):
+        return None, f"{record_path(checkpoint).name} was measured on other weights"
+    return record, ""
 
 
 def choose(record: dict | None, offered: Iterable[tuple[str, str]]) -> tuple[str, str, str]:

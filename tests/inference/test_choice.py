@@ -69,3 +69,17 @@ def test_parity_numbers():
     assert r["heads"]["reg"]["max_abs"] == pytest.approx(0.5, abs=1e-6)
     assert r["heads"]["reg"]["rel"] == pytest.approx(0.5 / np.abs(ref["reg"]).max(), rel=1e-5)
     assert r["heads"]["reg"]["mean_abs"] == pytest.approx(0.5 / (2 * ref["reg"].size), rel=1e-5)
+
+
+def test_a_record_for_other_weights_is_not_trusted(tmp_path):
+    from core.inference.choice import record_for
+
+    ckpt = tmp_path / "m.pt"
+    ckpt.write_bytes(b"weights one")
+    assert record_for(ckpt) == (None, "no parity record for this checkpoint")
+    write_record(record_path(ckpt), str(ckpt), [REF, _entry("torch", "int8", 30)])
+    rec, why = record_for(ckpt)
+    assert rec is not None and why == ""
+    ckpt.write_bytes(b"weights two")  # retrained: same name, other weights
+    rec, why = record_for(ckpt)
+    assert rec is None and "measured on other weights" in why
