@@ -55,6 +55,8 @@ def read(path: str | Path) -> tuple[str, float, list[tuple[float, Boxes]]]:
         doc = json.loads(path.read_text())
     except FileNotFoundError:
         raise DataError("label sidecar not found", path=path) from None
+    except OSError as e:  # a folder, no permission, an I/O error
+        raise DataError(f"cannot read label sidecar: {e.strerror or e}", path=path) from None
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise DataError(f"label sidecar is not valid JSON: {e}", path=path) from None
     if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:

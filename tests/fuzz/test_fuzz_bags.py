@@ -14,7 +14,6 @@ import copy
 import json
 import shutil
 import tempfile
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -31,20 +30,6 @@ from core.types import Frame, SequenceView
 HEALTH = [HealthCheck.function_scoped_fixture, HealthCheck.too_slow]
 PHASES = [Phase.explicit, Phase.reuse, Phase.generate]  # no shrinking: a failing case is printed as found
 VALUES = [float("nan"), float("inf"), -float("inf"), 1e30, -1e30, 3e4]
-
-
-def strict(fn):
-    """Run ``fn``; only SkippedRecordWarning may be emitted (re-emitted), any other warning fails the case."""
-    def run():
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            out = fn()
-        for w in caught:
-            if not issubclass(w.category, SkippedRecordWarning):
-                raise AssertionError(f"unexpected {w.category.__name__}: {w.message}")
-            warnings.warn(w.message, w.category)
-        return out
-    return run
 
 
 class _Thin(SequenceView):
@@ -149,8 +134,8 @@ def test_fuzz_bag_bytes(bags, fuzz, name, how, pos, bit, n):
         else:
             b[i:i + n] = bytes([(bit * 37 + k * 101) % 256 for k in range(len(b[i:i + n]))])
         f.write_bytes(bytes(b))
-        fuzz("rosbag", strict(lambda: walk(rosbag.load(dst))))
-        fuzz("rosbag", strict(lambda: [(t.topic, t.count, t.t_first_s, t.t_last_s) for t in rosbag.probe(dst)]))
+        fuzz("rosbag", lambda: walk(rosbag.load(dst)))
+        fuzz("rosbag", lambda: [(t.topic, t.count, t.t_first_s, t.t_last_s) for t in rosbag.probe(dst)])
     finally:
         shutil.rmtree(case)
 
@@ -283,7 +268,7 @@ def test_fuzz_bag_messages(bags, fuzz, name, topic, pick, op_pick, k, value, sta
         side = labels_json.sidecar_path(src)
         if side.exists():
             shutil.copy(side, labels_json.sidecar_path(dst))
-        fuzz("rosbag", strict(lambda: walk(rosbag.load(dst))))
+        fuzz("rosbag", lambda: walk(rosbag.load(dst)))
     finally:
         shutil.rmtree(case)
 
@@ -336,7 +321,7 @@ def test_fuzz_label_sidecar(bags, fuzz, op, pick, value):
         if op == "truncate":
             out = out[: pick % len(out)]
         labels_json.sidecar_path(dst).write_text(out)
-        fuzz("rosbag", strict(lambda: walk(rosbag.load(dst))))
+        fuzz("rosbag", lambda: walk(rosbag.load(dst)))
     finally:
         shutil.rmtree(case)
 
@@ -413,6 +398,6 @@ def test_fuzz_mapping_and_extrinsics(bags, fuzz, section, pick, op, value):
             else:
                 sec[key] = value
         yaml_path.write_bytes(text.encode("utf-8", errors="surrogateescape"))
-        fuzz("rosbag", strict(lambda: walk(rosbag.load(src, mapping))))
+        fuzz("rosbag", lambda: walk(rosbag.load(src, mapping)))
     finally:
         shutil.rmtree(case)

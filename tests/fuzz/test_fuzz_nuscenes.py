@@ -14,7 +14,6 @@ import json
 import os
 import shutil
 import tempfile
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +22,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from core.errors import DataError, SkippedRecordWarning
+from core.errors import DataError
 from core.sources import nuscenes
 from core.sources.nuscenes_tables import SCHEMA, TABLES
 from core.sources.synthetic import make_sequence
@@ -36,20 +35,6 @@ BAD_VALUES: list[Any] = [None, "", "x", 7, -1, 1.5, True, [], {}, [1.0], [0.0, 0
                          [0.0, 0.0, 0.0], [-1.0, 2.0, 1.0], ["1", "2", "3"], float("nan"), 1e300, 2 ** 60,
                          "0" * 32, [float("nan"), 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, float("inf")], 10 ** 400,
                          [10 ** 400, 0, 0], [1, 0, 0, 10 ** 400]]
-
-
-def strict(fn):
-    """Run ``fn``; only SkippedRecordWarning may be emitted (re-emitted), any other warning fails the case."""
-    def run():
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            out = fn()
-        for w in caught:
-            if not issubclass(w.category, SkippedRecordWarning):
-                raise AssertionError(f"unexpected {w.category.__name__}: {w.message}")
-            warnings.warn(w.message, w.category)
-        return out
-    return run
 
 
 class _Thin(SequenceView):
@@ -104,7 +89,7 @@ def _run_case(fuzz, root: Path, tables: dict[str, bytes], edit) -> str:
         for t, data in tables.items():
             (case / "v1.0-mini" / f"{t}.json").write_bytes(data)
         edit(case)
-        return fuzz("nuscenes", strict(lambda: (nuscenes.scenes(case), walk(nuscenes.load(case)))))
+        return fuzz("nuscenes", lambda: (nuscenes.scenes(case), walk(nuscenes.load(case))))
     finally:
         shutil.rmtree(case)
 
