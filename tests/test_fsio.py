@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 
 import pytest
 
@@ -52,9 +50,7 @@ def test_atomic_path_error_keeps_old_content(tmp_path):
 
 def test_clean_stale_temps_only_removes_dead_writers_of_that_name(tmp_path):
     p = tmp_path / "checkpoint.pt"
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
-                          capture_output=True, text=True, check=True)
-    dead_pid = int(dead.stdout)
+    dead_pid = int(open("/proc/sys/kernel/pid_max").read()) + 1  # no process can have it
     stale = tmp_path / f".checkpoint.pt.{dead_pid}.1.tmp"
     stale.write_bytes(b"")
     live = tmp_path / f".checkpoint.pt.{os.getppid()}.1.tmp"     # a running process: kept
