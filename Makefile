@@ -26,13 +26,13 @@ browser-deps:
 	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq chromium chromium-driver; \
 	  else sudo apt-get update -qq && sudo apt-get install -y -qq chromium chromium-driver; fi; }
 
-# Two pytest processes: the package folders, then the top-level modules. One process for everything
-# died with SIGSEGV in poll() while waiting on a subprocess in the top-level modules after the folders
-# had run (reproduced with and without the app's mallopt; each part alone passes); see the README's
-# known limits.
+# One pytest process per test folder, and one for the top-level modules. A single process for the
+# whole suite died with SIGSEGV in poll() while waiting on a subprocess after about 850 tests, wherever
+# that point fell (with and without the app's mallopt); not root-caused yet, see the README's known limits.
 test: $(VENV)/.installed-test browser-deps
-	$(PY) -m pytest -q --ignore-glob='*/tests/test_*.py' $(PYTEST_ARGS)
-	$(PY) -m pytest -q $(wildcard tests/test_*.py) $(PYTEST_ARGS)
+	@set -e; for part in $(sort $(dir $(wildcard tests/*/test_*.py))); do \
+	  echo "== $$part"; $(PY) -m pytest -q $$part $(PYTEST_ARGS); done; \
+	echo "== tests/test_*.py"; $(PY) -m pytest -q $(wildcard tests/test_*.py) $(PYTEST_ARGS)
 
 test-fast: $(VENV)/.installed-test
 	$(PY) -m pytest -q -m "not slow and not browser" $(PYTEST_ARGS)
