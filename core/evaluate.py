@@ -263,17 +263,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def _settings(text: str, precisions: list[str]) -> list[tuple[str, str]]:
     """(backend, precision) runs of --backend x --precision that the backends offer here; DataError
     for an unknown or unavailable backend, or a precision that none of the given backends offers."""
-    from core.inference import BACKENDS
+    from core.inference import BACKENDS, checked_backends
 
-    names = [x.strip().lower() for x in text.split(",") if x.strip()]
+    names = checked_backends(text)
     if not names:
         raise DataError(f"--backend {text!r}: give at least one of {list(BACKENDS)}")
-    for b in names:
-        if b not in BACKENDS:
-            raise DataError(f"--backend {b!r} is not one of {list(BACKENDS)}")
-        ok, why = BACKENDS[b].available()
-        if not ok:
-            raise DataError(f"--backend {b}: {why}")
     out = [(b, p) for b in names for p in precisions if p in BACKENDS[b].precisions()]
     missing = [p for p in precisions if all(p not in BACKENDS[b].precisions() for b in names)]
     if missing:

@@ -134,21 +134,14 @@ def _time(fn: Callable[[], object], repeats: int) -> dict:
 
 
 def _settings(args: argparse.Namespace) -> list[tuple[str, str]]:
-    from core.inference import BACKENDS
+    from core.inference import BACKENDS, checked_backends
 
     precs = [x.strip().lower() for x in str(args.precision).split(",") if x.strip()]
     if args.backend is None:
         names = [n for n, b in BACKENDS.items() if b.available()[0]]
     else:
-        names = [x.strip().lower() for x in str(args.backend).split(",") if x.strip()]
-    out = []
-    for n in names:
-        if n not in BACKENDS:
-            raise DataError(f"--backend {n!r} is not one of {list(BACKENDS)}")
-        ok, why = BACKENDS[n].available()
-        if not ok:
-            raise DataError(f"--backend {n}: {why}")
-        out += [(n, p) for p in precs if p in BACKENDS[n].precisions()]
+        names = checked_backends(args.backend)
+    out = [(n, p) for n in names for p in precs if p in BACKENDS[n].precisions()]
     if ("torch", "fp32") not in out:
         out.insert(0, ("torch", "fp32"))  # the reference of every comparison
     return out

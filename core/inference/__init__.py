@@ -33,7 +33,7 @@ import numpy as np
 from core.errors import DataError
 from core.inference.deploy import OUTPUTS, DeployNet, deploy_net, write_onnx
 
-__all__ = ["InferenceSession", "Backend", "BACKENDS", "load_session", "available", "backend_names",
+__all__ = ["InferenceSession", "Backend", "BACKENDS", "load_session", "available", "backend_names", "checked_backends",
            "precision_names", "OUTPUTS", "DeployNet", "deploy_net", "write_onnx", "SessionBase", "as_calibration"]
 
 
@@ -126,6 +126,19 @@ def precision_names(backend: str) -> tuple[str, ...]:
     """The precisions ``backend`` offers on this machine (empty when it is not available)."""
     b = BACKENDS.get(backend)
     return b.precisions() if b is not None and b.available()[0] else ()
+
+
+def checked_backends(text: str) -> list[str]:
+    """The backend names of a comma-separated ``--backend`` value, each known and available here;
+    DataError naming the first that is not."""
+    names = [x.strip().lower() for x in str(text).split(",") if x.strip()]
+    for n in names:
+        if n not in BACKENDS:
+            raise DataError(f"--backend {n!r} is not one of {list(BACKENDS)}")
+        ok, why = BACKENDS[n].available()
+        if not ok:
+            raise DataError(f"--backend {n}: {why}")
+    return names
 
 
 def available() -> list[tuple[str, str]]:
