@@ -336,11 +336,13 @@ class App:
         if r.net_error is not None:
             self.notify("Inference switched off", r.net_error, once=True)
             with self._lock:
-                if self._state.params == p:
+                current = self._state.params == p  # else the user chose another model meanwhile
+                if current:
                     self._state.params = dataclasses.replace(p, inference=False)
-            for panel in self.panels:
-                if hasattr(panel, "inference_failed"):
-                    panel.inference_failed(r.net_error)
+            if current:
+                for panel in self.panels:
+                    if hasattr(panel, "inference_failed"):
+                        panel.inference_failed(r.net_error)
         with self._lock:
             layers, panels = list(self.layers), list(self.panels)
         with self.server.atomic():

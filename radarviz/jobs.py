@@ -41,7 +41,7 @@ from core.fsio import mark_owned
 
 __all__ = ["Job", "JobRunner", "JobError", "PRESETS", "preset_overrides", "check_config", "prepare_train",
            "prepare_eval", "job_config", "source_spec_text", "python_argv",
-           "parse_progress_line", "read_metrics", "find_outputs"]
+           "parse_progress_line", "readable_line", "read_metrics", "find_outputs"]
 
 
 class JobError(DataError):
@@ -116,6 +116,30 @@ def parse_progress_line(line: str) -> float | None:
     if m:
         return min(1.0, float(m.group(1)) / 100.0)
     return None
+
+
+def readable_line(line: str) -> str:
+    """A job log line for people: a ``PROGRESS {json}`` line as ``step 3/20 · loss 0.812 · ETA 12 s``
+    (``done`` / ``stopped`` events name the step and the checkpoint); any other line as it is."""
+    if not line.startswith("PROGRESS {"):
+        return line
+    try:
+        obj = json.loads(line[len("PROGRESS "):])
+    except json.JSONDecodeError:
+        return line
+    if not isinstance(obj, dict):
+        return line
+    step, total = obj.get("step"), obj.get("steps", obj.get("total"))
+    where = f"step {step}/{total}" if step is not None and total is not None else "progress"
+    event = obj.get("event")
+    if event in ("done", "stopped"):
+        out = obj.get("model") or obj.get("checkpoint")
+        return f"{event} at {where}" + (f": {Path(str(out)).name}" if out else "")
+    parts = [where] + [f"{k} {obj[k]:.3g}" for k in ("loss", "cls", "reg", "occ")
+                       if isinstance(obj.get(k), (int, float))]
+    if isinstance(obj.get("eta_s"), (int, float)):
+        parts.append(f"ETA {obj['eta_s']:.0f} s")
+    return " · ".join(parts)
 
 
 def _progress_of(obj: dict) -> float | None:

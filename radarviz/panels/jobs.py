@@ -1,6 +1,8 @@
-"""Train and Evaluate panels: preset, start, progress bar with ETA, loss curve, log tail, cancel;
-the new checkpoint goes into the model dropdown, the evaluation report shows here and is kept in
-the session (``<session>/reports/<job id>/``).
+"""Train and Evaluate panels: preset, start, progress bar with ETA, loss curve, log tail, cancel.
+
+A finished training offers its checkpoint in the Model tab's dropdown with its last losses and a
+"Use this checkpoint" button; nothing switches by itself. An evaluation scores the checkpoint in use;
+its report names that checkpoint, shows here and is kept in the session (``<session>/reports/<job id>/``).
 
 GUI updates come from the job monitor thread (radarviz.jobs.JobRunner polls files); nothing here runs
 in a GUI callback for longer than it takes to write a few files and queue the job.
@@ -20,7 +22,8 @@ import viser
 
 from core.errors import DataError
 from core.fsio import atomic_dir
-from radarviz.jobs import PRESETS, Job, JobRunner, prepare_eval, prepare_train
+from radarviz.jobs import PRESETS, Job, JobRunner, prepare_eval, prepare_train, readable_line
+from radarviz.panels import set_content
 
 if TYPE_CHECKING:
     from radarviz.app import App
@@ -44,8 +47,10 @@ def loss_figure(job: Job | None):
         fig.add_trace(go.Scatter(x=list(xs), y=list(ys), mode="lines", name=name, yaxis="y2" if weight else "y",
                                  line={"dash": "dot"} if weight else {}))
     fig.update_layout(height=260, margin={"l": 40, "r": 40, "t": 20, "b": 30}, legend={"orientation": "h"},
-                      xaxis={"title": "step"}, yaxis={"title": "loss", "type": "log"},
-                      yaxis2={"title": "task weight", "overlaying": "y", "side": "right"})
+                      xaxis={"title": "step", "nticks": 6},
+                      yaxis={"title": "loss", "type": "log", "nticks": 5, "tickformat": ".2g"},
+                      yaxis2={"title": "task weight", "overlaying": "y", "side": "right", "nticks": 5,
+                              "tickformat": ".2f", "showgrid": False})
     return fig
 
 
@@ -60,6 +65,29 @@ def report_markdown(report_md: Path, max_chars: int = 20000) -> str:
     return text if len(text) <= max_chars else text[:max_chars] + "\n\n*(truncated; see the report folder)*"
 
 
+def _ckpt_name(path: str) -> str:
+    """A checkpoint as people name it: ``bundled``, or the run folder and file (``<run id>/out/model.pt``)."""
+    if path == "bundled":
+        return path
+    p = Path(path)
+    return "/".join(p.parts[-3:]) if p.parent.name == "out" else "/".join(p.parts[-2:])
+
+
+def _final_numbers(job: Job) -> str:
+    """The last logged training losses of a job (``loss 0.812 · cls 0.31 ...``)."""
+    parts = []
+    for k in ("loss", "cls", "reg", "occ"):
+        pts = job.curves.get(k)
+        if pts:
+            parts.append(f"{k} {pts[-1][1]:.3g}")
+    return ("training loss at the last step: " + " · ".join(parts)) if parts else ""
+
+
+def _argv_value(argv: list[str], flag: str) -> str | None:
+    """The value after ``flag`` in an argv (None when absent)."""
+    return argv[argv.index(flag) + 1] if flag in argv[:-1] else None
+
+
 def _fmt_eta(s: float | None) -> str:
     if s is None:
         return "ETA –"
@@ -70,8 +98,10 @@ def _fmt_eta(s: float | None) -> str:
 class JobsPanel:
     """Both job panels of a session (one runner: one job at a time, queue beyond)."""
 
-    def __init__(self, app: "App", runner: JobRunner, labels_doc=None) -> None:
+    def __init__(self, app: "App", runner: JobRunner, labels_doc=None, model_panel=None) -> None:
         self.app, self.runner, self.labels_doc = app, runner, labels_doc
+        self.model_panel = model_panel
+        self.new_checkpoint: str | None = None  # dropdown name of the last trained checkpoint
         self.server: viser.ViserServer = app.server
         gui = self.server.gui
         self._last_fig = 0.0
@@ -81,9 +111,11 @@ class JobsPanel:
         with gui.add_folder("Train"):
             self.dd_train = gui.add_dropdown("Train preset", presets, initial_value=presets[0])
             self.btn_train = gui.add_button("Start training", icon=viser.Icon.PLAYER_PLAY)
+            self.md_new_ckpt = gui.add_markdown("")
+            self.btn_use = gui.add_button("Use this checkpoint", icon=viser.Icon.CHECK, disabled=True)
         with gui.add_folder("Evaluate"):
             self.dd_eval = gui.add_dropdown("Eval preset", presets, initial_value=presets[0])
-            self.md_eval_ckpt = gui.add_markdown("Evaluates the checkpoint chosen in the Model tab.")
+            self.md_eval_ckpt = gui.add_markdown(self._eval_target_text())
             self.btn_eval = gui.add_button("Start evaluation", icon=viser.Icon.CHART_BAR)
         with gui.add_folder("Job"):
             self.md_job = gui.add_markdown("No job yet.")
@@ -98,6 +130,7 @@ class JobsPanel:
         self.btn_train.on_click(self._on_train)
         self.btn_eval.on_click(self._on_eval)
         self.btn_cancel.on_click(self._on_cancel)
+        self.btn_use.on_click(self._on_use)
         runner.on_change(self._on_job_change)
         runner.on_finish(self._on_job_finish)
         self._show_latest_report()
@@ -159,13 +192,13 @@ class JobsPanel:
             if shown.status == "failed" and shown.error:
                 head += f"\n\n**Error:** {shown.error}"
             if shown.status == "done" and shown.kind == "train" and shown.checkpoint:
-                head += f"\n\nNew checkpoint: `{Path(shown.checkpoint).name}` (now in the Model tab)"
+                head += f"\n\nNew checkpoint: `run {shown.id}` (in the Model tab's list; not in use until chosen)"
             self.md_job.content = head
             self.progress.value = float(round(100.0 * shown.progress, 1))
             self.md_eta.content = ("" if shown.finished else
                                    f"{100 * shown.progress:.0f} % · {_fmt_eta(shown.eta_s)}")
             self.btn_cancel.disabled = not (self.runner.running is not None or q)
-            tail = "\n".join(shown.log_tail[-12:])
+            tail = "\n".join(readable_line(line) for line in shown.log_tail[-12:])
             self.md_log.content = f"```\n{tail}\n```" if tail else ""
             now = time.monotonic()
             if shown.kind == "train" and (now - self._last_fig > 1.0 or shown.finished):
@@ -178,29 +211,39 @@ class JobsPanel:
                 self.app.notify("Job failed", f"{job.kind} {job.id}: {job.error}")
             return
         if job.kind == "train" and job.checkpoint:
-            self.add_checkpoint(job.checkpoint, f"run {job.id}")
+            self.add_checkpoint(job.checkpoint, f"run {job.id}", numbers=_final_numbers(job))
         if job.kind == "eval" and job.report:
             self.keep_report(job)
 
-    def add_checkpoint(self, path: str, name: str) -> None:
-        """Put a checkpoint in F's model dropdown and select it (its predictions are drawn next)."""
-        try:
-            panel = next(p for p in self.app.panels if hasattr(p, "gui_ckpt") and hasattr(p, "checkpoints"))
-        except StopIteration:
+    def add_checkpoint(self, path: str, name: str, numbers: str = "") -> None:
+        """Offer a checkpoint in the Model tab's dropdown; it is used only once the user says so."""
+        if self.model_panel is not None:
+            self.model_panel.offer(name, str(path))
+        self.new_checkpoint = name
+        self.md_new_ckpt.content = (f"New checkpoint **{name}**" + (f": {numbers}" if numbers else "")
+                                    + ". The model in use is unchanged.")
+        self.btn_use.disabled = self.model_panel is None
+
+    def _on_use(self, _event) -> None:
+        if self.model_panel is None or self.new_checkpoint is None:
             return
-        panel.checkpoints[name] = str(path)
-        panel.gui_ckpt.options = tuple(k for k in panel.checkpoints if not k.startswith("(no checkpoint"))
-        if getattr(panel, "gui_live", None) is not None:
-            panel.gui_live.disabled = False
-            panel.gui_live.value = True
-        panel.gui_ckpt.value = name  # runs the panel's own on_update: set_params(checkpoint=...)
+        self.model_panel.use(self.new_checkpoint)
+        self.md_eval_ckpt.content = self._eval_target_text()
+
+    def _eval_target_text(self) -> str:
+        ck = self.app.params.checkpoint
+        return f"Evaluates the checkpoint in use: `{_ckpt_name(ck)}`." if ck else "No checkpoint in use."
+
+    def update(self, _r) -> None:
+        """Keep the evaluation target line on the checkpoint in use."""
+        set_content(self.md_eval_ckpt, self._eval_target_text())
 
     def keep_report(self, job: Job) -> Path | None:
         """Copy the job's report folder to <session>/reports/<job id>/ and show it."""
         s = self.app.session
         src = Path(job.report).parent
         if s is None:
-            self._show_report(src)
+            self._show_report(src, checkpoint=_argv_value(job.argv, "--checkpoint"))
             return None
         dst = s.dir / "reports" / job.id
         try:
@@ -211,7 +254,7 @@ class JobsPanel:
             log.warning("cannot keep report: %s", e)
             self.app.notify("Report not kept", f"{e}; showing it from the job folder")
             dst = src
-        self._show_report(dst)
+        self._show_report(dst, checkpoint=_argv_value(job.argv, "--checkpoint"))
         return dst
 
     def _show_latest_report(self) -> None:
@@ -222,9 +265,10 @@ class JobsPanel:
         if reports:
             self._show_report(reports[-1].parent)
 
-    def _show_report(self, folder: Path) -> None:
+    def _show_report(self, folder: Path, checkpoint: str | None = None) -> None:
         md = folder / "report.md"
-        self.md_report.content = f"Report `{folder.name}`\n\n" + report_markdown(md)
+        of = f" of checkpoint `{_ckpt_name(checkpoint)}`" if checkpoint else ""
+        self.md_report.content = f"Report `{folder.name}`{of}\n\n" + report_markdown(md)
         for h in self.report_images:
             h.remove()
         self.report_images = []

@@ -80,6 +80,35 @@ class ModelPanel:
         for h in (self.gui_ckpt, self.gui_precision, self.gui_live):
             h.on_update(changed)
 
+    def offer(self, name: str, path: str) -> None:
+        """Add a checkpoint to the dropdown without selecting it (what is in use stays in use)."""
+        self.checkpoints[name] = str(path)
+        self._quiet = True  # options may drop the placeholder and change the value: not a user choice
+        try:
+            self.gui_ckpt.options = tuple(k for k in self.checkpoints if not k.startswith("(no checkpoint"))
+        finally:
+            self._quiet = False
+        self.gui_live.disabled = False
+
+    def use(self, name: str) -> None:
+        """Select checkpoint ``name`` with live inference on, as one parameter change."""
+        path = self.checkpoints[name]
+        best, self.why = default_setting(path)
+        settings = available_precisions()
+        self._quiet = True
+        try:
+            self.gui_ckpt.value = name
+            self.gui_live.disabled = False
+            self.gui_live.value = True
+            if best in settings:
+                self.gui_precision.value = best
+        finally:
+            self._quiet = False
+        setting = str(self.gui_precision.value)
+        self.gui_status.content = ""
+        self._show_setting(setting, self.why)
+        self.app.set_params(dataclasses.replace(self.app.params, checkpoint=path, precision=setting, inference=True))
+
     def _show_setting(self, setting: str, why: str) -> None:
         backend, precision = parse_setting(setting)
         self.gui_setting.content = f"Running **{backend} {precision}** ({why})."
@@ -99,4 +128,7 @@ class ModelPanel:
             lat["network (forward)"] = r.net.latency_ms
             lat["decode (candidates)"] = r.net.decode_ms
         rows = [f"| {k} | {v:.0f} |" for k, v in lat.items() if not k.startswith("_")]
-        set_content(self.gui_latency, "| stage (last run) | ms |\n|---|---:|\n" + "\n".join(rows))
+        ck = r.params.checkpoint if r.net is not None else None
+        name = next((n for n, v in self.checkpoints.items() if v == ck), Path(ck).name if ck else "")
+        head = f"stage (last run, {name})" if name else "stage (last run)"
+        set_content(self.gui_latency, f"| {head} | ms |\n|---|---:|\n" + "\n".join(rows))

@@ -112,8 +112,10 @@ def install(app: "App", *, restart=None, sessions_root: str | Path | None = None
     runner = JobRunner(folder)
     labels = app.add_panel(lambda a: LabelsPanel(a, store), tab="Labels")
     name = app.session.name if app.session is not None else "session"
-    jobs = app.add_panel(lambda a: JobsPanel(a, runner, labels_doc=lambda: to_json_doc(name, a.pipeline.seq, store)),
-                         tab="Jobs")
+    from radarviz.panels.model import ModelPanel
+    model_panel = next((p for p in app.panels if isinstance(p, ModelPanel)), None)
+    jobs = app.add_panel(lambda a: JobsPanel(a, runner, labels_doc=lambda: to_json_doc(name, a.pipeline.seq, store),
+                                             model_panel=model_panel), tab="Jobs")
     root = Path(sessions_root).expanduser().resolve() if sessions_root is not None else Path(folder).resolve().parent
     sessions = app.add_panel(lambda a: SessionsPanel(a, store, restart=restart, root=root), tab="Session")
     state = AppStateSync(app, folder)
