@@ -159,7 +159,7 @@ def test_keep_report_replaces_only_a_report_folder_radarviz_wrote(app, tmp_path)
     src = tmp_path / "job" / "report"
     src.mkdir(parents=True)
     (src / "report.md").write_text("# Report\n\nAP 0.5\n")
-    job = SimpleNamespace(id="j1", report=str(src / "report.md"))
+    job = SimpleNamespace(id="j1", report=str(src / "report.md"), argv=[])
     dst = part.jobs.keep_report(job)
     assert dst == a.session.dir / "reports" / "j1" and is_owned(dst) and (dst / "report.md").is_file()
     (src / "report.md").write_text("# Report\n\nAP 0.7\n")
@@ -167,8 +167,9 @@ def test_keep_report_replaces_only_a_report_folder_radarviz_wrote(app, tmp_path)
     theirs = a.session.dir / "reports" / "j2"
     theirs.mkdir()
     (theirs / "thesis.tex").write_text("keep")
-    shown = part.jobs.keep_report(SimpleNamespace(id="j2", report=str(src / "report.md")))
+    shown = part.jobs.keep_report(SimpleNamespace(id="j2", report=str(src / "report.md"), argv=["--checkpoint", "bundled"]))
     assert shown == src and sorted(p.name for p in theirs.iterdir()) == ["thesis.tex"]
+    assert "of checkpoint `bundled`" in part.jobs.md_report.content  # the report names what it scored
     assert not (theirs / OWNED_MARKER).exists()
 
 
