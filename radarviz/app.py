@@ -5,12 +5,12 @@ Threads: GUI callbacks (viser's pool) only record what changed and call ``reques
 draw worker takes the newest (frame, params), asks the pipeline for that frame's result and
 rebuilds every layer and panel from that one result inside ``server.atomic()``, so a picture never
 mixes two frames or two parameter sets, however many tabs move sliders at once. A player thread
-advances the frame while playing and has the pipeline prepare the next frames ahead.
+(radarviz.playback) advances the frame while playing.
 
-Hooks for other parts (documented in docs/app.md): ``app.pipeline``, ``app.layers`` /
-``app.layer(name)``, ``app.add_panel(factory)``, ``app.on_frame_change(cb)``, ``app.on_draw(cb)``,
-``app.set_frame(i)``, ``app.params`` / ``app.set_params(p)`` / ``app.update_config(section, **kw)``,
-``app.notify(...)``.
+``App(session, ...)`` builds everything in one place: the pipeline; for a session folder its label
+store, job runner and saved state (restored into the app's own parameters and layer settings before
+any panel exists); then every layer and panel. serve, the benchmarks and the tests all make it so.
+Hooks for other parts: docs/app.md.
 """
 
 from __future__ import annotations
@@ -19,48 +19,38 @@ import dataclasses
 import logging
 import threading
 import time
+from pathlib import Path
 from typing import Any, Callable
 
 import viser
 
 from core.errors import DataError
+from core.types import Sequence
+from radarviz.app_server import TOPDOWN_CAMERA, open_server, page_url, show_problem, tell_on_connect
 from radarviz.inference import ModelRunner
+from radarviz.jobs import JobRunner
+from radarviz.journal import LabelStore
 from radarviz.layers import LAYERS
+from radarviz.layers.base import Layer
 from radarviz.layers.draw import keep_point_shader
 from radarviz.layers.ground import GroundCompositor
+from radarviz.panels.jobs import JobsPanel
+from radarviz.panels.labels import LabelsPanel
+from radarviz.panels.model import ModelPanel
+from radarviz.panels.sessions import Restart, SessionsPanel
+from radarviz.panels.thresholds import ThresholdsPanel
+from radarviz.panels.timeline import TimelinePanel
 from radarviz.pipeline import DEFAULT_CACHE_MB, FrameResult, Params, Pipeline, return_large_frees_to_os
+from radarviz.playback import Player
 from radarviz.session import Session
-from radarviz.shown import MAX_LAG, ShownTracker, lag
-from radarviz.webguard import (Guard, check_bind, check_token, exposure_warning, guarded_server, is_loopback,
-                               new_token, public_host, url_host)
+from radarviz.session.services import open_services
+from radarviz.session.sync import StateSync, snapshot_of
+from radarviz.shown import ShownTracker
+from radarviz.webguard import exposure_warning
 
 __all__ = ["App", "TOPDOWN_CAMERA"]
 
 log = logging.getLogger("radarviz.app")
-
-def _choose_token(token: str | bool, host: str) -> str | None:
-    """True: a new secret; a string: that secret (checked); False: none, which only a loopback host allows."""
-    if token is True:
-        return new_token()
-    if token is False:
-        if not is_loopback(host):
-            raise DataError(f"--no-token: only with a loopback --host (127.0.0.1, localhost, ::1); {host!r} "
-                            "is reachable from other machines")
-        return None
-    return check_token(str(token), "token")
-
-
-# (position, look_at, up): straight down from 140 m, the front (+x) facing up on the screen
-TOPDOWN_CAMERA = ((-0.5, 0.0, 140.0), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
-
-
-@dataclasses.dataclass
-class _State:
-    frame: int = 0
-    params: Params = dataclasses.field(default_factory=Params)
-    playing: bool = False
-    speed: float = 1.0
-
 
 class App:
     """The app on one session. ``App(session).start()`` serves it at ``app.url``; ``stop()`` ends it.
@@ -69,52 +59,51 @@ class App:
     ``token`` True makes a new one, a string is used as given, False has none (loopback hosts only).
     ``cache_mb`` bounds every frame cache together. Raises DataError for a bad or busy host / port.
     ``sequence`` / ``runner_factory`` let tests pass a small world and a fake network.
+
+    With a session folder the app also edits labels (labels.journal), runs jobs and has the Session tab:
+    ``sessions_root`` is where that tab may open and write sessions (default: the session's parent),
+    ``restart(folder)`` reopens the server on another session (default: re-exec ``radarviz serve``).
+    ``keep_state`` False neither restores nor saves state.toml (a shared session such as the demo).
     """
 
     def __init__(self, session: Session | None, *, host: str = "127.0.0.1", port: int = 8080,
-                 token: str | bool = True, cache_mb: float = DEFAULT_CACHE_MB,
-                 sequence=None, runner_factory: Callable = ModelRunner, verbose: bool = False) -> None:
+                 token: str | bool = True, cache_mb: float = DEFAULT_CACHE_MB, sequence: Sequence | None = None,
+                 runner_factory: Callable[..., Any] = ModelRunner, verbose: bool = False,
+                 sessions_root: str | Path | None = None, restart: Restart | None = None,
+                 keep_state: bool = True) -> None:
         self.session = session
         self.host = host
-        self.token = _choose_token(token, host)
-        check_bind(host, port)  # DataError before viser, whose loop would hang or wander off the port
-        self.guard = Guard(bound=host, token=self.token)
-        self.server = guarded_server(host, port, self.guard, verbose=verbose)
-        if port != 0 and self.server.get_port() != port:  # taken between check_bind and viser's bind
-            self.server.stop()
-            raise DataError(f"--port {port}: already in use on {host} (another server?); choose another port, "
-                            "or --port 0 for any free one")
-        self.server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
-        # docked, not floating over the scene: nothing is hidden under the panel, and the 3D canvas is
-        # only the rest of the window (software WebGL pays for every canvas pixel on every frame)
-        self.server.gui.main_panel.dock_right()
-        # a bird's-eye view needs no shadow maps; they cost a second scene pass in software WebGL
-        self.server.scene.configure_default_lights(True, cast_shadow=False)
-        pos, look, up = TOPDOWN_CAMERA
-        self.server.initial_camera.position = pos
-        self.server.initial_camera.look_at = look
-        self.server.initial_camera.up = up
-        self.layers: list[Any] = []
+        self.server, self.guard, self.token = open_server(host, port, token, verbose=verbose)
+        self.layers: list[Layer] = []
         self.panels: list[Any] = []
         self.pipeline: Pipeline | None = None
         self.problem: str | None = None
         self.last_result: FrameResult | None = None
         self.draw_count = 0
-        self.play_times: list[float] = []  # perf_counter of each frame drawn while playing
-        self.played: list[int] = []  # frame indices drawn while playing, oldest first (the last 64)
+        self.player = Player(self)
         self.shown: ShownTracker | None = None
-        self._state = _State()
+        # the session folder's services (None without a folder or when the app shows a problem)
+        self.store: LabelStore | None = None
+        self.job_runner: JobRunner | None = None
+        self.state: StateSync | None = None
+        self.labels_panel: LabelsPanel | None = None
+        self.jobs_panel: JobsPanel | None = None
+        self.sessions_panel: SessionsPanel | None = None
+        self.notices: list[tuple[str, str]] = []  # (title, body) every tab is told when it connects
+        self._frame = 0  # the frame and parameters asked for (what the next draw shows)
+        self._params = Params()
         self._lock = threading.RLock()
         self._drawn = threading.Condition()
         self._dirty = threading.Event()
         self._full = True
-        self._dirty_layers: set = set()
+        self._dirty_layers: set[Layer] = set()
         self._stop = threading.Event()
         self._frame_cbs: list[Callable[[FrameResult], None]] = []
         self._draw_cbs: list[Callable[[FrameResult], None]] = []
         self._last_frame_drawn = -1
         self._notified: set[str] = set()
         self._threads: list[threading.Thread] = []
+        self._extra_tabs: dict[str, Any] = {}
 
         if sequence is None and session is not None:
             try:
@@ -123,71 +112,103 @@ class App:
                 self.problem = str(e)
         elif session is None and sequence is None:
             self.problem = "no session given"
-        if self.problem is not None:
-            self._build_problem_view(self.problem)
+        if self.problem is not None or sequence is None:
+            self.gui_problem = show_problem(self.server, self.problem or "no data")
             return
         self.sequence = sequence
         return_large_frees_to_os()  # evicted frames give their memory back (see the function)
         self.pipeline = Pipeline(sequence, runner_factory=runner_factory, cache_mb=cache_mb)
         cfg = session.config if session is not None else Params().config
-        ckpt = session.checkpoint_path() if session is not None else None
-        self._state.params = Params(config=cfg, checkpoint=None if ckpt is None else str(ckpt))
         self.default_config = cfg
-        self._build()
+        ckpt = session.checkpoint_path() if session is not None else None
+        checkpoint = None if ckpt is None else str(ckpt)
+        if session is not None:
+            services = open_services(session.dir, self.pipeline, cfg, [(c.name, c.color_modes) for c in LAYERS],
+                                     keep_state=keep_state)
+            self.store, self.job_runner, self.state = services.store, services.runner, services.state
+            self.notices = services.notices
+        if self.state is not None:
+            cfg = self.state.config
+            checkpoint = self.state.checkpoint or checkpoint
+            if self.state.frame is not None:
+                self._frame = min(max(self.state.frame, 0), len(self.pipeline) - 1)
+        self._params = Params(config=cfg, checkpoint=checkpoint)
+        self._build(sessions_root, restart)
 
     # -- construction --------------------------------------------------------------------------
-    def _build_problem_view(self, message: str) -> None:
-        gui = self.server.gui
-        gui.add_markdown("## radarviz: this session cannot be shown")
-        self.gui_problem = gui.add_markdown(f"**{message}**")
-        gui.add_markdown("Fix the session's `session.toml` (or restore the data) and restart "
-                         "`radarviz serve --session DIR`.")
-
-        @self.server.on_client_connect
-        def _(client: viser.ClientHandle) -> None:
-            client.add_notification("Session data missing", message, color="red", auto_close_seconds=None)
-
-    def _build(self) -> None:
-        from radarviz.panels import facts, metrics, model, polar, thresholds, timeline, views
+    def _build(self, sessions_root: str | Path | None, restart: Restart | None) -> None:
+        from radarviz.panels import facts, metrics, polar, views
 
         gui = self.server.gui
-        self.timeline = timeline.TimelinePanel(self)
+        self.timeline = TimelinePanel(self)
         self.panels.append(self.timeline)
         self.shown = ShownTracker(self.server)  # what each tab has shown: playback waits for slow browsers
-        tabs = gui.add_tab_group()
-        self.tabs = tabs
+        self.tabs = tabs = gui.add_tab_group()
         self.ground = GroundCompositor(self.server.scene, [cls.name for cls in LAYERS if cls.on_ground])
         keep_point_shader(self.server.scene)
         with tabs.add_tab("Layers", viser.Icon.STACK_2):
             for cls in LAYERS:
                 self.layers.append(cls(self))
         with tabs.add_tab("Thresholds", viser.Icon.ADJUSTMENTS):
-            self.panels.append(thresholds.ThresholdsPanel(self))
+            self.thresholds_panel = ThresholdsPanel(self)
         with tabs.add_tab("Model", viser.Icon.CPU):
-            self.panels.append(model.ModelPanel(self))
-        with tabs.add_tab("Facts", viser.Icon.LIST_DETAILS):
-            self.panels.append(facts.FactsPanel(self))
-            self.panels.append(metrics.MetricsPanel(self))
-        with tabs.add_tab("Polar", viser.Icon.CHART_DOTS):
-            self.panels.append(polar.PolarPanel(self))
-        with tabs.add_tab("View", viser.Icon.CAMERA):
-            self.panels.append(views.ViewsPanel(self))
-        self.extras_tab = tabs.add_tab("More", viser.Icon.PLUS)
+            self.model_panel = ModelPanel(self)
+        self.panels += [self.thresholds_panel, self.model_panel]
+        for name, icon, factories in (("Facts", viser.Icon.LIST_DETAILS, (facts.FactsPanel, metrics.MetricsPanel)),
+                                      ("Polar", viser.Icon.CHART_DOTS, (polar.PolarPanel,)),
+                                      ("View", viser.Icon.CAMERA, (views.ViewsPanel,))):
+            with tabs.add_tab(name, icon):
+                self.panels += [factory(self) for factory in factories]
+        if self.store is not None and self.job_runner is not None and self.session is not None:
+            self._build_session_tabs(tabs, self.session, self.store, self.job_runner, sessions_root, restart)
+        if self.state is not None:
+            self.state.watch(self._snapshot)
+            self.on_draw(self.state.changed)
+        tell_on_connect(self.server, self.notices)
+        self.timeline.show_frame(self._frame)
 
-    def add_panel(self, factory: Callable[["App"], Any], *, tab: str | None = None) -> Any:
-        """Build a panel ``factory(app)`` in a new tab ``tab`` (or the "More" tab); if it has
-        ``update(result)`` it is called on every draw inside the atomic update. Returns the panel."""
+    def _build_session_tabs(self, tabs: Any, session: Session, store: LabelStore, runner: JobRunner,
+                            sessions_root: str | Path | None, restart: Restart | None) -> None:
+        from radarviz.commands.export_labels import to_json_doc
+
+        seq = self.sequence
+        with tabs.add_tab("Labels", viser.Icon.PENCIL):
+            self.labels_panel = LabelsPanel(self, store)
+        with tabs.add_tab("Jobs", viser.Icon.PLAYER_PLAY):
+            self.jobs_panel = JobsPanel(self, runner, labels_doc=lambda: to_json_doc(session.name, seq, store),
+                                        model_panel=self.model_panel)
+        root = (Path(sessions_root).expanduser().resolve() if sessions_root is not None
+                else session.dir.resolve().parent)
+        with tabs.add_tab("Session", viser.Icon.FOLDER):
+            self.sessions_panel = SessionsPanel(self, store, restart=restart, root=root,
+                                                before_copy=self.state.flush if self.state is not None else None)
+        self.panels += [self.labels_panel, self.jobs_panel, self.sessions_panel]
+        self.labels_panel.refresh(force=True)
+
+    def layer_settings(self, name: str) -> dict[str, Any]:
+        """The saved settings a layer starts from (``visible``, ``opacity``, ``color_by``; {} for none)."""
+        return self.state.layer(name) if self.state is not None else {}
+
+    def _snapshot(self) -> dict[str, Any]:
+        """The app's model as state.toml keeps it (radarviz.session.sync.snapshot_of)."""
+        p, folder = self.params, self.session.dir if self.session is not None else Path(".")
+        return snapshot_of(self.frame, p.config, p.checkpoint, self.layers, folder)
+
+    def add_panel(self, factory: Callable[["App"], Any], *, tab: str = "More") -> Any:
+        """Build a panel ``factory(app)`` in tab ``tab`` (made on first use, so no tab is ever empty);
+        if it has ``update(result)`` it is called on every draw inside the atomic update. Returns the panel."""
         if self.pipeline is None:
             return None
-        ctx = self.tabs.add_tab(tab) if tab else self.extras_tab
-        with ctx:
+        if tab not in self._extra_tabs:
+            self._extra_tabs[tab] = self.tabs.add_tab(tab)
+        with self._extra_tabs[tab]:
             panel = factory(self)
         with self._lock:
             self.panels.append(panel)
         self.request_redraw()
         return panel
 
-    def layer(self, name: str):
+    def layer(self, name: str) -> Layer:
         """The layer whose scene root is /name (e.g. "labels", "radar")."""
         return next(l for l in self.layers if l.name == name)
 
@@ -203,48 +224,51 @@ class App:
     @property
     def frame(self) -> int:
         with self._lock:
-            return self._state.frame
+            return self._frame
 
     @property
     def params(self) -> Params:
         with self._lock:
-            return self._state.params
+            return self._params
 
     @property
     def playing(self) -> bool:
-        with self._lock:
-            return self._state.playing
+        return self.player.playing
+
+    @property
+    def play_times(self) -> list[float]:
+        """perf_counter seconds of each frame drawn while playing (radarviz.playback.Player)."""
+        return self.player.play_times
+
+    @property
+    def played(self) -> list[int]:
+        """Frame indices drawn while playing, oldest first (the last 64)."""
+        return self.player.played
 
     def set_frame(self, i: int, *, from_gui: bool = False) -> None:
         n = len(self.pipeline)
         i = int(min(max(i, 0), n - 1))
         with self._lock:
-            self._state.frame = i
+            self._frame = i
         if not from_gui:
             self.timeline.show_frame(i)
         self.request_redraw()
 
     def set_params(self, p: Params) -> None:
         with self._lock:
-            self._state.params = p
+            self._params = p
         self.request_redraw()
 
     def update_config(self, section: str, **fields: Any) -> None:
         """Replace fields of one Config section (e.g. update_config("accum", rcs_min_dbsm=-20))."""
         with self._lock:
-            p = self._state.params
+            p = self._params
             sec = dataclasses.replace(getattr(p.config, section), **fields)
-            self._state.params = p.with_config(**{section: sec})
+            self._params = p.with_config(**{section: sec})
         self.request_redraw()
 
     def set_playing(self, playing: bool, speed: float | None = None) -> None:
-        with self._lock:
-            self._state.playing = playing
-            if speed is not None:
-                self._state.speed = speed
-            if playing:
-                self.play_times = []
-                self.played = []
+        self.player.set(playing, speed)
 
     def request_redraw(self, layer: Any = None) -> None:
         """Ask the draw worker for a redraw; ``layer``: only that layer's look changed."""
@@ -267,10 +291,8 @@ class App:
     # -- running -----------------------------------------------------------------------------------
     @property
     def url(self) -> str:
-        """The page's URL with this start's token: for an every-interface bind, this machine's
-        address on its default route (what other machines can reach), not 127.0.0.1."""
-        base = f"http://{url_host(public_host(self.host))}:{self.server.get_port()}/"
-        return base + (f"?token={self.token}" if self.token else "")
+        """The page's URL with this start's token (radarviz.app_server.page_url)."""
+        return page_url(self.host, self.server.get_port(), self.token)
 
     @property
     def exposure_warning(self) -> str | None:
@@ -279,18 +301,28 @@ class App:
 
     def start(self) -> "App":
         if self.pipeline is not None:
-            for target, name in ((self._draw_loop, "radarviz-draw"), (self._play_loop, "radarviz-play")):
-                t = threading.Thread(target=target, name=name, daemon=True)
+            loops = ((self._draw_loop, (), "radarviz-draw"), (self.player.loop, (self._stop,), "radarviz-play"))
+            for target, args, name in loops:
+                t = threading.Thread(target=target, args=args, name=name, daemon=True)
                 t.start()
                 self._threads.append(t)
             self.request_redraw()
         return self
 
     def stop(self) -> None:
+        """End the app: its threads, jobs (killed), state saving, the journal and the server."""
         self._stop.set()
         self._dirty.set()
         for t in self._threads:
             t.join(timeout=5)
+        if self.labels_panel is not None:
+            self.labels_panel.close()
+        if self.state is not None:
+            self.state.close()
+        if self.job_runner is not None:
+            self.job_runner.close()
+        if self.store is not None:
+            self.store.close()
         if self.pipeline is not None:
             self.pipeline.close()
         self.server.stop()
@@ -314,7 +346,7 @@ class App:
             if self._stop.is_set():
                 break
             with self._lock:
-                i, p = self._state.frame, self._state.params
+                i, p = self._frame, self._params
                 full, only = self._full, self._dirty_layers
                 self._full, self._dirty_layers = False, set()
             last = self.last_result
@@ -336,13 +368,11 @@ class App:
         if r.net_error is not None:
             self.notify("Inference switched off", r.net_error, once=True)
             with self._lock:
-                current = self._state.params == p  # else the user chose another model meanwhile
+                current = self._params == p  # else the user chose another model meanwhile
                 if current:
-                    self._state.params = dataclasses.replace(p, inference=False)
+                    self._params = dataclasses.replace(p, inference=False)
             if current:
-                for panel in self.panels:
-                    if hasattr(panel, "inference_failed"):
-                        panel.inference_failed(r.net_error)
+                self.model_panel.inference_failed(r.net_error)
         with self._lock:
             layers, panels = list(self.layers), list(self.panels)
         with self.server.atomic():
@@ -350,16 +380,15 @@ class App:
                 layer.draw(r)
             self.ground.flush()
             for panel in panels:
-                if hasattr(panel, "update"):
-                    panel.update(r)
+                update = getattr(panel, "update", None)  # panels without per-draw content have none
+                if update is not None:
+                    update(r)
         changed = r.index != self._last_frame_drawn
         self._last_frame_drawn = r.index
         with self._drawn:
             self.last_result = r
             self.draw_count += 1
-            if self.playing:
-                self.play_times.append(time.perf_counter())
-                self.played = self.played[-63:] + [r.index]
+            self.player.drawn(r.index)
             self._drawn.notify_all()
         for cb in self._draw_cbs + (self._frame_cbs if changed else []):
             try:
@@ -367,26 +396,3 @@ class App:
             except Exception:
                 log.exception("callback failed")
         return r
-
-    def _play_loop(self) -> None:
-        while not self._stop.is_set():
-            with self._lock:
-                playing, speed, i, p = self._state.playing, self._state.speed, self._state.frame, self._state.params
-            if not playing:
-                time.sleep(0.05)
-                continue
-            t0 = time.perf_counter()
-            n = len(self.pipeline)
-            nxt = (i + 1) % n
-            self.pipeline.prefetch([(nxt + k) % n for k in range(0, 4)], p)
-            # at most MAX_LAG drawn frames ahead of what each tab has shown (see radarviz/shown.py)
-            played = list(self.played)
-            self.shown.wait(lambda shown: lag(played, shown) <= MAX_LAG)
-            if not self.playing:
-                continue
-            self.set_frame(nxt)
-            try:
-                self.wait_drawn(lambda r: r.index == nxt, timeout=30)
-            except TimeoutError:
-                continue
-            time.sleep(max(0.0, 0.1 / max(speed, 1e-3) - (time.perf_counter() - t0)))

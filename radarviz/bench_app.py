@@ -122,7 +122,7 @@ def main(args: argparse.Namespace) -> int:
     session = Session.load(ROOT / "sessions" / "demo")
     tmp = Path(tempfile.mkdtemp(prefix="radarviz-bench-app-"))
     ckpt, ckpt_note = _checkpoint(session, tmp)
-    app = App(session, port=0)
+    app = App(session, port=0, keep_state=False)
     if app.problem:
         raise SystemExit(f"bench app: {app.problem}")
     app.set_params(dataclasses.replace(app.params, checkpoint=ckpt, inference=True, precision="fp32"))

@@ -15,11 +15,10 @@ from typing import Any
 
 from core.bench.common import print_table, run_standalone, write_json
 from radarviz import browser as web
-from radarviz import session_state
-from radarviz.panels.sessions import install
+from radarviz.session import create as session_create
 
 
-def bench_part2(quick: bool = False, workdir: str | Path | None = None) -> tuple[list[dict], dict]:
+def bench_labelling(quick: bool = False, workdir: str | Path | None = None) -> tuple[list[dict], dict]:
     """Edit confirmation latency in the browser (click Apply -> "saved ... durable" visible) against the
     bare fsync'ed journal append timed in the same run, and frame-slider latency in the browser without
     and with a training job running beside the server. Returns (table rows, figures)."""
@@ -35,13 +34,12 @@ def bench_part2(quick: bool = False, workdir: str | Path | None = None) -> tuple
 
     n_rep = 6 if quick else 15
     gflops = matmul_gflops()
-    root = Path(workdir or tempfile.mkdtemp(prefix="radarviz-bench-part2-"))
-    folder = session_state.new_session(
+    root = Path(workdir or tempfile.mkdtemp(prefix="radarviz-bench-labelling-"))
+    folder = session_create.new_session(
         root / "bench", source={"kind": "synthetic", "scenario": "urban", "seed": 3, "duration_s": 3.0,
                                 "rig": "paper8", "lidar_beams": 32},
         config={"grid": {"size_px": 256, "extent_m": 50.0}, "model": {"input_size": 256}})
-    app = App(Session.load(folder), port=0)
-    part = install(app, restart=lambda f: None)
+    app = App(Session.load(folder), port=0, restart=lambda f: None)
     app.start()
     n = len(app.pipeline)
     for i in range(n):
@@ -70,8 +68,8 @@ def bench_part2(quick: bool = False, workdir: str | Path | None = None) -> tuple
         pg.goto(app.url)
         pg.get_by_text("Frame 0 /").first.wait_for()
         pg.get_by_role("tab", name="Labels").click()
-        panel = part.labels
-        panel.select(part.store.corrected(0).keys[0])
+        panel = app.labels_panel
+        panel.select(app.store.corrected(0).keys[0])
         pg.wait_for_function("() => document.body.innerText.includes('f0:b0 ·')")
         time.sleep(1.0)
         row = pg.get_by_text("Length (m)", exact=True).first.locator("xpath=ancestor::div[.//input][1]")
@@ -82,7 +80,7 @@ def bench_part2(quick: bool = False, workdir: str | Path | None = None) -> tuple
             box.fill(f"{4.0 + 0.1 * (k + 1):.2f}")
             box.press("Enter")
             time.sleep(0.2)
-            want = len(part.store.model.applied) + 1
+            want = len(app.store.model.applied) + 1
             t0 = time.perf_counter()
             apply_btn.click()
             pg.wait_for_function(
@@ -130,28 +128,27 @@ def bench_part2(quick: bool = False, workdir: str | Path | None = None) -> tuple
         app.set_frame(0)
         pg.get_by_text("Frame 0 /").first.wait_for()
         r_idle = slider_run("browser: p_occ slider move shown, no job")
-        job = prepare_train(part.runner, base_config=app.params.config, source=app.session.source,
+        job = prepare_train(app.job_runner, base_config=app.params.config, source=app.session.source,
                             preset="quick demo", labels_doc=None, n_frames=n, steps=100000)
         t_end = time.time() + 300
-        while part.runner.get(job.id).progress <= 0 and time.time() < t_end:
+        while app.job_runner.get(job.id).progress <= 0 and time.time() < t_end:
             time.sleep(0.2)
-        busy = part.runner.get(job.id).status == "running"
+        busy = app.job_runner.get(job.id).status == "running"
         app.set_frame(0)
         pg.get_by_text("Frame 0 /").first.wait_for()
         r_busy = slider_run("browser: p_occ slider move shown, training job running")
-        r_busy["job_running"] = busy and part.runner.get(job.id).status == "running"
-        part.runner.cancel(job.id)
-        part.runner.wait(job.id, 30)
+        r_busy["job_running"] = busy and app.job_runner.get(job.id).status == "running"
+        app.job_runner.cancel(job.id)
+        app.job_runner.wait(job.id, 30)
         fig.update(slider_idle=r_idle, slider_training=r_busy)
         browser.close()
-    part.close()
     app.stop()
     return rows, fig
 
 
 def main(args: argparse.Namespace) -> int:
     """``radarviz bench labelling``."""
-    rows, fig = bench_part2(bool(getattr(args, "quick", False)))
+    rows, fig = bench_labelling(bool(getattr(args, "quick", False)))
     print_table(f"radarviz bench labelling: edits and responsiveness (matmul {fig['gflops']:.0f} GFLOP/s in the same run; "
                 "the slider rows wait for the panel text)", rows, ["what", "median_ms", "p90_ms", "max_ms", "n"])
     e, s = fig["edit_browser"], fig["slider_training"]

@@ -76,7 +76,7 @@ def main(args: argparse.Namespace) -> int:
     if ckpt is None:
         raise SystemExit("bench memory: the bundled model models/demo.pt is missing")
     kw = {"cache_mb": args.cache_mb} if "cache_mb" in inspect.signature(App).parameters else {}
-    app = App(session, port=0, **kw)
+    app = App(session, port=0, keep_state=False, **kw)
     if app.problem:
         raise SystemExit(f"bench memory: {app.problem}")
     app.set_params(dataclasses.replace(app.params, checkpoint=str(ckpt), inference=True, precision="fp32"))

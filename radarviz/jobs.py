@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from core.errors import DataError
-from core.fsio import mark_owned
+from core.fsio import atomic_write, mark_owned
 
 __all__ = ["Job", "JobRunner", "JobError", "PRESETS", "preset_overrides", "check_config", "prepare_train",
            "prepare_eval", "job_config", "source_spec_text", "python_argv",
@@ -360,9 +360,8 @@ class JobRunner:
                 logging.getLogger(__name__).exception("job listener failed")
 
     def _save(self, job: Job) -> None:
-        from radarviz.session_state import write_atomic
         try:
-            write_atomic(job.dir / "job.json", json.dumps(job.summary(), indent=1))
+            atomic_write(job.dir / "job.json", json.dumps(job.summary(), indent=1))
         except DataError:
             pass
 
@@ -565,8 +564,7 @@ def prepare_train(runner: JobRunner, *, base_config, source: dict[str, Any], pre
     if steps is not None:
         argv += ["--steps", str(int(steps))]
     if labels_doc is not None:
-        from radarviz.session_state import write_atomic
-        write_atomic(d / "labels.json", json.dumps(labels_doc, allow_nan=False))
+        atomic_write(d / "labels.json", json.dumps(labels_doc, allow_nan=False))
         argv += ["--labels", str(d / "labels.json")]
     return runner.submit("train", argv, job_id=jid, job_dir=d, preset=preset, env={"OMP_NUM_THREADS": "1"})
 
@@ -587,7 +585,6 @@ def prepare_eval(runner: JobRunner, *, checkpoint: str, session_dir: str | Path,
     if EVAL_FRAMES.get(preset):
         argv += ["--frames", str(EVAL_FRAMES[preset]), "--every", str(PRESET_FRAME_STRIDE.get(preset, 1))]
     if labels_doc is not None:
-        from radarviz.session_state import write_atomic
-        write_atomic(d / "labels.json", json.dumps(labels_doc, allow_nan=False))
+        atomic_write(d / "labels.json", json.dumps(labels_doc, allow_nan=False))
         argv += ["--labels", str(d / "labels.json")]
     return runner.submit("eval", argv, job_id=jid, job_dir=d, preset=preset, env={"OMP_NUM_THREADS": "1"})

@@ -64,6 +64,7 @@ class Journal:
 
     def __post_init__(self) -> None:
         self.path = Path(self.path)
+        self.count = 0  # records in the file: the ones loaded plus the ones appended since
         self._lock = threading.Lock()
         self._fd: int | None = None
 
@@ -102,6 +103,7 @@ class Journal:
             entries.append(entry)
         self.next_seq = last + 1
         self._torn_tail = torn_tail
+        self.count = len(entries)
         return entries
 
     def writable(self) -> str | None:
@@ -156,6 +158,7 @@ class Journal:
             except OSError as e:
                 raise DataError(f"cannot write journal: {e.strerror}", path=self.path) from e
             self.next_seq += 1
+            self.count += 1
             return entry
 
     def close(self) -> None:

@@ -59,13 +59,10 @@ def run(args: argparse.Namespace) -> int:
     check_bind(args.host, args.port)
     session = Session.load(args.session)  # raises DataError before the server exists
     print(f"radarviz: opening session {session.name!r} ({session.dir}) ...", flush=True)
-    app = App(session, host=args.host, port=args.port, token=token, cache_mb=args.cache_mb)
+    app = App(session, host=args.host, port=args.port, token=token, cache_mb=args.cache_mb,
+              sessions_root=args.sessions_root)
     if app.token is not None:
         os.environ[TOKEN_ENV] = app.token  # kept by a re-exec on another session (radarviz.panels.sessions)
-    if app.pipeline is not None:  # labelling, jobs, sessions (radarviz.panels.sessions, docs/labelling.md)
-        from radarviz.panels.sessions import install
-
-        install(app, sessions_root=args.sessions_root)
     app.start()
     if app.problem:
         print(f"radarviz: warning: {app.problem} (the app shows this message)", flush=True)

@@ -3,11 +3,11 @@
 new: a fresh session folder with a session.toml. ``--like SESSION`` copies another session's [source],
 [model] and [config] (paths rebased) without its labels or state; otherwise a synthetic source
 (``--scenario``, ``--seed``, ``--duration``, ``--rig``). save-as: copy session.toml, labels.journal,
-state.toml and reports/ to DEST (see radarviz.session_state.save_as).
+state.toml and reports/ to DEST (see radarviz.session.create.save_as).
 
 DEST must be a new folder under the sessions root: ``--sessions-root`` or, by default, the parent of
 SRC / the ``--like`` session (for a plain ``new``: DEST's parent). An existing folder, session or not,
-is refused, and nothing is created outside the root (radarviz.session_state.under_root).
+is refused, and nothing is created outside the root (radarviz.session.create.under_root).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from radarviz import session_state
+from radarviz.session.create import new_like, new_session, save_as
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -37,17 +37,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     s.add_argument("--sessions-root", metavar="DIR", help="DEST must be under this folder (default: SRC's parent)")
 
 
-def new_like(src: str | Path, dest: str | Path, name: str | None = None, root: str | Path | None = None) -> Path:
-    """A new empty session with ``src``'s source / model / config (relative paths rebased); with
-    ``root``, ``dest`` must be a new folder under it."""
-    src = Path(src)
-    doc = session_state.read_session_toml(src)
-    dest = Path(dest) if root is None else session_state.new_session_dest(root, dest)
-    rebase = lambda t: {k: session_state._rebase(v, src, dest) for k, v in (doc.get(t) or {}).items()}
-    return session_state.new_session(dest, name=name, source=rebase("source"), model=rebase("model") or None,
-                                     config=doc.get("config"), root=root)
-
-
 def run(args: argparse.Namespace) -> int:
     args.dest = Path(args.dest).expanduser().absolute()  # a shell path: relative to the working folder
     if args.action == "new":
@@ -56,12 +45,12 @@ def run(args: argparse.Namespace) -> int:
             out = new_like(args.like, args.dest, args.name, root=root)
         else:
             root = args.sessions_root or args.dest.parent
-            out = session_state.new_session(args.dest, name=args.name, root=root, source={
+            out = new_session(args.dest, name=args.name, root=root, source={
                 "kind": "synthetic", "scenario": args.scenario, "seed": args.seed,
                 "duration_s": float(args.duration), "rig": args.rig, "lidar_beams": 32})
         print(f"created session {out}")
     else:
         root = args.sessions_root or Path(args.src).resolve().parent
-        out = session_state.save_as(args.src, args.dest, name=args.name, root=root)
+        out = save_as(args.src, args.dest, name=args.name, root=root)
         print(f"saved session {args.src} as {out}")
     return 0

@@ -28,13 +28,18 @@ class Layer:
         self.app = app
         self.server = app.server
         self.scene = app.server.scene
-        self.root = self.scene.add_frame(f"/{self.name}", show_axes=False, visible=self.default_visible)
+        saved = app.layer_settings(self.name)  # what the session had (state.toml), else the defaults
+        visible = bool(saved.get("visible", self.default_visible))
+        color = saved.get("color_by") if saved.get("color_by") in self.color_modes else None
+        self.root = self.scene.add_frame(f"/{self.name}", show_axes=False, visible=visible)
         gui = app.server.gui
         with gui.add_folder(self.title, expand_by_default=False):
-            self.gui_visible = gui.add_checkbox(f"Show {self.title.lower()}", self.default_visible)
-            self.gui_color = (gui.add_dropdown("Colour by", self.color_modes, initial_value=self.color_modes[0])
+            self.gui_visible = gui.add_checkbox(f"Show {self.title.lower()}", visible)
+            self.gui_color = (gui.add_dropdown("Colour by", self.color_modes,
+                                               initial_value=color or self.color_modes[0])
                               if self.color_modes else None)
-            self.gui_opacity = gui.add_slider("Opacity", 0.0, 1.0, 0.05, self.default_opacity)
+            self.gui_opacity = gui.add_slider("Opacity", 0.0, 1.0, 0.05,
+                                              float(saved.get("opacity", self.default_opacity)))
             self.build_gui(gui)
         for h in (self.gui_visible, self.gui_color, self.gui_opacity):
             if h is not None:

@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from radarviz import session_state
+from radarviz.session import create as session_create
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
@@ -18,7 +18,7 @@ ROOT = HERE.parents[1]
 
 def make_session(folder: Path, duration_s: float = 2.0) -> Path:
     """A small synthetic session (2 s urban, 256 px grid) that core.train / core.evaluate can open."""
-    return session_state.new_session(
+    return session_create.new_session(
         folder, source={"kind": "synthetic", "scenario": "urban", "seed": 3, "duration_s": duration_s,
                         "rig": "paper8", "lidar_beams": 32},
         config={"grid": {"size_px": 256, "extent_m": 50.0}, "model": {"input_size": 256}})

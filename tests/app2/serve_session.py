@@ -1,4 +1,4 @@
-"""Serve one session with the part-2 panels, for browser tests that need a separate process
+"""Serve one session (labels, jobs and session tabs included), for browser tests that need a separate process
 (kill -9, restart). usage: serve_session.py SESSION_DIR URL_FILE
 
 Writes the page's URL (with this start's token) to URL_FILE once the first frame is drawn, then
@@ -15,14 +15,12 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from radarviz.app import App  # noqa: E402
-from radarviz.panels.sessions import install  # noqa: E402
 from radarviz.session import Session  # noqa: E402
 
 
 def main() -> None:
     session = Session.load(sys.argv[1])
-    app = App(session, port=0, token=os.environ.get("RADARVIZ_TOKEN") or True)
-    install(app, restart=lambda folder: None)
+    app = App(session, port=0, token=os.environ.get("RADARVIZ_TOKEN") or True, restart=lambda folder: None)
     app.start()
     app.wait_drawn(lambda r: True, timeout=300)
     tmp = Path(sys.argv[2] + ".tmp")

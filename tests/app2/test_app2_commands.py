@@ -185,7 +185,7 @@ def test_serve_passes_sessions_root_to_the_session_tab(tmp_path, monkeypatch):
         pipeline, problem, url, token, exposure_warning = object(), None, "http://127.0.0.1:0", None, None
 
         def __init__(self, *a, **kw):
-            pass
+            seen.update(kw)
 
         def start(self):
             raise KeyboardInterrupt  # stop before serving
@@ -194,12 +194,10 @@ def test_serve_passes_sessions_root_to_the_session_tab(tmp_path, monkeypatch):
             pass
 
     import radarviz.app
-    import radarviz.panels.sessions
     import radarviz.session
 
     monkeypatch.setattr(radarviz.session.Session, "load", classmethod(lambda cls, d: SimpleNamespace(name="s", dir=d)))
     monkeypatch.setattr(radarviz.app, "App", FakeApp)
-    monkeypatch.setattr(radarviz.panels.sessions, "install", lambda app, **kw: seen.update(kw))
     with pytest.raises(KeyboardInterrupt):
         serve.run(args)
     assert seen["sessions_root"] == str(tmp_path)

@@ -1,11 +1,12 @@
-"""The part-2 panels inside a real App (viser server on an ephemeral port, no browser)."""
+"""The labelling, jobs and session panels inside a real App (viser server on an ephemeral port, no browser)."""
 
 import json
 
 import numpy as np
 import pytest
 
-from radarviz import session_state
+from radarviz.session import create as session_create
+from radarviz.session import state as session_state
 
 fakes = pytest.importorskip("tests.app.fakes")
 
@@ -13,23 +14,21 @@ fakes = pytest.importorskip("tests.app.fakes")
 @pytest.fixture
 def app(tmp_path):
     from radarviz.app import App
-    from radarviz.panels.sessions import install
     from radarviz.session import Session
 
-    session_state.new_session(tmp_path / "s", source={"kind": "synthetic", "scenario": "urban", "seed": 1})
+    session_create.new_session(tmp_path / "s", source={"kind": "synthetic", "scenario": "urban", "seed": 1})
     sess = Session.load(tmp_path / "s")
-    a = App(sess, port=0, sequence=fakes.make_fake_sequence(n_frames=6), runner_factory=fakes.FakeRunner)
-    part = install(a, restart=lambda folder: None)
+    a = App(sess, port=0, sequence=fakes.make_fake_sequence(n_frames=6), runner_factory=fakes.FakeRunner,
+            restart=lambda folder: None)
     a.start()
     a.wait_drawn(lambda r: True, timeout=30)
-    yield a, part
-    part.close()
+    yield a
     a.stop()
 
 
 def test_move_via_panel_updates_labels_and_propagation(app):
-    a, part = app
-    panel = part.labels
+    a = app
+    panel = a.labels_panel
     a.wait_drawn(lambda r: r.index == 0)
     panel.select("f0:b1")
     assert panel.dd_label.value.startswith("f0:b1")
@@ -50,8 +49,8 @@ def test_move_via_panel_updates_labels_and_propagation(app):
 
 
 def test_bad_size_refused_in_panel(app):
-    a, part = app
-    panel = part.labels
+    a = app
+    panel = a.labels_panel
     panel.select("f0:b0")
     panel.num_l.value = -2.0
     panel._on_apply(None)
@@ -60,62 +59,62 @@ def test_bad_size_refused_in_panel(app):
 
 
 def test_gizmo_release_commits_pose(app):
-    a, part = app
-    panel = part.labels
+    a = app
+    panel = a.labels_panel
     panel.select("f0:b2")
     g = panel.gizmo
     import viser.transforms as vtf
     g.position = (1.0, 2.0, 0.8)
     g.wxyz = vtf.SO3.from_z_radians(0.5).wxyz
     panel._on_gizmo_release(g)
-    cur = part.store.corrected(0)
+    cur = a.store.corrected(0)
     j = cur.index_of("f0:b2")
     np.testing.assert_allclose(cur.boxes.center[j, :2], [1.0, 2.0], atol=1e-5)
     assert float(cur.boxes.yaw[j]) == pytest.approx(0.5, abs=1e-5)
 
 
 def test_add_on_ground_click_and_delete(app):
-    a, part = app
-    panel = part.labels
-    n0 = len(part.store.corrected(0).boxes)
+    a = app
+    panel = a.labels_panel
+    n0 = len(a.store.corrected(0).boxes)
     panel.dd_class.value = "pedestrian"
     panel.add_at_ray((5.0, 5.0, 50.0), (0.0, 0.0, -1.0))
-    cur = part.store.corrected(0)
+    cur = a.store.corrected(0)
     assert len(cur.boxes) == n0 + 1 and cur.boxes.label[-1] == 1
     np.testing.assert_allclose(cur.boxes.center[-1, :2], [5.0, 5.0], atol=1e-5)
     assert panel.selected == cur.keys[-1]
     panel._flag("delete", None)
-    assert len(part.store.corrected(0).boxes) == n0
+    assert len(a.store.corrected(0).boxes) == n0
 
 
 def test_state_saved_and_restored(app, tmp_path):
-    a, part = app
+    a = app
     a.set_frame(3)
     a.update_config("model", p_occ=0.3)
     a.wait_drawn(lambda r: r.index == 3 and r.params.config.model.p_occ == 0.3)
-    part.state.flush()
+    a.state.flush()
     st = session_state.load_state(a.session.dir)
     assert st["frame"] == 3 and st["thresholds"]["model.p_occ"] == pytest.approx(0.3)
 
 
 def test_start_job_refused_on_bad_grid(app):
-    a, part = app
+    a = app
     from core.config import Grid
     a.set_params(a.params.with_config(grid=Grid(size_px=100, extent_m=50.0)))
-    part.jobs.dd_train.value = "quick demo"
-    part.jobs._on_train(None)
-    assert "not divisible by 16" in part.jobs.md_job.content
-    assert part.runner.jobs == []
+    a.jobs_panel.dd_train.value = "quick demo"
+    a.jobs_panel._on_train(None)
+    assert "not divisible by 16" in a.jobs_panel.md_job.content
+    assert a.job_runner.jobs == []
 
 
 def test_session_panel_save_as_new_open(app, tmp_path):
-    a, part = app
+    a = app
     opened = []
-    sp = part.sessions
+    sp = a.sessions_panel
     sp.restart = lambda folder: opened.append(folder) or "restarting"
-    part.labels.select("f0:b0")
-    part.labels.num_h.value = 2.5
-    part.labels._on_apply(None)
+    a.labels_panel.select("f0:b0")
+    a.labels_panel.num_h.value = 2.5
+    a.labels_panel._on_apply(None)
     sp.txt_path.value = str(tmp_path / "copy")
     sp._on_save_as(None)
     assert opened == [tmp_path / "copy"] and "reopening" in sp.md_result.content
@@ -133,20 +132,18 @@ def test_session_panel_save_as_new_open(app, tmp_path):
 
 def test_torn_journal_reported_in_gui(tmp_path):
     from radarviz.app import App
-    from radarviz.panels.sessions import install
     from radarviz.session import Session
 
-    d = session_state.new_session(tmp_path / "t", source={"kind": "synthetic", "scenario": "urban", "seed": 1})
+    d = session_create.new_session(tmp_path / "t", source={"kind": "synthetic", "scenario": "urban", "seed": 1})
     (d / "labels.journal").write_text('{"seq":1,"time":1.0,"kind":"edit","edit":{"op":"size","frame":0,'
                                       '"key":"f0:b0","size":[3,2,1]}}\n{"seq":2,"time":1.0,"ki')
-    a = App(Session.load(d), port=0, sequence=fakes.make_fake_sequence(n_frames=3), runner_factory=fakes.FakeRunner)
-    part = install(a, restart=lambda f: None)
+    a = App(Session.load(d), port=0, sequence=fakes.make_fake_sequence(n_frames=3), runner_factory=fakes.FakeRunner,
+            restart=lambda f: None)
     try:
-        assert "line 2" in part.labels.md_status.content and "skipped" in part.labels.md_status.content
-        assert "line 2" in part.sessions.md_info.content
-        assert part.store.corrected(0).boxes.size[0].tolist() == [3, 2, 1]
+        assert "line 2" in a.labels_panel.md_status.content and "skipped" in a.labels_panel.md_status.content
+        assert "line 2" in a.sessions_panel.md_info.content
+        assert a.store.corrected(0).boxes.size[0].tolist() == [3, 2, 1]
     finally:
-        part.close()
         a.stop()
 
 
@@ -155,27 +152,27 @@ def test_keep_report_replaces_only_a_report_folder_radarviz_wrote(app, tmp_path)
 
     from core.fsio import OWNED_MARKER, is_owned
 
-    a, part = app
+    a = app
     src = tmp_path / "job" / "report"
     src.mkdir(parents=True)
     (src / "report.md").write_text("# Report\n\nAP 0.5\n")
     job = SimpleNamespace(id="j1", report=str(src / "report.md"), argv=[])
-    dst = part.jobs.keep_report(job)
+    dst = a.jobs_panel.keep_report(job)
     assert dst == a.session.dir / "reports" / "j1" and is_owned(dst) and (dst / "report.md").is_file()
     (src / "report.md").write_text("# Report\n\nAP 0.7\n")
-    assert "0.7" in (part.jobs.keep_report(job) / "report.md").read_text()  # ours: replaced
+    assert "0.7" in (a.jobs_panel.keep_report(job) / "report.md").read_text()  # ours: replaced
     theirs = a.session.dir / "reports" / "j2"
     theirs.mkdir()
     (theirs / "thesis.tex").write_text("keep")
-    shown = part.jobs.keep_report(SimpleNamespace(id="j2", report=str(src / "report.md"), argv=["--checkpoint", "bundled"]))
+    shown = a.jobs_panel.keep_report(SimpleNamespace(id="j2", report=str(src / "report.md"), argv=["--checkpoint", "bundled"]))
     assert shown == src and sorted(p.name for p in theirs.iterdir()) == ["thesis.tex"]
-    assert "of checkpoint `bundled`" in part.jobs.md_report.content  # the report names what it scored
+    assert "of checkpoint `bundled`" in a.jobs_panel.md_report.content  # the report names what it scored
     assert not (theirs / OWNED_MARKER).exists()
 
 
 def test_session_panel_refuses_folders_outside_the_sessions_root(app, tmp_path, monkeypatch):
-    a, part = app
-    sp = part.sessions
+    a = app
+    sp = a.sessions_panel
     opened, notes = [], []
     sp.restart = lambda folder: opened.append(folder) or "restarting"
     monkeypatch.setattr(a, "notify", lambda title, body, **kw: notes.append((title, body)))
@@ -195,7 +192,7 @@ def test_session_panel_refuses_folders_outside_the_sessions_root(app, tmp_path, 
     assert opened == [tmp_path.resolve() / "inside"]
 
 
-def test_sessions_root_from_install_and_restart_argv(tmp_path, monkeypatch):
+def test_sessions_root_passed_on_by_the_restart_argv(tmp_path, monkeypatch):
     from radarviz.panels import sessions as sp_mod
 
     monkeypatch.setattr(sp_mod.sys, "argv", ["app.py", "--session", "/x/demo"])
@@ -214,46 +211,43 @@ def test_sessions_root_from_install_and_restart_argv(tmp_path, monkeypatch):
 
 def _start(folder):
     from radarviz.app import App
-    from radarviz.panels.sessions import install
     from radarviz.session import Session
 
     a = App(Session.load(folder), port=0, sequence=fakes.make_fake_sequence(n_frames=6),
-            runner_factory=fakes.FakeRunner)
-    part = install(a, restart=lambda folder: None)
+            runner_factory=fakes.FakeRunner, restart=lambda folder: None)
     a.start()
-    return a, part
+    return a
 
 
 @pytest.mark.parametrize("text, key", [('[thresholds]\n"accum.window_s" = -1.0\n', "thresholds.accum.window_s"),
                                        ("frame = [", "not valid TOML"),
                                        ('frame = "three"\n', "key 'frame'")])
 def test_bad_state_toml_starts_with_defaults_and_keeps_the_file(tmp_path, text, key):
-    d = session_state.new_session(tmp_path / "s", source={"kind": "synthetic", "scenario": "urban", "seed": 1})
+    d = session_create.new_session(tmp_path / "s", source={"kind": "synthetic", "scenario": "urban", "seed": 1})
     (d / "state.toml").write_text(text)
-    a, part = _start(d)
+    a = _start(d)
     try:
         r = a.wait_drawn(lambda r: r.error is None if hasattr(r, "error") else True, timeout=30)
         assert a.params.config.accum.window_s == a.default_config.accum.window_s and a.frame == 0
         assert r.radar is not None  # the draw works: the bad value never reached the pipeline
         bad = list(d.glob("state.toml.bad-*"))
         assert len(bad) == 1 and bad[0].read_text() == text
-        titles = [t for t, _ in part.notices]
-        body = dict(part.notices)["state.toml not used"]
+        titles = [t for t, _ in a.notices]
+        body = dict(a.notices)["state.toml not used"]
         assert "state.toml" in body and key in body and bad[0].name in body and "defaults" in body
         a.set_frame(2)
         a.wait_drawn(lambda r: r.index == 2)
-        part.state.flush()
+        a.state.flush()
         assert session_state.load_state(d)["frame"] == 2 and bad[0].read_text() == text
         assert titles == ["state.toml not used"]
     finally:
-        part.close()
         a.stop()
 
 
 def test_read_only_journal_notifies_and_disables_editing(tmp_path, monkeypatch):
     from radarviz import journal as jmod
 
-    d = session_state.new_session(tmp_path / "s", source={"kind": "synthetic", "scenario": "urban", "seed": 1})
+    d = session_create.new_session(tmp_path / "s", source={"kind": "synthetic", "scenario": "urban", "seed": 1})
     (d / "labels.journal").write_text("")
     real_open = jmod.os.open
 
@@ -263,18 +257,17 @@ def test_read_only_journal_notifies_and_disables_editing(tmp_path, monkeypatch):
         return real_open(path, flags, *a)
 
     monkeypatch.setattr(jmod.os, "open", deny)
-    a, part = _start(d)
+    a = _start(d)
     try:
         a.wait_drawn(lambda r: True, timeout=30)
-        assert dict(part.notices)["Labels are read-only"].startswith("editing is disabled")
-        panel = part.labels
+        assert dict(a.notices)["Labels are read-only"].startswith("editing is disabled")
+        panel = a.labels_panel
         assert all(h.disabled for h in panel.edit_handles) and "editing is disabled" in panel.md_status.content
         panel.select("f0:b0")
         panel.num_l.value = 3.0
         panel._on_apply(None)  # a click that slips through (keyboard shortcut script): refused, not a traceback
         assert "Refused" in panel.md_status.content and "editing is disabled" in panel.md_status.content
         assert (d / "labels.journal").read_text() == ""
-        assert "editing is disabled" in part.sessions.md_info.content
+        assert "editing is disabled" in a.sessions_panel.md_info.content
     finally:
-        part.close()
         a.stop()

@@ -3,8 +3,9 @@ import os
 import pytest
 
 from core.errors import DataError
-from radarviz import session_state as ss
 from radarviz.journal import LabelStore
+from radarviz.session import create as sc
+from radarviz.session import state as ss
 
 
 def test_state_roundtrip(tmp_path):
@@ -60,17 +61,17 @@ def test_bad_state_files(tmp_path):
 
 
 def test_new_and_save_as(tmp_path, world):
-    a = ss.new_session(tmp_path / "a", source={"kind": "rosbag", "path": "bag.mcap"})
+    a = sc.new_session(tmp_path / "a", source={"kind": "rosbag", "path": "bag.mcap"})
     (a / "bag.mcap").write_text("x")
     with pytest.raises(DataError, match="already exists"):
-        ss.new_session(a)
+        sc.new_session(a)
     (a / "runs" / "j1").mkdir(parents=True)
     (a / "runs" / "j1" / "model.pt").write_text("w")
     ss.save_state(a, {"frame": 2, "checkpoint": "runs/j1/model.pt"})
     s = LabelStore(a, world)
     s.resize(0, "f0:b0", [2, 2, 2])
     s.close()
-    b = ss.save_as(a, tmp_path / "sub" / "b")
+    b = sc.save_as(a, tmp_path / "sub" / "b")
     import tomllib
     doc = tomllib.loads((b / "session.toml").read_text())
     assert doc["session"]["name"] == "b"
@@ -80,49 +81,49 @@ def test_new_and_save_as(tmp_path, world):
     s2 = LabelStore(b, world)
     assert s2.corrected(0).boxes.size[0].tolist() == [2, 2, 2]
     with pytest.raises(DataError, match="already exists"):
-        ss.save_as(a, b)
+        sc.save_as(a, b)
     with pytest.raises(DataError, match="not a session folder"):
-        ss.save_as(tmp_path / "nothing", tmp_path / "c")
+        sc.save_as(tmp_path / "nothing", tmp_path / "c")
 
 
 def test_sessions_root_refuses_paths_that_escape(tmp_path):
     root = tmp_path / "root"
-    a = ss.new_session(root / "a")
+    a = sc.new_session(root / "a")
     outside = tmp_path / "outside"
     outside.mkdir()
     (root / "link").symlink_to(outside)
     for bad in ("../escaped", str(tmp_path / "elsewhere"), "link/x", "a/../../escaped", "", str(root)):
         with pytest.raises(DataError, match="sessions root|no folder given"):
-            ss.new_session_dest(root, bad)
+            sc.new_session_dest(root, bad)
         with pytest.raises(DataError, match="sessions root|no folder given"):
-            ss.save_as(a, bad, root=root)
+            sc.save_as(a, bad, root=root)
         with pytest.raises(DataError, match="sessions root|no folder given"):
-            ss.new_session(bad, root=root)
+            sc.new_session(bad, root=root)
         with pytest.raises(DataError, match="sessions root|no folder given"):
-            ss.existing_session(root, bad)
+            sc.existing_session(root, bad)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["outside", "root"]
     assert list(outside.iterdir()) == []
     # inside the root: relative names are taken from the root, `..` that stays inside is fine
-    assert ss.new_session_dest(root, "b") == (root / "b").resolve()
-    assert ss.save_as(a, "a/../b", root=root) == (root / "b").resolve()
-    assert ss.existing_session(root, str(root / "b")) == (root / "b").resolve()
+    assert sc.new_session_dest(root, "b") == (root / "b").resolve()
+    assert sc.save_as(a, "a/../b", root=root) == (root / "b").resolve()
+    assert sc.existing_session(root, str(root / "b")) == (root / "b").resolve()
 
 
 def test_sessions_root_refuses_existing_non_session_folders(tmp_path):
     root = tmp_path
-    a = ss.new_session(root / "a")
+    a = sc.new_session(root / "a")
     (root / "thesis").mkdir()
     (root / "thesis" / "ch1.tex").write_text("keep")
     with pytest.raises(DataError, match="exists and is not a session folder"):
-        ss.save_as(a, "thesis", root=root)
+        sc.save_as(a, "thesis", root=root)
     with pytest.raises(DataError, match="exists and is not a session folder"):
-        ss.new_session("thesis", root=root)
+        sc.new_session("thesis", root=root)
     with pytest.raises(DataError, match="is not a session folder"):
-        ss.existing_session(root, "thesis")
+        sc.existing_session(root, "thesis")
     with pytest.raises(DataError, match="does not exist"):
-        ss.existing_session(root, "nothing")
+        sc.existing_session(root, "nothing")
     with pytest.raises(DataError, match="a session already exists here"):
-        ss.new_session_dest(root, "a")
+        sc.new_session_dest(root, "a")
     assert [p.name for p in (root / "thesis").iterdir()] == ["ch1.tex"]
 
 

@@ -30,11 +30,12 @@ def chromium():
 
 
 def start_app():
-    """The demo session with the bundled model."""
+    """The demo session with the bundled model (its state.toml neither restored nor written: every test
+    module starts from the same view)."""
     from radarviz.app import App
     from radarviz.session import Session
 
-    return App(Session.load(ROOT / "sessions" / "demo"), port=0).start()
+    return App(Session.load(ROOT / "sessions" / "demo"), port=0, keep_state=False).start()
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""Fuzz the app's state.toml (radarviz.session_state.load_state + check_state) with mutated files.
+"""Fuzz the app's state.toml (radarviz.session.state.load_state + check_state) with mutated files.
 
 A valid state.toml as the app writes it (frame, checkpoint, thresholds, layers) is mutated: text
 truncated or bit-flipped, a value set to a wrong type or to NaN / inf / a huge or out-of-range number,
@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from core.config import Config
 from core.errors import DataError
-from radarviz import session_state as ss
+from radarviz.session import state as ss
 
 SETTINGS = settings(max_examples=500, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])

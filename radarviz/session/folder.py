@@ -1,6 +1,6 @@
 """A session folder: ``session.toml`` parsed and validated, plus where the session keeps its files.
 
-Schema (DESIGN.md / helper brief)::
+Schema::
 
     [session] name = "..."                       (optional; default: the folder name)
     [source]  open_source() spec: kind = "synthetic" | "nuscenes" | "rosbag" plus that kind's keys;
@@ -24,7 +24,9 @@ from typing import Any
 from core.config import Config, from_dict, read_toml
 from core.errors import DataError
 
-__all__ = ["Session", "SOURCE_KEYS"]
+__all__ = ["Session", "SOURCE_KEYS", "SESSION_NAME", "read_session_toml"]
+
+SESSION_NAME = "session.toml"
 
 # kind -> {key: (accepted python types, is a path that must exist, required)}
 SOURCE_KEYS: dict[str, dict[str, tuple[tuple[type, ...], bool, bool]]] = {
@@ -68,7 +70,7 @@ class Session:
 
     @property
     def toml_path(self) -> Path:
-        return self.dir / "session.toml"
+        return self.dir / SESSION_NAME
 
     @property
     def cache_dir(self) -> Path:
@@ -82,11 +84,9 @@ class Session:
     def load(cls, directory: str | Path) -> "Session":
         """Read ``directory/session.toml`` (a path to the toml itself is accepted too)."""
         d = Path(directory)
-        path = d if d.suffix == ".toml" else d / "session.toml"
+        path = d if d.suffix == ".toml" else d / SESSION_NAME
         d = path.parent.resolve()
-        if not path.is_file():
-            raise DataError("no session.toml here (is this a session folder?)", path=path)
-        data = read_toml(path)
+        data = read_session_toml(path.parent, name=path.name)
 
         known = {"session", "source", "model", "config"}
         for k, v in data.items():
@@ -135,6 +135,15 @@ class Session:
             return None
         p = Path(bundled_checkpoint())
         return p if p.is_file() else None
+
+
+def read_session_toml(folder: str | Path, name: str = SESSION_NAME) -> dict[str, Any]:
+    """The raw tables of ``folder/session.toml``; DataError when the folder is not a session (no such
+    file) or the file is not TOML. The one reader of session.toml: :meth:`Session.load` validates it."""
+    path = Path(folder) / name
+    if not path.is_file():
+        raise DataError("no session.toml here (not a session folder)", path=path)
+    return read_toml(path)
 
 
 def _check_source(src: Any, d: Path, path: Path) -> tuple[dict[str, Any], str | None]:

@@ -1,4 +1,4 @@
-"""What a user changed in a session besides labels: state.toml, written atomically; open / new / save-as.
+"""What a user changed in a session besides labels: state.toml, written atomically.
 
 state.toml (written by the app, read on open)::
 
@@ -17,16 +17,11 @@ from defaults and says so.
 Every rewrite goes through :func:`write_atomic`: write a temp file in the same folder, fsync it,
 ``os.replace`` it over the target, fsync the folder. A crash at any point leaves either the old or the
 new file, never a torn one. A leftover temp file from a crash is ignored (and overwritten next time).
-
-Sessions: :func:`new_session` creates a folder with a session.toml; :func:`save_as` copies a session's
-session.toml + labels.journal + state.toml (+ reports/) to a new folder, rewriting relative paths in
-[source] / [model] and the state's checkpoint so they still point at the same files.
 """
 
 from __future__ import annotations
 
 import os
-import shutil
 import threading
 from pathlib import Path
 from typing import Any
@@ -36,14 +31,11 @@ import tomli_w
 from core.config import read_toml
 from core.errors import DataError
 from core.fsio import atomic_write, fsync_dir
-from radarviz.journal import JOURNAL_NAME
 
-__all__ = ["write_atomic", "load_state", "save_state", "StateFile", "new_session", "save_as",
-           "STATE_NAME", "SESSION_NAME", "under_root", "new_session_dest", "existing_session", "check_state",
+__all__ = ["write_atomic", "load_state", "save_state", "StateFile", "STATE_NAME", "check_state",
            "keep_bad_state", "THRESHOLD_KEYS"]
 
 STATE_NAME = "state.toml"
-SESSION_NAME = "session.toml"
 _STATE_KEYS = {"frame": int, "checkpoint": str, "thresholds": dict, "layers": dict, "extra": dict}
 
 
@@ -193,131 +185,3 @@ class StateFile:
             sec.update(values)
             self.data[section] = sec
             save_state(self.folder, self.data)
-
-
-# ------------------------------------------------------------------------------------ sessions root
-
-def under_root(root: str | Path, path: str | Path) -> Path:
-    """``path`` (relative paths are taken from ``root``) as an absolute, symlink-free path strictly
-    inside ``root``; DataError when it escapes (``..``, an absolute path elsewhere, a symlink that
-    leads out) or names the root itself.
-
-    Resolution follows every symlink of the part that exists, so a link inside the root that points
-    outside is caught; the part that does not exist yet is taken literally (after ``..`` is folded).
-    """
-    root_r = Path(root).expanduser().resolve()
-    text = str(path).strip()
-    if not text:
-        raise DataError(f"no folder given (a folder under the sessions root {root_r})")
-    p = Path(text).expanduser()
-    p = p if p.is_absolute() else root_r / p
-    resolved = p.resolve()
-    if resolved == root_r or not resolved.is_relative_to(root_r):
-        raise DataError(f"is outside the sessions root {root_r} (only folders under it can be opened "
-                        "or written; --sessions-root changes it)", path=text)
-    return resolved
-
-
-def new_session_dest(root: str | Path, path: str | Path) -> Path:
-    """A destination for save-as / new: under ``root`` (see :func:`under_root`) and not there yet.
-    An existing session is "a session already exists here"; any other existing entry is refused too."""
-    dest = under_root(root, path)
-    if (dest / SESSION_NAME).exists():
-        raise DataError("a session already exists here", path=dest)
-    if dest.exists() or dest.is_symlink():
-        raise DataError("exists and is not a session folder; pick a new folder name", path=dest)
-    return dest
-
-
-def existing_session(root: str | Path, path: str | Path) -> Path:
-    """A session folder to open: under ``root`` and holding a session.toml (DataError otherwise)."""
-    d = under_root(root, path)
-    if not (d / SESSION_NAME).is_file():
-        what = "does not exist" if not d.exists() else "is not a session folder (no session.toml)"
-        raise DataError(what, path=d)
-    return d
-
-
-def _mkdir_under(root: str | Path | None, dest: Path) -> None:
-    """Create ``dest`` (and missing parents); with a ``root``, check again afterwards that nothing
-    on the way was swapped for a link out of it."""
-    dest.mkdir(parents=True, exist_ok=True)
-    if root is not None:
-        under_root(root, dest)
-
-
-def read_session_toml(folder: Path) -> dict[str, Any]:
-    """The raw tables of ``folder/session.toml`` (DataError when the folder is not a session)."""
-    path = Path(folder) / SESSION_NAME
-    if not path.is_file():
-        raise DataError("no session.toml here (not a session folder)", path=folder)
-    return read_toml(path)
-
-
-def _rebase(value: Any, src: Path, dst: Path) -> Any:
-    """A relative path string that exists under ``src`` -> the same file seen from ``dst``."""
-    if not isinstance(value, str) or not value or os.path.isabs(value) or value == "bundled":
-        return value
-    target = src / value
-    if not target.exists():
-        return value
-    return os.path.relpath(target.resolve(), dst.resolve())
-
-
-def new_session(dest: str | Path, *, name: str | None = None, source: dict[str, Any] | None = None,
-                model: dict[str, Any] | None = None, config: dict[str, Any] | None = None,
-                root: str | Path | None = None) -> Path:
-    """Create session folder ``dest`` with a session.toml (default source: synthetic urban, seed 0).
-
-    Refuses an existing session folder (DataError). With ``root`` (the sessions root), ``dest`` must
-    be a new folder under it (:func:`new_session_dest`). Returns the folder.
-    """
-    dest = Path(dest) if root is None else new_session_dest(root, dest)
-    if (dest / SESSION_NAME).exists():
-        raise DataError("a session already exists here", path=dest)
-    _mkdir_under(root, dest)
-    doc: dict[str, Any] = {
-        "session": {"name": name or dest.name},
-        "source": dict(source or {"kind": "synthetic", "scenario": "urban", "seed": 0, "duration_s": 20.0,
-                                  "rig": "paper8", "lidar_beams": 32}),
-        "model": dict(model or {"checkpoint": "bundled"}),
-    }
-    if config:
-        doc["config"] = config
-    write_atomic(dest / SESSION_NAME, tomli_w.dumps(doc))
-    return dest
-
-
-def save_as(src: str | Path, dest: str | Path, *, name: str | None = None, root: str | Path | None = None) -> Path:
-    """Copy session ``src`` to a new folder ``dest``: session.toml (renamed, paths rebased),
-    labels.journal, state.toml and reports/. Refuses an existing destination session; with ``root``
-    (the sessions root) ``dest`` must be a new folder under it (:func:`new_session_dest`)."""
-    src = Path(src)
-    doc = read_session_toml(src)
-    dest = Path(dest) if root is None else new_session_dest(root, dest)
-    if (dest / SESSION_NAME).exists():
-        raise DataError("a session already exists here", path=dest)
-    if src.resolve() == dest.resolve():
-        raise DataError("save-as needs a different folder", path=dest)
-    _mkdir_under(root, dest)
-    doc.setdefault("session", {})["name"] = name or dest.name
-    for section in ("source", "model"):
-        if isinstance(doc.get(section), dict):
-            doc[section] = {k: _rebase(v, src, dest) for k, v in doc[section].items()}
-    journal = src / JOURNAL_NAME
-    if journal.exists():
-        tmp = dest / (JOURNAL_NAME + ".copy")
-        shutil.copyfile(journal, tmp)
-        with open(tmp, "rb+") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, dest / JOURNAL_NAME)
-    state = load_state(src)
-    if state:
-        if "checkpoint" in state:
-            state["checkpoint"] = _rebase(state["checkpoint"], src, dest)
-        save_state(dest, state)
-    if (src / "reports").is_dir():
-        shutil.copytree(src / "reports", dest / "reports", dirs_exist_ok=True)
-    write_atomic(dest / SESSION_NAME, tomli_w.dumps(doc))  # last: its presence marks a complete copy
-    fsync_dir(dest)
-    return dest

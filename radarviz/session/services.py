@@ -1,0 +1,68 @@
+"""The services of a session folder the app runs on: the label store (labels.journal, hooked into
+the pipeline), the job runner and the saved state; what the user must be told when it opens."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from core.config import Config
+from radarviz.jobs import JobRunner
+from radarviz.journal import LabelStore
+from radarviz.pipeline import Pipeline
+from radarviz.session.sync import StateSync
+
+__all__ = ["SessionServices", "open_services", "attach_labels", "startup_notices"]
+
+
+@dataclass
+class SessionServices:
+    store: LabelStore
+    runner: JobRunner
+    state: StateSync | None  # None: state.toml neither restored nor saved
+    notices: list[tuple[str, str]] = field(default_factory=list)  # (title, body)
+
+
+def attach_labels(pipeline: Pipeline, folder: str | Path) -> LabelStore:
+    """The folder's LabelStore over the pipeline's uncorrected frames, set as the pipeline's label
+    source: ``frame(i)`` then has the corrected labels, and the stages that read labels (propagate,
+    free-space target, metrics) are cached by the frame's edit fingerprint, so an edit re-runs exactly
+    those stages of the frames it touches."""
+    def source(i: int) -> tuple[Any, Any]:
+        f = pipeline.source_frame(i)
+        return f.boxes, f.world_from_rig
+
+    store = LabelStore(folder, source, n_frames=len(pipeline.seq))
+
+    def boxes_for(i: int, f: Any) -> Any:
+        cur = store.corrected(i)
+        return f.boxes if f.boxes is None and not cur.fingerprint else cur.boxes
+
+    pipeline.set_label_source(boxes_for, lambda i: store.corrected(i).fingerprint)
+    return store
+
+
+def open_services(folder: str | Path, pipeline: Pipeline, config: Config,
+                  layer_modes: list[tuple[str, tuple[str, ...]]], *, keep_state: bool = True) -> SessionServices:
+    """Open what the app keeps in ``folder``; ``config``: the session's (state.toml thresholds apply
+    over it); ``layer_modes``: (layer name, colour modes) the state may name."""
+    store = attach_labels(pipeline, folder)
+    state = None
+    if keep_state:
+        state = StateSync(folder, config, n_frames=len(pipeline.seq), layer_modes=dict(layer_modes))
+    return SessionServices(store=store, runner=JobRunner(folder), state=state,
+                           notices=startup_notices(store, state))
+
+
+def startup_notices(store: LabelStore, state: StateSync | None) -> list[tuple[str, str]]:
+    """(title, body) of what a user must know when the session opens."""
+    out = []
+    if state is not None and state.problem:
+        out.append(("state.toml not used", state.problem))
+    if store.readonly:
+        out.append(("Labels are read-only", store.readonly))
+    if store.warnings:
+        more = f" (and {len(store.warnings) - 1} more, see the Session tab)" if len(store.warnings) > 1 else ""
+        out.append(("Journal lines skipped", store.warnings[0] + more))
+    return out
