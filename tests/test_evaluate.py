@@ -231,7 +231,7 @@ def test_precisions_give_the_same_output_dict(ckpt, drive):
 def test_precision_list_gives_one_run_each(tmp_path, ckpt, drive, capsys):
     out = tmp_path / "rep"
     rc = cli(["eval", "--checkpoint", str(ckpt), "--data", "fake:a", "--out", str(out), "--frames", "2",
-              "--every", "3", "--precision", "fp32,int8", "--calib-frames", "2"])
+              "--frame-stride", "3", "--precision", "fp32,int8", "--calib-frames", "2"])
     assert rc == 0
     runs = json.loads((out / "report.json").read_text())["runs"]
     assert [(r["name"], r["precision"]) for r in runs] == [("tiny 64x64 fp32", "fp32"), ("tiny 64x64 int8", "int8")]

@@ -4,7 +4,7 @@ A finished training offers its checkpoint in the Model tab's dropdown with its l
 "Use this checkpoint" button; nothing switches by itself. An evaluation scores the checkpoint in use;
 its report names that checkpoint, shows here and is kept in the session (``<session>/reports/<job id>/``).
 
-GUI updates come from the job monitor thread (radarviz.jobs.JobRunner polls files); nothing here runs
+GUI updates come from the job monitor thread (radarviz.jobs.supervisor polls files); nothing here runs
 in a GUI callback for longer than it takes to write a few files and queue the job.
 """
 
@@ -15,15 +15,16 @@ import shutil
 import threading
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 import viser
 
 from core.errors import DataError
 from core.fsio import atomic_dir
-from radarviz.jobs import PRESETS, Job, JobRunner, prepare_eval, prepare_train, readable_line
+from radarviz.jobs import KINDS, PRESETS, Job, JobRequest, JobRunner, prepare, readable_line
 from radarviz.panels import set_content
+from radarviz.panels.model import ModelPanel
 
 if TYPE_CHECKING:
     from radarviz.app import App
@@ -96,9 +97,11 @@ def _fmt_eta(s: float | None) -> str:
 
 
 class JobsPanel:
-    """Both job panels of a session (one runner: one job at a time, queue beyond)."""
+    """The job panels of a session (one runner: one job at a time, queue beyond)."""
 
-    def __init__(self, app: "App", runner: JobRunner, labels_doc=None, model_panel=None) -> None:
+    def __init__(self, app: "App", runner: JobRunner, *, labels_doc: Callable[[], dict[str, Any]] | None = None,
+                 model_panel: ModelPanel | None = None) -> None:
+        """``labels_doc()``: the corrected labels a job gets; ``model_panel``: where new checkpoints go."""
         self.app, self.runner, self.labels_doc = app, runner, labels_doc
         self.model_panel = model_panel
         self.new_checkpoint: str | None = None  # dropdown name of the last trained checkpoint
@@ -117,6 +120,13 @@ class JobsPanel:
             self.dd_eval = gui.add_dropdown("Eval preset", presets, initial_value=presets[0])
             self.md_eval_ckpt = gui.add_markdown(self._eval_target_text())
             self.btn_eval = gui.add_button("Start evaluation", icon=viser.Icon.CHART_BAR)
+        others = [k for k in KINDS if k not in ("train", "eval")]  # kinds other modules registered
+        if others:
+            with gui.add_folder("Other jobs"):
+                self.dd_other = gui.add_dropdown("Preset", presets, initial_value=presets[0])
+                for kind in others:
+                    btn = gui.add_button(KINDS[kind].title)
+                    btn.on_click(lambda e, kind=kind: self.start(kind, str(self.dd_other.value), e))
         with gui.add_folder("Job"):
             self.md_job = gui.add_markdown("No job yet.")
             self.progress = gui.add_progress_bar(0.0, animated=False)
@@ -146,35 +156,31 @@ class JobsPanel:
             except Exception:
                 pass
 
-    def _session_bits(self):
+    def _request(self, preset: str) -> JobRequest:
         s = self.app.session
         if s is None:
             raise DataError("no session folder: jobs need one")
         n = len(self.app.pipeline) if self.app.pipeline is not None else None
-        return s, n
+        p = self.app.params
+        return JobRequest(runner=self.runner, preset=preset, base_config=p.config, source=s.source,
+                          session_dir=s.dir, checkpoint=p.checkpoint, n_frames=n,
+                          labels_doc=self.labels_doc() if self.labels_doc is not None else None)
 
-    def _on_train(self, event) -> None:
+    def start(self, kind: str, preset: str, event: Any = None) -> Job | None:
+        """Check and queue a job of a registered ``kind`` (radarviz.jobs.KINDS); a refusal is shown."""
         try:
-            s, n = self._session_bits()
-            doc = self.labels_doc() if callable(self.labels_doc) else None
-            job = prepare_train(self.runner, base_config=self.app.params.config, source=s.source,
-                                preset=str(self.dd_train.value), labels_doc=doc, n_frames=n)
+            job = prepare(kind, self._request(preset))
         except DataError as e:
             self._refuse(event, str(e))
-            return
+            return None
         self._on_job_change(job)
+        return job
 
-    def _on_eval(self, event) -> None:
-        try:
-            s, n = self._session_bits()
-            ckpt = self.app.params.checkpoint or ""
-            doc = self.labels_doc() if callable(self.labels_doc) else None
-            job = prepare_eval(self.runner, checkpoint=ckpt, session_dir=s.dir, preset=str(self.dd_eval.value),
-                               n_frames=n, labels_doc=doc)
-        except DataError as e:
-            self._refuse(event, str(e))
-            return
-        self._on_job_change(job)
+    def _on_train(self, event: Any) -> None:
+        self.start("train", str(self.dd_train.value), event)
+
+    def _on_eval(self, event: Any) -> None:
+        self.start("eval", str(self.dd_eval.value), event)
 
     def _on_cancel(self, event) -> None:
         job = self.runner.running or (self.runner.queued() or [None])[-1]

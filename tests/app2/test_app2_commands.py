@@ -201,3 +201,18 @@ def test_serve_passes_sessions_root_to_the_session_tab(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         serve.run(args)
     assert seen["sessions_root"] == str(tmp_path)
+
+
+def test_eval_frame_stride_and_its_old_spelling(capsys):
+    import argparse
+
+    from core import evaluate
+
+    p = argparse.ArgumentParser()
+    evaluate.add_arguments(p)
+    base = ["--checkpoint", "bundled", "--data", "fake", "--out", "x"]
+    assert p.parse_args(base + ["--frame-stride", "4"]).every == 4
+    assert capsys.readouterr().err == ""
+    assert p.parse_args(base + ["--every", "3"]).every == 3
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--every is now --frame-stride" in err

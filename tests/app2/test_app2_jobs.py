@@ -108,3 +108,29 @@ def test_refuse_bad_configs():
     with pytest.raises(JobError, match="unknown preset"):
         preset_overrides("huge")
     check_config(Config(), 3)
+
+
+def test_a_registered_job_kind_starts_like_train_and_eval(runner, tmp_path):
+    from radarviz.jobs import KINDS, JobKind, JobRequest, prepare, register_kind
+
+    register_kind("echo", JobKind("Start echo", lambda r: r.runner.submit("echo", argv("ok", 2), preset=r.preset)))
+    try:
+        req = JobRequest(runner=runner, preset="quick demo", base_config=Config(), source={}, session_dir=tmp_path,
+                         checkpoint=None, n_frames=3)
+        job = runner.wait(prepare("echo", req).id, 30)
+        assert job.status == "done" and job.kind == "echo" and job.preset == "quick demo"
+        with pytest.raises(JobError, match="unknown job kind 'nope'"):
+            prepare("nope", req)
+    finally:
+        KINDS.pop("echo")
+
+
+def test_readable_log_lines():
+    from radarviz.jobs import readable_line
+
+    line = 'PROGRESS {"step": 3, "steps": 20, "loss": 0.81234, "cls": 0.3, "eta_s": 12.4}'
+    assert readable_line(line) == "step 3/20 · loss 0.812 · cls 0.3 · ETA 12 s"
+    done = 'PROGRESS {"event": "done", "step": 20, "steps": 20, "model": "/r/out/model.pt"}'
+    assert readable_line(done) == "done at step 20/20: model.pt"
+    assert readable_line("progress: 3/12 run") == "progress: 3/12 run"
+    assert readable_line("PROGRESS {torn") == "PROGRESS {torn"

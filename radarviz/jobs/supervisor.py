@@ -1,29 +1,23 @@
-"""Training and evaluation jobs: child processes launched from the app, one at a time per session.
+"""Job supervisor: child processes launched from the app, one at a time per session.
 
-A job is ``python -m radarviz.cli train|eval ...`` (or any argv, for tests) run in its own process
-group, with stdout and stderr going to ``job.log`` in its folder (training: ``<session>/runs/<id>/``,
-where the model dropdown finds checkpoints; evaluation: ``<session>/jobs/<id>/``). The folder also holds
-``job.json`` (status, argv, times; rewritten atomically), the corrected labels (``labels.json``) and
-the config (``config.toml``) the job was given, and whatever the child writes (checkpoints, reports).
-
-Progress (read by a monitor thread that polls files; nothing here blocks viser's event loop):
-
-* ``metrics.jsonl`` anywhere under the job folder (core.train writes one per logged step, see
-  docs/model.md): ``step`` and ``steps`` (or ``total``) give the progress; ``progress`` (0..1)
-  overrides; every other numeric key except ``NOT_CURVES`` is a curve (``loss``, the per-head losses
-  ``cls`` / ``reg`` / ``occ``, the task weights ``w_cls`` ...); ``checkpoint`` / ``report`` name files.
-* otherwise lines of job.log: ``PROGRESS {json}`` (core.train), ``progress: 12/300 name``
-  (core.evaluate), ``step 12/300``, ``progress 0.4`` or ``40%``.
+A job is ``python -m radarviz.cli KIND ...`` (or any argv, for tests) run in its own process group,
+with stdout and stderr going to ``job.log`` in its folder (training: ``<session>/runs/<id>/``, where
+the model dropdown finds checkpoints; other jobs: ``<session>/jobs/<id>/``). The folder also holds
+``job.json`` (status, argv, times; rewritten atomically) and whatever the child writes (checkpoints,
+reports). A monitor thread polls the folder (radarviz.jobs.protocol); nothing here blocks viser's
+event loop.
 
 ETA = elapsed since the first progress report x (1 - p) / (p - p_first). Cancel: SIGTERM to the
 process group, SIGKILL after ``grace_s`` (``train_grace_s`` for train jobs: core.train finishes its
-step, writes its final checkpoint and exits by itself); a second Cancel of a job sends SIGKILL at once. A job that exits non-zero is "failed" with ``error`` = the
-last meaningful line of its log (the exception or ``error:`` line) and the log tail kept.
+step, writes its final checkpoint and exits by itself); a second Cancel of a job sends SIGKILL at
+once. A job that exits non-zero is "failed" with ``error`` = the last meaningful line of its log (the
+exception or ``error:`` line) and the log tail kept.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import os
 import re
 import signal
@@ -38,145 +32,11 @@ from typing import Any, Callable
 
 from core.errors import DataError
 from core.fsio import atomic_write, mark_owned
+from radarviz.jobs.protocol import NOT_CURVES, parse_progress_line, progress_of, read_metrics
 
-__all__ = ["Job", "JobRunner", "JobError", "PRESETS", "preset_overrides", "check_config", "prepare_train",
-           "prepare_eval", "job_config", "source_spec_text", "python_argv",
-           "parse_progress_line", "readable_line", "read_metrics", "find_outputs"]
+__all__ = ["Job", "JobRunner", "find_outputs", "python_argv"]
 
-
-class JobError(DataError):
-    """A job that cannot start (bad config, empty data, unknown preset)."""
-
-
-# name -> Config section overrides (merged over the session's config)
-PRESETS: dict[str, dict[str, dict[str, Any]]] = {
-    # the session's own grid (so the app can draw the new model's predictions), a thin network, few steps
-    "quick demo": {
-        "model": {"width": 0.125},
-        "train": {"steps": 20, "batch_size": 1, "precision": "fp32", "channels_last": False, "workers": 0,
-                  "log_every": 1, "ckpt_every": 20, "warmup_steps": 2, "lr": 3e-3},
-    },
-    "paper 800": {
-        "grid": {"size_px": 800, "extent_m": 100.0},
-        "model": {"width": 1.0, "input_size": 800},
-        "train": {},
-    },
-    "paper 1024": {
-        "grid": {"size_px": 1024, "extent_m": 100.0},
-        "model": {"width": 1.0, "input_size": 1024},
-        "train": {},
-    },
-}
-# every n-th frame of the session's data goes into the job (quick demo: a handful of frames)
-PRESET_FRAME_STRIDE = {"quick demo": 20, "paper 800": 1, "paper 1024": 1}
-
-
-def preset_overrides(name: str) -> dict[str, dict[str, Any]]:
-    if name not in PRESETS:
-        raise JobError(f"unknown preset {name!r} (one of: {', '.join(PRESETS)})")
-    return PRESETS[name]
-
-
-def check_config(cfg, n_frames: int | None, *, where: str = "job") -> None:
-    """Refuse before start: grid not divisible by 16, input size != grid, no frames."""
-    size = cfg.grid.size_px
-    if size % 16:
-        raise JobError(f"grid.size_px = {size} is not divisible by 16 (the encoder downsamples by 16); "
-                       "choose e.g. 64, 800 or 1024", path=where)
-    if cfg.model.input_size != size:
-        raise JobError(f"model.input_size = {cfg.model.input_size} differs from grid.size_px = {size}", path=where)
-    if n_frames is not None and n_frames <= 0:
-        raise JobError("the session has no labelled frames: nothing to train or evaluate on", path=where)
-    if getattr(cfg.train, "steps", 1) <= 0:
-        raise JobError(f"train.steps = {cfg.train.steps} must be positive", path=where)
-
-
-_STEP_RE = re.compile(r"(?:^|\bstep\s*[:=]?\s*|\s)(\d+)\s*/\s*(\d+)\b", re.I)
-_PCT_RE = re.compile(r"(\d+(?:\.\d+)?)\s*%")
-_PROG_RE = re.compile(r"\bprogress\s*[:=]?\s*(\d*\.?\d+)", re.I)
-
-
-def parse_progress_line(line: str) -> float | None:
-    """Progress 0..1 from one log line (``step 3/10``, ``3/10``, ``progress 0.3``, ``30%``) or None."""
-    if line.startswith("PROGRESS {"):  # core.train: PROGRESS {"step": .., "steps": ..}
-        try:
-            obj = json.loads(line[len("PROGRESS "):])
-        except json.JSONDecodeError:
-            obj = None
-        if isinstance(obj, dict):
-            return _progress_of(obj)
-    m = _STEP_RE.search(line)
-    if m and int(m.group(2)) > 0:
-        return min(1.0, int(m.group(1)) / int(m.group(2)))
-    m = _PROG_RE.search(line)
-    if m:
-        v = float(m.group(1))
-        return min(1.0, v / 100.0 if v > 1.0 else v)
-    m = _PCT_RE.search(line)
-    if m:
-        return min(1.0, float(m.group(1)) / 100.0)
-    return None
-
-
-def readable_line(line: str) -> str:
-    """A job log line for people: a ``PROGRESS {json}`` line as ``step 3/20 · loss 0.812 · ETA 12 s``
-    (``done`` / ``stopped`` events name the step and the checkpoint); any other line as it is."""
-    if not line.startswith("PROGRESS {"):
-        return line
-    try:
-        obj = json.loads(line[len("PROGRESS "):])
-    except json.JSONDecodeError:
-        return line
-    if not isinstance(obj, dict):
-        return line
-    step, total = obj.get("step"), obj.get("steps", obj.get("total"))
-    where = f"step {step}/{total}" if step is not None and total is not None else "progress"
-    event = obj.get("event")
-    if event in ("done", "stopped"):
-        out = obj.get("model") or obj.get("checkpoint")
-        return f"{event} at {where}" + (f": {Path(str(out)).name}" if out else "")
-    parts = [where] + [f"{k} {obj[k]:.3g}" for k in ("loss", "cls", "reg", "occ")
-                       if isinstance(obj.get(k), (int, float))]
-    if isinstance(obj.get("eta_s"), (int, float)):
-        parts.append(f"ETA {obj['eta_s']:.0f} s")
-    return " · ".join(parts)
-
-
-def _progress_of(obj: dict) -> float | None:
-    if isinstance(obj.get("progress"), (int, float)):
-        return float(min(1.0, max(0.0, obj["progress"])))
-    step = obj.get("step")
-    total = obj.get("total", obj.get("steps", obj.get("total_steps")))
-    if isinstance(step, (int, float)) and isinstance(total, (int, float)) and total > 0:
-        return float(min(1.0, max(0.0, step / total)))
-    return None
-
-
-def read_metrics(path: Path, start: int = 0) -> tuple[list[dict], int]:
-    """JSON objects from a metrics.jsonl from byte ``start`` on; a last partial line is left for later."""
-    try:
-        with open(path, "rb") as f:
-            f.seek(start)
-            data = f.read()
-    except OSError:
-        return [], start
-    end = data.rfind(b"\n")
-    if end < 0:
-        return [], start
-    out = []
-    for line in data[:end].split(b"\n"):
-        try:
-            obj = json.loads(line)
-        except (json.JSONDecodeError, UnicodeDecodeError):
-            continue
-        if isinstance(obj, dict):
-            out.append(obj)
-    return out, start + end + 1
-
-
-# numeric metrics.jsonl keys that are not loss / task-weight curves
-NOT_CURVES = frozenset({"step", "steps", "total", "total_steps", "progress", "time", "epoch", "n_pos", "lr",
-                        "samples_per_s", "eta_s"})
+log = logging.getLogger(__name__)
 
 _CKPT_NAMES = ("final.pt", "model.pt", "last.pt", "best.pt")
 
@@ -356,8 +216,7 @@ class JobRunner:
             try:
                 fn(job)
             except Exception:
-                import logging
-                logging.getLogger(__name__).exception("job listener failed")
+                log.exception("job listener failed")
 
     def _save(self, job: Job) -> None:
         try:
@@ -379,7 +238,7 @@ class JobRunner:
         env.update(job.env)
         env.setdefault("PYTHONUNBUFFERED", "1")
         env.pop("RADARVIZ_TOKEN", None)  # the server's secret stays with the server
-        root = str(Path(__file__).resolve().parents[1])  # the repo, so `-m radarviz.cli` / `core` import
+        root = str(Path(__file__).resolve().parents[2])  # the repo, so `-m radarviz.cli` / `core` import
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         log = open(job.log_path, "ab")
         try:
@@ -398,8 +257,7 @@ class JobRunner:
             try:
                 self._tick()
             except Exception:  # the monitor must survive anything a job does
-                import logging
-                logging.getLogger(__name__).exception("job monitor")
+                log.exception("job monitor")
             self._wake.wait(self.poll_s)
             self._wake.clear()
 
@@ -437,8 +295,7 @@ class JobRunner:
                 try:
                     fn(j)
                 except Exception:
-                    import logging
-                    logging.getLogger(__name__).exception("job finish hook failed")
+                    log.exception("job finish hook failed")
             j._settled.set()
 
     def _finish(self, job: Job, rc: int) -> None:
@@ -462,7 +319,7 @@ class JobRunner:
             rows, pos = read_metrics(path, job._metrics_pos.get(path, 0))
             job._metrics_pos[path] = pos
             for obj in rows:
-                p = _progress_of(obj)
+                p = progress_of(obj)
                 if p is not None:
                     prog = p
                 step = obj.get("step", len(job.curves.get("loss", [])))
@@ -519,72 +376,3 @@ def _error_line(tail: list[str], rc: int) -> str:
 def python_argv(*args: str) -> list[str]:
     """``python -m radarviz.cli ARGS`` with this interpreter."""
     return [sys.executable, "-m", "radarviz.cli", *args]
-
-
-# ---- building the train / eval jobs of a session ---------------------------------------------------
-
-EVAL_FRAMES = {"quick demo": 6, "paper 800": None, "paper 1024": None}
-
-
-def source_spec_text(source: dict[str, Any]) -> str:
-    """A session's [source] table (absolute paths) as the ``--data`` short form of core.sources.parse_spec."""
-    kind = source.get("kind")
-    items = [f"{k}={v}" for k, v in source.items() if k != "kind"]
-    for k, v in source.items():
-        if isinstance(v, str) and ("," in v or ":" in v or "=" in v) and k != "kind":
-            raise JobError(f"source key '{k}' = {v!r} has ',', ':' or '=' and cannot be passed to a job")
-    return f"{kind}:" + ",".join(items)
-
-
-def job_config(base, preset: str):
-    """The session's Config with a preset's overrides (core.config.Config)."""
-    import dataclasses
-    ov = preset_overrides(preset)
-    sections = {name: dataclasses.replace(getattr(base, name), **fields) for name, fields in ov.items() if fields}
-    cfg = base.replace(**sections)
-    if "input_size" not in ov.get("model", {}):  # the network follows the (session's) grid
-        cfg = cfg.replace(model=dataclasses.replace(cfg.model, input_size=cfg.grid.size_px))
-    return cfg
-
-
-def prepare_train(runner: JobRunner, *, base_config, source: dict[str, Any], preset: str,
-                  labels_doc: dict | None, n_frames: int | None, steps: int | None = None) -> Job:
-    """Check, write config.toml + labels.json into a new job folder, queue ``radarviz train``.
-
-    The job trains on the session's data (``--data``); the corrected labels go with ``--labels FILE``.
-    """
-    cfg = job_config(base_config, preset)
-    check_config(cfg, n_frames, where=f"preset {preset!r}")
-    data = source_spec_text(source)
-    jid, d = runner.new_job_dir("train")
-    cfg.save(d / "config.toml")
-    argv = python_argv("train", "--config", str(d / "config.toml"), "--out", str(d / "out"), "--data", data,
-                       "--no-progress", "--frame-stride", str(PRESET_FRAME_STRIDE.get(preset, 1)),
-                       "--cache", str(runner.session_dir / "cache" / "train"))
-    if steps is not None:
-        argv += ["--steps", str(int(steps))]
-    if labels_doc is not None:
-        atomic_write(d / "labels.json", json.dumps(labels_doc, allow_nan=False))
-        argv += ["--labels", str(d / "labels.json")]
-    return runner.submit("train", argv, job_id=jid, job_dir=d, preset=preset, env={"OMP_NUM_THREADS": "1"})
-
-
-def prepare_eval(runner: JobRunner, *, checkpoint: str, session_dir: str | Path, preset: str,
-                 n_frames: int | None, labels_doc: dict | None = None) -> Job:
-    """Queue ``radarviz eval`` of ``checkpoint`` on the session's data; the report lands in the job folder."""
-    preset_overrides(preset)
-    if n_frames is not None and n_frames <= 0:
-        raise JobError("the session has no labelled frames: nothing to evaluate", path=session_dir)
-    if not checkpoint:
-        raise JobError("no checkpoint chosen to evaluate")
-    if checkpoint != "bundled" and not Path(checkpoint).is_file():
-        raise JobError(f"checkpoint {checkpoint} does not exist")
-    jid, d = runner.new_job_dir("eval")
-    argv = python_argv("eval", "--checkpoint", str(checkpoint), "--data", str(Path(session_dir).resolve()),
-                       "--out", str(d / "report"))
-    if EVAL_FRAMES.get(preset):
-        argv += ["--frames", str(EVAL_FRAMES[preset]), "--every", str(PRESET_FRAME_STRIDE.get(preset, 1))]
-    if labels_doc is not None:
-        atomic_write(d / "labels.json", json.dumps(labels_doc, allow_nan=False))
-        argv += ["--labels", str(d / "labels.json")]
-    return runner.submit("eval", argv, job_id=jid, job_dir=d, preset=preset, env={"OMP_NUM_THREADS": "1"})
