@@ -164,7 +164,7 @@ def return_large_frees_to_os(threshold_bytes: int = 1 << 20) -> bool:
     glibc starts at 128 KiB but raises that threshold to the size of each large block freed (up to
     32 MiB), after which the frame arrays (0.5-15 MiB) come from the heap arenas of the server's many
     threads, and what an evicted cache entry frees stays in the process: with the caches at their
-    budget the server's RSS still grew by 719 MiB over a second play of the demo (radarviz.bench_memory),
+    budget the server's RSS still grew by 719 MiB over a second play of the demo (radarviz.bench.memory),
     and by 8 MiB with the threshold fixed at 1 MiB. Setting it fixes it (no more raising)."""
     if not sys.platform.startswith("linux"):
         return False

@@ -13,9 +13,9 @@ TARGETS: dict[str, str] = {
     "preprocess": "core.bench.preprocess",
     "model": "core.bench.model",
     "ingest": "core.bench.ingest",
-    "app": "radarviz.bench_app",
-    "labelling": "radarviz.bench_labelling",  # edit confirmation, responsiveness during a job
-    "memory": "radarviz.bench_memory",  # server RSS after playing the session twice against the cache budget
+    "app": "radarviz.bench.app",
+    "labelling": "radarviz.bench.labelling",  # edit confirmation, responsiveness during a job
+    "memory": "radarviz.bench.memory",  # server RSS after playing the session twice against the cache budget
 }
 
 

@@ -33,7 +33,7 @@ import numpy as np
 from core.bench.common import Timing, matmul_gflops, print_table, write_json
 from radarviz import browser as web
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _timing(name: str, samples_ms: list[float], **extra) -> Timing:

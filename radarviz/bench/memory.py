@@ -1,4 +1,4 @@
-"""``python -m radarviz.bench_memory [--cache-mb MB] [--plays N]``: the app server's memory while it
+"""``python -m radarviz.bench.memory [--cache-mb MB] [--plays N]``: the app server's memory while it
 plays the demo.
 
 Opens the demo session (200 frames, 800x800) with the bundled model and live inference (fp32), no
@@ -10,7 +10,7 @@ play, beside the bytes the frame caches hold by their own estimate and the byte 
 run is printed for scale beside the play times.
 
 Run with another checkout's ``radarviz`` on the path (``PYTHONPATH=OTHER python
-radarviz/bench_memory.py``) it measures that code the same way (an App without ``cache_mb`` is
+radarviz/bench/memory.py``) it measures that code the same way (an App without ``cache_mb`` is
 built without it).
 """
 
@@ -23,7 +23,7 @@ import threading
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MB = 2**20
 
 
