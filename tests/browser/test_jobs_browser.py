@@ -4,13 +4,11 @@ checkpoint in use whose report names it, shows in the GUI and stays in the sessi
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "tests" / "app2"))
 
 from browser_util import Server, make_session, open_tab, row_input  # noqa: E402
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import http.server
 import os
 import pickle
-import sys
 import threading
 import time
 from pathlib import Path
@@ -19,7 +18,6 @@ import pytest
 import viser
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "tests" / "app2"))
 
 from browser_util import choose, make_session, open_tab  # noqa: E402
 

@@ -3,14 +3,12 @@ notification and nothing is written outside it."""
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "tests" / "app2"))
 
 from browser_util import Server, make_session, open_tab, row_input  # noqa: E402
 

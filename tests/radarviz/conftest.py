@@ -1,12 +1,18 @@
-"""Small fakes for the app part 2 tests: a two-frame sequence whose ego moves and turns."""
+"""Fixtures of the radarviz tests: ``fakes.py`` importable (a small sequence and a fake network), and
+``world``, a few frames whose ego moves and turns with two tracked objects (label edits, journal)."""
 
 from __future__ import annotations
+
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from core import geometry
 from core.types import Boxes
+
+sys.path.insert(0, str(Path(__file__).parent))  # fakes.py
 
 
 def _pose(x: float, y: float, yaw: float) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Helpers for the part-2 browser tests: a session server in its own process (so it can be
+"""Helpers for the browser tests of the labelling, jobs and session tabs: a session server in its own process (so it can be
 kill -9'ed and restarted) and page helpers for the Labels / Jobs tabs."""
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ def make_session(folder: Path, duration_s: float = 2.0) -> Path:
 
 
 class Server:
-    """``tests/app2/serve_session.py SESSION PORTFILE`` as a child process."""
+    """``tests/browser/serve_session.py SESSION PORTFILE`` as a child process."""
 
     def __init__(self, session: Path, timeout_s: float = 300.0) -> None:
         self.session = session

@@ -4,11 +4,10 @@ import json
 
 import numpy as np
 import pytest
+from fakes import FakeRunner, make_fake_sequence
 
 from radarviz.session import create as session_create
 from radarviz.session import state as session_state
-
-fakes = pytest.importorskip("tests.app.fakes")
 
 
 @pytest.fixture
@@ -18,7 +17,7 @@ def app(tmp_path):
 
     session_create.new_session(tmp_path / "s", source={"kind": "synthetic", "scenario": "urban", "seed": 1})
     sess = Session.load(tmp_path / "s")
-    a = App(sess, port=0, sequence=fakes.make_fake_sequence(n_frames=6), runner_factory=fakes.FakeRunner,
+    a = App(sess, port=0, sequence=make_fake_sequence(n_frames=6), runner_factory=FakeRunner,
             restart=lambda folder: None)
     a.start()
     a.wait_drawn(lambda r: True, timeout=30)
@@ -137,7 +136,7 @@ def test_torn_journal_reported_in_gui(tmp_path):
     d = session_create.new_session(tmp_path / "t", source={"kind": "synthetic", "scenario": "urban", "seed": 1})
     (d / "labels.journal").write_text('{"seq":1,"time":1.0,"kind":"edit","edit":{"op":"size","frame":0,'
                                       '"key":"f0:b0","size":[3,2,1]}}\n{"seq":2,"time":1.0,"ki')
-    a = App(Session.load(d), port=0, sequence=fakes.make_fake_sequence(n_frames=3), runner_factory=fakes.FakeRunner,
+    a = App(Session.load(d), port=0, sequence=make_fake_sequence(n_frames=3), runner_factory=FakeRunner,
             restart=lambda f: None)
     try:
         assert "line 2" in a.labels_panel.md_status.content and "skipped" in a.labels_panel.md_status.content
@@ -213,8 +212,8 @@ def _start(folder):
     from radarviz.app import App
     from radarviz.session import Session
 
-    a = App(Session.load(folder), port=0, sequence=fakes.make_fake_sequence(n_frames=6),
-            runner_factory=fakes.FakeRunner, restart=lambda folder: None)
+    a = App(Session.load(folder), port=0, sequence=make_fake_sequence(n_frames=6),
+            runner_factory=FakeRunner, restart=lambda folder: None)
     a.start()
     return a
 
@@ -271,3 +270,53 @@ def test_read_only_journal_notifies_and_disables_editing(tmp_path, monkeypatch):
         assert "editing is disabled" in a.sessions_panel.md_info.content
     finally:
         a.stop()
+
+
+def test_saved_state_is_the_model_the_app_starts_from(tmp_path):
+    d = session_create.new_session(tmp_path / "s", source={"kind": "synthetic", "scenario": "urban", "seed": 1})
+    (d / "runs" / "r1").mkdir(parents=True)
+    (d / "runs" / "r1" / "model.pt").write_bytes(b"not loaded by the fake runner")
+    (d / "state.toml").write_text('frame = 4\ncheckpoint = "runs/r1/model.pt"\n[thresholds]\n"model.p_occ" = 0.35\n'
+                                  '"labels.min_radar_points" = 7\n[layers.radar]\nvisible = false\nopacity = 0.4\n'
+                                  'color_by = "rcs"\n')
+    a = _start(d)
+    try:
+        r = a.wait_drawn(lambda r: r.index == 4, timeout=30)
+        c = r.params.config
+        assert c.model.p_occ == pytest.approx(0.35) and c.labels.min_radar_points == 7
+        assert a.thresholds_panel.gui_p_occ.value == pytest.approx(0.35)  # the panel shows the restored model
+        assert a.thresholds_panel.gui_min_det.value == 7
+        assert r.params.checkpoint == str((d / "runs" / "r1" / "model.pt").resolve())
+        radar = a.layer("radar")
+        assert (radar.visible, radar.opacity, radar.color_by) == (False, pytest.approx(0.4), "rcs")
+        assert a.notices == []
+        a.set_frame(1)
+        a.wait_drawn(lambda r: r.index == 1)
+        a.state.flush()
+        st = session_state.load_state(d)
+        assert st["frame"] == 1 and st["checkpoint"] == "runs/r1/model.pt"
+        assert st["layers"]["radar"] == {"visible": False, "opacity": pytest.approx(0.4), "color_by": "rcs"}
+        assert st["thresholds"]["labels.min_radar_points"] == 7
+    finally:
+        a.stop()
+
+
+def test_session_tab_counts_the_journal(app):
+    a = app
+    a.labels_panel.select("f0:b0")
+    for h in (2.0, 2.5):
+        a.labels_panel.num_h.value = h
+        a.labels_panel._on_apply(None)
+    a.labels_panel._undo_redo("undo", None)
+    lines = (a.session.dir / "labels.journal").read_text().splitlines()
+    assert len(lines) == 3
+    assert f"{len(lines)} lines in labels.journal" in a.sessions_panel.md_info.content
+    assert "1 edits in effect" in a.sessions_panel.md_info.content
+
+
+def test_no_empty_tab_and_add_panel_makes_its_tab(app):
+    a = app
+    labels = tuple(a.tabs._tab_labels)  # what the page's tab bar shows (viser's wire tuple)
+    assert labels[-3:] == ("Labels", "Jobs", "Session") and "More" not in labels
+    a.add_panel(lambda app: app.server.gui.add_markdown("review"), tab="Review")
+    assert tuple(a.tabs._tab_labels) == labels + ("Review",)
