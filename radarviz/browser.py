@@ -41,8 +41,8 @@ def time_until_shown(page, box, value: str, shown: str, *, timeout_ms: float = 6
 
 
 # In-page latency probe. Timing from Python (playwright) adds the CDP round trips of a renderer
-# that is busy rendering software-WebGL frames (measured: 170-250 ms on top of what the page
-# shows), so the browser benchmark times inside the page instead:
+# that is busy rendering software-WebGL frames (docs/app.md: "Measurements behind the design"),
+# so the browser benchmark times inside the page instead:
 #   start   = the `input` event of the typed value (what the user did),
 #   marker  = the page text contains the expected marker (the app rewrites it in the same atomic
 #             update as the scene),

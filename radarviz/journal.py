@@ -303,16 +303,16 @@ class LabelStore:
             raise EditError(self.readonly) from e
 
     # conveniences mirroring EditModel.make_*
-    def add(self, frame: int, center_rig, yaw_rig: float, size, label: int) -> Edit:
+    def add(self, frame: int, center_rig: Any, yaw_rig: float, size: Any, label: int) -> Edit:
         return self.commit(lambda m: m.make_add(frame, center_rig, yaw_rig, size, label))
 
-    def move(self, frame: int, key: str, center_rig, yaw_rig: float, scope: str = "box") -> Edit:
+    def move(self, frame: int, key: str, center_rig: Any, yaw_rig: float, scope: str = "box") -> Edit:
         return self.commit(lambda m: m.make_pose(frame, key, center_rig, yaw_rig, scope))
 
-    def resize(self, frame: int, key: str, size, scope: str = "box") -> Edit:
+    def resize(self, frame: int, key: str, size: Any, scope: str = "box") -> Edit:
         return self.commit(lambda m: m.make_size(frame, key, size, scope))
 
-    def set_class(self, frame: int, key: str, label, scope: str = "box") -> Edit:
+    def set_class(self, frame: int, key: str, label: int | str, scope: str = "box") -> Edit:
         return self.commit(lambda m: m.make_class(frame, key, label, scope))
 
     def flag(self, op: str, frame: int, key: str, scope: str = "box") -> Edit:

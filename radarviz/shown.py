@@ -1,10 +1,9 @@
 """What each browser tab has actually shown, so that playback does not outrun the browser.
 
-viser 1.1.1 tells the server nothing about rendering: a tab that renders slowly (software WebGL on
-a machine without a GPU took 100-150 ms a frame with every layer on) is sent frames faster than it
-can show them, and on a small machine the server's work for frames nobody will see takes the CPU
-the browser needs (measured on 2 cores: the server drew 10.9 frames/s with INT8 while the browser
-showed 0.9). So each tab acknowledges what it has shown:
+viser 1.1.1 tells the server nothing about rendering: a tab that renders slowly (software WebGL) is
+sent frames faster than it can show them, and on a small machine the server's work for frames nobody
+will see takes the CPU the browser needs (numbers in docs/app.md, "Measurements behind the design").
+So each tab acknowledges what it has shown:
 
 - a small script (run from an ``add_html`` element through ``<img onerror>``, as the keyboard
   shortcuts are, because viser inserts HTML without running ``<script>`` tags) watches the timeline
@@ -18,8 +17,8 @@ A tab without the script (or hidden, or with the panel collapsed) stops acknowle
 longer waited for after ``ACTIVE_S``: it can slow playback down, never stop it.
 
 The viser client sends every GUI edit of a panel through one sender throttled to 50 ms that keeps
-only the newest message: an acknowledgement typed just after a click would replace the click (seen
-in a browser test: Pause was lost while playing). So the script never acknowledges within
+only the newest message: an acknowledgement typed just after a click would replace the click (a
+Pause would be lost while playing). So the script never acknowledges within
 ``QUIET_MS`` of the user's last input event; it waits, and then sends only the newest frame.
 """
 
@@ -27,7 +26,7 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Callable
+from typing import Any, Callable
 
 __all__ = ["ShownTracker", "FIELD_LABEL", "MAX_LAG", "WAIT_S", "ACTIVE_S"]
 
@@ -63,7 +62,7 @@ class ShownTracker:
     With a ``server``, every tab that connects gets its own hidden field and script (viser's
     per-client GUI), so one tab's acknowledgements are never mixed with another's."""
 
-    def __init__(self, server=None, *, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, server: Any = None, *, clock: Callable[[], float] = time.monotonic) -> None:
         self._clock = clock
         self._shown: dict[int, tuple[int, float]] = {}
         self._cond = threading.Condition()
@@ -71,12 +70,12 @@ class ShownTracker:
             server.on_client_connect(self._attach)
             server.on_client_disconnect(lambda client: self.forget(client.client_id))
 
-    def _attach(self, client) -> None:
+    def _attach(self, client: Any) -> None:
         field = client.gui.add_text(FIELD_LABEL, "")
         client.gui.add_html(SCRIPT_HTML)
 
         @field.on_update
-        def _(_event) -> None:
+        def _(_event: Any) -> None:
             text = str(field.value).strip()
             if text.isdigit():
                 self.record(client.client_id, int(text))

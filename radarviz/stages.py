@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from core.config import FreespaceConfig, Grid
-from core.labels import ground_mask, propagate
 from core.labels import freespace_target as _freespace_target
+from core.labels import ground_mask, propagate
 from core.labels.propagate import Propagation
 from core.preprocess import accumulate_all, rasterize
 from core.rdm import RadialDistanceMap

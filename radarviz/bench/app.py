@@ -11,7 +11,7 @@ Measures, on the demo session (800x800 grid), in a 1280x860 window:
     shown (the RDM boundaries; what the page costs for a scene change that is cheap to draw);
   - the software-WebGL cost of one rendered frame (median time the renderer waits for the frame's
     pixels, GLES2::ReadPixels in a Chrome trace) with every layer on and with only the RDM layer;
-  - switching frames on the server, data generated (issue 2): App.draw of a frame whose stages
+  - switching frames on the server, data generated: App.draw of a frame whose stages
     are cached, against the reference of the same draw with every cache cleared (timed in the same run);
   - live playback with inference at the demo model's size, per precision (fp32, bf16, INT8), from
     cold caches: the rate of frames drawn by the server and of distinct frames the page showed,
@@ -27,22 +27,27 @@ import dataclasses
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from core.bench.common import Timing, matmul_gflops, print_table, write_json
 from radarviz import browser as web
 
+if TYPE_CHECKING:
+    from radarviz.app import App
+    from radarviz.session import Session
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _timing(name: str, samples_ms: list[float], **extra) -> Timing:
+def _timing(name: str, samples_ms: list[float], **extra: Any) -> Timing:
     a = np.asarray(samples_ms, float)
     return Timing(name, float(np.median(a)), float(np.percentile(a, 10)), float(np.percentile(a, 90)), len(a),
                   dict(extra))
 
 
-def _latency(name: str, samples: list[dict], **extra) -> Timing:
+def _latency(name: str, samples: list[dict], **extra: Any) -> Timing:
     """Timing of in-page ``visible_ms`` with the medians of ``marker_ms`` and ``wall_ms`` beside it."""
     return _timing(name, [x["visible_ms"] for x in samples],
                    marker_ms=float(np.median([x["marker_ms"] for x in samples])),
@@ -55,7 +60,7 @@ _MARKER_TIMES_JS = """() => { window.__t = []; if (window.__playObs) return; win
       .observe(document.body, {subtree: true, childList: true, characterData: true}); }"""
 
 
-def _playback(app, page, prec: str, play_s: float, rows: list, figures: dict, tag: str) -> None:
+def _playback(app: App, page: Any, prec: str, play_s: float, rows: list, figures: dict, tag: str) -> None:
     """Play ``play_s`` seconds as fast as the player goes, from cold caches: frames drawn by the server
     per second and, with a ``page``, distinct frames that page showed per second."""
     app.set_playing(False)
@@ -92,7 +97,7 @@ def _playback(app, page, prec: str, play_s: float, rows: list, figures: dict, ta
                                                                  network_runs=runs)
 
 
-def _checkpoint(session, tmp: Path) -> tuple[str, str]:
+def _checkpoint(session: Session, tmp: Path) -> tuple[str, str]:
     """The bundled demo model, or (while it is missing) an untrained network of the demo's size."""
     p = session.checkpoint_path()
     if p is not None:
@@ -110,7 +115,7 @@ def _checkpoint(session, tmp: Path) -> tuple[str, str]:
     return str(out), f"untrained, width {cfg.model.width:g} (models/demo.pt missing)"
 
 
-def main(args: argparse.Namespace) -> int:
+def main(args: argparse.Namespace) -> int:  # long: one benchmark run, its steps in the order they happen
     from playwright.sync_api import sync_playwright
 
     from radarviz.app import App

@@ -1,4 +1,4 @@
-"""``radarviz bench labelling``: the numbers of the labelling issue, in a real headless browser.
+"""``radarviz bench labelling``: edit confirmation and responsiveness, in a real headless browser.
 
 Edit confirmation (click Apply -> "saved ... durable" visible) against the bare fsync'ed journal
 append timed in the same run, and the p_occ slider latency without and with a training job running
@@ -18,7 +18,7 @@ from radarviz import browser as web
 from radarviz.session import create as session_create
 
 
-def bench_labelling(quick: bool = False, workdir: str | Path | None = None) -> tuple[list[dict], dict]:
+def bench_labelling(quick: bool = False, workdir: str | Path | None = None) -> tuple[list[dict], dict]:  # long: one run
     """Edit confirmation latency in the browser (click Apply -> "saved ... durable" visible) against the
     bare fsync'ed journal append timed in the same run, and frame-slider latency in the browser without
     and with a training job running beside the server. Returns (table rows, figures)."""
@@ -47,7 +47,7 @@ def bench_labelling(quick: bool = False, workdir: str | Path | None = None) -> t
     rows: list[dict] = []
     fig: dict[str, Any] = {"gflops": gflops}
 
-    def stats(name, ms, **extra):
+    def stats(name: str, ms: list[float], **extra: Any) -> dict[str, Any]:
         a = np.asarray(ms)
         row = dict(what=name, median_ms=float(np.median(a)), p90_ms=float(np.percentile(a, 90)),
                    max_ms=float(a.max()), n=len(a), **extra)

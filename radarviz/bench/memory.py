@@ -22,6 +22,7 @@ import inspect
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[2]
 MB = 2**20
@@ -37,13 +38,13 @@ def rss_mb() -> tuple[float, float]:
     return fields["VmRSS"], fields["VmHWM"]
 
 
-def play_once(app, timeout_s: float, frames: int | None = None) -> float:
+def play_once(app: Any, timeout_s: float, frames: int | None = None) -> float:
     """Play frames 0..n-1 once (the player runs free with no tab connected); returns the seconds."""
     n = min(len(app.pipeline), frames or len(app.pipeline))
     seen: set[int] = set()
     done = threading.Event()
 
-    def on_frame(r) -> None:
+    def on_frame(r: Any) -> None:
         if app.playing:
             seen.add(r.index)
             if len(seen) >= n:

@@ -26,7 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
@@ -34,7 +34,10 @@ from core import geometry
 from core.errors import DataError
 from core.fsio import atomic_dir, atomic_write, check_replaceable
 from core.sources.relabel import FORMAT_ID, load_corrected_labels
-from core.types import CLASS_NAMES, Boxes
+from core.types import CLASS_NAMES, Boxes, Sequence
+
+if TYPE_CHECKING:
+    from radarviz.journal import LabelStore
 
 NUSCENES_CATEGORY = {0: "vehicle.car", 1: "human.pedestrian.adult", 2: "vehicle.bicycle"}
 
@@ -58,7 +61,7 @@ def open_labels(session_dir: str | Path):
     return session, seq, store
 
 
-def frame_source(seq):
+def frame_source(seq: Sequence) -> Callable[[int], tuple[Any, np.ndarray]]:
     """EditModel source for a Sequence: i -> (frame.boxes, frame.world_from_rig)."""
     def source(i: int):
         f = seq[i]
@@ -66,7 +69,7 @@ def frame_source(seq):
     return source
 
 
-def corrected_frames(seq, store) -> list[tuple[int, float, np.ndarray, Any]]:
+def corrected_frames(seq: Sequence, store: LabelStore) -> list[tuple[int, float, np.ndarray, Any]]:
     """(index, t, world_from_rig, Corrected) for every frame."""
     out = []
     for i in range(len(seq)):
@@ -75,14 +78,14 @@ def corrected_frames(seq, store) -> list[tuple[int, float, np.ndarray, Any]]:
     return out
 
 
-def _edited_keys(store) -> set[str]:
+def _edited_keys(store: LabelStore) -> set[str]:
     keys = set()
     for e in store.model.applied:
         keys.add(e.key)
     return keys
 
 
-def to_json_doc(session_name: str, seq, store) -> dict[str, Any]:
+def to_json_doc(session_name: str, seq: Sequence, store: LabelStore) -> dict[str, Any]:
     edited = _edited_keys(store)
     edited_tracks = {e.track for e in store.model.applied if e.scope == "track"}
     frames, deleted = [], []
@@ -114,7 +117,7 @@ def load_labels_json(path: str | Path) -> dict[int, Boxes]:
     return load_corrected_labels(path)
 
 
-def to_nuscenes_table(seq, store) -> list[dict[str, Any]]:
+def to_nuscenes_table(seq: Sequence, store: LabelStore) -> list[dict[str, Any]]:
     """sample_annotation-like rows (world frame) with prev / next linked along each track."""
     rows: list[dict[str, Any]] = []
     last_of_track: dict[int, dict] = {}
@@ -149,7 +152,7 @@ def to_nuscenes_table(seq, store) -> list[dict[str, Any]]:
 class _CorrectedSequence:
     """A Sequence view whose frames carry the corrected labels (for core.sources.nuscenes.write)."""
 
-    def __new__(cls, seq, store):
+    def __new__(cls, seq: Sequence, store: LabelStore) -> Any:
         from core.types import Sequence
 
         class View(Sequence):
@@ -168,7 +171,7 @@ class _CorrectedSequence:
         return View()
 
 
-def check_finite_labels(seq, store) -> None:
+def check_finite_labels(seq: Sequence, store: LabelStore) -> None:
     """DataError naming the frame and label key of the first non-finite centre, size, yaw or velocity
     (nothing is written with a non-finite number)."""
     for i, _, T, cur in corrected_frames(seq, store):

@@ -146,7 +146,7 @@ class JobsPanel:
         self._show_latest_report()
 
     # ---- actions --------------------------------------------------------------------------------
-    def _refuse(self, event, message: str) -> None:
+    def _refuse(self, event: Any, message: str) -> None:
         self.md_job.content = f"**Refused:** {message}"
         clients = [event.client] if event is not None and getattr(event, "client", None) is not None \
             else list(self.server.get_clients().values())
@@ -182,7 +182,7 @@ class JobsPanel:
     def _on_eval(self, event: Any) -> None:
         self.start("eval", str(self.dd_eval.value), event)
 
-    def _on_cancel(self, event) -> None:
+    def _on_cancel(self, event: Any) -> None:
         job = self.runner.running or (self.runner.queued() or [None])[-1]
         if job is not None:
             self.runner.cancel(job.id)
@@ -230,7 +230,7 @@ class JobsPanel:
                                     + ". The model in use is unchanged.")
         self.btn_use.disabled = self.model_panel is None
 
-    def _on_use(self, _event) -> None:
+    def _on_use(self, _event: Any) -> None:
         if self.model_panel is None or self.new_checkpoint is None:
             return
         self.model_panel.use(self.new_checkpoint)
@@ -240,7 +240,7 @@ class JobsPanel:
         ck = self.app.params.checkpoint
         return f"Evaluates the checkpoint in use: `{_ckpt_name(ck)}`." if ck else "No checkpoint in use."
 
-    def update(self, _r) -> None:
+    def update(self, _r: Any) -> None:
         """Keep the evaluation target line on the checkpoint in use."""
         set_content(self.md_eval_ckpt, self._eval_target_text())
 

@@ -3,13 +3,18 @@ the free / occupied split, per-class score thresholds; reset to the paper's defa
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from core.config import Config
 from core.types import CLASS_NAMES
 from radarviz.inference import SCORE_FLOOR
 
+if TYPE_CHECKING:
+    from radarviz.app import App
+
 
 class ThresholdsPanel:
-    def __init__(self, app) -> None:
+    def __init__(self, app: App) -> None:
         self.app = app
         gui = app.server.gui
         c = app.params.config

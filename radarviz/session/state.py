@@ -28,7 +28,7 @@ from typing import Any
 
 import tomli_w
 
-from core.config import read_toml
+from core.config import Config, read_toml
 from core.errors import DataError
 from core.fsio import atomic_write, fsync_dir
 
@@ -66,7 +66,7 @@ THRESHOLD_KEYS = ("accum.rcs_min_dbsm", "accum.window_s", "labels.min_radar_poin
 _LAYER_KEYS = {"visible": bool, "opacity": float, "color_by": str}
 
 
-def check_state(data: dict[str, Any], path: str | Path, config, *, n_frames: int | None = None,
+def check_state(data: dict[str, Any], path: str | Path, config: Config, *, n_frames: int | None = None,
                 layers: dict[str, tuple[str, ...]] | None = None):
     """Check every value of a loaded state.toml against the app; returns ``config`` with the saved
     thresholds applied. DataError naming ``path`` and the key for the first bad value.
