@@ -119,9 +119,9 @@ class SessionsPanel:
 
     def _on_save_as(self, event: Any) -> None:
         def go() -> None:
+            dest = new_session_dest(self.root, self.txt_path.value)  # a refusal waits for nothing
             if self.before_copy is not None:
                 self.before_copy()
-            dest = new_session_dest(self.root, self.txt_path.value)
             save_as(self._folder(), dest, root=self.root)
             self._switch(dest, "Saved as")
         self._run(event, go)

@@ -22,7 +22,7 @@ def test_save_as_outside_the_sessions_root_is_refused(chromium, tmp_path):
     srv = Server(session)
     try:
         pg = chromium.new_page(viewport={"width": 1280, "height": 1000})
-        pg.set_default_timeout(90000)
+        pg.set_default_timeout(180_000)  # software WebGL on a loaded 2-core machine: the first clicks wait for the renderer
         pg.goto(srv.url)
         open_tab(pg, "Session")
         for k, text in enumerate((str(outside), "../outside")):
