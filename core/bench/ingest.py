@@ -145,7 +145,7 @@ def run_benchmark(*, duration_s: float = 20.0, repeats: int = 10, quick: bool = 
         rosbag.write(seq, bag, "mcap")
         from rosbags.highlevel import AnyReader
 
-        from core.sources import ros_msgs
+        from core.sources.ros import messages as ros_msgs
 
         def raw_read() -> int:
             with AnyReader([bag], default_typestore=ros_msgs.typestore()) as r:

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from core.sources import rosbag
-from core.sources.bag_report import topic_rows
+from core.sources.ros.report import topic_rows
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

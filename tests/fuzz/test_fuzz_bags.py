@@ -23,7 +23,9 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from core.errors import DataError, SkippedRecordWarning
-from core.sources import labels_json, ros_msgs, rosbag
+from core.sources import labels_json, rosbag
+from core.sources.ros import messages as ros_msgs
+from core.sources.ros.mapping import open_reader
 from core.sources.synthetic import make_sequence
 from core.types import Frame, SequenceView
 
@@ -53,7 +55,7 @@ class _Bags(dict):
 
 
 def _read_all(path: Path) -> list[tuple[str, str, int, bytes]]:
-    reader = rosbag._open_reader(path)
+    reader = open_reader(path)
     try:
         return [(c.topic, c.msgtype, t, bytes(raw)) for c, t, raw in reader.messages()]
     finally:
@@ -178,7 +180,7 @@ def _mutate_cloud(msg: Any, op: str, k: int, value: float) -> None:
 
 
 def ros_msgs_dtype(datatype: int, big: bool) -> np.dtype | None:
-    from core.sources.ros_pointcloud import DATATYPES
+    from core.sources.ros.pointcloud import DATATYPES
 
     dt = DATATYPES.get(int(datatype))
     return None if dt is None else np.dtype((">" if big else "<") + dt)
@@ -281,7 +283,8 @@ def _rewrite(dst: Path, msgs: list[tuple[str, str, int, bytes]], replace: dict[i
 
         writer = W1(dst)
     else:
-        from rosbags.rosbag2 import StoragePlugin, Writer as W2
+        from rosbags.rosbag2 import StoragePlugin
+        from rosbags.rosbag2 import Writer as W2
 
         plugin = StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP
         writer = W2(dst, version=9, storage_plugin=plugin)
@@ -345,7 +348,7 @@ def test_tf2_rules_ignore_and_report_bad_transforms(bags, tmp_path):
 
 def _extrinsics_yaml(seq_sensors: list[Any]) -> str:
     from core import geometry
-    from core.sources.rosbag_writer import _frame_name
+    from core.sources.ros.writer import _frame_name
 
     lines = []
     for s in seq_sensors:

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from core.errors import DataError
-from core.sources import labels_json, ros_msgs, rosbag
+from core.sources import labels_json, rosbag
 from core.sources.fake import tiny_sequence
-from core.sources.ros_pointcloud import from_columns, to_columns
+from core.sources.ros import messages as ros_msgs
+from core.sources.ros.pointcloud import from_columns, to_columns
 
 
 @pytest.fixture(scope="module")
@@ -286,7 +287,7 @@ def test_radar_columns_nan_dropped_and_nuscenes_layout_filters():
 def _radar_lidar_bag(tmp_path, radar_cols, lidar_cols=None, *, dense=True, name="b", radar_stamps=None):
     ts = ros_msgs.typestore()
     radar = []
-    for k, t in enumerate(radar_stamps or [int(1e9), int(1.1e9)]):
+    for t in radar_stamps or [int(1e9), int(1.1e9)]:
         m = _cloud(ts, radar_cols)
         m.header = ros_msgs.header(ts, t, "base_link", False)
         m.is_dense = dense

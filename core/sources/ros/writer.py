@@ -1,4 +1,4 @@
-"""Write any :class:`core.types.Sequence` as a ROS bag that :func:`core.sources.rosbag.load` reads back.
+"""Write any :class:`core.types.Sequence` as a ROS bag that :func:`core.sources.ros.load` reads back.
 
 ``write(seq, path, storage)`` with storage "mcap" or "sqlite3" (ROS 2, ``path`` is the bag folder) or
 "ros1" (``path`` is the ``.bag`` file). Topics (time order, header stamps = capture times, ns):
@@ -16,6 +16,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,9 +25,10 @@ import numpy as np
 from core import geometry
 from core.errors import DataError
 from core.fsio import mark_owned, remove_owned_tree
-from core.sources import labels_json, ros_msgs
+from core.sources import labels_json
 from core.sources.pcd import RADAR_DTYPE
-from core.sources.ros_pointcloud import from_columns
+from core.sources.ros import messages as ros_msgs
+from core.sources.ros.pointcloud import from_columns
 from core.types import Sequence
 
 __all__ = ["write", "topic_of"]
@@ -59,6 +61,26 @@ def _remove_old_bag(path: Path) -> None:
     path.unlink()
 
 
+@dataclass
+class _Bag:
+    """An open bag writer with its typestore, serializer and time base."""
+
+    writer: Any
+    ts: Any
+    ros1: bool
+    off_ns: int
+    name: str
+
+    def ser(self, msg: Any, msgtype: str) -> bytes:
+        return bytes(self.ts.serialize_ros1(msg, msgtype) if self.ros1 else self.ts.serialize_cdr(msg, msgtype))
+
+    def ns(self, t: float) -> int:
+        v = int(round(float(t) * 1e9)) + self.off_ns
+        if v < 0:
+            raise DataError(f"sequence {self.name!r} has a negative time {t} s; ROS times start at 0")
+        return v
+
+
 def write(seq: Sequence, path: str | Path, storage: str = "mcap", *, radar_format: str = "pointcloud2",
           labels: bool = True, overwrite: bool = False, world_frame: str = "odom",
           base_frame: str = "base_link", time_offset_s: float | None = None) -> Path:
@@ -78,100 +100,103 @@ def write(seq: Sequence, path: str | Path, storage: str = "mcap", *, radar_forma
             raise DataError("bag already exists (pass overwrite=True to replace it)", path=path)
         _remove_old_bag(path)
     ros1 = storage == "ros1"
-    ts = ros_msgs.typestore(ros1=ros1)
-    ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
-
     t_min = min(float(np.min(seq.pose_times)), float(seq.times[0]) if len(seq) else np.inf)
     if time_offset_s is None:
         time_offset_s = 0.0 if t_min >= 0 else float(np.ceil(-t_min))
-    off_ns = int(round(time_offset_s * 1e9))
-
-    def ns(t: float) -> int:
-        v = int(round(float(t) * 1e9)) + off_ns
-        if v < 0:
-            raise DataError(f"sequence {seq.name!r} has a negative time {t} s; ROS times start at 0")
-        return v
-
     if ros1:
         from rosbags.rosbag1 import Writer as W1
 
         writer = W1(path)
     else:
-        from rosbags.rosbag2 import StoragePlugin, Writer as W2
+        from rosbags.rosbag2 import StoragePlugin
+        from rosbags.rosbag2 import Writer as W2
 
         writer = W2(path, version=9, storage_plugin=StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3)
-    events: list[tuple[int, int, Any, bytes]] = []  # (ns, order, conn, bytes) — radar/tf/static; LiDAR streamed
+    bag = _Bag(writer, ros_msgs.typestore(ros1=ros1), ros1, int(round(time_offset_s * 1e9)), seq.name)
     with writer:
-        c_static = writer.add_connection("/tf_static", ros_msgs.TFMESSAGE, typestore=ts,
-                                         **({"latching": 1} if ros1 else {}))
-        c_tf = writer.add_connection("/tf", ros_msgs.TFMESSAGE, typestore=ts)
-        radar_type = ros_msgs.RADARSCAN if radar_format == "radarscan" else ros_msgs.POINTCLOUD2
-        conns: dict[int, Any] = {}
-        frames: dict[int, str] = {}
-        for i, s in enumerate(seq.sensors):
-            frames[i] = _frame_name(s.name)
-            if s.kind == "radar":
-                conns[i] = writer.add_connection(topic_of(s.name), radar_type, typestore=ts)
-        lidar_i = next((i for i, s in enumerate(seq.sensors) if s.kind == "lidar"), None)
-        c_lidar = writer.add_connection("/lidar/points", ros_msgs.POINTCLOUD2, typestore=ts) if len(seq) else None
-        rig_from_lidar = seq.sensors[lidar_i].rig_from_sensor if lidar_i is not None else np.eye(4)
-        lidar_frame = frames[lidar_i] if lidar_i is not None else base_frame
-
-        t_start = ns(min(float(np.min(seq.pose_times)), float(seq.times[0]) if len(seq) else np.inf))
-        TF = ts.types[ros_msgs.TFMESSAGE]
-        statics = [ros_msgs.transform_stamped(ts, t_start, base_frame, frames[i], s.rig_from_sensor, ros1)
-                   for i, s in enumerate(seq.sensors)]
-        events.append((t_start, 0, c_static, ser(TF(transforms=statics), ros_msgs.TFMESSAGE)))
-        for t, P in zip(seq.pose_times, seq.pose_matrices):
-            tr = ros_msgs.transform_stamped(ts, ns(t), world_frame, base_frame, P, ros1)
-            events.append((ns(t), 1, c_tf, ser(TF(transforms=[tr]), ros_msgs.TFMESSAGE)))
-
-        lo = min(float(np.min(seq.pose_times)), float(seq.times[0]) if len(seq) else 0.0) - 3600.0
-        hi = max(float(np.max(seq.pose_times)), float(seq.times[-1]) if len(seq) else 0.0) + 3600.0
-        radar = seq.radar_between(lo, hi)
-        if len(radar):
-            order = np.lexsort((radar.t, radar.sensor))
-            radar = radar.select(order)
-            cut = np.flatnonzero(np.r_[True, (np.diff(radar.sensor.astype(int)) != 0) | (np.diff(radar.t) != 0), True])
-            starts, ends = cut[:-1], cut[1:]
-            sweep_t = radar.t[starts]
-            sweep_s = radar.sensor[starts].astype(int)
-            rig = np.stack([seq.sensors[s].rig_from_sensor for s in sweep_s])
-            S_from_W = geometry.se3_inv(seq.pose_at(sweep_t) @ rig)
-            for k, (a, b) in enumerate(zip(starts, ends)):
-                si = int(sweep_s[k])
-                if si not in conns:
-                    raise DataError(f"radar points name sensor {si}, which is not a radar of sequence {seq.name!r}")
-                p = geometry.apply(S_from_W[k], radar.xyz[a:b].astype(np.float64))
-                hdr = ros_msgs.header(ts, ns(sweep_t[k]), frames[si], ros1)
-                msg = _radar_msg(ts, hdr, radar_format, p, radar, int(a), int(b))
-                events.append((ns(sweep_t[k]), 2, conns[si], ser(msg, radar_type)))
+        events = _pose_events(bag, seq, world_frame, base_frame) + _radar_events(bag, seq, radar_format)
         events.sort(key=lambda e: (e[0], e[1]))
-
-        lidar_from_rig = geometry.se3_inv(rig_from_lidar)
-        ei = 0
-        label_frames = []
-        for i in range(len(seq)):
-            fr = seq[i]
-            t_ns = ns(fr.t)
-            while ei < len(events) and events[ei][0] <= t_ns:
-                writer.write(events[ei][2], events[ei][0], events[ei][3])
-                ei += 1
-            lid = fr.lidar
-            xyz = geometry.apply(lidar_from_rig, lid.xyz.astype(np.float64)).astype(np.float32)
-            cols = {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], "intensity": lid.intensity.astype(np.float32),
-                    "ring": lid.ring.astype(np.uint16)}
-            msg = from_columns(ts, ros_msgs.header(ts, t_ns, lidar_frame, ros1), cols, pad_to=32)
-            writer.write(c_lidar, t_ns, ser(msg, ros_msgs.POINTCLOUD2))
-            if fr.boxes is not None:
-                label_frames.append((fr.t + off_ns / 1e9, fr.boxes))
-        for e in events[ei:]:
-            writer.write(e[2], e[0], e[3])
+        label_frames = _write_lidar(bag, seq, events, base_frame)
     if not ros1:
         mark_owned(path, "bag")  # so overwrite=True may replace this folder later (and no other)
     if labels and label_frames:
         labels_json.write(labels_json.sidecar_path(path), label_frames, frame_id=base_frame, time_tolerance_s=1e-3)
     return path
+
+
+def _pose_events(bag: _Bag, seq: Sequence, world_frame: str, base_frame: str) -> list[tuple[int, int, Any, bytes]]:
+    """/tf_static once at the start (base -> every sensor), /tf at every ego pose: (ns, order, conn, bytes)."""
+    ts, ros1 = bag.ts, bag.ros1
+    c_static = bag.writer.add_connection("/tf_static", ros_msgs.TFMESSAGE, typestore=ts,
+                                         **({"latching": 1} if ros1 else {}))
+    c_tf = bag.writer.add_connection("/tf", ros_msgs.TFMESSAGE, typestore=ts)
+    t_start = bag.ns(min(float(np.min(seq.pose_times)), float(seq.times[0]) if len(seq) else np.inf))
+    TF = ts.types[ros_msgs.TFMESSAGE]
+    statics = [ros_msgs.transform_stamped(ts, t_start, base_frame, _frame_name(s.name), s.rig_from_sensor, ros1)
+               for s in seq.sensors]
+    events = [(t_start, 0, c_static, bag.ser(TF(transforms=statics), ros_msgs.TFMESSAGE))]
+    for t, P in zip(seq.pose_times, seq.pose_matrices):
+        tr = ros_msgs.transform_stamped(ts, bag.ns(t), world_frame, base_frame, P, ros1)
+        events.append((bag.ns(t), 1, c_tf, bag.ser(TF(transforms=[tr]), ros_msgs.TFMESSAGE)))
+    return events
+
+
+def _radar_events(bag: _Bag, seq: Sequence, radar_format: str) -> list[tuple[int, int, Any, bytes]]:
+    """One message per radar sweep (distinct sensor and time), points in the sensor frame."""
+    radar_type = ros_msgs.RADARSCAN if radar_format == "radarscan" else ros_msgs.POINTCLOUD2
+    conns = {i: bag.writer.add_connection(topic_of(s.name), radar_type, typestore=bag.ts)
+             for i, s in enumerate(seq.sensors) if s.kind == "radar"}
+    lo = min(float(np.min(seq.pose_times)), float(seq.times[0]) if len(seq) else 0.0) - 3600.0
+    hi = max(float(np.max(seq.pose_times)), float(seq.times[-1]) if len(seq) else 0.0) + 3600.0
+    radar = seq.radar_between(lo, hi)
+    if not len(radar):
+        return []
+    radar = radar.select(np.lexsort((radar.t, radar.sensor)))
+    cut = np.flatnonzero(np.r_[True, (np.diff(radar.sensor.astype(int)) != 0) | (np.diff(radar.t) != 0), True])
+    starts, ends = cut[:-1], cut[1:]
+    sweep_t = radar.t[starts]
+    sweep_s = radar.sensor[starts].astype(int)
+    rig = np.stack([seq.sensors[s].rig_from_sensor for s in sweep_s])
+    S_from_W = geometry.se3_inv(seq.pose_at(sweep_t) @ rig)
+    events = []
+    for k, (a, b) in enumerate(zip(starts, ends)):
+        si = int(sweep_s[k])
+        if si not in conns:
+            raise DataError(f"radar points name sensor {si}, which is not a radar of sequence {seq.name!r}")
+        p = geometry.apply(S_from_W[k], radar.xyz[a:b].astype(np.float64))
+        hdr = ros_msgs.header(bag.ts, bag.ns(sweep_t[k]), _frame_name(seq.sensors[si].name), bag.ros1)
+        msg = _radar_msg(bag.ts, hdr, radar_format, p, radar, int(a), int(b))
+        events.append((bag.ns(sweep_t[k]), 2, conns[si], bag.ser(msg, radar_type)))
+    return events
+
+
+def _write_lidar(bag: _Bag, seq: Sequence, events: list[tuple[int, int, Any, bytes]],
+                 base_frame: str) -> list[tuple[float, Any]]:
+    """Stream the LiDAR frames in time order with the sorted ``events`` between them; -> the labelled frames."""
+    c_lidar = bag.writer.add_connection("/lidar/points", ros_msgs.POINTCLOUD2, typestore=bag.ts) if len(seq) else None
+    lidar_i = next((i for i, s in enumerate(seq.sensors) if s.kind == "lidar"), None)
+    rig_from_lidar = seq.sensors[lidar_i].rig_from_sensor if lidar_i is not None else np.eye(4)
+    lidar_frame = _frame_name(seq.sensors[lidar_i].name) if lidar_i is not None else base_frame
+    lidar_from_rig = geometry.se3_inv(rig_from_lidar)
+    ei = 0
+    label_frames = []
+    for i in range(len(seq)):
+        fr = seq[i]
+        t_ns = bag.ns(fr.t)
+        while ei < len(events) and events[ei][0] <= t_ns:
+            bag.writer.write(events[ei][2], events[ei][0], events[ei][3])
+            ei += 1
+        lid = fr.lidar
+        xyz = geometry.apply(lidar_from_rig, lid.xyz.astype(np.float64)).astype(np.float32)
+        cols = {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], "intensity": lid.intensity.astype(np.float32),
+                "ring": lid.ring.astype(np.uint16)}
+        msg = from_columns(bag.ts, ros_msgs.header(bag.ts, t_ns, lidar_frame, bag.ros1), cols, pad_to=32)
+        bag.writer.write(c_lidar, t_ns, bag.ser(msg, ros_msgs.POINTCLOUD2))
+        if fr.boxes is not None:
+            label_frames.append((fr.t + bag.off_ns / 1e9, fr.boxes))
+    for e in events[ei:]:
+        bag.writer.write(e[2], e[0], e[3])
+    return label_frames
 
 
 def _radar_msg(ts: Any, hdr: Any, fmt: str, p: np.ndarray, radar: Any, a: int, b: int) -> Any:

@@ -1,0 +1,200 @@
+"""Radar and LiDAR messages -> numpy columns in the sensor frame, with the bad points dropped and counted.
+
+Field names are matched by :data:`core.sources.ros.mapping.ALIASES`; bounds are
+:data:`core.sources.pcd.BOUNDS`. Nothing here reads a bag: the functions take one deserialized message.
+"""
+
+from __future__ import annotations
+
+import struct
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from core import geometry
+from core.errors import DataError
+from core.sources.pcd import BOUNDS
+from core.sources.ros import messages as ros_msgs
+from core.sources.ros.mapping import ALIASES
+from core.sources.ros.pointcloud import to_columns
+from core.types import RadarPoints
+
+__all__ = ["radar_columns", "lidar_points", "radar_to_world", "header_ns", "in_bounds"]
+
+_LIDAR_INTENSITY = ("intensity", "i", "reflectivity")
+_LIDAR_RING = ("ring", "channel", "laser_id", "line")
+
+
+def _pick(cols: Mapping[str, np.ndarray], canon: str, override: Mapping[str, str]) -> np.ndarray | None:
+    if canon in override:
+        return cols.get(override[canon])
+    for name in ALIASES.get(canon, (canon,)):
+        if name in cols:
+            return cols[name]
+    return None
+
+
+def in_bounds(name: str, v: np.ndarray) -> np.ndarray:
+    lo, hi = BOUNDS[name]
+    ok = (v >= lo) & (v <= hi)
+    return ok.all(axis=1) if v.ndim == 2 else ok
+
+
+def radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, str] | None = None,
+                  filter_states: bool = True, report: Callable[[str], None] | None = None) -> dict[str, np.ndarray]:
+    """One radar message -> sensor-frame columns xyz (N,3) f64, doppler, rcs, azimuth, elevation and, when the
+    driver provides it, doppler_comp.
+
+    Points with NaN / inf or values outside :data:`core.sources.pcd.BOUNDS` are dropped; ``report`` is called
+    with a sentence saying how many, unless every dropped point is a NaN placeholder of a PointCloud2 with
+    ``is_dense = false`` (see the module docstring)."""
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN / inf / huge inputs: those points are dropped
+        return _radar_columns(msg, msgtype, where=where, fields=fields, filter_states=filter_states, report=report)
+
+
+def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, str] | None,
+                   filter_states: bool, report: Callable[[str], None] | None) -> dict[str, np.ndarray]:
+    fields = dict(fields or {})
+    if msgtype == ros_msgs.RADARSCAN:
+        rs = msg.returns
+        n = len(rs)
+        a = np.array([[r.range, r.azimuth, r.elevation, r.doppler_velocity, r.amplitude] for r in rs],
+                     dtype=np.float64).reshape(n, 5)
+        rng, az, el, dop, rcs = a.T
+        comp = None
+        x = y = z = None
+    elif msgtype == ros_msgs.POINTCLOUD2:
+        cols = to_columns(msg, where=where)
+        n = int(msg.width) * int(msg.height)
+        nusc = {"vx", "vy", "vx_comp", "vy_comp"} <= set(cols) and _pick(cols, "doppler", fields) is None
+        if nusc and filter_states and {"invalid_state", "dyn_prop", "ambig_state"} <= set(cols):
+            keep = (cols["invalid_state"] == 0) & (cols["dyn_prop"] >= 0) & (cols["dyn_prop"] <= 6) \
+                & (cols["ambig_state"] == 3)
+            cols = {k: v[keep] for k, v in cols.items()}
+            n = int(keep.sum())
+        f64 = {k: np.asarray(v, dtype=np.float64) for k, v in cols.items() if v.ndim == 1}
+        x, y, z = (_pick(f64, c, fields) for c in ("x", "y", "z"))
+        rng, az, el = (_pick(f64, c, fields) for c in ("range", "azimuth", "elevation"))
+        rcs = _pick(f64, "rcs", fields)
+        if nusc:
+            r2 = np.hypot(f64["x"], f64["y"])
+            s = np.where(r2 > 0, r2, 1.0)
+            ux, uy = np.where(r2 > 0, f64["x"] / s, 1.0), np.where(r2 > 0, f64["y"] / s, 0.0)
+            dop = f64["vx"] * ux + f64["vy"] * uy
+            comp = f64["vx_comp"] * ux + f64["vy_comp"] * uy
+        else:
+            dop = _pick(f64, "doppler", fields)
+            comp = _pick(f64, "doppler_comp", fields)
+        if dop is None:
+            raise DataError(f"{where}: no doppler field (tried {', '.join(ALIASES['doppler'])}; fields: "
+                            f"{', '.join(cols)})")
+        if rcs is None:
+            raise DataError(f"{where}: no RCS field (tried {', '.join(ALIASES['rcs'])}; fields: {', '.join(cols)}); "
+                            "name one in the mapping's [radar.fields] rcs = \"...\"")
+    else:
+        raise DataError(f"{where}: radar topic has type {msgtype}, expected PointCloud2 or radar_msgs/RadarScan")
+    if x is not None and y is not None:
+        z = np.zeros(n) if z is None else z
+        xyz = np.stack([x, y, z], 1)
+    elif rng is not None and az is not None:
+        e = np.zeros(n) if el is None else el
+        xyz = np.stack([rng * np.cos(e) * np.cos(az), rng * np.cos(e) * np.sin(az), rng * np.sin(e)], 1)
+    else:
+        raise DataError(f"{where}: radar points need x, y[, z] or range + azimuth fields")
+    if az is None:
+        az = np.arctan2(xyz[:, 1], xyz[:, 0])
+    if el is None:
+        el = np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1]))
+    out = {"xyz": xyz, "doppler": dop, "rcs": rcs, "azimuth": az, "elevation": el}
+    if comp is not None:
+        out["comp"] = comp
+    finite = np.ones(n, bool)
+    for v in out.values():
+        finite &= np.isfinite(v).all(axis=1) if v.ndim == 2 else np.isfinite(v)
+    ok = finite & in_bounds("x", xyz) & in_bounds("rcs", rcs) & in_bounds("vx", dop)
+    if comp is not None:
+        ok &= in_bounds("vx_comp", comp)
+    if not ok.all():
+        out = {k: v[ok] for k, v in out.items()}
+        placeholders = msgtype == ros_msgs.POINTCLOUD2 and not bool(msg.is_dense)
+        n_range = int((finite & ~ok).sum())
+        n_nan = int((~finite).sum())
+        if report is not None and (n_range or (n_nan and not placeholders)):
+            report(f"{where}: dropped {n_nan} point(s) with NaN / inf and {n_range} with values out of range "
+                   f"of {n}")
+    return out
+
+
+def header_ns(raw: bytes | memoryview, cdr: bool) -> int:
+    """Header stamp of a serialized message whose first field is std_msgs/Header: ROS 1 (seq, sec, nsec) and
+    CDR (4-byte encapsulation, sec, nanosec) both have sec, nanosec at byte 4."""
+    big = cdr and raw[1] == 0
+    sec, nsec = struct.unpack_from(">iI" if big else "<iI", raw, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+# ---------------------------------------------------------------------------------------------------
+
+
+def lidar_points(msg: Any, *, where: str, report: Callable[[str], None]
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One LiDAR PointCloud2 -> (x, y, z) f64, intensity f64 and ring i16, all (N,), in the LiDAR frame.
+
+    Rings outside 0..32767 become -1 (unknown). Points with NaN / inf or values outside BOUNDS are dropped;
+    ``report`` gets a sentence saying how many, unless they are the NaN placeholders of a cloud that says
+    ``is_dense = false``. A message that is no cloud with x, y, z fields of count 1 is a DataError."""
+    if getattr(msg, "fields", None) is None:
+        raise DataError(f"{where}: not a PointCloud2")
+    cols = to_columns(msg, where=where)
+    if not {"x", "y", "z"} <= set(cols) or any(cols[k].ndim != 1 for k in "xyz"):
+        raise DataError(f"{where}: LiDAR cloud needs x, y, z fields of count 1 (has {', '.join(cols)})")
+    with np.errstate(invalid="ignore"):  # signalling NaNs in the message: dropped below
+        x, y, z = (cols[k].astype(np.float64) for k in "xyz")
+        n = len(x)
+        inten = next((cols[k] for k in _LIDAR_INTENSITY if k in cols and cols[k].ndim == 1), np.zeros(n))
+        inten = inten.astype(np.float64)
+    ring = next((cols[k] for k in _LIDAR_RING if k in cols and cols[k].ndim == 1), np.full(n, -1))
+    ring = np.where((ring >= 0) & (ring <= 32767), ring, -1).astype(np.int16)  # NaN / out of range: unknown
+    finite = np.isfinite(x) & np.isfinite(y) & np.isfinite(z) & np.isfinite(inten)
+    ok = finite & in_bounds("x", x) & in_bounds("y", y) & in_bounds("z", z) & in_bounds("intensity", inten)
+    if not ok.all():
+        n_range, n_nan = int((finite & ~ok).sum()), int((~finite).sum())
+        if n_range or (n_nan and bool(msg.is_dense)):
+            report(f"{where}: dropped {n_nan} point(s) with NaN / inf and {n_range} with values out of range of {n}")
+        x, y, z, inten, ring = x[ok], y[ok], z[ok], inten[ok], ring[ok]
+    return x, y, z, inten, ring
+
+
+def radar_to_world(parts: list[tuple[int, int, dict[str, np.ndarray]]], rig_from_sensor: np.ndarray,
+                   pose_at: Callable[[np.ndarray], np.ndarray]) -> RadarPoints:
+    """Decoded radar messages ``(sensor, stamp ns, columns)`` -> one RadarPoints in the world frame, time order.
+
+    ``rig_from_sensor`` (S,4,4) per sensor; ``pose_at(t (K,))`` -> world_from_rig (K,4,4). Messages without a
+    compensated doppler get doppler + the sensor's own velocity (central difference of the poses, 1 ms)
+    along the line of sight."""
+    if not parts:
+        return RadarPoints.empty()
+    counts = np.asarray([len(c["doppler"]) for _, _, c in parts])
+    msg_t = np.asarray([t for _, t, _ in parts], np.float64) / 1e9
+    msg_s = np.asarray([s for s, _, _ in parts])
+    rig = rig_from_sensor[msg_s]
+    W = pose_at(msg_t) @ rig  # world_from_sensor per message
+    dt = 1e-3
+    v = ((pose_at(msg_t + dt) @ rig)[:, :3, 3] - (pose_at(msg_t - dt) @ rig)[:, :3, 3]) / (2 * dt)
+    rep = np.repeat(np.arange(len(parts)), counts)
+    xyz_s = np.concatenate([c["xyz"] for _, _, c in parts])
+    xyz_w = geometry.apply(W[rep], xyz_s)
+    dop = np.concatenate([c["doppler"] for _, _, c in parts])
+    rng = np.linalg.norm(xyz_s, axis=1)
+    u_s = xyz_s / np.where(rng > 0, rng, 1.0)[:, None]
+    u_w = np.einsum("nij,nj->ni", W[rep, :3, :3], u_s)
+    comp_est = dop + np.einsum("ni,ni->n", u_w, v[rep])
+    comp = np.concatenate([c["comp"] if "comp" in c else comp_est[a:b] for (_, _, c), a, b in
+                           zip(parts, np.r_[0, np.cumsum(counts)[:-1]], np.cumsum(counts))])
+    pts = RadarPoints(xyz=xyz_w, doppler=dop, doppler_comp=comp,
+                      rcs=np.concatenate([c["rcs"] for _, _, c in parts]),
+                      azimuth=np.concatenate([c["azimuth"] for _, _, c in parts]),
+                      elevation=np.concatenate([c["elevation"] for _, _, c in parts]),
+                      t=msg_t[rep], sensor=msg_s[rep])
+    order = np.argsort(pts.t, kind="stable")
+    return pts.select(order)
