@@ -49,7 +49,7 @@ def _temp_name(path: Path) -> Path:
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | Path) -> Iterator[Path]:
+def atomic_path(path: str | Path, *, fsync: bool = True) -> Iterator[Path]:
     """Yield a temp path beside ``path``; when the block ends without error, the file written there
     is fsync'ed and renamed onto ``path`` (then the folder is fsync'ed). On error the temp is removed.
 
@@ -57,16 +57,20 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
         with atomic_path(ckpt) as tmp:
             torch.save(payload, tmp)
+
+    ``fsync=False`` keeps the rename (never a torn file) but skips both fsyncs: only for bulk files (point
+    files of an export) whose folder is committed later by a file written with ``fsync=True``.
     """
     path = Path(path)
     tmp = _temp_name(path)
     try:
         yield tmp
-        fd = os.open(str(tmp), os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+        if fsync:
+            fd = os.open(str(tmp), os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
         os.replace(tmp, path)
     except OSError as e:
         with contextlib.suppress(OSError):
@@ -76,17 +80,20 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         with contextlib.suppress(OSError):
             tmp.unlink()
         raise
-    fsync_dir(path.parent)
+    if fsync:
+        fsync_dir(path.parent)
 
 
-def atomic_write(path: str | Path, data: bytes | str) -> Path:
+def atomic_write(path: str | Path, data: bytes | str, *, fsync: bool = True) -> Path:
     """Replace ``path`` by ``data`` (str is UTF-8 encoded) durably; readers never see a torn file.
+
+    ``fsync``: as in :func:`atomic_path`.
 
     Raises DataError naming ``path`` when it cannot be written (read-only folder, full disk, ...).
     """
     path = Path(path)
     payload = data.encode() if isinstance(data, str) else bytes(data)
-    with atomic_path(path) as tmp:
+    with atomic_path(path, fsync=fsync) as tmp:
         try:
             fd = os.open(str(tmp), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         except OSError as e:

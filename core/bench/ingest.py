@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from core.bench.common import Timing, matmul_gflops, print_table, write_json, run_standalone
+from core.bench.common import Timing, matmul_gflops, print_table, run_standalone, write_json
 from core.fsio import mark_owned, remove_owned_tree
 from core.types import Frame, LidarSweep, Sequence, SequenceView
 
@@ -71,7 +71,7 @@ def _table_counts(root: Path, version: str) -> dict[str, int]:
 
 def _naive_key_frame(root: Path, files: list[str], lidar_file: str, rig_from_lidar: np.ndarray) -> int:
     """Reference: struct.unpack per radar record, per-point Python transform of the LiDAR."""
-    from core.sources.pcd import read_radar_pcd_naive
+    from core.sources.nuscenes.pcd import read_radar_pcd_naive
 
     n = 0
     for f in files:

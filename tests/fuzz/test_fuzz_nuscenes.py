@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 
 from core.errors import DataError
 from core.sources import nuscenes
-from core.sources.nuscenes_tables import SCHEMA, TABLES
+from core.sources.nuscenes.tables import SCHEMA, TABLES
 from core.sources.synthetic import make_sequence
 from core.types import Frame, LidarSweep, SequenceView
 

@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from core.errors import DataError
-from core.sources import pcd
+from core.sources.nuscenes import pcd
 from core.sources.synthetic import make_sequence
 
 SETTINGS = settings(max_examples=300, deadline=None, derandomize=True,

@@ -9,9 +9,10 @@ import pytest
 
 from core import geometry
 from core.errors import DataError
-from core.sources import nuscenes, pcd
+from core.sources import nuscenes
 from core.sources.fake import tiny_sequence
-from core.sources.nuscenes_tables import TABLES
+from core.sources.nuscenes import pcd
+from core.sources.nuscenes.tables import TABLES
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from core.errors import DataError
-from core.sources import pcd
+from core.sources.nuscenes import pcd
 
 HEADER_LINES = [
     "# .PCD v0.7 - Point Cloud Data file format",

@@ -263,7 +263,7 @@ def test_radar_columns_nan_dropped_and_nuscenes_layout_filters():
     np.testing.assert_allclose(out["doppler"], [-1.0, 3.0])
     np.testing.assert_allclose(out["azimuth"], [0.0, np.pi / 4], atol=1e-7)
     assert "comp" not in out
-    from core.sources.pcd import RADAR_DTYPE
+    from core.sources.nuscenes.pcd import RADAR_DTYPE
     n = 4
     nus = {name: np.zeros(n, RADAR_DTYPE[name].newbyteorder("=")) for name in RADAR_DTYPE.names}
     nus["x"][:] = 10.0

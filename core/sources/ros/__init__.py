@@ -38,7 +38,7 @@ Bad input, and what happens (never an exception other than DataError, never a no
   a field of the wrong type or count) is skipped with a :class:`SkippedSweepWarning` counting the skips;
 * points with NaN / inf are dropped: silently where the cloud says so (``is_dense = false`` is how
   PointCloud2 announces NaN placeholders, e.g. no-return beams), with a reported skip where it
-  claims to be dense and for RadarScan; finite values outside :data:`core.sources.pcd.BOUNDS`
+  claims to be dense and for RadarScan; finite values outside :data:`core.sources.bounds.BOUNDS`
   (positions beyond 10 km, speeds beyond 1000 m/s, |RCS| > 1000 dBsm) are dropped and reported;
   LiDAR rings outside 0..32767 become -1 (unknown);
 * a /tf, /tf_static or odometry transform that tf2 ignores (NaN / inf, a quaternion whose norm is

@@ -1,7 +1,7 @@
 """Radar and LiDAR messages -> numpy columns in the sensor frame, with the bad points dropped and counted.
 
 Field names are matched by :data:`core.sources.ros.mapping.ALIASES`; bounds are
-:data:`core.sources.pcd.BOUNDS`. Nothing here reads a bag: the functions take one deserialized message.
+:data:`core.sources.bounds.BOUNDS`. Nothing here reads a bag: the functions take one deserialized message.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import numpy as np
 
 from core import geometry
 from core.errors import DataError
-from core.sources.pcd import BOUNDS
+from core.sources.bounds import BOUNDS
 from core.sources.ros import messages as ros_msgs
 from core.sources.ros.mapping import ALIASES
 from core.sources.ros.pointcloud import to_columns
@@ -45,7 +45,7 @@ def radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, st
     """One radar message -> sensor-frame columns xyz (N,3) f64, doppler, rcs, azimuth, elevation and, when the
     driver provides it, doppler_comp.
 
-    Points with NaN / inf or values outside :data:`core.sources.pcd.BOUNDS` are dropped; ``report`` is called
+    Points with NaN / inf or values outside :data:`core.sources.bounds.BOUNDS` are dropped; ``report`` is called
     with a sentence saying how many, unless every dropped point is a NaN placeholder of a PointCloud2 with
     ``is_dense = false`` (see the module docstring)."""
     with np.errstate(invalid="ignore", over="ignore"):  # NaN / inf / huge inputs: those points are dropped

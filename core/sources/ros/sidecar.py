@@ -15,7 +15,7 @@ import numpy as np
 from core import geometry
 from core.errors import DataError, SkippedSweepWarning
 from core.sources import labels_json
-from core.sources.pcd import BOUNDS
+from core.sources.bounds import BOUNDS
 from core.types import Boxes
 
 __all__ = ["frame_labels"]

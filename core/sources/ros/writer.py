@@ -26,7 +26,7 @@ from core import geometry
 from core.errors import DataError
 from core.fsio import mark_owned, remove_owned_tree
 from core.sources import labels_json
-from core.sources.pcd import RADAR_DTYPE
+from core.sources.nuscenes.pcd import RADAR_DTYPE
 from core.sources.ros import messages as ros_msgs
 from core.sources.ros.pointcloud import from_columns
 from core.types import Sequence

@@ -12,13 +12,14 @@ import hashlib
 import os
 import threading
 from collections import OrderedDict
-from dataclasses import replace
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from core.errors import DataError
+from core.fsio import atomic_path
 from core.sources.synthetic.labels import RADAR_WINDOW_S, drivable_polygons, make_labels
 from core.sources.synthetic.lidar import PRESETS, LidarPreset, simulate_lidar
 from core.sources.synthetic.radar import RIG_MODELS, RadarModel, SweepDetections, simulate_sweeps
@@ -93,10 +94,8 @@ _FINGERPRINT: str | None = None
 
 
 def _atomic_savez(path: Path, **arrays: np.ndarray) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    with open(tmp, "wb") as f:
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:  # a file object: no ".npz" appended
         np.savez(f, **arrays)
-    os.replace(tmp, path)
 
 
 def _load_npz(path: Path) -> dict[str, np.ndarray] | None:

@@ -1,56 +1,4 @@
-"""nuScenes recordings as a :class:`core.types.Sequence` — numpy and the standard library only (no devkit).
-
-``load(dataroot, version, scene)`` indexes the 13 JSON tables (no point file is read on open) and
-returns one scene:
-
-* frames = the LIDAR_TOP sample_data of the scene (key frames *and* sweeps, 20 Hz), t = LiDAR time (s).
-  ``frame.lidar``: the ``.pcd.bin`` points moved to the rig (ego) frame with calibrated_sensor, ring kept.
-* ``frame.boxes``: at key frames, the sample's annotations in the 3 classes (vehicle: car, truck, bus,
-  trailer, construction vehicle; pedestrian: adult, child, construction worker, police officer;
-  cyclist: bicycle, motorcycle; all other categories dropped), moved to the rig frame at the LiDAR
-  time (ego_pose of that LiDAR record), size [w, l, h] -> (l, w, h), track_id = the instance's row in
-  instance.json, velocity = the devkit's box velocity (centre difference of the neighbouring
-  annotations of the instance, at most 1.5 s apart; 0 where there is none) rotated into the rig frame.
-  At sweeps (non-key LiDAR records) ``frame.boxes`` is **None**: nuScenes has no human label there and
-  we do not invent one (interpolated boxes would look like labels to training and evaluation).
-* ``radar_between(t0, t1)``: the RADAR_* sweeps with t0 < t <= t1 (per-channel sorted timestamps),
-  parsed lazily (LRU cache of parsed sweeps; the conversion is one vectorised pass per call), the devkit's default state filters on by default,
-  moved sensor -> world with calibrated_sensor and the ego_pose *of that sweep*. doppler = radial
-  component of (vx, vy), doppler_comp of (vx_comp, vy_comp); azimuth = atan2(y, x) and elevation =
-  atan2(z, hypot(x, y)) in the sensor frame (0 for real nuScenes, a 2-D sensor); t = sweep time.
-* ``sensors``: the radar channels (RADAR_FRONT, _FRONT_LEFT, _FRONT_RIGHT, _BACK_LEFT, _BACK_RIGHT, then
-  any other radar channel in table order) and LIDAR_TOP; poses from the scene's ego_pose records.
-
-Bad records. Every record the scene uses (its scene, samples, sample_data of radar and LiDAR
-channels, their ego_pose, calibrated_sensor and sensor, the annotations of its samples with their
-prev / next neighbours, instances and categories) is checked once on open against
-:data:`core.sources.nuscenes_tables.SCHEMA`; records of other scenes are not read. What the official
-devkit (1.2.0, checked) does with each problem, and what happens here:
-
-* missing key (``rotation`` of an ego_pose, ``size`` of an annotation, ``timestamp``, ``channel``, ...):
-  the devkit raises a bare KeyError; here a DataError naming the table file, the record's token and
-  the key. Optional here: ``num_lidar_pts`` / ``num_radar_pts`` (-1 = unknown), ``is_key_frame``
-  (false), a scene's ``name`` (its token).
-* wrong type (a string translation, a float timestamp, a non-string token or filename): devkit
-  TypeErrors or silent garbage; here a DataError (file, token, key, what was expected).
-* NaN / inf in a translation, size or rotation: the devkit's eval refuses them in annotations (an
-  AssertionError) and passes them through ego poses and extrinsics (NaN points and boxes); here a
-  DataError for all of them. Huge values (|translation| > 1e7 m, sizes outside (0, 1000] m,
-  |timestamp| >= 2**53 us) likewise: they would overflow float32 frames.
-* zero quaternion: the devkit builds a zero rotation matrix for an annotation (yaw 0, silently) and
-  raises ZeroDivisionError for an ego pose; here a DataError. A non-unit quaternion is normalised
-  by the devkit; here it is accepted (and normalised) when its norm is within 1e-3 of 1 (rounding
-  in a writer) and a DataError beyond (a broken record, not rounding).
-* dangling token, duplicate token, a table that is not a list, bad JSON or bytes that are not UTF-8:
-  DataError on open (:class:`~core.sources.nuscenes_tables.Tables`).
-* skipped, as the devkit does: sample_data of camera channels, annotations of categories outside the
-  three classes (the devkit's detection eval drops them too) — not problems, nothing is reported.
-* a bad point file (missing, truncated, wrong header, NaN / inf or out-of-range values): the devkit
-  raises or returns NaN points; here the sweep is skipped with a :class:`SkippedSweepWarning` (a
-  :class:`core.errors.SkippedRecordWarning`) that counts how many were skipped so far
-  (``on_bad_sweep="raise"`` raises the DataError instead); a bad LiDAR file gives an empty sweep the
-  same way. Nothing non-finite reaches a frame, a box or the radar.
-"""
+"""One nuScenes scene as a :class:`core.types.Sequence` (what it holds is described in :mod:`core.sources.nuscenes`)."""
 
 from __future__ import annotations
 
@@ -65,13 +13,12 @@ import numpy as np
 
 from core import geometry
 from core.errors import DataError, SkippedSweepWarning
-from core.sources import pcd
-from core.sources.nuscenes_tables import TABLES, Tables
+from core.sources.nuscenes import pcd
+from core.sources.nuscenes.tables import Tables
 from core.sources.poses import PoseTrack, transform_points
-from core.types import Boxes, Frame, LidarSweep, RadarPoints, Sequence, SensorInfo
+from core.types import Boxes, Frame, LidarSweep, RadarPoints, SensorInfo, Sequence
 
-__all__ = ["load", "scenes", "write", "NuScenesSequence", "CATEGORY_TO_CLASS", "RADAR_CHANNELS",
-           "SkippedSweepWarning", "TABLES"]
+__all__ = ["load", "scenes", "NuScenesSequence", "CATEGORY_TO_CLASS", "RADAR_CHANNELS", "LIDAR_CHANNEL"]
 
 RADAR_CHANNELS: tuple[str, ...] = ("RADAR_FRONT", "RADAR_FRONT_LEFT", "RADAR_FRONT_RIGHT", "RADAR_BACK_LEFT",
                                    "RADAR_BACK_RIGHT")
@@ -171,20 +118,37 @@ class NuScenesSequence(Sequence):
                         f"{' ...' if len(names) > 12 else ''})", path=self.db.path("scene"))
 
     def _index_scene(self) -> None:
-        db = self.db
-        # foreign keys are checked on open (Tables); every other key used is checked here, per record used
-        sample_recs = [s for s in db.rows["sample"] if s["scene_token"] == self.scene_token]
+        """Index the scene's samples, radar and LiDAR channels, ego poses and annotations (tables only)."""
+        sample_recs = [s for s in self.db.rows["sample"] if s["scene_token"] == self.scene_token]
         if not sample_recs:
-            raise DataError(f"scene {self.name!r} has no samples", path=db.path("sample"))
-        db.check("sample", sample_recs)
-        samples = {s["token"] for s in sample_recs}
-        self._samples = samples
-        calib = db.by_token["calibrated_sensor"]
-        sensor = db.by_token["sensor"]
+            raise DataError(f"scene {self.name!r} has no samples", path=self.db.path("sample"))
+        self.db.check("sample", sample_recs)
+        self._samples = {s["token"] for s in sample_recs}
+        by_channel, modality = self._records_by_channel()
+        radar_names = [c for c in RADAR_CHANNELS if c in by_channel]
+        radar_names += [s.get("channel") for s in self.db.rows["sensor"] if s.get("modality") == "radar"
+                        and s.get("channel") in by_channel and s.get("channel") not in radar_names]
+        if LIDAR_CHANNEL not in by_channel:
+            lidars = [c for c, m in modality.items() if m == "lidar"]
+            if not lidars:
+                raise DataError(f"scene {self.name!r} has no LiDAR sample_data (frames are LiDAR times)",
+                                path=self.db.path("sample_data"))
+            lidar_name = lidars[0]
+        else:
+            lidar_name = LIDAR_CHANNEL
+        self._index_channels(radar_names, lidar_name, by_channel)
+        self._index_annotations()
+
+    def _records_by_channel(self) -> tuple[dict[str, list[dict[str, Any]]], dict[str, str]]:
+        """The scene's radar and LiDAR sample_data by channel (each record used is checked), channel -> modality.
+
+        Foreign keys are checked on open (Tables); every other key used is checked here, per record used."""
+        db = self.db
+        calib, sensor = db.by_token["calibrated_sensor"], db.by_token["sensor"]
         by_channel: dict[str, list[dict[str, Any]]] = {}
         modality: dict[str, str] = {}
         for sd in db.rows["sample_data"]:
-            if sd["sample_token"] not in samples:
+            if sd["sample_token"] not in self._samples:
                 continue
             cs = calib[sd["calibrated_sensor_token"]]
             sen = sensor[cs["sensor_token"]]
@@ -199,18 +163,12 @@ class NuScenesSequence(Sequence):
             db.check("calibrated_sensor", [cs])
             db.check("ego_pose", [db.by_token["ego_pose"][sd["ego_pose_token"]]])
             by_channel.setdefault(ch, []).append(sd)
-        radar_names = [c for c in RADAR_CHANNELS if c in by_channel]
-        radar_names += [s.get("channel") for s in db.rows["sensor"] if s.get("modality") == "radar"
-                        and s.get("channel") in by_channel and s.get("channel") not in radar_names]
-        if LIDAR_CHANNEL not in by_channel:
-            lidars = [c for c, m in modality.items() if m == "lidar"]
-            if not lidars:
-                raise DataError(f"scene {self.name!r} has no LiDAR sample_data (frames are LiDAR times)",
-                                path=db.path("sample_data"))
-            lidar_name = lidars[0]
-        else:
-            lidar_name = LIDAR_CHANNEL
+        return by_channel, modality
 
+    def _index_channels(self, radar_names: list[str], lidar_name: str,
+                        by_channel: dict[str, list[dict[str, Any]]]) -> None:
+        db = self.db
+        calib = db.by_token["calibrated_sensor"]
         self._channels: list[_Channel] = []
         sensors: list[SensorInfo] = []
         for i, ch in enumerate(radar_names + [lidar_name]):
@@ -232,7 +190,6 @@ class NuScenesSequence(Sequence):
         self.times = self._lidar.times_us.astype(np.float64) / 1e6
         self.is_key_frame = self._lidar.key.copy()
         self.sample_tokens = list(self._lidar.sample_tokens)
-
         # ego trajectory: every ego_pose of the indexed records, unique by time
         t_all = np.concatenate([c.times_us for c in self._channels])
         P_all = np.concatenate([c.ego_pose for c in self._channels])
@@ -240,9 +197,11 @@ class NuScenesSequence(Sequence):
         self.pose_times = t_u.astype(np.float64) / 1e6
         self.pose_matrices = P_all[first]
 
-        # annotations by sample; instance row numbers as track ids
+    def _index_annotations(self) -> None:
+        """Annotations by sample (with what the box velocity reads of their neighbours); instance rows as track ids."""
+        db = self.db
         self._ann_by_sample: dict[str, list[dict[str, Any]]] = {}
-        anns = [a for a in db.rows["sample_annotation"] if a["sample_token"] in samples]
+        anns = [a for a in db.rows["sample_annotation"] if a["sample_token"] in self._samples]
         db.check("sample_annotation", anns)
         sa = db.by_token["sample_annotation"]
         neighbours = [sa[a[k]] for a in anns for k in ("prev", "next") if a[k]]  # used by the box velocity
@@ -413,9 +372,3 @@ class NuScenesSequence(Sequence):
         """Indices of the frames that are nuScenes key frames (have annotations)."""
         return np.flatnonzero(self.is_key_frame)
 
-
-def write(seq: Sequence, dataroot: str | Path, version: str = "v1.0-mini", **kw: Any) -> str:
-    """Export a Sequence as a nuScenes-format scene (see :mod:`core.sources.nuscenes_writer`); returns its name."""
-    from core.sources.nuscenes_writer import write as _write
-
-    return _write(seq, dataroot, version, **kw)

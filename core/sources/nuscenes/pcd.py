@@ -15,16 +15,17 @@ reader then skips that sweep with a reported warning), never returned with non-f
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
 from core.errors import DataError
+from core.fsio import atomic_write
+from core.sources.bounds import BOUNDS
 
 __all__ = ["RADAR_FIELDS", "RADAR_DTYPE", "read_radar_pcd", "write_radar_pcd", "radar_header",
            "read_lidar_bin", "write_lidar_bin", "LIDAR_COLUMNS", "devkit_filter_mask",
-           "read_radar_pcd_naive"]
+           "read_radar_pcd_naive", "BOUNDS"]
 
 # name, SIZE, TYPE as nuScenes writes them (v1.0, Continental ARS408-21).
 _SPEC: tuple[tuple[str, int, str], ...] = (
@@ -42,13 +43,6 @@ assert RADAR_DTYPE.itemsize == 43
 LIDAR_COLUMNS: tuple[str, ...] = ("x", "y", "z", "intensity", "ring")
 _MAX_HEADER = 4096
 
-# field -> (low, high), inclusive: the physical range a value must lie in (NaN / inf never do).
-BOUNDS: dict[str, tuple[float, float]] = {
-    "x": (-1e4, 1e4), "y": (-1e4, 1e4), "z": (-1e4, 1e4),                          # m
-    "rcs": (-1e3, 1e3),                                                             # dBsm
-    "vx": (-1e3, 1e3), "vy": (-1e3, 1e3), "vx_comp": (-1e3, 1e3), "vy_comp": (-1e3, 1e3),  # m/s
-    "intensity": (-1e6, 1e6), "ring": (-1, 32767),
-}
 
 
 def _check_values(path: Path, columns: dict[str, np.ndarray], what: str) -> None:
@@ -183,21 +177,18 @@ def read_radar_pcd_naive(path: str | Path) -> list[tuple]:
     return [fmt.unpack_from(blob, offset + i * 43) for i in range(n)]
 
 
-def write_radar_pcd(path: str | Path, points: np.ndarray) -> None:
+def write_radar_pcd(path: str | Path, points: np.ndarray, *, fsync: bool = True) -> None:
     """Write a structured array (fields of :data:`RADAR_FIELDS`, any order/extra ignored) as a radar PCD,
-    with one spare byte after the last record as nuScenes files have (the devkit's reader needs it)."""
+    with one spare byte after the last record as nuScenes files have (the devkit's reader needs it).
+
+    Atomic (:func:`core.fsio.atomic_write`; ``fsync`` as there)."""
     path = Path(path)
     rec = np.zeros(len(points), dtype=RADAR_DTYPE)
     for name in RADAR_FIELDS:
         if name in (points.dtype.names or ()):
             rec[name] = points[name]
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(radar_header(len(rec)))
-        f.write(rec.tobytes())
-        f.write(b"\x00")
-    os.replace(tmp, path)
+    atomic_write(path, radar_header(len(rec)) + rec.tobytes() + b"\x00", fsync=fsync)
 
 
 def devkit_filter_mask(points: np.ndarray, *, invalid_states=(0,), dynprop_states=range(7),
@@ -224,14 +215,15 @@ def read_lidar_bin(path: str | Path, *, check_finite: bool = True) -> np.ndarray
     return arr
 
 
-def write_lidar_bin(path: str | Path, xyz: np.ndarray, intensity: np.ndarray, ring: np.ndarray) -> None:
-    """Write (N,3) sensor-frame points, intensity and ring as nuScenes ``.pcd.bin`` (5 float32 each)."""
+def write_lidar_bin(path: str | Path, xyz: np.ndarray, intensity: np.ndarray, ring: np.ndarray, *,
+                    fsync: bool = True) -> None:
+    """Write (N,3) sensor-frame points, intensity and ring as nuScenes ``.pcd.bin`` (5 float32 each).
+
+    Atomic (:func:`core.fsio.atomic_write`; ``fsync`` as there)."""
     path = Path(path)
     arr = np.empty((len(xyz), 5), dtype="<f4")
     arr[:, :3] = xyz
     arr[:, 3] = intensity
     arr[:, 4] = ring
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(arr.tobytes())
-    os.replace(tmp, path)
+    atomic_write(path, arr.tobytes(), fsync=fsync)
