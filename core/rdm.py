@@ -29,7 +29,7 @@ import numpy as np
 from core.config import Grid
 from core.errors import DataError
 
-__all__ = ["RadialDistanceMap", "radial_distance_map", "rdm_reference"]
+__all__ = ["RadialDistanceMap", "radial_distance_map"]
 
 
 def _pixels_along(grid: Grid, ang: np.ndarray, ref_xy: tuple[float, float], step: float, n_steps: int
@@ -153,31 +153,3 @@ def radial_distance_map(p_occ, grid: Grid, threshold: float = 0.5, n_angles: int
                         ref_xy: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """One-call form using the cached table."""
     return RadialDistanceMap.cached(grid, n_angles, ref_xy)(p_occ, threshold)
-
-
-def rdm_reference(p_occ: np.ndarray, grid: Grid, threshold: float = 0.5, n_angles: int = 720,
-                  ref_xy: tuple[float, float] = (0.0, 0.0), bin_m: float | None = None,
-                  oversample: int = 8) -> np.ndarray:
-    """Plain per-ray Python loop (the benchmark's and tests' reference): march sample by sample
-    until the pixel under the sample reaches the threshold or the ray leaves the grid."""
-    p = np.asarray(p_occ)
-    n = grid.size_px
-    E, res = grid.extent_m, grid.res
-    step = (grid.res if bin_m is None else float(bin_m)) / oversample
-    out = np.zeros(n_angles, np.float32)
-    for k in range(n_angles):
-        a = 2.0 * np.pi * k / n_angles
-        ca, sa = np.cos(a), np.sin(a)
-        j = 0
-        while True:
-            r = j * step
-            x, y = ref_xy[0] + ca * r, ref_xy[1] + sa * r
-            c, rr = int(np.floor((x + E) / res)), int(np.floor((E - y) / res))
-            if not (0 <= c < n and 0 <= rr < n):
-                out[k] = max(j - 1, 0) * step
-                break
-            if p[rr, c] >= threshold:
-                out[k] = j * step
-                break
-            j += 1
-    return out

@@ -2,11 +2,13 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from core.bench.references import rdm_reference
 from core.config import Grid
 from core.errors import DataError
-from core.rdm import RadialDistanceMap, radial_distance_map, rdm_reference
+from core.rdm import RadialDistanceMap, radial_distance_map
 
 
 def _centres(grid):

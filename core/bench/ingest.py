@@ -71,7 +71,7 @@ def _table_counts(root: Path, version: str) -> dict[str, int]:
 
 def _naive_key_frame(root: Path, files: list[str], lidar_file: str, rig_from_lidar: np.ndarray) -> int:
     """Reference: struct.unpack per radar record, per-point Python transform of the LiDAR."""
-    from core.sources.nuscenes.pcd import read_radar_pcd_naive
+    from core.bench.references import read_radar_pcd_naive
 
     n = 0
     for f in files:

@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from core import geometry
-from core.bench.common import matmul_gflops, print_table, time_fn, write_json, run_standalone
+from core.bench.common import matmul_gflops, print_table, run_standalone, time_fn, write_json
 from core.config import AccumConfig, FeatureNorm, FreespaceConfig, Grid, LabelConfig
 from core.types import Boxes, Frame, LidarSweep, MemorySequence, RadarPoints, SensorInfo
 
@@ -106,21 +106,6 @@ def make_lidar_sweep(beams: int = 128, *, n_azimuth: int = 1800, seed: int = 0, 
     return LidarSweep(xyz=p, intensity=rng.uniform(0, 1, len(p)), ring=r, t=0.0)
 
 
-# ----------------------------------------------------------------------------------- references
-def accumulate_reference(seq, index: int, cfg: AccumConfig) -> RadarPoints:
-    """Plain version: one 4x4 product per detection in a Python loop."""
-    t = float(seq.times[index])
-    pts = seq.radar_between(t - cfg.window_s, t)
-    T = geometry.se3_inv(seq.pose_at(t))
-    xyz = np.empty((len(pts), 3), np.float32)
-    for i in range(len(pts)):
-        xyz[i] = (T @ np.append(pts.xyz[i].astype(np.float64), 1.0))[:3]
-    out = pts.select(slice(None))
-    out.xyz = xyz
-    out.age = (t - pts.t).astype(np.float32)
-    return out.select(out.rcs >= cfg.rcs_min_dbsm)
-
-
 def _p_occ_map(grid: Grid, seed: int = 0) -> np.ndarray:
     """A plausible occupancy probability map: free road area of irregular radius, noisy."""
     rng = np.random.default_rng(seed)
@@ -147,10 +132,17 @@ def _row(stage: str, n, fast, ref=None, scale: float = 1.0, **extra) -> dict:
 
 def run_benchmark(sizes=(2000, 10000, 50000), repeats: int = 20, ref_repeats: int = 5, synthetic: bool = True,
                   beams=(32, 128)) -> dict:
-    from core.labels.freespace import freespace_reference, freespace_target, ray_profile
-    from core.labels.propagate import count_in_boxes_reference, propagate
-    from core.preprocess import accumulate, rasterize, rasterize_reference
-    from core.rdm import RadialDistanceMap, rdm_reference
+    from core.bench.references import (
+        accumulate_reference,
+        count_in_boxes_reference,
+        freespace_reference,
+        rasterize_reference,
+        rdm_reference,
+    )
+    from core.labels.freespace import freespace_target, ray_profile
+    from core.labels.propagate import propagate
+    from core.preprocess import accumulate, rasterize
+    from core.rdm import RadialDistanceMap
 
     grid, norm = Grid(), FeatureNorm()
     head = grid.scaled(2)

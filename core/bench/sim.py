@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from core import geometry
-from core.bench.common import matmul_gflops, print_table, time_fn, write_json, run_standalone
+from core.bench.common import matmul_gflops, print_table, run_standalone, time_fn, write_json
 
 
 def _generate(scenario: str, rig: str, beams: int, duration: float) -> dict:
@@ -71,7 +71,8 @@ def _sweep_timing(beams: int, repeats: int) -> tuple[dict, object]:
 
 def _caster_vs_reference(seq, repeats: int) -> dict:
     """Same rays for both: a 360-degree grid of 8 beams x 180 columns against the boxes near the ego."""
-    from core.sources.synthetic.raycast import cast_grid, cast_reference, grid_dirs
+    from core.bench.references import cast_reference
+    from core.sources.synthetic.raycast import cast_grid, grid_dirs
 
     w = seq.world
     t = float(seq.times[0])

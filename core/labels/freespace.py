@@ -46,7 +46,7 @@ from core.labels.propagate import valid_boxes
 from core.types import Boxes, LidarSweep
 
 __all__ = ["FREE", "OCCUPIED", "UNOBSERVED", "PARTIAL", "freespace_target", "polygon_mask", "box_mask",
-           "ray_profile", "freespace_reference"]
+           "ray_profile"]
 
 FREE, OCCUPIED, UNOBSERVED, PARTIAL = 0, 1, 2, 3
 
@@ -246,33 +246,3 @@ def freespace_target(lidar: LidarSweep, boxes: Boxes | None, grid: Grid, cfg: Fr
         state[((state == UNOBSERVED) | (state == PARTIAL)) & inside & within & ~boxed] = FREE
     state[boxed] = OCCUPIED
     return state
-
-
-def freespace_reference(lidar: LidarSweep, grid: Grid, cfg: FreespaceConfig = FreespaceConfig(),
-                        max_points: int | None = None) -> np.ndarray:
-    """Plain per-point ray marching (Python loop; the benchmark's reference, not for production).
-
-    For every obstacle point (the first ``max_points`` only), march from the origin to it in half-cell
-    steps marking cells free, then mark its cell occupied. Returns uint8 (H,W) with 0 free,
-    1 occupied, 2 never touched. Slow by design.
-    """
-    n = grid.size_px
-    out = np.full((n, n), UNOBSERVED, np.uint8)
-    prof = ray_profile(lidar, cfg)
-    pts = lidar.xyz[prof["obstacle"], :2].astype(np.float64)
-    if max_points is not None:
-        pts = pts[:max_points]
-    step = grid.res / 2
-    for x, y in pts:
-        d = float(np.hypot(x, y))
-        k = int(d / step)
-        for i in range(k):
-            u = i * step / d
-            r, c = grid.xy_to_rc(x * u, y * u)
-            r, c = int(r), int(c)
-            if 0 <= r < n and 0 <= c < n and out[r, c] != OCCUPIED:
-                out[r, c] = FREE
-        r, c = grid.xy_to_rc(x, y)
-        if 0 <= r < n and 0 <= c < n:
-            out[int(r), int(c)] = OCCUPIED
-    return out

@@ -30,7 +30,7 @@ from core.config import LabelConfig
 from core.errors import DataError
 from core.types import Boxes
 
-__all__ = ["Reason", "Propagation", "propagate", "move_boxes", "count_in_boxes", "count_in_boxes_reference",
+__all__ = ["Reason", "Propagation", "propagate", "move_boxes", "count_in_boxes",
            "closest_label_frame", "labels_for", "valid_boxes"]
 
 
@@ -175,17 +175,6 @@ def count_in_boxes(xy: np.ndarray, center: np.ndarray, size: np.ndarray, yaw: np
     ly = -sn * d[:, 0] + c * d[:, 1]
     inside = (np.abs(lx) <= half[box_of_pair, 0]) & (np.abs(ly) <= half[box_of_pair, 1])
     return np.bincount(box_of_pair[inside], minlength=m).astype(np.int64)
-
-
-def count_in_boxes_reference(xy: np.ndarray, center: np.ndarray, size: np.ndarray, yaw: np.ndarray,
-                             margin: float = 0.0) -> np.ndarray:
-    """Dense brute force: the full (M, N) membership matrix of core.geometry.points_in_boxes, summed."""
-    from core.geometry import points_in_boxes
-
-    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    xy = xy[np.isfinite(xy).all(1)]
-    pts = np.concatenate([xy, np.zeros((len(xy), 1))], 1)
-    return points_in_boxes(pts, center, size, yaw, use_z=False, margin=margin).sum(1)
 
 
 def propagate(boxes: Boxes, points, cfg: LabelConfig = LabelConfig(), dt: float = 0.0) -> Propagation:

@@ -25,7 +25,7 @@ from core.config import FeatureNorm, Grid
 from core.errors import DataError
 from core.types import RadarPoints
 
-__all__ = ["CHANNELS", "pixel_index", "normalized_features", "rasterize", "rasterize_reference"]
+__all__ = ["CHANNELS", "pixel_index", "normalized_features", "rasterize"]
 
 CHANNELS: tuple[str, ...] = ("doppler", "elevation", "rcs", "azimuth", "age")
 
@@ -113,21 +113,3 @@ def rasterize(points: RadarPoints, grid: Grid, norm: FeatureNorm = FeatureNorm()
             out[:, uniq] = sums / cnt
             count[uniq] = cnt
     return out.reshape(5, n, n), count.reshape(n, n)
-
-
-def rasterize_reference(points: RadarPoints, grid: Grid, norm: FeatureNorm = FeatureNorm(),
-                        doppler: Literal["comp", "raw"] = "comp") -> tuple[np.ndarray, np.ndarray]:
-    """The same result with ``np.add.at`` (the plain scatter the benchmark compares against)."""
-    _check(points, doppler)
-    n = grid.size_px
-    sums = np.zeros((5, n * n), dtype=np.float64)
-    count = np.zeros(n * n, dtype=np.int64)
-    if len(points.xyz):
-        flat, valid = pixel_index(points.xyz[:, :2], grid)
-        feats = normalized_features(points, norm, doppler)[:, valid]
-        flat = flat[valid]
-        np.add.at(count, flat, 1)
-        for k in range(5):
-            np.add.at(sums[k], flat, feats[k])
-    mean = np.divide(sums, count, out=np.zeros_like(sums), where=count > 0)
-    return mean.astype(np.float32).reshape(5, n, n), count.astype(np.int32).reshape(n, n)

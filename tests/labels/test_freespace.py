@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from core.bench.preprocess import make_lidar_sweep
+from core.bench.references import freespace_reference
 from core.config import FreespaceConfig, Grid
 from core.errors import DataError
 from core.labels import FREE, OCCUPIED, PARTIAL, UNOBSERVED, freespace_target, polygon_mask
-from core.labels.freespace import freespace_reference
 from core.types import Boxes, LidarSweep
 
 GRID = Grid(size_px=160, extent_m=40.0)  # 0.5 m cells like the paper's free-space head

@@ -4,11 +4,13 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from core.bench.references import rasterize_reference
 from core.config import FeatureNorm, Grid
 from core.errors import DataError
-from core.preprocess import rasterize, rasterize_reference
+from core.preprocess import rasterize
 from core.types import RadarPoints
 
 NORM = FeatureNorm()

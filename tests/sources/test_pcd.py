@@ -5,6 +5,7 @@ import struct
 import numpy as np
 import pytest
 
+from core.bench.references import read_radar_pcd_naive
 from core.errors import DataError
 from core.sources.nuscenes import pcd
 
@@ -138,5 +139,5 @@ def test_naive_reference_parser_agrees(tmp_path):
     p = tmp_path / "a.pcd"
     p.write_bytes(header(2) + rec(1.5, 2.5, rcs=3.0, vx=4.0) + rec(5, 6) + b"\x00")
     fast = pcd.read_radar_pcd(p)
-    slow = pcd.read_radar_pcd_naive(p)
+    slow = read_radar_pcd_naive(p)
     assert [tuple(r) for r in fast.tolist()] == slow

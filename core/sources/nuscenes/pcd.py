@@ -24,8 +24,7 @@ from core.fsio import atomic_write
 from core.sources.bounds import BOUNDS
 
 __all__ = ["RADAR_FIELDS", "RADAR_DTYPE", "read_radar_pcd", "write_radar_pcd", "radar_header",
-           "read_lidar_bin", "write_lidar_bin", "LIDAR_COLUMNS", "devkit_filter_mask",
-           "read_radar_pcd_naive", "BOUNDS"]
+           "read_lidar_bin", "write_lidar_bin", "LIDAR_COLUMNS", "devkit_filter_mask", "BOUNDS"]
 
 # name, SIZE, TYPE as nuScenes writes them (v1.0, Continental ARS408-21).
 _SPEC: tuple[tuple[str, int, str], ...] = (
@@ -164,17 +163,6 @@ def read_radar_pcd(path: str | Path, *, check_finite: bool = True) -> np.ndarray
         _check_values(path, {f: arr[f] for f in ("x", "y", "z", "rcs", "vx", "vy", "vx_comp", "vy_comp")},
                       "points")
     return arr
-
-
-def read_radar_pcd_naive(path: str | Path) -> list[tuple]:
-    """Reference parser for benchmarks: per-record ``struct.unpack`` (what a first attempt looks like)."""
-    import struct
-
-    blob = Path(path).read_bytes()
-    header, offset = _split_header(Path(path), blob)
-    n = int(header["POINTS"][0])
-    fmt = struct.Struct("<fffbhfffffbbbbbbbb")
-    return [fmt.unpack_from(blob, offset + i * 43) for i in range(n)]
 
 
 def write_radar_pcd(path: str | Path, points: np.ndarray, *, fsync: bool = True) -> None:

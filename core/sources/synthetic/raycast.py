@@ -5,12 +5,10 @@ sensor origin. Boxes are given in the sensor frame (centre (M,3), rotation senso
 half extents (M,3)). Instead of testing every ray against every box, each box is bounded by its
 azimuth / elevation interval as seen from the sensor, and only the rays inside that window are
 slab-tested (pairs are generated with np.repeat, processed in chunks to bound memory).
-``cast_reference`` is the straightforward per-ray Python loop the benchmark compares against.
+The straightforward per-ray loop it is compared with is :func:`core.bench.references.cast_reference`.
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
@@ -147,28 +145,3 @@ def _rot_z(yaw: np.ndarray) -> np.ndarray:
     R = np.zeros((len(yaw), 3, 3))
     R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
     return R
-
-
-def cast_reference(dirs: np.ndarray, center: np.ndarray, rot: np.ndarray, half: np.ndarray,
-                   max_range: float = 200.0) -> np.ndarray:
-    """Per-ray, per-box Python loop (the benchmark's reference): first hit range per ray (inf: none)."""
-    out = np.full(len(dirs), np.inf)
-    boxes = [(rot[m].T.tolist(), (-rot[m].T @ center[m]).tolist(), half[m].tolist()) for m in range(len(center))]
-    for i, d in enumerate(dirs.tolist()):
-        best = math.inf
-        for Rt, o, h in boxes:
-            tn, tf = -math.inf, math.inf
-            for a in range(3):
-                da = Rt[a][0] * d[0] + Rt[a][1] * d[1] + Rt[a][2] * d[2]
-                if abs(da) < 1e-12:
-                    da = 1e-12
-                t1 = (-h[a] - o[a]) / da
-                t2 = (h[a] - o[a]) / da
-                if t1 > t2:
-                    t1, t2 = t2, t1
-                tn = max(tn, t1)
-                tf = min(tf, t2)
-            if tn <= tf and 1e-3 < tn < max_range and tn < best:
-                best = tn
-        out[i] = best
-    return out
