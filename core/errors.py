@@ -34,3 +34,7 @@ class SkippedRecordWarning(UserWarning):
 
 class SkippedSweepWarning(SkippedRecordWarning):
     """A radar or LiDAR sweep could not be read and was left out."""
+
+
+class OldFormatWarning(UserWarning):
+    """A file was read whose format id is the older name of a current format; it is read as that format."""

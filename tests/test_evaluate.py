@@ -12,7 +12,7 @@ from core.config import Config, Grid, ModelConfig
 from core.errors import DataError, SkippedRecordWarning, SkippedSweepWarning
 from core.fsio import OWNED_MARKER
 from core.model import NVRadarNet, save_checkpoint
-from core.sources.fake import tiny_sequence
+from core.sources.synthetic.tiny import tiny_sequence
 from core.types import MemorySequence, SequenceView
 from radarviz.cli import main as cli
 

@@ -12,7 +12,7 @@ from core.config import Config, Grid, ModelConfig
 from core.errors import DataError
 from core.export import check_onnx, correlation, export_onnx, onnx_int8, quantize_int8, _ort_session
 from core.model import NVRadarNet, save_checkpoint
-from core.sources.fake import tiny_sequence
+from core.sources.synthetic.tiny import tiny_sequence
 from radarviz.cli import main as cli
 
 CFG = Config(grid=Grid(size_px=64, extent_m=32.0), model=ModelConfig(width=0.25, input_size=64))

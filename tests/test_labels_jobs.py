@@ -13,7 +13,7 @@ from core.errors import DataError
 from core.labels.propagate import Reason, propagate
 from core.labels.targets import make_targets
 from core.sources import open_source, parse_spec
-from core.sources.relabel import load_corrected_labels, with_labels
+from core.sources.relabel import FORMAT_ID, load_corrected_labels, with_labels
 from radarviz import cli, jobs
 from radarviz.commands import export_labels as ex
 from radarviz.journal import LabelStore
@@ -166,22 +166,22 @@ def _write(p: Path, obj) -> Path:
 
 @pytest.mark.parametrize("doc, match", [
     ("{", "bad.json: not valid JSON"),
-    ({"format": "other"}, "not a radarviz-labels/1 file"),
-    ({"format": "radarviz-labels/1", "frames": {}}, "'frames' must be a list"),
-    ({"format": "radarviz-labels/1", "frames": [{"boxes": []}]}, r"frames\[0\]: 'index' must be"),
-    ({"format": "radarviz-labels/1", "frames": [{"index": 1, "boxes": []}, {"index": 1, "boxes": []}]},
+    ({"format": "other"}, "not a radarviz-label-corrections/1 file"),
+    ({"format": FORMAT_ID, "frames": {}}, "'frames' must be a list"),
+    ({"format": FORMAT_ID, "frames": [{"boxes": []}]}, r"frames\[0\]: 'index' must be"),
+    ({"format": FORMAT_ID, "frames": [{"index": 1, "boxes": []}, {"index": 1, "boxes": []}]},
      "listed twice"),
-    ({"format": "radarviz-labels/1", "frames": [{"index": 0}]}, "missing key 'boxes'"),
-    ({"format": "radarviz-labels/1", "frames": [{"index": 0, "boxes": [{"center": [0, 0, 0], "yaw": 0,
+    ({"format": FORMAT_ID, "frames": [{"index": 0}]}, "missing key 'boxes'"),
+    ({"format": FORMAT_ID, "frames": [{"index": 0, "boxes": [{"center": [0, 0, 0], "yaw": 0,
                                                                          "label": "car"}]}]},
      r"boxes\[0\]: missing key 'size'"),
-    ({"format": "radarviz-labels/1", "frames": [{"index": 0, "boxes": [{"center": [0, 0, 0], "size": [1, 1, 1],
+    ({"format": FORMAT_ID, "frames": [{"index": 0, "boxes": [{"center": [0, 0, 0], "size": [1, 1, 1],
                                                                          "yaw": 0, "label": "car"}]}]},
      "label 'car' is not one of"),
-    ({"format": "radarviz-labels/1", "frames": [{"index": 0, "boxes": [{"center": [0, 0], "size": [1, 1, 1],
+    ({"format": FORMAT_ID, "frames": [{"index": 0, "boxes": [{"center": [0, 0], "size": [1, 1, 1],
                                                                          "yaw": 0, "label_id": 0}]}]},
      "'center' must be 3 numbers"),
-    ({"format": "radarviz-labels/1", "frames": [{"index": 0, "boxes": [{"center": [0, 0, 0], "size": [1, 1, 1],
+    ({"format": FORMAT_ID, "frames": [{"index": 0, "boxes": [{"center": [0, 0, 0], "size": [1, 1, 1],
                                                                          "yaw": 0, "label_id": 0,
                                                                          "ignore": "yes"}]}]},
      "'ignore' must be true or false"),

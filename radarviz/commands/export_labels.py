@@ -2,7 +2,7 @@
 
 The labels are the source's labels with the session's journal (labels.journal) applied.
 
-``--format json``: our ``radarviz-labels/1`` schema, documented once in ``core.sources.relabel``
+``--format json``: our ``radarviz-label-corrections/1`` schema, documented once in ``core.sources.relabel``
 (which reads it back for ``train --labels`` / ``eval --labels``). ``ignore`` = kept out of training
 and evaluation; ``edited`` = touched by an edit.
 
@@ -33,8 +33,8 @@ import numpy as np
 from core import geometry
 from core.errors import DataError
 from core.fsio import atomic_dir, atomic_write, check_replaceable
-from core.sources.relabel import FORMAT_ID, load_corrected_labels
-from core.types import CLASS_NAMES, Boxes
+from core.sources.relabel import FrameCorrection, corrections_doc, is_corrections_doc, load_corrected_labels
+from core.types import Boxes
 
 NUSCENES_CATEGORY = {0: "vehicle.car", 1: "human.pedestrian.adult", 2: "vehicle.bicycle"}
 
@@ -83,26 +83,16 @@ def _edited_keys(store) -> set[str]:
 
 
 def to_json_doc(session_name: str, seq, store) -> dict[str, Any]:
+    """The session's corrections as a radarviz-label-corrections/1 document (core.sources.relabel)."""
     edited = _edited_keys(store)
     edited_tracks = {e.track for e in store.model.applied if e.scope == "track"}
-    frames, deleted = [], []
-    for i, t, T, cur in corrected_frames(seq, store):
-        b = cur.boxes
-        boxes = []
-        for j, key in enumerate(cur.keys):
-            boxes.append({
-                "key": key, "center": [float(v) for v in b.center[j]], "size": [float(v) for v in b.size[j]],
-                "yaw": float(b.yaw[j]), "label": CLASS_NAMES[int(b.label[j])], "label_id": int(b.label[j]),
-                "track_id": int(b.track_id[j]), "velocity": [float(v) for v in b.velocity[j]],
-                "ignore": bool(b.ignore[j]),
-                "edited": key in edited or int(b.track_id[j]) in edited_tracks,
-                "num_lidar_pts": int(b.num_lidar_pts[j]), "num_radar_pts": int(b.num_radar_pts[j]),
-            })
-        frames.append({"index": i, "t": t, "world_from_rig": T.tolist(), "boxes": boxes})
-        deleted.extend(cur.deleted)
-    return {"format": FORMAT_ID, "session": session_name, "sequence": getattr(seq, "name", ""),
-            "classes": list(CLASS_NAMES), "frames": frames, "deleted": deleted,
-            "journal_warnings": list(store.warnings)}
+    done = corrected_frames(seq, store)
+    frames = [FrameCorrection(i, t, T, cur.boxes, list(cur.keys),
+                              [k in edited or int(tid) in edited_tracks for k, tid in zip(cur.keys, cur.boxes.track_id)])
+              for i, t, T, cur in done]
+    deleted = [k for _, _, _, cur in done for k in cur.deleted]
+    return corrections_doc(frames, session=session_name, sequence=getattr(seq, "name", ""), deleted=deleted,
+                           journal_warnings=list(store.warnings))
 
 
 def load_labels_json(path: str | Path) -> dict[int, Boxes]:
@@ -186,14 +176,14 @@ def check_finite_labels(seq, store) -> None:
 
 
 def _is_our_file(path: Path, fmt: str) -> bool:
-    """True when ``path`` is a JSON file export-labels wrote: a radarviz-labels/1 document, or a
+    """True when ``path`` is a JSON file export-labels wrote: a radarviz-label-corrections/1 document, or a
     nuScenes-like annotation table whose rows all carry ``radarviz_key``."""
     try:
         doc = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return False
     if isinstance(doc, dict):
-        return doc.get("format") == FORMAT_ID
+        return is_corrections_doc(doc)
     return (isinstance(doc, list) and len(doc) > 0
             and all(isinstance(r, dict) and "radarviz_key" in r for r in doc))
 

@@ -42,7 +42,7 @@ def test_export_json_roundtrip_via_cli(labelled, tmp_path):
     out = tmp_path / "o" / "labels.json"
     assert cli.main(["export-labels", str(d), "--format", "json", "--output", str(out)]) == 0
     doc = json.loads(out.read_text())
-    assert doc["format"] == "radarviz-labels/1"
+    assert doc["format"] == "radarviz-label-corrections/1"
     assert doc["deleted"] == ["f0:b2"]
     f2 = doc["frames"][2]["boxes"]
     assert [b["ignore"] for b in f2] == [False, True, False]

@@ -19,11 +19,11 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
-from hypothesis import strategies as st
+from hypothesis import HealthCheck, Phase, given, settings, strategies as st
 
 from core.errors import DataError, SkippedRecordWarning
-from core.sources import labels_json, rosbag
+from core.sources import rosbag
+from core.sources.labelfiles import bag_sidecar
 from core.sources.ros import messages as ros_msgs
 from core.sources.ros.mapping import open_reader
 from core.sources.synthetic import make_sequence
@@ -92,7 +92,7 @@ def bags(tmp_path_factory) -> _Bags:
         else:
             msgs.append((topic, msgtype, t_ns, raw))
     _rewrite(base / "odometry", msgs, {}, ros1=False, storage="mcap")
-    shutil.copy(labels_json.sidecar_path(out["mcap"][0]), labels_json.sidecar_path(base / "odometry"))
+    shutil.copy(bag_sidecar.sidecar_path(out["mcap"][0]), bag_sidecar.sidecar_path(base / "odometry"))
     out["odometry"] = (base / "odometry", msgs)
     return out
 
@@ -267,9 +267,9 @@ def test_fuzz_bag_messages(bags, fuzz, name, topic, pick, op_pick, k, value, sta
     try:
         dst = case / src.name
         _rewrite(dst, msgs, {j: new_raw}, ros1=ros1, storage=name)
-        side = labels_json.sidecar_path(src)
+        side = bag_sidecar.sidecar_path(src)
         if side.exists():
-            shutil.copy(side, labels_json.sidecar_path(dst))
+            shutil.copy(side, bag_sidecar.sidecar_path(dst))
         fuzz("rosbag", lambda: walk(rosbag.load(dst)))
     finally:
         shutil.rmtree(case)
@@ -283,8 +283,7 @@ def _rewrite(dst: Path, msgs: list[tuple[str, str, int, bytes]], replace: dict[i
 
         writer = W1(dst)
     else:
-        from rosbags.rosbag2 import StoragePlugin
-        from rosbags.rosbag2 import Writer as W2
+        from rosbags.rosbag2 import StoragePlugin, Writer as W2
 
         plugin = StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP
         writer = W2(dst, version=9, storage_plugin=plugin)
@@ -306,7 +305,7 @@ def test_fuzz_label_sidecar(bags, fuzz, op, pick, value):
     try:
         dst = case / src.name
         shutil.copytree(src, dst)
-        text = labels_json.sidecar_path(src).read_text()
+        text = bag_sidecar.sidecar_path(src).read_text()
         doc = json.loads(text)
         frames = [f for f in doc["frames"] if f["boxes"]]
         fr = frames[pick % len(frames)]
@@ -323,7 +322,7 @@ def test_fuzz_label_sidecar(bags, fuzz, op, pick, value):
         out = json.dumps(doc)
         if op == "truncate":
             out = out[: pick % len(out)]
-        labels_json.sidecar_path(dst).write_text(out)
+        bag_sidecar.sidecar_path(dst).write_text(out)
         fuzz("rosbag", lambda: walk(rosbag.load(dst)))
     finally:
         shutil.rmtree(case)

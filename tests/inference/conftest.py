@@ -7,7 +7,7 @@ import torch
 import core.evaluate as ev
 from core.config import Config, Grid, ModelConfig
 from core.model import NVRadarNet
-from core.sources.fake import tiny_sequence
+from core.sources.synthetic.tiny import tiny_sequence
 
 CFG = Config(grid=Grid(size_px=64, extent_m=32.0), model=ModelConfig(width=0.25, input_size=64))
 

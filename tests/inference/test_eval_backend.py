@@ -6,7 +6,7 @@ import pytest
 
 import core.evaluate as ev
 from core.model import save_checkpoint
-from core.sources.fake import tiny_sequence
+from core.sources.synthetic.tiny import tiny_sequence
 from radarviz.cli import main as cli
 from tests.inference.conftest import CFG
 

@@ -6,7 +6,7 @@ from torch.utils.data import DataLoader
 from core.config import Config, Grid, ModelConfig
 from core.data import FrameDataset, collate, prepare_frame
 from core.errors import DataError
-from core.sources.fake import tiny_sequence
+from core.sources.synthetic.tiny import tiny_sequence
 
 CFG = Config(grid=Grid(size_px=128, extent_m=32.0), model=ModelConfig(width=0.125, input_size=128))
 

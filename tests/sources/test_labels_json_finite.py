@@ -1,4 +1,4 @@
-"""The ROS bag label sidecar (core.sources.labels_json): non-finite or non-positive values are a
+"""The ROS bag label sidecar (core.sources.labelfiles.bag_sidecar): non-finite or non-positive values are a
 DataError naming the file and entry, and nothing non-finite is ever written."""
 
 import json
@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 
 from core.errors import DataError
-from core.sources import labels_json
+from core.sources.labelfiles import bag_sidecar
 from core.types import Boxes
 
 BOX = {"center": [1.0, 2.0, 0.5], "size": [4.0, 2.0, 1.5], "yaw": 0.1, "label": "vehicle", "velocity": [1.0, 0.0]}
 
 
 def doc(**box):
-    return {"schema": labels_json.SCHEMA, "frames": [{"t": 1.0, "boxes": [{**BOX, **box}]}]}
+    return {"schema": bag_sidecar.SCHEMA, "frames": [{"t": 1.0, "boxes": [{**BOX, **box}]}]}
 
 
 @pytest.mark.parametrize("box, match", [
@@ -28,7 +28,7 @@ def test_non_finite_box_values_are_refused(tmp_path, box, match):
     p = tmp_path / "drive.labels.json"
     p.write_text(json.dumps(doc(**box)))
     with pytest.raises(DataError, match="drive.labels.json: " + match):
-        labels_json.read(p)
+        bag_sidecar.read(p)
 
 
 def test_non_finite_time_and_bad_tolerance(tmp_path):
@@ -37,21 +37,21 @@ def test_non_finite_time_and_bad_tolerance(tmp_path):
     d["frames"][0]["t"] = float("nan")
     p.write_text(json.dumps(d))
     with pytest.raises(DataError, match=r"frames\[0\].t is not finite"):
-        labels_json.read(p)
+        bag_sidecar.read(p)
     p.write_text(json.dumps({**doc(), "time_tolerance_s": "soon"}))
     with pytest.raises(DataError, match="time_tolerance_s"):
-        labels_json.read(p)
-    p.write_text(json.dumps({"schema": labels_json.SCHEMA, "frames": ["x"]}))
+        bag_sidecar.read(p)
+    p.write_text(json.dumps({"schema": bag_sidecar.SCHEMA, "frames": ["x"]}))
     with pytest.raises(DataError, match=r"frames\[0\] is malformed"):
-        labels_json.read(p)
+        bag_sidecar.read(p)
 
 
 def test_write_refuses_non_finite(tmp_path):
     b = Boxes(center=np.array([[np.nan, 0, 0]]), size=np.ones((1, 3)), yaw=np.zeros(1), label=np.zeros(1, int))
     p = tmp_path / "out.labels.json"
     with pytest.raises(DataError, match="non-finite"):
-        labels_json.write(p, [(1.0, b)])
+        bag_sidecar.write(p, [(1.0, b)])
     assert not p.exists()
     b.center[0, 0] = 3.0
-    labels_json.write(p, [(1.0, b)])
-    assert labels_json.read(p)[2][0][1].center[0, 0] == 3.0
+    bag_sidecar.write(p, [(1.0, b)])
+    assert bag_sidecar.read(p)[2][0][1].center[0, 0] == 3.0

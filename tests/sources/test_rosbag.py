@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from core.errors import DataError
-from core.sources import labels_json, rosbag
-from core.sources.fake import tiny_sequence
+from core.sources import rosbag
+from core.sources.synthetic.tiny import tiny_sequence
+from core.sources.labelfiles import bag_sidecar
 from core.sources.ros import messages as ros_msgs
 from core.sources.ros.pointcloud import from_columns, to_columns
 
@@ -28,7 +29,7 @@ def _sorted(p):
 def test_roundtrip(seq, tmp_path, storage, fmt):
     path = tmp_path / ("drive.bag" if storage == "ros1" else "drive")
     rosbag.write(seq, path, storage, radar_format=fmt)
-    assert labels_json.sidecar_path(path).exists()
+    assert bag_sidecar.sidecar_path(path).exists()
     r = rosbag.load(path)
     assert len(r) == len(seq) and [s.kind for s in r.sensors] == ["radar"] * 5 + ["lidar"]
     assert [s.name for s in r.sensors][:2] == ["radar_front", "radar_front_left"]
@@ -105,7 +106,7 @@ def test_aliases_odometry_yaml_and_world_labels(tmp_path):
     bag = _custom_bag(tmp_path / "drv", [("/odom", ros_msgs.ODOMETRY, odo), ("/sensors/radar_a", ros_msgs.POINTCLOUD2, radar)])
     (tmp_path / "cfg").mkdir()
     (tmp_path / "cfg" / "ext.yaml").write_text("radar_a:\n  translation: [2.0, 0.0, 0.5]\n  rpy_deg: [0, 0, 90]\n")
-    labels_json.write(tmp_path / "cfg" / "lab.json", [(1.1, _box_world())], frame_id="odom", time_tolerance_s=0.06)
+    bag_sidecar.write(tmp_path / "cfg" / "lab.json", [(1.1, _box_world())], frame_id="odom", time_tolerance_s=0.06)
     (tmp_path / "cfg" / "m.toml").write_text(
         '[radar]\ntopics = ["/sensors/radar_a"]\n[ego]\nsource = "odometry"\nodometry_topic = "/odom"\n'
         '[extrinsics]\nsource = "yaml"\nfile = "ext.yaml"\n[labels]\nfile = "lab.json"\n')
@@ -244,15 +245,15 @@ def test_bad_radar_message_skipped_with_count(tmp_path):
 
 def test_label_sidecar_errors(tmp_path):
     p = tmp_path / "x.labels.json"
-    p.write_text(json.dumps({"schema": "radarviz.labels/1", "frames": [{"t": 1.0, "boxes": [
+    p.write_text(json.dumps({"schema": bag_sidecar.SCHEMA, "frames": [{"t": 1.0, "boxes": [
         {"center": [0, 0, 0], "size": [1, 1, 1], "yaw": 0, "label": "truck"}]}]}))
     with pytest.raises(DataError, match=r"x\.labels\.json: frames\[0\]\.boxes\[0\]\.label 'truck' is not one of"):
-        labels_json.read(p)
+        bag_sidecar.read(p)
     p.write_text(json.dumps({"frames": []}))
     with pytest.raises(DataError, match="schema"):
-        labels_json.read(p)
-    assert labels_json.sidecar_path(Path("/a/drive.bag")) == Path("/a/drive.labels.json")
-    assert labels_json.sidecar_path(Path("/a/drive")) == Path("/a/drive.labels.json")
+        bag_sidecar.read(p)
+    assert bag_sidecar.sidecar_path(Path("/a/drive.bag")) == Path("/a/drive.labels.json")
+    assert bag_sidecar.sidecar_path(Path("/a/drive")) == Path("/a/drive.labels.json")
 
 
 def test_radar_columns_nan_dropped_and_nuscenes_layout_filters():
@@ -363,12 +364,12 @@ def test_radar_only_stamps_spanning_years_refused(tmp_path):
 
 def test_label_sidecar_with_nan_refused(tmp_path, seq):
     p = rosbag.write(seq, tmp_path / "l", "mcap")
-    side = labels_json.sidecar_path(p)
+    side = bag_sidecar.sidecar_path(p)
     doc = json.loads(side.read_text())
     i = next(i for i, f in enumerate(doc["frames"]) if f["boxes"])
     doc["frames"][i]["boxes"][0]["center"] = [float("nan"), 0.0, 0.0]
     side.write_text(json.dumps(doc))
-    # the label file's own reader (core.sources.labels_json) refuses it, naming the box
+    # the label file's own reader (core.sources.labelfiles.bag_sidecar) refuses it, naming the box
     with pytest.raises(DataError, match=rf"l\.labels\.json: frames\[{i}\]\.boxes\[0\]\.center is not finite"):
         rosbag.load(p)
     doc["frames"][i]["boxes"][0]["center"] = [0.0, 0.0, 0.0]

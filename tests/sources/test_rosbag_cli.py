@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from core.sources import nuscenes, rosbag
-from core.sources.fake import tiny_sequence
+from core.sources.synthetic.tiny import tiny_sequence
 from radarviz.cli import main
 
 

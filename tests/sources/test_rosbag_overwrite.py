@@ -5,7 +5,7 @@ import pytest
 from core.errors import DataError
 from core.fsio import OWNED_MARKER
 from core.sources import rosbag
-from core.sources.fake import tiny_sequence
+from core.sources.synthetic.tiny import tiny_sequence
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,7 @@ from typing import Any, Mapping
 
 from core.config import read_toml
 from core.errors import DataError
-from core.sources import labels_json
+from core.sources.labelfiles import bag_sidecar
 from core.sources.ros import messages as ros_msgs
 
 __all__ = ["ALIASES", "TopicInfo", "open_reader", "probe", "detect_mapping", "mapping_toml", "read_mapping"]
@@ -149,7 +149,7 @@ def detect_mapping(path: str | Path, topics: list[TopicInfo] | None = None, *, r
     else:
         mapping["ego"] = {"source": "none"}
     mapping["extrinsics"] = {"source": "tf_static"}
-    side = labels_json.sidecar_path(path)
+    side = bag_sidecar.sidecar_path(path)
     if side.exists():
         mapping["labels"] = {"file": str(side.resolve())}
     return mapping

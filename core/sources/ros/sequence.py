@@ -15,7 +15,7 @@ from typing import Any, Iterator, Mapping
 import numpy as np
 
 from core.errors import DataError, SkippedSweepWarning
-from core.sources import labels_json
+from core.sources.labelfiles import bag_sidecar
 from core.sources.poses import PoseTrack, transform_points
 from core.sources.ros import messages as ros_msgs
 from core.sources.ros.decoding import header_ns, lidar_points, radar_columns, radar_to_world
@@ -301,7 +301,7 @@ class BagSequence(Sequence):
         if "file" in lab:
             p = self._resolve(lab["file"])
         else:
-            p = labels_json.sidecar_path(self.path)
+            p = bag_sidecar.sidecar_path(self.path)
             if not p.exists():
                 return [None] * len(self.times)
         return frame_labels(p, self.times, base_frame=self.base_frame, world_frame=self.world_frame,

@@ -1,4 +1,4 @@
-"""The bag's label sidecar (:mod:`core.sources.labels_json`) matched to the bag's LiDAR frames.
+"""The bag's label sidecar (:mod:`core.sources.labelfiles.bag_sidecar`) matched to the bag's LiDAR frames.
 
 Boxes come back in the rig frame at each frame's time; a sidecar in the world frame is moved there with
 the bag's ego poses.
@@ -14,8 +14,8 @@ import numpy as np
 
 from core import geometry
 from core.errors import DataError, SkippedSweepWarning
-from core.sources import labels_json
 from core.sources.bounds import BOUNDS
+from core.sources.labelfiles import bag_sidecar
 from core.types import Boxes
 
 __all__ = ["frame_labels"]
@@ -24,7 +24,7 @@ __all__ = ["frame_labels"]
 def _read_checked(p: Path) -> tuple[str, float, list[tuple[float, Boxes]]]:
     try:
         with np.errstate(all="raise"):  # a number that does not fit its column is an error, not a warning
-            frame_id, tol, entries = labels_json.read(p)
+            frame_id, tol, entries = bag_sidecar.read(p)
     except DataError:
         raise
     except (TypeError, ValueError, AttributeError, FloatingPointError, OverflowError) as e:

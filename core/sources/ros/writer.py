@@ -25,7 +25,7 @@ import numpy as np
 from core import geometry
 from core.errors import DataError
 from core.fsio import mark_owned, remove_owned_tree
-from core.sources import labels_json
+from core.sources.labelfiles import bag_sidecar
 from core.sources.nuscenes.pcd import RADAR_DTYPE
 from core.sources.ros import messages as ros_msgs
 from core.sources.ros.pointcloud import from_columns
@@ -84,7 +84,7 @@ class _Bag:
 def write(seq: Sequence, path: str | Path, storage: str = "mcap", *, radar_format: str = "pointcloud2",
           labels: bool = True, overwrite: bool = False, world_frame: str = "odom",
           base_frame: str = "base_link", time_offset_s: float | None = None) -> Path:
-    """Write ``seq`` to ``path`` and return it. The labels sidecar goes to ``labels_json.sidecar_path(path)``.
+    """Write ``seq`` to ``path`` and return it. The labels sidecar goes to ``bag_sidecar.sidecar_path(path)``.
 
     ROS times cannot be negative: every time is shifted by ``time_offset_s`` (default: 0 when the sequence
     starts at t >= 0, else the whole number of seconds that makes its first pose / frame / sweep t >= 0;
@@ -108,8 +108,7 @@ def write(seq: Sequence, path: str | Path, storage: str = "mcap", *, radar_forma
 
         writer = W1(path)
     else:
-        from rosbags.rosbag2 import StoragePlugin
-        from rosbags.rosbag2 import Writer as W2
+        from rosbags.rosbag2 import StoragePlugin, Writer as W2
 
         writer = W2(path, version=9, storage_plugin=StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3)
     bag = _Bag(writer, ros_msgs.typestore(ros1=ros1), ros1, int(round(time_offset_s * 1e9)), seq.name)
@@ -120,7 +119,7 @@ def write(seq: Sequence, path: str | Path, storage: str = "mcap", *, radar_forma
     if not ros1:
         mark_owned(path, "bag")  # so overwrite=True may replace this folder later (and no other)
     if labels and label_frames:
-        labels_json.write(labels_json.sidecar_path(path), label_frames, frame_id=base_frame, time_tolerance_s=1e-3)
+        bag_sidecar.write(bag_sidecar.sidecar_path(path), label_frames, frame_id=base_frame, time_tolerance_s=1e-3)
     return path
 
 

@@ -1,9 +1,10 @@
-"""A tiny, deterministic in-memory drive for tests and benchmarks of the recording readers/writers.
+"""The tiny world: a short, deterministic in-memory drive on the ``nuscenes5`` rig, for tests and benchmarks.
 
-Not a world model (that is :mod:`core.sources.synthetic`): random points and boxes with the right
-structure — per-sensor radar sweeps at their own rates, a curving ego path, moving labelled boxes,
-radar columns consistent with the sensor geometry (azimuth = atan2(y, x) in the sensor frame,
-doppler_comp = doppler + the sensor's own radial speed).
+Not the simulated world (:func:`core.sources.synthetic.make_sequence`): random points and boxes with the
+right structure, on the same sensors (:func:`core.sources.synthetic.rigs.make_rig`) - per-sensor radar
+sweeps at their own rates, a curving ego path, moving labelled boxes, radar columns consistent with the
+sensor geometry (azimuth = atan2(y, x) in the sensor frame, doppler_comp = doppler + the sensor's own
+radial speed). Generated in well under a second.
 """
 
 from __future__ import annotations
@@ -11,23 +12,10 @@ from __future__ import annotations
 import numpy as np
 
 from core import geometry
-from core.types import Boxes, Frame, LidarSweep, MemorySequence, RadarPoints, SensorInfo
+from core.sources.synthetic.rigs import make_rig
+from core.types import Boxes, Frame, LidarSweep, MemorySequence, RadarPoints
 
-__all__ = ["nuscenes5_sensors", "tiny_sequence"]
-
-# name, x, y, yaw (deg) of the 5 nuScenes radars (approximate mounting).
-_NUSC5 = (("RADAR_FRONT", 3.4, 0.0, 0.0), ("RADAR_FRONT_LEFT", 2.4, 0.8, 80.0),
-          ("RADAR_FRONT_RIGHT", 2.4, -0.8, -80.0), ("RADAR_BACK_LEFT", -0.6, 0.7, 170.0),
-          ("RADAR_BACK_RIGHT", -0.6, -0.7, -170.0))
-
-
-def nuscenes5_sensors() -> list[SensorInfo]:
-    """The 5 radars of nuScenes then LIDAR_TOP, with plausible extrinsics (rig_from_sensor)."""
-    out = [SensorInfo(n, "radar", geometry.se3(geometry.rot_z(np.deg2rad(yaw)), [x, y, 0.5]), rate_hz=13.0)
-           for n, x, y, yaw in _NUSC5]
-    out.append(SensorInfo("LIDAR_TOP", "lidar", geometry.se3(geometry.rot_z(np.deg2rad(-90.0)), [0.9, 0.0, 1.8]),
-                          rate_hz=20.0))
-    return out
+__all__ = ["tiny_sequence"]
 
 
 def _ego(t: np.ndarray, speed: float, yaw_rate: float) -> np.ndarray:
@@ -47,10 +35,10 @@ def _ego(t: np.ndarray, speed: float, yaw_rate: float) -> np.ndarray:
 def tiny_sequence(duration_s: float = 2.0, *, seed: int = 0, lidar_hz: float = 10.0, lidar_points: int = 500,
                   radar_points: int = 40, n_boxes: int = 4, speed: float = 8.0, yaw_rate: float = 0.15,
                   name: str = "tiny", t0: float = 0.0) -> MemorySequence:
-    """A short drive: 5 radars (13 Hz, staggered), one LiDAR at ``lidar_hz`` with rings, labelled boxes
-    at every LiDAR frame (3 classes, tracks moving at constant velocity in the world)."""
+    """A short drive: the 5 radars of the nuscenes5 rig (13-14 Hz, staggered), its LiDAR sampled at ``lidar_hz``
+    with rings, labelled boxes at every LiDAR frame (3 classes, tracks moving at constant velocity in the world)."""
     rng = np.random.default_rng(seed)
-    sensors = nuscenes5_sensors()
+    sensors = make_rig("nuscenes5", beams=32)
     pose_t = t0 + np.arange(0.0, duration_s + 0.05, 0.02)
     poses = _ego(pose_t - t0, speed, yaw_rate)
     seq_stub = MemorySequence("stub", sensors, RadarPoints.empty(), [], pose_t, poses)

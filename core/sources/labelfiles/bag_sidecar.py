@@ -1,9 +1,9 @@
-"""The JSON label sidecar of a ROS bag (our own schema, ``radarviz.labels/1``).
+"""The JSON label sidecar of a ROS bag (our own schema, ``radarviz-bag-labels/1``).
 
 A bag has no standard place for 3-D box labels, so they travel beside it as ``<bag>.labels.json``::
 
     {
-      "schema": "radarviz.labels/1",
+      "schema": "radarviz-bag-labels/1",
       "frame_id": "base_link",        # boxes are in this frame: the rig (base) frame at each frame's
                                       # time, or the world frame named in the mapping (e.g. "odom")
       "time_tolerance_s": 0.02,       # a label frame attaches to the LiDAR frame nearest in time, if this close
@@ -32,11 +32,12 @@ import numpy as np
 
 from core.errors import DataError
 from core.fsio import atomic_write
+from core.sources.labelfiles import BAG_LABELS_ID, check_format_id
 from core.types import CLASS_NAMES, Boxes
 
 __all__ = ["SCHEMA", "read", "write", "sidecar_path"]
 
-SCHEMA = "radarviz.labels/1"
+SCHEMA = BAG_LABELS_ID
 _BOX_KEYS = {"center", "size", "yaw", "label", "track_id", "velocity", "num_lidar_pts", "num_radar_pts"}
 
 
@@ -59,7 +60,7 @@ def read(path: str | Path) -> tuple[str, float, list[tuple[float, Boxes]]]:
         raise DataError(f"cannot read label sidecar: {e.strerror or e}", path=path) from None
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise DataError(f"label sidecar is not valid JSON: {e}", path=path) from None
-    if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
+    if not isinstance(doc, dict) or not check_format_id(doc.get("schema"), SCHEMA, path):
         raise DataError(f"label sidecar must be a JSON object with \"schema\": \"{SCHEMA}\"", path=path)
     frame_id = doc.get("frame_id", "base_link")
     tol = doc.get("time_tolerance_s", 0.02)
