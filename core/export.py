@@ -32,6 +32,7 @@ from torch import nn
 
 from core.cli import run_cli
 from core.errors import DataError
+from core.fsio import atomic_write
 from core.inference.deploy import OPSET, OUTPUTS, write_onnx
 
 __all__ = ["add_arguments", "run", "quantize_int8", "export_onnx", "check_onnx", "onnx_int8", "correlation",
@@ -127,7 +128,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _time(fn: Callable[[], object], repeats: int) -> dict:
-    from core.bench.common import time_fn
+    from core.timing import time_fn
 
     t = time_fn("x", fn, repeats=repeats, warmup=2)
     return {"median_ms": t.median_ms, "p10_ms": t.p10_ms, "p90_ms": t.p90_ms, "repeats": t.repeats}
@@ -150,16 +151,16 @@ def _settings(args: argparse.Namespace) -> list[tuple[str, str]]:
 def run(args: argparse.Namespace) -> int:
     import time
 
-    from core.bench.common import matmul_gflops, print_table
-    from core.evaluate import (_compared_forward, _pooled_f, atomic_dir, check_out_dir, evaluate_frames,
-                               load_model, open_data, prepared_frames)
-    from core.inference.choice import TOLERANCE, passes
+    from core.fsio import atomic_dir, check_replaceable
+    from core.inference.choice import TOLERANCE
+    from core.runio import compared_forward, evaluate_frames, load_model, open_data, pooled_f, prepared_frames
+    from core.timing import matmul_gflops, print_table
 
     if args.threads:
         torch.set_num_threads(args.threads)
     model, cfg, ckpt = load_model(args.checkpoint)  # DataError (exit 2) before anything is written
     out = Path(args.out) if args.out else Path("exports") / ckpt.stem
-    check_out_dir(out, args.overwrite)
+    check_replaceable(out, args.overwrite)
     if args.calib_frames < 1 or args.eval_frames < 1:
         raise DataError("--calib-frames and --eval-frames must be at least 1")
     settings = _settings(args)
@@ -176,7 +177,6 @@ def run(args: argparse.Namespace) -> int:
     report: dict = {"checkpoint": str(ckpt), "input": [1, cfg.model.in_channels, size, size], "opset": OPSET,
                     "data": src, "calib_frames": len(calib), "held_out_frames": len(held), "latency_ms": {},
                     "metrics": {}, "parity": {}}
-    rows = []
     with atomic_dir(out, args.overwrite) as tmp:
         onnx_path = export_onnx(model, tmp / "model.onnx", size)
         parity = check_onnx(model, onnx_path, [torch.from_numpy(f.x)[None] for f in held[:3]])
@@ -187,37 +187,28 @@ def run(args: argparse.Namespace) -> int:
         for backend, precision in settings:
             name = f"{backend} {precision}"
             t0 = time.perf_counter()
-            fwd, acc, _ = _compared_forward(model, backend, precision, cal if precision == "int8" else None)
+            fwd, acc, _ = compared_forward(model, backend, precision, cal if precision == "int8" else None)
             report.setdefault("build_s", {})[name] = time.perf_counter() - t0
             session = fwd.session
-            report["latency_ms"][name] = _time(lambda: session.run(x1), args.repeats)
+            report["latency_ms"][name] = _time(lambda s=session: s.run(x1), args.repeats)
             with torch.inference_mode():
                 res = evaluate_frames(fwd, held, cfg)
             report["parity"][name] = acc.result()
             d = res["detection"]
             report["metrics"][name] = {"vehicle_ap": d["ap"]["vehicle"], "vehicle_fscore": d["fscore"]["vehicle"],
-                                       "vehicle_f": _pooled_f(d, "vehicle"), "map": d["map"],
+                                       "vehicle_f": pooled_f(d, "vehicle"), "map": d["map"],
                                        "freespace_iou": res["freespace"]["iou"]}
             _save_artifact(session, tmp)
             print(f"{name}: {report['latency_ms'][name]['median_ms']:.1f} ms", flush=True)
         report["matmul_gflops"] = matmul_gflops()
-        ref = report["metrics"]["torch fp32"]
-        for name, m in report["metrics"].items():
-            lat, par = report["latency_ms"][name], report["parity"][name]
-            m["passes"] = passes(m, ref)
-            rows.append({"setting": name, "median ms": lat["median_ms"],
-                         "p10-p90 ms": f"{lat['p10_ms']:.1f}-{lat['p90_ms']:.1f}",
-                         "cls rel": par["heads"]["cls"]["rel"], "reg rel": par["heads"]["reg"]["rel"],
-                         "occ rel": par["heads"]["occ"]["rel"], "vehicle AP": m["vehicle_ap"],
-                         "vehicle F": m["vehicle_f"], "fs IoU": m["freespace_iou"],
-                         "parity": "pass" if m["passes"] else "FAIL"})
+        rows = _compare_rows(report)
         int8 = [k for k in report["metrics"] if k.endswith(" int8")]
         ok = [k for k in int8 if report["metrics"][k]["passes"]]
         if ok:
             report["int8_choice"] = min(ok, key=lambda k: report["latency_ms"][k]["median_ms"])
         from core.metrics.report import to_jsonable
 
-        (tmp / "export.json").write_text(json.dumps(to_jsonable(report), indent=1))
+        atomic_write(tmp / "export.json", json.dumps(to_jsonable(report), indent=1))
     print_table(f"export {ckpt.name} at {size}x{size} ({len(held)} held-out frames; relative errors against "
                 f"PyTorch fp32 eager; matmul {report['matmul_gflops']:.0f} GFLOP/s in this run)", rows,
                 ["setting", "median ms", "p10-p90 ms", "cls rel", "reg rel", "occ rel", "vehicle AP", "vehicle F",
@@ -231,12 +222,30 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _compare_rows(report: dict) -> list[dict]:
+    """Mark each setting's metrics as passing against torch fp32 (``passes``); -> the table rows."""
+    from core.inference.choice import passes
+
+    ref = report["metrics"]["torch fp32"]
+    rows = []
+    for name, m in report["metrics"].items():
+        lat, par = report["latency_ms"][name], report["parity"][name]
+        m["passes"] = passes(m, ref)
+        rows.append({"setting": name, "median ms": lat["median_ms"],
+                     "p10-p90 ms": f"{lat['p10_ms']:.1f}-{lat['p90_ms']:.1f}",
+                     "cls rel": par["heads"]["cls"]["rel"], "reg rel": par["heads"]["reg"]["rel"],
+                     "occ rel": par["heads"]["occ"]["rel"], "vehicle AP": m["vehicle_ap"],
+                     "vehicle F": m["vehicle_f"], "fs IoU": m["freespace_iou"],
+                     "parity": "pass" if m["passes"] else "FAIL"})
+    return rows
+
+
 def _save_artifact(session, folder: Path) -> None:
     """The int8 model files a session built (ONNX QDQ for TensorRT / ONNX Runtime, OpenVINO IR)."""
     if session.precision != "int8":
         return
     if session.backend == "onnxruntime":
-        (folder / "model_int8.onnx").write_bytes(session.onnx_bytes)
+        atomic_write(folder / "model_int8.onnx", session.onnx_bytes)
     elif session.backend == "openvino":
         import openvino as ov
 

@@ -10,10 +10,8 @@ from core.inference import available
 
 
 @pytest.mark.slow  # ~20-60 s on the shared 2-core machine
-def test_frame_bench_runs_and_writes_json(tmp_path, capsys, monkeypatch):
-    peaks = {"fp32": 50.0, "bf16": 200.0, "int8": 400.0}
-    monkeypatch.setattr(frame, "matmul_peaks", lambda: dict(peaks))  # the 4096^2 references are slow; not tested here
-    out = tmp_path / "f.json"
+def test_frame_bench_runs_and_writes_json(tmp_path, capsys):
+    out = tmp_path / "f.json"  # quick: the GEMM references are measured at 1024^3
     assert frame.main(argparse.Namespace(quick=True, repeats=1, json=str(out)), size=64, width=0.125) == 0
     data = json.loads(out.read_text())
     names = [r["stage"] for r in data["rows"]]
@@ -23,9 +21,12 @@ def test_frame_bench_runs_and_writes_json(tmp_path, capsys, monkeypatch):
             assert f"network {b} {p}" in names
     whole = [n for n in names if n.startswith("whole frame, ")]
     assert len(whole) == 1 and whole[0].endswith("int8 network")
+    mm = data["matmul_gflops"]  # measured in this run, before and after the stages; the peak is the higher
+    peaks = mm["peak"]
+    assert set(peaks) == {"fp32", "bf16", "int8"} and all(0.1 < v < 1e6 for v in peaks.values())
+    assert all(peaks[d] == max(mm["before"][d], mm["after"][d]) for d in peaks)
     net = [r for r in data["rows"] if r["stage"].startswith("network")]
     assert all(r["GFLOP/s"] > 0 and r["share of matmul"] > 0 and r["x floor"] > 0 for r in net)
     assert all(abs(r["share of matmul"] - r["GFLOP/s"] / peaks[r["floor of"]]) < 1e-9 for r in net)
-    assert data["matmul_gflops"]["peak"] == peaks
     text = capsys.readouterr().out
     assert "target <= 35 ms" in text and "target <= 45 ms" in text and "GFLOP/s" in text

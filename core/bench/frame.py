@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from core.bench.common import Timing, matmul_peaks, print_table, time_fn, write_json, run_standalone
+from core.bench.common import QUICK_GEMM_N, Timing, matmul_peaks, print_table, run_standalone, time_fn, write_json
 
 __all__ = ["main", "FRAME_TARGET_MS", "INT8_TARGET_MS", "PAPER_GPU_MS"]
 
@@ -37,7 +37,7 @@ PAPER_GPU_MS = 1.5
 
 def _frame_source(quick: bool):
     if quick:
-        from core.sources.fake import tiny_sequence
+        from core.sources.synthetic.tiny import tiny_sequence
 
         return tiny_sequence(1.0, seed=0, radar_points=400), "fake tiny drive (5 radars)"
     from core.sources.synthetic import make_sequence
@@ -81,19 +81,21 @@ def _timed_session(name: str, model, backend: str, precision: str, calib, x: np.
     return time_fn(name, lambda: s.run(x), repeats=repeats, warmup=2, flops=flops, precision=precision), s
 
 
-def main(args: argparse.Namespace, *, size: int = 800, width: float | None = None) -> int:
+def main(args: argparse.Namespace, *, size: int = 800,
+         width: float | None = None) -> int:  # long: the stages in the order of the table
     """Run the benchmark (args.quick, args.repeats, args.json); size / width only for smoke tests."""
     from core.bench.model import floor_dtype
-    from core.evaluate import prepared_frames
     from core.inference import available
     from core.inference.outputs import candidates, softmax
     from core.model import count_flops
     from core.preprocess import accumulate, rasterize
     from core.rdm import RadialDistanceMap
+    from core.runio import prepared_frames
 
     quick = bool(getattr(args, "quick", False))
     repeats = args.repeats or (3 if quick else 10)
-    peaks_before = matmul_peaks()
+    gemm_n = QUICK_GEMM_N if quick else 4096
+    peaks_before = matmul_peaks(n=gemm_n)
     seq, src = _frame_source(quick)
     model, cfg, model_desc = _model(size, width)
     idx = len(seq) - 1
@@ -159,7 +161,7 @@ def main(args: argparse.Namespace, *, size: int = 800, width: float | None = Non
                               best_key[0], best_key[1], calib, x, repeats, bflops)
         if t is not None:
             timings.append((t, True))
-    peaks_after = matmul_peaks()
+    peaks_after = matmul_peaks(n=gemm_n)
     peaks = {k: max(peaks_before[k], peaks_after[k]) for k in peaks_before}
     ref_ms = timings[2][0].median_ms
     rows = []
@@ -213,7 +215,7 @@ def _cuda_rows(model, x: np.ndarray, repeats: int, flops: float) -> list[dict[st
     rows = []
     for precision in ("fp16", "bf16"):
         s = load_session(model, backend="torch", precision=precision)
-        t = time_fn(f"network torch {precision} GPU", lambda: s.run(x), repeats=max(repeats, 20), warmup=10)
+        t = time_fn(f"network torch {precision} GPU", lambda s=s: s.run(x), repeats=max(repeats, 20), warmup=10)
         rows.append({"stage": t.name + " (CUDA graph)", "median ms": t.median_ms, "p10 ms": t.p10_ms,
                      "p90 ms": t.p90_ms, "GFLOP/s": flops / t.median_ms / 1e6,
                      "vs paper 1.5 ms": t.median_ms / PAPER_GPU_MS, "device": torch.cuda.get_device_name(0)})

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from core.bench.common import Timing, matmul_gflops, print_table, run_standalone, write_json
+from core.bench.common import QUICK_GEMM_N, Timing, matmul_gflops, print_table, run_standalone, write_json
 from core.fsio import mark_owned, remove_owned_tree
 from core.types import Frame, LidarSweep, Sequence, SequenceView
 
@@ -85,11 +85,13 @@ def _naive_key_frame(root: Path, files: list[str], lidar_file: str, rig_from_lid
     return n + len(out)
 
 
-def run_benchmark(*, duration_s: float = 20.0, repeats: int = 10, quick: bool = False) -> dict[str, Any]:
+def run_benchmark(*, duration_s: float = 20.0, repeats: int = 10,
+                  quick: bool = False) -> dict[str, Any]:  # long: write, then time each case of the table
     from core.sources import nuscenes, rosbag
     from core.sources.synthetic import make_sequence
 
-    res: dict[str, Any] = {"matmul_gflops": matmul_gflops(), "rows": []}
+    gemm_n = QUICK_GEMM_N if quick else 4096
+    res: dict[str, Any] = {"matmul_gflops": matmul_gflops(gemm_n), "rows": []}
     tmp = Path(tempfile.mkdtemp(prefix="radarviz-bench-ingest-"))
     mark_owned(tmp, "bench")  # removed at the end through remove_owned_tree, like every tree radarviz deletes
     try:
@@ -171,7 +173,7 @@ def run_benchmark(*, duration_s: float = 20.0, repeats: int = 10, quick: bool = 
     finally:
         with contextlib.suppress(OSError):
             remove_owned_tree(tmp)
-    res["matmul_gflops_after"] = matmul_gflops()
+    res["matmul_gflops_after"] = matmul_gflops(gemm_n)
     return res
 
 

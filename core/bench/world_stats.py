@@ -108,7 +108,8 @@ def _occlusion(seq, frame, boxes) -> np.ndarray:
                      boxes.track_id.astype(np.int64), 0.5)
 
 
-def _label_stats(seqs: list, stride: int, accum: AccumConfig, labels: LabelConfig) -> dict[str, Any]:
+def _label_stats(seqs: list, stride: int, accum: AccumConfig,
+                 labels: LabelConfig) -> dict[str, Any]:  # long: one pass gathers every statistic
     from core.sources.synthetic.radar import OBJECT
 
     nb = len(RANGE_EDGES) - 1

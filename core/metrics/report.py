@@ -9,7 +9,7 @@ column (or, for the free-space tables, one row, as in the paper) per run. A run 
 
 report.json holds every number (NaN written as null); report.md the tables. Records the readers
 skipped while the data was read (``meta["skipped"]`` = {"count": N, "messages": [{"message", "count"}]},
-see ``core.evaluate.collect_skips``) are listed in both.
+see ``core.runio.collect_skips``) are listed in both.
 """
 
 from __future__ import annotations
