@@ -141,41 +141,9 @@ def build_actors(road: Road, ego: Ego, rng: np.random.Generator, t0: float, t1: 
         for direction in (+1, -1):
             spawn_lane(0, direction, float(rng.uniform(4.0, 6.5)), (30.0, 120.0), 0.0, False, False,
                        d_override=-direction * bike_d, kind=CYCLIST)
-        # pedestrians on both sidewalks
-        edge, walk = road.carriage_half, road.sidewalk_w
         lo, hi = float(xe.min()) - reach, float(xe.max()) + reach
-        for side in (+1, -1):
-            x = lo + float(rng.uniform(0, 10))
-            while x < hi:
-                standing = rng.uniform() < 0.25
-                d0 = side * (edge + float(rng.uniform(0.8, walk - 1.2)))
-                crosses = rng.uniform() < 0.12
-                direction = 1 if rng.uniform() < 0.5 else -1
-                u0 = 0.0 if standing else float(rng.uniform(0.9, 1.6))
-                u_cross = float(rng.uniform(1.0, 1.6))
-                t_cross = np.inf
-                if crosses:  # pick a moment when the ego is not passing that spot
-                    for tc in rng.uniform(t0, t1, size=6):
-                        xc = x + direction * u0 * tc
-                        tt = np.linspace(tc, tc + 2 * abs(d0) / u_cross, 24)
-                        if np.min(np.abs(ego.profile.x(tt) - xc)) > 25.0:
-                            t_cross = float(tc)
-                            break
-                rows.append(dict(mode=WALK, kind=PEDESTRIAN, size=_size(rng, PED_SIZE), a0=x,
-                                 direction=direction, u0=u0, amp=0.0, omega=1.0, phase=0.0, d0=d0,
-                                 d1=-d0 if np.isfinite(t_cross) else d0, t_cross=t_cross, u_cross=u_cross))
-                x += float(rng.uniform(5.0, 30.0))
-        # cars leaving the intersections along the cross streets
-        for c in road.cross_x:
-            if c < lo or c > hi:
-                continue
-            for _ in range(int(rng.integers(0, 3))):
-                sy = 1 if rng.uniform() < 0.5 else -1
-                rows.append(dict(mode=CROSS, kind=VEHICLE, size=_size(rng, CAR_SIZE),
-                                 a0=sy * (edge + float(rng.uniform(4.0, 60.0))), direction=sy,
-                                 u0=float(rng.uniform(4.0, 9.0)), amp=float(rng.uniform(0.0, 1.0)),
-                                 omega=float(2 * np.pi / rng.uniform(8.0, 15.0)), phase=float(rng.uniform(0, 6.3)),
-                                 d0=c + sy * road.lane_w / 2, d1=0.0, t_cross=np.inf, u_cross=0.0))
+        rows += _pedestrians(road, ego, rng, t0, t1, lo, hi)
+        rows += _cross_traffic(road, rng, lo, hi)
     else:
         ue = ego.profile.u0
         spawn_lane(0, +1, float(rng.uniform(29.0, 34.0)), (30.0, 120.0), 0.03, False, False)
@@ -197,3 +165,49 @@ def build_actors(road: Road, ego: Ego, rng: np.random.Generator, t0: float, t1: 
                   amp=cols["amp"].astype(float), omega=cols["omega"].astype(float), phase=cols["phase"].astype(float),
                   d0=cols["d0"].astype(float), d1=cols["d1"].astype(float), t_cross=cols["t_cross"].astype(float),
                   u_cross=cols["u_cross"].astype(float), rcs=rcs, intensity=inten)
+
+
+def _pedestrians(road: Road, ego: Ego, rng: np.random.Generator, t0: float, t1: float, lo: float,
+                 hi: float) -> list[dict]:
+    """Pedestrians on both sidewalks over road coordinate [lo, hi]; some cross when the ego is not near."""
+    rows: list[dict] = []
+    edge, walk = road.carriage_half, road.sidewalk_w
+    for side in (+1, -1):
+        x = lo + float(rng.uniform(0, 10))
+        while x < hi:
+            standing = rng.uniform() < 0.25
+            d0 = side * (edge + float(rng.uniform(0.8, walk - 1.2)))
+            crosses = rng.uniform() < 0.12
+            direction = 1 if rng.uniform() < 0.5 else -1
+            u0 = 0.0 if standing else float(rng.uniform(0.9, 1.6))
+            u_cross = float(rng.uniform(1.0, 1.6))
+            t_cross = np.inf
+            if crosses:  # pick a moment when the ego is not passing that spot
+                for tc in rng.uniform(t0, t1, size=6):
+                    xc = x + direction * u0 * tc
+                    tt = np.linspace(tc, tc + 2 * abs(d0) / u_cross, 24)
+                    if np.min(np.abs(ego.profile.x(tt) - xc)) > 25.0:
+                        t_cross = float(tc)
+                        break
+            rows.append(dict(mode=WALK, kind=PEDESTRIAN, size=_size(rng, PED_SIZE), a0=x,
+                             direction=direction, u0=u0, amp=0.0, omega=1.0, phase=0.0, d0=d0,
+                             d1=-d0 if np.isfinite(t_cross) else d0, t_cross=t_cross, u_cross=u_cross))
+            x += float(rng.uniform(5.0, 30.0))
+    return rows
+
+
+def _cross_traffic(road: Road, rng: np.random.Generator, lo: float, hi: float) -> list[dict]:
+    """Cars leaving the intersections along the cross streets."""
+    rows: list[dict] = []
+    edge = road.carriage_half
+    for c in road.cross_x:
+        if c < lo or c > hi:
+            continue
+        for _ in range(int(rng.integers(0, 3))):
+            sy = 1 if rng.uniform() < 0.5 else -1
+            rows.append(dict(mode=CROSS, kind=VEHICLE, size=_size(rng, CAR_SIZE),
+                             a0=sy * (edge + float(rng.uniform(4.0, 60.0))), direction=sy,
+                             u0=float(rng.uniform(4.0, 9.0)), amp=float(rng.uniform(0.0, 1.0)),
+                             omega=float(2 * np.pi / rng.uniform(8.0, 15.0)), phase=float(rng.uniform(0, 6.3)),
+                             d0=c + sy * road.lane_w / 2, d1=0.0, t_cross=np.inf, u_cross=0.0))
+    return rows
