@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip
 
-.PHONY: run test test-fast screenshot browser-deps clean
+.PHONY: run lint test test-fast screenshot browser-deps clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,13 +26,20 @@ browser-deps:
 	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq chromium chromium-driver; \
 	  else sudo apt-get update -qq && sudo apt-get install -y -qq chromium chromium-driver; fi; }
 
-# One pytest process per test folder, and one for the top-level modules. A single process for the
-# whole suite died with SIGSEGV in poll() while waiting on a subprocess after about 850 tests, wherever
-# that point fell (with and without the app's mallopt); not root-caused yet, see the README's known limits.
-test: $(VENV)/.installed-test browser-deps
-	@set -e; for part in $(sort $(dir $(wildcard tests/*/test_*.py))); do \
-	  echo "== $$part"; $(PY) -m pytest -q $$part $(PYTEST_ARGS); done; \
-	echo "== tests/test_*.py"; $(PY) -m pytest -q $(wildcard tests/test_*.py) $(PYTEST_ARGS)
+# The lint step: ruff over the tree, the import-linter layer contracts (pyproject.toml), mypy over core/.
+MYPY_ARGS ?= core
+lint: $(VENV)/.installed-test
+	$(PY) -m ruff check .
+	$(VENV)/bin/lint-imports
+	$(PY) -m mypy $(MYPY_ARGS)
+
+# Lint first, then one pytest process per folder that holds test modules, on that folder's own modules
+# (a subfolder gets its own process): a single process for the whole suite died with SIGSEGV in poll()
+# while waiting on a subprocess after about 850 tests; see the README's known limits.
+TEST_DIRS := $(sort $(dir $(wildcard tests/test_*.py tests/*/test_*.py tests/*/*/test_*.py tests/*/*/*/test_*.py)))
+test: lint browser-deps
+	@set -e; for part in $(TEST_DIRS); do \
+	  echo "== $$part"; $(PY) -m pytest -q $$part/test_*.py $(PYTEST_ARGS); done
 
 test-fast: $(VENV)/.installed-test
 	$(PY) -m pytest -q -m "not slow and not browser" $(PYTEST_ARGS)
