@@ -3,7 +3,7 @@
 :func:`core.model.decode` is the reference decoder (torch, any batch); :func:`candidates` computes
 the same boxes from NumPy logits of one frame with a handful of vectorised calls on the pixels that
 pass, so a caller sharing the interpreter with busy Python threads (the app's drawing) hands the GIL
-over a few times instead of once per torch op. tests/inference/test_outputs.py pins the two together.
+over a few times instead of once per torch op. tests/core/inference/test_outputs.py pins the two together.
 """
 
 from __future__ import annotations

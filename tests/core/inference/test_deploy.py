@@ -10,7 +10,7 @@ from core.config import ModelConfig
 from core.inference.deploy import _deconv_s2_as_3x3, _stride_deconv_as_1x1, deploy_net, write_onnx
 from core.inference.onnxruntime_backend import ort_session
 from core.model import NVRadarNet
-from tests.inference.conftest import reference
+from tests.core.inference.conftest import reference
 
 
 def test_deploy_form_equals_the_network(model, frames):

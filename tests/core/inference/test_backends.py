@@ -7,7 +7,7 @@ import core.inference as inf
 from core.errors import DataError
 from core.export import correlation
 from core.inference import InferenceSession, available, load_session
-from tests.inference.conftest import reference
+from tests.core.inference.conftest import reference
 
 # (backend, precision) -> the largest max |error| / max |ref| per head allowed on these frames
 LIMITS = {"fp32": 1e-4, "bf16": 5e-2}

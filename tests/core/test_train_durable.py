@@ -37,7 +37,7 @@ scenarios = ["urban"]
 train_seeds = [1]
 duration_s = 2.0
 """
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _start(tmp_path: Path, out: Path, steps: int, *extra: str, workers: int = 0, ckpt_every: int = 1000):

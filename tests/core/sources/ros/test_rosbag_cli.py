@@ -31,7 +31,7 @@ def test_inspect_bag_lists_topics_and_proposes_mapping(bag, tmp_path, capsys):
 
 
 def test_inspect_bag_without_radar(tmp_path, capsys):
-    from tests.sources.test_rosbag import _lidar_only_bag
+    from tests.core.sources.ros.test_rosbag import _lidar_only_bag
 
     assert main(["inspect-bag", str(_lidar_only_bag(tmp_path))]) == 2
     assert "no mapping proposed" in capsys.readouterr().out

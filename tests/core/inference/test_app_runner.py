@@ -7,7 +7,7 @@ from core.errors import DataError
 from core.inference.choice import write_record
 from core.model import save_checkpoint
 from radarviz.inference import ModelRunner, available_precisions, default_setting, parse_setting
-from tests.inference.conftest import CFG
+from tests.core.inference.conftest import CFG
 
 
 @pytest.fixture

@@ -8,7 +8,7 @@ import core.evaluate as ev
 from core.model import save_checkpoint
 from core.sources.synthetic.tiny import tiny_sequence
 from radarviz.cli import main as cli
-from tests.inference.conftest import CFG
+from tests.core.inference.conftest import CFG
 
 
 @pytest.fixture
