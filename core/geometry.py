@@ -1,6 +1,6 @@
 """Rigid transforms, quaternions and box geometry (numpy, vectorised).
 
-Conventions (see DESIGN.md):
+Conventions:
     rig frame: x forward, y left, z up.  Poses are 4x4 ``world_from_rig``; extrinsics
     ``rig_from_sensor``.  Quaternions are stored **w, x, y, z** (nuScenes order).
     Boxes: centre (x, y, z), size (length, width, height) with length along the heading,

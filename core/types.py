@@ -1,6 +1,6 @@
 """Record types: dataclasses of numpy arrays, one row per detection / point / box.
 
-Frames (DESIGN.md): rig x forward, y left, z up; world poses are 4x4 ``world_from_rig``.
+Frames: rig x forward, y left, z up; world poses are 4x4 ``world_from_rig``.
 Units: metres, radians, m/s, RCS in dBsm, time in float64 seconds.
 """
 

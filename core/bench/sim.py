@@ -1,6 +1,6 @@
 """``radarviz bench sim``: how fast the synthetic world is generated, and what it produces.
 
-Times (wall clock, this machine, in the same run as the matmul reference):
+Times (wall clock where it runs, in the same run as the matmul reference):
   * full generation (radar of the whole drive + every LiDAR frame + labels) of a 20 s drive:
     urban / paper8 / 32 beams (target: <= 10 s), highway / paper8, urban / nuscenes5;
   * one 32-beam and one 128-beam LiDAR sweep (median over frames);
@@ -134,7 +134,7 @@ def main(args: argparse.Namespace) -> int:
     cmp = _caster_vs_reference(seq32, repeats)
     print_table("box ray caster vs per-ray Python loop (same rays)", [cmp],
                 ["case", "vectorised_ms", "reference_ms", "ratio", "max_abs_diff_m", "same_hits"])
-    print("(total_s is wall clock, cpu_s the process CPU time across its threads; on a 2-core machine shared with\n"
+    print("(total_s is wall clock, cpu_s the process CPU time across its threads; on a machine shared with\n"
           " other jobs wall times are noisy: compare them against the matmul figure measured in the same run)")
     write_json(getattr(args, "json", None), {"matmul_gflops": gflops, "generation": gen, "lidar_sweep": sweeps,
                                              "raycast_vs_reference": cmp, "quick": quick})

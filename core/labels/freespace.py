@@ -1,6 +1,6 @@
 """Free-space training target from a LiDAR sweep (paper III-C).
 
-States (uint8, DESIGN.md): 0 observed free, 1 observed occupied, 2 unobserved, 3 partially observed.
+States (uint8): 0 observed free, 1 observed occupied, 2 unobserved, 3 partially observed.
 
 Steps, all in the rig frame (metres) on the grid the caller passes (the free-space head grid,
 ``grid.scaled(2)`` = 400 x 400 at 0.5 m for the paper's input):

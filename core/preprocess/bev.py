@@ -1,6 +1,6 @@
 """BEV rasterisation of accumulated radar peaks into the network input (paper III-A).
 
-Output channels, in the order of DESIGN.md: doppler, elevation, rcs, azimuth, age.
+Output channels, in the order of the model input: doppler, elevation, rcs, azimuth, age.
 Each detection's features are first normalised to [0, 1] with ``FeatureNorm`` (min, max) and
 clipped, then averaged per pixel. Because normalisation is affine and clipping only moves
 out-of-spec values to the spec's edge, "normalise then average" equals "average then
