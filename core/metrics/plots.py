@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core.fsio import atomic_path
 from core.types import CLASS_NAMES
 
 __all__ = ["write_plots", "plot_pr_curves", "plot_fscore_by_range", "plot_rdm_error"]
@@ -53,7 +54,8 @@ def plot_pr_curves(runs: list[dict], path: Path) -> Path | None:
     if handles:
         axes[0].legend(fontsize=7, loc="upper right")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
     plt.close(fig)
     return path
 
@@ -79,7 +81,8 @@ def plot_fscore_by_range(runs: list[dict], path: Path) -> Path | None:
     axes[0].set_ylabel("F-score")
     axes[0].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
     plt.close(fig)
     return path
 
@@ -104,7 +107,8 @@ def plot_rdm_error(runs: list[dict], path: Path) -> Path | None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
     plt.close(fig)
     return path
 

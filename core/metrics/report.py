@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from core.fsio import atomic_write
 from core.types import CLASS_NAMES
 
 __all__ = ["to_jsonable", "render_markdown", "render_skipped", "write_report", "PAPER_OCCUPANCYNET"]
@@ -158,7 +159,7 @@ def write_report(out_dir: str | Path, runs: list[dict], *, plots: bool = True, m
     out = Path(out_dir)
     files = []
     payload = {"format": "radarviz-report-1", **(meta or {}), "runs": runs}
-    (out / "report.json").write_text(json.dumps(to_jsonable(payload), indent=1, allow_nan=False))
+    atomic_write(out / "report.json", json.dumps(to_jsonable(payload), indent=1, allow_nan=False))
     files.append(out / "report.json")
     md = render_markdown(runs, skipped=(meta or {}).get("skipped"))
     if plots:
@@ -168,6 +169,6 @@ def write_report(out_dir: str | Path, runs: list[dict], *, plots: bool = True, m
         files += pngs
         if pngs:
             md += "\n## Plots\n\n" + "\n".join(f"![{p.stem}]({p.name})" for p in pngs) + "\n"
-    (out / "report.md").write_text(md)
+    atomic_write(out / "report.md", md)
     files.append(out / "report.md")
     return files
