@@ -1,7 +1,7 @@
 """``radarviz eval``: run checkpoints over labelled frames and write a report folder.
 
     radarviz eval --checkpoint CKPT [--checkpoint CKPT2 ...] --data SOURCE [--data ...] --out DIR
-                  [--overwrite] [--frames N] [--every K] [--precision fp32|bf16|int8[,...]] [--labels FILE]
+                  [--overwrite] [--frames N] [--frame-stride K] [--precision fp32|bf16|int8[,...]] [--labels FILE]
                   [--backend torch|openvino|onnxruntime[,...]] [--parity-out FILE]
 
 SOURCE is the short form of ``core.sources.parse_spec`` (``synthetic:urban:seed=101``) or a session
@@ -74,6 +74,15 @@ __all__ = ["add_arguments", "run", "main", "open_data", "load_model", "prepared_
 Plan = list[tuple[Sequence, str, list[int]]]  # (sequence, source name, labelled frame indices) per --data
 
 
+class _OldSpelling(argparse.Action):
+    """``--every K``: the old name of ``--frame-stride K``; accepted with a one-line notice on stderr."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: object,
+                 option_string: str | None = None) -> None:
+        print("radarviz eval: --every is now --frame-stride (the same flag as radarviz train)", file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", action="append", required=True, metavar="CKPT",
                    help="checkpoint path or 'bundled' (repeat for several columns)")
@@ -82,7 +91,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="report folder to create")
     p.add_argument("--overwrite", action="store_true", help="replace an existing report folder")
     p.add_argument("--frames", type=int, default=None, metavar="N", help="at most N frames per source")
-    p.add_argument("--every", type=int, default=1, metavar="K", help="use every K-th frame")
+    p.add_argument("--frame-stride", dest="every", type=int, default=1, metavar="K",
+                   help="use every K-th frame (as radarviz train --frame-stride)")
+    p.add_argument("--every", dest="every", type=int, action=_OldSpelling, help=argparse.SUPPRESS)
     p.add_argument("--precision", default="fp32", metavar="P[,P...]",
                    help="network precision: fp32, bf16 or int8; a comma list gives one run per precision "
                         "and checkpoint (e.g. fp32,int8)")
@@ -182,7 +193,7 @@ def _precisions(args: argparse.Namespace) -> list[str]:
     if args.frames is not None and args.frames < 1:
         raise DataError(f"--frames must be at least 1, got {args.frames}")
     if args.every < 1:
-        raise DataError(f"--every must be at least 1, got {args.every}")
+        raise DataError(f"--frame-stride must be at least 1, got {args.every}")
     precisions = [x.strip().lower() for x in str(args.precision).split(",") if x.strip()]
     bad = [x for x in precisions if x not in PRECISIONS]
     if bad or not precisions:
