@@ -72,7 +72,7 @@ def _session_rows(label: str, model: NVRadarNet, x: np.ndarray, calib: list[np.n
         except Exception as e:  # noqa: BLE001 - one backend's failure must not hide the others
             print(f"{label} {backend} {precision}: not timed ({type(e).__name__}: {e})")
             continue
-        t = time_fn(f"{label} {s.name}", lambda: s.run(x), repeats=repeats, warmup=2, flops=flops)
+        t = time_fn(f"{label} {s.name}", lambda s=s: s.run(x), repeats=repeats, warmup=2, flops=flops)
         out.append((label, precision, t))
         del s
     return out

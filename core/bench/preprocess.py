@@ -153,14 +153,14 @@ def run_benchmark(sizes=(2000, 10000, 50000), repeats: int = 20, ref_repeats: in
     for n in sizes:
         seq = make_radar_sequence(n, seed=n)
         pts = accumulate(seq, 0, acfg)
-        rows.append(_row("accumulate", n, time_fn("accumulate", lambda: accumulate(seq, 0, acfg), repeats=repeats),
-                         time_fn("accumulate_ref", lambda: accumulate_reference(seq, 0, acfg), repeats=ref_repeats),
+        rows.append(_row("accumulate", n, time_fn("accumulate", lambda seq=seq: accumulate(seq, 0, acfg), repeats=repeats),
+                         time_fn("accumulate_ref", lambda seq=seq: accumulate_reference(seq, 0, acfg), repeats=ref_repeats),
                          kept=len(pts)))
-        rows.append(_row("rasterize", n, time_fn("rasterize", lambda: rasterize(pts, grid, norm), repeats=repeats),
-                         time_fn("rasterize_ref", lambda: rasterize_reference(pts, grid, norm), repeats=ref_repeats)))
+        rows.append(_row("rasterize", n, time_fn("rasterize", lambda pts=pts: rasterize(pts, grid, norm), repeats=repeats),
+                         time_fn("rasterize_ref", lambda pts=pts: rasterize_reference(pts, grid, norm), repeats=ref_repeats)))
         xy = pts.xyz[:, :2]
-        rows.append(_row("propagate (200 boxes)", n, time_fn("propagate", lambda: propagate(boxes, pts, lcfg), repeats=repeats),
-                         time_fn("propagate_ref", lambda: count_in_boxes_reference(xy, boxes.center, boxes.size, boxes.yaw,
+        rows.append(_row("propagate (200 boxes)", n, time_fn("propagate", lambda pts=pts: propagate(boxes, pts, lcfg), repeats=repeats),
+                         time_fn("propagate_ref", lambda xy=xy: count_in_boxes_reference(xy, boxes.center, boxes.size, boxes.yaw,
                                                                                    lcfg.box_margin_m), repeats=ref_repeats)))
     make_sequence = None
     if synthetic:
@@ -177,20 +177,24 @@ def run_benchmark(sizes=(2000, 10000, 50000), repeats: int = 20, ref_repeats: in
         else:
             sweep = make_lidar_sweep(b, n_azimuth=2500 if b == 128 else 1100, seed=b)
             scenes[b] = ("self-made sweep", sweep, boxes, None, None, None)
-    for b, (src, sweep, bx, drivable, seq, i) in scenes.items():
+    for b, (_, _, _, _, seq, i) in scenes.items():
         if seq is None or b != beams[0]:
             continue
         n_acc = len(accumulate(seq, i, acfg))
         rows.append(_row("accumulate paper8 urban 0.5 s", n_acc,
-                         time_fn("accumulate_paper8", lambda: accumulate(seq, i, acfg), repeats=repeats),
-                         time_fn("accumulate_paper8_ref", lambda: accumulate_reference(seq, i, acfg), repeats=ref_repeats)))
+                         time_fn("accumulate_paper8", lambda seq=seq, i=i: accumulate(seq, i, acfg), repeats=repeats),
+                         time_fn("accumulate_paper8_ref", lambda seq=seq, i=i: accumulate_reference(seq, i, acfg), repeats=ref_repeats)))
     for b, (src, sweep, bx, drivable, _, _) in scenes.items():
         n_obst = int(ray_profile(sweep, fcfg)["obstacle"].sum())
         sub = min(n_obst, 1000)
-        fast = time_fn(f"freespace{b}", lambda: freespace_target(sweep, bx, head, fcfg, drivable=drivable),
-                       repeats=max(repeats // 2, 3))
-        ref = time_fn(f"freespace{b}_ref", lambda: freespace_reference(sweep, head, fcfg, max_points=sub),
-                      repeats=max(ref_repeats // 2, 1))
+        def fast_fn(sweep=sweep, bx=bx, drivable=drivable):
+            return freespace_target(sweep, bx, head, fcfg, drivable=drivable)
+
+        def ref_fn(sweep=sweep, sub=sub):
+            return freespace_reference(sweep, head, fcfg, max_points=sub)
+
+        fast = time_fn(f"freespace{b}", fast_fn, repeats=max(repeats // 2, 3))
+        ref = time_fn(f"freespace{b}_ref", ref_fn, repeats=max(ref_repeats // 2, 1))
         rows.append(_row(f"freespace_target {b}-beam @{head.size_px}px ({src})", len(sweep), fast, ref,
                          scale=n_obst / max(sub, 1), obstacle_points=n_obst, ref_points_timed=sub))
     p = _p_occ_map(grid)

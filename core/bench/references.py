@@ -28,8 +28,7 @@ import numpy as np
 from core import geometry
 from core.config import AccumConfig, FeatureNorm, FreespaceConfig, Grid
 from core.labels.freespace import FREE, OCCUPIED, UNOBSERVED, ray_profile
-from core.preprocess.bev import _check as _check_points
-from core.preprocess.bev import normalized_features, pixel_index
+from core.preprocess.bev import _check as _check_points, normalized_features, pixel_index
 from core.sources.nuscenes.pcd import _split_header
 from core.types import LidarSweep, RadarPoints, Sequence
 

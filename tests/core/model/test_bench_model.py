@@ -17,7 +17,7 @@ def test_bench_model_quick_prints_the_table_and_json(tmp_path, capsys, monkeypat
         ["full train step bf16 channels-last"]
     assert names == want
     flops = res["forward_gflops"] * 1e9
-    for r, t in zip(res["rows"], res["timings"]):
+    for r, _timing in zip(res["rows"], res["timings"]):
         assert r["median_ms"] > 0 and r["GFLOP/s"] > 0
         prec = "int8" if r["case"].endswith("int8") else "bf16" if "bf16" in r["case"] else "fp32"
         f = 3 * flops if "train" in r["case"] else flops
