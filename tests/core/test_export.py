@@ -7,7 +7,7 @@ import onnx
 import pytest
 import torch
 
-import core.evaluate as ev
+import core.runio as runio
 from core.config import Config, Grid, ModelConfig
 from core.errors import DataError
 from core.export import _ort_session, check_onnx, correlation, export_onnx, onnx_int8, quantize_int8
@@ -21,7 +21,7 @@ CFG = Config(grid=Grid(size_px=64, extent_m=32.0), model=ModelConfig(width=0.25,
 @pytest.fixture(scope="module")
 def frames():
     seq = tiny_sequence(1.5, seed=7, radar_points=120)
-    return [torch.from_numpy(f.x)[None] for f in ev.prepared_frames(seq, CFG, range(len(seq)))]
+    return [torch.from_numpy(f.x)[None] for f in runio.prepared_frames(seq, CFG, range(len(seq)))]
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +33,7 @@ def model():
     # batch-norm statistics of real inputs, as a trained model has
     m.train()
     with torch.no_grad():
-        m(torch.from_numpy(np.stack([f.x for f in ev.prepared_frames(tiny_sequence(1.0, seed=8, radar_points=120), CFG, range(8))])))
+        m(torch.from_numpy(np.stack([f.x for f in runio.prepared_frames(tiny_sequence(1.0, seed=8, radar_points=120), CFG, range(8))])))
     return m.eval()
 
 
@@ -92,7 +92,7 @@ def test_quantize_needs_calibration(model):
 @pytest.fixture
 def drive(monkeypatch):
     seq = tiny_sequence(1.5, seed=9, radar_points=120)
-    monkeypatch.setattr(ev, "open_data", lambda spec: (seq, spec))
+    monkeypatch.setattr(runio, "open_data", lambda spec: (seq, spec))  # export reads its data through core.runio
     return seq
 
 
@@ -136,9 +136,9 @@ def test_bundled_model_onnx_parity_and_int8_on_synthetic_frames(tmp_path):
 
     if not bundled_checkpoint().is_file():
         pytest.skip("no bundled checkpoint")
-    model, cfg, _ = ev.load_model("bundled")
+    model, cfg, _ = runio.load_model("bundled")
     seq = make_sequence("urban", seed=301, duration_s=1.5, rig="paper8")
-    xs = [torch.from_numpy(f.x)[None] for f in ev.prepared_frames(seq, cfg, range(5, len(seq)))]
+    xs = [torch.from_numpy(f.x)[None] for f in runio.prepared_frames(seq, cfg, range(5, len(seq)))]
     assert len(xs) >= 6
     p = export_onnx(model, tmp_path / "m.onnx", cfg.grid.size_px)
     res = check_onnx(model, p, xs[-2:])
