@@ -19,12 +19,11 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from core.errors import DataError
 from core.sources import nuscenes
-from core.sources.nuscenes_tables import SCHEMA, TABLES
+from core.sources.nuscenes.tables import SCHEMA, TABLES
 from core.sources.synthetic import make_sequence
 from core.types import Frame, LidarSweep, SequenceView
 

@@ -12,11 +12,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from core.errors import DataError
-from core.sources import pcd
+from core.sources.nuscenes import pcd
 from core.sources.synthetic import make_sequence
 
 SETTINGS = settings(max_examples=300, deadline=None, derandomize=True,
