@@ -22,14 +22,23 @@ import tomllib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, TypeVar
 
+import numpy as np
 import tomli_w
 
 from core.errors import DataError
 
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
 __all__ = ["read_toml", "FieldError", "Grid", "FeatureNorm", "AccumConfig", "LabelConfig", "FreespaceConfig", "ModelConfig",
            "TrainConfig", "EvalConfig", "Config", "from_dict", "to_dict"]
+
+_T = TypeVar("_T", bound="DataclassInstance")
+# Grid coordinate conversions take scalars or arrays, each axis on its own (rc_to_xy(0, cols) -> (xs, y))
+_A = TypeVar("_A", float, np.ndarray)
+_B = TypeVar("_B", float, np.ndarray)
 
 
 def read_toml(path: str | Path, what: str = "") -> dict[str, Any]:
@@ -68,7 +77,7 @@ class _Rule:
     lt: float | None = None
     le: float | None = None
     multiple: int | None = None  # int: a multiple of this
-    choices: tuple | None = None  # int: one of these
+    choices: tuple[int, ...] | None = None  # int: one of these
     min_len: int = 0  # tuple / str: at least this many elements / characters
     order: str | None = None  # tuple: "<" strictly increasing, "<=" non-decreasing
     why: str = ""  # appended to the message
@@ -165,7 +174,7 @@ def _check_scalar(v: Any, rule: _Rule, key: str, whole: Any, each: bool) -> None
         bad = not math.isfinite(v) or not rule.ok(v)
     elif isinstance(v, int) and not isinstance(v, bool):
         bad = ((rule.choices is not None and v not in rule.choices)
-               or (rule.multiple is not None and v % rule.multiple) or not rule.ok(v))
+               or (rule.multiple is not None and v % rule.multiple != 0) or not rule.ok(v))
     elif isinstance(v, str):
         bad = len(v) < rule.min_len
     else:
@@ -269,11 +278,11 @@ class Grid(_Section):
         """The grid of a head at 1/factor of the input resolution (same extent)."""
         return Grid(size_px=self.size_px // factor, extent_m=self.extent_m)
 
-    def xy_to_rc(self, x, y):
+    def xy_to_rc(self, x: _A, y: _B) -> tuple[_B, _A]:
         """Metric x, y (rig frame) -> float (row, col) pixel coordinates (not rounded)."""
         return (self.extent_m - y) / self.res, (x + self.extent_m) / self.res
 
-    def rc_to_xy(self, r, c):
+    def rc_to_xy(self, r: _A, c: _B) -> tuple[_B, _A]:
         """Pixel centres (row, col) -> metric x, y."""
         return -self.extent_m + (c + 0.5) * self.res, self.extent_m - (r + 0.5) * self.res
 
@@ -486,7 +495,7 @@ def _coerce(tp: Any, value: Any, key: str, where: str | Path | None) -> Any:
         if not isinstance(value, str):
             raise bad
         return value
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise DataError(f"section '{key}': expected a table, got {value!r}", path=where)
         return from_dict(tp, value, where=where, prefix=f"{key}.")
@@ -500,7 +509,7 @@ def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", str(tp))
 
 
-def from_dict(cls: type, data: dict[str, Any], *, where: str | Path | None = "config", prefix: str = ""):
+def from_dict(cls: type[_T], data: dict[str, Any], *, where: str | Path | None = "config", prefix: str = "") -> _T:
     """Build dataclass ``cls`` from a dict; unknown keys, wrong types and values out of bounds ->
     DataError naming ``where`` and the key (``prefix`` + field, e.g. ``config.accum.window_s``)."""
     if not isinstance(data, dict):

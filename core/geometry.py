@@ -17,6 +17,7 @@ Conventions (see DESIGN.md):
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 __all__ = [
     "se3", "se3_inv", "apply", "apply_rot", "rot_z", "yaw_of", "quat_to_rot", "rot_to_quat",
@@ -24,7 +25,7 @@ __all__ = [
 ]
 
 
-def se3(R: np.ndarray | None = None, t: np.ndarray | None = None) -> np.ndarray:
+def se3(R: npt.ArrayLike | None = None, t: npt.ArrayLike | None = None) -> np.ndarray:
     """4x4 transform from rotation (3,3) and translation (3,) (defaults: identity, zero)."""
     T = np.eye(4)
     if R is not None:
@@ -52,6 +53,7 @@ def apply(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
     pts = np.asarray(pts)
     dtype = pts.dtype if np.issubdtype(pts.dtype, np.floating) else np.float64
     T = np.asarray(T, dtype=np.float64)
+    out: np.ndarray
     if T.ndim == 2:
         out = pts.astype(np.float64) @ T[:3, :3].T + T[:3, 3]
     else:
@@ -83,7 +85,8 @@ def rot_z(yaw: float | np.ndarray) -> np.ndarray:
 def yaw_of(R: np.ndarray) -> np.ndarray:
     """Heading (rad) of rotation(s) (...,3,3) or transform(s) (...,4,4): atan2(R10, R00)."""
     R = np.asarray(R)
-    return np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    yaw: np.ndarray = np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    return yaw
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray:
@@ -133,7 +136,7 @@ def rot_to_quat(R: np.ndarray) -> np.ndarray:
         np.stack([b / s, xy / s, 0.25 * s, yz / s], 1),
         np.stack([c / s, xz / s, yz / s, 0.25 * s], 1),
     ], 1)  # (N, case, 4)
-    q = cand[np.arange(len(m)), case]
+    q: np.ndarray = cand[np.arange(len(m)), case]
     q = np.where(q[:, :1] < 0, -q, q)
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
     return q.reshape(R.shape[:-2] + (4,))
@@ -152,13 +155,14 @@ def quat_slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
     small = sin_t < 1e-6
     w0 = np.where(small, 1 - u, np.sin((1 - u) * theta) / np.where(small, 1, sin_t))
     w1 = np.where(small, u, np.sin(u * theta) / np.where(small, 1, sin_t))
-    q = w0 * q0 + w1 * q1
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    q: np.ndarray = w0 * q0 + w1 * q1
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    return q
 
 
-def interpolate_poses(times: np.ndarray, poses: np.ndarray, t: np.ndarray,
+def interpolate_poses(times: np.ndarray, poses: np.ndarray, t: npt.ArrayLike,
                       quats: np.ndarray | None = None) -> np.ndarray:
-    """Poses (K,4,4) at sorted times (K,) evaluated at t (N,) -> (N,4,4).
+    """Poses (K,4,4) at sorted times (K,) evaluated at t (N,) or a scalar -> (N,4,4) or (1,4,4).
 
     Linear in translation, slerp in rotation; clamps outside [times[0], times[-1]].
     ``quats`` (K,4) w,x,y,z may be given when known; otherwise only the two poses bracketing

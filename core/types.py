@@ -9,7 +9,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Iterator, Literal
+from typing import Any, ClassVar, Iterator, Literal, Self
 
 import numpy as np
 
@@ -26,33 +26,40 @@ PROVENANCE_NAMES: tuple[str, ...] = ("object", "clutter", "ghost", "false_alarm"
 multipath image, a noise-floor false alarm."""
 
 
-class _Columns:
+class _Columns(abc.ABC):
     """Shared behaviour of column records: len, row selection, concatenation."""
 
-    _dtypes: dict[str, type] = {}
+    # set by @dataclass on each subclass; declared here so that dataclasses.fields accepts the base
+    __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
+    _dtypes: ClassVar[dict[str, type]] = {}
 
     def __len__(self) -> int:
-        first = dataclasses.fields(self)[0].name  # type: ignore[arg-type]
+        first = dataclasses.fields(self)[0].name
         return int(len(getattr(self, first)))
 
     def _array_fields(self) -> list[str]:
-        return [f.name for f in dataclasses.fields(self) if isinstance(getattr(self, f.name), np.ndarray)]  # type: ignore[arg-type]
+        return [f.name for f in dataclasses.fields(self) if isinstance(getattr(self, f.name), np.ndarray)]
 
-    def select(self, idx: np.ndarray | slice):
+    @classmethod
+    @abc.abstractmethod
+    def empty(cls) -> Self:
+        """A record with zero rows."""
+
+    def select(self, idx: np.ndarray | slice) -> Self:
         """Rows by boolean mask, index array or slice (a new record; arrays are copies or views)."""
-        kw = {}
-        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+        kw: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             kw[f.name] = v[idx] if isinstance(v, np.ndarray) else v
         return type(self)(**kw)
 
     @classmethod
-    def concat(cls, parts: list):
+    def concat(cls, parts: list[Self]) -> Self:
         """Concatenate records of the same type (empty list -> empty record)."""
         if not parts:
             return cls.empty()
-        kw = {}
-        for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        kw: dict[str, Any] = {}
+        for f in dataclasses.fields(cls):
             vals = [getattr(p, f.name) for p in parts]
             if all(isinstance(v, np.ndarray) for v in vals):
                 kw[f.name] = np.concatenate(vals, axis=0)
@@ -105,7 +112,7 @@ class RadarPoints(_Columns):
         self.xyz = self.xyz.reshape(-1, 3)
 
     @classmethod
-    def empty(cls) -> "RadarPoints":
+    def empty(cls) -> Self:
         z = np.zeros(0, np.float32)
         return cls(xyz=np.zeros((0, 3), np.float32), doppler=z, doppler_comp=z, rcs=z, azimuth=z,
                    elevation=z, t=np.zeros(0), sensor=np.zeros(0, np.uint8))
@@ -128,7 +135,7 @@ class LidarSweep(_Columns):
         self.xyz = self.xyz.reshape(-1, 3)
 
     @classmethod
-    def empty(cls, t: float = 0.0) -> "LidarSweep":
+    def empty(cls, t: float = 0.0) -> Self:
         return cls(xyz=np.zeros((0, 3), np.float32), intensity=np.zeros(0, np.float32),
                    ring=np.zeros(0, np.int16), t=t)
 
@@ -137,7 +144,7 @@ class LidarSweep(_Columns):
         return len(self.ring) > 0 and bool(np.all(self.ring >= 0))
 
 
-@dataclass
+@dataclass(init=False)
 class Boxes(_Columns):
     """Oriented 3D boxes in the rig frame.
 
@@ -146,37 +153,36 @@ class Boxes(_Columns):
     rig frame (over ground, not relative to the ego); score (N,) f32 (1 for labels).
     num_lidar_pts / num_radar_pts (N,) i32: points inside, as annotated (-1 unknown).
     ignore (N,) bool: kept out of training and evaluation (a user's mark).
+    The optional columns given as None are filled with those defaults, so every column is an array.
     """
 
     center: np.ndarray
     size: np.ndarray
     yaw: np.ndarray
     label: np.ndarray
-    track_id: np.ndarray | None = None
-    velocity: np.ndarray | None = None
-    score: np.ndarray | None = None
-    num_lidar_pts: np.ndarray | None = None
-    num_radar_pts: np.ndarray | None = None
-    ignore: np.ndarray | None = None
+    track_id: np.ndarray
+    velocity: np.ndarray
+    score: np.ndarray
+    num_lidar_pts: np.ndarray
+    num_radar_pts: np.ndarray
+    ignore: np.ndarray
 
     _dtypes = {"center": np.float32, "size": np.float32, "yaw": np.float32, "label": np.int8,
                "track_id": np.int64, "velocity": np.float32, "score": np.float32,
                "num_lidar_pts": np.int32, "num_radar_pts": np.int32, "ignore": bool}
 
-    def __post_init__(self) -> None:
-        n = len(np.asarray(self.yaw).reshape(-1))
-        if self.track_id is None:
-            self.track_id = np.full(n, -1)
-        if self.velocity is None:
-            self.velocity = np.zeros((n, 2))
-        if self.score is None:
-            self.score = np.ones(n)
-        if self.num_lidar_pts is None:
-            self.num_lidar_pts = np.full(n, -1)
-        if self.num_radar_pts is None:
-            self.num_radar_pts = np.full(n, -1)
-        if self.ignore is None:
-            self.ignore = np.zeros(n, bool)
+    def __init__(self, center: np.ndarray, size: np.ndarray, yaw: np.ndarray, label: np.ndarray,
+                 track_id: np.ndarray | None = None, velocity: np.ndarray | None = None,
+                 score: np.ndarray | None = None, num_lidar_pts: np.ndarray | None = None,
+                 num_radar_pts: np.ndarray | None = None, ignore: np.ndarray | None = None) -> None:
+        n = len(np.asarray(yaw).reshape(-1))
+        self.center, self.size, self.yaw, self.label = center, size, yaw, label
+        self.track_id = np.full(n, -1) if track_id is None else track_id
+        self.velocity = np.zeros((n, 2)) if velocity is None else velocity
+        self.score = np.ones(n) if score is None else score
+        self.num_lidar_pts = np.full(n, -1) if num_lidar_pts is None else num_lidar_pts
+        self.num_radar_pts = np.full(n, -1) if num_radar_pts is None else num_radar_pts
+        self.ignore = np.zeros(n, bool) if ignore is None else ignore
         self._cast()
         self.center = self.center.reshape(-1, 3)
         self.size = self.size.reshape(-1, 3)
@@ -187,7 +193,7 @@ class Boxes(_Columns):
         return int(len(self.yaw))
 
     @classmethod
-    def empty(cls) -> "Boxes":
+    def empty(cls) -> Self:
         return cls(center=np.zeros((0, 3)), size=np.zeros((0, 3)), yaw=np.zeros(0), label=np.zeros(0))
 
     def transformed(self, dst_from_src: np.ndarray) -> "Boxes":

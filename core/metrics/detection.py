@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -164,7 +165,7 @@ class DetectionEvaluator:
     def _bin(self, xy: np.ndarray) -> np.ndarray:
         """Bin index of each position's distance from the ego (-1 outside the bins)."""
         r = np.hypot(xy[:, 0], xy[:, 1])
-        b = np.searchsorted(self._edges, r, side="right") - 1
+        b: np.ndarray = np.searchsorted(self._edges, r, side="right") - 1
         b[(r < self._edges[0]) | (r >= self._edges[-1])] = -1
         return b
 
@@ -208,10 +209,10 @@ class DetectionEvaluator:
             self._add(cnt["fn"], g_bins[~hit & ~gign])
             self._add(cnt["fp"], self._bin(pxy)[st == _FP])
 
-    def evaluate(self) -> dict:
+    def evaluate(self) -> dict[str, Any]:
         """The metrics dict (see the module docstring). Floats; NaN where not measurable."""
         cfg = self.cfg
-        out: dict = {"ap": {}, "ap_by_threshold": {}, "fscore": {}, "precision": {}, "recall": {},
+        out: dict[str, Any] = {"ap": {}, "ap_by_threshold": {}, "fscore": {}, "precision": {}, "recall": {},
                      "pr_curve": {}, "counts": {}, "n_labels": {}, "n_frames": self.n_frames,
                      "fscore_match_m": float(cfg.fscore_match_m)}
         for c, name in enumerate(self.class_names):
@@ -220,7 +221,7 @@ class DetectionEvaluator:
             status = (np.concatenate(acc.status, axis=1) if acc.status
                       else np.zeros((len(self._thresholds), 0), np.int8))
             by_th: dict[float, float] = {}
-            curve: dict = {"recall": np.linspace(0, 1, N_RECALL_POINTS).tolist(), "precision": {}}
+            curve: dict[str, Any] = {"recall": np.linspace(0, 1, N_RECALL_POINTS).tolist(), "precision": {}}
             for t_i, t in zip(self._ap_idx, cfg.match_thresholds_m):
                 keep = status[t_i] != _IGNORED
                 ap, _, p = average_precision(scores[keep], status[t_i][keep] == _TP, acc.n_pos,
@@ -233,14 +234,17 @@ class DetectionEvaluator:
             out["pr_curve"][name] = curve
             out["n_labels"][name] = acc.n_pos
             cnt = self._counts[c]
-            f, p, r, cc = {}, {}, {}, {}
+            fs: dict[str, float] = {}
+            prec: dict[str, float] = {}
+            rec: dict[str, float] = {}
+            cc: dict[str, dict[str, int]] = {}
             for b, key in enumerate(self._bins):
                 tp, fp, fn = (int(cnt[k][b]) for k in ("tp", "fp", "fn"))
-                p[key] = tp / (tp + fp) if tp + fp else math.nan
-                r[key] = tp / (tp + fn) if tp + fn else math.nan
-                f[key] = 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else math.nan
+                prec[key] = tp / (tp + fp) if tp + fp else math.nan
+                rec[key] = tp / (tp + fn) if tp + fn else math.nan
+                fs[key] = 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else math.nan
                 cc[key] = {"tp": tp, "fp": fp, "fn": fn}
-            out["fscore"][name], out["precision"][name], out["recall"][name] = f, p, r
+            out["fscore"][name], out["precision"][name], out["recall"][name] = fs, prec, rec
             out["counts"][name] = cc
         present = [v for v in out["ap"].values() if not math.isnan(v)]
         out["map"] = float(np.mean(present)) if present else math.nan
@@ -248,7 +252,7 @@ class DetectionEvaluator:
 
 
 def evaluate(preds: list[Boxes], gts: list[Boxes], cfg: EvalConfig | None = None, *,
-             score_thresholds: tuple[float, ...] | None = None) -> dict:
+             score_thresholds: tuple[float, ...] | None = None) -> dict[str, Any]:
     """Detection metrics over a dataset: one Boxes of predictions and one of labels per frame.
 
     Returns {"ap": {cls: float}, "ap_by_threshold": {cls: {0.5: .., 1.0: .., 2.0: .., 4.0: ..}},

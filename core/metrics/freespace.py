@@ -40,13 +40,16 @@ from core.config import EvalConfig, Grid
 from core.rdm import RadialDistanceMap
 
 __all__ = ["FreespaceEvaluator", "evaluate", "rdm_iou", "occnet_box_mask", "FREE", "OCCUPIED",
-           "UNOBSERVED", "PARTIAL"]
+           "UNOBSERVED", "PARTIAL", "RdmFn"]
+
+RdmFn = Callable[[np.ndarray, float], np.ndarray]
+"""(p_occ (H,W), threshold) -> (n_angles,) free distance per bearing (m), as ``core.rdm.RadialDistanceMap``."""
 
 FREE, OCCUPIED, UNOBSERVED, PARTIAL = 0, 1, 2, 3
 _OCCNET_CLASSES = ("free", "occupied", "unobserved")
 
 
-def _default_rdm_factory(grid: Grid, n_angles: int) -> RadialDistanceMap:
+def _default_rdm_factory(grid: Grid, n_angles: int) -> RdmFn:
     return RadialDistanceMap.cached(grid, n_angles, (0.0, 0.0))
 
 
@@ -65,7 +68,8 @@ def occnet_box_mask(grid: Grid, box_m: tuple[float, float] = (86.0, 10.0)) -> np
     _, y = grid.rc_to_xy(idx, 0)
     cols = (x >= 0) & (x <= box_m[0])
     rows = np.abs(y) <= box_m[1]
-    return rows[:, None] & cols[None, :]
+    mask: np.ndarray = rows[:, None] & cols[None, :]
+    return mask
 
 
 class FreespaceEvaluator:
@@ -77,12 +81,12 @@ class FreespaceEvaluator:
     """
 
     def __init__(self, cfg: EvalConfig | None = None, grid: Grid | None = None,
-                 rdm_factory: Callable[[Grid, int], Any] | None = None) -> None:
+                 rdm_factory: Callable[[Grid, int], RdmFn] | None = None) -> None:
         self.cfg = cfg or EvalConfig()
         self.grid = grid
         self._rdm_factory = rdm_factory or _default_rdm_factory
-        self._rdm = None
-        self._box = None
+        self._rdm: RdmFn | None = None
+        self._box: np.ndarray | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -95,18 +99,20 @@ class FreespaceEvaluator:
         self._rdm_ious: list[float] = []
         self._angles: np.ndarray | None = None
 
-    def _setup(self, shape: tuple[int, int]) -> None:
-        if shape[0] != shape[1]:
+    def _setup(self, shape: tuple[int, ...]) -> tuple[RdmFn, np.ndarray]:
+        """Check the map shape against the grid; the RDM function and the OccupancyNet box mask (H,W)."""
+        if len(shape) != 2 or shape[0] != shape[1]:
             raise ValueError(f"free-space maps must be square, got {shape}")
         if self.grid is None:
             self.grid = Grid(size_px=shape[0], extent_m=Grid().extent_m)
         if self.grid.size_px != shape[0]:
             raise ValueError(f"map of {shape[0]} px does not match the grid of {self.grid.size_px} px")
-        if self._rdm is None:
+        if self._rdm is None or self._box is None:
             self._rdm = self._rdm_factory(self.grid, int(self.cfg.rdm_angles))
             self._angles = np.asarray(getattr(self._rdm, "angles",
                                               np.linspace(0, 2 * np.pi, self.cfg.rdm_angles, endpoint=False)))
-            self._box = occnet_box_mask(self.grid, tuple(self.cfg.occnet_box_m))
+            self._box = occnet_box_mask(self.grid, self.cfg.occnet_box_m)
+        return self._rdm, self._box
 
     def process(self, p_occ: np.ndarray, target: np.ndarray) -> None:
         """Add one frame: p_occ (H,W) float in [0,1], target (H,W) uint8 states."""
@@ -114,7 +120,7 @@ class FreespaceEvaluator:
         t = np.asarray(target)
         if p.shape != t.shape:
             raise ValueError(f"p_occ {p.shape} and target {t.shape} differ in shape")
-        self._setup(p.shape)
+        rdm, box = self._setup(p.shape)
         cfg = self.cfg
         self.n_frames += 1
         pred_free = p < cfg.free_threshold
@@ -125,10 +131,10 @@ class FreespaceEvaluator:
         self._inter += int((obs & pred_free & tgt_free).sum())
         self._union += int((obs & (pred_free | tgt_free)).sum())
         # RDMs
-        d_pred = np.asarray(self._rdm(p, cfg.rdm_p_occ), np.float64)
-        d_tgt = np.asarray(self._rdm((~tgt_free).astype(np.float32), cfg.rdm_p_occ), np.float64)
+        d_pred = np.asarray(rdm(p, cfg.rdm_p_occ), np.float64)
+        d_tgt = np.asarray(rdm((~tgt_free).astype(np.float32), cfg.rdm_p_occ), np.float64)
         err = d_pred - d_tgt
-        if self._rdm_abs_sum is None:
+        if self._rdm_abs_sum is None or self._rdm_signed_sum is None:
             self._rdm_abs_sum = np.zeros_like(err)
             self._rdm_signed_sum = np.zeros_like(err)
         self._rdm_abs_sum += np.abs(err)
@@ -138,7 +144,6 @@ class FreespaceEvaluator:
             self._rdm_ious.append(iou)
         # OccupancyNet three classes in the box
         lo, hi = cfg.occ_split
-        box = self._box
         pb = p[box]
         pc = np.full(pb.shape, 2, np.int8)  # unobserved
         pc[pb < lo] = 0
@@ -152,20 +157,20 @@ class FreespaceEvaluator:
             self._occ_inter[k] += int((a & b).sum())
             self._occ_union[k] += int((a | b).sum())
 
-    def evaluate(self) -> dict:
+    def evaluate(self) -> dict[str, Any]:
         """{"accuracy", "iou", "rdm_mae", "rdm_iou", "occnet": {"occupied", "free", "unobserved", "miou"},
         "rdm_error_by_angle": {"angles_rad", "mae_m", "bias_m"}, "n_frames", "n_observed_cells"}."""
         nan = math.nan
-        occ = {}
+        occ: dict[str, float] = {}
         for k, name in enumerate(_OCCNET_CLASSES):
             u = int(self._occ_union[k])
-            occ[name] = self._occ_inter[k] / u if u else nan
+            occ[name] = float(self._occ_inter[k] / u) if u else nan
         vals = [occ[n] for n in _OCCNET_CLASSES if not math.isnan(occ[n])]
         occ["miou"] = float(np.mean(vals)) if vals else nan
-        occ = {k: float(v) for k, v in occ.items()}
-        if self._rdm_abs_sum is not None and self.n_frames:
-            per_angle = self._rdm_abs_sum / self.n_frames
-            bias = self._rdm_signed_sum / self.n_frames
+        by_angle: dict[str, list[float]]
+        if self._rdm_abs_sum is not None and self._rdm_signed_sum is not None and self.n_frames:
+            per_angle: np.ndarray = self._rdm_abs_sum / self.n_frames
+            bias: np.ndarray = self._rdm_signed_sum / self.n_frames
             rdm_mae = float(per_angle.mean())
             by_angle = {"angles_rad": np.asarray(self._angles, float).tolist(), "mae_m": per_angle.tolist(),
                         "bias_m": bias.tolist()}
@@ -184,7 +189,8 @@ class FreespaceEvaluator:
 
 
 def evaluate(p_occ_maps: Iterable[np.ndarray], targets: Iterable[np.ndarray], cfg: EvalConfig | None = None,
-             *, grid: Grid | None = None, rdm_factory: Callable[[Grid, int], Any] | None = None) -> dict:
+             *, grid: Grid | None = None, rdm_factory: Callable[[Grid, int], RdmFn] | None = None
+             ) -> dict[str, Any]:
     """Free-space metrics over a dataset (see the module docstring); maps and targets pair up per frame."""
     maps, tgts = list(p_occ_maps), list(targets)
     if len(maps) != len(tgts):

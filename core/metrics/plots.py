@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 
@@ -15,7 +17,8 @@ __all__ = ["write_plots", "plot_pr_curves", "plot_fscore_by_range", "plot_rdm_er
 _STYLES = ("-", "--", ":", "-.")
 
 
-def _plt():
+def _plt() -> ModuleType:
+    """matplotlib.pyplot on the Agg backend, imported on first use."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -24,7 +27,7 @@ def _plt():
     return plt
 
 
-def plot_pr_curves(runs: list[dict], path: Path) -> Path | None:
+def plot_pr_curves(runs: list[dict[str, Any]], path: Path) -> Path | None:
     """One panel per class; a line per (run, matching threshold). Precision interpolated on 101 recall points."""
     dets = [(r["name"], r["detection"]) for r in runs if r.get("detection")]
     if not dets:
@@ -58,7 +61,7 @@ def plot_pr_curves(runs: list[dict], path: Path) -> Path | None:
     return path
 
 
-def plot_fscore_by_range(runs: list[dict], path: Path) -> Path | None:
+def plot_fscore_by_range(runs: list[dict[str, Any]], path: Path) -> Path | None:
     """Grouped bars: F-score per range bin, one panel per class, one bar per run."""
     dets = [(r["name"], r["detection"]) for r in runs if r.get("detection")]
     if not dets:
@@ -84,7 +87,7 @@ def plot_fscore_by_range(runs: list[dict], path: Path) -> Path | None:
     return path
 
 
-def plot_rdm_error(runs: list[dict], path: Path) -> Path | None:
+def plot_rdm_error(runs: list[dict[str, Any]], path: Path) -> Path | None:
     """Mean absolute RDM error (m) by angle (deg, CCW from straight ahead), one line per run."""
     fss = [(r["name"], r["freespace"]) for r in runs if r.get("freespace")]
     fss = [(n, f) for n, f in fss if f.get("rdm_error_by_angle", {}).get("mae_m")]
@@ -109,7 +112,7 @@ def plot_rdm_error(runs: list[dict], path: Path) -> Path | None:
     return path
 
 
-def write_plots(out_dir: str | Path, runs: list[dict]) -> list[Path]:
+def write_plots(out_dir: str | Path, runs: list[dict[str, Any]]) -> list[Path]:
     """pr_curves.png, fscore_by_range.png, rdm_error_by_angle.png (those with data) into out_dir."""
     out = Path(out_dir)
     made = [plot_pr_curves(runs, out / "pr_curves.png"), plot_fscore_by_range(runs, out / "fscore_by_range.png"),

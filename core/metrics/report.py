@@ -66,7 +66,7 @@ def _range_label(key: str) -> str:
     return f"{a} – {b} m"
 
 
-def render_skipped(skipped: dict | None) -> list[str]:
+def render_skipped(skipped: dict[str, Any] | None) -> list[str]:
     """Markdown lines listing the skipped records (count and each distinct message with its count)."""
     if skipped is None:
         return []
@@ -83,7 +83,7 @@ def render_skipped(skipped: dict | None) -> list[str]:
     return lines + [""]
 
 
-def render_markdown(runs: list[dict], title: str = "NVRadarNet evaluation", skipped: dict | None = None) -> str:
+def render_markdown(runs: list[dict[str, Any]], title: str = "NVRadarNet evaluation", skipped: dict[str, Any] | None = None) -> str:
     """The report tables as Markdown (one column per run; free-space tables one row per run), with the
     skipped records (``skipped``, see the module docstring) listed after the runs."""
     names = [r["name"] for r in runs]
@@ -153,7 +153,7 @@ def render_markdown(runs: list[dict], title: str = "NVRadarNet evaluation", skip
     return "\n".join(lines)
 
 
-def write_report(out_dir: str | Path, runs: list[dict], *, plots: bool = True, meta: dict | None = None) -> list[Path]:
+def write_report(out_dir: str | Path, runs: list[dict[str, Any]], *, plots: bool = True, meta: dict[str, Any] | None = None) -> list[Path]:
     """Write report.json, report.md and (plots=True) the PNGs into an existing folder; returns the files."""
     out = Path(out_dir)
     files = []
