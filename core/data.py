@@ -17,13 +17,13 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any, Callable, Collection, Iterable, Mapping
 
 import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from core.config import Config, to_dict
+from core.config import Config, FeatureNorm, to_dict
 from core.errors import DataError
 from core.fsio import atomic_path, atomic_write, clean_stale_temps
 from core.labels.targets import Targets, make_targets
@@ -58,14 +58,14 @@ def prepare_frame(seq: Sequence, index: int, cfg: Config) -> dict[str, np.ndarra
     prop = propagate(boxes, points, cfg.labels)
     moved = prop.boxes_moved if prop.boxes_moved is not None else boxes
     occ = freespace_target(frame.lidar, moved, cfg.grid.scaled(2), cfg.freespace, drivable=frame.drivable)
-    out = {"features": features.astype(np.float16), "occ": np.asarray(occ, np.uint8),
-           "kept": np.asarray(prop.kept, bool)}
+    out: dict[str, np.ndarray] = {"features": features.astype(np.float16), "occ": np.asarray(occ, np.uint8),
+                                  "kept": np.asarray(prop.kept, bool)}
     for f in _BOX_FIELDS:
         out[f"boxes_{f}"] = np.asarray(getattr(moved, f))
     return out
 
 
-def mirror_y(d: dict[str, np.ndarray], norm) -> dict[str, np.ndarray]:
+def mirror_y(d: dict[str, np.ndarray], norm: FeatureNorm) -> dict[str, np.ndarray]:
     """The prepared frame mirrored about the rig x axis (y -> -y): rows flipped, boxes' y and yaw negated.
 
     Doppler, elevation, RCS and age do not change under the mirror; the azimuth channel (sensor frame)
@@ -163,7 +163,7 @@ class FrameDataset(Dataset):
     "features" (5, H, W) f32 tensor, "targets" (a core.labels.targets.Targets), "key" str.
     """
 
-    def __init__(self, sources: list[Mapping[str, Any] | Sequence], cfg: Config, *,
+    def __init__(self, sources: Collection[Mapping[str, Any] | Sequence], cfg: Config, *,
                  cache_dir: str | Path | None = None, frame_stride: int = 1, base_dir: str | Path | None = None,
                  prepare: Callable[[Sequence, int, Config], dict] = prepare_frame, flip: bool = False,
                  crop: int | None = None, labels: Mapping[int, Any] | None = None) -> None:
@@ -259,7 +259,8 @@ class FrameDataset(Dataset):
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
             with atomic_path(path) as tmp, open(tmp, "wb") as f:  # a file object: no ".npz" appended
-                np.savez_compressed(f, **_to_stored(d))
+                # allow_pickle: the default, named so that no array of the mapping can be taken for it
+                np.savez_compressed(f, allow_pickle=True, **_to_stored(d))
         return d
 
     def prepare_all(self, progress: bool = False, workers: int = 1) -> None:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import functools
 
 import numpy as np
+import numpy.typing as npt
 
 from core.config import Grid
 from core.errors import DataError
@@ -51,7 +52,8 @@ def _pixels_along(grid: Grid, ang: np.ndarray, ref_xy: tuple[float, float], step
 
 
 @functools.lru_cache(maxsize=16)
-def _table(grid: Grid, n_angles: int, ref_xy: tuple[float, float], bin_m: float, oversample: int):
+def _table(grid: Grid, n_angles: int, ref_xy: tuple[float, float], bin_m: float, oversample: int
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(runs (A, K) int64 pixel of each run of equal pixels along a ray, start (A, K) int64 first
     sample of each run, last (A,) int64 last in-grid sample, angles (A,), polar (A, n_bins) int32)."""
     E = grid.extent_m
@@ -118,7 +120,7 @@ class RadialDistanceMap:
         """A shared instance per (grid, n_angles, ref_xy, bin_m, oversample)."""
         return _instance(grid, int(n_angles), (float(ref_xy[0]), float(ref_xy[1])), bin_m, int(oversample))
 
-    def _flat(self, p_occ) -> np.ndarray:
+    def _flat(self, p_occ: npt.ArrayLike) -> np.ndarray:
         if hasattr(p_occ, "detach"):  # a torch tensor straight from the network
             p_occ = p_occ.detach().cpu().numpy()
         p = np.asarray(p_occ)
@@ -127,11 +129,12 @@ class RadialDistanceMap:
             raise DataError(f"p_occ has shape {p.shape}, expected (..., {n}, {n}) for the grid {self.grid}")
         return p.reshape(p.shape[:-2] + (n * n,))
 
-    def polar(self, p_occ) -> np.ndarray:
+    def polar(self, p_occ: npt.ArrayLike) -> np.ndarray:
         """p_occ (..., H, W) -> polar (..., n_angles, n_bins) nearest-neighbour image, same dtype."""
-        return np.take(self._flat(p_occ), self._polar, axis=-1)
+        img: np.ndarray = np.take(self._flat(p_occ), self._polar, axis=-1)
+        return img
 
-    def __call__(self, p_occ, threshold: float = 0.5) -> np.ndarray:
+    def __call__(self, p_occ: npt.ArrayLike, threshold: float = 0.5) -> np.ndarray:
         """Distance (m, float32) per angle to the first pixel with p_occ >= threshold (see module doc)."""
         if not np.isfinite(threshold):
             raise DataError(f"RDM threshold {threshold} is not finite")
@@ -149,7 +152,7 @@ def _instance(grid: Grid, n_angles: int, ref_xy: tuple[float, float], bin_m: flo
     return RadialDistanceMap(grid, n_angles, ref_xy, bin_m, oversample)
 
 
-def radial_distance_map(p_occ, grid: Grid, threshold: float = 0.5, n_angles: int = 720,
+def radial_distance_map(p_occ: npt.ArrayLike, grid: Grid, threshold: float = 0.5, n_angles: int = 720,
                         ref_xy: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """One-call form using the cached table."""
     return RadialDistanceMap.cached(grid, n_angles, ref_xy)(p_occ, threshold)

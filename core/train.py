@@ -33,8 +33,9 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator, Sized
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 import torch.distributed as dist
@@ -47,7 +48,10 @@ from core.errors import DataError
 from core.fsio import OWNED_MARKER, atomic_write, clean_stale_temps, is_owned, mark_owned
 from core.model.checkpoint import check_state_dict, read_checkpoint, save_checkpoint
 from core.model.loss import TASKS, NVRadarNetLoss
-from core.model.net import NVRadarNet
+from core.model.net import NVRadarNet, to_channels_last
+
+if TYPE_CHECKING:
+    from core.data import FrameDataset
 
 __all__ = ["add_arguments", "run", "train", "lr_factor", "TrainModule", "PROGRESS_PREFIX", "STOPPED_EXIT_CODE"]
 
@@ -69,7 +73,8 @@ class TrainModule(nn.Module):
         self.stopped = False  # set by train(): ended early by SIGTERM (checkpoint.pt written)
         self.step = 0  # set by train(): the last step made
 
-    def forward(self, x: torch.Tensor, targets: dict[str, torch.Tensor]):
+    def forward(self, x: torch.Tensor, targets: dict[str, torch.Tensor]
+                ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         out = self.net(x)
         return self.criterion(out, targets)
 
@@ -84,7 +89,7 @@ def lr_factor(step: int, total: int, warmup: int, schedule: str = "cosine") -> f
     return 0.01 + 0.99 * 0.5 * (1.0 + math.cos(math.pi * p))
 
 
-def _autocast(device: torch.device, precision: str):
+def _autocast(device: torch.device, precision: str) -> contextlib.AbstractContextManager[Any]:
     if precision != "bf16":
         return contextlib.nullcontext()
     if device.type == "cuda" and not torch.cuda.is_bf16_supported():
@@ -131,8 +136,9 @@ def _sync_buffers(module: nn.Module, d: _Dist) -> None:
             dist.broadcast(b, 0)
 
 
-def _param_groups(module: nn.Module, weight_decay: float) -> list[dict]:
-    decay, no_decay = [], []
+def _param_groups(module: nn.Module, weight_decay: float) -> list[dict[str, Any]]:
+    decay: list[nn.Parameter] = []
+    no_decay: list[nn.Parameter] = []
     for name, p in module.named_parameters():
         (no_decay if p.ndim <= 1 or name.endswith("log_vars") else decay).append(p)
     return [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
@@ -140,7 +146,7 @@ def _param_groups(module: nn.Module, weight_decay: float) -> list[dict]:
 
 def default_dataset(cfg: Config, cache_dir: Path | None, data_specs: list[dict] | None = None,
                     frame_stride: int = 1, flip: bool = False,
-                    crop: int | None = None, labels=None) -> Dataset:
+                    crop: int | None = None, labels: Any = None) -> FrameDataset:
     """The FrameDataset of ``data_specs`` (default: the config's synthetic scenarios x train seeds).
 
     labels: corrected labels (``core.sources.relabel.CorrectedLabels``) for the single source; more
@@ -157,7 +163,7 @@ def default_dataset(cfg: Config, cache_dir: Path | None, data_specs: list[dict] 
 
 
 @contextlib.contextmanager
-def _flush_denormals():
+def _flush_denormals() -> Iterator[None]:
     """Denormals flushed to zero while training (tiny activations of sparse inputs must not hit slow
     denormal paths), restored afterwards: the flag is process-wide CPU state and would leak into the
     caller (hypothesis, for one, refuses to run with it set)."""
@@ -298,7 +304,7 @@ def _train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume
     torch.manual_seed(cfg.train.seed)  # same initial weights on every rank
     module = TrainModule(cfg).to(device)
     if cfg.train.channels_last:
-        module = module.to(memory_format=torch.channels_last)
+        module = to_channels_last(module)
     opt = torch.optim.AdamW(_param_groups(module, cfg.train.weight_decay), lr=cfg.train.lr)
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: lr_factor(s, total, cfg.train.warmup_steps, cfg.train.schedule))
@@ -325,20 +331,23 @@ def _train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume
         cfg.save(out / "config.toml")
     if dataset is None:
         cache = Path(cache_dir) if cache_dir is not None else out / "cache"
-        if d.main:
-            dataset = default_dataset(cfg, cache, data_specs, frame_stride, flip, crop, corrected)
-            dataset.prepare_all(progress=progress, workers=prepare_workers)  # fill the cache once; ranks and workers then read it
+        built = default_dataset(cfg, cache, data_specs, frame_stride, flip, crop, corrected) if d.main else None
+        if built is not None:
+            built.prepare_all(progress=progress, workers=prepare_workers)  # fill the cache once; ranks and workers then read it
         if d.world > 1:
             dist.barrier()
-        if not d.main:
-            dataset = default_dataset(cfg, cache, data_specs, frame_stride, flip, crop, corrected)
-    if len(dataset) == 0:
+        dataset = built if built is not None else default_dataset(cfg, cache, data_specs, frame_stride, flip,
+                                                                  crop, corrected)
+    if not isinstance(dataset, Sized):
+        raise DataError(f"the training set must be a map-style dataset with a length, got {type(dataset).__name__}")
+    n_frames = len(dataset)
+    if n_frames == 0:
         raise DataError("the training set has no frames")
     sampler = (DistributedSampler(dataset, d.world, d.rank, shuffle=True, seed=cfg.train.seed, drop_last=True)
                if d.world > 1 else RandomSampler(dataset, generator=torch.Generator().manual_seed(cfg.train.seed)))
     workers = int(cfg.train.workers)
     loader = DataLoader(dataset, batch_size=cfg.train.batch_size, sampler=sampler, num_workers=workers,
-                        collate_fn=collate, drop_last=len(dataset) // d.world >= cfg.train.batch_size,
+                        collate_fn=collate, drop_last=n_frames // d.world >= cfg.train.batch_size,
                         persistent_workers=workers > 0, pin_memory=device.type == "cuda",
                         worker_init_fn=_ignore_sigterm if workers > 0 else None)
     model: nn.Module = module
@@ -360,7 +369,7 @@ def _train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume
                                scheduler=sched.state_dict(), loss_state=module.criterion.state_dict())
 
     with _StopSignal() as stop:
-        step = _loop(cfg, d, device, model, module, loader, sampler, dataset, opt, sched, stop, metrics_file, bar,
+        step = _loop(cfg, d, device, model, module, loader, sampler, n_frames, opt, sched, stop, metrics_file, bar,
                      start, total, checkpoint)
     module.step, module.stopped = step, step < total
     if module.stopped:
@@ -385,11 +394,11 @@ def _train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume
 
 
 def _loop(cfg: Config, d: _Dist, device: torch.device, model: nn.Module, module: TrainModule, loader: DataLoader,
-          sampler: Any, dataset: Dataset, opt: torch.optim.Optimizer, sched: Any, stop: _StopSignal,
+          sampler: Any, n_frames: int, opt: torch.optim.Optimizer, sched: Any, stop: _StopSignal,
           metrics_file: Any, bar: Any, start: int, total: int, checkpoint: Any) -> int:
     """The optimiser steps from ``start`` to ``total``; returns the step reached (less when stopped)."""
     model.train()
-    step, epoch = start, start * cfg.train.batch_size * d.world // max(1, len(dataset))
+    step, epoch = start, start * cfg.train.batch_size * d.world // max(1, n_frames)
     t0 = time.perf_counter()
     t_log, n_log = t0, 0
     while step < total:

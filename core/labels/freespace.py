@@ -227,7 +227,7 @@ def freespace_target(lidar: LidarSweep, boxes: Boxes | None, grid: Grid, cfg: Fr
         seen += rng[k] < np.take(lim, sec[k])
     # f = seen / S; free: 1 - f < p, unobserved: f < p (compared in probe counts, exactly)
     pS = float(cfg.partial_min_fraction) * S
-    state = np.full(n * n, PARTIAL, np.uint8)
+    state: np.ndarray = np.full(n * n, PARTIAL, np.uint8)  # flat (n*n,) here, the (n, n) map below
     state[(S - seen.astype(np.int16)) < pS] = FREE
     state[seen < pS] = UNOBSERVED
     # Cells holding obstacle points were observed occupied.

@@ -28,7 +28,7 @@ import numpy as np
 
 from core.config import LabelConfig
 from core.errors import DataError
-from core.types import Boxes
+from core.types import Boxes, RadarPoints, Sequence
 
 __all__ = ["Reason", "Propagation", "propagate", "move_boxes", "count_in_boxes", "count_in_boxes_reference",
            "closest_label_frame", "labels_for", "valid_boxes"]
@@ -84,7 +84,7 @@ def closest_label_frame(label_times: np.ndarray, t: float) -> int:
     return int(np.argmin(np.abs(lt - float(t))))
 
 
-def labels_for(seq, t: float, max_gap_s: float | None = None) -> tuple[Boxes | None, float]:
+def labels_for(seq: Sequence, t: float, max_gap_s: float | None = None) -> tuple[Boxes | None, float]:
     """The labels of the labelled frame closest in time to radar time t, and ``dt = t - label time``
     (what :func:`propagate` takes). (None, 0.0) when no frame is labelled or the closest labelled
     frame is more than ``max_gap_s`` away. Frames are loaded nearest first until one has labels."""
@@ -117,7 +117,7 @@ def move_boxes(boxes: Boxes, dt: float) -> Boxes:
     return out
 
 
-def _check_points(points) -> np.ndarray:
+def _check_points(points: RadarPoints | np.ndarray) -> np.ndarray:
     xyz = getattr(points, "xyz", points)
     xyz = np.asarray(xyz)
     if xyz.ndim != 2 or xyz.shape[1] not in (2, 3):
@@ -188,7 +188,7 @@ def count_in_boxes_reference(xy: np.ndarray, center: np.ndarray, size: np.ndarra
     return points_in_boxes(pts, center, size, yaw, use_z=False, margin=margin).sum(1)
 
 
-def propagate(boxes: Boxes, points, cfg: LabelConfig = LabelConfig(), dt: float = 0.0) -> Propagation:
+def propagate(boxes: Boxes | None, points: RadarPoints | np.ndarray, cfg: LabelConfig = LabelConfig(), dt: float = 0.0) -> Propagation:
     """Move labels to the radar frame, count detections inside, apply the paper's clean-up.
 
     boxes: labels in the rig frame at label time (velocity in m/s, rig frame; None = unlabelled

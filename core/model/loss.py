@@ -24,12 +24,17 @@ Task weighting with learned log-variances s_i (one per head):
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from core.config import FreespaceConfig, TrainConfig
+
+if TYPE_CHECKING:
+    from core.labels.targets import Targets
 
 __all__ = ["NVRadarNetLoss", "select_positives", "freespace_loss", "collate_targets", "TASKS", "PARTIAL_TARGET"]
 
@@ -74,6 +79,8 @@ def freespace_loss(occ_logits: torch.Tensor, states: torch.Tensor, partial_weigh
 class NVRadarNetLoss(nn.Module):
     """Loss of the three heads plus learned task weights (``self.log_vars``, one per head in TASKS)."""
 
+    class_weights: torch.Tensor  # (num_classes + 1,) buffer: cross-entropy weight per class, background first
+
     def __init__(self, train: TrainConfig = TrainConfig(), freespace: FreespaceConfig = FreespaceConfig()) -> None:
         super().__init__()
         self.register_buffer("class_weights", torch.tensor(train.class_weights, dtype=torch.float32))
@@ -99,7 +106,8 @@ class NVRadarNetLoss(nn.Module):
             return (losses * w).sum() + w.mean()
         return losses.sum()
 
-    def detection_terms(self, cls_logits: torch.Tensor, reg: torch.Tensor, t: dict[str, torch.Tensor]):
+    def detection_terms(self, cls_logits: torch.Tensor, reg: torch.Tensor, t: dict[str, torch.Tensor]
+                        ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """(cls loss, reg loss, positive flat indices, mined negative flat indices)."""
         cls_logits, reg = cls_logits.float(), reg.float()
         tcls, tobj, treg, tign = t["cls"].long(), t["obj"].long(), t["reg"].float(), t["ignore"].bool()
@@ -120,7 +128,8 @@ class NVRadarNetLoss(nn.Module):
         reg_loss = l1.reshape(-1)[pos].sum() / denom
         return cls_loss, reg_loss, pos, neg
 
-    def forward(self, outputs: dict[str, torch.Tensor], targets: dict[str, torch.Tensor]):
+    def forward(self, outputs: dict[str, torch.Tensor], targets: dict[str, torch.Tensor]
+                ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """-> (total, {"cls","reg","occ": loss, "w_cls","w_reg","w_occ": task weight, "n_pos": count})."""
         cls_loss, reg_loss, pos, _ = self.detection_terms(outputs["cls"], outputs["reg"], targets)
         occ_loss = freespace_loss(outputs["occ"], targets["occ"], self.partial_weight)
@@ -133,7 +142,7 @@ class NVRadarNetLoss(nn.Module):
         return total, info
 
 
-def collate_targets(items: list) -> dict[str, torch.Tensor]:
+def collate_targets(items: list[Targets]) -> dict[str, torch.Tensor]:
     """Stack a list of :class:`core.labels.targets.Targets` into the batch dict the loss takes."""
     return {
         "cls": torch.from_numpy(np.stack([t.cls for t in items])),

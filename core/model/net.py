@@ -18,13 +18,23 @@ the middle (deconv 1/16 -> 1/4, add a 1x1 projection of the 1/4 encoder feature,
 
 from __future__ import annotations
 
+from typing import TypeVar
+
 import torch
 from torch import nn
 
 from core.config import ModelConfig
 from core.errors import DataError
 
-__all__ = ["NVRadarNet", "conv_bn_relu", "count_parameters", "count_flops"]
+__all__ = ["NVRadarNet", "conv_bn_relu", "count_parameters", "count_flops", "to_channels_last"]
+
+_M = TypeVar("_M", bound=nn.Module)
+
+
+def to_channels_last(module: _M) -> _M:
+    """``module.to(memory_format=torch.channels_last)``: 4-d parameters and buffers in NHWC order, in place."""
+    # Module.to takes memory_format at run time; torch's overloads of it do not list the keyword
+    return module.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
 
 
 def conv_bn_relu(c_in: int, c_out: int, k: int = 3, stride: int = 1) -> nn.Sequential:
@@ -72,11 +82,13 @@ class NVRadarNet(nn.Module):
         # Start the class head at the background prior (most pixels are background), as detectors do,
         # so early training is not swamped by the background loss.
         nn.init.normal_(self.cls_head.weight, std=1e-3)
+        cls_bias, reg_bias = self.cls_head.bias, self.reg_head.bias
+        assert cls_bias is not None and reg_bias is not None  # both heads are built with a bias
         with torch.no_grad():
-            self.cls_head.bias.zero_()
-            self.cls_head.bias[0] = 4.0
+            cls_bias.zero_()
+            cls_bias[0] = 4.0
         nn.init.normal_(self.reg_head.weight, std=1e-3)
-        nn.init.zeros_(self.reg_head.bias)
+        nn.init.zeros_(reg_bias)
 
     def check_input(self, x: torch.Tensor) -> None:
         """Refuse inputs the encoder cannot take (DataError with the reason)."""
@@ -112,7 +124,7 @@ def count_flops(model: NVRadarNet, size: int | tuple[int, int] = 800, batch: int
     h, w = (size, size) if isinstance(size, int) else size
     macs = 0
 
-    def hook(m: nn.Module, inp, out) -> None:
+    def hook(m: nn.Module, inp: tuple[torch.Tensor, ...], out: torch.Tensor) -> None:
         nonlocal macs
         if isinstance(m, nn.Conv2d):
             k = m.kernel_size[0] * m.kernel_size[1] * (m.in_channels // m.groups)
