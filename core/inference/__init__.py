@@ -32,6 +32,7 @@ import numpy as np
 
 from core.errors import DataError
 from core.inference.deploy import OUTPUTS, DeployNet, deploy_net, write_onnx
+from core.model.net import NVRadarNet
 
 __all__ = ["InferenceSession", "Backend", "BACKENDS", "load_session", "available", "backend_names", "checked_backends",
            "precision_names", "OUTPUTS", "DeployNet", "deploy_net", "write_onnx", "SessionBase", "as_calibration"]
@@ -90,13 +91,13 @@ class Backend(Protocol):
 
     def precisions(self) -> tuple[str, ...]: ...
 
-    def load(self, model, precision: str, calib: list[np.ndarray] | None, threads: int | None,
+    def load(self, model: NVRadarNet, precision: str, calib: list[np.ndarray] | None, threads: int | None,
              probs: bool = False) -> InferenceSession: ...
 
 
 def as_calibration(frames: Seq[np.ndarray] | None) -> list[np.ndarray]:
     """Calibration frames as (1,5,H,W) contiguous f32 arrays (accepts (5,H,W), (1,5,H,W) or tensors)."""
-    out = []
+    out: list[np.ndarray] = []
     for f in frames or []:
         a = np.asarray(f.detach().cpu().numpy() if hasattr(f, "detach") else f, np.float32)
         if a.ndim == 3:
@@ -146,7 +147,7 @@ def available() -> list[tuple[str, str]]:
     return [(name, p) for name, b in BACKENDS.items() if b.available()[0] for p in b.precisions()]
 
 
-def load_session(model, *, backend: str = "torch", precision: str = "fp32",
+def load_session(model: NVRadarNet, *, backend: str = "torch", precision: str = "fp32",
                  calib: Seq[np.ndarray] | None = None, threads: int | None = None,
                  probs: bool = False) -> InferenceSession:
     """``model`` (an eval-mode NVRadarNet) on ``backend`` at ``precision``.

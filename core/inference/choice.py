@@ -14,7 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import Iterable
+from typing import Any, Iterable
 
 from core.errors import DataError
 from core.fsio import atomic_write
@@ -44,14 +44,14 @@ def checkpoint_digest(checkpoint: str | Path) -> str:
 def passes(entry: dict, ref: dict, tol: float = TOLERANCE) -> bool:
     """Whether ``entry``'s vehicle AP, vehicle F and free-space IoU are within ``tol`` of ``ref``'s
     (a metric that is NaN in both, e.g. no vehicle labels, counts as equal)."""
-    def missing(v) -> bool:
+    def missing(v: Any) -> bool:
         return v is None or v != v
 
     for k in ("vehicle_ap", "vehicle_f", "freespace_iou"):
         a, b = entry.get(k), ref.get(k)
         if missing(a) and missing(b):
             continue
-        if missing(a) or missing(b) or abs(float(a) - float(b)) > tol:
+        if a is None or b is None or missing(a) or missing(b) or abs(float(a) - float(b)) > tol:
             return False
     return True
 
@@ -91,8 +91,8 @@ def read_record(path: str | Path) -> dict | None:
         raise DataError(f"cannot read parity record: {e}", path=path) from None
     if not isinstance(data, dict) or data.get("format") != FORMAT or not isinstance(data.get("entries"), list):
         raise DataError(f"not a {FORMAT} record", path=path)
-    for e in data["entries"]:
-        if not isinstance(e, dict) or not {"backend", "precision", "passes"} <= set(e):
+    for entry in data["entries"]:
+        if not isinstance(entry, dict) or not {"backend", "precision", "passes"} <= set(entry):
             raise DataError("an entry lacks backend / precision / passes", path=path)
     return data
 
@@ -124,5 +124,5 @@ def choose(record: dict | None, offered: Iterable[tuple[str, str]]) -> tuple[str
     return best["backend"], best["precision"], why
 
 
-def _signed(v) -> str:
+def _signed(v: float | None) -> str:
     return "?" if v is None else f"{float(v):+.3f}"

@@ -31,6 +31,8 @@ from torch import nn
 from torch.nn import functional as F
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
+from core.model.net import NVRadarNet
+
 __all__ = ["DeployNet", "WithProbs", "deploy_net", "write_onnx", "output_names", "OUTPUTS", "PROB_OUTPUTS", "OPSET"]
 
 OUTPUTS = ("cls", "reg", "occ")
@@ -40,10 +42,12 @@ OPSET = 17
 
 def _fold_stage(seq: nn.Sequential) -> nn.Sequential:
     """conv-bn-relu blocks (possibly nested) -> conv(with bias)-relu blocks."""
-    out = []
+    out: list[nn.Module] = []
     for block in seq:
         if isinstance(block, nn.Sequential):
             conv, bn, act = block[0], block[1], block[2]
+            if not (isinstance(conv, nn.Conv2d) and isinstance(bn, nn.BatchNorm2d)):
+                raise ValueError(f"not a conv-bn-relu block: {block}")
             out.append(nn.Sequential(fuse_conv_bn_eval(conv, bn), act))
         else:
             out.append(block)
@@ -66,8 +70,15 @@ def _stride_deconv_as_1x1(deconv: nn.ConvTranspose2d) -> tuple[torch.Tensor, tor
 def _conv1x1(w: torch.Tensor, b: torch.Tensor) -> nn.Conv2d:
     conv = nn.Conv2d(w.shape[1], w.shape[0], 1)
     conv.weight.data.copy_(w)
-    conv.bias.data.copy_(b)
+    _bias(conv).data.copy_(b)
     return conv
+
+
+def _bias(conv: nn.Conv2d) -> torch.Tensor:
+    """The bias of a conv built with one."""
+    if conv.bias is None:
+        raise ValueError(f"{conv} has no bias")
+    return conv.bias
 
 
 def _deconv_s2_as_3x3(deconv: nn.ConvTranspose2d) -> nn.Conv2d:
@@ -95,20 +106,22 @@ def _deconv_s2_as_3x3(deconv: nn.ConvTranspose2d) -> nn.Conv2d:
     conv = nn.Conv2d(c_in, c_out * 4, 3, padding=1, bias=True)
     conv.weight.data.copy_(w3.reshape(c_out * 4, c_in, 3, 3))
     bias = deconv.bias.detach() if deconv.bias is not None else torch.zeros(c_out)
-    conv.bias.data.copy_(bias.repeat_interleave(4))
+    _bias(conv).data.copy_(bias.repeat_interleave(4))
     return conv
 
 
 class DeployNet(nn.Module):
     """x (B,5,H,W) -> (cls, reg, occ) logits, the function of the NVRadarNet it was made from."""
 
-    def __init__(self, net: nn.Module) -> None:
+    def __init__(self, net: NVRadarNet) -> None:
         super().__init__()
         net = copy.deepcopy(net).eval().float()
         self.stem = _fold_stage(nn.Sequential(net.stem))
         self.block2, self.block3 = _fold_stage(net.block2), _fold_stage(net.block3)
         self.block4, self.block5, self.block6 = _fold_stage(net.block4), _fold_stage(net.block5), _fold_stage(net.block6)
         bn = net.occ_mid[0]  # BN(up1(f16) + skip(f4)) = a * up1 + a * skip + b
+        if not (isinstance(bn, nn.BatchNorm2d) and bn.running_var is not None and bn.running_mean is not None):
+            raise ValueError(f"the free-space head's middle block starts with {bn}, not a batch norm with running stats")
         a = bn.weight.detach() / torch.sqrt(bn.running_var + bn.eps)
         b = bn.bias.detach() - bn.running_mean * a
         self.up = net.cls_head.stride[0]
@@ -120,7 +133,7 @@ class DeployNet(nn.Module):
         skip = net.occ_skip  # 1x1 conv, no bias
         self.skip = nn.Conv2d(skip.in_channels, skip.out_channels, 1)
         self.skip.weight.data.copy_(skip.weight.detach() * a.view(-1, 1, 1, 1))
-        self.skip.bias.data.copy_(b + (skip.bias.detach() * a if skip.bias is not None else 0.0))
+        _bias(self.skip).data.copy_(b + (skip.bias.detach() * a if skip.bias is not None else 0.0))
         self.occ_out = _deconv_s2_as_3x3(net.occ_up2)
         self.eval()
 
@@ -143,7 +156,7 @@ class WithProbs(nn.Module):
         super().__init__()
         self.inner = inner
 
-    def forward(self, x: torch.Tensor):
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
         cls, reg, occ = self.inner(x)
         prob = torch.softmax(cls.float(), dim=1)[:, 1:]
         p_occ = torch.softmax(occ.float(), dim=1)[:, 1]
@@ -154,12 +167,12 @@ def output_names(probs: bool = False) -> tuple[str, ...]:
     return OUTPUTS + (PROB_OUTPUTS if probs else ())
 
 
-def deploy_net(net: nn.Module) -> DeployNet:
+def deploy_net(net: NVRadarNet) -> DeployNet:
     """The inference form of an NVRadarNet (the input is not modified)."""
     return DeployNet(net)
 
 
-def write_onnx(model: nn.Module, path: str | Path, size: int, opset: int = OPSET, probs: bool = False) -> Path:
+def write_onnx(model: NVRadarNet, path: str | Path, size: int, opset: int = OPSET, probs: bool = False) -> Path:
     """The inference form of ``model`` as ONNX: input "x" (B,5,size,size) f32 with a dynamic batch
     axis, outputs cls / reg / occ logits (Conv, Relu, Add, DepthToSpace only); ``probs``: also
     prob / p_occ (:class:`WithProbs`)."""

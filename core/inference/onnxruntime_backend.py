@@ -11,20 +11,21 @@ from __future__ import annotations
 import tempfile
 import threading
 from pathlib import Path
-from typing import Sequence as Seq
+from typing import Any, Sequence as Seq
 
 import numpy as np
 
 from core.errors import DataError
 from core.inference import SessionBase
 from core.inference.deploy import output_names, write_onnx
+from core.model.net import NVRadarNet
 
 __all__ = ["OnnxRuntimeBackend", "OnnxRuntimeSession", "quantize_qdq", "ort_session"]
 
 LOGIT_CONVS = ("/cls_head/Conv", "/reg_head/Conv", "/occ_out/Conv")  # node names in write_onnx's graph
 
 
-def ort_session(path: str | Path, threads: int | None = None):
+def ort_session(path: str | Path, threads: int | None = None) -> Any:
     """An ONNX Runtime CPU InferenceSession of the file (quiet logging)."""
     import onnxruntime as ort
 
@@ -49,7 +50,7 @@ def quantize_qdq(fp32_path: str | Path, out_path: str | Path, calib: Seq[np.ndar
         def __init__(self) -> None:
             self._it = iter([{"x": np.ascontiguousarray(x, np.float32)} for x in calib])
 
-        def get_next(self):
+        def get_next(self) -> dict[str, np.ndarray] | None:
             return next(self._it, None)
 
     nodes = onnx.load(str(fp32_path)).graph.node
@@ -93,7 +94,7 @@ class OnnxRuntimeBackend:
     def precisions(self) -> tuple[str, ...]:
         return ("fp32", "int8")
 
-    def load(self, model, precision: str, calib: list[np.ndarray] | None, threads: int | None,
+    def load(self, model: NVRadarNet, precision: str, calib: list[np.ndarray] | None, threads: int | None,
              probs: bool = False) -> OnnxRuntimeSession:
         size = calib[0].shape[-1] if calib else getattr(getattr(model, "cfg", None), "input_size", None)
         if size is None:

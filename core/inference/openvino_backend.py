@@ -17,12 +17,14 @@ import importlib.util
 import tempfile
 import threading
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from core.errors import DataError
 from core.inference import SessionBase
 from core.inference.deploy import output_names, write_onnx
+from core.model.net import NVRadarNet
 
 __all__ = ["OpenVINOBackend", "OpenVINOSession", "quantize_int8", "HINTS"]
 
@@ -32,18 +34,18 @@ HINTS = {"fp32": "f32", "bf16": "bf16", "int8": "f32"}
 class OpenVINOSession(SessionBase):
     backend = "openvino"
 
-    def __init__(self, ov_model, precision: str, threads: int | None = None, probs: bool = False) -> None:
+    def __init__(self, ov_model: Any, precision: str, threads: int | None = None, probs: bool = False) -> None:
         import openvino as ov
 
         self.outputs = output_names(probs)
         self._core, self.ov_model, self.precision, self._threads = ov.Core(), ov_model, precision, threads
-        self._shape: tuple | None = None
+        self._shape: tuple[int, ...] | None = None
         self._lock = threading.Lock()
 
-    def _compile(self, shape: tuple) -> None:
+    def _compile(self, shape: tuple[int, ...]) -> None:
         m = self.ov_model.clone()
         m.reshape({m.inputs[0].any_name: list(shape)})
-        cfg = {"INFERENCE_PRECISION_HINT": HINTS[self.precision], "PERFORMANCE_HINT": "LATENCY"}
+        cfg: dict[str, str | int] = {"INFERENCE_PRECISION_HINT": HINTS[self.precision], "PERFORMANCE_HINT": "LATENCY"}
         if self._threads:
             cfg["INFERENCE_NUM_THREADS"] = int(self._threads)
         compiled = self._core.compile_model(m, "CPU", cfg)
@@ -74,7 +76,7 @@ class OpenVINOBackend:
         p = ("fp32", "bf16")
         return p + (("int8",) if importlib.util.find_spec("nncf") is not None else ())
 
-    def load(self, model, precision: str, calib: list[np.ndarray] | None, threads: int | None,
+    def load(self, model: NVRadarNet, precision: str, calib: list[np.ndarray] | None, threads: int | None,
              probs: bool = False) -> OpenVINOSession:
         import openvino as ov
 
@@ -90,8 +92,8 @@ class OpenVINOBackend:
         return OpenVINOSession(ov_model, precision, threads, probs)
 
 
-def quantize_int8(ov_model, calib: list[np.ndarray]):
-    """NNCF post-training INT8 quantization of an OpenVINO model on (1,5,H,W) f32 calibration frames."""
+def quantize_int8(ov_model: Any, calib: list[np.ndarray]) -> Any:
+    """NNCF post-training INT8 quantization of an OpenVINO model (``openvino.Model``, untyped: Any) on (1,5,H,W) f32 calibration frames."""
     import logging
 
     import nncf

@@ -27,6 +27,7 @@ from torch import nn
 from core.errors import DataError
 from core.inference import SessionBase
 from core.inference.deploy import deploy_net, output_names
+from core.model.net import NVRadarNet, to_channels_last
 
 __all__ = ["TorchBackend", "TorchSession", "quantize_int8", "INT8_ENGINE"]
 
@@ -41,7 +42,7 @@ class _Cast(nn.Module):
         super().__init__()
         self.inner, self.dtype, self.channels_last, self.probs = inner, dtype, channels_last, probs
 
-    def forward(self, x: torch.Tensor):
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
         if self.dtype is not None:
             x = x.to(self.dtype)
         if self.channels_last:
@@ -63,7 +64,7 @@ def _freeze(module: nn.Module, example: torch.Tensor) -> torch.jit.ScriptModule:
     return frozen
 
 
-def quantize_int8(model: nn.Module, calib_inputs: list[torch.Tensor], engine: str = INT8_ENGINE) -> nn.Module:
+def quantize_int8(model: NVRadarNet, calib_inputs: list[torch.Tensor], engine: str = INT8_ENGINE) -> nn.Module:
     """torch.ao FX static INT8 post-training quantization of ``model``'s inference form, calibrated on
     ``calib_inputs`` (each (1,5,H,W) f32, real rasterised frames). Returns a module x -> (cls, reg, occ)
     float logits (not frozen). The input model is not modified."""
@@ -88,7 +89,7 @@ def quantize_int8(model: nn.Module, calib_inputs: list[torch.Tensor], engine: st
 class TorchSession(SessionBase):
     backend = "torch"
 
-    def __init__(self, fn: Callable[[torch.Tensor], tuple], precision: str, device: str = "cpu",
+    def __init__(self, fn: Callable[[torch.Tensor], tuple[torch.Tensor, ...]], precision: str, device: str = "cpu",
                  threads: int | None = None, probs: bool = False) -> None:
         self._fn, self.precision, self.device, self._threads = fn, precision, device, threads
         self.outputs = output_names(probs)
@@ -109,10 +110,10 @@ class _CudaGraph:
 
     def __init__(self, module: nn.Module, dtype: torch.dtype) -> None:
         self.module, self.dtype = module, dtype
-        self._shape = None
+        self._shape: tuple[int, ...] | None = None
         self._lock = threading.Lock()
 
-    def __call__(self, x: torch.Tensor):
+    def __call__(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
         with self._lock:
             if self._shape != tuple(x.shape):
                 self._capture(x)
@@ -153,15 +154,15 @@ class TorchBackend:
     def precisions(self) -> tuple[str, ...]:
         return ("fp32", "bf16", "int8") + (("fp16",) if torch.cuda.is_available() else ())
 
-    def load(self, model, precision: str, calib: list[np.ndarray] | None, threads: int | None,
+    def load(self, model: NVRadarNet, precision: str, calib: list[np.ndarray] | None, threads: int | None,
              probs: bool = False) -> TorchSession:
         if threads:
             torch.set_num_threads(threads)
         dep = deploy_net(model)
         if precision == "fp16" or (precision == "bf16" and torch.cuda.is_available()):
             dtype = torch.float16 if precision == "fp16" else torch.bfloat16
-            m = copy.deepcopy(dep).to("cuda", dtype=dtype).to(memory_format=torch.channels_last).eval()
-            return TorchSession(_CudaGraph(_Cast(m, None, False, probs), dtype), precision, device="cuda",
+            gpu_net = to_channels_last(copy.deepcopy(dep).to("cuda", dtype=dtype)).eval()
+            return TorchSession(_CudaGraph(_Cast(gpu_net, None, False, probs), dtype), precision, device="cuda",
                                 threads=threads, probs=probs)
         c = getattr(getattr(model, "cfg", None), "in_channels", 5)
         size = getattr(getattr(model, "cfg", None), "input_size", 800)
@@ -170,9 +171,9 @@ class TorchBackend:
         else:
             example = torch.zeros(1, c, size, size)
         if precision == "fp32":
-            m = _Cast(dep.to(memory_format=torch.channels_last), None, True, probs)
+            m = _Cast(to_channels_last(dep), None, True, probs)
         elif precision == "bf16":
-            m = _Cast(dep.to(torch.bfloat16).to(memory_format=torch.channels_last), torch.bfloat16, True, probs)
+            m = _Cast(to_channels_last(dep.to(torch.bfloat16)), torch.bfloat16, True, probs)
         elif precision == "int8":
             m = _Cast(quantize_int8(model, [torch.from_numpy(a) for a in calib or []]), None, False, probs)
         else:
