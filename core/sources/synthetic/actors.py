@@ -15,6 +15,7 @@ Velocities (over ground, world frame) are central differences of the closed form
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
@@ -54,7 +55,7 @@ class Actors:
     def __len__(self) -> int:
         return int(len(self.mode))
 
-    def _xy_yaw(self, road: Road, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _xy_yaw(self, road: Road, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions and headings at t: a scalar gives (A,), an array (K,1) gives (K,A)."""
         om = np.where(self.omega > 0, self.omega, 1.0)
         walk = self.mode == WALK
@@ -74,7 +75,7 @@ class Actors:
         yaw = np.where(is_cross, self.direction * np.pi / 2, yaw)
         return x, y, yaw
 
-    def states(self, road: Road, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def states(self, road: Road, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """center (...,A,3), yaw (...,A), velocity (...,A,3) at t (scalar or (K,1))."""
         x, y, yaw = self._xy_yaw(road, t)
         xp, yp, _ = self._xy_yaw(road, t + _DT)
@@ -94,7 +95,7 @@ class Actors:
                         track_id=oid.astype(np.int64), oid=oid)
 
 
-def _size(rng: np.random.Generator, r) -> list[float]:
+def _size(rng: np.random.Generator, r: Sequence[tuple[float, float]]) -> list[float]:
     return [float(rng.uniform(*x)) for x in r]
 
 

@@ -73,7 +73,7 @@ class BoxTable:
     def __len__(self) -> int:
         return int(len(self.yaw))
 
-    def select(self, idx) -> "BoxTable":
+    def select(self, idx: np.ndarray | slice) -> "BoxTable":
         return BoxTable(**{k: getattr(self, k)[idx] for k in self.__dataclass_fields__})
 
     @staticmethod

@@ -53,8 +53,7 @@ from core import geometry
 from core.sources.synthetic import clutter, ghosts
 from core.sources.synthetic.objects import CYCLIST, KINDS, PEDESTRIAN, VEHICLE, BoxTable
 from core.sources.synthetic.road import Road
-from core.types import PROVENANCE_NAMES, SensorInfo
-
+from core.types import SensorInfo
 
 OBJECT, CLUTTER, GHOST, FALSE_ALARM = range(4)  # core.types.PROVENANCE_NAMES order
 

@@ -23,8 +23,15 @@ def grid_dirs(az: np.ndarray, el: np.ndarray) -> np.ndarray:
     return np.stack([ce * np.cos(az)[None, :], ce * np.sin(az)[None, :], np.broadcast_to(se, (len(el), len(az)))], -1)
 
 
+def _slab(inv: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Entry and exit range of rays (1 / direction component ``inv``) through the slab lo..hi of one axis."""
+    t1 = lo * inv
+    t2 = hi * inv
+    return np.minimum(t1, t2), np.maximum(t1, t2)
+
+
 def _windows(az: np.ndarray, el: np.ndarray, center: np.ndarray, rot: np.ndarray, half: np.ndarray,
-             max_range: float):
+             max_range: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per box: first column, number of columns, first row, number of rows (conservative)."""
     C = len(az)
     step = 2 * np.pi / C
@@ -112,17 +119,11 @@ def cast_grid(az: np.ndarray, el: np.ndarray, R: np.ndarray, rel_center: np.ndar
         cb, sb = cy[b], sy[b]
         dx, dy = d[:, 0], d[:, 1]
         with np.errstate(divide="ignore", invalid="ignore"):  # parallel to a slab: inf, or NaN = miss
-            t_near = t_far = None
-            for inv, lo, hi in ((1.0 / (cb * dx + sb * dy), lo_x, hi_x), (1.0 / (cb * dy - sb * dx), lo_y, hi_y),
-                                (1.0 / d[:, 2], lo_z, hi_z)):
-                t1 = lo[b] * inv
-                t2 = hi[b] * inv
-                tmin, tmax = np.minimum(t1, t2), np.maximum(t1, t2)
-                if t_near is None:
-                    t_near, t_far = tmin, tmax
-                else:
-                    np.maximum(t_near, tmin, out=t_near)
-                    np.minimum(t_far, tmax, out=t_far)
+            t_near, t_far = _slab(1.0 / (cb * dx + sb * dy), lo_x[b], hi_x[b])
+            for inv, lo, hi in ((1.0 / (cb * dy - sb * dx), lo_y, hi_y), (1.0 / d[:, 2], lo_z, hi_z)):
+                tmin, tmax = _slab(inv, lo[b], hi[b])
+                np.maximum(t_near, tmin, out=t_near)
+                np.minimum(t_far, tmax, out=t_far)
             hit = (t_near <= t_far) & (t_near > 1e-3) & (t_near < max_range)
         hits_rid.append(rid[hit])
         hits_t.append(t_near[hit])

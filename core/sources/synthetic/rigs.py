@@ -8,6 +8,8 @@ on the bumpers (z ~ 0.5 m), the LiDAR on the roof (z = 1.8 m). Each radar sweeps
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 
 from core import geometry
@@ -19,7 +21,8 @@ LIDAR_HEIGHT = 1.8
 LIDAR_X = 0.9
 
 # name, x, y, z, yaw (deg), horizontal fov (deg), vertical fov (deg), max range (m), rate (Hz)
-_PAPER8 = [
+_Row = tuple[str, float, float, float, float, float, float, float, float]
+_PAPER8: list[_Row] = [
     ("radar_front", 3.80, 0.00, 0.50, 0.0, 100.0, 20.0, 150.0, 20.0),
     ("radar_front_left", 3.55, 0.85, 0.50, 45.0, 120.0, 20.0, 100.0, 16.0),
     ("radar_front_right", 3.55, -0.85, 0.50, -45.0, 120.0, 20.0, 100.0, 16.5),
@@ -30,7 +33,7 @@ _PAPER8 = [
     ("radar_rear", -1.00, 0.00, 0.50, 180.0, 100.0, 20.0, 120.0, 18.0),
 ]
 # the five nuScenes radars (front bumper, front corners looking sideways, rear corners looking back)
-_NUSCENES5 = [
+_NUSCENES5: list[_Row] = [
     ("RADAR_FRONT", 3.41, 0.00, 0.50, 0.0, 120.0, 20.0, 100.0, 13.0),
     ("RADAR_FRONT_LEFT", 2.42, 0.80, 0.50, 90.0, 120.0, 20.0, 100.0, 13.2),
     ("RADAR_FRONT_RIGHT", 2.42, -0.80, 0.50, -90.0, 120.0, 20.0, 100.0, 13.4),
@@ -55,7 +58,7 @@ def doppler_interval(rig: str, sensor_name: str) -> tuple[float, float]:
     return DOPPLER_INTERVAL[rig].get(sensor_name, DEFAULT_INTERVAL[rig])
 
 
-def _info(row, kind: str = "radar") -> SensorInfo:
+def _info(row: _Row, kind: Literal["radar", "lidar"] = "radar") -> SensorInfo:
     name, x, y, z, yaw, fa, fe, rng, rate = row
     T = geometry.se3(geometry.rot_z(np.deg2rad(yaw)), [x, y, z])
     return SensorInfo(name=name, kind=kind, rig_from_sensor=T, rate_hz=float(rate), fov_az=float(np.deg2rad(fa)),

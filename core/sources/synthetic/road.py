@@ -14,8 +14,10 @@ Urban cross streets run along y at ``cross_x`` and cut the kerbs.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 # surface codes (LiDAR intensity is drawn per surface)
 ROAD, MARKING, SIDEWALK, GRASS = 0, 1, 2, 3
@@ -43,7 +45,7 @@ class Road:
     slopes: tuple[tuple[float, float, float], ...] = ((1.5, 400.0, 0.0),)
     lateral_slope: float = 0.005
     bumps: tuple[tuple[float, float, float, float, float], ...] = ()  # (amp, lx, ly, phx, phy)
-    extra: dict = field(default_factory=dict, compare=False, hash=False)
+    extra: dict[str, Any] = field(default_factory=dict, compare=False, hash=False)
 
     # ----- layout ---------------------------------------------------------------------------
     @property
@@ -59,7 +61,7 @@ class Road:
         return -d if direction > 0 else d
 
     # ----- centreline -----------------------------------------------------------------------
-    def center_y(self, x: np.ndarray) -> np.ndarray:
+    def center_y(self, x: npt.ArrayLike) -> np.ndarray:
         """f(x); keeps a float32 input float32 (fast SIMD sin)."""
         x = np.asarray(x)
         if self.amp == 0.0:
@@ -67,7 +69,7 @@ class Road:
         k = np.asarray(2 * np.pi / self.wavelength, dtype=x.dtype if x.dtype.kind == "f" else np.float64)
         return self.amp * np.sin(k * x)
 
-    def slope(self, x: np.ndarray) -> np.ndarray:
+    def slope(self, x: npt.ArrayLike) -> np.ndarray:
         """f'(x)."""
         x = np.asarray(x)
         if self.amp == 0.0:
@@ -75,21 +77,21 @@ class Road:
         k = np.asarray(2 * np.pi / self.wavelength, dtype=x.dtype if x.dtype.kind == "f" else np.float64)
         return self.amp * k * np.cos(k * x)
 
-    def heading(self, x: np.ndarray) -> np.ndarray:
+    def heading(self, x: npt.ArrayLike) -> np.ndarray:
         """Direction of +x traffic at x (rad, CCW from world +x)."""
         return np.arctan(self.slope(x))
 
-    def to_world(self, x: np.ndarray, d: np.ndarray) -> np.ndarray:
+    def to_world(self, x: npt.ArrayLike, d: npt.ArrayLike) -> np.ndarray:
         """Road (x, d) -> world y."""
         return self.center_y(x) + np.asarray(d) * np.sqrt(1.0 + self.slope(x) ** 2)
 
-    def to_road(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    def to_road(self, x: npt.ArrayLike, y: npt.ArrayLike) -> np.ndarray:
         """World (x, y) -> lateral offset d."""
         if self.amp == 0.0:
             return np.asarray(y)
         return (np.asarray(y) - self.center_y(x)) / np.sqrt(1.0 + self.slope(x) ** 2)
 
-    def in_cross(self, x: np.ndarray) -> np.ndarray:
+    def in_cross(self, x: npt.ArrayLike) -> np.ndarray:
         """Boolean: x lies within a cross street's carriageway (urban)."""
         x = np.asarray(x)
         if not self.cross_x:
@@ -102,7 +104,7 @@ class Road:
     # ----- ground -----------------------------------------------------------------------------
     # Evaluated in float32: numpy's float32 sin/cos are SIMD and ~10x faster than float64 on the
     # large arguments here; heights stay accurate to well below a millimetre.
-    def terrain(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    def terrain(self, x: npt.ArrayLike, y: npt.ArrayLike) -> np.ndarray:
         x = np.asarray(x, dtype=np.float32)
         y = np.asarray(y, dtype=np.float32)
         z = np.float32(self.lateral_slope) * y
@@ -113,7 +115,7 @@ class Road:
             z = z + f(a) * np.sin(x * f(2 * np.pi / lx) + f(px)) * np.sin(y * f(2 * np.pi / ly) + f(py))
         return z
 
-    def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    def height(self, x: npt.ArrayLike, y: npt.ArrayLike) -> np.ndarray:
         """Ground height z (m, float32) at world (x, y)."""
         x = np.asarray(x, dtype=np.float32)
         y = np.asarray(y, dtype=np.float32)
@@ -138,7 +140,7 @@ class Road:
             z = z + np.where(beyond > 0, ditch, 0.0)
         return z
 
-    def surface(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    def surface(self, x: npt.ArrayLike, y: npt.ArrayLike) -> np.ndarray:
         """Surface code per point (ROAD, MARKING, SIDEWALK, GRASS)."""
         x = np.asarray(x, dtype=np.float32)
         y = np.asarray(y, dtype=np.float32)

@@ -6,10 +6,11 @@ as one world-frame :class:`BoxTable` (velocity zero). Parked cars are labelled v
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
-from core.sources.synthetic.objects import (BUILDING, POLE, RAIL, TREE, VEHICLE, WALL,
-                                            BoxTable, draw_object_props)
+from core.sources.synthetic.objects import BUILDING, POLE, RAIL, TREE, VEHICLE, WALL, BoxTable, draw_object_props
 from core.sources.synthetic.road import Road
 
 # (length, width, height) ranges of parked vehicles: car, van
@@ -61,7 +62,7 @@ def _u(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
 
 
 def _parked_row(b: _Boxes, rng: np.random.Generator, x0: float, x1: float, d: float, fill: float,
-                blocked) -> None:
+                blocked: Callable[[float, float], bool]) -> None:
     x = x0 + _u(rng, (0.0, 6.0))
     while x < x1:
         van = rng.uniform() < 0.12

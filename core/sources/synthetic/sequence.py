@@ -12,11 +12,13 @@ import hashlib
 import os
 import threading
 from collections import OrderedDict
-from dataclasses import replace
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from core.errors import DataError
 from core.sources.synthetic.labels import RADAR_WINDOW_S, drivable_polygons, make_labels
@@ -92,10 +94,11 @@ def world_fingerprint() -> str:
 _FINGERPRINT: str | None = None
 
 
-def _atomic_savez(path: Path, **arrays: np.ndarray) -> None:
+def _atomic_savez(path: Path, **arrays: npt.ArrayLike) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     with open(tmp, "wb") as f:
-        np.savez(f, **arrays)
+        # allow_pickle: the default, named so that no array of the mapping can be taken for it
+        np.savez(f, allow_pickle=True, **arrays)
     os.replace(tmp, path)
 
 
@@ -211,9 +214,10 @@ class SyntheticSequence(MemorySequence):
         path = self._frame_path(f.index)
         if path is None:
             return
-        b = f.boxes
-        lens = np.array([len(p) for p in f.drivable], np.int64)
-        poly = np.concatenate(f.drivable, 0) if f.drivable else np.zeros((0, 2))
+        b, drivable = f.boxes, f.drivable
+        assert b is not None and drivable is not None  # every synthetic frame is labelled and has its road
+        lens = np.array([len(p) for p in drivable], np.int64)
+        poly = np.concatenate(drivable, 0) if drivable else np.zeros((0, 2))
         try:
             _atomic_savez(path, t=np.float64(f.t), pose=f.world_from_rig, xyz=f.lidar.xyz, intensity=f.lidar.intensity,
                           ring=f.lidar.ring, center=b.center, size=b.size, yaw=b.yaw, label=b.label,
@@ -237,7 +241,8 @@ class SyntheticSequence(MemorySequence):
         return Frame(index=i, t=float(z["t"]), world_from_rig=z["pose"], lidar=lidar, boxes=boxes, drivable=drivable)
 
 
-def _check(scenario: str, seed, duration_s, rig: str, lidar_beams) -> tuple[int, float, int]:
+def _check(scenario: str, seed: Any, duration_s: Any, rig: str, lidar_beams: Any) -> tuple[int, float, int]:
+    """The checked seed, duration (s) and beam count of user-given source parameters (DataError otherwise)."""
     if scenario not in SCENARIOS:
         raise DataError(f"synthetic source: scenario {scenario!r} is not one of {list(SCENARIOS)}")
     if rig not in RIGS:
@@ -281,7 +286,7 @@ def make_sequence(scenario: str = "urban", seed: int = 0, duration_s: float = 20
     pose_matrices = world.ego_poses(pose_times)
     key = cache_key(scenario, seed, duration_s, rig, lidar_beams)
     cache_path = None
-    radar = oid = via = None
+    cached: tuple[RadarPoints, np.ndarray, np.ndarray] | None = None
     if cache_dir is not None:
         cache_path = Path(cache_dir) / key
         try:
@@ -290,12 +295,14 @@ def make_sequence(scenario: str = "urban", seed: int = 0, duration_s: float = 20
             raise DataError(f"cannot create the synthetic cache folder: {e}", path=cache_path) from e
         z = _load_npz(cache_path / "radar.npz") if (cache_path / "radar.npz").exists() else None
         if z is not None:
-            radar = RadarPoints(xyz=z["xyz"], doppler=z["doppler"], doppler_comp=z["doppler_comp"], rcs=z["rcs"],
-                                azimuth=z["azimuth"], elevation=z["elevation"], t=z["t"], sensor=z["sensor"],
-                                provenance=z["provenance"])
-            oid, via = z["oid"], z["via"]
-    if radar is None:
+            cached = (RadarPoints(xyz=z["xyz"], doppler=z["doppler"], doppler_comp=z["doppler_comp"], rcs=z["rcs"],
+                                  azimuth=z["azimuth"], elevation=z["elevation"], t=z["t"], sensor=z["sensor"],
+                                  provenance=z["provenance"]), z["oid"], z["via"])
+    if cached is not None:
+        radar, oid, via = cached
+    else:
         radar, oid, via = generate_radar(world, sensors, RIG_MODELS[rig], t_start, t_end, rig)
+        assert radar.provenance is not None  # the synthetic world knows where every detection comes from
         if cache_path is not None:
             try:
                 _atomic_savez(cache_path / "radar.npz", xyz=radar.xyz, doppler=radar.doppler,
