@@ -26,7 +26,8 @@ rasterised inputs (5,H,W) or (1,5,H,W) f32; int8 refuses to build without them.
 from __future__ import annotations
 
 import time
-from typing import Protocol, Sequence as Seq, runtime_checkable
+from typing import Protocol, runtime_checkable
+from typing import Sequence as Seq
 
 import numpy as np
 
