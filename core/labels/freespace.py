@@ -72,8 +72,9 @@ def _probe_table(grid: Grid, n_rays: int, sub: int) -> tuple[np.ndarray, np.ndar
 
 
 def _sector(x: np.ndarray, y: np.ndarray, n_rays: int) -> np.ndarray:
-    s = ((np.arctan2(y, x) + np.pi) * (n_rays / (2 * np.pi))).astype(np.int32)
-    return np.clip(s, 0, n_rays - 1, out=s)
+    s: np.ndarray = ((np.arctan2(y, x) + np.pi) * (n_rays / (2 * np.pi))).astype(np.int32)
+    np.clip(s, 0, n_rays - 1, out=s)
+    return s
 
 
 def _fill_gaps(has: np.ndarray, max_gap: int) -> np.ndarray:

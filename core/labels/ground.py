@@ -45,7 +45,8 @@ def _check(lidar: LidarSweep) -> np.ndarray:
 
 def finite_rows(xyz: np.ndarray) -> np.ndarray:
     """(N,) bool: x, y and z all finite (column-wise tests; ``isfinite(xyz).all(1)`` is much slower)."""
-    return np.isfinite(xyz[:, 0]) & np.isfinite(xyz[:, 1]) & np.isfinite(xyz[:, 2])
+    ok: np.ndarray = np.isfinite(xyz[:, 0]) & np.isfinite(xyz[:, 1]) & np.isfinite(xyz[:, 2])
+    return ok
 
 
 def ground_segmentation(lidar: LidarSweep, cfg: FreespaceConfig = FreespaceConfig()) -> tuple[np.ndarray, np.ndarray]:

@@ -102,7 +102,7 @@ def labels_for(seq: Sequence, t: float, max_gap_s: float | None = None) -> tuple
 def valid_boxes(boxes: Boxes) -> np.ndarray:
     """(M,) bool: finite centre / size / yaw / velocity and positive length and width."""
     with np.errstate(invalid="ignore"):
-        ok = (np.isfinite(boxes.center).all(1) & np.isfinite(boxes.size).all(1) & np.isfinite(boxes.yaw)
+        ok: np.ndarray = (np.isfinite(boxes.center).all(1) & np.isfinite(boxes.size).all(1) & np.isfinite(boxes.yaw)
               & np.isfinite(boxes.velocity).all(1) & (boxes.size[:, 0] > 0) & (boxes.size[:, 1] > 0))
     return ok
 

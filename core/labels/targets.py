@@ -46,7 +46,8 @@ class Targets:
 
     def foreground_mask(self, i: int) -> np.ndarray:
         """(H4, W4) bool: the foreground pixels of object i."""
-        return self.obj == i
+        mask: np.ndarray = self.obj == i
+        return mask
 
 
 def footprint_pixels(boxes: Boxes, head: Grid) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
