@@ -30,7 +30,7 @@ from core.config import LabelConfig
 from core.errors import DataError
 from core.types import Boxes, RadarPoints, Sequence
 
-__all__ = ["Reason", "Propagation", "propagate", "move_boxes", "count_in_boxes", "count_in_boxes_reference",
+__all__ = ["Reason", "Propagation", "propagate", "move_boxes", "count_in_boxes",
            "closest_label_frame", "labels_for", "valid_boxes"]
 
 
@@ -177,18 +177,8 @@ def count_in_boxes(xy: np.ndarray, center: np.ndarray, size: np.ndarray, yaw: np
     return np.bincount(box_of_pair[inside], minlength=m).astype(np.int64)
 
 
-def count_in_boxes_reference(xy: np.ndarray, center: np.ndarray, size: np.ndarray, yaw: np.ndarray,
-                             margin: float = 0.0) -> np.ndarray:
-    """Dense brute force: the full (M, N) membership matrix of core.geometry.points_in_boxes, summed."""
-    from core.geometry import points_in_boxes
-
-    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    xy = xy[np.isfinite(xy).all(1)]
-    pts = np.concatenate([xy, np.zeros((len(xy), 1))], 1)
-    return points_in_boxes(pts, center, size, yaw, use_z=False, margin=margin).sum(1)
-
-
-def propagate(boxes: Boxes | None, points: RadarPoints | np.ndarray, cfg: LabelConfig = LabelConfig(), dt: float = 0.0) -> Propagation:
+def propagate(boxes: Boxes | None, points: RadarPoints | np.ndarray, cfg: LabelConfig = LabelConfig(),
+              dt: float = 0.0) -> Propagation:
     """Move labels to the radar frame, count detections inside, apply the paper's clean-up.
 
     boxes: labels in the rig frame at label time (velocity in m/s, rig frame; None = unlabelled

@@ -19,11 +19,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
-from hypothesis import strategies as st
+from hypothesis import HealthCheck, Phase, given, settings, strategies as st
 
 from core.errors import DataError, SkippedRecordWarning
-from core.sources import labels_json, ros_msgs, rosbag
+from core.sources import rosbag
+from core.sources.labelfiles import bag_sidecar
+from core.sources.ros import messages as ros_msgs
+from core.sources.ros.mapping import open_reader
 from core.sources.synthetic import make_sequence
 from core.types import Frame, SequenceView
 
@@ -53,7 +55,7 @@ class _Bags(dict):
 
 
 def _read_all(path: Path) -> list[tuple[str, str, int, bytes]]:
-    reader = rosbag._open_reader(path)
+    reader = open_reader(path)
     try:
         return [(c.topic, c.msgtype, t, bytes(raw)) for c, t, raw in reader.messages()]
     finally:
@@ -90,7 +92,7 @@ def bags(tmp_path_factory) -> _Bags:
         else:
             msgs.append((topic, msgtype, t_ns, raw))
     _rewrite(base / "odometry", msgs, {}, ros1=False, storage="mcap")
-    shutil.copy(labels_json.sidecar_path(out["mcap"][0]), labels_json.sidecar_path(base / "odometry"))
+    shutil.copy(bag_sidecar.sidecar_path(out["mcap"][0]), bag_sidecar.sidecar_path(base / "odometry"))
     out["odometry"] = (base / "odometry", msgs)
     return out
 
@@ -178,7 +180,7 @@ def _mutate_cloud(msg: Any, op: str, k: int, value: float) -> None:
 
 
 def ros_msgs_dtype(datatype: int, big: bool) -> np.dtype | None:
-    from core.sources.ros_pointcloud import DATATYPES
+    from core.sources.ros.pointcloud import DATATYPES
 
     dt = DATATYPES.get(int(datatype))
     return None if dt is None else np.dtype((">" if big else "<") + dt)
@@ -265,9 +267,9 @@ def test_fuzz_bag_messages(bags, fuzz, name, topic, pick, op_pick, k, value, sta
     try:
         dst = case / src.name
         _rewrite(dst, msgs, {j: new_raw}, ros1=ros1, storage=name)
-        side = labels_json.sidecar_path(src)
+        side = bag_sidecar.sidecar_path(src)
         if side.exists():
-            shutil.copy(side, labels_json.sidecar_path(dst))
+            shutil.copy(side, bag_sidecar.sidecar_path(dst))
         fuzz("rosbag", lambda: walk(rosbag.load(dst)))
     finally:
         shutil.rmtree(case)
@@ -303,7 +305,7 @@ def test_fuzz_label_sidecar(bags, fuzz, op, pick, value):
     try:
         dst = case / src.name
         shutil.copytree(src, dst)
-        text = labels_json.sidecar_path(src).read_text()
+        text = bag_sidecar.sidecar_path(src).read_text()
         doc = json.loads(text)
         frames = [f for f in doc["frames"] if f["boxes"]]
         fr = frames[pick % len(frames)]
@@ -320,7 +322,7 @@ def test_fuzz_label_sidecar(bags, fuzz, op, pick, value):
         out = json.dumps(doc)
         if op == "truncate":
             out = out[: pick % len(out)]
-        labels_json.sidecar_path(dst).write_text(out)
+        bag_sidecar.sidecar_path(dst).write_text(out)
         fuzz("rosbag", lambda: walk(rosbag.load(dst)))
     finally:
         shutil.rmtree(case)
@@ -345,7 +347,7 @@ def test_tf2_rules_ignore_and_report_bad_transforms(bags, tmp_path):
 
 def _extrinsics_yaml(seq_sensors: list[Any]) -> str:
     from core import geometry
-    from core.sources.rosbag_writer import _frame_name
+    from core.sources.ros.writer import _frame_name
 
     lines = []
     for s in seq_sensors:

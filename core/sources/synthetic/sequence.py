@@ -21,6 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from core.errors import DataError
+from core.fsio import atomic_path
 from core.sources.synthetic.labels import RADAR_WINDOW_S, drivable_polygons, make_labels
 from core.sources.synthetic.lidar import PRESETS, LidarPreset, simulate_lidar
 from core.sources.synthetic.radar import RIG_MODELS, RadarModel, SweepDetections, simulate_sweeps
@@ -95,11 +96,9 @@ _FINGERPRINT: str | None = None
 
 
 def _atomic_savez(path: Path, **arrays: npt.ArrayLike) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    with open(tmp, "wb") as f:
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:  # a file object: no ".npz" appended
         # allow_pickle: the default, named so that no array of the mapping can be taken for it
         np.savez(f, allow_pickle=True, **arrays)
-    os.replace(tmp, path)
 
 
 def _load_npz(path: Path) -> dict[str, np.ndarray] | None:
