@@ -24,7 +24,7 @@ Task weighting with learned log-variances s_i (one per head):
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Protocol, Sequence
 
 import numpy as np
 import torch
@@ -33,8 +33,15 @@ from torch import nn
 
 from core.config import FreespaceConfig, TrainConfig
 
-if TYPE_CHECKING:
-    from core.labels.targets import Targets
+
+class TargetMaps(Protocol):
+    """The per-frame training targets the loss reads (:class:`core.labels.targets.Targets` has them)."""
+
+    cls: np.ndarray  # (H4, W4) class id, 0 background
+    obj: np.ndarray  # (H4, W4) object index, -1 none
+    reg: np.ndarray  # (6, H4, W4) regression targets
+    ignore: np.ndarray  # (H4, W4) bool
+    occ: np.ndarray  # (H2, W2) free-space states
 
 __all__ = ["NVRadarNetLoss", "select_positives", "freespace_loss", "collate_targets", "TASKS", "PARTIAL_TARGET"]
 
@@ -142,7 +149,7 @@ class NVRadarNetLoss(nn.Module):
         return total, info
 
 
-def collate_targets(items: list[Targets]) -> dict[str, torch.Tensor]:
+def collate_targets(items: Sequence[TargetMaps]) -> dict[str, torch.Tensor]:
     """Stack a list of :class:`core.labels.targets.Targets` into the batch dict the loss takes."""
     return {
         "cls": torch.from_numpy(np.stack([t.cls for t in items])),
