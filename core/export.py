@@ -24,7 +24,8 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Callable, Sequence as Seq
+from typing import Callable
+from typing import Sequence as Seq
 
 import numpy as np
 import torch

@@ -46,8 +46,17 @@ def test_grid_pixel_centres():
 import dataclasses  # noqa: E402
 import math  # noqa: E402
 
-from core.config import (AccumConfig, EvalConfig, FeatureNorm, FieldError, FreespaceConfig,  # noqa: E402
-                         LabelConfig, TrainConfig, from_dict, to_dict)
+from core.config import (  # noqa: E402
+    AccumConfig,
+    EvalConfig,
+    FeatureNorm,
+    FieldError,
+    FreespaceConfig,
+    LabelConfig,
+    TrainConfig,
+    from_dict,
+    to_dict,
+)
 
 SECTIONS = [Grid, FeatureNorm, AccumConfig, LabelConfig, FreespaceConfig, ModelConfig, TrainConfig, EvalConfig]
 

@@ -108,12 +108,12 @@ def test_skipped_records_are_listed_in_the_report(tmp_path, ckpt, drive, capsys)
 
     class Skipping(SequenceView):
         def frame(self, i):
-            warnings.warn(SkippedSweepWarning(f"radar_front sweep at frame {i % 2}: cannot be read"))
+            warnings.warn(SkippedSweepWarning(f"radar_front sweep at frame {i % 2}: cannot be read"), stacklevel=1)
             return self.base[i]
 
     def noisy(spec):
-        warnings.warn(SkippedRecordWarning("sample_annotation.json token abc: zero quaternion, skipped"))
-        warnings.warn(UserWarning("an ordinary warning"))
+        warnings.warn(SkippedRecordWarning("sample_annotation.json token abc: zero quaternion, skipped"), stacklevel=1)
+        warnings.warn(UserWarning("an ordinary warning"), stacklevel=1)
         return Skipping(base), spec
 
     ev.open_data = noisy  # the drive fixture's monkeypatch restores it

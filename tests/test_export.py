@@ -10,7 +10,7 @@ import torch
 import core.evaluate as ev
 from core.config import Config, Grid, ModelConfig
 from core.errors import DataError
-from core.export import check_onnx, correlation, export_onnx, onnx_int8, quantize_int8, _ort_session
+from core.export import _ort_session, check_onnx, correlation, export_onnx, onnx_int8, quantize_int8
 from core.model import NVRadarNet, save_checkpoint
 from core.sources.synthetic.tiny import tiny_sequence
 from radarviz.cli import main as cli

@@ -7,8 +7,17 @@ import os
 import pytest
 
 from core.errors import DataError
-from core.fsio import (OWNED_MARKER, atomic_dir, atomic_path, atomic_write, check_replaceable,
-                       clean_stale_temps, is_owned, mark_owned, remove_owned_tree)
+from core.fsio import (
+    OWNED_MARKER,
+    atomic_dir,
+    atomic_path,
+    atomic_write,
+    check_replaceable,
+    clean_stale_temps,
+    is_owned,
+    mark_owned,
+    remove_owned_tree,
+)
 
 
 def test_atomic_write_replaces_and_leaves_no_temp(tmp_path):

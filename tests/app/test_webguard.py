@@ -19,8 +19,7 @@ from websockets.sync.client import connect
 
 from core.errors import DataError
 from radarviz.app import App
-from radarviz.webguard import (check_bind, check_token, cookie_name, exposure_warning, is_loopback, public_host,
-                               url_host)
+from radarviz.webguard import check_bind, check_token, cookie_name, exposure_warning, is_loopback, public_host, url_host
 
 PROTOCOL = f"viser-v{viser.__version__}"
 

@@ -12,8 +12,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests" / "app2"))
 
-from browser_util import (Server, choose, make_session, number, open_tab, set_number, wait_number,  # noqa: E402
-                          wait_selected)
+from browser_util import Server, choose, make_session, number, open_tab, set_number, wait_number, wait_selected  # noqa: E402
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 

@@ -19,7 +19,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings, strategies as st
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
 
 from core.errors import DataError, SkippedRecordWarning
 from core.sources import rosbag
@@ -283,7 +284,8 @@ def _rewrite(dst: Path, msgs: list[tuple[str, str, int, bytes]], replace: dict[i
 
         writer = W1(dst)
     else:
-        from rosbags.rosbag2 import StoragePlugin, Writer as W2
+        from rosbags.rosbag2 import StoragePlugin
+        from rosbags.rosbag2 import Writer as W2
 
         plugin = StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP
         writer = W2(dst, version=9, storage_plugin=plugin)

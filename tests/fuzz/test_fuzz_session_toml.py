@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import tomllib
 
-import pytest
 import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -56,11 +55,11 @@ def _text(ops) -> bytes:
 
     doc = copy.deepcopy(BASE)
     raw = None
-    for how, key, value, pos in ops:
+    for how, key, value, _pos in ops:
         if how in ("set", "drop"):
             _edit(doc, key, value, how == "drop")
     raw = tomli_w.dumps(doc).encode()
-    for how, key, value, pos in ops:
+    for how, _key, _value, pos in ops:
         if how == "truncate":
             raw = raw[: pos % (len(raw) + 1)]
         elif how == "flip" and raw:

@@ -64,9 +64,9 @@ def test_errors_name_what_is_wrong(model, frames, monkeypatch):
 
 
 def test_torch_int8_keeps_the_logit_convs_in_fp32(model, frames):
-    from core.inference.torch_backend import FP32_MODULES, quantize_int8
-
     import torch
+
+    from core.inference.torch_backend import FP32_MODULES, quantize_int8
 
     q = quantize_int8(model, [torch.from_numpy(x) for x in frames[:4]])
     mods = dict(q.named_modules())

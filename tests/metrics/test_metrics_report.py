@@ -8,8 +8,8 @@ import pytest
 from core.config import EvalConfig, Grid
 from core.metrics import detection, freespace
 from core.metrics.report import render_markdown, to_jsonable, write_report
-from core.types import Boxes
 from core.rdm import RadialDistanceMap
+from core.types import Boxes
 
 
 def _boxes(xy, score=None):

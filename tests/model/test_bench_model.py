@@ -17,7 +17,9 @@ def test_bench_model_quick_prints_the_table_and_json(tmp_path, capsys, monkeypat
         ["full train step bf16 channels-last"]
     assert names == want
     flops = res["forward_gflops"] * 1e9
+    assert len(res["timings"]) == len(res["rows"])
     for r, t in zip(res["rows"], res["timings"]):
+        assert r["case"] == t.name and r["median_ms"] == t.median_ms
         assert r["median_ms"] > 0 and r["GFLOP/s"] > 0
         prec = "int8" if r["case"].endswith("int8") else "bf16" if "bf16" in r["case"] else "fp32"
         f = 3 * flops if "train" in r["case"] else flops

@@ -141,7 +141,7 @@ def test_non_finite_weights_are_refused(tmp_path, bad):
     data = torch.load(path, weights_only=True)
     data["state_dict"]["block4.1.0.weight"].view(-1)[7] = bad
     torch.save(data, tmp_path / "nan.pt")
-    with pytest.raises(DataError, match=rf"nan\.pt: checkpoint weights are not finite: block4\.1\.0\.weight has 1 "
+    with pytest.raises(DataError, match=r"nan\.pt: checkpoint weights are not finite: block4\.1\.0\.weight has 1 "
                                         r"NaN / inf value of \d+"):
         load_checkpoint(tmp_path / "nan.pt")
 

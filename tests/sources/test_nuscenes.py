@@ -10,9 +10,9 @@ import pytest
 from core import geometry
 from core.errors import DataError
 from core.sources import nuscenes
-from core.sources.synthetic.tiny import tiny_sequence
 from core.sources.nuscenes import pcd
 from core.sources.nuscenes.tables import TABLES
+from core.sources.synthetic.tiny import tiny_sequence
 
 
 @pytest.fixture(scope="module")

@@ -9,10 +9,10 @@ import pytest
 
 from core.errors import DataError
 from core.sources import rosbag
-from core.sources.synthetic.tiny import tiny_sequence
 from core.sources.labelfiles import bag_sidecar
 from core.sources.ros import messages as ros_msgs
 from core.sources.ros.pointcloud import from_columns, to_columns
+from core.sources.synthetic.tiny import tiny_sequence
 
 
 @pytest.fixture(scope="module")

@@ -15,8 +15,18 @@ from core.sources.synthetic import make_sequence
 from core.sources.synthetic.clutter import GAMMA_DB
 from core.sources.synthetic.ghosts import MIN_FACE_M
 from core.sources.synthetic.objects import CYCLIST, PEDESTRIAN, VEHICLE, WALL, BoxTable
-from core.sources.synthetic.radar import (CLUTTER, FALSE_ALARM, GHOST, LIMB_DB, OBJECT, RIG_MODELS, RadarModel,
-                                          fluctuate_db, simulate_sweep, wrap_doppler)
+from core.sources.synthetic.radar import (
+    CLUTTER,
+    FALSE_ALARM,
+    GHOST,
+    LIMB_DB,
+    OBJECT,
+    RIG_MODELS,
+    RadarModel,
+    fluctuate_db,
+    simulate_sweep,
+    wrap_doppler,
+)
 from core.sources.synthetic.rigs import doppler_interval, make_rig
 from core.sources.synthetic.sequence import cache_key, world_fingerprint
 

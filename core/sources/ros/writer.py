@@ -108,7 +108,8 @@ def write(seq: Sequence, path: str | Path, storage: str = "mcap", *, radar_forma
 
         writer = W1(path)
     else:
-        from rosbags.rosbag2 import StoragePlugin, Writer as W2
+        from rosbags.rosbag2 import StoragePlugin
+        from rosbags.rosbag2 import Writer as W2
 
         writer = W2(path, version=9, storage_plugin=StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3)
     bag = _Bag(writer, ros_msgs.typestore(ros1=ros1), ros1, int(round(time_offset_s * 1e9)), seq.name)
