@@ -16,11 +16,12 @@ from __future__ import annotations
 
 import argparse
 import warnings
+from functools import partial
 
 import numpy as np
 import torch
 
-from core.bench.common import matmul_peaks, print_table, time_fn, write_json
+from core.bench.common import Timing, matmul_peaks, print_table, time_fn, write_json
 from core.config import Config, Grid, ModelConfig, TrainConfig
 from core.labels.targets import make_targets
 from core.model import NVRadarNet, count_flops, count_parameters
@@ -47,7 +48,7 @@ def _frames(size: int, n: int, seed: int = 0) -> list[np.ndarray]:
     return out
 
 
-def _targets(size: int, extent: float, seed: int = 0):
+def _targets(size: int, extent: float, seed: int = 0) -> dict[str, torch.Tensor]:
     rng = np.random.default_rng(seed)
     n = 30
     b = Boxes(center=np.c_[rng.uniform(-0.9 * extent, 0.9 * extent, (n, 2)), np.full(n, 0.8)],
@@ -58,11 +59,11 @@ def _targets(size: int, extent: float, seed: int = 0):
 
 
 def _session_rows(label: str, model: NVRadarNet, x: np.ndarray, calib: list[np.ndarray], flops: float,
-                  repeats: int, settings: list[tuple[str, str]]) -> list[tuple[str, str, object]]:
+                  repeats: int, settings: list[tuple[str, str]]) -> list[tuple[str, str, Timing]]:
     """(label, precision, Timing) per setting; a setting that fails to build is reported, not fatal."""
     from core.inference import load_session
 
-    out = []
+    out: list[tuple[str, str, Timing]] = []
     for backend, precision in settings:
         try:
             with warnings.catch_warnings():
@@ -72,7 +73,7 @@ def _session_rows(label: str, model: NVRadarNet, x: np.ndarray, calib: list[np.n
         except Exception as e:  # noqa: BLE001 - one backend's failure must not hide the others
             print(f"{label} {backend} {precision}: not timed ({type(e).__name__}: {e})")
             continue
-        t = time_fn(f"{label} {s.name}", lambda: s.run(x), repeats=repeats, warmup=2, flops=flops)
+        t = time_fn(f"{label} {s.name}", partial(s.run, x), repeats=repeats, warmup=2, flops=flops)
         out.append((label, precision, t))
         del s
     return out

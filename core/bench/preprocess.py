@@ -16,13 +16,17 @@ from __future__ import annotations
 
 import argparse
 import time
+from functools import partial
+from typing import Any, Callable, NamedTuple, Sequence
 
 import numpy as np
 
 from core import geometry
 from core.bench.common import matmul_gflops, print_table, run_standalone, time_fn, write_json
 from core.config import AccumConfig, FeatureNorm, FreespaceConfig, Grid, LabelConfig
+from core.timing import Timing
 from core.types import Boxes, Frame, LidarSweep, MemorySequence, RadarPoints, SensorInfo
+from core.types import Sequence as RadarSequence
 
 __all__ = ["main", "make_lidar_sweep", "make_radar_sequence", "make_boxes"]
 
@@ -118,7 +122,19 @@ def _p_occ_map(grid: Grid, seed: int = 0) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------------------- main
-def _row(stage: str, n, fast, ref=None, scale: float = 1.0, **extra) -> dict:
+class _Scene(NamedTuple):
+    """A LiDAR sweep with its labels for the freespace rows; the sequence and frame index when it is synthetic."""
+
+    source: str
+    sweep: LidarSweep
+    boxes: Boxes
+    drivable: list[np.ndarray] | None
+    seq: RadarSequence | None
+    index: int
+
+
+def _row(stage: str, n: int, fast: Timing, ref: Timing | None = None, scale: float = 1.0,
+         **extra: Any) -> dict[str, Any]:
     r = {"stage": stage, "N": n, "fast_ms": fast.median_ms, "fast_p10_ms": fast.p10_ms,
          "fast_spread_ms": fast.spread_ms, "fast": fast}
     if ref is not None:
@@ -130,8 +146,8 @@ def _row(stage: str, n, fast, ref=None, scale: float = 1.0, **extra) -> dict:
     return r
 
 
-def run_benchmark(sizes=(2000, 10000, 50000), repeats: int = 20, ref_repeats: int = 5, synthetic: bool = True,
-                  beams=(32, 128)) -> dict:
+def run_benchmark(sizes: Sequence[int] = (2000, 10000, 50000), repeats: int = 20, ref_repeats: int = 5,
+                  synthetic: bool = True, beams: Sequence[int] = (32, 128)) -> dict[str, Any]:
     from core.bench.references import (
         accumulate_reference,
         count_in_boxes_reference,
@@ -148,50 +164,54 @@ def run_benchmark(sizes=(2000, 10000, 50000), repeats: int = 20, ref_repeats: in
     head = grid.scaled(2)
     acfg, lcfg, fcfg = AccumConfig(), LabelConfig(), FreespaceConfig()
     gflops_before = matmul_gflops()
-    rows: list[dict] = []
+    rows: list[dict[str, Any]] = []
     boxes = make_boxes(200, seed=1)
     for n in sizes:
-        seq = make_radar_sequence(n, seed=n)
-        pts = accumulate(seq, 0, acfg)
-        rows.append(_row("accumulate", n, time_fn("accumulate", lambda: accumulate(seq, 0, acfg), repeats=repeats),
-                         time_fn("accumulate_ref", lambda: accumulate_reference(seq, 0, acfg), repeats=ref_repeats),
+        radar_seq = make_radar_sequence(n, seed=n)
+        pts = accumulate(radar_seq, 0, acfg)
+        rows.append(_row("accumulate", n, time_fn("accumulate", partial(accumulate, radar_seq, 0, acfg), repeats=repeats),
+                         time_fn("accumulate_ref", partial(accumulate_reference, radar_seq, 0, acfg),
+                                 repeats=ref_repeats),
                          kept=len(pts)))
-        rows.append(_row("rasterize", n, time_fn("rasterize", lambda: rasterize(pts, grid, norm), repeats=repeats),
-                         time_fn("rasterize_ref", lambda: rasterize_reference(pts, grid, norm), repeats=ref_repeats)))
+        rows.append(_row("rasterize", n, time_fn("rasterize", partial(rasterize, pts, grid, norm), repeats=repeats),
+                         time_fn("rasterize_ref", partial(rasterize_reference, pts, grid, norm), repeats=ref_repeats)))
         xy = pts.xyz[:, :2]
-        rows.append(_row("propagate (200 boxes)", n, time_fn("propagate", lambda: propagate(boxes, pts, lcfg), repeats=repeats),
-                         time_fn("propagate_ref", lambda: count_in_boxes_reference(xy, boxes.center, boxes.size, boxes.yaw,
-                                                                                   lcfg.box_margin_m), repeats=ref_repeats)))
-    make_sequence = None
+        rows.append(_row("propagate (200 boxes)", n,
+                         time_fn("propagate", partial(propagate, boxes, pts, lcfg), repeats=repeats),
+                         time_fn("propagate_ref", partial(count_in_boxes_reference, xy, boxes.center, boxes.size,
+                                                          boxes.yaw, lcfg.box_margin_m), repeats=ref_repeats)))
+    make_sequence: Callable[..., RadarSequence] | None = None
     if synthetic:
         try:
             from core.sources.synthetic import make_sequence
         except ImportError:
-            make_sequence = None
-    scenes = {}
+            pass
+    scenes: dict[int, _Scene] = {}
     for b in beams:
         if make_sequence is not None:  # the synthetic world: ray-cast LiDAR, labels and drivable polygons
             seq = make_sequence("urban", seed=0, duration_s=2.0, rig="paper8", lidar_beams=b)
             fr = seq[len(seq) // 2]
-            scenes[b] = ("synthetic urban", fr.lidar, fr.boxes if fr.boxes is not None else boxes, fr.drivable, seq, fr.index)
+            scenes[b] = _Scene("synthetic urban", fr.lidar, fr.boxes if fr.boxes is not None else boxes, fr.drivable,
+                               seq, fr.index)
         else:
             sweep = make_lidar_sweep(b, n_azimuth=2500 if b == 128 else 1100, seed=b)
-            scenes[b] = ("self-made sweep", sweep, boxes, None, None, None)
-    for b, (src, sweep, bx, drivable, seq, i) in scenes.items():
-        if seq is None or b != beams[0]:
-            continue
-        n_acc = len(accumulate(seq, i, acfg))
+            scenes[b] = _Scene("self-made sweep", sweep, boxes, None, None, 0)
+    first = scenes[beams[0]]
+    if first.seq is not None:
+        n_acc = len(accumulate(first.seq, first.index, acfg))
         rows.append(_row("accumulate paper8 urban 0.5 s", n_acc,
-                         time_fn("accumulate_paper8", lambda: accumulate(seq, i, acfg), repeats=repeats),
-                         time_fn("accumulate_paper8_ref", lambda: accumulate_reference(seq, i, acfg), repeats=ref_repeats)))
-    for b, (src, sweep, bx, drivable, _, _) in scenes.items():
-        n_obst = int(ray_profile(sweep, fcfg)["obstacle"].sum())
+                         time_fn("accumulate_paper8", partial(accumulate, first.seq, first.index, acfg),
+                                 repeats=repeats),
+                         time_fn("accumulate_paper8_ref", partial(accumulate_reference, first.seq, first.index, acfg),
+                                 repeats=ref_repeats)))
+    for b, sc in scenes.items():
+        n_obst = int(ray_profile(sc.sweep, fcfg)["obstacle"].sum())
         sub = min(n_obst, 1000)
-        fast = time_fn(f"freespace{b}", lambda: freespace_target(sweep, bx, head, fcfg, drivable=drivable),
+        fast = time_fn(f"freespace{b}", partial(freespace_target, sc.sweep, sc.boxes, head, fcfg, drivable=sc.drivable),
                        repeats=max(repeats // 2, 3))
-        ref = time_fn(f"freespace{b}_ref", lambda: freespace_reference(sweep, head, fcfg, max_points=sub),
+        ref = time_fn(f"freespace{b}_ref", partial(freespace_reference, sc.sweep, head, fcfg, max_points=sub),
                       repeats=max(ref_repeats // 2, 1))
-        rows.append(_row(f"freespace_target {b}-beam @{head.size_px}px ({src})", len(sweep), fast, ref,
+        rows.append(_row(f"freespace_target {b}-beam @{head.size_px}px ({sc.source})", len(sc.sweep), fast, ref,
                          scale=n_obst / max(sub, 1), obstacle_points=n_obst, ref_points_timed=sub))
     p = _p_occ_map(grid)
     rdm = RadialDistanceMap(grid, 720)
