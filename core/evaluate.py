@@ -120,7 +120,7 @@ def _settings(text: str, precisions: list[str]) -> list[tuple[str, str]]:
     return out
 
 
-def _calibration(plan, cfg: Config, n: int) -> tuple[list[np.ndarray], str]:
+def _calibration(plan: Plan, cfg: Config, n: int) -> tuple[list[np.ndarray], str]:
     """int8 calibration inputs: n labelled frames of the first source that are not evaluated (spread
     over the sequence), else the first evaluated ones (said in the returned note)."""
     seq0, src0, ix0 = plan[0]
@@ -278,7 +278,7 @@ def _run(args: argparse.Namespace, skips: Skips) -> int:
                      "parity": parity.result(), "calibration": calib_note,
                      "score_thresholds": list(cfg.model.score_thresholds), "min_score": args.min_score,
                      "detection": result["detection"], "freespace": result["freespace"]})
-    meta = {"created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "command": " ".join(sys.argv),
+    meta: dict[str, Any] = {"created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "command": " ".join(sys.argv),
             "skipped": skips.summary()}
     write_report_dir(out, runs, args.overwrite, meta)
     _print_summary(runs, skips)

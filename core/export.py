@@ -23,8 +23,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from functools import partial
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Any, Callable
 from typing import Sequence as Seq
 
 import numpy as np
@@ -35,6 +36,10 @@ from core.cli import run_cli
 from core.errors import DataError
 from core.fsio import atomic_write
 from core.inference.deploy import OPSET, OUTPUTS, write_onnx
+from core.model.net import NVRadarNet
+
+if TYPE_CHECKING:
+    from core.inference import InferenceSession
 
 __all__ = ["add_arguments", "run", "quantize_int8", "export_onnx", "check_onnx", "onnx_int8", "correlation",
            "OPSET"]
@@ -49,7 +54,7 @@ class _DictOut(nn.Module):
         return dict(zip(OUTPUTS, self.inner(x)))
 
 
-def quantize_int8(model: nn.Module, calib_inputs: Seq[torch.Tensor]) -> nn.Module:
+def quantize_int8(model: NVRadarNet, calib_inputs: Seq[torch.Tensor]) -> nn.Module:
     """The PyTorch backend's INT8 model (:func:`core.inference.torch_backend.quantize_int8`: torch.ao
     FX static quantization of the inference form, oneDNN kernels, logit convs fp32), calibrated on
     ``calib_inputs`` (each (1,5,H,W) float, real rasterised frames), as a module returning the
@@ -70,7 +75,7 @@ def correlation(a: torch.Tensor | np.ndarray, b: torch.Tensor | np.ndarray) -> f
 
 # --------------------------------------------------------------------------------------------- ONNX
 
-def export_onnx(model: nn.Module, path: str | Path, size: int, opset: int = OPSET) -> Path:
+def export_onnx(model: NVRadarNet, path: str | Path, size: int, opset: int = OPSET) -> Path:
     """Write the inference form of ``model`` as ONNX (:func:`core.inference.deploy.write_onnx`) and
     run the ONNX checker on it."""
     import onnx
@@ -80,13 +85,13 @@ def export_onnx(model: nn.Module, path: str | Path, size: int, opset: int = OPSE
     return path
 
 
-def _ort_session(path: str | Path, threads: int | None = None):
+def _ort_session(path: str | Path, threads: int | None = None) -> Any:
     from core.inference.onnxruntime_backend import ort_session
 
     return ort_session(path, threads)
 
 
-def check_onnx(model: nn.Module, path: str | Path, inputs: Seq[torch.Tensor]) -> dict:
+def check_onnx(model: NVRadarNet, path: str | Path, inputs: Seq[torch.Tensor]) -> dict:
     """Run ONNX Runtime and PyTorch (the eager NVRadarNet) on the same inputs; max relative error per
     output (|a - b|max / |b|max) and whether all are within 1e-4."""
     sess = _ort_session(path)
@@ -191,7 +196,7 @@ def run(args: argparse.Namespace) -> int:
             fwd, acc, _ = compared_forward(model, backend, precision, cal if precision == "int8" else None)
             report.setdefault("build_s", {})[name] = time.perf_counter() - t0
             session = fwd.session
-            report["latency_ms"][name] = _time(lambda s=session: s.run(x1), args.repeats)
+            report["latency_ms"][name] = _time(partial(session.run, x1), args.repeats)
             with torch.inference_mode():
                 res = evaluate_frames(fwd, held, cfg)
             report["parity"][name] = acc.result()
@@ -241,13 +246,16 @@ def _compare_rows(report: dict) -> list[dict]:
     return rows
 
 
-def _save_artifact(session, folder: Path) -> None:
+def _save_artifact(session: InferenceSession, folder: Path) -> None:
     """The int8 model files a session built (ONNX QDQ for TensorRT / ONNX Runtime, OpenVINO IR)."""
+    from core.inference.onnxruntime_backend import OnnxRuntimeSession
+    from core.inference.openvino_backend import OpenVINOSession
+
     if session.precision != "int8":
         return
-    if session.backend == "onnxruntime":
+    if isinstance(session, OnnxRuntimeSession):
         atomic_write(folder / "model_int8.onnx", session.onnx_bytes)
-    elif session.backend == "openvino":
+    elif isinstance(session, OpenVINOSession):
         import openvino as ov
 
         ov.save_model(session.ov_model, str(folder / "model_int8_openvino.xml"))

@@ -11,7 +11,7 @@ import contextlib
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Iterator
+from typing import TYPE_CHECKING, Callable, Iterable, Iterator
 
 import numpy as np
 
@@ -20,9 +20,16 @@ from core.errors import DataError, SkippedRecordWarning
 from core.fsio import atomic_dir
 from core.types import Boxes, Sequence
 
+if TYPE_CHECKING:
+    import torch
+
+    from core.inference import InferenceSession
+    from core.inference.parity import ParityAccumulator
+    from core.model.net import NVRadarNet
+
 __all__ = ["PRECISIONS", "DEFAULT_MIN_SCORE", "PreparedFrame", "open_data", "load_model", "prepared_frames",
            "make_forward", "compared_forward", "evaluate_frames", "pooled_f", "Skips", "collect_skips",
-           "write_report_dir"]
+           "write_report_dir", "SessionForward"]
 
 PRECISIONS = ("fp32", "bf16", "int8")
 DEFAULT_MIN_SCORE = 0.05
@@ -61,7 +68,17 @@ def open_data(spec_text: str) -> tuple[Sequence, str]:
         raise DataError(f"cannot open data source: {type(e).__name__}: {e}", path=spec_text) from None
 
 
-def load_model(ckpt: str):
+class SessionForward:
+    """x (B,5,H,W) float tensor -> {output name: float32 tensor}, run by ``session`` (its name goes in reports)."""
+
+    def __init__(self, fn: Callable[[torch.Tensor], dict[str, torch.Tensor]], session: InferenceSession) -> None:
+        self._fn, self.session = fn, session
+
+    def __call__(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+        return self._fn(x)
+
+
+def load_model(ckpt: str) -> tuple[NVRadarNet, Config, Path]:
     """(model, Config, path) for a checkpoint path or 'bundled'; DataError if it does not load."""
     from core.model import bundled_checkpoint, load_checkpoint
 
@@ -95,8 +112,8 @@ def prepared_frames(seq: Sequence, cfg: Config, indices: Iterable[int], source: 
                             target=np.asarray(d["occ"], np.uint8), source=source, index=int(i))
 
 
-def make_forward(model, precision: str = "fp32", calib: list[np.ndarray] | None = None,
-                 backend: str = "torch") -> Callable:
+def make_forward(model: NVRadarNet, precision: str = "fp32", calib: list[np.ndarray] | None = None,
+                 backend: str = "torch") -> SessionForward:
     """A callable x (B,5,H,W) float tensor -> output dict of float32 logit tensors: ``model`` on
     ``backend`` at ``precision`` through :func:`core.inference.load_session` (calib: int8 inputs)."""
     import torch
@@ -110,10 +127,9 @@ def make_forward(model, precision: str = "fp32", calib: list[np.ndarray] | None 
         raise DataError("int8 needs calibration frames (none were available)")
     session = load_session(model, backend=backend, precision=precision, calib=calib)
 
-    def fwd(x):
+    def fwd(x: torch.Tensor) -> dict[str, torch.Tensor]:
         return {k: torch.from_numpy(v) for k, v in session.run(x.detach().cpu().numpy()).items()}
-    fwd.session = session  # type: ignore[attr-defined]
-    return fwd
+    return SessionForward(fwd, session)
 
 
 def evaluate_frames(forward: Callable, frames: Iterable[PreparedFrame], cfg: Config, *,
@@ -188,7 +204,8 @@ def write_report_dir(out: Path, runs: list[dict], overwrite: bool = False, meta:
     return out
 
 
-def compared_forward(model, backend: str, precision: str, calib):
+def compared_forward(model: NVRadarNet, backend: str, precision: str, calib: list[np.ndarray] | None
+                     ) -> tuple[SessionForward, ParityAccumulator, list[float]]:
     """(forward for evaluate_frames, ParityAccumulator against PyTorch fp32 eager, latencies in ms)."""
     import torch
 
@@ -196,9 +213,10 @@ def compared_forward(model, backend: str, precision: str, calib):
     from core.inference.parity import ParityAccumulator
 
     session = load_session(model, backend=backend, precision=precision, calib=calib)
-    acc, latency = ParityAccumulator(), []
+    acc = ParityAccumulator()
+    latency: list[float] = []
 
-    def fwd(x):
+    def fwd(x: torch.Tensor) -> dict[str, torch.Tensor]:
         xn = x.detach().cpu().numpy()
         out, ms = session.infer(xn)
         latency.append(ms)
@@ -206,8 +224,7 @@ def compared_forward(model, backend: str, precision: str, calib):
             ref = {k: v.float().numpy() for k, v in model(x).items()}
         acc.process(ref, out)
         return {k: torch.from_numpy(v) for k, v in out.items()}
-    fwd.session = session  # type: ignore[attr-defined]
-    return fwd, acc, latency
+    return SessionForward(fwd, session), acc, latency
 
 
 def pooled_f(det: dict, cls: str) -> float:

@@ -58,6 +58,7 @@ def matmul_gflops(n: int = 4096, repeats: int = 3, dtype: str = "fp32") -> float
 
     import torch
 
+    fn: Callable[[], object]
     if dtype in ("fp32", "bf16"):
         t = torch.float32 if dtype == "fp32" else torch.bfloat16
         a, b = torch.randn(n, n, dtype=t), torch.randn(n, n, dtype=t)
@@ -71,7 +72,7 @@ def matmul_gflops(n: int = 4096, repeats: int = 3, dtype: str = "fp32") -> float
             lin = torch.ao.nn.quantized.Linear(n, n)
             lin.set_weight_bias(torch.quantize_per_tensor(torch.randn(n, n), 0.01, 0, torch.qint8), None)
 
-        def fn():
+        def fn() -> object:
             torch.backends.quantized.engine = "onednn"
             try:
                 return lin(x)

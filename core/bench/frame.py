@@ -21,12 +21,19 @@ forward when capture works) is timed too, against the paper's 1.5 ms on DRIVE AG
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from functools import partial
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 
 from core.bench.common import QUICK_GEMM_N, Timing, matmul_peaks, print_table, run_standalone, time_fn, write_json
+
+if TYPE_CHECKING:
+    from core.config import Config
+    from core.inference import InferenceSession
+    from core.model.net import NVRadarNet
+    from core.types import Sequence
 
 __all__ = ["main", "FRAME_TARGET_MS", "INT8_TARGET_MS", "PAPER_GPU_MS"]
 
@@ -35,7 +42,7 @@ FRAME_TARGET_MS = 45.0
 PAPER_GPU_MS = 1.5
 
 
-def _frame_source(quick: bool):
+def _frame_source(quick: bool) -> tuple[Sequence, str]:
     if quick:
         from core.sources.synthetic.tiny import tiny_sequence
 
@@ -45,7 +52,7 @@ def _frame_source(quick: bool):
     return make_sequence("urban", seed=0, duration_s=2.0, rig="paper8"), "synthetic urban seed 0, paper8 rig"
 
 
-def _model(size: int, width: float | None = None):
+def _model(size: int, width: float | None = None) -> tuple[NVRadarNet, Config, str]:
     """The full-width network of the targets (fresh weights: latency does not depend on them)."""
     from core.config import Config, Grid, ModelConfig
     from core.model import NVRadarNet
@@ -55,7 +62,7 @@ def _model(size: int, width: float | None = None):
     return NVRadarNet(cfg.model).eval(), cfg, f"NVRadarNet width {cfg.model.width}"
 
 
-def _bundled(size: int):
+def _bundled(size: int) -> tuple[NVRadarNet, Config] | None:
     """The bundled demo model when it exists at this size (timed as extra rows), else None."""
     from core.model import bundled_checkpoint, load_checkpoint
 
@@ -69,16 +76,17 @@ def _bundled(size: int):
     return (model, cfg) if cfg.grid.size_px == size else None
 
 
-def _timed_session(name: str, model, backend: str, precision: str, calib, x: np.ndarray, repeats: int,
-                   flops: float) -> tuple[Timing | None, object]:
+def _timed_session(name: str, model: NVRadarNet, backend: str, precision: str, calib: list[np.ndarray],
+                   x: np.ndarray, repeats: int, flops: float) -> tuple[Timing, InferenceSession] | None:
+    """The session's timing on x and the session; None (with a printed reason) when it does not build."""
     from core.inference import load_session
 
     try:
         s = load_session(model, backend=backend, precision=precision, calib=calib if precision == "int8" else None)
     except Exception as e:  # noqa: BLE001 - one backend's failure must not hide the others
         print(f"{name}: not timed ({type(e).__name__}: {e})")
-        return None, None
-    return time_fn(name, lambda: s.run(x), repeats=repeats, warmup=2, flops=flops, precision=precision), s
+        return None
+    return time_fn(name, partial(s.run, x), repeats=repeats, warmup=2, flops=flops, precision=precision), s
 
 
 def main(args: argparse.Namespace, *, size: int = 800,
@@ -112,11 +120,11 @@ def main(args: argparse.Namespace, *, size: int = 800,
     with torch.inference_mode():
         out = {k: v.numpy() for k, v in model(torch.from_numpy(x)).items()}
 
-    def decode_np(o):
+    def decode_np(o: dict[str, np.ndarray]) -> object:
         prob = softmax(o["cls"][0])[1:]
         return candidates(prob, o["reg"][0], grid, thresholds)
 
-    def rdm_of(o):
+    def rdm_of(o: dict[str, np.ndarray]) -> np.ndarray:
         occ = o["occ"][0]
         return rdm(1.0 / (1.0 + np.exp(occ[0] - occ[1])), cfg.eval.rdm_p_occ)
 
@@ -128,12 +136,13 @@ def main(args: argparse.Namespace, *, size: int = 800,
     with torch.inference_mode():
         timings.append((time_fn("network torch fp32 eager (reference)", lambda: model(xt), repeats=repeats,
                                 warmup=2, precision="fp32"), True))
-    sessions = {}
+    sessions: dict[tuple[str, str], tuple[float, InferenceSession]] = {}
     for backend, precision in available():
         if precision == "fp32" and backend != "openvino":
             continue  # fp32 is the reference above; OpenVINO fp32 shows the graph compiler's gain
-        t, s = _timed_session(f"network {backend} {precision}", model, backend, precision, calib, x, repeats, flops)
-        if t is not None:
+        timed = _timed_session(f"network {backend} {precision}", model, backend, precision, calib, x, repeats, flops)
+        if timed is not None:
+            t, s = timed
             timings.append((t, True))
             sessions[(backend, precision)] = (t.median_ms, s)
     timings.append((time_fn("decode (NumPy, config thresholds)", lambda: decode_np(out), repeats=repeats), False))
@@ -142,7 +151,7 @@ def main(args: argparse.Namespace, *, size: int = 800,
     best_key = min(int8 or sessions, key=lambda k: (int8 or sessions)[k][0])
     best = sessions[best_key][1]
 
-    def whole_frame():
+    def whole_frame() -> object:
         p = accumulate(seq, idx, cfg.accum)
         f, _ = rasterize(p, grid, cfg.norm, doppler=cfg.accum.doppler)
         o = best.run(f[None])
@@ -157,10 +166,10 @@ def main(args: argparse.Namespace, *, size: int = 800,
         with torch.inference_mode():
             timings.append((time_fn(f"bundled demo (width {bcfg.model.width:g}) torch fp32 eager",
                                     lambda: bm(xt), repeats=repeats, warmup=2, flops=bflops, precision="fp32"), True))
-        t, _ = _timed_session(f"bundled demo (width {bcfg.model.width:g}) {best_key[0]} {best_key[1]}", bm,
-                              best_key[0], best_key[1], calib, x, repeats, bflops)
-        if t is not None:
-            timings.append((t, True))
+        timed = _timed_session(f"bundled demo (width {bcfg.model.width:g}) {best_key[0]} {best_key[1]}", bm,
+                               best_key[0], best_key[1], calib, x, repeats, bflops)
+        if timed is not None:
+            timings.append((timed[0], True))
     peaks_after = matmul_peaks(n=gemm_n)
     peaks = {k: max(peaks_before[k], peaks_after[k]) for k in peaks_before}
     ref_ms = timings[2][0].median_ms
@@ -207,15 +216,15 @@ def main(args: argparse.Namespace, *, size: int = 800,
     return 0
 
 
-def _cuda_rows(model, x: np.ndarray, repeats: int, flops: float) -> list[dict[str, Any]]:
+def _cuda_rows(model: NVRadarNet, x: np.ndarray, repeats: int, flops: float) -> list[dict[str, Any]]:
     """GPU path through the PyTorch backend (guarded: only called when CUDA is available); wall time
     per call, host-to-device copy of the input and the synchronisation included."""
     from core.inference import load_session
 
-    rows = []
+    rows: list[dict[str, Any]] = []
     for precision in ("fp16", "bf16"):
         s = load_session(model, backend="torch", precision=precision)
-        t = time_fn(f"network torch {precision} GPU", lambda s=s: s.run(x), repeats=max(repeats, 20), warmup=10)
+        t = time_fn(f"network torch {precision} GPU", partial(s.run, x), repeats=max(repeats, 20), warmup=10)
         rows.append({"stage": t.name + " (CUDA graph)", "median ms": t.median_ms, "p10 ms": t.p10_ms,
                      "p90 ms": t.p90_ms, "GFLOP/s": flops / t.median_ms / 1e6,
                      "vs paper 1.5 ms": t.median_ms / PAPER_GPU_MS, "device": torch.cuda.get_device_name(0)})

@@ -22,7 +22,7 @@ import struct
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -45,7 +45,8 @@ class _ThinLidar(SequenceView):
                      f.drivable)
 
 
-def _paired(name_a: str, fn_a, name_b: str, fn_b, repeats: int) -> tuple[Timing, Timing]:
+def _paired(name_a: str, fn_a: Callable[[], object], name_b: str, fn_b: Callable[[], object], repeats: int
+            ) -> tuple[Timing, Timing]:
     """Time two functions alternately (a, b, a, b, ...) after one warm-up each, so a load change on the
     shared machine hits both alike; medians and p10 / p90 in ms."""
     fn_a()
@@ -110,7 +111,7 @@ def run_benchmark(*, duration_s: float = 20.0, repeats: int = 10,
         res["tables"] = _table_counts(root, "v1.0-mini")
 
         # 1. open
-        def ref_open():
+        def ref_open() -> None:
             for f in sorted((root / "v1.0-mini").glob("*.json")):
                 with open(f, "rb") as fh:
                     json.load(fh)
@@ -125,7 +126,7 @@ def run_benchmark(*, duration_s: float = 20.0, repeats: int = 10,
         k = int(ns.key_frames()[len(ns.key_frames()) // 2])
         t_k = float(ns.times[k])
 
-        def read_key():
+        def read_key() -> int:
             ns._cache.clear()
             f = ns[k]
             pts = ns.radar_between(t_k - 0.5, t_k)
@@ -155,7 +156,7 @@ def run_benchmark(*, duration_s: float = 20.0, repeats: int = 10,
                 return sum(len(raw) for _, _, raw in r.messages(connections=conns))
         pc_bytes = raw_read()
 
-        def read_bag():
+        def read_bag() -> int:
             b = rosbag.load(bag)
             n = len(b.radar)
             for i in range(len(b)):

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import warnings
 from functools import partial
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -26,6 +27,7 @@ from core.config import Config, Grid, ModelConfig, TrainConfig
 from core.labels.targets import make_targets
 from core.model import NVRadarNet, count_flops, count_parameters
 from core.model.loss import NVRadarNetLoss, collate_targets
+from core.model.net import to_channels_last
 from core.types import Boxes
 
 __all__ = ["main", "run_bench", "floor_dtype", "contention"]
@@ -98,12 +100,13 @@ class _BusyPython:
         self._t.start()
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self._stop.set()
         self._t.join()
 
 
-def contention(model: NVRadarNet, x: np.ndarray, calib: list[np.ndarray], repeats: int = 5) -> list[dict]:
+def contention(model: NVRadarNet, x: np.ndarray, calib: list[np.ndarray], repeats: int = 5
+               ) -> list[dict[str, Any]]:
     """The app's network stage pieces alone and beside a busy Python thread: eager PyTorch (the
     interpreter between layers), sessions (one native call), and the logits' reduction with torch ops
     (each op gives the GIL up and waits to get it back) against NumPy (core.inference.outputs)."""
@@ -114,24 +117,24 @@ def contention(model: NVRadarNet, x: np.ndarray, calib: list[np.ndarray], repeat
 
     grid = Grid(size_px=x.shape[-1], extent_m=100.0 * x.shape[-1] / 800)
     xt = torch.from_numpy(x)
-    cases = [("forward torch fp32 eager", lambda: model(xt))]
+    cases: list[tuple[str, Callable[[], object]]] = [("forward torch fp32 eager", partial(model, xt))]
     offered = available()
     for b, p in (("torch", "fp32"), ("openvino", "int8"), ("torch", "int8")):
         if (b, p) in offered:
             s = load_session(model, backend=b, precision=p, calib=calib if p == "int8" else None)
-            cases.append((f"forward {s.name} session", lambda s=s: s.run(x)))
+            cases.append((f"forward {s.name} session", partial(s.run, x)))
     with torch.inference_mode():
         out = {k: v.numpy() for k, v in model(xt).items()}
     ot = {k: torch.from_numpy(v) for k, v in out.items()}
 
-    def reduce_torch():
+    def reduce_torch() -> list[Boxes]:
         prob = torch.softmax(ot["cls"][0], 0)
         prob[1:].max(0)
         torch.softmax(ot["occ"][0], 0)[1]
         return decode(ot, grid, thresholds=(0.05,) * 3, max_boxes=4000)
 
-    cases += [("reduce with torch ops", reduce_torch), ("reduce in NumPy", lambda: reduce(out, grid, 0.05, 4000))]
-    rows = []
+    cases += [("reduce with torch ops", reduce_torch), ("reduce in NumPy", partial(reduce, out, grid, 0.05, 4000))]
+    rows: list[dict[str, Any]] = []
     with torch.inference_mode():
         for name, fn in cases:
             alone = time_fn(name, fn, repeats=repeats, warmup=1)
@@ -143,7 +146,7 @@ def contention(model: NVRadarNet, x: np.ndarray, calib: list[np.ndarray], repeat
 
 
 def run_bench(size: int = 800, width: float = 1.0, repeats: int = 5, *, demo: bool = True,
-              train: bool = True) -> dict:
+              train: bool = True) -> dict[str, Any]:
     from core.inference import available
 
     torch.manual_seed(0)
@@ -154,13 +157,13 @@ def run_bench(size: int = 800, width: float = 1.0, repeats: int = 5, *, demo: bo
     x, calib = frames[0], frames[1:]
     settings = available()
     peaks_before = matmul_peaks()
-    timed: list[tuple[str, str, object]] = []
+    timed: list[tuple[str, str, Timing]] = []
     with torch.inference_mode():
         xt = torch.from_numpy(x)
-        timed.append(("full", "fp32", time_fn("full torch fp32 eager (reference)", lambda: model(xt),
+        timed.append(("full", "fp32", time_fn("full torch fp32 eager (reference)", partial(model, xt),
                                               repeats=repeats, warmup=2, flops=flops)))
     timed += _session_rows("full", model, x, calib, flops, repeats, settings)
-    extra = {}
+    extra: dict[str, Any] = {}
     if demo and size == 800:
         from core.model import bundled_checkpoint, load_checkpoint
 
@@ -176,12 +179,12 @@ def run_bench(size: int = 800, width: float = 1.0, repeats: int = 5, *, demo: bo
     t_tr = None
     if train:
         xcl = torch.from_numpy(x).contiguous(memory_format=torch.channels_last)
-        net = NVRadarNet(cfg.model).train().to(memory_format=torch.channels_last)
+        net = to_channels_last(NVRadarNet(cfg.model).train())
         crit = NVRadarNetLoss(TrainConfig(), cfg.freespace)
         opt = torch.optim.AdamW(list(net.parameters()) + list(crit.parameters()), lr=1e-4)
         tg = _targets(size, cfg.grid.extent_m)
 
-        def step():
+        def step() -> None:
             with torch.autocast("cpu", dtype=torch.bfloat16):
                 loss, _ = crit(net(xcl), tg)
             opt.zero_grad(set_to_none=True)
@@ -193,7 +196,7 @@ def run_bench(size: int = 800, width: float = 1.0, repeats: int = 5, *, demo: bo
     peaks = {k: max(peaks_before[k], peaks_after[k]) for k in peaks_before}
     ref_ms = timed[0][2].median_ms
     ov_bf16 = {lab: t.median_ms for lab, p, t in timed if t.name.endswith("openvino bf16")}
-    rows = []
+    rows: list[dict[str, Any]] = []
     for label, precision, t in timed + ([("full", "bf16", t_tr)] if t_tr is not None else []):
         f = t.extra["flops"]
         g = f / (t.median_ms * 1e-3) / 1e9

@@ -130,7 +130,7 @@ class _Scene(NamedTuple):
     boxes: Boxes
     drivable: list[np.ndarray] | None
     seq: RadarSequence | None
-    index: int
+    frame: int
 
 
 def _row(stage: str, n: int, fast: Timing, ref: Timing | None = None, scale: float = 1.0,
@@ -198,11 +198,11 @@ def run_benchmark(sizes: Sequence[int] = (2000, 10000, 50000), repeats: int = 20
             scenes[b] = _Scene("self-made sweep", sweep, boxes, None, None, 0)
     first = scenes[beams[0]]
     if first.seq is not None:
-        n_acc = len(accumulate(first.seq, first.index, acfg))
+        n_acc = len(accumulate(first.seq, first.frame, acfg))
         rows.append(_row("accumulate paper8 urban 0.5 s", n_acc,
-                         time_fn("accumulate_paper8", partial(accumulate, first.seq, first.index, acfg),
+                         time_fn("accumulate_paper8", partial(accumulate, first.seq, first.frame, acfg),
                                  repeats=repeats),
-                         time_fn("accumulate_paper8_ref", partial(accumulate_reference, first.seq, first.index, acfg),
+                         time_fn("accumulate_paper8_ref", partial(accumulate_reference, first.seq, first.frame, acfg),
                                  repeats=ref_repeats)))
     for b, sc in scenes.items():
         n_obst = int(ray_profile(sc.sweep, fcfg)["obstacle"].sum())

@@ -16,11 +16,15 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from core import geometry
 from core.bench.common import matmul_gflops, print_table, run_standalone, time_fn, write_json
+
+if TYPE_CHECKING:
+    from core.sources.synthetic.sequence import SyntheticSequence
 
 
 def _generate(scenario: str, rig: str, beams: int, duration: float) -> dict:
@@ -35,8 +39,9 @@ def _generate(scenario: str, rig: str, beams: int, duration: float) -> dict:
     span = float(seq.radar.t.max() - seq.radar.t.min()) if len(seq.radar) else 1.0
     per_sensor = np.bincount(seq.radar.sensor, minlength=len(seq.radar_sensors))[: len(seq.radar_sensors)] / span
     pts = [len(seq[i].lidar) for i in range(len(seq))]
-    labels = [len(seq[i].boxes) for i in range(len(seq))]
+    labels = [len(b) if (b := seq[i].boxes) is not None else 0 for i in range(len(seq))]
     prov = seq.radar.provenance
+    assert prov is not None  # the synthetic world records where every detection comes from
     share = np.bincount(prov, minlength=4) / max(len(prov), 1)  # object, clutter, ghost, false alarm
     return {"case": f"{scenario}/{rig}/{beams}b/{duration:g}s", "total_s": total, "cpu_s": cpu, "radar_s": t_radar,
             "lidar_labels_s": total - t_radar, "frames": len(seq), "detections": len(seq.radar),
@@ -46,7 +51,7 @@ def _generate(scenario: str, rig: str, beams: int, duration: float) -> dict:
             "clutter_share": float(share[1]), "ghost_share": float(share[2]), "false_alarm_share": float(share[3])}
 
 
-def _sweep_timing(beams: int, repeats: int) -> tuple[dict, object]:
+def _sweep_timing(beams: int, repeats: int) -> tuple[dict[str, Any], SyntheticSequence]:
     from core.sources.synthetic import make_sequence
     from core.sources.synthetic.lidar import simulate_lidar
     from core.sources.synthetic.world import rng_for
@@ -69,7 +74,7 @@ def _sweep_timing(beams: int, repeats: int) -> tuple[dict, object]:
             "points": n, "rays": seq.lidar_preset.beams * seq.lidar_preset.n_azimuth}, seq
 
 
-def _caster_vs_reference(seq, repeats: int) -> dict:
+def _caster_vs_reference(seq: SyntheticSequence, repeats: int) -> dict[str, Any]:
     """Same rays for both: a 360-degree grid of 8 beams x 180 columns against the boxes near the ego."""
     from core.bench.references import cast_reference
     from core.sources.synthetic.raycast import cast_grid, grid_dirs
@@ -123,13 +128,8 @@ def main(args: argparse.Namespace) -> int:
     target = gen[0]["total_s"]
     print(f"target: 20 s urban/paper8/32 beams generated in <= 10 s: {target:.1f} s "
           f"({'met' if target <= 10.0 or quick else 'NOT met'}{', quick run: shorter drive' if quick else ''})")
-    sweeps = []
-    seq32 = None
-    for beams in (32, 128):
-        row, seq = _sweep_timing(beams, repeats)
-        sweeps.append(row)
-        if beams == 32:
-            seq32 = seq
+    row32, seq32 = _sweep_timing(32, repeats)
+    sweeps = [row32, _sweep_timing(128, repeats)[0]]
     print_table("one LiDAR sweep (ray casting + ground)", sweeps, ["case", "median_ms", "p10_ms", "p90_ms", "points", "rays"])
     cmp = _caster_vs_reference(seq32, repeats)
     print_table("box ray caster vs per-ray Python loop (same rays)", [cmp],

@@ -21,14 +21,18 @@ Run through ``radarviz world-stats SPEC ...`` (radarviz/commands/world_stats.py)
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from core.config import AccumConfig, LabelConfig
 from core.labels.propagate import count_in_boxes
 from core.preprocess.accumulate import accumulate_all
-from core.types import CLASS_NAMES, PROVENANCE_NAMES
+from core.types import CLASS_NAMES, PROVENANCE_NAMES, Boxes, Frame
+
+if TYPE_CHECKING:
+    from core.sources.synthetic.sequence import SyntheticSequence
+    from core.sources.synthetic.world import World
 
 CATEGORIES = ("vehicle", "pedestrian", "cyclist", "clutter: structure", "clutter: surface", "ghost", "false alarm")
 RCS_EDGES = np.array([-90.0, -60.0, -50.0, -40.0, -30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0, 60.0])
@@ -37,7 +41,7 @@ CUTOFFS = (-60.0, -40.0, -10.0)
 OCCLUDED_TRANSMIT = 0.3
 
 
-def categories(seq) -> np.ndarray:
+def categories(seq: SyntheticSequence) -> np.ndarray:
     """Category index into CATEGORIES for every detection of a synthetic sequence (seq.radar)."""
     from core.sources.synthetic.radar import CLUTTER, FALSE_ALARM, GHOST, OBJECT
 
@@ -54,7 +58,7 @@ def categories(seq) -> np.ndarray:
     return out
 
 
-def _kinds(world) -> np.ndarray:
+def _kinds(world: World) -> np.ndarray:
     return np.concatenate([world.static.kind, world.actors.kind]).astype(np.int64)
 
 
@@ -95,7 +99,7 @@ def _detection_stats(seqs: list) -> dict[str, Any]:
             "false_alarms_per_sweep": float(np.sum(c == 6) / max(sweeps, 1))}
 
 
-def _occlusion(seq, frame, boxes) -> np.ndarray:
+def _occlusion(seq: SyntheticSequence, frame: Frame, boxes: Boxes) -> np.ndarray:
     """Transmission (M,) of the line of sight from the rig origin at radar height to each label's
     centre (world boxes at the frame time, the label's own box excluded)."""
     from core.sources.synthetic.radar import _occluded
@@ -113,8 +117,8 @@ def _label_stats(seqs: list, stride: int, accum: AccumConfig,
     from core.sources.synthetic.radar import OBJECT
 
     nb = len(RANGE_EDGES) - 1
-    per_obj = {c: [[] for _ in range(nb)] for c in range(len(CLASS_NAMES))}
-    own_obj = {c: [[] for _ in range(nb)] for c in range(len(CLASS_NAMES))}
+    per_obj: dict[int, list[list[float]]] = {c: [[] for _ in range(nb)] for c in range(len(CLASS_NAMES))}
+    own_obj: dict[int, list[list[float]]] = {c: [[] for _ in range(nb)] for c in range(len(CLASS_NAMES))}
     inside = {c: np.zeros(len(CUTOFFS)) for c in range(len(CLASS_NAMES))}
     inside_nonobj = {c: np.zeros(len(CUTOFFS)) for c in range(len(CLASS_NAMES))}
     nonobj_total = np.zeros(len(CUTOFFS))

@@ -196,7 +196,7 @@ class LabelledSequence(SequenceView):
         b = self.labels.boxes.get(i)
         return f if b is None else dataclasses.replace(f, boxes=b.select(slice(None)))
 
-    def __getattr__(self, name: str):  # anything else a source offers (only called for missing attributes)
+    def __getattr__(self, name: str) -> Any:  # anything else a source offers (only called for missing attributes)
         if name in ("base", "labels"):
             raise AttributeError(name)
         return getattr(self.base, name)

@@ -16,6 +16,7 @@ reader then skips that sweep with a reported warning), never returned with non-f
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Collection
 
 import numpy as np
 
@@ -179,8 +180,8 @@ def write_radar_pcd(path: str | Path, points: np.ndarray, *, fsync: bool = True)
     atomic_write(path, radar_header(len(rec)) + rec.tobytes() + b"\x00", fsync=fsync)
 
 
-def devkit_filter_mask(points: np.ndarray, *, invalid_states=(0,), dynprop_states=range(7),
-                       ambig_states=(3,)) -> np.ndarray:
+def devkit_filter_mask(points: np.ndarray, *, invalid_states: Collection[int] = (0,),
+                       dynprop_states: Collection[int] = range(7), ambig_states: Collection[int] = (3,)) -> np.ndarray:
     """The nuScenes devkit's default radar filters as a keep-mask (N,) bool:
     invalid_state == 0, dyn_prop in 0..6, ambig_state == 3."""
     return (np.isin(points["invalid_state"], list(invalid_states))

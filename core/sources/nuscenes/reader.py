@@ -126,7 +126,7 @@ class NuScenesSequence(Sequence):
         self._samples = {s["token"] for s in sample_recs}
         by_channel, modality = self._records_by_channel()
         radar_names = [c for c in RADAR_CHANNELS if c in by_channel]
-        radar_names += [s.get("channel") for s in self.db.rows["sensor"] if s.get("modality") == "radar"
+        radar_names += [s["channel"] for s in self.db.rows["sensor"] if s.get("modality") == "radar"
                         and s.get("channel") in by_channel and s.get("channel") not in radar_names]
         if LIDAR_CHANNEL not in by_channel:
             lidars = [c for c, m in modality.items() if m == "lidar"]
@@ -181,7 +181,7 @@ class NuScenesSequence(Sequence):
                          [r["sample_token"] for r in recs])
             self._channels.append(c)
             rate = float(1e6 / np.median(np.diff(times))) if len(times) > 1 and np.median(np.diff(times)) > 0 else 0.0
-            kind = "lidar" if ch == lidar_name else "radar"
+            kind: Literal["radar", "lidar"] = "lidar" if ch == lidar_name else "radar"
             extra = {"max_range_m": 250.0} if kind == "radar" else {"max_range_m": 100.0}
             sensors.append(SensorInfo(ch, kind, rig[0], rate_hz=rate, **extra))
         self.sensors = sensors
@@ -286,7 +286,7 @@ class NuScenesSequence(Sequence):
 
     def sweeps_between(self, t0: float, t1: float) -> list[tuple[int, int]]:
         """(channel, sweep) indices of the radar sweeps with t0 < t <= t1."""
-        out = []
+        out: list[tuple[int, int]] = []
         lo_us, hi_us = t0 * 1e6, t1 * 1e6
         for ci, c in enumerate(self._radar):
             ts = c.times_us.astype(np.float64)

@@ -137,7 +137,7 @@ class Tables:
             have = sorted(p.name for p in self.dataroot.iterdir() if p.is_dir() and p.name.startswith("v1.0"))
             raise DataError(f"no table folder {version!r} (found: {have or 'none'})", path=self.dataroot)
         self.rows: dict[str, list[dict[str, Any]]] = {}
-        self._checked: dict[str, set[str]] = {}
+        self._checked: dict[str, set[str | None]] = {}  # per table, the tokens of the records checked whole
         self.by_token: dict[str, dict[str, dict[str, Any]]] = {}
         for name in TABLES:
             self.rows[name] = rows = self._load(name)
@@ -234,7 +234,7 @@ class Tables:
             for key, target, may_be_empty in keys:
                 index = self.by_token[target]
                 default = "" if key == "visibility_token" else None
-                values = {r.get(key, default) for r in rows if isinstance(r.get(key, default), str)}
+                values = {v for v in (r.get(key, default) for r in rows) if isinstance(v, str)}
                 if sum(1 for r in rows if isinstance(r.get(key, default), str)) != len(rows):
                     bad = next(r for r in rows if not isinstance(r.get(key, default), str))
                     if key not in bad:
@@ -249,8 +249,8 @@ class Tables:
                     bad = next(r for r in rows if r.get(key, "") == v)
                     raise DataError(f"dangling token: record {bad['token']!r} has {key} = {v!r}, which is not a "
                                     f"token of {target}.json", path=self.path(table))
-        for table, keys in _FOREIGN_LISTS.items():
-            for key, target in keys:
+        for table, list_keys in _FOREIGN_LISTS.items():
+            for key, target in list_keys:
                 index = self.by_token[target]
                 for r in self.rows[table]:
                     vals = r.get(key, [])

@@ -37,7 +37,7 @@ def _pick(cols: Mapping[str, np.ndarray], canon: str, override: Mapping[str, str
 def in_bounds(name: str, v: np.ndarray) -> np.ndarray:
     lo, hi = BOUNDS[name]
     ok = (v >= lo) & (v <= hi)
-    return ok.all(axis=1) if v.ndim == 2 else ok
+    return np.asarray(ok.all(axis=1)) if v.ndim == 2 else ok
 
 
 def radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, str] | None = None,
@@ -55,6 +55,12 @@ def radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, st
 def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, str] | None,
                    filter_states: bool, report: Callable[[str], None] | None) -> dict[str, np.ndarray]:
     fields = dict(fields or {})
+    # (N,) f64 columns; None where the message does not carry one
+    rng: np.ndarray | None
+    az: np.ndarray | None
+    el: np.ndarray | None
+    dop: np.ndarray | None
+    rcs: np.ndarray | None
     if msgtype == ros_msgs.RADARSCAN:
         rs = msg.returns
         n = len(rs)

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -30,6 +30,10 @@ from core.sources.nuscenes.pcd import RADAR_DTYPE
 from core.sources.ros import messages as ros_msgs
 from core.sources.ros.pointcloud import from_columns
 from core.types import Sequence
+
+if TYPE_CHECKING:
+    from rosbags.rosbag1 import Writer as Bag1Writer
+    from rosbags.rosbag2 import Writer as Bag2Writer
 
 __all__ = ["write", "topic_of"]
 
@@ -103,6 +107,7 @@ def write(seq: Sequence, path: str | Path, storage: str = "mcap", *, radar_forma
     t_min = min(float(np.min(seq.pose_times)), float(seq.times[0]) if len(seq) else np.inf)
     if time_offset_s is None:
         time_offset_s = 0.0 if t_min >= 0 else float(np.ceil(-t_min))
+    writer: Bag1Writer | Bag2Writer
     if ros1:
         from rosbags.rosbag1 import Writer as W1
 
@@ -188,8 +193,8 @@ def _write_lidar(bag: _Bag, seq: Sequence, events: list[tuple[int, int, Any, byt
             ei += 1
         lid = fr.lidar
         xyz = geometry.apply(lidar_from_rig, lid.xyz.astype(np.float64)).astype(np.float32)
-        cols = {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], "intensity": lid.intensity.astype(np.float32),
-                "ring": lid.ring.astype(np.uint16)}
+        cols: dict[str, np.ndarray] = {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2],
+                                       "intensity": lid.intensity.astype(np.float32), "ring": lid.ring.astype(np.uint16)}
         msg = from_columns(bag.ts, ros_msgs.header(bag.ts, t_ns, lidar_frame, bag.ros1), cols, pad_to=32)
         bag.writer.write(c_lidar, t_ns, bag.ser(msg, ros_msgs.POINTCLOUD2))
         if fr.boxes is not None:
@@ -202,7 +207,8 @@ def _write_lidar(bag: _Bag, seq: Sequence, events: list[tuple[int, int, Any, byt
 def _radar_msg(ts: Any, hdr: Any, fmt: str, p: np.ndarray, radar: Any, a: int, b: int) -> Any:
     az = np.arctan2(p[:, 1], p[:, 0])
     if fmt == "pointcloud2":
-        cols = {"x": p[:, 0].astype(np.float32), "y": p[:, 1].astype(np.float32), "z": p[:, 2].astype(np.float32),
+        cols: dict[str, np.ndarray] = {"x": p[:, 0].astype(np.float32), "y": p[:, 1].astype(np.float32),
+                "z": p[:, 2].astype(np.float32),
                 "doppler": radar.doppler[a:b], "doppler_comp": radar.doppler_comp[a:b], "rcs": radar.rcs[a:b],
                 "azimuth": radar.azimuth[a:b], "elevation": radar.elevation[a:b]}
         return from_columns(ts, hdr, {k: np.asarray(v, np.float32) for k, v in cols.items()})
@@ -211,8 +217,8 @@ def _radar_msg(ts: Any, hdr: Any, fmt: str, p: np.ndarray, radar: Any, a: int, b
         dc = radar.doppler_comp[a:b].astype(np.float64)
         pf = p.astype(np.float32)
         az = np.arctan2(pf[:, 1].astype(np.float64), pf[:, 0].astype(np.float64))
-        cols: dict[str, np.ndarray] = {}
-        for name in RADAR_DTYPE.names:
+        cols = {}
+        for name in RADAR_DTYPE.names or ():
             cols[name] = np.zeros(b - a, dtype=RADAR_DTYPE[name].newbyteorder("="))
         cols["x"], cols["y"], cols["z"] = pf[:, 0], pf[:, 1], pf[:, 2]
         cols["rcs"] = radar.rcs[a:b].astype(np.float32)
