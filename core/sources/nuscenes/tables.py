@@ -146,8 +146,9 @@ class Tables:
             except (KeyError, TypeError):
                 index = None
             if index is None or len(index) != len(rows) or not all(isinstance(t, str) for t in index):
-                self._bad_tokens(name, rows)
-            self.by_token[name] = index  # type: ignore[assignment]
+                self._bad_tokens(name, rows)  # raises naming the record
+                raise DataError("the record tokens are not unique strings", path=self.path(name))
+            self.by_token[name] = index
         if check:
             self.check_foreign_keys()
 

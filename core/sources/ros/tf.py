@@ -91,8 +91,8 @@ class TfTree:
             return None
         out = []
         f = dst
-        while prev[f] is not None:
-            g, e = prev[f]  # type: ignore[misc]
+        while (step := prev[f]) is not None:
+            g, e = step
             out.append(e)
             f = g
         return out[::-1]
