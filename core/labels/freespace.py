@@ -72,8 +72,9 @@ def _probe_table(grid: Grid, n_rays: int, sub: int) -> tuple[np.ndarray, np.ndar
 
 
 def _sector(x: np.ndarray, y: np.ndarray, n_rays: int) -> np.ndarray:
-    s = ((np.arctan2(y, x) + np.pi) * (n_rays / (2 * np.pi))).astype(np.int32)
-    return np.clip(s, 0, n_rays - 1, out=s)
+    s: np.ndarray = ((np.arctan2(y, x) + np.pi) * (n_rays / (2 * np.pi))).astype(np.int32)
+    np.clip(s, 0, n_rays - 1, out=s)
+    return s
 
 
 def _fill_gaps(has: np.ndarray, max_gap: int) -> np.ndarray:
@@ -227,7 +228,7 @@ def freespace_target(lidar: LidarSweep, boxes: Boxes | None, grid: Grid, cfg: Fr
         seen += rng[k] < np.take(lim, sec[k])
     # f = seen / S; free: 1 - f < p, unobserved: f < p (compared in probe counts, exactly)
     pS = float(cfg.partial_min_fraction) * S
-    state = np.full(n * n, PARTIAL, np.uint8)
+    state: np.ndarray = np.full(n * n, PARTIAL, np.uint8)  # flat (n*n,) here, the (n, n) map below
     state[(S - seen.astype(np.int16)) < pS] = FREE
     state[seen < pS] = UNOBSERVED
     # Cells holding obstacle points were observed occupied.
