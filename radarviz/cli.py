@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("radarviz.commands.serve", "open the browser app on a session"),
     "train": ("core.train", "train NVRadarNet (also under torchrun)"),
     "eval": ("core.evaluate", "evaluate a checkpoint and write a report folder"),
+    "review": ("radarviz.commands.review", "rank the labels worth a look (review queue) as JSON"),
     "export": ("core.export", "export a checkpoint to ONNX and INT8"),
     "bench": ("radarviz.commands.bench", "benchmarks: sim, preprocess, model, ingest, app (none: one frame end to end)"),
     "import": ("radarviz.commands.importer", "create a session from a nuScenes folder or a ROS bag"),

@@ -13,6 +13,7 @@ TARGETS: dict[str, str] = {
     "preprocess": "core.bench.preprocess",
     "model": "core.bench.model",
     "ingest": "core.bench.ingest",
+    "review": "core.bench.review",  # planted label errors: share found by the review queue, build time
     "app": "radarviz.bench_app",
     "labelling": "radarviz.bench_labelling",  # edit confirmation, responsiveness during a job
     "memory": "radarviz.bench_memory",  # server RSS after playing the session twice against the cache budget

@@ -1,0 +1,190 @@
+"""``radarviz bench review``: the planted-error benchmark of the review queue.
+
+A held-out synthetic drive (urban, seed 301: neither the demo's seed 7 nor the bundled model's
+training seeds 1-6 or validation seeds 101-102), N label errors of each of three kinds planted on
+distinct frames (and at least 4 frames apart on one track) among labels that propagation keeps with
+at least 6 radar detections within 50 m:
+
+* deleted: the label is removed (the object has radar support and no label);
+* shifted: the box centre moves 2-4 m in a random direction;
+* wrong class: the label gets another class.
+
+They are written as a ``radarviz-labels/1`` file and the queue is built from it with the bundled
+model (models/demo.pt), exactly as ``radarviz review --labels FILE`` does (:func:`core.review.run`).
+Reported: the share of planted errors found in the top 2M rows (M = 3N planted errors, two rows per
+error; target >= 80 %), per kind; the share of those rows (and of all rows) that point at no planted
+error; the time to build the queue cold (every frame's network stage computed, frames generated on
+the way) and from cached stages (thresholds moved, labels re-propagated, no network), for a 200-frame
+drive (targets 90 s and 30 s). A row finds a planted error when it is on its frame and names the
+label's key or lies within 2 m of the true or the planted centre.
+``--quick``: a 5 s drive and N = 3 (smoke run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from core.bench.common import print_table, run_standalone, write_json
+from core.types import CLASS_NAMES
+
+SEED = 301
+FOUND_M = 2.0
+
+
+def plant(seq, cfg, n_per_kind: int, rng: np.random.Generator) -> tuple[dict, list[dict]]:
+    """(radarviz-labels/1 document, planted errors) for ``seq`` (labels as the source has them)."""
+    from core.labels import propagate
+    from core.preprocess import accumulate
+
+    cands = []  # (frame, row, track)
+    frames = {}
+    for i in range(len(seq)):
+        f = seq[i]
+        if f.boxes is None or not len(f.boxes):
+            continue
+        frames[i] = f
+        pr = propagate(f.boxes, accumulate(seq, i, cfg.accum), cfg.labels)
+        dist = np.hypot(f.boxes.center[:, 0], f.boxes.center[:, 1])
+        ok = np.asarray(pr.kept) & (np.asarray(pr.radar_count) >= 6) & (dist <= 50.0) & (np.asarray(pr.reason) == 0)
+        cands += [(i, int(j), int(f.boxes.track_id[j])) for j in np.flatnonzero(ok)]
+    order = rng.permutation(len(cands))
+    used_frames: set[int] = set()
+    used_tracks: list[tuple[int, int]] = []
+    kinds = ["deleted", "shifted", "wrong_class"] * n_per_kind
+    planted: list[dict] = []
+    for k in order:
+        if len(planted) == len(kinds):
+            break
+        i, j, tid = cands[k]
+        if i in used_frames or any(t == tid and abs(i - fi) < 4 for t, fi in used_tracks if tid >= 0):
+            continue
+        used_frames.add(i)
+        used_tracks.append((tid, i))
+        b = frames[i].boxes
+        kind = kinds[len(planted)]
+        true_c = b.center[j, :2].astype(float).tolist()
+        e = {"kind": kind, "frame": i, "row": j, "track": tid, "true_center": true_c, "class": CLASS_NAMES[int(b.label[j])]}
+        if kind == "shifted":
+            a, r = rng.uniform(0, 2 * np.pi), rng.uniform(2.0, 4.0)
+            e["planted_center"] = [true_c[0] + r * np.cos(a), true_c[1] + r * np.sin(a)]
+            e["shift_m"] = float(r)
+        elif kind == "wrong_class":
+            e["new_class"] = CLASS_NAMES[int(rng.choice([c for c in range(len(CLASS_NAMES)) if c != int(b.label[j])]))]
+        e["key"] = None if kind == "deleted" else f"f{i}:b{j}"
+        planted.append(e)
+    doc_frames = []
+    for e in sorted(planted, key=lambda e: e["frame"]):
+        f = frames[e["frame"]]
+        b = f.boxes
+        rows = []
+        for j in range(len(b)):
+            if e["kind"] == "deleted" and j == e["row"]:
+                continue
+            c = b.center[j].astype(float).tolist()
+            lab = int(b.label[j])
+            if j == e["row"] and e["kind"] == "shifted":
+                c[:2] = e["planted_center"]
+            if j == e["row"] and e["kind"] == "wrong_class":
+                lab = CLASS_NAMES.index(e["new_class"])
+            rows.append({"center": c, "size": b.size[j].astype(float).tolist(), "yaw": float(b.yaw[j]), "label_id": lab,
+                         "track_id": int(b.track_id[j]), "velocity": b.velocity[j].astype(float).tolist(),
+                         "num_lidar_pts": int(b.num_lidar_pts[j]), "num_radar_pts": int(b.num_radar_pts[j])})
+        if e["kind"] == "deleted":  # later rows of the frame move up by one
+            e["key"] = None
+        doc_frames.append({"index": e["frame"], "t": float(f.t), "world_from_rig": np.asarray(f.world_from_rig).tolist(),
+                           "boxes": rows})
+    doc = {"format": "radarviz-labels/1", "session": "bench-review", "sequence": seq.name,
+           "classes": list(CLASS_NAMES), "frames": doc_frames, "deleted": []}
+    return doc, planted
+
+
+def matches(row, e: dict) -> bool:
+    """Whether a queue row points at planted error ``e``."""
+    if row.frame != e["frame"]:
+        return False
+    if e["key"] is not None and row.key == e["key"]:
+        return True
+    centers = [e["true_center"]] + ([e["planted_center"]] if "planted_center" in e else [])
+    return any(np.hypot(row.center[0] - c[0], row.center[1] - c[1]) <= FOUND_M for c in centers)
+
+
+def score(items, planted: list[dict], top: int) -> dict:
+    head = items[:top]
+    found = [any(matches(r, e) for r in head) for e in planted]
+    stray_top = [not any(matches(r, e) for e in planted) for r in head]
+    stray_all = [not any(matches(r, e) for e in planted) for r in items]
+    by_kind = {}
+    for k in ("deleted", "shifted", "wrong_class"):
+        fk = [f for f, e in zip(found, planted) if e["kind"] == k]
+        by_kind[k] = float(np.mean(fk)) if fk else float("nan")
+    return {"found_share": float(np.mean(found)) if found else float("nan"), "found_by_kind": by_kind,
+            "not_planted_share_top": float(np.mean(stray_top)) if stray_top else float("nan"),
+            "not_planted_share_all": float(np.mean(stray_all)) if stray_all else float("nan"),
+            "rows": len(items), "top": top}
+
+
+def main(args: argparse.Namespace) -> int:
+    from core.review.run import open_review_data
+    from core.sources.synthetic import make_sequence
+
+    quick = bool(getattr(args, "quick", False))
+    duration = 5.0 if quick else 20.0
+    n_per_kind = 3 if quick else 10
+    ckpt = getattr(args, "checkpoint", None) or "models/demo.pt"
+    spec = f"synthetic:urban:seed={SEED}:duration_s={duration:g}"
+    from core.evaluate import load_model
+
+    _, cfg, _ = load_model(ckpt)
+    with tempfile.TemporaryDirectory(prefix="radarviz-bench-review-") as tmp:
+        t0 = time.perf_counter()
+        # frames go to disk as a recorded drive would be read; the review reads them back
+        seq = make_sequence("urban", seed=SEED, duration_s=duration, cache_dir=Path(tmp) / "world")
+        doc, planted = plant(seq, cfg, n_per_kind, np.random.default_rng(SEED))
+        t_plant = time.perf_counter() - t0
+        labels = Path(tmp) / "planted.json"
+        labels.write_text(json.dumps(doc))
+        t0 = time.perf_counter()
+        prep = open_review_data(ckpt, spec, str(labels), sequence=seq)
+        t_open = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        items = prep.build()
+        t_cold = time.perf_counter() - t0
+        th = tuple(cfg.model.score_thresholds)
+        t0 = time.perf_counter()
+        moved = prep.build(thresholds=tuple(min(0.95, x + 0.05) for x in th))
+        t_cached = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        again = prep.build()
+        t_cached2 = time.perf_counter() - t0
+    m = len(planted)
+    res = score(items, planted, 2 * m)
+    same = [it.to_dict() for it in again] == [it.to_dict() for it in items]
+    n = len(prep.seq)
+    rows = [{"figure": "planted errors (M = 3N)", "value": m},
+            {"figure": f"found in top {2 * m} rows", "value": f"{100 * res['found_share']:.0f} % (target >= 80 %)"}]
+    rows += [{"figure": f"  {k}", "value": f"{100 * v:.0f} %"} for k, v in res["found_by_kind"].items()]
+    rows += [{"figure": f"rows not planted, top {2 * m}", "value": f"{100 * res['not_planted_share_top']:.0f} %"},
+             {"figure": "rows not planted, all", "value": f"{100 * res['not_planted_share_all']:.0f} % of {res['rows']}"},
+             {"figure": f"build cold ({n} frames)", "value": f"{t_cold:.1f} s (target 90 s per 200)"},
+             {"figure": "build from cached stages, thresholds +0.05", "value": f"{t_cached:.2f} s (target 30 s)"},
+             {"figure": "build from cached stages, same thresholds", "value": f"{t_cached2:.2f} s (same rows: {same})"},
+             {"figure": "open data + model", "value": f"{t_open:.1f} s"},
+             {"figure": "generate drive + plant (not timed above)", "value": f"{t_plant:.1f} s"},
+             {"figure": "inference setting", "value": prep.setting}]
+    print_table(f"review queue on planted errors: {spec}, {ckpt}", rows, ["figure", "value"])
+    write_json(getattr(args, "json", None), {
+        "benchmark": "review", "data": spec, "checkpoint": ckpt, "setting": prep.setting, "frames": n,
+        "n_per_kind": n_per_kind, "planted": planted, **res, "build_cold_s": t_cold, "build_cached_s": t_cached,
+        "build_cached_same_s": t_cached2, "cached_same_rows": same, "open_s": t_open, "plant_s": t_plant,
+        "rows_after_threshold_move": len(moved), "top_rows": [it.to_dict() for it in items[: 2 * m]]})
+    return 0
+
+
+if __name__ == "__main__":
+    run_standalone(main, __doc__)

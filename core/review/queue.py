@@ -1,0 +1,448 @@
+"""The review queue over a whole sequence: pure functions of per-frame evidence and class thresholds.
+
+Per frame the queue needs the labels as propagation saw them (rig frame at the frame time, with their
+reason codes and radar counts), the network's candidate boxes with scores (every class above a low
+floor, as :func:`core.inference.outputs.reduce` gives them), the radar detections' BEV positions (to
+count the support of a prediction) and the frame's pose (to follow tracks in the world frame).
+
+Labels and predictions are paired first: confident predictions (score >= the class threshold, weaker
+ones within ``suppress_m`` of a stronger one dropped) are matched to labels of their class within
+``match_m``, highest score first, each prediction at most once. Then each kind scores its evidence in
+[0, 1], "how strongly this says the label is wrong or missing"; one list sorted by score ranks all kinds.
+Evidence from the network (n = radar detections in the box, support(n, h) = n / (n + h)):
+
+* ``dropped_detected``: a label propagation dropped (too few detections) with a confident prediction
+  within ``near_m`` not matched to another label: the prediction's score (x 0.8 when its class differs).
+* ``kept_missed``: a kept label without a matched prediction: a prediction of its class ``match_m`` to
+  ``near_m`` away (the label may be misplaced) gives 0.5 x its score; none gives
+  ``support(n, 10) * (1 - best score of any class within match_m)``. x 0.5 beyond the clean-up range.
+* ``unlabelled_prediction``: a confident unmatched prediction with no label of any state within
+  ``match_m``: ``score * (0.4 + 0.6 * support(n, 4))``; x 0.7 beyond the clean-up range.
+* ``class_disagreement``: a kept label whose only unmatched confident prediction within ``match_m`` is
+  of another class: that score ``* (1 - the label class's own score there)``.
+
+Evidence from the labels alone (a human's slip is one frame on a track the neighbours get right):
+
+* ``implausible_size``: length or width outside the class's range: ``min(1, 0.5 + 0.5 * r)``, r the
+  relative excess (a 3 m pedestrian: r = 1 -> 1.0).
+* ``implausible_speed``: the track's centre (world frame) is more than ``jump_m`` off the line between
+  its boxes in the previous and next frame, which needs an acceleration above ``max_accel``:
+  ``min(1, 0.3 * jump / jump_m)`` (3 m: 0.9); or its labelled velocity is above the class's maximum: 0.6.
+* ``track_gap``: the track has labels in the previous and next frame but none here, and no label is
+  within ``match_m`` of where it would be: ``0.9 * support(n, 4)`` of the detections there.
+* ``track_class``: the track has one class in the previous and next frame and another here: 0.8.
+* ``track_flip``: kept in both neighbouring frames but dropped here (or the other way round):
+  ``0.4 * min(1, neighbours' mean detections / 20)`` (radar noise near the cut-off is common).
+
+Rows about the same label in a frame merge into one (its strongest kind; the others in ``also``), and
+a confident unmatched prediction of the same class within ``near_m`` of a label's row or a track gap
+joins it (it is where the label should probably be). A merged row scores the noisy-or of its parts,
+``1 - prod(1 - s_k)``: independent evidence adds up. Finally a finding of the network alone that
+repeats on one object over consecutive frames (same kind, same track, or for predictions without a
+label the same place in the world) is one row, the strongest frame, with ``frames`` its first and last
+frame: a systematic disagreement between model and labels is one thing to look at, not twenty.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from core.labels.propagate import Reason, count_in_boxes
+from core.review.items import MODEL_KINDS, Kind, ReviewItem
+from core.types import CLASS_NAMES, Boxes
+
+__all__ = ["FrameEvidence", "ReviewConfig", "build_queue", "frame_items", "track_items", "merge_items",
+           "group_repeats", "match"]
+
+_KEPT, _TOO_FEW, _KEPT_FAR, _IGNORED, _INVALID = (int(r) for r in (Reason.KEPT, Reason.TOO_FEW, Reason.KEPT_FAR,
+                                                                   Reason.IGNORED, Reason.INVALID))
+
+
+@dataclass(frozen=True)
+class ReviewConfig:
+    """Radii (m), class ranges and weights of the queue (defaults for the paper's 0.25 m grid).
+
+    size_range: per class ((min length, max length), (min width, max width)) in m; max_speed: per class
+    m/s over ground.
+    """
+
+    match_m: float = 2.0  # a label and a prediction are the same object (BEV centre distance)
+    near_m: float = 4.0  # a prediction this close to a label may be where it should be
+    suppress_m: float = 2.0  # weaker confident predictions this close to a stronger one are the same
+    jump_m: float = 1.0  # off its neighbours' line by more than this: the track jumps
+    repeat_m: float = 3.0  # an unlabelled prediction this close (world) to one a frame before: the same
+    box_margin_m: float = 0.25  # grown box for counting a prediction's detections (as LabelConfig)
+    filter_range_m: float = 70.0  # the clean-up range (beyond it the model and the radar are weak)
+    size_range: tuple = (((2.5, 20.0), (1.4, 3.2)), ((0.2, 1.5), (0.2, 1.5)), ((1.0, 2.6), (0.3, 1.3)))
+    max_speed: tuple = (55.0, 6.0, 18.0)
+    max_accel: float = 15.0  # m/s^2, above any road user's (1.5 g)
+
+
+@dataclass
+class FrameEvidence:
+    """What the queue reads of one frame (rig frame at the frame time; m, m/s, rad).
+
+    labels: the labels propagation counted (``boxes_moved``); keys: one per label row; reason (M,) u8
+    :class:`core.labels.propagate.Reason`; radar_count (M,) detections in each label; candidates: network
+    boxes of every class above the score floor (score set); radar_xy (N, 2) detections after the RCS cut;
+    world_from_rig (4, 4); t: frame time (s).
+    """
+
+    index: int
+    t: float
+    world_from_rig: np.ndarray
+    labels: Boxes
+    keys: list[str]
+    reason: np.ndarray
+    radar_count: np.ndarray
+    candidates: Boxes
+    radar_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))
+
+
+def _support(n, half: float) -> float:
+    return float(n) / (float(n) + half)
+
+
+def _suppress(b: Boxes, radius: float) -> np.ndarray:
+    """Indices of ``b`` kept by greedy suppression: highest score first, none within ``radius`` of a kept one."""
+    order = np.argsort(-b.score, kind="stable")
+    xy = b.center[order, :2].astype(np.float64)
+    d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1]) <= radius
+    taken = np.zeros(len(order), bool)
+    keep: list[int] = []
+    for k in range(len(order)):
+        if not taken[k]:
+            keep.append(int(order[k]))
+            taken |= d[k]
+    return np.asarray(keep, np.int64)
+
+
+def _cls(label) -> str:
+    c = int(label)
+    return CLASS_NAMES[c] if 0 <= c < len(CLASS_NAMES) else str(c)
+
+
+def _track(b: Boxes, j: int) -> int | None:
+    t = int(b.track_id[j])
+    return t if t >= 0 else None
+
+
+def match(dist: np.ndarray, same: np.ndarray, score: np.ndarray, radius: float) -> np.ndarray:
+    """Greedy one-to-one pairing: (M,) index of the prediction matched to each label (-1 none).
+
+    dist (M, K) BEV distances, same (M, K) bool allowed pairs, score (K,): predictions by score, each
+    to its nearest free allowed label within ``radius``."""
+    out = np.full(dist.shape[0], -1, np.int64)
+    if dist.size == 0:
+        return out
+    free = np.ones(dist.shape[0], bool)
+    for k in np.argsort(-score, kind="stable"):
+        ok = np.flatnonzero(same[:, k] & free & (dist[:, k] <= radius))
+        if len(ok):
+            j = ok[np.argmin(dist[ok, k])]
+            out[j], free[j] = k, False
+    return out
+
+
+def frame_items(ev: FrameEvidence, thresholds, cfg: ReviewConfig = ReviewConfig()) -> list[ReviewItem]:
+    """Rows of one frame from the network's evidence (dropped_detected, kept_missed, class_disagreement,
+    unlabelled_prediction) and implausible_size; thresholds: per class score thresholds."""
+    th = np.asarray(thresholds, np.float64)
+    L, P = ev.labels, ev.candidates
+    reason = np.asarray(ev.reason).astype(int)
+    rc = np.asarray(ev.radar_count)
+    lab_p = np.clip(P.label.astype(int), 0, len(th) - 1)
+    C = P.select(np.flatnonzero(P.score >= th[lab_p]))
+    if len(C):
+        C = C.select(_suppress(C, cfg.suppress_m))
+    lxy = L.center[:, :2].astype(np.float64)
+    lxy = np.where(np.isfinite(lxy), lxy, 1e9)  # an invalid label is near nothing
+    d = np.hypot(lxy[:, None, 0] - C.center[None, :, 0], lxy[:, None, 1] - C.center[None, :, 1])  # (M, K)
+    d_all = np.hypot(lxy[:, None, 0] - P.center[None, :, 0], lxy[:, None, 1] - P.center[None, :, 1])  # (M, Kall)
+    llab, clab = L.label.astype(int), C.label.astype(int)
+    same = llab[:, None] == clab[None, :]
+    active = np.isin(reason, (_KEPT, _KEPT_FAR, _TOO_FEW))
+    m = match(d, same & active[:, None], C.score, cfg.match_m)
+    used = np.zeros(len(C), bool)
+    used[m[m >= 0]] = True
+    items: list[ReviewItem] = []
+    for j in np.flatnonzero(active & (m < 0)):
+        j = int(j)
+        cj, name = int(llab[j]), _cls(llab[j])
+        base = dict(frame=ev.index, key=ev.keys[j], center=(float(lxy[j, 0]), float(lxy[j, 1])), cls=name,
+                    radar_count=int(rc[j]), track=_track(L, j))
+        free = ~used
+        if reason[j] == _TOO_FEW:
+            near = np.flatnonzero(free & (d[j] <= cfg.near_m))
+            if len(near):
+                pick = near[clab[near] == cj] if np.any(clab[near] == cj) else near
+                k = int(pick[np.argmax(C.score[pick])])
+                s = float(C.score[k]) * (1.0 if clab[k] == cj else 0.8)
+                items.append(ReviewItem(kind=Kind.DROPPED_DETECTED, score=s, **base, reason=(
+                    f"dropped by clean-up ({int(rc[j])} radar detections) but the model sees a {_cls(clab[k])} "
+                    f"{d[j, k]:.1f} m away (score {C.score[k]:.2f})")))
+            continue
+        far_w = 0.5 if reason[j] == _KEPT_FAR else 1.0
+        off = np.flatnonzero(free & same[j] & (d[j] <= cfg.near_m))
+        other = np.flatnonzero(free & ~same[j] & (d[j] <= cfg.match_m))
+        if len(off):
+            k = int(off[np.argmin(d[j, off])])
+            items.append(ReviewItem(kind=Kind.KEPT_MISSED, score=0.5 * float(C.score[k]) * far_w, **base, reason=(
+                f"kept with {int(rc[j])} radar detections; the model puts the {name} {d[j, k]:.1f} m away "
+                f"(score {C.score[k]:.2f})")))
+        elif len(other):
+            k = int(other[np.argmax(C.score[other])])
+            own = P.score[(d_all[j] <= cfg.match_m) & (P.label == cj)]
+            p_own = float(own.max()) if len(own) else 0.0
+            items.append(ReviewItem(kind=Kind.CLASS_DISAGREEMENT, score=float(C.score[k]) * (1.0 - p_own) * far_w,
+                                    **base, reason=(f"labelled {name}, the model says {_cls(clab[k])} (score "
+                                                    f"{C.score[k]:.2f}, {name} {p_own:.2f}) {d[j, k]:.1f} m away")))
+        else:
+            around = P.score[d_all[j] <= cfg.match_m]
+            best = float(around.max()) if len(around) else 0.0
+            items.append(ReviewItem(kind=Kind.KEPT_MISSED, score=_support(rc[j], 10.0) * (1.0 - best) * far_w,
+                                    **base, reason=(f"kept with {int(rc[j])} radar detections, no {name} predicted "
+                                                    f"within {cfg.match_m:g} m (best score there {best:.2f})")))
+    items += _size_items(ev, cfg, active)
+    lone = np.flatnonzero(~used & ((d.min(axis=0) if len(L) else np.full(len(C), np.inf)) > cfg.match_m))
+    if len(lone):
+        n = count_in_boxes(ev.radar_xy, C.center[lone], C.size[lone], C.yaw[lone], margin=cfg.box_margin_m)
+        for q, k in enumerate(lone):
+            k = int(k)
+            x, y = float(C.center[k, 0]), float(C.center[k, 1])
+            w = 0.7 if np.hypot(x, y) > cfg.filter_range_m else 1.0
+            nearest = ""
+            if len(L):
+                j = int(np.argmin(d[:, k]))
+                nearest = f" (nearest label {ev.keys[j]} {d[j, k]:.1f} m away)"
+            items.append(ReviewItem(
+                kind=Kind.UNLABELLED_PREDICTION, frame=ev.index, key=None, center=(x, y), cls=_cls(clab[k]),
+                score=float(C.score[k]) * (0.4 + 0.6 * _support(n[q], 4.0)) * w, radar_count=int(n[q]),
+                reason=(f"{_cls(clab[k])} predicted with score {C.score[k]:.2f} and {int(n[q])} radar detections, "
+                        f"no label within {cfg.match_m:g} m{nearest}"),
+                box=(tuple(float(v) for v in C.center[k]), tuple(float(v) for v in C.size[k]), float(C.yaw[k]))))
+    return items
+
+
+def _size_items(ev: FrameEvidence, cfg: ReviewConfig, active: np.ndarray) -> list[ReviewItem]:
+    L = ev.labels
+    out = []
+    for j in np.flatnonzero(active):
+        j = int(j)
+        c = int(L.label[j])
+        if not 0 <= c < len(cfg.size_range):
+            continue
+        excess, what = 0.0, ""
+        for dim, (lo, hi), name in zip((0, 1), cfg.size_range[c], ("length", "width")):
+            v = float(L.size[j, dim])
+            r = max(v / hi - 1.0, lo / max(v, 1e-6) - 1.0, 0.0)
+            if r > excess:
+                excess, what = r, f"{name} {v:.2f} m outside {lo:g}-{hi:g} m for a {_cls(c)}"
+        if excess > 0:
+            out.append(ReviewItem(kind=Kind.IMPLAUSIBLE_SIZE, frame=ev.index, key=ev.keys[j],
+                                  center=(float(L.center[j, 0]), float(L.center[j, 1])), cls=_cls(c),
+                                  score=min(1.0, 0.5 + 0.5 * excess), radar_count=int(ev.radar_count[j]),
+                                  reason=what, track=_track(L, j)))
+    return out
+
+
+def _world_xy(ev: FrameEvidence) -> np.ndarray:
+    T = np.asarray(ev.world_from_rig, np.float64)
+    c = ev.labels.center[:, :2].astype(np.float64)
+    return c @ T[:2, :2].T + T[:2, 3]
+
+
+def _rig_xy(ev: FrameEvidence, world_xy: np.ndarray) -> np.ndarray:
+    T = np.asarray(ev.world_from_rig, np.float64)
+    return (np.asarray(world_xy, np.float64) - T[:2, 3]) @ T[:2, :2]
+
+
+def track_items(frames: list[FrameEvidence], cfg: ReviewConfig = ReviewConfig()) -> list[ReviewItem]:
+    """Rows that need neighbouring frames (implausible_speed, track_gap, track_class, track_flip),
+    following each track id through the frames (world frame); neighbours are the adjacent frame indices."""
+    by_index = {ev.index: p for p, ev in enumerate(frames)}
+    world = [_world_xy(ev) for ev in frames]
+    rows_of: dict[int, dict[int, int]] = defaultdict(dict)  # track -> {frame position: row}
+    for p, ev in enumerate(frames):
+        r = np.asarray(ev.reason).astype(int)
+        ok = (ev.labels.track_id >= 0) & (r != _IGNORED) & (r != _INVALID)
+        for j in np.flatnonzero(ok):
+            rows_of[int(ev.labels.track_id[j])][p] = int(j)
+    items: list[ReviewItem] = []
+    for tid, rows in rows_of.items():
+        for p, j in rows.items():
+            ev = frames[p]
+            c = int(ev.labels.label[j])
+            vmax = cfg.max_speed[c] if 0 <= c < len(cfg.max_speed) else max(cfg.max_speed)
+            base = dict(frame=ev.index, key=ev.keys[j], center=(float(ev.labels.center[j, 0]),
+                                                                float(ev.labels.center[j, 1])),
+                        cls=_cls(c), radar_count=int(ev.radar_count[j]), track=tid)
+            pp, pn = by_index.get(ev.index - 1), by_index.get(ev.index + 1)
+            prev = (pp, rows[pp]) if pp is not None and pp in rows else None
+            nxt = (pn, rows[pn]) if pn is not None and pn in rows else None
+            if prev is None and pp is not None and by_index.get(ev.index - 2) in rows and ev.index - 2 in by_index:
+                _gap(items, frames, world, tid, by_index[ev.index - 2], rows[by_index[ev.index - 2]], p, j, pp, cfg)
+            speed = None
+            if prev is not None and nxt is not None:
+                t0, t1 = frames[prev[0]].t, frames[nxt[0]].t
+                a, b = world[prev[0]][prev[1]], world[nxt[0]][nxt[1]]
+                u = (ev.t - t0) / (t1 - t0) if t1 > t0 else 0.5
+                jump = float(np.hypot(*(world[p][j] - (a + u * (b - a)))))
+                half = max(min(ev.t - t0, t1 - ev.t), 1e-3)
+                accel = 2.0 * jump / half ** 2  # the acceleration that leaves the line by `jump` and comes back
+                if jump > cfg.jump_m and accel > cfg.max_accel:
+                    speed = ReviewItem(kind=Kind.IMPLAUSIBLE_SPEED, score=min(1.0, 0.3 * jump / cfg.jump_m), **base,
+                                       reason=(f"track {tid} jumps {jump:.1f} m off the line between its boxes in "
+                                               f"frames {ev.index - 1} and {ev.index + 1} ({jump / half:.0f} m/s "
+                                               f"there and back)"))
+                cp, cn = int(frames[prev[0]].labels.label[prev[1]]), int(frames[nxt[0]].labels.label[nxt[1]])
+                if cp == cn != c:
+                    items.append(ReviewItem(kind=Kind.TRACK_CLASS, score=0.8, **base, reason=(
+                        f"track {tid} is a {_cls(cp)} in frames {ev.index - 1} and {ev.index + 1}, a {_cls(c)} here")))
+                kept = [int(frames[x].reason[r]) != _TOO_FEW for x, r in (prev, (p, j), nxt)]
+                if kept[0] == kept[2] != kept[1]:
+                    n_nb = 0.5 * (float(frames[prev[0]].radar_count[prev[1]]) + float(frames[nxt[0]].radar_count[nxt[1]]))
+                    state = "dropped here, kept" if kept[0] else "kept here, dropped"
+                    items.append(ReviewItem(kind=Kind.TRACK_FLIP, score=0.4 * min(1.0, n_nb / 20.0), **base, reason=(
+                        f"track {tid} {state} in frames {ev.index - 1} and {ev.index + 1} "
+                        f"({int(ev.radar_count[j])} radar detections here, {n_nb:.0f} around)")))
+            v = float(np.hypot(*ev.labels.velocity[j]))
+            if speed is None and v > vmax:
+                speed = ReviewItem(kind=Kind.IMPLAUSIBLE_SPEED, score=0.6, **base,
+                                   reason=f"labelled velocity {v:.1f} m/s, a {_cls(c)} reaches {vmax:g}")
+            if speed is not None:
+                items.append(speed)
+    return items
+
+
+def _gap(items: list[ReviewItem], frames: list[FrameEvidence], world: list[np.ndarray], tid: int,
+         pa: int, ja: int, pb: int, jb: int, pm: int, cfg: ReviewConfig) -> None:
+    """A track_gap row for frame position pm between (pa, ja) and (pb, jb) when nothing is labelled there."""
+    a, b, ev = frames[pa], frames[pb], frames[pm]
+    u = (ev.t - a.t) / (b.t - a.t) if b.t > a.t else 0.5
+    w = world[pa][ja] + u * (world[pb][jb] - world[pa][ja])
+    xy = _rig_xy(ev, w)
+    if len(ev.labels):
+        lxy = ev.labels.center[:, :2].astype(np.float64)
+        if np.any(np.hypot(lxy[:, 0] - xy[0], lxy[:, 1] - xy[1]) <= cfg.match_m):
+            return
+    T = np.asarray(ev.world_from_rig, np.float64)
+    Ta = np.asarray(a.world_from_rig, np.float64)
+    yaw = float(a.labels.yaw[ja]) + float(np.arctan2(Ta[1, 0], Ta[0, 0]) - np.arctan2(T[1, 0], T[0, 0]))
+    size = a.labels.size[ja].astype(np.float64)
+    z = float(a.labels.center[ja, 2])
+    n = int(count_in_boxes(ev.radar_xy, np.array([[xy[0], xy[1], z]]), size[None], np.array([yaw]),
+                           margin=cfg.box_margin_m)[0])
+    c = int(a.labels.label[ja])
+    items.append(ReviewItem(kind=Kind.TRACK_GAP, frame=ev.index, key=None, center=(float(xy[0]), float(xy[1])),
+                            cls=_cls(c), score=0.9 * _support(n, 4.0), radar_count=n, track=tid,
+                            reason=(f"track {tid} ({_cls(c)}) is labelled in frames {a.index} and {b.index} but "
+                                    f"not here ({n} radar detections where it would be)"),
+                            box=((float(xy[0]), float(xy[1]), z), tuple(float(v) for v in size), yaw)))
+
+
+def merge_items(items: list[ReviewItem], cfg: ReviewConfig = ReviewConfig()) -> list[ReviewItem]:
+    """One row per (frame, label key) and per track gap; unlabelled predictions of the same class within
+    ``near_m`` of such a row join it. Score of a merged row: noisy-or of its parts."""
+    groups: dict[tuple, list[ReviewItem]] = defaultdict(list)
+    loose: list[ReviewItem] = []
+    for it in items:
+        if it.key is not None:
+            groups[(it.frame, "key", it.key)].append(it)
+        elif it.kind == Kind.TRACK_GAP:
+            groups[(it.frame, "gap", it.track)].append(it)
+        else:
+            loose.append(it)
+    heads = {k: max(g, key=lambda x: x.score) for k, g in groups.items()}
+    by_frame: dict[int, list[tuple]] = defaultdict(list)
+    for k in heads:
+        by_frame[k[0]].append(k)
+    out: list[ReviewItem] = []
+    for it in loose:
+        best, best_d = None, cfg.near_m
+        for k in by_frame.get(it.frame, ()):
+            h = heads[k]
+            dd = float(np.hypot(h.center[0] - it.center[0], h.center[1] - it.center[1]))
+            if h.cls == it.cls and dd <= best_d:
+                best, best_d = k, dd
+        if best is None:
+            out.append(it)
+        else:
+            groups[best].append(it)
+    for k, g in groups.items():
+        head = heads[k]
+        rest = [x for x in g if x is not head]
+        if rest:
+            head.score = 1.0 - float(np.prod([1.0 - x.score for x in g]))
+            head.reason = "; ".join([head.reason] + [x.reason for x in rest])
+            head.also = list(dict.fromkeys(x.kind for x in rest if x.kind != head.kind))
+            if head.box is None:
+                head.box = next((x.box for x in rest if x.box is not None), None)
+        out.append(head)
+    return out
+
+
+def group_repeats(items: list[ReviewItem], world_from_rig: dict[int, np.ndarray],
+                  cfg: ReviewConfig = ReviewConfig()) -> list[ReviewItem]:
+    """Rows that only the network's evidence supports and that repeat on one object over consecutive
+    frames (same kind and track; for unlabelled predictions within ``repeat_m`` in the world a frame or
+    two before) become one row: the strongest, ``frames`` = (first, last)."""
+    model_only = [it for it in items if it.kind in MODEL_KINDS and all(k in MODEL_KINDS for k in it.also)]
+    rest = [it for it in items if not (it.kind in MODEL_KINDS and all(k in MODEL_KINDS for k in it.also))]
+    chains: list[list[ReviewItem]] = []
+    open_by: dict[tuple, list[ReviewItem]] = {}
+    lone_open: list[tuple[np.ndarray, list[ReviewItem]]] = []
+    for it in sorted(model_only, key=lambda x: x.frame):
+        if it.track is not None:
+            k = (it.kind, it.track)
+            ch = open_by.get(k)
+            if ch is not None and it.frame - ch[-1].frame <= 2:
+                ch.append(it)
+            else:
+                ch = [it]
+                open_by[k] = ch
+                chains.append(ch)
+            continue
+        T = world_from_rig.get(it.frame)
+        w = np.asarray(it.center, np.float64) if T is None else np.asarray(T)[:2, :2] @ np.asarray(it.center) + np.asarray(T)[:2, 3]
+        hit = None
+        for q, (wq, ch) in enumerate(lone_open):
+            last = ch[-1]
+            if last.kind == it.kind and last.cls == it.cls and 0 < it.frame - last.frame <= 2 \
+                    and float(np.hypot(*(w - wq))) <= cfg.repeat_m:
+                hit = q
+                break
+        if hit is None:
+            ch = [it]
+            chains.append(ch)
+            lone_open.append((w, ch))
+        else:
+            lone_open[hit][1].append(it)
+            lone_open[hit] = (w, lone_open[hit][1])
+        lone_open = [(wq, ch) for wq, ch in lone_open if it.frame - ch[-1].frame <= 2]
+    out = list(rest)
+    for ch in chains:
+        best = max(ch, key=lambda x: x.score)
+        if len(ch) > 1:
+            best.frames = (ch[0].frame, ch[-1].frame)
+            best.reason += f" (the same in {len(ch)} frames, {ch[0].frame}-{ch[-1].frame})"
+        out.append(best)
+    return out
+
+
+def build_queue(frames: list[FrameEvidence], thresholds, cfg: ReviewConfig = ReviewConfig()) -> list[ReviewItem]:
+    """The ranked queue (rank 1 first) over frames (any order, each frame once); thresholds per class."""
+    frames = sorted(frames, key=lambda ev: ev.index)
+    items: list[ReviewItem] = []
+    for ev in frames:
+        items += frame_items(ev, thresholds, cfg)
+    items += track_items(frames, cfg)
+    items = merge_items(items, cfg)
+    items = group_repeats(items, {ev.index: ev.world_from_rig for ev in frames}, cfg)
+    items.sort(key=lambda x: (-x.score, x.frame, x.key or "", x.center))
+    for r, it in enumerate(items, 1):
+        it.rank = r
+    return items

@@ -1,0 +1,63 @@
+"""``radarviz review``: the ranked review queue of one data source and checkpoint, as JSON.
+
+    radarviz review --checkpoint CKPT --data SPEC [--labels FILE] --out FILE.json
+                    [--backend B --precision P] [--frames N] [--overwrite]
+
+SPEC as ``radarviz eval`` (``synthetic:urban:seed=101``, ``nuscenes:/path[:scene]``, ``rosbag:/path`` or
+a session folder); CKPT a checkpoint path or ``bundled``; FILE a ``radarviz-labels/1`` file (e.g. from
+``radarviz export-labels``) whose frames replace the source's labels. Writes
+``{"format": "radarviz-review/1", "items": [...], "meta": {...}}`` ranked best first (docs/review.md).
+Progress lines ``progress: I/N`` on stdout. An existing FILE is replaced only with ``--overwrite``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from core.errors import DataError
+from core.fsio import atomic_write
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--checkpoint", required=True, metavar="CKPT", help="checkpoint path or 'bundled'")
+    p.add_argument("--data", required=True, metavar="SPEC",
+                   help="synthetic:urban:seed=101, nuscenes:/path[:scene], rosbag:/path, or a session folder")
+    p.add_argument("--labels", default=None, metavar="FILE",
+                   help="corrected labels (radarviz-labels/1 JSON) that replace the source's on the frames they list")
+    p.add_argument("--out", required=True, metavar="FILE.json", help="the queue to write")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing FILE")
+    p.add_argument("--frames", type=int, default=None, metavar="N", help="only the first N frames")
+    p.add_argument("--backend", default=None, help="torch or openvino (default: the checkpoint's parity choice)")
+    p.add_argument("--precision", default=None, help="fp32, bf16 or int8 (default: the checkpoint's parity choice)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def run(args: argparse.Namespace) -> int:
+    from core.review import review_data, to_document
+
+    out = Path(args.out)
+    if out.is_dir():
+        raise DataError("is a folder; --out names the JSON file to write", path=out)
+    if out.exists() and not args.overwrite:
+        raise DataError("exists (pass --overwrite to replace it)", path=out)
+    if args.frames is not None and args.frames < 1:
+        raise DataError(f"--frames must be at least 1, got {args.frames}")
+    frames = None if args.frames is None else list(range(args.frames))
+
+    def progress(i: int, n: int) -> None:
+        if not args.quiet and (i == n or i % 10 == 0):
+            print(f"progress: {i}/{n}", flush=True)
+
+    items, meta = review_data(args.checkpoint, args.data, args.labels, backend=args.backend,
+                              precision=args.precision, frames=frames, progress=progress)
+    atomic_write(out, json.dumps(to_document(items, meta), indent=1, allow_nan=False) + "\n")
+    kinds: dict[str, int] = {}
+    for it in items:
+        kinds[it.kind.value] = kinds.get(it.kind.value, 0) + 1
+    print(f"{len(items)} rows ({', '.join(f'{k} {v}' for k, v in sorted(kinds.items())) or 'none'}) in "
+          f"{meta['seconds']:.1f} s with {meta['setting']}; wrote {out}", flush=True)
+    return 0
