@@ -50,7 +50,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from core.labels.propagate import Reason, count_in_boxes
+from core.labels.propagate import Reason
 from core.review.items import MODEL_KINDS, Kind, ReviewItem
 from core.types import CLASS_NAMES, Boxes
 
@@ -118,6 +118,28 @@ def _suppress(b: Boxes, radius: float) -> np.ndarray:
             keep.append(int(order[k]))
             taken |= d[k]
     return np.asarray(keep, np.int64)
+
+
+def _count(xy: np.ndarray, center: np.ndarray, size: np.ndarray, yaw: np.ndarray, margin: float) -> np.ndarray:
+    """Detections (N, 2) inside each of a few rotated BEV boxes (K) grown by ``margin`` -> (K,) int; dense
+    over the points near the boxes (what count_in_boxes does for many boxes, without its sort)."""
+    xy = np.asarray(xy, np.float64).reshape(-1, 2)
+    center = np.asarray(center, np.float64).reshape(-1, 3)
+    out = np.zeros(len(center), np.int64)
+    if not len(xy) or not len(center):
+        return out
+    half = np.asarray(size, np.float64).reshape(-1, 3)[:, :2] / 2 + margin
+    r = np.hypot(half[:, 0], half[:, 1])
+    lo, hi = center[:, :2].min(0) - r.max(), center[:, :2].max(0) + r.max()
+    pts = xy[np.all((xy >= lo) & (xy <= hi), axis=1)]
+    for a in range(0, len(center), 64):
+        c, h, yw = center[a:a + 64, :2], half[a:a + 64], np.asarray(yaw, np.float64).reshape(-1)[a:a + 64]
+        d = pts[None, :, :] - c[:, None, :]  # (k, n, 2)
+        cs, sn = np.cos(yw)[:, None], np.sin(yw)[:, None]
+        lx = cs * d[..., 0] + sn * d[..., 1]
+        ly = -sn * d[..., 0] + cs * d[..., 1]
+        out[a:a + 64] = ((np.abs(lx) <= h[:, :1]) & (np.abs(ly) <= h[:, 1:])).sum(1)
+    return out
 
 
 def _cls(label) -> str:
@@ -209,7 +231,7 @@ def frame_items(ev: FrameEvidence, thresholds, cfg: ReviewConfig = ReviewConfig(
     items += _size_items(ev, cfg, active)
     lone = np.flatnonzero(~used & ((d.min(axis=0) if len(L) else np.full(len(C), np.inf)) > cfg.match_m))
     if len(lone):
-        n = count_in_boxes(ev.radar_xy, C.center[lone], C.size[lone], C.yaw[lone], margin=cfg.box_margin_m)
+        n = _count(ev.radar_xy, C.center[lone], C.size[lone], C.yaw[lone], cfg.box_margin_m)
         for q, k in enumerate(lone):
             k = int(k)
             x, y = float(C.center[k, 0]), float(C.center[k, 1])
@@ -334,8 +356,7 @@ def _gap(items: list[ReviewItem], frames: list[FrameEvidence], world: list[np.nd
     yaw = float(a.labels.yaw[ja]) + float(np.arctan2(Ta[1, 0], Ta[0, 0]) - np.arctan2(T[1, 0], T[0, 0]))
     size = a.labels.size[ja].astype(np.float64)
     z = float(a.labels.center[ja, 2])
-    n = int(count_in_boxes(ev.radar_xy, np.array([[xy[0], xy[1], z]]), size[None], np.array([yaw]),
-                           margin=cfg.box_margin_m)[0])
+    n = int(_count(ev.radar_xy, np.array([[xy[0], xy[1], z]]), size[None], np.array([yaw]), cfg.box_margin_m)[0])
     c = int(a.labels.label[ja])
     items.append(ReviewItem(kind=Kind.TRACK_GAP, frame=ev.index, key=None, center=(float(xy[0]), float(xy[1])),
                             cls=_cls(c), score=0.9 * _support(n, 4.0), radar_count=n, track=tid,

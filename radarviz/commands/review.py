@@ -37,7 +37,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from core.review import review_data, to_document
+    from core.review import to_document
+    from core.review.run import review_data
 
     out = Path(args.out)
     if out.is_dir():
