@@ -102,6 +102,7 @@ def install(app: "App", *, restart=None, sessions_root: str | Path | None = None
     from radarviz.jobs import JobRunner
     from radarviz.panels.jobs import JobsPanel
     from radarviz.panels.labels import LabelsPanel
+    from radarviz.panels.review import ReviewPanel
 
     if app.pipeline is None:
         return None
@@ -111,6 +112,7 @@ def install(app: "App", *, restart=None, sessions_root: str | Path | None = None
     store = attach_labels(app.pipeline, lambda src: LabelStore(folder, src, n_frames=len(app.pipeline.seq)))
     runner = JobRunner(folder)
     labels = app.add_panel(lambda a: LabelsPanel(a, store), tab="Labels")
+    app.review = app.add_panel(lambda a: ReviewPanel(a, store, labels), tab="Review")
     name = app.session.name if app.session is not None else "session"
     jobs = app.add_panel(lambda a: JobsPanel(a, runner, labels_doc=lambda: to_json_doc(name, a.pipeline.seq, store)),
                          tab="Jobs")

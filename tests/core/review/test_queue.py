@@ -180,3 +180,30 @@ def test_document_format():
     for k in ("rank", "kind", "frame", "key", "center", "class", "score", "radar_count", "distance_m", "reason"):
         assert k in row
     assert row["key"] == "f3:b0" and row["center"] == [10.0, 0.0] and row["distance_m"] == 10.0
+
+
+def test_accept_all_above_a_score_skips_labelled_and_duplicate_predictions():
+    from core.review.accept import unlabelled_predictions
+
+    labels = boxes([(10, 0, 0)])
+    cands = boxes([(10.2, 0, 0), (20, 0, 0), (20.5, 0, 0), (30, 0, 1), (40, 0, 0)], score=[0.9, 0.8, 0.7, 0.6, 0.3])
+    got = unlabelled_predictions(5, cands, labels, 0.5)
+    assert [(a.frame, a.center[0], a.label) for a in got] == [(5, 20.0, 0), (5, 30.0, 1)]
+    assert [a.center[0] for a in unlabelled_predictions(5, cands, labels, (0.5, 0.65, 0.5))] == [20.0]
+
+
+def test_follow_a_prediction_along_its_track():
+    from core.review.accept import Accepted, follow_prediction
+
+    def stage(i):  # an object moving +1 m per frame; from frame 3 on it is labelled
+        if i > 5:
+            return None
+        c = boxes([(10 + i, 0, 0), (10 + i, 8, 1)], score=[0.9, 0.9])
+        lab = boxes([(10 + i, 0, 0)]) if i >= 3 else boxes([])
+        return c, lab, np.eye(4)
+
+    start = Accepted(0, (10.0, 0.0, 0.8), VEH, 0.0, 0, 0.9)
+    got = follow_prediction(start, 5, stage, TH)
+    assert [a.frame for a in got] == [0, 1, 2] and [a.center[0] for a in got] == [10.0, 11.0, 12.0]
+    assert [a.frame for a in follow_prediction(Accepted(2, (12.0, 0.0, 0.8), VEH, 0.0, 0, 0.9), 0, stage, TH)] \
+        == [2, 1, 0]

@@ -1,0 +1,438 @@
+"""The Review tab: the ranked queue of labels worth a look, and model-assisted labelling.
+
+"Compute review queue" builds :func:`core.review.review_sequence` over every frame on a background
+thread (progress bar; the network stage of each frame is cached in the panel's
+:class:`core.review.StageCache` under the key of the config sections that feed it and the checkpoint's
+SHA-256). Afterwards the queue follows the app: a changed class threshold or clean-up rule, or a label
+edit (any tab, undo / redo too), rebuilds it from the cached stages without the network; a change that
+alters the network's input or weights marks it out of date until the next Compute.
+
+Rows (rank, kind, frame, class, distance, score, radar count, reason) are picked in the "Review row"
+dropdown, filtered by kind, stepped with Previous / Next row (keys ``[`` and ``]``: viser 1.1.1 has no
+key-event API, so a small script in an ``add_html`` element clicks those buttons, as the Labels tab
+does for its keys). Picking a row shows its frame, puts every tab's camera above the object (top-down,
+45 m up), marks it in the scene (``/review/marker``) and selects its label in the Labels tab
+(:meth:`radarviz.panels.labels.LabelsPanel.select`).
+
+Accepting predictions (each an ordinary journaled add edit, :mod:`radarviz.labelling_accept`): the
+row's prediction ("Accept row's prediction": rows without a label that carry a box), every unlabelled
+prediction of the frame shown above a score, or the row's prediction followed along its track over
+the next N frames (negative: back). "Export queue" writes the queue (``radarviz-review/1``, as
+``radarviz review``) into the session's reports folder and offers it as a download.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import viser
+
+from core.errors import DataError
+from core.fsio import atomic_write
+from core.review import Kind, ReviewItem, StageCache, review_sequence, stage_key, to_document
+from core.review.accept import Accepted, follow_prediction, unlabelled_predictions
+from core.types import CLASS_NAMES
+from radarviz.labelling_accept import accept
+
+if TYPE_CHECKING:
+    from radarviz.app import App
+
+__all__ = ["ReviewPanel", "row_label", "KEYS_HTML"]
+
+log = logging.getLogger(__name__)
+
+ALL = "all kinds"
+NONE = "(none)"
+TABLE_ROWS = 10
+CAMERA_HEIGHT_M = 45.0
+MARKER_COLOR = (255, 0, 255)
+REBUILD_DELAY_S = 0.3  # edits and slider moves come in bursts: rebuild once they settle
+
+KEYS_HTML = (
+    '<div style="font-size:0.8em;opacity:0.8">Keys: [ previous row · ] next row</div>'
+    '<img src="data:," style="display:none" onerror="'
+    "if(!window.__rvReviewKeys){window.__rvReviewKeys=1;document.addEventListener('keydown',function(e){"
+    "var t=e.target;if(t&&(t.tagName==='INPUT'||t.tagName==='TEXTAREA'||t.isContentEditable))return;"
+    "var name=e.key==='['?'Previous row':(e.key===']'?'Next row':null);if(!name)return;"
+    "var b=[...document.querySelectorAll('button')].find(b=>b.textContent.trim()===name);"
+    "if(b){b.click();e.preventDefault();}});}"
+    '">'
+)
+
+
+def row_label(it: ReviewItem) -> str:
+    """The dropdown text of a row (starts with its rank, unique)."""
+    return (f"#{it.rank} {it.kind.value} f{it.frame} {it.cls} {it.distance_m:.0f} m "
+            f"s{it.score:.2f} n{it.radar_count}")
+
+
+def _table(items: list[ReviewItem], selected: ReviewItem | None) -> str:
+    if not items:
+        return ""
+    start = 0
+    if selected is not None and selected in items:
+        start = max(0, items.index(selected) - 2)
+    rows = ["| # | kind | frame | class | m | score | det | reason |", "|---|---|---|---|---|---|---|---|"]
+    for it in items[start:start + TABLE_ROWS]:
+        mark = "**" if it is selected else ""
+        reason = it.reason if len(it.reason) <= 90 else it.reason[:87] + "..."
+        rows.append(f"| {mark}{it.rank}{mark} | {it.kind.value} | {it.frame} | {it.cls} | {it.distance_m:.0f} | "
+                    f"{it.score:.2f} | {it.radar_count} | {reason.replace('|', '/')} |")
+    return "\n".join(rows)
+
+
+class ReviewPanel:
+    """The Review tab of an :class:`radarviz.app.App`; ``store`` holds the label edits, ``labels`` is
+    the Labels tab (its ``select(key)`` is called for a picked row)."""
+
+    def __init__(self, app: "App", store, labels=None) -> None:
+        self.app, self.store, self.labels = app, store, labels
+        self.server: viser.ViserServer = app.server
+        gui = self.server.gui
+        self.cache = StageCache()
+        self.items: list[ReviewItem] | None = None
+        self.shown: list[ReviewItem] = []
+        self.selected: ReviewItem | None = None
+        self.builds = 0  # finished builds (tests wait on it)
+        self.network_runs = 0  # network stages computed by this panel
+        self._lock = threading.RLock()
+        self._thread: threading.Thread | None = None
+        self._cancel = threading.Event()
+        self._built: tuple | None = None  # (key, thresholds, labels config, store version) of self.items
+        self._key: str | None = None
+        self._rebuild_timer: threading.Timer | None = None
+        self._syncing = False
+        self.marker = None
+        self._closed = False
+
+        self.md_status = gui.add_markdown("The queue is not computed yet.")
+        self.btn_compute = gui.add_button("Compute review queue", icon=viser.Icon.LIST_SEARCH)
+        self.progress = gui.add_progress_bar(0.0, animated=False)
+        self.dd_kind = gui.add_dropdown("Kind", (ALL,) + tuple(k.value for k in Kind), initial_value=ALL)
+        self.dd_row = gui.add_dropdown("Review row", (NONE,), initial_value=NONE)
+        self.btn_prev = gui.add_button("Previous row", icon=viser.Icon.ARROW_UP)
+        self.btn_next = gui.add_button("Next row", icon=viser.Icon.ARROW_DOWN)
+        self.md_row = gui.add_markdown("")
+        self.md_table = gui.add_markdown("")
+        with gui.add_folder("Accept predictions"):
+            self.btn_accept = gui.add_button("Accept row's prediction", icon=viser.Icon.CHECK)
+            self.num_min_score = gui.add_number("Min score", 0.7, min=0.05, max=1.0, step=0.05)
+            self.btn_accept_all = gui.add_button("Accept all in frame above score", icon=viser.Icon.CHECKS)
+            self.num_track = gui.add_number("Frames to follow", 10, step=1)
+            self.btn_accept_track = gui.add_button("Accept along track", icon=viser.Icon.ROUTE)
+            self.md_accept = gui.add_markdown("")
+        self.btn_export = gui.add_button("Export queue", icon=viser.Icon.DOWNLOAD)
+        self.html_keys = gui.add_html(KEYS_HTML)
+
+        self.btn_compute.on_click(lambda e: self.compute())
+        self.dd_kind.on_update(lambda e: self._refilter())
+        self.dd_row.on_update(self._on_row)
+        self.btn_prev.on_click(lambda e: self.step(-1, e))
+        self.btn_next.on_click(lambda e: self.step(+1, e))
+        self.btn_accept.on_click(lambda e: self.accept_row(e))
+        self.btn_accept_all.on_click(lambda e: self.accept_all(e))
+        self.btn_accept_track.on_click(lambda e: self.accept_track(e))
+        self.btn_export.on_click(lambda e: self.export(getattr(e, "client", None)))
+        store.on_change(lambda kind, edit: self._schedule_rebuild())
+
+    # ---- building -------------------------------------------------------------------------------
+    def _wanted(self) -> tuple:
+        p = self.app.params
+        return (p.config.model.score_thresholds, p.config.labels, self.store.model.version)
+
+    def _network_key(self, params, runner) -> str:
+        from core.inference.choice import checkpoint_digest
+
+        setting = getattr(runner, "setting", params.precision)
+        return stage_key(params.config, checkpoint_digest(params.checkpoint), setting, self.app.pipeline.seq.name)
+
+    def compute(self) -> None:
+        """Build the queue in the background (a build under way is cancelled first)."""
+        self._start(network=True)
+
+    def _start(self, network: bool) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            if self._thread is not None and self._thread.is_alive():
+                self._cancel.set()
+                self._thread.join(timeout=30)
+            self._cancel = threading.Event()
+            self._thread = threading.Thread(target=self._run, args=(self._cancel, network), daemon=True,
+                                            name="radarviz-review")
+            self._thread.start()
+
+    def wait(self, timeout: float = 600.0) -> None:
+        """Block until the build under way (if any) ends (tests)."""
+        t = self._thread
+        if t is not None:
+            t.join(timeout)
+
+    def _run(self, cancel: threading.Event, network: bool) -> None:
+        app = self.app
+        p = app.params
+        if not (p.inference and p.checkpoint):
+            self.md_status.content = "**No model in use**: the queue needs the network's predictions."
+            return
+        try:
+            runner = app.pipeline.runner(p)
+            key = self._network_key(p, runner)
+        except (DataError, OSError) as e:
+            self.md_status.content = f"**Cannot compute the queue:** {e}"
+            return
+        if not network and key != self._key:
+            self.md_status.content = ("**Out of date:** the network's input or weights changed; press "
+                                      "Compute review queue.")
+            return
+        self.cache.drop_other_keys(key)
+        wanted = self._wanted()
+        seq = app.pipeline.seq
+        t0 = time.perf_counter()
+        self.progress.value = 0.0
+        self.progress.animated = True
+
+        def forward(features):
+            self.network_runs += 1
+            return runner.run(features).candidates
+
+        def labels_for(i, st):
+            cur = self.store.corrected(i)
+            if st.labels is None and not cur.fingerprint:
+                return None, None
+            return cur.boxes, list(cur.keys)
+
+        def progress(i: int, n: int) -> None:
+            if i == n or i % 5 == 0:
+                self.progress.value = round(100.0 * i / n, 1)
+                self.md_status.content = f"Computing: frame {i} of {n}..."
+
+        try:
+            items = review_sequence(seq, p.config, forward, key=key, cache=self.cache, labels_for=labels_for,
+                                    thresholds=wanted[0], progress=progress, cancel=cancel)
+        except Exception as e:  # keep the app alive; say what happened
+            log.exception("review build failed")
+            self.md_status.content = f"**The queue could not be built:** {type(e).__name__}: {e}"
+            self.progress.animated = False
+            return
+        self.progress.animated = False
+        if items is None:
+            return
+        with self._lock:
+            self.items, self._key, self._built = items, key, (key,) + wanted
+            self.builds += 1
+        self.progress.value = 100.0
+        kinds: dict[str, int] = {}
+        for it in items:
+            kinds[it.kind.value] = kinds.get(it.kind.value, 0) + 1
+        self.md_status.content = (f"{len(items)} rows over {len(seq)} frames in {time.perf_counter() - t0:.1f} s "
+                                  f"({getattr(runner, 'setting', p.precision)}; " + ", ".join(f"{k} {v}" for k, v in sorted(kinds.items()))
+                                  + ")")
+        self._refilter()
+
+    def _schedule_rebuild(self) -> None:
+        """Rebuild from the cached stages shortly (edits and threshold moves come in bursts)."""
+        if self.items is None or self._closed:
+            return
+        with self._lock:
+            if self._rebuild_timer is not None:
+                self._rebuild_timer.cancel()
+            self._rebuild_timer = threading.Timer(REBUILD_DELAY_S, lambda: self._start(network=False))
+            self._rebuild_timer.daemon = True
+            self._rebuild_timer.start()
+
+    def close(self) -> None:
+        """Stop a pending rebuild and the build under way (the app is stopping)."""
+        with self._lock:
+            self._closed = True
+            if self._rebuild_timer is not None:
+                self._rebuild_timer.cancel()
+            self._cancel.set()
+        self.wait(10.0)
+
+    def update(self, r) -> None:
+        """Called on every draw: thresholds or clean-up rules changed -> rebuild from the cache."""
+        built = self._built
+        if built is None or self.items is None:
+            return
+        if (self._thread is None or not self._thread.is_alive()) and tuple(built[1:3]) != self._wanted()[:2]:
+            self._schedule_rebuild()
+
+    # ---- rows -------------------------------------------------------------------------------------
+    def _refilter(self) -> None:
+        items = self.items or []
+        kind = self.dd_kind.value
+        shown = items if kind == ALL else [it for it in items if it.kind.value == kind]
+        with self._lock:
+            self.shown = shown
+            sel = self.selected
+            if sel is not None:  # the same finding in the new queue, if it is still there
+                sel = next((it for it in shown if (it.frame, it.key, it.kind) == (sel.frame, sel.key, sel.kind)
+                            and (sel.key is not None or abs(it.center[0] - sel.center[0]) + abs(it.center[1]
+                                                                                                 - sel.center[1]) < 0.5)),
+                           None)
+            self.selected = sel
+            self._syncing = True
+            try:
+                self.dd_row.options = (NONE,) + tuple(row_label(it) for it in shown)
+                self.dd_row.value = row_label(sel) if sel is not None else NONE
+            finally:
+                self._syncing = False
+        self._show_row_text()
+
+    def _show_row_text(self) -> None:
+        sel = self.selected
+        self.md_row.content = "" if sel is None else (
+            f"**#{sel.rank} {sel.kind.value}** · frame {sel.frame} · {sel.cls} · {sel.distance_m:.1f} m · "
+            f"score {sel.score:.2f} · {sel.radar_count} radar detections"
+            + (f" · label {sel.key}" if sel.key else " · no label") + f"\n\n{sel.reason}")
+        self.md_table.content = _table(self.shown, sel)
+
+    def _on_row(self, event) -> None:
+        if self._syncing:
+            return
+        value = str(self.dd_row.value)
+        if value == NONE:
+            return
+        rank = int(value.split(" ", 1)[0][1:])
+        it = next((x for x in self.shown if x.rank == rank), None)
+        if it is not None:
+            self.go_to(it, getattr(event, "client", None))
+
+    def step(self, delta: int, event=None) -> None:
+        """Previous (-1) / next (+1) row of the filtered list."""
+        shown = self.shown
+        if not shown:
+            return
+        k = shown.index(self.selected) + delta if self.selected in shown else (0 if delta > 0 else len(shown) - 1)
+        self.go_to(shown[max(0, min(len(shown) - 1, k))], getattr(event, "client", None))
+
+    def go_to(self, it: ReviewItem, client=None) -> None:
+        """Show a row: its frame, the camera of every tab above it, the marker, its label selected."""
+        with self._lock:
+            self.selected = it
+            self._syncing = True
+            try:
+                self.dd_row.value = row_label(it)
+            finally:
+                self._syncing = False
+        self.app.set_frame(it.frame)
+        x, y = float(it.center[0]), float(it.center[1])
+        for c in self.server.get_clients().values():
+            try:
+                with c.atomic():
+                    c.camera.up_direction = (0.0, 0.0, 1.0)
+                    c.camera.position = (x - 0.5, y, CAMERA_HEIGHT_M)
+                    c.camera.look_at = (x, y, 0.0)
+            except Exception:  # a tab that just closed
+                pass
+        size = it.box[1] if it.box is not None else (4.0, 4.0, 2.0)
+        dims = (float(size[0]) + 1.0, float(size[1]) + 1.0, float(size[2]))
+        if self.marker is None:
+            self.marker = self.server.scene.add_box("/review/marker", color=MARKER_COLOR, dimensions=dims,
+                                                    wireframe=True, position=(x, y, dims[2] / 2))
+        else:
+            self.marker.dimensions, self.marker.position, self.marker.visible = dims, (x, y, dims[2] / 2), True
+        if self.labels is not None:
+            self.labels.select(it.key)
+        self._show_row_text()
+
+    # ---- accepting predictions ----------------------------------------------------------------------
+    def _selected_box(self) -> Accepted | None:
+        it = self.selected
+        if it is None or it.box is None or it.key is not None:
+            return None
+        c, s, yaw = it.box
+        return Accepted(it.frame, tuple(c), tuple(s), float(yaw), CLASS_NAMES.index(it.cls), float(it.score))
+
+    def _report(self, done, refused, what: str, client=None) -> None:
+        text = f"accepted {len(done)} {what} as label{'s' if len(done) != 1 else ''}"
+        if done:
+            text += f" (journal #{self.store.journal.next_seq - 1}; Undo in the Labels tab takes back one)"
+        if refused:
+            text += "; refused: " + "; ".join(refused[:3])
+        self.md_accept.content = text
+        if refused and not done:
+            self._notify(client, "Accept refused", "; ".join(refused[:3]))
+
+    def _notify(self, client, title: str, body: str) -> None:
+        clients = [client] if client is not None else list(self.server.get_clients().values())
+        for c in clients:
+            try:
+                c.add_notification(title, body, color="red", auto_close_seconds=8.0)
+            except Exception:
+                pass
+
+    def accept_row(self, event=None) -> list:
+        """The selected row's prediction (a row without a label) as one label."""
+        a = self._selected_box()
+        if a is None:
+            self._notify(getattr(event, "client", None), "Nothing to accept",
+                         "pick a row without a label (unlabelled prediction or track gap) first")
+            return []
+        done, refused = accept(self.store, [a])
+        self._report(done, refused, "prediction", getattr(event, "client", None))
+        return done
+
+    def accept_all(self, event=None) -> list:
+        """Every unlabelled prediction of the frame shown with score >= Min score."""
+        r = self.app.last_result
+        if r is None or r.net is None:
+            self._notify(getattr(event, "client", None), "Nothing to accept", "no predictions in this frame")
+            return []
+        labels = self.store.corrected(r.index).boxes
+        boxes = unlabelled_predictions(r.index, r.net.candidates, labels, float(self.num_min_score.value))
+        done, refused = accept(self.store, boxes)
+        self._report(done, refused, f"prediction{'s' if len(boxes) != 1 else ''} of frame {r.index}",
+                     getattr(event, "client", None))
+        return done
+
+    def accept_track(self, event=None) -> list:
+        """The selected row's prediction and the same object's predictions over the next N frames."""
+        a = self._selected_box()
+        if a is None or self._key is None:
+            self._notify(getattr(event, "client", None), "Nothing to accept",
+                         "pick a row without a label (unlabelled prediction or track gap) first")
+            return []
+        n = int(self.num_track.value or 0)
+        stop = max(0, min(len(self.app.pipeline) - 1, a.frame + n))
+        key = self._key
+
+        def stage(i: int):
+            st = self.cache.peek(key, i)
+            if st is None:
+                return None
+            return st.candidates, self.store.corrected(i).boxes, st.world_from_rig
+
+        boxes = follow_prediction(a, stop, stage, self.app.params.config.model.score_thresholds)
+        done, refused = accept(self.store, boxes)
+        self._report(done, refused, f"predictions along the track (frames {boxes[0].frame}-{boxes[-1].frame})",
+                     getattr(event, "client", None))
+        return done
+
+    # ---- export -----------------------------------------------------------------------------------
+    def export(self, client=None) -> Path | None:
+        """The queue as ``radarviz-review/1`` JSON in the session's reports folder (and a download)."""
+        items = self.items
+        if items is None:
+            self._notify(client, "Nothing to export", "compute the review queue first")
+            return None
+        p = self.app.params
+        meta: dict[str, Any] = {"checkpoint": p.checkpoint, "setting": p.precision, "frames": len(self.app.pipeline),
+                                "score_thresholds": list(p.config.model.score_thresholds),
+                                "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+        data = json.dumps(to_document(items, meta), indent=1, allow_nan=False) + "\n"
+        name = f"review-{time.strftime('%Y%m%d-%H%M%S')}.json"
+        out = None
+        if self.app.session is not None:
+            out = self.app.session.reports_dir / name
+            out.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write(out, data)
+            self.md_accept.content = f"exported {len(items)} rows to {out}"
+        if client is not None:
+            client.send_file_download(name, data.encode())
+        return out
