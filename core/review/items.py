@@ -59,6 +59,7 @@ class ReviewItem:
     also: list[Kind] = field(default_factory=list)
     rank: int = 0
     frames: tuple[int, int] | None = None  # first and last frame of a finding repeated over frames
+    evidence_xy: tuple[float, float] | None = None  # the prediction (rig x, y) this row's score rests on
 
     @property
     def distance_m(self) -> float:

@@ -37,7 +37,8 @@ Evidence from the labels alone (a human's slip is one frame on a track the neigh
 Rows about the same label in a frame merge into one (its strongest kind; the others in ``also``), and
 a confident unmatched prediction of the same class within ``near_m`` of a label's row or a track gap
 joins it (it is where the label should probably be). A merged row scores the noisy-or of its parts,
-``1 - prod(1 - s_k)``: independent evidence adds up. Finally a finding of the network alone that
+``1 - prod(1 - s_k)``: independent evidence adds up (a prediction another part of the row already
+rests on is not counted twice). Finally a finding of the network alone that
 repeats on one object over consecutive frames (same kind, same track, or for predictions without a
 label the same place in the world) is one row, the strongest frame, with ``frames`` its first and last
 frame: a systematic disagreement between model and labels is one thing to look at, not twenty.
@@ -142,6 +143,10 @@ def _count(xy: np.ndarray, center: np.ndarray, size: np.ndarray, yaw: np.ndarray
     return out
 
 
+def _pxy(b: Boxes, k: int) -> tuple[float, float]:
+    return float(b.center[k, 0]), float(b.center[k, 1])
+
+
 def _cls(label) -> str:
     c = int(label)
     return CLASS_NAMES[c] if 0 <= c < len(CLASS_NAMES) else str(c)
@@ -203,7 +208,7 @@ def frame_items(ev: FrameEvidence, thresholds, cfg: ReviewConfig = ReviewConfig(
                 pick = near[clab[near] == cj] if np.any(clab[near] == cj) else near
                 k = int(pick[np.argmax(C.score[pick])])
                 s = float(C.score[k]) * (1.0 if clab[k] == cj else 0.8)
-                items.append(ReviewItem(kind=Kind.DROPPED_DETECTED, score=s, **base, reason=(
+                items.append(ReviewItem(kind=Kind.DROPPED_DETECTED, score=s, **base, evidence_xy=_pxy(C, k), reason=(
                     f"dropped by clean-up ({int(rc[j])} radar detections) but the model sees a {_cls(clab[k])} "
                     f"{d[j, k]:.1f} m away (score {C.score[k]:.2f})")))
             continue
@@ -212,7 +217,8 @@ def frame_items(ev: FrameEvidence, thresholds, cfg: ReviewConfig = ReviewConfig(
         other = np.flatnonzero(free & ~same[j] & (d[j] <= cfg.match_m))
         if len(off):
             k = int(off[np.argmin(d[j, off])])
-            items.append(ReviewItem(kind=Kind.KEPT_MISSED, score=0.5 * float(C.score[k]) * far_w, **base, reason=(
+            items.append(ReviewItem(kind=Kind.KEPT_MISSED, score=0.5 * float(C.score[k]) * far_w, **base,
+                                    evidence_xy=_pxy(C, k), reason=(
                 f"kept with {int(rc[j])} radar detections; the model puts the {name} {d[j, k]:.1f} m away "
                 f"(score {C.score[k]:.2f})")))
         elif len(other):
@@ -220,7 +226,7 @@ def frame_items(ev: FrameEvidence, thresholds, cfg: ReviewConfig = ReviewConfig(
             own = P.score[(d_all[j] <= cfg.match_m) & (P.label == cj)]
             p_own = float(own.max()) if len(own) else 0.0
             items.append(ReviewItem(kind=Kind.CLASS_DISAGREEMENT, score=float(C.score[k]) * (1.0 - p_own) * far_w,
-                                    **base, reason=(f"labelled {name}, the model says {_cls(clab[k])} (score "
+                                    **base, evidence_xy=_pxy(C, k), reason=(f"labelled {name}, the model says {_cls(clab[k])} (score "
                                                     f"{C.score[k]:.2f}, {name} {p_own:.2f}) {d[j, k]:.1f} m away")))
         else:
             around = P.score[d_all[j] <= cfg.match_m]
@@ -397,7 +403,11 @@ def merge_items(items: list[ReviewItem], cfg: ReviewConfig = ReviewConfig()) -> 
         head = heads[k]
         rest = [x for x in g if x is not head]
         if rest:
-            head.score = 1.0 - float(np.prod([1.0 - x.score for x in g]))
+            used = [x.evidence_xy for x in g if x.evidence_xy is not None]
+            # an unlabelled prediction that another part already rests on is the same evidence: said, not counted
+            parts = [x for x in g if not (x.kind == Kind.UNLABELLED_PREDICTION and any(
+                abs(x.center[0] - u[0]) + abs(x.center[1] - u[1]) < 0.1 for u in used))]
+            head.score = 1.0 - float(np.prod([1.0 - x.score for x in parts]))
             head.reason = "; ".join([head.reason] + [x.reason for x in rest])
             head.also = list(dict.fromkeys(x.kind for x in rest if x.kind != head.kind))
             if head.box is None:

@@ -77,7 +77,7 @@ def test_dropped_label_detected_nearby_and_prediction_joins_it():
     [it] = build_queue([frame(0, lab, [Reason.TOO_FEW], [1], pred, radar=points_at((13, 0)))], TH)
     assert it.kind == Kind.DROPPED_DETECTED and it.key == "f0:b0"
     assert Kind.UNLABELLED_PREDICTION in it.also  # the prediction 3 m away is where the label should be
-    assert it.score > 0.95 and it.box is not None
+    assert it.score == pytest.approx(0.95) and it.box is not None  # one prediction, counted once
 
 
 def test_an_ignored_label_hides_a_prediction_but_is_not_reviewed():
@@ -207,3 +207,12 @@ def test_follow_a_prediction_along_its_track():
     assert [a.frame for a in got] == [0, 1, 2] and [a.center[0] for a in got] == [10.0, 11.0, 12.0]
     assert [a.frame for a in follow_prediction(Accepted(2, (12.0, 0.0, 0.8), VEH, 0.0, 0, 0.9), 0, stage, TH)] \
         == [2, 1, 0]
+
+
+def test_a_prediction_counts_once_in_a_merged_row():
+    """A kept label with its prediction 3 m away: one row; the prediction is its evidence, not twice."""
+    lab = boxes([(10, 0, 0)])
+    pred = boxes([(13, 0, 0)], score=[0.9])
+    [it] = build_queue([frame(0, lab, [Reason.KEPT], [20], pred, radar=points_at((13, 0)))], TH)
+    assert it.kind == Kind.KEPT_MISSED and Kind.UNLABELLED_PREDICTION in it.also
+    assert it.score == pytest.approx(0.5 * 0.9)
