@@ -65,6 +65,8 @@ class StageCache:
 
     def __init__(self) -> None:
         self._data: dict[tuple[str, int], NetStage] = {}
+        # (key, frame) -> (labels object, keys, labels config, FrameEvidence): propagation of unchanged labels
+        self._evidence: dict[tuple[str, int], tuple] = {}
         self._lock = threading.Lock()
         self.hits = 0
         self.misses = 0
@@ -94,6 +96,20 @@ class StageCache:
         """Forget stages of every other key (a new checkpoint or preprocessing)."""
         with self._lock:
             self._data = {k: v for k, v in self._data.items() if k[0] == key}
+            self._evidence = {k: v for k, v in self._evidence.items() if k[0] == key}
+
+    def evidence(self, key: str, i: int, stage: NetStage, labels: Boxes | None, keys: list[str] | None,
+                 cfg: Config) -> FrameEvidence | None:
+        """:func:`evidence` of frame i, reused while the labels are the same object (a label source
+        hands out a new Boxes when a frame's labels change), the keys equal and cfg.labels unchanged."""
+        with self._lock:
+            hit = self._evidence.get((key, i))
+        if hit is not None and hit[0] is labels and hit[1] == keys and hit[2] == cfg.labels:
+            return hit[3]
+        ev = evidence(i, stage, labels, keys, cfg)
+        with self._lock:
+            self._evidence[(key, i)] = (labels, None if keys is None else list(keys), cfg.labels, ev)
+        return ev
 
 
 def compute_stage(seq: Sequence, i: int, cfg: Config, forward: Forward) -> NetStage:
@@ -153,7 +169,7 @@ def review_sequence(seq: Sequence, cfg: Config, forward: Forward, *, key: str, c
             st = compute_stage(seq, i, cfg, forward)
             cache.put(key, i, st)
         labels, keys = labels_for(i, st) if labels_for is not None else (st.labels, None)
-        ev = evidence(i, st, labels, keys, cfg)
+        ev = cache.evidence(key, i, st, labels, keys, cfg)
         if ev is not None:
             evs.append(ev)
         if progress is not None:

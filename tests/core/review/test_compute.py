@@ -71,3 +71,21 @@ def test_cancel_stops_the_build(seq):
     fwd = CountingForward()
     assert review_sequence(seq, Config(), fwd, key="k", cancel=cancel) is None
     assert fwd.calls == 0
+
+
+def test_unchanged_labels_are_not_propagated_again(seq, monkeypatch):
+    import core.review.compute as compute
+
+    calls = []
+    real = compute.propagate
+    monkeypatch.setattr(compute, "propagate", lambda *a, **k: calls.append(1) or real(*a, **k))
+    cfg, fwd, cache = Config(), CountingForward(), StageCache()
+    review_sequence(seq, cfg, fwd, key="k", cache=cache)
+    n = len(calls)
+    assert n == sum(1 for i in range(len(seq)) if seq[i].boxes is not None)
+    review_sequence(seq, cfg, fwd, key="k", cache=cache, thresholds=(0.9, 0.9, 0.9))
+    assert len(calls) == n  # same label objects, same clean-up rules: the evidence is reused
+    stricter = cfg.replace(labels=cfg.labels.__class__(min_radar_points=8))
+    review_sequence(seq, stricter, fwd, key="k", cache=cache)
+    assert len(calls) == 2 * n  # another clean-up rule: propagated again, the network still not run
+    assert fwd.calls == len(seq)
