@@ -15,7 +15,9 @@ Reported: the share of planted errors found in the top 2M rows (M = 3N planted e
 error; target >= 80 %), per kind; the share of those rows (and of all rows) that point at no planted
 error; the time to build the queue cold (every frame's network stage computed, frames generated on
 the way) and from cached stages (thresholds moved, labels re-propagated, no network), for a 200-frame
-drive (targets 90 s and 30 s). A row finds a planted error when it is on its frame and names the
+drive (targets 90 s and 30 s). References timed in the same run: the forward pass of the same
+setting on one frame of the drive (median; the cold build is about frames x (forward + reading
+and accumulating a frame)) and the matmul GFLOP/s before and after (how busy the machine was). A row finds a planted error when it is on its frame and names the
 label's key or lies within 2 m of the true or the planted centre.
 ``--quick``: a 5 s drive and N = 3 (smoke run).
 """
@@ -30,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.bench.common import print_table, run_standalone, write_json
+from core.bench.common import matmul_gflops, print_table, run_standalone, time_fn, write_json
 from core.types import CLASS_NAMES
 
 SEED = 301
@@ -141,6 +143,7 @@ def main(args: argparse.Namespace) -> int:
     from core.evaluate import load_model
 
     _, cfg, _ = load_model(ckpt)
+    gflops_before = matmul_gflops(2048)
     with tempfile.TemporaryDirectory(prefix="radarviz-bench-review-") as tmp:
         t0 = time.perf_counter()
         # frames go to disk as a recorded drive would be read; the review reads them back
@@ -162,6 +165,12 @@ def main(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         again = prep.build()
         t_cached2 = time.perf_counter() - t0
+        from core.preprocess import accumulate, rasterize
+
+        x, _ = rasterize(accumulate(prep.seq, len(prep.seq) // 2, cfg.accum), cfg.grid, cfg.norm,
+                         doppler=cfg.accum.doppler)
+        fwd = time_fn("forward", lambda: prep.forward(x), repeats=5)
+    gflops_after = matmul_gflops(2048)
     m = len(planted)
     res = score(items, planted, 2 * m)
     same = [it.to_dict() for it in again] == [it.to_dict() for it in items]
@@ -174,6 +183,9 @@ def main(args: argparse.Namespace) -> int:
              {"figure": f"build cold ({n} frames)", "value": f"{t_cold:.1f} s (target 90 s per 200)"},
              {"figure": "build from cached stages, thresholds +0.05", "value": f"{t_cached:.2f} s (target 30 s)"},
              {"figure": "build from cached stages, same thresholds", "value": f"{t_cached2:.2f} s (same rows: {same})"},
+             {"figure": "reference: forward pass (median of 5)", "value": f"{fwd.median_ms:.0f} ms; cold build = "
+                                                                         f"{t_cold / max(n * fwd.median_ms / 1e3, 1e-9):.2f} x frames x forward"},
+             {"figure": "reference: matmul GFLOP/s before / after", "value": f"{gflops_before:.0f} / {gflops_after:.0f}"},
              {"figure": "open data + model", "value": f"{t_open:.1f} s"},
              {"figure": "generate drive + plant (not timed above)", "value": f"{t_plant:.1f} s"},
              {"figure": "inference setting", "value": prep.setting}]
@@ -181,7 +193,7 @@ def main(args: argparse.Namespace) -> int:
     write_json(getattr(args, "json", None), {
         "benchmark": "review", "data": spec, "checkpoint": ckpt, "setting": prep.setting, "frames": n,
         "n_per_kind": n_per_kind, "planted": planted, **res, "build_cold_s": t_cold, "build_cached_s": t_cached,
-        "build_cached_same_s": t_cached2, "cached_same_rows": same, "open_s": t_open, "plant_s": t_plant,
+        "build_cached_same_s": t_cached2, "forward_ms": fwd.median_ms, "matmul_gflops": [gflops_before, gflops_after], "cached_same_rows": same, "open_s": t_open, "plant_s": t_plant,
         "rows_after_threshold_move": len(moved), "top_rows": [it.to_dict() for it in items[: 2 * m]]})
     return 0
 
