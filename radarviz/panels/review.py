@@ -49,6 +49,7 @@ log = logging.getLogger(__name__)
 ALL = "all kinds"
 NONE = "(none)"
 TABLE_ROWS = 10
+MAX_DROPDOWN = 500  # rows offered in the dropdown (the best ones; filter by kind for the rest)
 CAMERA_HEIGHT_M = 45.0
 MARKER_COLOR = (255, 0, 255)
 REBUILD_DELAY_S = 0.3  # edits and slider moves come in bursts: rebuild once they settle
@@ -267,6 +268,7 @@ class ReviewPanel:
         items = self.items or []
         kind = self.dd_kind.value
         shown = items if kind == ALL else [it for it in items if it.kind.value == kind]
+        shown = shown[:MAX_DROPDOWN]
         with self._lock:
             self.shown = shown
             sel = self.selected
