@@ -30,7 +30,7 @@ browser-deps:
 # whole suite died with SIGSEGV in poll() while waiting on a subprocess after about 850 tests, wherever
 # that point fell (with and without the app's mallopt); not root-caused yet, see the README's known limits.
 test: $(VENV)/.installed-test browser-deps
-	@set -e; for part in $(sort $(dir $(wildcard tests/*/test_*.py))); do \
+	@set -e; for part in $(sort $(dir $(wildcard tests/*/test_*.py tests/*/*/test_*.py))); do \
 	  echo "== $$part"; $(PY) -m pytest -q $$part $(PYTEST_ARGS); done; \
 	echo "== tests/test_*.py"; $(PY) -m pytest -q $(wildcard tests/test_*.py) $(PYTEST_ARGS)
 
