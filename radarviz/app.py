@@ -37,6 +37,7 @@ from radarviz.layers.ground import GroundCompositor
 from radarviz.panels.jobs import JobsPanel
 from radarviz.panels.labels import LabelsPanel
 from radarviz.panels.model import ModelPanel
+from radarviz.panels.review import ReviewPanel
 from radarviz.panels.sessions import Restart, SessionsPanel
 from radarviz.panels.thresholds import ThresholdsPanel
 from radarviz.panels.timeline import TimelinePanel
@@ -87,6 +88,7 @@ class App:
         self.job_runner: JobRunner | None = None
         self.state: StateSync | None = None
         self.labels_panel: LabelsPanel | None = None
+        self.review_panel: ReviewPanel | None = None
         self.jobs_panel: JobsPanel | None = None
         self.sessions_panel: SessionsPanel | None = None
         self.notices: list[tuple[str, str]] = []  # (title, body) every tab is told when it connects
@@ -174,6 +176,8 @@ class App:
         seq = self.sequence
         with tabs.add_tab("Labels", viser.Icon.PENCIL):
             self.labels_panel = LabelsPanel(self, store)
+        with tabs.add_tab("Review", viser.Icon.LIST_SEARCH):
+            self.review_panel = ReviewPanel(self, store, self.labels_panel)
         with tabs.add_tab("Jobs", viser.Icon.PLAYER_PLAY):
             self.jobs_panel = JobsPanel(self, runner, labels_doc=lambda: to_json_doc(session.name, seq, store),
                                         model_panel=self.model_panel)
@@ -182,7 +186,7 @@ class App:
         with tabs.add_tab("Session", viser.Icon.FOLDER):
             self.sessions_panel = SessionsPanel(self, store, restart=restart, root=root,
                                                 before_copy=self.state.flush if self.state is not None else None)
-        self.panels += [self.labels_panel, self.jobs_panel, self.sessions_panel]
+        self.panels += [self.labels_panel, self.review_panel, self.jobs_panel, self.sessions_panel]
         self.labels_panel.refresh(force=True)
 
     def layer_settings(self, name: str) -> dict[str, Any]:
@@ -317,6 +321,8 @@ class App:
             t.join(timeout=5)
         if self.labels_panel is not None:
             self.labels_panel.close()
+        if self.review_panel is not None:
+            self.review_panel.close()
         if self.state is not None:
             self.state.close()
         if self.job_runner is not None:
