@@ -9,7 +9,7 @@ import pytest
 
 from core.config import Config
 from core.review import StageCache, review_sequence, stage_key
-from core.sources.fake import tiny_sequence
+from core.sources.synthetic.tiny import tiny_sequence
 from core.types import Boxes
 
 
