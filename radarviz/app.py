@@ -28,6 +28,7 @@ from radarviz.inference import ModelRunner
 from radarviz.layers import LAYERS
 from radarviz.layers.draw import keep_point_shader
 from radarviz.layers.ground import GroundCompositor
+from radarviz.panels.views import DEFAULT_RANGE_M, topdown_camera
 from radarviz.pipeline import DEFAULT_CACHE_MB, FrameResult, Params, Pipeline, return_large_frees_to_os
 from radarviz.session import Session
 from radarviz.shown import MAX_LAG, ShownTracker, lag
@@ -50,8 +51,8 @@ def _choose_token(token: str | bool, host: str) -> str | None:
     return check_token(str(token), "token")
 
 
-# (position, look_at, up): straight down from 140 m, the front (+x) facing up on the screen
-TOPDOWN_CAMERA = ((-0.5, 0.0, 140.0), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+# (position, look_at, up): straight down on the ego showing ±50 m, the front (+x) facing up on the screen
+TOPDOWN_CAMERA = topdown_camera(DEFAULT_RANGE_M)
 
 
 @dataclasses.dataclass
@@ -148,37 +149,40 @@ class App:
             client.add_notification("Session data missing", message, color="red", auto_close_seconds=None)
 
     def _build(self) -> None:
-        from radarviz.panels import facts, metrics, model, polar, thresholds, timeline, views
+        from radarviz.panels import facts, legend, metrics, model, polar, thresholds, timeline, views
 
         gui = self.server.gui
         self.timeline = timeline.TimelinePanel(self)
         self.panels.append(self.timeline)
         self.shown = ShownTracker(self.server)  # what each tab has shown: playback waits for slow browsers
+        self.legend = legend.LegendPanel(self)  # above the tabs: always visible
+        self.panels.append(self.legend)
         tabs = gui.add_tab_group()
         self.tabs = tabs
         self.ground = GroundCompositor(self.server.scene, [cls.name for cls in LAYERS if cls.on_ground])
         keep_point_shader(self.server.scene)
         with tabs.add_tab("Layers", viser.Icon.STACK_2):
+            self.panels.append(views.ViewsPanel(self))
             for cls in LAYERS:
                 self.layers.append(cls(self))
+        self.legend.hook_layers()
         with tabs.add_tab("Thresholds", viser.Icon.ADJUSTMENTS):
             self.panels.append(thresholds.ThresholdsPanel(self))
         with tabs.add_tab("Model", viser.Icon.CPU):
             self.panels.append(model.ModelPanel(self))
         with tabs.add_tab("Facts", viser.Icon.LIST_DETAILS):
             self.panels.append(facts.FactsPanel(self))
-            self.panels.append(metrics.MetricsPanel(self))
-        with tabs.add_tab("Polar", viser.Icon.CHART_DOTS):
             self.panels.append(polar.PolarPanel(self))
-        with tabs.add_tab("View", viser.Icon.CAMERA):
-            self.panels.append(views.ViewsPanel(self))
-        self.extras_tab = tabs.add_tab("More", viser.Icon.PLUS)
+            self.panels.append(metrics.MetricsPanel(self))
+        self.extras_tab = None  # "More", made by the first add_panel without a tab
 
     def add_panel(self, factory: Callable[["App"], Any], *, tab: str | None = None) -> Any:
         """Build a panel ``factory(app)`` in a new tab ``tab`` (or the "More" tab); if it has
         ``update(result)`` it is called on every draw inside the atomic update. Returns the panel."""
         if self.pipeline is None:
             return None
+        if not tab and self.extras_tab is None:
+            self.extras_tab = self.tabs.add_tab("More", viser.Icon.PLUS)
         ctx = self.tabs.add_tab(tab) if tab else self.extras_tab
         with ctx:
             panel = factory(self)

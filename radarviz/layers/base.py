@@ -18,9 +18,9 @@ __all__ = ["Layer"]
 
 class Layer:
     name: str = "layer"  # scene root /name
-    title: str = "Layer"  # GUI folder title; the checkbox is "Show <title>"
+    title: str = "Layer"  # GUI folder title; the checkbox is "Show <title>" (same spelling)
     color_modes: tuple[str, ...] = ()
-    default_visible: bool = True
+    default_visible: bool = False  # the default view: radar points, label boxes, predictions, RDM, ego
     default_opacity: float = 1.0
     on_ground: bool = False  # a raster: drawn through app.ground (one composited texture)
 
@@ -31,7 +31,7 @@ class Layer:
         self.root = self.scene.add_frame(f"/{self.name}", show_axes=False, visible=self.default_visible)
         gui = app.server.gui
         with gui.add_folder(self.title, expand_by_default=False):
-            self.gui_visible = gui.add_checkbox(f"Show {self.title.lower()}", self.default_visible)
+            self.gui_visible = gui.add_checkbox(f"Show {self.title}", self.default_visible)
             self.gui_color = (gui.add_dropdown("Colour by", self.color_modes, initial_value=self.color_modes[0])
                               if self.color_modes else None)
             self.gui_opacity = gui.add_slider("Opacity", 0.0, 1.0, 0.05, self.default_opacity)

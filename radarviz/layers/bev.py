@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from radarviz.colors import DOPPLER_MAP
 from radarviz.layers import colors
 from radarviz.layers.base import Layer
 from radarviz.panels import set_content
 
 CHANNELS = ("doppler", "elevation", "rcs", "azimuth", "age", "count")
-_CMAP = {"doppler": "coolwarm", "elevation": "viridis", "rcs": "turbo", "azimuth": "turbo", "age": "magma",
+_CMAP = {"doppler": DOPPLER_MAP, "elevation": "viridis", "rcs": "turbo", "azimuth": "turbo", "age": "magma",
          "count": "viridis"}
 
 
@@ -20,7 +21,7 @@ class BevLayer(Layer):
     on_ground = True
 
     def build_gui(self, gui) -> None:
-        self.gui_bar = gui.add_image(colors.colorbar("coolwarm"), label="colour bar", format="png")
+        self.gui_bar = gui.add_image(colors.colorbar(DOPPLER_MAP), label="colour bar", format="png")
         self.gui_range = gui.add_markdown("")
         self.handle = None
 

@@ -13,6 +13,7 @@ RING_RADII_M = (10.0, 25.0, 40.0, 70.0, 100.0)  # the evaluation's range bins
 
 class EgoLayer(Layer):
     name, title = "ego", "Ego vehicle"
+    default_visible = True
 
     def build_gui(self, gui) -> None:
         self.mesh = self.scene.add_mesh_trimesh(f"/{self.name}/mesh", ego_mesh())

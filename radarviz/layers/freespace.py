@@ -10,11 +10,10 @@ from radarviz.layers.base import Layer
 class FreespaceLayer(Layer):
     name, title = "freespace", "Free-space target"
     default_visible = False
-    default_opacity = 0.6
+    default_opacity = 0.3  # under the points: a wash, not a cover (the ground is drawn below everything)
     on_ground = True
 
     def build_gui(self, gui) -> None:
-        gui.add_markdown("free **black** · occupied **white** · unobserved light grey · partial dark grey")
         self.handle = None
 
     def inputs(self, r) -> tuple:

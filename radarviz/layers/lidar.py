@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from radarviz import colors as palette
 from radarviz.layers import colors
 from radarviz.layers.base import Layer
 from radarviz.layers.draw import update_points
-
 
 DEFAULT_MAX_POINTS = 15000
 
@@ -31,7 +31,8 @@ class LidarLayer(Layer):
     def render(self, r) -> None:
         xyz = r.frame.lidar.xyz
         if self.color_by == "ground":
-            rgb = np.where(r.ground[:, None], np.array([150, 110, 60], np.uint8), np.array([30, 30, 200], np.uint8))
+            rgb = np.where(r.ground[:, None], np.array(palette.LIDAR_GROUND, np.uint8),
+                           np.array(palette.LIDAR_OBJECT, np.uint8))
         else:
             rgb = colors.colormap(xyz[:, 2], "viridis", -1.0, 3.0)
         step = int(np.ceil(len(xyz) / max(int(self.gui_max.value), 1)))

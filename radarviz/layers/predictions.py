@@ -1,10 +1,11 @@
 """Network outputs: class heat map, predicted boxes with scores, occupancy probability (red to yellow),
-predicted RDM boundary against the target's RDM. Each is its own layer (own toggle)."""
+predicted RDM boundary against the target's RDM (colours: radarviz.colors). Each is its own layer (own toggle)."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from radarviz import colors as palette
 from radarviz.layers import colors
 from radarviz.layers.base import Layer
 from radarviz.layers.draw import EdgeMeshes, LabelPool, box_segments, polyline_segments, update_ribbon
@@ -44,7 +45,7 @@ class OccupancyLayer(_ImageLayer):
     name, title = "occupancy", "Occupancy probability"
     color_modes = ("probability", "3-class split")
     default_visible = False
-    default_opacity = 0.6
+    default_opacity = 0.45
 
     def picture(self, r) -> np.ndarray:
         p = r.net.p_occ
@@ -58,11 +59,15 @@ class OccupancyLayer(_ImageLayer):
 
 
 class PredBoxLayer(Layer):
+    """Boxes above each class's score threshold, coloured by class (radarviz.colors.PRED_CLASSES)."""
+
     name, title = "pred_boxes", "Predicted boxes"
     color_modes = ("class", "score")
+    default_visible = True
 
     def build_gui(self, gui) -> None:
-        self.gui_scores = gui.add_checkbox("Scores", True)
+        self.gui_scores = gui.add_checkbox("Scores", False, hint="the score of each box shown (all pass the "
+                                           "class's threshold), the best 30")
         self.gui_scores.on_update(lambda _e: self.changed())
         self.pool = LabelPool(self.scene, f"/{self.name}/scores")
         self.edges = EdgeMeshes(self.scene, f"/{self.name}/boxes", 0.2)
@@ -98,11 +103,14 @@ RDM_WIDTH_M = 0.6  # ~3 px in the default top-down view (0.23 m per pixel at 128
 
 
 class RdmLayer(Layer):
+    """The free space boundary per angle: from the free-space target (``RDM_TARGET``) and from p_occ
+    at its threshold (``RDM_PRED``)."""
+
     name, title = "rdm", "Radial distance map"
     color_modes = ()
+    default_visible = True
 
     def build_gui(self, gui) -> None:
-        gui.add_markdown("red: predicted (p_occ threshold) · green: target")
         self.pred = None
         self.target = None
         self.last_pred: np.ndarray | None = None
@@ -120,10 +128,11 @@ class RdmLayer(Layer):
         return (r.rdm_pred, r.rdm_target)
 
     def render(self, r) -> None:
-        self.target = self._line(r.rdm_angles, r.rdm_target, "target", colors.fade(np.array([0, 180, 60]), self.opacity))
+        self.target = self._line(r.rdm_angles, r.rdm_target, "target",
+                                 colors.fade(np.array(palette.RDM_TARGET), self.opacity))
         if r.rdm_pred is not None:
             self.last_pred = r.rdm_pred
-            self.pred = self._line(r.rdm_angles, r.rdm_pred, "pred", colors.fade(np.array([230, 0, 0]), self.opacity))
+            self.pred = self._line(r.rdm_angles, r.rdm_pred, "pred", colors.fade(np.array(palette.RDM_PRED), self.opacity))
         elif self.pred is not None:
             self.pred.remove()
             self.pred = None

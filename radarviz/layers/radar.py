@@ -1,17 +1,22 @@
-"""Accumulated radar detections: points by sensor / doppler / RCS / age, doppler arrows, cut ones greyed."""
+"""Accumulated radar detections: points by doppler (default, radarviz.colors.DOPPLER_MAP) / one colour /
+sensor / RCS / age, doppler arrows, cut ones greyed."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from radarviz import colors as palette
 from radarviz.layers import colors
 from radarviz.layers.base import Layer
 from radarviz.layers.draw import update_points
 
+GROUND_CLEAR_M = 0.1  # lowest drawn height of a detection (m, rig frame); the ground texture is at 0.02
+
 
 class RadarLayer(Layer):
     name, title = "radar", "Radar points"
-    color_modes = ("sensor", "doppler", "rcs", "age")
+    color_modes = ("doppler", "plain", "sensor", "rcs", "age")
+    default_visible = True
 
     def build_gui(self, gui) -> None:
         self.gui_cut = gui.add_checkbox("Show cut detections (grey)", False)
@@ -31,9 +36,11 @@ class RadarLayer(Layer):
         mode = self.color_by
         if mode == "sensor":
             return colors.SENSOR_COLORS[pts.sensor % len(colors.SENSOR_COLORS)]
+        if mode == "plain":
+            return np.tile(np.array(palette.RADAR_PLAIN, np.uint8), (len(pts), 1))
         if mode == "doppler":
             return colors.colormap(pts.doppler_comp if r.params.config.accum.doppler == "comp" else pts.doppler,
-                                   "coolwarm", -10, 10)
+                                   palette.DOPPLER_MAP, *palette.DOPPLER_RANGE_MS)
         if mode == "rcs":
             return colors.colormap(pts.rcs, "turbo", -60, 30)
         age = pts.age if pts.age is not None else np.zeros(len(pts))
@@ -41,14 +48,18 @@ class RadarLayer(Layer):
 
     def render(self, r) -> None:
         pts = r.radar
-        xyz = pts.xyz
+        xyz = pts.xyz.copy()
+        # drawn on or above the ground texture (z = 0.02), so no raster layer ever hides a detection
+        xyz[:, 2] = np.maximum(xyz[:, 2], GROUND_CLEAR_M)
         rgb = colors.fade(self.point_colors(r, pts), self.opacity)
         self.n_drawn = len(pts)
         self.n_cut_drawn = 0
         if self.gui_cut.value:
             cut = r.radar_all.select(~r.kept)
             self.n_cut_drawn = len(cut)
-            xyz = np.concatenate([xyz, cut.xyz])
+            cxyz = cut.xyz.copy()
+            cxyz[:, 2] = np.maximum(cxyz[:, 2], GROUND_CLEAR_M)
+            xyz = np.concatenate([xyz, cxyz])
             rgb = np.concatenate([rgb, np.tile(colors.fade(colors.GREY, self.opacity), (len(cut), 1))])
         if len(xyz) == 0:  # viser needs at least the shapes right; draw nothing visible
             xyz, rgb = np.zeros((1, 3), np.float32), np.full((1, 3), 255, np.uint8)
@@ -62,7 +73,7 @@ class RadarLayer(Layer):
             tip[:, :2] += radial * v[:, None] * 0.5  # 0.5 s of motion along the ray
             seg = np.stack([pts.xyz, tip], 1).astype(np.float32)
             self.arrows = self.scene.add_arrows(f"/{self.name}/arrows", seg, colors.fade(
-                colors.colormap(v, "coolwarm", -10, 10), self.opacity), shaft_radius=0.05, head_radius=0.15,
+                colors.colormap(v, palette.DOPPLER_MAP, *palette.DOPPLER_RANGE_MS), self.opacity), shaft_radius=0.05, head_radius=0.15,
                 head_length=0.3)
         elif self.arrows is not None:
             self.arrows.remove()

@@ -1,13 +1,16 @@
 """Label editing in the browser: select, move / rotate, resize, set class, add, delete, ignore, undo / redo.
 
-Scene: every label of the frame shown gets a translucent pickable box (``/edit/pick/<row>``, viser
-``add_box`` with ``on_click``); clicking one selects it and puts a transform gizmo
-(``/edit/gizmo``, ``add_transform_controls``) on it. Dragging moves the box at once; releasing the
+Scene: every label of the frame shown gets a translucent box (``/edit/pick/<row>``, viser
+``add_box``). One scene click handler (``scene.on_click``) picks the box under the click: the click
+ray meets each box's mid-height plane, and the box whose footprint, grown by ``PICK_MARGIN_M``,
+holds that point is selected (the nearest centre wins), so small boxes at the default zoom are easy to
+hit; a click that meets no box says so in a short notification. The selected box gets a transform
+gizmo (``/edit/gizmo``, ``add_transform_controls``). Dragging moves the box at once; releasing the
 gizmo commits the move (the yaw is taken from the gizmo's heading, roll / pitch are dropped). With
-"Add box on click" on, a click on the ground (``scene.on_pointer_event("click")``, ray meets z = 0)
-adds a box of the chosen class there.
+"Add box on click" on, a click on the ground (ray meets z = 0) adds a box of the chosen class there.
 
-Panel: the label dropdown (select without the mouse), class, length / width / height, x / y / yaw,
+Panel: the box list (class, distance from the ego, radar detections, propagation result; sorted by
+distance, filtered by class and by result) to select without the mouse, class, length / width / height, x / y / yaw,
 "Apply to" (this frame or the whole track), Apply, Delete, Ignore / Unignore, Undo / Redo, the
 status line. Values typed into the panel are validated (NaN, size <= 0 -> refused with a
 notification, nothing written).
@@ -37,7 +40,8 @@ import viser.transforms as vtf
 
 from core import geometry
 from core.types import CLASS_NAMES, Boxes
-from radarviz.edits import EditError
+from radarviz.colors import REASON_NAMES
+from radarviz.edits import EditError, parse_key
 from radarviz.journal import LabelStore
 
 if TYPE_CHECKING:
@@ -52,6 +56,8 @@ SCOPES = ("this frame", "whole track")
 PICK_COLOR = (90, 160, 255)
 REDRAW_DELAY_S = 0.08  # after an edit: the status line is shown first, then the frame is redrawn
 SEL_COLOR = (255, 0, 255)
+PICK_MARGIN_M = 1.0  # a click this close to a box's footprint (m) still selects it
+ANY = "any"
 
 _KEYMAP = {"Delete": "Delete", "z": "Undo", "y": "Redo", "Z": "Redo", "i": "Ignore", "u": "Unignore",
            "n": "Add box on click", "Escape": "Deselect"}
@@ -77,9 +83,34 @@ def _deg2rad(v: float) -> float:
     return float(np.deg2rad(v))
 
 
-def _fmt_key(key: str, boxes: Boxes, i: int) -> str:
-    tid = int(boxes.track_id[i])
-    return f"{key} {CLASS_NAMES[int(boxes.label[i])]}" + (f" (track {tid})" if tid >= 0 else "")
+def _fmt_key(key: str, boxes: Boxes, i: int, prop=None) -> str:
+    """Box-list entry: "f100:b17 vehicle · 23 m · 5 det · kept" (distance from the ego, rig frame)."""
+    dist = float(np.hypot(*boxes.center[i, :2]))
+    text = f"{key} {CLASS_NAMES[int(boxes.label[i])]} · {dist:.0f} m"
+    if prop is not None:
+        text += f" · {int(prop.radar_count[i])} det · {REASON_NAMES[int(prop.reason[i])]}"
+    return text
+
+
+def pick_row(boxes: Boxes, origin, direction, margin_m: float = PICK_MARGIN_M) -> int | None:
+    """The row of the box a click ray (rig frame) points at: the ray meets each box's mid-height plane;
+    boxes whose footprint grown by ``margin_m`` holds that point qualify, the nearest centre wins."""
+    if len(boxes) == 0:
+        return None
+    o, d = np.asarray(origin, float), np.asarray(direction, float)
+    if abs(d[2]) < 1e-9:
+        return None
+    t = (boxes.center[:, 2] - o[2]) / d[2]  # (M,)
+    hit = o[None, :2] + t[:, None] * d[None, :2]  # (M,2) where the ray crosses each box's plane
+    rel = hit - boxes.center[:, :2]
+    c, s = np.cos(boxes.yaw), np.sin(boxes.yaw)
+    along, across = rel[:, 0] * c + rel[:, 1] * s, -rel[:, 0] * s + rel[:, 1] * c
+    inside = (t > 0) & (np.abs(along) <= boxes.size[:, 0] / 2 + margin_m) & \
+        (np.abs(across) <= boxes.size[:, 1] / 2 + margin_m)
+    if not inside.any():
+        return None
+    dist = np.where(inside, np.hypot(rel[:, 0], rel[:, 1]), np.inf)
+    return int(np.argmin(dist))
 
 
 class LabelsPanel:
@@ -102,7 +133,10 @@ class LabelsPanel:
         self.editing_disabled = False
 
         self.md_sel = gui.add_markdown("No label selected. Click a box or pick one below.")
-        self.dd_label = gui.add_dropdown("Selected label", ("(none)",), initial_value="(none)")
+        self.dd_filter_class = gui.add_dropdown("List class", (ANY,) + tuple(CLASS_NAMES), initial_value=ANY)
+        self.dd_filter_reason = gui.add_dropdown("List result", (ANY,) + tuple(REASON_NAMES), initial_value=ANY)
+        self.dd_label = gui.add_dropdown("Selected label", ("(none)",), initial_value="(none)",
+                                         hint="the frame's labels, nearest first")
         self.dd_class = gui.add_dropdown("Class", CLASS_NAMES, initial_value=CLASS_NAMES[0])
         self.num_l = gui.add_number("Length (m)", 4.5, step=0.05)
         self.num_w = gui.add_number("Width (m)", 1.9, step=0.05)
@@ -124,6 +158,14 @@ class LabelsPanel:
         self.html_keys = gui.add_html(SHORTCUTS_HTML)
 
         self.dd_label.on_update(self._on_label_dropdown)
+        for h in (self.dd_filter_class, self.dd_filter_reason):
+            h.on_update(lambda _e: self.refresh(force=True))
+        self.last_pick: tuple[str, str | None] | None = None  # (what happened, key) of the last scene click
+        self.scene.on_click()(self._on_scene_click)
+        try:
+            app.layer("labels").edited_rows = self.edited_rows
+        except StopIteration:
+            pass
         self.btn_apply.on_click(self._on_apply)
         self.btn_delete.on_click(lambda e: self._flag("delete", e))
         self.btn_ignore.on_click(lambda e: self._flag("ignore", e))
@@ -247,7 +289,7 @@ class LabelsPanel:
                     self.pick.pop(k).remove()
                 for j, k in enumerate(keys):
                     self._draw_pick(k, cur.boxes, j)
-                options = ["(none)"] + [_fmt_key(k, cur.boxes, j) for j, k in enumerate(keys)]
+                options = ["(none)"] + self._list_options(i, cur)
                 self._syncing = True
                 try:
                     self.dd_label.options = tuple(options)
@@ -256,6 +298,77 @@ class LabelsPanel:
                     self._sync_fields(cur)
                 finally:
                     self._syncing = False
+
+    def _prop_for(self, frame: int, n: int):
+        """Propagation of the frame shown when it matches the corrected labels' rows (else None)."""
+        r = getattr(self, "_result", None)
+        if r is None or r.index != frame:
+            r = self.app.last_result
+        if r is None or r.index != frame or r.prop is None or len(r.prop.reason) != n:
+            return None
+        return r.prop
+
+    def _list_options(self, frame: int, cur) -> list[str]:
+        """Box-list entries of the frame, nearest first, through the class / result filters; the
+        selected label stays listed."""
+        b = cur.boxes
+        prop = self._prop_for(frame, len(b))
+        want_cls, want_reason = str(self.dd_filter_class.value), str(self.dd_filter_reason.value)
+        order = np.argsort(np.hypot(b.center[:, 0], b.center[:, 1]), kind="stable") if len(b) else []
+        out = []
+        for j in order:
+            j = int(j)
+            keep = (want_cls == ANY or CLASS_NAMES[int(b.label[j])] == want_cls) and (
+                want_reason == ANY or (prop is not None and REASON_NAMES[int(prop.reason[j])] == want_reason))
+            if keep or cur.keys[j] == self.selected:
+                out.append(_fmt_key(cur.keys[j], b, j, prop))
+        return out
+
+    def edited_rows(self, r) -> np.ndarray:
+        """(M,) bool over result r's labels: rows changed by an applied edit (drawn as "edited")."""
+        n = len(r.labels)
+        try:
+            cur = self.store.corrected(r.index)
+        except Exception:
+            return np.zeros(n, bool)
+        if len(cur.keys) != n:
+            return np.zeros(n, bool)
+        keys, tracks = set(), set()
+        for e in list(self.store.model.applied):
+            if e.scope == "track" and e.track is not None:
+                tracks.add(int(e.track))
+            elif e.frame == r.index:
+                keys.add(e.key)
+        out = np.array([k in keys for k in cur.keys], bool)
+        if tracks:
+            out |= np.isin(np.asarray(cur.boxes.track_id), list(tracks))
+        return out
+
+    def _on_scene_click(self, ev) -> None:
+        if self.cb_add.value:
+            self.add_at_ray(ev.ray_origin, ev.ray_direction, ev)
+        else:
+            self.pick_at_ray(ev.ray_origin, ev.ray_direction, ev)
+
+    def pick_at_ray(self, origin, direction, event=None) -> str | None:
+        """Select the label box a click ray (rig frame) points at (see :func:`pick_row`); a miss
+        notifies the clicking tab briefly. Returns the key selected (None on a miss)."""
+        cur = self.store.corrected(self.frame)
+        j = None if origin is None or direction is None else pick_row(cur.boxes, origin, direction)
+        if j is None:
+            self.last_pick = ("miss", None)
+            client = getattr(event, "client", None)
+            if client is not None:
+                try:
+                    client.add_notification("No box there", "That click did not meet a label box.",
+                                            color="gray", auto_close_seconds=2.0)
+                except Exception:
+                    pass
+            return None
+        key = cur.keys[j]
+        self.last_pick = ("hit", key)
+        self.select(key, event)
+        return key
 
     def _draw_pick(self, key: str, boxes: Boxes, j: int) -> None:
         c = boxes.center[j]
@@ -270,7 +383,6 @@ class LabelsPanel:
             h = self.scene.add_box(f"/edit/pick/{key.replace(':', '_')}", color=color, dimensions=dims,
                                    opacity=0.35 if sel else 0.18, position=tuple(float(v) for v in c), wxyz=wxyz,
                                    material="toon3", cast_shadow=False, receive_shadow=False)
-            h.on_click(lambda ev, k=key: self.select(k, ev))
             self.pick[key] = h
         else:
             h.dimensions, h.position, h.wxyz = dims, tuple(float(v) for v in c), wxyz
@@ -287,7 +399,7 @@ class LabelsPanel:
             self._highlight([])
             return
         b = cur.boxes
-        self.dd_label.value = _fmt_key(self.selected, b, j)
+        self.dd_label.value = _fmt_key(self.selected, b, j, self._prop_for(self.frame, len(b)))
         vals = {"class": CLASS_NAMES[int(b.label[j])], "l": round(float(b.size[j, 0]), 3),
                 "w": round(float(b.size[j, 1]), 3), "h": round(float(b.size[j, 2]), 3),
                 "x": round(float(b.center[j, 0]), 3), "y": round(float(b.center[j, 1]), 3),
@@ -324,7 +436,20 @@ class LabelsPanel:
 
     # ---- GUI -> store -----------------------------------------------------------------------------
     def select(self, key: str | None, event=None) -> None:
+        """Select label ``key`` (e.g. "f12:b3"), the same as a click on its box; None deselects. A
+        source key of another frame than the one shown moves the app to that frame first."""
         with self._lock:
+            if key is not None:
+                try:
+                    kind, where = parse_key(key)
+                except EditError:
+                    kind, where = "bad", None
+                if kind == "source" and where[0] != self.frame:
+                    self.selected = key
+                    self.shown_frame = where[0]  # update() must not map the key onto a track
+                    self.app.set_frame(where[0])
+                    self.refresh(force=True)
+                    return
             self.selected = key
             self.refresh(force=True)
 
@@ -435,15 +560,8 @@ class LabelsPanel:
         self.refresh(force=True)  # snap the gizmo back to yaw-only
 
     def _on_add_mode(self, event) -> None:
-        if self.cb_add.value:
-            if self.add_mode_handler is None:
-                @self.scene.on_pointer_event("click")
-                def _(ev: viser.ScenePointerEvent) -> None:
-                    self.add_at_ray(ev.ray_origin, ev.ray_direction, ev)
-                self.add_mode_handler = _
-        elif self.add_mode_handler is not None:
-            self.scene.remove_pointer_callback()
-            self.add_mode_handler = None
+        """The scene click handler adds boxes while "Add box on click" is on (it selects otherwise)."""
+        self.add_mode_handler = self._on_scene_click if self.cb_add.value else None
 
     def add_at_ray(self, origin, direction, event=None) -> None:
         """Add a box of the chosen class where the ray meets the ground plane z = 0 (rig frame)."""
@@ -465,12 +583,17 @@ class LabelsPanel:
 
     # ---- app hooks -------------------------------------------------------------------------------
     def update(self, r) -> None:
-        """Called by the app on every draw: follow frame changes."""
+        """Called by the app on every draw: follow frame changes (and new propagation results)."""
+        prop_changed = r.prop is not getattr(self, "_prop_listed", None)
+        self._result, self._prop_listed = r, r.prop
         if r.index != self.shown_frame:
-            if self.selected is not None and not self.selected.startswith("n:"):
+            if self.selected is not None and not self.selected.startswith("n:") \
+                    and self.store.corrected(r.index).index_of(self.selected) is None:
                 # keep a tracked object selected across frames: the same track's box in the new frame
                 self.selected = self._same_track(self.selected, self.shown_frame, r.index)
             self.refresh()
+        elif prop_changed:
+            self.refresh(force=True)
 
     def _same_track(self, key: str, old: int, new: int) -> str | None:
         try:

@@ -1,14 +1,37 @@
-"""Views: top-down (default), chase camera behind the ego, free orbit; export the current view as PNG."""
+"""Views: top-down on the ego at a chosen range (default ±50 m, "Fit range"), chase camera behind the
+ego, free orbit; export the current view as PNG.
+
+Camera positions are in the rig frame (x forward, y left, z up, metres). The top-down camera looks
+straight down with +x up on the screen; its height is chosen so that ±range fits the shorter side of
+the canvas at the browser's vertical field of view.
+"""
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
 import numpy as np
 
+__all__ = ["ViewsPanel", "VIEWS", "FIT_RANGES_M", "DEFAULT_RANGE_M", "DEFAULT_FOV_RAD", "topdown_camera",
+           "encode_png"]
+
+FIT_RANGES_M = (25, 50, 75, 100)
+DEFAULT_RANGE_M = 50
+DEFAULT_FOV_RAD = math.radians(75.0)  # viser's initial vertical field of view
+
+
+def topdown_camera(range_m: float, fov_rad: float = DEFAULT_FOV_RAD, aspect: float = 1.0
+                   ) -> tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]:
+    """(position, look_at, up) of a top-down camera over the ego that shows ±range_m on the canvas's
+    shorter side (aspect = width / height)."""
+    height = float(range_m) / (math.tan(fov_rad / 2) * min(1.0, aspect))
+    return (-0.005 * height, 0.0, height), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0)
+
+
 VIEWS = {
-    "Top-down": ((-0.5, 0.0, 140.0), (0.0, 0.0, 0.0)),
+    "Top-down": topdown_camera(DEFAULT_RANGE_M)[:2],
     "Chase": ((-18.0, 0.0, 8.0), (15.0, 0.0, 0.0)),
     "Orbit": ((-45.0, -45.0, 40.0), (0.0, 0.0, 0.0)),
 }
@@ -27,12 +50,17 @@ class ViewsPanel:
         gui = app.server.gui
         with gui.add_folder("View"):
             self.gui_view = gui.add_button_group("Camera", tuple(VIEWS))
-            self.gui_export = gui.add_button("Export BEV PNG")
+            self.gui_range = gui.add_button_group("Fit range", tuple(f"±{r} m" for r in FIT_RANGES_M))
+            self.gui_export = gui.add_button("Export view PNG")
             self.gui_status = gui.add_markdown("")
 
         @self.gui_view.on_click
         def _(e) -> None:
             self.set_view(e.client, str(self.gui_view.value))
+
+        @self.gui_range.on_click
+        def _(e) -> None:
+            self.fit_range(e.client, float(str(self.gui_range.value).strip("±m ")))
 
         @self.gui_export.on_click
         def _(e) -> None:
@@ -46,18 +74,32 @@ class ViewsPanel:
             client.camera.position = pos
             client.camera.look_at = look
 
+    @staticmethod
+    def fit_range(client, range_m: float) -> None:
+        """Top-down over the ego showing ±range_m in this tab's canvas."""
+        cam = client.camera
+        fov = float(cam.fov) if cam.fov else DEFAULT_FOV_RAD
+        aspect = (cam.image_width / cam.image_height) if cam.image_height else 1.0
+        pos, look, up = topdown_camera(range_m, fov, aspect)
+        with client.atomic():
+            cam.up_direction = up
+            cam.position = pos
+            cam.look_at = look
+
     def export(self, client, size: int = 1024) -> Path | None:
         """The tab's current view as rendered by its browser -> PNG under the session's reports/, and
         offered as a download."""
+        from core.fsio import atomic_write
+
         img = client.get_render(size, size, transport_format="png")
         data = encode_png(img[..., :3])
         r = self.app.last_result
-        name = f"bev_frame{r.index if r else 0:04d}_{time.strftime('%Y%m%d-%H%M%S')}.png"
+        name = f"view_frame{r.index if r else 0:04d}_{time.strftime('%Y%m%d-%H%M%S')}.png"
         out = None
         if self.app.session is not None:
             out = self.app.session.reports_dir / name
             out.parent.mkdir(parents=True, exist_ok=True)
-            out.write_bytes(data)
+            atomic_write(out, data)
             self.gui_status.content = f"saved {out}"
         client.send_file_download(name, data)
         return out

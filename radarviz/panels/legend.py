@@ -1,0 +1,81 @@
+"""The legend: always visible above the tabs, one row per layer shown (exactly those), with its colour
+swatches or colour bar (radarviz.colors.legend_entries). It follows each layer's visibility and
+"colour by" controls directly, so a toggle updates it without a full redraw.
+
+Each row is ``<div data-layer="NAME">``; the whole legend is ``<div data-rv-legend>`` (browser tests
+read the layers listed from these attributes).
+"""
+
+from __future__ import annotations
+
+import html
+import threading
+
+from radarviz.colors import LegendEntry, css, gradient_css, legend_entries
+
+__all__ = ["LegendPanel", "legend_html"]
+
+
+def _swatch(name: str, rgb) -> str:
+    return (f'<span style="white-space:nowrap;margin-right:6px"><span style="display:inline-block;width:10px;'
+            f'height:10px;border-radius:2px;vertical-align:-1px;margin-right:3px;background:{css(rgb)}"></span>'
+            f"{html.escape(name)}</span>")
+
+
+def _bar(cmap: str, lo: str, hi: str) -> str:
+    return (f'<span style="white-space:nowrap">{html.escape(lo)} <span style="display:inline-block;width:80px;'
+            f'height:9px;vertical-align:-1px;background:{gradient_css(cmap)}"></span> {html.escape(hi)}</span>')
+
+
+def legend_html(entries: list[LegendEntry]) -> str:
+    """The legend's HTML for ``entries`` (one <div data-layer> per entry)."""
+    rows = []
+    for e in entries:
+        key = (_bar(*e.bar) if e.bar is not None else "") + "".join(_swatch(n, c) for n, c in e.swatches)
+        rows.append(f'<div data-layer="{html.escape(e.layer)}" style="margin:1px 0"><b>{html.escape(e.title)}</b>'
+                    f"{': ' if key else ''}{key}</div>")
+    if not rows:
+        rows.append('<div style="opacity:0.7">no layer shown</div>')
+    return ('<div data-rv-legend style="font-size:0.78em;line-height:1.35;padding:2px 0 4px 0">'
+            + "".join(rows) + "</div>")
+
+
+class LegendPanel:
+    """Built where the legend should appear (above the tab group); follows ``app.layers``."""
+
+    def __init__(self, app) -> None:
+        self.app = app
+        self._lock = threading.Lock()
+        self.gui_html = app.server.gui.add_html(legend_html([]))
+        self.entries: list[LegendEntry] = []
+        self._hooked: set[int] = set()
+        self.hook_layers()
+
+    def hook_layers(self) -> None:
+        """Follow the visibility / colour-by controls of every layer (call again after adding layers)."""
+        for layer in self.app.layers:
+            if id(layer) in self._hooked:
+                continue
+            self._hooked.add(id(layer))
+            for h in (layer.gui_visible, layer.gui_color):
+                if h is not None:
+                    h.on_update(lambda _e: self.refresh())
+        self.refresh()
+
+    def refresh(self) -> None:
+        layers = list(self.app.layers)
+        shown = [layer.name for layer in layers if layer.visible]
+        modes = {layer.name: layer.color_by for layer in layers}
+        entries = legend_entries(shown, modes)
+        with self._lock:
+            if entries == self.entries:
+                return
+            self.entries = entries
+            self.gui_html.content = legend_html(entries)
+
+    @property
+    def layers_listed(self) -> list[str]:
+        return [e.layer for e in self.entries]
+
+    def update(self, r) -> None:
+        self.refresh()
