@@ -11,8 +11,12 @@ Measures, on the demo session (800x800 grid), in a 1280x860 window:
     shown (the RDM boundaries; what the page costs for a scene change that is cheap to draw);
   - the software-WebGL cost of one rendered frame (median time the renderer waits for the frame's
     pixels, GLES2::ReadPixels in a Chrome trace) with every layer on and with only the RDM layer;
-  - switching frames on the server, data generated (issue 2): App.draw of a frame whose stages
-    are cached, against the reference of the same draw with every cache cleared (timed in the same run);
+  - the frame change and the p_occ move again with only the default layers shown;
+  - switching frames on the server, data generated: App.draw of a frame whose stages are cached (every
+    layer, and the default layers), against the reference of the same draw with every cache cleared
+    (timed in the same run);
+  - the app's network stage during playback with the default layers (the browser open), against the
+    forward pass alone on the same runner and input (the reference, same run), at the default setting;
   - live playback with inference at the demo model's size, per precision (fp32, bf16, INT8), from
     cold caches: the rate of frames drawn by the server and of distinct frames the page showed,
     with every layer on, with the default layers (fastest precision), and with no browser connected
@@ -92,6 +96,52 @@ def _playback(app, page, prec: str, play_s: float, rows: list, figures: dict, ta
                                                                  network_runs=runs)
 
 
+def _default_layers(app, page, frames: list[int], repeats: int) -> tuple[Timing, Timing]:
+    """Frame change and p_occ move visible in the page with only the default layers shown."""
+    for layer in app.layers:
+        layer.gui_visible.value = bool(type(layer).default_visible)
+    app.wait_drawn(lambda r: True, timeout=60)
+    time.sleep(1.0)
+    box = web.slider_box(page, "Frame")
+    lat = []
+    for i in list(reversed(frames[:-1])):  # back down: every frame is cached, none is on screen
+        lat.append(web.latency_in_page(page, box, str(i), f"Frame {i} /"))
+        time.sleep(0.3)
+    page.get_by_role("tab", name="Thresholds").click()
+    occ_box = web.slider_box(page, "p_occ (RDM)")
+    occ = []
+    for k in range(repeats):
+        v = (0.35, 0.55)[k % 2]
+        occ.append(web.latency_in_page(page, occ_box, f"{v}", f"p_occ {v:.2f}"))
+        time.sleep(0.3)
+    occ_box.fill("0.5")
+    occ_box.press("Enter")
+    app.wait_drawn(lambda r: abs(r.params.config.model.p_occ - 0.5) < 1e-6, timeout=60)
+    for layer in app.layers:
+        layer.gui_visible.value = True
+    return (_latency("browser: frame change visible (cached, default layers)", lat),
+            _latency("browser: p_occ move visible (default layers)", occ))
+
+
+def _network_stage(app, prec: str, samples: list[float], rows: list, figures: dict) -> None:
+    """The app's network stage (forward + reduction, as the pipeline timed it during playback with the
+    browser open) against the forward pass alone on the same runner and input, in the same run."""
+    stage = [s for s in samples if np.isfinite(s)]
+    r = app.last_result
+    if not stage or r is None or r.net is None:
+        rows.append(dict(what=f"network stage in the app, {prec}", median_ms="no samples"))
+        return
+    runner = app.pipeline.runner(r.params)
+    x = np.ascontiguousarray(r.features, np.float32)[None]
+    alone = [runner.session.infer(x)[1] for _ in range(8)][1:]
+    t_stage = _timing(f"network stage in the app, {runner.setting} (playback, browser open)", stage)
+    t_alone = _timing(f"reference: forward pass alone, {runner.setting}", alone)
+    for t in (t_stage, t_alone):
+        rows.append(dict(what=t.name, median_ms=t.median_ms, p10_ms=t.p10_ms, p90_ms=t.p90_ms, n=t.repeats))
+    figures.update(network_stage_in_app=t_stage, forward_alone=t_alone,
+                   network_stage_ratio=t_stage.median_ms / t_alone.median_ms)
+
+
 def _checkpoint(session, tmp: Path) -> tuple[str, str]:
     """The bundled demo model, or (while it is missing) an untrained network of the demo's size."""
     p = session.checkpoint_path()
@@ -152,10 +202,22 @@ def main(args: argparse.Namespace) -> int:
         ref.append((time.perf_counter() - t) * 1e3)
     for i in frames:
         app.pipeline.result(i, p)
+    for layer in app.layers:  # the same switch with the default layers
+        layer.gui_visible.value = bool(type(layer).default_visible)
+    app.draw(frames[0], p)
+    srv_def = []
+    for i in frames[1:]:
+        t = time.perf_counter()
+        app.draw(i, p)
+        srv_def.append((time.perf_counter() - t) * 1e3)
+    for layer in app.layers:
+        layer.gui_visible.value = True
     t_srv, t_ref = _timing("server frame switch (cached, all layers)", srv), _timing("reference: caches cleared", ref)
+    t_srv_def = _timing("server frame switch (cached, default layers)", srv_def)
     rows += [dict(what=t.name, median_ms=t.median_ms, p10_ms=t.p10_ms, p90_ms=t.p90_ms, n=t.repeats)
-             for t in (t_srv, t_ref)]
-    figures.update(server_switch=t_srv, server_switch_uncached=t_ref, server_ratio=t_ref.median_ms / t_srv.median_ms)
+             for t in (t_srv, t_srv_def, t_ref)]
+    figures.update(server_switch=t_srv, server_switch_default_layers=t_srv_def, server_switch_uncached=t_ref,
+                   server_ratio=t_ref.median_ms / t_srv.median_ms)
 
     with sync_playwright() as pw:
         browser = web.launch(pw)
@@ -173,6 +235,7 @@ def main(args: argparse.Namespace) -> int:
             lat.append(web.latency_in_page(page, frame_box, str(i), f"Frame {i} /"))
             time.sleep(0.3)
         t_frame = _latency("browser: frame change visible (cached, all layers)", lat)
+        t_frame_def, t_occ_def = _default_layers(app, page, frames, repeats)
 
         # -- p_occ move seen in the browser, every layer on, then every layer hidden (reference) ----
         page.get_by_role("tab", name="Thresholds").click()
@@ -200,13 +263,14 @@ def main(args: argparse.Namespace) -> int:
         f_all, f_none = occ_runs["all"][1], occ_runs["rdm"][1]
         for layer in app.layers:
             layer.gui_visible.value = True
-        for t in (t_frame, t_occ, t_occ0):
+        for t in (t_frame, t_frame_def, t_occ, t_occ_def, t_occ0):
             rows.append(dict(what=t.name, median_ms=t.median_ms, p10_ms=t.p10_ms, p90_ms=t.p90_ms, n=t.repeats,
                              marker_ms=t.extra["marker_ms"], wall_ms=t.extra["wall_ms"]))
         for tag, f in (("all layers", f_all), ("only the RDM layer", f_none)):
             rows.append(dict(what=f"browser: one rendered frame (software WebGL), {tag}", median_ms=f.median_ms,
                              p10_ms=f.p10_ms, p90_ms=f.p90_ms, n=f.repeats))
         figures.update(browser_frame_change=t_frame, browser_p_occ=t_occ, browser_p_occ_rdm_only=t_occ0,
+                       browser_frame_change_default_layers=t_frame_def, browser_p_occ_default_layers=t_occ_def,
                        frame_render_all=f_all, frame_render_rdm_only=f_none,
                        p_occ_ratio_to_reference=t_occ.median_ms / t_occ0.median_ms)
 
@@ -223,7 +287,17 @@ def main(args: argparse.Namespace) -> int:
         default_on = {cls.name for cls in app.layers if cls.default_visible}
         for layer in app.layers:
             layer.gui_visible.value = layer.name in default_on
-        _playback(app, page, precisions[-1], play_s, rows, figures, "default layers")
+        from radarviz.inference import default_setting
+
+        default_prec = default_setting(ckpt)[0]
+        default_prec = default_prec if default_prec in precisions else precisions[-1]
+        samples: list[float] = []
+        hook = {"on": True}
+        app.on_draw(lambda r: samples.append(app.pipeline.latency_ms.get("network", float("nan")))
+                    if hook["on"] and r.net is not None and r.params.precision == default_prec else None)
+        _playback(app, page, default_prec, play_s, rows, figures, "default layers")
+        hook["on"] = False
+        _network_stage(app, default_prec, samples, rows, figures)
         for layer in app.layers:
             layer.gui_visible.value = True
         page.close()
@@ -236,6 +310,8 @@ def main(args: argparse.Namespace) -> int:
     print_table(f"radarviz bench app (matmul {gflops:.0f} GFLOP/s in the same run)", rows,
                 ["what", "median_ms", "p10_ms", "p90_ms", "n", "marker_ms", "wall_ms"])
     print(f"\nserver frame switch cached vs caches cleared: {figures['server_ratio']:.1f}x faster")
+    if "network_stage_ratio" in figures:
+        print(f"network stage in the app vs the forward pass alone: {figures['network_stage_ratio']:.2f}x")
     print(f"browser p_occ move, all layers vs only the RDM layer: {figures['p_occ_ratio_to_reference']:.1f}x slower; "
           f"one frame {figures['frame_render_all'].median_ms:.0f} ms vs {figures['frame_render_rdm_only'].median_ms:.0f} ms")
     write_json(getattr(args, "json", None), figures)

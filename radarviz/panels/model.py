@@ -94,9 +94,22 @@ class ModelPanel:
                 self._quiet = False
 
     def update(self, r) -> None:
-        lat = dict(self.app.pipeline.latency_ms)
-        if r.net is not None:
-            lat["network (forward)"] = r.net.latency_ms
-            lat["decode (candidates)"] = r.net.decode_ms
-        rows = [f"| {k} | {v:.0f} |" for k, v in lat.items() if not k.startswith("_")]
-        set_content(self.gui_latency, "| stage (last run) | ms |\n|---|---:|\n" + "\n".join(rows))
+        set_content(self.gui_latency, latency_table(dict(self.app.pipeline.latency_ms), r.net))
+
+
+def latency_table(stage_ms: dict[str, float], net) -> str:
+    """Markdown table of the last run of each pipeline stage (ms); the network rows name the setting
+    (backend and precision) they timed, with the forward pass and the reduction of its outputs."""
+    rows = []
+    for k, v in stage_ms.items():
+        if k.startswith("_"):
+            continue
+        if k == "network" and net is not None:
+            rows.append(f"| network, {net.setting} (whole stage) | {v:.0f} |")
+            rows.append(f"| · network (forward), {net.setting} | {net.latency_ms:.0f} |")
+            rows.append(f"| · reduce to heat map + candidates | {net.decode_ms:.0f} |")
+        else:
+            rows.append(f"| {k} | {v:.0f} |")
+    if net is not None and "network" not in stage_ms:
+        rows.append(f"| network (forward), {net.setting} | {net.latency_ms:.0f} |")
+    return "| stage (last run) | ms |\n|---|---:|\n" + "\n".join(rows)

@@ -61,7 +61,7 @@ def test_toggling_each_layer_hides_it(page, app):
     open_tab(page, "Layers")
     for layer in app.layers:
         page.get_by_text(layer.title, exact=True).first.click()  # open its folder
-        box = page.get_by_label(f"Show {layer.title.lower()}")
+        box = page.get_by_label(f"Show {layer.title}")
         was = layer.visible
         box.click()
         deadline = time.monotonic() + 10
@@ -109,7 +109,7 @@ def test_scrubbing_twenty_frames_leaves_no_stale_boxes(page, app):
     visible = [h for h in labels.edges.handles if h.visible]
     assert len(visible) == len(np.unique(labels.edges.colors, axis=0))
     assert sum(len(h.vertices) for h in visible) == 8 * len(expect)
-    assert labels.pool.n_visible == (len(r.labels) if labels.gui_counts.value else 0)
+    assert labels.pool.n_visible == len(labels.text_rows(r))
     pred = app.layer("pred_boxes")
     assert pred.n_drawn == (0 if r.preds is None else len(r.preds))
 

@@ -12,7 +12,12 @@ pytestmark = pytest.mark.browser
 def test_page_loads_with_a_topdown_view(page, app):
     wait_marker(page, 0)
     assert page.locator("canvas").count() >= 1
-    assert app.server.initial_camera.position[2] > 100  # top-down start camera
+    from radarviz.panels.views import DEFAULT_RANGE_M, topdown_camera
+
+    # top-down start camera over the ego at the near field (±50 m on the shorter side of the canvas)
+    assert DEFAULT_RANGE_M == 50
+    assert app.server.initial_camera.position[2] == pytest.approx(topdown_camera(50)[0][2])
+    assert 50 < app.server.initial_camera.position[2] < 80
     names = {l.name for l in app.layers}
     assert {"radar", "lidar", "labels", "ego", "rings"} <= names
 
