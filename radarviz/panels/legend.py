@@ -13,7 +13,18 @@ import threading
 
 from radarviz.colors import LegendEntry, css, gradient_css, legend_entries
 
-__all__ = ["LegendPanel", "legend_html"]
+__all__ = ["LegendPanel", "legend_html", "PANEL_CSS"]
+
+# The tab bar is one row: tabs show their names only (no icons), in a compact size, and never wrap;
+# with more tabs than fit, the bar scrolls sideways instead of growing rows, so the panel keeps its
+# layout whatever the tab (viser 1.1.1 has no API for tab styles; these rules apply to the page).
+PANEL_CSS = (
+    "<style>"
+    "[role=tablist]{flex-wrap:nowrap !important;overflow-x:auto;overflow-y:hidden;scrollbar-width:thin}"
+    "[role=tab]{flex-shrink:0;padding-left:5px !important;padding-right:5px !important;font-size:11px !important}"
+    "[role=tab]>*:first-child:not(:last-child){display:none !important}"
+    "</style>"
+)
 
 
 def _swatch(name: str, rgb) -> str:
@@ -36,7 +47,7 @@ def legend_html(entries: list[LegendEntry]) -> str:
                     f"{': ' if key else ''}{key}</div>")
     if not rows:
         rows.append('<div style="opacity:0.7">no layer shown</div>')
-    return ('<div data-rv-legend style="font-size:0.78em;line-height:1.35;padding:2px 0 4px 0">'
+    return (PANEL_CSS + '<div data-rv-legend style="font-size:0.78em;line-height:1.35;padding:2px 0 4px 0">'
             + "".join(rows) + "</div>")
 
 

@@ -1,4 +1,4 @@
-"""Issue 7 in a real browser: thresholds, p_occ, layer toggles, scrubbing, the default screenshot."""
+"""The app in a real browser: thresholds, p_occ, layer toggles, scrubbing, the default screenshot."""
 
 import re
 import time
@@ -121,9 +121,9 @@ def test_default_view_screenshot(chromium, app):
     if not real_model:  # never show the test's fake network in the README
         app.set_params(dataclasses.replace(app.params, inference=False))
         app.wait_drawn(lambda r: not r.params.inference)
-    app.set_frame(0)
-    app.wait_drawn(lambda r: r.index == 0)
-    pg = chromium.new_page(viewport={"width": 1280, "height": 860})
+    app.set_frame(100)
+    app.wait_drawn(lambda r: r.index == 100, timeout=120)
+    pg = chromium.new_page(viewport={"width": 1400, "height": 900})
     pg.set_default_timeout(120_000)
     try:
         pg.goto(app.url)

@@ -132,7 +132,8 @@ def test_a_click_selects_a_box_and_a_miss_says_so(pg, full_app):
             and np.all(np.delete(np.hypot(*(b.center[:, :2] - b.center[j, :2]).T), j) > 6)]
     assert cand, "no isolated label box in view"
     j = int(cand[0])
-    canvas = pg.locator("canvas").first.bounding_box()
+    boxes = [c.bounding_box() for c in pg.locator("canvas").all()]
+    canvas = max((c for c in boxes if c), key=lambda c: c["width"] * c["height"])  # the 3D view
     cam = next(iter(app.server.get_clients().values())).camera
     x, y = _project(cam, canvas, b.center[j])
     pg.mouse.click(x, y)
