@@ -5,9 +5,7 @@ import time
 
 import numpy as np
 import pytest
-
-from conftest import (ARTIFACTS, canvas_png, open_tab, pixels_differ, set_slider, slider_box,
-                      wait_marker)
+from conftest import ARTIFACTS, canvas_png, open_tab, pixels_differ, set_slider, slider_box, wait_marker
 
 pytestmark = pytest.mark.browser
 
@@ -60,7 +58,8 @@ def test_p_occ_moves_the_rdm_line_without_rerunning_the_network(page, app):
 def test_toggling_each_layer_hides_it(page, app):
     open_tab(page, "Layers")
     for layer in app.layers:
-        page.get_by_text(layer.title, exact=True).first.click()  # open its folder
+        # open its folder (in the tab: the legend above the tabs may show the same title)
+        page.locator("[role=tabpanel]:visible").get_by_text(layer.title, exact=True).first.click()
         box = page.get_by_label(f"Show {layer.title}")
         was = layer.visible
         box.click()
@@ -130,7 +129,7 @@ def test_default_view_screenshot(chromium, app):
         wait_marker(pg, app.frame)
         time.sleep(2.0)
         close = pg.locator(".mantine-Notification-closeButton")
-        for k in range(close.count()):
+        for _k in range(close.count()):
             close.nth(0).click()
         time.sleep(0.5)
         ARTIFACTS.mkdir(exist_ok=True)
@@ -152,7 +151,7 @@ def test_two_tabs_moving_sliders_at_once(chromium, page, app):
         other.goto(app.url)
         wait_marker(other, app.frame)
         open_tab(other, "Thresholds")
-        for k, v in enumerate((-30, -20, -35, -25)):
+        for _k, v in enumerate((-30, -20, -35, -25)):
             set_slider(page, "Frame", (app.frame + 1) % len(app.pipeline))
             set_slider(other, "RCS cutoff (dBsm)", v)
         r = app.wait_drawn(lambda r: r.params.config.accum.rcs_min_dbsm == -25.0, timeout=120)
@@ -161,7 +160,7 @@ def test_two_tabs_moving_sliders_at_once(chromium, page, app):
     finally:
         other.close()
     assert seen
-    for index, cut, n_drawn, n_radar, n_boxes, n_labels in seen:
+    for _index, _cut, n_drawn, n_radar, n_boxes, n_labels in seen:
         assert n_drawn == n_radar and n_boxes == n_labels
     app.update_config("accum", rcs_min_dbsm=-40.0)
 

@@ -3,7 +3,6 @@
 import time
 
 import pytest
-
 from conftest import ARTIFACTS, canvas_png, pixels_differ, set_slider, wait_marker
 
 pytestmark = pytest.mark.browser

@@ -74,7 +74,7 @@ def test_default_layers_and_legend_follow_the_toggles(pg, full_app):
     for word in ("kept", "too few detections", "vehicle", "target", "predicted", "m/s"):
         assert word in text, word
     open_tab(pg, "Layers")
-    pg.get_by_text("LiDAR points", exact=True).first.click()  # open its folder
+    pg.locator("[role=tabpanel]:visible").get_by_text("LiDAR points", exact=True).first.click()  # its folder
     pg.get_by_label("Show LiDAR points").click()
     wait_legend(pg, DEFAULT_ON | {"lidar"})
     pg.get_by_label("Show LiDAR points").click()
