@@ -59,7 +59,7 @@ def test_toggling_each_layer_hides_it(page, app):
     open_tab(page, "Layers")
     for layer in app.layers:
         # open its folder (in the tab: the legend above the tabs may show the same title)
-        page.locator("[role=tabpanel]:visible").get_by_text(layer.title, exact=True).first.click()
+        page.get_by_text(layer.title, exact=True).last.click()
         box = page.get_by_label(f"Show {layer.title}")
         was = layer.visible
         box.click()

@@ -74,7 +74,7 @@ def test_default_layers_and_legend_follow_the_toggles(pg, full_app):
     for word in ("kept", "too few detections", "vehicle", "target", "predicted", "m/s"):
         assert word in text, word
     open_tab(pg, "Layers")
-    pg.locator("[role=tabpanel]:visible").get_by_text("LiDAR points", exact=True).first.click()  # its folder
+    pg.get_by_text("LiDAR points", exact=True).last.click()  # its folder (the legend above may list it too)
     pg.get_by_label("Show LiDAR points").click()
     wait_legend(pg, DEFAULT_ON | {"lidar"})
     pg.get_by_label("Show LiDAR points").click()
@@ -97,8 +97,9 @@ def test_tab_bar_is_one_row_with_a_stable_width_and_no_empty_tab(pg, full_app):
     for k, name in enumerate(names):
         tabs.nth(k).click()
         time.sleep(0.4)
-        panel = pg.locator("[role=tabpanel]:visible").first
-        assert panel.inner_text().strip(), f"tab {name} is empty"
+        content = pg.evaluate("""() => { const tl = document.querySelector('[role=tablist]');
+            return tl.parentElement.innerText.replace(tl.innerText, '').trim(); }""")
+        assert content, f"tab {name} is empty"
         widths[name] = round(pg.locator("[role=tablist]").first.bounding_box()["width"])
     assert max(widths.values()) - min(widths.values()) <= 2, widths
     open_tab(pg, "Layers")
