@@ -139,28 +139,29 @@ class App:
 
     # -- construction --------------------------------------------------------------------------
     def _build(self, sessions_root: str | Path | None, restart: Restart | None) -> None:
-        from radarviz.panels import facts, metrics, polar, views
+        from radarviz.panels import facts, legend, metrics, polar, views
 
         gui = self.server.gui
         self.timeline = TimelinePanel(self)
         self.panels.append(self.timeline)
         self.shown = ShownTracker(self.server)  # what each tab has shown: playback waits for slow browsers
+        self.legend = legend.LegendPanel(self)  # above the tabs: always visible
+        self.panels.append(self.legend)
         self.tabs = tabs = gui.add_tab_group()
         self.ground = GroundCompositor(self.server.scene, [cls.name for cls in LAYERS if cls.on_ground])
         keep_point_shader(self.server.scene)
         with tabs.add_tab("Layers", viser.Icon.STACK_2):
+            self.panels.append(views.ViewsPanel(self))
             for cls in LAYERS:
                 self.layers.append(cls(self))
+        self.legend.hook_layers()
         with tabs.add_tab("Thresholds", viser.Icon.ADJUSTMENTS):
             self.thresholds_panel = ThresholdsPanel(self)
         with tabs.add_tab("Model", viser.Icon.CPU):
             self.model_panel = ModelPanel(self)
         self.panels += [self.thresholds_panel, self.model_panel]
-        for name, icon, factories in (("Facts", viser.Icon.LIST_DETAILS, (facts.FactsPanel, metrics.MetricsPanel)),
-                                      ("Polar", viser.Icon.CHART_DOTS, (polar.PolarPanel,)),
-                                      ("View", viser.Icon.CAMERA, (views.ViewsPanel,))):
-            with tabs.add_tab(name, icon):
-                self.panels += [factory(self) for factory in factories]
+        with tabs.add_tab("Facts", viser.Icon.LIST_DETAILS):
+            self.panels += [facts.FactsPanel(self), polar.PolarPanel(self), metrics.MetricsPanel(self)]
         if self.store is not None and self.job_runner is not None and self.session is not None:
             self._build_session_tabs(tabs, self.session, self.store, self.job_runner, sessions_root, restart)
         if self.state is not None:

@@ -8,6 +8,7 @@ import logging
 import viser
 
 from core.errors import DataError
+from radarviz.panels.views import DEFAULT_RANGE_M, topdown_camera
 from radarviz.webguard import (
     Guard,
     check_bind,
@@ -24,7 +25,7 @@ __all__ = ["TOPDOWN_CAMERA", "choose_token", "open_server", "page_url", "show_pr
 log = logging.getLogger("radarviz.app")
 
 # (position, look_at, up): straight down from 140 m, the front (+x) facing up on the screen
-TOPDOWN_CAMERA = ((-0.5, 0.0, 140.0), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+TOPDOWN_CAMERA = topdown_camera(DEFAULT_RANGE_M)
 
 
 def choose_token(token: str | bool, host: str) -> str | None:

@@ -18,9 +18,9 @@ __all__ = ["Layer"]
 
 class Layer:
     name: str = "layer"  # scene root /name
-    title: str = "Layer"  # GUI folder title; the checkbox is "Show <title>"
+    title: str = "Layer"  # GUI folder title; the checkbox is "Show <title>" (same spelling)
     color_modes: tuple[str, ...] = ()
-    default_visible: bool = True
+    default_visible: bool = False  # the default view: radar points, label boxes, predictions, RDM, ego
     default_opacity: float = 1.0
     on_ground: bool = False  # a raster: drawn through app.ground (one composited texture)
 
@@ -34,7 +34,7 @@ class Layer:
         self.root = self.scene.add_frame(f"/{self.name}", show_axes=False, visible=visible)
         gui = app.server.gui
         with gui.add_folder(self.title, expand_by_default=False):
-            self.gui_visible = gui.add_checkbox(f"Show {self.title.lower()}", visible)
+            self.gui_visible = gui.add_checkbox(f"Show {self.title}", visible)
             self.gui_color = (gui.add_dropdown("Colour by", self.color_modes,
                                                initial_value=color or self.color_modes[0])
                               if self.color_modes else None)

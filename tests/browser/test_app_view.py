@@ -1,4 +1,4 @@
-"""Issue 7 in a real browser: thresholds, p_occ, layer toggles, scrubbing, the default screenshot."""
+"""The app in a real browser: thresholds, p_occ, layer toggles, scrubbing, the default screenshot."""
 
 import re
 import time
@@ -58,8 +58,9 @@ def test_p_occ_moves_the_rdm_line_without_rerunning_the_network(page, app):
 def test_toggling_each_layer_hides_it(page, app):
     open_tab(page, "Layers")
     for layer in app.layers:
-        page.get_by_text(layer.title, exact=True).first.click()  # open its folder
-        box = page.get_by_label(f"Show {layer.title.lower()}")
+        # open its folder (in the tab: the legend above the tabs may show the same title)
+        page.get_by_text(layer.title, exact=True).last.click()
+        box = page.get_by_label(f"Show {layer.title}")
         was = layer.visible
         box.click()
         deadline = time.monotonic() + 10
@@ -107,7 +108,7 @@ def test_scrubbing_twenty_frames_leaves_no_stale_boxes(page, app):
     visible = [h for h in labels.edges.handles if h.visible]
     assert len(visible) == len(np.unique(labels.edges.colors, axis=0))
     assert sum(len(h.vertices) for h in visible) == 8 * len(expect)
-    assert labels.pool.n_visible == (len(r.labels) if labels.gui_counts.value else 0)
+    assert labels.pool.n_visible == len(labels.text_rows(r))
     pred = app.layer("pred_boxes")
     assert pred.n_drawn == (0 if r.preds is None else len(r.preds))
 
@@ -119,9 +120,9 @@ def test_default_view_screenshot(chromium, app):
     if not real_model:  # never show the test's fake network in the README
         app.set_params(dataclasses.replace(app.params, inference=False))
         app.wait_drawn(lambda r: not r.params.inference)
-    app.set_frame(0)
-    app.wait_drawn(lambda r: r.index == 0)
-    pg = chromium.new_page(viewport={"width": 1280, "height": 860})
+    app.set_frame(100)
+    app.wait_drawn(lambda r: r.index == 100, timeout=120)
+    pg = chromium.new_page(viewport={"width": 1400, "height": 900})
     pg.set_default_timeout(120_000)
     try:
         pg.goto(app.url)

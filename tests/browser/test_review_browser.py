@@ -6,21 +6,16 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "tests" / "app2"))
-
 from browser_util import choose, open_tab, wait_selected  # noqa: E402
 from conftest import wait_marker  # noqa: E402
 
 from core.types import Boxes  # noqa: E402
-from radarviz import session_state  # noqa: E402
+from radarviz.session import create as session_state  # noqa: E402
 from tests.radarviz import fakes  # noqa: E402
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
