@@ -18,11 +18,13 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("radarviz.commands.serve", "open the browser app on a session"),
     "train": ("core.train", "train NVRadarNet (also under torchrun)"),
     "eval": ("core.evaluate", "evaluate a checkpoint and write a report folder"),
+    "sweep": ("radarviz.commands.sweep", "evaluate a checkpoint over a list of values of one parameter"),
     "export": ("core.export", "export a checkpoint to ONNX and INT8"),
     "bench": ("radarviz.commands.bench", "benchmarks: sim, preprocess, model, ingest, app (none: one frame end to end)"),
     "import": ("radarviz.commands.importer", "create a session from a nuScenes folder or a ROS bag"),
     "inspect-bag": ("radarviz.commands.inspect_bag", "list a bag's topics and propose a mapping"),
     "export-labels": ("radarviz.commands.export_labels", "write a session's corrected labels"),
+    "export-demo": ("radarviz.commands.export_demo", "record a session's frames as a demo for a static web server"),
     "session": ("radarviz.commands.session", "create or copy a session folder"),
     "world-stats": ("radarviz.commands.world_stats", "radar statistics of synthetic drives (RCS, clutter, ghosts, cutoffs)"),
 }

@@ -1,0 +1,125 @@
+"""``radarviz sweep``: one parameter over a list of values, evaluated over the whole data.
+
+    radarviz sweep --checkpoint CKPT --data SPEC [--data ...] --param NAME --values V1,V2,... --out DIR
+                   [--overwrite] [--frames N] [--every K] [--precision fp32|bf16] [--min-score S]
+                   [--cache DIR] [--threads T]
+
+NAME: ``model.score_thresholds.vehicle`` (``.pedestrian``, ``.cyclist``), ``labels.min_radar_points``,
+``labels.filter_range_m``, ``accum.rcs_min_dbsm``, ``accum.window_s``, ``model.p_occ``. CKPT and SPEC
+as ``radarviz eval`` takes them; the frames are chosen the same way (labelled frames, ``--frames``
+per source, ``--every``). Only what the parameter feeds is recomputed (see ``core.sweep.params``); with
+``--cache DIR`` the network pass of a score-threshold or label sweep is stored there and reused by the
+next sweep of the same checkpoint, data and config. DIR receives sweep.json (``radarviz-sweep/1``,
+see ``core.sweep.output``) and sweep.png; at the checkpoint's own value the metrics equal ``radarviz
+eval``'s report.json run on the same data. Progress: ``progress: I/N`` lines on stdout, then
+``sweep: DIR``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from core.errors import DataError
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from core.sweep.params import PARAMS
+
+    p.add_argument("--checkpoint", required=True, metavar="CKPT", help="checkpoint path or 'bundled'")
+    p.add_argument("--data", action="append", required=True, metavar="SPEC",
+                   help="synthetic:urban:seed=101, nuscenes:/path[:scene], rosbag:/path or a session folder (repeat to pool)")
+    p.add_argument("--param", required=True, metavar="NAME", help="one of: " + ", ".join(PARAMS))
+    p.add_argument("--values", required=True, metavar="V1,V2,...", help="comma-separated values")
+    p.add_argument("--out", required=True, metavar="DIR", help="sweep folder to create")
+    p.add_argument("--overwrite", action="store_true", help="replace a sweep folder radarviz wrote")
+    p.add_argument("--frames", type=int, default=None, metavar="N", help="at most N frames per source")
+    p.add_argument("--every", type=int, default=1, metavar="K", help="use every K-th frame")
+    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"), help="network precision")
+    p.add_argument("--min-score", type=float, default=None,
+                   help="score floor of the decoded boxes for AP (default: radarviz eval's)")
+    p.add_argument("--cache", default=None, metavar="DIR",
+                   help="keep the network pass here for later sweeps (score thresholds, label clean-up)")
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+
+
+def _plan(args, sources):
+    plan = []
+    for seq, name in sources:
+        idx = list(range(0, len(seq), args.every))
+        if args.frames is not None:
+            idx = idx[: args.frames]
+        if not idx:
+            raise DataError("the data source has no frames", path=name)
+        plan.append((seq, name, [i for i in idx if seq[i].boxes is not None]))
+    if not any(ix for _, _, ix in plan):
+        raise DataError("none of the selected frames has labels (nothing to sweep over)",
+                        path=", ".join(n for _, n, _ in plan))
+    return plan
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from core.evaluate import DEFAULT_MIN_SCORE, collect_skips, load_model, make_forward, open_data
+    from core.fsio import check_replaceable
+    from core.sweep import best_of, param, parse_values, sweep, sweep_record, value_of, write_sweep_dir
+    from core.sweep.engine import needs_of
+    from core.sweep.store import cache_key, load_cache, save_cache
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    out = Path(args.out)
+    check_replaceable(out, args.overwrite)
+    if args.frames is not None and args.frames < 1:
+        raise DataError(f"--frames must be at least 1, got {args.frames}")
+    if args.every < 1:
+        raise DataError(f"--every must be at least 1, got {args.every}")
+    p = param(args.param)
+    values = parse_values(p, args.values)
+    min_score = DEFAULT_MIN_SCORE if args.min_score is None else float(args.min_score)
+    if not 0.0 < min_score < 1.0:
+        raise DataError(f"--min-score must be in (0, 1), got {min_score}")
+    model, cfg, path = load_model(args.checkpoint)
+    t_start, cpu_start = time.perf_counter(), time.process_time()
+    with collect_skips() as skips:
+        plan = _plan(args, [open_data(d) for d in args.data])
+        forward = make_forward(model, args.precision)
+        res = f"{cfg.grid.size_px}x{cfg.grid.size_px}"
+        info = {"name": f"{path.stem} {res}" + ("" if args.precision == "fp32" else f" {args.precision}"),
+                "checkpoint": str(path), "resolution": res, "backend": "torch", "precision": args.precision,
+                "session": forward.session.name, "data": [n for _, n, _ in plan],
+                "frames": {n: ix for _, n, ix in plan}, "parity": None, "calibration": ""}
+        cache = key = None
+        cached = False
+        if args.cache and p.stage in ("decode", "labels"):
+            key = cache_key(path, info["data"], [ix for _, _, ix in plan], cfg, min_score, args.precision, "torch")
+            cache = load_cache(Path(args.cache), key, needs_of(p))
+            cached = cache is not None
+
+        def progress(i: int, n: int) -> None:
+            print(f"progress: {i}/{n}", flush=True)
+
+        runs, cache = sweep(forward, plan, cfg, args.param, values, min_score=min_score, run_info=info,
+                            cache=cache, progress=progress)
+        if key is not None and cache is not None and not cached:
+            save_cache(Path(args.cache), key, cache)
+    best = best_of(args.param, runs)
+    seconds, cpu = time.perf_counter() - t_start, time.process_time() - cpu_start
+    meta = {"created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "command": " ".join(sys.argv),
+            "stage": p.stage, "seconds": seconds, "cpu_seconds": cpu, "base_pass_cached": cached,
+            "base_pass_seconds": None if cache is None else cache.seconds, "skipped": skips.summary()}
+    record = sweep_record(args.param, values, runs, best, current=value_of(cfg, args.param), meta=meta)
+    write_sweep_dir(out, record, args.overwrite)
+    nf = runs[0]["n_frames"] if runs else 0
+    for r in runs:
+        print(f"{args.param} = {r['value']:g}: {best['metric_name']} {p.metric(r):.4f}")
+    bv = "none" if best["value"] is None else f"{best['value']:g}"
+    print(f"best {args.param} = {bv} ({best['metric_name']} {best['metric']:.4f}); {len(values)} values over "
+          f"{nf} frames in {seconds:.1f} s ({cpu:.1f} s CPU)" + (" (network pass from the cache)" if cached else ""))
+    print(f"sweep: {out}", flush=True)
+    return 0
