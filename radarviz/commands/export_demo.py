@@ -1,0 +1,177 @@
+"""``radarviz export-demo SESSION --frames A:B --output DIR``: a demo that plays from a static web server.
+
+    radarviz export-demo SESSION [--frames A:B] --output DIR [--layers radar,labels,...] [--every K]
+                         [--overwrite]
+
+The app is built on the session without serving a page (``radarviz.app.App`` on an ephemeral
+loopback port, no draw thread): its own layers draw each frame A, A+K, ... < B, and viser's scene
+serializer (``ViserServer.get_scene_serializer``) records the scene messages, with the time between
+frames (the sequence's own frame times, divided by K-thinning's factor only in what is skipped)
+inserted as sleeps. GUI messages are not part of a scene recording, so the legend is drawn into the
+scene itself (a picture beside the BEV, listing the recorded layers' colours).
+
+DIR holds ``recording.viser`` (zstd-compressed msgpack, viser's format), ``viewer.html`` (viser's own
+client build, copied from the installed package), ``index.html`` (opens the viewer in its playback
+mode on the recording: a timeline with play / pause that loops) and ``demo.json`` (what was
+recorded). ``python -m http.server`` in DIR and open http://127.0.0.1:8000/ to watch it.
+
+Size: viser sends point clouds as float16 positions and uint8 colours (about 9 bytes a point), boxes
+as line segments, rasters as PNG; the recording repeats each layer's nodes for every frame.
+``--layers`` leaves out what is not needed (the default records radar points, label boxes,
+predicted boxes, the radial distance map and the ego; rasters such as the free-space target add a
+PNG per frame), and ``--every K`` keeps every K-th frame (played at the same speed, so motion jumps
+K frames at a time).
+
+The folder is written with ``core.fsio.atomic_dir`` (built beside DIR, renamed at the end, with
+radarviz's owned-folder marker); ``--overwrite`` replaces only a folder radarviz wrote.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from core.errors import DataError
+
+__all__ = ["add_arguments", "run", "parse_frames", "export_demo", "DEFAULT_LAYERS"]
+
+DEFAULT_LAYERS = ("radar", "labels", "pred_boxes", "rdm", "ego")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("session", help="session folder (with session.toml)")
+    p.add_argument("--frames", default=None, metavar="A:B", help="frames A..B-1 (default: all)")
+    p.add_argument("--output", required=True, metavar="DIR", help="folder to create")
+    p.add_argument("--layers", default=",".join(DEFAULT_LAYERS), metavar="NAME[,NAME...]",
+                   help="layers to record (the app's layer names; default: %(default)s)")
+    p.add_argument("--every", type=int, default=1, metavar="K", help="record every K-th frame")
+    p.add_argument("--overwrite", action="store_true", help="replace a folder export-demo wrote")
+
+
+def parse_frames(text: str | None, n: int) -> range:
+    """"A:B" -> range(A, B) inside [0, n); None -> every frame. DataError for a bad or empty range."""
+    if text is None:
+        return range(n)
+    a, sep, b = str(text).partition(":")
+    try:
+        lo = int(a) if a.strip() else 0
+        hi = int(b) if b.strip() else n
+    except ValueError:
+        raise DataError(f"--frames {text!r}: expected A:B with integers") from None
+    if not sep or lo < 0 or hi > n or lo >= hi:
+        raise DataError(f"--frames {text!r}: need 0 <= A < B <= {n} (the session has {n} frames)")
+    return range(lo, hi)
+
+
+def _legend_picture(entries: list[tuple[str, tuple[int, int, int]]]) -> np.ndarray:
+    """(H, W, 3) uint8 picture: a colour swatch and a name per entry, white background."""
+    from core.metrics.plots import _plt
+
+    plt = _plt()
+    fig = plt.figure(figsize=(2.6, 0.24 * len(entries) + 0.2), dpi=100)
+    for k, (name, rgb) in enumerate(entries):
+        y = 1 - (k + 0.7) / len(entries)
+        fig.patches.append(plt.Rectangle((0.04, y - 0.03), 0.08, 0.6 / len(entries), transform=fig.transFigure,
+                                         color=np.asarray(rgb) / 255.0))
+        fig.text(0.16, y, name, fontsize=8, va="bottom")
+    fig.canvas.draw()
+    img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    plt.close(fig)
+    return img
+
+
+def _legend_entries(layers: list[str]) -> list[tuple[str, tuple[int, int, int]]]:
+    try:  # the app's one colour language, where it exists
+        from radarviz.colors import CLASS_COLORS, REASON_COLORS, REASON_NAMES
+    except ImportError:
+        from radarviz.layers.colors import CLASS_COLORS, REASON_COLORS, REASON_NAMES
+    from core.types import CLASS_NAMES
+
+    out: list[tuple[str, tuple[int, int, int]]] = []
+    if "labels" in layers:
+        out += [(f"label: {n}", tuple(int(v) for v in REASON_COLORS[k])) for k, n in enumerate(REASON_NAMES)
+                if n != "invalid"]
+    if "pred_boxes" in layers:
+        out += [(f"predicted {c}", tuple(int(v) for v in CLASS_COLORS[k])) for k, c in enumerate(CLASS_NAMES)]
+    return out
+
+
+def export_demo(session_dir: str | Path, out: str | Path, frames: str | None = None,
+                layers: tuple[str, ...] = DEFAULT_LAYERS, every: int = 1, overwrite: bool = False) -> dict:
+    """Write the demo folder (see the module docstring); returns what demo.json says."""
+    import viser
+
+    from core.fsio import atomic_dir, check_replaceable
+    from radarviz.app import App
+    from radarviz.session import Session
+
+    out = Path(out)
+    check_replaceable(out, overwrite)
+    if every < 1:
+        raise DataError(f"--every must be at least 1, got {every}")
+    session = Session.load(session_dir)
+    t0 = time.perf_counter()
+    app = App(session, host="127.0.0.1", port=0, token=False)
+    try:
+        if app.pipeline is None:
+            raise DataError(f"cannot be shown: {app.problem}", path=session_dir)
+        names = [layer.name for layer in app.layers]
+        unknown = [n for n in layers if n not in names]
+        if unknown or not layers:
+            raise DataError(f"--layers: {unknown or 'none given'} not among the app's layers {names}")
+        idx = list(parse_frames(frames, len(app.pipeline)))[::every]
+        for layer in app.layers:
+            layer.gui_visible.value = layer.name in layers
+        entries = _legend_entries(list(layers))
+        if entries:
+            pic = _legend_picture(entries)
+            h, w = pic.shape[:2]
+            extent = app.params.config.grid.extent_m
+            width_m = 0.3 * extent
+            # beside the BEV's top-left corner (rig frame: +x forward is up on the top-down view)
+            app.server.scene.add_image("/legend", pic, render_width=width_m, render_height=width_m * h / w,
+                                       format="png", position=(extent * 0.8, extent * 1.2, 0.05))
+        times = np.asarray(app.sequence.times, np.float64)
+        serializer = app.server.get_scene_serializer()
+        for k, i in enumerate(idx):
+            app.draw(i, app.params)
+            nxt = idx[k + 1] if k + 1 < len(idx) else None
+            dt = float(times[nxt] - times[i]) if nxt is not None else float(np.median(np.diff(times)) if len(times) > 1 else 0.1)
+            serializer.insert_sleep(max(dt, 0.0))
+        data = serializer.serialize()
+    finally:
+        app.stop()
+    client = Path(viser.__file__).parent / "client" / "build" / "index.html"
+    if not client.is_file():
+        raise DataError("viser's client build is missing from the installed package", path=client)
+    record = {"format": "radarviz-demo/1", "session": str(session_dir), "frames": idx, "layers": list(layers),
+              "viser": viser.__version__, "recording_bytes": len(data), "seconds": time.perf_counter() - t0}
+    with atomic_dir(out, overwrite, kind="demo") as tmp:
+        (tmp / "recording.viser").write_bytes(data)
+        shutil.copyfile(client, tmp / "viewer.html")
+        (tmp / "index.html").write_text(_INDEX)
+        (tmp / "demo.json").write_text(json.dumps(record, indent=1) + "\n")
+    record["folder_bytes"] = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
+    return record
+
+
+_INDEX = """<!doctype html>
+<html><head><meta charset="utf-8"><title>radarviz demo</title>
+<meta http-equiv="refresh" content="0; url=viewer.html?playbackPath=recording.viser">
+</head><body><p><a href="viewer.html?playbackPath=recording.viser">Open the radarviz demo</a>
+(needs a web server: <code>python -m http.server</code> in this folder).</p></body></html>
+"""
+
+
+def run(args: argparse.Namespace) -> int:
+    layers = tuple(x.strip() for x in str(args.layers).split(",") if x.strip())
+    r = export_demo(args.session, args.output, args.frames, layers, args.every, args.overwrite)
+    print(f"recorded {len(r['frames'])} frames ({', '.join(r['layers'])}) in {r['seconds']:.1f} s: "
+          f"{r['folder_bytes'] / 1e6:.1f} MB in {args.output} (recording {r['recording_bytes'] / 1e6:.1f} MB)")
+    print(f"demo: {args.output}")
+    return 0

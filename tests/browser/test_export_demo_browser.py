@@ -1,0 +1,79 @@
+"""radarviz export-demo: the folder served by ``python -m http.server`` on a free 127.0.0.1 port loads
+in chromium and plays by itself (viser's playback timeline moves without any input)."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from core.fsio import OWNED_MARKER
+from radarviz.cli import main as cli
+
+ROOT = Path(__file__).resolve().parents[2]
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def demo_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "demo"
+    assert cli(["export-demo", str(ROOT / "sessions" / "demo"), "--frames", "0:4", "--output", str(out)]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def static_server(demo_dir):
+    port = _free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "http.server", str(port), "--bind", "127.0.0.1"],
+                            cwd=demo_dir, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                time.sleep(0.2)
+        yield f"http://127.0.0.1:{port}/"
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def test_folder_holds_the_client_and_the_recording(demo_dir):
+    names = {p.name for p in demo_dir.iterdir()}
+    assert {"index.html", "viewer.html", "recording.viser", "demo.json", OWNED_MARKER} <= names
+    meta = json.loads((demo_dir / "demo.json").read_text())
+    assert meta["frames"] == [0, 1, 2, 3] and "pred_boxes" in meta["layers"]
+    assert (demo_dir / "recording.viser").stat().st_size == meta["recording_bytes"] > 0
+
+
+def test_plays_from_a_static_server(chromium, static_server):
+    page = chromium.new_page(viewport={"width": 1000, "height": 700})
+    page.set_default_timeout(120_000)
+    try:
+        page.goto(static_server)  # index.html forwards to the viewer in playback mode
+        page.wait_for_url("**/viewer.html?playbackPath=recording.viser")
+        slider = page.get_by_role("slider").first
+        slider.wait_for()
+        seen = set()
+        deadline = time.monotonic() + 60
+        while len(seen) < 3 and time.monotonic() < deadline:
+            seen.add(slider.get_attribute("aria-valuenow"))
+            time.sleep(0.1)
+        assert len(seen) >= 3, f"the playback timeline did not move by itself: {seen}"
+        assert float(slider.get_attribute("aria-valuemax")) > 0  # a recording with a duration
+    finally:
+        page.close()
