@@ -148,7 +148,7 @@ class App:
             client.add_notification("Session data missing", message, color="red", auto_close_seconds=None)
 
     def _build(self) -> None:
-        from radarviz.panels import facts, metrics, model, polar, thresholds, timeline, views
+        from radarviz.panels import evidence, facts, metrics, model, polar, sweep, thresholds, timeline, views
 
         gui = self.server.gui
         self.timeline = timeline.TimelinePanel(self)
@@ -163,6 +163,9 @@ class App:
                 self.layers.append(cls(self))
         with tabs.add_tab("Thresholds", viser.Icon.ADJUSTMENTS):
             self.panels.append(thresholds.ThresholdsPanel(self))
+            self.panels.append(evidence.EvidencePanel(self))
+        with tabs.add_tab("Sweep", viser.Icon.CHART_LINE):
+            self.panels.append(sweep.SweepPanel(self))
         with tabs.add_tab("Model", viser.Icon.CPU):
             self.panels.append(model.ModelPanel(self))
         with tabs.add_tab("Facts", viser.Icon.LIST_DETAILS):

@@ -31,7 +31,8 @@ from core.errors import DataError
 from core.sweep.params import Param, config_with, param, value_of
 from core.types import Boxes, Sequence
 
-__all__ = ["Plan", "FrameCache", "Cancelled", "base_pass", "sweep", "best_of", "labels_from"]
+__all__ = ["Plan", "FrameCache", "Cancelled", "base_pass", "base_key", "needs_of", "sweep", "best_of",
+           "labels_from"]
 
 Plan = list[tuple[Sequence, str, list[int]]]
 """(sequence, source name, labelled frame indices) per data source, as ``radarviz eval`` plans them."""
@@ -122,6 +123,17 @@ def _evaluate_pass(forward: Callable, plan: Plan, cfg: Config, min_score: float,
     return cache
 
 
+def base_key(cfg: Config) -> Config:
+    """The config a base pass depends on: ``cfg`` with the score thresholds and ``model.p_occ`` set to
+    their defaults (the cached boxes are decoded at the score floor; p_occ only moves the RDM)."""
+    import dataclasses
+
+    from core.config import ModelConfig
+
+    d = ModelConfig()
+    return cfg.replace(model=dataclasses.replace(cfg.model, score_thresholds=d.score_thresholds, p_occ=d.p_occ))
+
+
 def needs_of(p: Param) -> frozenset[str]:
     return frozenset({"rdm": {"p_occ"}, "labels": {"points"}}.get(p.stage, set()))
 
@@ -161,7 +173,12 @@ def _value_result(cache: FrameCache, cfg: Config, p: Param) -> dict:
         fs = FreespaceEvaluator(cfg.eval, grid=cfg.grid.scaled(2))
         for po, t in zip(cache.p_occ, cache.targets):
             fs.process(po, t)
-        return {"detection": cache.detection, "freespace": fs.evaluate()}
+        # detection from the cached boxes at this config's thresholds: the cache itself never depends
+        # on the score thresholds or p_occ, so one base pass serves every operating point
+        det = DetectionEvaluator(cfg.eval, score_thresholds=tuple(cfg.model.score_thresholds))
+        for pr, g in zip(cache.preds, cache.gts):
+            det.process(pr, g)
+        return {"detection": det.evaluate(), "freespace": fs.evaluate()}
     if p.stage == "labels":
         det = DetectionEvaluator(cfg.eval, score_thresholds=tuple(cfg.model.score_thresholds))
         kept = total = 0
@@ -183,7 +200,7 @@ def sweep(forward: Callable, plan: Plan, cfg: Config, name: str, values: list, *
 
     forward: x (1,5,H,W) tensor -> logits dict (``core.evaluate.make_forward``). run_info: the keys
     every run dict starts from (name, checkpoint, ...). cache: a base pass made earlier with the same
-    ``cfg`` and data (reused as is). progress(done, total) counts frames of network passes and values.
+    ``base_key(cfg)`` and data (reused as is). progress(done, total) counts frames of network passes and values.
     """
     p = param(name)
     info = dict(run_info or {})

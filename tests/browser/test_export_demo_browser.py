@@ -66,14 +66,19 @@ def test_plays_from_a_static_server(chromium, static_server):
     try:
         page.goto(static_server)  # index.html forwards to the viewer in playback mode
         page.wait_for_url("**/viewer.html?playbackPath=recording.viser")
-        slider = page.get_by_role("slider").first
-        slider.wait_for()
-        seen = set()
-        deadline = time.monotonic() + 60
-        while len(seen) < 3 and time.monotonic() < deadline:
-            seen.add(slider.get_attribute("aria-valuenow"))
-            time.sleep(0.1)
+        # watch the timeline inside the page (one round trip; the renderer is busy with software WebGL, and
+        # the playback bar is re-rendered as the recording loops, so a locator may miss it)
+        seen = page.evaluate("""() => new Promise(done => {
+            const seen = new Set(), t0 = performance.now();
+            const tick = () => {
+                const el = document.querySelector('[role=slider]');
+                if (el) seen.add(el.getAttribute('aria-valuenow'));
+                if (seen.size >= 3 || performance.now() - t0 > 120000) done(Array.from(seen));
+                else setTimeout(tick, 50);
+            };
+            tick();
+        })""")
         assert len(seen) >= 3, f"the playback timeline did not move by itself: {seen}"
-        assert float(slider.get_attribute("aria-valuemax")) > 0  # a recording with a duration
+        assert max(float(v) for v in seen) > 0  # a recording with a duration, played forward
     finally:
         page.close()

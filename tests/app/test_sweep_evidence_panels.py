@@ -1,0 +1,99 @@
+"""The sweep and evidence panels on the app with a small fake world: the RCS marker follows the cutoff,
+a sweep runs in the background with progress, "Apply best" moves the thresholds slider and the
+frame is redrawn at the new value; a cached base pass is reused; cancel stops a sweep."""
+
+import dataclasses
+import threading
+
+import pytest
+import torch
+from fakes import FakeRunner, make_fake_sequence
+
+from radarviz.app import App
+from radarviz.panels.evidence import EvidencePanel
+from radarviz.panels.sweep import SweepPanel, slider_for
+
+
+def _fake_forward_factory(calls):
+    def factory(params):
+        def forward(x):  # (1,5,H,W) -> logits: vehicle where detections with high RCS are
+            calls.append(1)
+            rcs = torch.nn.functional.avg_pool2d(x[:, 2:3], 4)  # (1,1,H/4,W/4)
+            cls = torch.zeros((1, 4) + rcs.shape[2:])
+            cls[:, 1] = 40.0 * rcs[:, 0] - 2.0
+            h2 = x.shape[2] // 2
+            return {"cls": cls, "reg": torch.zeros((1, 6) + rcs.shape[2:]),
+                    "occ": torch.stack([torch.zeros(1, h2, h2), torch.nn.functional.avg_pool2d(x[:, 0:1], 2)[:, 0]], 1)}
+        return forward
+    return factory
+
+
+@pytest.fixture(scope="module")
+def app():
+    a = App(None, port=0, sequence=make_fake_sequence(n_frames=4), runner_factory=FakeRunner)
+    a.set_params(dataclasses.replace(a.params, checkpoint="fake.pt", inference=True))
+    a.start()
+    a.wait_drawn(lambda r: r.net is not None, timeout=120)
+    yield a
+    a.stop()
+
+
+def _panel(app, cls):
+    return next(p for p in app.panels if isinstance(p, cls))
+
+
+def test_rcs_marker_follows_the_cutoff(app):
+    ev = _panel(app, EvidencePanel)
+    before = None
+    for cut in (-40.0, -20.0):
+        app.update_config("accum", rcs_min_dbsm=cut)
+        app.wait_drawn(lambda r, cut=cut: r.params.config.accum.rcs_min_dbsm == cut, timeout=60)
+        assert ev.markers["rcs"] == cut
+        assert ev.gui_rcs.figure.layout.shapes[0].x0 == cut
+        removed = ev.evidence["rcs"]["removed"]
+        assert before is None or removed > before  # the fake world has detections between -40 and -20
+        before = removed
+    assert "removes" in ev.gui_rcs_text.content and "inside labels" in ev.gui_rcs_text.content
+    assert ev.evidence["count"]["within"] > 0 and "p_occ" in ev.markers
+
+
+def test_sweep_apply_best_moves_the_slider(app):
+    panel = _panel(app, SweepPanel)
+    calls = []
+    panel._forward_factory = _fake_forward_factory(calls)
+    name = "model.score_thresholds.vehicle"
+    t = panel.start(name, "0.2,0.6,0.9")
+    t.join(timeout=300)
+    assert not t.is_alive() and panel.record is not None, panel.gui_status.content
+    n_frames = len(calls)
+    assert n_frames == sum(1 for i in range(len(app.sequence)) if app.sequence[i].boxes is not None)
+    best = panel.record["best"]["value"]
+    assert best in (0.2, 0.6, 0.9) and not panel.gui_apply.disabled and panel.gui_plot.visible
+    panel.apply_best()
+    assert slider_for(app, name).value == pytest.approx(best)
+    r = app.wait_drawn(lambda r: r.params.config.model.score_thresholds[0] == pytest.approx(best), timeout=60)
+    assert r.preds is not None
+    # another class at the same config: the cached base pass, no network
+    t = panel.start("model.score_thresholds.cyclist", "0.3,0.5")
+    t.join(timeout=300)
+    assert panel.record["param"] == "model.score_thresholds.cyclist" and len(calls) == n_frames
+
+
+def test_cancel_stops_a_sweep(app):
+    panel = _panel(app, SweepPanel)
+    gate = threading.Event()
+    real = _fake_forward_factory([])
+
+    def slow_factory(params):
+        fwd = real(params)
+
+        def f(x):
+            gate.wait(30)
+            return fwd(x)
+        return f
+    panel._forward_factory = slow_factory
+    t = panel.start("accum.window_s", "0.2,0.4")
+    panel._cancel.set()
+    gate.set()
+    t.join(timeout=300)
+    assert panel.gui_status.content == "sweep cancelled" and not panel.gui_run.disabled
