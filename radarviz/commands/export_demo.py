@@ -1,14 +1,15 @@
 """``radarviz export-demo SESSION --frames A:B --output DIR``: a demo that plays from a static web server.
 
     radarviz export-demo SESSION [--frames A:B] --output DIR [--layers radar,labels,...] [--every K]
-                         [--overwrite]
+                         [--seconds-per-frame S] [--overwrite]
 
 The app is built on the session without serving a page (``radarviz.app.App`` on an ephemeral
 loopback port, no draw thread): its own layers draw each frame A, A+K, ... < B, and viser's scene
-serializer (``ViserServer.get_scene_serializer``) records the scene messages, with the time between
-frames (the sequence's own frame times, divided by K-thinning's factor only in what is skipped)
-inserted as sleeps. GUI messages are not part of a scene recording, so the legend is drawn into the
-scene itself (a picture beside the BEV, listing the recorded layers' colours).
+serializer (``ViserServer.get_scene_serializer``) records the scene messages, with the time from each
+recorded frame to the next (the sequence's own frame times) inserted as sleeps; ``--seconds-per-frame``
+plays each frame for a fixed time instead (a slow renderer, e.g. software WebGL, needs more than the
+0.1 s of a frame to draw one). GUI messages are not part of a scene recording, so the legend is drawn
+into the scene itself (a picture beside the BEV, listing the recorded layers' colours).
 
 DIR holds ``recording.viser`` (zstd-compressed msgpack, viser's format), ``viewer.html`` (viser's own
 client build, copied from the installed package), ``index.html`` (opens the viewer in its playback
@@ -50,6 +51,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--layers", default=",".join(DEFAULT_LAYERS), metavar="NAME[,NAME...]",
                    help="layers to record (the app's layer names; default: %(default)s)")
     p.add_argument("--every", type=int, default=1, metavar="K", help="record every K-th frame")
+    p.add_argument("--seconds-per-frame", type=float, default=None, metavar="S",
+                   help="playback time of each recorded frame (default: the sequence's own frame times)")
     p.add_argument("--overwrite", action="store_true", help="replace a folder export-demo wrote")
 
 
@@ -102,7 +105,8 @@ def _legend_entries(layers: list[str]) -> list[tuple[str, tuple[int, int, int]]]
 
 
 def export_demo(session_dir: str | Path, out: str | Path, frames: str | None = None,
-                layers: tuple[str, ...] = DEFAULT_LAYERS, every: int = 1, overwrite: bool = False) -> dict:
+                layers: tuple[str, ...] = DEFAULT_LAYERS, every: int = 1, overwrite: bool = False,
+                seconds_per_frame: float | None = None) -> dict:
     """Write the demo folder (see the module docstring); returns what demo.json says."""
     import viser
 
@@ -114,6 +118,8 @@ def export_demo(session_dir: str | Path, out: str | Path, frames: str | None = N
     check_replaceable(out, overwrite)
     if every < 1:
         raise DataError(f"--every must be at least 1, got {every}")
+    if seconds_per_frame is not None and not (0.0 < seconds_per_frame <= 3600.0):
+        raise DataError(f"--seconds-per-frame must be in (0, 3600], got {seconds_per_frame}")
     session = Session.load(session_dir)
     t0 = time.perf_counter()
     app = App(session, host="127.0.0.1", port=0, token=False)
@@ -142,7 +148,7 @@ def export_demo(session_dir: str | Path, out: str | Path, frames: str | None = N
             app.draw(i, app.params)
             nxt = idx[k + 1] if k + 1 < len(idx) else None
             dt = float(times[nxt] - times[i]) if nxt is not None else float(np.median(np.diff(times)) if len(times) > 1 else 0.1)
-            serializer.insert_sleep(max(dt, 0.0))
+            serializer.insert_sleep(max(dt, 0.0) if seconds_per_frame is None else float(seconds_per_frame))
         data = serializer.serialize()
     finally:
         app.stop()
@@ -170,7 +176,8 @@ _INDEX = """<!doctype html>
 
 def run(args: argparse.Namespace) -> int:
     layers = tuple(x.strip() for x in str(args.layers).split(",") if x.strip())
-    r = export_demo(args.session, args.output, args.frames, layers, args.every, args.overwrite)
+    r = export_demo(args.session, args.output, args.frames, layers, args.every, args.overwrite,
+                    args.seconds_per_frame)
     print(f"recorded {len(r['frames'])} frames ({', '.join(r['layers'])}) in {r['seconds']:.1f} s: "
           f"{r['folder_bytes'] / 1e6:.1f} MB in {args.output} (recording {r['recording_bytes'] / 1e6:.1f} MB)")
     print(f"demo: {args.output}")

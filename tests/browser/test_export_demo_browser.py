@@ -29,7 +29,8 @@ def _free_port() -> int:
 @pytest.fixture(scope="module")
 def demo_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo") / "demo"
-    assert cli(["export-demo", str(ROOT / "sessions" / "demo"), "--frames", "0:4", "--output", str(out)]) == 0
+    assert cli(["export-demo", str(ROOT / "sessions" / "demo"), "--frames", "0:4", "--output", str(out),
+                "--seconds-per-frame", "10"]) == 0  # 40 s: a software-WebGL renderer is slower than 0.1 s a frame
     return out
 
 
