@@ -19,7 +19,8 @@ from core.types import CLASS_NAMES
 from radarviz.cli import main as cli
 
 N_FRAMES = 2
-CFG = Config(grid=Grid(size_px=64, extent_m=32.0), model=ModelConfig(width=0.125, input_size=64))
+CFG = Config(grid=Grid(size_px=64, extent_m=32.0),
+             model=ModelConfig(width=0.125, input_size=64, score_thresholds=(0.1, 0.1, 0.1)))
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +72,7 @@ def _sweep(tmp_path, ckpt, name, values, *extra):
 
 
 @pytest.mark.parametrize("name,values,own", [
-    ("model.score_thresholds.vehicle", "0.2,0.5,0.3", 0.5),
+    ("model.score_thresholds.vehicle", "0.07,0.1,0.3", 0.1),
     ("labels.min_radar_points", "0,4,9", 4),
     ("model.p_occ", "0.3,0.5", 0.5),
     ("accum.rcs_min_dbsm", "-40,-5", -40.0),
