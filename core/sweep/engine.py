@@ -19,6 +19,7 @@ same network session, same evaluators, same frame order).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -126,8 +127,6 @@ def _evaluate_pass(forward: Callable, plan: Plan, cfg: Config, min_score: float,
 def base_key(cfg: Config) -> Config:
     """The config a base pass depends on: ``cfg`` with the score thresholds and ``model.p_occ`` set to
     their defaults (the cached boxes are decoded at the score floor; p_occ only moves the RDM)."""
-    import dataclasses
-
     from core.config import ModelConfig
 
     d = ModelConfig()
@@ -165,10 +164,16 @@ def _value_result(cache: FrameCache, cfg: Config, p: Param) -> dict:
     from core.metrics.freespace import FreespaceEvaluator
 
     if p.stage == "decode":
-        det = DetectionEvaluator(cfg.eval, score_thresholds=tuple(cfg.model.score_thresholds))
+        # AP and the PR curves use every prediction above the floor, so they are the base pass's; only
+        # the operating-point tables change, and those match at fscore_match_m alone
+        only_f = dataclasses.replace(cfg.eval, match_thresholds_m=(cfg.eval.fscore_match_m,))
+        det = DetectionEvaluator(only_f, score_thresholds=tuple(cfg.model.score_thresholds))
         for pr, g in zip(cache.preds, cache.gts):
             det.process(pr, g)
-        return {"detection": det.evaluate(), "freespace": cache.freespace}
+        op = det.evaluate()
+        detection = dict(cache.detection or {})
+        detection.update({k: op[k] for k in ("fscore", "precision", "recall", "counts")})
+        return {"detection": detection, "freespace": cache.freespace}
     if p.stage == "rdm":
         fs = FreespaceEvaluator(cfg.eval, grid=cfg.grid.scaled(2))
         for po, t in zip(cache.p_occ, cache.targets):

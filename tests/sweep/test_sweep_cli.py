@@ -115,7 +115,7 @@ def test_values_change_what_they_feed(ckpt, drive):
     assert all(r["labels"]["kept"] + r["labels"]["dropped"] == r["labels"]["total"] for r in runs)
     runs, _ = sweep(fwd, plan, cfg, "model.p_occ", [0.05, 0.95], min_score=0.05)
     assert runs[0]["freespace"]["rdm_mae"] != runs[1]["freespace"]["rdm_mae"]
-    assert runs[0]["detection"] == runs[1]["detection"]
+    assert json.dumps(runs[0]["detection"]) == json.dumps(runs[1]["detection"])  # NaN != NaN in a dict compare
 
 
 def _plan(seq, n=N_FRAMES):
