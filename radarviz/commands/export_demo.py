@@ -13,7 +13,7 @@ into the scene itself (a picture beside the BEV, listing the recorded layers' co
 
 DIR holds ``recording.viser`` (zstd-compressed msgpack, viser's format), ``viewer.html`` (viser's own
 client build, copied from the installed package), ``index.html`` (opens the viewer in its playback
-mode on the recording: a timeline with play / pause that loops) and ``demo.json`` (what was
+mode on the recording, from the app's top-down camera: a timeline with play / pause that loops) and ``demo.json`` (what was
 recorded). ``python -m http.server`` in DIR and open http://127.0.0.1:8000/ to watch it.
 
 Size: viser sends point clouds as float16 positions and uint8 colours (about 9 bytes a point), boxes
@@ -160,16 +160,28 @@ def export_demo(session_dir: str | Path, out: str | Path, frames: str | None = N
     with atomic_dir(out, overwrite, kind="demo") as tmp:
         (tmp / "recording.viser").write_bytes(data)
         shutil.copyfile(client, tmp / "viewer.html")
-        (tmp / "index.html").write_text(_INDEX)
+        (tmp / "index.html").write_text(_index_html())
         (tmp / "demo.json").write_text(json.dumps(record, indent=1) + "\n")
     record["folder_bytes"] = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
     return record
 
 
-_INDEX = """<!doctype html>
+def _viewer_url() -> str:
+    """viewer.html in playback mode on the recording, with the app's top-down camera as the start view
+    (the camera is not part of a scene recording; viser's client reads it from these URL parameters)."""
+    from radarviz.app import TOPDOWN_CAMERA
+
+    pos, look, up = (",".join(f"{v:g}" for v in vec) for vec in TOPDOWN_CAMERA)
+    return (f"viewer.html?playbackPath=recording.viser&initialCameraPosition={pos}"
+            f"&initialCameraLookAt={look}&initialCameraUp={up}")
+
+
+def _index_html() -> str:
+    url = _viewer_url()
+    return f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>radarviz demo</title>
-<meta http-equiv="refresh" content="0; url=viewer.html?playbackPath=recording.viser">
-</head><body><p><a href="viewer.html?playbackPath=recording.viser">Open the radarviz demo</a>
+<meta http-equiv="refresh" content="0; url={url}">
+</head><body><p><a href="{url}">Open the radarviz demo</a>
 (needs a web server: <code>python -m http.server</code> in this folder).</p></body></html>
 """
 

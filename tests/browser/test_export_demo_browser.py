@@ -66,7 +66,7 @@ def test_plays_from_a_static_server(chromium, static_server):
     page.set_default_timeout(120_000)
     try:
         page.goto(static_server)  # index.html forwards to the viewer in playback mode
-        page.wait_for_url("**/viewer.html?playbackPath=recording.viser")
+        page.wait_for_url("**/viewer.html?playbackPath=recording.viser&initialCamera**")
         # watch the timeline inside the page (one round trip; the renderer is busy with software WebGL, and
         # the playback bar is re-rendered as the recording loops, so a locator may miss it)
         seen = page.evaluate("""() => new Promise(done => {
