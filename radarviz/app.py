@@ -139,7 +139,7 @@ class App:
 
     # -- construction --------------------------------------------------------------------------
     def _build(self, sessions_root: str | Path | None, restart: Restart | None) -> None:
-        from radarviz.panels import facts, legend, metrics, polar, views
+        from radarviz.panels import evidence, facts, legend, metrics, polar, sweep, views
 
         gui = self.server.gui
         self.timeline = TimelinePanel(self)
@@ -157,6 +157,9 @@ class App:
         self.legend.hook_layers()
         with tabs.add_tab("Thresholds", viser.Icon.ADJUSTMENTS):
             self.thresholds_panel = ThresholdsPanel(self)
+            self.panels.append(evidence.EvidencePanel(self))
+        with tabs.add_tab("Sweep", viser.Icon.CHART_LINE):
+            self.panels.append(sweep.SweepPanel(self))
         with tabs.add_tab("Model", viser.Icon.CPU):
             self.model_panel = ModelPanel(self)
         self.panels += [self.thresholds_panel, self.model_panel]

@@ -3,7 +3,7 @@ the free / occupied split, per-class score thresholds; reset to the paper's defa
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from core.config import Config
 from core.types import CLASS_NAMES
@@ -45,6 +45,16 @@ class ThresholdsPanel:
         for s in self.gui_scores:
             s.on_update(scores)
         self.gui_reset.on_click(lambda _e: self.reset())
+
+    def slider(self, name: str) -> Any | None:
+        """The slider of config parameter ``name`` ("accum.rcs_min_dbsm", "model.score_thresholds.vehicle",
+        ...), or None for a parameter without one."""
+        if name.startswith("model.score_thresholds."):
+            cls = name.rsplit(".", 1)[1]
+            return self.gui_scores[CLASS_NAMES.index(cls)] if cls in CLASS_NAMES else None
+        return {"accum.rcs_min_dbsm": self.gui_rcs, "accum.window_s": self.gui_window,
+                "labels.min_radar_points": self.gui_min_det, "labels.filter_range_m": self.gui_range,
+                "model.p_occ": self.gui_p_occ}.get(name)
 
     def reset(self) -> None:
         """Paper values (core.config defaults); each assignment goes through its slider callback."""
