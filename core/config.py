@@ -351,6 +351,8 @@ class ModelConfig(_Section):
     score_thresholds: tuple[float, float, float] = _f((0.5, 0.5, 0.5), **_PROB)  # decode: per class probability
     p_occ: float = _f(0.5, **_PROB)  # RDM threshold on the occupancy probability
     free_split: tuple[float, float] = _f((0.35, 0.65), **_PROB, order="<=")  # paper: free < 0.35, occupied > 0.65
+    peak_kernel: int = _f(1, choices=(1, 3, 5), why="1 = every pixel above its threshold is a box (paper); "
+                          "3 or 5 = only local maxima of that window (for train.positives = 'dense')")
 
 
 _SEED = dict(ge=0, le=2**32 - 1)
@@ -370,6 +372,8 @@ class TrainConfig(_Section):
     hard_negative_ratio: int = _f(100, ge=0, le=10**6)  # background pixels kept per positive
     min_hard_negatives: int = _f(256, ge=0, le=10**9)
     task_weighting: Literal["uncertainty", "paper", "fixed"] = "uncertainty"
+    # detection target: OneNet single positive per object (paper) or a Gaussian splat with focal loss
+    positives: Literal["single", "dense"] = "single"
     precision: Literal["bf16", "fp32"] = "bf16"
     channels_last: bool = True
     workers: int = _f(2, ge=0, le=256)  # DataLoader worker processes

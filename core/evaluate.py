@@ -166,7 +166,7 @@ def evaluate_frames(forward: Callable, frames: Iterable[PreparedFrame], cfg: Con
     n = 0
     for f in frames:
         out = forward(torch.from_numpy(f.x)[None])
-        preds = decode(out, cfg.grid, floor)[0]
+        preds = decode(out, cfg.grid, floor, peak_kernel=cfg.model.peak_kernel)[0]
         p_occ = torch.softmax(out["occ"].float(), dim=1)[0, 1].numpy()
         det.process(preds, f.gts)
         fs.process(p_occ, f.target)

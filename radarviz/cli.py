@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "export-labels": ("radarviz.commands.export_labels", "write a session's corrected labels"),
     "session": ("radarviz.commands.session", "create or copy a session folder"),
     "world-stats": ("radarviz.commands.world_stats", "radar statistics of synthetic drives (RCS, clutter, ghosts, cutoffs)"),
+    "ablate": ("radarviz.commands.ablate", "train and evaluate variants of the paper's design choices over seeds"),
 }
 
 

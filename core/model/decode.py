@@ -3,6 +3,8 @@
 No NMS or clustering (paper III-G): training makes one pixel per object fire. Boxes are read straight
 from the regression head at that pixel: centre = pixel centre + (dx, dy), width / length = exp of the
 log sizes, yaw = atan2(sin, cos), height from a per-class default, score = the class probability.
+``peak_kernel`` k > 1 (``ModelConfig.peak_kernel``, for a model trained with dense Gaussian targets)
+keeps only the pixels whose probability is the maximum of their k x k window in that class channel.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from typing import Sequence as Seq
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from core.config import Grid, ModelConfig
 from core.errors import DataError
@@ -32,18 +35,24 @@ def head_grid_for(grid: Grid, head_px: int) -> Grid:
 
 @torch.no_grad()
 def decode(outputs: dict[str, torch.Tensor], grid: Grid, thresholds: Seq[float] | ModelConfig | None = None,
-           *, max_boxes: int = 2000) -> list[Boxes]:
+           *, max_boxes: int = 2000, peak_kernel: int | None = None) -> list[Boxes]:
     """Boxes per batch item from the logits of :class:`core.model.NVRadarNet`.
 
     grid: the input grid (or the head grid); thresholds: one probability per class (vehicle,
     pedestrian, cyclist), a ModelConfig (its ``score_thresholds``), or None for the defaults.
     A pixel may give one box per class whose threshold it passes. At most ``max_boxes`` per item
-    (highest scores) so an untrained net cannot flood the caller.
+    (highest scores) so an untrained net cannot flood the caller. peak_kernel: see the module
+    docstring (None: the ModelConfig's when one is given, else 1 = every pixel).
     """
     if thresholds is None:
         thresholds = ModelConfig().score_thresholds
     elif isinstance(thresholds, ModelConfig):
+        if peak_kernel is None:
+            peak_kernel = thresholds.peak_kernel
         thresholds = thresholds.score_thresholds
+    k_peak = int(peak_kernel or 1)
+    if k_peak < 1 or k_peak % 2 == 0:
+        raise DataError(f"peak_kernel must be an odd window size >= 1, got {peak_kernel}")
     cls, reg = outputs["cls"].float(), outputs["reg"].float()
     b, k, h, w = cls.shape
     if len(thresholds) != k - 1:
@@ -52,6 +61,8 @@ def decode(outputs: dict[str, torch.Tensor], grid: Grid, thresholds: Seq[float] 
     prob = torch.softmax(cls, dim=1)[:, 1:]  # (B, C, H, W)
     thr = torch.tensor([float(x) for x in thresholds], device=prob.device).view(1, -1, 1, 1)
     hit = prob >= thr
+    if k_peak > 1:
+        hit &= prob >= F.max_pool2d(prob, k_peak, stride=1, padding=k_peak // 2)
     out: list[Boxes] = []
     for i in range(b):
         ci, ri, ki = torch.nonzero(hit[i], as_tuple=True)

@@ -12,6 +12,15 @@ k = max(hard_negative_ratio * positives, min_hard_negatives). Class CE (with cla
 over positives and mined negatives and divided by the number of positives (at least 1); L1 regression
 only on positives, divided by the number of positives.
 
+Dense positives (``train.positives = "dense"``, an ablation of the single positive): a Gaussian splat
+per object on the class channel of its label (CenterNet-style), value exp(-d^2 / 2 sigma^2) on the
+object's foreground pixels with d the distance (m) from the pixel centre to the box centre and
+sigma = max(``SPLAT_SIGMA_MIN_M``, min(width, length) / 3); the pixel nearest the centre is 1. The class
+head is trained with the penalty-reduced focal loss on its softmax probabilities (alpha 2, beta 4,
+every non-ignored pixel, positive terms scaled by the class weights, divided by the number of objects),
+the regression head with L1 weighted by the splat over the foreground pixels. Decode with
+``model.peak_kernel`` 3 (local maxima only) to read one box per peak.
+
 Free space (inverse sensor model): soft cross-entropy of the 2-class head against a target occupancy
 q: free 0, occupied 1, unobserved 0.5 (so the net learns "don't know" there), partially observed
 ``PARTIAL_TARGET`` with weight ``FreespaceConfig.partial_weight``; averaged over cells by weight.
@@ -31,11 +40,14 @@ from torch import nn
 
 from core.config import FreespaceConfig, TrainConfig
 
-__all__ = ["NVRadarNetLoss", "select_positives", "freespace_loss", "collate_targets", "TASKS", "PARTIAL_TARGET"]
+__all__ = ["NVRadarNetLoss", "select_positives", "freespace_loss", "collate_targets", "gaussian_splat", "focal_loss",
+           "TASKS", "PARTIAL_TARGET", "SPLAT_SIGMA_MIN_M"]
 
 TASKS = ("cls", "reg", "occ")
 PARTIAL_TARGET = 0.25  # a shadow-edge cell: partly seen free (0), partly unobserved (0.5)
 _OCC_TARGET = (0.0, 1.0, 0.5, PARTIAL_TARGET)  # by free-space state 0 free, 1 occupied, 2 unobserved, 3 partial
+SPLAT_SIGMA_MIN_M = 0.5  # a pedestrian's splat still reaches its neighbour pixels at 1 m
+_FOCAL_ALPHA, _FOCAL_BETA = 2.0, 4.0  # CenterNet's focal exponents
 
 
 def select_positives(cost: torch.Tensor, obj: torch.Tensor) -> torch.Tensor:
@@ -71,16 +83,54 @@ def freespace_loss(occ_logits: torch.Tensor, states: torch.Tensor, partial_weigh
     return (ce * wt).sum() / wt.sum().clamp_min(1e-6)
 
 
+def gaussian_splat(tcls: torch.Tensor, tobj: torch.Tensor, treg: torch.Tensor,
+                   num_classes: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(heat (B, C, H, W) in [0, 1], peak flat indices into (B, H, W)) from the single-positive targets.
+
+    tcls (B, H, W) 0 background / 1 + label, tobj (B, H, W) object index or -1, treg (B, 6, H, W) with
+    dx, dy (m, pixel centre -> box centre) and log width, log length on foreground pixels. The splat
+    lives on the object's own foreground pixels; its peak (the pixel nearest the centre) is exactly 1.
+    """
+    b, h, w = tcls.shape
+    d2 = treg[:, 0] ** 2 + treg[:, 1] ** 2  # (B, H, W) m^2
+    short = torch.minimum(treg[:, 2], treg[:, 3]).clamp(-5.0, 5.0).exp()  # the box's shorter side, m
+    sigma = torch.clamp(short / 3.0, min=SPLAT_SIGMA_MIN_M)
+    g = torch.exp(-d2 / (2.0 * sigma ** 2))
+    fg = tobj >= 0
+    peaks = select_positives(d2, tobj)
+    g = torch.where(fg, g, torch.zeros_like(g)).reshape(-1)
+    g[peaks] = 1.0
+    g = g.reshape(b, h, w)
+    onehot = F.one_hot((tcls - 1).clamp_min(0), num_classes).permute(0, 3, 1, 2).to(g.dtype)  # (B, C, H, W)
+    heat = onehot * g[:, None]
+    return heat, peaks
+
+
+def focal_loss(cls_logits: torch.Tensor, heat: torch.Tensor, valid: torch.Tensor,
+               class_weights: torch.Tensor) -> torch.Tensor:
+    """Penalty-reduced focal loss (CenterNet) of the softmax class probabilities against the splat,
+    summed over valid pixels (B, H, W) and classes; positives (heat == 1) weighted per class (C,)."""
+    p = torch.softmax(cls_logits.float(), dim=1)[:, 1:].clamp(1e-4, 1.0 - 1e-4)  # (B, C, H, W)
+    pos = heat >= 1.0
+    pos_term = -((1.0 - p) ** _FOCAL_ALPHA) * torch.log(p) * class_weights.view(1, -1, 1, 1)
+    neg_term = -((1.0 - heat) ** _FOCAL_BETA) * (p ** _FOCAL_ALPHA) * torch.log(1.0 - p)
+    per = torch.where(pos, pos_term, neg_term) * valid[:, None]
+    return per.sum()
+
+
 class NVRadarNetLoss(nn.Module):
     """Loss of the three heads plus learned task weights (``self.log_vars``, one per head in TASKS)."""
 
-    def __init__(self, train: TrainConfig = TrainConfig(), freespace: FreespaceConfig = FreespaceConfig()) -> None:
+    def __init__(self, train: TrainConfig | None = None, freespace: FreespaceConfig | None = None) -> None:
         super().__init__()
+        train = TrainConfig() if train is None else train
+        freespace = FreespaceConfig() if freespace is None else freespace
         self.register_buffer("class_weights", torch.tensor(train.class_weights, dtype=torch.float32))
         self.cls_cost_weight = float(train.cls_cost_weight)
         self.hard_negative_ratio = int(train.hard_negative_ratio)
         self.min_hard_negatives = int(train.min_hard_negatives)
         self.task_weighting = train.task_weighting
+        self.positives = train.positives
         self.partial_weight = float(freespace.partial_weight)
         self.log_vars = nn.Parameter(torch.zeros(len(TASKS)))
 
@@ -120,9 +170,23 @@ class NVRadarNetLoss(nn.Module):
         reg_loss = l1.reshape(-1)[pos].sum() / denom
         return cls_loss, reg_loss, pos, neg
 
+    def dense_terms(self, cls_logits: torch.Tensor, reg: torch.Tensor, t: dict[str, torch.Tensor]):
+        """(focal cls loss, splat-weighted reg loss, peak flat indices, no mined negatives)."""
+        reg = reg.float()
+        tcls, tobj, treg, tign = t["cls"].long(), t["obj"].long(), t["reg"].float(), t["ignore"].bool()
+        with torch.no_grad():
+            heat, peaks = gaussian_splat(tcls, tobj, treg, cls_logits.shape[1] - 1)
+        denom = max(int(peaks.numel()), 1)
+        cls_loss = focal_loss(cls_logits, heat, (~tign).float(), self.class_weights[1:]) / denom
+        g = heat.sum(1)  # (B, H, W): the splat of each foreground pixel's own object
+        l1 = (reg - treg).abs().sum(1)
+        reg_loss = (l1 * g).sum() / g.sum().clamp_min(1.0)
+        return cls_loss, reg_loss, peaks, peaks[:0]
+
     def forward(self, outputs: dict[str, torch.Tensor], targets: dict[str, torch.Tensor]):
         """-> (total, {"cls","reg","occ": loss, "w_cls","w_reg","w_occ": task weight, "n_pos": count})."""
-        cls_loss, reg_loss, pos, _ = self.detection_terms(outputs["cls"], outputs["reg"], targets)
+        terms = self.dense_terms if self.positives == "dense" else self.detection_terms
+        cls_loss, reg_loss, pos, _ = terms(outputs["cls"], outputs["reg"], targets)
         occ_loss = freespace_loss(outputs["occ"], targets["occ"], self.partial_weight)
         losses = torch.stack([cls_loss, reg_loss, occ_loss])
         total = self.combine(losses)

@@ -1,0 +1,169 @@
+"""One run of an ablation study: train a variant for one seed, then evaluate it on the held-out drives.
+
+``python -m core.ablate.worker RUN_DIR`` reads ``RUN_DIR/run.json`` (written by
+:mod:`core.ablate.runner`) and writes ``RUN_DIR/result.json`` when done:
+
+    train/       a core.train run folder (checkpoint.pt every train.ckpt_every steps, model.pt at the end)
+    result.json  {"status": "done", "metrics": {...}, "train_s", "eval_s", "wall_s", "steps", ...}
+
+Resume: a run whose ``train/model.pt`` exists is only evaluated again; one with only
+``train/checkpoint.pt`` (killed while training) continues from that checkpoint's step.
+
+Evaluation is ``radarviz eval``'s: frames from ``core.data.prepare_frame`` (read from the shared frame
+cache) through ``core.evaluate.evaluate_frames`` with the PyTorch fp32 session of
+``core.evaluate.make_forward``. The network input and free-space target of a frame come from the
+variant's config; the labels and their ignore marks from the reference (baseline) config, so every
+variant is scored against the same labels (a clean-up variant would otherwise change what counts as
+a miss).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+from core.config import Config, from_dict
+from core.errors import DataError
+from core.fsio import atomic_write
+
+__all__ = ["run_one", "reference_frames", "run_metrics", "METRICS", "read_run"]
+
+# metric key -> (label, True when higher is better)
+METRICS: dict[str, tuple[str, bool]] = {
+    "map": ("mAP", True),
+    "ap_vehicle": ("vehicle AP", True),
+    "ap_pedestrian": ("pedestrian AP", True),
+    "ap_cyclist": ("cyclist AP", True),
+    "f_vehicle": ("vehicle F", True),
+    "f_pedestrian": ("pedestrian F", True),
+    "fs_iou": ("free-space IoU", True),
+    "rdm_mae": ("RDM MAE (m)", False),
+}
+
+
+def read_run(run_dir: Path) -> dict[str, Any]:
+    """The run.json of a run folder; DataError naming it when missing or damaged."""
+    path = Path(run_dir) / "run.json"
+    try:
+        spec = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise DataError("run.json not found", path=path) from None
+    except (OSError, ValueError) as e:
+        raise DataError(f"cannot read the run description ({e})", path=path) from None
+    if not isinstance(spec, dict):
+        raise DataError("run.json is not an object", path=path)
+    return spec
+
+
+def _pooled_f(det: dict, cls: str) -> float:
+    c = det["counts"][cls]
+    tp = sum(v["tp"] for v in c.values())
+    fp = sum(v["fp"] for v in c.values())
+    fn = sum(v["fn"] for v in c.values())
+    return 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else math.nan
+
+
+def run_metrics(result: dict) -> dict[str, float]:
+    """The report's metrics (:data:`METRICS`) from an ``evaluate_frames`` result."""
+    det, fs = result["detection"], result["freespace"]
+    out = {"map": det["map"], "f_vehicle": _pooled_f(det, "vehicle"), "f_pedestrian": _pooled_f(det, "pedestrian"),
+           "fs_iou": fs["iou"], "rdm_mae": fs["rdm_mae"]}
+    for cls in ("vehicle", "pedestrian", "cyclist"):
+        out[f"ap_{cls}"] = det["ap"][cls]
+    return {k: float(out[k]) for k in METRICS}
+
+
+def reference_frames(val_specs: list[dict], cfg: Config, ref_cfg: Config, cache_dir: Path | None,
+                     stride: int) -> Iterator:
+    """PreparedFrames of the held-out drives: input and target from ``cfg``, labels (with the ignore
+    marks of propagation) from ``ref_cfg``; both prepared by ``core.data.prepare_frame`` through the
+    frame cache."""
+    from core.data import FrameDataset
+    from core.evaluate import PreparedFrame
+    from core.types import Boxes
+
+    own = FrameDataset(val_specs, cfg, cache_dir=cache_dir, frame_stride=stride)
+    ref = FrameDataset(val_specs, ref_cfg, cache_dir=cache_dir, frame_stride=stride)
+    fields = ("center", "size", "yaw", "label", "track_id", "velocity", "ignore")
+    for i in range(len(own)):
+        d, r = own.raw(i), ref.raw(i)
+        boxes = Boxes(**{f: r[f"boxes_{f}"] for f in fields})
+        boxes.ignore = boxes.ignore | ~np.asarray(r["kept"], bool)
+        ok = np.all(np.isfinite(boxes.size) & (boxes.size > 0), axis=1) & np.all(np.isfinite(boxes.center), axis=1)
+        si, fi = own.items[i]
+        yield PreparedFrame(x=np.asarray(d["features"], np.float32), gts=boxes.select(ok),
+                            target=np.asarray(d["occ"], np.uint8), source=str(si), index=int(fi))
+
+
+def run_one(run_dir: str | Path, *, progress: bool = False) -> dict[str, Any]:
+    """Train (or resume) and evaluate the run described by ``run_dir/run.json``; write result.json.
+
+    Returns the result dict. Raises what training or evaluation raises (the runner records it)."""
+    from core.evaluate import evaluate_frames, load_model, make_forward
+    from core.train import train
+
+    run_dir = Path(run_dir)
+    spec = read_run(run_dir)
+    t_start = time.perf_counter()
+    cfg = from_dict(Config, spec["config"], where=run_dir / "run.json").validate()
+    ref_cfg = from_dict(Config, spec["reference_config"], where=run_dir / "run.json").validate()
+    cache = Path(spec["cache"]) if spec.get("cache") else None
+    out = run_dir / "train"
+    model_path = out / "model.pt"
+    resumed_from = None
+    t0 = time.perf_counter()
+    if not model_path.is_file():
+        ckpt = out / "checkpoint.pt"
+        resume = ckpt if ckpt.is_file() else None
+        if resume is not None:
+            import torch
+
+            resumed_from = int(torch.load(resume, map_location="cpu", weights_only=True).get("step", 0))
+        module = train(cfg, out, steps=int(spec["steps"]), resume=resume, cache_dir=cache,
+                       data_specs=spec["data"], frame_stride=int(spec["frame_stride"]), flip=bool(spec["flip"]),
+                       crop=spec.get("crop"), progress=progress)
+        if module.stopped:
+            raise DataError(f"training stopped at step {module.step} (SIGTERM); --resume continues it",
+                            path=out)
+    train_s = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    model, model_cfg, _ = load_model(str(model_path))
+    forward = make_forward(model, "fp32", backend="torch")
+    frames = reference_frames(spec["val"], model_cfg, ref_cfg, cache, int(spec["val_stride"]))
+    result = evaluate_frames(forward, frames, model_cfg)
+    eval_s = time.perf_counter() - t1
+    if result["n_frames"] == 0:
+        raise DataError("the held-out drives gave no frames to evaluate")
+    record = {"status": "done", "variant": spec["variant"], "seed": int(spec["seed"]),
+              "metrics": run_metrics(result), "n_frames": int(result["n_frames"]), "steps": int(spec["steps"]),
+              "train_s": round(train_s, 2), "eval_s": round(eval_s, 2),
+              "wall_s": round(time.perf_counter() - t_start, 2), "resumed_from_step": resumed_from,
+              "n_labels": result["detection"].get("n_labels", {})}
+    atomic_write(run_dir / "result.json", json.dumps(record, indent=1))
+    return record
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if len(argv) != 2 or argv[0] in ("-h", "--help"):
+        print("usage: python -m core.ablate.worker RUN_DIR THREADS", file=sys.stderr)
+        return 2
+    import torch
+
+    torch.set_num_threads(max(1, int(argv[1])))
+    try:
+        run_one(argv[0])
+    except DataError as e:
+        print(f"ablate run: error: {e}", file=sys.stderr, flush=True)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
