@@ -113,7 +113,8 @@ def _prepare_folder(out: Path, plan: Plan, resume: bool) -> None:
 
 
 def _prepare_frames(plan: Plan, cache: Path, emit: Callable[[dict], None], workers: int) -> None:
-    """Generate the drives and prepare every frame each distinct config needs, once, before the runs."""
+    """Generate the drives and prepare every frame each distinct config needs, once, before the runs:
+    one task per (config, source), spread over ``workers`` processes of one pool."""
     from core.data import FrameDataset
 
     configs: dict[str, Config] = {}
@@ -122,13 +123,39 @@ def _prepare_frames(plan: Plan, cache: Path, emit: Callable[[dict], None], worke
         prep = json.dumps({k: to_dict(getattr(cfg, k)) for k in ("grid", "norm", "accum", "labels", "freespace")},
                           sort_keys=True)
         configs.setdefault(prep, cfg)
-    jobs = [(plan.data, plan.frame_stride), (plan.val, plan.val_stride)]
-    total = len(configs) * len(jobs)
-    for k, cfg in enumerate(configs.values()):
-        for j, (specs, stride) in enumerate(jobs):
+    tasks = []
+    for specs, stride in ((plan.data, plan.frame_stride), (plan.val, plan.val_stride)):
+        for spec in specs:  # the drive is generated (and cached) once, before the configs need it
+            FrameDataset([spec], plan.config, cache_dir=cache, frame_stride=stride).sequence(0)
+        for cfg in configs.values():
             ds = FrameDataset(specs, cfg, cache_dir=cache, frame_stride=stride)
-            ds.prepare_all(progress=False, workers=max(1, workers))
-            emit({"event": "prepare", "progress": 0.0, "prepared": k * len(jobs) + j + 1, "of": total})
+            by_source: dict[int, list[int]] = {}
+            for i in range(len(ds)):
+                path = ds.cache_path(i)
+                if path is not None and not path.exists():
+                    by_source.setdefault(ds.items[i][0], []).append(i)
+            tasks += [(ds, idx) for idx in by_source.values()]
+    n_frames, done = sum(len(idx) for _, idx in tasks), 0
+    emit({"event": "prepare", "progress": 0.0, "frames": n_frames, "configs": len(configs)})
+    if workers > 1 and len(tasks) > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(min(workers, len(tasks))) as pool:
+            for n in pool.imap_unordered(_prepare_task, tasks):
+                done += n
+                emit({"event": "prepare", "progress": 0.0, "prepared": done, "frames": n_frames})
+    else:
+        for task in tasks:
+            done += _prepare_task(task)
+            emit({"event": "prepare", "progress": 0.0, "prepared": done, "frames": n_frames})
+
+
+def _prepare_task(job: tuple[Any, list[int]]) -> int:
+    """Pool task: prepare (and cache) the frames ``idx`` of one dataset."""
+    ds, idx = job
+    for i in idx:
+        ds.raw(i)
+    return len(idx)
 
 
 class _Stop:
