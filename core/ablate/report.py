@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from core.ablate.metrics import METRICS
 from core.ablate.variants import BASELINE, VARIANTS
-from core.ablate.worker import METRICS
 from core.fsio import atomic_path, atomic_write
 
 __all__ = ["summarize", "write_report", "markdown", "SIGNIFICANCE"]

@@ -20,7 +20,6 @@ a miss).
 from __future__ import annotations
 
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -28,24 +27,12 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from core.ablate.metrics import run_metrics
 from core.config import Config, from_dict
 from core.errors import DataError
 from core.fsio import atomic_write
 
-__all__ = ["run_one", "reference_frames", "run_metrics", "METRICS", "read_run"]
-
-# metric key -> (label, True when higher is better)
-METRICS: dict[str, tuple[str, bool]] = {
-    "map": ("mAP", True),
-    "ap_vehicle": ("vehicle AP", True),
-    "ap_pedestrian": ("pedestrian AP", True),
-    "ap_cyclist": ("cyclist AP", True),
-    "f_vehicle": ("vehicle F", True),
-    "f_pedestrian": ("pedestrian F", True),
-    "fs_iou": ("free-space IoU", True),
-    "rdm_mae": ("RDM MAE (m)", False),
-}
-
+__all__ = ["run_one", "reference_frames", "read_run"]
 
 def read_run(run_dir: Path) -> dict[str, Any]:
     """The run.json of a run folder; DataError naming it when missing or damaged."""
@@ -59,24 +46,6 @@ def read_run(run_dir: Path) -> dict[str, Any]:
     if not isinstance(spec, dict):
         raise DataError("run.json is not an object", path=path)
     return spec
-
-
-def _pooled_f(det: dict, cls: str) -> float:
-    c = det["counts"][cls]
-    tp = sum(v["tp"] for v in c.values())
-    fp = sum(v["fp"] for v in c.values())
-    fn = sum(v["fn"] for v in c.values())
-    return 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else math.nan
-
-
-def run_metrics(result: dict) -> dict[str, float]:
-    """The report's metrics (:data:`METRICS`) from an ``evaluate_frames`` result."""
-    det, fs = result["detection"], result["freespace"]
-    out = {"map": det["map"], "f_vehicle": _pooled_f(det, "vehicle"), "f_pedestrian": _pooled_f(det, "pedestrian"),
-           "fs_iou": fs["iou"], "rdm_mae": fs["rdm_mae"]}
-    for cls in ("vehicle", "pedestrian", "cyclist"):
-        out[f"ap_{cls}"] = det["ap"][cls]
-    return {k: float(out[k]) for k in METRICS}
 
 
 def reference_frames(val_specs: list[dict], cfg: Config, ref_cfg: Config, cache_dir: Path | None,

@@ -21,6 +21,7 @@ import viser
 from core.errors import DataError
 from core.fsio import atomic_dir
 from radarviz.jobs import PRESETS, Job, JobRunner, prepare_eval, prepare_train
+from radarviz.jobs_ablate import AblationControls
 
 if TYPE_CHECKING:
     from radarviz.app import App
@@ -92,6 +93,7 @@ class JobsPanel:
             self.btn_cancel = gui.add_button("Cancel job", icon=viser.Icon.PLAYER_STOP, color="red", disabled=True)
             self.plot = gui.add_plotly(loss_figure(None), aspect=1.6)
             self.md_log = gui.add_markdown("")
+        self.ablation = AblationControls(self)
         self.fold_report = gui.add_folder("Evaluation report")
         with self.fold_report:
             self.md_report = gui.add_markdown("No evaluation report in this session yet.")
@@ -181,6 +183,7 @@ class JobsPanel:
             self.add_checkpoint(job.checkpoint, f"run {job.id}")
         if job.kind == "eval" and job.report:
             self.keep_report(job)
+        self.ablation.finished(job)
 
     def add_checkpoint(self, path: str, name: str) -> None:
         """Put a checkpoint in F's model dropdown and select it (its predictions are drawn next)."""

@@ -1,0 +1,122 @@
+"""The ablation job kind of the Jobs panel: launch ``radarviz ablate`` on the session's data and show
+its table when it is done.
+
+The job folder (``<session>/jobs/<id>/``) holds the job's config.toml and log; the study itself goes to
+``<session>/ablations/<id>/`` so the runs' own ``metrics.jsonl`` files do not stand in for the study's
+progress (the runner reads ``PROGRESS`` lines with the study's step count from the log instead).
+
+Presets: ``quick test`` (``--quick``: every variant for a few steps on a tiny world, a minute or two)
+and ``small study`` (docs/ablations.md's recipe on the session's data: 400 px over +-50 m, width 0.25,
+160 steps, 3 seeds; about an hour on two cores).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import viser
+
+from core.errors import DataError
+from radarviz.jobs import Job, JobError, JobRunner, python_argv, source_spec_text
+
+if TYPE_CHECKING:
+    from radarviz.panels.jobs import JobsPanel
+
+__all__ = ["ABLATE_PRESETS", "prepare_ablate", "study_dir", "held_out_spec", "AblationControls"]
+
+ABLATE_PRESETS = ("quick test", "small study")
+KIND = "ablate"
+
+
+def held_out_spec(source: dict[str, Any]) -> str:
+    """A held-out drive for a synthetic session (the same scenario, seed + 100); '' for recordings."""
+    if source.get("kind") != "synthetic":
+        return ""
+    held = dict(source, seed=int(source.get("seed", 0)) + 100)
+    return source_spec_text(held)
+
+
+def _study_config(base, preset: str):
+    if preset == "quick test":
+        return base
+    return base.replace(
+        grid=dataclasses.replace(base.grid, size_px=400, extent_m=50.0),
+        model=dataclasses.replace(base.model, width=0.25, input_size=400),
+        train=dataclasses.replace(base.train, steps=160, batch_size=2, lr=3e-3, warmup_steps=20, precision="fp32",
+                                  workers=0, ckpt_every=40, log_every=10))
+
+
+def prepare_ablate(runner: JobRunner, *, base_config, source: dict[str, Any], val: str, preset: str,
+                   variants: str = "") -> Job:
+    """Write the job's config.toml and queue ``radarviz ablate`` (JobError for bad input)."""
+    if preset not in ABLATE_PRESETS:
+        raise JobError(f"unknown ablation preset {preset!r} (one of: {', '.join(ABLATE_PRESETS)})")
+    if not val.strip() and preset != "quick test":
+        raise JobError("give a held-out data spec (e.g. synthetic:urban:seed=101) to evaluate the runs on")
+    from core.ablate import parse_variants
+    from core.sources import parse_spec
+
+    parse_variants(variants or None)  # an unknown name is refused before anything is written
+    if val.strip():
+        parse_spec(val.strip())
+    cfg = _study_config(base_config, preset)
+    cfg.validate()
+    jid, d = runner.new_job_dir(KIND)
+    cfg.save(d / "config.toml")
+    out = runner.session_dir / "ablations" / jid
+    argv = python_argv("ablate", "--config", str(d / "config.toml"), "--out", str(out))
+    if variants.strip():
+        argv += ["--variants", variants.strip()]
+    if preset == "quick test":
+        argv += ["--quick"]
+    else:
+        argv += ["--data", source_spec_text(source), "--val", val.strip(), "--seeds", "3", "--crop", "160",
+                 "--frame-stride", "4", "--val-stride", "4", "--parallel", "2"]
+    return runner.submit(KIND, argv, job_id=jid, job_dir=d, preset=preset, env={"OMP_NUM_THREADS": "1"})
+
+
+def study_dir(job: Job) -> Path | None:
+    """The study folder of an ablation job (its ``--out``)."""
+    if "--out" in job.argv[:-1]:
+        return Path(job.argv[job.argv.index("--out") + 1])
+    return None
+
+
+class AblationControls:
+    """The "Ablation" folder of the Jobs tab: preset, variants, held-out data, start; the table of a
+    finished study shows in the panel's report folder."""
+
+    def __init__(self, panel: "JobsPanel") -> None:
+        self.panel = panel
+        gui = panel.server.gui
+        session = panel.app.session
+        val = held_out_spec(session.source) if session is not None else ""
+        with gui.add_folder("Ablation"):
+            self.dd_preset = gui.add_dropdown("Ablation preset", ABLATE_PRESETS, initial_value=ABLATE_PRESETS[0])
+            self.txt_variants = gui.add_text("Variants", initial_value="",
+                                             hint="comma list; empty: every variant (see docs/ablations.md)")
+            self.txt_val = gui.add_text("Held-out data", initial_value=val)
+            self.btn_start = gui.add_button("Start ablation", icon=viser.Icon.TABLE)
+        self.btn_start.on_click(self._on_start)
+
+    def _on_start(self, event) -> None:
+        try:
+            s, _ = self.panel._session_bits()
+            job = prepare_ablate(self.panel.runner, base_config=self.panel.app.params.config, source=s.source,
+                                 val=str(self.txt_val.value), preset=str(self.dd_preset.value),
+                                 variants=str(self.txt_variants.value))
+        except DataError as e:
+            self.panel._refuse(event, str(e))
+            return
+        self.panel._on_job_change(job)
+
+    def finished(self, job: Job) -> bool:
+        """Show a finished ablation's table (True when ``job`` was one)."""
+        if job.kind != KIND:
+            return False
+        folder = study_dir(job)
+        if folder is not None and (folder / "report.md").is_file():
+            self.panel._show_report(folder)
+        return True
