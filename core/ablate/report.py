@@ -88,11 +88,11 @@ def markdown(meta: dict, runs: list[dict], summary: dict, variants: list[str]) -
     lines += ["", "## Variants", ""]
     for name in variants:
         lines.append(f"- `{name}`: {VARIANTS[name].description}")
-    failed = [r for r in runs if r.get("status") != "done"]
-    if failed:
-        lines += ["", "## Failed runs", ""]
-        for r in failed:
-            lines.append(f"- {r['variant']} seed {r['seed']}: {r.get('error', 'unknown error')}")
+    for title, rows in (("Failed runs", [r for r in runs if r.get("status") == "failed"]),
+                        ("Runs not finished", [r for r in runs if r.get("status") not in ("done", "failed")])):
+        if rows:
+            lines += ["", f"## {title}", ""]
+            lines += [f"- {r['variant']} seed {r['seed']}: {r.get('error', 'unknown error')}" for r in rows]
     lines += ["", "## Every run", "", "| variant | seed | status | " + " | ".join(METRICS[k][0] for k in keys)
               + " | train s | eval s | wall s | resumed from step |", "|---" * (len(keys) + 7) + "|"]
     for r in runs:

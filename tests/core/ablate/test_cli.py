@@ -65,6 +65,7 @@ def test_missing_config_file_is_exit_2_from_a_real_process(tmp_path):
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "no.toml" in p.stderr
 
 
+@pytest.mark.slow
 def test_quick_study_reports_a_failing_run_and_resume_redoes_only_that_one(tmp_path, capsys, monkeypatch):
     real = worker.run_one
 
@@ -99,6 +100,7 @@ def test_quick_study_reports_a_failing_run_and_resume_redoes_only_that_one(tmp_p
     assert "other settings (variants differ)" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_a_run_killed_while_training_continues_from_its_checkpoint(tmp_path):
     import dataclasses
 
