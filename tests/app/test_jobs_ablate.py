@@ -51,3 +51,36 @@ def test_quick_test_needs_no_held_out_data_and_bad_input_is_refused(tmp_path):
                        variants="nope")
     with pytest.raises(DataError, match="unknown ablation preset"):
         prepare_ablate(Runner(tmp_path / "d"), base_config=Config(), source=SRC, val="", preset="huge")
+
+
+@pytest.fixture
+def app(tmp_path):
+    fakes = pytest.importorskip("tests.app.fakes")
+    from radarviz import session_state
+    from radarviz.app import App
+    from radarviz.panels.sessions import install
+    from radarviz.session import Session
+
+    session_state.new_session(tmp_path / "s", source={"kind": "synthetic", "scenario": "urban", "seed": 1})
+    a = App(Session.load(tmp_path / "s"), port=0, sequence=fakes.make_fake_sequence(n_frames=6),
+            runner_factory=fakes.FakeRunner)
+    part = install(a, restart=lambda folder: None)
+    a.start()
+    yield a, part
+    part.close()
+    a.stop()
+
+
+def test_the_jobs_tab_refuses_a_bad_ablation_and_shows_a_finished_table(app, tmp_path):
+    a, part = app
+    ctl = part.jobs.ablation
+    assert ctl.txt_val.value.startswith("synthetic:") and "seed=101" in ctl.txt_val.value
+    ctl.txt_variants.value = "cleanup_8,nope"
+    ctl._on_start(None)
+    assert "unknown variant 'nope'" in part.jobs.md_job.content and part.runner.jobs == []
+    study = tmp_path / "study"
+    study.mkdir()
+    (study / "report.md").write_text("# Ablation study\n\n| variant | mAP |\n|---|---|\n| baseline | 0.123 |\n")
+    job = Job(id="j", kind="ablate", argv=["x", "--out", str(study)], dir=tmp_path, status="done")
+    part.jobs._on_job_finish(job)
+    assert "| baseline | 0.123 |" in part.jobs.md_report.content
