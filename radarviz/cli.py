@@ -28,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "export-demo": ("radarviz.commands.export_demo", "record a session's frames as a demo for a static web server"),
     "session": ("radarviz.commands.session", "create or copy a session folder"),
     "world-stats": ("radarviz.commands.world_stats", "radar statistics of synthetic drives (RCS, clutter, ghosts, cutoffs)"),
+    "ablate": ("radarviz.commands.ablate", "train and evaluate variants of the paper's design choices over seeds"),
 }
 
 

@@ -23,6 +23,7 @@ import viser
 from core.errors import DataError
 from core.fsio import atomic_dir
 from radarviz.jobs import KINDS, PRESETS, Job, JobRequest, JobRunner, prepare, readable_line
+from radarviz.jobs.ablate import AblationControls
 from radarviz.panels import set_content
 from radarviz.panels.model import ModelPanel
 
@@ -134,6 +135,7 @@ class JobsPanel:
             self.btn_cancel = gui.add_button("Cancel job", icon=viser.Icon.PLAYER_STOP, color="red", disabled=True)
             self.plot = gui.add_plotly(loss_figure(None), aspect=1.6)
             self.md_log = gui.add_markdown("")
+        self.ablation = AblationControls(self)
         self.fold_report = gui.add_folder("Evaluation report")
         with self.fold_report:
             self.md_report = gui.add_markdown("No evaluation report in this session yet.")
@@ -220,6 +222,7 @@ class JobsPanel:
             self.add_checkpoint(job.checkpoint, f"run {job.id}", numbers=_final_numbers(job))
         if job.kind == "eval" and job.report:
             self.keep_report(job)
+        self.ablation.finished(job)
 
     def add_checkpoint(self, path: str, name: str, numbers: str = "") -> None:
         """Offer a checkpoint in the Model tab's dropdown; it is used only once the user says so."""
