@@ -54,7 +54,7 @@ def reference_frames(val_specs: list[dict], cfg: Config, ref_cfg: Config, cache_
     marks of propagation) from ``ref_cfg``; both prepared by ``core.data.prepare_frame`` through the
     frame cache."""
     from core.data import FrameDataset
-    from core.evaluate import PreparedFrame
+    from core.runio import PreparedFrame
     from core.types import Boxes
 
     own = FrameDataset(val_specs, cfg, cache_dir=cache_dir, frame_stride=stride)
@@ -74,7 +74,7 @@ def run_one(run_dir: str | Path, *, progress: bool = False) -> dict[str, Any]:
     """Train (or resume) and evaluate the run described by ``run_dir/run.json``; write result.json.
 
     Returns the result dict. Raises what training or evaluation raises (the runner records it)."""
-    from core.evaluate import evaluate_frames, load_model, make_forward
+    from core.runio import evaluate_frames, load_model, make_forward
     from core.train import train
 
     run_dir = Path(run_dir)

@@ -140,7 +140,7 @@ def main(args: argparse.Namespace) -> int:
     n_per_kind = 3 if quick else 10
     ckpt = getattr(args, "checkpoint", None) or "models/demo.pt"
     spec = f"synthetic:urban:seed={SEED}:duration_s={duration:g}"
-    from core.evaluate import load_model
+    from core.runio import load_model
 
     _, cfg, _ = load_model(ckpt)
     gflops_before = matmul_gflops(2048)

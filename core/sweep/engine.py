@@ -71,7 +71,7 @@ def _tick(progress, cancel, done: int, total: int) -> None:
 
 
 def _frames(plan: Plan, cfg: Config) -> Iterator:
-    from core.evaluate import prepared_frames
+    from core.runio import prepared_frames
 
     for seq, src, ix in plan:
         yield from prepared_frames(seq, cfg, ix, src)

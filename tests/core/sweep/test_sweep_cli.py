@@ -13,7 +13,7 @@ from core.config import Config, Grid, ModelConfig
 from core.errors import DataError
 from core.fsio import OWNED_MARKER
 from core.model import NVRadarNet, save_checkpoint
-from core.sources.fake import tiny_sequence
+from core.sources.synthetic.tiny import tiny_sequence
 from core.sweep import Cancelled, best_of, read_sweep, sweep
 from core.types import CLASS_NAMES
 from radarviz.cli import main as cli
