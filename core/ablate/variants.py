@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 from core.config import Config
 from core.errors import DataError
@@ -33,7 +33,7 @@ class Variant:
         return self.change(base).validate()
 
 
-def _section(cfg: Config, name: str, **changes) -> Config:
+def _section(cfg: Config, name: str, **changes: Any) -> Config:
     return cfg.replace(**{name: dataclasses.replace(getattr(cfg, name), **changes)})
 
 

@@ -10,8 +10,9 @@ from __future__ import annotations
 from typing import Callable, NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
-from core.review.queue import ReviewConfig, _suppress
+from core.review.queue import ReviewConfig, _suppress, _vec3
 from core.types import Boxes
 
 __all__ = ["Accepted", "unlabelled_predictions", "follow_prediction"]
@@ -31,7 +32,7 @@ class Accepted(NamedTuple):
 
 
 def _rows(frame: int, b: Boxes) -> list[Accepted]:
-    return [Accepted(int(frame), tuple(float(v) for v in b.center[k]), tuple(float(v) for v in b.size[k]),
+    return [Accepted(int(frame), _vec3(b.center[k]), _vec3(b.size[k]),
                      float(b.yaw[k]), int(b.label[k]), float(b.score[k])) for k in range(len(b))]
 
 
@@ -58,7 +59,7 @@ Stage = Callable[[int], "tuple[Boxes, Boxes | None, np.ndarray] | None"]
 """frame index -> (candidates, labels, world_from_rig (4, 4)) of that frame, or None (not available)."""
 
 
-def follow_prediction(start: Accepted, stop: int, stage: Stage, thresholds, radius_m: float = 2.5,
+def follow_prediction(start: Accepted, stop: int, stage: Stage, thresholds: npt.ArrayLike, radius_m: float = 2.5,
                       cfg: ReviewConfig = _DEFAULT) -> list[Accepted]:
     """The prediction ``start`` followed frame by frame to ``stop`` (inclusive; either direction): in each
     next frame the confident prediction of the same class nearest to where it was (world frame, moved

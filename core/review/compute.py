@@ -19,7 +19,7 @@ import json
 import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterable
 
 import numpy as np
 
@@ -146,7 +146,7 @@ LabelsFor = Callable[[int, NetStage], "tuple[Boxes | None, list[str] | None]"]
 
 
 def review_sequence(seq: Sequence, cfg: Config, forward: Forward, *, key: str, cache: StageCache | None = None,
-                    labels_for: LabelsFor | None = None, thresholds=None, review_cfg: ReviewConfig | None = None,
+                    labels_for: LabelsFor | None = None, thresholds: Iterable[float] | None = None, review_cfg: ReviewConfig | None = None,
                     frames: list[int] | None = None, progress: Callable[[int, int], None] | None = None,
                     cancel: threading.Event | None = None) -> list[ReviewItem] | None:
     """The ranked queue over ``frames`` (default: all) of ``seq``; None when cancelled.

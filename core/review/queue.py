@@ -48,8 +48,10 @@ from __future__ import annotations
 
 from collections import defaultdict
 from dataclasses import dataclass, field
+from typing import Any, SupportsFloat, SupportsInt
 
 import numpy as np
+import numpy.typing as npt
 
 from core.labels.propagate import Reason
 from core.review.items import MODEL_KINDS, Kind, ReviewItem
@@ -77,8 +79,8 @@ class ReviewConfig:
     repeat_m: float = 3.0  # an unlabelled prediction this close (world) to one a frame before: the same
     box_margin_m: float = 0.25  # grown box for counting a prediction's detections (as LabelConfig)
     filter_range_m: float = 70.0  # the clean-up range (beyond it the model and the radar are weak)
-    size_range: tuple = (((2.5, 20.0), (1.4, 3.2)), ((0.2, 1.5), (0.2, 1.5)), ((1.0, 2.6), (0.3, 1.3)))
-    max_speed: tuple = (55.0, 6.0, 18.0)
+    size_range: tuple[tuple[tuple[float, float], tuple[float, float]], ...] = (((2.5, 20.0), (1.4, 3.2)), ((0.2, 1.5), (0.2, 1.5)), ((1.0, 2.6), (0.3, 1.3)))
+    max_speed: tuple[float, ...] = (55.0, 6.0, 18.0)
     max_accel: float = 15.0  # m/s^2, above any road user's (1.5 g)
 
 
@@ -103,7 +105,7 @@ class FrameEvidence:
     radar_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))
 
 
-def _support(n, half: float) -> float:
+def _support(n: SupportsFloat, half: float) -> float:
     return float(n) / (float(n) + half)
 
 
@@ -147,7 +149,11 @@ def _pxy(b: Boxes, k: int) -> tuple[float, float]:
     return float(b.center[k, 0]), float(b.center[k, 1])
 
 
-def _cls(label) -> str:
+def _vec3(v: np.ndarray) -> tuple[float, float, float]:
+    return float(v[0]), float(v[1]), float(v[2])
+
+
+def _cls(label: SupportsInt) -> str:
     c = int(label)
     return CLASS_NAMES[c] if 0 <= c < len(CLASS_NAMES) else str(c)
 
@@ -174,7 +180,7 @@ def match(dist: np.ndarray, same: np.ndarray, score: np.ndarray, radius: float) 
     return out
 
 
-def frame_items(ev: FrameEvidence, thresholds, cfg: ReviewConfig = ReviewConfig()) -> list[ReviewItem]:
+def frame_items(ev: FrameEvidence, thresholds: npt.ArrayLike, cfg: ReviewConfig = ReviewConfig()) -> list[ReviewItem]:
     """Rows of one frame from the network's evidence (dropped_detected, kept_missed, class_disagreement,
     unlabelled_prediction) and implausible_size; thresholds: per class score thresholds."""
     th = np.asarray(thresholds, np.float64)
@@ -196,10 +202,9 @@ def frame_items(ev: FrameEvidence, thresholds, cfg: ReviewConfig = ReviewConfig(
     used = np.zeros(len(C), bool)
     used[m[m >= 0]] = True
     items: list[ReviewItem] = []
-    for j in np.flatnonzero(active & (m < 0)):
-        j = int(j)
+    for j in map(int, np.flatnonzero(active & (m < 0))):
         cj, name = int(llab[j]), _cls(llab[j])
-        base = dict(frame=ev.index, key=ev.keys[j], center=(float(lxy[j, 0]), float(lxy[j, 1])), cls=name,
+        base: dict[str, Any] = dict(frame=ev.index, key=ev.keys[j], center=(float(lxy[j, 0]), float(lxy[j, 1])), cls=name,
                     radar_count=int(rc[j]), track=_track(L, j))
         free = ~used
         if reason[j] == _TOO_FEW:
@@ -238,8 +243,7 @@ def frame_items(ev: FrameEvidence, thresholds, cfg: ReviewConfig = ReviewConfig(
     lone = np.flatnonzero(~used & ((d.min(axis=0) if len(L) else np.full(len(C), np.inf)) > cfg.match_m))
     if len(lone):
         n = _count(ev.radar_xy, C.center[lone], C.size[lone], C.yaw[lone], cfg.box_margin_m)
-        for q, k in enumerate(lone):
-            k = int(k)
+        for q, k in enumerate(map(int, lone)):
             x, y = float(C.center[k, 0]), float(C.center[k, 1])
             w = 0.7 if np.hypot(x, y) > cfg.filter_range_m else 1.0
             nearest = ""
@@ -251,15 +255,14 @@ def frame_items(ev: FrameEvidence, thresholds, cfg: ReviewConfig = ReviewConfig(
                 score=float(C.score[k]) * (0.4 + 0.6 * _support(n[q], 4.0)) * w, radar_count=int(n[q]),
                 reason=(f"{_cls(clab[k])} predicted with score {C.score[k]:.2f} and {int(n[q])} radar detections, "
                         f"no label within {cfg.match_m:g} m{nearest}"),
-                box=(tuple(float(v) for v in C.center[k]), tuple(float(v) for v in C.size[k]), float(C.yaw[k]))))
+                box=(_vec3(C.center[k]), _vec3(C.size[k]), float(C.yaw[k]))))
     return items
 
 
 def _size_items(ev: FrameEvidence, cfg: ReviewConfig, active: np.ndarray) -> list[ReviewItem]:
     L = ev.labels
     out = []
-    for j in np.flatnonzero(active):
-        j = int(j)
+    for j in map(int, np.flatnonzero(active)):
         c = int(L.label[j])
         if not 0 <= c < len(cfg.size_range):
             continue
@@ -297,15 +300,15 @@ def track_items(frames: list[FrameEvidence], cfg: ReviewConfig = ReviewConfig())
     for p, ev in enumerate(frames):
         r = np.asarray(ev.reason).astype(int)
         ok = (ev.labels.track_id >= 0) & (r != _IGNORED) & (r != _INVALID)
-        for j in np.flatnonzero(ok):
-            rows_of[int(ev.labels.track_id[j])][p] = int(j)
+        for j in map(int, np.flatnonzero(ok)):
+            rows_of[int(ev.labels.track_id[j])][p] = j
     items: list[ReviewItem] = []
     for tid, rows in rows_of.items():
         for p, j in rows.items():
             ev = frames[p]
             c = int(ev.labels.label[j])
             vmax = cfg.max_speed[c] if 0 <= c < len(cfg.max_speed) else max(cfg.max_speed)
-            base = dict(frame=ev.index, key=ev.keys[j], center=(float(ev.labels.center[j, 0]),
+            base: dict[str, Any] = dict(frame=ev.index, key=ev.keys[j], center=(float(ev.labels.center[j, 0]),
                                                                 float(ev.labels.center[j, 1])),
                         cls=_cls(c), radar_count=int(ev.radar_count[j]), track=tid)
             pp, pn = by_index.get(ev.index - 1), by_index.get(ev.index + 1)
@@ -368,7 +371,7 @@ def _gap(items: list[ReviewItem], frames: list[FrameEvidence], world: list[np.nd
                             cls=_cls(c), score=0.9 * _support(n, 4.0), radar_count=n, track=tid,
                             reason=(f"track {tid} ({_cls(c)}) is labelled in frames {a.index} and {b.index} but "
                                     f"not here ({n} radar detections where it would be)"),
-                            box=((float(xy[0]), float(xy[1]), z), tuple(float(v) for v in size), yaw)))
+                            box=((float(xy[0]), float(xy[1]), z), _vec3(size), yaw)))
 
 
 def merge_items(items: list[ReviewItem], cfg: ReviewConfig = ReviewConfig()) -> list[ReviewItem]:
@@ -464,7 +467,7 @@ def group_repeats(items: list[ReviewItem], world_from_rig: dict[int, np.ndarray]
     return out
 
 
-def build_queue(frames: list[FrameEvidence], thresholds, cfg: ReviewConfig = ReviewConfig()) -> list[ReviewItem]:
+def build_queue(frames: list[FrameEvidence], thresholds: npt.ArrayLike, cfg: ReviewConfig = ReviewConfig()) -> list[ReviewItem]:
     """The ranked queue (rank 1 first) over frames (any order, each frame once); thresholds per class."""
     frames = sorted(frames, key=lambda ev: ev.index)
     items: list[ReviewItem] = []

@@ -71,8 +71,8 @@ def open_review_data(checkpoint: str, data: str, labels: str | None = None, *, b
                      precision: str | None = None, sequence: Sequence | None = None) -> Prepared:
     """Open the checkpoint (or 'bundled'), the source and the labels file; DataError on bad input.
     ``sequence``: the source ``data`` names, already opened (then ``data`` is only its name)."""
-    from core.runio import load_model, open_data
     from core.inference.choice import checkpoint_digest
+    from core.runio import load_model, open_data
 
     _, cfg, path = load_model(checkpoint)
     corrected = None

@@ -21,7 +21,7 @@ __all__ = ["FORMAT", "sweep_record", "write_sweep_dir", "read_sweep", "plot_swee
 FORMAT = "radarviz-sweep/1"
 
 
-def sweep_record(name: str, values: list, runs: list[dict], best: dict, current=None, meta: dict | None = None) -> dict:
+def sweep_record(name: str, values: list, runs: list[dict], best: dict, current: float | None = None, meta: dict | None = None) -> dict:
     from core.metrics.report import to_jsonable
 
     return to_jsonable({"format": FORMAT, "param": name, "values": list(values), "current": current,

@@ -105,14 +105,14 @@ def parse_values(p: Param, text: str) -> list:
     return out
 
 
-def config_with(cfg: Config, name: str, value) -> Config:
+def config_with(cfg: Config, name: str, value: float) -> Config:
     """``cfg`` with the parameter ``name`` set to ``value`` (config validation applies: DataError)."""
     p = param(name)
     if p.stage == "decode":
         k = CLASS_NAMES.index(name.rsplit(".", 1)[1])
         th = list(cfg.model.score_thresholds)
         th[k] = float(value)
-        return cfg.replace(model=dataclasses.replace(cfg.model, score_thresholds=tuple(th)))
+        return cfg.replace(model=dataclasses.replace(cfg.model, score_thresholds=(th[0], th[1], th[2])))
     if name == "model.p_occ":
         return cfg.replace(model=dataclasses.replace(cfg.model, p_occ=float(value)),
                            eval=dataclasses.replace(cfg.eval, rdm_p_occ=float(value)))
@@ -120,7 +120,7 @@ def config_with(cfg: Config, name: str, value) -> Config:
     return cfg.replace(**{section: dataclasses.replace(getattr(cfg, section), **{field: p.kind(value)})})
 
 
-def value_of(cfg: Config, name: str):
+def value_of(cfg: Config, name: str) -> float:
     """The parameter's current value in ``cfg`` (for score thresholds the class's own entry; for
     ``model.p_occ`` the evaluation's ``eval.rdm_p_occ``, which is what the metrics read)."""
     p = param(name)
