@@ -298,7 +298,7 @@ def _write_run_json(plan: Plan, out: Path, v: str, s: int, cache: Path) -> None:
         "val_stride": plan.val_stride, "cache": str(cache.resolve())}, indent=1))
 
 
-def _progress(emit, results, running_steps: int, total_steps: int, n_runs: int, steps: int, t0: float,
+def _progress(emit: Callable[[dict], None], results: dict[tuple[str, int], dict], running_steps: int, total_steps: int, n_runs: int, steps: int, t0: float,
               done_at_start: int, current: str) -> None:
     done_steps = len(results) * steps + running_steps
     new = done_steps - done_at_start * steps
@@ -308,20 +308,23 @@ def _progress(emit, results, running_steps: int, total_steps: int, n_runs: int, 
           "runs": n_runs, "eta_s": None if eta is None else round(eta, 1)})
 
 
-def _finished(log, v: str, s: int, rec: dict) -> None:
+def _finished(log: Callable[[str], None], v: str, s: int, rec: dict) -> None:
     m = rec["metrics"]
     log(f"ablate: {v} seed {s} done in {rec['wall_s']:.0f} s (train {rec['train_s']:.0f} s, eval "
         f"{rec['eval_s']:.0f} s): mAP {m['map']:.3f}, vehicle AP {m['ap_vehicle']:.3f}, free-space IoU "
         f"{m['fs_iou']:.3f}")
 
 
-def _fail(out: Path, v: str, s: int, err: str, failures: dict, log) -> None:
+def _fail(out: Path, v: str, s: int, err: str, failures: dict[tuple[str, int], str],
+          log: Callable[[str], None]) -> None:
     failures[(v, s)] = err
     atomic_write(_run_dir(out, v, s) / "failed.json", json.dumps({"variant": v, "seed": s, "error": err}))
     log(f"ablate: {v} seed {s} FAILED: {err}")
 
 
-def _run_inline(pending, out, results, failures, emit, log, total_steps, n_runs, plan, t0) -> None:
+def _run_inline(pending: list[tuple[str, int]], out: Path, results: dict[tuple[str, int], dict],
+                failures: dict[tuple[str, int], str], emit: Callable[[dict], None], log: Callable[[str], None],
+                total_steps: int, n_runs: int, plan: Plan, t0: float) -> None:
     import contextlib
 
     from core.ablate.worker import run_one
@@ -341,7 +344,9 @@ def _run_inline(pending, out, results, failures, emit, log, total_steps, n_runs,
     _progress(emit, results, 0, total_steps, n_runs, plan.steps, t0, start, "")
 
 
-def _run_children(pending, out, results, failures, emit, log, total_steps, n_runs, plan, t0, stop) -> None:
+def _run_children(pending: list[tuple[str, int]], out: Path, results: dict[tuple[str, int], dict],
+                  failures: dict[tuple[str, int], str], emit: Callable[[dict], None], log: Callable[[str], None],
+                  total_steps: int, n_runs: int, plan: Plan, t0: float, stop: _Stop) -> None:
     queue = list(pending)
     active: dict[tuple[str, int], tuple[subprocess.Popen, Any]] = {}
     start = len(results)

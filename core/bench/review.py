@@ -29,28 +29,35 @@ import json
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from core.bench.common import matmul_gflops, print_table, run_standalone, time_fn, write_json
 from core.types import CLASS_NAMES
 
+if TYPE_CHECKING:
+    from core.config import Config
+    from core.review.items import ReviewItem
+    from core.types import Boxes, Sequence
+
 SEED = 301
 FOUND_M = 2.0
 
 
-def plant(seq, cfg, n_per_kind: int, rng: np.random.Generator) -> tuple[dict, list[dict]]:
+def plant(seq: Sequence, cfg: Config, n_per_kind: int, rng: np.random.Generator) -> tuple[dict, list[dict]]:
     """(radarviz-labels/1 document, planted errors) for ``seq`` (labels as the source has them)."""
     from core.labels import propagate
     from core.preprocess import accumulate
 
     cands = []  # (frame, row, track)
     frames = {}
+    boxes_of: dict[int, Boxes] = {}  # the labels of the frames in ``frames``
     for i in range(len(seq)):
         f = seq[i]
         if f.boxes is None or not len(f.boxes):
             continue
-        frames[i] = f
+        frames[i], boxes_of[i] = f, f.boxes
         pr = propagate(f.boxes, accumulate(seq, i, cfg.accum), cfg.labels)
         dist = np.hypot(f.boxes.center[:, 0], f.boxes.center[:, 1])
         ok = np.asarray(pr.kept) & (np.asarray(pr.radar_count) >= 6) & (dist <= 50.0) & (np.asarray(pr.reason) == 0)
@@ -68,7 +75,7 @@ def plant(seq, cfg, n_per_kind: int, rng: np.random.Generator) -> tuple[dict, li
             continue
         used_frames.add(i)
         used_tracks.append((tid, i))
-        b = frames[i].boxes
+        b = boxes_of[i]
         kind = kinds[len(planted)]
         true_c = b.center[j, :2].astype(float).tolist()
         e = {"kind": kind, "frame": i, "row": j, "track": tid, "true_center": true_c, "class": CLASS_NAMES[int(b.label[j])]}
@@ -82,8 +89,7 @@ def plant(seq, cfg, n_per_kind: int, rng: np.random.Generator) -> tuple[dict, li
         planted.append(e)
     doc_frames = []
     for e in sorted(planted, key=lambda e: e["frame"]):
-        f = frames[e["frame"]]
-        b = f.boxes
+        f, b = frames[e["frame"]], boxes_of[e["frame"]]
         rows = []
         for j in range(len(b)):
             if e["kind"] == "deleted" and j == e["row"]:
@@ -106,7 +112,7 @@ def plant(seq, cfg, n_per_kind: int, rng: np.random.Generator) -> tuple[dict, li
     return doc, planted
 
 
-def matches(row, e: dict) -> bool:
+def matches(row: ReviewItem, e: dict) -> bool:
     """Whether a queue row points at planted error ``e``."""
     if row.frame != e["frame"]:
         return False
@@ -116,7 +122,7 @@ def matches(row, e: dict) -> bool:
     return any(np.hypot(row.center[0] - c[0], row.center[1] - c[1]) <= FOUND_M for c in centers)
 
 
-def score(items, planted: list[dict], top: int) -> dict:
+def score(items: list[ReviewItem], planted: list[dict], top: int) -> dict:
     head = items[:top]
     found = [any(matches(r, e) for r in head) for e in planted]
     stray_top = [not any(matches(r, e) for e in planted) for r in head]
@@ -175,7 +181,7 @@ def main(args: argparse.Namespace) -> int:
     res = score(items, planted, 2 * m)
     same = [it.to_dict() for it in again] == [it.to_dict() for it in items]
     n = len(prep.seq)
-    rows = [{"figure": "planted errors (M = 3N)", "value": m},
+    rows: list[dict[str, Any]] = [{"figure": "planted errors (M = 3N)", "value": m},
             {"figure": f"found in top {2 * m} rows", "value": f"{100 * res['found_share']:.0f} % (target >= 80 %)"}]
     rows += [{"figure": f"  {k}", "value": f"{100 * v:.0f} %"} for k, v in res["found_by_kind"].items()]
     rows += [{"figure": f"rows not planted, top {2 * m}", "value": f"{100 * res['not_planted_share_top']:.0f} %"},

@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterable
 
 import numpy as np
 
 from core.config import Config
 from core.errors import DataError
-from core.review.compute import StageCache, checkpoint_forward, review_sequence, stage_key
+from core.review.compute import Forward, StageCache, checkpoint_forward, review_sequence, stage_key
 from core.review.items import ReviewItem
 from core.types import Sequence
 
@@ -31,13 +31,13 @@ class Prepared:
     """A checkpoint on a setting over one opened source: what repeated builds share (the cache too)."""
 
     def __init__(self, seq: Sequence, name: str, cfg: Config, checkpoint: Path, setting: str,
-                 forward, sha256: str) -> None:
+                 forward: Forward, sha256: str) -> None:
         self.seq, self.name, self.cfg, self.checkpoint, self.setting = seq, name, cfg, checkpoint, setting
         self.forward, self.sha256 = forward, sha256
         self.key = stage_key(cfg, sha256, setting, name)
         self.cache = StageCache()
 
-    def build(self, *, thresholds=None, frames: list[int] | None = None,
+    def build(self, *, thresholds: Iterable[float] | None = None, frames: list[int] | None = None,
               progress: Callable[[int, int], None] | None = None) -> list[ReviewItem]:
         items = review_sequence(self.seq, self.cfg, self.forward, key=self.key, cache=self.cache,
                                 thresholds=thresholds, frames=frames, progress=progress)

@@ -63,7 +63,7 @@ class FrameCache:
         return len(self.preds)
 
 
-def _tick(progress, cancel, done: int, total: int) -> None:
+def _tick(progress: Callable[[int, int], None] | None, cancel: Callable[[], bool] | None, done: int, total: int) -> None:
     if cancel is not None and cancel():
         raise Cancelled()
     if progress is not None:
@@ -82,7 +82,8 @@ def n_frames(plan: Plan) -> int:
 
 
 def _evaluate_pass(forward: Callable, plan: Plan, cfg: Config, min_score: float, keep: Iterable[str],
-                   progress=None, cancel=None, done0: int = 0, total: int = 0) -> FrameCache:
+                   progress: Callable[[int, int], None] | None = None, cancel: Callable[[], bool] | None = None,
+                   done0: int = 0, total: int = 0) -> FrameCache:
     """One evaluation pass over the plan (as ``core.evaluate.evaluate_frames``), keeping ``keep``."""
     import torch
 
@@ -138,7 +139,8 @@ def needs_of(p: Param) -> frozenset[str]:
 
 
 def base_pass(forward: Callable, plan: Plan, cfg: Config, name: str, *, min_score: float,
-              progress=None, cancel=None, total: int | None = None) -> FrameCache:
+              progress: Callable[[int, int], None] | None = None, cancel: Callable[[], bool] | None = None,
+              total: int | None = None) -> FrameCache:
     """The pass with ``cfg`` itself, keeping what sweeping ``name`` needs."""
     return _evaluate_pass(forward, plan, cfg, min_score, needs_of(param(name)), progress, cancel, 0,
                           n_frames(plan) if total is None else total)
@@ -239,7 +241,7 @@ def sweep(forward: Callable, plan: Plan, cfg: Config, name: str, values: list, *
     return runs, cache
 
 
-def _run_dict(info: dict, cfg: Config, value, detection: dict, freespace: dict, cache: FrameCache,
+def _run_dict(info: dict, cfg: Config, value: float, detection: dict | None, freespace: dict | None, cache: FrameCache,
               seconds: float, min_score: float) -> dict:
     lat = cache.latency_ms
     return {**info, "value": value, "n_frames": len(cache), "seconds": seconds,
@@ -262,6 +264,6 @@ def best_of(name: str, runs: list[dict]) -> dict:
     return {"value": best_v, "metric": best_m, "metric_name": p.metric_name, "goal": p.goal}
 
 
-def current_value(cfg: Config, name: str):
+def current_value(cfg: Config, name: str) -> float:
     """The parameter's value in ``cfg`` (re-exported for callers that mark it on a plot)."""
     return value_of(cfg, name)

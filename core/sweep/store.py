@@ -47,7 +47,7 @@ def _pack(prefix: str, boxes: list[Boxes], out: dict) -> None:
             out[f"{prefix}_{f}"] = np.concatenate(vals, axis=0) if vals else np.zeros(0)
 
 
-def _unpack(prefix: str, z) -> list[Boxes]:
+def _unpack(prefix: str, z: np.lib.npyio.NpzFile) -> list[Boxes]:
     n = z[f"{prefix}_n"]
     cut = np.cumsum(n)[:-1]
     cols = {f: np.split(z[f"{prefix}_{f}"], cut) for f in _BOX_FIELDS if f"{prefix}_{f}" in z}
@@ -66,7 +66,7 @@ def save_cache(folder: Path, key: str, cache: FrameCache) -> Path:
             "seconds": cache.seconds, "needs": sorted(cache.needs - {"p_occ"})}
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
     buf = io.BytesIO()
-    np.savez(buf, **arrays)
+    np.savez(buf, allow_pickle=True, **arrays)
     Path(folder).mkdir(parents=True, exist_ok=True)
     return atomic_write(Path(folder) / f"{key}.npz", buf.getvalue())
 
