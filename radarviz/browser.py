@@ -11,7 +11,7 @@ import time
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from core.bench.common import Timing
+    from core.timing import Timing
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -130,7 +130,7 @@ def frame_render_ms(trace_path) -> Timing:
 
     import numpy as np
 
-    from core.bench.common import Timing
+    from core.timing import Timing
 
     doc = json.loads(open(trace_path).read())
     events = doc["traceEvents"] if isinstance(doc, dict) else doc

@@ -15,7 +15,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from core.bench.common import print_table
+    from core.timing import print_table
 
     path = Path(args.bag)
     topics = rosbag.probe(path)
