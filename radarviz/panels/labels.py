@@ -1,13 +1,8 @@
 """Label editing in the browser: select, move / rotate, resize, set class, add, delete, ignore, undo / redo.
 
-Scene: every label of the frame shown gets a translucent box (``/edit/pick/<row>``, viser
-``add_box``). One scene click handler (``scene.on_click``) picks the box under the click: the click
-ray meets each box's mid-height plane, and the box whose footprint, grown by ``PICK_MARGIN_M``,
-holds that point is selected (the nearest centre wins), so small boxes at the default zoom are easy to
-hit; a click that meets no box says so in a short notification. The selected box gets a transform
-gizmo (``/edit/gizmo``, ``add_transform_controls``). Dragging moves the box at once; releasing the
-gizmo commits the move (the yaw is taken from the gizmo's heading, roll / pitch are dropped). With
-"Add box on click" on, a click on the ground (ray meets z = 0) adds a box of the chosen class there.
+Scene: pick boxes, click picking, the transform gizmo and add on click are in
+:mod:`radarviz.panels.label_scene`; the box list and its filters in :mod:`radarviz.panels.box_list`;
+the keyboard shortcuts in :mod:`radarviz.panels.label_keys`.
 
 Panel: the box list (class, distance from the ego, radar detections, propagation result; sorted by
 distance, filtered by class and by result) to select without the mouse, class, length / width / height, x / y / yaw,
@@ -19,12 +14,6 @@ Every edit goes through :class:`radarviz.journal.LabelStore`: appended to labels
 then applied; only then does the status line say "saved". State is server-side and the GUI is the
 server's shared GUI, so every tab shows the same labels and selection; concurrent edits are serialised
 by the store (the later one wins, both tabs show it, each is in the journal).
-
-Keyboard shortcuts: viser 1.1.1 has no key-event API. A small script in an ``add_html`` element
-(run through an ``<img onerror>`` because viser inserts the HTML without running <script> tags) maps
-keys to the panel's buttons in the browser: Delete = Delete, Ctrl+Z = Undo, Ctrl+Y / Ctrl+Shift+Z =
-Redo, I = Ignore, U = Unignore, N = toggle "Add box on click", Esc = Deselect. Keys typed into an
-input field are left alone.
 """
 
 from __future__ import annotations
@@ -38,82 +27,30 @@ import numpy as np
 import viser
 import viser.transforms as vtf
 
-from core import geometry
-from core.types import CLASS_NAMES, Boxes
+from core.types import CLASS_NAMES
 from radarviz.colors import REASON_NAMES
 from radarviz.edits import EditError, parse_key
 from radarviz.journal import LabelStore
+from radarviz.panels.box_list import ANY, BoxListMixin, fmt_key
+from radarviz.panels.label_keys import SHORTCUTS_HTML
+from radarviz.panels.label_scene import DEFAULT_SIZE, PICK_MARGIN_M, LabelSceneMixin, pick_row
 
 if TYPE_CHECKING:
     from radarviz.app import App
 
-__all__ = ["LabelsPanel", "SHORTCUTS_HTML", "DEFAULT_SIZE"]
+__all__ = ["LabelsPanel", "SHORTCUTS_HTML", "DEFAULT_SIZE", "PICK_MARGIN_M", "pick_row"]
 
 log = logging.getLogger(__name__)
 
-DEFAULT_SIZE = {0: (4.5, 1.9, 1.6), 1: (0.8, 0.8, 1.8), 2: (1.8, 0.7, 1.6)}  # l, w, h per class (m)
 SCOPES = ("this frame", "whole track")
-PICK_COLOR = (90, 160, 255)
 REDRAW_DELAY_S = 0.08  # after an edit: the status line is shown first, then the frame is redrawn
-SEL_COLOR = (255, 0, 255)
-PICK_MARGIN_M = 1.0  # a click this close to a box's footprint (m) still selects it
-ANY = "any"
-
-_KEYMAP = {"Delete": "Delete", "z": "Undo", "y": "Redo", "Z": "Redo", "i": "Ignore", "u": "Unignore",
-           "n": "Add box on click", "Escape": "Deselect"}
-SHORTCUTS_HTML = (
-    '<div style="font-size:0.8em;opacity:0.8">Keys: Del delete · Ctrl+Z undo · Ctrl+Y redo · I ignore · '
-    'U unignore · N add mode · Esc deselect</div>'
-    '<img src="data:," style="display:none" onerror="'
-    "if(!window.__rvKeys){window.__rvKeys=1;document.addEventListener('keydown',function(e){"
-    "var t=e.target;if(t&&(t.tagName==='INPUT'||t.tagName==='TEXTAREA'||t.isContentEditable))return;"
-    "var k=e.key,name=null,ctl=e.ctrlKey||e.metaKey;"
-    "if(k==='Delete')name='Delete';else if(ctl&&(k==='z'||k==='Z'))name=e.shiftKey?'Redo':'Undo';"
-    "else if(ctl&&k==='y')name='Redo';else if(!ctl&&(k==='i'||k==='I'))name='Ignore';"
-    "else if(!ctl&&(k==='u'||k==='U'))name='Unignore';else if(k==='Escape')name='Deselect';"
-    "else if(!ctl&&(k==='n'||k==='N')){var c=[...document.querySelectorAll('label')].find(l=>l.textContent"
-    ".trim()==='Add box on click');if(c){c.click();e.preventDefault();}return;}"
-    "if(!name)return;var b=[...document.querySelectorAll('button')].find(b=>b.textContent.trim()===name);"
-    "if(b){b.click();e.preventDefault();}});}"
-    '">'
-)
 
 
 def _deg2rad(v: float) -> float:
     return float(np.deg2rad(v))
 
 
-def _fmt_key(key: str, boxes: Boxes, i: int, prop=None) -> str:
-    """Box-list entry: "f100:b17 vehicle · 23 m · 5 det · kept" (distance from the ego, rig frame)."""
-    dist = float(np.hypot(*boxes.center[i, :2]))
-    text = f"{key} {CLASS_NAMES[int(boxes.label[i])]} · {dist:.0f} m"
-    if prop is not None:
-        text += f" · {int(prop.radar_count[i])} det · {REASON_NAMES[int(prop.reason[i])]}"
-    return text
-
-
-def pick_row(boxes: Boxes, origin, direction, margin_m: float = PICK_MARGIN_M) -> int | None:
-    """The row of the box a click ray (rig frame) points at: the ray meets each box's mid-height plane;
-    boxes whose footprint grown by ``margin_m`` holds that point qualify, the nearest centre wins."""
-    if len(boxes) == 0:
-        return None
-    o, d = np.asarray(origin, float), np.asarray(direction, float)
-    if abs(d[2]) < 1e-9:
-        return None
-    t = (boxes.center[:, 2] - o[2]) / d[2]  # (M,)
-    hit = o[None, :2] + t[:, None] * d[None, :2]  # (M,2) where the ray crosses each box's plane
-    rel = hit - boxes.center[:, :2]
-    c, s = np.cos(boxes.yaw), np.sin(boxes.yaw)
-    along, across = rel[:, 0] * c + rel[:, 1] * s, -rel[:, 0] * s + rel[:, 1] * c
-    inside = (t > 0) & (np.abs(along) <= boxes.size[:, 0] / 2 + margin_m) & \
-        (np.abs(across) <= boxes.size[:, 1] / 2 + margin_m)
-    if not inside.any():
-        return None
-    dist = np.where(inside, np.hypot(rel[:, 0], rel[:, 1]), np.inf)
-    return int(np.argmin(dist))
-
-
-class LabelsPanel:
+class LabelsPanel(BoxListMixin, LabelSceneMixin):
     """The labelling panel of an :class:`radarviz.app.App`; ``store`` holds the durable edits."""
 
     def __init__(self, app: "App", store: LabelStore) -> None:
@@ -298,96 +235,6 @@ class LabelsPanel:
                     self._sync_fields(cur)
                 finally:
                     self._syncing = False
-
-    def _prop_for(self, frame: int, n: int):
-        """Propagation of the frame shown when it matches the corrected labels' rows (else None)."""
-        r = getattr(self, "_result", None)
-        if r is None or r.index != frame:
-            r = self.app.last_result
-        if r is None or r.index != frame or r.prop is None or len(r.prop.reason) != n:
-            return None
-        return r.prop
-
-    def _list_options(self, frame: int, cur) -> list[str]:
-        """Box-list entries of the frame, nearest first, through the class / result filters; the
-        selected label stays listed."""
-        b = cur.boxes
-        prop = self._prop_for(frame, len(b))
-        want_cls, want_reason = str(self.dd_filter_class.value), str(self.dd_filter_reason.value)
-        order = np.argsort(np.hypot(b.center[:, 0], b.center[:, 1]), kind="stable") if len(b) else []
-        out = []
-        for j in order:
-            j = int(j)
-            keep = (want_cls == ANY or CLASS_NAMES[int(b.label[j])] == want_cls) and (
-                want_reason == ANY or (prop is not None and REASON_NAMES[int(prop.reason[j])] == want_reason))
-            if keep or cur.keys[j] == self.selected:
-                out.append(_fmt_key(cur.keys[j], b, j, prop))
-        return out
-
-    def edited_rows(self, r) -> np.ndarray:
-        """(M,) bool over result r's labels: rows changed by an applied edit (drawn as "edited")."""
-        n = len(r.labels)
-        try:
-            cur = self.store.corrected(r.index)
-        except Exception:
-            return np.zeros(n, bool)
-        if len(cur.keys) != n:
-            return np.zeros(n, bool)
-        keys, tracks = set(), set()
-        for e in list(self.store.model.applied):
-            if e.scope == "track" and e.track is not None:
-                tracks.add(int(e.track))
-            elif e.frame == r.index:
-                keys.add(e.key)
-        out = np.array([k in keys for k in cur.keys], bool)
-        if tracks:
-            out |= np.isin(np.asarray(cur.boxes.track_id), list(tracks))
-        return out
-
-    def _on_scene_click(self, ev) -> None:
-        if self.cb_add.value:
-            self.add_at_ray(ev.ray_origin, ev.ray_direction, ev)
-        else:
-            self.pick_at_ray(ev.ray_origin, ev.ray_direction, ev)
-
-    def pick_at_ray(self, origin, direction, event=None) -> str | None:
-        """Select the label box a click ray (rig frame) points at (see :func:`pick_row`); a miss
-        notifies the clicking tab briefly. Returns the key selected (None on a miss)."""
-        cur = self.store.corrected(self.frame)
-        j = None if origin is None or direction is None else pick_row(cur.boxes, origin, direction)
-        if j is None:
-            self.last_pick = ("miss", None)
-            client = getattr(event, "client", None)
-            if client is not None:
-                try:
-                    client.add_notification("No box there", "That click did not meet a label box.",
-                                            color="gray", auto_close_seconds=2.0)
-                except Exception:
-                    pass
-            return None
-        key = cur.keys[j]
-        self.last_pick = ("hit", key)
-        self.select(key, event)
-        return key
-
-    def _draw_pick(self, key: str, boxes: Boxes, j: int) -> None:
-        c = boxes.center[j]
-        wxyz = vtf.SO3.from_z_radians(float(boxes.yaw[j])).wxyz
-        sel = key == self.selected
-        color = SEL_COLOR if sel else ((150, 150, 150) if boxes.ignore[j] else PICK_COLOR)
-        h = self.pick.get(key)
-        dims = tuple(float(v) for v in boxes.size[j])
-        if h is None:
-            # toon, not the default PBR material: 47 translucent standard boxes cost 3-9 ms a frame in
-            # software WebGL, toon ones ~0 (radarviz/layers/draw.py says why)
-            h = self.scene.add_box(f"/edit/pick/{key.replace(':', '_')}", color=color, dimensions=dims,
-                                   opacity=0.35 if sel else 0.18, position=tuple(float(v) for v in c), wxyz=wxyz,
-                                   material="toon3", cast_shadow=False, receive_shadow=False)
-            self.pick[key] = h
-        else:
-            h.dimensions, h.position, h.wxyz = dims, tuple(float(v) for v in c), wxyz
-            h.color, h.opacity = color, 0.35 if sel else 0.18
-
     def _sync_fields(self, cur) -> None:
         """Panel fields and gizmo from the selected label (called with _syncing set)."""
         j = None if self.selected is None else cur.index_of(self.selected)
@@ -399,7 +246,7 @@ class LabelsPanel:
             self._highlight([])
             return
         b = cur.boxes
-        self.dd_label.value = _fmt_key(self.selected, b, j, self._prop_for(self.frame, len(b)))
+        self.dd_label.value = fmt_key(self.selected, b, j, self._prop_for(self.frame, len(b)))
         vals = {"class": CLASS_NAMES[int(b.label[j])], "l": round(float(b.size[j, 0]), 3),
                 "w": round(float(b.size[j, 1]), 3), "h": round(float(b.size[j, 2]), 3),
                 "x": round(float(b.center[j, 0]), 3), "y": round(float(b.center[j, 1]), 3),
@@ -426,14 +273,6 @@ class LabelsPanel:
             self.gizmo.visible = True
         self._highlight([j])
 
-    def _highlight(self, rows: list[int]) -> None:
-        try:
-            layer = self.app.layer("labels")
-        except StopIteration:
-            return
-        if set(rows) != getattr(layer, "selected", set()):
-            layer.set_selection(rows)
-
     # ---- GUI -> store -----------------------------------------------------------------------------
     def select(self, key: str | None, event=None) -> None:
         """Select label ``key`` (e.g. "f12:b3"), the same as a click on its box; None deselects. A
@@ -452,12 +291,6 @@ class LabelsPanel:
                     return
             self.selected = key
             self.refresh(force=True)
-
-    def _on_label_dropdown(self, event) -> None:
-        if self._syncing:
-            return
-        value = self.dd_label.value
-        self.select(None if value == "(none)" else value.split(" ", 1)[0], event)
 
     def _on_apply(self, event) -> None:
         key, i = self.selected, self.frame
@@ -532,54 +365,6 @@ class LabelsPanel:
             return
         if e is None:
             self.md_status.content = self._status_text(f"nothing to {kind}")
-
-    def _on_gizmo_event(self, event) -> None:
-        """viser 1.1.1: one callback per drag phase (start / update / end)."""
-        if getattr(event, "phase", "update") == "end":
-            self._on_gizmo_release(event)
-        else:
-            self._on_gizmo_move(event)
-
-    def _on_gizmo_move(self, handle) -> None:
-        """While dragging: move the picked box with the gizmo (no edit yet)."""
-        key = self.selected
-        if key is None or key not in self.pick or self._syncing:
-            return
-        g = self.gizmo
-        self.pick[key].position = g.position
-        self.pick[key].wxyz = g.wxyz
-
-    def _on_gizmo_release(self, handle) -> None:
-        key, i = self.selected, self.frame
-        if key is None or self._syncing:
-            return
-        g = self.gizmo
-        yaw = float(geometry.yaw_of(vtf.SO3(np.asarray(g.wxyz)).as_matrix()))
-        pos = np.asarray(g.position, np.float64)
-        self._commit(None, lambda m: m.make_pose(i, key, pos, yaw, self.scope()))
-        self.refresh(force=True)  # snap the gizmo back to yaw-only
-
-    def _on_add_mode(self, event) -> None:
-        """The scene click handler adds boxes while "Add box on click" is on (it selects otherwise)."""
-        self.add_mode_handler = self._on_scene_click if self.cb_add.value else None
-
-    def add_at_ray(self, origin, direction, event=None) -> None:
-        """Add a box of the chosen class where the ray meets the ground plane z = 0 (rig frame)."""
-        if origin is None or direction is None:
-            return
-        o, d = np.asarray(origin, float), np.asarray(direction, float)
-        if abs(d[2]) < 1e-6 or -o[2] / d[2] <= 0:
-            self._error(event, "that click does not hit the ground")
-            return
-        p = o + d * (-o[2] / d[2])
-        label = CLASS_NAMES.index(self.dd_class.value)
-        size = DEFAULT_SIZE[label]
-        i = self.frame
-        center = [p[0], p[1], size[2] / 2]
-        self._commit(event, lambda m: m.make_add(i, center, 0.0, size, label))
-        added = self.store.model.applied[-1] if self.store.model.applied else None
-        if added is not None and added.op == "add":
-            self.select(added.key)
 
     # ---- app hooks -------------------------------------------------------------------------------
     def update(self, r) -> None:
