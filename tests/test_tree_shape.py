@@ -93,3 +93,22 @@ def test_no_function_over_80_lines_without_a_reason(root):
                      f"their def line:\n" + "\n".join(new))
     stale = [f for f in ALLOWED_FUNCTIONS if f.startswith(f"{root}/") and f not in found]
     assert not stale, f"allowed but no longer over {MAX_FUNCTION_LINES} lines (remove from ALLOWED_FUNCTIONS): {stale}"
+
+
+# radarviz/: the same rule, with its own allow-list (long functions there carry `# long:` reasons).
+RADARVIZ_ALLOWED_MODULES = {
+    "radarviz/app.py": "the composition root; to split (panel wiring / draw loop) once the app's layout settles",
+    "radarviz/panels/review.py": "to split (queue worker / accepting predictions / export) with the review work",
+}
+
+
+def test_radarviz_modules_and_functions():
+    files = sorted((REPO / "radarviz").rglob("*.py"))
+    big = {str(p.relative_to(REPO)): n for p in files if (n := module_lines(p)) > MAX_MODULE_LINES}
+    assert not set(big) - set(RADARVIZ_ALLOWED_MODULES), f"modules over {MAX_MODULE_LINES} lines: {big}"
+    stale = [m for m in RADARVIZ_ALLOWED_MODULES if m not in big]
+    assert not stale, (f"allowed but no longer over {MAX_MODULE_LINES} lines (remove from "
+                       f"RADARVIZ_ALLOWED_MODULES): {stale}")
+    long = [f"{p.relative_to(REPO)}:{ln} {name} ({n} lines)" for p in files for name, ln, n in long_functions(p)]
+    assert not long, (f"functions over {MAX_FUNCTION_LINES} lines without a '{REASON_TAG} <reason>' comment on "
+                      f"their def line:\n" + "\n".join(long))
