@@ -24,16 +24,11 @@ before the first step (while frames are prepared) ends the process at once: ther
 from __future__ import annotations
 
 import argparse
-import contextlib
-import dataclasses
 import json
 import math
-import os
 import signal
 import sys
-import threading
-import time
-from collections.abc import Iterator, Sized
+from collections.abc import Sized
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -47,15 +42,24 @@ from core.config import Config
 from core.errors import DataError
 from core.fsio import OWNED_MARKER, atomic_write, clean_stale_temps, is_owned, mark_owned
 from core.model.checkpoint import check_state_dict, read_checkpoint, save_checkpoint
-from core.model.loss import TASKS, NVRadarNetLoss
+from core.model.loss import NVRadarNetLoss
 from core.model.net import NVRadarNet, to_channels_last
+from core.train_loop import (
+    PROGRESS_PREFIX,
+    _Dist,
+    _flush_denormals,
+    _ignore_sigterm,
+    _loop,
+    _setup_distributed,
+    _StopSignal,
+    _sync_buffers,
+)
 
 if TYPE_CHECKING:
     from core.data import FrameDataset
 
 __all__ = ["add_arguments", "run", "train", "lr_factor", "TrainModule", "PROGRESS_PREFIX", "STOPPED_EXIT_CODE"]
 
-PROGRESS_PREFIX = "PROGRESS "
 STOPPED_EXIT_CODE = 128 + signal.SIGTERM  # what a shell reports for a process ended by SIGTERM
 # what a training run writes into its out folder (an unmarked folder holding only these is a run of an
 # earlier radarviz and may be taken over)
@@ -89,53 +93,6 @@ def lr_factor(step: int, total: int, warmup: int, schedule: str = "cosine") -> f
     return 0.01 + 0.99 * 0.5 * (1.0 + math.cos(math.pi * p))
 
 
-def _autocast(device: torch.device, precision: str) -> contextlib.AbstractContextManager[Any]:
-    if precision != "bf16":
-        return contextlib.nullcontext()
-    if device.type == "cuda" and not torch.cuda.is_bf16_supported():
-        return contextlib.nullcontext()
-    return torch.autocast(device.type, dtype=torch.bfloat16)
-
-
-@dataclasses.dataclass
-class _Dist:
-    rank: int = 0
-    world: int = 1
-    local_rank: int = 0
-
-    @property
-    def main(self) -> bool:
-        return self.rank == 0
-
-
-def _setup_distributed() -> tuple[_Dist, torch.device]:
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    if world <= 1:
-        dev = torch.device("cuda" if torch.cuda.is_available() else "cpu")
-        return _Dist(), dev
-    rank, local = int(os.environ["RANK"]), int(os.environ.get("LOCAL_RANK", "0"))
-    if torch.cuda.is_available():
-        torch.cuda.set_device(local)
-        dev, backend = torch.device("cuda", local), "nccl"
-    else:
-        dev, backend = torch.device("cpu"), "gloo"
-    if not dist.is_initialized():
-        dist.init_process_group(backend)
-    return _Dist(rank, world, local), dev
-
-
-def _sync_buffers(module: nn.Module, d: _Dist) -> None:
-    """Average batch-norm running statistics over ranks so every rank ends with the same model."""
-    if d.world <= 1:
-        return
-    for b in module.buffers():
-        if b.is_floating_point():
-            dist.all_reduce(b, op=dist.ReduceOp.SUM)
-            b /= d.world
-        else:
-            dist.broadcast(b, 0)
-
-
 def _param_groups(module: nn.Module, weight_decay: float) -> list[dict[str, Any]]:
     decay: list[nn.Parameter] = []
     no_decay: list[nn.Parameter] = []
@@ -160,59 +117,6 @@ def default_dataset(cfg: Config, cache_dir: Path | None, data_specs: list[dict] 
                         f"(pass the one sequence the labels were made on)", path=labels.path)
     return FrameDataset(specs, cfg, cache_dir=cache_dir, frame_stride=frame_stride, flip=flip, crop=crop,
                         labels=None if labels is None else {0: labels})
-
-
-@contextlib.contextmanager
-def _flush_denormals() -> Iterator[None]:
-    """Denormals flushed to zero while training (tiny activations of sparse inputs must not hit slow
-    denormal paths), restored afterwards: the flag is process-wide CPU state and would leak into the
-    caller (hypothesis, for one, refuses to run with it set)."""
-    torch.set_flush_denormal(True)
-    try:
-        yield
-    finally:
-        torch.set_flush_denormal(False)
-
-
-class _StopSignal:
-    """SIGTERM -> ``requested`` (the training loop stops at its next step boundary). Repeated SIGTERMs
-    change nothing: under torchrun a worker gets one from the process group and one from the agent, and
-    both must let it write the checkpoint (SIGKILL ends a run at once). Installed only in the main thread
-    (elsewhere ``signal`` cannot)."""
-
-    def __init__(self) -> None:
-        self.requested = False
-        self._previous: Any = None
-        self._installed = False
-
-    def __enter__(self) -> "_StopSignal":
-        if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGTERM, self._handle)
-            self._installed = True
-        return self
-
-    def _handle(self, signum: int, frame: Any) -> None:
-        self.requested = True
-
-    def __exit__(self, *exc: Any) -> None:
-        if self._installed:
-            signal.signal(signal.SIGTERM, self._previous if self._previous is not None else signal.SIG_DFL)
-
-
-def _ignore_sigterm(_worker_id: int) -> None:
-    """DataLoader worker init: the app's Cancel signals the whole process group; workers leave it to the
-    main process, which stops at a step boundary and shuts them down (a worker killed mid-batch would
-    make the loader raise instead)."""
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-
-
-def _stop_agreed(stop: _StopSignal, d: _Dist, device: torch.device) -> bool:
-    """True on every rank when any rank was asked to stop (so all stop at the same step)."""
-    if d.world <= 1:
-        return stop.requested
-    flag = torch.tensor([1.0 if stop.requested else 0.0], device=device)
-    dist.all_reduce(flag, op=dist.ReduceOp.MAX)
-    return bool(flag.item() > 0)
 
 
 def _prepare_out(out: Path) -> None:
@@ -277,67 +181,60 @@ def train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume:
                       prepare_workers=prepare_workers, progress=progress, labels=labels)
 
 
-def _train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume: str | Path | None = None,
-          dataset: Dataset | None = None, cache_dir: str | Path | None = None,
-          data_specs: list[dict] | None = None, frame_stride: int = 1, flip: bool = False,
-          crop: int | None = None, prepare_workers: int = 1, progress: bool = True,
-          labels: str | Path | None = None) -> TrainModule:
+def _resume(resume: str | Path, module: TrainModule, opt: torch.optim.Optimizer, sched: Any) -> int:
+    """Load weights, loss, optimiser and scheduler state of checkpoint ``resume``; returns its step.
+    A checkpoint of another config -> DataError naming it."""
+    ck = read_checkpoint(resume)
+    check_state_dict(ck["state_dict"], resume)
+    try:
+        module.net.load_state_dict(ck["state_dict"])
+        if "loss_state" in ck:
+            module.criterion.load_state_dict(ck["loss_state"])
+        if "optimizer" in ck:
+            opt.load_state_dict(ck["optimizer"])
+        if "scheduler" in ck:
+            sched.load_state_dict(ck["scheduler"])
+    except (RuntimeError, KeyError, ValueError) as e:
+        raise DataError(f"cannot resume: checkpoint does not match this config "
+                        f"({str(e).splitlines()[0][:200]})", path=resume) from None
+    return int(ck.get("step", 0))
+
+
+def _prepared_dataset(cfg: Config, d: _Dist, cache: Path, data_specs: list[dict] | None, frame_stride: int,
+                      flip: bool, crop: int | None, corrected: Any, progress: bool,
+                      prepare_workers: int) -> FrameDataset:
+    """The default dataset with its frame cache filled once by rank 0; the other ranks wait for it and
+    then read the cache (as do the loader's workers)."""
+    built = default_dataset(cfg, cache, data_specs, frame_stride, flip, crop, corrected) if d.main else None
+    if built is not None:
+        built.prepare_all(progress=progress, workers=prepare_workers)
+    if d.world > 1:
+        dist.barrier()
+    return built if built is not None else default_dataset(cfg, cache, data_specs, frame_stride, flip, crop,
+                                                           corrected)
+
+
+def _corrected_labels(cfg: Config, labels: str | Path, dataset: Dataset | None,
+                      data_specs: list[dict] | None) -> Any:
+    """The corrected labels of file ``labels`` for the one data source; DataError when they cannot apply
+    (a ready-made dataset, or other than one source)."""
+    from core.sources.relabel import load_corrected_labels
+
+    corrected = load_corrected_labels(labels)
+    n_src = len(data_specs) if data_specs else len(cfg.train.scenarios) * len(cfg.train.train_seeds)
+    if dataset is not None:
+        raise DataError("labels cannot be applied to a ready-made dataset (pass data_specs)", path=labels)
+    if n_src != 1:
+        raise DataError(f"--labels applies to exactly one --data source, got {n_src} sources "
+                        f"(pass the one sequence the labels were made on)", path=labels)
+    return corrected
+
+
+def _loader(cfg: Config, d: _Dist, device: torch.device, dataset: Dataset) -> tuple[DataLoader, Any, int]:
+    """(loader, sampler, number of frames) over ``dataset``: shuffled with the config's seed, split over
+    the ranks; DataError for a dataset without a length or without frames."""
     from core.data import collate
 
-    cfg.validate()
-    corrected = None
-    if labels is not None:
-        from core.sources.relabel import load_corrected_labels
-
-        corrected = load_corrected_labels(labels)
-        n_src = len(data_specs) if data_specs else len(cfg.train.scenarios) * len(cfg.train.train_seeds)
-        if dataset is not None:
-            raise DataError("labels cannot be applied to a ready-made dataset (pass data_specs)", path=labels)
-        if n_src != 1:
-            raise DataError(f"--labels applies to exactly one --data source, got {n_src} sources "
-                            f"(pass the one sequence the labels were made on)", path=labels)
-    d, device = _setup_distributed()
-    out = Path(out_dir)
-    total = int(steps if steps is not None else cfg.train.steps)
-    if total <= 0:
-        raise DataError(f"steps must be positive, got {total}")
-    torch.manual_seed(cfg.train.seed)  # same initial weights on every rank
-    module = TrainModule(cfg).to(device)
-    if cfg.train.channels_last:
-        module = to_channels_last(module)
-    opt = torch.optim.AdamW(_param_groups(module, cfg.train.weight_decay), lr=cfg.train.lr)
-    sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, lambda s: lr_factor(s, total, cfg.train.warmup_steps, cfg.train.schedule))
-    start = 0
-    if resume is not None:
-        ck = read_checkpoint(resume)
-        check_state_dict(ck["state_dict"], resume)
-        try:
-            module.net.load_state_dict(ck["state_dict"])
-            if "loss_state" in ck:
-                module.criterion.load_state_dict(ck["loss_state"])
-            if "optimizer" in ck:
-                opt.load_state_dict(ck["optimizer"])
-            if "scheduler" in ck:
-                sched.load_state_dict(ck["scheduler"])
-        except (RuntimeError, KeyError, ValueError) as e:
-            raise DataError(f"cannot resume: checkpoint does not match this config "
-                            f"({str(e).splitlines()[0][:200]})", path=resume) from None
-        start = int(ck.get("step", 0))
-
-    if d.main:
-        _prepare_out(out)
-        _truncate_metrics(out / "metrics.jsonl", start)
-        cfg.save(out / "config.toml")
-    if dataset is None:
-        cache = Path(cache_dir) if cache_dir is not None else out / "cache"
-        built = default_dataset(cfg, cache, data_specs, frame_stride, flip, crop, corrected) if d.main else None
-        if built is not None:
-            built.prepare_all(progress=progress, workers=prepare_workers)  # fill the cache once; ranks and workers then read it
-        if d.world > 1:
-            dist.barrier()
-        dataset = built if built is not None else default_dataset(cfg, cache, data_specs, frame_stride, flip,
-                                                                  crop, corrected)
     if not isinstance(dataset, Sized):
         raise DataError(f"the training set must be a map-style dataset with a length, got {type(dataset).__name__}")
     n_frames = len(dataset)
@@ -350,6 +247,39 @@ def _train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume
                         collate_fn=collate, drop_last=n_frames // d.world >= cfg.train.batch_size,
                         persistent_workers=workers > 0, pin_memory=device.type == "cuda",
                         worker_init_fn=_ignore_sigterm if workers > 0 else None)
+    return loader, sampler, n_frames
+
+
+def _train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume: str | Path | None = None,
+          dataset: Dataset | None = None, cache_dir: str | Path | None = None,
+          data_specs: list[dict] | None = None, frame_stride: int = 1, flip: bool = False,
+          crop: int | None = None, prepare_workers: int = 1, progress: bool = True,
+          labels: str | Path | None = None) -> TrainModule:
+    cfg.validate()
+    corrected = None if labels is None else _corrected_labels(cfg, labels, dataset, data_specs)
+    d, device = _setup_distributed()
+    out = Path(out_dir)
+    total = int(steps if steps is not None else cfg.train.steps)
+    if total <= 0:
+        raise DataError(f"steps must be positive, got {total}")
+    torch.manual_seed(cfg.train.seed)  # same initial weights on every rank
+    module = TrainModule(cfg).to(device)
+    if cfg.train.channels_last:
+        module = to_channels_last(module)
+    opt = torch.optim.AdamW(_param_groups(module, cfg.train.weight_decay), lr=cfg.train.lr)
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda s: lr_factor(s, total, cfg.train.warmup_steps, cfg.train.schedule))
+    start = 0 if resume is None else _resume(resume, module, opt, sched)
+
+    if d.main:
+        _prepare_out(out)
+        _truncate_metrics(out / "metrics.jsonl", start)
+        cfg.save(out / "config.toml")
+    if dataset is None:
+        cache = Path(cache_dir) if cache_dir is not None else out / "cache"
+        dataset = _prepared_dataset(cfg, d, cache, data_specs, frame_stride, flip, crop, corrected, progress,
+                                    prepare_workers)
+    loader, sampler, n_frames = _loader(cfg, d, device, dataset)
     model: nn.Module = module
     if d.world > 1:
         model = nn.parallel.DistributedDataParallel(module, device_ids=[d.local_rank] if device.type == "cuda" else None)
@@ -391,62 +321,6 @@ def _train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume
     if d.world > 1:
         dist.barrier()
     return module
-
-
-def _loop(cfg: Config, d: _Dist, device: torch.device, model: nn.Module, module: TrainModule, loader: DataLoader,
-          sampler: Any, n_frames: int, opt: torch.optim.Optimizer, sched: Any, stop: _StopSignal,
-          metrics_file: Any, bar: Any, start: int, total: int, checkpoint: Any) -> int:
-    """The optimiser steps from ``start`` to ``total``; returns the step reached (less when stopped)."""
-    model.train()
-    step, epoch = start, start * cfg.train.batch_size * d.world // max(1, n_frames)
-    t0 = time.perf_counter()
-    t_log, n_log = t0, 0
-    while step < total:
-        if isinstance(sampler, DistributedSampler):
-            sampler.set_epoch(epoch)
-        for batch in loader:
-            if step >= total:
-                break
-            x = batch["features"].to(device, non_blocking=True)
-            if cfg.train.channels_last:
-                x = x.contiguous(memory_format=torch.channels_last)
-            tg = {k: v.to(device, non_blocking=True) for k, v in batch["targets"].items()}
-            with _autocast(device, cfg.train.precision):
-                loss, info = model(x, tg)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            sched.step()
-            step += 1
-            n_log += x.shape[0] * d.world
-            loss_value = float(loss.detach())
-            if not math.isfinite(loss_value):
-                raise DataError(f"training diverged at step {step}: loss is {loss_value}")
-            if bar is not None:
-                bar.update(1)
-            if d.main and (step % cfg.train.log_every == 0 or step == total or step == start + 1):
-                now = time.perf_counter()
-                rec: dict[str, Any] = {"step": step, "steps": total, "time": round(now - t0, 3), "epoch": epoch,
-                                       "loss": loss_value}
-                rec.update({k: float(info[k]) for k in TASKS})
-                rec.update({f"w_{k}": float(info[f"w_{k}"]) for k in TASKS})
-                rec.update({"n_pos": float(info["n_pos"]), "lr": sched.get_last_lr()[0],
-                            "samples_per_s": n_log / max(now - t_log, 1e-9)})
-                t_log, n_log = now, 0
-                metrics_file.write(json.dumps(rec) + "\n")
-                metrics_file.flush()
-                line = dict(rec, eta_s=round((total - step) * (now - t0) / max(1, step - start), 1))
-                if bar is not None:
-                    bar.set_postfix({k: f"{rec[k]:.3g}" for k in ("loss", *TASKS, *(f"w_{t}" for t in TASKS))})
-                    bar.write(PROGRESS_PREFIX + json.dumps(line), file=sys.stdout)
-                else:
-                    print(PROGRESS_PREFIX + json.dumps(line), flush=True)
-            if step % cfg.train.ckpt_every == 0 and step < total:
-                checkpoint(step)
-            if step < total and _stop_agreed(stop, d, device):
-                return step
-        epoch += 1
-    return step
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
