@@ -2,10 +2,10 @@
 
 Physics, in order (world frame, metres, dBsm, m/s):
 
-1. Scattering centres on the *visible* vertical faces of every box (outward normal towards the
-   sensor). Vehicles: the visible corners, the licence-plate region of the front / rear face, the
-   wheel houses of the sides, and weaker body panels every ~1 m (the side panels flash when seen
-   broadside). Pedestrians: torso and a swinging limb per face. Cyclists: frame, a wheel and the
+1. Scattering centres (``scatterers.py``) on the *visible* vertical faces of every box (outward
+   normal towards the sensor). Vehicles: the visible corners, the licence-plate region of the front /
+   rear face, the wheel houses of the sides, and weaker body panels every ~1 m (the side panels flash
+   when seen broadside). Pedestrians: torso and a swinging limb per face. Cyclists: frame, a wheel and the
    pedalling legs. Structures (buildings, walls, rails, poles, trees): points every 1-2.5 m.
 2. Field of view (azimuth, elevation) and maximum range in the sensor frame.
 3. RCS per scatterer and sweep: the object's mean RCS (drawn per object, per class) + the centre's
@@ -19,8 +19,8 @@ Physics, in order (world frame, metres, dBsm, m/s):
    the mirrored path, occluded along the path to the specular point.
 6. Surface clutter (``clutter.py``): ground and kerb resolution cells (constant-gamma RCS, speckle,
    texture), static.
-7. Occlusion: a line of sight that crosses another box (at a height inside it) multiplies the
-   detection probability by the occluder's transmission (objects.KINDS.transmit).
+7. Occlusion (``occlusion.py``): a line of sight that crosses another box (at a height inside it)
+   multiplies the detection probability by the occluder's transmission (objects.KINDS.transmit).
 8. Resolution: returns in one range / azimuth / doppler cell merge into one peak (strongest kept).
 9. Detection probability from the radar equation:
    ``SNR = RCS - 40 log10(range) + snr_offset - antenna loss``, ``Pd = sigmoid(SNR / snr_width)``.
@@ -51,8 +51,13 @@ import numpy as np
 
 from core import geometry
 from core.sources.synthetic import clutter, ghosts
-from core.sources.synthetic.objects import CYCLIST, KINDS, PEDESTRIAN, VEHICLE, BoxTable
+from core.sources.synthetic.objects import CYCLIST, KINDS, BoxTable
+from core.sources.synthetic.occlusion import _atan2, _occluded, _wrap
 from core.sources.synthetic.road import Road
+from core.sources.synthetic.scatterers import LIMB_DB as LIMB_DB  # re-exported: the model's constants
+from core.sources.synthetic.scatterers import PEDAL_DB as PEDAL_DB
+from core.sources.synthetic.scatterers import VEH_BODY_DB, VEH_FLASH_DB, VEH_FLASH_POWER, scatterers
+from core.sources.synthetic.scatterers import WHEEL_DB as WHEEL_DB
 from core.types import SensorInfo
 
 OBJECT, CLUTTER, GHOST, FALSE_ALARM = range(4)  # core.types.PROVENANCE_NAMES order
@@ -85,13 +90,6 @@ class RadarModel:
 
 RIG_MODELS = {"paper8": RadarModel(cap=200), "nuscenes5": RadarModel(cap=125)}
 
-_FACE_ANGLES = np.array([0.0, np.pi / 2, np.pi, 3 * np.pi / 2])
-# vehicle scattering centres: RCS offset (dB) to the object's mean and aspect exponent
-VEH_CORNER_DB, VEH_PLATE_DB, VEH_WHEEL_DB, VEH_BODY_DB = 3.0, 4.0, 1.0, -3.0
-VEH_PLATE_ASPECT, VEH_WHEEL_ASPECT = 3.0, 1.0
-VEH_FLASH_DB, VEH_FLASH_POWER = 6.0, 20.0  # side-panel flash: + 6 dB * cos(incidence)^20
-LIMB_DB, WHEEL_DB, PEDAL_DB = -3.0, -2.0, -4.0  # pedestrians' limbs, cyclists' wheels and legs
-LIMB_SWING, PEDAL_SWING = 1.6, 0.7  # micro-doppler: vfac = 1 + swing * sin(phase)
 
 
 @dataclass
@@ -115,12 +113,6 @@ class SweepDetections:
 
     def __len__(self) -> int:
         return int(len(self.rcs))
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    """Differences of two angles in [-pi, pi] (so within [-2 pi, 2 pi]) back into [-pi, pi)."""
-    a = np.where(a >= np.pi, a - 2 * np.pi, a)
-    return np.where(a < -np.pi, a + 2 * np.pi, a)
 
 
 def wrap_doppler(d: np.ndarray, v_min: float, v_max: float) -> np.ndarray:
@@ -150,98 +142,6 @@ def _dirs(az: np.ndarray, el: np.ndarray) -> np.ndarray:
     return np.stack([ce * np.cos(az32), ce * np.sin(az32), np.sin(el32)], -1).astype(np.float64)
 
 
-def _atan2(y: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """arctan2 in float32 (SIMD) returned as float64: ~1e-7 rad, far below the sensor noise."""
-    return np.arctan2(y.astype(np.float32), x.astype(np.float32)).astype(np.float64)
-
-
-def scatterers(boxes: BoxTable, o: np.ndarray, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """Scattering centres on the faces of ``boxes`` that face their sensor origin o (M,3) (world).
-
-    Returns p (N,3) world, m (N,) box row, cos_i (N,) cosine of incidence on the face, off (N,) RCS
-    offset to the object's mean (dB), aspect (N,) exponent of the aspect term, vfac (N,) velocity
-    factor (micro-doppler), side (N,) bool on a vehicle's side face.
-    """
-    M = len(boxes)
-    empty = {"p": np.zeros((0, 3)), "m": np.zeros(0, np.int64), "cos_i": np.zeros(0), "off": np.zeros(0),
-             "aspect": np.zeros(0), "vfac": np.zeros(0), "side": np.zeros(0, bool)}
-    if M == 0:
-        return empty
-    ang = (boxes.yaw[:, None] + _FACE_ANGLES[None, :]).astype(np.float32)  # (M,4)
-    n = np.stack([np.cos(ang), np.sin(ang)], -1).astype(np.float64)  # outward normals (M,4,2)
-    l, w, h = boxes.size[:, 0:1], boxes.size[:, 1:2], boxes.size[:, 2]
-    he = np.concatenate([l / 2, w / 2, l / 2, w / 2], 1)  # half extent along the normal
-    ln = np.concatenate([w, l, w, l], 1)  # face length along its tangent
-    fc = boxes.center[:, None, :2] + n * he[..., None]  # (M,4,2)
-    v = o[:, None, :2] - fc
-    dist = np.sqrt(np.sum(v * v, -1))
-    cos_f = np.sum(n * v, -1) / np.maximum(dist, 1e-6)
-    vis = cos_f > 0.02
-    kind = boxes.kind.astype(np.int64)
-    bottom_all = boxes.center[:, 2] - h / 2
-    nf = np.clip(np.ceil(ln / KINDS.spacing[kind][:, None]), 1, KINDS.max_per_face[kind][:, None]).astype(np.int64)
-    nf = np.where(vis, nf, 0).reshape(-1)
-    face = np.repeat(np.arange(M * 4), nf)
-    off_i = np.repeat(np.cumsum(nf) - nf, nf)
-    i = np.arange(len(face)) - off_i
-    rnd = rng.uniform(size=(2, len(face)))
-    u_b = (i + 0.1 + 0.8 * rnd[0]) / np.maximum(nf[face], 1) - 0.5
-    kb = kind[face // 4]
-    zl = np.minimum(KINDS.z_lo[kb], 0.5 * h[face // 4])
-    zh = np.minimum(KINDS.z_hi[kb], h[face // 4])
-    z_b = zl + rnd[1] * np.maximum(zh - zl, 0.0)
-    veh_b = kb == VEHICLE
-    parts = {"face": [face], "u": [u_b], "z": [z_b], "off": [np.where(veh_b, VEH_BODY_DB, 0.0)],
-             "aspect": [KINDS.aspect[kb]], "vfac": [np.ones(len(face))],
-             "side": [veh_b & (face % 2 == 1)]}
-
-    def add(fids: np.ndarray, u: np.ndarray, z: np.ndarray, off: float, aspect: float, vfac: np.ndarray) -> None:
-        parts["face"].append(fids)
-        parts["u"].append(u)
-        parts["z"].append(z)
-        parts["off"].append(np.full(len(fids), off))
-        parts["aspect"].append(np.full(len(fids), aspect))
-        parts["vfac"].append(vfac)
-        parts["side"].append(np.zeros(len(fids), bool))
-
-    vis_f = np.nonzero(vis.reshape(-1))[0]
-    kf = kind[vis_f // 4]
-    hf = h[vis_f // 4]
-    vf = vis_f[kf == VEHICLE]
-    if len(vf):
-        zc = np.minimum(0.55, hf[kf == VEHICLE])
-        for end in (-0.5, 0.5):  # the face's two end corners
-            add(vf, np.full(len(vf), end), zc, VEH_CORNER_DB, 0.0, np.ones(len(vf)))
-        ends = vf[vf % 2 == 0]  # front (0) and rear (2): the plate region
-        add(ends, np.zeros(len(ends)), np.minimum(0.5, h[ends // 4]), VEH_PLATE_DB, VEH_PLATE_ASPECT, np.ones(len(ends)))
-        sides = vf[vf % 2 == 1]
-        if len(sides):
-            lv = l[sides // 4, 0]
-            for sgn in (-1.0, 1.0):  # wheel houses near both axles; the rim runs at 0..2x the body speed
-                add(sides, sgn * (0.5 - np.minimum(0.9, lv / 4) / lv), np.minimum(0.35, h[sides // 4]), VEH_WHEEL_DB,
-                    VEH_WHEEL_ASPECT, rng.uniform(0.0, 2.0, size=len(sides)))
-    pf = vis_f[kf == PEDESTRIAN]
-    if len(pf):
-        r2 = rng.uniform(size=(3, len(pf)))
-        add(pf, r2[0] - 0.5, 0.2 + 0.7 * r2[1], LIMB_DB, 0.0, 1.0 + LIMB_SWING * np.sin(2 * np.pi * r2[2]))
-    cf = vis_f[kf == CYCLIST]
-    if len(cf):
-        r3 = rng.uniform(size=(4, len(cf)))
-        add(cf, 0.6 * (r3[0] - 0.5), np.full(len(cf), 0.35), WHEEL_DB, 0.0, 2.0 * r3[1])
-        add(cf, 0.3 * (r3[2] - 0.5), np.full(len(cf), 0.6), PEDAL_DB, 0.0, 1.0 + PEDAL_SWING * np.sin(2 * np.pi * r3[3]))
-    fa = np.concatenate(parts["face"])
-    if len(fa) == 0:
-        return empty
-    m, f = fa // 4, fa % 4
-    nn = n[m, f]
-    tang = np.stack([-nn[:, 1], nn[:, 0]], -1)
-    xy = fc[m, f] + tang * (np.concatenate(parts["u"]) * ln[m, f])[:, None]
-    z = bottom_all[m] + np.concatenate(parts["z"])
-    return {"p": np.concatenate([xy, z[:, None]], 1), "m": m, "cos_i": cos_f[m, f], "off": np.concatenate(parts["off"]),
-            "aspect": np.concatenate(parts["aspect"]), "vfac": np.concatenate(parts["vfac"]),
-            "side": np.concatenate(parts["side"])}
-
-
 def _facing(center: np.ndarray, size: np.ndarray, yaw: np.ndarray, sw: np.ndarray, R: np.ndarray, o: np.ndarray,
             half_az: float) -> np.ndarray:
     """Mask of boxes whose footprint reaches into their sweep's azimuth field of view."""
@@ -258,82 +158,6 @@ def _facing(center: np.ndarray, size: np.ndarray, yaw: np.ndarray, sw: np.ndarra
     rel = _wrap(az - ac[:, None])
     lo, hi = ac + rel.min(1), ac + rel.max(1)
     return (hi >= -half_az) & (lo <= half_az)
-
-
-def _occluded(boxes: BoxTable, bsw: np.ndarray, o: np.ndarray, p: np.ndarray, psw: np.ndarray, own: np.ndarray,
-              tol: float) -> np.ndarray:
-    """Transmission (N,) in (0, 1] of the line of sight from the sensor (o[sweep]) to each point p:
-    the smallest ``transmit`` of the boxes of the same sweep (other than the point's own, own: oid
-    per point) that it crosses, entering at least tol closer than the point, at a height inside them.
-
-    A ray from outside a convex footprint crosses it exactly when its bearing lies inside the
-    footprint's angular interval, so point-box pairs of a sweep get a cheap interval test first;
-    only those pairs get the slab test for entry / exit distances and line-of-sight heights.
-    Boxes must be sorted by sweep (bsw ascending).
-    """
-    N, M = len(p), len(boxes)
-    if N == 0 or M == 0:
-        return np.ones(N)
-    ob = o[bsw]
-    corners = geometry.box_corners_bev(boxes.center, boxes.size, boxes.yaw) - ob[:, None, :2]  # (M,4,2)
-    ac = _atan2(boxes.center[:, 1] - ob[:, 1], boxes.center[:, 0] - ob[:, 0])
-    rel = _wrap(_atan2(corners[..., 1], corners[..., 0]) - ac[:, None])
-    lo, hi = rel.min(1), rel.max(1)
-    cyaw, syaw = np.cos(boxes.yaw.astype(np.float32)).astype(np.float64), np.sin(boxes.yaw.astype(np.float32)).astype(np.float64)
-    ox, oy = ob[:, 0] - boxes.center[:, 0], ob[:, 1] - boxes.center[:, 1]
-    olx, oly = cyaw * ox + syaw * oy, -syaw * ox + cyaw * oy  # sensor in each box frame
-    hl, hw = boxes.size[:, 0] / 2, boxes.size[:, 1] / 2
-    outside = (np.abs(olx) > hl) | (np.abs(oly) > hw)
-    dmin = np.hypot(np.maximum(np.abs(olx) - hl, 0), np.maximum(np.abs(oly) - hw, 0))
-    op = o[psw]
-    dxy = p[:, :2] - op[:, :2]
-    rxy = np.sqrt(np.sum(dxy * dxy, 1))
-    bearing = _atan2(dxy[:, 1], dxy[:, 0])
-    # candidate pairs: points of the box's sweep whose bearing falls in the box's angular interval,
-    # found by searchsorted on points sorted by (sweep, bearing); intervals crossing +-pi are split
-    key = psw * 8.0 + bearing  # bearing in [-pi, pi]: sweeps never overlap
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    a_lo, a_hi = ac + lo, ac + hi
-    base = bsw * 8.0
-    lo1, hi1 = np.maximum(a_lo, -np.pi), np.minimum(a_hi, np.pi)
-    lo2 = np.where(a_lo < -np.pi, a_lo + 2 * np.pi, np.where(a_hi > np.pi, -np.pi, 1.0))
-    hi2 = np.where(a_lo < -np.pi, np.pi, np.where(a_hi > np.pi, a_hi - 2 * np.pi, 0.0))
-    box_ids, starts, counts = [], [], []
-    for l_, h_ in ((lo1, hi1), (lo2, hi2)):
-        s0 = np.searchsorted(ks, base + l_, side="left")
-        s1 = np.searchsorted(ks, base + h_, side="right")
-        c_ = np.where(outside & (h_ >= l_), np.maximum(s1 - s0, 0), 0)
-        box_ids.append(np.arange(M))
-        starts.append(s0)
-        counts.append(c_)
-    bid, st, cn = np.concatenate(box_ids), np.concatenate(starts), np.concatenate(counts)
-    mi = np.repeat(bid, cn)
-    pos = np.repeat(st - np.cumsum(cn) + cn, cn) + np.arange(len(mi))
-    ni = order[pos]
-    keep = (dmin[mi] < rxy[ni] - tol) & (own[ni] != boxes.oid[mi])
-    ni, mi = ni[keep], mi[keep]
-    if len(ni) == 0:
-        return np.ones(N)
-    ux, uy = dxy[ni, 0] / np.maximum(rxy[ni], 1e-6), dxy[ni, 1] / np.maximum(rxy[ni], 1e-6)
-    ulx = ux * cyaw[mi] + uy * syaw[mi]
-    uly = -ux * syaw[mi] + uy * cyaw[mi]
-    ulx = np.where(np.abs(ulx) < 1e-9, 1e-9, ulx)
-    uly = np.where(np.abs(uly) < 1e-9, 1e-9, uly)
-    tx1, tx2 = (-hl[mi] - olx[mi]) / ulx, (hl[mi] - olx[mi]) / ulx
-    ty1, ty2 = (-hw[mi] - oly[mi]) / uly, (hw[mi] - oly[mi]) / uly
-    tn = np.maximum(np.minimum(tx1, tx2), np.minimum(ty1, ty2))
-    tf = np.minimum(np.maximum(tx1, tx2), np.maximum(ty1, ty2))
-    ok = (tn < tf) & (tn < rxy[ni] - tol)
-    slope = (p[ni, 2] - op[ni, 2]) / np.maximum(rxy[ni], 1e-6)
-    z_in = op[ni, 2] + slope * np.maximum(tn, 0.0)
-    z_out = op[ni, 2] + slope * np.minimum(tf, rxy[ni])
-    top = boxes.center[mi, 2] + boxes.size[mi, 2] / 2
-    bot = boxes.center[mi, 2] - boxes.size[mi, 2] / 2
-    ok &= (np.minimum(z_in, z_out) <= top) & (np.maximum(z_in, z_out) >= bot)
-    out = np.ones(N)
-    np.minimum.at(out, ni[ok], KINDS.transmit[boxes.kind[mi[ok]].astype(np.int64)])
-    return out
 
 
 def _polar(R: np.ndarray, o: np.ndarray, sw: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -398,47 +222,76 @@ def simulate_sweeps(boxes: BoxTable, bsw: np.ndarray, world_from_sensor: np.ndar
     cols = {"p": [p[inside]], "vel": [vel[inside]], "rcs": [rcs[inside]], "sw": [sw[inside]], "prov": [prov[inside]],
             "via": [np.full(int(inside.sum()), -1, np.int64)], "oid": [oid[inside]], "los_p": [p[inside]],
             "los_own": [oid[inside]], "r": [r[inside]], "az": [az[inside]], "el": [el[inside]]}
-
-    def append(**kw: np.ndarray) -> None:
-        for k, v in kw.items():
-            cols[k].append(v)
-
     if pairs is not None and len(pairs[1]):
-        faces, oi, fi = pairs
-        # every dominant centre of a paired object, once per pairing face
-        sm = src[need]
-        s_order = np.argsort(sm, kind="stable")
-        s_sorted = sm[s_order]
-        first = np.searchsorted(s_sorted, oi, side="left")
-        cnt = np.searchsorted(s_sorted, oi, side="right") - first
-        pf = np.repeat(fi, cnt)
-        ps = s_order[np.repeat(first - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))]
-        f2, n2 = faces["f"][pf], faces["n"][pf]
-        gp, gv = ghosts.mirror(p[ps], vel[ps], f2, n2)
-        spec, frac = ghosts.specular_points(o[sw[ps]], gp, f2, n2)
-        along = np.sum((spec[:, :2] - f2) * faces["t"][pf], 1)
-        g_sw = sw[ps]
-        gr, gaz, gel = _polar(R, o, g_sw, gp)
-        okg = np.nonzero((frac > 0) & (frac < 1) & (np.abs(along) <= faces["half"][pf]) & (np.abs(gaz) <= half_az)
-                         & (np.abs(gel) <= half_el) & (gr <= rmax))[0]
-        ps, pf = ps[okg], pf[okg]
-        ng = len(ps)
-        g_via = bx.oid[faces["row"][pf]].astype(np.int64)
-        append(p=gp[okg], vel=gv[okg], sw=g_sw[okg], prov=np.full(ng, GHOST, np.int8), via=g_via, oid=oid[ps],
-               los_p=spec[okg], los_own=g_via, r=gr[okg], az=gaz[okg], el=gel[okg],
-               rcs=rcs[ps] - faces["loss"][pf] - ghosts.BISTATIC_LOSS_DB + fluctuate_db(np.full(ng, 2.0), rng))
+        _ghost_returns(cols, pairs, src[need], p, vel, sw, oid, rcs, bx, R, o, sensor, rng)
     if road is not None and model.clutter_cells > 0:
-        ncl = rng.poisson(model.clutter_cells, size=K)
-        cl = clutter.surface_cells(road, o, R, np.repeat(np.arange(K), ncl), half_az, rmax, model.res_range_m,
-                                   model.res_az_rad, rng)
-        cr, caz, cel = _polar(R, o, cl["sweep"], cl["p"])
-        okc = np.nonzero((np.abs(cel) <= half_el) & (np.abs(caz) <= half_az) & (cr <= rmax) & (cr > 0.5))[0]
-        nc = len(okc)
-        append(p=cl["p"][okc], vel=np.zeros((nc, 3)), rcs=cl["rcs"][okc], sw=cl["sweep"][okc],
-               prov=np.full(nc, CLUTTER, np.int8), via=np.full(nc, -1, np.int64), oid=np.full(nc, -1, np.int64),
-               los_p=cl["p"][okc], los_own=np.full(nc, -1, np.int64), r=cr[okc], az=caz[okc], el=cel[okc])
+        _surface_returns(cols, road, model, R, o, sensor, rng)
+    return _measure({k: np.concatenate(v) for k, v in cols.items()}, bx, bsw, R, o, v_sensor, sensor, model, road,
+                    rng)
+
+
+def _append(cols: dict[str, list[np.ndarray]], **kw: np.ndarray) -> None:
+    for k, v in kw.items():
+        cols[k].append(v)
+
+
+def _ghost_returns(cols: dict[str, list[np.ndarray]], pairs: tuple[dict[str, np.ndarray], np.ndarray, np.ndarray],
+                   sm: np.ndarray, p: np.ndarray, vel: np.ndarray, sw: np.ndarray, oid: np.ndarray, rcs: np.ndarray,
+                   bx: BoxTable, R: np.ndarray, o: np.ndarray, sensor: SensorInfo, rng: np.random.Generator) -> None:
+    """Append the multipath ghosts to ``cols``: every dominant centre (sm: its object's row among the
+    labelled boxes, -1 for others) of a paired object, mirrored once per pairing face, kept where the
+    specular point lies on the face and the image in the field of view."""
+    half_az, half_el, rmax = sensor.fov_az / 2, sensor.fov_el / 2, sensor.max_range_m
+    faces, oi, fi = pairs
+    # every dominant centre of a paired object, once per pairing face
+    s_order = np.argsort(sm, kind="stable")
+    s_sorted = sm[s_order]
+    first = np.searchsorted(s_sorted, oi, side="left")
+    cnt = np.searchsorted(s_sorted, oi, side="right") - first
+    pf = np.repeat(fi, cnt)
+    ps = s_order[np.repeat(first - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))]
+    f2, n2 = faces["f"][pf], faces["n"][pf]
+    gp, gv = ghosts.mirror(p[ps], vel[ps], f2, n2)
+    spec, frac = ghosts.specular_points(o[sw[ps]], gp, f2, n2)
+    along = np.sum((spec[:, :2] - f2) * faces["t"][pf], 1)
+    g_sw = sw[ps]
+    gr, gaz, gel = _polar(R, o, g_sw, gp)
+    okg = np.nonzero((frac > 0) & (frac < 1) & (np.abs(along) <= faces["half"][pf]) & (np.abs(gaz) <= half_az)
+                     & (np.abs(gel) <= half_el) & (gr <= rmax))[0]
+    ps, pf = ps[okg], pf[okg]
+    ng = len(ps)
+    g_via = bx.oid[faces["row"][pf]].astype(np.int64)
+    _append(cols, p=gp[okg], vel=gv[okg], sw=g_sw[okg], prov=np.full(ng, GHOST, np.int8), via=g_via, oid=oid[ps],
+            los_p=spec[okg], los_own=g_via, r=gr[okg], az=gaz[okg], el=gel[okg],
+            rcs=rcs[ps] - faces["loss"][pf] - ghosts.BISTATIC_LOSS_DB + fluctuate_db(np.full(ng, 2.0), rng))
+
+
+def _surface_returns(cols: dict[str, list[np.ndarray]], road: Road, model: RadarModel, R: np.ndarray, o: np.ndarray,
+                     sensor: SensorInfo, rng: np.random.Generator) -> None:
+    """Append the surface clutter cells of every sweep (a Poisson number each) in the field of view."""
+    K = len(o)
+    half_az, half_el, rmax = sensor.fov_az / 2, sensor.fov_el / 2, sensor.max_range_m
+    ncl = rng.poisson(model.clutter_cells, size=K)
+    cl = clutter.surface_cells(road, o, R, np.repeat(np.arange(K), ncl), half_az, rmax, model.res_range_m,
+                               model.res_az_rad, rng)
+    cr, caz, cel = _polar(R, o, cl["sweep"], cl["p"])
+    okc = np.nonzero((np.abs(cel) <= half_el) & (np.abs(caz) <= half_az) & (cr <= rmax) & (cr > 0.5))[0]
+    nc = len(okc)
+    _append(cols, p=cl["p"][okc], vel=np.zeros((nc, 3)), rcs=cl["rcs"][okc], sw=cl["sweep"][okc],
+            prov=np.full(nc, CLUTTER, np.int8), via=np.full(nc, -1, np.int64), oid=np.full(nc, -1, np.int64),
+            los_p=cl["p"][okc], los_own=np.full(nc, -1, np.int64), r=cr[okc], az=caz[okc], el=cel[okc])
+
+
+def _measure(ret: dict[str, np.ndarray], bx: BoxTable, bsw: np.ndarray, R: np.ndarray, o: np.ndarray,
+             v_sensor: np.ndarray, sensor: SensorInfo, model: RadarModel, road: Road | None,
+             rng: np.random.Generator) -> SweepDetections:
+    """The returns ``ret`` (columns of :func:`simulate_sweeps`) as the radar measures them: one peak per
+    resolution cell, detection probability and occlusion, elevation ambiguity, noise, false alarms,
+    the per-sweep cap and the doppler wrap (steps 8-14 of the module docstring)."""
+    K = len(o)
+    half_az, half_el, rmax = sensor.fov_az / 2, sensor.fov_el / 2, sensor.max_range_m
     p, vel, rcs, sw, prov, via, oid, los_p, los_own, r, az, el = (
-        np.concatenate(cols[k]) for k in ("p", "vel", "rcs", "sw", "prov", "via", "oid", "los_p", "los_own", "r", "az", "el"))
+        ret[k] for k in ("p", "vel", "rcs", "sw", "prov", "via", "oid", "los_p", "los_own", "r", "az", "el"))
     u_true = (p - o[sw]) / np.maximum(r, 1e-6)[:, None]
     dop_true = np.sum((vel - v_sensor[sw]) * u_true, 1)
     loss = model.antenna_loss_db * ((az / half_az) ** 2 + (el / half_el) ** 2) / 2
