@@ -19,16 +19,9 @@ MAX_FUNCTION_LINES = 80
 REASON_TAG = "# long:"
 # Known offenders, each with its reason; the tests fail on any other, and on an entry that no longer offends.
 ALLOWED_MODULES = {
-    "core/config.py": "to split (sections / TOML I/O) once its type annotations are merged",
-    "core/train.py": "to split (CLI / loop / run folder) once its type annotations are merged",
-    "core/sources/synthetic/radar.py": "to split (scatterers / sweep simulation) once its type annotations are merged",
+    "core/review/queue.py": "over the limit since the review queue merged; to split (evidence / items / merging) by its owner",
 }
-ALLOWED_FUNCTIONS = {
-    "core/train.py:_train": "to split with core/train.py",
-    "core/sources/synthetic/radar.py:simulate_sweeps": "to split with core/sources/synthetic/radar.py",
-    "core/sources/synthetic/radar.py:scatterers": "to split with core/sources/synthetic/radar.py",
-    "core/sources/synthetic/raycast.py:cast_grid": "to split once its type annotations are merged",
-}
+ALLOWED_FUNCTIONS: dict[str, str] = {}
 
 
 def module_lines(path: Path) -> int:
