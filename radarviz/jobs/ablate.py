@@ -103,7 +103,9 @@ class AblationControls:
 
     def _on_start(self, event) -> None:
         try:
-            s, _ = self.panel._session_bits()
+            s = self.panel.app.session
+            if s is None:
+                raise DataError("no session folder: jobs need one")
             job = prepare_ablate(self.panel.runner, base_config=self.panel.app.params.config, source=s.source,
                                  val=str(self.txt_val.value), preset=str(self.dd_preset.value),
                                  variants=str(self.txt_variants.value))
