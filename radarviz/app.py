@@ -27,6 +27,7 @@ import viser
 from core.errors import DataError
 from core.types import Sequence
 from radarviz.app_server import TOPDOWN_CAMERA, open_server, page_url, show_problem, tell_on_connect
+from radarviz.app_session_tabs import build_session_tabs
 from radarviz.inference import ModelRunner
 from radarviz.jobs import JobRunner
 from radarviz.journal import LabelStore
@@ -166,32 +167,12 @@ class App:
         with tabs.add_tab("Facts", viser.Icon.LIST_DETAILS):
             self.panels += [facts.FactsPanel(self), polar.PolarPanel(self), metrics.MetricsPanel(self)]
         if self.store is not None and self.job_runner is not None and self.session is not None:
-            self._build_session_tabs(tabs, self.session, self.store, self.job_runner, sessions_root, restart)
+            build_session_tabs(self, tabs, self.session, self.store, self.job_runner, sessions_root, restart)
         if self.state is not None:
             self.state.watch(self._snapshot)
             self.on_draw(self.state.changed)
         tell_on_connect(self.server, self.notices)
         self.timeline.show_frame(self._frame)
-
-    def _build_session_tabs(self, tabs: Any, session: Session, store: LabelStore, runner: JobRunner,
-                            sessions_root: str | Path | None, restart: Restart | None) -> None:
-        from radarviz.commands.export_labels import to_json_doc
-
-        seq = self.sequence
-        with tabs.add_tab("Labels", viser.Icon.PENCIL):
-            self.labels_panel = LabelsPanel(self, store)
-        with tabs.add_tab("Review", viser.Icon.LIST_SEARCH):
-            self.review_panel = ReviewPanel(self, store, self.labels_panel)
-        with tabs.add_tab("Jobs", viser.Icon.PLAYER_PLAY):
-            self.jobs_panel = JobsPanel(self, runner, labels_doc=lambda: to_json_doc(session.name, seq, store),
-                                        model_panel=self.model_panel)
-        root = (Path(sessions_root).expanduser().resolve() if sessions_root is not None
-                else session.dir.resolve().parent)
-        with tabs.add_tab("Session", viser.Icon.FOLDER):
-            self.sessions_panel = SessionsPanel(self, store, restart=restart, root=root,
-                                                before_copy=self.state.flush if self.state is not None else None)
-        self.panels += [self.labels_panel, self.review_panel, self.jobs_panel, self.sessions_panel]
-        self.labels_panel.refresh(force=True)
 
     def layer_settings(self, name: str) -> dict[str, Any]:
         """The saved settings a layer starts from (``visible``, ``opacity``, ``color_by``; {} for none)."""

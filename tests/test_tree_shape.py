@@ -19,7 +19,6 @@ MAX_FUNCTION_LINES = 80
 REASON_TAG = "# long:"
 # Known offenders, each with its reason; the tests fail on any other, and on an entry that no longer offends.
 ALLOWED_MODULES = {
-    "core/review/queue.py": "over the limit since the review queue merged; to split (evidence / items / merging) by its owner",
 }
 ALLOWED_FUNCTIONS: dict[str, str] = {}
 
@@ -90,8 +89,6 @@ def test_no_function_over_80_lines_without_a_reason(root):
 
 # radarviz/: the same rule, with its own allow-list (long functions there carry `# long:` reasons).
 RADARVIZ_ALLOWED_MODULES = {
-    "radarviz/app.py": "the composition root; to split (panel wiring / draw loop) once the app's layout settles",
-    "radarviz/panels/review.py": "to split (queue worker / accepting predictions / export) with the review work",
 }
 
 

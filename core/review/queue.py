@@ -54,7 +54,9 @@ import numpy as np
 import numpy.typing as npt
 
 from core.labels.propagate import Reason
-from core.review.items import MODEL_KINDS, Kind, ReviewItem
+from core.review.config import ReviewConfig
+from core.review.items import Kind, ReviewItem
+from core.review.merge import group_repeats, merge_items
 from core.types import CLASS_NAMES, Boxes
 
 __all__ = ["FrameEvidence", "ReviewConfig", "build_queue", "frame_items", "track_items", "merge_items",
@@ -62,26 +64,7 @@ __all__ = ["FrameEvidence", "ReviewConfig", "build_queue", "frame_items", "track
 
 _KEPT, _TOO_FEW, _KEPT_FAR, _IGNORED, _INVALID = (int(r) for r in (Reason.KEPT, Reason.TOO_FEW, Reason.KEPT_FAR,
                                                                    Reason.IGNORED, Reason.INVALID))
-
-
-@dataclass(frozen=True)
-class ReviewConfig:
-    """Radii (m), class ranges and weights of the queue (defaults for the paper's 0.25 m grid).
-
-    size_range: per class ((min length, max length), (min width, max width)) in m; max_speed: per class
-    m/s over ground.
-    """
-
-    match_m: float = 2.0  # a label and a prediction are the same object (BEV centre distance)
-    near_m: float = 4.0  # a prediction this close to a label may be where it should be
-    suppress_m: float = 2.0  # weaker confident predictions this close to a stronger one are the same
-    jump_m: float = 1.0  # off its neighbours' line by more than this: the track jumps
-    repeat_m: float = 3.0  # an unlabelled prediction this close (world) to one a frame before: the same
-    box_margin_m: float = 0.25  # grown box for counting a prediction's detections (as LabelConfig)
-    filter_range_m: float = 70.0  # the clean-up range (beyond it the model and the radar are weak)
-    size_range: tuple[tuple[tuple[float, float], tuple[float, float]], ...] = (((2.5, 20.0), (1.4, 3.2)), ((0.2, 1.5), (0.2, 1.5)), ((1.0, 2.6), (0.3, 1.3)))
-    max_speed: tuple[float, ...] = (55.0, 6.0, 18.0)
-    max_accel: float = 15.0  # m/s^2, above any road user's (1.5 g)
+_DEFAULT = ReviewConfig()  # a frozen dataclass: one shared default
 
 
 @dataclass
@@ -180,7 +163,7 @@ def match(dist: np.ndarray, same: np.ndarray, score: np.ndarray, radius: float) 
     return out
 
 
-def frame_items(ev: FrameEvidence, thresholds: npt.ArrayLike, cfg: ReviewConfig = ReviewConfig()) -> list[ReviewItem]:
+def frame_items(ev: FrameEvidence, thresholds: npt.ArrayLike, cfg: ReviewConfig = _DEFAULT) -> list[ReviewItem]:
     """Rows of one frame from the network's evidence (dropped_detected, kept_missed, class_disagreement,
     unlabelled_prediction) and implausible_size; thresholds: per class score thresholds."""
     th = np.asarray(thresholds, np.float64)
@@ -291,7 +274,7 @@ def _rig_xy(ev: FrameEvidence, world_xy: np.ndarray) -> np.ndarray:
     return (np.asarray(world_xy, np.float64) - T[:2, 3]) @ T[:2, :2]
 
 
-def track_items(frames: list[FrameEvidence], cfg: ReviewConfig = ReviewConfig()) -> list[ReviewItem]:
+def track_items(frames: list[FrameEvidence], cfg: ReviewConfig = _DEFAULT) -> list[ReviewItem]:
     """Rows that need neighbouring frames (implausible_speed, track_gap, track_class, track_flip),
     following each track id through the frames (world frame); neighbours are the adjacent frame indices."""
     by_index = {ev.index: p for p, ev in enumerate(frames)}
@@ -374,100 +357,7 @@ def _gap(items: list[ReviewItem], frames: list[FrameEvidence], world: list[np.nd
                             box=((float(xy[0]), float(xy[1]), z), _vec3(size), yaw)))
 
 
-def merge_items(items: list[ReviewItem], cfg: ReviewConfig = ReviewConfig()) -> list[ReviewItem]:
-    """One row per (frame, label key) and per track gap; unlabelled predictions of the same class within
-    ``near_m`` of such a row join it. Score of a merged row: noisy-or of its parts."""
-    groups: dict[tuple, list[ReviewItem]] = defaultdict(list)
-    loose: list[ReviewItem] = []
-    for it in items:
-        if it.key is not None:
-            groups[(it.frame, "key", it.key)].append(it)
-        elif it.kind == Kind.TRACK_GAP:
-            groups[(it.frame, "gap", it.track)].append(it)
-        else:
-            loose.append(it)
-    heads = {k: max(g, key=lambda x: x.score) for k, g in groups.items()}
-    by_frame: dict[int, list[tuple]] = defaultdict(list)
-    for k in heads:
-        by_frame[k[0]].append(k)
-    out: list[ReviewItem] = []
-    for it in loose:
-        best, best_d = None, cfg.near_m
-        for k in by_frame.get(it.frame, ()):
-            h = heads[k]
-            dd = float(np.hypot(h.center[0] - it.center[0], h.center[1] - it.center[1]))
-            if h.cls == it.cls and dd <= best_d:
-                best, best_d = k, dd
-        if best is None:
-            out.append(it)
-        else:
-            groups[best].append(it)
-    for k, g in groups.items():
-        head = heads[k]
-        rest = [x for x in g if x is not head]
-        if rest:
-            used = [x.evidence_xy for x in g if x.evidence_xy is not None]
-            # an unlabelled prediction that another part already rests on is the same evidence: said, not counted
-            parts = [x for x in g if not (x.kind == Kind.UNLABELLED_PREDICTION and any(
-                abs(x.center[0] - u[0]) + abs(x.center[1] - u[1]) < 0.1 for u in used))]
-            head.score = 1.0 - float(np.prod([1.0 - x.score for x in parts]))
-            head.reason = "; ".join([head.reason] + [x.reason for x in rest])
-            head.also = list(dict.fromkeys(x.kind for x in rest if x.kind != head.kind))
-            if head.box is None:
-                head.box = next((x.box for x in rest if x.box is not None), None)
-        out.append(head)
-    return out
-
-
-def group_repeats(items: list[ReviewItem], world_from_rig: dict[int, np.ndarray],
-                  cfg: ReviewConfig = ReviewConfig()) -> list[ReviewItem]:
-    """Rows that only the network's evidence supports and that repeat on one object over consecutive
-    frames (same kind and track; for unlabelled predictions within ``repeat_m`` in the world a frame or
-    two before) become one row: the strongest, ``frames`` = (first, last)."""
-    model_only = [it for it in items if it.kind in MODEL_KINDS and all(k in MODEL_KINDS for k in it.also)]
-    rest = [it for it in items if not (it.kind in MODEL_KINDS and all(k in MODEL_KINDS for k in it.also))]
-    chains: list[list[ReviewItem]] = []
-    open_by: dict[tuple, list[ReviewItem]] = {}
-    lone_open: list[tuple[np.ndarray, list[ReviewItem]]] = []
-    for it in sorted(model_only, key=lambda x: x.frame):
-        if it.track is not None:
-            k = (it.kind, it.track)
-            ch = open_by.get(k)
-            if ch is not None and it.frame - ch[-1].frame <= 2:
-                ch.append(it)
-            else:
-                ch = [it]
-                open_by[k] = ch
-                chains.append(ch)
-            continue
-        T = world_from_rig.get(it.frame)
-        w = np.asarray(it.center, np.float64) if T is None else np.asarray(T)[:2, :2] @ np.asarray(it.center) + np.asarray(T)[:2, 3]
-        hit = None
-        for q, (wq, ch) in enumerate(lone_open):
-            last = ch[-1]
-            if last.kind == it.kind and last.cls == it.cls and 0 < it.frame - last.frame <= 2 \
-                    and float(np.hypot(*(w - wq))) <= cfg.repeat_m:
-                hit = q
-                break
-        if hit is None:
-            ch = [it]
-            chains.append(ch)
-            lone_open.append((w, ch))
-        else:
-            lone_open[hit][1].append(it)
-            lone_open[hit] = (w, lone_open[hit][1])
-        lone_open = [(wq, ch) for wq, ch in lone_open if it.frame - ch[-1].frame <= 2]
-    out = list(rest)
-    for ch in chains:
-        best = max(ch, key=lambda x: x.score)
-        if len(ch) > 1:
-            best.frames = (ch[0].frame, ch[-1].frame)
-            best.reason += f" (the same in {len(ch)} frames, {ch[0].frame}-{ch[-1].frame})"
-        out.append(best)
-    return out
-
-
-def build_queue(frames: list[FrameEvidence], thresholds: npt.ArrayLike, cfg: ReviewConfig = ReviewConfig()) -> list[ReviewItem]:
+def build_queue(frames: list[FrameEvidence], thresholds: npt.ArrayLike, cfg: ReviewConfig = _DEFAULT) -> list[ReviewItem]:
     """The ranked queue (rank 1 first) over frames (any order, each frame once); thresholds per class."""
     frames = sorted(frames, key=lambda ev: ev.index)
     items: list[ReviewItem] = []

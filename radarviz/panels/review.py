@@ -35,9 +35,7 @@ import viser
 from core.errors import DataError
 from core.fsio import atomic_write
 from core.review import Kind, ReviewItem, StageCache, review_sequence, stage_key, to_document
-from core.review.accept import Accepted, follow_prediction, unlabelled_predictions
-from core.types import CLASS_NAMES
-from radarviz.labelling_accept import accept
+from radarviz.panels.review_accept import AcceptingMixin
 
 if TYPE_CHECKING:
     from radarviz.app import App
@@ -87,7 +85,7 @@ def _table(items: list[ReviewItem], selected: ReviewItem | None) -> str:
     return "\n".join(rows)
 
 
-class ReviewPanel:
+class ReviewPanel(AcceptingMixin):
     """The Review tab of an :class:`radarviz.app.App`; ``store`` holds the label edits, ``labels`` is
     the Labels tab (its ``select(key)`` is called for a picked row)."""
 
@@ -342,79 +340,6 @@ class ReviewPanel:
         if self.labels is not None:
             self.labels.select(it.key)
         self._show_row_text()
-
-    # ---- accepting predictions ----------------------------------------------------------------------
-    def _selected_box(self) -> Accepted | None:
-        it = self.selected
-        if it is None or it.box is None or it.key is not None:
-            return None
-        c, s, yaw = it.box
-        return Accepted(it.frame, tuple(c), tuple(s), float(yaw), CLASS_NAMES.index(it.cls), float(it.score))
-
-    def _report(self, done, refused, what: str, client=None) -> None:
-        text = f"accepted {len(done)} {what} as label{'s' if len(done) != 1 else ''}"
-        if done:
-            text += f" (journal #{self.store.journal.next_seq - 1}; Undo in the Labels tab takes back one)"
-        if refused:
-            text += "; refused: " + "; ".join(refused[:3])
-        self.md_accept.content = text
-        if refused and not done:
-            self._notify(client, "Accept refused", "; ".join(refused[:3]))
-
-    def _notify(self, client, title: str, body: str) -> None:
-        clients = [client] if client is not None else list(self.server.get_clients().values())
-        for c in clients:
-            try:
-                c.add_notification(title, body, color="red", auto_close_seconds=8.0)
-            except Exception:
-                pass
-
-    def accept_row(self, event=None) -> list:
-        """The selected row's prediction (a row without a label) as one label."""
-        a = self._selected_box()
-        if a is None:
-            self._notify(getattr(event, "client", None), "Nothing to accept",
-                         "pick a row without a label (unlabelled prediction or track gap) first")
-            return []
-        done, refused = accept(self.store, [a])
-        self._report(done, refused, "prediction", getattr(event, "client", None))
-        return done
-
-    def accept_all(self, event=None) -> list:
-        """Every unlabelled prediction of the frame shown with score >= Min score."""
-        r = self.app.last_result
-        if r is None or r.net is None:
-            self._notify(getattr(event, "client", None), "Nothing to accept", "no predictions in this frame")
-            return []
-        labels = self.store.corrected(r.index).boxes
-        boxes = unlabelled_predictions(r.index, r.net.candidates, labels, float(self.num_min_score.value))
-        done, refused = accept(self.store, boxes)
-        self._report(done, refused, f"prediction{'s' if len(boxes) != 1 else ''} of frame {r.index}",
-                     getattr(event, "client", None))
-        return done
-
-    def accept_track(self, event=None) -> list:
-        """The selected row's prediction and the same object's predictions over the next N frames."""
-        a = self._selected_box()
-        if a is None or self._key is None:
-            self._notify(getattr(event, "client", None), "Nothing to accept",
-                         "pick a row without a label (unlabelled prediction or track gap) first")
-            return []
-        n = int(self.num_track.value or 0)
-        stop = max(0, min(len(self.app.pipeline) - 1, a.frame + n))
-        key = self._key
-
-        def stage(i: int):
-            st = self.cache.peek(key, i)
-            if st is None:
-                return None
-            return st.candidates, self.store.corrected(i).boxes, st.world_from_rig
-
-        boxes = follow_prediction(a, stop, stage, self.app.params.config.model.score_thresholds)
-        done, refused = accept(self.store, boxes)
-        self._report(done, refused, f"predictions along the track (frames {boxes[0].frame}-{boxes[-1].frame})",
-                     getattr(event, "client", None))
-        return done
 
     # ---- export -----------------------------------------------------------------------------------
     def export(self, client=None) -> Path | None:

@@ -1,0 +1,48 @@
+"""The tabs an :class:`radarviz.app.App` has only on a session folder: Labels, Review, Jobs and Session.
+
+:func:`build_session_tabs` makes them in the app's tab group and sets the app's ``labels_panel``,
+``review_panel``, ``jobs_panel`` and ``sessions_panel`` (added to ``app.panels``, so every draw updates them).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import viser
+
+from radarviz.jobs import JobRunner
+from radarviz.journal import LabelStore
+from radarviz.panels.jobs import JobsPanel
+from radarviz.panels.labels import LabelsPanel
+from radarviz.panels.review import ReviewPanel
+from radarviz.panels.sessions import Restart, SessionsPanel
+from radarviz.session import Session
+
+if TYPE_CHECKING:
+    from radarviz.app import App
+
+__all__ = ["build_session_tabs"]
+
+
+def build_session_tabs(app: "App", tabs: Any, session: Session, store: LabelStore, runner: JobRunner,
+                       sessions_root: str | Path | None, restart: Restart | None) -> None:
+    """The session tabs of ``app`` in ``tabs``; ``sessions_root``: where the Session tab may open and
+    write sessions (None: the session folder's parent)."""
+    from radarviz.commands.export_labels import to_json_doc
+
+    seq = app.sequence
+    with tabs.add_tab("Labels", viser.Icon.PENCIL):
+        app.labels_panel = LabelsPanel(app, store)
+    with tabs.add_tab("Review", viser.Icon.LIST_SEARCH):
+        app.review_panel = ReviewPanel(app, store, app.labels_panel)
+    with tabs.add_tab("Jobs", viser.Icon.PLAYER_PLAY):
+        app.jobs_panel = JobsPanel(app, runner, labels_doc=lambda: to_json_doc(session.name, seq, store),
+                                   model_panel=app.model_panel)
+    root = (Path(sessions_root).expanduser().resolve() if sessions_root is not None
+            else session.dir.resolve().parent)
+    with tabs.add_tab("Session", viser.Icon.FOLDER):
+        app.sessions_panel = SessionsPanel(app, store, restart=restart, root=root,
+                                           before_copy=app.state.flush if app.state is not None else None)
+    app.panels += [app.labels_panel, app.review_panel, app.jobs_panel, app.sessions_panel]
+    app.labels_panel.refresh(force=True)
