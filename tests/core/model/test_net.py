@@ -12,7 +12,7 @@ def test_output_shapes_full_width(size):
     model = NVRadarNet(ModelConfig(input_size=size)).eval()
     print(f"\n{size}x{size} width 1.0: {count_parameters(model) / 1e6:.2f} M params, "
           f"{count_flops(model, size) / 1e9:.1f} GFLOPs")
-    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+    with torch.no_grad():  # fp32: bf16 autocast is emulated (minutes) on CPUs without AVX512-BF16 / AMX
         out = model(torch.rand(1, 5, size, size))
     assert out["cls"].shape == (1, 4, size // 4, size // 4)
     assert out["reg"].shape == (1, 6, size // 4, size // 4)
