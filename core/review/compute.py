@@ -183,14 +183,9 @@ def checkpoint_forward(path: str | Path, cfg: Config, backend: str = "torch", pr
     candidates are its class probabilities above :data:`SCORE_FLOOR` (at most MAX_CANDIDATES)."""
     from core.inference import load_session
     from core.inference.outputs import reduce
-    from core.model import load_checkpoint
+    from core.runio import load_model
 
-    try:
-        model, _ = load_checkpoint(path)
-    except DataError:
-        raise
-    except Exception as e:  # anything else a broken file can raise
-        raise DataError(f"checkpoint does not load: {type(e).__name__}: {e}", path=path) from None
+    model, _, _ = load_model(str(path))
     model.eval()
     session = load_session(model, backend=backend, precision=precision, calib=calib, probs=True)
     lock = threading.Lock()
