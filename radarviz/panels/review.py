@@ -33,8 +33,8 @@ from typing import TYPE_CHECKING, Any
 import viser
 
 from core.errors import DataError
-from core.fsio import atomic_write
 from core.review import Kind, ReviewItem, StageCache, review_sequence, stage_key, to_document
+from radarviz.panels import keep_in_reports
 from radarviz.panels.review_accept import AcceptingMixin
 
 if TYPE_CHECKING:
@@ -354,11 +354,8 @@ class ReviewPanel(AcceptingMixin):
                                 "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
         data = json.dumps(to_document(items, meta), indent=1, allow_nan=False) + "\n"
         name = f"review-{time.strftime('%Y%m%d-%H%M%S')}.json"
-        out = None
-        if self.app.session is not None:
-            out = self.app.session.reports_dir / name
-            out.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write(out, data)
+        out = keep_in_reports(self.app.session, name, data)
+        if out is not None:
             self.md_accept.content = f"exported {len(items)} rows to {out}"
         if client is not None:
             client.send_file_download(name, data.encode())

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from radarviz.panels import keep_in_reports
+
 __all__ = ["ViewsPanel", "VIEWS", "FIT_RANGES_M", "DEFAULT_RANGE_M", "DEFAULT_FOV_RAD", "topdown_camera",
            "encode_png"]
 
@@ -89,17 +91,12 @@ class ViewsPanel:
     def export(self, client, size: int = 1024) -> Path | None:
         """The tab's current view as rendered by its browser -> PNG under the session's reports/, and
         offered as a download."""
-        from core.fsio import atomic_write
-
         img = client.get_render(size, size, transport_format="png")
         data = encode_png(img[..., :3])
         r = self.app.last_result
         name = f"view_frame{r.index if r else 0:04d}_{time.strftime('%Y%m%d-%H%M%S')}.png"
-        out = None
-        if self.app.session is not None:
-            out = self.app.session.reports_dir / name
-            out.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write(out, data)
+        out = keep_in_reports(self.app.session, name, data)
+        if out is not None:
             self.gui_status.content = f"saved {out}"
         client.send_file_download(name, data)
         return out
