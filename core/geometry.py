@@ -58,7 +58,8 @@ def apply(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
         out = pts.astype(np.float64) @ T[:3, :3].T + T[:3, 3]
     else:
         out = np.einsum("nij,nj->ni", T[:, :3, :3], pts.astype(np.float64)) + T[:, :3, 3]
-    return out.astype(dtype, copy=False)
+    res: np.ndarray = out.astype(dtype, copy=False)
+    return res
 
 
 def apply_rot(T: np.ndarray, vec: np.ndarray) -> np.ndarray:
@@ -91,7 +92,8 @@ def yaw_of(R: np.ndarray) -> np.ndarray:
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray:
     """Wrap angles to [-pi, pi)."""
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+    w: np.ndarray = (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+    return w
 
 
 def quat_to_rot(q: np.ndarray) -> np.ndarray:

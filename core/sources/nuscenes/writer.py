@@ -226,7 +226,7 @@ class _SceneWriter:
     def samples(self, keys: np.ndarray) -> None:
         times = np.asarray(self.seq.times, dtype=np.float64)
         self.sample_tok = [_tok(self.S, "sample", int(k)) for k in keys]
-        self.sample_ts = np.asarray([self.ts_of(times[k]) for k in keys], dtype=np.int64)
+        self.sample_ts = np.asarray([self.ts_of(float(times[k])) for k in keys], dtype=np.int64)
         for j in range(len(keys)):
             self.tb["sample"].append({"token": self.sample_tok[j], "timestamp": int(self.sample_ts[j]),
                                       "scene_token": self.scene_tok,
