@@ -58,6 +58,10 @@ class FrameCache:
     latency_ms: list[float] = field(default_factory=list)
     seconds: float = 0.0
     needs: frozenset[str] = frozenset()
+    session: str = ""  # the inference session that ran the pass ("torch fp32"), as reports name it
+    plan_frames: list[list[int]] | None = None  # the labelled frames of each source (stored with the pass)
+    # (eval config, per-class core.sweep.operating.MatchTable): the matching every score threshold reuses
+    match: tuple | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
         return len(self.preds)
@@ -167,14 +171,15 @@ def _value_result(cache: FrameCache, cfg: Config, p: Param) -> dict:
 
     if p.stage == "decode":
         # AP and the PR curves use every prediction above the floor, so they are the base pass's; only
-        # the operating-point tables change, and those match at fscore_match_m alone
-        only_f = dataclasses.replace(cfg.eval, match_thresholds_m=(cfg.eval.fscore_match_m,))
-        det = DetectionEvaluator(only_f, score_thresholds=tuple(cfg.model.score_thresholds))
-        for pr, g in zip(cache.preds, cache.gts):
-            det.process(pr, g)
-        op = det.evaluate()
+        # the operating-point tables change, and those come from one matching of the cached boxes
+        # (core.sweep.operating: the boxes above a threshold are a prefix of the greedy matching)
+        from core.sweep.operating import match_table, operating_point
+
+        if cache.match is None or cache.match[0] != cfg.eval:
+            cache.match = (cfg.eval, match_table(cache.preds, cache.gts, cfg.eval, cfg.model.num_classes))
+        op = operating_point(cache.match[1], tuple(cfg.model.score_thresholds), cfg.eval)
         detection = dict(cache.detection or {})
-        detection.update({k: op[k] for k in ("fscore", "precision", "recall", "counts")})
+        detection.update(op)
         return {"detection": detection, "freespace": cache.freespace}
     if p.stage == "rdm":
         fs = FreespaceEvaluator(cfg.eval, grid=cfg.grid.scaled(2))

@@ -28,14 +28,15 @@ _BOX_FIELDS = ("center", "size", "yaw", "label", "track_id", "velocity", "score"
 
 def cache_key(checkpoint: Path, data: list[str], frames: list[list[int]], cfg: Config, min_score: float,
               precision: str, backend: str) -> str:
-    """Hex digest of everything the base pass reads (the swept score thresholds excluded)."""
+    """Hex digest of everything the base pass reads (the swept score thresholds excluded); ``frames``:
+    the frames asked for per source (the pass stores which of them are labelled)."""
     h = hashlib.sha256()
     h.update(Path(checkpoint).read_bytes())
     c = to_dict(cfg)
     c["model"].pop("score_thresholds", None)
     c["model"].pop("p_occ", None)
     h.update(json.dumps({"data": data, "frames": frames, "cfg": c, "min_score": float(min_score),
-                         "precision": precision, "backend": backend, "v": 1}, sort_keys=True).encode())
+                         "precision": precision, "backend": backend, "v": 2}, sort_keys=True).encode())
     return h.hexdigest()[:32]
 
 
@@ -63,7 +64,8 @@ def save_cache(folder: Path, key: str, cache: FrameCache) -> Path:
         arrays["points_n"] = np.asarray([len(p) for p in cache.points_xy], np.int64)
         arrays["points_xy"] = (np.concatenate(cache.points_xy) if cache.points_xy else np.zeros((0, 2), np.float32))
     meta = {"detection": cache.detection, "freespace": cache.freespace, "latency_ms": cache.latency_ms,
-            "seconds": cache.seconds, "needs": sorted(cache.needs - {"p_occ"})}
+            "seconds": cache.seconds, "needs": sorted(cache.needs - {"p_occ"}), "session": cache.session,
+            "plan_frames": cache.plan_frames}
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
     buf = io.BytesIO()
     np.savez(buf, allow_pickle=True, **arrays)
@@ -84,7 +86,8 @@ def load_cache(folder: Path, key: str, needs: frozenset[str]) -> FrameCache | No
                 return None
             c = FrameCache(preds=_unpack("preds", z), gts=_unpack("gts", z), detection=meta["detection"],
                            freespace=meta["freespace"], latency_ms=list(meta["latency_ms"]),
-                           seconds=float(meta["seconds"]), needs=have)
+                           seconds=float(meta["seconds"]), needs=have, session=str(meta.get("session") or ""),
+                           plan_frames=meta.get("plan_frames"))
             if "points" in have:
                 c.raw_boxes = _unpack("raw", z)
                 c.points_xy = np.split(z["points_xy"], np.cumsum(z["points_n"])[:-1])

@@ -47,29 +47,70 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
 
 
-def _plan(args, sources):
-    plan = []
+def _candidates(args, sources):
+    """(sequence, name, frame indices under --every / --frames) per source, labelled or not."""
+    out = []
     for seq, name in sources:
         idx = list(range(0, len(seq), args.every))
         if args.frames is not None:
             idx = idx[: args.frames]
         if not idx:
             raise DataError("the data source has no frames", path=name)
-        plan.append((seq, name, [i for i in idx if seq[i].boxes is not None]))
+        out.append((seq, name, idx))
+    return out
+
+
+def _plan(candidates):
+    """The candidates' labelled frames (reading each frame); DataError when none has labels."""
+    plan = [(seq, name, [i for i in idx if seq[i].boxes is not None]) for seq, name, idx in candidates]
     if not any(ix for _, _, ix in plan):
         raise DataError("none of the selected frames has labels (nothing to sweep over)",
                         path=", ".join(n for _, n, _ in plan))
     return plan
 
 
+def _cached_pass(args, p, path, cfg, min_score, candidates):
+    """(key, stored pass) for --cache; the key is made of the candidate frames, and the stored pass
+    says which of them are labelled, so a pass from the cache reads no frame of the data."""
+    from core.sweep.engine import needs_of
+    from core.sweep.store import cache_key, load_cache
+
+    if not args.cache or p.stage not in ("decode", "labels"):
+        return None, None
+    key = cache_key(path, [n for _, n, _ in candidates], [ix for _, _, ix in candidates], cfg, min_score,
+                    args.precision, "torch")
+    cache = load_cache(Path(args.cache), key, needs_of(p))
+    ok = cache is not None and cache.plan_frames is not None and len(cache.plan_frames) == len(candidates)
+    return key, cache if ok else None
+
+
+class _Forward:
+    """``core.runio.make_forward(model, precision)``, made on the first call (or when its name is asked)."""
+
+    def __init__(self, model: object, precision: str) -> None:
+        self._model, self._precision, self._fn = model, precision, None
+
+    def _get(self):
+        from core.evaluate import make_forward
+
+        if self._fn is None:
+            self._fn = make_forward(self._model, self._precision)
+        return self._fn
+
+    def name(self) -> str:
+        return self._get().session.name
+
+    def __call__(self, x):
+        return self._get()(x)
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from core.evaluate import DEFAULT_MIN_SCORE, collect_skips, load_model, make_forward, open_data
+    from core.evaluate import DEFAULT_MIN_SCORE, collect_skips, load_model, open_data
     from core.fsio import check_replaceable
     from core.sweep import best_of, param, parse_values, sweep, sweep_record, value_of, write_sweep_dir
-    from core.sweep.engine import needs_of
-    from core.sweep.store import cache_key, load_cache, save_cache
+    from core.sweep.store import save_cache
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -87,19 +128,21 @@ def run(args: argparse.Namespace) -> int:
     model, cfg, path = load_model(args.checkpoint)
     t_start, cpu_start = time.perf_counter(), time.process_time()
     with collect_skips() as skips:
-        plan = _plan(args, [open_data(d) for d in args.data])
-        forward = make_forward(model, args.precision)
+        candidates = _candidates(args, [open_data(d) for d in args.data])
+        key, cache = _cached_pass(args, p, path, cfg, min_score, candidates)
+        cached = cache is not None
+        if cache is not None and cache.plan_frames is not None:  # (the stored pass has them)
+            plan = [(seq, name, list(ix)) for (seq, name, _), ix in zip(candidates, cache.plan_frames)]
+        else:
+            plan = _plan(candidates)
         res = f"{cfg.grid.size_px}x{cfg.grid.size_px}"
         info = {"name": f"{path.stem} {res}" + ("" if args.precision == "fp32" else f" {args.precision}"),
                 "checkpoint": str(path), "resolution": res, "backend": "torch", "precision": args.precision,
-                "session": forward.session.name, "data": [n for _, n, _ in plan],
+                "session": "", "data": [n for _, n, _ in plan],
                 "frames": {n: ix for _, n, ix in plan}, "parity": None, "calibration": ""}
-        cache = key = None
-        cached = False
-        if args.cache and p.stage in ("decode", "labels"):
-            key = cache_key(path, info["data"], [ix for _, _, ix in plan], cfg, min_score, args.precision, "torch")
-            cache = load_cache(Path(args.cache), key, needs_of(p))
-            cached = cache is not None
+        forward = _Forward(model, args.precision)
+        # a pass from the cache needs no network: the session is loaded only when a frame is run
+        info["session"] = cache.session if cache is not None and cache.session else forward.name()
 
         def progress(i: int, n: int) -> None:
             print(f"progress: {i}/{n}", flush=True)
@@ -107,6 +150,7 @@ def run(args: argparse.Namespace) -> int:
         runs, cache = sweep(forward, plan, cfg, args.param, values, min_score=min_score, run_info=info,
                             cache=cache, progress=progress)
         if key is not None and cache is not None and not cached:
+            cache.session, cache.plan_frames = info["session"], [ix for _, _, ix in plan]
             save_cache(Path(args.cache), key, cache)
     best = best_of(args.param, runs)
     seconds, cpu = time.perf_counter() - t_start, time.process_time() - cpu_start

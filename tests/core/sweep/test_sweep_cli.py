@@ -165,9 +165,10 @@ def test_disk_cache_reuses_the_network_pass(tmp_path, ckpt, drive, capsys, monke
     cache = tmp_path / "cache"
     _, first = _sweep(tmp_path, ckpt, "model.score_thresholds.pedestrian", "0.3,0.5", "--cache", str(cache))
     assert len(list(cache.glob("*.npz"))) == 1 and first["meta"]["base_pass_cached"] is False
-    real, calls = ev.make_forward, []
+    real, calls, made = ev.make_forward, [], []
 
     def counting(*a, **k):
+        made.append(1)
         fwd = real(*a, **k)
 
         def f(x):
@@ -176,9 +177,15 @@ def test_disk_cache_reuses_the_network_pass(tmp_path, ckpt, drive, capsys, monke
         f.session = fwd.session
         return f
     monkeypatch.setattr(ev, "make_forward", counting)
+    seq, reads = drive["fake:a"], []
+    real_item = type(seq).__getitem__
+    monkeypatch.setattr(type(seq), "__getitem__", lambda self, i: reads.append(i) or real_item(self, i))
     (tmp_path / "sw-model.score_thresholds.pedestrian").rename(tmp_path / "first")
     _, again = _sweep(tmp_path, ckpt, "model.score_thresholds.pedestrian", "0.3,0.5", "--cache", str(cache))
     assert again["meta"]["base_pass_cached"] is True and calls == []
+    # nor is the network session loaded, and the runs still name the one that made the pass
+    assert made == [] and again["metrics"][0]["session"] == first["metrics"][0]["session"] != ""
+    assert reads == [] and again["metrics"][0]["frames"] == first["metrics"][0]["frames"]  # no frame read
     for a, b in zip(first["metrics"], again["metrics"]):
         assert a["detection"] == b["detection"] and a["freespace"] == b["freespace"]
     # a label sweep needs the accumulated detections too: the entry lacks them, so it is recomputed
