@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from core.errors import DataError
+from radarviz.commands.export_demo_record import thin_recording
 
 __all__ = ["add_arguments", "run", "parse_frames", "export_demo", "DEFAULT_LAYERS"]
 
@@ -104,6 +105,20 @@ def _legend_entries(layers: list[str]) -> list[tuple[str, tuple[int, int, int]]]
     return out
 
 
+def _draw_scene(app, i: int, problems: list[str]) -> None:
+    """Frame i's scene as the app draws it (its layers from one pipeline result, the ground flushed),
+    without the GUI panels' updates: the panels are not part of a scene recording, and their plots
+    (the Thresholds tab's evidence histograms) cost more a frame than the layers. A network failure
+    is noted (the frame is recorded without predictions)."""
+    r = app.pipeline.result(i, app.params)
+    if r.net_error is not None:
+        problems.append(f"inference: {r.net_error}")
+    with app.server.atomic():
+        for layer in app.layers:
+            layer.draw(r)
+        app.ground.flush()
+
+
 def export_demo(session_dir: str | Path, out: str | Path, frames: str | None = None,
                 layers: tuple[str, ...] = DEFAULT_LAYERS, every: int = 1, overwrite: bool = False,
                 seconds_per_frame: float | None = None) -> dict:
@@ -144,19 +159,23 @@ def export_demo(session_dir: str | Path, out: str | Path, frames: str | None = N
                                        format="png", position=(extent * 0.8, extent * 1.2, 0.05))
         times = np.asarray(app.sequence.times, np.float64)
         serializer = app.server.get_scene_serializer()
+        problems: list[str] = []
         for k, i in enumerate(idx):
-            app.draw(i, app.params)
+            _draw_scene(app, i, problems)
             nxt = idx[k + 1] if k + 1 < len(idx) else None
             dt = float(times[nxt] - times[i]) if nxt is not None else float(np.median(np.diff(times)) if len(times) > 1 else 0.1)
             serializer.insert_sleep(max(dt, 0.0) if seconds_per_frame is None else float(seconds_per_frame))
+        thinned = thin_recording(serializer)
         data = serializer.serialize()
+        setting = app.params.precision if app.params.inference and app.params.checkpoint else "none"
     finally:
         app.stop()
     client = Path(viser.__file__).parent / "client" / "build" / "index.html"
     if not client.is_file():
         raise DataError("viser's client build is missing from the installed package", path=client)
     record = {"format": "radarviz-demo/1", "session": str(session_dir), "frames": idx, "layers": list(layers),
-              "viser": viser.__version__, "recording_bytes": len(data), "seconds": time.perf_counter() - t0}
+              "viser": viser.__version__, "recording_bytes": len(data), "seconds": time.perf_counter() - t0,
+              "inference": setting, "problems": sorted(set(problems)), "thinned": thinned}
     with atomic_dir(out, overwrite, kind="demo") as tmp:
         (tmp / "recording.viser").write_bytes(data)
         shutil.copyfile(client, tmp / "viewer.html")
