@@ -161,13 +161,13 @@ def main(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         prep = open_review_data(ckpt, spec, str(labels), sequence=seq)
         t_open = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         items = prep.build()
-        t_cold = time.perf_counter() - t0
+        t_cold, c_cold = time.perf_counter() - t0, time.process_time() - c0
         th = tuple(cfg.model.score_thresholds)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         moved = prep.build(thresholds=tuple(min(0.95, x + 0.05) for x in th))
-        t_cached = time.perf_counter() - t0
+        t_cached, c_cached = time.perf_counter() - t0, time.process_time() - c0
         t0 = time.perf_counter()
         again = prep.build()
         t_cached2 = time.perf_counter() - t0
@@ -186,8 +186,9 @@ def main(args: argparse.Namespace) -> int:
     rows += [{"figure": f"  {k}", "value": f"{100 * v:.0f} %"} for k, v in res["found_by_kind"].items()]
     rows += [{"figure": f"rows not planted, top {2 * m}", "value": f"{100 * res['not_planted_share_top']:.0f} %"},
              {"figure": "rows not planted, all", "value": f"{100 * res['not_planted_share_all']:.0f} % of {res['rows']}"},
-             {"figure": f"build cold ({n} frames)", "value": f"{t_cold:.1f} s (target 90 s per 200)"},
-             {"figure": "build from cached stages, thresholds +0.05", "value": f"{t_cached:.2f} s (target 30 s)"},
+             {"figure": f"build cold ({n} frames)", "value": f"{t_cold:.1f} s, {c_cold:.1f} s CPU (target 90 s per 200)"},
+             {"figure": "build from cached stages, thresholds +0.05", "value": f"{t_cached:.2f} s, {c_cached:.2f} s CPU "
+                                                                          "(target 30 s)"},
              {"figure": "build from cached stages, same thresholds", "value": f"{t_cached2:.2f} s (same rows: {same})"},
              {"figure": "reference: forward pass (median of 5)", "value": f"{fwd.median_ms:.0f} ms; cold build = "
                                                                          f"{t_cold / max(n * fwd.median_ms / 1e3, 1e-9):.2f} x frames x forward"},
@@ -198,7 +199,8 @@ def main(args: argparse.Namespace) -> int:
     print_table(f"review queue on planted errors: {spec}, {ckpt}", rows, ["figure", "value"])
     write_json(getattr(args, "json", None), {
         "benchmark": "review", "data": spec, "checkpoint": ckpt, "setting": prep.setting, "frames": n,
-        "n_per_kind": n_per_kind, "planted": planted, **res, "build_cold_s": t_cold, "build_cached_s": t_cached,
+        "n_per_kind": n_per_kind, "planted": planted, **res, "build_cold_s": t_cold, "build_cold_cpu_s": c_cold,
+        "build_cached_s": t_cached, "build_cached_cpu_s": c_cached,
         "build_cached_same_s": t_cached2, "forward_ms": fwd.median_ms, "matmul_gflops": [gflops_before, gflops_after], "cached_same_rows": same, "open_s": t_open, "plant_s": t_plant,
         "rows_after_threshold_move": len(moved), "top_rows": [it.to_dict() for it in items[: 2 * m]]})
     return 0
