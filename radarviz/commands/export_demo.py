@@ -16,12 +16,13 @@ client build, copied from the installed package), ``index.html`` (opens the view
 mode on the recording, from the app's top-down camera: a timeline with play / pause that loops) and ``demo.json`` (what was
 recorded). ``python -m http.server`` in DIR and open http://127.0.0.1:8000/ to watch it.
 
-Size: viser sends point clouds as float16 positions and uint8 colours (about 9 bytes a point), boxes
-as line segments, rasters as PNG; the recording repeats each layer's nodes for every frame.
-``--layers`` leaves out what is not needed (the default records radar points, label boxes,
-predicted boxes, the radial distance map and the ego; rasters such as the free-space target add a
-PNG per frame), and ``--every K`` keeps every K-th frame (played at the same speed, so motion jumps
-K frames at a time).
+Each frame is drawn by the layers alone (no GUI panel updates: they are not recorded), and the
+recording is thinned before it is written (``radarviz.commands.export_demo_record``: plotly.js and
+the Labels tab's pick boxes left out, radar positions as float16). ``--layers`` leaves out what is
+not needed (the default records radar points, label boxes, predicted boxes, the radial distance map
+and the ego; rasters such as the free-space target add a PNG per frame), and ``--every K`` keeps
+every K-th frame (played at the same speed, so motion jumps K frames at a time). The 200-frame demo
+is about 20 MB (docs/export-demo.md).
 
 The folder is written with ``core.fsio.atomic_dir`` (built beside DIR, renamed at the end, with
 radarviz's owned-folder marker); ``--overwrite`` replaces only a folder radarviz wrote.

@@ -59,6 +59,9 @@ def test_folder_holds_the_client_and_the_recording(demo_dir):
     meta = json.loads((demo_dir / "demo.json").read_text())
     assert meta["frames"] == [0, 1, 2, 3] and "pred_boxes" in meta["layers"]
     assert (demo_dir / "recording.viser").stat().st_size == meta["recording_bytes"] > 0
+    # thinned: plotly.js (the GUI's) left out, radar positions sent as float16; the network ran
+    assert meta["thinned"]["scripts_dropped"] == 1 and meta["thinned"]["points_bytes_saved"] > 0
+    assert meta["problems"] == [] and meta["inference"] != "none"
 
 
 def test_plays_from_a_static_server(chromium, static_server):
