@@ -60,7 +60,8 @@ class FrameCache:
     needs: frozenset[str] = frozenset()
     session: str = ""  # the inference session that ran the pass ("torch fp32"), as reports name it
     plan_frames: list[list[int]] | None = None  # the labelled frames of each source (stored with the pass)
-    # (eval config, per-class core.sweep.operating.MatchTable): the matching every score threshold reuses
+    # ((fscore_match_m, range bins), per-class core.sweep.operating.MatchTable): the matching every
+    # score threshold reuses
     match: tuple | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
@@ -164,6 +165,20 @@ def labels_from(raw: Boxes, points_xy: np.ndarray, cfg: Config) -> tuple[Boxes, 
     return boxes.select(size_ok), np.asarray(prop.kept, bool)
 
 
+def _detection_at(cache: FrameCache, cfg: Config) -> dict:
+    """The base pass's detection results with the operating-point tables at ``cfg``'s thresholds, from
+    one matching of the cached boxes (core.sweep.operating: the boxes above a threshold are a prefix
+    of the greedy matching), made on first use and kept in the cache."""
+    from core.sweep.operating import match_table, operating_point
+
+    key = (float(cfg.eval.fscore_match_m), tuple(cfg.eval.range_bins_m))  # all the matching reads
+    if cache.match is None or cache.match[0] != key:
+        cache.match = (key, match_table(cache.preds, cache.gts, cfg.eval, cfg.model.num_classes))
+    detection = dict(cache.detection or {})
+    detection.update(operating_point(cache.match[1], tuple(cfg.model.score_thresholds), cfg.eval))
+    return detection
+
+
 def _value_result(cache: FrameCache, cfg: Config, p: Param) -> dict:
     """{"detection", "freespace"[, "labels"]} for one value's config from the cached stages."""
     from core.metrics.detection import DetectionEvaluator
@@ -171,26 +186,15 @@ def _value_result(cache: FrameCache, cfg: Config, p: Param) -> dict:
 
     if p.stage == "decode":
         # AP and the PR curves use every prediction above the floor, so they are the base pass's; only
-        # the operating-point tables change, and those come from one matching of the cached boxes
-        # (core.sweep.operating: the boxes above a threshold are a prefix of the greedy matching)
-        from core.sweep.operating import match_table, operating_point
-
-        if cache.match is None or cache.match[0] != cfg.eval:
-            cache.match = (cfg.eval, match_table(cache.preds, cache.gts, cfg.eval, cfg.model.num_classes))
-        op = operating_point(cache.match[1], tuple(cfg.model.score_thresholds), cfg.eval)
-        detection = dict(cache.detection or {})
-        detection.update(op)
-        return {"detection": detection, "freespace": cache.freespace}
+        # the operating-point tables change
+        return {"detection": _detection_at(cache, cfg), "freespace": cache.freespace}
     if p.stage == "rdm":
         fs = FreespaceEvaluator(cfg.eval, grid=cfg.grid.scaled(2))
         for po, t in zip(cache.p_occ, cache.targets):
             fs.process(po, t)
         # detection from the cached boxes at this config's thresholds: the cache itself never depends
         # on the score thresholds or p_occ, so one base pass serves every operating point
-        det = DetectionEvaluator(cfg.eval, score_thresholds=tuple(cfg.model.score_thresholds))
-        for pr, g in zip(cache.preds, cache.gts):
-            det.process(pr, g)
-        return {"detection": det.evaluate(), "freespace": fs.evaluate()}
+        return {"detection": _detection_at(cache, cfg), "freespace": fs.evaluate()}
     if p.stage == "labels":
         det = DetectionEvaluator(cfg.eval, score_thresholds=tuple(cfg.model.score_thresholds))
         kept = total = 0
