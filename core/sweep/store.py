@@ -2,7 +2,8 @@
 
 One ``<key>.npz`` per (checkpoint bytes, data, frames, config, score floor, precision): the decoded
 boxes and labels per frame (concatenated columns + per-frame counts), the accumulated detections
-(x, y) and raw labels when the pass kept them, and the base results as JSON. The p_occ maps are not
+(x, y) and raw labels when the pass kept them, the matching the score thresholds are counted from
+(``core.sweep.operating``) when a sweep made it, and the base results as JSON. The p_occ maps are not
 stored (``model.p_occ`` sweeps keep them in memory only). Files are written with
 ``core.fsio.atomic_write``; a file that does not read back is ignored (the pass is recomputed).
 """
@@ -19,11 +20,13 @@ import numpy as np
 from core.config import Config, to_dict
 from core.fsio import atomic_write
 from core.sweep.engine import FrameCache
+from core.sweep.operating import MatchTable
 from core.types import Boxes
 
 __all__ = ["cache_key", "save_cache", "load_cache"]
 
 _BOX_FIELDS = ("center", "size", "yaw", "label", "track_id", "velocity", "score", "ignore")
+_MATCH_FIELDS = ("pred_score", "pred_status", "pred_bin", "gt_bin", "gt_matched_score")
 
 
 def cache_key(checkpoint: Path, data: list[str], frames: list[list[int]], cfg: Config, min_score: float,
@@ -66,6 +69,11 @@ def save_cache(folder: Path, key: str, cache: FrameCache) -> Path:
     meta = {"detection": cache.detection, "freespace": cache.freespace, "latency_ms": cache.latency_ms,
             "seconds": cache.seconds, "needs": sorted(cache.needs - {"p_occ"}), "session": cache.session,
             "plan_frames": cache.plan_frames}
+    if cache.match is not None:  # the matching the score thresholds are counted from
+        meta["match_key"] = [cache.match[0][0], list(cache.match[0][1])]
+        for c, t in enumerate(cache.match[1]):
+            for f in _MATCH_FIELDS:
+                arrays[f"match{c}_{f}"] = getattr(t, f)
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
     buf = io.BytesIO()
     np.savez(buf, allow_pickle=True, **arrays)
@@ -88,6 +96,11 @@ def load_cache(folder: Path, key: str, needs: frozenset[str]) -> FrameCache | No
                            freespace=meta["freespace"], latency_ms=list(meta["latency_ms"]),
                            seconds=float(meta["seconds"]), needs=have, session=str(meta.get("session") or ""),
                            plan_frames=meta.get("plan_frames"))
+            if meta.get("match_key") is not None:
+                mk = meta["match_key"]
+                n = sum(1 for k in z.files if k.startswith("match") and k.endswith("_pred_score"))
+                c.match = ((float(mk[0]), tuple(float(v) for v in mk[1])),
+                           [MatchTable(**{f: z[f"match{i}_{f}"] for f in _MATCH_FIELDS}) for i in range(n)])
             if "points" in have:
                 c.raw_boxes = _unpack("raw", z)
                 c.points_xy = np.split(z["points_xy"], np.cumsum(z["points_n"])[:-1])

@@ -165,6 +165,8 @@ def test_disk_cache_reuses_the_network_pass(tmp_path, ckpt, drive, capsys, monke
     cache = tmp_path / "cache"
     _, first = _sweep(tmp_path, ckpt, "model.score_thresholds.pedestrian", "0.3,0.5", "--cache", str(cache))
     assert len(list(cache.glob("*.npz"))) == 1 and first["meta"]["base_pass_cached"] is False
+    with np.load(next(cache.glob("*.npz"))) as z:  # the one matching the thresholds are counted from
+        assert {f"match{c}_pred_score" for c in range(len(CLASS_NAMES))} <= set(z.files)
     real, calls, made = ev.make_forward, [], []
 
     def counting(*a, **k):
