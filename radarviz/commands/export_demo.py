@@ -16,12 +16,13 @@ client build, copied from the installed package), ``index.html`` (opens the view
 mode on the recording, from the app's top-down camera: a timeline with play / pause that loops) and ``demo.json`` (what was
 recorded). ``python -m http.server`` in DIR and open http://127.0.0.1:8000/ to watch it.
 
-Size: viser sends point clouds as float16 positions and uint8 colours (about 9 bytes a point), boxes
-as line segments, rasters as PNG; the recording repeats each layer's nodes for every frame.
-``--layers`` leaves out what is not needed (the default records radar points, label boxes,
-predicted boxes, the radial distance map and the ego; rasters such as the free-space target add a
-PNG per frame), and ``--every K`` keeps every K-th frame (played at the same speed, so motion jumps
-K frames at a time).
+Each frame is drawn by the layers alone (no GUI panel updates: they are not recorded), and the
+recording is thinned before it is written (``radarviz.commands.export_demo_record``: plotly.js and
+the Labels tab's pick boxes left out, radar positions as float16). ``--layers`` leaves out what is
+not needed (the default records radar points, label boxes, predicted boxes, the radial distance map
+and the ego; rasters such as the free-space target add a PNG per frame), and ``--every K`` keeps
+every K-th frame (played at the same speed, so motion jumps K frames at a time). The 200-frame demo
+is about 20 MB (docs/export-demo.md).
 
 The folder is written with ``core.fsio.atomic_dir`` (built beside DIR, renamed at the end, with
 radarviz's owned-folder marker); ``--overwrite`` replaces only a folder radarviz wrote.
@@ -38,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from core.errors import DataError
+from radarviz.commands.export_demo_record import thin_recording
 
 __all__ = ["add_arguments", "run", "parse_frames", "export_demo", "DEFAULT_LAYERS"]
 
@@ -104,6 +106,20 @@ def _legend_entries(layers: list[str]) -> list[tuple[str, tuple[int, int, int]]]
     return out
 
 
+def _draw_scene(app, i: int, problems: list[str]) -> None:
+    """Frame i's scene as the app draws it (its layers from one pipeline result, the ground flushed),
+    without the GUI panels' updates: the panels are not part of a scene recording, and their plots
+    (the Thresholds tab's evidence histograms) cost more a frame than the layers. A network failure
+    is noted (the frame is recorded without predictions)."""
+    r = app.pipeline.result(i, app.params)
+    if r.net_error is not None:
+        problems.append(f"inference: {r.net_error}")
+    with app.server.atomic():
+        for layer in app.layers:
+            layer.draw(r)
+        app.ground.flush()
+
+
 def export_demo(session_dir: str | Path, out: str | Path, frames: str | None = None,
                 layers: tuple[str, ...] = DEFAULT_LAYERS, every: int = 1, overwrite: bool = False,
                 seconds_per_frame: float | None = None) -> dict:
@@ -144,19 +160,23 @@ def export_demo(session_dir: str | Path, out: str | Path, frames: str | None = N
                                        format="png", position=(extent * 0.8, extent * 1.2, 0.05))
         times = np.asarray(app.sequence.times, np.float64)
         serializer = app.server.get_scene_serializer()
+        problems: list[str] = []
         for k, i in enumerate(idx):
-            app.draw(i, app.params)
+            _draw_scene(app, i, problems)
             nxt = idx[k + 1] if k + 1 < len(idx) else None
             dt = float(times[nxt] - times[i]) if nxt is not None else float(np.median(np.diff(times)) if len(times) > 1 else 0.1)
             serializer.insert_sleep(max(dt, 0.0) if seconds_per_frame is None else float(seconds_per_frame))
+        thinned = thin_recording(serializer)
         data = serializer.serialize()
+        setting = app.params.precision if app.params.inference and app.params.checkpoint else "none"
     finally:
         app.stop()
     client = Path(viser.__file__).parent / "client" / "build" / "index.html"
     if not client.is_file():
         raise DataError("viser's client build is missing from the installed package", path=client)
     record = {"format": "radarviz-demo/1", "session": str(session_dir), "frames": idx, "layers": list(layers),
-              "viser": viser.__version__, "recording_bytes": len(data), "seconds": time.perf_counter() - t0}
+              "viser": viser.__version__, "recording_bytes": len(data), "seconds": time.perf_counter() - t0,
+              "inference": setting, "problems": sorted(set(problems)), "thinned": thinned}
     with atomic_dir(out, overwrite, kind="demo") as tmp:
         (tmp / "recording.viser").write_bytes(data)
         shutil.copyfile(client, tmp / "viewer.html")
