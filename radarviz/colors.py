@@ -9,6 +9,8 @@ Categorical colours (one hue each, none used for two meanings):
   radial distance map                 ``RDM_TARGET`` (from the free-space target) and ``RDM_PRED``
                                       (from p_occ at the threshold)
   the selected box                    ``SELECTED``
+  checkpoint B (compared with A)      ``COMPARE_B``: its boxes dashed, its RDM a dashed line, in an
+                                      olive gold that no other meaning uses
   plots: run A against run B          ``PLOT_A``, ``PLOT_B`` (and ``PLOT_SERIES`` for more lines)
 
 Continuous maps (``MAPS``, sampled by :func:`colormap`): ``DOPPLER_MAP`` is diverging around 0 m/s
@@ -28,7 +30,7 @@ import numpy as np
 
 __all__ = ["RGB", "LABEL_KEPT", "LABEL_TOO_FEW", "LABEL_BEYOND", "LABEL_IGNORED", "LABEL_INVALID", "LABEL_EDITED",
            "LABEL_STATES", "REASON_COLORS", "REASON_NAMES", "PRED_VEHICLE", "PRED_PEDESTRIAN", "PRED_CYCLIST",
-           "PRED_CLASSES", "CLASS_COLORS", "RDM_TARGET", "RDM_PRED", "SELECTED", "PLOT_A", "PLOT_B", "PLOT_SERIES",
+           "PRED_CLASSES", "CLASS_COLORS", "RDM_TARGET", "RDM_PRED", "SELECTED", "COMPARE_B", "PLOT_A", "PLOT_B", "PLOT_SERIES",
            "RADAR_PLAIN", "CUT_GREY", "LIDAR_GROUND", "LIDAR_OBJECT", "DOPPLER_MAP", "DOPPLER_RANGE_MS", "P_OCC_MAP", "MAPS", "FREESPACE_STATES",
            "FREESPACE_COLORS", "SENSOR_COLORS", "LegendEntry", "legend_entries", "lut", "colormap", "css",
            "gradient_css", "categorical"]
@@ -59,6 +61,7 @@ CLASS_COLORS = np.array(list(PRED_CLASSES.values()), np.uint8)  # (3,3) by class
 RDM_TARGET: RGB = (25, 25, 25)  # near black: the boundary the free-space target gives
 RDM_PRED: RGB = (235, 0, 140)  # deep pink: the boundary p_occ gives at the threshold
 SELECTED: RGB = (255, 0, 255)  # magenta, on the selected box only
+COMPARE_B: RGB = (170, 150, 30)  # olive gold, dashed: checkpoint B's boxes and RDM (radarviz.layers.compare)
 RADAR_PLAIN: RGB = (95, 95, 95)  # radar points in one colour (the doppler map's centre)
 CUT_GREY: RGB = (205, 205, 205)  # detections removed by the RCS cut, when shown
 LIDAR_GROUND: RGB = (150, 110, 60)  # LiDAR coloured by the ground mask
@@ -128,7 +131,7 @@ def categorical() -> dict[str, RGB]:
     out = {f"label {k}": v for k, v in LABEL_STATES.items()}
     out.update({f"predicted {k}": v for k, v in PRED_CLASSES.items()})
     out.update({"RDM target": RDM_TARGET, "RDM predicted": RDM_PRED, "selected": SELECTED,
-                "radar point": RADAR_PLAIN})
+                "radar point": RADAR_PLAIN, "checkpoint B": COMPARE_B})
     return out
 
 
@@ -146,7 +149,7 @@ class LegendEntry:
 _TITLES = {"radar": "Radar points", "labels": "Label boxes", "pred_boxes": "Predicted boxes",
            "rdm": "Radial distance map", "freespace": "Free-space target", "occupancy": "Occupancy probability",
            "bev": "BEV raster", "heatmap": "Class heat map", "lidar": "LiDAR", "ego": "Ego vehicle",
-           "rings": "Range rings"}
+           "rings": "Range rings", "compare": "Checkpoint B (dashed)"}
 _BEV_BARS = {"doppler": (DOPPLER_MAP, "approaching", "receding"), "elevation": ("viridis", "low", "high"),
              "rcs": ("turbo", "low RCS", "high RCS"), "azimuth": ("turbo", "-π", "π"), "age": ("magma", "new", "old"),
              "count": ("viridis", "1 detection", "many")}
@@ -188,6 +191,9 @@ def legend_entries(visible_layers: Iterable[str], modes: Mapping[str, str | None
                 out.append(LegendEntry(name, title, swatches=tuple(PRED_CLASSES.items())))
         elif name == "rdm":
             out.append(LegendEntry(name, title, swatches=(("target", RDM_TARGET), ("predicted", RDM_PRED))))
+        elif name == "compare":
+            rows = (("B boxes", COMPARE_B),) + ((("B RDM", COMPARE_B),) if mode == "boxes + RDM" else ())
+            out.append(LegendEntry(name, title, swatches=rows))
         elif name == "freespace":
             out.append(LegendEntry(name, title, swatches=tuple(FREESPACE_STATES.items())))
         elif name == "occupancy":

@@ -5,11 +5,12 @@
     ground, freespace target -> target RDM      network -> RDM (p_occ)
 
 Stage keys (``Pipeline.keys``) hold only the frozen config sections a stage reads, so moving the
-RCS cutoff (accum) recomputes from accumulate on, moving p_occ recomputes only the RDM, and a
-class score threshold only decode and metrics. Every stage's results (and the source frames) share
-one least-recently-used cache bounded in bytes (radarviz.frame_cache.ByteLRU, ``cache_mb``; the value
-sizes are estimated by its ``footprint``), and every stage has a run counter (``Pipeline.counts``; tests read it). Thread safe: callbacks on viser's pool and the prefetch
-thread may ask for the same stage at once; one computes, the others wait for its value.
+RCS cutoff (accum) recomputes from accumulate on, moving p_occ recomputes only the RDM, and a class
+score threshold only decode and metrics. A checkpoint B (``Params.compare``) runs the same stages
+under its own checkpoint and setting (``FrameResult.b``). All results share one byte-bounded LRU
+(radarviz.frame_cache.ByteLRU, ``cache_mb``, sizes by its ``footprint``); ``Pipeline.counts`` counts
+each stage's runs (tests read it). Thread safe: callbacks on viser's pool and the prefetch thread
+may ask for the same stage at once; one computes, the others wait for its value.
 """
 
 from __future__ import annotations
@@ -45,16 +46,22 @@ class Params:
 
     checkpoint: path of the checkpoint (None: no model); precision: the inference setting,
     "BACKEND PRECISION" ("torch fp32", "openvino int8", see radarviz.inference; a bare precision
-    means torch); inference: run the network at all.
+    means torch); inference: run the network at all. compare: (checkpoint, setting) of a second
+    checkpoint B run on the same inputs and thresholds (None: no comparison).
     """
 
     config: Config = field(default_factory=Config)
     checkpoint: str | None = None
     precision: str = "fp32"
     inference: bool = True
+    compare: tuple[str, str] | None = None
 
     def with_config(self, **sections: Any) -> "Params":
         return dataclasses.replace(self, config=self.config.replace(**sections))
+
+    def b_params(self) -> "Params":
+        """The params of checkpoint B (its stages keyed by B's checkpoint and setting); needs ``compare``."""
+        return dataclasses.replace(self, checkpoint=self.compare[0], precision=self.compare[1], compare=None)
 
 
 @dataclass(frozen=True)
@@ -66,7 +73,7 @@ class FrameResult:
     frame has no labels). ground (L,) bool per LiDAR point. target (H/2,W/2) u8 free-space states.
     net: network outputs (None: inference off or failed, see net_error). preds: boxes passing the
     class thresholds. rdm_pred / rdm_target (A,) metres along ``rdm_angles`` (rad, CCW from +x).
-    metrics: core.metrics.detection.evaluate of this frame (None when unavailable).
+    metrics: core.metrics.detection.evaluate of this frame (None when unavailable). b: checkpoint B's result.
     """
 
     index: int
@@ -89,6 +96,7 @@ class FrameResult:
     rdm_target: np.ndarray
     metrics: dict | None
     fs_metrics: dict | None = None
+    b: "FrameResult | None" = None
 
     @property
     def labels(self) -> Boxes:
@@ -289,14 +297,14 @@ class Pipeline:
             th = c.model.score_thresholds
             preds = self._memo("decode", k["decode"], lambda: _filter_scores(net.candidates, th))
             if need_rdm:
-                _, rdm_pred = self._memo("rdm", k["rdm"], lambda: self._rdm(head, c.eval.rdm_angles, net.p_occ,
-                                                                            c.model.p_occ))
+                _, rdm_pred = self._memo("rdm", k["rdm"], lambda: self._rdm(head, c.eval.rdm_angles, net.p_occ, c.model.p_occ))
             gts = _eval_labels(frame.boxes, prop)
             metrics = self._memo("metrics", k["metrics"], lambda: _frame_metrics(preds, gts, c))
+        b = self.result(i, p.b_params(), need_rdm=need_rdm) if p.compare and p.inference else None
         return FrameResult(index=i, t=float(frame.t), frame=frame, params=p, radar_all=radar_all, kept=kept,
                            radar=radar, features=features, count=count, prop=prop, ground=ground, target=target,
                            net=net, net_error=net_error, preds=preds, rdm_angles=angles, rdm_pred=rdm_pred,
-                           rdm_target=rdm_target, metrics=metrics, fs_metrics=fs_metrics)
+                           rdm_target=rdm_target, metrics=metrics, fs_metrics=fs_metrics, b=b)
 
     def _rdm(self, grid: Grid, n_angles: int, p_occ: np.ndarray, threshold: float) -> Any:
         rdm = self._memo("_rdm_tables", (grid, n_angles), lambda: self.stages.rdm_for(grid, n_angles))
@@ -329,26 +337,6 @@ class Pipeline:
                         return
 
         self._prefetcher.submit(work)
-
-    def sequence_metrics(self, p: Params, *, cancel: threading.Event | None = None,
-                         progress: Callable[[int, int], None] | None = None) -> dict | None:
-        """Detection metrics over every frame at params p (None when cancelled or unavailable)."""
-        evaluate = _detection_evaluate()
-        if evaluate is None or not (p.inference and p.checkpoint):
-            return None
-        preds, gts = [], []
-        n = len(self.seq)
-        for i in range(n):
-            if cancel is not None and cancel.is_set():
-                return None
-            r = self.result(i, p, need_rdm=False)
-            if r.preds is None:
-                return None
-            preds.append(r.preds)
-            gts.append(_eval_labels(r.frame.boxes, r.prop))
-            if progress:
-                progress(i + 1, n)
-        return evaluate(preds, gts, p.config.eval)
 
     def close(self, timeout_s: float = 10.0) -> None:
         """Refuse new computations (``result`` then raises RuntimeError) and wait up to ``timeout_s``

@@ -1,6 +1,7 @@
 """Overlay layers, one module each. ``LAYERS`` is the default stack, bottom to top."""
 
 from radarviz.layers.bev import BevLayer
+from radarviz.layers.compare import CompareLayer
 from radarviz.layers.ego import EgoLayer, RingsLayer
 from radarviz.layers.freespace import FreespaceLayer
 from radarviz.layers.labels import LabelLayer
@@ -9,7 +10,7 @@ from radarviz.layers.predictions import HeatmapLayer, OccupancyLayer, PredBoxLay
 from radarviz.layers.radar import RadarLayer
 
 LAYERS = (FreespaceLayer, OccupancyLayer, BevLayer, HeatmapLayer, LidarLayer, RadarLayer, LabelLayer,
-          PredBoxLayer, RdmLayer, EgoLayer, RingsLayer)
+          PredBoxLayer, CompareLayer, RdmLayer, EgoLayer, RingsLayer)
 
-__all__ = ["LAYERS", "BevLayer", "EgoLayer", "RingsLayer", "FreespaceLayer", "LabelLayer", "LidarLayer",
+__all__ = ["LAYERS", "BevLayer", "CompareLayer", "EgoLayer", "RingsLayer", "FreespaceLayer", "LabelLayer", "LidarLayer",
            "HeatmapLayer", "OccupancyLayer", "PredBoxLayer", "RdmLayer", "RadarLayer"]

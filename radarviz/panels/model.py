@@ -1,6 +1,9 @@
 """Model: checkpoint (default: the bundled demo model), inference setting (backend + precision, by
 default the fastest that passes parity for the checkpoint, see radarviz.inference.default_setting),
-live inference on / off, which setting runs and why, and the measured latency of each pipeline stage."""
+live inference on / off, which setting runs and why, and the measured latency of each pipeline stage.
+"Compare with (B)" picks a second checkpoint and its own setting (loaded through the same
+core.inference.load_session); B runs on the same inputs and thresholds (radarviz.layers.compare draws
+it, the Metrics panel shows A, B and B - A)."""
 
 from __future__ import annotations
 
@@ -11,6 +14,7 @@ from radarviz.inference import available_precisions, default_setting, parse_sett
 from radarviz.panels import set_content
 
 _REPO = Path(__file__).resolve().parents[2]
+NO_B = "(none)"
 
 
 def find_checkpoints(app) -> dict[str, str]:
@@ -48,6 +52,12 @@ class ModelPanel:
             self.gui_setting = gui.add_markdown("")
             self.gui_status = gui.add_markdown("" if self.checkpoints else "No checkpoint: inference is off.")
             self.gui_latency = gui.add_markdown("")
+        with gui.add_folder("Compare with (B)"):
+            self.gui_b = gui.add_dropdown("Checkpoint B", [NO_B] + list(self.checkpoints), initial_value=NO_B)
+            self.gui_b_precision = gui.add_dropdown("B backend / precision", settings, initial_value=settings[0])
+            self.gui_b_status = gui.add_markdown("")
+        self.gui_b.on_update(lambda e: self._b_changed(e))
+        self.gui_b_precision.on_update(lambda e: self._b_changed(e))
         if not self.checkpoints:
             app.set_params(dataclasses.replace(app.params, inference=False))
             self.gui_live.disabled = True
@@ -80,12 +90,30 @@ class ModelPanel:
         for h in (self.gui_ckpt, self.gui_precision, self.gui_live):
             h.on_update(changed)
 
+    def _b_changed(self, e) -> None:
+        """B picked (or its setting): each checkpoint starts on its own best setting, as A does."""
+        if self._quiet:
+            return
+        path = self.checkpoints.get(str(self.gui_b.value))
+        if path is not None and getattr(e, "target", None) is self.gui_b:
+            best, _ = default_setting(path)
+            if best in self.gui_b_precision.options and best != self.gui_b_precision.value:
+                self._quiet = True
+                try:
+                    self.gui_b_precision.value = best
+                finally:
+                    self._quiet = False
+        compare = None if path is None else (path, str(self.gui_b_precision.value))
+        self.gui_b_status.content = ""
+        self.app.set_params(dataclasses.replace(self.app.params, compare=compare))
+
     def offer(self, name: str, path: str) -> None:
-        """Add a checkpoint to the dropdown without selecting it (what is in use stays in use)."""
+        """Add a checkpoint to the dropdowns (A and B) without selecting it (what is in use stays in use)."""
         self.checkpoints[name] = str(path)
         self._quiet = True  # options may drop the placeholder and change the value: not a user choice
         try:
             self.gui_ckpt.options = tuple(k for k in self.checkpoints if not k.startswith("(no checkpoint"))
+            self.gui_b.options = (NO_B,) + tuple(self.checkpoints)
         finally:
             self._quiet = False
         self.gui_live.disabled = False
@@ -123,6 +151,8 @@ class ModelPanel:
                 self._quiet = False
 
     def update(self, r) -> None:
+        if r.b is not None and r.b.net_error is not None:
+            set_content(self.gui_b_status, f"**B not running:** {r.b.net_error}")
         ck = r.params.checkpoint if r.net is not None else None
         name = next((n for n, v in self.checkpoints.items() if v == ck), Path(ck).name if ck else "")
         head = f"stage (last run, {name})" if name else "stage (last run)"

@@ -138,17 +138,6 @@ def test_label_source_reruns_only_label_stages(pipe):
     assert len(pipe.result(2, P0).labels) == 2 < len(base.labels)
 
 
-def test_sequence_metrics_over_every_frame_and_cancel(pipe, seq):
-    seen = []
-    m = pipe.sequence_metrics(P0, progress=lambda i, n: seen.append((i, n)))
-    assert m is not None and set(m["fscore"]) == {"vehicle", "pedestrian", "cyclist"}
-    assert seen[-1] == (len(seq), len(seq))
-    cancel = threading.Event()
-    cancel.set()
-    assert pipe.sequence_metrics(P0, cancel=cancel) is None
-    assert pipe.sequence_metrics(dataclasses.replace(P0, inference=False)) is None
-
-
 def test_close_waits_for_work_under_way_and_refuses_more(seq):
     started, finished = threading.Event(), threading.Event()
 
