@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -98,7 +99,7 @@ def op_part(preds: Boxes, gts: Boxes, cfg: EvalConfig, score_thresholds: tuple[f
     return ev.parts()[1]
 
 
-def frame_metrics(ap: ApPart, op: OpPart, cfg: EvalConfig) -> dict:
+def frame_metrics(ap: ApPart, op: OpPart, cfg: EvalConfig) -> dict[str, Any]:
     """The metrics dict of one frame from its parts (as ``evaluate([preds], [gts], cfg)``)."""
     ev = SequenceStats(cfg)
     ev.add(ap, op)
