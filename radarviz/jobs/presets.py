@@ -71,6 +71,7 @@ class JobRequest:
     checkpoint: str | None  # the checkpoint in use ("bundled" or a path)
     n_frames: int | None
     labels_doc: dict[str, Any] | None = None  # the corrected labels (radarviz.labels/1 document)
+    compare: str | None = None  # checkpoint B of the Model tab (an evaluation scores it beside A)
 
 
 @dataclass(frozen=True)
@@ -167,8 +168,9 @@ def prepare_train(runner: JobRunner, *, base_config: Config, source: dict[str, A
 
 
 def prepare_eval(runner: JobRunner, *, checkpoint: str, session_dir: str | Path, preset: str,
-                 n_frames: int | None, labels_doc: dict[str, Any] | None = None) -> Job:
-    """Queue ``radarviz eval`` of ``checkpoint`` on the session's data; the report lands in the job folder."""
+                 n_frames: int | None, labels_doc: dict[str, Any] | None = None, compare: str | None = None) -> Job:
+    """Queue ``radarviz eval`` of ``checkpoint`` (and of ``compare``, checkpoint B: one report column
+    each) on the session's data; the report lands in the job folder."""
     preset_overrides(preset)
     if n_frames is not None and n_frames <= 0:
         raise JobError("the session has no labelled frames: nothing to evaluate", path=session_dir)
@@ -176,9 +178,13 @@ def prepare_eval(runner: JobRunner, *, checkpoint: str, session_dir: str | Path,
         raise JobError("no checkpoint chosen to evaluate")
     if checkpoint != "bundled" and not Path(checkpoint).is_file():
         raise JobError(f"checkpoint {checkpoint} does not exist")
+    others = [c for c in [compare] if c and c != checkpoint]
+    for c in others:
+        if c != "bundled" and not Path(c).is_file():
+            raise JobError(f"checkpoint B {c} does not exist")
     jid, d = runner.new_job_dir("eval")
-    argv = python_argv("eval", "--checkpoint", str(checkpoint), "--data", str(Path(session_dir).resolve()),
-                       "--out", str(d / "report"))
+    argv = python_argv("eval", "--checkpoint", str(checkpoint), *[a for c in others for a in ("--checkpoint", str(c))],
+                       "--data", str(Path(session_dir).resolve()), "--out", str(d / "report"))
     p = PRESETS[preset]
     if p.eval_frames:
         argv += ["--frames", str(p.eval_frames), "--frame-stride", str(p.frame_stride)]
@@ -191,4 +197,4 @@ register_kind("train", JobKind("Start training", lambda r: prepare_train(
     n_frames=r.n_frames)))
 register_kind("eval", JobKind("Start evaluation", lambda r: prepare_eval(
     r.runner, checkpoint=r.checkpoint or "", session_dir=r.session_dir, preset=r.preset, n_frames=r.n_frames,
-    labels_doc=r.labels_doc), uses_checkpoint=True))
+    labels_doc=r.labels_doc, compare=r.compare), uses_checkpoint=True))

@@ -166,7 +166,8 @@ class JobsPanel:
         p = self.app.params
         return JobRequest(runner=self.runner, preset=preset, base_config=p.config, source=s.source,
                           session_dir=s.dir, checkpoint=p.checkpoint, n_frames=n,
-                          labels_doc=self.labels_doc() if self.labels_doc is not None else None)
+                          labels_doc=self.labels_doc() if self.labels_doc is not None else None,
+                          compare=p.compare[0] if p.compare else None)
 
     def start(self, kind: str, preset: str, event: Any = None) -> Job | None:
         """Check and queue a job of a registered ``kind`` (radarviz.jobs.KINDS); a refusal is shown."""
@@ -240,8 +241,11 @@ class JobsPanel:
         self.md_eval_ckpt.content = self._eval_target_text()
 
     def _eval_target_text(self) -> str:
-        ck = self.app.params.checkpoint
-        return f"Evaluates the checkpoint in use: `{_ckpt_name(ck)}`." if ck else "No checkpoint in use."
+        ck, b = self.app.params.checkpoint, self.app.params.compare
+        if not ck:
+            return "No checkpoint in use."
+        also = f" and checkpoint B `{_ckpt_name(b[0])}` (one report column each)" if b else ""
+        return f"Evaluates the checkpoint in use: `{_ckpt_name(ck)}`{also}."
 
     def update(self, _r: Any) -> None:
         """Keep the evaluation target line on the checkpoint in use."""

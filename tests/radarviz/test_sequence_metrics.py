@@ -53,7 +53,7 @@ def world(tmp_path_factory):
         out = tmp / "rep"
         assert cli(["eval", "--checkpoint", str(a), "--checkpoint", str(b), "--data", "fake:a", "--out", str(out)]) == 0
     runs = json.loads((out / "report.json").read_text())["runs"]
-    return seq, str(a), str(b), runs
+    return seq, str(a), str(b), runs, out
 
 
 def _close(a, b) -> None:
@@ -80,7 +80,7 @@ def _check_equal(m: dict, run: dict) -> None:
 
 
 def test_whole_sequence_equals_radarviz_eval_for_a_and_b(world):
-    seq, a, b, runs = world
+    seq, a, b, runs, _ = world
     pipe = Pipeline(seq)
     p = Params(config=CFG, checkpoint=a, precision="torch fp32", compare=(b, "torch fp32"))
     sm = SequenceMetrics(pipe)
@@ -100,7 +100,7 @@ def test_whole_sequence_equals_radarviz_eval_for_a_and_b(world):
 
 
 def test_a_threshold_move_reruns_neither_the_network_nor_the_pipeline(world):
-    seq, a, _, _ = world
+    seq, a, _, _, _ = world
     pipe = Pipeline(seq)
     p = Params(config=CFG, checkpoint=a, precision="torch fp32")
     sm = SequenceMetrics(pipe)
@@ -124,7 +124,7 @@ def test_a_threshold_move_reruns_neither_the_network_nor_the_pipeline(world):
 
 
 def test_cancel_and_no_network(world):
-    seq, a, _, _ = world
+    seq, a, _, _, _ = world
     sm = SequenceMetrics(Pipeline(seq))
     cancel = threading.Event()
     cancel.set()
@@ -149,3 +149,28 @@ def test_demo_model_on_demo_frames_equals_eval():
     out = SequenceMetrics(Pipeline(seq)).run(runs_of(p), indices=idx)
     assert want["ap"]["vehicle"] > 0.3 and sum(v["tp"] for v in want["counts"]["vehicle"].values()) > 50
     _close(out.metrics["A"], want)
+
+
+def test_report_view_shows_one_column_per_checkpoint(world, tmp_path):
+    """The Jobs tab's report view renders report.md: with B chosen, the evaluation job scores A and B
+    (two --checkpoint) and each table has a column per checkpoint."""
+    from radarviz.jobs.presets import prepare_eval
+    from radarviz.panels.jobs import report_markdown
+
+    _, a, b, _, out = world
+    md = report_markdown(out / "report.md")
+    header = next(line for line in md.splitlines() if line.startswith("| Class |") and "mAP" in line)
+    assert "mAP, a 64x64" in header and "mAP, b 64x64" in header
+
+    class Runner:  # records what would be started
+        def new_job_dir(self, kind):
+            return "j1", tmp_path
+
+        def submit(self, kind, argv, **kw):
+            return argv
+
+    argv = prepare_eval(Runner(), checkpoint=a, session_dir=tmp_path, preset="quick demo", n_frames=4, compare=b)
+    assert [argv[k + 1] for k, x in enumerate(argv) if x == "--checkpoint"] == [a, b]
+    with pytest.raises(DataError, match="checkpoint B"):
+        prepare_eval(Runner(), checkpoint=a, session_dir=tmp_path, preset="quick demo", n_frames=4,
+                     compare=str(tmp_path / "missing.pt"))
