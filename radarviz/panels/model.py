@@ -53,7 +53,7 @@ class ModelPanel:
             self.gui_status = gui.add_markdown("" if self.checkpoints else "No checkpoint: inference is off.")
             self.gui_latency = gui.add_markdown("")
         with gui.add_folder("Compare with (B)"):
-            self.gui_b = gui.add_dropdown("Checkpoint B", [NO_B] + list(self.checkpoints), initial_value=NO_B)
+            self.gui_b = gui.add_dropdown("B checkpoint", [NO_B] + list(self.checkpoints), initial_value=NO_B)
             self.gui_b_precision = gui.add_dropdown("B backend / precision", settings, initial_value=settings[0])
             self.gui_b_status = gui.add_markdown("")
         self.gui_b.on_update(lambda e: self._b_changed(e))

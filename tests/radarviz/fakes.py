@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+from pathlib import Path
+
 import numpy as np
 
 from core import geometry
@@ -72,3 +75,20 @@ class FakeRunner:
                       label=np.arange(n) % 3, score=heat[rr, cc])
         return NetResult(heat=heat, heat_cls=np.zeros_like(heat, np.uint8), p_occ=p_occ, candidates=cands,
                          latency_ms=1.0, decode_ms=0.1)
+
+
+class ABRunner(FakeRunner):
+    """FakeRunner; a checkpoint file named with a "b" (checkpoint B in the A/B tests) sees every box
+    1.5 m further ahead, with scores x 0.9."""
+
+    def __init__(self, path, grid: Grid, precision: str = "fp32", calib=None) -> None:
+        super().__init__(path, grid, precision, calib)
+        self.is_b = "b" in Path(str(path)).name
+
+    def run(self, features: np.ndarray) -> NetResult:
+        r = super().run(features)
+        if not self.is_b:
+            return r
+        c = r.candidates
+        moved = dataclasses.replace(c, center=c.center + np.array([1.5, 0.0, 0.0]), score=c.score * 0.9)
+        return dataclasses.replace(r, candidates=moved)

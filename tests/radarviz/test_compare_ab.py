@@ -8,29 +8,13 @@ import time
 
 import numpy as np
 import pytest
-from fakes import FakeRunner, make_fake_sequence
+from fakes import ABRunner, make_fake_sequence
 
 from radarviz import colors
 from radarviz.app import App
 from radarviz.layers.compare import CompareLayer, dashed
 from radarviz.panels.metrics import MetricsPanel, compare_rows
 from radarviz.panels.model import NO_B
-
-
-class ABRunner(FakeRunner):
-    """FakeRunner; a checkpoint whose name holds "b" sees every box 1.5 m further ahead with lower scores."""
-
-    def __init__(self, path, grid, precision="fp32", calib=None) -> None:
-        super().__init__(path, grid, precision, calib)
-        self.is_b = "b" in str(path).rsplit("/", 1)[-1]
-
-    def run(self, features):
-        r = super().run(features)
-        if not self.is_b:
-            return r
-        c = r.candidates
-        moved = dataclasses.replace(c, center=c.center + np.array([1.5, 0.0, 0.0]), score=c.score * 0.9)
-        return dataclasses.replace(r, candidates=moved)
 
 
 @pytest.fixture(scope="module")
