@@ -265,8 +265,8 @@ class Pipeline:
             out.append(feats)
         return out
 
-    def result(self, i: int, p: Params, *, need_rdm: bool = True) -> FrameResult:
-        """Every stage of frame i at params p (cached)."""
+    def _detection_stages(self, i: int, p: Params) -> tuple:
+        """(frame, radar_all, kept, radar, features, count, prop, net, net_error): the stages up to the network."""
         if not 0 <= i < len(self.seq):
             raise IndexError(f"frame {i} out of range 0..{len(self.seq) - 1}")
         c, k, st = p.config, self.keys(i, p), self.stages
@@ -278,21 +278,32 @@ class Pipeline:
         prop = None
         if frame.boxes is not None:
             prop = self._memo("propagate", k["propagate"], lambda: st.propagate(frame.boxes, radar, c.labels))
-        ground = self._memo("ground", k["ground"], lambda: st.ground_mask(frame.lidar, c.freespace))
-        head = c.grid.scaled(2)
-        target = self._memo("target", k["target"], lambda: st.freespace_target(
-            frame.lidar, frame.boxes, head, c.freespace, drivable=frame.drivable))
-        rdm_target_fn = lambda: self._rdm(head, c.eval.rdm_angles, (target == 1).astype(np.float32), 0.5)
-        angles, rdm_target = self._memo("rdm_target", k["rdm_target"], rdm_target_fn)
-
-        net = preds = rdm_pred = metrics = fs_metrics = None
-        net_error = None
+        net = net_error = None
         if p.inference and p.checkpoint:
             try:
                 runner = self.runner(p)
                 net = self._memo("network", k["network"], lambda: runner.run(features))
             except DataError as e:
                 net_error = str(e)
+        return frame, radar_all, kept, radar, features, count, prop, net, net_error
+
+    def detection_inputs(self, i: int, p: Params) -> tuple[Frame, Any, NetResult | None]:
+        """(frame, propagation, network result or None) of frame i at p: only the stages detection
+        metrics read (no ground, free-space target or RDM); cached as in ``result``."""
+        frame, *_, prop, net, _err = self._detection_stages(i, p)
+        return frame, prop, net
+
+    def result(self, i: int, p: Params, *, need_rdm: bool = True) -> FrameResult:
+        """Every stage of frame i at params p (cached)."""
+        frame, radar_all, kept, radar, features, count, prop, net, net_error = self._detection_stages(i, p)
+        c, k, st = p.config, self.keys(i, p), self.stages
+        ground = self._memo("ground", k["ground"], lambda: st.ground_mask(frame.lidar, c.freespace))
+        head = c.grid.scaled(2)
+        target = self._memo("target", k["target"], lambda: st.freespace_target(
+            frame.lidar, frame.boxes, head, c.freespace, drivable=frame.drivable))
+        rdm_target_fn = lambda: self._rdm(head, c.eval.rdm_angles, (target == 1).astype(np.float32), 0.5)
+        angles, rdm_target = self._memo("rdm_target", k["rdm_target"], rdm_target_fn)
+        preds = rdm_pred = metrics = fs_metrics = None
         if net is not None:
             th = c.model.score_thresholds
             preds = self._memo("decode", k["decode"], lambda: _filter_scores(net.candidates, th))

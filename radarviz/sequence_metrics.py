@@ -59,16 +59,16 @@ class Partial:
         return self.done == self.total
 
 
-def eval_labels(r: Any) -> Boxes | None:
-    """A FrameResult's labels as ``radarviz eval`` scores them (None for an unlabelled frame): the
-    boxes propagation moved to the radar time, labels it dropped (or marked ignore) ignored, boxes of
-    invalid size left out (``core.runio.prepared_frames``)."""
-    if r.frame.boxes is None:
+def eval_labels(boxes: Boxes | None, prop: Any) -> Boxes | None:
+    """A frame's labels as ``radarviz eval`` scores them (None for an unlabelled frame): the boxes
+    propagation (``prop``) moved to the radar time, labels it dropped (or marked ignore) ignored, boxes
+    of invalid size left out (``core.runio.prepared_frames``)."""
+    if boxes is None:
         return None
-    moved = r.prop.boxes_moved if r.prop is not None and r.prop.boxes_moved is not None else r.frame.boxes
+    moved = prop.boxes_moved if prop is not None and prop.boxes_moved is not None else boxes
     b = Boxes(**{f: np.asarray(getattr(moved, f)) for f in ("center", "size", "yaw", "label", "track_id",
                                                             "velocity", "ignore")})
-    kept = np.asarray(r.prop.kept, bool) if r.prop is not None else np.ones(len(b), bool)
+    kept = np.asarray(prop.kept, bool) if prop is not None else np.ones(len(b), bool)
     b.ignore = np.asarray(b.ignore, bool) | ~kept
     ok = np.all(np.isfinite(b.size) & (b.size > 0), axis=1) & np.all(np.isfinite(b.center), axis=1)
     return b.select(ok)
@@ -107,14 +107,16 @@ class SequenceMetrics:
         if e is not None and e.key == key:
             return e
         r = result
-        if r is None or r.index != i or r.params != p:
-            r = self.pipeline.result(i, p, need_rdm=False)
+        if r is not None and r.index == i and r.params == p:
+            frame, prop, net = r.frame, r.prop, r.net
+        else:  # only the stages detection reads (no free-space target, no RDM)
+            frame, prop, net = self.pipeline.detection_inputs(i, p)
             with self._lock:
                 self.pipeline_calls += 1
-        gts = eval_labels(r)
-        if r.net is None or gts is None:
+        gts = eval_labels(frame.boxes, prop)
+        if net is None or gts is None:
             return None
-        preds = r.net.candidates
+        preds = net.candidates
         e = FrameInputs(key=key, preds=preds, gts=gts, ap=ap_part(preds, gts, p.config.eval))
         with self._lock:
             self._inputs[(_run_id(p), i)] = e

@@ -93,9 +93,14 @@ def ap_part(preds: Boxes, gts: Boxes, cfg: EvalConfig) -> ApPart:
 def op_part(preds: Boxes, gts: Boxes, cfg: EvalConfig, score_thresholds: tuple[float, ...]) -> OpPart:
     """TP / FP / FN per class and range bin of one frame at the operating point ``score_thresholds``
     (per class), matched at ``cfg.fscore_match_m``."""
-    only_f = dataclasses.replace(cfg, match_thresholds_m=(cfg.fscore_match_m,))
-    ev = SequenceStats(only_f, score_thresholds=tuple(float(t) for t in score_thresholds))
-    ev.process(preds, gts)
+    # matching only the boxes at the operating point at the F-score threshold is what
+    # DetectionEvaluator does for its tables (the others count neither way), without matching every box first
+    th = np.asarray(score_thresholds, np.float64)
+    lab = np.asarray(preds.label, np.int64)
+    known = (lab >= 0) & (lab < len(th))
+    keep = ~known | (np.asarray(preds.score, np.float64) >= th[np.clip(lab, 0, len(th) - 1)])
+    ev = SequenceStats(dataclasses.replace(cfg, match_thresholds_m=(cfg.fscore_match_m,)))
+    ev.process(preds.select(keep), gts)
     return ev.parts()[1]
 
 
