@@ -33,7 +33,7 @@ from radarviz import stages as default_stages
 from radarviz.frame_cache import ByteLRU, SmallLRU, footprint, nbytes, return_large_frees_to_os
 from radarviz.inference import SCORE_FLOOR, ModelRunner, NetResult
 
-__all__ = ["Params", "FrameResult", "Pipeline", "STAGES", "ByteLRU", "footprint", "nbytes", "DEFAULT_CACHE_MB",
+__all__ = ["Params", "FrameResult", "Pipeline", "STAGES", "eval_labels", "ByteLRU", "footprint", "nbytes", "DEFAULT_CACHE_MB",
            "return_large_frees_to_os"]
 
 STAGES = ("frame", "accumulate", "rasterize", "propagate", "ground", "target", "network", "decode",
@@ -73,7 +73,7 @@ class FrameResult:
     frame has no labels). ground (L,) bool per LiDAR point. target (H/2,W/2) u8 free-space states.
     net: network outputs (None: inference off or failed, see net_error). preds: boxes passing the
     class thresholds. rdm_pred / rdm_target (A,) metres along ``rdm_angles`` (rad, CCW from +x).
-    metrics: core.metrics.detection.evaluate of this frame (None when unavailable). b: checkpoint B's result.
+    metrics: this frame scored as radarviz eval scores it (None unlabelled or unavailable). b: checkpoint B's result.
     """
 
     index: int
@@ -309,8 +309,8 @@ class Pipeline:
             preds = self._memo("decode", k["decode"], lambda: _filter_scores(net.candidates, th))
             if need_rdm:
                 _, rdm_pred = self._memo("rdm", k["rdm"], lambda: self._rdm(head, c.eval.rdm_angles, net.p_occ, c.model.p_occ))
-            gts = _eval_labels(frame.boxes, prop)
-            metrics = self._memo("metrics", k["metrics"], lambda: _frame_metrics(preds, gts, c))
+            gts = eval_labels(frame.boxes, prop)
+            metrics = self._memo("metrics", k["metrics"], lambda: _frame_metrics(net.candidates, gts, c))
         b = self.result(i, p.b_params(), need_rdm=need_rdm) if p.compare and p.inference else None
         return FrameResult(index=i, t=float(frame.t), frame=frame, params=p, radar_all=radar_all, kept=kept,
                            radar=radar, features=features, count=count, prop=prop, ground=ground, target=target,
@@ -369,14 +369,19 @@ def _filter_scores(cands: Boxes, thresholds: tuple[float, ...]) -> Boxes:
     return cands.select(cands.score >= np.maximum(th[lab], SCORE_FLOOR))
 
 
-def _eval_labels(boxes: Boxes | None, prop: Any) -> Boxes:
-    """Ground truth for metrics: labels kept by propagation and not marked ignore."""
+def eval_labels(boxes: Boxes | None, prop: Any) -> Boxes | None:
+    """A frame's labels as ``radarviz eval`` scores them (None for an unlabelled frame): the boxes
+    propagation (``prop``) moved to the radar time, labels it dropped (or marked ignore) ignored, boxes
+    of invalid size left out (``core.runio.prepared_frames``)."""
     if boxes is None:
-        return Boxes.empty()
-    keep = ~boxes.ignore
-    if prop is not None:
-        keep &= np.asarray(prop.kept, bool)
-    return boxes.select(keep)
+        return None
+    moved = prop.boxes_moved if prop is not None and prop.boxes_moved is not None else boxes
+    b = Boxes(**{f: np.asarray(getattr(moved, f)) for f in ("center", "size", "yaw", "label", "track_id",
+                                                            "velocity", "ignore")})
+    kept = np.asarray(prop.kept, bool) if prop is not None else np.ones(len(b), bool)
+    b.ignore = np.asarray(b.ignore, bool) | ~kept
+    ok = np.all(np.isfinite(b.size) & (b.size > 0), axis=1) & np.all(np.isfinite(b.center), axis=1)
+    return b.select(ok)
 
 
 def _detection_evaluate():
@@ -386,6 +391,9 @@ def _detection_evaluate():
         return None
 
 
-def _frame_metrics(preds: Boxes, gts: Boxes, c: Config) -> dict | None:
+def _frame_metrics(candidates: Boxes, gts: Boxes | None, c: Config) -> dict | None:
+    """The frame scored as ``radarviz eval`` scores it: AP over every candidate, F at the thresholds."""
     evaluate = _detection_evaluate()
-    return None if evaluate is None else evaluate([preds], [gts], c.eval)
+    if evaluate is None or gts is None:
+        return None
+    return evaluate([candidates], [gts], c.eval, score_thresholds=tuple(c.model.score_thresholds))

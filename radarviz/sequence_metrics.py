@@ -15,7 +15,8 @@ holds the frame's counts at the operating point, keyed also by the class score t
 The partial results after n of N frames are exact for those n frames (``SequenceStats`` reduces the
 frames added so far). Frames are scored as ``radarviz eval`` scores them: only labelled frames,
 labels moved to the radar time by propagation, dropped or ignored labels evaluated as ignored, boxes of
-invalid size left out, AP over every candidate, F-score at the class thresholds.
+invalid size left out (``radarviz.pipeline.eval_labels``), AP over every candidate, F-score at the
+class thresholds: the definitions of the pipeline's own per-frame ``metrics`` stage.
 """
 
 from __future__ import annotations
@@ -26,12 +27,11 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
-import numpy as np
-
-from core.metrics.frame_stats import ApPart, OpPart, SequenceStats, ap_part, frame_metrics, op_part
+from core.metrics.frame_stats import ApPart, OpPart, SequenceStats, ap_part, op_part
 from core.types import Boxes
+from radarviz.pipeline import eval_labels
 
-__all__ = ["SequenceMetrics", "FrameInputs", "eval_labels", "Partial"]
+__all__ = ["SequenceMetrics", "FrameInputs", "Partial", "runs_of", "with_thresholds"]
 
 
 @dataclass(frozen=True)
@@ -59,21 +59,6 @@ class Partial:
         return self.done == self.total
 
 
-def eval_labels(boxes: Boxes | None, prop: Any) -> Boxes | None:
-    """A frame's labels as ``radarviz eval`` scores them (None for an unlabelled frame): the boxes
-    propagation (``prop``) moved to the radar time, labels it dropped (or marked ignore) ignored, boxes
-    of invalid size left out (``core.runio.prepared_frames``)."""
-    if boxes is None:
-        return None
-    moved = prop.boxes_moved if prop is not None and prop.boxes_moved is not None else boxes
-    b = Boxes(**{f: np.asarray(getattr(moved, f)) for f in ("center", "size", "yaw", "label", "track_id",
-                                                            "velocity", "ignore")})
-    kept = np.asarray(prop.kept, bool) if prop is not None else np.ones(len(b), bool)
-    b.ignore = np.asarray(b.ignore, bool) | ~kept
-    ok = np.all(np.isfinite(b.size) & (b.size > 0), axis=1) & np.all(np.isfinite(b.center), axis=1)
-    return b.select(ok)
-
-
 def _run_id(p: Any) -> tuple:
     return (p.checkpoint, p.precision)
 
@@ -98,21 +83,17 @@ class SequenceMetrics:
         k = self.pipeline.keys(i, p)
         return (k["network"], k["propagate"], p.config.eval)
 
-    def inputs(self, i: int, p: Any, result: Any = None) -> FrameInputs | None:
-        """Frame i's entry at params p (None: no network output or no labels). ``result``: a
-        FrameResult of frame i at p already at hand (saves the pipeline lookup)."""
+    def inputs(self, i: int, p: Any) -> FrameInputs | None:
+        """Frame i's entry at params p (None: no network output or no labels)."""
         key = self._key(i, p)
         with self._lock:
             e = self._inputs.get((_run_id(p), i))
         if e is not None and e.key == key:
             return e
-        r = result
-        if r is not None and r.index == i and r.params == p:
-            frame, prop, net = r.frame, r.prop, r.net
-        else:  # only the stages detection reads (no free-space target, no RDM)
-            frame, prop, net = self.pipeline.detection_inputs(i, p)
-            with self._lock:
-                self.pipeline_calls += 1
+        # only the stages detection reads (no free-space target, no RDM), cached by the pipeline
+        frame, prop, net = self.pipeline.detection_inputs(i, p)
+        with self._lock:
+            self.pipeline_calls += 1
         gts = eval_labels(frame.boxes, prop)
         if net is None or gts is None:
             return None
@@ -122,9 +103,9 @@ class SequenceMetrics:
             self._inputs[(_run_id(p), i)] = e
         return e
 
-    def parts(self, i: int, p: Any, result: Any = None) -> tuple[ApPart, OpPart] | None:
+    def parts(self, i: int, p: Any) -> tuple[ApPart, OpPart] | None:
         """Frame i's (AP part, operating-point part) at p, computed only where their keys changed."""
-        e = self.inputs(i, p, result)
+        e = self.inputs(i, p)
         if e is None:
             return None
         th = tuple(float(t) for t in p.config.model.score_thresholds)
@@ -136,11 +117,6 @@ class SequenceMetrics:
             with self._lock:
                 self._ops[(_run_id(p), i)] = o
         return e.ap, o[1]
-
-    def frame(self, r: Any) -> dict | None:
-        """The metrics of one FrameResult alone, on the same definitions as the sequence."""
-        parts = self.parts(r.index, r.params, r)
-        return None if parts is None else frame_metrics(*parts, r.params.config.eval)
 
     def run(self, runs: dict[str, Any], *, cancel: threading.Event | None = None, every: int = 10,
             min_interval_s: float = 0.5, on_partial: Callable[[Partial], None] | None = None,

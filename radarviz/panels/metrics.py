@@ -1,7 +1,8 @@
 """Metrics of the current frame and of the whole sequence at the current thresholds: F-score by range
 for each class, and with a checkpoint B to compare, A, B and B - A (pooled F-score and AP per class, mAP).
 
-Both use radarviz.sequence_metrics (the definitions of ``radarviz eval``). The whole sequence runs in a
+Both score frames as ``radarviz eval`` does (the frame: the pipeline's ``metrics`` stage; the sequence:
+radarviz.sequence_metrics). The whole sequence runs in a
 background thread that restarts when the parameters move; the per-frame statistics it keeps make a
 restart after a score-threshold move (or p_occ) cost no network pass and no AP matching, and the
 running totals show after every few frames, marked "n/N frames", exact for the frames done.
@@ -87,10 +88,9 @@ class MetricsPanel:
         self.gui_auto.on_update(lambda _e: self._maybe_start(self.app.params))
 
     def update(self, r) -> None:
-        a = self.seq_metrics.frame(r) if r.net is not None else None
-        b = self.seq_metrics.frame(r.b) if r.b is not None and r.b.net is not None else None
+        a, b = r.metrics, (r.b.metrics if r.b is not None else None)
         self.frame_result = {"A": a, "B": b}
-        set_content(self.gui_frame, fscore_table(a) if a is not None else fscore_table(r.metrics))
+        set_content(self.gui_frame, fscore_table(a))
         set_content(self.gui_frame_ab, "" if r.b is None else "**This frame, A against B**\n\n" + compare_table(a, b))
         self._maybe_start(r.params)
 

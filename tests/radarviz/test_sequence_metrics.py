@@ -15,6 +15,7 @@ import core.evaluate as ev
 from core.config import Config, Grid, ModelConfig
 from core.errors import DataError
 from core.metrics.detection import evaluate
+from core.metrics.frame_stats import frame_metrics
 from core.model import NVRadarNet, save_checkpoint
 from core.sources.synthetic.tiny import tiny_sequence
 from radarviz.cli import main as cli
@@ -93,6 +94,10 @@ def test_whole_sequence_equals_radarviz_eval_for_a_and_b(world):
     # running totals: every 2 frames, each exact for the frames done
     assert [s.done for s in seen] == list(range(2, out.total, 2)) + [out.total]
     idx = sm.labelled()
+    for i in idx[:2]:  # the frame's own metrics (the Metrics panel's "this frame") on the same definitions
+        for q in (p, p.b_params()):
+            _close(pipe.result(i, p).metrics if q is p else pipe.result(i, p).b.metrics,
+                   frame_metrics(*sm.parts(i, q), CFG.eval))
     for s in seen[:-1]:
         e = [sm.inputs(i, p) for i in idx[: s.done]]
         want = evaluate([x.preds for x in e], [x.gts for x in e], CFG.eval, score_thresholds=(0.1,) * 3)
