@@ -120,11 +120,11 @@ class SequenceMetrics:
 
     def run(self, runs: dict[str, Any], *, cancel: threading.Event | None = None, every: int = 10,
             min_interval_s: float = 0.5, on_partial: Callable[[Partial], None] | None = None,
-            indices: list[int] | None = None) -> Partial | None:
+            indices: list[int] | None = None, progress: Callable[[int, int], None] | None = None) -> Partial | None:
         """Metrics over every labelled frame (or the labelled ones of ``indices``) for each run (name ->
         Params), in frame order, every run per frame. ``on_partial`` gets the running totals every
-        ``every`` frames (at most every ``min_interval_s``) and at the end. Returns the final Partial
-        (None when cancelled or when a run has no network output)."""
+        ``every`` frames (at most every ``min_interval_s``) and at the end, ``progress(done, total)``
+        every frame. Returns the final Partial (None when cancelled or when a run has no network output)."""
         t0 = time.perf_counter()
         idx = self.labelled() if indices is None else [i for i in indices if self.pipeline.frame(i).boxes is not None]
         stats = {name: SequenceStats(p.config.eval, score_thresholds=tuple(p.config.model.score_thresholds))
@@ -138,6 +138,8 @@ class SequenceMetrics:
                 if parts is None:
                     return None
                 stats[name].add(*parts)
+            if progress is not None:
+                progress(n, len(idx))
             now = time.perf_counter()
             if on_partial is not None and n < len(idx) and n % every == 0 and now - last >= min_interval_s:
                 last = now

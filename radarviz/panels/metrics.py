@@ -115,7 +115,7 @@ class MetricsPanel:
         self.gui_progress.visible = True
         try:
             out = self.seq_metrics.run(runs_of(p), cancel=cancel, every=PARTIAL_EVERY,
-                                       on_partial=lambda part: self._show(part, cancel))
+                                       on_partial=lambda part: self._show(part, cancel), progress=self._progress)
         except Exception as e:
             self.gui_seq.content = f"failed: {type(e).__name__}: {e}"
             return
@@ -127,6 +127,9 @@ class MetricsPanel:
             return
         self.sequence_result = out.metrics
         self.gui_progress.visible = False
+
+    def _progress(self, done: int, total: int) -> None:
+        self.gui_progress.value = round(100.0 * done / max(total, 1), 1)
 
     def _show(self, part: Partial, cancel: threading.Event) -> None:
         if cancel.is_set():

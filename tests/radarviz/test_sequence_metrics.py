@@ -85,12 +85,14 @@ def test_whole_sequence_equals_radarviz_eval_for_a_and_b(world):
     pipe = Pipeline(seq)
     p = Params(config=CFG, checkpoint=a, precision="torch fp32", compare=(b, "torch fp32"))
     sm = SequenceMetrics(pipe)
-    seen = []
-    out = sm.run(runs_of(p), every=2, min_interval_s=0.0, on_partial=seen.append)
+    seen, ticks = [], []
+    out = sm.run(runs_of(p), every=2, min_interval_s=0.0, on_partial=seen.append,
+                 progress=lambda i, n: ticks.append((i, n)))
     assert out is not None and out.final and out.total == runs[0]["n_frames"] == len(sm.labelled())
     _check_equal(out.metrics["A"], runs[0])
     _check_equal(out.metrics["B"], runs[1])
     assert out.metrics["A"]["counts"] != out.metrics["B"]["counts"]  # two different networks
+    assert ticks == [(k, out.total) for k in range(1, out.total + 1)]
     # running totals: every 2 frames, each exact for the frames done
     assert [s.done for s in seen] == list(range(2, out.total, 2)) + [out.total]
     idx = sm.labelled()
