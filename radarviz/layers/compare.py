@@ -1,7 +1,7 @@
 """Checkpoint B (the Model tab's "Compare with (B)"): its boxes above the class thresholds as dashed
 edges and, on request, its RDM boundary as a dashed ribbon, both in ``radarviz.colors.COMPARE_B``, so
-A (solid, class colours) and B read apart at a glance. Draws ``FrameResult.b`` only; the layer counts
-as shown (legend row, scene root) only while a checkpoint B is chosen."""
+A (solid, class colours) and B read apart at a glance. Draws ``FrameResult.b`` only (nothing without a
+checkpoint B); the legend lists it only while B is chosen (``listed``)."""
 
 from __future__ import annotations
 
@@ -41,7 +41,7 @@ def dashed(segments: np.ndarray, dash_m: float = DASH_M, gap_m: float = GAP_M) -
 class CompareLayer(Layer):
     name, title = "compare", "Checkpoint B"
     color_modes = ()
-    default_visible = True
+    default_visible = False  # the Model tab shows it when a checkpoint B is picked (and hides it when dropped)
 
     def build_gui(self, gui) -> None:
         self.gui_rdm = gui.add_checkbox("B's RDM", False, hint="B's free-space boundary (p_occ at its threshold)")
@@ -57,8 +57,9 @@ class CompareLayer(Layer):
             legend.refresh()
 
     @property
-    def visible(self) -> bool:
-        return bool(self.gui_visible.value) and self.app.params.compare is not None
+    def listed(self) -> bool:
+        """The legend lists the layer only while it is shown and a checkpoint B is chosen."""
+        return self.visible and self.app.params.compare is not None
 
     @property
     def color_by(self) -> str | None:

@@ -1,4 +1,5 @@
-"""The legend: always visible above the tabs, one row per layer shown (exactly those), with its colour
+"""The legend: always visible above the tabs, one row per layer shown (exactly those; a layer with a
+``listed`` property only while it is true), with its colour
 swatches or colour bar (radarviz.colors.legend_entries). It follows each layer's visibility and
 "colour by" controls directly, so a toggle updates it without a full redraw.
 
@@ -75,7 +76,8 @@ class LegendPanel:
 
     def refresh(self) -> None:
         layers = list(self.app.layers)
-        shown = [layer.name for layer in layers if layer.visible]
+        # a layer may say it has nothing to key right now (checkpoint B's layer without a B chosen)
+        shown = [layer.name for layer in layers if layer.visible and getattr(layer, "listed", True)]
         modes = {layer.name: layer.color_by for layer in layers}
         entries = legend_entries(shown, modes)
         with self._lock:

@@ -106,6 +106,9 @@ class ModelPanel:
         compare = None if path is None else (path, str(self.gui_b_precision.value))
         self.gui_b_status.content = ""
         self.app.set_params(dataclasses.replace(self.app.params, compare=compare))
+        layer = next((x for x in self.app.layers if x.name == "compare"), None)
+        if layer is not None:  # picking B shows it, dropping B hides its layer again
+            layer.gui_visible.value = compare is not None
 
     def offer(self, name: str, path: str) -> None:
         """Add a checkpoint to the dropdowns (A and B) without selecting it (what is in use stays in use)."""

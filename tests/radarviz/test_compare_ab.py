@@ -56,14 +56,14 @@ def test_b_colour_is_its_own_meaning():
 
 def test_picking_b_draws_it_and_the_metrics_compare(app):
     layer = app.layer("compare")
-    assert isinstance(layer, CompareLayer) and not layer.visible
+    assert isinstance(layer, CompareLayer) and not layer.visible and not layer.listed
     assert "compare" not in app.legend.layers_listed
     model = app.model_panel
     model.offer("run b", "b.pt")
     model.gui_b.value = "run b"
     assert app.params.compare == ("b.pt", str(model.gui_b_precision.value))
     r = app.wait_drawn(lambda r: r.b is not None and r.b.net is not None, timeout=60)
-    assert layer.visible and layer.n_drawn == len(r.b.preds) > 0
+    assert layer.visible and layer.listed and layer.n_drawn == len(r.b.preds) > 0
     assert len(layer.edges.segments) > 13 * layer.n_drawn  # dashed: several dashes per edge
     assert {tuple(c) for c in layer.edges.colors} == {colors.COMPARE_B}
     assert "compare" in app.legend.layers_listed
@@ -90,5 +90,10 @@ def test_whole_sequence_for_a_and_b(app):
 def test_dropping_b_hides_it(app):
     app.model_panel.gui_b.value = NO_B
     app.wait_drawn(lambda r: r.b is None and r.params.compare is None, timeout=30)
-    assert not app.layer("compare").visible and "compare" not in app.legend.layers_listed
+    layer = app.layer("compare")
+    assert not layer.visible and not layer.listed and "compare" not in app.legend.layers_listed
+    layer.gui_visible.value = True  # shown without a B: nothing to draw, nothing listed
+    _until(lambda: layer.root.visible and layer.n_drawn == 0 and len(layer.edges.segments) == 0)
+    assert "compare" not in app.legend.layers_listed
+    layer.gui_visible.value = False
     assert _panel(app, MetricsPanel).gui_frame_ab.content == ""
