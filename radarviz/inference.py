@@ -4,7 +4,8 @@
 A *setting* is a label "BACKEND PRECISION" (``"openvino int8"``, ``"torch fp32"``); a bare precision
 (``"fp32"``, ``"bf16"``, ``"INT8"``) means the PyTorch backend. :func:`default_setting` picks the
 fastest setting that passes parity for a checkpoint (its ``<stem>.parity.json`` record, see
-:mod:`core.inference.choice`), PyTorch fp32 without one.
+:mod:`core.inference.choice`) among those this CPU runs natively, timed on this machine; PyTorch fp32
+without a record.
 
 The session computes the class probabilities and p_occ inside its forward pass (``probs=True``), and
 the rest is reduced right away in a few NumPy calls (:func:`core.inference.outputs.reduce`) to the
@@ -78,19 +79,17 @@ def available_precisions() -> list[str]:
 
 
 def default_setting(checkpoint: str | Path | None) -> tuple[str, str]:
-    """(setting label, why) for a checkpoint: the fastest that passes parity in its record here."""
+    """(setting label, why) for a checkpoint: the fastest setting that passes parity in its record and
+    runs natively on this CPU, timed here (cached per user: :func:`core.inference.choice.choose_here`)."""
     from core.inference import available
-    from core.inference.choice import choose, record_for
+    from core.inference.choice import choose_here
 
     if checkpoint is None:
         return "torch fp32", "no checkpoint"
     try:
-        record, stale = record_for(checkpoint)
+        backend, precision, why = choose_here(checkpoint, [(b, p) for b, p in available() if b in APP_BACKENDS])
     except (DataError, OSError) as e:
         return "torch fp32", f"parity record unreadable ({e})"
-    if record is None:
-        return "torch fp32", stale
-    backend, precision, why = choose(record, [(b, p) for b, p in available() if b in APP_BACKENDS])
     return f"{backend} {precision}", why
 
 

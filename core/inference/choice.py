@@ -7,6 +7,13 @@ differences to PyTorch fp32 of the same run, and ``passes``: every difference wi
 (:data:`TOLERANCE`, 0.01). The app reads ``<checkpoint stem>.parity.json`` beside a checkpoint and
 runs the fastest passing setting this machine offers; without a record, or with one made for other
 weights (the record keeps the SHA-256 of the checkpoint file it measured), it runs PyTorch fp32.
+
+Accuracy carries over between machines, speed does not: :func:`choose_here` takes the passing settings
+of the record that this CPU runs natively (:func:`core.inference.machine.not_native`: no bf16 without
+AVX512_BF16 / AMX, no int8 without VNNI / AMX) and times each on this machine (cached per checkpoint,
+CPU and backend versions, :func:`core.inference.machine.timings_here`); the fastest of them is the
+default. The record's own latencies (from the machine that made it) are only used when no timings
+are given (:func:`choose` without ``timings``).
 """
 
 from __future__ import annotations
@@ -18,9 +25,10 @@ from typing import Any, Iterable
 
 from core.errors import DataError
 from core.fsio import atomic_write
+from core.inference.machine import CpuInfo, Timer, cpu_info, not_native, timings_here
 
-__all__ = ["TOLERANCE", "record_path", "write_record", "read_record", "record_for", "choose", "passes",
-           "checkpoint_digest"]
+__all__ = ["TOLERANCE", "record_path", "write_record", "read_record", "record_for", "choose", "choose_here",
+           "candidates", "passes", "checkpoint_digest"]
 
 TOLERANCE = 0.01  # absolute, on vehicle AP, vehicle F-score and free-space IoU
 FORMAT = "radarviz-parity/1"
@@ -108,20 +116,95 @@ def record_for(checkpoint: str | Path) -> tuple[dict | None, str]:
     return record, ""
 
 
-def choose(record: dict | None, offered: Iterable[tuple[str, str]]) -> tuple[str, str, str]:
-    """(backend, precision, why) for the fastest passing entry of ``record`` that is ``offered``
-    here; PyTorch fp32 when there is no record or nothing else passes."""
+def candidates(record: dict, offered: Iterable[tuple[str, str]], cpu: CpuInfo, cuda: bool = False
+               ) -> tuple[list[tuple[str, str]], dict[str, str]]:
+    """(settings that pass parity in ``record``, are ``offered`` here and run natively on ``cpu``, in
+    record order; {"backend precision": why not} for the passing ones that are offered but emulated)."""
     offered = set(offered)
+    ok: list[tuple[str, str]] = []
+    emulated: dict[str, str] = {}
+    for e in record["entries"]:
+        key = (str(e["backend"]), str(e["precision"]))
+        if not e.get("passes") or key not in offered or key in ok:
+            continue
+        why = not_native(*key, cpu, cuda)
+        if why is None:
+            ok.append(key)
+        else:
+            emulated[f"{key[0]} {key[1]}"] = why
+    return ok, emulated
+
+
+def choose(record: dict | None, offered: Iterable[tuple[str, str]], *, timings: dict[tuple[str, str], float] | None = None,
+           cpu: CpuInfo | None = None, cuda: bool | None = None) -> tuple[str, str, str]:
+    """(backend, precision, why): the fastest entry of ``record`` that passes parity, is ``offered``
+    here and runs natively on ``cpu`` (default: this machine's); PyTorch fp32 when there is no record
+    or nothing else qualifies. ``timings`` (ms per setting, measured on this machine): the fastest
+    of those; without them the record's latencies decide (measured where the record was made)."""
     if record is None:
         return "torch", "fp32", "no parity record for this checkpoint"
-    ok = [e for e in record["entries"] if e.get("passes") and (e["backend"], e["precision"]) in offered
-          and e.get("latency_ms") is not None]
-    if not ok:
-        return "torch", "fp32", "nothing faster passes parity here"
-    best = min(ok, key=lambda e: float(e["latency_ms"]))
-    why = (f"fastest passing parity ({float(best['latency_ms']):.0f} ms forward in radarviz eval; vehicle AP "
-           f"{_signed(best.get('d_vehicle_ap'))}, F {_signed(best.get('d_vehicle_f'))} vs torch fp32)")
-    return best["backend"], best["precision"], why
+    cpu = cpu or cpu_info()
+    ok, emulated = candidates(record, offered, cpu, _cuda() if cuda is None else cuda)
+    skipped = _skipped(emulated)
+    if timings is not None:
+        timed = [k for k in ok if k in timings]
+        if not timed:
+            return "torch", "fp32", "no passing setting could be timed on this CPU" + skipped
+        best = min(timed, key=lambda k: timings[k])
+        listed = ", ".join(f"{b} {p} {timings[(b, p)]:.0f} ms" for b, p in sorted(timed, key=lambda k: timings[k]))
+        why = f"fastest of {len(timed)} passing setting{'s' if len(timed) > 1 else ''} timed on this CPU: {listed}"
+        return best[0], best[1], why + skipped
+    by_key = {(e["backend"], e["precision"]): e for e in record["entries"]}
+    measured = [k for k in ok if by_key[k].get("latency_ms") is not None]
+    if not measured:
+        return "torch", "fp32", "nothing faster passes parity here" + skipped
+    best = min(measured, key=lambda k: float(by_key[k]["latency_ms"]))
+    e = by_key[best]
+    why = (f"fastest passing parity ({float(e['latency_ms']):.0f} ms forward in radarviz eval, on the record's "
+           f"machine; vehicle AP {_signed(e.get('d_vehicle_ap'))}, F {_signed(e.get('d_vehicle_f'))} vs torch fp32)")
+    return best[0], best[1], why + skipped
+
+
+def choose_here(checkpoint: str | Path, offered: Iterable[tuple[str, str]], *, timer: Timer | None = None,
+                cpu: CpuInfo | None = None, directory: str | Path | None = None, cuda: bool | None = None,
+                versions: dict[str, str] | None = None) -> tuple[str, str, str]:
+    """(backend, precision, why) for ``checkpoint`` on this machine: the fastest of the settings that
+    pass parity in its record and run natively here, timed here (``timer``; cached in ``directory``,
+    see :func:`core.inference.machine.timings_here`). Without a (matching) record: PyTorch fp32.
+    A malformed record -> DataError."""
+    record, stale = record_for(checkpoint)
+    if record is None:
+        return "torch", "fp32", stale
+    cpu = cpu or cpu_info()
+    cuda = _cuda() if cuda is None else cuda
+    offered = list(offered)
+    ok, emulated = candidates(record, offered, cpu, cuda)
+    if len(ok) <= 1:  # nothing to compare: no need to time anything
+        b, p = ok[0] if ok else ("torch", "fp32")
+        return b, p, ("the only passing setting this CPU runs natively" if ok else "nothing passes parity here") + \
+            _skipped(emulated)
+    ms, failed = timings_here(checkpoint, str(record.get("checkpoint_sha256")), ok, timer=timer, cpu=cpu,
+                              directory=directory, versions=versions)
+    b, p, why = choose(record, offered, timings=ms, cpu=cpu, cuda=cuda)
+    if failed:
+        why += "; could not run here: " + ", ".join(f"{k} ({v})" for k, v in failed.items())
+    return b, p, why
+
+
+def _skipped(emulated: dict[str, str]) -> str:
+    """"; listed, not chosen: torch bf16, openvino bf16 (no AVX512_BF16 ...)" grouped by reason."""
+    if not emulated:
+        return ""
+    by_why: dict[str, list[str]] = {}
+    for name, why in emulated.items():
+        by_why.setdefault(why, []).append(name)
+    return "; listed, not chosen: " + "; ".join(f"{', '.join(n)} ({w})" for w, n in by_why.items())
+
+
+def _cuda() -> bool:
+    import torch
+
+    return bool(torch.cuda.is_available())
 
 
 def _signed(v: float | None) -> str:

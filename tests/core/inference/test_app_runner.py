@@ -49,7 +49,23 @@ def test_runner_errors(ckpt, frames):
         ModelRunner(ckpt, CFG.grid, "tpu fp32")
 
 
-def test_default_setting_is_the_fastest_passing_one_offered(ckpt):
+def test_default_setting_is_the_fastest_passing_one_timed_here(ckpt, tmp_path, monkeypatch):
+    import core.inference.choice as choice
+    import core.inference.machine as machine
+
+    monkeypatch.setenv("RADARVIZ_CACHE_DIR", str(tmp_path / "cache"))
+    fake_ms = {("torch", "fp32"): 50.0, ("torch", "int8"): 20.0, ("onnxruntime", "int8"): 5.0}
+    timed = []
+
+    def fake_measure(checkpoint):
+        def timer(b, p):
+            timed.append((b, p))
+            return fake_ms[(b, p)]
+        return timer
+
+    monkeypatch.setattr(machine, "measure_forward", fake_measure)
+    vnni = machine.CpuInfo("AMX CPU", frozenset({"avx512f", "avx512_vnni", "amx_int8", "amx_bf16"}))
+    monkeypatch.setattr(choice, "cpu_info", lambda: vnni)
     assert default_setting(ckpt) == ("torch fp32", "no parity record for this checkpoint")
     ref = {"backend": "torch", "precision": "fp32", "latency_ms": 50.0, "vehicle_ap": 0.5, "vehicle_f": 0.6,
            "freespace_iou": 0.7}
@@ -57,7 +73,13 @@ def test_default_setting_is_the_fastest_passing_one_offered(ckpt):
     ok = dict(ref, backend="torch", precision="int8", latency_ms=20.0, vehicle_ap=0.505)
     write_record(ckpt.with_name("tiny.parity.json"), str(ckpt), [ref, fast, ok])
     setting, why = default_setting(ckpt)
-    assert setting == "torch int8" and "fastest passing parity" in why
+    assert setting == "torch int8" and "fastest of 2 passing settings timed on this CPU" in why
+    assert sorted(timed) == [("torch", "fp32"), ("torch", "int8")]  # the failing one is never timed
+    assert default_setting(ckpt)[0] == "torch int8" and len(timed) == 2  # the second start reads the cache
+    no_vnni = machine.CpuInfo("AVX-512 CPU", frozenset({"avx512f", "avx512bw"}))
+    monkeypatch.setattr(choice, "cpu_info", lambda: no_vnni)
+    setting, why = default_setting(ckpt)
+    assert setting == "torch fp32" and "listed, not chosen: torch int8 (no VNNI" in why
     ckpt.with_name("tiny.parity.json").write_text("garbage")
     setting, why = default_setting(ckpt)
     assert setting == "torch fp32" and "unreadable" in why

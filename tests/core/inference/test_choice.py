@@ -6,9 +6,12 @@ import numpy as np
 import pytest
 
 from core.errors import DataError
-from core.inference.choice import choose, passes, read_record, record_path, write_record
+from core.inference.choice import choose, choose_here, passes, read_record, record_path, write_record
+from core.inference.machine import CpuInfo
 from core.inference.parity import compare
 
+AMX = CpuInfo("AMX CPU", frozenset({"avx512f", "avx512bw", "avx512_vnni", "avx512_bf16", "amx_bf16", "amx_int8"}))
+AVX512 = CpuInfo("AVX-512 CPU", frozenset({"avx2", "avx512f", "avx512bw"}))  # no bf16, no VNNI
 REF = {"backend": "torch", "precision": "fp32", "latency_ms": 80.0, "vehicle_ap": 0.60, "vehicle_f": 0.70,
        "freespace_iou": 0.80}
 
@@ -35,9 +38,9 @@ def test_record_round_trip_and_choice(tmp_path):
     assert [e["passes"] for e in rec["entries"]] == [True, True, False, True]
     assert rec["entries"][2]["d_vehicle_ap"] == pytest.approx(-0.05)
     everything = [("torch", "fp32"), ("torch", "int8"), ("openvino", "bf16"), ("openvino", "int8")]
-    b, prec, why = choose(rec, everything)
+    b, prec, why = choose(rec, everything, cpu=AMX, cuda=False)
     assert (b, prec) == ("openvino", "bf16") and "fastest passing parity" in why  # int8 failed parity
-    assert choose(rec, [("torch", "fp32"), ("torch", "int8")])[:2] == ("torch", "int8")  # no OpenVINO here
+    assert choose(rec, [("torch", "fp32"), ("torch", "int8")], cpu=AMX, cuda=False)[:2] == ("torch", "int8")
     assert choose(None, everything)[:2] == ("torch", "fp32")
     assert record_path("models/demo.pt").name == "demo.parity.json"
     with pytest.raises(DataError, match="torch fp32 run as its reference"):
@@ -83,3 +86,57 @@ def test_a_record_for_other_weights_is_not_trusted(tmp_path):
     ckpt.write_bytes(b"weights two")  # retrained: same name, other weights
     rec, why = record_for(ckpt)
     assert rec is None and "measured on other weights" in why
+
+
+def test_emulated_precisions_are_listed_but_never_chosen(tmp_path):
+    entries = [REF, _entry("torch", "int8", 30), _entry("openvino", "bf16", 25), _entry("openvino", "fp32", 70)]
+    rec = read_record(write_record(tmp_path / "r.json", "m.pt", entries))
+    everything = [("torch", "fp32"), ("torch", "int8"), ("openvino", "bf16"), ("openvino", "fp32")]
+    b, p, why = choose(rec, everything, cpu=AVX512, cuda=False)  # the record's (other machine's) latencies
+    assert (b, p) == ("openvino", "fp32")
+    assert "listed, not chosen: torch int8 (no VNNI / AMX" in why and "openvino bf16 (no AVX512_BF16 / AMX" in why
+    b, p, why = choose(rec, everything, timings={("torch", "fp32"): 40.0, ("openvino", "fp32"): 55.0,
+                                                 ("openvino", "bf16"): 1.0}, cpu=AVX512, cuda=False)
+    assert (b, p) == ("torch", "fp32")  # bf16's 1 ms is ignored: it is emulated here
+    assert why.startswith("fastest of 2 passing settings timed on this CPU: torch fp32 40 ms, openvino fp32 55 ms")
+    b, p, why = choose(rec, everything, timings={("torch", "fp32"): 40.0, ("openvino", "fp32"): 55.0,
+                                                 ("openvino", "bf16"): 20.0, ("torch", "int8"): 30.0},
+                       cpu=AMX, cuda=False)
+    assert (b, p) == ("openvino", "bf16") and "fastest of 4" in why and "not chosen" not in why
+    gpu = choose(rec, [("torch", "fp32"), ("torch", "bf16")], cpu=AVX512, cuda=True)
+    assert gpu[0:2] == ("torch", "fp32")  # torch bf16 is not in this record: nothing else to run
+    assert "no passing setting could be timed" in choose(rec, everything, timings={}, cpu=AVX512, cuda=False)[2]
+
+
+def test_choose_here_times_the_native_candidates_once_per_machine(tmp_path):
+    ckpt = tmp_path / "m.pt"
+    ckpt.write_bytes(b"weights")
+    entries = [REF, _entry("torch", "int8", 30), _entry("openvino", "bf16", 25), _entry("openvino", "fp32", 70),
+               _entry("openvino", "int8", 10, d_ap=-0.2)]
+    write_record(record_path(ckpt), str(ckpt), entries)
+    everything = [("torch", "fp32"), ("torch", "int8"), ("openvino", "bf16"), ("openvino", "fp32"), ("openvino", "int8")]
+    calls = []
+
+    def timer(b, p):
+        calls.append((b, p))
+        if (b, p) == ("openvino", "fp32"):
+            raise RuntimeError("no such device")
+        return {("torch", "fp32"): 60.0, ("torch", "int8"): 35.0, ("openvino", "bf16"): 90.0}[(b, p)]
+
+    kw = dict(timer=timer, directory=tmp_path / "cache", cuda=False, versions={"torch": "9.9"})
+    b, p, why = choose_here(ckpt, everything, cpu=AMX, **kw)
+    assert (b, p) == ("torch", "int8") and "could not run here: openvino fp32 (RuntimeError: no such device)" in why
+    assert sorted(calls) == [("openvino", "bf16"), ("openvino", "fp32"), ("torch", "fp32"), ("torch", "int8")]
+    calls.clear()
+    assert choose_here(ckpt, everything, cpu=AMX, **kw)[:2] == ("torch", "int8")
+    assert calls == [("openvino", "fp32")]  # the others come from the cache; the failed one is tried again
+    calls.clear()
+    b, p, why = choose_here(ckpt, everything, cpu=AVX512, **kw)  # another CPU: its own cache entry
+    assert (b, p) == ("torch", "fp32") and sorted(calls) == [("openvino", "fp32"), ("torch", "fp32")]
+    assert "no passing setting" not in why and "listed, not chosen" in why
+    calls.clear()
+    b, p, why = choose_here(ckpt, [("torch", "fp32"), ("torch", "int8")], cpu=AVX512, **kw)
+    assert (b, p) == ("torch", "fp32") and calls == [] and why.startswith("the only passing setting")
+    ckpt.write_bytes(b"other weights")
+    assert choose_here(ckpt, everything, cpu=AMX, **kw) == ("torch", "fp32",
+                                                          "m.parity.json was measured on other weights")
