@@ -183,6 +183,8 @@ def choose_here(checkpoint: str | Path, offered: Iterable[tuple[str, str]], *, t
         b, p = ok[0] if ok else ("torch", "fp32")
         return b, p, ("the only passing setting this CPU runs natively" if ok else "nothing passes parity here") + \
             _skipped(emulated)
+    by_key = {(e["backend"], e["precision"]): e.get("latency_ms") for e in record["entries"]}
+    ok.sort(key=lambda k: float(by_key.get(k) or "inf"))  # likely fastest first: the slower ones stop early
     ms, failed = timings_here(checkpoint, str(record.get("checkpoint_sha256")), ok, timer=timer, cpu=cpu,
                               directory=directory, versions=versions)
     b, p, why = choose(record, offered, timings=ms, cpu=cpu, cuda=cuda)

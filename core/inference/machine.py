@@ -122,7 +122,9 @@ def speed_key(sha256: str, cpu: CpuInfo, versions: dict[str, str]) -> str:
 def measure_forward(checkpoint: str | Path, repeats: int = 3) -> Timer:
     """A :data:`Timer` for ``checkpoint``: each call builds the session at the checkpoint's grid
     (int8 calibrated on a few sparse synthetic frames: latency does not depend on the values) and
-    returns the median of ``repeats`` forward passes after one warm-up, in ms."""
+    returns the median of ``repeats`` forward passes after one warm-up, in ms. A setting whose
+    fastest pass so far is over 1.5x the best median of the settings timed before stops early (it
+    cannot win; what it returns is then its fastest pass)."""
     import numpy as np
 
     from core.inference import load_session
@@ -138,17 +140,22 @@ def measure_forward(checkpoint: str | Path, repeats: int = 3) -> Timer:
         idx = rng.integers(0, size, (max(200, size * size // 64), 2))
         x[0][:, idx[:, 0], idx[:, 1]] = rng.random((x.shape[1], len(idx)), dtype=np.float32)
         frames.append(x)
+    best = [float("inf")]
 
     def timer(backend: str, precision: str) -> float:
         s = load_session(model, backend=backend, precision=precision, calib=frames if precision == "int8" else None,
                          probs=True)
         s.run(frames[0])
-        samples = []
-        for _ in range(repeats):
+        samples: list[float] = []
+        while len(samples) < repeats:
             t0 = time.perf_counter()
             s.run(frames[0])
             samples.append((time.perf_counter() - t0) * 1e3)
-        return float(statistics.median(samples))
+            if min(samples) > 1.5 * best[0]:
+                return min(samples)
+        ms = float(statistics.median(samples))
+        best[0] = min(best[0], ms)
+        return ms
 
     return timer
 

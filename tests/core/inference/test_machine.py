@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from core.inference.machine import CpuInfo, cpu_info, not_native, speed_key, timings_here
 
 SKYLAKE = """processor\t: 0
@@ -66,3 +68,31 @@ def test_timings_are_cached_and_a_bad_cache_is_measured_again(tmp_path):
     calls.clear()
     ms, _ = timings_here("m.pt", "ab" * 32, [("torch", "fp32")], **kw)
     assert ms == {("torch", "fp32"): 60.0} and calls == [("torch", "fp32")]
+
+
+def test_measure_forward_times_the_checkpoint_and_stops_a_slow_setting_early(tmp_path, model, monkeypatch):
+    import core.inference as ci
+    import core.inference.machine as machine
+    from core.model import save_checkpoint
+    from tests.core.inference.conftest import CFG
+
+    ckpt = tmp_path / "tiny.pt"
+    save_checkpoint(ckpt, model, CFG)
+    assert machine.measure_forward(ckpt, repeats=1)("torch", "fp32") > 0  # the real session
+    clock = [0.0]
+    runs: dict[str, int] = {}
+
+    class Fake:
+        def __init__(self, ms):
+            self.ms = ms
+
+        def run(self, x):
+            assert x.shape == (1, 5, 64, 64)
+            runs[self.ms] = runs.get(self.ms, 0) + 1
+            clock[0] += self.ms / 1e3
+
+    monkeypatch.setattr(ci, "load_session", lambda m, backend, precision, **kw: Fake({"fp32": 10, "int8": 40}[precision]))
+    monkeypatch.setattr(machine.time, "perf_counter", lambda: clock[0])
+    timer = machine.measure_forward(ckpt, repeats=3)
+    assert timer("torch", "fp32") == pytest.approx(10.0) and runs[10] == 4  # warm-up + 3
+    assert timer("torch", "int8") == pytest.approx(40.0) and runs[40] == 2  # warm-up + 1: 4x the best, it cannot win
