@@ -9,9 +9,15 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from core.errors import DataError
+
+# PyTorch's CPU threads (GNU OpenMP) spin at every barrier by default; where the cores are shared (the
+# app's drawing thread, a browser, other jobs) a spinning thread holds the core its peer needs: a
+# 2-thread forward pass of the demo model ran 3x slower (docs/evaluation.md). Set before torch loads.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {

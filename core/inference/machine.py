@@ -6,8 +6,8 @@ speed does not: a record made on an AMX CPU says OpenVINO bf16 runs a model in 1
 AVX-512 CPU without AVX512_BF16 the same setting is emulated and 4x slower than fp32. So the choice
 of a default times the passing settings here, on the checkpoint at its own grid, and keeps the
 result in ``<cache>/speed/<key>.json``, key = SHA-256 of (checkpoint SHA-256, CPU model name, its ISA
-flags, backend versions): the next start reads it instead of timing again. ``<cache>`` is
-``$RADARVIZ_CACHE_DIR``, else ``$XDG_CACHE_HOME/radarviz``, else ``~/.cache/radarviz``.
+flags, backend versions, OpenMP wait policy): the next start reads it instead of timing again.
+``<cache>`` is ``$RADARVIZ_CACHE_DIR``, else ``$XDG_CACHE_HOME/radarviz``, else ``~/.cache/radarviz``.
 
 A precision the CPU has no instructions for is *not native* (:func:`not_native`) and is never chosen
 by default: bf16 without AVX512_BF16 / AMX-BF16 (converted to f32 around every op), int8 without
@@ -93,10 +93,11 @@ def not_native(backend: str, precision: str, cpu: CpuInfo, cuda: bool = False) -
 
 
 def backend_versions() -> dict[str, str]:
-    """Installed versions of the packages the backends run on (read from metadata, nothing imported)."""
+    """Installed versions of the packages the backends run on (read from metadata, nothing imported),
+    and the OpenMP wait policy (PyTorch's speed on shared cores depends on it: radarviz.cli)."""
     from importlib import metadata
 
-    out = {}
+    out = {"OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY", "")}
     for name in ("torch", "openvino", "nncf", "onnxruntime"):
         try:
             out[name] = metadata.version(name)

@@ -96,3 +96,20 @@ def test_measure_forward_times_the_checkpoint_and_stops_a_slow_setting_early(tmp
     timer = machine.measure_forward(ckpt, repeats=3)
     assert timer("torch", "fp32") == pytest.approx(10.0) and runs[10] == 4  # warm-up + 3
     assert timer("torch", "int8") == pytest.approx(40.0) and runs[40] == 2  # warm-up + 1: 4x the best, it cannot win
+
+
+def test_the_command_line_lets_idle_openmp_threads_sleep():
+    import os
+    import subprocess
+    import sys
+
+    code = "import radarviz.cli, os, sys; print(os.environ['OMP_WAIT_POLICY'], 'torch' in sys.modules)"
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["PASSIVE", "False"]  # set before torch loads (it reads the policy once)
+    env["OMP_WAIT_POLICY"] = "ACTIVE"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["ACTIVE", "False"]  # the user's choice wins
+    from core.inference.machine import backend_versions
+
+    assert "OMP_WAIT_POLICY" in backend_versions()  # part of the speed cache's key
