@@ -8,8 +8,9 @@ present, is timed as extra rows.
 
 Every network row is a :func:`core.inference.load_session` session (the ones the app, eval and export
 run): PyTorch fp32 eager is the reference, then bf16 and int8 on each backend this machine offers,
-int8 calibrated on the drive's frames. The whole frame is timed as one call with the fastest int8
-session, decode in NumPy (:func:`core.inference.outputs.candidates` at the config's thresholds).
+int8 calibrated on the drive's frames. The whole frame is timed as one call with the fastest
+session of the run (int8 where the CPU has VNNI / AMX; a row's note says where a precision is
+emulated on this CPU), decode in NumPy (:func:`core.inference.outputs.candidates` at the config's thresholds).
 Each network row shows the achieved GFLOP/s, its share of the GEMM peak of its precision and
 the floor (FLOPs over that peak), peaks measured before and after in the same run
 (:func:`core.bench.common.matmul_peaks`; the higher one is used).
@@ -86,7 +87,11 @@ def _timed_session(name: str, model: NVRadarNet, backend: str, precision: str, c
     except Exception as e:  # noqa: BLE001 - one backend's failure must not hide the others
         print(f"{name}: not timed ({type(e).__name__}: {e})")
         return None
-    return time_fn(name, partial(s.run, x), repeats=repeats, warmup=2, flops=flops, precision=precision), s
+    from core.bench.model import precision_note
+
+    t = time_fn(name, partial(s.run, x), repeats=repeats, warmup=2, flops=flops, precision=precision)
+    t.extra["note"] = precision_note(s)
+    return t, s
 
 
 def main(args: argparse.Namespace, *, size: int = 800,
@@ -147,8 +152,7 @@ def main(args: argparse.Namespace, *, size: int = 800,
             sessions[(backend, precision)] = (t.median_ms, s)
     timings.append((time_fn("decode (NumPy, config thresholds)", lambda: decode_np(out), repeats=repeats), False))
     timings.append((time_fn("RDM (sigmoid + polar + first crossing)", lambda: rdm_of(out), repeats=repeats), False))
-    int8 = {k: v for k, v in sessions.items() if k[1] == "int8"}
-    best_key = min(int8 or sessions, key=lambda k: (int8 or sessions)[k][0])
+    best_key = min(sessions, key=lambda k: sessions[k][0])  # the fastest network of this run, any precision
     best = sessions[best_key][1]
 
     def whole_frame() -> object:
@@ -175,7 +179,8 @@ def main(args: argparse.Namespace, *, size: int = 800,
     ref_ms = timings[2][0].median_ms
     rows = []
     for t, is_net in timings:
-        r = {"stage": t.name, "median ms": t.median_ms, "p10 ms": t.p10_ms, "p90 ms": t.p90_ms}
+        r = {"stage": t.name, "median ms": t.median_ms, "p10 ms": t.p10_ms, "p90 ms": t.p90_ms,
+             "note": t.extra.get("note", "")}
         if is_net:
             f = t.extra.get("flops", flops)
             dt = floor_dtype(t.extra.get("precision", "fp32"))
@@ -199,7 +204,7 @@ def main(args: argparse.Namespace, *, size: int = 800,
                 f"bf16 {mb['bf16']:.0f}/{ma['bf16']:.0f}, int8 {mb['int8']:.0f}/{ma['int8']:.0f}; "
                 f"{torch.get_num_threads()} threads", rows + cuda_rows,
                 ["stage", "median ms", "p10 ms", "p90 ms", "GFLOP/s", "share of matmul", "floor ms", "x floor",
-                 "speedup vs fp32", "vs paper 1.5 ms"])
+                 "speedup vs fp32", "vs paper 1.5 ms", "note"])
     ok8, okf = int8_ms <= INT8_TARGET_MS, frame_ms <= FRAME_TARGET_MS
     print(f"\nINT8 network {int8_ms:.1f} ms (target <= {INT8_TARGET_MS:.0f} ms: {'met' if ok8 else 'NOT met'}); "
           f"whole frame {frame_ms:.1f} ms = {1000 / frame_ms:.1f} Hz (target <= {FRAME_TARGET_MS:.0f} ms: "

@@ -30,12 +30,32 @@ from core.model.loss import NVRadarNetLoss, collate_targets
 from core.model.net import to_channels_last
 from core.types import Boxes
 
-__all__ = ["main", "run_bench", "floor_dtype", "contention"]
+__all__ = ["main", "run_bench", "floor_dtype", "contention", "precision_note"]
 
 
 def floor_dtype(precision: str) -> str:
     """The GEMM peak a precision is held against (fp16 on a GPU has no CPU floor: bf16 stands in)."""
     return {"fp32": "fp32", "bf16": "bf16", "fp16": "bf16", "int8": "int8"}[precision]
+
+
+def precision_note(session: Any, cpu: Any = None) -> str:
+    """What a session's precision really is on this CPU, for its row: "" when native; for OpenVINO
+    what its convolutions ran at (its runtime model: "bf16 requested, ran f32" when the hint was
+    dropped); "emulated" / "no VNNI" where the CPU lacks the instructions (core.inference.machine)."""
+    from core.inference.machine import cpu_info, not_native
+
+    cpu = cpu or cpu_info()
+    why = not_native(session.backend, session.precision, cpu, cuda=session.device != "cpu")
+    ran = session.conv_precisions() if hasattr(session, "conv_precisions") else {}
+    want = {"bf16": {"bf16"}, "int8": {"u8", "i8"}, "fp32": {"f32"}}.get(session.precision, set())
+    got = sum(n for p, n in ran.items() if p in want)
+    total = sum(ran.values())
+    if ran and session.precision != "fp32" and got == 0:
+        return f"{session.precision} requested, ran {'/'.join(sorted(ran))}"
+    parts = [f"{got} of {total} convs {'/'.join(sorted(want & set(ran)))}"] if ran and got < total else []
+    if why is not None:
+        parts.append("emulated: no AVX512_BF16 / AMX" if session.precision == "bf16" else "no VNNI / AMX: 16-bit pair sums")
+    return "; ".join(parts)
 
 
 def _frames(size: int, n: int, seed: int = 0) -> list[np.ndarray]:
@@ -76,6 +96,7 @@ def _session_rows(label: str, model: NVRadarNet, x: np.ndarray, calib: list[np.n
             print(f"{label} {backend} {precision}: not timed ({type(e).__name__}: {e})")
             continue
         t = time_fn(f"{label} {s.name}", partial(s.run, x), repeats=repeats, warmup=2, flops=flops)
+        t.extra["note"] = precision_note(s)
         out.append((label, precision, t))
         del s
     return out
@@ -148,6 +169,9 @@ def contention(model: NVRadarNet, x: np.ndarray, calib: list[np.ndarray], repeat
 def run_bench(size: int = 800, width: float = 1.0, repeats: int = 5, *, demo: bool = True,
               train: bool = True) -> dict[str, Any]:
     from core.inference import available
+    from core.inference.machine import cpu_info, not_native
+
+    cpu = cpu_info()
 
     torch.manual_seed(0)
     cfg = Config(grid=Grid(size_px=size, extent_m=100.0 * size / 800), model=ModelConfig(width=width, input_size=size))
@@ -192,6 +216,7 @@ def run_bench(size: int = 800, width: float = 1.0, repeats: int = 5, *, demo: bo
             opt.step()
         t_tr = time_fn("full train step bf16 channels-last", step, repeats=max(3, repeats // 2), warmup=2,
                        flops=3 * flops)
+        t_tr.extra["note"] = "emulated: no AVX512_BF16 / AMX" if not_native("torch", "bf16", cpu) else ""
     peaks_after = matmul_peaks()
     peaks = {k: max(peaks_before[k], peaks_after[k]) for k in peaks_before}
     ref_ms = timed[0][2].median_ms
@@ -203,7 +228,8 @@ def run_bench(size: int = 800, width: float = 1.0, repeats: int = 5, *, demo: bo
         dt = floor_dtype(precision)
         floor_ms = f / (peaks[dt] * 1e9) * 1e3
         r = {"case": t.name, "median_ms": t.median_ms, "p10_ms": t.p10_ms, "p90_ms": t.p90_ms, "GFLOP/s": g,
-             "floor": f"{floor_ms:.1f} ({dt})", "floor_ms": floor_ms, "x_floor": t.median_ms / floor_ms}
+             "floor": f"{floor_ms:.1f} ({dt})", "floor_ms": floor_ms, "x_floor": t.median_ms / floor_ms,
+             "note": t.extra.get("note", "")}
         if label == "full" and t is not t_tr:
             r["speedup_vs_eager"] = ref_ms / t.median_ms
         if precision == "bf16" and label in ov_bf16 and t is not t_tr:
@@ -212,7 +238,7 @@ def run_bench(size: int = 800, width: float = 1.0, repeats: int = 5, *, demo: bo
     return {"size": size, "width": width, "batch": 1, "params": count_parameters(model),
             "forward_gflops": flops / 1e9, "matmul_gflops": peaks, "matmul_before": peaks_before,
             "matmul_after": peaks_after, "rows": rows, "timings": [t for _, _, t in timed] + ([t_tr] if t_tr else []),
-            "torch_threads": torch.get_num_threads(), **extra}
+            "torch_threads": torch.get_num_threads(), "cpu": cpu.label(), **extra}
 
 
 def main(args: argparse.Namespace) -> int:
@@ -224,11 +250,11 @@ def main(args: argparse.Namespace) -> int:
     title = (f"NVRadarNet {size}x{size}, width {width}, batch 1: {res['params'] / 1e6:.2f} M params, "
              f"{res['forward_gflops']:.1f} GFLOP forward; {res['torch_threads']} threads; matmul GFLOP/s "
              f"before / after: fp32 {mb['fp32']:.0f}/{ma['fp32']:.0f}, bf16 {mb['bf16']:.0f}/{ma['bf16']:.0f}, "
-             f"int8 {mb['int8']:.0f}/{ma['int8']:.0f} (floors from the higher)")
+             f"int8 {mb['int8']:.0f}/{ma['int8']:.0f} (floors from the higher); CPU {res.get('cpu', '?')}")
     if "demo" in res:
         title += f"; demo model width {res['demo']['width']:g}, {res['demo']['gflops']:.1f} GFLOP"
     print_table(title, res["rows"], ["case", "median_ms", "p10_ms", "p90_ms", "GFLOP/s", "floor", "x_floor",
-                                     "vs_openvino_bf16", "speedup_vs_eager"])
+                                     "vs_openvino_bf16", "speedup_vs_eager", "note"])
     if "contention" in res:
         print_table("the demo model's network stage alone and beside a busy Python thread (as the app's drawing "
                     "thread): medians in ms", res["contention"], ["case", "alone_ms", "busy_python_ms", "slowdown"])

@@ -49,6 +49,7 @@ class OpenVINOSession(SessionBase):
         if self._threads:
             cfg["INFERENCE_NUM_THREADS"] = int(self._threads)
         compiled = self._core.compile_model(m, "CPU", cfg)
+        self._compiled = compiled
         self._request = compiled.create_infer_request()
         self._outs = [compiled.output(k) for k in self.outputs]
         self._shape = shape
@@ -62,6 +63,22 @@ class OpenVINOSession(SessionBase):
                 self._compile(x.shape)
             res = self._request.infer({0: x})
             return {k: np.array(res[o], np.float32) for k, o in zip(self.outputs, self._outs)}
+
+
+    def conv_precisions(self) -> dict[str, int]:
+        """How many convolutions of the compiled model run at which precision, as OpenVINO's runtime
+        model reports them ({"bf16": 22} or {"u8": 22}); empty before the first ``run`` (compiled on
+        its shape). What the precision hint became on this CPU: bf16 on one without native bf16 may
+        run emulated (bf16 convs on AVX-512) or as f32."""
+        if self._shape is None:
+            return {}
+        out: dict[str, int] = {}
+        for op in self._compiled.get_runtime_model().get_ordered_ops():
+            info = op.get_rt_info()
+            if "layerType" in info and info["layerType"].astype(str) == "Convolution" and "runtimePrecision" in info:
+                p = info["runtimePrecision"].astype(str)
+                out[p] = out.get(p, 0) + 1
+        return out
 
 
 class OpenVINOBackend:

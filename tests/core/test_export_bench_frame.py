@@ -20,7 +20,10 @@ def test_frame_bench_runs_and_writes_json(tmp_path, capsys):
         if p != "fp32" or b == "openvino":
             assert f"network {b} {p}" in names
     whole = [n for n in names if n.startswith("whole frame, ")]
-    assert len(whole) == 1 and whole[0].endswith("int8 network")
+    sessions = {r["stage"][len("network "):]: r["median ms"] for r in data["rows"]
+                if r["stage"].startswith("network ") and "eager" not in r["stage"]}
+    fastest = min(sessions, key=sessions.__getitem__)
+    assert whole == [f"whole frame, {fastest} network"]  # the fastest session of the run, any precision
     mm = data["matmul_gflops"]  # measured in this run, before and after the stages; the peak is the higher
     peaks = mm["peak"]
     assert set(peaks) == {"fp32", "bf16", "int8"} and all(0.1 < v < 1e6 for v in peaks.values())
