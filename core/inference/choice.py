@@ -80,9 +80,11 @@ def write_record(path: str | Path, checkpoint: str, entries: list[dict], meta: d
             e[f"d_{k}"] = None if a is None or b is None else float(a) - float(b)
         e["passes"] = passes(e, ref)
         out.append(e)
+    cpu = cpu_info()  # where the latencies (and the int8 / bf16 arithmetic) were measured
     payload = {"format": FORMAT, "checkpoint": Path(checkpoint).name,
                "checkpoint_sha256": checkpoint_digest(checkpoint) if Path(checkpoint).is_file() else None,
-               "tolerance": TOLERANCE, **(meta or {}), "entries": out}
+               "tolerance": TOLERANCE, "cpu": cpu.model, "cpu_flags": sorted(cpu.flags), **(meta or {}),
+               "entries": out}
     path = Path(path)
     atomic_write(path, json.dumps(to_jsonable(payload), indent=1, allow_nan=False) + "\n")
     return path

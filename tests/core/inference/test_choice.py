@@ -37,6 +37,9 @@ def test_record_round_trip_and_choice(tmp_path):
     rec = read_record(p)
     assert [e["passes"] for e in rec["entries"]] == [True, True, False, True]
     assert rec["entries"][2]["d_vehicle_ap"] == pytest.approx(-0.05)
+    from core.inference.machine import cpu_info
+
+    assert rec["cpu"] == cpu_info().model and rec["cpu_flags"] == sorted(cpu_info().flags)  # where it was measured
     everything = [("torch", "fp32"), ("torch", "int8"), ("openvino", "bf16"), ("openvino", "int8")]
     b, prec, why = choose(rec, everything, cpu=AMX, cuda=False)
     assert (b, prec) == ("openvino", "bf16") and "fastest passing parity" in why  # int8 failed parity
