@@ -78,16 +78,18 @@ def available_precisions() -> list[str]:
     return [f"{b} {p}" for b, p in available() if b in APP_BACKENDS and p in ("fp32", "bf16", "int8")]
 
 
-def default_setting(checkpoint: str | Path | None) -> tuple[str, str]:
+def default_setting(checkpoint: str | Path | None, measure: bool = True) -> tuple[str, str]:
     """(setting label, why) for a checkpoint: the fastest setting that passes parity in its record and
-    runs natively on this CPU, timed here (cached per user: :func:`core.inference.choice.choose_here`)."""
+    runs natively on this CPU, timed here (cached per user: :func:`core.inference.choice.choose_here`).
+    ``measure=False`` never times (the app's start): cached timings, else the record's order."""
     from core.inference import available
     from core.inference.choice import choose_here
 
     if checkpoint is None:
         return "torch fp32", "no checkpoint"
     try:
-        backend, precision, why = choose_here(checkpoint, [(b, p) for b, p in available() if b in APP_BACKENDS])
+        backend, precision, why = choose_here(checkpoint, [(b, p) for b, p in available() if b in APP_BACKENDS],
+                                              measure=measure)
     except (DataError, OSError) as e:
         return "torch fp32", f"parity record unreadable ({e})"
     return f"{backend} {precision}", why

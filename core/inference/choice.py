@@ -169,10 +169,12 @@ def choose(record: dict | None, offered: Iterable[tuple[str, str]], *, timings: 
 
 def choose_here(checkpoint: str | Path, offered: Iterable[tuple[str, str]], *, timer: Timer | None = None,
                 cpu: CpuInfo | None = None, directory: str | Path | None = None, cuda: bool | None = None,
-                versions: dict[str, str] | None = None) -> tuple[str, str, str]:
+                versions: dict[str, str] | None = None, measure: bool = True) -> tuple[str, str, str]:
     """(backend, precision, why) for ``checkpoint`` on this machine: the fastest of the settings that
     pass parity in its record and run natively here, timed here (``timer``; cached in ``directory``,
     see :func:`core.inference.machine.timings_here`). Without a (matching) record: PyTorch fp32.
+    ``measure=False`` runs nothing: with every candidate in the cache it is the same choice; otherwise
+    the record's latencies order the native candidates and the why says they are not timed here yet.
     A malformed record -> DataError."""
     record, stale = record_for(checkpoint)
     if record is None:
@@ -188,7 +190,11 @@ def choose_here(checkpoint: str | Path, offered: Iterable[tuple[str, str]], *, t
     by_key = {(e["backend"], e["precision"]): e.get("latency_ms") for e in record["entries"]}
     ok.sort(key=lambda k: float(by_key.get(k) or "inf"))  # likely fastest first: the slower ones stop early
     ms, failed = timings_here(checkpoint, str(record.get("checkpoint_sha256")), ok, timer=timer, cpu=cpu,
-                              directory=directory, versions=versions)
+                              directory=directory, versions=versions, measure=measure)
+    if not measure and len(ms) < len(ok):
+        b, p = ok[0]
+        return b, p, (f"not timed on this CPU yet: the first of {len(ok)} passing native settings by the record's "
+                      f"latencies ({', '.join(f'{b} {p}' for b, p in ok)})") + _skipped(emulated)
     b, p, why = choose(record, offered, timings=ms, cpu=cpu, cuda=cuda)
     if failed:
         why += "; could not run here: " + ", ".join(f"{k} ({v})" for k, v in failed.items())

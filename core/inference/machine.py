@@ -163,10 +163,12 @@ def measure_forward(checkpoint: str | Path, repeats: int = 3) -> Timer:
 
 def timings_here(checkpoint: str | Path, sha256: str, settings: Iterable[tuple[str, str]], *,
                  timer: Timer | None = None, cpu: CpuInfo | None = None, directory: str | Path | None = None,
-                 versions: dict[str, str] | None = None) -> tuple[dict[tuple[str, str], float], dict[str, str]]:
+                 versions: dict[str, str] | None = None, measure: bool = True,
+                 ) -> tuple[dict[tuple[str, str], float], dict[str, str]]:
     """(median forward ms per setting timed on this machine, why-not per setting that could not be
     timed) for ``settings`` of the checkpoint with SHA-256 ``sha256``. Settings in the cache are read
-    from it; the others are timed (``timer``, default :func:`measure_forward`) and added to it."""
+    from it; the others are timed (``timer``, default :func:`measure_forward`) and added to it.
+    ``measure=False``: the cached timings only (nothing runs; the untimed settings are left out)."""
     cpu = cpu or cpu_info()
     versions = backend_versions() if versions is None else versions
     path = Path(directory or cache_dir()) / "speed" / f"{speed_key(sha256, cpu, versions)}.json"
@@ -180,7 +182,7 @@ def timings_here(checkpoint: str | Path, sha256: str, settings: Iterable[tuple[s
             ms[(b, p)] = float(v)
         else:
             todo.append((b, p))
-    if not todo:
+    if not todo or not measure:
         return ms, failed
     timer = timer or measure_forward(checkpoint)
     for b, p in todo:

@@ -8,6 +8,7 @@ it, the Metrics panel shows A, B and B - A)."""
 from __future__ import annotations
 
 import dataclasses
+import threading
 from pathlib import Path
 
 from radarviz.inference import available_precisions, default_setting, parse_setting
@@ -43,7 +44,7 @@ class ModelPanel:
         names = list(self.checkpoints) or ["(no checkpoint found)"]
         settings = available_precisions()
         path0 = self.checkpoints.get(names[0])
-        setting, self.why = default_setting(path0)
+        setting, self.why = default_setting(path0, measure=False)
         with gui.add_folder("Model"):
             self.gui_ckpt = gui.add_dropdown("Checkpoint", names, initial_value=names[0])
             self.gui_precision = gui.add_dropdown("Backend / precision", settings,
@@ -64,6 +65,7 @@ class ModelPanel:
         else:
             app.set_params(dataclasses.replace(app.params, precision=str(self.gui_precision.value)))
         self._show_setting(str(self.gui_precision.value), self.why)
+        self._time_here(path0)
 
         self._quiet = False
 
@@ -72,7 +74,8 @@ class ModelPanel:
                 return
             path = self.checkpoints.get(self.gui_ckpt.value)
             if e is not None and getattr(e, "target", None) is self.gui_ckpt:
-                best, self.why = default_setting(path)  # each checkpoint starts on its own best setting
+                best, self.why = default_setting(path, measure=False)  # each checkpoint: its own best setting
+                self._time_here(path)
                 if best in settings and best != self.gui_precision.value:
                     self._quiet = True
                     try:
@@ -96,7 +99,7 @@ class ModelPanel:
             return
         path = self.checkpoints.get(str(self.gui_b.value))
         if path is not None and getattr(e, "target", None) is self.gui_b:
-            best, _ = default_setting(path)
+            best, _ = default_setting(path, measure=False)
             if best in self.gui_b_precision.options and best != self.gui_b_precision.value:
                 self._quiet = True
                 try:
@@ -124,7 +127,8 @@ class ModelPanel:
     def use(self, name: str) -> None:
         """Select checkpoint ``name`` with live inference on, as one parameter change."""
         path = self.checkpoints[name]
-        best, self.why = default_setting(path)
+        best, self.why = default_setting(path, measure=False)
+        self._time_here(path)
         settings = available_precisions()
         self._quiet = True
         try:
@@ -139,6 +143,21 @@ class ModelPanel:
         self.gui_status.content = ""
         self._show_setting(setting, self.why)
         self.app.set_params(dataclasses.replace(self.app.params, checkpoint=path, precision=setting, inference=True))
+
+    def _time_here(self, path: str | Path | None) -> None:
+        """Time the checkpoint's passing settings on this CPU in the background when they are not in the
+        speed cache yet (the start never waits for it). Nothing switches: the line under the setting
+        says what was measured, and the checkpoint starts on the measured fastest from then on."""
+        if path is None or not self.why.startswith("not timed on this CPU yet"):
+            return
+
+        def run() -> None:
+            best, why = default_setting(path, measure=True)
+            if self.checkpoints.get(self.gui_ckpt.value) == path:
+                set_content(self.gui_setting, self.gui_setting.content + f" Timed here since: **{best}** is the "
+                            f"default from now on ({why}).")
+
+        threading.Thread(target=run, daemon=True, name="radarviz-time-settings").start()
 
     def _show_setting(self, setting: str, why: str) -> None:
         backend, precision = parse_setting(setting)

@@ -143,3 +143,24 @@ def test_choose_here_times_the_native_candidates_once_per_machine(tmp_path):
     ckpt.write_bytes(b"other weights")
     assert choose_here(ckpt, everything, cpu=AMX, **kw) == ("torch", "fp32",
                                                           "m.parity.json was measured on other weights")
+
+
+def test_choose_here_without_measuring_runs_nothing_and_says_the_order_is_the_records(tmp_path):
+    ckpt = tmp_path / "m.pt"
+    ckpt.write_bytes(b"weights")
+    write_record(record_path(ckpt), str(ckpt), [REF, _entry("openvino", "fp32", 70), _entry("torch", "int8", 30)])
+    offered = [("torch", "fp32"), ("openvino", "fp32"), ("torch", "int8")]
+    calls = []
+
+    def timer(b, p):
+        calls.append((b, p))
+        return {("torch", "fp32"): 40.0, ("openvino", "fp32"): 55.0}[(b, p)]
+
+    kw = dict(timer=timer, directory=tmp_path / "cache", cuda=False, versions={"torch": "9.9"}, cpu=AVX512)
+    b, p, why = choose_here(ckpt, offered, measure=False, **kw)  # the app's start: never waits for a timing
+    assert calls == [] and (b, p) == ("openvino", "fp32")  # the record's faster native setting (70 ms vs REF)
+    assert why.startswith("not timed on this CPU yet") and "listed, not chosen: torch int8" in why
+    assert choose_here(ckpt, offered, **kw)[:2] == ("torch", "fp32")  # timed here: torch fp32 is faster
+    assert len(calls) == 2
+    b, p, why = choose_here(ckpt, offered, measure=False, **kw)  # from the cache now, nothing runs again
+    assert len(calls) == 2 and (b, p) == ("torch", "fp32") and why.startswith("fastest of 2 passing settings")
