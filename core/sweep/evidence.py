@@ -23,15 +23,30 @@ def points_in_labels(xy: np.ndarray, boxes: Boxes, margin_m: float = 0.0) -> np.
     c = np.asarray(boxes.center, np.float64)[:, :2]
     s = np.asarray(boxes.size, np.float64)
     yaw = np.asarray(boxes.yaw, np.float64)
+    label = np.asarray(boxes.label, np.int8)
     ok = np.all(np.isfinite(c), axis=1) & np.all(np.isfinite(s[:, :2]), axis=1) & np.isfinite(yaw)
-    d = xy[None, :, :] - c[:, None, :]  # (M, N, 2)
-    cos, sin = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    along = d[..., 0] * cos + d[..., 1] * sin
-    across = -d[..., 0] * sin + d[..., 1] * cos
-    inside = (np.abs(along) <= s[:, :1] / 2 + margin_m) & (np.abs(across) <= s[:, 1:2] / 2 + margin_m) & ok[:, None]
-    hit = inside.any(axis=0)
-    first = inside.argmax(axis=0)
-    out[hit] = np.asarray(boxes.label, np.int8)[first[hit]]
+    # each box tests only the points within its grown footprint's circle in x (points sorted by x
+    # once), as (box, point) pairs in one vectorised pass: ~100 labels and thousands of detections
+    order = np.argsort(xy[:, 0], kind="stable")
+    xs = xy[order, 0]
+    half = np.hypot(np.abs(s[:, 0]) / 2 + margin_m, np.abs(s[:, 1]) / 2 + margin_m)
+    boxes_ok = np.flatnonzero(ok)
+    lo = np.searchsorted(xs, c[boxes_ok, 0] - half[boxes_ok], side="left")
+    hi = np.searchsorted(xs, c[boxes_ok, 0] + half[boxes_ok], side="right")
+    n = np.maximum(hi - lo, 0)
+    if n.sum() == 0:
+        return out
+    bm = np.repeat(boxes_ok, n)  # (P,) box of each pair
+    start = np.repeat(lo - np.cumsum(n) + n, n)  # (P,) so that start + arange(P) walks each slice
+    pi = order[start + np.arange(len(bm))]  # (P,) point of each pair
+    d = xy[pi] - c[bm]
+    cos, sin = np.cos(yaw[bm]), np.sin(yaw[bm])
+    along = d[:, 0] * cos + d[:, 1] * sin
+    across = -d[:, 0] * sin + d[:, 1] * cos
+    inside = (np.abs(along) <= s[bm, 0] / 2 + margin_m) & (np.abs(across) <= s[bm, 1] / 2 + margin_m)
+    bm, pi = bm[inside], pi[inside]  # box ascending
+    pts, first = np.unique(pi, return_index=True)  # first pair of each point: its first label
+    out[pts] = label[bm[first]]
     return out
 
 

@@ -11,6 +11,8 @@ Numbers from ``core.sweep.evidence``; recomputed only when the frame or the para
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from core.sweep.evidence import count_evidence, p_occ_evidence, points_in_labels, rcs_evidence
@@ -21,6 +23,11 @@ __all__ = ["EvidencePanel", "frame_evidence"]
 
 def frame_evidence(r) -> dict:
     """{"rcs", "count", "p_occ" (None without inference)} for one FrameResult."""
+    return {**_label_evidence(r), "p_occ": _p_occ_evidence(r)}
+
+
+def _label_evidence(r) -> dict:
+    """{"rcs", "count"}: what the RCS cut and the label minimum do in this frame."""
     c = r.params.config
     moved = r.prop.boxes_moved if r.prop is not None else Boxes.empty()
     valid = np.ones(len(moved), bool) if r.prop is None else np.asarray(r.prop.reason) <= 2  # kept/too few/far
@@ -34,21 +41,51 @@ def frame_evidence(r) -> dict:
                                c.labels.filter_range_m)
     else:
         count = count_evidence(np.zeros(0), np.zeros(0), c.labels.min_radar_points, c.labels.filter_range_m)
-    p_occ = None if r.net is None else p_occ_evidence(r.net.p_occ, c.model.p_occ)
-    return {"rcs": rcs, "count": count, "p_occ": p_occ}
+    return {"rcs": rcs, "count": count}
 
 
-def _bar_figure(edges, series: dict, marker: float, marker_name: str, x_title: str):
-    import plotly.graph_objects as go
+def _p_occ_evidence(r) -> dict | None:
+    return None if r.net is None else p_occ_evidence(r.net.p_occ, r.params.config.model.p_occ)
 
-    centres = 0.5 * (np.asarray(edges[:-1]) + np.asarray(edges[1:]))
-    fig = go.Figure()
-    for name, counts in series.items():
-        fig.add_trace(go.Bar(x=centres, y=np.asarray(counts).tolist(), name=name, width=float(edges[1] - edges[0])))
-    fig.add_vline(x=marker, line_color="red", line_dash="dash", annotation_text=marker_name)
-    fig.update_layout(barmode="overlay", height=220, margin={"l": 40, "r": 10, "t": 20, "b": 35},
-                      xaxis_title=x_title, legend={"orientation": "h"})
-    return fig
+
+class _PlainFigure:
+    """A figure built from plain JSON types, for viser's ``figure =`` (which only calls ``to_json``):
+    the JSON is ``json.dumps`` of the spec, and a ``go.Figure`` of it is made only for a reader of
+    ``.layout`` / ``.data`` (tests). Building and serialising every chart through plotly's validators,
+    deep copies and encoder (``add_vline`` in particular) cost ~40 ms a chart on every frame change."""
+
+    def __init__(self, spec: dict) -> None:
+        self._spec = spec
+        self._fig = None
+
+    def __getattr__(self, name: str):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        if self._fig is None:
+            import plotly.graph_objects as go
+
+            self._fig = go.Figure(data=self._spec["data"], layout=self._spec["layout"])
+        return getattr(self._fig, name)
+
+    def to_json(self) -> str:
+        return json.dumps(self._spec)
+
+
+def _bar_figure(edges, series: dict, marker: float, marker_name: str, x_title: str) -> _PlainFigure:
+    """Overlaid bars per series over histogram ``edges`` with a dashed red vertical line at ``marker``."""
+    e = np.asarray(edges, np.float64)
+    centres = (0.5 * (e[:-1] + e[1:])).tolist()
+    width = float(e[1] - e[0])
+    data = [{"type": "bar", "x": centres, "y": np.asarray(counts).tolist(), "name": name, "width": width}
+            for name, counts in series.items()]
+    x = float(marker)
+    layout = {"barmode": "overlay", "height": 220, "margin": {"l": 40, "r": 10, "t": 20, "b": 35},
+              "xaxis": {"title": {"text": x_title}}, "legend": {"orientation": "h"},
+              "shapes": [{"type": "line", "x0": x, "x1": x, "xref": "x", "y0": 0, "y1": 1, "yref": "y domain",
+                          "line": {"color": "red", "dash": "dash"}}],
+              "annotations": [{"x": x, "xref": "x", "y": 1, "yref": "y domain", "text": marker_name,
+                               "showarrow": False, "xanchor": "left", "yanchor": "top"}]}
+    return _PlainFigure({"data": data, "layout": layout})
 
 
 class EvidencePanel:
@@ -67,19 +104,32 @@ class EvidencePanel:
             gui.add_markdown("**p_occ of this frame** (RDM threshold dashed)")
             self.gui_p_occ = gui.add_plotly(go.Figure(), aspect=1.6)
         self._key = None
+        self._occ_key = None
         self.evidence: dict | None = None
         self.markers: dict[str, float] = {}
 
     def update(self, r) -> None:
+        """Redraw the charts whose inputs changed: a p_occ move redraws only the p_occ chart."""
         c = r.params.config
-        key = (r.index, c.accum, c.labels, c.model.p_occ, id(r.net), id(r.prop))
-        if key == self._key:
-            return
-        self._key = key
-        ev = frame_evidence(r)
-        self.evidence = ev
+        key = (r.index, c.accum, c.labels, id(r.prop))
+        if key != self._key:
+            self._key = key
+            self._show_labels(_label_evidence(r), c)
+        occ_key = (r.index, c.model.p_occ, id(r.net))
+        if occ_key != self._occ_key:
+            self._occ_key = occ_key
+            po = _p_occ_evidence(r)
+            self.evidence = {**(self.evidence or {}), "p_occ": po}
+            self.markers.pop("p_occ", None)
+            if po is not None:
+                self.markers["p_occ"] = po["threshold"]
+                self.gui_p_occ.figure = _bar_figure(po["edges"], {"cells": po["counts"]}, po["threshold"],
+                                                    f"{po['threshold']:g}", "p_occ")
+
+    def _show_labels(self, ev: dict, c) -> None:
+        self.evidence = {**(self.evidence or {}), **ev}
         rc = ev["rcs"]
-        self.markers = {"rcs": rc["cutoff"], "count": float(ev["count"]["min"])}
+        self.markers.update(rcs=rc["cutoff"], count=float(ev["count"]["min"]))
         self.gui_rcs.figure = _bar_figure(rc["edges"], {"all": rc["counts"], "inside labels": rc["counts_in_labels"]},
                                           rc["cutoff"], f"{rc['cutoff']:g}", "RCS (dBsm)")
         per = ", ".join(f"{k} {rc['removed_in_labels'][k]}" for k in CLASS_NAMES)
@@ -91,8 +141,3 @@ class EvidencePanel:
         self.gui_count_text.content = (f"{cn['below']} of {cn['within']} labels within "
                                        f"{c.labels.filter_range_m:g} m have fewer than {cn['min']} "
                                        f"(dropped); {cn['beyond']} beyond are kept")
-        po = ev["p_occ"]
-        if po is not None:
-            self.markers["p_occ"] = po["threshold"]
-            self.gui_p_occ.figure = _bar_figure(po["edges"], {"cells": po["counts"]}, po["threshold"],
-                                                f"{po['threshold']:g}", "p_occ")
