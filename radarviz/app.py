@@ -159,8 +159,7 @@ class App:
         with tabs.add_tab("Thresholds", viser.Icon.ADJUSTMENTS):
             self.thresholds_panel = ThresholdsPanel(self)
             self.panels.append(evidence.EvidencePanel(self))
-        with tabs.add_tab("Sweep", viser.Icon.CHART_LINE):
-            self.panels.append(sweep.SweepPanel(self))
+            self.panels.append(sweep.SweepPanel(self))  # sweeps of the same thresholds: one tab, not two
         with tabs.add_tab("Model", viser.Icon.CPU):
             self.model_panel = ModelPanel(self)
         self.panels += [self.thresholds_panel, self.model_panel]

@@ -1,4 +1,5 @@
-"""The tabs an :class:`radarviz.app.App` has only on a session folder: Labels, Review, Jobs and Session.
+"""The tabs an :class:`radarviz.app.App` has only on a session folder: Labels (with the review queue)
+and Session (with the jobs).
 
 :func:`build_session_tabs` makes them in the app's tab group and sets the app's ``labels_panel``,
 ``review_panel``, ``jobs_panel`` and ``sessions_panel`` (added to ``app.panels``, so every draw updates them).
@@ -32,17 +33,20 @@ def build_session_tabs(app: "App", tabs: Any, session: Session, store: LabelStor
     from radarviz.commands.export_labels import to_json_doc
 
     seq = app.sequence
+    # two tabs, not four: the review queue is about the labels, the jobs run on the session's data and
+    # write into its folder; so every tab stays visible in one row at 1400 px (docs/app.md)
+    gui = app.server.gui
     with tabs.add_tab("Labels", viser.Icon.PENCIL):
         app.labels_panel = LabelsPanel(app, store)
-    with tabs.add_tab("Review", viser.Icon.LIST_SEARCH):
-        app.review_panel = ReviewPanel(app, store, app.labels_panel)
-    with tabs.add_tab("Jobs", viser.Icon.PLAYER_PLAY):
-        app.jobs_panel = JobsPanel(app, runner, labels_doc=lambda: to_json_doc(session.name, seq, store),
-                                   model_panel=app.model_panel)
+        with gui.add_folder("Review queue"):
+            app.review_panel = ReviewPanel(app, store, app.labels_panel)
     root = (Path(sessions_root).expanduser().resolve() if sessions_root is not None
             else session.dir.resolve().parent)
     with tabs.add_tab("Session", viser.Icon.FOLDER):
         app.sessions_panel = SessionsPanel(app, store, restart=restart, root=root,
                                            before_copy=app.state.flush if app.state is not None else None)
+        with gui.add_folder("Jobs"):
+            app.jobs_panel = JobsPanel(app, runner, labels_doc=lambda: to_json_doc(session.name, seq, store),
+                                       model_panel=app.model_panel)
     app.panels += [app.labels_panel, app.review_panel, app.jobs_panel, app.sessions_panel]
     app.labels_panel.refresh(force=True)

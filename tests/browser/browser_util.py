@@ -54,8 +54,13 @@ class Server:
         self.log.close()
 
 
+# panels that share a tab with another (radarviz/app.py, radarviz/app_session_tabs.py): the tab they are in
+PANEL_TAB = {"Sweep": "Thresholds", "Review": "Labels", "Jobs": "Session"}
+
+
 def open_tab(pg, name: str) -> None:
-    pg.get_by_role("tab", name=name).click()
+    """Open the tab of panel ``name`` (a tab name, or a panel of PANEL_TAB)."""
+    pg.get_by_role("tab", name=PANEL_TAB.get(name, name), exact=True).click()
 
 
 def row_input(pg, label: str):

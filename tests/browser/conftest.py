@@ -68,8 +68,13 @@ def canvas_png(pg) -> bytes:
                          timeout=60000)
 
 
+# panels that share a tab with another (radarviz/app.py, radarviz/app_session_tabs.py): the tab they are in
+PANEL_TAB = {"Sweep": "Thresholds", "Review": "Labels", "Jobs": "Session"}
+
+
 def open_tab(pg, name: str) -> None:
-    pg.get_by_role("tab", name=name).click()
+    """Open the tab of panel ``name`` (a tab name, or a panel of PANEL_TAB)."""
+    pg.get_by_role("tab", name=PANEL_TAB.get(name, name), exact=True).click()
 
 
 def set_slider(pg, label: str, value: float) -> None:

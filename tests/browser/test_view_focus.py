@@ -85,11 +85,20 @@ def test_default_layers_and_legend_follow_the_toggles(pg, full_app):
 def test_tab_bar_is_one_row_with_a_stable_width_and_no_empty_tab(pg, full_app):
     tabs = pg.get_by_role("tab")
     n = tabs.count()
-    assert n >= 7
     names = [tabs.nth(k).inner_text().strip() for k in range(n)]
-    assert "More" not in names
+    # Sweep shares the Thresholds tab, the review queue the Labels tab, the jobs the Session tab
+    assert names == ["Layers", "Thresholds", "Model", "Facts", "Labels", "Session"]
     tops = [tabs.nth(k).bounding_box()["y"] for k in range(n)]
     assert max(tops) - min(tops) < 4, f"tabs wrap onto several rows: {list(zip(names, tops))}"
+    # every tab visible without scrolling the tab bar sideways: nothing overflows the tablist, and each
+    # tab lies inside its visible box with its whole name shown (no ellipsis)
+    bar = pg.evaluate("""() => { const tl = document.querySelector('[role=tablist]'); const b = tl.getBoundingClientRect();
+        return {scroll: tl.scrollWidth, client: tl.clientWidth, left: b.left, right: b.right,
+                tabs: [...tl.querySelectorAll('[role=tab]')].map(t => { const r = t.getBoundingClientRect();
+                  const s = t.lastElementChild; return [t.innerText.trim(), r.left, r.right, s.scrollWidth - s.clientWidth]; })}; }""")
+    assert bar["scroll"] <= bar["client"], f"the tab bar scrolls: {bar}"
+    for name, left, right, clipped in bar["tabs"]:
+        assert bar["left"] - 1 <= left and right <= bar["right"] + 1 and clipped <= 0, f"tab {name} hidden: {bar}"
     widths = {}
     for k, name in enumerate(names):
         tabs.nth(k).click()

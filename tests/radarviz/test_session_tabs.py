@@ -317,6 +317,6 @@ def test_session_tab_counts_the_journal(app):
 def test_no_empty_tab_and_add_panel_makes_its_tab(app):
     a = app
     labels = tuple(a.tabs._tab_labels)  # what the page's tab bar shows (viser's wire tuple)
-    assert labels[-4:] == ("Labels", "Review", "Jobs", "Session") and "More" not in labels
+    assert labels == ("Layers", "Thresholds", "Model", "Facts", "Labels", "Session") and "More" not in labels
     a.add_panel(lambda app: app.server.gui.add_markdown("extra"), tab="Extra")
     assert tuple(a.tabs._tab_labels) == labels + ("Extra",)
