@@ -107,6 +107,7 @@ class App:
         self._notified: set[str] = set()
         self._threads: list[threading.Thread] = []
         self._extra_tabs: dict[str, Any] = {}
+        self._panel_tab: dict[int, str] = {}  # id(panel) -> its tab, for panels skipped while their tab is hidden
 
         if sequence is None and session is not None:
             try:
@@ -158,13 +159,15 @@ class App:
         self.legend.hook_layers()
         with tabs.add_tab("Thresholds", viser.Icon.ADJUSTMENTS):
             self.thresholds_panel = ThresholdsPanel(self)
-            self.panels.append(evidence.EvidencePanel(self))
+            self.panels.append(self._offscreen(evidence.EvidencePanel(self), "Thresholds"))
             self.panels.append(sweep.SweepPanel(self))  # sweeps of the same thresholds: one tab, not two
         with tabs.add_tab("Model", viser.Icon.CPU):
             self.model_panel = ModelPanel(self)
         self.panels += [self.thresholds_panel, self.model_panel]
         with tabs.add_tab("Facts", viser.Icon.LIST_DETAILS):
-            self.panels += [facts.FactsPanel(self), polar.PolarPanel(self), metrics.MetricsPanel(self)]
+            self.panels += [facts.FactsPanel(self), self._offscreen(polar.PolarPanel(self), "Facts"),
+                            metrics.MetricsPanel(self)]
+        self.shown.on_tabs(self.request_redraw)  # a page opened a tab: its panels catch up
         if self.store is not None and self.job_runner is not None and self.session is not None:
             build_session_tabs(self, tabs, self.session, self.store, self.job_runner, sessions_root, restart)
         if self.state is not None:
@@ -172,6 +175,12 @@ class App:
             self.on_draw(self.state.changed)
         tell_on_connect(self.server, self.notices)
         self.timeline.show_frame(self._frame)
+
+    def _offscreen(self, panel: Any, tab: str) -> Any:
+        """Mark ``panel`` (in ``tab``) as skipped by draws while no page shows that tab (radarviz.shown):
+        its charts and images cost ~25 ms of server time a frame change (and browser time) for nothing."""
+        self._panel_tab[id(panel)] = tab
+        return panel
 
     def layer_settings(self, name: str) -> dict[str, Any]:
         """The saved settings a layer starts from (``visible``, ``opacity``, ``color_by``; {} for none)."""
@@ -363,8 +372,10 @@ class App:
                     self._params = dataclasses.replace(p, inference=False)
             if current:
                 self.model_panel.inference_failed(r.net_error)
+        shown = self.shown.tabs_shown() if self.shown is not None else None  # None: every panel counts as shown
         with self._lock:
-            layers, panels = list(self.layers), list(self.panels)
+            layers = list(self.layers)
+            panels = [q for q in self.panels if shown is None or self._panel_tab.get(id(q), "") in shown | {""}]
         with self.server.atomic():
             for layer in layers:
                 layer.draw(r)

@@ -48,3 +48,19 @@ def test_wait_gives_up_after_the_timeout():
     tr = ShownTracker()
     tr.record(1, 0)
     assert tr.wait(lambda f: f >= 1, timeout=0.05) is False
+
+
+def test_tabs_shown_is_the_union_of_the_pages_and_none_until_one_says():
+    tr = ShownTracker()
+    calls = []
+    tr.on_tabs(lambda: calls.append(1))
+    assert tr.tabs_shown() is None  # no page said: every panel counts as shown
+    tr.record_tabs(1, frozenset({"Layers"}))
+    tr.record_tabs(2, frozenset({"Facts"}))
+    assert tr.tabs_shown() == {"Layers", "Facts"} and len(calls) == 2
+    tr.record_tabs(2, frozenset({"Facts"}))  # unchanged: no callback
+    assert len(calls) == 2
+    tr.forget(2)
+    assert tr.tabs_shown() == {"Layers"} and len(calls) == 3
+    tr.record_tabs(1, frozenset())  # nothing found selected: unknown again
+    assert tr.tabs_shown() is None

@@ -4,6 +4,7 @@ frame is redrawn at the new value; a cached base pass is reused; cancel stops a 
 
 import dataclasses
 import threading
+import time
 
 import pytest
 import torch
@@ -97,3 +98,22 @@ def test_cancel_stops_a_sweep(app):
     gate.set()
     t.join(timeout=300)
     assert panel.gui_status.content == "sweep cancelled" and not panel.gui_run.disabled
+
+
+def test_evidence_waits_while_no_page_shows_its_tab(app):
+    ev = _panel(app, EvidencePanel)
+    app.update_config("accum", rcs_min_dbsm=-40.0)
+    app.wait_drawn(lambda r: r.params.config.accum.rcs_min_dbsm == -40.0, timeout=60)
+    try:
+        app.shown.record_tabs(99, frozenset({"Layers"}))  # a page on the Layers tab
+        n = app.draw_count
+        app.update_config("accum", rcs_min_dbsm=-25.0)
+        app.wait_drawn(lambda r: r.params.config.accum.rcs_min_dbsm == -25.0 and app.draw_count > n, timeout=60)
+        assert ev.markers["rcs"] == -40.0  # its tab is hidden: not redrawn
+        app.shown.record_tabs(99, frozenset({"Thresholds"}))  # the page opens Thresholds: it catches up
+        deadline = time.monotonic() + 60
+        while ev.markers["rcs"] != -25.0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert ev.markers["rcs"] == -25.0
+    finally:
+        app.shown.forget(99)
