@@ -14,7 +14,8 @@ Measures, on the demo session (800x800 grid), in a 1280x860 window:
   - the frame change and the p_occ move again with only the default layers shown;
   - switching frames on the server, data generated: App.draw of a frame whose stages are cached (every
     layer, and the default layers), against the reference of the same draw with every cache cleared
-    (timed in the same run);
+    (timed in the same run); and with the default layers while the page shows the Layers tab (what a
+    user's frame change costs the server: panels of hidden tabs wait, radarviz.shown);
   - the app's network stage during playback with the default layers (the browser open), against the
     forward pass alone on the same runner and input (the reference, same run), at the default setting;
   - live playback with inference at the demo model's size, per precision (fp32, bf16, INT8), from
@@ -101,11 +102,23 @@ def _playback(app: App, page: Any, prec: str, play_s: float, rows: list, figures
                                                                  network_runs=runs)
 
 
-def _default_layers(app, page, frames: list[int], repeats: int) -> tuple[Timing, Timing]:
-    """Frame change and p_occ move visible in the page with only the default layers shown."""
+def _default_layers(app, page, frames: list[int], repeats: int) -> tuple[Timing, Timing, Timing]:
+    """Frame change and p_occ move visible in the page with only the default layers shown, and the
+    server's frame switch (App.draw) while that page shows the Layers tab (the panels of the tabs it
+    does not show wait, radarviz.shown)."""
     for layer in app.layers:
         layer.gui_visible.value = bool(type(layer).default_visible)
     app.wait_drawn(lambda r: True, timeout=60)
+    time.sleep(1.0)
+    p, srv = app.params, []
+    for i in frames[1:]:
+        t = time.perf_counter()
+        app.draw(i, p)
+        srv.append((time.perf_counter() - t) * 1e3)
+        time.sleep(0.3)
+    tabs = sorted(app.shown.tabs_shown() or ["no tab reported"])
+    app.set_frame(frames[-1])  # what the page shows next; the latency runs below start one lower
+    app.wait_drawn(lambda r: r.index == frames[-1], timeout=60)
     time.sleep(1.0)
     box = web.slider_box(page, "Frame")
     lat = []
@@ -125,7 +138,8 @@ def _default_layers(app, page, frames: list[int], repeats: int) -> tuple[Timing,
     for layer in app.layers:
         layer.gui_visible.value = True
     return (_latency("browser: frame change visible (cached, default layers)", lat),
-            _latency("browser: p_occ move visible (default layers)", occ))
+            _latency("browser: p_occ move visible (default layers)", occ),
+            _timing(f"server frame switch (cached, default layers, page on {', '.join(tabs)})", srv))
 
 
 def _network_stage(app, prec: str, samples: list[float], rows: list, figures: dict) -> None:
@@ -240,7 +254,10 @@ def main(args: argparse.Namespace) -> int:  # long: one benchmark run, its steps
             lat.append(web.latency_in_page(page, frame_box, str(i), f"Frame {i} /"))
             time.sleep(0.3)
         t_frame = _latency("browser: frame change visible (cached, all layers)", lat)
-        t_frame_def, t_occ_def = _default_layers(app, page, frames, repeats)
+        t_frame_def, t_occ_def, t_srv_page = _default_layers(app, page, frames, repeats)
+        rows.insert(2, dict(what=t_srv_page.name, median_ms=t_srv_page.median_ms, p10_ms=t_srv_page.p10_ms,
+                            p90_ms=t_srv_page.p90_ms, n=t_srv_page.repeats))
+        figures["server_switch_default_layers_page_open"] = t_srv_page
 
         # -- p_occ move seen in the browser, every layer on, then every layer hidden (reference) ----
         page.get_by_role("tab", name="Thresholds").click()

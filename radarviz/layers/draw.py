@@ -141,8 +141,10 @@ class EdgeMeshes(_NodePool):
         """Draw (K,2,3) segments with (K,3) uint8 colours (one per segment)."""
         seg = np.asarray(segments, np.float32).reshape(-1, 2, 3)
         col = np.asarray(colors, np.uint8).reshape(-1, 3)
-        uniq, inv = (np.unique(col, axis=0, return_inverse=True) if len(col)
-                     else (np.zeros((0, 3), np.uint8), np.zeros(0, int)))
+        # colours grouped through one int per colour: np.unique(axis=0) sorts structured rows, ~10x slower
+        code = (col[:, 0].astype(np.int32) << 16) | (col[:, 1].astype(np.int32) << 8) | col[:, 2]
+        ucode, inv = np.unique(code, return_inverse=True)
+        uniq = np.stack([(ucode >> 16) & 255, (ucode >> 8) & 255, ucode & 255], 1).astype(np.uint8)
         inv = np.asarray(inv).reshape(-1)
         for k, c in enumerate(uniq):
             v, f = prisms(seg[inv == k], self.width_m)
