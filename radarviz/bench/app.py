@@ -110,10 +110,11 @@ def _default_layers(app, page, frames: list[int], repeats: int) -> tuple[Timing,
         layer.gui_visible.value = bool(type(layer).default_visible)
     app.wait_drawn(lambda r: True, timeout=60)
     time.sleep(1.0)
-    p, srv = app.params, []
-    for i in frames[1:]:
+    srv = []
+    for i in frames[1:]:  # through the draw worker, as a frame slider move (no second drawing thread)
         t = time.perf_counter()
-        app.draw(i, p)
+        app.set_frame(i)
+        app.wait_drawn(lambda r, i=i: r.index == i, timeout=60)
         srv.append((time.perf_counter() - t) * 1e3)
         time.sleep(0.3)
     tabs = sorted(app.shown.tabs_shown() or ["no tab reported"])
