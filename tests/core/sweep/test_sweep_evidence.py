@@ -35,3 +35,21 @@ def test_count_and_p_occ_evidence():
     assert ev["counts"][3] == 1  # bin centred on 3 detections
     p = p_occ_evidence(np.array([[0.1, 0.6], [0.5, 0.9]]), 0.5)
     assert p["above"] == 3 and p["counts"].sum() == 4
+
+
+def test_points_in_labels_matches_every_pair_tested():
+    """The x-range pruning gives what testing every (label, point) pair gives: first label wins."""
+    rng = np.random.default_rng(3)
+    m, n = 60, 3000
+    boxes = Boxes(center=np.c_[rng.uniform(-30, 30, (m, 2)), np.zeros(m)].astype(np.float32),
+                  size=rng.uniform(0.5, 12, (m, 3)).astype(np.float32), yaw=rng.uniform(-4, 4, m).astype(np.float32),
+                  label=rng.integers(0, 3, m).astype(np.int8))
+    xy = rng.uniform(-35, 35, (n, 2))
+    for margin in (0.0, 1.5):
+        d = xy[None] - boxes.center[None, :, :2].transpose(1, 0, 2)  # (M,N,2)
+        c, s = np.cos(boxes.yaw)[:, None], np.sin(boxes.yaw)[:, None]
+        inside = ((np.abs(d[..., 0] * c + d[..., 1] * s) <= boxes.size[:, :1] / 2 + margin)
+                  & (np.abs(-d[..., 0] * s + d[..., 1] * c) <= boxes.size[:, 1:2] / 2 + margin))
+        want = np.where(inside.any(0), boxes.label[inside.argmax(0)], -1)
+        got = points_in_labels(xy, boxes, margin_m=margin)
+        assert (got == want).all() and (got >= 0).sum() > 100
