@@ -5,11 +5,12 @@
     ground, freespace target -> target RDM      network -> RDM (p_occ)
 
 Stage keys (``Pipeline.keys``) hold only the frozen config sections a stage reads, so moving the
-RCS cutoff (accum) recomputes from accumulate on, moving p_occ recomputes only the RDM, and a
-class score threshold only decode and metrics. Every stage's results (and the source frames) share
-one least-recently-used cache bounded in bytes (radarviz.frame_cache.ByteLRU, ``cache_mb``; the value
-sizes are estimated by its ``footprint``), and every stage has a run counter (``Pipeline.counts``; tests read it). Thread safe: callbacks on viser's pool and the prefetch
-thread may ask for the same stage at once; one computes, the others wait for its value.
+RCS cutoff (accum) recomputes from accumulate on, moving p_occ recomputes only the RDM, and a class
+score threshold only decode and metrics. A checkpoint B (``Params.compare``) runs the same stages
+under its own checkpoint and setting (``FrameResult.b``). All results share one byte-bounded LRU
+(radarviz.frame_cache.ByteLRU, ``cache_mb``, sizes by its ``footprint``); ``Pipeline.counts`` counts
+each stage's runs (tests read it). Thread safe: callbacks on viser's pool and the prefetch thread
+may ask for the same stage at once; one computes, the others wait for its value.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from radarviz import stages as default_stages
 from radarviz.frame_cache import ByteLRU, SmallLRU, footprint, nbytes, return_large_frees_to_os
 from radarviz.inference import SCORE_FLOOR, ModelRunner, NetResult
 
-__all__ = ["Params", "FrameResult", "Pipeline", "STAGES", "ByteLRU", "footprint", "nbytes", "DEFAULT_CACHE_MB",
+__all__ = ["Params", "FrameResult", "Pipeline", "STAGES", "eval_labels", "ByteLRU", "footprint", "nbytes", "DEFAULT_CACHE_MB",
            "return_large_frees_to_os"]
 
 STAGES = ("frame", "accumulate", "rasterize", "propagate", "ground", "target", "network", "decode",
@@ -45,16 +46,22 @@ class Params:
 
     checkpoint: path of the checkpoint (None: no model); precision: the inference setting,
     "BACKEND PRECISION" ("torch fp32", "openvino int8", see radarviz.inference; a bare precision
-    means torch); inference: run the network at all.
+    means torch); inference: run the network at all. compare: (checkpoint, setting) of a second
+    checkpoint B run on the same inputs and thresholds (None: no comparison).
     """
 
     config: Config = field(default_factory=Config)
     checkpoint: str | None = None
     precision: str = "fp32"
     inference: bool = True
+    compare: tuple[str, str] | None = None
 
     def with_config(self, **sections: Any) -> "Params":
         return dataclasses.replace(self, config=self.config.replace(**sections))
+
+    def b_params(self) -> "Params":
+        """The params of checkpoint B (its stages keyed by B's checkpoint and setting); needs ``compare``."""
+        return dataclasses.replace(self, checkpoint=self.compare[0], precision=self.compare[1], compare=None)
 
 
 @dataclass(frozen=True)
@@ -66,7 +73,7 @@ class FrameResult:
     frame has no labels). ground (L,) bool per LiDAR point. target (H/2,W/2) u8 free-space states.
     net: network outputs (None: inference off or failed, see net_error). preds: boxes passing the
     class thresholds. rdm_pred / rdm_target (A,) metres along ``rdm_angles`` (rad, CCW from +x).
-    metrics: core.metrics.detection.evaluate of this frame (None when unavailable).
+    metrics: this frame scored as radarviz eval scores it (None unlabelled or unavailable). b: checkpoint B's result.
     """
 
     index: int
@@ -89,6 +96,7 @@ class FrameResult:
     rdm_target: np.ndarray
     metrics: dict | None
     fs_metrics: dict | None = None
+    b: "FrameResult | None" = None
 
     @property
     def labels(self) -> Boxes:
@@ -257,8 +265,8 @@ class Pipeline:
             out.append(feats)
         return out
 
-    def result(self, i: int, p: Params, *, need_rdm: bool = True) -> FrameResult:
-        """Every stage of frame i at params p (cached)."""
+    def _detection_stages(self, i: int, p: Params) -> tuple:
+        """(frame, radar_all, kept, radar, features, count, prop, net, net_error): the stages up to the network."""
         if not 0 <= i < len(self.seq):
             raise IndexError(f"frame {i} out of range 0..{len(self.seq) - 1}")
         c, k, st = p.config, self.keys(i, p), self.stages
@@ -270,33 +278,44 @@ class Pipeline:
         prop = None
         if frame.boxes is not None:
             prop = self._memo("propagate", k["propagate"], lambda: st.propagate(frame.boxes, radar, c.labels))
-        ground = self._memo("ground", k["ground"], lambda: st.ground_mask(frame.lidar, c.freespace))
-        head = c.grid.scaled(2)
-        target = self._memo("target", k["target"], lambda: st.freespace_target(
-            frame.lidar, frame.boxes, head, c.freespace, drivable=frame.drivable))
-        rdm_target_fn = lambda: self._rdm(head, c.eval.rdm_angles, (target == 1).astype(np.float32), 0.5)
-        angles, rdm_target = self._memo("rdm_target", k["rdm_target"], rdm_target_fn)
-
-        net = preds = rdm_pred = metrics = fs_metrics = None
-        net_error = None
+        net = net_error = None
         if p.inference and p.checkpoint:
             try:
                 runner = self.runner(p)
                 net = self._memo("network", k["network"], lambda: runner.run(features))
             except DataError as e:
                 net_error = str(e)
+        return frame, radar_all, kept, radar, features, count, prop, net, net_error
+
+    def detection_inputs(self, i: int, p: Params) -> tuple[Frame, Any, NetResult | None]:
+        """(frame, propagation, network result or None) of frame i at p: only the stages detection
+        metrics read (no ground, free-space target or RDM); cached as in ``result``."""
+        frame, *_, prop, net, _err = self._detection_stages(i, p)
+        return frame, prop, net
+
+    def result(self, i: int, p: Params, *, need_rdm: bool = True) -> FrameResult:
+        """Every stage of frame i at params p (cached)."""
+        frame, radar_all, kept, radar, features, count, prop, net, net_error = self._detection_stages(i, p)
+        c, k, st = p.config, self.keys(i, p), self.stages
+        ground = self._memo("ground", k["ground"], lambda: st.ground_mask(frame.lidar, c.freespace))
+        head = c.grid.scaled(2)
+        target = self._memo("target", k["target"], lambda: st.freespace_target(
+            frame.lidar, frame.boxes, head, c.freespace, drivable=frame.drivable))
+        rdm_target_fn = lambda: self._rdm(head, c.eval.rdm_angles, (target == 1).astype(np.float32), 0.5)
+        angles, rdm_target = self._memo("rdm_target", k["rdm_target"], rdm_target_fn)
+        preds = rdm_pred = metrics = fs_metrics = None
         if net is not None:
             th = c.model.score_thresholds
             preds = self._memo("decode", k["decode"], lambda: _filter_scores(net.candidates, th))
             if need_rdm:
-                _, rdm_pred = self._memo("rdm", k["rdm"], lambda: self._rdm(head, c.eval.rdm_angles, net.p_occ,
-                                                                            c.model.p_occ))
-            gts = _eval_labels(frame.boxes, prop)
-            metrics = self._memo("metrics", k["metrics"], lambda: _frame_metrics(preds, gts, c))
+                _, rdm_pred = self._memo("rdm", k["rdm"], lambda: self._rdm(head, c.eval.rdm_angles, net.p_occ, c.model.p_occ))
+            gts = eval_labels(frame.boxes, prop)
+            metrics = self._memo("metrics", k["metrics"], lambda: _frame_metrics(net.candidates, gts, c))
+        b = self.result(i, p.b_params(), need_rdm=need_rdm) if p.compare and p.inference else None
         return FrameResult(index=i, t=float(frame.t), frame=frame, params=p, radar_all=radar_all, kept=kept,
                            radar=radar, features=features, count=count, prop=prop, ground=ground, target=target,
                            net=net, net_error=net_error, preds=preds, rdm_angles=angles, rdm_pred=rdm_pred,
-                           rdm_target=rdm_target, metrics=metrics, fs_metrics=fs_metrics)
+                           rdm_target=rdm_target, metrics=metrics, fs_metrics=fs_metrics, b=b)
 
     def _rdm(self, grid: Grid, n_angles: int, p_occ: np.ndarray, threshold: float) -> Any:
         rdm = self._memo("_rdm_tables", (grid, n_angles), lambda: self.stages.rdm_for(grid, n_angles))
@@ -330,26 +349,6 @@ class Pipeline:
 
         self._prefetcher.submit(work)
 
-    def sequence_metrics(self, p: Params, *, cancel: threading.Event | None = None,
-                         progress: Callable[[int, int], None] | None = None) -> dict | None:
-        """Detection metrics over every frame at params p (None when cancelled or unavailable)."""
-        evaluate = _detection_evaluate()
-        if evaluate is None or not (p.inference and p.checkpoint):
-            return None
-        preds, gts = [], []
-        n = len(self.seq)
-        for i in range(n):
-            if cancel is not None and cancel.is_set():
-                return None
-            r = self.result(i, p, need_rdm=False)
-            if r.preds is None:
-                return None
-            preds.append(r.preds)
-            gts.append(_eval_labels(r.frame.boxes, r.prop))
-            if progress:
-                progress(i + 1, n)
-        return evaluate(preds, gts, p.config.eval)
-
     def close(self, timeout_s: float = 10.0) -> None:
         """Refuse new computations (``result`` then raises RuntimeError) and wait up to ``timeout_s``
         for those under way: a thread still inside the network when the process exits can abort it."""
@@ -370,14 +369,19 @@ def _filter_scores(cands: Boxes, thresholds: tuple[float, ...]) -> Boxes:
     return cands.select(cands.score >= np.maximum(th[lab], SCORE_FLOOR))
 
 
-def _eval_labels(boxes: Boxes | None, prop: Any) -> Boxes:
-    """Ground truth for metrics: labels kept by propagation and not marked ignore."""
+def eval_labels(boxes: Boxes | None, prop: Any) -> Boxes | None:
+    """A frame's labels as ``radarviz eval`` scores them (None for an unlabelled frame): the boxes
+    propagation (``prop``) moved to the radar time, labels it dropped (or marked ignore) ignored, boxes
+    of invalid size left out (``core.runio.prepared_frames``)."""
     if boxes is None:
-        return Boxes.empty()
-    keep = ~boxes.ignore
-    if prop is not None:
-        keep &= np.asarray(prop.kept, bool)
-    return boxes.select(keep)
+        return None
+    moved = prop.boxes_moved if prop is not None and prop.boxes_moved is not None else boxes
+    b = Boxes(**{f: np.asarray(getattr(moved, f)) for f in ("center", "size", "yaw", "label", "track_id",
+                                                            "velocity", "ignore")})
+    kept = np.asarray(prop.kept, bool) if prop is not None else np.ones(len(b), bool)
+    b.ignore = np.asarray(b.ignore, bool) | ~kept
+    ok = np.all(np.isfinite(b.size) & (b.size > 0), axis=1) & np.all(np.isfinite(b.center), axis=1)
+    return b.select(ok)
 
 
 def _detection_evaluate():
@@ -387,6 +391,9 @@ def _detection_evaluate():
         return None
 
 
-def _frame_metrics(preds: Boxes, gts: Boxes, c: Config) -> dict | None:
+def _frame_metrics(candidates: Boxes, gts: Boxes | None, c: Config) -> dict | None:
+    """The frame scored as ``radarviz eval`` scores it: AP over every candidate, F at the thresholds."""
     evaluate = _detection_evaluate()
-    return None if evaluate is None else evaluate([preds], [gts], c.eval)
+    if evaluate is None or gts is None:
+        return None
+    return evaluate([candidates], [gts], c.eval, score_thresholds=tuple(c.model.score_thresholds))
