@@ -116,7 +116,8 @@ def _default_layers(app, page, frames: list[int], repeats: int) -> tuple[Timing,
         app.set_frame(i)
         app.wait_drawn(lambda r, i=i: r.index == i, timeout=60)
         srv.append((time.perf_counter() - t) * 1e3)
-        time.sleep(0.3)
+        app.shown.wait(lambda f, i=i: f == i, timeout=10.0)  # the page has shown it: no render left in flight
+        time.sleep(0.5)
     tabs = sorted(app.shown.tabs_shown() or ["no tab reported"])
     app.set_frame(frames[-1])  # what the page shows next; the latency runs below start one lower
     app.wait_drawn(lambda r: r.index == frames[-1], timeout=60)
