@@ -76,7 +76,9 @@ def markdown(meta: dict, runs: list[dict], summary: dict, variants: list[str]) -
               f"(held-out: every {meta.get('val_stride')}th frame)",
               f"- training data: {', '.join(meta.get('data', []))}",
               f"- held-out data: {', '.join(meta.get('val', []))}",
-              f"- created {meta.get('created_utc', '')}; study wall time {_fmt(meta.get('wall_s', math.nan), 0)} s", ""]
+              f"- created {meta.get('created_utc', '')}; study wall time {_fmt(meta.get('wall_s', math.nan), 0)} s "
+              f"(this start); the finished runs' wall time {_fmt(meta.get('runs_wall_s_sum', math.nan), 0)} s and "
+              f"CPU time {_fmt(meta.get('runs_cpu_s_sum', math.nan), 0)} s in all", ""]
     lines += ["Each cell: mean ± spread (sample sd) over seeds, then (difference to the baseline ± its spread, "
               f"the standard error of the difference); ** marks a difference beyond {SIGNIFICANCE:g}x its "
               "spread. RDM MAE: lower is better.", ""]
@@ -94,13 +96,14 @@ def markdown(meta: dict, runs: list[dict], summary: dict, variants: list[str]) -
             lines += ["", f"## {title}", ""]
             lines += [f"- {r['variant']} seed {r['seed']}: {r.get('error', 'unknown error')}" for r in rows]
     lines += ["", "## Every run", "", "| variant | seed | status | " + " | ".join(METRICS[k][0] for k in keys)
-              + " | train s | eval s | wall s | resumed from step |", "|---" * (len(keys) + 7) + "|"]
+              + " | train s | eval s | wall s | CPU s | resumed from step |", "|---" * (len(keys) + 8) + "|"]
     for r in runs:
         m = r.get("metrics", {})
         lines.append(f"| {r['variant']} | {r['seed']} | {r.get('status')} | "
                      + " | ".join(_fmt(m.get(k, math.nan)) for k in keys)
                      + f" | {_fmt(r.get('train_s', math.nan), 0)} | {_fmt(r.get('eval_s', math.nan), 0)} | "
-                       f"{_fmt(r.get('wall_s', math.nan), 0)} | {r.get('resumed_from_step') or ''} |")
+                       f"{_fmt(r.get('wall_s', math.nan), 0)} | {_fmt(r.get('cpu_s', math.nan), 0)} | "
+                       f"{r.get('resumed_from_step') or ''} |")
     return "\n".join(lines) + "\n"
 
 

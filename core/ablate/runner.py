@@ -73,9 +73,9 @@ class Plan:
 
 
 def study_runs(plan: Plan) -> list[tuple[str, int]]:
-    """(variant, seed) in the order they run: seed-major, so an interrupted study has every variant
-    at its first seeds."""
-    return [(v, s) for s in range(plan.seeds) for v in plan.variants]
+    """(variant, seed) in the order they run: variant-major, the baseline's seeds first, so an
+    interrupted study has complete seed sets (mean, spread and difference) for the variants it reached."""
+    return [(v, s) for v in plan.variants for s in range(plan.seeds)]
 
 
 def _run_dir(out: Path, variant: str, seed: int) -> Path:
@@ -267,7 +267,8 @@ def run_study(plan: Plan, out: str | Path, *, resume: bool = False,
             "data": plan.data_text or [json.dumps(d) for d in plan.data],
             "val": plan.val_text or [json.dumps(d) for d in plan.val],
             "parallel": plan.parallel, "wall_s": round(time.perf_counter() - t_study, 1),
-            "runs_wall_s_sum": round(sum(r.get("wall_s", 0.0) for r in runs if r.get("status") == "done"), 1)}
+            "runs_wall_s_sum": round(sum(r.get("wall_s", 0.0) for r in runs if r.get("status") == "done"), 1),
+            "runs_cpu_s_sum": round(sum(r.get("cpu_s", 0.0) for r in runs if r.get("status") == "done"), 1)}
     summary = write_report(out, meta, runs, plan.variants)
     emit({"event": "done", "step": total_steps, "steps": total_steps, "runs_done": len(results),
           "runs": len(todo), "failed": len(todo) - len(results), "report": str(out / "report.md")})
@@ -310,8 +311,8 @@ def _progress(emit: Callable[[dict], None], results: dict[tuple[str, int], dict]
 
 def _finished(log: Callable[[str], None], v: str, s: int, rec: dict) -> None:
     m = rec["metrics"]
-    log(f"ablate: {v} seed {s} done in {rec['wall_s']:.0f} s (train {rec['train_s']:.0f} s, eval "
-        f"{rec['eval_s']:.0f} s): mAP {m['map']:.3f}, vehicle AP {m['ap_vehicle']:.3f}, free-space IoU "
+    log(f"ablate: {v} seed {s} done in {rec['wall_s']:.0f} s, {rec.get('cpu_s', 0.0):.0f} CPU s (train "
+        f"{rec['train_s']:.0f} s, eval {rec['eval_s']:.0f} s): mAP {m['map']:.3f}, vehicle AP {m['ap_vehicle']:.3f}, free-space IoU "
         f"{m['fs_iou']:.3f}")
 
 

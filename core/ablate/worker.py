@@ -4,7 +4,13 @@
 :mod:`core.ablate.runner`) and writes ``RUN_DIR/result.json`` when done:
 
     train/       a core.train run folder (checkpoint.pt every train.ckpt_every steps, model.pt at the end)
-    result.json  {"status": "done", "metrics": {...}, "train_s", "eval_s", "wall_s", "steps", ...}
+    result.json  {"status": "done", "metrics": {...}, "train_s", "eval_s", "wall_s", "train_cpu_s",
+                  "eval_cpu_s", "cpu_s", "steps", ...}
+
+Times: ``*_s`` are wall-clock seconds, ``*_cpu_s`` this process's CPU seconds (``time.process_time``:
+user + system of every thread; the loader has no workers in a study). CPU time is the budget figure
+that does not grow when the machine is shared or the study is paused (SIGSTOP / SIGCONT). A resumed
+run counts only the time of its last start.
 
 Resume: a run whose ``train/model.pt`` exists is only evaluated again; one with only
 ``train/checkpoint.pt`` (killed while training) continues from that checkpoint's step.
@@ -79,14 +85,14 @@ def run_one(run_dir: str | Path, *, progress: bool = False) -> dict[str, Any]:
 
     run_dir = Path(run_dir)
     spec = read_run(run_dir)
-    t_start = time.perf_counter()
+    t_start, c_start = time.perf_counter(), time.process_time()
     cfg = from_dict(Config, spec["config"], where=run_dir / "run.json").validate()
     ref_cfg = from_dict(Config, spec["reference_config"], where=run_dir / "run.json").validate()
     cache = Path(spec["cache"]) if spec.get("cache") else None
     out = run_dir / "train"
     model_path = out / "model.pt"
     resumed_from = None
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if not model_path.is_file():
         ckpt = out / "checkpoint.pt"
         resume = ckpt if ckpt.is_file() else None
@@ -100,19 +106,21 @@ def run_one(run_dir: str | Path, *, progress: bool = False) -> dict[str, Any]:
         if module.stopped:
             raise DataError(f"training stopped at step {module.step} (SIGTERM); --resume continues it",
                             path=out)
-    train_s = time.perf_counter() - t0
-    t1 = time.perf_counter()
+    train_s, train_cpu_s = time.perf_counter() - t0, time.process_time() - c0
+    t1, c1 = time.perf_counter(), time.process_time()
     model, model_cfg, _ = load_model(str(model_path))
     forward = make_forward(model, "fp32", backend="torch")
     frames = reference_frames(spec["val"], model_cfg, ref_cfg, cache, int(spec["val_stride"]))
     result = evaluate_frames(forward, frames, model_cfg)
-    eval_s = time.perf_counter() - t1
+    eval_s, eval_cpu_s = time.perf_counter() - t1, time.process_time() - c1
     if result["n_frames"] == 0:
         raise DataError("the held-out drives gave no frames to evaluate")
     record = {"status": "done", "variant": spec["variant"], "seed": int(spec["seed"]),
               "metrics": run_metrics(result), "n_frames": int(result["n_frames"]), "steps": int(spec["steps"]),
               "train_s": round(train_s, 2), "eval_s": round(eval_s, 2),
-              "wall_s": round(time.perf_counter() - t_start, 2), "resumed_from_step": resumed_from,
+              "wall_s": round(time.perf_counter() - t_start, 2), "train_cpu_s": round(train_cpu_s, 2),
+              "eval_cpu_s": round(eval_cpu_s, 2), "cpu_s": round(time.process_time() - c_start, 2),
+              "resumed_from_step": resumed_from,
               "n_labels": result["detection"].get("n_labels", {})}
     atomic_write(run_dir / "result.json", json.dumps(record, indent=1))
     return record

@@ -88,6 +88,8 @@ def test_quick_study_reports_a_failing_run_and_resume_redoes_only_that_one(tmp_p
     assert progress[-1]["event"] == "done" and progress[-1]["runs_done"] == 2 and progress[-1]["runs"] == 3
     base = doc["runs"][0]
     assert set(base["metrics"]) == set(METRICS) and base["n_frames"] > 0 and base["wall_s"] > 0
+    assert base["cpu_s"] > 0 and 0 < base["train_cpu_s"] <= base["cpu_s"] and 0 < base["eval_cpu_s"] <= base["cpu_s"]
+    assert "CPU s" in (study / "report.md").read_text() and doc["meta"]["runs_cpu_s_sum"] > 0
     kept = (study / "runs" / "baseline" / "seed0" / "result.json").stat().st_mtime_ns
 
     monkeypatch.setattr(worker, "run_one", real)
