@@ -6,8 +6,9 @@ The job folder (``<session>/jobs/<id>/``) holds the job's config.toml and log; t
 progress (the runner reads ``PROGRESS`` lines with the study's step count from the log instead).
 
 Presets: ``quick test`` (``--quick``: every variant for a few steps on a tiny world, a minute or two)
-and ``small study`` (docs/ablations.md's recipe on the session's data: 400 px over +-50 m, width 0.25,
-160 steps, 3 seeds; about an hour on two cores).
+and ``small study`` (docs/ablations.md's recipe on the session's data: 256 px over +-50 m, width 0.25,
+800 steps of batch 4 on the whole grid, 3 seeds; about 4-5 CPU minutes a run, so the 36 runs of every
+variant take about 80 minutes of two quiet cores).
 """
 
 from __future__ import annotations
@@ -42,10 +43,10 @@ def _study_config(base, preset: str):
     if preset == "quick test":
         return base
     return base.replace(
-        grid=dataclasses.replace(base.grid, size_px=400, extent_m=50.0),
-        model=dataclasses.replace(base.model, width=0.25, input_size=400),
-        train=dataclasses.replace(base.train, steps=160, batch_size=2, lr=3e-3, warmup_steps=20, precision="fp32",
-                                  workers=0, ckpt_every=40, log_every=10))
+        grid=dataclasses.replace(base.grid, size_px=256, extent_m=50.0),
+        model=dataclasses.replace(base.model, width=0.25, input_size=256),
+        train=dataclasses.replace(base.train, steps=800, batch_size=4, lr=3e-3, warmup_steps=30, precision="fp32",
+                                  workers=0, ckpt_every=200, log_every=20))
 
 
 def prepare_ablate(runner: JobRunner, *, base_config, source: dict[str, Any], val: str, preset: str,
@@ -72,7 +73,7 @@ def prepare_ablate(runner: JobRunner, *, base_config, source: dict[str, Any], va
     if preset == "quick test":
         argv += ["--quick"]
     else:
-        argv += ["--data", source_spec_text(source), "--val", val.strip(), "--seeds", "3", "--crop", "160",
+        argv += ["--data", source_spec_text(source), "--val", val.strip(), "--seeds", "3",
                  "--frame-stride", "4", "--val-stride", "4", "--parallel", "2"]
     return runner.submit(KIND, argv, job_id=jid, job_dir=d, preset=preset, env={"OMP_NUM_THREADS": "1"})
 

@@ -36,7 +36,9 @@ def test_a_small_study_trains_on_the_session_and_evaluates_on_the_held_out_drive
     assert argv[argv.index("--variants") + 1] == "no_rcs_cut,cleanup_8" and "--quick" not in argv
     assert study_dir(job) == tmp_path / "ablations" / "j-ablate"  # outside the job folder
     cfg = Config.load(kw["job_dir"] / "config.toml")
-    assert (cfg.grid.size_px, cfg.model.width, cfg.train.steps) == (400, 0.25, 160)
+    assert (cfg.grid.size_px, cfg.grid.extent_m, cfg.model.width) == (256, 50.0, 0.25)
+    assert (cfg.train.steps, cfg.train.batch_size, cfg.train.precision) == (800, 4, "fp32")
+    assert "--crop" not in argv  # the whole 256 px grid each step, as docs/ablations.md's study
 
 
 def test_quick_test_needs_no_held_out_data_and_bad_input_is_refused(tmp_path):
