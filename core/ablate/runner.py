@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import signal
 import subprocess
@@ -33,12 +34,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from core.ablate.results import PENDING, load_result, run_dir, write_study_report
 from core.ablate.variants import BASELINE, VARIANTS, resized_px
 from core.config import Config, to_dict
 from core.errors import DataError
 from core.fsio import OWNED_MARKER, atomic_write, is_owned, mark_owned
 
-__all__ = ["Plan", "run_study", "study_runs", "Stopped", "PROGRESS_PREFIX"]
+__all__ = ["Plan", "run_study", "report_finished", "study_runs", "Stopped", "PROGRESS_PREFIX"]
 
 PROGRESS_PREFIX = "PROGRESS "
 _PLAN_KEYS = ("config", "variants", "seeds", "steps", "data", "val", "crop", "flip", "frame_stride", "val_stride")
@@ -78,8 +80,8 @@ def study_runs(plan: Plan) -> list[tuple[str, int]]:
     return [(v, s) for v in plan.variants for s in range(plan.seeds)]
 
 
-def _run_dir(out: Path, variant: str, seed: int) -> Path:
-    return out / "runs" / variant / f"seed{seed}"
+_run_dir = run_dir
+_load_result = load_result
 
 
 def _variant_config(plan: Plan, variant: str, seed: int) -> tuple[Config, int | None]:
@@ -197,19 +199,9 @@ def _error_line(log: Path) -> str:
     return lines[-1][:300] if lines else "no output"
 
 
-def _load_result(run_dir: Path) -> dict | None:
-    try:
-        rec = json.loads((run_dir / "result.json").read_text())
-    except (OSError, ValueError):
-        return None
-    return rec if isinstance(rec, dict) and rec.get("status") == "done" else None
-
-
 def run_study(plan: Plan, out: str | Path, *, resume: bool = False,
               emit: Callable[[dict], None] | None = None, log: Callable[[str], None] | None = None) -> dict:
     """Run the study into ``out``; returns the summary (see :func:`core.ablate.report.summarize`)."""
-    from core.ablate.report import write_report
-
     out = Path(out)
     for v in plan.variants:
         if v not in VARIANTS:
@@ -254,27 +246,32 @@ def run_study(plan: Plan, out: str | Path, *, resume: bool = False,
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
-    runs = []
-    for v, s in todo:
-        if (v, s) in results:
-            runs.append(results[(v, s)])
-        else:
-            err = failures.get((v, s), "not run (study stopped)" if stop.requested else "not run")
-            runs.append({"status": "failed", "variant": v, "seed": s, "error": err})
-    meta = {"created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "command": plan.command,
-            "config": plan.config_text, "steps": plan.steps, "seeds": plan.seeds,
-            "crop": plan.crop, "flip": plan.flip, "frame_stride": plan.frame_stride, "val_stride": plan.val_stride,
-            "data": plan.data_text or [json.dumps(d) for d in plan.data],
-            "val": plan.val_text or [json.dumps(d) for d in plan.val],
-            "parallel": plan.parallel, "wall_s": round(time.perf_counter() - t_study, 1),
-            "runs_wall_s_sum": round(sum(r.get("wall_s", 0.0) for r in runs if r.get("status") == "done"), 1),
-            "runs_cpu_s_sum": round(sum(r.get("cpu_s", 0.0) for r in runs if r.get("status") == "done"), 1)}
-    summary = write_report(out, meta, runs, plan.variants)
+    def missing(v: str, s: int) -> dict:
+        err = failures.get((v, s), "not run (study stopped)" if stop.requested else "not run")
+        return {"status": "failed", "variant": v, "seed": s, "error": err}
+
+    summary = write_study_report(plan, out, todo, results, missing, time.perf_counter() - t_study)
     emit({"event": "done", "step": total_steps, "steps": total_steps, "runs_done": len(results),
           "runs": len(todo), "failed": len(todo) - len(results), "report": str(out / "report.md")})
     if stop.requested:
         raise Stopped()
     return summary
+
+
+def report_finished(plan: Plan, out: str | Path) -> dict:
+    """Write the report of the runs finished so far in the study folder ``out`` (which must hold this
+    plan), running nothing; the others are listed as not finished. Returns the summary."""
+    out = Path(out)
+    if not (out / "plan.json").is_file():
+        raise DataError("holds no ablation study (no plan.json) to report on", path=out)
+    _prepare_folder(out, plan, resume=True)
+    todo = study_runs(plan)
+    results = {k: rec for k in todo if (rec := load_result(run_dir(out, *k))) is not None}
+
+    def pending(v: str, s: int) -> dict:
+        return {"status": PENDING, "variant": v, "seed": s, "error": "not finished when this report was written"}
+
+    return write_study_report(plan, out, todo, results, pending, math.nan)
 
 
 class Stopped(Exception):

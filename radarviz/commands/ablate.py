@@ -1,7 +1,7 @@
 """``radarviz ablate``: train and evaluate every variant of the paper's design choices over seeds.
 
     radarviz ablate --config FILE --data SPEC... --val SPEC... [--variants NAME,...] [--steps N]
-                    [--seeds K] --out DIR [--resume] [--quick] [--crop PX] [--no-flip]
+                    [--seeds K] --out DIR [--resume [--report-only]] [--quick] [--crop PX] [--no-flip]
                     [--frame-stride K] [--val-stride K] [--parallel N]
 
 Writes DIR/report.md, DIR/report.json and PNG plots (see core.ablate). ``--quick`` runs every variant
@@ -36,6 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", type=int, default=3, help="seeds per variant (train.seed 0..K-1)")
     p.add_argument("--out", required=True, metavar="DIR", help="study folder")
     p.add_argument("--resume", action="store_true", help="continue the study in DIR (finished runs are kept)")
+    p.add_argument("--report-only", action="store_true",
+                   help="with --resume: write DIR's report of the runs finished so far and run nothing")
     p.add_argument("--quick", action="store_true",
                    help="every variant for a few steps on a tiny synthetic world, in this process (a test)")
     p.add_argument("--crop", type=int, default=None, metavar="PX",
@@ -97,6 +99,15 @@ def run(args: argparse.Namespace) -> int:
     from core.train import STOPPED_EXIT_CODE
 
     plan = build_plan(args)
+    if args.report_only:
+        from core.ablate import report_finished
+
+        if not args.resume:
+            raise DataError("--report-only reports on an existing study: pass --resume with it")
+        summary = report_finished(plan, args.out)
+        done = sum(summary[v]["map"]["n"] for v in plan.variants)
+        print(f"ablate: report of {done} finished runs of {len(plan.variants) * plan.seeds}: {args.out}/report.md")
+        return 0
     try:
         summary = run_study(plan, args.out, resume=args.resume)
     except Stopped:

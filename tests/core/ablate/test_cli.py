@@ -59,6 +59,14 @@ def test_an_existing_folder_needs_resume_and_a_foreign_one_is_refused(tmp_path, 
     assert (tmp_path / "study" / "mine.txt").read_text() == "x"
 
 
+def test_report_only_needs_resume_and_an_existing_study(tmp_path, capsys):
+    assert _ablate(tmp_path, "--quick", "--report-only") == 2
+    assert "pass --resume with it" in capsys.readouterr().err
+    assert _ablate(tmp_path, "--quick", "--report-only", "--resume") == 2
+    assert "holds no ablation study" in capsys.readouterr().err
+    assert not (tmp_path / "study").exists()
+
+
 def test_missing_config_file_is_exit_2_from_a_real_process(tmp_path):
     p = subprocess.run([sys.executable, "-m", "radarviz.cli", "ablate", "--config", str(tmp_path / "no.toml"),
                         "--out", str(tmp_path / "o"), "--quick"], capture_output=True, text=True)
@@ -100,6 +108,18 @@ def test_quick_study_reports_a_failing_run_and_resume_redoes_only_that_one(tmp_p
     assert [r["status"] for r in doc["runs"]] == ["done"] * 3
     assert _ablate(tmp_path, "--quick", "--variants", "cleanup_8", "--resume") == 2  # another plan
     assert "other settings (variants differ)" in capsys.readouterr().err
+
+    # --report-only: the report of what finished, nothing run (a run without a result is listed as pending)
+    (study / "runs" / "cleanup_8" / "seed0" / "result.json").unlink()
+    (study / "report.md").unlink()
+    assert _ablate(tmp_path, "--quick", "--variants", "cleanup_8,dense_positives", "--resume", "--report-only") == 0
+    assert "report of 2 finished runs of 3" in capsys.readouterr().out
+    assert (study / "runs" / "baseline" / "seed0" / "result.json").stat().st_mtime_ns == kept
+    assert not (study / "runs" / "cleanup_8" / "seed0" / "result.json").exists()
+    doc = json.loads((study / "report.json").read_text())
+    assert [r["status"] for r in doc["runs"]] == ["done", "pending", "done"]
+    assert doc["summary"]["cleanup_8"]["map"]["n"] == 0 and doc["meta"]["runs_done"] == 2
+    assert "## Runs not finished" in (study / "report.md").read_text()
 
 
 @pytest.mark.slow
