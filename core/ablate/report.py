@@ -59,7 +59,7 @@ def _fmt(v: float, digits: int = 3) -> str:
 
 def _cell(s: dict[str, Any]) -> str:
     if not s["n"]:
-        return "failed"
+        return "no run done"
     txt = _fmt(s["mean"]) + (f" ± {_fmt(s['sd'])}" if math.isfinite(s["sd"]) else "")
     if math.isfinite(s.get("diff", math.nan)):
         sd = f" ± {_fmt(s['diff_sd'])}" if math.isfinite(s["diff_sd"]) else ""

@@ -41,14 +41,16 @@ def test_failed_runs_are_left_out_of_the_statistics_and_one_seed_has_no_spread()
 def test_write_report_writes_the_table_every_run_the_failures_and_plots(tmp_path):
     runs = [_run("baseline", s, 0.5 + 0.01 * s) for s in range(2)] + [_run("window_1.0", 0, 0.3)]
     runs.append({"status": "failed", "variant": "window_1.0", "seed": 1, "error": "DataError: boom"})
+    runs.append({"status": "pending", "variant": "raw_doppler", "seed": 0, "error": "not finished"})
     write_report(tmp_path, {"command": "radarviz ablate --quick", "steps": 2, "seeds": 2}, runs,
-                 ["baseline", "window_1.0"])
+                 ["baseline", "window_1.0", "raw_doppler"])
     doc = json.loads((tmp_path / "report.json").read_text())
-    assert doc["format"] == "radarviz-ablation/1" and len(doc["runs"]) == 4
+    assert doc["format"] == "radarviz-ablation/1" and len(doc["runs"]) == 5
     assert doc["summary"]["window_1.0"]["map"]["n"] == 1
     assert doc["summary"]["baseline"]["map"]["diff"] is None  # NaN is written as null
     assert "accumulate 1.0 s" in doc["variants"]["window_1.0"]
     md = (tmp_path / "report.md").read_text()
     assert "| window_1.0 | 0.300 (-0.205)" in md and "window_1.0 seed 1: DataError: boom" in md
+    assert "| raw_doppler | no run done |" in md and "raw_doppler seed 0: not finished" in md
     for png in ("metrics.png", "differences.png"):
         assert (tmp_path / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
