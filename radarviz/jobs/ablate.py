@@ -7,8 +7,8 @@ progress (the runner reads ``PROGRESS`` lines with the study's step count from t
 
 Presets: ``quick test`` (``--quick``: every variant for a few steps on a tiny world, a minute or two)
 and ``small study`` (docs/ablations.md's recipe on the session's data: 256 px over +-50 m, width 0.25,
-800 steps of batch 4 on the whole grid, 3 seeds; about 4-5 CPU minutes a run, so the 36 runs of every
-variant take about 80 minutes of two quiet cores).
+800 steps of batch 4 on the whole grid, 3 seeds; about 220 CPU s a run measured, so the 36 runs of
+every variant take about 70 minutes of two free cores besides the frame preparation).
 """
 
 from __future__ import annotations
