@@ -42,7 +42,7 @@ import numpy as np
 from core.config import EvalConfig
 from core.types import CLASS_NAMES, Boxes
 
-__all__ = ["DetectionEvaluator", "evaluate", "match_frame", "average_precision", "bin_names",
+__all__ = ["DetectionEvaluator", "evaluate", "match_frame", "average_precision", "bin_names", "precision_recall_f",
            "N_RECALL_POINTS"]
 
 N_RECALL_POINTS = 101
@@ -131,6 +131,12 @@ class _ClassAcc:
     status: list[np.ndarray] = field(default_factory=list)  # (T,P) per frame
     n_pos: int = 0
 
+
+
+def precision_recall_f(tp: int, fp: int, fn: int) -> tuple[float, float, float]:
+    """(precision, recall, F-score) of match counts; nan where a ratio has no denominator."""
+    return (tp / (tp + fp) if tp + fp else math.nan, tp / (tp + fn) if tp + fn else math.nan,
+            2 * tp / (2 * tp + fp + fn) if tp + fp + fn else math.nan)
 
 class DetectionEvaluator:
     """Streaming detection evaluation: ``reset()``, ``process(preds, gts)`` per frame, ``evaluate()``.
@@ -240,9 +246,7 @@ class DetectionEvaluator:
             cc: dict[str, dict[str, int]] = {}
             for b, key in enumerate(self._bins):
                 tp, fp, fn = (int(cnt[k][b]) for k in ("tp", "fp", "fn"))
-                prec[key] = tp / (tp + fp) if tp + fp else math.nan
-                rec[key] = tp / (tp + fn) if tp + fn else math.nan
-                fs[key] = 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else math.nan
+                prec[key], rec[key], fs[key] = precision_recall_f(tp, fp, fn)
                 cc[key] = {"tp": tp, "fp": fp, "fn": fn}
             out["fscore"][name], out["precision"][name], out["recall"][name] = fs, prec, rec
             out["counts"][name] = cc

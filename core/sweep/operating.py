@@ -18,14 +18,13 @@ and ignored labels). Positions in the rig frame (m), ranges ``hypot(x, y)``.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
 
 from core.config import EvalConfig
-from core.metrics.detection import bin_names, match_frame
+from core.metrics.detection import bin_names, match_frame, precision_recall_f
 from core.types import CLASS_NAMES, Boxes
 
 __all__ = ["MatchTable", "match_table", "operating_point"]
@@ -115,9 +114,7 @@ def operating_point(tables: list[MatchTable], thresholds: Sequence[float], cfg: 
         cc: dict[str, dict[str, int]] = {}
         for b, key in enumerate(keys):
             tp, fp, fn = int(tp_b[b]), int(fp_b[b]), int(fn_b[b])
-            prec[key] = tp / (tp + fp) if tp + fp else math.nan
-            rec[key] = tp / (tp + fn) if tp + fn else math.nan
-            fs[key] = 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else math.nan
+            prec[key], rec[key], fs[key] = precision_recall_f(tp, fp, fn)
             cc[key] = {"tp": tp, "fp": fp, "fn": fn}
         out["fscore"][name], out["precision"][name], out["recall"][name] = fs, prec, rec
         out["counts"][name] = cc
