@@ -27,9 +27,10 @@ from core.errors import DataError
 from core.fsio import atomic_write
 from core.inference.machine import CpuInfo, Timer, cpu_info, not_native, timings_here
 
-__all__ = ["TOLERANCE", "record_path", "write_record", "read_record", "record_for", "choose", "choose_here",
+__all__ = ["TOLERANCE", "UNTIMED", "record_path", "write_record", "read_record", "record_for", "choose", "choose_here",
            "candidates", "passes", "checkpoint_digest"]
 
+UNTIMED = "not timed on this CPU yet"  # how a why from choose_here(measure=False) starts when it timed nothing
 TOLERANCE = 0.01  # absolute, on vehicle AP, vehicle F-score and free-space IoU
 FORMAT = "radarviz-parity/1"
 
@@ -193,7 +194,7 @@ def choose_here(checkpoint: str | Path, offered: Iterable[tuple[str, str]], *, t
                               directory=directory, versions=versions, measure=measure)
     if not measure and len(ms) < len(ok):
         b, p = ok[0]
-        return b, p, (f"not timed on this CPU yet: the first of {len(ok)} passing native settings by the record's "
+        return b, p, (f"{UNTIMED}: the first of {len(ok)} passing native settings by the record's "
                       f"latencies ({', '.join(f'{b} {p}' for b, p in ok)})") + _skipped(emulated)
     b, p, why = choose(record, offered, timings=ms, cpu=cpu, cuda=cuda)
     if failed:

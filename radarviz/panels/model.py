@@ -11,6 +11,7 @@ import dataclasses
 import threading
 from pathlib import Path
 
+from core.inference.choice import UNTIMED
 from radarviz.inference import available_precisions, default_setting, parse_setting
 from radarviz.panels import set_content
 
@@ -148,7 +149,7 @@ class ModelPanel:
         """Time the checkpoint's passing settings on this CPU in the background when they are not in the
         speed cache yet (the start never waits for it). Nothing switches: the line under the setting
         says what was measured, and the checkpoint starts on the measured fastest from then on."""
-        if path is None or not self.why.startswith("not timed on this CPU yet"):
+        if path is None or not self.why.startswith(UNTIMED):
             return
 
         def run() -> None:
