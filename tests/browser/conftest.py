@@ -7,6 +7,7 @@ layer handles while driving the page like a user.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -46,14 +47,23 @@ def app():
     a.stop()
 
 
-@pytest.fixture(scope="module")
-def page(chromium, app):
+@contextmanager
+def app_page(chromium, app):
+    """A new 1280x860 page on ``app``, open once its current frame is shown; closed on leaving."""
     pg = chromium.new_page(viewport={"width": 1280, "height": 860})
     pg.set_default_timeout(120_000)  # software WebGL on a shared 2-core machine can be slow
-    pg.goto(app.url)
-    wait_marker(pg, app.frame)
-    yield pg
-    pg.close()
+    try:
+        pg.goto(app.url)
+        wait_marker(pg, app.frame)
+        yield pg
+    finally:
+        pg.close()
+
+
+@pytest.fixture(scope="module")
+def page(chromium, app):
+    with app_page(chromium, app) as pg:
+        yield pg
 
 
 def wait_marker(pg, frame: int, timeout_ms: float = 120_000) -> None:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import time
 
 import pytest
-from conftest import open_tab, wait_marker
+from conftest import app_page, open_tab
 from fake_app import fake_app, legend_layers, pick
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -22,11 +22,7 @@ def app():
 
 
 def test_picking_b_shows_both_styles_and_the_difference_table(chromium, app):
-    pg = chromium.new_page(viewport={"width": 1280, "height": 860})
-    pg.set_default_timeout(120_000)
-    try:
-        pg.goto(app.url)
-        wait_marker(pg, app.frame)
+    with app_page(chromium, app) as pg:
         assert "compare" not in legend_layers(pg) and "pred_boxes" in legend_layers(pg)
         open_tab(pg, "Model")
         pick(pg, "B checkpoint", "run b")
@@ -44,5 +40,3 @@ def test_picking_b_shows_both_styles_and_the_difference_table(chromium, app):
         heads = [h.strip() for h in table.locator("th").all_inner_texts()]
         assert heads == ["metric", "A", "B", "B − A"]
         assert "mAP" in table.inner_text() and "vehicle F" in table.inner_text()
-    finally:
-        pg.close()

@@ -4,7 +4,7 @@ moves the histogram's dashed cutoff marker to the new value."""
 from __future__ import annotations
 
 import pytest
-from conftest import open_tab, set_slider, wait_marker
+from conftest import app_page, open_tab, set_slider
 from fake_app import fake_app
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -21,11 +21,7 @@ def app():
 
 
 def test_rcs_slider_moves_the_cutoff_marker(chromium, app):
-    pg = chromium.new_page(viewport={"width": 1280, "height": 860})
-    pg.set_default_timeout(120_000)
-    try:
-        pg.goto(app.url)
-        wait_marker(pg, app.frame)
+    with app_page(chromium, app) as pg:
         open_tab(pg, "Thresholds")
         cut0 = app.params.config.accum.rcs_min_dbsm
         pg.wait_for_function(f"() => ({MARKERS_JS})().includes({cut0})")
@@ -33,5 +29,3 @@ def test_rcs_slider_moves_the_cutoff_marker(chromium, app):
         app.wait_drawn(lambda r: r.params.config.accum.rcs_min_dbsm == -20.0, timeout=60)
         pg.wait_for_function(f"() => ({MARKERS_JS})().includes(-20) && !({MARKERS_JS})().includes({cut0})")
         assert -20.0 in pg.evaluate(MARKERS_JS)
-    finally:
-        pg.close()

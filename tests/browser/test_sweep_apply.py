@@ -5,7 +5,7 @@ boxes, another metric table)."""
 from __future__ import annotations
 
 import pytest
-from conftest import open_tab, slider_box, wait_marker
+from conftest import app_page, open_tab, slider_box
 from fake_app import fake_app, fake_forward
 
 from radarviz.panels.metrics import MetricsPanel
@@ -27,11 +27,7 @@ def app():
 def test_apply_best_moves_the_slider_and_redraws(chromium, app):
     sweep = next(p for p in app.panels if isinstance(p, SweepPanel))
     metrics = next(p for p in app.panels if isinstance(p, MetricsPanel))
-    pg = chromium.new_page(viewport={"width": 1280, "height": 860})
-    pg.set_default_timeout(120_000)
-    try:
-        pg.goto(app.url)
-        wait_marker(pg, app.frame)
+    with app_page(chromium, app) as pg:
         before = app.last_result
         table0 = metrics.gui_frame.content
         open_tab(pg, "Sweep")
@@ -48,5 +44,3 @@ def test_apply_best_moves_the_slider_and_redraws(chromium, app):
         open_tab(pg, "Thresholds")
         box = slider_box(pg, "vehicle score")
         pg.wait_for_function("([b, v]) => Math.abs(Number(b.value) - v) < 1e-6", arg=[box.element_handle(), best])
-    finally:
-        pg.close()
