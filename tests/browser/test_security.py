@@ -178,7 +178,10 @@ def test_code_running_checkpoint_is_refused_through_the_app(secured, own_page):
     t_end = time.time() + 60
     while app.params.checkpoint != str(evil) and time.time() < t_end:  # the choice reached the server
         time.sleep(0.1)
-    live.check()
+    # click, not check(): the server refuses the file and unticks the box again, which may happen before
+    # playwright reads the box back (check() then fails with "did not change its state")
+    live.click()
     pg.get_by_text("not a radarviz checkpoint", exact=False).first.wait_for(timeout=120_000)
+    pg.wait_for_function("el => !el.checked", arg=live.element_handle(), timeout=60_000)  # and says so
     assert not marker.exists()  # the pickle's code never ran
     assert app.params.checkpoint == str(evil) and app.last_result.net is None
