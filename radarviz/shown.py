@@ -8,7 +8,9 @@ So each tab acknowledges what it has shown:
 - a small script (run from an ``add_html`` element through ``<img onerror>``, as the keyboard
   shortcuts are, because viser inserts HTML without running ``<script>`` tags) watches the timeline
   marker; two animation frames after "Frame i / n" appears (the first renders the update, the
-  second starts once that frame is on screen) it types ``i`` into a hidden text field;
+  second starts once that frame is on screen) it types ``i`` into a hidden text field, even when a
+  newer frame has arrived meanwhile (a tab slower than the player still says what it has shown, in
+  the order shown, and keeps being waited for);
 - viser sends that like any GUI edit, and :class:`ShownTracker` records (tab, frame, time);
 - the same field carries the panel tabs the page has selected (``"FRAME|TAB,TAB"``, polled every
   ``TABS_POLL_MS``): the app does not redraw panels in tabs no page shows (``App.draw``), and redraws
@@ -57,7 +59,7 @@ _SCRIPT = (
     "setInterval(function(){var t=tabsNow();if(t!==tabs){tabs=t;flush();}}," + str(TABS_POLL_MS) + ");"
     "new MutationObserver(function(){var m=document.body.textContent.match(/Frame (\\d+) \\/ \\d+/);"
     "if(!m||m[1]===last)return;last=m[1];var i=m[1];"
-    "requestAnimationFrame(function(){requestAnimationFrame(function(){if(i===last){frame=i;flush();}});});})"
+    "requestAnimationFrame(function(){requestAnimationFrame(function(){frame=i;flush();});});})"
     ".observe(document.body,{subtree:true,childList:true,characterData:true});field();}"
 )
 SCRIPT_HTML = '<img src="data:," style="display:none" onerror="' + _SCRIPT + '">'
@@ -69,8 +71,11 @@ class ShownTracker:
     With a ``server``, every tab that connects gets its own hidden field and script (viser's
     per-client GUI), so one tab's acknowledgements are never mixed with another's."""
 
-    def __init__(self, server: Any = None, *, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, server: Any = None, *, clock: Callable[[], float] = time.monotonic,
+                 wait_s: float = WAIT_S, active_s: float = ACTIVE_S) -> None:
         self._clock = clock
+        self.wait_s = wait_s  # longest wait for one frame (seconds)
+        self.active_s = active_s  # a tab silent this long (seconds) is not waited for
         self._shown: dict[int, tuple[int, float]] = {}
         self._tabs: dict[int, frozenset[str]] = {}  # client id -> the panel tabs it has selected
         self._tab_cbs: list[Callable[[], None]] = []
@@ -126,19 +131,19 @@ class ShownTracker:
                 cb()
 
     def active(self) -> dict[int, int]:
-        """{client id: last frame shown} of the tabs that acknowledged within ACTIVE_S."""
+        """{client id: last frame shown} of the tabs that acknowledged within ``active_s``."""
         now = self._clock()
         with self._cond:
-            return {c: f for c, (f, t) in self._shown.items() if now - t <= ACTIVE_S}
+            return {c: f for c, (f, t) in self._shown.items() if now - t <= self.active_s}
 
-    def wait(self, caught_up: Callable[[int], bool], timeout: float = WAIT_S) -> bool:
+    def wait(self, caught_up: Callable[[int], bool], timeout: float | None = None) -> bool:
         """Block until ``caught_up(frame shown)`` holds for every active tab (True), or ``timeout``
-        seconds passed (False). No active tab: True at once."""
-        deadline = self._clock() + timeout
+        seconds (default ``wait_s``) passed (False). No active tab: True at once."""
+        deadline = self._clock() + (self.wait_s if timeout is None else timeout)
         with self._cond:
             while True:
                 now = self._clock()
-                behind = [f for f, t in self._shown.values() if now - t <= ACTIVE_S and not caught_up(f)]
+                behind = [f for f, t in self._shown.values() if now - t <= self.active_s and not caught_up(f)]
                 if not behind:
                     return True
                 left = deadline - now

@@ -174,10 +174,20 @@ def test_the_page_acknowledges_shown_frames_and_playback_waits_for_it(page, app)
         time.sleep(0.05)
     assert 3 in app.shown.active().values()
     assert not page.get_by_text("radarviz-shown", exact=True).first.is_visible()
-    app.set_playing(True, 1000.0)  # as fast as it can: only the tab's acknowledgements pace it
-    time.sleep(4.0)
-    app.set_playing(False)
-    played, shown = list(app.played), app.shown.active()
+    # a patient player: a loaded 2-core machine's software renderer may take longer than WAIT_S per
+    # frame and go silent for longer than ACTIVE_S; here only the tab's acknowledgements pace playback
+    wait_s, active_s = app.shown.wait_s, app.shown.active_s
+    app.shown.wait_s, app.shown.active_s = 60.0, 120.0
+    try:
+        app.set_playing(True, 1000.0)  # as fast as it can
+        deadline = time.time() + 120
+        while time.time() < deadline and not (  # played restarts at set_playing(True)
+                len(app.played) >= 4 and any(f in app.played for f in app.shown.active().values())):
+            time.sleep(0.1)
+        app.set_playing(False)
+        played, shown = list(app.played), app.shown.active()
+    finally:
+        app.shown.wait_s, app.shown.active_s = wait_s, active_s
     assert len(played) >= 3 and shown
     from radarviz.shown import MAX_LAG, lag
     # the player never ran more than MAX_LAG + 1 frames ahead of this tab (one more is in flight)

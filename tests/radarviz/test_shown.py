@@ -64,3 +64,13 @@ def test_tabs_shown_is_the_union_of_the_pages_and_none_until_one_says():
     assert tr.tabs_shown() == {"Layers"} and len(calls) == 3
     tr.record_tabs(1, frozenset())  # nothing found selected: unknown again
     assert tr.tabs_shown() is None
+
+
+def test_the_waiting_limits_are_the_trackers_own():
+    clock = Clock()
+    tr = ShownTracker(clock=clock, wait_s=0.0, active_s=10.0)
+    tr.record(1, 3)
+    clock.t += ACTIVE_S + 1.0  # silent longer than the default, within this tracker's active_s
+    assert tr.active() == {1: 3} and tr.wait(lambda f: f >= 4) is False  # default timeout: wait_s
+    clock.t += 10.0
+    assert tr.active() == {} and tr.wait(lambda f: f >= 4) is True
