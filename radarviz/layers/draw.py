@@ -103,6 +103,26 @@ def prisms(segments: np.ndarray, width_m: float) -> tuple[np.ndarray, np.ndarray
     return v.astype(np.float32), f.reshape(-1, 3)
 
 
+_BOX_FACES = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5],
+                       [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]], np.uint32)  # 12 triangles over 8 corners
+
+
+def box_solids(center: np.ndarray, size: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closed boxes as one triangle mesh: (M,3) centres, (M,3) sizes l,w,h (m), (M,) yaw (rad) in one
+    frame give vertices (8M,3) f32 and faces (12M,3) u32 (corners 0-3 bottom ccw, 4-7 top).
+    M = 0 gives one degenerate box (viser needs a mesh)."""
+    center, size = np.asarray(center, np.float32).reshape(-1, 3), np.asarray(size, np.float32).reshape(-1, 3)
+    yaw = np.asarray(yaw, np.float32).reshape(-1)
+    if len(center) == 0:
+        center, size, yaw = np.zeros((1, 3), np.float32), np.zeros((1, 3), np.float32), np.zeros(1, np.float32)
+    bev = geometry.box_corners_bev(center, size, yaw)  # (M,4,2)
+    z0 = np.repeat((center[:, 2] - size[:, 2] / 2)[:, None, None], 4, 1)
+    z1 = np.repeat((center[:, 2] + size[:, 2] / 2)[:, None, None], 4, 1)
+    v = np.concatenate([np.concatenate([bev, z0], -1), np.concatenate([bev, z1], -1)], 1)  # (M,8,3)
+    f = _BOX_FACES[None] + 8 * np.arange(len(center), dtype=np.uint32)[:, None, None]
+    return v.reshape(-1, 3).astype(np.float32), f.reshape(-1, 3)
+
+
 class _NodePool:
     """Scene nodes re-used between draws; those a draw does not need are hidden, never left stale."""
 
@@ -160,6 +180,36 @@ class EdgeMeshes(_NodePool):
             self._unhide(h)
         self._hide_from(len(uniq))
         self.segments, self.colors = seg, col
+
+
+class SolidBoxMeshes(_NodePool):
+    """Translucent boxes as one toon mesh per (colour, opacity) group, re-used between draws: one
+    scene node per group instead of one per box (a new viser box node costs ~3 ms of server time,
+    its property checks most of it; 50 of them were most of a frame switch)."""
+
+    def show(self, center: np.ndarray, size: np.ndarray, yaw: np.ndarray, groups: np.ndarray,
+             looks: list[tuple[tuple[int, int, int], float]]) -> None:
+        """Draw box j in ``looks[groups[j]]`` = (rgb, opacity); (M,3) centres, (M,3) sizes, (M,) yaw."""
+        groups = np.asarray(groups, int).reshape(-1)
+        for k, (rgb, opacity) in enumerate(looks):
+            m = groups == k
+            v, f = box_solids(np.asarray(center)[m], np.asarray(size)[m], np.asarray(yaw)[m])
+            rgb = tuple(int(x) for x in rgb)
+            if k == len(self.handles):
+                self.handles.append(self.scene.add_mesh_simple(
+                    f"{self.prefix}/{k}", v, f, color=rgb, opacity=float(opacity), material="toon3",
+                    flat_shading=True, side="front", cast_shadow=False, receive_shadow=False, visible=bool(m.any())))
+                continue
+            h = self.handles[k]
+            if m.any() or h.visible:  # an unused group keeps its old mesh, hidden
+                h.vertices, h.faces = v, f
+            if tuple(h.color) != rgb:
+                h.color = rgb
+            if h.opacity != float(opacity):
+                h.opacity = float(opacity)
+            if h.visible != bool(m.any()):
+                h.visible = bool(m.any())
+        self._hide_from(len(looks))
 
 
 def ground_image(scene, name: str, rgba: np.ndarray, extent_m: float, z: float):

@@ -1,6 +1,8 @@
 """The scene side of label editing: pick boxes, click picking, the transform gizmo, add on click.
 
-Every label of the frame shown gets a translucent box (``/edit/pick/<row>``, viser ``add_box``). One
+Every label of the frame shown gets a translucent box: the unselected ones merged into one mesh per
+look (``/edit/pick/0`` editable, ``/edit/pick/1`` ignored; ``layers.draw.SolidBoxMeshes``), the
+selected one its own ``add_box`` (``/edit/pick/selected``). One
 scene click handler (``scene.on_click``) picks the box under the click: the click ray meets each box's
 mid-height plane, and the box whose footprint, grown by ``PICK_MARGIN_M``, holds that point is
 selected (the nearest centre wins), so small boxes at the default zoom are easy to hit; a click that
@@ -24,7 +26,9 @@ __all__ = ["DEFAULT_SIZE", "PICK_MARGIN_M", "LabelSceneMixin", "pick_row"]
 
 DEFAULT_SIZE = {0: (4.5, 1.9, 1.6), 1: (0.8, 0.8, 1.8), 2: (1.8, 0.7, 1.6)}  # l, w, h per class (m)
 PICK_COLOR = (90, 160, 255)
+IGNORED_COLOR = (150, 150, 150)
 SEL_COLOR = (255, 0, 255)
+PICK_OPACITY, SEL_OPACITY = 0.18, 0.35
 PICK_MARGIN_M = 1.0  # a click this close to a box's footprint (m) still selects it
 
 
@@ -59,7 +63,8 @@ class LabelSceneMixin:
     scene: Any
     selected: str | None
     _syncing: bool
-    pick: dict[str, Any]
+    pick_meshes: Any
+    pick_sel: Any
     gizmo: Any
     cb_add: Any
     dd_class: Any
@@ -92,23 +97,33 @@ class LabelSceneMixin:
         self.select(key, event)
         return key
 
-    def _draw_pick(self, key: str, boxes: Boxes, j: int) -> None:
-        c = boxes.center[j]
+    def _draw_picks(self, keys: list[str], boxes: Boxes) -> None:
+        """The translucent boxes of the frame's labels: the unselected ones in two merged meshes
+        (editable, ignored), the selected one as its own box, which the gizmo moves while dragging."""
+        sel = [j for j, k in enumerate(keys) if k == self.selected]
+        rest = np.ones(len(keys), bool)
+        rest[sel] = False
+        groups = np.where(boxes.ignore[rest], 1, 0)
+        self.pick_meshes.show(boxes.center[rest], boxes.size[rest], boxes.yaw[rest], groups,
+                              [(PICK_COLOR, PICK_OPACITY), (IGNORED_COLOR, PICK_OPACITY)])
+        if not sel:
+            if self.pick_sel is not None and self.pick_sel.visible:
+                self.pick_sel.visible = False
+            return
+        j = sel[0]
+        c = tuple(float(v) for v in boxes.center[j])
         wxyz = vtf.SO3.from_z_radians(float(boxes.yaw[j])).wxyz
-        sel = key == self.selected
-        color = SEL_COLOR if sel else ((150, 150, 150) if boxes.ignore[j] else PICK_COLOR)
-        h = self.pick.get(key)
         dims = tuple(float(v) for v in boxes.size[j])
-        if h is None:
-            # toon, not the default PBR material: 47 translucent standard boxes cost 3-9 ms a frame in
-            # software WebGL, toon ones ~0 (radarviz/layers/draw.py says why)
-            h = self.scene.add_box(f"/edit/pick/{key.replace(':', '_')}", color=color, dimensions=dims,
-                                   opacity=0.35 if sel else 0.18, position=tuple(float(v) for v in c), wxyz=wxyz,
-                                   material="toon3", cast_shadow=False, receive_shadow=False)
-            self.pick[key] = h
+        if self.pick_sel is None:
+            # toon, not the default PBR material: translucent standard boxes cost 3-9 ms a frame in
+            # software WebGL for ~50 boxes, toon ones ~0 (radarviz/layers/draw.py says why)
+            self.pick_sel = self.scene.add_box("/edit/pick/selected", color=SEL_COLOR, dimensions=dims,
+                                               opacity=SEL_OPACITY, position=c, wxyz=wxyz, material="toon3",
+                                               cast_shadow=False, receive_shadow=False)
         else:
-            h.dimensions, h.position, h.wxyz = dims, tuple(float(v) for v in c), wxyz
-            h.color, h.opacity = color, 0.35 if sel else 0.18
+            self.pick_sel.dimensions, self.pick_sel.position, self.pick_sel.wxyz = dims, c, wxyz
+            if not self.pick_sel.visible:
+                self.pick_sel.visible = True
 
     def _highlight(self, rows: list[int]) -> None:
         try:
@@ -128,11 +143,11 @@ class LabelSceneMixin:
     def _on_gizmo_move(self, handle) -> None:
         """While dragging: move the picked box with the gizmo (no edit yet)."""
         key = self.selected
-        if key is None or key not in self.pick or self._syncing:
+        if key is None or self.pick_sel is None or self._syncing:
             return
         g = self.gizmo
-        self.pick[key].position = g.position
-        self.pick[key].wxyz = g.wxyz
+        self.pick_sel.position = g.position
+        self.pick_sel.wxyz = g.wxyz
 
     def _on_gizmo_release(self, handle) -> None:
         key, i = self.selected, self.frame

@@ -21,7 +21,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import viser
@@ -31,6 +31,7 @@ from core.types import CLASS_NAMES
 from radarviz.colors import REASON_NAMES
 from radarviz.edits import EditError, parse_key
 from radarviz.journal import LabelStore
+from radarviz.layers.draw import SolidBoxMeshes
 from radarviz.panels.box_list import ANY, BoxListMixin, fmt_key
 from radarviz.panels.label_keys import SHORTCUTS_HTML
 from radarviz.panels.label_scene import DEFAULT_SIZE, PICK_MARGIN_M, LabelSceneMixin, pick_row
@@ -63,7 +64,8 @@ class LabelsPanel(BoxListMixin, LabelSceneMixin):
         self.selected: str | None = None
         self.shown_frame = -1
         self.shown_version = -1
-        self.pick: dict[str, Any] = {}  # key -> box handle
+        self.pick_meshes = SolidBoxMeshes(self.scene, "/edit/pick")  # the frame's unselected labels
+        self.pick_sel = None  # the selected label's box
         self.gizmo = None
         self.last_confirm_ms: float | None = None  # action -> durable + status shown
         self.add_mode_handler = None
@@ -222,10 +224,9 @@ class LabelsPanel(BoxListMixin, LabelSceneMixin):
             self.shown_frame, self.shown_version = i, ver
             keys = list(cur.keys)
             with self.server.atomic():
-                for k in [k for k in self.pick if k not in keys]:
-                    self.pick.pop(k).remove()
-                for j, k in enumerate(keys):
-                    self._draw_pick(k, cur.boxes, j)
+                if self.selected not in keys:
+                    self.selected = None
+                self._draw_picks(keys, cur.boxes)
                 options = ["(none)"] + self._list_options(i, cur)
                 self._syncing = True
                 try:

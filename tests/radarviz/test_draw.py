@@ -57,8 +57,8 @@ def test_prisms_surround_each_segment():
 
 
 class FakeMesh:
-    def __init__(self, v, f, color):
-        self.vertices, self.faces, self.color, self.visible = v, f, color, True
+    def __init__(self, v, f, color, opacity=None, visible=True):
+        self.vertices, self.faces, self.color, self.opacity, self.visible = v, f, color, opacity, visible
 
 
 class FakeScene:
@@ -67,7 +67,7 @@ class FakeScene:
 
     def add_mesh_simple(self, name, v, f, color, **kw):
         self.added.append(name)
-        return FakeMesh(v, f, color)
+        return FakeMesh(v, f, color, kw.get("opacity"), kw.get("visible", True))
 
 
 def test_edge_meshes_one_mesh_per_colour_and_hide_the_rest():
@@ -85,3 +85,42 @@ def test_edge_meshes_one_mesh_per_colour_and_hide_the_rest():
     assert em.handles[0].color == (255, 0, 0)
     em.show(np.zeros((0, 2, 3)), np.zeros((0, 3)))
     assert em.n_visible == 0
+
+
+def test_box_solids_are_closed_boxes_facing_out():
+    from radarviz.layers.draw import box_solids
+
+    center = np.array([[1.0, 2.0, 0.8], [-10.0, 3.0, 1.0]])
+    size = np.array([[4.0, 2.0, 1.6], [0.8, 0.8, 2.0]])
+    yaw = np.array([0.3, -2.0])
+    v, f = box_solids(center, size, yaw)
+    assert v.shape == (16, 3) and f.shape == (24, 3) and v.dtype == np.float32 and f.dtype == np.uint32
+    for k in range(2):
+        vk = v[8 * k: 8 * k + 8]
+        np.testing.assert_allclose(vk.mean(0), center[k], atol=1e-5)
+        np.testing.assert_allclose(np.ptp(vk[:, 2]), size[k, 2], atol=1e-5)
+        tri = v[f[12 * k: 12 * k + 12]]
+        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        assert ((tri.mean(1) - center[k]) * normal).sum(1).min() > 0  # every triangle faces outward
+        area = np.linalg.norm(normal, axis=1).sum() / 2  # the surface of an l x w x h box
+        l, w, h = size[k]
+        np.testing.assert_allclose(area, 2 * (l * w + l * h + w * h), rtol=1e-5)
+    v0, f0 = box_solids(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
+    assert v0.shape == (8, 3) and f0.shape == (12, 3) and np.allclose(v0, 0)
+
+
+def test_solid_box_meshes_one_node_per_look_and_hide_unused_looks():
+    from radarviz.layers.draw import SolidBoxMeshes
+
+    sc = FakeScene()
+    sm = SolidBoxMeshes(sc, "/p")
+    rng = np.random.default_rng(1)
+    center, size, yaw = rng.uniform(-20, 20, (5, 3)), rng.uniform(0.5, 4, (5, 3)), rng.uniform(-3, 3, 5)
+    looks = [((90, 160, 255), 0.18), ((150, 150, 150), 0.18)]
+    sm.show(center, size, yaw, np.array([0, 0, 1, 0, 0]), looks)
+    assert len(sc.added) == 2 and sm.n_visible == 2
+    assert [len(h.vertices) for h in sm.handles] == [32, 8]
+    sm.show(center[:2], size[:2], yaw[:2], np.array([0, 0]), looks)  # no ignored box: its mesh is hidden
+    assert len(sc.added) == 2 and sm.n_visible == 1 and len(sm.handles[0].vertices) == 16
+    sm.show(center[:0], size[:0], yaw[:0], np.zeros(0, int), looks)
+    assert sm.n_visible == 0
