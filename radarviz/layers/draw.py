@@ -1,5 +1,5 @@
 """Small drawing helpers shared by layers: box edges, ground images, polylines, flat ribbons and
-prisms.
+crossed edge quads.
 
 Why ribbons: viser's line segments are "fat lines" (three's LineSegments2, a heavy vertex shader per
 segment instance). In software WebGL (SwiftShader, what the headless browser and GPU-less laptops
@@ -7,8 +7,8 @@ use) one 720-segment line node cost ~12 ms of every rendered frame, the same pol
 triangle ribbon with the "toon3" material ~0 ms (measured with viser 1.1.1, 1280x860; the default
 "standard" PBR material is the expensive part of a mesh there: a full-view quad took 127 ms a frame
 with it, 36 ms with toon3). Lines that lie on the ground (the RDM boundaries, range rings, the scale
-bar) are therefore drawn as toon-shaded ribbon meshes, and box edges as toon-shaded thin prisms
-(``EdgeMeshes``), all with a width in metres.
+bar) are therefore drawn as toon-shaded ribbon meshes, and box edges as two crossed toon-shaded
+quads each (``edge_quads``, ``EdgeMeshes``), all with a width in metres.
 """
 
 from __future__ import annotations
@@ -82,9 +82,12 @@ def update_ribbon(scene, handle, name: str, segments: np.ndarray, color, width_m
     return handle
 
 
-def prisms(segments: np.ndarray, width_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """Thin square prisms (no end caps) around (K,2,3) segments, ``width_m`` thick: vertices (8K,3)
-    f32 and faces (8K,3) u32. A 3D line that is cheap in software WebGL (see the module docstring)."""
+def edge_quads(segments: np.ndarray, width_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Two crossed quads along each of (K,2,3) segments, ``width_m`` wide, in the planes through the
+    axis spanned by two perpendicular directions (the first horizontal where the segment is not
+    vertical): a 3D line with a width from any view, for 4 triangles a segment (software WebGL pays
+    per triangle: ~6 us each on this 2-core machine). Vertices (8K,3) f32, faces (4K,3) u32; draw
+    them double-sided."""
     seg = np.asarray(segments, np.float32).reshape(-1, 2, 3)
     if len(seg) == 0:
         seg = np.zeros((1, 2, 3), np.float32)
@@ -95,10 +98,9 @@ def prisms(segments: np.ndarray, width_m: float) -> tuple[np.ndarray, np.ndarray
     a /= np.maximum(np.linalg.norm(a, axis=1, keepdims=True), 1e-9)
     b = np.cross(d, a)
     h = width_m / 2
-    ring = np.stack([a + b, a - b, -a - b, -a + b], 1) * h  # (K,4,3) corners around the axis
-    v = np.concatenate([seg[:, :1] + ring, seg[:, 1:] + ring], 1).reshape(-1, 3)  # 0-3 at p0, 4-7 at p1
-    quad = np.array([[0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]],
-                    np.uint32)
+    across = np.stack([a, -a, b, -b], 1) * h  # (K,4,3): quad A's two sides, then quad B's
+    v = np.concatenate([seg[:, :1] + across, seg[:, 1:] + across], 1).reshape(-1, 3)  # 0-3 at p0, 4-7 at p1
+    quad = np.array([[0, 1, 5], [0, 5, 4], [2, 3, 7], [2, 7, 6]], np.uint32)
     f = quad[None] + 8 * np.arange(len(seg), dtype=np.uint32)[:, None, None]
     return v.astype(np.float32), f.reshape(-1, 3)
 
@@ -145,7 +147,7 @@ class _NodePool:
 
 
 class EdgeMeshes(_NodePool):
-    """Box edges (or any 3D segments) as toon-shaded prisms, one mesh per colour, re-used between
+    """Box edges (or any 3D segments) as toon-shaded crossed quads, one mesh per colour, re-used between
     draws: a mesh has one colour in viser, and fat lines are slow in software WebGL (module
     docstring).
 
@@ -167,7 +169,7 @@ class EdgeMeshes(_NodePool):
         uniq = np.stack([(ucode >> 16) & 255, (ucode >> 8) & 255, ucode & 255], 1).astype(np.uint8)
         inv = np.asarray(inv).reshape(-1)
         for k, c in enumerate(uniq):
-            v, f = prisms(seg[inv == k], self.width_m)
+            v, f = edge_quads(seg[inv == k], self.width_m)
             if k == len(self.handles):
                 self.handles.append(self.scene.add_mesh_simple(
                     f"{self.prefix}/{k}", v, f, color=tuple(int(x) for x in c), side="double", material="toon3",

@@ -29,7 +29,7 @@ from radarviz.layers.draw import EdgeMeshes, LabelPool, box_segments
 
 SELECTED_COLOR = np.array(palette.SELECTED, np.uint8)
 EDITED_COLOR = np.array(palette.LABEL_EDITED, np.uint8)
-EDGE_WIDTH_M = 0.25  # ~1 px in the default top-down view; prisms, not fat lines (layers/draw.py)
+EDGE_WIDTH_M = 0.25  # ~1 px in the default top-down view; crossed quads, not fat lines (layers/draw.py)
 
 
 def box_line(boxes, prop, j: int) -> str:

@@ -40,20 +40,30 @@ def test_ribbon_covers_each_segment_midline(points, width):
     np.testing.assert_allclose(side[length > 1e-3], width, rtol=1e-3, atol=1e-4)
 
 
-def test_prisms_surround_each_segment():
-    from radarviz.layers.draw import prisms
+def test_edge_quads_cross_along_each_segment():
+    from radarviz.layers.draw import edge_quads
 
     seg = np.array([[[0, 0, 0], [4, 0, 0]], [[1, 1, 0], [1, 1, 2]]], np.float32)  # along x, then vertical
-    v, f = prisms(seg, 0.2)
-    assert v.shape == (16, 3) and f.shape == (16, 3) and f.max() == 15
+    v, f = edge_quads(seg, 0.2)
+    assert v.shape == (16, 3) and f.shape == (8, 3) and f.max() == 15
     for k, (p0, p1) in enumerate(seg):
         q = v[8 * k: 8 * k + 8]
         d = (p1 - p0) / np.linalg.norm(p1 - p0)
-        # every corner is 0.1 * sqrt(2) from the axis, and the two rings sit at the two ends
+        # every corner is half the width from the axis, and the corners sit at the two ends
         rel = q - p0
         off = rel - np.outer(rel @ d, d)
-        np.testing.assert_allclose(np.linalg.norm(off, axis=1), 0.1 * np.sqrt(2), rtol=1e-5)
+        np.testing.assert_allclose(np.linalg.norm(off, axis=1), 0.1, rtol=1e-5)
         np.testing.assert_allclose(sorted(set(np.round(rel @ d, 5))), [0.0, np.linalg.norm(p1 - p0)], atol=1e-5)
+        # the two quads are perpendicular to each other and to the segment
+        qa, qb = off[0] - off[1], off[2] - off[3]
+        assert abs(qa @ qb) < 1e-6 and abs(qa @ d) < 1e-6 and abs(qb @ d) < 1e-6
+        # each quad's two triangles cover a width x length rectangle
+        tri = v[f[4 * k: 4 * k + 4]]
+        area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1) / 2
+        np.testing.assert_allclose(area.sum(), 2 * 0.2 * np.linalg.norm(p1 - p0), rtol=1e-5)
+    # a horizontal segment: one quad lies flat (what the top-down view sees), one stands upright
+    flat = v[:4, 2]
+    assert np.allclose(flat[:2], 0) and np.allclose(np.abs(flat[2:]), 0.1)
 
 
 class FakeMesh:
@@ -79,7 +89,7 @@ def test_edge_meshes_one_mesh_per_colour_and_hide_the_rest():
     col = np.array([[255, 0, 0]] * 3 + [[0, 255, 0]] * 2 + [[0, 0, 255]], np.uint8)
     em.show(seg, col)
     assert len(sc.added) == 3 and em.n_visible == 3
-    assert sorted(len(h.vertices) for h in em.handles) == [8, 16, 24]
+    assert sorted(len(h.vertices) for h in em.handles) == [8, 16, 24]  # 8 vertices a segment
     em.show(seg[:2], col[:2])  # one colour left: the other meshes are hidden, not left stale
     assert em.n_visible == 1 and len(sc.added) == 3 and len(em.handles[0].vertices) == 16
     assert em.handles[0].color == (255, 0, 0)
