@@ -12,6 +12,8 @@ Measures, on the demo session (800x800 grid), in a 1280x860 window:
   - the software-WebGL cost of one rendered frame (median time the renderer waits for the frame's
     pixels, GLES2::ReadPixels in a Chrome trace) with every layer on and with only the RDM layer;
   - the frame change and the p_occ move again with only the default layers shown;
+  - the floor under those: a bare viser page (the app's page setup, nothing in the scene) showing a
+    text change, and one rendered frame of its empty scene (radarviz.bench.viser_floor);
   - switching frames on the server, data generated: App.draw of a frame whose stages are cached (every
     layer, and the default layers), against the reference of the same draw with every cache cleared
     (timed in the same run); and with the default layers while the page shows the Layers tab (what a
@@ -297,6 +299,14 @@ def main(args: argparse.Namespace) -> int:  # long: one benchmark run, its steps
                        browser_frame_change_default_layers=t_frame_def, browser_p_occ_default_layers=t_occ_def,
                        frame_render_all=f_all, frame_render_rdm_only=f_none,
                        p_occ_ratio_to_reference=t_occ.median_ms / t_occ0.median_ms)
+
+        # -- the floor: a bare viser page in the same browser (radarviz.bench.viser_floor) -----------
+        from radarviz.bench import viser_floor
+
+        for t in viser_floor.measure(browser, repeats):
+            rows.append(dict(what=t.name, median_ms=t.median_ms, p10_ms=t.p10_ms, p90_ms=t.p90_ms, n=t.repeats,
+                             marker_ms=t.extra.get("marker_ms", "-"), wall_ms=t.extra.get("wall_ms", "-")))
+            figures["floor_" + ("visible" if "visible" in t.name else "frame")] = t
 
         # -- live playback with inference, per precision ------------------------------------------
         # Each run starts from cold caches (live playback); the player is paced by what the tab has
