@@ -20,7 +20,7 @@ from radarviz.webguard import (
     url_host,
 )
 
-__all__ = ["TOPDOWN_CAMERA", "choose_token", "open_server", "page_url", "show_problem", "tell_on_connect"]
+__all__ = ["TOPDOWN_CAMERA", "choose_token", "open_server", "page_url", "setup_page", "show_problem", "tell_on_connect"]
 
 log = logging.getLogger("radarviz.app")
 
@@ -52,6 +52,12 @@ def open_server(host: str, port: int, token: str | bool, *, verbose: bool = Fals
         server.stop()
         raise DataError(f"--port {port}: already in use on {host} (another server?); choose another port, "
                         "or --port 0 for any free one")
+    setup_page(server)
+    return server, guard, secret
+
+
+def setup_page(server: viser.ViserServer) -> None:
+    """The page's look for every tab: theme, docked panel, lights and the top-down start camera."""
     server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
     # docked, not floating over the scene: nothing is hidden under the panel, and the 3D canvas is
     # only the rest of the window (software WebGL pays for every canvas pixel on every frame)
@@ -62,7 +68,6 @@ def open_server(host: str, port: int, token: str | bool, *, verbose: bool = Fals
     server.initial_camera.position = pos
     server.initial_camera.look_at = look
     server.initial_camera.up = up
-    return server, guard, secret
 
 
 def show_problem(server: viser.ViserServer, message: str) -> viser.GuiMarkdownHandle:

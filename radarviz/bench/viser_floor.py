@@ -30,16 +30,10 @@ FRAMES = 200
 def _bare_server() -> Any:
     import viser
 
-    from radarviz.app_server import TOPDOWN_CAMERA
+    from radarviz.app_server import setup_page
 
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
-    server.gui.main_panel.dock_right()
-    server.scene.configure_default_lights(True, cast_shadow=False)
-    pos, look, up = TOPDOWN_CAMERA
-    server.initial_camera.position = pos
-    server.initial_camera.look_at = look
-    server.initial_camera.up = up
+    setup_page(server)
     slider = server.gui.add_slider("Frame", 0, FRAMES - 1, 1, 0)
     marker = server.gui.add_markdown(f"Frame 0 / {FRAMES}")
 
