@@ -229,8 +229,8 @@ def compared_forward(model: NVRadarNet, backend: str, precision: str, calib: lis
 
 def pooled_f(det: dict, cls: str) -> float:
     """F-score of one class over all range bins (from the TP/FP/FN counts at the checkpoint's thresholds)."""
+    from core.metrics.detection import precision_recall_f
+
     c = det["counts"][cls]
-    tp = sum(v["tp"] for v in c.values())
-    fp = sum(v["fp"] for v in c.values())
-    fn = sum(v["fn"] for v in c.values())
-    return 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else float("nan")
+    tp, fp, fn = (sum(v[k] for v in c.values()) for k in ("tp", "fp", "fn"))
+    return precision_recall_f(tp, fp, fn)[2]

@@ -265,11 +265,12 @@ class Pipeline:
             out.append(feats)
         return out
 
-    def _detection_stages(self, i: int, p: Params) -> tuple:
-        """(frame, radar_all, kept, radar, features, count, prop, net, net_error): the stages up to the network."""
+    def _detection_stages(self, i: int, p: Params, k: dict[str, tuple]) -> tuple:
+        """(frame, radar_all, kept, radar, features, count, prop, net, net_error): the stages up to the
+        network, under the stage keys ``k`` (``keys(i, p)``)."""
         if not 0 <= i < len(self.seq):
             raise IndexError(f"frame {i} out of range 0..{len(self.seq) - 1}")
-        c, k, st = p.config, self.keys(i, p), self.stages
+        c, st = p.config, self.stages
         frame = self.frame(i)
         radar_all, kept = self._memo("accumulate", k["accumulate"], lambda: st.accumulate_all(self.seq, i, c.accum))
         radar = radar_all.select(kept)
@@ -290,13 +291,13 @@ class Pipeline:
     def detection_inputs(self, i: int, p: Params) -> tuple[Frame, Any, NetResult | None]:
         """(frame, propagation, network result or None) of frame i at p: only the stages detection
         metrics read (no ground, free-space target or RDM); cached as in ``result``."""
-        frame, *_, prop, net, _err = self._detection_stages(i, p)
+        frame, *_, prop, net, _err = self._detection_stages(i, p, self.keys(i, p))
         return frame, prop, net
 
     def result(self, i: int, p: Params, *, need_rdm: bool = True) -> FrameResult:
         """Every stage of frame i at params p (cached)."""
-        frame, radar_all, kept, radar, features, count, prop, net, net_error = self._detection_stages(i, p)
-        c, k, st = p.config, self.keys(i, p), self.stages
+        c, k, st = p.config, self.keys(i, p), self.stages  # one set of keys for every stage of this result
+        frame, radar_all, kept, radar, features, count, prop, net, net_error = self._detection_stages(i, p, k)
         ground = self._memo("ground", k["ground"], lambda: st.ground_mask(frame.lidar, c.freespace))
         head = c.grid.scaled(2)
         target = self._memo("target", k["target"], lambda: st.freespace_target(

@@ -107,8 +107,7 @@ class ShownTracker:
             changed = self._tabs.get(client_id) != tabs
             self._tabs[client_id] = tabs
         if changed:
-            for cb in list(self._tab_cbs):
-                cb()
+            self._tabs_changed()
 
     def on_tabs(self, cb: Callable[[], None]) -> None:
         """``cb()`` after any browser tab selected other panel tabs (or closed)."""
@@ -127,8 +126,11 @@ class ShownTracker:
             had_tabs = self._tabs.pop(client_id, None) is not None
             self._cond.notify_all()
         if had_tabs:
-            for cb in list(self._tab_cbs):
-                cb()
+            self._tabs_changed()
+
+    def _tabs_changed(self) -> None:
+        for cb in list(self._tab_cbs):
+            cb()
 
     def active(self) -> dict[int, int]:
         """{client id: last frame shown} of the tabs that acknowledged within ``active_s``."""

@@ -176,14 +176,12 @@ def prepare_eval(runner: JobRunner, *, checkpoint: str, session_dir: str | Path,
         raise JobError("the session has no labelled frames: nothing to evaluate", path=session_dir)
     if not checkpoint:
         raise JobError("no checkpoint chosen to evaluate")
-    if checkpoint != "bundled" and not Path(checkpoint).is_file():
-        raise JobError(f"checkpoint {checkpoint} does not exist")
-    others = [c for c in [compare] if c and c != checkpoint]
-    for c in others:
+    ckpts = {"checkpoint": checkpoint} | ({"checkpoint B": compare} if compare and compare != checkpoint else {})
+    for what, c in ckpts.items():
         if c != "bundled" and not Path(c).is_file():
-            raise JobError(f"checkpoint B {c} does not exist")
+            raise JobError(f"{what} {c} does not exist")
     jid, d = runner.new_job_dir("eval")
-    argv = python_argv("eval", "--checkpoint", str(checkpoint), *[a for c in others for a in ("--checkpoint", str(c))],
+    argv = python_argv("eval", *[a for c in ckpts.values() for a in ("--checkpoint", str(c))],
                        "--data", str(Path(session_dir).resolve()), "--out", str(d / "report"))
     p = PRESETS[preset]
     if p.eval_frames:

@@ -193,9 +193,10 @@ class SolidBoxMeshes(_NodePool):
              looks: list[tuple[tuple[int, int, int], float]]) -> None:
         """Draw box j in ``looks[groups[j]]`` = (rgb, opacity); (M,3) centres, (M,3) sizes, (M,) yaw."""
         groups = np.asarray(groups, int).reshape(-1)
+        center, size, yaw = np.asarray(center), np.asarray(size), np.asarray(yaw)
         for k, (rgb, opacity) in enumerate(looks):
             m = groups == k
-            v, f = box_solids(np.asarray(center)[m], np.asarray(size)[m], np.asarray(yaw)[m])
+            v, f = box_solids(center[m], size[m], yaw[m])
             rgb = tuple(int(x) for x in rgb)
             if k == len(self.handles):
                 self.handles.append(self.scene.add_mesh_simple(

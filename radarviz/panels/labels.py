@@ -231,8 +231,6 @@ class LabelsPanel(BoxListMixin, LabelSceneMixin):
                 self._syncing = True
                 try:
                     self.dd_label.options = tuple(options)
-                    if self.selected not in keys:
-                        self.selected = None
                     self._sync_fields(cur)
                 finally:
                     self._syncing = False

@@ -10,9 +10,9 @@ running totals show after every few frames, marked "n/N frames", exact for the f
 
 from __future__ import annotations
 
-import math
 import threading
 
+from core.runio import pooled_f
 from core.types import CLASS_NAMES
 from radarviz.panels import set_content
 from radarviz.sequence_metrics import Partial, SequenceMetrics, runs_of
@@ -37,13 +37,6 @@ def fscore_table(metrics: dict | None) -> str:
         if cls in f:
             rows.append(f"| {cls} | " + " | ".join(_num(v) for v in f[cls].values()) + " |")
     return head + "\n" + "\n".join(rows)
-
-
-def pooled_f(metrics: dict, cls: str) -> float:
-    """F-score of one class over every range bin (from the TP / FP / FN counts)."""
-    c = metrics["counts"][cls]
-    tp, fp, fn = (sum(v[k] for v in c.values()) for k in ("tp", "fp", "fn"))
-    return 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else math.nan
 
 
 def compare_rows(a: dict, b: dict) -> list[tuple[str, float, float, float]]:

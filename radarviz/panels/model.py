@@ -7,8 +7,10 @@ it, the Metrics panel shows A, B and B - A)."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 from core.inference.choice import UNTIMED
@@ -78,11 +80,8 @@ class ModelPanel:
                 best, self.why = default_setting(path, measure=False)  # each checkpoint: its own best setting
                 self._time_here(path)
                 if best in settings and best != self.gui_precision.value:
-                    self._quiet = True
-                    try:
+                    with self._quietly():
                         self.gui_precision.value = best
-                    finally:
-                        self._quiet = False
             elif e is not None and getattr(e, "target", None) is self.gui_precision:
                 self.why = "chosen here"
             self.gui_status.content = ""
@@ -102,27 +101,19 @@ class ModelPanel:
         if path is not None and getattr(e, "target", None) is self.gui_b:
             best, _ = default_setting(path, measure=False)
             if best in self.gui_b_precision.options and best != self.gui_b_precision.value:
-                self._quiet = True
-                try:
+                with self._quietly():
                     self.gui_b_precision.value = best
-                finally:
-                    self._quiet = False
         compare = None if path is None else (path, str(self.gui_b_precision.value))
         self.gui_b_status.content = ""
         self.app.set_params(dataclasses.replace(self.app.params, compare=compare))
-        layer = next((x for x in self.app.layers if x.name == "compare"), None)
-        if layer is not None:  # picking B shows it, dropping B hides its layer again
-            layer.gui_visible.value = compare is not None
+        self.app.layer("compare").gui_visible.value = compare is not None  # picking B shows it, dropping B hides it
 
     def offer(self, name: str, path: str) -> None:
         """Add a checkpoint to the dropdowns (A and B) without selecting it (what is in use stays in use)."""
         self.checkpoints[name] = str(path)
-        self._quiet = True  # options may drop the placeholder and change the value: not a user choice
-        try:
+        with self._quietly():  # options may drop the placeholder and change the value: not a user choice
             self.gui_ckpt.options = tuple(k for k in self.checkpoints if not k.startswith("(no checkpoint"))
             self.gui_b.options = (NO_B,) + tuple(self.checkpoints)
-        finally:
-            self._quiet = False
         self.gui_live.disabled = False
 
     def use(self, name: str) -> None:
@@ -131,19 +122,25 @@ class ModelPanel:
         best, self.why = default_setting(path, measure=False)
         self._time_here(path)
         settings = available_precisions()
-        self._quiet = True
-        try:
+        with self._quietly():
             self.gui_ckpt.value = name
             self.gui_live.disabled = False
             self.gui_live.value = True
             if best in settings:
                 self.gui_precision.value = best
-        finally:
-            self._quiet = False
         setting = str(self.gui_precision.value)
         self.gui_status.content = ""
         self._show_setting(setting, self.why)
         self.app.set_params(dataclasses.replace(self.app.params, checkpoint=path, precision=setting, inference=True))
+
+    @contextlib.contextmanager
+    def _quietly(self) -> Iterator[None]:
+        """GUI values set by the panel itself inside this block are not user choices (``changed`` ignores them)."""
+        self._quiet = True
+        try:
+            yield
+        finally:
+            self._quiet = False
 
     def _time_here(self, path: str | Path | None) -> None:
         """Time the checkpoint's passing settings on this CPU in the background when they are not in the
@@ -167,11 +164,8 @@ class ModelPanel:
     def inference_failed(self, message: str) -> None:
         self.gui_status.content = f"**Inference off:** {message}"
         if self.gui_live.value:
-            self._quiet = True
-            try:
+            with self._quietly():
                 self.gui_live.value = False
-            finally:
-                self._quiet = False
 
     def update(self, r) -> None:
         if r.b is not None and r.b.net_error is not None:
