@@ -4,40 +4,22 @@ like "b.pt" sees other boxes), so the page is light for software WebGL and nothi
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "radarviz"))  # fakes.py
 
-from fakes import ABRunner, make_fake_sequence  # noqa: E402
+from fakes import ABRunner, fake_forward_factory, started_app  # noqa: E402
 
 __all__ = ["ABRunner", "fake_app", "fake_forward", "legend_layers", "pick"]
 
 
-def fake_forward(params):
-    """A sweep's forward for the fake world: vehicles where detections with high RCS are (torch logits)."""
-    import torch
-
-    def forward(x):  # (1,5,H,W) -> {"cls", "reg", "occ"}
-        rcs = torch.nn.functional.avg_pool2d(x[:, 2:3], 4)  # (1,1,H/4,W/4)
-        cls = torch.zeros((1, 4) + rcs.shape[2:])
-        cls[:, 1] = 40.0 * rcs[:, 0] - 2.0
-        h2 = x.shape[2] // 2
-        occ = torch.stack([torch.zeros(1, h2, h2), torch.nn.functional.avg_pool2d(x[:, 0:1], 2)[:, 0]], 1)
-        return {"cls": cls, "reg": torch.zeros((1, 6) + rcs.shape[2:]), "occ": occ}
-    return forward
+fake_forward = fake_forward_factory()  # a sweep's forward for the fake world (fakes.py)
 
 
 def fake_app():
     """The started app on the fake world, checkpoint "a.pt" in use, its first frame drawn."""
-    from radarviz.app import App
-
-    app = App(None, port=0, sequence=make_fake_sequence(n_frames=4), runner_factory=ABRunner)
-    app.set_params(dataclasses.replace(app.params, checkpoint="a.pt", inference=True))
-    app.start()
-    app.wait_drawn(lambda r: r.net is not None and r.params.checkpoint == "a.pt", timeout=120)
-    return app
+    return started_app(ABRunner, "a.pt", n_frames=4)
 
 
 def legend_layers(page) -> list[str]:

@@ -92,3 +92,35 @@ class ABRunner(FakeRunner):
         c = r.candidates
         moved = dataclasses.replace(c, center=c.center + np.array([1.5, 0.0, 0.0]), score=c.score * 0.9)
         return dataclasses.replace(r, candidates=moved)
+
+
+def fake_forward_factory(calls: list | None = None):
+    """A sweep's forward factory for the fake world (``SweepPanel._forward_factory``): vehicles where
+    detections with high RCS are, as torch logits; each forward appends to ``calls`` when given."""
+
+    def factory(params):
+        import torch
+
+        def forward(x):  # (1,5,H,W) -> {"cls", "reg", "occ"}
+            if calls is not None:
+                calls.append(1)
+            rcs = torch.nn.functional.avg_pool2d(x[:, 2:3], 4)  # (1,1,H/4,W/4)
+            cls = torch.zeros((1, 4) + rcs.shape[2:])
+            cls[:, 1] = 40.0 * rcs[:, 0] - 2.0
+            h2 = x.shape[2] // 2
+            occ = torch.stack([torch.zeros(1, h2, h2), torch.nn.functional.avg_pool2d(x[:, 0:1], 2)[:, 0]], 1)
+            return {"cls": cls, "reg": torch.zeros((1, 6) + rcs.shape[2:]), "occ": occ}
+        return forward
+    return factory
+
+
+def started_app(runner_factory, checkpoint: str, n_frames: int, timeout_s: float = 120):
+    """An App on the fake world with fake networks, inference on with ``checkpoint``, started, its
+    first prediction of that checkpoint drawn (stop it with ``app.stop()``)."""
+    from radarviz.app import App
+
+    app = App(None, port=0, sequence=make_fake_sequence(n_frames=n_frames), runner_factory=runner_factory)
+    app.set_params(dataclasses.replace(app.params, checkpoint=checkpoint, inference=True))
+    app.start()
+    app.wait_drawn(lambda r: r.net is not None and r.params.checkpoint == checkpoint, timeout=timeout_s)
+    return app

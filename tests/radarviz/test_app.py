@@ -6,17 +6,12 @@ import threading
 
 import numpy as np
 import pytest
-from fakes import FakeRunner, make_fake_sequence
-
-from radarviz.app import App
+from fakes import FakeRunner, started_app
 
 
 @pytest.fixture(scope="module")
 def app():
-    a = App(None, port=0, sequence=make_fake_sequence(n_frames=10), runner_factory=FakeRunner)
-    a.set_params(dataclasses.replace(a.params, checkpoint="fake.pt", inference=True))
-    a.start()
-    a.wait_drawn(lambda r: r.net is not None, timeout=60)
+    a = started_app(FakeRunner, "fake.pt", n_frames=10, timeout_s=60)
     yield a
     a.stop()
 

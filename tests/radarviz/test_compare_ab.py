@@ -3,15 +3,13 @@ frame, the compare layer draws its boxes dashed in the B colour and the legend l
 Metrics panel shows A, B and B - A for the frame and for the whole sequence (running totals marked
 n/N frames), and dropping B hides it all again."""
 
-import dataclasses
 import time
 
 import numpy as np
 import pytest
-from fakes import ABRunner, make_fake_sequence
+from fakes import ABRunner, started_app
 
 from radarviz import colors
-from radarviz.app import App
 from radarviz.layers.compare import CompareLayer, dashed
 from radarviz.panels.metrics import MetricsPanel, compare_rows
 from radarviz.panels.model import NO_B
@@ -19,10 +17,7 @@ from radarviz.panels.model import NO_B
 
 @pytest.fixture(scope="module")
 def app():
-    a = App(None, port=0, sequence=make_fake_sequence(n_frames=4), runner_factory=ABRunner)
-    a.set_params(dataclasses.replace(a.params, checkpoint="a.pt", inference=True))
-    a.start()
-    a.wait_drawn(lambda r: r.net is not None, timeout=120)
+    a = started_app(ABRunner, "a.pt", n_frames=4)
     yield a
     a.stop()
 

@@ -2,39 +2,19 @@
 a sweep runs in the background with progress, "Apply best" moves the thresholds slider and the
 frame is redrawn at the new value; a cached base pass is reused; cancel stops a sweep."""
 
-import dataclasses
 import threading
 import time
 
 import pytest
-import torch
-from fakes import FakeRunner, make_fake_sequence
+from fakes import FakeRunner, fake_forward_factory, started_app
 
-from radarviz.app import App
 from radarviz.panels.evidence import EvidencePanel
 from radarviz.panels.sweep import SweepPanel, slider_for
 
 
-def _fake_forward_factory(calls):
-    def factory(params):
-        def forward(x):  # (1,5,H,W) -> logits: vehicle where detections with high RCS are
-            calls.append(1)
-            rcs = torch.nn.functional.avg_pool2d(x[:, 2:3], 4)  # (1,1,H/4,W/4)
-            cls = torch.zeros((1, 4) + rcs.shape[2:])
-            cls[:, 1] = 40.0 * rcs[:, 0] - 2.0
-            h2 = x.shape[2] // 2
-            return {"cls": cls, "reg": torch.zeros((1, 6) + rcs.shape[2:]),
-                    "occ": torch.stack([torch.zeros(1, h2, h2), torch.nn.functional.avg_pool2d(x[:, 0:1], 2)[:, 0]], 1)}
-        return forward
-    return factory
-
-
 @pytest.fixture(scope="module")
 def app():
-    a = App(None, port=0, sequence=make_fake_sequence(n_frames=4), runner_factory=FakeRunner)
-    a.set_params(dataclasses.replace(a.params, checkpoint="fake.pt", inference=True))
-    a.start()
-    a.wait_drawn(lambda r: r.net is not None, timeout=120)
+    a = started_app(FakeRunner, "fake.pt", n_frames=4)
     yield a
     a.stop()
 
@@ -61,7 +41,7 @@ def test_rcs_marker_follows_the_cutoff(app):
 def test_sweep_apply_best_moves_the_slider(app):
     panel = _panel(app, SweepPanel)
     calls = []
-    panel._forward_factory = _fake_forward_factory(calls)
+    panel._forward_factory = fake_forward_factory(calls)
     name = "model.score_thresholds.vehicle"
     t = panel.start(name, "0.2,0.6,0.9")
     t.join(timeout=300)
@@ -83,7 +63,7 @@ def test_sweep_apply_best_moves_the_slider(app):
 def test_cancel_stops_a_sweep(app):
     panel = _panel(app, SweepPanel)
     gate = threading.Event()
-    real = _fake_forward_factory([])
+    real = fake_forward_factory([])
 
     def slow_factory(params):
         fwd = real(params)
