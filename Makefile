@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip
 
-.PHONY: run lint test test-fast screenshot browser-deps clean
+.PHONY: run lint test test-fast gpu-check screenshot browser-deps clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -43,6 +43,13 @@ test: lint browser-deps
 
 test-fast: $(VENV)/.installed-test
 	$(PY) -m pytest -q -m "not slow and not browser" $(PYTEST_ARGS)
+
+# The GPU check (tests/gpu/check.py): the gpu-marked tests and `radarviz bench gpu` as one table; exits 0
+# saying so where there is no CUDA device. On a GPU machine without this venv: GPU_PYTHON=python3 with the
+# wheels of tests/gpu/wheels.sh on PYTHONPATH (docs/evaluation.md, "On a GPU").
+GPU_PYTHON ?= $(PY)
+gpu-check: $(if $(filter $(PY),$(GPU_PYTHON)),$(VENV)/.installed-test)
+	PYTHONPATH="$(CURDIR)$${PYTHONPATH:+:$$PYTHONPATH}" $(GPU_PYTHON) tests/gpu/check.py $(GPU_ARGS)
 
 # The README's picture: the browser test takes it into test-artifacts/ (ignored); only this target
 # copies it over the tracked docs/screenshot.png. Tests never write tracked files.

@@ -52,8 +52,11 @@ class _Dist:
 
 
 def _setup_distributed() -> tuple[_Dist, torch.device]:
+    """Rank and device. Under torchrun (RANK in the environment) the process group is started, nccl on
+    CUDA and gloo on the CPU, even for one process, so a one-GPU run takes the multi-GPU path; rank 0
+    says which on stderr. A plain process runs alone on CUDA when there is one, else on the CPU."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
-    if world <= 1:
+    if "RANK" not in os.environ:
         dev = torch.device("cuda" if torch.cuda.is_available() else "cpu")
         return _Dist(), dev
     rank, local = int(os.environ["RANK"]), int(os.environ.get("LOCAL_RANK", "0"))
@@ -64,6 +67,9 @@ def _setup_distributed() -> tuple[_Dist, torch.device]:
         dev, backend = torch.device("cpu"), "gloo"
     if not dist.is_initialized():
         dist.init_process_group(backend)
+    if rank == 0:
+        print(f"train: distributed: {dist.get_backend()}, {world} rank{'s' if world != 1 else ''} on {dev}",
+              file=sys.stderr, flush=True)
     return _Dist(rank, world, local), dev
 
 

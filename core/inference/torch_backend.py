@@ -29,9 +29,10 @@ from core.inference import SessionBase
 from core.inference.deploy import deploy_net, output_names
 from core.model.net import NVRadarNet, to_channels_last
 
-__all__ = ["TorchBackend", "TorchSession", "quantize_int8", "INT8_ENGINE"]
+__all__ = ["TorchBackend", "TorchSession", "quantize_int8", "cuda_session", "CudaForward", "INT8_ENGINE", "CUDA_DTYPES"]
 
 FP32_MODULES = ("cls_head", "reg_head", "occ_out")  # < 1 % of the FLOPs
+CUDA_DTYPES = {"fp32": torch.float32, "fp16": torch.float16, "bf16": torch.bfloat16}
 INT8_ENGINE = "onednn"  # oneDNN's int8 kernels use AMX / VNNI; the "x86" engine picks FBGEMM for most shapes
 
 
@@ -94,6 +95,17 @@ class TorchSession(SessionBase):
         self._fn, self.precision, self.device, self._threads = fn, precision, device, threads
         self.outputs = output_names(probs)
 
+    @property
+    def graphed(self) -> bool:
+        """Whether the forward replays a captured CUDA graph (False on the CPU and for eager CUDA)."""
+        return bool(getattr(self._fn, "captured", False))
+
+    @property
+    def runner(self) -> Callable[[torch.Tensor], tuple[torch.Tensor, ...]]:
+        """What runs the forward: the frozen module, or on CUDA the :class:`CudaForward` (whose
+        ``replay`` runs it on the resident input alone, for timing the device)."""
+        return self._fn
+
     def run(self, x: np.ndarray) -> dict[str, np.ndarray]:
         xt = torch.from_numpy(np.ascontiguousarray(x, np.float32))
         if xt.ndim != 4:
@@ -105,12 +117,15 @@ class TorchSession(SessionBase):
         return {k: v.cpu().numpy() if self.device != "cpu" else v.numpy() for k, v in zip(self.outputs, out)}
 
 
-class _CudaGraph:
-    """A CUDA graph of ``module`` for one input shape (re-captured when the shape changes)."""
+class CudaForward:
+    """``module`` on the GPU for one input shape: a CUDA graph of its forward (re-captured when the
+    shape changes), or eager on the same static buffer when ``graph`` is False or capture fails."""
 
-    def __init__(self, module: nn.Module, dtype: torch.dtype) -> None:
-        self.module, self.dtype = module, dtype
+    def __init__(self, module: nn.Module, dtype: torch.dtype, graph: bool = True) -> None:
+        self.module, self.dtype, self.use_graph = module, dtype, graph
         self._shape: tuple[int, ...] | None = None
+        self._graph: torch.cuda.CUDAGraph | None = None
+        self.captured = False  # True once a graph replays the forward (False: eager on the static buffer)
         self._lock = threading.Lock()
 
     def __call__(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
@@ -118,13 +133,18 @@ class _CudaGraph:
             if self._shape != tuple(x.shape):
                 self._capture(x)
             self._static_in.copy_(x.to(self._static_in.device, self.dtype))
-            if self._graph is not None:
-                self._graph.replay()
-                out = self._static_out
-            else:
-                out = self.module(self._static_in)
+            self.replay()
             torch.cuda.synchronize()
-            return tuple(o.float() for o in out)
+            return tuple(o.float() for o in self._static_out)
+
+    def replay(self) -> None:
+        """The forward on the input already on the device (no copies, no synchronisation): a graph
+        replay, or the eager module. Call once through ``__call__`` first (that captures)."""
+        if self._graph is not None:
+            self._graph.replay()
+        else:
+            with torch.inference_mode():
+                self._static_out = self.module(self._static_in)
 
     def _capture(self, x: torch.Tensor) -> None:
         dev = torch.device("cuda")
@@ -136,13 +156,36 @@ class _CudaGraph:
             for _ in range(3):
                 self._static_out = self.module(self._static_in)
         torch.cuda.current_stream().wait_stream(s)
+        self.captured = False
+        if not self.use_graph:
+            return
         try:
             g = torch.cuda.CUDAGraph()
             with torch.cuda.graph(g):
                 self._static_out = self.module(self._static_in)
-            self._graph = g
+            self._graph, self.captured = g, True
         except Exception:  # capture not possible on this setup: eager on the static buffer
             self._graph = None
+
+
+def cuda_session(model: NVRadarNet, precision: str = "fp16", *, graph: bool = True, probs: bool = False,
+                 tf32: bool = False) -> TorchSession:
+    """``model``'s inference form on the current CUDA device at ``precision`` ("fp32", "fp16", "bf16"),
+    channels-last, its forward a CUDA graph when ``graph`` and capture works (the session's
+    ``graphed`` says which), else eager. fp32 runs true fp32 convolutions unless ``tf32`` (TensorFloat-32,
+    10-bit mantissa inputs): cuDNN's TF32 switch is process-wide, so it is set here for the process.
+    Inputs and outputs are host float32 arrays, as on every backend. DataError without a CUDA device."""
+    if not torch.cuda.is_available():
+        raise DataError("no CUDA device: torch.cuda.is_available() is False")
+    if precision not in CUDA_DTYPES:
+        raise DataError(f"CUDA precision {precision!r} is not one of {list(CUDA_DTYPES)}")
+    dtype = CUDA_DTYPES[precision]
+    if precision == "fp32":
+        torch.backends.cudnn.allow_tf32 = tf32
+        torch.backends.cuda.matmul.allow_tf32 = tf32
+    gpu_net = to_channels_last(copy.deepcopy(deploy_net(model)).to("cuda", dtype=dtype)).eval()
+    runner = CudaForward(_Cast(gpu_net, None, False, probs), dtype, graph=graph)
+    return TorchSession(runner, precision, device="cuda", probs=probs)
 
 
 class TorchBackend:
@@ -158,12 +201,9 @@ class TorchBackend:
              probs: bool = False) -> TorchSession:
         if threads:
             torch.set_num_threads(threads)
-        dep = deploy_net(model)
         if precision == "fp16" or (precision == "bf16" and torch.cuda.is_available()):
-            dtype = torch.float16 if precision == "fp16" else torch.bfloat16
-            gpu_net = to_channels_last(copy.deepcopy(dep).to("cuda", dtype=dtype)).eval()
-            return TorchSession(_CudaGraph(_Cast(gpu_net, None, False, probs), dtype), precision, device="cuda",
-                                threads=threads, probs=probs)
+            return cuda_session(model, precision, probs=probs)
+        dep = deploy_net(model)
         c = getattr(getattr(model, "cfg", None), "in_channels", 5)
         size = getattr(getattr(model, "cfg", None), "input_size", 800)
         if calib:

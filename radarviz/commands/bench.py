@@ -12,6 +12,7 @@ TARGETS: dict[str, str] = {
     "sim": "core.bench.sim",
     "preprocess": "core.bench.preprocess",
     "model": "core.bench.model",
+    "gpu": "core.bench.gpu",  # the network on a CUDA device against its own GEMM floor (exits 0 without one)
     "ingest": "core.bench.ingest",
     "review": "core.bench.review",  # planted label errors: share found by the review queue, build time
     "app": "radarviz.bench.app",
