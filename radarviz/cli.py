@@ -32,6 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "inspect-bag": ("radarviz.commands.inspect_bag", "list a bag's topics and propose a mapping"),
     "export-labels": ("radarviz.commands.export_labels", "write a session's corrected labels"),
     "export-demo": ("radarviz.commands.export_demo", "record a session's frames as a demo for a static web server"),
+    "export-foxglove": ("radarviz.commands.export_foxglove", "write a session's frames as an MCAP file for Foxglove"),
     "session": ("radarviz.commands.session", "create or copy a session folder"),
     "world-stats": ("radarviz.commands.world_stats", "radar statistics of synthetic drives (RCS, clutter, ghosts, cutoffs)"),
     "ablate": ("radarviz.commands.ablate", "train and evaluate variants of the paper's design choices over seeds"),

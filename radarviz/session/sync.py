@@ -26,7 +26,7 @@ from core.errors import DataError
 from core.fsio import clean_stale_temps
 from radarviz.session import state as state_file
 
-__all__ = ["StateSync", "snapshot_of"]
+__all__ = ["StateSync", "snapshot_of", "saved_checkpoint"]
 
 log = logging.getLogger(__name__)
 
@@ -70,11 +70,7 @@ class StateSync:
     @property
     def checkpoint(self) -> str | None:
         """The saved checkpoint as an absolute path (None: none saved, ``bundled``, or the file is gone)."""
-        ck = self.saved.get("checkpoint")
-        if not ck or ck == "bundled":
-            return None
-        path = Path(ck) if os.path.isabs(ck) else (self.folder / ck).resolve()
-        return str(path) if path.is_file() else None
+        return saved_checkpoint(self.saved, self.folder)
 
     def layer(self, name: str) -> dict[str, Any]:
         """The saved settings of layer ``name`` (``visible``, ``opacity``, ``color_by``; {} when none)."""
@@ -138,6 +134,16 @@ class StateSync:
             self._cv.notify()
         if self._thread is not None:
             self._thread.join(timeout=3.0)
+
+
+def saved_checkpoint(saved: dict[str, Any], folder: str | Path) -> str | None:
+    """The checkpoint a loaded state.toml names, as an absolute path (relative ones are relative to the
+    session ``folder``); None when none is saved, it is ``bundled``, or the file is gone."""
+    ck = saved.get("checkpoint")
+    if not ck or ck == "bundled":
+        return None
+    path = Path(ck) if os.path.isabs(ck) else (Path(folder) / ck).resolve()
+    return str(path) if path.is_file() else None
 
 
 def snapshot_of(frame: int, config: Config, checkpoint: str | None, layers: Iterable[Any],

@@ -35,7 +35,7 @@ if TYPE_CHECKING:
     from rosbags.rosbag1 import Writer as Bag1Writer
     from rosbags.rosbag2 import Writer as Bag2Writer
 
-__all__ = ["write", "topic_of"]
+__all__ = ["write", "topic_of", "ros_time_offset_s"]
 
 
 def _frame_name(name: str) -> str:
@@ -85,6 +85,15 @@ class _Bag:
         return v
 
 
+def ros_time_offset_s(seq: Sequence) -> float:
+    """Seconds added to every time of ``seq`` when it is written with ROS-style (non-negative, ns) times:
+    0 when its first pose and frame are at t >= 0, else the whole number of seconds that brings the
+    earlier of them to t >= 0 (the synthetic world starts its pose history before 0). The bag writer
+    and the Foxglove export use this one rule, so the same session lines up in both files."""
+    t_min = min(float(np.min(seq.pose_times)), float(seq.times[0]) if len(seq) else np.inf)
+    return 0.0 if t_min >= 0 else float(np.ceil(-t_min))
+
+
 def write(seq: Sequence, path: str | Path, storage: str = "mcap", *, radar_format: str = "pointcloud2",
           labels: bool = True, overwrite: bool = False, world_frame: str = "odom",
           base_frame: str = "base_link", time_offset_s: float | None = None) -> Path:
@@ -104,9 +113,8 @@ def write(seq: Sequence, path: str | Path, storage: str = "mcap", *, radar_forma
             raise DataError("bag already exists (pass overwrite=True to replace it)", path=path)
         _remove_old_bag(path)
     ros1 = storage == "ros1"
-    t_min = min(float(np.min(seq.pose_times)), float(seq.times[0]) if len(seq) else np.inf)
     if time_offset_s is None:
-        time_offset_s = 0.0 if t_min >= 0 else float(np.ceil(-t_min))
+        time_offset_s = ros_time_offset_s(seq)
     writer: Bag1Writer | Bag2Writer
     if ros1:
         from rosbags.rosbag1 import Writer as W1
