@@ -14,7 +14,7 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 $(VENV)/.installed-test: $(VENV)/.installed
-	$(PIP) install -q -e '.[test,openvino]'
+	$(PIP) install -q -e '.[test,openvino,foxglove]'
 	touch $@
 
 run: $(VENV)/.installed
