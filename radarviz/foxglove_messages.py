@@ -19,7 +19,8 @@ topic                       schema                       content (frame ``rig`` 
 ``/predictions``            ``foxglove.SceneUpdate``     one cube entity per predicted box (``pred/...`` ids)
 ``/rdm``                    ``foxglove.SceneUpdate``     the radial distance maps as closed lines: ``rdm/pred``
                                                          (p_occ at the threshold), ``rdm/target``
-``/occupancy``              ``foxglove.Grid``            p_occ (float32, the free-space head, 1/2 resolution)
+``/occupancy``              ``foxglove.Grid``            p_occ (float32 rounded to 1/256, the free-space head,
+                                                         1/2 resolution; only frames the network ran on)
 ``/freespace_target``       ``foxglove.Grid``            the free-space target states (uint8: 0 free,
                                                          1 occupied, 2 unobserved, 3 partially observed)
 ==========================  ===========================  ===================================================
@@ -71,6 +72,10 @@ TOPICS = ("/tf", "/tf_sensors", "/radar/points", "/lidar/points", "/labels", "/p
 WORLD, RIG = "world", "rig"
 LABEL_ALPHA, PRED_ALPHA = 0.35, 0.7  # labels fainter: a prediction on top of its label stays readable
 RDM_Z_M = 0.05  # the RDM lines float just above the ground grid
+# p_occ is written rounded to 1/256 (still a float32 probability, off by at most 0.002, finer than the app's
+# 256-step colour map): the network's full mantissas do not compress, the rounded values do, 4x (the demo's
+# file shrinks by a quarter; docs/foxglove.md)
+P_OCC_STEP = 1.0 / 256.0
 
 _REASON_NAMES = colors.REASON_NAMES  # by core.labels.Reason code
 
@@ -261,6 +266,7 @@ def frame_messages(r: Any, ns: int, sensors: list[Any], topics: tuple[str, ...] 
     if "/rdm" in topics:
         yield "/rdm", rdm_update(ns, r.rdm_angles, r.rdm_pred, r.rdm_target, r.params.config.model.p_occ)
     if "/occupancy" in topics and r.net is not None:
-        yield "/occupancy", bev_grid(ns, np.asarray(r.net.p_occ, np.float32), grid.extent_m, "p_occ")
+        p_occ = np.round(np.asarray(r.net.p_occ, np.float32) / P_OCC_STEP) * P_OCC_STEP  # see P_OCC_STEP
+        yield "/occupancy", bev_grid(ns, p_occ.astype(np.float32), grid.extent_m, "p_occ")
     if "/freespace_target" in topics:
         yield "/freespace_target", bev_grid(ns, np.asarray(r.target, np.uint8), grid.extent_m, "state")

@@ -143,7 +143,8 @@ def export_foxglove(session_dir: str | Path, output: str | Path, frames: str | N
                     setting: str | None = None, topics: str | None = None, overwrite: bool = False,
                     progress: Any = None) -> dict[str, Any]:
     """Write the MCAP file (see the module docstring); returns what was written: ``frames`` (indices),
-    ``messages`` (topic -> count), ``bytes``, ``seconds`` / ``cpu_seconds``, ``setting``, ``offset_s``,
+    ``messages`` (topic -> count), ``bytes``, ``seconds`` / ``cpu_seconds`` (the whole export),
+    ``write_seconds`` (of the wall time: building and writing the messages), ``setting``, ``offset_s``,
     ``notices`` (what a user must be told: state.toml not used, journal lines skipped, inference errors)."""
     _require_extra()
     from mcap_protobuf.writer import Writer
@@ -163,6 +164,7 @@ def export_foxglove(session_dir: str | Path, output: str | Path, frames: str | N
     session = Session.load(session_dir)
     counts: dict[str, int] = {}
     net_errors: set[str] = set()
+    write_s = 0.0  # of the wall time: building the messages and writing them (the rest is the pipeline)
     with atomic_path(out) as tmp:
         try:
             fh = open(tmp, "wb")
@@ -184,9 +186,11 @@ def export_foxglove(session_dir: str | Path, output: str | Path, frames: str | N
                     if r.net_error is not None:
                         net_errors.add(r.net_error)
                     ns = int(round((float(r.t) + offset_s) * 1e9))
+                    tw = time.perf_counter()
                     for topic, msg in frame_messages(r, ns, list(seq.sensors), want):
                         writer.write_message(topic, msg, log_time=ns, publish_time=ns, sequence=k)
                         counts[topic] = counts.get(topic, 0) + 1
+                    write_s += time.perf_counter() - tw
                     if progress is not None:
                         progress(k + 1, len(idx))
                 used = params.precision if params.inference else "none"
@@ -199,7 +203,7 @@ def export_foxglove(session_dir: str | Path, output: str | Path, frames: str | N
                 pipeline.close()
     notices += [f"inference: {e} (those frames have no predictions)" for e in sorted(net_errors)]
     return {"frames": idx, "messages": counts, "bytes": out.stat().st_size, "seconds": time.perf_counter() - t0,
-            "cpu_seconds": time.process_time() - c0, "setting": used, "offset_s": offset_s, "notices": notices}
+            "cpu_seconds": time.process_time() - c0, "write_seconds": write_s, "setting": used, "offset_s": offset_s, "notices": notices}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -214,7 +218,8 @@ def run(args: argparse.Namespace) -> int:
     n_msgs = sum(r["messages"].values())
     print(f"wrote {len(r['frames'])} frames ({len(r['messages'])} topics, {n_msgs} messages, inference "
           f"{r['setting']}, times + {r['offset_s']:g} s) to {args.output}: {r['bytes'] / 1e6:.1f} MB in "
-          f"{r['seconds']:.1f} s wall / {r['cpu_seconds']:.1f} s CPU", flush=True)
+          f"{r['seconds']:.1f} s wall / {r['cpu_seconds']:.1f} s CPU ({r['write_seconds']:.1f} s of the wall "
+          f"building and writing messages)", flush=True)
     if args.timing:
         from core.timing import matmul_gflops
 

@@ -155,7 +155,8 @@ def test_clouds_cubes_transforms_and_grids_match_the_pipeline(exported, session)
         h, w = res.net.p_occ.shape
         assert g.column_count == w and len(g.data) == h * w * 4 and g.fields[0].name == "p_occ"
         vals = np.frombuffer(g.data, "<f4").reshape(h, w)
-        np.testing.assert_array_equal(vals[::-1], res.net.p_occ)
+        np.testing.assert_allclose(vals[::-1], res.net.p_occ, rtol=0, atol=0.5 / 256 + 1e-7)  # P_OCC_STEP
+        assert len(np.unique(vals)) > 20  # a map, not a constant
         ext = res.params.config.grid.extent_m
         assert (g.pose.position.x, g.pose.position.y) == (-ext, -ext) and g.cell_size.x == pytest.approx(2 * ext / w)
         tgt = msgs["/freespace_target"][k][3]
