@@ -62,7 +62,7 @@ from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf.timestamp_pb2 import Timestamp
 
 from core import geometry
-from core.types import CLASS_NAMES, Boxes, RadarPoints
+from core.types import CLASS_NAMES, Boxes, LidarSweep, RadarPoints
 from radarviz import colors
 
 __all__ = ["TOPICS", "frame_messages", "packed_cloud", "timestamp"]
@@ -253,12 +253,12 @@ def frame_messages(r: Any, ns: int, sensors: list[Any], topics: tuple[str, ...] 
     if "/radar/points" in topics:
         yield "/radar/points", packed_cloud(ns, RIG, radar_columns(r.radar))
     if "/lidar/points" in topics:
-        lid = r.frame.lidar
+        lid = r.frame.lidar if r.frame.lidar is not None else LidarSweep.empty()  # a radar-only recording: empty
         xyz = np.asarray(lid.xyz, np.float32).reshape(-1, 3)
         yield "/lidar/points", packed_cloud(ns, RIG, [("x", xyz[:, 0]), ("y", xyz[:, 1]), ("z", xyz[:, 2]),
                                                       ("intensity", np.asarray(lid.intensity, np.float32)),
                                                       ("ring", np.asarray(lid.ring, np.int16)),
-                                                      ("ground", np.asarray(r.ground, np.uint8))])
+                                                      ("ground", np.asarray(r.ground, np.uint8).reshape(-1))])
     if "/labels" in topics:
         yield "/labels", label_update(ns, r.labels, r.prop)
     if "/predictions" in topics:

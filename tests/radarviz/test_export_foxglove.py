@@ -258,3 +258,32 @@ def test_missing_extra_names_the_pip_command(session, tmp_path, capsys, monkeypa
     monkeypatch.setitem(sys.modules, "mcap_protobuf.writer", None)  # as if the extra were not installed
     _one_line_exit_2(capsys, ["export-foxglove", str(session), "--output", str(tmp_path / "o.mcap")],
                      "pip install 'radarviz[foxglove]'")
+
+
+def test_every_per_detection_column_travels_and_empty_clouds_decode():
+    """Columns a reader adds to RadarPoints (a vendor's SNR, a mapping of extras) reach the cloud by name;
+    a frame without detections is an empty cloud with the same fields."""
+    import dataclasses
+
+    from core.types import RadarPoints
+    from radarviz.foxglove_messages import packed_cloud, radar_columns
+
+    @dataclasses.dataclass
+    class WithExtras(RadarPoints):
+        snr: np.ndarray | None = None
+        extra: dict | None = None
+
+    n = 3
+    z = np.arange(n, dtype=np.float32)
+    pts = WithExtras(xyz=np.stack([z, z + 1, z + 2], 1), doppler=z - 1, doppler_comp=z, rcs=z * 10, azimuth=z,
+                     elevation=z, t=np.zeros(n), sensor=np.array([0, 1, 2], np.uint8), age=z / 10,
+                     snr=np.array([7.0, 8.0, 9.0]), extra={"range_var": np.array([0.1, 0.2, 0.3], np.float32)})
+    names = [c[0] for c in radar_columns(pts)]
+    assert names[:6] == ["x", "y", "z", "rcs", "doppler", "age"] and "t" not in names
+    assert {"snr", "range_var", "sensor", "doppler_comp"} <= set(names)
+    cols = cloud_columns(packed_cloud(5, "rig", radar_columns(pts)))
+    np.testing.assert_array_equal(cols["snr"], [7.0, 8.0, 9.0])
+    np.testing.assert_array_equal(cols["range_var"], np.array([0.1, 0.2, 0.3], np.float32))
+    np.testing.assert_array_equal(cols["sensor"], [0, 1, 2])
+    empty = packed_cloud(5, "rig", radar_columns(RadarPoints.empty()))
+    assert empty.data == b"" and [f.name for f in empty.fields][:5] == ["x", "y", "z", "rcs", "doppler"]
