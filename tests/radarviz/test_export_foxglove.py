@@ -287,3 +287,37 @@ def test_every_per_detection_column_travels_and_empty_clouds_decode():
     np.testing.assert_array_equal(cols["sensor"], [0, 1, 2])
     empty = packed_cloud(5, "rig", radar_columns(RadarPoints.empty()))
     assert empty.data == b"" and [f.name for f in empty.fields][:5] == ["x", "y", "z", "rcs", "doppler"]
+
+
+def _count_entities(path: Path, topic: str) -> list[int]:
+    return [len(m[3].entities) for m in read_back(path)[0][topic]]
+
+
+def test_what_the_app_opens_with_state_thresholds_and_corrected_labels(session, exported, tmp_path, capsys):
+    """The export sees what the app shows: state.toml's saved thresholds and labels.journal's edits; a bad
+    state.toml is reported and left where it is (the app would move it aside; an export touches nothing)."""
+    import shutil
+
+    from radarviz.commands.export_labels import frame_source
+    from radarviz.journal import LabelStore
+    from radarviz.session import Session
+
+    d = tmp_path / "s"
+    shutil.copytree(session, d)
+    base = read_back(exported[0])[0]  # frames 2..5 at the session's defaults
+    n_labels, n_preds = len(base["/labels"][0][3].entities), len(base["/predictions"][0][3].entities)
+    (d / "state.toml").write_text('[thresholds]\n"model.score_thresholds" = [0.9, 0.9, 0.9]\n')
+    store = LabelStore(d, frame_source(Session.load(d).open_sequence()))
+    store.flag("delete", 2, "f2:b0")
+    store.close()
+    out = tmp_path / "e.mcap"
+    argv = ["export-foxglove", str(d), "--output", str(out), "--frames", "2:3", "--topics", "/labels,/predictions",
+            "--setting", "torch fp32", "--quiet"]
+    assert cli(argv) == 0
+    assert _count_entities(out, "/labels") == [n_labels - 1]
+    assert _count_entities(out, "/predictions")[0] < n_preds
+    (d / "state.toml").write_text("frame = 'x'\n")
+    assert cli(argv + ["--overwrite"]) == 0
+    err = capsys.readouterr().err
+    assert "state.toml not used" in err and (d / "state.toml").read_text() == "frame = 'x'\n"
+    assert _count_entities(out, "/predictions") == [n_preds]  # the session's own thresholds
