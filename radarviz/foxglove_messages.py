@@ -65,7 +65,8 @@ from core import geometry
 from core.types import CLASS_NAMES, Boxes, LidarSweep, RadarPoints
 from radarviz import colors
 
-__all__ = ["TOPICS", "frame_messages", "packed_cloud", "timestamp"]
+__all__ = ["TOPICS", "P_OCC_STEP", "frame_messages", "packed_cloud", "radar_columns", "label_update",
+           "prediction_update", "rdm_update", "bev_grid", "timestamp"]
 
 TOPICS = ("/tf", "/tf_sensors", "/radar/points", "/lidar/points", "/labels", "/predictions", "/rdm", "/occupancy",
           "/freespace_target")
@@ -78,8 +79,6 @@ RDM_Z_M = 0.05  # the RDM lines float just above the ground grid
 P_OCC_STEP = 1.0 / 256.0
 
 _REASON_NAMES = colors.REASON_NAMES  # by core.labels.Reason code
-
-
 
 # numpy dtype -> PackedElementField.NumericType value (UINT8 1 ... FLOAT64 8)
 _NUMERIC = {np.dtype(np.uint8): 1, np.dtype(np.int8): 2, np.dtype(np.uint16): 3, np.dtype(np.int16): 4,
@@ -94,7 +93,7 @@ def timestamp(ns: int) -> Any:
 def _pose(xyz: Any = (0.0, 0.0, 0.0), wxyz: Any = (1.0, 0.0, 0.0, 0.0)) -> Any:
     w, x, y, z = (float(v) for v in wxyz)
     return Pose(position=Vector3(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2])),
-                  orientation=Quaternion(x=x, y=y, z=z, w=w))
+                orientation=Quaternion(x=x, y=y, z=z, w=w))
 
 
 def _transform(ns: int, parent: str, child: str, T: np.ndarray) -> Any:
@@ -103,8 +102,8 @@ def _transform(ns: int, parent: str, child: str, T: np.ndarray) -> Any:
     w, x, y, z = geometry.rot_to_quat(T[:3, :3])
     tr = T[:3, 3]
     return FrameTransform(timestamp=timestamp(ns), parent_frame_id=parent, child_frame_id=child,
-                            translation=Vector3(x=float(tr[0]), y=float(tr[1]), z=float(tr[2])),
-                            rotation=Quaternion(x=float(x), y=float(y), z=float(z), w=float(w)))
+                          translation=Vector3(x=float(tr[0]), y=float(tr[1]), z=float(tr[2])),
+                          rotation=Quaternion(x=float(x), y=float(y), z=float(z), w=float(w)))
 
 
 def _cast(a: np.ndarray) -> np.ndarray:
@@ -131,7 +130,7 @@ def packed_cloud(ns: int, frame_id: str, columns: list[tuple[str, np.ndarray]]) 
     fields = [PackedElementField(name=name, offset=int(dtype.fields[name][1]), type=_NUMERIC[a.dtype])
               for name, a in cols]
     return PointCloud(timestamp=timestamp(ns), frame_id=frame_id, pose=_pose(), point_stride=dtype.itemsize,
-                        fields=fields, data=rec.tobytes())
+                      fields=fields, data=rec.tobytes())
 
 
 def radar_columns(points: RadarPoints) -> list[tuple[str, np.ndarray]]:
@@ -161,10 +160,10 @@ def _cube_entity(ns: int, eid: str, boxes: Boxes, k: int, alpha: float, meta: li
     half = 0.5 * float(boxes.yaw[k])
     rgb = colors.CLASS_COLORS[int(np.clip(boxes.label[k], 0, len(colors.CLASS_COLORS) - 1))] / 255.0
     cube = CubePrimitive(pose=_pose(c, (np.cos(half), 0.0, 0.0, np.sin(half))),
-                           size=Vector3(x=float(s[0]), y=float(s[1]), z=float(s[2])),
-                           color=Color(r=float(rgb[0]), g=float(rgb[1]), b=float(rgb[2]), a=alpha))
+                         size=Vector3(x=float(s[0]), y=float(s[1]), z=float(s[2])),
+                         color=Color(r=float(rgb[0]), g=float(rgb[1]), b=float(rgb[2]), a=alpha))
     return SceneEntity(timestamp=timestamp(ns), frame_id=RIG, id=eid, cubes=[cube],
-                         metadata=[KeyValuePair(key=a, value=b) for a, b in meta])
+                       metadata=[KeyValuePair(key=a, value=b) for a, b in meta])
 
 
 def _class_name(label: int) -> str:
@@ -212,20 +211,20 @@ def _rdm_line(angles: np.ndarray, dist: np.ndarray, rgb: tuple[int, int, int]) -
     d = np.where(np.isfinite(dist), dist, 0.0).astype(np.float64)
     pts = [Point3(x=float(r * np.cos(a)), y=float(r * np.sin(a)), z=RDM_Z_M) for a, r in zip(angles, d)]
     return LinePrimitive(type=1, pose=_pose(), thickness=0.15, scale_invariant=False, points=pts,
-                           color=Color(r=rgb[0] / 255.0, g=rgb[1] / 255.0, b=rgb[2] / 255.0, a=1.0))
+                         color=Color(r=rgb[0] / 255.0, g=rgb[1] / 255.0, b=rgb[2] / 255.0, a=1.0))
 
 
 def rdm_update(ns: int, angles: np.ndarray, rdm_pred: np.ndarray | None, rdm_target: np.ndarray,
                p_occ_threshold: float) -> Any:
     """The radial distance maps (metres along ``angles``, rad CCW from +x, rays from the rig origin)."""
     ents = [SceneEntity(timestamp=timestamp(ns), frame_id=RIG, id="rdm/target",
-                          lines=[_rdm_line(angles, rdm_target, colors.RDM_TARGET)],
-                          metadata=[KeyValuePair(key="kind", value="rdm target")])]
+                        lines=[_rdm_line(angles, rdm_target, colors.RDM_TARGET)],
+                        metadata=[KeyValuePair(key="kind", value="rdm target")])]
     if rdm_pred is not None:
         ents.append(SceneEntity(timestamp=timestamp(ns), frame_id=RIG, id="rdm/pred",
-                                  lines=[_rdm_line(angles, rdm_pred, colors.RDM_PRED)],
-                                  metadata=[KeyValuePair(key="kind", value="rdm predicted"),
-                                            KeyValuePair(key="p_occ", value=f"{p_occ_threshold:g}")]))
+                                lines=[_rdm_line(angles, rdm_pred, colors.RDM_PRED)],
+                                metadata=[KeyValuePair(key="kind", value="rdm predicted"),
+                                          KeyValuePair(key="p_occ", value=f"{p_occ_threshold:g}")]))
     return _replace_all(ns, ents)
 
 
@@ -235,10 +234,10 @@ def bev_grid(ns: int, values: np.ndarray, extent_m: float, name: str) -> Any:
     h, w = v.shape
     res = 2.0 * float(extent_m) / w
     return Grid(timestamp=timestamp(ns), frame_id=RIG, pose=_pose((-extent_m, -extent_m, 0.0)),
-                  column_count=w, cell_size=Vector2(x=res, y=2.0 * float(extent_m) / h),
-                  row_stride=w * v.itemsize, cell_stride=v.itemsize,
-                  fields=[PackedElementField(name=name, offset=0, type=_NUMERIC[v.dtype])],
-                  data=v.astype(v.dtype.newbyteorder("<")).tobytes())
+                column_count=w, cell_size=Vector2(x=res, y=2.0 * float(extent_m) / h),
+                row_stride=w * v.itemsize, cell_stride=v.itemsize,
+                fields=[PackedElementField(name=name, offset=0, type=_NUMERIC[v.dtype])],
+                data=v.astype(v.dtype.newbyteorder("<")).tobytes())
 
 
 def frame_messages(r: Any, ns: int, sensors: list[Any], topics: tuple[str, ...] = TOPICS) -> Iterator[tuple[str, Any]]:
@@ -249,7 +248,7 @@ def frame_messages(r: Any, ns: int, sensors: list[Any], topics: tuple[str, ...] 
         yield "/tf", _transform(ns, WORLD, RIG, r.frame.world_from_rig)
     if "/tf_sensors" in topics:
         yield "/tf_sensors", FrameTransforms(transforms=[_transform(ns, RIG, s.name, s.rig_from_sensor)
-                                                           for s in sensors])
+                                                         for s in sensors])
     if "/radar/points" in topics:
         yield "/radar/points", packed_cloud(ns, RIG, radar_columns(r.radar))
     if "/lidar/points" in topics:
