@@ -321,3 +321,26 @@ def test_what_the_app_opens_with_state_thresholds_and_corrected_labels(session, 
     err = capsys.readouterr().err
     assert "state.toml not used" in err and (d / "state.toml").read_text() == "frame = 'x'\n"
     assert _count_entities(out, "/predictions") == [n_preds]  # the session's own thresholds
+
+
+def test_a_bag_session_keeps_the_recording_clock(tmp_path):
+    """A session on a ROS bag: its times are already ROS times, so the offset is 0 and every message of a
+    frame is stamped with the bag's own LiDAR stamp for it; the synthetic drive written as that bag was
+    shifted by the same whole seconds the export adds to the synthetic session (one rule, two writers)."""
+    from core.sources import rosbag
+    from core.sources.ros.writer import ros_time_offset_s
+    from core.sources.synthetic import make_sequence
+
+    seq = make_sequence("urban", seed=3, duration_s=1.0, rig="nuscenes5")
+    bag = rosbag.write(seq, tmp_path / "drive", storage="mcap")
+    d = tmp_path / "bag_session"
+    d.mkdir()
+    (d / "session.toml").write_text(f'[session]\nname = "bag"\n[source]\nkind = "rosbag"\npath = "{bag}"\n')
+    out = tmp_path / "bag.mcap"
+    r = fx.export_foxglove(d, out, "0:2", setting="torch fp32", topics="/tf,/radar/points")
+    assert r["offset_s"] == 0.0 and r["messages"] == {"/tf": 2, "/radar/points": 2}
+    msgs, _ = read_back(out)
+    off = ros_time_offset_s(seq)
+    for k in range(2):
+        expected = int(round((seq.times[k] + off) * 1e9))  # the bag writer's stamp of LiDAR frame k
+        assert abs(msgs["/tf"][k][0] - expected) <= 1000 and msgs["/radar/points"][k][0] == msgs["/tf"][k][0]
