@@ -22,6 +22,7 @@ import numpy.typing as npt
 __all__ = [
     "se3", "se3_inv", "apply", "apply_rot", "rot_z", "yaw_of", "quat_to_rot", "rot_to_quat",
     "quat_slerp", "interpolate_poses", "points_in_boxes", "box_corners_bev", "wrap_angle",
+    "bev_iou",
 ]
 
 
@@ -233,3 +234,54 @@ def box_corners_bev(center: np.ndarray, size: np.ndarray, yaw: np.ndarray) -> np
     x = c * local[..., 0] - s * local[..., 1] + center[:, None, 0]
     y = s * local[..., 0] + c * local[..., 1] + center[:, None, 1]
     return np.stack([x, y], -1)
+
+
+def _clip_convex(poly: np.ndarray, clip: np.ndarray) -> np.ndarray:
+    """Sutherland-Hodgman: the part of convex polygon ``poly`` (P,2) inside convex ``clip`` (4,2), both
+    counter-clockwise -> (Q,2), possibly empty."""
+    out = poly
+    for a, b in zip(clip, np.roll(clip, -1, axis=0)):
+        if not len(out):
+            break
+        e = b - a
+        side = e[0] * (out[:, 1] - a[1]) - e[1] * (out[:, 0] - a[0])  # >= 0: left of a->b, inside
+        nxt: list[np.ndarray] = []
+        for q in range(len(out)):
+            p0, p1, s0, s1 = out[q], out[(q + 1) % len(out)], side[q], side[(q + 1) % len(out)]
+            if s0 >= 0:
+                nxt.append(p0)
+            if (s0 >= 0) != (s1 >= 0):
+                nxt.append(p0 + (p1 - p0) * (s0 / (s0 - s1)))
+        out = np.asarray(nxt, np.float64).reshape(-1, 2)
+    return out
+
+
+def _area(poly: np.ndarray) -> float:
+    if len(poly) < 3:
+        return 0.0
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+
+def bev_iou(center_a: np.ndarray, size_a: np.ndarray, yaw_a: np.ndarray,
+            center_b: np.ndarray, size_b: np.ndarray, yaw_b: np.ndarray) -> np.ndarray:
+    """Bird's-eye IoU of rotated footprints (M, K) in [0, 1]: boxes a (M) against boxes b (K), centres
+    (.,3) or (.,2) and sizes (.,3) l, w, h (m) in one frame, yaw (rad) about +z. Only pairs whose
+    circumscribed circles meet are clipped (exactly, as convex polygons); the others are 0."""
+    ca = np.asarray(center_a, np.float64).reshape(len(np.atleast_1d(yaw_a)), -1)
+    cb = np.asarray(center_b, np.float64).reshape(len(np.atleast_1d(yaw_b)), -1)
+    sa = np.asarray(size_a, np.float64).reshape(len(ca), -1)
+    sb = np.asarray(size_b, np.float64).reshape(len(cb), -1)
+    out = np.zeros((len(ca), len(cb)))
+    if not len(ca) or not len(cb):
+        return out
+    pa = box_corners_bev(np.c_[ca[:, :2], np.zeros(len(ca))], np.c_[sa[:, :2], np.ones(len(ca))], yaw_a)
+    pb = box_corners_bev(np.c_[cb[:, :2], np.zeros(len(cb))], np.c_[sb[:, :2], np.ones(len(cb))], yaw_b)
+    ra, rb = np.hypot(sa[:, 0], sa[:, 1]) / 2, np.hypot(sb[:, 0], sb[:, 1]) / 2
+    d = np.hypot(ca[:, None, 0] - cb[None, :, 0], ca[:, None, 1] - cb[None, :, 1])
+    area_a, area_b = sa[:, 0] * sa[:, 1], sb[:, 0] * sb[:, 1]
+    for i, k in zip(*np.nonzero(d < ra[:, None] + rb[None, :])):
+        inter = _area(_clip_convex(pa[i], pb[k]))
+        union = area_a[i] + area_b[k] - inter
+        out[i, k] = inter / union if union > 0 else 0.0
+    return out

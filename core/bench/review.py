@@ -43,6 +43,7 @@ if TYPE_CHECKING:
 
 SEED = 301
 FOUND_M = 2.0
+KINDS = ("deleted", "shifted", "wrong_class", "split")
 
 
 def plant(seq: Sequence, cfg: Config, n_per_kind: int, rng: np.random.Generator) -> tuple[dict, list[dict]]:
@@ -65,18 +66,23 @@ def plant(seq: Sequence, cfg: Config, n_per_kind: int, rng: np.random.Generator)
     order = rng.permutation(len(cands))
     used_frames: set[int] = set()
     used_tracks: list[tuple[int, int]] = []
-    kinds = ["deleted", "shifted", "wrong_class"] * n_per_kind
+    kinds = list(KINDS) * n_per_kind
     planted: list[dict] = []
+    new_track = 1 + max((int(b.track_id.max()) for b in boxes_of.values() if len(b)), default=0)
+    split_tracks: set[int] = set()
     for k in order:
         if len(planted) == len(kinds):
             break
         i, j, tid = cands[k]
+        kind = kinds[len(planted)]
         if i in used_frames or any(t == tid and abs(i - fi) < 4 for t, fi in used_tracks if tid >= 0):
             continue
+        b = boxes_of[i]
+        if kind == "split" and (tid < 0 or tid in split_tracks or i - 1 not in boxes_of
+                                or not np.any(boxes_of[i - 1].track_id == tid)):
+            continue  # a split needs the track in the frame before
         used_frames.add(i)
         used_tracks.append((tid, i))
-        b = boxes_of[i]
-        kind = kinds[len(planted)]
         true_c = b.center[j, :2].astype(float).tolist()
         e = {"kind": kind, "frame": i, "row": j, "track": tid, "true_center": true_c, "class": CLASS_NAMES[int(b.label[j])]}
         if kind == "shifted":
@@ -85,41 +91,58 @@ def plant(seq: Sequence, cfg: Config, n_per_kind: int, rng: np.random.Generator)
             e["shift_m"] = float(r)
         elif kind == "wrong_class":
             e["new_class"] = CLASS_NAMES[int(rng.choice([c for c in range(len(CLASS_NAMES)) if c != int(b.label[j])]))]
+        elif kind == "split":
+            e["new_track"] = new_track
+            new_track += 1
+            split_tracks.add(tid)
         e["key"] = None if kind == "deleted" else f"f{i}:b{j}"
         planted.append(e)
-    doc_frames = []
-    for e in sorted(planted, key=lambda e: e["frame"]):
-        f, b = frames[e["frame"]], boxes_of[e["frame"]]
-        rows = []
-        for j in range(len(b)):
-            if e["kind"] == "deleted" and j == e["row"]:
-                continue
-            c = b.center[j].astype(float).tolist()
-            lab = int(b.label[j])
-            if j == e["row"] and e["kind"] == "shifted":
-                c[:2] = e["planted_center"]
-            if j == e["row"] and e["kind"] == "wrong_class":
-                lab = CLASS_NAMES.index(e["new_class"])
-            rows.append({"center": c, "size": b.size[j].astype(float).tolist(), "yaw": float(b.yaw[j]), "label_id": lab,
-                         "track_id": int(b.track_id[j]), "velocity": b.velocity[j].astype(float).tolist(),
-                         "num_lidar_pts": int(b.num_lidar_pts[j]), "num_radar_pts": int(b.num_radar_pts[j])})
-        if e["kind"] == "deleted":  # later rows of the frame move up by one
-            e["key"] = None
-        doc_frames.append({"index": e["frame"], "t": float(f.t), "world_from_rig": np.asarray(f.world_from_rig).tolist(),
-                           "boxes": rows})
+    rows_of: dict[int, list[dict]] = {}  # frame -> its label rows as written, for every frame that changes
+
+    def rows(i: int) -> list[dict]:
+        if i not in rows_of:
+            b = boxes_of[i]
+            rows_of[i] = [{"center": b.center[j].astype(float).tolist(), "size": b.size[j].astype(float).tolist(),
+                           "yaw": float(b.yaw[j]), "label_id": int(b.label[j]), "track_id": int(b.track_id[j]),
+                           "velocity": b.velocity[j].astype(float).tolist(),
+                           "num_lidar_pts": int(b.num_lidar_pts[j]), "num_radar_pts": int(b.num_radar_pts[j])}
+                          for j in range(len(b))]
+        return rows_of[i]
+
+    for e in planted:
+        if e["kind"] == "split":  # from its frame on, the track carries a new id
+            for i in sorted(boxes_of):
+                if i >= e["frame"]:
+                    for j in np.flatnonzero(boxes_of[i].track_id == e["track"]):
+                        rows(i)[int(j)]["track_id"] = e["new_track"]
+    for e in planted:
+        r = rows(e["frame"])[e["row"]]
+        if e["kind"] == "shifted":
+            r["center"][:2] = e["planted_center"]
+        elif e["kind"] == "wrong_class":
+            r["label_id"] = CLASS_NAMES.index(e["new_class"])
+    for e in planted:
+        if e["kind"] == "deleted":  # later rows of the frame move up by one (one deletion per frame)
+            rows(e["frame"]).pop(e["row"])
+    doc_frames = [{"index": i, "t": float(frames[i].t), "world_from_rig": np.asarray(frames[i].world_from_rig).tolist(),
+                   "boxes": rows_of[i]} for i in sorted(rows_of)]
     doc = {"format": "radarviz-labels/1", "session": "bench-review", "sequence": seq.name,
            "classes": list(CLASS_NAMES), "frames": doc_frames, "deleted": []}
     return doc, planted
 
 
 def matches(row: ReviewItem, e: dict) -> bool:
-    """Whether a queue row points at planted error ``e``."""
-    if row.frame != e["frame"]:
-        return False
-    if e["key"] is not None and row.key == e["key"]:
-        return True
-    centers = [e["true_center"]] + ([e["planted_center"]] if "planted_center" in e else [])
-    return any(np.hypot(row.center[0] - c[0], row.center[1] - c[1]) <= FOUND_M for c in centers)
+    """Whether a queue row (a group: any of its findings) points at planted error ``e``: a finding on its
+    frame that names the label's key or lies within 2 m of the true or the planted centre."""
+    for m in row.members or [row]:
+        if m.frame != e["frame"]:
+            continue
+        if e["key"] is not None and m.key == e["key"]:
+            return True
+        centers = [e["true_center"]] + ([e["planted_center"]] if "planted_center" in e else [])
+        if any(np.hypot(m.center[0] - c[0], m.center[1] - c[1]) <= FOUND_M for c in centers):
+            return True
+    return False
 
 
 def score(items: list[ReviewItem], planted: list[dict], top: int) -> dict:
@@ -128,13 +151,44 @@ def score(items: list[ReviewItem], planted: list[dict], top: int) -> dict:
     stray_top = [not any(matches(r, e) for e in planted) for r in head]
     stray_all = [not any(matches(r, e) for e in planted) for r in items]
     by_kind = {}
-    for k in ("deleted", "shifted", "wrong_class"):
+    for k in KINDS:
         fk = [f for f, e in zip(found, planted) if e["kind"] == k]
         by_kind[k] = float(np.mean(fk)) if fk else float("nan")
     return {"found_share": float(np.mean(found)) if found else float("nan"), "found_by_kind": by_kind,
             "not_planted_share_top": float(np.mean(stray_top)) if stray_top else float("nan"),
             "not_planted_share_all": float(np.mean(stray_all)) if stray_all else float("nan"),
             "rows": len(items), "top": top}
+
+
+LONG_M = 8.0  # a vehicle label this long (m) is a long vehicle (bus, truck)
+
+
+def long_vehicle_pieces(items: list[ReviewItem], labels_of: dict[int, Boxes | None], top: int = 60,
+                        margin_m: float = 2.0) -> list[ReviewItem]:
+    """The rows among the top ``top`` that are model pieces of a labelled long vehicle: rows without a
+    label key whose every finding lies within ``margin_m`` of the footprint of a vehicle label at least
+    ``LONG_M`` long in its frame (``labels_of``: frame -> labels, rig frame)."""
+    from core.geometry import points_in_boxes
+
+    out = []
+    for row in items[:top]:
+        members = row.members or [row]
+        if any(m.key is not None for m in members):
+            continue
+
+        def on_long(m: ReviewItem) -> bool:
+            L = labels_of.get(m.frame)
+            if L is None or not len(L):
+                return False
+            long_ = np.flatnonzero((L.label == 0) & (L.size[:, 0] >= LONG_M))
+            if not len(long_):
+                return False
+            pt = np.array([[m.center[0], m.center[1], 0.0]])
+            return bool(points_in_boxes(pt, L.center[long_], L.size[long_], L.yaw[long_], use_z=False,
+                                        margin=margin_m).any())
+        if all(on_long(m) for m in members):
+            out.append(row)
+    return out
 
 
 def main(args: argparse.Namespace) -> int:
@@ -181,8 +235,8 @@ def main(args: argparse.Namespace) -> int:
     res = score(items, planted, 2 * m)
     same = [it.to_dict() for it in again] == [it.to_dict() for it in items]
     n = len(prep.seq)
-    rows: list[dict[str, Any]] = [{"figure": "planted errors (M = 3N)", "value": m},
-            {"figure": f"found in top {2 * m} rows", "value": f"{100 * res['found_share']:.0f} % (target >= 80 %)"}]
+    rows: list[dict[str, Any]] = [{"figure": f"planted errors (M = {len(KINDS)}N)", "value": m},
+            {"figure": f"found in top {2 * m} rows (groups)", "value": f"{100 * res['found_share']:.0f} % (target >= 90 %)"}]
     rows += [{"figure": f"  {k}", "value": f"{100 * v:.0f} %"} for k, v in res["found_by_kind"].items()]
     rows += [{"figure": f"rows not planted, top {2 * m}", "value": f"{100 * res['not_planted_share_top']:.0f} %"},
              {"figure": "rows not planted, all", "value": f"{100 * res['not_planted_share_all']:.0f} % of {res['rows']}"},

@@ -15,9 +15,9 @@ from core.review.compute import (
                                  source_keys,
                                  stage_key,
 )
-from core.review.items import FORMAT_ID, Kind, ReviewItem, to_document
+from core.review.items import FORMAT_ID, Kind, ReviewItem, read_document, to_document
 from core.review.queue import FrameEvidence, ReviewConfig, build_queue, frame_items, merge_items, track_items
 
-__all__ = ["FORMAT_ID", "Kind", "ReviewItem", "to_document", "FrameEvidence", "ReviewConfig", "build_queue",
+__all__ = ["FORMAT_ID", "Kind", "ReviewItem", "to_document", "read_document", "FrameEvidence", "ReviewConfig", "build_queue",
            "frame_items", "track_items", "merge_items", "NetStage", "StageCache", "stage_key", "compute_stage",
            "evidence", "review_sequence", "checkpoint_forward", "source_keys"]

@@ -4,21 +4,22 @@ centres in the rig frame at each row's frame time, m).
 Rows about the same label in a frame merge into one (its strongest kind; the others in ``also``), and
 a confident unmatched prediction of the same class within ``near_m`` of a label's row or a track gap
 joins it. A merged row scores the noisy-or of its parts, ``1 - prod(1 - s_k)`` (a prediction another
-part of the row already rests on is not counted twice). A finding of the network alone that repeats on
-one object over consecutive frames (same kind, same track, or for predictions without a label the same
-place in the world frame) is one row, the strongest frame, with ``frames`` its first and last frame.
+part of the row already rests on is not counted twice). Then the rows of one object over the frames
+become one group (:func:`group_objects`): by track, and for predictions without a label by overlap in
+the world frame; a group ranks by its worst finding.
 """
 
 from __future__ import annotations
 
 from collections import defaultdict
+from dataclasses import replace
 
 import numpy as np
 
 from core.review.config import ReviewConfig
-from core.review.items import MODEL_KINDS, Kind, ReviewItem
+from core.review.items import Kind, ReviewItem
 
-__all__ = ["merge_items", "group_repeats"]
+__all__ = ["merge_items", "group_objects", "frame_ranges"]
 _DEFAULT = ReviewConfig()  # a frozen dataclass: one shared default
 
 
@@ -67,49 +68,86 @@ def merge_items(items: list[ReviewItem], cfg: ReviewConfig = _DEFAULT) -> list[R
     return out
 
 
-def group_repeats(items: list[ReviewItem], world_from_rig: dict[int, np.ndarray],
-                  cfg: ReviewConfig = _DEFAULT) -> list[ReviewItem]:
-    """Rows that only the network's evidence supports and that repeat on one object over consecutive
-    frames (same kind and track; for unlabelled predictions within ``repeat_m`` in the world a frame or
-    two before) become one row: the strongest, ``frames`` = (first, last)."""
-    model_only = [it for it in items if it.kind in MODEL_KINDS and all(k in MODEL_KINDS for k in it.also)]
-    rest = [it for it in items if not (it.kind in MODEL_KINDS and all(k in MODEL_KINDS for k in it.also))]
-    chains: list[list[ReviewItem]] = []
-    open_by: dict[tuple, list[ReviewItem]] = {}
-    lone_open: list[tuple[np.ndarray, list[ReviewItem]]] = []
-    for it in sorted(model_only, key=lambda x: x.frame):
-        if it.track is not None:
-            k = (it.kind, it.track)
-            ch = open_by.get(k)
-            if ch is not None and it.frame - ch[-1].frame <= 2:
-                ch.append(it)
-            else:
-                ch = [it]
-                open_by[k] = ch
-                chains.append(ch)
+def _world(it: ReviewItem, T: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, float]:
+    """(centre (3,), size (3,), yaw) of a row's box in the world frame (no box: a 1 m square there)."""
+    c, size, yaw = (it.box if it.box is not None else ((it.center[0], it.center[1], 0.0), (1.0, 1.0, 1.0), 0.0))
+    c3 = np.asarray(c, np.float64)
+    if T is None:
+        return c3, np.asarray(size, np.float64), float(yaw)
+    T = np.asarray(T, np.float64)
+    return T[:3, :3] @ c3 + T[:3, 3], np.asarray(size, np.float64), float(yaw) + float(np.arctan2(T[1, 0], T[0, 0]))
+
+
+def frame_ranges(frames: list[int]) -> str:
+    """``[3, 4, 5, 9]`` -> ``"3-5, 9"``."""
+    fs = sorted(set(int(f) for f in frames))
+    parts: list[str] = []
+    a = b = fs[0] if fs else 0
+    for f in fs[1:] + [None]:  # type: ignore[list-item]
+        if f is not None and f == b + 1:
+            b = f
             continue
-        T = world_from_rig.get(it.frame)
-        w = np.asarray(it.center, np.float64) if T is None else np.asarray(T)[:2, :2] @ np.asarray(it.center) + np.asarray(T)[:2, 3]
-        hit = None
-        for q, (wq, ch) in enumerate(lone_open):
-            last = ch[-1]
-            if last.kind == it.kind and last.cls == it.cls and 0 < it.frame - last.frame <= 2 \
-                    and float(np.hypot(*(w - wq))) <= cfg.repeat_m:
-                hit = q
-                break
-        if hit is None:
-            ch = [it]
-            chains.append(ch)
-            lone_open.append((w, ch))
+        parts.append(f"{a}" if a == b else f"{a}-{b}")
+        if f is not None:
+            a = b = f
+    return ", ".join(parts) if fs else ""
+
+
+def _as_group(chain: list[ReviewItem]) -> ReviewItem:
+    """One row for a group of findings: a copy of its worst finding with every finding in ``members``
+    (the findings themselves unchanged), ``frames`` and ``also`` the group's."""
+    chain = sorted(chain, key=lambda x: (x.frame, -x.score))
+    worst = max(chain, key=lambda x: x.score)
+    kinds = [k for x in chain for k in (x.kind, *x.also)]
+    head = replace(worst, members=chain, frames=tuple(sorted({x.frame for x in chain})),
+                   also=list(dict.fromkeys(k for k in kinds if k != worst.kind)))
+    if len(chain) > 1:
+        counts: dict[str, int] = {}
+        for x in chain:
+            if x is not worst:
+                counts[x.kind.value] = counts.get(x.kind.value, 0) + 1
+        head.reason += (f" — and {len(chain) - 1} more finding{'s' if len(chain) > 2 else ''} in frames "
+                        f"{frame_ranges([x.frame for x in chain if x is not worst])} ("
+                        + ", ".join(f"{k.replace('_', ' ')} x{v}" for k, v in counts.items()) + ")")
+    return head
+
+
+def group_objects(items: list[ReviewItem], world_from_rig: dict[int, np.ndarray],
+                  cfg: ReviewConfig = _DEFAULT) -> list[ReviewItem]:
+    """One row per object: the findings of one track (any kind, any frame) are one group; a user's box
+    without a track is its own; findings without a label or track (unlabelled predictions) join the
+    group of the same class whose latest finding, at most ``repeat_frames`` frames before (or in the
+    same frame), overlaps it in the world frame (BEV IoU > 0, the ego's motion removed through each
+    frame's world_from_rig) or lies within ``repeat_m``. Each group is its worst finding with
+    ``members`` and ``frames`` set (:func:`_as_group`)."""
+    from core.geometry import bev_iou
+
+    groups: dict[tuple, list[ReviewItem]] = defaultdict(list)
+    loose: list[ReviewItem] = []
+    for it in items:
+        if it.track is not None:
+            groups[("track", it.track)].append(it)
+        elif it.key is not None:
+            groups[("key", it.key, it.frame if not it.key.startswith("n:") else -1)].append(it)
         else:
-            lone_open[hit][1].append(it)
-            lone_open[hit] = (w, lone_open[hit][1])
-        lone_open = [(wq, ch) for wq, ch in lone_open if it.frame - ch[-1].frame <= 2]
-    out = list(rest)
-    for ch in chains:
-        best = max(ch, key=lambda x: x.score)
-        if len(ch) > 1:
-            best.frames = (ch[0].frame, ch[-1].frame)
-            best.reason += f" (the same in {len(ch)} frames, {ch[0].frame}-{ch[-1].frame})"
-        out.append(best)
-    return out
+            loose.append(it)
+    chains: list[list[ReviewItem]] = []
+    last: list[tuple[int, str, np.ndarray, np.ndarray, float]] = []  # per chain: frame, class, world box
+    for it in sorted(loose, key=lambda x: (x.frame, -x.score)):
+        c, size, yaw = _world(it, world_from_rig.get(it.frame))
+        best, best_v = None, -1.0
+        for q, (f, cls, cq, sq, yq) in enumerate(last):
+            if cls != it.cls or not 0 <= it.frame - f <= cfg.repeat_frames:
+                continue
+            d = float(np.hypot(*(c[:2] - cq[:2])))
+            iou = float(bev_iou(c[None], size[None], np.array([yaw]), cq[None], sq[None], np.array([yq]))[0, 0])
+            v = iou + (1.0 - d / cfg.repeat_m if d <= cfg.repeat_m else 0.0)
+            if (iou > 0 or d <= cfg.repeat_m) and v > best_v:
+                best, best_v = q, v
+        if best is None:
+            chains.append([it])
+            last.append((it.frame, it.cls, c, size, yaw))
+        else:
+            chains[best].append(it)
+            last[best] = (it.frame, it.cls, c, size, yaw)
+    return [_as_group(g) for g in list(groups.values()) + chains]

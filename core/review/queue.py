@@ -5,9 +5,13 @@ reason codes and radar counts), the network's candidate boxes with scores (every
 floor, as :func:`core.inference.outputs.reduce` gives them), the radar detections' BEV positions (to
 count the support of a prediction) and the frame's pose (to follow tracks in the world frame).
 
-Labels and predictions are paired first: confident predictions (score >= the class threshold, weaker
-ones within ``suppress_m`` of a stronger one dropped) are matched to labels of their class within
-``match_m``, highest score first, each prediction at most once. Then each kind scores its evidence in
+Labels and predictions are paired first, by their bird's-eye footprints: confident predictions (score >=
+the class threshold, weaker ones within ``suppress_m`` of a stronger one dropped) are matched to labels
+of their class, highest score first, each prediction at most once, where the prediction's centre lies
+inside the label's footprint (a car-sized piece of a 12 m bus is the bus), their BEV IoU reaches
+``match_iou``, or their centres are within ``match_m`` (small objects); "within x m" below is this
+footprint gap (0 for overlapping footprints, else the centre distance, :func:`footprint_gap`). Then each
+kind scores its evidence in
 [0, 1], "how strongly this says the label is wrong or missing"; one list sorted by score ranks all kinds.
 Evidence from the network (n = radar detections in the box, support(n, h) = n / (n + h)):
 
@@ -38,10 +42,14 @@ Rows about the same label in a frame merge into one (its strongest kind; the oth
 a confident unmatched prediction of the same class within ``near_m`` of a label's row or a track gap
 joins it (it is where the label should probably be). A merged row scores the noisy-or of its parts,
 ``1 - prod(1 - s_k)``: independent evidence adds up (a prediction another part of the row already
-rests on is not counted twice). Finally a finding of the network alone that
-repeats on one object over consecutive frames (same kind, same track, or for predictions without a
-label the same place in the world) is one row, the strongest frame, with ``frames`` its first and last
-frame: a systematic disagreement between model and labels is one thing to look at, not twenty.
+rests on is not counted twice). Finally the rows of one object become one group, ranked by its worst
+finding (:func:`core.review.merge.group_objects`): every finding on one track, over all frames, and
+predictions without a label associated over frames by footprint overlap in the world frame (ego motion
+removed). A group lists its frames and findings; a systematic disagreement between model and labels is
+one thing to look at, not twenty.
+
+* ``track_split``: a track starts within ``split_m`` (world frame) of where another track of its class,
+  last labelled one or two frames before, would be: ``0.9 * (1 - 0.5 * gap / split_m)``.
 """
 
 from __future__ import annotations
@@ -56,11 +64,11 @@ import numpy.typing as npt
 from core.labels.propagate import Reason
 from core.review.config import ReviewConfig
 from core.review.items import Kind, ReviewItem
-from core.review.merge import group_repeats, merge_items
+from core.review.merge import group_objects, merge_items
 from core.types import CLASS_NAMES, Boxes
 
 __all__ = ["FrameEvidence", "ReviewConfig", "build_queue", "frame_items", "track_items", "merge_items",
-           "group_repeats", "match"]
+           "group_objects", "match", "footprint_gap"]
 
 _KEPT, _TOO_FEW, _KEPT_FAR, _IGNORED, _INVALID = (int(r) for r in (Reason.KEPT, Reason.TOO_FEW, Reason.KEPT_FAR,
                                                                    Reason.IGNORED, Reason.INVALID))
@@ -146,11 +154,13 @@ def _track(b: Boxes, j: int) -> int | None:
     return t if t >= 0 else None
 
 
-def match(dist: np.ndarray, same: np.ndarray, score: np.ndarray, radius: float) -> np.ndarray:
+def match(dist: np.ndarray, same: np.ndarray, score: np.ndarray, radius: float,
+          tie: np.ndarray | None = None) -> np.ndarray:
     """Greedy one-to-one pairing: (M,) index of the prediction matched to each label (-1 none).
 
-    dist (M, K) BEV distances, same (M, K) bool allowed pairs, score (K,): predictions by score, each
-    to its nearest free allowed label within ``radius``."""
+    dist (M, K) BEV distances (0 for overlapping footprints, :func:`footprint_gap`), same (M, K) bool
+    allowed pairs, score (K,): predictions by score, each to its nearest free allowed label within
+    ``radius``; ``tie`` (M, K) orders labels at the same ``dist`` (the centre distance)."""
     out = np.full(dist.shape[0], -1, np.int64)
     if dist.size == 0:
         return out
@@ -158,9 +168,29 @@ def match(dist: np.ndarray, same: np.ndarray, score: np.ndarray, radius: float) 
     for k in np.argsort(-score, kind="stable"):
         ok = np.flatnonzero(same[:, k] & free & (dist[:, k] <= radius))
         if len(ok):
-            j = ok[np.argmin(dist[ok, k])]
+            j = ok[np.lexsort((tie[ok, k], dist[ok, k]))[0]] if tie is not None else ok[np.argmin(dist[ok, k])]
             out[j], free[j] = k, False
     return out
+
+
+def footprint_gap(L: Boxes, P: Boxes, cfg: ReviewConfig = _DEFAULT, iou: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """(centre distance, gap) (M labels, K predictions) in m, BEV, one rig frame. The gap is 0 where the
+    two are one object by their footprints: the prediction's centre inside the label's footprint (a
+    piece of a long vehicle), or (``iou``) BEV IoU >= ``match_iou``; elsewhere the centre distance, so
+    small objects (a pedestrian's 0.6 m box) still pair within ``match_m``. Invalid labels are far."""
+    from core.geometry import bev_iou, points_in_boxes
+
+    lxy = L.center[:, :2].astype(np.float64)
+    ok = np.all(np.isfinite(lxy), axis=1) & np.all(np.isfinite(L.size[:, :2]), axis=1) & np.isfinite(L.yaw)
+    lxy = np.where(ok[:, None], lxy, 1e9)  # an invalid label is near nothing
+    d = np.hypot(lxy[:, None, 0] - P.center[None, :, 0], lxy[:, None, 1] - P.center[None, :, 1])  # (M, K)
+    over = np.zeros(d.shape, bool)
+    if len(L) and len(P) and np.any(ok):
+        v = np.flatnonzero(ok)
+        over[v] = points_in_boxes(P.center, L.center[v], L.size[v], L.yaw[v], use_z=False)
+        if iou:
+            over[v] |= bev_iou(L.center[v], L.size[v], L.yaw[v], P.center, P.size, P.yaw) >= cfg.match_iou
+    return d, np.where(over, 0.0, d)
 
 
 def frame_items(ev: FrameEvidence, thresholds: npt.ArrayLike, cfg: ReviewConfig = _DEFAULT) -> list[ReviewItem]:
@@ -175,13 +205,13 @@ def frame_items(ev: FrameEvidence, thresholds: npt.ArrayLike, cfg: ReviewConfig 
     if len(C):
         C = C.select(_suppress(C, cfg.suppress_m))
     lxy = L.center[:, :2].astype(np.float64)
-    lxy = np.where(np.isfinite(lxy), lxy, 1e9)  # an invalid label is near nothing
-    d = np.hypot(lxy[:, None, 0] - C.center[None, :, 0], lxy[:, None, 1] - C.center[None, :, 1])  # (M, K)
-    d_all = np.hypot(lxy[:, None, 0] - P.center[None, :, 0], lxy[:, None, 1] - P.center[None, :, 1])  # (M, Kall)
+    lxy = np.where(np.isfinite(lxy), lxy, 1e9)
+    dc, d = footprint_gap(L, C, cfg)  # (M, K) centre distance, footprint gap
+    _, d_all = footprint_gap(L, P, cfg, iou=False)  # (M, Kall)
     llab, clab = L.label.astype(int), C.label.astype(int)
     same = llab[:, None] == clab[None, :]
     active = np.isin(reason, (_KEPT, _KEPT_FAR, _TOO_FEW))
-    m = match(d, same & active[:, None], C.score, cfg.match_m)
+    m = match(d, same & active[:, None], C.score, cfg.match_m, tie=dc)
     used = np.zeros(len(C), bool)
     used[m[m >= 0]] = True
     items: list[ReviewItem] = []
@@ -198,7 +228,7 @@ def frame_items(ev: FrameEvidence, thresholds: npt.ArrayLike, cfg: ReviewConfig 
                 s = float(C.score[k]) * (1.0 if clab[k] == cj else 0.8)
                 items.append(ReviewItem(kind=Kind.DROPPED_DETECTED, score=s, **base, evidence_xy=_pxy(C, k), reason=(
                     f"dropped by clean-up ({int(rc[j])} radar detections) but the model sees a {_cls(clab[k])} "
-                    f"{d[j, k]:.1f} m away (score {C.score[k]:.2f})")))
+                    f"{dc[j, k]:.1f} m away (score {C.score[k]:.2f})")))
             continue
         far_w = 0.5 if reason[j] == _KEPT_FAR else 1.0
         off = np.flatnonzero(free & same[j] & (d[j] <= cfg.near_m))
@@ -207,7 +237,7 @@ def frame_items(ev: FrameEvidence, thresholds: npt.ArrayLike, cfg: ReviewConfig 
             k = int(off[np.argmin(d[j, off])])
             items.append(ReviewItem(kind=Kind.KEPT_MISSED, score=0.5 * float(C.score[k]) * far_w, **base,
                                     evidence_xy=_pxy(C, k), reason=(
-                f"kept with {int(rc[j])} radar detections; the model puts the {name} {d[j, k]:.1f} m away "
+                f"kept with {int(rc[j])} radar detections; the model puts the {name} {dc[j, k]:.1f} m away "
                 f"(score {C.score[k]:.2f})")))
         elif len(other):
             k = int(other[np.argmax(C.score[other])])
@@ -215,7 +245,7 @@ def frame_items(ev: FrameEvidence, thresholds: npt.ArrayLike, cfg: ReviewConfig 
             p_own = float(own.max()) if len(own) else 0.0
             items.append(ReviewItem(kind=Kind.CLASS_DISAGREEMENT, score=float(C.score[k]) * (1.0 - p_own) * far_w,
                                     **base, evidence_xy=_pxy(C, k), reason=(f"labelled {name}, the model says {_cls(clab[k])} (score "
-                                                    f"{C.score[k]:.2f}, {name} {p_own:.2f}) {d[j, k]:.1f} m away")))
+                                                    f"{C.score[k]:.2f}, {name} {p_own:.2f}) {dc[j, k]:.1f} m away")))
         else:
             around = P.score[d_all[j] <= cfg.match_m]
             best = float(around.max()) if len(around) else 0.0
@@ -231,13 +261,13 @@ def frame_items(ev: FrameEvidence, thresholds: npt.ArrayLike, cfg: ReviewConfig 
             w = 0.7 if np.hypot(x, y) > cfg.filter_range_m else 1.0
             nearest = ""
             if len(L):
-                j = int(np.argmin(d[:, k]))
-                nearest = f" (nearest label {ev.keys[j]} {d[j, k]:.1f} m away)"
+                j = int(np.argmin(dc[:, k]))
+                nearest = f" (nearest label {ev.keys[j]} {dc[j, k]:.1f} m away)"
             items.append(ReviewItem(
                 kind=Kind.UNLABELLED_PREDICTION, frame=ev.index, key=None, center=(x, y), cls=_cls(clab[k]),
                 score=float(C.score[k]) * (0.4 + 0.6 * _support(n[q], 4.0)) * w, radar_count=int(n[q]),
                 reason=(f"{_cls(clab[k])} predicted with score {C.score[k]:.2f} and {int(n[q])} radar detections, "
-                        f"no label within {cfg.match_m:g} m{nearest}"),
+                        f"no label overlaps it or lies within {cfg.match_m:g} m{nearest}"),
                 box=(_vec3(C.center[k]), _vec3(C.size[k]), float(C.yaw[k]))))
     return items
 
@@ -329,7 +359,58 @@ def track_items(frames: list[FrameEvidence], cfg: ReviewConfig = _DEFAULT) -> li
                                    reason=f"labelled velocity {v:.1f} m/s, a {_cls(c)} reaches {vmax:g}")
             if speed is not None:
                 items.append(speed)
+    items += _split_items(frames, world, rows_of, by_index, cfg)
     return items
+
+
+def _split_items(frames: list[FrameEvidence], world: list[np.ndarray], rows_of: dict[int, dict[int, int]],
+                 by_index: dict[int, int], cfg: ReviewConfig) -> list[ReviewItem]:
+    """track_split rows: a track B whose first label (frame f) lies within ``split_m`` (world frame) of
+    where a track A of its class would be, A's last label being in frame f-1 or f-2 (A moved on by its
+    last step's velocity). The row is on B's first label; the nearest such A names it."""
+    first: dict[int, tuple[int, int]] = {}  # track -> (frame index, frame position) of its first / last label
+    last: dict[int, tuple[int, int]] = {}
+    for tid, rows in rows_of.items():
+        ps = sorted(rows, key=lambda p: frames[p].index)
+        first[tid] = (frames[ps[0]].index, ps[0])
+        last[tid] = (frames[ps[-1]].index, ps[-1])
+    ends_at: dict[int, list[int]] = defaultdict(list)
+    for tid, (f, _) in last.items():
+        ends_at[f].append(tid)
+    out: list[ReviewItem] = []
+    for tb, (fb, pb) in first.items():
+        if fb - 1 not in by_index:  # B starts with the data: nothing can have ended before it
+            continue
+        jb = rows_of[tb][pb]
+        ev = frames[pb]
+        cb = int(ev.labels.label[jb])
+        wb = world[pb][jb]
+        best: tuple[float, int, int] | None = None
+        for fa in (fb - 1, fb - 2):
+            for ta in ends_at.get(fa, ()):
+                pa = last[ta][1]
+                ja = rows_of[ta][pa]
+                if ta == tb or int(frames[pa].labels.label[ja]) != cb:
+                    continue
+                wa = world[pa][ja]
+                pprev = by_index.get(fa - 1)
+                if pprev is not None and pprev in rows_of[ta]:
+                    dt0 = frames[pa].t - frames[pprev].t
+                    vel = (wa - world[pprev][rows_of[ta][pprev]]) / dt0 if dt0 > 0 else np.zeros(2)
+                else:
+                    vel = np.zeros(2)
+                gap = float(np.hypot(*(wb - (wa + vel * (ev.t - frames[pa].t)))))
+                if gap <= cfg.split_m and (best is None or gap < best[0]):
+                    best = (gap, ta, fa)
+        if best is None:
+            continue
+        gap, ta, fa = best
+        out.append(ReviewItem(kind=Kind.TRACK_SPLIT, frame=ev.index, key=ev.keys[jb],
+                              center=(float(ev.labels.center[jb, 0]), float(ev.labels.center[jb, 1])), cls=_cls(cb),
+                              score=0.9 * (1.0 - 0.5 * gap / cfg.split_m), radar_count=int(ev.radar_count[jb]), track=tb,
+                              reason=(f"track {tb} starts here {gap:.1f} m from where track {ta} ({_cls(cb)}), last "
+                                      f"labelled in frame {fa}, would be: one object split into two tracks?")))
+    return out
 
 
 def _gap(items: list[ReviewItem], frames: list[FrameEvidence], world: list[np.ndarray], tid: int,
@@ -365,7 +446,7 @@ def build_queue(frames: list[FrameEvidence], thresholds: npt.ArrayLike, cfg: Rev
         items += frame_items(ev, thresholds, cfg)
     items += track_items(frames, cfg)
     items = merge_items(items, cfg)
-    items = group_repeats(items, {ev.index: ev.world_from_rig for ev in frames}, cfg)
+    items = group_objects(items, {ev.index: ev.world_from_rig for ev in frames}, cfg)
     items.sort(key=lambda x: (-x.score, x.frame, x.key or "", x.center))
     for r, it in enumerate(items, 1):
         it.rank = r

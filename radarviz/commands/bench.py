@@ -14,6 +14,7 @@ TARGETS: dict[str, str] = {
     "model": "core.bench.model",
     "ingest": "core.bench.ingest",
     "review": "core.bench.review",  # planted label errors: share found by the review queue, build time
+    "review-demo": "core.bench.review_demo",  # demo queue: top rows that are pieces of labelled long vehicles
     "app": "radarviz.bench.app",
     "labelling": "radarviz.bench.labelling",  # edit confirmation, responsiveness during a job
     "memory": "radarviz.bench.memory",  # server RSS after playing the session twice against the cache budget

@@ -24,6 +24,11 @@ def boxes(rows, score=None, track=None) -> Boxes:
                  track_id=None if track is None else np.asarray(track))
 
 
+def findings(items):
+    """Every finding of the queue's groups (a group lists its findings in ``members``)."""
+    return [m for it in items for m in it.members]
+
+
 def points_at(*xys, n=10) -> np.ndarray:
     rng = np.random.default_rng(0)
     return np.concatenate([np.asarray(xy, float) + rng.uniform(-0.5, 0.5, (n, 2)) for xy in xys]).astype(np.float32)
@@ -136,7 +141,7 @@ def test_track_gap_in_a_moving_rig_frame():
         lab = boxes([(30 - 2.0 * i, 0, 0)], track=[7]) if i != 1 else boxes([])
         evs.append(frame(i, lab, [Reason.KEPT] if i != 1 else [], [20] if i != 1 else [], boxes([]),
                          radar=points_at((30 - 2.0 * i, 0)), pose=poses[i]))
-    gap = [it for it in build_queue(evs, TH) if it.kind == Kind.TRACK_GAP]
+    gap = [it for it in findings(build_queue(evs, TH)) if it.kind == Kind.TRACK_GAP]
     assert len(gap) == 1 and gap[0].center == pytest.approx((28.0, 0.0), abs=1e-6)
 
 
@@ -153,7 +158,7 @@ def test_track_flip():
                        counts=[20, 20, 2, 20])
     for ev in evs:  # no predictions: the flip alone
         ev.candidates = Boxes.empty()
-    flips = [it for it in build_queue(evs, TH) if Kind.TRACK_FLIP in (it.kind, *it.also)]
+    flips = [it for it in findings(build_queue(evs, TH)) if Kind.TRACK_FLIP in (it.kind, *it.also)]
     assert [it.frame for it in flips] == [2]
 
 
@@ -161,7 +166,8 @@ def test_repeated_model_disagreement_is_one_row():
     evs = [frame(i, boxes([(10, 0, 1, (0.8, 0.8, 1.8))], track=[3]), [Reason.KEPT], [15],
                  boxes([(10, 0, 0)], score=[0.9 + 0.01 * i])) for i in range(5)]
     items = build_queue(evs, TH)
-    assert len(items) == 1 and items[0].frames == (0, 4) and items[0].frame == 4
+    assert len(items) == 1 and items[0].frames == (0, 1, 2, 3, 4) and items[0].frame == 4  # the worst frame
+    assert [m.frame for m in items[0].members] == [0, 1, 2, 3, 4] and "frames 0-3" in items[0].reason
 
 
 def test_merged_score_is_noisy_or():
@@ -175,11 +181,81 @@ def test_merged_score_is_noisy_or():
 def test_document_format():
     ev = frame(3, boxes([(10, 0, 0)]), [Reason.KEPT], [30], boxes([]))
     doc = to_document(build_queue([ev], TH))
-    assert doc["format"] == "radarviz-review/1"
+    assert doc["format"] == "radarviz-review/2"
     row = doc["items"][0]
-    for k in ("rank", "kind", "frame", "key", "center", "class", "score", "radar_count", "distance_m", "reason"):
+    for k in ("rank", "kind", "frame", "key", "center", "class", "score", "radar_count", "distance_m", "reason",
+              "frames", "members"):
         assert k in row
     assert row["key"] == "f3:b0" and row["center"] == [10.0, 0.0] and row["distance_m"] == 10.0
+    assert row["frames"] == [3] and row["members"][0]["kind"] == "kept_missed"
+
+
+def test_documents_of_both_versions_read_back():
+    from core.errors import DataError
+    from core.review import read_document
+
+    evs = [frame(i, boxes([(10, 0, 1, (0.8, 0.8, 1.8))], track=[3]), [Reason.KEPT], [15],
+                 boxes([(10, 0, 0)], score=[0.9])) for i in range(3)]
+    items = build_queue(evs, TH)
+    [back] = read_document(to_document(items))
+    assert back.frames == (0, 1, 2) and [m.frame for m in back.members] == [0, 1, 2] and back.kind == items[0].kind
+    v1 = {"format": "radarviz-review/1", "items": [{"rank": 1, "kind": "kept_missed", "frame": 5, "key": "f5:b0",
+                                                    "center": [1, 2], "class": "vehicle", "score": 0.5,
+                                                    "radar_count": 3, "distance_m": 2.2, "reason": "r",
+                                                    "track": None, "also": [], "frames": [5, 8]}]}
+    [old] = read_document(v1)
+    assert old.frames == (5, 8) and old.members == [old] and old.center == (1.0, 2.0)
+    with pytest.raises(DataError, match="q.json.*not a review queue"):
+        read_document({"format": "radarviz-review/9", "items": []}, path="q.json")
+    with pytest.raises(DataError, match="bad review row 0"):
+        read_document({"format": "radarviz-review/2", "items": [{"kind": "nonsense"}]})
+
+
+BUS = (12.0, 2.6, 3.2)
+
+
+def test_pieces_of_a_long_vehicle_are_the_vehicle():
+    """A 12 m bus the model sees as car-sized pieces 4.5 m from its centre: matched by footprint, no row."""
+    lab = boxes([(20, 0, 0, BUS)])
+    pred = boxes([(15.5, 0.2, 0), (24.5, -0.2, 0)], score=[0.9, 0.8])
+    ev = frame(0, lab, [Reason.KEPT], [30], pred, radar=points_at((15.5, 0), (24.5, 0)))
+    assert build_queue([ev], TH) == []
+    turned = Boxes(center=lab.center, size=lab.size, yaw=np.array([np.pi / 2]), label=lab.label)  # across
+    items = build_queue([frame(0, turned, [Reason.KEPT], [30], pred, radar=points_at((15.5, 0), (24.5, 0)))], TH)
+    # the pieces lie outside a bus standing across: not its pieces
+    assert sorted(it.kind.value for it in items) == ["kept_missed", "unlabelled_prediction", "unlabelled_prediction"]
+
+
+def test_unlabelled_predictions_group_by_object_in_the_world_frame():
+    """One unlabelled parked car seen from a rig driving 1.5 m per frame: one group over 6 frames;
+    a second car 10 m away its own group."""
+    evs = []
+    for i in range(6):
+        T = np.eye(4)
+        T[0, 3] = 1.5 * i  # the car stands at world x = 30 (and 30, 10); rig x = 30 - 1.5 i
+        x = 30 - 1.5 * i
+        evs.append(frame(i, boxes([]), [], [], boxes([(x, 0, 0), (x, 10, 0)], score=[0.9, 0.6]),
+                         radar=points_at((x, 0), (x, 10)), pose=T))
+    items = build_queue(evs, TH)
+    assert len(items) == 2 and all(it.kind == Kind.UNLABELLED_PREDICTION for it in items)
+    assert items[0].frames == tuple(range(6)) and items[1].frames == tuple(range(6))
+    assert {round(it.center[1]) for it in items} == {0, 10}
+
+
+def test_a_track_split_in_two_is_found():
+    """Track 7 until frame 2, then the same car as track 8: a track_split row on track 8's first label."""
+    evs = []
+    for i in range(5):
+        x = 10.0 + i
+        lab = boxes([(x, 0, 0)], track=[7 if i <= 2 else 8])
+        evs.append(frame(i, lab, [Reason.KEPT], [20], boxes([(x, 0, 0)], score=[0.9]), radar=points_at((x, 0))))
+    items = build_queue(evs, TH)
+    split = [m for m in findings(items) if m.kind == Kind.TRACK_SPLIT]
+    assert len(split) == 1 and split[0].frame == 3 and split[0].key == "f3:b0" and split[0].track == 8
+    assert "track 7" in split[0].reason and items[0].kind == Kind.TRACK_SPLIT
+    far = [frame(i, boxes([(10.0 + i + (5 if i > 2 else 0), 0, 0)], track=[7 if i <= 2 else 8]), [Reason.KEPT],
+                 [20], boxes([]), radar=points_at((10.0 + i, 0))) for i in range(5)]
+    assert not [m for m in findings(build_queue(far, TH)) if m.kind == Kind.TRACK_SPLIT]  # 5 m off: another car
 
 
 def test_accept_all_above_a_score_skips_labelled_and_duplicate_predictions():
