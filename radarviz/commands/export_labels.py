@@ -1,4 +1,4 @@
-"""``radarviz export-labels SESSION --format json|nuscenes --output PATH``: a session's corrected labels.
+"""``radarviz export-labels SESSION --format json|nuscenes|kitti --output PATH``: a session's corrected labels.
 
 The labels are the source's labels with the session's journal (labels.journal) applied.
 
@@ -15,6 +15,11 @@ and evaluation; ``edited`` = touched by an edit.
 * ``--output DIR``: a complete nuScenes-format folder through core.sources.nuscenes.write (the project's
   nuScenes writer) with the corrected labels; ignored labels are listed in ``DIR/radarviz_ignored.json``.
   The folder is built beside DIR and renamed into place, with radarviz's owned-folder marker.
+
+``--format kitti --output DIR``: ``DIR/label_2/NNNNNN.txt`` per frame (KITTI object format, the frame
+index as the file number), ``DIR/calib/NNNNNN.txt`` and ``DIR/radarviz_kitti.json`` (per frame: time,
+world_from_rig, and per line the label key, track id and class); the camera-frame conventions are in
+core.sources.labelfiles.kitti and the README. Built beside DIR and renamed into place, with the marker.
 
 An existing output is an error (exit 2) unless ``--overwrite`` is given, and even then only a file or
 folder export-labels wrote is replaced (our JSON format / the marker in core.fsio). Labels with a
@@ -44,8 +49,8 @@ NUSCENES_CATEGORY = {0: "vehicle.car", 1: "human.pedestrian.adult", 2: "vehicle.
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("session", help="session folder (with session.toml)")
-    p.add_argument("--format", choices=("json", "nuscenes"), default="json")
-    p.add_argument("--output", required=True, help="output file (.json) or, for nuscenes, a folder")
+    p.add_argument("--format", choices=("json", "nuscenes", "kitti"), default="json")
+    p.add_argument("--output", required=True, help="output file (.json) or, for nuscenes, a folder; for kitti a folder")
     p.add_argument("--overwrite", action="store_true",
                    help="replace an existing output, only if export-labels wrote it")
 
@@ -217,6 +222,8 @@ def write_labels(session_dir: str | Path, fmt: str, output: str | Path, overwrit
         check_finite_labels(seq, store)
         if fmt == "json":
             _write_json(output, to_json_doc(session.name, seq, store))
+        elif fmt == "kitti":
+            write_kitti(output, session.name, seq, store, overwrite)
         elif output.suffix == ".json":
             _write_json(output, to_nuscenes_table(seq, store))
         else:
@@ -230,6 +237,27 @@ def write_labels(session_dir: str | Path, fmt: str, output: str | Path, overwrit
     finally:
         store.close()
     return output
+
+
+def write_kitti(output: Path, session_name: str, seq: Sequence, store: LabelStore, overwrite: bool) -> None:
+    """label_2 / calib text files per frame and radarviz_kitti.json (core.sources.labelfiles.kitti)."""
+    from core.sources.labelfiles.kitti import calib_text, kitti_lines
+
+    with atomic_dir(output, overwrite, kind="export") as tmp:
+        (tmp / "label_2").mkdir()
+        (tmp / "calib").mkdir()
+        frames = []
+        for i, t, T, cur in corrected_frames(seq, store):
+            b = cur.boxes
+            atomic_write(tmp / "label_2" / f"{i:06d}.txt", kitti_lines(b))
+            atomic_write(tmp / "calib" / f"{i:06d}.txt", calib_text())
+            frames.append({"index": i, "file": f"{i:06d}", "t": t, "world_from_rig": np.asarray(T).tolist(),
+                           "keys": list(cur.keys), "track_id": [int(v) for v in b.track_id],
+                           "class_id": [int(v) for v in b.label]})
+        _write_json(tmp / "radarviz_kitti.json", {"format": "radarviz-kitti/1", "session": session_name,
+                                                  "sequence": getattr(seq, "name", ""),
+                                                  "camera": "virtual, at the rig origin looking along rig +x",
+                                                  "frames": frames})
 
 
 def _write_json(path: Path, obj: Any) -> None:
