@@ -13,9 +13,10 @@ Categorical colours (one hue each, none used for two meanings):
                                       olive gold that no other meaning uses
   plots: run A against run B          ``PLOT_A``, ``PLOT_B`` (and ``PLOT_SERIES`` for more lines)
 
-Continuous maps (``MAPS``, sampled by :func:`colormap`): ``DOPPLER_MAP`` is diverging around 0 m/s
-with a mid-grey centre (``RADAR_PLAIN``), so static detections stay visible on the white background and on every ground
-raster; ``P_OCC_MAP`` is the paper's red-to-yellow occupancy probability.
+Continuous maps (``MAPS``, sampled by :func:`colormap`): ``DOPPLER_MAP`` is diverging around 0 m/s,
+indigo to a near-black centre to chartreuse, hues that no class or label state uses (so an approaching
+detection never reads as a predicted vehicle, nor a static one as an ignored label), and static
+detections stay visible on the white background and on every ground raster; ``P_OCC_MAP`` is the paper's red-to-yellow occupancy probability.
 
 :func:`legend_entries` says what the legend shows for a set of visible layers; panels and plots call
 :func:`css` for a colour in HTML / plotly.
@@ -62,7 +63,7 @@ RDM_TARGET: RGB = (25, 25, 25)  # near black: the boundary the free-space target
 RDM_PRED: RGB = (235, 0, 140)  # deep pink: the boundary p_occ gives at the threshold
 SELECTED: RGB = (255, 0, 255)  # magenta, on the selected box only
 COMPARE_B: RGB = (170, 150, 30)  # olive gold, dashed: checkpoint B's boxes and RDM (radarviz.layers.compare)
-RADAR_PLAIN: RGB = (95, 95, 95)  # radar points in one colour (the doppler map's centre)
+RADAR_PLAIN: RGB = (95, 95, 95)  # radar points in one colour
 CUT_GREY: RGB = (205, 205, 205)  # detections removed by the RCS cut, when shown
 LIDAR_GROUND: RGB = (150, 110, 60)  # LiDAR coloured by the ground mask
 LIDAR_OBJECT: RGB = (30, 30, 200)
@@ -85,8 +86,10 @@ DOPPLER_MAP = "doppler"
 DOPPLER_RANGE_MS = (-10.0, 10.0)  # the doppler map's ends, m/s (negative: approaching the sensor)
 P_OCC_MAP = "redyellow"
 MAPS: dict[str, list[RGB]] = {
-    # blue (approaching) - dark grey (static) - orange-brown (receding): the centre stays dark
-    DOPPLER_MAP: [(40, 110, 255), (60, 95, 170), RADAR_PLAIN, (170, 95, 50), (255, 120, 20)],
+    # indigo (approaching) - near black (static) - chartreuse (receding): hues 249 and 107 degrees, at
+    # least 20 degrees from every class and label-state hue (the nearest: vehicle blue 222, pedestrian
+    # violet 278, edited lime 82, kept green 144), and a dark centre no grey label state uses
+    DOPPLER_MAP: [(75, 45, 235), (65, 50, 145), (35, 35, 40), (40, 115, 25), (70, 210, 30)],
     "turbo": [(48, 18, 59), (70, 107, 227), (40, 187, 236), (49, 242, 153), (162, 252, 60),
               (237, 208, 58), (251, 128, 34), (208, 47, 5), (122, 4, 3)],
     "viridis": [(68, 1, 84), (59, 82, 139), (33, 145, 140), (94, 201, 98), (253, 231, 37)],

@@ -28,7 +28,30 @@ def test_doppler_map_is_dark_at_zero_and_diverging():
     lo, hi = colors.DOPPLER_RANGE_MS
     c = colors.colormap(np.array([lo, 0.0, hi]), colors.DOPPLER_MAP, lo, hi).astype(int)
     assert c[1].max() < 120  # static detections stay visible on white and on the grey rasters
-    assert c[0, 2] > c[0, 0] and c[2, 0] > c[2, 2]  # blue one side, orange the other
+    assert c[0, 2] > c[0, 1] and c[2, 1] > c[2, 2]  # indigo one side, chartreuse the other
+
+
+def _hsv(rgb):
+    import colorsys
+
+    return colorsys.rgb_to_hsv(*(np.asarray(rgb, float) / 255.0))
+
+
+def test_doppler_hues_are_no_class_or_label_state_hue():
+    """Every colour of the doppler scale that shows a hue (saturation and value >= 0.3) is at least 20
+    degrees of hue from each class and label-state colour (and the selection, checkpoint B); its
+    near-greys are far in lightness from the grey label state (ignored)."""
+    meanings = {**colors.LABEL_STATES, **colors.PRED_CLASSES, "selected": colors.SELECTED, "compare B": colors.COMPARE_B}
+    scale = colors.lut(colors.DOPPLER_MAP)
+    for k, c in enumerate(scale):
+        h, s, v = _hsv(c)
+        for name, m in meanings.items():
+            H, S, V = _hsv(m)
+            if s >= 0.3 and v >= 0.3 and S >= 0.3:
+                d = abs(h - H) * 360.0
+                assert min(d, 360.0 - d) >= 20.0, f"doppler colour {k} {tuple(c)} has the hue of {name} {m}"
+            if s < 0.3 and S < 0.3:
+                assert abs(v - V) >= 0.3, f"doppler colour {k} {tuple(c)} is the grey of {name} {m}"
 
 
 @pytest.mark.parametrize("shown", [("radar", "labels", "pred_boxes", "rdm"), ("rdm",), (),
