@@ -17,7 +17,9 @@ does for its keys). Picking a row shows its frame, puts every tab's camera above
 Accepting predictions (each an ordinary journaled add edit, :mod:`radarviz.labelling_accept`): the
 row's prediction ("Accept row's prediction": rows without a label that carry a box), every unlabelled
 prediction of the frame shown above a score, or the row's prediction followed along its track over
-the next N frames (negative: back). "Export queue" writes the queue (``radarviz-review/1``, as
+the next N frames (negative: back). "Open queue (full width)" lists the groups in a modal as wide as the
+window (one row per object: what, which track, its frames, distance, radar detections, score, the reason
+in words); a row's button shows the group's worst frame. "Export queue" writes the queue (``radarviz-review/2``, as
 ``radarviz review``) into the session's reports folder and offers it as a download.
 """
 
@@ -64,10 +66,35 @@ KEYS_HTML = (
 )
 
 
+MODAL_PAGE = 20  # groups per page of the full-width queue
+# the queue's modal spans the window (viser's modal is Mantine's 440 px "md" one): the page's own CSS,
+# scoped by :has() to the modal that holds the marker class
+MODAL_CSS = ('<style>.mantine-Modal-content:has(.rv-queue){flex:0 0 min(1360px,96vw)!important;'
+             'max-width:96vw!important}.mantine-Modal-content:has(.rv-queue) button{height:auto;min-height:2.2em}'
+             '.mantine-Modal-content:has(.rv-queue) button span{white-space:normal;text-align:left}</style>'
+             '<div class="rv-queue"></div>')
+
+
 def row_label(it: ReviewItem) -> str:
     """The dropdown text of a row (starts with its rank, unique)."""
     return (f"#{it.rank} {it.kind.value} f{it.frame} {it.cls} {it.distance_m:.0f} m "
             f"s{it.score:.2f} n{it.radar_count}")
+
+
+def frames_text(it: ReviewItem) -> str:
+    """``frame 12`` or ``frames 3-9, 15 (8 frames)`` of a group."""
+    from core.review.merge import frame_ranges
+
+    fs = list(it.frames or (it.frame,))
+    return f"frame {fs[0]}" if len(fs) == 1 else f"frames {frame_ranges(fs)} ({len(fs)} frames)"
+
+
+def group_text(it: ReviewItem) -> str:
+    """One line of the full-width queue: what, which object, where, evidence."""
+    who = f"track {it.track}" if it.track is not None else ("label " + it.key if it.key else "no label")
+    return (f"#{it.rank} · {it.kind.value.replace('_', ' ')} · {it.cls}, {who} · {frames_text(it)}, worst "
+            f"{it.frame} · {it.distance_m:.1f} m from the ego · {it.radar_count} radar detections · "
+            f"score {it.score:.2f}")
 
 
 def _table(items: list[ReviewItem], selected: ReviewItem | None) -> str:
@@ -76,12 +103,13 @@ def _table(items: list[ReviewItem], selected: ReviewItem | None) -> str:
     start = 0
     if selected is not None and selected in items:
         start = max(0, items.index(selected) - 2)
-    rows = ["| # | kind | frame | class | m | score | det | reason |", "|---|---|---|---|---|---|---|---|"]
+    rows = ["| # | finding | frames | distance (m) | score | radar det. |", "|---|---|---|---|---|---|"]
     for it in items[start:start + TABLE_ROWS]:
         mark = "**" if it is selected else ""
-        reason = it.reason if len(it.reason) <= 90 else it.reason[:87] + "..."
-        rows.append(f"| {mark}{it.rank}{mark} | {it.kind.value} | {it.frame} | {it.cls} | {it.distance_m:.0f} | "
-                    f"{it.score:.2f} | {it.radar_count} | {reason.replace('|', '/')} |")
+        fs = list(it.frames or (it.frame,))
+        rows.append(f"| {mark}{it.rank}{mark} | {it.kind.value.replace('_', ' ')}, {it.cls} | "
+                    f"{fs[0] if len(fs) == 1 else f'{len(fs)}: {fs[0]}-{fs[-1]}'} | {it.distance_m:.0f} | "
+                    f"{it.score:.2f} | {it.radar_count} |")
     return "\n".join(rows)
 
 
@@ -125,6 +153,7 @@ class ReviewPanel(AcceptingMixin):
             self.num_track = gui.add_number("Frames to follow", 10, step=1)
             self.btn_accept_track = gui.add_button("Accept along track", icon=viser.Icon.ROUTE)
             self.md_accept = gui.add_markdown("")
+        self.btn_open = gui.add_button("Open queue (full width)", icon=viser.Icon.LAYOUT_LIST)
         self.btn_export = gui.add_button("Export queue", icon=viser.Icon.DOWNLOAD)
         self.html_keys = gui.add_html(KEYS_HTML)
 
@@ -137,6 +166,8 @@ class ReviewPanel(AcceptingMixin):
         self.btn_accept_all.on_click(lambda e: self.accept_all(e))
         self.btn_accept_track.on_click(lambda e: self.accept_track(e))
         self.btn_export.on_click(lambda e: self.export(getattr(e, "client", None)))
+        self.btn_open.on_click(lambda e: self.open_queue(getattr(e, "client", None)))
+        self.modals: dict[int, Any] = {}  # client id -> its open queue modal
         store.on_change(lambda kind, edit: self._schedule_rebuild())
 
     # ---- building -------------------------------------------------------------------------------
@@ -287,7 +318,8 @@ class ReviewPanel(AcceptingMixin):
     def _show_row_text(self) -> None:
         sel = self.selected
         self.md_row.content = "" if sel is None else (
-            f"**#{sel.rank} {sel.kind.value}** · frame {sel.frame} · {sel.cls} · {sel.distance_m:.1f} m · "
+            f"**#{sel.rank} {sel.kind.value}** · {frames_text(sel)}, shown: {sel.frame} · {sel.cls} · "
+            f"{sel.distance_m:.1f} m from the ego · "
             f"score {sel.score:.2f} · {sel.radar_count} radar detections"
             + (f" · label {sel.key}" if sel.key else " · no label") + f"\n\n{sel.reason}")
         self.md_table.content = _table(self.shown, sel)
@@ -341,9 +373,51 @@ class ReviewPanel(AcceptingMixin):
             self.labels.select(it.key)
         self._show_row_text()
 
+    # ---- the full-width queue -----------------------------------------------------------------------
+    def open_queue(self, client=None, page: int = 0) -> None:
+        """The filtered queue in a modal as wide as the window, one row per group (MODAL_PAGE a page);
+        a row's button jumps to the group's worst frame and closes the modal."""
+        clients = [client] if client is not None else list(self.server.get_clients().values())
+        shown = list(self.shown)
+        pages = max(1, -(-len(shown) // MODAL_PAGE))
+        page = max(0, min(pages - 1, page))
+        for c in clients:
+            old = self.modals.pop(c.client_id, None)
+            if old is not None:
+                old.close()
+            with c.gui.add_modal("Review queue") as modal:
+                self.modals[c.client_id] = modal
+                c.gui.add_html(MODAL_CSS)
+                if not shown:
+                    c.gui.add_markdown("The queue is empty or not computed yet (Compute review queue).")
+                else:
+                    c.gui.add_markdown(f"**{len(shown)} objects** ({self.dd_kind.value}), best first; page "
+                                       f"{page + 1} of {pages}. A row shows its worst frame.")
+                for it in shown[page * MODAL_PAGE:(page + 1) * MODAL_PAGE]:
+                    b = c.gui.add_button(group_text(it), color="gray" if it is not self.selected else "pink")
+                    b.on_click(lambda e, it=it: self._pick_from_modal(it, e))
+                    c.gui.add_markdown(f"<small>{it.reason}</small>")
+                if page > 0:
+                    c.gui.add_button("Previous page", icon=viser.Icon.ARROW_LEFT).on_click(
+                        lambda e, p=page: self.open_queue(e.client, p - 1))
+                if page < pages - 1:
+                    c.gui.add_button("Next page", icon=viser.Icon.ARROW_RIGHT).on_click(
+                        lambda e, p=page: self.open_queue(e.client, p + 1))
+                c.gui.add_button("Close", icon=viser.Icon.X).on_click(lambda e: self._close_modal(e.client))
+
+    def _close_modal(self, client) -> None:
+        m = self.modals.pop(client.client_id, None) if client is not None else None
+        if m is not None:
+            m.close()
+
+    def _pick_from_modal(self, it: ReviewItem, event) -> None:
+        client = getattr(event, "client", None)
+        self._close_modal(client)
+        self.go_to(it, client)
+
     # ---- export -----------------------------------------------------------------------------------
     def export(self, client=None) -> Path | None:
-        """The queue as ``radarviz-review/1`` JSON in the session's reports folder (and a download)."""
+        """The queue as ``radarviz-review/2`` JSON in the session's reports folder (and a download)."""
         items = self.items
         if items is None:
             self._notify(client, "Nothing to export", "compute the review queue first")

@@ -105,3 +105,29 @@ def test_accepting_a_prediction_writes_a_journal_line(page, served):
     while any(it.key is None and it.frame == row.frame and abs(it.center[1] - 45.0) < 1 for it in a.review_panel.items):
         assert time.time() < t_end, "the queue did not follow the accepted label"
         time.sleep(0.2)
+
+
+def test_the_queue_opens_full_width_with_readable_rows_and_a_row_jumps(page, served, tmp_path):
+    """At 1400x900 the queue's modal spans the window, each group is one or two lines (no word-a-line
+    wrapping), and a row's button shows the group's worst frame."""
+    import os
+
+    a = served
+    open_tab(page, "Review")
+    page.get_by_role("button", name="Open queue (full width)").click()
+    first = a.review_panel.shown[0]
+    btn = page.get_by_role("button", name=f"#{first.rank} · ")
+    btn.first.wait_for(timeout=60_000)
+    modal = page.locator(".mantine-Modal-content")
+    box = modal.bounding_box()
+    assert box is not None and box["width"] >= 1100, box  # as wide as the window, not the 440 px side panel
+    rows = [page.get_by_role("button", name=f"#{it.rank} · ").first.bounding_box()
+            for it in a.review_panel.shown[:5]]
+    assert all(r is not None and r["height"] <= 60 and r["width"] >= 1000 for r in rows), rows
+    page.screenshot(path=str(os.environ.get("RADARVIZ_QUEUE_SHOT") or tmp_path / "queue.png"))
+    target = next((it for it in a.review_panel.shown[:20] if it.frame != a.frame), first)
+    page.get_by_role("button", name=f"#{target.rank} · ").first.click()
+    wait_marker(page, target.frame)
+    a.wait_drawn(lambda r: r.index == target.frame, timeout=60)
+    assert a.review_panel.selected is target
+    page.locator(".mantine-Modal-content").wait_for(state="detached", timeout=30_000)

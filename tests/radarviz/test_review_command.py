@@ -20,7 +20,7 @@ def test_writes_the_ranked_queue(tmp_path, capsys):
     assert main(["review", "--checkpoint", CKPT, "--data", DATA, "--frames", "3", "--out", str(out),
                  "--backend", "torch", "--precision", "fp32"]) == 0
     doc = json.loads(out.read_text())
-    assert doc["format"] == "radarviz-review/1"
+    assert doc["format"] == "radarviz-review/2"
     items = doc["items"]
     assert items, "a drive with dozens of labels has something worth a look"
     assert [it["rank"] for it in items] == list(range(1, len(items) + 1))

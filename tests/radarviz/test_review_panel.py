@@ -105,5 +105,5 @@ def test_export_writes_the_cli_format(app):
     wait_builds(panel, 1)
     out = panel.export()
     doc = json.loads(out.read_text())
-    assert out.parent == a.session.reports_dir and doc["format"] == "radarviz-review/1"
+    assert out.parent == a.session.reports_dir and doc["format"] == "radarviz-review/2"
     assert [it["rank"] for it in doc["items"]] == list(range(1, len(panel.items) + 1))
