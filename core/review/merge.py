@@ -82,15 +82,13 @@ def frame_ranges(frames: list[int]) -> str:
     """``[3, 4, 5, 9]`` -> ``"3-5, 9"``."""
     fs = sorted(set(int(f) for f in frames))
     parts: list[str] = []
-    a = b = fs[0] if fs else 0
-    for f in fs[1:] + [None]:  # type: ignore[list-item]
-        if f is not None and f == b + 1:
-            b = f
-            continue
-        parts.append(f"{a}" if a == b else f"{a}-{b}")
-        if f is not None:
-            a = b = f
-    return ", ".join(parts) if fs else ""
+    start = 0
+    for k in range(1, len(fs) + 1):
+        if k == len(fs) or fs[k] != fs[k - 1] + 1:
+            a, b = fs[start], fs[k - 1]
+            parts.append(f"{a}" if a == b else f"{a}-{b}")
+            start = k
+    return ", ".join(parts)
 
 
 def _as_group(chain: list[ReviewItem]) -> ReviewItem:
