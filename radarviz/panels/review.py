@@ -71,7 +71,8 @@ MODAL_PAGE = 20  # groups per page of the full-width queue
 # scoped by :has() to the modal that holds the marker class
 MODAL_CSS = ('<style>.mantine-Modal-content:has(.rv-queue){flex:0 0 min(1360px,96vw)!important;'
              'max-width:96vw!important}.mantine-Modal-content:has(.rv-queue) button{height:auto;min-height:2.2em}'
-             '.mantine-Modal-content:has(.rv-queue) button span{white-space:normal;text-align:left}</style>'
+             '.mantine-Modal-content:has(.rv-queue) button span{white-space:normal;text-align:left}'
+             '.mantine-Modal-content:has(.rv-queue) .mantine-Button-inner{justify-content:flex-start}</style>'
              '<div class="rv-queue"></div>')
 
 
