@@ -1,18 +1,20 @@
 """``radarviz bench review``: the planted-error benchmark of the review queue.
 
 A held-out synthetic drive (urban, seed 301: neither the demo's seed 7 nor the bundled model's
-training seeds 1-6 or validation seeds 101-102), N label errors of each of three kinds planted on
+training seeds 1-6 or validation seeds 101-102), N label errors of each of four kinds planted on
 distinct frames (and at least 4 frames apart on one track) among labels that propagation keeps with
 at least 6 radar detections within 50 m:
 
 * deleted: the label is removed (the object has radar support and no label);
 * shifted: the box centre moves 2-4 m in a random direction;
-* wrong class: the label gets another class.
+* wrong class: the label gets another class;
+* split: from its frame on, the track's labels carry a new track id (one object, two tracks).
 
 They are written as a ``radarviz-labels/1`` file and the queue is built from it with the bundled
 model (models/demo.pt), exactly as ``radarviz review --labels FILE`` does (:func:`core.review.run`).
-Reported: the share of planted errors found in the top 2M rows (M = 3N planted errors, two rows per
-error; target >= 80 %), per kind; the share of those rows (and of all rows) that point at no planted
+Reported: the share of planted errors found in the top 2M rows (M = 4N planted errors, two rows per
+error; a row is a group of findings about one object, and it finds an error when any of its findings
+does; target >= 90 %), per kind; the share of those rows (and of all rows) that point at no planted
 error; the time to build the queue cold (every frame's network stage computed, frames generated on
 the way) and from cached stages (thresholds moved, labels re-propagated, no network), for a 200-frame
 drive (targets 90 s and 30 s). References timed in the same run: the forward pass of the same

@@ -1,6 +1,6 @@
 """The review queue: a ranked list of the labels (and unlabelled objects) worth a look over a sequence.
 
-:mod:`core.review.items` (rows, kinds, the ``radarviz-review/1`` document), :mod:`core.review.queue`
+:mod:`core.review.items` (rows, kinds, the ``radarviz-review/2`` document and its reader), :mod:`core.review.queue`
 (pure functions from per-frame evidence to the ranked rows), :mod:`core.review.compute` (the network
 stage per frame, cached, and the whole-sequence build with progress).
 """

@@ -6,7 +6,7 @@
 SPEC as ``radarviz eval`` (``synthetic:urban:seed=101``, ``nuscenes:/path[:scene]``, ``rosbag:/path`` or
 a session folder); CKPT a checkpoint path or ``bundled``; FILE a ``radarviz-labels/1`` file (e.g. from
 ``radarviz export-labels``) whose frames replace the source's labels. Writes
-``{"format": "radarviz-review/1", "items": [...], "meta": {...}}`` ranked best first (docs/review.md).
+``{"format": "radarviz-review/2", "items": [...], "meta": {...}}``, one row per object ranked best first (docs/review.md).
 Progress lines ``progress: I/N`` on stdout. An existing FILE is replaced only with ``--overwrite``.
 """
 
