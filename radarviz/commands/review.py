@@ -59,6 +59,6 @@ def run(args: argparse.Namespace) -> int:
     kinds: dict[str, int] = {}
     for it in items:
         kinds[it.kind.value] = kinds.get(it.kind.value, 0) + 1
-    print(f"{len(items)} rows ({', '.join(f'{k} {v}' for k, v in sorted(kinds.items())) or 'none'}) in "
+    print(f"{len(items)} rows, one per object ({', '.join(f'{k} {v}' for k, v in sorted(kinds.items())) or 'none'}) in "
           f"{meta['seconds']:.1f} s with {meta['setting']}; wrote {out}", flush=True)
     return 0

@@ -16,7 +16,8 @@ Radar and LiDAR sessions have no camera, so the conventions are radarviz's own (
 * ``bbox`` is ``-1 -1 -1 -1`` (no image), ``truncated`` 0 and ``occluded`` 0 (not estimated);
 * types ``Car`` (vehicle), ``Pedestrian``, ``Cyclist``; a label marked ignore is written ``DontCare``
   with its 3-D box kept (KITTI's evaluation skips DontCare regions), so it reads back as ignored;
-* numbers with 2 decimals (KITTI's own precision: 1 cm, 0.01 rad).
+* numbers with 2 decimals (KITTI's own precision: 1 cm, 0.01 rad);
+* every label is written, all around the rig (boxes behind it have z < 0).
 """
 
 from __future__ import annotations
