@@ -12,7 +12,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from core.review.queue import ReviewConfig, _suppress, _vec3
+from core.review.queue import ReviewConfig, _suppress, _vec3, footprint_gap
 from core.types import Boxes
 
 __all__ = ["Accepted", "unlabelled_predictions", "follow_prediction"]
@@ -39,8 +39,10 @@ def _rows(frame: int, b: Boxes) -> list[Accepted]:
 def unlabelled_predictions(frame: int, candidates: Boxes, labels: Boxes | None, min_score: float | tuple,
                            cfg: ReviewConfig = _DEFAULT) -> list[Accepted]:
     """Predictions of one frame with score >= ``min_score`` (one number, or one per class), weaker ones
-    within ``suppress_m`` of a stronger one dropped, and no label within ``match_m`` (BEV): the boxes
-    "accept all above a score" adds, highest score first."""
+    within ``suppress_m`` of a stronger one dropped, and no label the queue would match it to (its
+    centre inside a label's footprint, BEV IoU >= ``match_iou`` or within ``match_m``:
+    :func:`core.review.queue.footprint_gap`): the boxes "accept all above a score" adds, highest score
+    first (so no car is added on a piece of a labelled bus)."""
     th = np.broadcast_to(np.asarray(min_score, np.float64), (3,)) if np.ndim(min_score) == 0 \
         else np.asarray(min_score, np.float64)
     lab = np.clip(candidates.label.astype(int), 0, len(th) - 1)
@@ -49,9 +51,8 @@ def unlabelled_predictions(frame: int, candidates: Boxes, labels: Boxes | None, 
         return []
     c = c.select(_suppress(c, cfg.suppress_m))
     if labels is not None and len(labels):
-        lxy = labels.center[:, :2].astype(np.float64)
-        d = np.hypot(lxy[:, None, 0] - c.center[None, :, 0], lxy[:, None, 1] - c.center[None, :, 1])
-        c = c.select(np.flatnonzero(d.min(axis=0) > cfg.match_m))
+        _, gap = footprint_gap(labels, c, cfg)
+        c = c.select(np.flatnonzero(gap.min(axis=0) > cfg.match_m))
     return _rows(frame, c)
 
 
@@ -64,7 +65,7 @@ def follow_prediction(start: Accepted, stop: int, stage: Stage, thresholds: npt.
     """The prediction ``start`` followed frame by frame to ``stop`` (inclusive; either direction): in each
     next frame the confident prediction of the same class nearest to where it was (world frame, moved
     by its last step) within ``radius_m``; it ends where there is none or a label already covers it
-    (within ``match_m``). Returns the boxes to add, ``start`` first."""
+    (as :func:`core.review.queue.footprint_gap` matches). Returns the boxes to add, ``start`` first."""
     out = [start]
     step = 1 if stop >= start.frame else -1
     first = stage(start.frame)
@@ -90,10 +91,8 @@ def follow_prediction(start: Accepted, stop: int, stage: Stage, thresholds: npt.
         if d[k] > radius_m:
             break
         b = cands.select(ok[k:k + 1])
-        if labels is not None and len(labels):
-            lxy = labels.center[:, :2].astype(np.float64)
-            if np.any(np.hypot(lxy[:, 0] - b.center[0, 0], lxy[:, 1] - b.center[0, 1]) <= cfg.match_m):
-                break
+        if labels is not None and len(labels) and np.any(footprint_gap(labels, b, cfg)[1] <= cfg.match_m):
+            break
         v = cw[k] - w
         w = cw[k]
         out += _rows(i, b)

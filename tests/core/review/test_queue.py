@@ -266,6 +266,9 @@ def test_accept_all_above_a_score_skips_labelled_and_duplicate_predictions():
     got = unlabelled_predictions(5, cands, labels, 0.5)
     assert [(a.frame, a.center[0], a.label) for a in got] == [(5, 20.0, 0), (5, 30.0, 1)]
     assert [a.center[0] for a in unlabelled_predictions(5, cands, labels, (0.5, 0.65, 0.5))] == [20.0]
+    bus = boxes([(20, 0, 0, BUS)])  # a piece 4.5 m from a labelled bus's centre is the bus: not added
+    assert [a.center[0] for a in unlabelled_predictions(5, boxes([(24.5, 0, 0), (40, 0, 0)], score=[0.9, 0.8]),
+                                                        bus, 0.5)] == [40.0]
 
 
 def test_follow_a_prediction_along_its_track():
