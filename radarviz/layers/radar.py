@@ -35,7 +35,7 @@ class RadarLayer(Layer):
                                        hint="on the screen, whatever the zoom (points never hide the boxes)")
         for h in (self.gui_cut, self.gui_arrows):
             h.on_update(lambda _e: self.changed())
-        self.gui_size.on_update(lambda _e: self._resize())
+        self.gui_size.on_update(lambda _e: self._resize(force=True))
         self.md_detection = gui.add_markdown("Click a detection to see its RCS, doppler, sensor, age.")
         self.world_size = world_point_size(DEFAULT_PX, 1.3, 140.0, 900.0)  # until a camera reports
         self._camera: tuple[float, float, float] | None = None  # (fov rad, distance m, height px) of the last tab
@@ -78,10 +78,12 @@ class RadarLayer(Layer):
             return
         self._resize()
 
-    def _resize(self) -> None:
+    def _resize(self, force: bool = False) -> None:
+        """The point size in metres for the wanted pixels at the last camera; a camera move resends it
+        only when it changed by more than RESIZE_STEP (a drag reports many moves), the slider always."""
         fov, dist, h = self._camera if self._camera is not None else (1.3, 140.0, 900.0)
         size = world_point_size(float(self.gui_size.value), fov, dist, h)
-        if abs(size - self.world_size) <= RESIZE_STEP * self.world_size:
+        if not force and abs(size - self.world_size) <= RESIZE_STEP * self.world_size:
             return
         self.world_size = size
         if self.points is not None:

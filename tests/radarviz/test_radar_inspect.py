@@ -82,5 +82,8 @@ def test_the_radar_layer_answers_a_click_and_follows_the_zoom():
         layer._camera_moved(cam)
         assert layer.world_size == pytest.approx(10 * near)  # 10x further: 10x the metres, same pixels
         assert layer.points is not None and layer.points.point_size == pytest.approx(layer.world_size)
+        far = layer.world_size
+        layer.gui_size.value = int(layer.gui_size.value) + 1  # one pixel more, from the slider: resent
+        assert layer.world_size == pytest.approx(far * (layer.gui_size.value / (layer.gui_size.value - 1)))
     finally:
         app.stop()
