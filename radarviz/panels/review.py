@@ -104,7 +104,7 @@ def _table(items: list[ReviewItem], selected: ReviewItem | None) -> str:
     start = 0
     if selected is not None and selected in items:
         start = max(0, items.index(selected) - 2)
-    rows = ["| # | finding | frames | distance (m) | score | radar det. |", "|---|---|---|---|---|---|"]
+    rows = ["| # | finding | frames | dist. (m) | score | radar det. |", "|---|---|---|---|---|---|"]
     for it in items[start:start + TABLE_ROWS]:
         mark = "**" if it is selected else ""
         fs = list(it.frames or (it.frame,))
