@@ -27,6 +27,7 @@ import numpy as np
 import tomli_w
 
 from core.config_checks import FieldError, _f, _Section
+from core.config_compat import upgrade
 from core.errors import DataError
 
 if TYPE_CHECKING:
@@ -162,8 +163,9 @@ class ModelConfig(_Section):
     num_classes: int = _f(3, choices=(3,), why="vehicle, pedestrian, cyclist: score_thresholds and "
                           "train.class_weights hold one entry per class")  # (+ background channel)
     score_thresholds: tuple[float, float, float] = _f((0.5, 0.5, 0.5), **_PROB)  # decode: per class probability
-    p_occ: float = _f(0.5, **_PROB)  # RDM threshold on the occupancy probability
-    free_split: tuple[float, float] = _f((0.35, 0.65), **_PROB, order="<=")  # paper: free < 0.35, occupied > 0.65
+    p_occ: float = _f(0.5, **_PROB)  # RDM threshold on the occupancy probability (app, eval, sweep, review)
+    # three classes of p_occ (display, the OccupancyNet comparison): paper: free < 0.35, occupied > 0.65
+    free_split: tuple[float, float] = _f((0.35, 0.65), **_PROB, order="<=")
     peak_kernel: int = _f(1, choices=(1, 3, 5), why="1 = every pixel above its threshold is a box (paper); "
                           "3 or 5 = only local maxima of that window (for train.positives = 'dense')")
 
@@ -211,10 +213,9 @@ class EvalConfig(_Section):
     min_recall: float = _f(0.1, ge=0.0, lt=1.0)
     min_precision: float = _f(0.1, ge=0.0, lt=1.0)
     free_threshold: float = _f(0.4, **_PROB)  # paper: free region p_occ < 0.4
-    occ_split: tuple[float, float] = _f((0.35, 0.65), **_PROB, order="<=")  # OccupancyNet comparison
     occnet_box_m: tuple[float, float] = _f((86.0, 10.0), gt=0.0, le=10_000.0)  # 0..86 m ahead, +-10 m sideways
     rdm_angles: int = _f(720, ge=1, le=1 << 16)
-    rdm_p_occ: float = _f(0.5, **_PROB)
+    # the RDM threshold and the three-class split are model.p_occ and model.free_split (one field each)
 
 
 @dataclass(frozen=True)
@@ -323,6 +324,8 @@ def from_dict(cls: type[_T], data: dict[str, Any], *, where: str | Path | None =
     if not isinstance(data, dict):
         raise DataError(f"section '{prefix.rstrip('.') or cls.__name__}': expected a table, got {data!r}",
                         path=where)
+    if cls is Config:  # renamed keys of older files (core.config_compat), with a warning
+        data = upgrade(data, where, prefix)
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     for k in data:

@@ -23,6 +23,7 @@ Frames: rig frame, metres; ``ref_xy`` in the rig frame.
 from __future__ import annotations
 
 import functools
+from typing import Callable
 
 import numpy as np
 import numpy.typing as npt
@@ -30,7 +31,9 @@ import numpy.typing as npt
 from core.config import Grid
 from core.errors import DataError
 
-__all__ = ["RadialDistanceMap", "radial_distance_map"]
+__all__ = ["RadialDistanceMap", "radial_distance_map", "target_rdm", "TARGET_FREE"]
+
+TARGET_FREE = 0  # the free-space target's "free (observed)" state (core.labels.freespace.FREE)
 
 
 def _pixels_along(grid: Grid, ang: np.ndarray, ref_xy: tuple[float, float], step: float, n_steps: int
@@ -156,3 +159,17 @@ def radial_distance_map(p_occ: npt.ArrayLike, grid: Grid, threshold: float = 0.5
                         ref_xy: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """One-call form using the cached table."""
     return RadialDistanceMap.cached(grid, n_angles, ref_xy)(p_occ, threshold)
+
+
+def target_rdm(rdm: Callable[[np.ndarray, float], np.ndarray], target: npt.ArrayLike) -> np.ndarray:
+    """The target's RDM (n_angles,) metres: per ray, the range at which it enters the first cell of the
+    free-space target (H,W) u8 that is *not free* -- occupied, unobserved or partially observed.
+
+    The one definition the app (its RDM layer and polar view) and the evaluation (RDM MAE / IoU) both
+    use. Why "not free" and not "occupied": the paper's RDM is the boundary of the *drivable free
+    space*, and only observed-free cells are known to be drivable; the network is trained to say 0.5
+    on unobserved cells (DESIGN.md, inverse sensor model), so its RDM at p_occ = 0.5 stops there too.
+    ``rdm``: a :class:`RadialDistanceMap` (or any ``(map, threshold) -> distances``) on the target's grid.
+    """
+    blocked = (np.asarray(target) != TARGET_FREE).astype(np.float32)  # 1 ends the free space, 0 is free
+    return np.asarray(rdm(blocked, 0.5))

@@ -142,7 +142,8 @@ def evaluate_frames(forward: Callable, frames: Iterable[PreparedFrame], cfg: Con
     from core.model import decode
 
     det = DetectionEvaluator(cfg.eval, score_thresholds=tuple(cfg.model.score_thresholds))
-    fs = FreespaceEvaluator(cfg.eval, grid=cfg.grid.scaled(2))
+    fs = FreespaceEvaluator(cfg.eval, grid=cfg.grid.scaled(2), p_occ=cfg.model.p_occ,
+                                free_split=cfg.model.free_split)
     floor = (float(min_score),) * cfg.model.num_classes
     n = 0
     for f in frames:

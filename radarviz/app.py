@@ -65,14 +65,16 @@ class App:
     With a session folder the app also edits labels (labels.journal), runs jobs and has the Session tab:
     ``sessions_root`` is where that tab may open and write sessions (default: the session's parent),
     ``restart(folder)`` reopens the server on another session (default: re-exec ``radarviz serve``).
-    ``keep_state`` False neither restores nor saves state.toml (a shared session such as the demo).
+    ``keep_state`` False neither restores nor saves state.toml (a shared session such as the demo);
+    "read" restores it and never writes or moves it (every builder of an App that is not the session's
+    own app, e.g. ``radarviz export-demo``, which may run beside it).
     """
 
     def __init__(self, session: Session | None, *, host: str = "127.0.0.1", port: int = 8080,
                  token: str | bool = True, cache_mb: float = DEFAULT_CACHE_MB, sequence: Sequence | None = None,
                  runner_factory: Callable[..., Any] = ModelRunner, verbose: bool = False,
                  sessions_root: str | Path | None = None, restart: Restart | None = None,
-                 keep_state: bool = True) -> None:
+                 keep_state: bool | str = True) -> None:
         self.session = session
         self.host = host
         self.server, self.guard, self.token = open_server(host, port, token, verbose=verbose)
@@ -108,6 +110,7 @@ class App:
         self._threads: list[threading.Thread] = []
         self._extra_tabs: dict[str, Any] = {}
         self._panel_tab: dict[int, str] = {}  # id(panel) -> its tab, for panels skipped while their tab is hidden
+        self._camera: dict[str, Any] | None = None  # the camera state.toml keeps: the last one a tab moved
 
         if sequence is None and session is not None:
             try:
@@ -127,7 +130,7 @@ class App:
         ckpt = session.checkpoint_path() if session is not None else None
         checkpoint = None if ckpt is None else str(ckpt)
         if session is not None:
-            services = open_services(session.dir, self.pipeline, cfg, [(c.name, c.color_modes) for c in LAYERS],
+            services = open_services(session.dir, self.pipeline, cfg, {c.name: c.setting_types() for c in LAYERS},
                                      keep_state=keep_state)
             self.store, self.job_runner, self.state = services.store, services.runner, services.state
             self.notices = services.notices
@@ -136,6 +139,7 @@ class App:
             checkpoint = self.state.checkpoint or checkpoint
             if self.state.frame is not None:
                 self._frame = min(max(self.state.frame, 0), len(self.pipeline) - 1)
+            self._camera = self.state.camera
         self._params = Params(config=cfg, checkpoint=checkpoint)
         self._build(sessions_root, restart)
 
@@ -171,6 +175,7 @@ class App:
         if self.store is not None and self.job_runner is not None and self.session is not None:
             build_session_tabs(self, tabs, self.session, self.store, self.job_runner, sessions_root, restart)
         if self.state is not None:
+            self._keep_cameras(self.state)
             self.state.watch(self._snapshot)
             self.on_draw(self.state.changed)
         tell_on_connect(self.server, self.notices)
@@ -189,7 +194,31 @@ class App:
     def _snapshot(self) -> dict[str, Any]:
         """The app's model as state.toml keeps it (radarviz.session.sync.snapshot_of)."""
         p, folder = self.params, self.session.dir if self.session is not None else Path(".")
-        return snapshot_of(self.frame, p.config, p.checkpoint, self.layers, folder)
+        with self._lock:
+            camera = self._camera
+        return snapshot_of(self.frame, p.config, p.checkpoint, self.layers, folder, camera)
+
+    def _keep_cameras(self, state: StateSync) -> None:
+        """Every tab opens at the saved camera (else the top-down default); the camera a tab moves
+        last is what state.toml keeps (rig frame, metres)."""
+        if self._camera is not None:
+            cam = self.server.initial_camera
+            cam.position, cam.look_at, cam.up = (self._camera["position"], self._camera["look_at"],
+                                                 self._camera["up"])
+
+        def moved(camera: Any) -> None:
+            new = {"position": tuple(float(x) for x in camera.position),
+                   "look_at": tuple(float(x) for x in camera.look_at),
+                   "up": tuple(float(x) for x in camera.up_direction)}
+            with self._lock:
+                if new == self._camera:
+                    return
+                self._camera = new
+            state.changed()
+
+        @self.server.on_client_connect
+        def _(client: Any) -> None:
+            client.camera.on_update(moved)
 
     def add_panel(self, factory: Callable[["App"], Any], *, tab: str = "More") -> Any:
         """Build a panel ``factory(app)`` in tab ``tab`` (made on first use, so no tab is ever empty);
@@ -254,6 +283,12 @@ class App:
     def set_params(self, p: Params) -> None:
         with self._lock:
             self._params = p
+        self.request_redraw()
+
+    def set_config(self, config: Any) -> None:
+        """Use ``config`` (a core.config.Config) for the next draws."""
+        with self._lock:
+            self._params = dataclasses.replace(self._params, config=config)
         self.request_redraw()
 
     def update_config(self, section: str, **fields: Any) -> None:

@@ -4,9 +4,11 @@
          \\-> propagate ---------------------------------/
     ground, freespace target -> target RDM      network -> RDM (p_occ)
 
-Stage keys (``Pipeline.keys``) hold only the frozen config sections a stage reads, so moving the
-RCS cutoff (accum) recomputes from accumulate on, moving p_occ recomputes only the RDM, and a class
-score threshold only decode and metrics. A checkpoint B (``Params.compare``) runs the same stages
+Stage keys (``Pipeline.keys``) hold only the frozen config sections a stage reads, and the stages
+fed by a threshold hold exactly the tunables of ``core.tunables.TUNABLES`` whose ``stage`` names them,
+so moving the RCS cutoff (accum) recomputes from accumulate on, moving p_occ recomputes only the RDM
+and the free-space metrics, the free / occupied split only the free-space metrics, and a class score
+threshold only decode and metrics. A checkpoint B (``Params.compare``) runs the same stages
 under its own checkpoint and setting (``FrameResult.b``). All results share one byte-bounded LRU
 (radarviz.frame_cache.ByteLRU, ``cache_mb``, sizes by its ``footprint``); ``Pipeline.counts`` counts
 each stage's runs (tests read it). Thread safe: callbacks on viser's pool and the prefetch thread
@@ -28,6 +30,8 @@ import numpy as np
 
 from core.config import Config, Grid
 from core.errors import DataError
+from core.rdm import target_rdm
+from core.tunables import TUNABLES, value_of
 from core.types import Boxes, Frame, RadarPoints, Sequence
 from radarviz import stages as default_stages
 from radarviz.frame_cache import ByteLRU, SmallLRU, footprint, nbytes, return_large_frees_to_os
@@ -37,7 +41,7 @@ __all__ = ["Params", "FrameResult", "Pipeline", "STAGES", "eval_labels", "ByteLR
            "return_large_frees_to_os"]
 
 STAGES = ("frame", "accumulate", "rasterize", "propagate", "ground", "target", "network", "decode",
-          "rdm", "rdm_target", "metrics")
+          "rdm", "rdm_target", "metrics", "fs_metrics")
 
 
 @dataclass(frozen=True)
@@ -73,7 +77,9 @@ class FrameResult:
     frame has no labels). ground (L,) bool per LiDAR point. target (H/2,W/2) u8 free-space states.
     net: network outputs (None: inference off or failed, see net_error). preds: boxes passing the
     class thresholds. rdm_pred / rdm_target (A,) metres along ``rdm_angles`` (rad, CCW from +x).
-    metrics: this frame scored as radarviz eval scores it (None unlabelled or unavailable). b: checkpoint B's result.
+    metrics: this frame's detections scored as radarviz eval scores them (None unlabelled or unavailable);
+    fs_metrics: its free space scored as radarviz eval scores it (core.metrics.freespace; None without
+    the network or when the RDM was not asked for). b: checkpoint B's result.
     """
 
     index: int
@@ -211,10 +217,12 @@ class Pipeline:
         net = ras + (p.checkpoint, p.precision)
         tgt = (i, c.freespace, c.grid) + lv
         prop = acc + (c.labels,) + lv
-        dec = net + (c.model.score_thresholds,)
+        dec = net + _tuned(c, "decode")
+        rdm = net + _tuned(c, "rdm") + (c.eval.rdm_angles,)
         return {"frame": (i,) + lv, "accumulate": acc, "rasterize": ras, "propagate": prop, "ground": (i, c.freespace),
-                "target": tgt, "network": net, "decode": dec, "rdm": net + (c.model.p_occ, c.eval.rdm_angles),
-                "rdm_target": tgt + (c.eval.rdm_angles,), "metrics": dec + prop + (c.eval,)}
+                "target": tgt, "network": net, "decode": dec, "rdm": rdm,
+                "rdm_target": tgt + (c.eval.rdm_angles,), "metrics": dec + prop + (c.eval,),
+                "fs_metrics": rdm + tgt + _tuned(c, "metrics") + (c.eval,)}
 
     # -- stages ------------------------------------------------------------------------------
     def source_frame(self, i: int) -> Frame:
@@ -302,7 +310,9 @@ class Pipeline:
         head = c.grid.scaled(2)
         target = self._memo("target", k["target"], lambda: st.freespace_target(
             frame.lidar, frame.boxes, head, c.freespace, drivable=frame.drivable))
-        rdm_target_fn = lambda: self._rdm(head, c.eval.rdm_angles, (target == 1).astype(np.float32), 0.5)
+        def rdm_target_fn() -> tuple[np.ndarray, np.ndarray]:  # core.rdm.target_rdm: as the evaluation's
+            rdm = self._rdm_table(head, c.eval.rdm_angles)
+            return np.asarray(rdm.angles, np.float32), np.asarray(target_rdm(rdm, target), np.float32)
         angles, rdm_target = self._memo("rdm_target", k["rdm_target"], rdm_target_fn)
         preds = rdm_pred = metrics = fs_metrics = None
         if net is not None:
@@ -310,6 +320,7 @@ class Pipeline:
             preds = self._memo("decode", k["decode"], lambda: _filter_scores(net.candidates, th))
             if need_rdm:
                 _, rdm_pred = self._memo("rdm", k["rdm"], lambda: self._rdm(head, c.eval.rdm_angles, net.p_occ, c.model.p_occ))
+                fs_metrics = self._memo("fs_metrics", k["fs_metrics"], lambda: _freespace_metrics(net.p_occ, target, c))
             gts = eval_labels(frame.boxes, prop)
             metrics = self._memo("metrics", k["metrics"], lambda: _frame_metrics(net.candidates, gts, c))
         b = self.result(i, p.b_params(), need_rdm=need_rdm) if p.compare and p.inference else None
@@ -318,8 +329,11 @@ class Pipeline:
                            net=net, net_error=net_error, preds=preds, rdm_angles=angles, rdm_pred=rdm_pred,
                            rdm_target=rdm_target, metrics=metrics, fs_metrics=fs_metrics, b=b)
 
+    def _rdm_table(self, grid: Grid, n_angles: int) -> Any:
+        return self._memo("_rdm_tables", (grid, n_angles), lambda: self.stages.rdm_for(grid, n_angles))
+
     def _rdm(self, grid: Grid, n_angles: int, p_occ: np.ndarray, threshold: float) -> Any:
-        rdm = self._memo("_rdm_tables", (grid, n_angles), lambda: self.stages.rdm_for(grid, n_angles))
+        rdm = self._rdm_table(grid, n_angles)
         return np.asarray(rdm.angles, np.float32), np.asarray(rdm(p_occ, threshold), np.float32)
 
     def polar(self, r: FrameResult) -> tuple[np.ndarray, np.ndarray, float] | None:
@@ -390,6 +404,20 @@ def _detection_evaluate():
         return importlib.import_module("core.metrics.detection").evaluate
     except (ImportError, AttributeError):
         return None
+
+
+def _tuned(c: Config, stage: str) -> tuple:
+    """The values of the tunables that feed ``stage`` (core.tunables), in the registry's order."""
+    return tuple(value_of(c, name) for name, t in TUNABLES.items() if t.stage == stage)
+
+
+def _freespace_metrics(p_occ: np.ndarray, target: np.ndarray, c: Config) -> dict:
+    """The frame's free space scored as ``radarviz eval`` scores it (core.runio's FreespaceEvaluator)."""
+    from core.metrics.freespace import FreespaceEvaluator
+
+    ev = FreespaceEvaluator(c.eval, grid=c.grid.scaled(2), p_occ=c.model.p_occ, free_split=c.model.free_split)
+    ev.process(p_occ, target)
+    return ev.evaluate()
 
 
 def _frame_metrics(candidates: Boxes, gts: Boxes | None, c: Config) -> dict | None:

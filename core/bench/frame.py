@@ -131,7 +131,7 @@ def main(args: argparse.Namespace, *, size: int = 800,
 
     def rdm_of(o: dict[str, np.ndarray]) -> np.ndarray:
         occ = o["occ"][0]
-        return rdm(1.0 / (1.0 + np.exp(occ[0] - occ[1])), cfg.eval.rdm_p_occ)
+        return rdm(1.0 / (1.0 + np.exp(occ[0] - occ[1])), cfg.model.p_occ)
 
     timings: list[tuple[Timing, bool]] = []  # (timing, is a network pass)
     timings.append((time_fn("accumulate", lambda: accumulate(seq, idx, cfg.accum), repeats=repeats), False))

@@ -13,16 +13,16 @@ except RDM IoU, which is the mean of the per-frame IoUs):
   free = state 0. **Accuracy** = share of observed cells (states 0 and 1) where predicted free ==
   target free; **IoU** = |pred free & target free| / |pred free | target free| over observed cells.
   Partially observed (3) and unobserved (2) cells are left out of both.
-* RDM: ``core.rdm.RadialDistanceMap(grid, EvalConfig.rdm_angles)`` at ``EvalConfig.rdm_p_occ``,
-  from the ego origin. The target RDM is computed by the same code on an occupancy map that is 0
-  on target-free cells and 1 on every other cell (occupied, unobserved and partial all end the
-  observed free space). **RDM MAE** = mean over frames and angles of |d_pred - d_target| (m).
+* RDM: ``core.rdm.RadialDistanceMap(grid, EvalConfig.rdm_angles)`` at ``p_occ`` (the config's
+  ``model.p_occ``, the threshold the app draws with), from the ego origin. The target RDM is
+  :func:`core.rdm.target_rdm`, the function the app draws too: the first cell that is not free
+  (occupied, unobserved and partial all end the observed free space). **RDM MAE** = mean over frames and angles of |d_pred - d_target| (m).
   **RDM IoU** = the IoU of the two star-shaped free regions the RDMs enclose, with each angle a
   circular sector of equal width: sum(min(d_p, d_t)^2) / sum(max(d_p, d_t)^2) per frame; the
   dataset value is the mean over frames (frames where both RDMs are 0 everywhere are skipped).
 * OccupancyNet comparison (paper Table VIII): cells with centres 0..86 m ahead and within +-10 m
   sideways (``EvalConfig.occnet_box_m``); prediction occupied if p_occ > 0.65, free if < 0.35,
-  otherwise unobserved (``EvalConfig.occ_split``); target classes: free = 0, occupied = 1,
+  otherwise unobserved (``free_split``: the config's ``model.free_split``); target classes: free = 0, occupied = 1,
   unobserved = 2 **and partial = 3** (a partially observed cell has no reliable state). IoU per
   class and their mean (``miou``).
 
@@ -36,8 +36,8 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from core.config import EvalConfig, Grid
-from core.rdm import RadialDistanceMap
+from core.config import EvalConfig, Grid, ModelConfig
+from core.rdm import RadialDistanceMap, target_rdm
 
 __all__ = ["FreespaceEvaluator", "evaluate", "rdm_iou", "occnet_box_mask", "FREE", "OCCUPIED",
            "UNOBSERVED", "PARTIAL", "RdmFn"]
@@ -77,12 +77,17 @@ class FreespaceEvaluator:
 
     grid: the grid of the maps (None: ``Grid(size_px=H, extent_m=100)`` from the first map).
     rdm_factory(grid, n_angles) -> callable (p_occ, threshold) -> (n_angles,) metres with
-    ``.angles``; None uses ``core.rdm.RadialDistanceMap``.
+    ``.angles``; None uses ``core.rdm.RadialDistanceMap``. ``p_occ``: the RDM threshold and
+    ``free_split``: the three-class split (free below, occupied above), both the model config's
+    (``cfg.model.p_occ``, ``cfg.model.free_split``; defaults: ModelConfig's).
     """
 
     def __init__(self, cfg: EvalConfig | None = None, grid: Grid | None = None,
-                 rdm_factory: Callable[[Grid, int], RdmFn] | None = None) -> None:
+                 rdm_factory: Callable[[Grid, int], RdmFn] | None = None, *, p_occ: float | None = None,
+                 free_split: tuple[float, float] | None = None) -> None:
         self.cfg = cfg or EvalConfig()
+        self.p_occ = ModelConfig().p_occ if p_occ is None else float(p_occ)
+        self.free_split = tuple(ModelConfig().free_split if free_split is None else free_split)
         self.grid = grid
         self._rdm_factory = rdm_factory or _default_rdm_factory
         self._rdm: RdmFn | None = None
@@ -131,8 +136,8 @@ class FreespaceEvaluator:
         self._inter += int((obs & pred_free & tgt_free).sum())
         self._union += int((obs & (pred_free | tgt_free)).sum())
         # RDMs
-        d_pred = np.asarray(rdm(p, cfg.rdm_p_occ), np.float64)
-        d_tgt = np.asarray(rdm((~tgt_free).astype(np.float32), cfg.rdm_p_occ), np.float64)
+        d_pred = np.asarray(rdm(p, self.p_occ), np.float64)
+        d_tgt = np.asarray(target_rdm(rdm, t), np.float64)
         err = d_pred - d_tgt
         if self._rdm_abs_sum is None or self._rdm_signed_sum is None:
             self._rdm_abs_sum = np.zeros_like(err)
@@ -143,7 +148,7 @@ class FreespaceEvaluator:
         if not math.isnan(iou):
             self._rdm_ious.append(iou)
         # OccupancyNet three classes in the box
-        lo, hi = cfg.occ_split
+        lo, hi = self.free_split
         pb = p[box]
         pc = np.full(pb.shape, 2, np.int8)  # unobserved
         pc[pb < lo] = 0
@@ -189,13 +194,13 @@ class FreespaceEvaluator:
 
 
 def evaluate(p_occ_maps: Iterable[np.ndarray], targets: Iterable[np.ndarray], cfg: EvalConfig | None = None,
-             *, grid: Grid | None = None, rdm_factory: Callable[[Grid, int], RdmFn] | None = None
-             ) -> dict[str, Any]:
+             *, grid: Grid | None = None, rdm_factory: Callable[[Grid, int], RdmFn] | None = None,
+             p_occ: float | None = None, free_split: tuple[float, float] | None = None) -> dict[str, Any]:
     """Free-space metrics over a dataset (see the module docstring); maps and targets pair up per frame."""
     maps, tgts = list(p_occ_maps), list(targets)
     if len(maps) != len(tgts):
         raise ValueError(f"evaluate: {len(maps)} p_occ maps but {len(tgts)} targets")
-    ev = FreespaceEvaluator(cfg, grid, rdm_factory)
+    ev = FreespaceEvaluator(cfg, grid, rdm_factory, p_occ=p_occ, free_split=free_split)
     for p, t in zip(maps, tgts):
         ev.process(p, t)
     return ev.evaluate()

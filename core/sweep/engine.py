@@ -100,7 +100,8 @@ def _evaluate_pass(forward: Callable, plan: Plan, cfg: Config, min_score: float,
     keep = frozenset(keep)
     cache = FrameCache(needs=keep)
     det = DetectionEvaluator(cfg.eval, score_thresholds=tuple(cfg.model.score_thresholds))
-    fs = FreespaceEvaluator(cfg.eval, grid=cfg.grid.scaled(2))
+    fs = FreespaceEvaluator(cfg.eval, grid=cfg.grid.scaled(2), p_occ=cfg.model.p_occ,
+                                free_split=cfg.model.free_split)
     floor = (float(min_score),) * cfg.model.num_classes
     seqs = {src: seq for seq, src, _ in plan}
     t0 = time.perf_counter()
@@ -189,7 +190,8 @@ def _value_result(cache: FrameCache, cfg: Config, p: Param) -> dict:
         # the operating-point tables change
         return {"detection": _detection_at(cache, cfg), "freespace": cache.freespace}
     if p.stage == "rdm":
-        fs = FreespaceEvaluator(cfg.eval, grid=cfg.grid.scaled(2))
+        fs = FreespaceEvaluator(cfg.eval, grid=cfg.grid.scaled(2), p_occ=cfg.model.p_occ,
+                                free_split=cfg.model.free_split)
         for po, t in zip(cache.p_occ, cache.targets):
             fs.process(po, t)
         # detection from the cached boxes at this config's thresholds: the cache itself never depends

@@ -1,31 +1,35 @@
-"""The parameters a sweep can move, which pipeline stage each one feeds, and how to set it.
+"""The parameters a sweep can move, which stage of the sweep each one feeds, and how to set it.
 
-Stages, from the cheapest to recompute to the dearest:
+The parameters are the tunables of :mod:`core.tunables` that have sweep values (one registry for the
+Thresholds panel, state.toml, the sweeps and the pipeline); this module adds what a sweep needs of
+each: the metric it is judged by and which part of the sweep's cache it recomputes. Sweep stages, from
+the cheapest to recompute to the dearest (the tunable's pipeline stage -> the sweep stage):
 
 * ``decode``: the per-class score thresholds (``model.score_thresholds.<class>``). Only the F-score
   tables change; the network output decoded at the evaluation's low score floor is reused.
-* ``rdm``: ``model.p_occ``, the occupancy probability at which a radial-distance-map ray stops. The
-  cached p_occ maps are reused; only the RDM metrics change. The evaluation reads the RDM threshold
-  from ``eval.rdm_p_occ``, so a sweep value sets both ``model.p_occ`` and ``eval.rdm_p_occ``.
-* ``labels``: the label clean-up (``labels.min_radar_points``, ``labels.filter_range_m``). Propagation
-  is rerun on the cached accumulation; the network output is reused.
-* ``input``: the accumulation (``accum.rcs_min_dbsm``, ``accum.window_s``). Accumulation, raster,
-  labels, free-space targets and the network are rerun for every value.
+* ``rdm``: ``model.p_occ``, the occupancy probability at which a radial-distance-map ray stops (the
+  one RDM threshold: the app draws with it and the evaluation scores with it). The cached p_occ maps
+  are reused; only the RDM metrics change.
+* ``labels`` (pipeline stage ``propagate``): the label clean-up (``labels.min_radar_points``,
+  ``labels.filter_range_m``). Propagation is rerun on the cached accumulation; the network output is reused.
+* ``input`` (pipeline stage ``accumulate``): ``accum.rcs_min_dbsm``, ``accum.window_s``. Accumulation,
+  raster, labels, free-space targets and the network are rerun for every value.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Callable
 
+from core import tunables
 from core.config import Config
 from core.errors import DataError
 from core.sweep.curves import pooled
+from core.tunables import TUNABLES, Tunable, tunable
 from core.types import CLASS_NAMES
 
-__all__ = ["Param", "PARAMS", "param", "parse_values", "config_with", "value_of", "pooled_fscore"]
+__all__ = ["Param", "PARAMS", "param", "parse_values", "config_with", "value_of", "pooled_fscore", "default_values"]
 
 
 @dataclass(frozen=True)
@@ -58,21 +62,39 @@ def _class_f(cls: str) -> Callable[[dict], float]:
     return lambda run: pooled_fscore(run["detection"], cls)
 
 
-PARAMS: dict[str, Param] = {
-    **{f"model.score_thresholds.{c}": Param(f"model.score_thresholds.{c}", "decode", float,
-                                           f"detection.fscore_pooled.{c}", _class_f(c), "max", 0.0, 1.0)
-       for c in CLASS_NAMES},
-    "model.p_occ": Param("model.p_occ", "rdm", float, "freespace.rdm_mae",
-                         lambda run: float(run["freespace"]["rdm_mae"]), "min", 0.0, 1.0),
-    "labels.min_radar_points": Param("labels.min_radar_points", "labels", int, "detection.fscore_pooled.mean",
-                                     _mean_f, "max", 0, 1_000_000),
-    "labels.filter_range_m": Param("labels.filter_range_m", "labels", float, "detection.fscore_pooled.mean",
-                                   _mean_f, "max", 0.0, 100_000.0),
-    "accum.rcs_min_dbsm": Param("accum.rcs_min_dbsm", "input", float, "detection.map",
-                                lambda run: float(run["detection"]["map"]), "max", -200.0, 200.0),
-    "accum.window_s": Param("accum.window_s", "input", float, "detection.map",
-                            lambda run: float(run["detection"]["map"]), "max", 1e-6, 60.0),
-}
+_SWEEP_STAGE = {"decode": "decode", "rdm": "rdm", "propagate": "labels", "accumulate": "input"}
+
+
+def _map(run: dict) -> float:
+    return float(run["detection"]["map"])
+
+
+def _rdm_mae(run: dict) -> float:
+    return float(run["freespace"]["rdm_mae"])
+
+
+def _param(t: Tunable) -> Param:
+    """The sweep's view of tunable ``t``: its stage, type, bounds and the metric that judges it."""
+    stage = _SWEEP_STAGE[t.stage]
+    if stage == "decode":
+        cls = t.name.rsplit(".", 1)[1]
+        return Param(t.name, stage, t.kind, f"detection.fscore_pooled.{cls}", _class_f(cls), "max", 0.0, 1.0)
+    if stage == "rdm":
+        return Param(t.name, stage, t.kind, "freespace.rdm_mae", _rdm_mae, "min", 0.0, 1.0)
+    if stage == "labels":
+        hi = 1_000_000 if t.kind is int else 100_000.0
+        return Param(t.name, stage, t.kind, "detection.fscore_pooled.mean", _mean_f, "max", 0, hi)
+    lo, hi = {"accum.window_s": (1e-6, 60.0)}.get(t.name, (-200.0, 200.0))
+    return Param(t.name, stage, t.kind, "detection.map", _map, "max", lo, hi)
+
+
+# every tunable with sweep values, in the registry's order
+PARAMS: dict[str, Param] = {name: _param(t) for name, t in TUNABLES.items() if t.sweep}
+
+
+def default_values(name: str) -> str:
+    """The values a sweep of ``name`` tries by default, as the ``--values`` text ("0.3,0.4,0.5")."""
+    return ",".join(f"{v:g}" for v in tunable(name).sweep)
 
 
 def param(name: str) -> Param:
@@ -107,26 +129,11 @@ def parse_values(p: Param, text: str) -> list:
 
 def config_with(cfg: Config, name: str, value: float) -> Config:
     """``cfg`` with the parameter ``name`` set to ``value`` (config validation applies: DataError)."""
-    p = param(name)
-    if p.stage == "decode":
-        k = CLASS_NAMES.index(name.rsplit(".", 1)[1])
-        th = list(cfg.model.score_thresholds)
-        th[k] = float(value)
-        return cfg.replace(model=dataclasses.replace(cfg.model, score_thresholds=(th[0], th[1], th[2])))
-    if name == "model.p_occ":
-        return cfg.replace(model=dataclasses.replace(cfg.model, p_occ=float(value)),
-                           eval=dataclasses.replace(cfg.eval, rdm_p_occ=float(value)))
-    section, field = name.split(".")
-    return cfg.replace(**{section: dataclasses.replace(getattr(cfg, section), **{field: p.kind(value)})})
+    param(name)
+    return tunables.config_with(cfg, name, value)
 
 
 def value_of(cfg: Config, name: str) -> float:
-    """The parameter's current value in ``cfg`` (for score thresholds the class's own entry; for
-    ``model.p_occ`` the evaluation's ``eval.rdm_p_occ``, which is what the metrics read)."""
-    p = param(name)
-    if p.stage == "decode":
-        return float(cfg.model.score_thresholds[CLASS_NAMES.index(name.rsplit(".", 1)[1])])
-    if name == "model.p_occ":
-        return float(cfg.eval.rdm_p_occ)
-    section, field = name.split(".")
-    return p.kind(getattr(getattr(cfg, section), field))
+    """The parameter's current value in ``cfg`` (for score thresholds the class's own entry)."""
+    param(name)
+    return tunables.value_of(cfg, name)

@@ -138,7 +138,7 @@ def export_demo(session_dir: str | Path, out: str | Path, frames: str | None = N
         raise DataError(f"--seconds-per-frame must be in (0, 3600], got {seconds_per_frame}")
     session = Session.load(session_dir)
     t0 = time.perf_counter()
-    app = App(session, host="127.0.0.1", port=0, token=False)
+    app = App(session, host="127.0.0.1", port=0, token=False, keep_state="read")  # never writes or moves state.toml
     try:
         if app.pipeline is None:
             raise DataError(f"cannot be shown: {app.problem}", path=session_dir)

@@ -1,7 +1,9 @@
 """Layer base: one overlay with its own GUI folder (visibility, colour-by, opacity) and scene root.
 
 A layer draws only what the pipeline computed (``draw(result)``); its controls just record the
-choice and ask the app for a redraw. All of a layer's scene nodes live under ``/<name>`` so hiding
+choice and ask the app for a redraw. What a session keeps of a layer (state.toml ``[layers.<name>]``)
+is declared once, by :meth:`Layer.setting_types`; :meth:`Layer.settings` writes exactly those keys and
+the state check reads them, so what the app writes it reads back. All of a layer's scene nodes live under ``/<name>`` so hiding
 the root hides everything it drew.
 """
 
@@ -23,12 +25,15 @@ class Layer:
     default_visible: bool = False  # the default view: radar points, label boxes, predictions, RDM, ego
     default_opacity: float = 1.0
     on_ground: bool = False  # a raster: drawn through app.ground (one composited texture)
+    # more kept settings: key -> bool (a checkbox ``gui_<key>`` the layer builds in build_gui)
+    extra_settings: dict[str, type] = {}
 
     def __init__(self, app: "App") -> None:
         self.app = app
         self.server = app.server
         self.scene = app.server.scene
         saved = app.layer_settings(self.name)  # what the session had (state.toml), else the defaults
+        self.saved = saved  # build_gui reads its extra settings from here
         visible = bool(saved.get("visible", self.default_visible))
         color = saved.get("color_by") if saved.get("color_by") in self.color_modes else None
         self.root = self.scene.add_frame(f"/{self.name}", show_axes=False, visible=visible)
@@ -49,6 +54,25 @@ class Layer:
         """This layer's own look changed: redraw only it (from the result on screen)."""
         self.invalidate()
         self.app.request_redraw(layer=self)
+
+    @classmethod
+    def setting_types(cls) -> dict[str, Any]:
+        """What state.toml keeps of this layer: key -> bool, float (opacity, in [0, 1]) or the tuple of
+        allowed strings (the colour modes)."""
+        out: dict[str, Any] = {"visible": bool, "opacity": float}
+        if cls.color_modes:
+            out["color_by"] = tuple(cls.color_modes)
+        out.update(cls.extra_settings)
+        return out
+
+    def settings(self) -> dict[str, Any]:
+        """This layer's kept settings now (the keys of :meth:`setting_types`)."""
+        out: dict[str, Any] = {"visible": self.visible, "opacity": self.opacity}
+        if self.color_modes:
+            out["color_by"] = str(self.gui_color.value) if self.gui_color is not None else self.color_modes[0]
+        for key, tp in self.extra_settings.items():
+            out[key] = tp(getattr(self, f"gui_{key}").value)
+        return out
 
     # -- what subclasses provide -------------------------------------------------------------
     def build_gui(self, gui: Any) -> None:

@@ -41,10 +41,12 @@ def dashed(segments: np.ndarray, dash_m: float = DASH_M, gap_m: float = GAP_M) -
 class CompareLayer(Layer):
     name, title = "compare", "Checkpoint B"
     color_modes = ()
+    extra_settings = {"rdm": bool}  # state.toml keeps the "B's RDM" checkbox
     default_visible = False  # the Model tab shows it when a checkpoint B is picked (and hides it when dropped)
 
     def build_gui(self, gui) -> None:
-        self.gui_rdm = gui.add_checkbox("B's RDM", False, hint="B's free-space boundary (p_occ at its threshold)")
+        self.gui_rdm = gui.add_checkbox("B's RDM", bool(self.saved.get("rdm", False)),
+                                        hint="B's free-space boundary (p_occ at its threshold)")
         self.gui_rdm.on_update(lambda _e: self._rdm_toggled())
         self.edges = EdgeMeshes(self.scene, f"/{self.name}/boxes", 0.2)
         self.ribbon = None
@@ -63,6 +65,7 @@ class CompareLayer(Layer):
 
     @property
     def color_by(self) -> str | None:
+        """What the legend keys (not a colour mode: B has one colour; state.toml keeps ``rdm``)."""
         return "boxes + RDM" if self.gui_rdm.value else "boxes"
 
     def inputs(self, r) -> tuple:

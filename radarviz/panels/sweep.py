@@ -15,24 +15,18 @@ from __future__ import annotations
 import threading
 from typing import TYPE_CHECKING, Any
 
-from core.sweep import PARAMS, best_of, param, parse_values, sweep, value_of
+from core.sweep import PARAMS, best_of, config_with, param, parse_values, sweep, value_of
 from core.sweep.curves import curves
 from core.sweep.engine import base_key, needs_of
-from core.types import CLASS_NAMES
+from core.sweep.params import default_values
 
 if TYPE_CHECKING:
     from radarviz.app import App
 
 __all__ = ["SweepPanel", "DEFAULT_VALUES", "slider_for", "apply_value"]
 
-DEFAULT_VALUES = {
-    **{f"model.score_thresholds.{c}": "0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9" for c in CLASS_NAMES},
-    "model.p_occ": "0.2,0.3,0.4,0.5,0.6,0.7,0.8",
-    "labels.min_radar_points": "0,1,2,3,4,6,8,12",
-    "labels.filter_range_m": "30,40,50,60,70,80,100",
-    "accum.rcs_min_dbsm": "-60,-50,-40,-30,-20,-10",
-    "accum.window_s": "0.1,0.25,0.5,1.0",
-}
+DEFAULT_VALUES = {name: default_values(name) for name in PARAMS}  # core.tunables' sweep values
+
 
 def slider_for(app: App, name: str) -> Any | None:
     """The thresholds panel's slider handle for parameter ``name`` (None when there is none)."""
@@ -46,14 +40,7 @@ def apply_value(app, name: str, value) -> None:
     if h is not None:
         h.value = p.kind(value)
         return
-    cfg = app.params.config
-    if p.stage == "decode":
-        th = list(cfg.model.score_thresholds)
-        th[CLASS_NAMES.index(name.rsplit(".", 1)[1])] = float(value)
-        app.update_config("model", score_thresholds=tuple(th))
-    else:
-        section, field = name.split(".")
-        app.update_config(section, **{field: p.kind(value)})
+    app.set_config(config_with(app.params.config, name, value))
 
 
 def _figure(record: dict):

@@ -1,13 +1,17 @@
-"""Thresholds: RCS cutoff, accumulation window, minimum detections per label, filter range, p_occ,
-the free / occupied split, per-class score thresholds; reset to the paper's defaults."""
+"""Thresholds: one slider per tunable of :data:`core.tunables.TUNABLES` (RCS cutoff, accumulation
+window, minimum detections per label, filter range, p_occ, the free / occupied split, per-class score
+thresholds), in the registry's folders and order; reset to the paper's defaults.
+
+A slider's callback sets its tunable in the app's config (``core.tunables.config_with``); a value the
+config refuses (the split's free entry above its occupied one) is put back and said so."""
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
 from core.config import Config
-from core.types import CLASS_NAMES
-from radarviz.inference import SCORE_FLOOR
+from core.errors import DataError
+from core.tunables import TUNABLES, config_with, value_of, values_of, with_values
 
 if TYPE_CHECKING:
     from radarviz.app import App
@@ -18,52 +22,44 @@ class ThresholdsPanel:
         self.app = app
         gui = app.server.gui
         c = app.params.config
-        with gui.add_folder("Radar input"):
-            self.gui_rcs = gui.add_slider("RCS cutoff (dBsm)", -60.0, 10.0, 1.0, c.accum.rcs_min_dbsm)
-            self.gui_window = gui.add_slider("Accumulation window (s)", 0.1, 1.0, 0.05, c.accum.window_s)
-        with gui.add_folder("Label propagation"):
-            self.gui_min_det = gui.add_slider("Min detections per label", 0, 20, 1, c.labels.min_radar_points)
-            self.gui_range = gui.add_slider("Filter range (m)", 10.0, 100.0, 5.0, c.labels.filter_range_m)
-        with gui.add_folder("Free space"):
-            self.gui_p_occ = gui.add_slider("p_occ (RDM)", 0.05, 0.95, 0.05, c.model.p_occ)
-            self.gui_free = gui.add_slider("Free below", 0.05, 0.5, 0.05, c.model.free_split[0])
-            self.gui_occ = gui.add_slider("Occupied above", 0.5, 0.95, 0.05, c.model.free_split[1])
-        with gui.add_folder("Detection scores"):
-            self.gui_scores = [gui.add_slider(f"{name} score", SCORE_FLOOR, 0.95, 0.05, c.model.score_thresholds[k])
-                               for k, name in enumerate(CLASS_NAMES)]
+        self.sliders: dict[str, Any] = {}
+        folders: dict[str, list[str]] = {}
+        for name, t in TUNABLES.items():
+            folders.setdefault(t.folder, []).append(name)
+        for folder, names in folders.items():
+            with gui.add_folder(folder):
+                for name in names:
+                    t = TUNABLES[name]
+                    v = min(max(value_of(c, name), t.lo), t.hi)
+                    self.sliders[name] = gui.add_slider(t.slider_label(), t.lo, t.hi, t.step, v)
         self.gui_reset = gui.add_button("Reset to paper defaults")
-
-        self.gui_rcs.on_update(lambda _e: app.update_config("accum", rcs_min_dbsm=float(self.gui_rcs.value)))
-        self.gui_window.on_update(lambda _e: app.update_config("accum", window_s=float(self.gui_window.value)))
-        self.gui_min_det.on_update(lambda _e: app.update_config("labels", min_radar_points=int(self.gui_min_det.value)))
-        self.gui_range.on_update(lambda _e: app.update_config("labels", filter_range_m=float(self.gui_range.value)))
-        self.gui_p_occ.on_update(lambda _e: app.update_config("model", p_occ=float(self.gui_p_occ.value)))
-        split = lambda _e: app.update_config("model", free_split=(float(self.gui_free.value), float(self.gui_occ.value)))
-        self.gui_free.on_update(split)
-        self.gui_occ.on_update(split)
-        scores = lambda _e: app.update_config("model", score_thresholds=tuple(float(s.value) for s in self.gui_scores))
-        for s in self.gui_scores:
-            s.on_update(scores)
+        for name, h in self.sliders.items():
+            h.on_update(lambda _e, name=name: self._moved(name))
         self.gui_reset.on_click(lambda _e: self.reset())
 
+    def _moved(self, name: str) -> None:
+        h = self.sliders[name]
+        value = TUNABLES[name].kind(h.value)
+        cur = self.app.params.config
+        if value_of(cur, name) == value:
+            return
+        try:
+            new = config_with(cur, name, value)
+        except DataError as e:
+            self.app.notify("Threshold not set", str(e))
+            h.value = value_of(cur, name)
+            return
+        self.app.set_config(new)
+
     def slider(self, name: str) -> Any | None:
-        """The slider of config parameter ``name`` ("accum.rcs_min_dbsm", "model.score_thresholds.vehicle",
-        ...), or None for a parameter without one."""
-        if name.startswith("model.score_thresholds."):
-            cls = name.rsplit(".", 1)[1]
-            return self.gui_scores[CLASS_NAMES.index(cls)] if cls in CLASS_NAMES else None
-        return {"accum.rcs_min_dbsm": self.gui_rcs, "accum.window_s": self.gui_window,
-                "labels.min_radar_points": self.gui_min_det, "labels.filter_range_m": self.gui_range,
-                "model.p_occ": self.gui_p_occ}.get(name)
+        """The slider of tunable ``name`` ("accum.rcs_min_dbsm", "model.score_thresholds.vehicle", ...),
+        or None for a name without one."""
+        return self.sliders.get(name)
 
     def reset(self) -> None:
-        """Paper values (core.config defaults); each assignment goes through its slider callback."""
+        """Paper values (core.config defaults) as one config change; the sliders follow."""
         d = Config()
-        self.gui_rcs.value = d.accum.rcs_min_dbsm
-        self.gui_window.value = d.accum.window_s
-        self.gui_min_det.value = d.labels.min_radar_points
-        self.gui_range.value = d.labels.filter_range_m
-        self.gui_p_occ.value = d.model.p_occ
-        self.gui_free.value, self.gui_occ.value = d.model.free_split
-        for s, v in zip(self.gui_scores, d.model.score_thresholds):
-            s.value = max(v, SCORE_FLOOR)
+        self.app.set_config(with_values(self.app.params.config, values_of(d)))
+        for name, h in self.sliders.items():
+            t = TUNABLES[name]
+            h.value = min(max(value_of(d, name), t.lo), t.hi)

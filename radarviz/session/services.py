@@ -44,13 +44,16 @@ def attach_labels(pipeline: Pipeline, folder: str | Path) -> LabelStore:
 
 
 def open_services(folder: str | Path, pipeline: Pipeline, config: Config,
-                  layer_modes: list[tuple[str, tuple[str, ...]]], *, keep_state: bool = True) -> SessionServices:
+                  layer_types: dict[str, dict[str, Any]], *, keep_state: bool | str = True) -> SessionServices:
     """Open what the app keeps in ``folder``; ``config``: the session's (state.toml thresholds apply
-    over it); ``layer_modes``: (layer name, colour modes) the state may name."""
+    over it); ``layer_types``: layer name -> the settings it keeps (Layer.setting_types).
+    ``keep_state``: True restores and saves state.toml, "read" only restores it (never writes or moves
+    it: a builder of the App that is not the session's app), False neither."""
     store = attach_labels(pipeline, folder)
     state = None
     if keep_state:
-        state = StateSync(folder, config, n_frames=len(pipeline.seq), layer_modes=dict(layer_modes))
+        state = StateSync(folder, config, n_frames=len(pipeline.seq), layer_types=layer_types,
+                          mode="read" if keep_state == "read" else "keep")
     return SessionServices(store=store, runner=JobRunner(folder), state=state,
                            notices=startup_notices(store, state))
 

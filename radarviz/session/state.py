@@ -4,9 +4,16 @@ state.toml (written by the app, read on open)::
 
     frame = 12                       # current frame index
     checkpoint = "bundled"           # or a path relative to the session folder (runs/<job>/...)
-    [thresholds]                     # free-form: name -> number (score thresholds, p_occ, ...)
-    [layers]                         # free-form: layer name -> {visible = true, ...}
+    [thresholds]                     # core.tunables name -> number ("model.p_occ" = 0.5, ...)
+    [layers.<name>]                  # what each layer keeps (Layer.setting_types: visible, opacity, ...)
+    [camera]                         # position / look_at / up, 3 numbers each (rig frame, metres)
     [extra]                          # anything else a panel keeps
+
+What the app writes it reads back: the thresholds are the registry's (:data:`core.tunables.TUNABLES`)
+and each layer's keys are the ones that layer declares, so the writer and the checker share one
+list. Files of older versions: ``thresholds."model.score_thresholds"`` / ``"model.free_split"`` (whole
+lists) and ``layers.compare.color_by`` ("boxes" / "boxes + RDM", what checkpoint B's layer wrote
+before it kept ``rdm``) are read as their new keys (:func:`upgrade_state`).
 
 :func:`load_state` checks the file's shape (TOML, known keys, types); :func:`check_state` checks every
 value against the app (thresholds through the core.config dataclasses, which refuse out-of-range and
@@ -30,13 +37,17 @@ import tomli_w
 
 from core.config import Config, read_toml
 from core.errors import DataError
+from core.tunables import TUNABLES, with_values
+from core.types import CLASS_NAMES
 from core.fsio import atomic_write, fsync_dir
 
 __all__ = ["write_atomic", "load_state", "save_state", "StateFile", "STATE_NAME", "check_state",
-           "keep_bad_state", "THRESHOLD_KEYS"]
+           "keep_bad_state", "THRESHOLD_KEYS", "upgrade_state", "check_camera", "CAMERA_KEYS"]
 
 STATE_NAME = "state.toml"
-_STATE_KEYS = {"frame": int, "checkpoint": str, "thresholds": dict, "layers": dict, "extra": dict}
+_STATE_KEYS = {"frame": int, "checkpoint": str, "thresholds": dict, "layers": dict, "camera": dict, "extra": dict}
+CAMERA_KEYS = ("position", "look_at", "up")
+_CAMERA_MAX_M = 1e6
 
 
 def write_atomic(path: str | Path, data: bytes | str) -> None:
@@ -60,28 +71,53 @@ def load_state(folder: str | Path) -> dict[str, Any]:
     return data
 
 
-# state.toml [thresholds] keys the app writes: "section.field" of core.config.Config
-THRESHOLD_KEYS = ("accum.rcs_min_dbsm", "accum.window_s", "labels.min_radar_points", "labels.filter_range_m",
-                  "model.p_occ", "model.free_split", "model.score_thresholds")
-_LAYER_KEYS = {"visible": bool, "opacity": float, "color_by": str}
+# state.toml [thresholds] keys the app writes: the tunables' names (core.tunables)
+THRESHOLD_KEYS = tuple(TUNABLES)
+_OLD_LISTS = {"model.score_thresholds": [f"model.score_thresholds.{c}" for c in CLASS_NAMES],
+              "model.free_split": ["model.free_split.free", "model.free_split.occupied"]}
+# layer name -> {key: bool | float (in [0, 1]) | tuple of allowed strings} (radarviz.layers.base.Layer.setting_types)
+LayerTypes = dict[str, dict[str, Any]]
+
+
+def upgrade_state(data: dict[str, Any]) -> dict[str, Any]:
+    """A loaded state with the keys older versions of the app wrote moved to the current ones (a copy)."""
+    out = dict(data)
+    th = out.get("thresholds")
+    if isinstance(th, dict) and any(k in th for k in _OLD_LISTS):
+        th = dict(th)
+        for old, names in _OLD_LISTS.items():
+            v = th.pop(old, None)
+            if isinstance(v, list) and len(v) == len(names):
+                for n, x in zip(names, v):
+                    th.setdefault(n, x)
+            elif v is not None:
+                th[old] = v  # not the old shape: let the check name it
+        out["thresholds"] = th
+    layers = out.get("layers")
+    comp = layers.get("compare") if isinstance(layers, dict) else None
+    if isinstance(layers, dict) and isinstance(comp, dict) and comp.get("color_by") in ("boxes", "boxes + RDM"):
+        comp = dict(comp)
+        comp.setdefault("rdm", comp.pop("color_by") == "boxes + RDM")
+        comp.pop("color_by", None)
+        out["layers"] = {**layers, "compare": comp}
+    return out
 
 
 def check_state(data: dict[str, Any], path: str | Path, config: Config, *, n_frames: int | None = None,
-                layers: dict[str, tuple[str, ...]] | None = None):
+                layers: LayerTypes | None = None) -> Config:
     """Check every value of a loaded state.toml against the app; returns ``config`` with the saved
     thresholds applied. DataError naming ``path`` and the key for the first bad value.
 
-    ``config``: the session's core.config.Config; a threshold is applied with the section's own
-    dataclass (its validation refuses out-of-range and non-finite values). ``n_frames``: frames of the
-    sequence (``frame`` must be 0..n-1). ``layers``: layer name -> its colour modes (a layer not listed
-    is ignored: it may come from another version of the app).
+    ``config``: the session's core.config.Config; thresholds are applied with core.tunables (the
+    sections' own validation refuses out-of-range and non-finite values). ``n_frames``: frames of the
+    sequence (``frame`` must be 0..n-1). ``layers``: layer name -> the keys it keeps and their types
+    (a layer not listed is ignored: it may come from another version of the app). Older keys are
+    read as :func:`upgrade_state` moves them.
     """
-    import dataclasses
     import math
 
-    from core.config import from_dict, to_dict
-
     path = Path(path)
+    data = upgrade_state(data)
     frame = data.get("frame")
     if frame is not None and (frame < 0 or n_frames is not None and frame >= n_frames):
         raise DataError(f"key 'frame': {frame} is not a frame of this session (0..{(n_frames or 1) - 1})",
@@ -90,36 +126,56 @@ def check_state(data: dict[str, Any], path: str | Path, config: Config, *, n_fra
     for key, value in th.items():
         if key not in THRESHOLD_KEYS:
             raise DataError(f"unknown key 'thresholds.{key}' (known: {', '.join(THRESHOLD_KEYS)})", path=path)
-        for v in value if isinstance(value, list) else [value]:
-            if isinstance(v, (int, float)) and not isinstance(v, bool) and not math.isfinite(v):
-                raise DataError(f"key 'thresholds.{key}': must be finite (got {v})", path=path)
-        sec_name, field = key.split(".", 1)
-        sec = getattr(config, sec_name)
-        try:
-            new = from_dict(type(sec), {**to_dict(sec), field: value}, where=path, prefix=f"thresholds.{sec_name}.")
-        except DataError as e:
-            if e.path is not None:
-                raise
-            raise DataError(f"thresholds.{e}", path=path) from None
-        config = dataclasses.replace(config, **{sec_name: new})
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise DataError(f"key 'thresholds.{key}': expected a number, got {value!r}", path=path)
+        if not math.isfinite(value):
+            raise DataError(f"key 'thresholds.{key}': must be finite (got {value})", path=path)
+    try:
+        config = with_values(config, dict(th))
+    except DataError as e:
+        raise DataError(f"thresholds.{e}", path=path) from None
     for name, d in (data.get("layers") or {}).items():
         if not isinstance(d, dict):
             raise DataError(f"key 'layers.{name}': expected a table, got {d!r}", path=path)
+        types = (layers or {}).get(name)
+        if types is None:
+            continue
         for k, v in d.items():
-            tp = _LAYER_KEYS.get(k)
+            tp = types.get(k)
             if tp is None:
-                raise DataError(f"unknown key 'layers.{name}.{k}' (known: {', '.join(_LAYER_KEYS)})", path=path)
-            ok = isinstance(v, (int, float)) and not isinstance(v, bool) if tp is float else isinstance(v, tp)
-            if not ok:
+                raise DataError(f"unknown key 'layers.{name}.{k}' (known: {', '.join(types)})", path=path)
+            if isinstance(tp, tuple):
+                if v not in tp:
+                    raise DataError(f"key 'layers.{name}.{k}': {v!r} is not one of {list(tp)}", path=path)
+            elif tp is float:
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= 1.0:
+                    raise DataError(f"key 'layers.{name}.{k}': must be a number in [0, 1] (got {v!r})", path=path)
+            elif not isinstance(v, tp):
                 raise DataError(f"key 'layers.{name}.{k}': expected {tp.__name__}, got {v!r}", path=path)
-        op = d.get("opacity")
-        if op is not None and not 0.0 <= op <= 1.0:
-            raise DataError(f"key 'layers.{name}.opacity': must be in [0, 1] (got {op})", path=path)
-        modes = (layers or {}).get(name)
-        if modes is not None and "color_by" in d and d["color_by"] not in modes:
-            raise DataError(f"key 'layers.{name}.color_by': {d['color_by']!r} is not one of {list(modes)}",
-                            path=path)
+    check_camera(data.get("camera"), path)
     return config
+
+
+def check_camera(cam: Any, path: Path) -> None:
+    """``[camera]``: position, look_at and up, each 3 finite numbers within 1e6 m; up not zero and
+    position not at look_at (a camera with no direction)."""
+    import math
+
+    if cam is None:
+        return
+    for k in cam:
+        if k not in CAMERA_KEYS:
+            raise DataError(f"unknown key 'camera.{k}' (known: {', '.join(CAMERA_KEYS)})", path=path)
+    for k in CAMERA_KEYS:
+        v = cam.get(k)
+        if not (isinstance(v, list) and len(v) == 3 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                              and math.isfinite(x) and abs(x) <= _CAMERA_MAX_M
+                                                              for x in v)):
+            raise DataError(f"key 'camera.{k}': expected 3 finite numbers within 1e6 m, got {v!r}", path=path)
+    if not any(cam["up"]):
+        raise DataError("key 'camera.up': must not be zero", path=path)
+    if cam["position"] == cam["look_at"]:
+        raise DataError("key 'camera.position': must differ from camera.look_at", path=path)
 
 
 def keep_bad_state(folder: str | Path) -> Path:

@@ -1,8 +1,9 @@
 """state.toml <-> the app's own model: restored once before the app builds its panels, saved after
 draws that changed it.
 
-What is kept: the frame, the thresholds (``THRESHOLD_KEYS``: fields of the Params config), the
-checkpoint in use, and each layer's visibility / opacity / colour mode. :class:`StateSync` reads and
+What is kept: the frame, the thresholds (``THRESHOLD_KEYS``: the tunables of core.tunables), the
+checkpoint in use, each layer's settings (``Layer.settings()``: visibility, opacity, colour mode and
+what else a layer declares) and the camera of the tab that moved it last. :class:`StateSync` reads and
 checks the file when it is made (``config``, ``checkpoint``, ``frame`` and :meth:`StateSync.layer` are
 then what the app starts from); :meth:`StateSync.watch` then saves a ``snapshot()`` of the app
 (atomically, coalesced to one write per ``min_interval_s``) from a background thread.
@@ -10,6 +11,10 @@ then what the app starts from); :meth:`StateSync.watch` then saves a ``snapshot(
 A state.toml with any problem (not TOML, wrong types, a value the config dataclasses refuse, a frame
 out of range) is moved aside (``state.toml.bad-<time>``), ``problem`` says which file and key, and the
 app starts from its defaults. If it cannot be moved aside, nothing is ever saved over it.
+
+``mode="read"`` (``radarviz export-demo`` and any other builder of an App that is not the session's
+own app) restores the state but never writes, moves or replaces state.toml: only the app of a
+session writes its state.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from typing import Any, Callable, Iterable
 
 from core.config import Config
 from core.errors import DataError
+from core.tunables import values_of
 from core.fsio import clean_stale_temps
 from radarviz.session import state as state_file
 
@@ -35,26 +41,37 @@ class StateSync:
     """The saved state of one session folder (see the module docstring)."""
 
     def __init__(self, folder: str | Path, config: Config, *, n_frames: int | None,
-                 layer_modes: dict[str, tuple[str, ...]], min_interval_s: float = 0.3) -> None:
+                 layer_types: state_file.LayerTypes, min_interval_s: float = 0.3, mode: str = "keep") -> None:
+        if mode not in ("keep", "read"):
+            raise ValueError(f"mode {mode!r} is not 'keep' or 'read'")
         self.folder, self.min_interval_s = Path(folder), min_interval_s
         self.problem: str | None = None
-        self.readonly = False  # True: never write state.toml (a bad one could not be moved aside)
+        # True: never write state.toml (mode "read", or a bad one could not be moved aside)
+        self.readonly = mode == "read"
         self.saved: dict[str, Any] = {}
         self.config = config
         self.writes = 0
-        clean_stale_temps(self.folder / state_file.STATE_NAME)  # what a killed writer left
+        if not self.readonly:
+            clean_stale_temps(self.folder / state_file.STATE_NAME)  # what a killed writer left
         try:
-            saved = state_file.load_state(self.folder)
+            saved = state_file.upgrade_state(state_file.load_state(self.folder))
             self.config = state_file.check_state(saved, self.folder / state_file.STATE_NAME, config,
-                                                 n_frames=n_frames, layers=layer_modes)
+                                                 n_frames=n_frames, layers=layer_types)
             self.saved = saved
         except DataError as e:  # start from defaults, say so, keep the user's file beside it
+            if self.readonly:
+                self.problem = f"{e}. Started with the defaults; the file is left as it is."
+                self._init_saving()
+                return
             try:
                 bad = state_file.keep_bad_state(self.folder)
                 self.problem = f"{e}. Started with the defaults; your file is kept as {bad.name}."
             except DataError as e2:
                 self.readonly = True
                 self.problem = f"{e}. Started with the defaults; {e2}, so state is not saved this session."
+        self._init_saving()
+
+    def _init_saving(self) -> None:
         self._snapshot: Callable[[], dict[str, Any]] | None = None
         self._want: dict[str, Any] | None = None
         self._cv = threading.Condition()
@@ -76,6 +93,14 @@ class StateSync:
         path = Path(ck) if os.path.isabs(ck) else (self.folder / ck).resolve()
         return str(path) if path.is_file() else None
 
+    @property
+    def camera(self) -> dict[str, tuple[float, float, float]] | None:
+        """The saved camera: {"position", "look_at", "up"} -> (x, y, z) in the rig frame (None: none saved)."""
+        cam = self.saved.get("camera")
+        if not isinstance(cam, dict):
+            return None
+        return {k: tuple(float(x) for x in cam[k]) for k in state_file.CAMERA_KEYS}  # type: ignore[misc]
+
     def layer(self, name: str) -> dict[str, Any]:
         """The saved settings of layer ``name`` (``visible``, ``opacity``, ``color_by``; {} when none)."""
         d = (self.saved.get("layers") or {}).get(name)
@@ -83,14 +108,17 @@ class StateSync:
 
     # ---- saving ----------------------------------------------------------------------------------
     def watch(self, snapshot: Callable[[], dict[str, Any]]) -> None:
-        """Start saving: ``snapshot()`` is the app's state now; call :meth:`changed` after each draw."""
+        """Start saving: ``snapshot()`` is the app's state now; call :meth:`changed` after each draw.
+        A read-only state only remembers the snapshot (nothing is written)."""
         self._snapshot = snapshot
+        if self.readonly:
+            return
         self._thread = threading.Thread(target=self._loop, name="radarviz-state", daemon=True)
         self._thread.start()
 
     def changed(self, _result: Any = None) -> None:
         """The app drew: save its state if it differs from what is on disk."""
-        if self._snapshot is None:
+        if self._snapshot is None or self.readonly:
             return
         snap = self._snapshot()
         if snap != self.saved:
@@ -141,24 +169,16 @@ class StateSync:
 
 
 def snapshot_of(frame: int, config: Config, checkpoint: str | None, layers: Iterable[Any],
-                folder: Path) -> dict[str, Any]:
-    """The state.toml document of the app's model: ``frame``, the ``THRESHOLD_KEYS`` of ``config``,
-    ``checkpoint`` (relative to ``folder`` when inside it) and each layer's ``name``, ``visible``,
-    ``opacity`` and ``color_by`` (radarviz.layers.base.Layer)."""
-    kept: dict[str, dict[str, Any]] = {}
-    for layer in layers:
-        d: dict[str, Any] = {"visible": bool(layer.visible), "opacity": float(layer.opacity)}
-        if layer.color_by is not None:
-            d["color_by"] = str(layer.color_by)
-        kept[layer.name] = d
-    th: dict[str, Any] = {}
-    for key in state_file.THRESHOLD_KEYS:
-        sec, field = key.split(".", 1)
-        v = getattr(getattr(config, sec), field)
-        th[key] = list(v) if isinstance(v, tuple) else v
-    out: dict[str, Any] = {"frame": int(frame), "thresholds": th, "layers": kept}
+                folder: Path, camera: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The state.toml document of the app's model: ``frame``, the tunables of ``config``
+    (core.tunables.values_of), ``checkpoint`` (relative to ``folder`` when inside it), each layer's
+    ``settings()`` (radarviz.layers.base.Layer) and ``camera`` ({"position", "look_at", "up"})."""
+    kept = {layer.name: dict(layer.settings()) for layer in layers}
+    out: dict[str, Any] = {"frame": int(frame), "thresholds": values_of(config), "layers": kept}
     if checkpoint:
         out["checkpoint"] = _relative(checkpoint, folder)
+    if camera is not None:
+        out["camera"] = {k: [float(x) for x in camera[k]] for k in state_file.CAMERA_KEYS}
     return out
 
 

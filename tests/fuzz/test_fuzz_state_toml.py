@@ -22,12 +22,15 @@ from radarviz.session import state as ss
 SETTINGS = settings(max_examples=500, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 N_FRAMES = 40
-LAYERS = {"radar": ("sensor", "doppler", "rcs", "age"), "labels": ("result",), "lidar": ("height", "ground")}
+LAYERS = {"radar": {"visible": bool, "opacity": float, "color_by": ("sensor", "doppler", "rcs", "age")},
+          "labels": {"visible": bool, "opacity": float, "color_by": ("result",)},
+          "lidar": {"visible": bool, "opacity": float, "color_by": ("height", "ground")}}
 BASE = {
     "frame": 12, "checkpoint": "bundled",
     "thresholds": {"accum.rcs_min_dbsm": -40.0, "accum.window_s": 0.5, "labels.min_radar_points": 4,
-                   "labels.filter_range_m": 70.0, "model.p_occ": 0.5, "model.free_split": [0.35, 0.65],
-                   "model.score_thresholds": [0.5, 0.5, 0.5]},
+                   "labels.filter_range_m": 70.0, "model.p_occ": 0.5, "model.free_split.free": 0.35,
+                   "model.free_split.occupied": 0.65, "model.score_thresholds.vehicle": 0.5,
+                   "model.score_thresholds.pedestrian": 0.5, "model.score_thresholds.cyclist": 0.5},
     "layers": {"radar": {"visible": True, "opacity": 1.0, "color_by": "doppler"}, "labels": {"visible": False, "opacity": 0.5}},
     "extra": {"note": "x"},
 }

@@ -147,7 +147,7 @@ def test_check_state_names_file_and_key(tmp_path, text, key):
     with pytest.raises(DataError, match=f"state.toml: .*{key}"):
         data = ss.load_state(tmp_path)
         ss.check_state(data, tmp_path / "state.toml", Config(), n_frames=10,
-                       layers={"radar": ("sensor", "doppler")})
+                       layers={"radar": {"visible": bool, "opacity": float, "color_by": ("sensor", "doppler")}})
 
 
 def test_check_state_applies_good_thresholds(tmp_path):
