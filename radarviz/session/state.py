@@ -37,9 +37,9 @@ import tomli_w
 
 from core.config import Config, read_toml
 from core.errors import DataError
+from core.fsio import atomic_write, fsync_dir
 from core.tunables import TUNABLES, with_values
 from core.types import CLASS_NAMES
-from core.fsio import atomic_write, fsync_dir
 
 __all__ = ["write_atomic", "load_state", "save_state", "StateFile", "STATE_NAME", "check_state",
            "keep_bad_state", "THRESHOLD_KEYS", "upgrade_state", "check_camera", "CAMERA_KEYS"]

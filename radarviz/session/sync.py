@@ -28,8 +28,8 @@ from typing import Any, Callable, Iterable
 
 from core.config import Config
 from core.errors import DataError
-from core.tunables import values_of
 from core.fsio import clean_stale_temps
+from core.tunables import values_of
 from radarviz.session import state as state_file
 
 __all__ = ["StateSync", "snapshot_of"]

@@ -10,7 +10,7 @@ from fakes import FakeRunner, make_fake_sequence
 
 from radarviz.pipeline import Params, Pipeline
 
-DOWNSTREAM_OF_ACCUM = {"accumulate", "rasterize", "propagate", "network", "decode", "rdm", "metrics"}
+DOWNSTREAM_OF_ACCUM = {"accumulate", "rasterize", "propagate", "network", "decode", "rdm", "metrics", "fs_metrics"}
 
 
 @pytest.fixture(scope="module")
@@ -55,9 +55,17 @@ def test_rcs_cutoff_recomputes_from_accumulate_on(pipe):
 def test_p_occ_recomputes_only_the_rdm(pipe):
     r0 = pipe.result(2, P0)
     p = P0.with_config(model=dataclasses.replace(P0.config.model, p_occ=0.1))
-    assert ran(pipe, lambda: pipe.result(2, p)) == {"rdm"}
+    assert ran(pipe, lambda: pipe.result(2, p)) == {"rdm", "fs_metrics"}  # the frame's RDM and its scores
     r1 = pipe.result(2, p)
     assert r1.rdm_pred is not None and not np.array_equal(r0.rdm_pred, r1.rdm_pred)
+
+
+def test_free_split_reruns_only_the_free_space_metrics(pipe):
+    r0 = pipe.result(2, P0)
+    p = P0.with_config(model=dataclasses.replace(P0.config.model, free_split=(0.2, 0.8)))
+    assert ran(pipe, lambda: pipe.result(2, p)) == {"fs_metrics"}
+    r1 = pipe.result(2, p)
+    assert r1.fs_metrics is not None and r1.fs_metrics["occnet"] != r0.fs_metrics["occnet"]
 
 
 def test_class_threshold_reruns_only_decode_and_metrics(pipe):
@@ -134,7 +142,7 @@ def test_label_source_reruns_only_label_stages(pipe):
     base = pipe.result(2, P0)
     version[0] = 1
     changed = ran(pipe, lambda: pipe.result(2, P0))
-    assert changed == {"frame", "propagate", "target", "rdm_target", "metrics"}
+    assert changed == {"frame", "propagate", "target", "rdm_target", "metrics", "fs_metrics"}
     assert len(pipe.result(2, P0).labels) == 2 < len(base.labels)
 
 

@@ -284,8 +284,8 @@ def test_saved_state_is_the_model_the_app_starts_from(tmp_path):
         r = a.wait_drawn(lambda r: r.index == 4, timeout=30)
         c = r.params.config
         assert c.model.p_occ == pytest.approx(0.35) and c.labels.min_radar_points == 7
-        assert a.thresholds_panel.gui_p_occ.value == pytest.approx(0.35)  # the panel shows the restored model
-        assert a.thresholds_panel.gui_min_det.value == 7
+        assert a.thresholds_panel.slider("model.p_occ").value == pytest.approx(0.35)  # the panel shows the restored model
+        assert a.thresholds_panel.slider("labels.min_radar_points").value == 7
         assert r.params.checkpoint == str((d / "runs" / "r1" / "model.pt").resolve())
         radar = a.layer("radar")
         assert (radar.visible, radar.opacity, radar.color_by) == (False, pytest.approx(0.4), "rcs")
