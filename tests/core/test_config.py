@@ -151,3 +151,25 @@ def test_round_trip_of_every_default_and_load_of_huge_values(tmp_path):
     p.write_text("[train]\nsteps = 9223372036854775807\n")
     with pytest.raises(DataError, match=r"train\.steps: must be an integer <= 1000000000"):
         Config.load(p)
+
+
+def test_old_threshold_keys_are_read_with_a_warning(tmp_path):
+    """One field per threshold: eval.rdm_p_occ / eval.occ_split of older files become model.p_occ /
+    model.free_split (where those are absent), with an OldFormatWarning naming the file and both keys."""
+    import warnings as _w
+
+    from core.errors import OldFormatWarning
+
+    p = tmp_path / "old.toml"
+    p.write_text("[eval]\nrdm_p_occ = 0.6\nocc_split = [0.3, 0.7]\n")
+    with pytest.warns(OldFormatWarning, match=r"old.toml: eval.rdm_p_occ is now model.p_occ"):
+        cfg = Config.load(p)
+    assert cfg.model.p_occ == 0.6 and cfg.model.free_split == (0.3, 0.7)
+    p.write_text("[model]\np_occ = 0.4\n[eval]\nrdm_p_occ = 0.6\n")
+    with pytest.warns(OldFormatWarning, match="ignored: model.p_occ = 0.4 is given too"):
+        assert Config.load(p).model.p_occ == 0.4
+    p.write_text("[model]\np_occ = 0.4\n")
+    with _w.catch_warnings():
+        _w.simplefilter("error")
+        assert Config.load(p).model.p_occ == 0.4
+    assert not hasattr(Config().eval, "rdm_p_occ") and not hasattr(Config().eval, "occ_split")

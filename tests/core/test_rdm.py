@@ -108,3 +108,22 @@ def test_accepts_torch_tensors():
     p = torch.zeros(1, 32, 32, requires_grad=True)
     d = RadialDistanceMap(g, 16)(p, 0.5)
     assert d.shape == (1, 16)
+
+
+def test_target_rdm_ends_at_the_first_cell_that_is_not_free():
+    """The target RDM (app and evaluation): unobserved and partial cells end the free space as occupied
+    ones do -- only observed-free cells are known drivable."""
+    from core.rdm import target_rdm
+
+    g = Grid(size_px=80, extent_m=20.0)
+    rdm = RadialDistanceMap(g, 4)  # rays along +x, +y, -x, -y
+    t = np.zeros((80, 80), np.uint8)
+    r0, c0 = 40, 40  # the cell the rays along +x and +y start in (y = 0 and x = 0 are its edges)
+    t[r0, c0 + 20:] = 2  # +x ray: unobserved from 10 m
+    t[r0, c0 + 30] = 1  # ... occupied only at 15 m
+    t[:r0 - 12, c0] = 3  # +y ray: partial from 6 m
+    d = target_rdm(rdm, t)
+    occupied_only = rdm((t == 1).astype(np.float32), 0.5)
+    assert d[0] == pytest.approx(10.0, abs=0.5) and occupied_only[0] == pytest.approx(15.0, abs=0.5)
+    assert d[1] == pytest.approx(6.0, abs=0.5)
+    assert d[2] == pytest.approx(occupied_only[2]) and d[2] > 19.0  # all free: the grid's edge
