@@ -23,6 +23,7 @@ of :data:`OUTPUTS`.
 from __future__ import annotations
 
 import copy
+import threading
 import warnings
 from pathlib import Path
 
@@ -33,11 +34,14 @@ from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from core.model.net import NVRadarNet
 
-__all__ = ["DeployNet", "WithProbs", "deploy_net", "write_onnx", "output_names", "OUTPUTS", "PROB_OUTPUTS", "OPSET"]
+__all__ = ["DeployNet", "WithProbs", "deploy_net", "write_onnx", "output_names", "OUTPUTS", "PROB_OUTPUTS", "OPSET",
+           "EXPORT_LOCK"]
 
 OUTPUTS = ("cls", "reg", "occ")
 PROB_OUTPUTS = ("prob", "p_occ")  # with probs=True: foreground class probabilities, occupied probability
 OPSET = 17
+# torch.onnx.export is not re-entrant (two at once: "GLOBALS.in_onnx_export must be False"): one at a time
+EXPORT_LOCK = threading.Lock()
 
 
 def _fold_stage(seq: nn.Sequential) -> nn.Sequential:
@@ -175,7 +179,8 @@ def deploy_net(net: NVRadarNet) -> DeployNet:
 def write_onnx(model: NVRadarNet, path: str | Path, size: int, opset: int = OPSET, probs: bool = False) -> Path:
     """The inference form of ``model`` as ONNX: input "x" (B,5,size,size) f32 with a dynamic batch
     axis, outputs cls / reg / occ logits (Conv, Relu, Add, DepthToSpace only); ``probs``: also
-    prob / p_occ (:class:`WithProbs`)."""
+    prob / p_occ (:class:`WithProbs`). One export at a time in this process (:data:`EXPORT_LOCK`); the
+    backends share one file per weights digest (:func:`core.inference.onnx_cache.onnx_file`)."""
     path = Path(path)
     dep = WithProbs(deploy_net(model)) if probs else deploy_net(model)
     names = output_names(probs)
@@ -183,7 +188,7 @@ def write_onnx(model: NVRadarNet, path: str | Path, size: int, opset: int = OPSE
     x = torch.zeros(1, c, size, size)
     dyn = {"x": {0: "batch"}, **{k: {0: "batch"} for k in names}}
     # the TorchScript exporter: the torch.export-based one needs onnxscript, which is not a dependency here
-    with torch.no_grad(), warnings.catch_warnings():
+    with EXPORT_LOCK, torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore")
         torch.onnx.export(dep, (x,), str(path), input_names=["x"], output_names=list(names),
                           opset_version=opset, dynamic_axes=dyn, dynamo=False, do_constant_folding=True)

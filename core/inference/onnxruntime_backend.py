@@ -18,7 +18,8 @@ import numpy as np
 
 from core.errors import DataError
 from core.inference import SessionBase
-from core.inference.deploy import output_names, write_onnx
+from core.inference.deploy import output_names
+from core.inference.onnx_cache import onnx_file
 from core.model.net import NVRadarNet
 
 __all__ = ["OnnxRuntimeBackend", "OnnxRuntimeSession", "quantize_qdq", "ort_session"]
@@ -101,7 +102,7 @@ class OnnxRuntimeBackend:
         if size is None:
             raise DataError("the ONNX Runtime backend needs the model's input size (model.cfg.input_size)")
         with tempfile.TemporaryDirectory(prefix="radarviz-ort-") as tmp:
-            p = write_onnx(model, Path(tmp) / "model.onnx", int(size), probs=probs)
+            p = onnx_file(model, int(size), probs=probs)  # once per weights digest, shared
             if precision == "int8":
                 p = quantize_qdq(p, Path(tmp) / "model_int8.onnx", calib or [])
             return OnnxRuntimeSession(p.read_bytes(), precision, threads, probs)

@@ -14,16 +14,15 @@ Latency hint, one inference request per session, static input shape (B,5,H,W) of
 from __future__ import annotations
 
 import importlib.util
-import tempfile
 import threading
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from core.errors import DataError
 from core.inference import SessionBase
-from core.inference.deploy import output_names, write_onnx
+from core.inference.deploy import output_names
+from core.inference.onnx_cache import onnx_file
 from core.model.net import NVRadarNet
 
 __all__ = ["OpenVINOBackend", "OpenVINOSession", "quantize_int8", "HINTS"]
@@ -102,8 +101,8 @@ class OpenVINOBackend:
             size = calib[0].shape[-1]
         if size is None:
             raise DataError("the OpenVINO backend needs the model's input size (model.cfg.input_size)")
-        with tempfile.TemporaryDirectory(prefix="radarviz-ov-") as tmp:
-            ov_model = ov.Core().read_model(str(write_onnx(model, Path(tmp) / "model.onnx", int(size), probs=probs)))
+        # the ONNX export once per weights digest, shared (the app's load and its timing thread at once)
+        ov_model = ov.Core().read_model(str(onnx_file(model, int(size), probs=probs)))
         if precision == "int8":
             ov_model = quantize_int8(ov_model, calib or [])
         return OpenVINOSession(ov_model, precision, threads, probs)
