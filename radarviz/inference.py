@@ -2,10 +2,10 @@
 :mod:`core.inference`, with a grid check, and the outputs reduced to what the app shows.
 
 A *setting* is a label "BACKEND PRECISION" (``"openvino int8"``, ``"torch fp32"``); a bare precision
-(``"fp32"``, ``"bf16"``, ``"INT8"``) means the PyTorch backend. :func:`default_setting` picks the
-fastest setting that passes parity for a checkpoint (its ``<stem>.parity.json`` record, see
-:mod:`core.inference.choice`) among those this CPU runs natively, timed on this machine; PyTorch fp32
-without a record.
+(``"fp32"``, ``"bf16"``, ``"INT8"``) means the PyTorch backend. :func:`default_setting` is the
+checkpoint's one default on this machine (:func:`core.inference.choice.default_for`): the fastest
+setting that passes parity (its ``<stem>.parity.json`` record) among those this CPU runs natively,
+timed here with a margin, decided once and kept (or as the user picked); PyTorch fp32 without a record.
 
 The session computes the class probabilities and p_occ inside its forward pass (``probs=True``), and
 the rest is reduced right away in a few NumPy calls (:func:`core.inference.outputs.reduce`) to the
@@ -31,7 +31,7 @@ from core.config import Config, Grid
 from core.errors import DataError
 from core.types import Boxes
 
-__all__ = ["ModelRunner", "NetResult", "available_precisions", "parse_setting", "default_setting",
+__all__ = ["ModelRunner", "NetResult", "available_precisions", "parse_setting", "default_setting", "keep_setting",
            "SCORE_FLOOR", "MAX_CANDIDATES"]
 
 SCORE_FLOOR = 0.05  # candidates are decoded once at this class probability; sliders start here
@@ -67,32 +67,43 @@ def parse_setting(setting: str) -> tuple[str, str]:
     raise DataError(f"inference setting {setting!r} is not 'BACKEND PRECISION'")
 
 
-APP_BACKENDS = ("torch", "openvino")  # ONNX Runtime stays an export / benchmark backend (slow int8 here)
-
-
 def available_precisions() -> list[str]:
     """The settings the app offers here, as "backend precision" labels: PyTorch first, OpenVINO
     int8 (the fastest where it is installed) last."""
     from core.inference import available
+    from core.inference.choice import DEFAULT_BACKENDS  # ONNX Runtime: an export / benchmark backend only
 
-    return [f"{b} {p}" for b, p in available() if b in APP_BACKENDS and p in ("fp32", "bf16", "int8")]
+    return [f"{b} {p}" for b, p in available() if b in DEFAULT_BACKENDS and p in ("fp32", "bf16", "int8")]
 
 
 def default_setting(checkpoint: str | Path | None, measure: bool = True) -> tuple[str, str]:
-    """(setting label, why) for a checkpoint: the fastest setting that passes parity in its record and
-    runs natively on this CPU, timed here (cached per user: :func:`core.inference.choice.choose_here`).
-    ``measure=False`` never times (the app's start): cached timings, else the record's order."""
-    from core.inference import available
-    from core.inference.choice import choose_here
+    """(setting label, why) for a checkpoint: its one default on this machine
+    (:func:`core.inference.choice.default_for`, which review, sweep, export-demo and eval use too):
+    kept once decided, from timings here with a margin, or as the user picked it.
+    ``measure=False`` never times (the app's start): the kept decision, else the record's order."""
+    from core.inference.choice import default_for
 
     if checkpoint is None:
         return "torch fp32", "no checkpoint"
     try:
-        backend, precision, why = choose_here(checkpoint, [(b, p) for b, p in available() if b in APP_BACKENDS],
-                                              measure=measure)
+        backend, precision, why = default_for(checkpoint, measure=measure)
     except (DataError, OSError) as e:
         return "torch fp32", f"parity record unreadable ({e})"
     return f"{backend} {precision}", why
+
+
+def keep_setting(checkpoint: str | Path | None, setting: str) -> None:
+    """The user picked ``setting`` for ``checkpoint`` in the app: it is the default from now on
+    (:func:`core.inference.choice.keep_default`)."""
+    from core.inference.choice import keep_default
+
+    if checkpoint is None or not Path(checkpoint).is_file():
+        return
+    backend, precision = parse_setting(setting)
+    try:
+        keep_default(checkpoint, backend, precision)
+    except OSError:
+        pass
 
 
 class ModelRunner:

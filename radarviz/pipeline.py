@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import logging
 import threading
 import time
 from collections import Counter
@@ -36,6 +37,8 @@ from core.types import Boxes, Frame, RadarPoints, Sequence
 from radarviz import stages as default_stages
 from radarviz.frame_cache import ByteLRU, SmallLRU, footprint, nbytes, return_large_frees_to_os
 from radarviz.inference import SCORE_FLOOR, ModelRunner, NetResult
+
+log = logging.getLogger("radarviz.pipeline")
 
 __all__ = ["Params", "FrameResult", "Pipeline", "STAGES", "eval_labels", "ByteLRU", "footprint", "nbytes", "DEFAULT_CACHE_MB",
            "return_large_frees_to_os"]
@@ -137,6 +140,7 @@ class Pipeline:
         self._pending: dict[tuple, threading.Event] = {}
         self._closed = False
         self._runners: dict[tuple, Any] = {}
+        self._failed: dict[tuple, DataError] = {}  # load failures until the next selection (forget_failures)
         self.counts: Counter = Counter()
         self.latency_ms: dict[str, float] = {}
         self._prefetcher = ThreadPoolExecutor(1, thread_name_prefix="radarviz-prefetch")
@@ -242,23 +246,40 @@ class Pipeline:
         return self._memo("frame", (i, self._labels_version(i)), load)
 
     def runner(self, p: Params):
-        """The ModelRunner for (checkpoint, precision); raises DataError (cached) when it cannot load."""
+        """The ModelRunner for (checkpoint, precision); raises DataError when it cannot load.
+
+        A failure is logged (the terminal) and remembered only until :meth:`forget_failures` (the
+        Model panel calls it on every selection), so the next selection of that checkpoint and setting
+        tries again instead of repeating an old error; between selections the app has switched
+        inference off, so nothing retries in a loop."""
         key = (p.checkpoint, p.precision, p.config.grid)
         with self._lock:
             r = self._runners.get(key)
+            if r is None:
+                r = self._failed.get(key)
         if r is None:
             try:
                 calib = (lambda: self.calibration_inputs(p)) if "int8" in p.precision.lower() else None
                 r = self.runner_factory(p.checkpoint, p.config.grid, p.precision, calib=calib)
             except DataError as e:
+                log.error("cannot load %s on %s: %s", p.checkpoint, p.precision, e)
                 r = e
-            except Exception as e:  # a broken checkpoint file: say so, keep the app alive
+            except Exception as e:  # a broken checkpoint file or a backend bug: say so, keep the app alive
+                log.exception("cannot load %s on %s", p.checkpoint, p.precision)
                 r = DataError(f"cannot load checkpoint: {type(e).__name__}: {e}", path=p.checkpoint)
             with self._lock:
-                self._runners[key] = r
+                if isinstance(r, DataError):
+                    self._failed[key] = r
+                else:
+                    self._runners[key] = r
         if isinstance(r, DataError):
             raise r
         return r
+
+    def forget_failures(self) -> None:
+        """Forget the checkpoints that failed to load: the next request tries each again."""
+        with self._lock:
+            self._failed.clear()
 
     def calibration_inputs(self, p: Params, n: int = 4) -> list[np.ndarray]:
         """Input rasters of n frames spread over the sequence (INT8 calibration)."""

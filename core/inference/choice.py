@@ -14,6 +14,13 @@ AVX512_BF16 / AMX, no int8 without VNNI / AMX) and times each on this machine (c
 CPU and backend versions, :func:`core.inference.machine.timings_here`); the fastest of them is the
 default. The record's own latencies (from the machine that made it) are only used when no timings
 are given (:func:`choose` without ``timings``).
+
+One default, decided once: the fastest by less than :data:`MARGIN` (15 %) does not win over a more
+exact setting (fp32 before bf16 before int8; torch before openvino before onnxruntime), so timing
+noise cannot flip it; the decision is kept in the speed file beside the timings it was made from
+(per checkpoint, CPU and library versions) and every later call -- the app, ``radarviz review``,
+``sweep``, ``export-demo`` and ``eval`` -- reads it (:func:`default_for`) until the user picks another
+setting (:func:`keep_default`, the Model panel), which is then kept the same way.
 """
 
 from __future__ import annotations
@@ -25,12 +32,26 @@ from typing import Any, Iterable
 
 from core.errors import DataError
 from core.fsio import atomic_write
-from core.inference.machine import CpuInfo, Timer, cpu_info, not_native, timings_here
+from core.inference.machine import (
+    CpuInfo,
+    Timer,
+    cpu_info,
+    not_native,
+    speed_path,
+    store_default,
+    stored_default,
+    timings_here,
+)
 
-__all__ = ["TOLERANCE", "UNTIMED", "record_path", "write_record", "read_record", "record_for", "choose", "choose_here",
-           "candidates", "passes", "checkpoint_digest"]
+__all__ = ["TOLERANCE", "UNTIMED", "MARGIN", "DEFAULT_BACKENDS", "record_path", "write_record", "read_record",
+           "record_for", "choose", "choose_here", "candidates", "passes", "checkpoint_digest", "pick_with_margin",
+           "default_for", "keep_default"]
 
 UNTIMED = "not timed on this CPU yet"  # how a why from choose_here(measure=False) starts when it timed nothing
+MARGIN = 0.15  # a setting must be this much faster than a more exact one to be the default
+_EXACTNESS = {"fp32": 0, "fp16": 1, "bf16": 2, "int8": 3}
+_BACKEND_ORDER = {"torch": 0, "openvino": 1, "onnxruntime": 2}
+DEFAULT_BACKENDS = ("torch", "openvino")  # what a default may run on (ONNX Runtime: export / benchmarks only)
 TOLERANCE = 0.01  # absolute, on vehicle AP, vehicle F-score and free-space IoU
 FORMAT = "radarviz-parity/1"
 
@@ -153,9 +174,10 @@ def choose(record: dict | None, offered: Iterable[tuple[str, str]], *, timings: 
         timed = [k for k in ok if k in timings]
         if not timed:
             return "torch", "fp32", "no passing setting could be timed on this CPU" + skipped
-        best = min(timed, key=lambda k: timings[k])
+        best = pick_with_margin({k: timings[k] for k in timed})
         listed = ", ".join(f"{b} {p} {timings[(b, p)]:.0f} ms" for b, p in sorted(timed, key=lambda k: timings[k]))
-        why = f"fastest of {len(timed)} passing setting{'s' if len(timed) > 1 else ''} timed on this CPU: {listed}"
+        why = (f"fastest of {len(timed)} passing setting{'s' if len(timed) > 1 else ''} timed on this CPU, "
+               f"a more exact one kept within {MARGIN:.0%}: {listed}")
         return best[0], best[1], why + skipped
     by_key = {(e["backend"], e["precision"]): e for e in record["entries"]}
     measured = [k for k in ok if by_key[k].get("latency_ms") is not None]
@@ -166,6 +188,61 @@ def choose(record: dict | None, offered: Iterable[tuple[str, str]], *, timings: 
     why = (f"fastest passing parity ({float(e['latency_ms']):.0f} ms forward in radarviz eval, on the record's "
            f"machine; vehicle AP {_signed(e.get('d_vehicle_ap'))}, F {_signed(e.get('d_vehicle_f'))} vs torch fp32)")
     return best[0], best[1], why + skipped
+
+
+def pick_with_margin(ms: dict[tuple[str, str], float], margin: float = MARGIN) -> tuple[str, str]:
+    """The most exact (backend, precision) of those within ``margin`` of the fastest (ms per setting):
+    timing noise below the margin cannot change the pick."""
+    fastest = min(ms.values())
+    near = [k for k, v in ms.items() if v <= fastest * (1.0 + margin)]
+    return min(near, key=lambda k: (_EXACTNESS.get(k[1], 9), _BACKEND_ORDER.get(k[0], 9), k))
+
+
+def _record_stamp(checkpoint: str | Path) -> str:
+    """SHA-256 of the checkpoint's parity record file ("" without one): a kept decision is the record's."""
+    p = record_path(checkpoint)
+    try:
+        return hashlib.sha256(p.read_bytes()).hexdigest()
+    except OSError:
+        return ""
+
+
+def default_for(checkpoint: str | Path | None, *, offered: Iterable[tuple[str, str]] | None = None,
+                measure: bool = True, directory: str | Path | None = None, cpu: CpuInfo | None = None,
+                **kw: Any) -> tuple[str, str, str]:
+    """(backend, precision, why): *the* default setting of ``checkpoint`` on this machine, the one every
+    command uses. A decision kept in the speed file -- picked by the user, or decided from the timings
+    with the parity record as it is now -- is returned as it is; else :func:`choose_here` decides
+    (timing here unless ``measure`` is False) and, once every candidate is timed, the decision is kept.
+    ``offered``: default the :data:`DEFAULT_BACKENDS`' settings available here. No checkpoint: PyTorch fp32."""
+    if checkpoint is None:
+        return "torch", "fp32", "no checkpoint"
+    if offered is None:
+        from core.inference import available
+
+        offered = [(b, p) for b, p in available() if b in DEFAULT_BACKENDS]
+    offered = list(offered)
+    cpu = cpu or cpu_info()
+    path = speed_path(checkpoint_digest(checkpoint), cpu, kw.get("versions"), directory)
+    kept = stored_default(path)
+    stamp = _record_stamp(checkpoint)
+    if kept is not None and (kept.get("by") == "user" or kept.get("record") == stamp):
+        b, p = kept["setting"].split()
+        if (b, p) in offered:
+            who = "picked here" if kept.get("by") == "user" else "decided on this machine"
+            return b, p, f"{who} {kept.get('decided_utc', '')}, kept until another is picked: {kept.get('why', '')}"
+    b, p, why = choose_here(checkpoint, offered, measure=measure, directory=directory, cpu=cpu, **kw)
+    if stamp and not why.startswith(UNTIMED) and record_for(checkpoint)[0] is not None:  # decided: keep it
+        store_default(path, f"{b} {p}", why, "timings", record=stamp)
+    return b, p, why
+
+
+def keep_default(checkpoint: str | Path, backend: str, precision: str, *, why: str = "picked in the app",
+                 directory: str | Path | None = None, cpu: CpuInfo | None = None, **kw: Any) -> None:
+    """The user picked ``backend precision`` for ``checkpoint``: keep it as the default on this machine
+    (every command uses it from now on, until another is picked)."""
+    path = speed_path(checkpoint_digest(checkpoint), cpu or cpu_info(), kw.get("versions"), directory)
+    store_default(path, f"{backend} {precision}", why, "user")
 
 
 def choose_here(checkpoint: str | Path, offered: Iterable[tuple[str, str]], *, timer: Timer | None = None,

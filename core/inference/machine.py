@@ -32,7 +32,8 @@ from core.errors import DataError
 from core.fsio import atomic_write
 
 __all__ = ["CpuInfo", "cpu_info", "not_native", "backend_versions", "cache_dir", "speed_key", "Timer",
-           "measure_forward", "timings_here", "ISA_FLAGS", "NATIVE_FLAGS"]
+           "measure_forward", "timings_here", "ISA_FLAGS", "NATIVE_FLAGS", "speed_path", "stored_default",
+           "store_default"]
 
 # the flags that decide a precision's speed (as /proc/cpuinfo spells them)
 ISA_FLAGS = ("avx2", "avx512f", "avx512bw", "avx512_vnni", "avx_vnni", "avx512_bf16", "amx_tile", "amx_bf16",
@@ -120,6 +121,38 @@ def speed_key(sha256: str, cpu: CpuInfo, versions: dict[str, str]) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
 
+def speed_path(sha256: str, cpu: CpuInfo | None = None, versions: dict[str, str] | None = None,
+               directory: str | Path | None = None) -> Path:
+    """The speed file of one checkpoint (SHA-256 of its file) on this CPU with these backend versions."""
+    cpu = cpu or cpu_info()
+    versions = backend_versions() if versions is None else versions
+    return Path(directory or cache_dir()) / "speed" / f"{speed_key(sha256, cpu, versions)}.json"
+
+
+def stored_default(path: str | Path) -> dict | None:
+    """The default setting kept in a speed file ({"setting": "openvino fp32", "why", "by": "timings" |
+    "user", "decided_utc", "record": the parity record's SHA-256 it was decided with}), None when none
+    was decided yet (or the file is unreadable)."""
+    data = _read_all(Path(path))
+    d = data.get("default")
+    if isinstance(d, dict) and isinstance(d.get("setting"), str) and len(d["setting"].split()) == 2:
+        return d
+    return None
+
+
+def store_default(path: str | Path, setting: str, why: str, by: str, record: str = "") -> None:
+    """Keep ``setting`` ("backend precision") as the default in the speed file at ``path`` (the timings
+    stay); ``by``: "timings" (decided from them) or "user" (picked). A read-only cache: not kept."""
+    path = Path(path)
+    data = _read_all(path) or {"format": FORMAT, "ms": {}}
+    data["default"] = {"setting": setting, "why": why, "by": by, "decided_utc": _now(), "record": record}
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(path, json.dumps(data, indent=1) + "\n")
+    except (OSError, DataError):
+        pass
+
+
 def measure_forward(checkpoint: str | Path, repeats: int = 3) -> Timer:
     """A :data:`Timer` for ``checkpoint``: each call builds the session at the checkpoint's grid
     (int8 calibrated on a few sparse synthetic frames: latency does not depend on the values) and
@@ -171,7 +204,7 @@ def timings_here(checkpoint: str | Path, sha256: str, settings: Iterable[tuple[s
     ``measure=False``: the cached timings only (nothing runs; the untimed settings are left out)."""
     cpu = cpu or cpu_info()
     versions = backend_versions() if versions is None else versions
-    path = Path(directory or cache_dir()) / "speed" / f"{speed_key(sha256, cpu, versions)}.json"
+    path = speed_path(sha256, cpu, versions, directory)
     cached = _read(path)
     ms: dict[tuple[str, str], float] = {}
     failed: dict[str, str] = {}
@@ -193,12 +226,24 @@ def timings_here(checkpoint: str | Path, sha256: str, settings: Iterable[tuple[s
     payload = {"format": FORMAT, "checkpoint": Path(checkpoint).name, "checkpoint_sha256": sha256, "cpu": cpu.model,
                "flags": sorted(cpu.flags), "versions": versions, "measured_utc": _now(),
                "load_average": _load(), "ms": {**cached, **{f"{b} {p}": v for (b, p), v in ms.items()}}}
+    kept = stored_default(path)
+    if kept is not None:  # the decision stays with the timings it was made from
+        payload["default"] = kept
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(path, json.dumps(payload, indent=1) + "\n")
     except (OSError, DataError):  # a read-only home: time again next start rather than fail
         pass
     return ms, failed
+
+
+def _read_all(path: Path) -> dict:
+    """A speed file's JSON ({} when there is none or it is not one)."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) and data.get("format") == FORMAT else {}
 
 
 def _read(path: Path) -> dict[str, float]:

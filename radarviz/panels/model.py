@@ -14,7 +14,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from core.inference.choice import UNTIMED
-from radarviz.inference import available_precisions, default_setting, parse_setting
+from radarviz.inference import available_precisions, default_setting, keep_setting, parse_setting
 from radarviz.panels import set_content
 
 _REPO = Path(__file__).resolve().parents[2]
@@ -42,6 +42,8 @@ def find_checkpoints(app) -> dict[str, str]:
 class ModelPanel:
     def __init__(self, app) -> None:
         self.app = app
+        self._quiet = False
+        self.picked = False  # the user picked a setting in this panel (a timing does not switch it then)
         gui = app.server.gui
         self.checkpoints = find_checkpoints(app)
         names = list(self.checkpoints) or ["(no checkpoint found)"]
@@ -70,8 +72,6 @@ class ModelPanel:
         self._show_setting(str(self.gui_precision.value), self.why)
         self._time_here(path0)
 
-        self._quiet = False
-
         def changed(e) -> None:
             if self._quiet:  # the app itself switched inference off; params already say so
                 return
@@ -83,7 +83,10 @@ class ModelPanel:
                     with self._quietly():
                         self.gui_precision.value = best
             elif e is not None and getattr(e, "target", None) is self.gui_precision:
-                self.why = "chosen here"
+                self.why = "picked here; the default of this checkpoint from now on"
+                self.picked = True
+                keep_setting(path, str(self.gui_precision.value))  # every command uses it from now on
+            app.pipeline.forget_failures()  # a selection tries a checkpoint that failed before again
             self.gui_status.content = ""
             setting = str(self.gui_precision.value)
             self._show_setting(setting, self.why)
@@ -104,6 +107,7 @@ class ModelPanel:
                 with self._quietly():
                     self.gui_b_precision.value = best
         compare = None if path is None else (path, str(self.gui_b_precision.value))
+        self.app.pipeline.forget_failures()
         self.gui_b_status.content = ""
         self.app.set_params(dataclasses.replace(self.app.params, compare=compare))
         self.app.layer("compare").gui_visible.value = compare is not None  # picking B shows it, dropping B hides it
@@ -131,6 +135,7 @@ class ModelPanel:
         setting = str(self.gui_precision.value)
         self.gui_status.content = ""
         self._show_setting(setting, self.why)
+        self.app.pipeline.forget_failures()
         self.app.set_params(dataclasses.replace(self.app.params, checkpoint=path, precision=setting, inference=True))
 
     @contextlib.contextmanager
@@ -151,9 +156,21 @@ class ModelPanel:
 
         def run() -> None:
             best, why = default_setting(path, measure=True)
-            if self.checkpoints.get(self.gui_ckpt.value) == path:
+            if self.checkpoints.get(self.gui_ckpt.value) != path:
+                return
+            if self.picked or best == self.gui_precision.value or best not in self.gui_precision.options:
                 set_content(self.gui_setting, self.gui_setting.content + f" Timed here since: **{best}** is the "
                             f"default from now on ({why}).")
+                return
+            # decided: run what every command runs from now on (the user has not picked one meanwhile)
+            self.why = why
+            with self._quietly():
+                self.gui_precision.value = best
+            self._show_setting(best, why)
+            app = self.app
+            app.set_params(dataclasses.replace(app.params, precision=best))
+            app.notify("Inference setting decided", f"{best}: the default of this checkpoint on this machine "
+                       f"from now on ({why}).", color="blue")
 
         threading.Thread(target=run, daemon=True, name="radarviz-time-settings").start()
 

@@ -101,7 +101,7 @@ def test_emulated_precisions_are_listed_but_never_chosen(tmp_path):
     b, p, why = choose(rec, everything, timings={("torch", "fp32"): 40.0, ("openvino", "fp32"): 55.0,
                                                  ("openvino", "bf16"): 1.0}, cpu=AVX512, cuda=False)
     assert (b, p) == ("torch", "fp32")  # bf16's 1 ms is ignored: it is emulated here
-    assert why.startswith("fastest of 2 passing settings timed on this CPU: torch fp32 40 ms, openvino fp32 55 ms")
+    assert why.startswith("fastest of 2 passing settings timed on this CPU, a more exact one kept within 15%: torch fp32 40 ms, openvino fp32 55 ms")
     b, p, why = choose(rec, everything, timings={("torch", "fp32"): 40.0, ("openvino", "fp32"): 55.0,
                                                  ("openvino", "bf16"): 20.0, ("torch", "int8"): 30.0},
                        cpu=AMX, cuda=False)
@@ -164,3 +164,46 @@ def test_choose_here_without_measuring_runs_nothing_and_says_the_order_is_the_re
     assert len(calls) == 2
     b, p, why = choose_here(ckpt, offered, measure=False, **kw)  # from the cache now, nothing runs again
     assert len(calls) == 2 and (b, p) == ("torch", "fp32") and why.startswith("fastest of 2 passing settings")
+
+
+def test_pick_with_margin_keeps_the_more_exact_setting_within_noise():
+    from core.inference.choice import MARGIN, pick_with_margin
+
+    ms = {("torch", "fp32"): 50.0, ("openvino", "fp32"): 47.0, ("openvino", "int8"): 45.0}
+    assert pick_with_margin(ms) == ("torch", "fp32")  # all within 15 %: the most exact wins
+    for noise in (0.97, 1.0, 1.03):  # a few per cent of noise on any of them cannot flip it
+        assert pick_with_margin({k: v * (noise if k[1] == "int8" else 1.0) for k, v in ms.items()}) == ("torch", "fp32")
+    ms[("openvino", "int8")] = 47.0 / (1 + MARGIN) - 1.0  # beyond the margin of every other
+    assert pick_with_margin(ms) == ("openvino", "int8")  # clearly faster: it wins
+
+
+def test_the_default_is_decided_once_and_kept_until_the_user_picks_another(tmp_path):
+    """default_for: decided from the timings once (then never timed again, whatever the timings would
+    say now), kept per CPU, re-decided when the parity record changes, and the user's pick wins."""
+    from core.inference.choice import default_for, keep_default
+
+    ckpt = tmp_path / "m.pt"
+    ckpt.write_bytes(b"weights")
+    write_record(record_path(ckpt), str(ckpt), [REF, _entry("openvino", "fp32", 70), _entry("torch", "int8", 30)])
+    offered = [("torch", "fp32"), ("openvino", "fp32"), ("torch", "int8")]
+    speed = {("torch", "fp32"): 40.0, ("openvino", "fp32"): 30.0}
+    calls = []
+
+    def timer(b, p):
+        calls.append((b, p))
+        return speed[(b, p)]
+
+    kw = dict(timer=timer, directory=tmp_path / "cache", cuda=False, versions={"torch": "9.9"}, cpu=AVX512,
+              offered=offered)
+    b, p, why = default_for(ckpt, measure=False, **kw)  # not decided yet: the record's guess, not kept
+    assert why.startswith("not timed on this CPU yet") and calls == []
+    assert default_for(ckpt, **kw)[:2] == ("openvino", "fp32") and len(calls) == 2
+    speed[("torch", "fp32")] = 20.0  # noise or load: the timings would now say otherwise
+    for measure in (False, True):
+        b, p, why = default_for(ckpt, measure=measure, **kw)
+        assert (b, p) == ("openvino", "fp32") and why.startswith("decided on this machine") and len(calls) == 2
+    keep_default(ckpt, "torch", "fp32", directory=tmp_path / "cache", cpu=AVX512, versions={"torch": "9.9"})
+    b, p, why = default_for(ckpt, **kw)
+    assert (b, p) == ("torch", "fp32") and why.startswith("picked here") and len(calls) == 2
+    kw["cpu"] = AMX  # another machine decides for itself
+    assert default_for(ckpt, **kw)[:2] != ("x", "y") and len(calls) > 2

@@ -11,7 +11,6 @@ import pytest
 
 import core.inference.onnx_cache as oc
 from core.inference import load_session
-
 from tests.core.inference.conftest import reference
 
 
