@@ -94,10 +94,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frame-stride", dest="every", type=int, default=1, metavar="K",
                    help="use every K-th frame (as radarviz train --frame-stride)")
     p.add_argument("--every", dest="every", type=int, action=_OldSpelling, help=argparse.SUPPRESS)
-    p.add_argument("--precision", default="fp32", metavar="P[,P...]",
+    p.add_argument("--precision", default=None, metavar="P[,P...]",
                    help="network precision: fp32, bf16 or int8; a comma list gives one run per precision "
-                        "and checkpoint (e.g. fp32,int8)")
-    p.add_argument("--backend", default="torch", metavar="B[,B...]",
+                        "and checkpoint (e.g. fp32,int8). Without --precision and --backend: each checkpoint's "
+                        "default setting on this machine, the one the app, review and sweep run")
+    p.add_argument("--backend", default=None, metavar="B[,B...]",
                    help="inference backend: torch or openvino (pip install radarviz[openvino]); a comma list "
                         "gives one run per backend, precision and checkpoint, side by side with parity "
                         "against PyTorch fp32")
@@ -194,7 +195,7 @@ def _precisions(args: argparse.Namespace) -> list[str]:
         raise DataError(f"--frames must be at least 1, got {args.frames}")
     if args.every < 1:
         raise DataError(f"--frame-stride must be at least 1, got {args.every}")
-    precisions = [x.strip().lower() for x in str(args.precision).split(",") if x.strip()]
+    precisions = [x.strip().lower() for x in str(args.precision or "fp32").split(",") if x.strip()]
     bad = [x for x in precisions if x not in PRECISIONS]
     if bad or not precisions:
         raise DataError(f"--precision {args.precision!r}: each must be one of {list(PRECISIONS)}")
@@ -254,20 +255,31 @@ def _run(args: argparse.Namespace, skips: Skips) -> int:
     out = Path(args.out)
     check_replaceable(out, args.overwrite)
     precisions = _precisions(args)
-    settings = _settings(str(getattr(args, "backend", "torch") or "torch"), precisions)
-    backends = list(dict.fromkeys(b for b, _ in settings))
+    by_default = args.precision is None and getattr(args, "backend", None) is None
+    settings = _settings(str(getattr(args, "backend", None) or "torch"), precisions)
     corrected = _corrected_labels(args)
     models = [load_model(c) for c in args.checkpoint]  # fail early on a bad checkpoint
+    per_model = [settings] * len(models)
+    if by_default:  # each checkpoint on its one default setting (core.inference.choice.default_for)
+        from core.inference.choice import default_for
+
+        per_model = []
+        for _, _, path in models:
+            b, prec, why = default_for(path)
+            print(f"inference: {path.name}: {b} {prec} ({why})", flush=True)
+            per_model.append([(b, prec)])
+        settings = list(dict.fromkeys(k for ks in per_model for k in ks))
+    backends = list(dict.fromkeys(b for b, _ in settings))
     plan = _plan(args, corrected)
-    total = sum(len(ix) for _, _, ix in plan) * len(models) * len(settings)
+    total = sum(len(ix) for _, _, ix in plan) * sum(len(ks) for ks in per_model)
     done = 0
     runs = []
     stems = [p.stem for _, _, p in models]
-    for mi, backend, precision in [(mi, be, prec) for mi in range(len(models)) for be, prec in settings]:
+    for mi, backend, precision in [(k, be, prec) for k in range(len(models)) for be, prec in per_model[k]]:
         model, cfg, path = models[mi]
         res = f"{cfg.grid.size_px}x{cfg.grid.size_px}"
         name = _run_name(stems[mi], stems.count(stems[mi]) == 1, mi, res, backend, precision, backends,
-                         len(settings) > 1)
+                         len(per_model[mi]) > 1)
         calib, calib_note = _calibration(plan, cfg, args.calib_frames) if precision == "int8" else (None, "")
 
         def frames(cfg: Config = cfg) -> Iterator[PreparedFrame]:

@@ -52,9 +52,10 @@ class Prepared:
 
 
 def choose_setting(checkpoint: Path, backend: str | None, precision: str | None) -> tuple[str, str, str]:
-    """(backend, precision, why): the given ones, else the checkpoint's parity choice."""
+    """(backend, precision, why): the given ones, else the checkpoint's default setting on this machine
+    (core.inference.choice.default_for)."""
     from core.inference import available, checked_backends
-    from core.inference.choice import choose, record_for
+    from core.inference.choice import default_for
 
     if backend or precision:
         b = (checked_backends(backend) or ["torch"])[0] if backend else "torch"
@@ -63,8 +64,7 @@ def choose_setting(checkpoint: Path, backend: str | None, precision: str | None)
             raise DataError(f"inference setting {b} {p} is not available here (available: "
                             f"{', '.join(f'{x} {y}' for x, y in available())})")
         return b, p, "as given"
-    record, why = record_for(checkpoint)
-    return choose(record, available()) if record is not None else ("torch", "fp32", why)
+    return default_for(checkpoint)  # the one default: the app's, eval's and the sweep's
 
 
 def open_review_data(checkpoint: str, data: str, labels: str | None = None, *, backend: str | None = None,

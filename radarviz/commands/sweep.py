@@ -39,7 +39,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace a sweep folder radarviz wrote")
     p.add_argument("--frames", type=int, default=None, metavar="N", help="at most N frames per source")
     p.add_argument("--every", type=int, default=1, metavar="K", help="use every K-th frame")
-    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"), help="network precision")
+    p.add_argument("--precision", default=None, choices=("fp32", "bf16"),
+                   help="network precision on PyTorch (default: the checkpoint's default setting on this "
+                        "machine, as the app and radarviz eval run it)")
     p.add_argument("--min-score", type=float, default=None,
                    help="score floor of the decoded boxes for AP (default: radarviz eval's)")
     p.add_argument("--cache", default=None, metavar="DIR",
@@ -78,23 +80,25 @@ def _cached_pass(args, p, path, cfg, min_score, candidates):
     if not args.cache or p.stage not in ("decode", "labels"):
         return None, None
     key = cache_key(path, [n for _, n, _ in candidates], [ix for _, _, ix in candidates], cfg, min_score,
-                    args.precision, "torch")
+                    args.precision, args.backend)
     cache = load_cache(Path(args.cache), key, needs_of(p))
     ok = cache is not None and cache.plan_frames is not None and len(cache.plan_frames) == len(candidates)
     return key, cache if ok else None
 
 
 class _Forward:
-    """``core.runio.make_forward(model, precision)``, made on the first call (or when its name is asked)."""
+    """``core.runio.make_forward(model, precision, calib, backend)``, made on the first call (or when its
+    name is asked); ``calib()``: int8 calibration inputs."""
 
-    def __init__(self, model: object, precision: str) -> None:
-        self._model, self._precision, self._fn = model, precision, None
+    def __init__(self, model: object, precision: str, backend: str = "torch", calib=None) -> None:
+        self._model, self._precision, self._backend, self._calib, self._fn = model, precision, backend, calib, None
 
     def _get(self):
         from core.evaluate import make_forward
 
         if self._fn is None:
-            self._fn = make_forward(self._model, self._precision)
+            calib = self._calib() if self._precision == "int8" and self._calib is not None else None
+            self._fn = make_forward(self._model, self._precision, calib, backend=self._backend)
         return self._fn
 
     def name(self) -> str:
@@ -126,6 +130,13 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 < min_score < 1.0:
         raise DataError(f"--min-score must be in (0, 1), got {min_score}")
     model, cfg, path = load_model(args.checkpoint)
+    if args.precision is None:  # the one default setting (core.inference.choice.default_for)
+        from core.inference.choice import default_for
+
+        args.backend, args.precision, why = default_for(path)
+        print(f"inference: {args.backend} {args.precision} ({why})", flush=True)
+    else:
+        args.backend = "torch"
     t_start, cpu_start = time.perf_counter(), time.process_time()
     with collect_skips() as skips:
         candidates = _candidates(args, [open_data(d) for d in args.data])
@@ -136,11 +147,18 @@ def run(args: argparse.Namespace) -> int:
         else:
             plan = _plan(candidates)
         res = f"{cfg.grid.size_px}x{cfg.grid.size_px}"
-        info = {"name": f"{path.stem} {res}" + ("" if args.precision == "fp32" else f" {args.precision}"),
-                "checkpoint": str(path), "resolution": res, "backend": "torch", "precision": args.precision,
+        setting = "" if (args.backend, args.precision) == ("torch", "fp32") else f" {args.backend} {args.precision}"
+        info = {"name": f"{path.stem} {res}{setting}",
+                "checkpoint": str(path), "resolution": res, "backend": args.backend, "precision": args.precision,
                 "session": "", "data": [n for _, n, _ in plan],
                 "frames": {n: ix for _, n, ix in plan}, "parity": None, "calibration": ""}
-        forward = _Forward(model, args.precision)
+        def calib():  # int8 (only when it is the default): inputs of the first labelled frames
+            from core.runio import prepared_frames
+
+            seq, name, ix = next((q for q in plan if q[2]), plan[0])
+            return [f.x[None] for f in prepared_frames(seq, cfg, ix[:8], name)]
+
+        forward = _Forward(model, args.precision, args.backend, calib)
         # a pass from the cache needs no network: the session is loaded only when a frame is run
         info["session"] = cache.session if cache is not None and cache.session else forward.name()
 
