@@ -28,6 +28,7 @@ from core.errors import DataError
 from core.types import CLASS_NAMES
 
 __all__ = ["Tunable", "TUNABLES", "STAGES", "tunable", "value_of", "config_with", "values_of", "with_values",
+           "stage_values",
            "SCORE_FLOOR"]
 
 STAGES = ("accumulate", "propagate", "decode", "rdm", "metrics")  # dearest first
@@ -132,6 +133,14 @@ def config_with(cfg: Config, name: str, value: float) -> Config:
     except FieldError as e:
         raise DataError(f"{name}: {e.reason}") from None
     return cfg.replace(**{sec: new})
+
+
+def stage_values(cfg: Config, *stages: str) -> tuple:
+    """The values of the tunables that feed any of ``stages``, in the registry's order (cache keys)."""
+    for st in stages:
+        if st not in STAGES:
+            raise DataError(f"stage {st!r} is not one of {list(STAGES)}")
+    return tuple(value_of(cfg, name) for name, t in TUNABLES.items() if t.stage in stages)
 
 
 def values_of(cfg: Config) -> dict[str, Any]:

@@ -32,7 +32,7 @@ import numpy as np
 from core.config import Config, Grid
 from core.errors import DataError
 from core.rdm import target_rdm
-from core.tunables import TUNABLES, value_of
+from core.tunables import stage_values
 from core.types import Boxes, Frame, RadarPoints, Sequence
 from radarviz import stages as default_stages
 from radarviz.frame_cache import ByteLRU, SmallLRU, footprint, nbytes, return_large_frees_to_os
@@ -429,7 +429,7 @@ def _detection_evaluate():
 
 def _tuned(c: Config, stage: str) -> tuple:
     """The values of the tunables that feed ``stage`` (core.tunables), in the registry's order."""
-    return tuple(value_of(c, name) for name, t in TUNABLES.items() if t.stage == stage)
+    return stage_values(c, stage)
 
 
 def _freespace_metrics(p_occ: np.ndarray, target: np.ndarray, c: Config) -> dict:
