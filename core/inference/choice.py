@@ -176,8 +176,8 @@ def choose(record: dict | None, offered: Iterable[tuple[str, str]], *, timings: 
             return "torch", "fp32", "no passing setting could be timed on this CPU" + skipped
         best = pick_with_margin({k: timings[k] for k in timed})
         listed = ", ".join(f"{b} {p} {timings[(b, p)]:.0f} ms" for b, p in sorted(timed, key=lambda k: timings[k]))
-        why = (f"fastest of {len(timed)} passing setting{'s' if len(timed) > 1 else ''} timed on this CPU, "
-               f"a more exact one kept within {MARGIN:.0%}: {listed}")
+        why = (f"fastest of {len(timed)} passing setting{'s' if len(timed) > 1 else ''} timed on this CPU "
+               f"(the most exact within {MARGIN:.0%} of the fastest): {listed}")
         return best[0], best[1], why + skipped
     by_key = {(e["backend"], e["precision"]): e for e in record["entries"]}
     measured = [k for k in ok if by_key[k].get("latency_ms") is not None]

@@ -101,7 +101,7 @@ def test_emulated_precisions_are_listed_but_never_chosen(tmp_path):
     b, p, why = choose(rec, everything, timings={("torch", "fp32"): 40.0, ("openvino", "fp32"): 55.0,
                                                  ("openvino", "bf16"): 1.0}, cpu=AVX512, cuda=False)
     assert (b, p) == ("torch", "fp32")  # bf16's 1 ms is ignored: it is emulated here
-    assert why.startswith("fastest of 2 passing settings timed on this CPU, a more exact one kept within 15%: torch fp32 40 ms, openvino fp32 55 ms")
+    assert why.startswith("fastest of 2 passing settings timed on this CPU (the most exact within 15% of the fastest): torch fp32 40 ms, openvino fp32 55 ms")
     b, p, why = choose(rec, everything, timings={("torch", "fp32"): 40.0, ("openvino", "fp32"): 55.0,
                                                  ("openvino", "bf16"): 20.0, ("torch", "int8"): 30.0},
                        cpu=AMX, cuda=False)
