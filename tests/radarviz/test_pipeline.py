@@ -175,3 +175,29 @@ def test_close_waits_for_work_under_way_and_refuses_more(seq):
     assert after and "closed" in str(after[0])
     with pytest.raises(RuntimeError, match="closed"):
         pipe.result(3, P0)
+
+
+def test_a_load_failure_is_logged_and_tried_again_on_the_next_selection(seq, caplog):
+    """The first load fails (as the ONNX export race made it fail): the error is logged and returned
+    with the result; until the next selection it is not retried; after forget_failures (what the Model
+    panel calls on every selection) the same checkpoint loads."""
+    calls = []
+
+    def factory(path, grid, precision="fp32", calib=None):
+        calls.append(path)
+        if len(calls) == 1:
+            raise AssertionError("GLOBALS.in_onnx_export must be False")
+        return FakeRunner(path, grid, precision, calib)
+
+    pipe = Pipeline(seq, runner_factory=factory)
+    try:
+        with caplog.at_level("ERROR", logger="radarviz.pipeline"):
+            r = pipe.result(0, P0)
+        assert r.net is None and "AssertionError: GLOBALS.in_onnx_export" in r.net_error
+        assert "cannot load fake.pt" in caplog.text
+        assert pipe.result(1, P0).net_error == r.net_error and len(calls) == 1  # remembered until a selection
+        pipe.forget_failures()
+        r = pipe.result(1, P0)
+        assert r.net is not None and r.net_error is None and len(calls) == 2
+    finally:
+        pipe.close()
