@@ -32,7 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing FILE")
     p.add_argument("--frames", type=int, default=None, metavar="N", help="only the first N frames")
     p.add_argument("--backend", default=None, help="torch or openvino (default: the checkpoint's parity choice)")
-    p.add_argument("--precision", default=None, help="fp32, bf16 or int8 (default: the checkpoint's parity choice)")
+    p.add_argument("--precision", default=None, help="fp32, bf16 or int8 (default: the checkpoint's one default setting on this machine, as the app runs it)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
