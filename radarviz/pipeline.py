@@ -4,9 +4,11 @@
          \\-> propagate ---------------------------------/
     ground, freespace target -> target RDM      network -> RDM (p_occ)
 
-Stage keys (``Pipeline.keys``) hold only the frozen config sections a stage reads, so moving the
-RCS cutoff (accum) recomputes from accumulate on, moving p_occ recomputes only the RDM, and a class
-score threshold only decode and metrics. A checkpoint B (``Params.compare``) runs the same stages
+Stage keys (``Pipeline.keys``) hold only the frozen config sections a stage reads, and the stages
+fed by a threshold hold exactly the tunables of ``core.tunables.TUNABLES`` whose ``stage`` names them,
+so moving the RCS cutoff (accum) recomputes from accumulate on, moving p_occ recomputes only the RDM
+and the free-space metrics, the free / occupied split only the free-space metrics, and a class score
+threshold only decode and metrics. A checkpoint B (``Params.compare``) runs the same stages
 under its own checkpoint and setting (``FrameResult.b``). All results share one byte-bounded LRU
 (radarviz.frame_cache.ByteLRU, ``cache_mb``, sizes by its ``footprint``); ``Pipeline.counts`` counts
 each stage's runs (tests read it). Thread safe: callbacks on viser's pool and the prefetch thread
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import logging
 import threading
 import time
 from collections import Counter
@@ -28,16 +31,20 @@ import numpy as np
 
 from core.config import Config, Grid
 from core.errors import DataError
+from core.rdm import target_rdm
+from core.tunables import stage_values
 from core.types import Boxes, Frame, RadarPoints, Sequence
 from radarviz import stages as default_stages
 from radarviz.frame_cache import ByteLRU, SmallLRU, footprint, nbytes, return_large_frees_to_os
 from radarviz.inference import SCORE_FLOOR, ModelRunner, NetResult
 
+log = logging.getLogger("radarviz.pipeline")
+
 __all__ = ["Params", "FrameResult", "Pipeline", "STAGES", "eval_labels", "ByteLRU", "footprint", "nbytes", "DEFAULT_CACHE_MB",
            "return_large_frees_to_os"]
 
 STAGES = ("frame", "accumulate", "rasterize", "propagate", "ground", "target", "network", "decode",
-          "rdm", "rdm_target", "metrics")
+          "rdm", "rdm_target", "metrics", "fs_metrics")
 
 
 @dataclass(frozen=True)
@@ -73,7 +80,9 @@ class FrameResult:
     frame has no labels). ground (L,) bool per LiDAR point. target (H/2,W/2) u8 free-space states.
     net: network outputs (None: inference off or failed, see net_error). preds: boxes passing the
     class thresholds. rdm_pred / rdm_target (A,) metres along ``rdm_angles`` (rad, CCW from +x).
-    metrics: this frame scored as radarviz eval scores it (None unlabelled or unavailable). b: checkpoint B's result.
+    metrics: this frame's detections scored as radarviz eval scores them (None unlabelled or unavailable);
+    fs_metrics: its free space scored as radarviz eval scores it (core.metrics.freespace; None without
+    the network or when the RDM was not asked for). b: checkpoint B's result.
     """
 
     index: int
@@ -131,6 +140,7 @@ class Pipeline:
         self._pending: dict[tuple, threading.Event] = {}
         self._closed = False
         self._runners: dict[tuple, Any] = {}
+        self._failed: dict[tuple, DataError] = {}  # load failures until the next selection (forget_failures)
         self.counts: Counter = Counter()
         self.latency_ms: dict[str, float] = {}
         self._prefetcher = ThreadPoolExecutor(1, thread_name_prefix="radarviz-prefetch")
@@ -211,10 +221,12 @@ class Pipeline:
         net = ras + (p.checkpoint, p.precision)
         tgt = (i, c.freespace, c.grid) + lv
         prop = acc + (c.labels,) + lv
-        dec = net + (c.model.score_thresholds,)
+        dec = net + _tuned(c, "decode")
+        rdm = net + _tuned(c, "rdm") + (c.eval.rdm_angles,)
         return {"frame": (i,) + lv, "accumulate": acc, "rasterize": ras, "propagate": prop, "ground": (i, c.freespace),
-                "target": tgt, "network": net, "decode": dec, "rdm": net + (c.model.p_occ, c.eval.rdm_angles),
-                "rdm_target": tgt + (c.eval.rdm_angles,), "metrics": dec + prop + (c.eval,)}
+                "target": tgt, "network": net, "decode": dec, "rdm": rdm,
+                "rdm_target": tgt + (c.eval.rdm_angles,), "metrics": dec + prop + (c.eval,),
+                "fs_metrics": rdm + tgt + _tuned(c, "metrics") + (c.eval,)}
 
     # -- stages ------------------------------------------------------------------------------
     def source_frame(self, i: int) -> Frame:
@@ -234,23 +246,40 @@ class Pipeline:
         return self._memo("frame", (i, self._labels_version(i)), load)
 
     def runner(self, p: Params):
-        """The ModelRunner for (checkpoint, precision); raises DataError (cached) when it cannot load."""
+        """The ModelRunner for (checkpoint, precision); raises DataError when it cannot load.
+
+        A failure is logged (the terminal) and remembered only until :meth:`forget_failures` (the
+        Model panel calls it on every selection), so the next selection of that checkpoint and setting
+        tries again instead of repeating an old error; between selections the app has switched
+        inference off, so nothing retries in a loop."""
         key = (p.checkpoint, p.precision, p.config.grid)
         with self._lock:
             r = self._runners.get(key)
+            if r is None:
+                r = self._failed.get(key)
         if r is None:
             try:
                 calib = (lambda: self.calibration_inputs(p)) if "int8" in p.precision.lower() else None
                 r = self.runner_factory(p.checkpoint, p.config.grid, p.precision, calib=calib)
             except DataError as e:
+                log.error("cannot load %s on %s: %s", p.checkpoint, p.precision, e)
                 r = e
-            except Exception as e:  # a broken checkpoint file: say so, keep the app alive
+            except Exception as e:  # a broken checkpoint file or a backend bug: say so, keep the app alive
+                log.exception("cannot load %s on %s", p.checkpoint, p.precision)
                 r = DataError(f"cannot load checkpoint: {type(e).__name__}: {e}", path=p.checkpoint)
             with self._lock:
-                self._runners[key] = r
+                if isinstance(r, DataError):
+                    self._failed[key] = r
+                else:
+                    self._runners[key] = r
         if isinstance(r, DataError):
             raise r
         return r
+
+    def forget_failures(self) -> None:
+        """Forget the checkpoints that failed to load: the next request tries each again."""
+        with self._lock:
+            self._failed.clear()
 
     def calibration_inputs(self, p: Params, n: int = 4) -> list[np.ndarray]:
         """Input rasters of n frames spread over the sequence (INT8 calibration)."""
@@ -302,7 +331,9 @@ class Pipeline:
         head = c.grid.scaled(2)
         target = self._memo("target", k["target"], lambda: st.freespace_target(
             frame.lidar, frame.boxes, head, c.freespace, drivable=frame.drivable))
-        rdm_target_fn = lambda: self._rdm(head, c.eval.rdm_angles, (target == 1).astype(np.float32), 0.5)
+        def rdm_target_fn() -> tuple[np.ndarray, np.ndarray]:  # core.rdm.target_rdm: as the evaluation's
+            rdm = self._rdm_table(head, c.eval.rdm_angles)
+            return np.asarray(rdm.angles, np.float32), np.asarray(target_rdm(rdm, target), np.float32)
         angles, rdm_target = self._memo("rdm_target", k["rdm_target"], rdm_target_fn)
         preds = rdm_pred = metrics = fs_metrics = None
         if net is not None:
@@ -310,6 +341,7 @@ class Pipeline:
             preds = self._memo("decode", k["decode"], lambda: _filter_scores(net.candidates, th))
             if need_rdm:
                 _, rdm_pred = self._memo("rdm", k["rdm"], lambda: self._rdm(head, c.eval.rdm_angles, net.p_occ, c.model.p_occ))
+                fs_metrics = self._memo("fs_metrics", k["fs_metrics"], lambda: _freespace_metrics(net.p_occ, target, c))
             gts = eval_labels(frame.boxes, prop)
             metrics = self._memo("metrics", k["metrics"], lambda: _frame_metrics(net.candidates, gts, c))
         b = self.result(i, p.b_params(), need_rdm=need_rdm) if p.compare and p.inference else None
@@ -318,8 +350,11 @@ class Pipeline:
                            net=net, net_error=net_error, preds=preds, rdm_angles=angles, rdm_pred=rdm_pred,
                            rdm_target=rdm_target, metrics=metrics, fs_metrics=fs_metrics, b=b)
 
+    def _rdm_table(self, grid: Grid, n_angles: int) -> Any:
+        return self._memo("_rdm_tables", (grid, n_angles), lambda: self.stages.rdm_for(grid, n_angles))
+
     def _rdm(self, grid: Grid, n_angles: int, p_occ: np.ndarray, threshold: float) -> Any:
-        rdm = self._memo("_rdm_tables", (grid, n_angles), lambda: self.stages.rdm_for(grid, n_angles))
+        rdm = self._rdm_table(grid, n_angles)
         return np.asarray(rdm.angles, np.float32), np.asarray(rdm(p_occ, threshold), np.float32)
 
     def polar(self, r: FrameResult) -> tuple[np.ndarray, np.ndarray, float] | None:
@@ -390,6 +425,20 @@ def _detection_evaluate():
         return importlib.import_module("core.metrics.detection").evaluate
     except (ImportError, AttributeError):
         return None
+
+
+def _tuned(c: Config, stage: str) -> tuple:
+    """The values of the tunables that feed ``stage`` (core.tunables), in the registry's order."""
+    return stage_values(c, stage)
+
+
+def _freespace_metrics(p_occ: np.ndarray, target: np.ndarray, c: Config) -> dict:
+    """The frame's free space scored as ``radarviz eval`` scores it (core.runio's FreespaceEvaluator)."""
+    from core.metrics.freespace import FreespaceEvaluator
+
+    ev = FreespaceEvaluator(c.eval, grid=c.grid.scaled(2), p_occ=c.model.p_occ, free_split=c.model.free_split)
+    ev.process(p_occ, target)
+    return ev.evaluate()
 
 
 def _frame_metrics(candidates: Boxes, gts: Boxes | None, c: Config) -> dict | None:
