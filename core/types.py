@@ -90,6 +90,8 @@ class RadarPoints(_Columns):
     age (N,) f32 = frame time - t, set by accumulation (None before).
     provenance (N,) i8 where the source knows it (the synthetic world): 0 object, 1 clutter,
     2 ghost, 3 false alarm (``PROVENANCE_NAMES``); None for recordings.
+    extras: the driver's other numeric fields, ``{name: (N,) f32}`` in the driver's own units (SNR,
+    variances, ...; NaN where a sensor lacks the field), or None; rows travel with select / concat.
     """
 
     xyz: np.ndarray
@@ -102,6 +104,7 @@ class RadarPoints(_Columns):
     sensor: np.ndarray
     age: np.ndarray | None = None
     provenance: np.ndarray | None = None
+    extras: dict[str, np.ndarray] | None = None
 
     _dtypes = {"xyz": np.float32, "doppler": np.float32, "doppler_comp": np.float32, "rcs": np.float32,
                "azimuth": np.float32, "elevation": np.float32, "t": np.float64, "sensor": np.uint8,
@@ -110,6 +113,24 @@ class RadarPoints(_Columns):
     def __post_init__(self) -> None:
         self._cast()
         self.xyz = self.xyz.reshape(-1, 3)
+        if self.extras is not None:
+            self.extras = {str(k): np.asarray(v, np.float32).reshape(-1) for k, v in self.extras.items()}
+
+    def select(self, idx: np.ndarray | slice) -> Self:
+        out = super().select(idx)
+        if self.extras is not None:
+            out.extras = {k: v[idx] for k, v in self.extras.items()}
+        return out
+
+    @classmethod
+    def concat(cls, parts: list[Self]) -> Self:
+        """Concatenate; extras are the union of the parts' names, NaN where a part lacks one."""
+        names = list(dict.fromkeys(k for p in parts for k in (p.extras or {})))
+        out = super().concat([dataclasses.replace(p, extras=None) for p in parts])
+        if names:
+            out.extras = {k: np.concatenate([(p.extras or {}).get(k, np.full(len(p), np.nan, np.float32))
+                                             for p in parts]) for k in names}
+        return out
 
     @classmethod
     def empty(cls) -> Self:

@@ -1,12 +1,13 @@
 """Radar and LiDAR messages -> numpy columns in the sensor frame, with the bad points dropped and counted.
 
-Field names are matched by :data:`core.sources.ros.mapping.ALIASES`; bounds are
+Field names are matched by :data:`core.sources.ros.columns.ALIASES`; bounds are
 :data:`core.sources.bounds.BOUNDS`. Nothing here reads a bag: the functions take one deserialized message.
 """
 
 from __future__ import annotations
 
 import struct
+from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -15,11 +16,12 @@ from core import geometry
 from core.errors import DataError
 from core.sources.bounds import BOUNDS
 from core.sources.ros import messages as ros_msgs
-from core.sources.ros.mapping import ALIASES
+from core.sources.ros.columns import ALIASES, ColumnMap, resolve
 from core.sources.ros.pointcloud import to_columns
+from core.sources.ros.vendor import ArrayLayout, extract
 from core.types import RadarPoints
 
-__all__ = ["radar_columns", "lidar_points", "radar_to_world", "header_ns", "in_bounds"]
+__all__ = ["radar_columns", "VendorSpec", "EXTRA", "lidar_points", "radar_to_world", "header_ns", "in_bounds"]
 
 _LIDAR_INTENSITY = ("intensity", "i", "reflectivity")
 _LIDAR_RING = ("ring", "channel", "laser_id", "line")
@@ -28,10 +30,8 @@ _LIDAR_RING = ("ring", "channel", "laser_id", "line")
 def _pick(cols: Mapping[str, np.ndarray], canon: str, override: Mapping[str, str]) -> np.ndarray | None:
     if canon in override:
         return cols.get(override[canon])
-    for name in ALIASES.get(canon, (canon,)):
-        if name in cols:
-            return cols[name]
-    return None
+    name = resolve(list(cols), override).get(canon)
+    return None if name is None else cols[name]
 
 
 def in_bounds(name: str, v: np.ndarray) -> np.ndarray:
@@ -40,20 +40,40 @@ def in_bounds(name: str, v: np.ndarray) -> np.ndarray:
     return np.asarray(ok.all(axis=1)) if v.ndim == 2 else ok
 
 
+@dataclass(frozen=True)
+class VendorSpec:
+    """How one vendor topic is decoded: the detection array, which field feeds which column, the angle unit."""
+
+    layout: ArrayLayout
+    columns: ColumnMap
+    angles: str = "rad"  # "rad" | "deg": the unit of the azimuth / elevation fields
+    count_field: str | None = None
+    angles_why: str = ""  # how the unit was decided, for the proposal
+
+    def names(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys([f for c, f in self.columns.fed.items() if c != "count"]
+                                   + list(self.columns.extras)))
+
+
 def radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, str] | None = None,
-                  filter_states: bool = True, report: Callable[[str], None] | None = None) -> dict[str, np.ndarray]:
+                  filter_states: bool = True, report: Callable[[str], None] | None = None,
+                  vendor: VendorSpec | None = None, tally: dict[str, int] | None = None) -> dict[str, np.ndarray]:
     """One radar message -> sensor-frame columns xyz (N,3) f64, doppler, rcs, azimuth, elevation and, when the
-    driver provides it, doppler_comp.
+    driver provides it, doppler_comp (key ``comp``); a vendor message's other numeric fields as
+    ``extra.<field>``.
 
     Points with NaN / inf or values outside :data:`core.sources.bounds.BOUNDS` are dropped; ``report`` is called
     with a sentence saying how many, unless every dropped point is a NaN placeholder of a PointCloud2 with
-    ``is_dense = false`` (see the module docstring)."""
+    ``is_dense = false`` (see the module docstring). With ``tally`` (vendor messages) the drops are counted
+    there instead (keys ``detections``, ``nan``, ``range``, ``invalid``)."""
     with np.errstate(invalid="ignore", over="ignore"):  # NaN / inf / huge inputs: those points are dropped
-        return _radar_columns(msg, msgtype, where=where, fields=fields, filter_states=filter_states, report=report)
+        return _radar_columns(msg, msgtype, where=where, fields=fields, filter_states=filter_states, report=report,
+                              vendor=vendor, tally=tally)
 
 
 def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, str] | None,
-                   filter_states: bool, report: Callable[[str], None] | None) -> dict[str, np.ndarray]:
+                   filter_states: bool, report: Callable[[str], None] | None, vendor: VendorSpec | None,
+                   tally: dict[str, int] | None) -> dict[str, np.ndarray]:
     fields = dict(fields or {})
     # (N,) f64 columns; None where the message does not carry one
     rng: np.ndarray | None
@@ -61,6 +81,8 @@ def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, s
     el: np.ndarray | None
     dop: np.ndarray | None
     rcs: np.ndarray | None
+    extras: dict[str, np.ndarray] = {}
+    invalid: np.ndarray | None = None
     if msgtype == ros_msgs.RADARSCAN:
         rs = msg.returns
         n = len(rs)
@@ -69,6 +91,23 @@ def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, s
         rng, az, el, dop, rcs = a.T
         comp = None
         x = y = z = None
+    elif vendor is not None:
+        cols = extract(msg, vendor.layout, vendor.names(), where=where, count_field=vendor.count_field)
+        n = len(next(iter(cols.values()))) if cols else 0
+        got = {c: cols[f] for c, f in vendor.columns.fed.items() if f in cols}
+        x, y, z = got.get("x"), got.get("y"), got.get("z")
+        rng, az, el = got.get("range"), got.get("azimuth"), got.get("elevation")
+        if vendor.angles == "deg":
+            az = None if az is None else np.deg2rad(az)
+            el = None if el is None else np.deg2rad(el)
+        # a proxy (intensity, SNR) is RCS only where the mapping says so ([radar.fields] rcs = "...")
+        rcs = None if vendor.columns.proxy else got.get("rcs")
+        comp, invalid = got.get("doppler_comp"), got.get("invalid")
+        dop = got.get("doppler")
+        extras = {f: cols[f] for f in vendor.columns.extras}
+        if rcs is None:
+            raise DataError(f"{where}: no RCS field (tried {', '.join(ALIASES['rcs'])}; fields: "
+                            f"{', '.join(vendor.layout.columns)}); name one in the mapping's [radar.fields] rcs = \"...\"")
     elif msgtype == ros_msgs.POINTCLOUD2:
         cols = to_columns(msg, where=where)
         n = int(msg.width) * int(msg.height)
@@ -79,9 +118,10 @@ def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, s
             cols = {k: v[keep] for k, v in cols.items()}
             n = int(keep.sum())
         f64 = {k: np.asarray(v, dtype=np.float64) for k, v in cols.items() if v.ndim == 1}
-        x, y, z = (_pick(f64, c, fields) for c in ("x", "y", "z"))
-        rng, az, el = (_pick(f64, c, fields) for c in ("range", "azimuth", "elevation"))
-        rcs = _pick(f64, "rcs", fields)
+        cmap = resolve(list(f64), fields)
+        x, y, z = (_col(f64, cmap, c) for c in ("x", "y", "z"))
+        rng, az, el = (_col(f64, cmap, c) for c in ("range", "azimuth", "elevation"))
+        rcs = f64.get(fields["rcs"]) if "rcs" in fields else (None if cmap.proxy else _col(f64, cmap, "rcs"))
         if nusc:
             r2 = np.hypot(f64["x"], f64["y"])
             s = np.where(r2 > 0, r2, 1.0)
@@ -89,8 +129,8 @@ def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, s
             dop = f64["vx"] * ux + f64["vy"] * uy
             comp = f64["vx_comp"] * ux + f64["vy_comp"] * uy
         else:
-            dop = _pick(f64, "doppler", fields)
-            comp = _pick(f64, "doppler_comp", fields)
+            dop = _col(f64, cmap, "doppler")
+            comp = _col(f64, cmap, "doppler_comp")
         if dop is None:
             raise DataError(f"{where}: no doppler field (tried {', '.join(ALIASES['doppler'])}; fields: "
                             f"{', '.join(cols)})")
@@ -98,7 +138,8 @@ def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, s
             raise DataError(f"{where}: no RCS field (tried {', '.join(ALIASES['rcs'])}; fields: {', '.join(cols)}); "
                             "name one in the mapping's [radar.fields] rcs = \"...\"")
     else:
-        raise DataError(f"{where}: radar topic has type {msgtype}, expected PointCloud2 or radar_msgs/RadarScan")
+        raise DataError(f"{where}: radar topic has type {msgtype}, expected PointCloud2, radar_msgs/RadarScan or "
+                        "a message with an array of detections")
     if x is not None and y is not None:
         z = np.zeros(n) if z is None else z
         xyz = np.stack([x, y, z], 1)
@@ -107,10 +148,17 @@ def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, s
         xyz = np.stack([rng * np.cos(e) * np.cos(az), rng * np.cos(e) * np.sin(az), rng * np.sin(e)], 1)
     else:
         raise DataError(f"{where}: radar points need x, y[, z] or range + azimuth fields")
+    if dop is None and vendor is not None:  # vrel_long / vrel_lat on the line of sight
+        vl, vt = got.get("vrel_long"), got.get("vrel_lat")
+        if vl is None or vt is None:
+            raise DataError(f"{where}: no radial velocity field (fields: {', '.join(vendor.layout.columns)})")
+        r3 = np.linalg.norm(xyz, axis=1)
+        dop = (vl * xyz[:, 0] + vt * xyz[:, 1]) / np.where(r3 > 0, r3, 1.0)
     if az is None:
         az = np.arctan2(xyz[:, 1], xyz[:, 0])
     if el is None:
         el = np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1]))
+    assert dop is not None and rcs is not None
     out = {"xyz": xyz, "doppler": dop, "rcs": rcs, "azimuth": az, "elevation": el}
     if comp is not None:
         out["comp"] = comp
@@ -120,15 +168,32 @@ def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, s
     ok = finite & in_bounds("x", xyz) & in_bounds("rcs", rcs) & in_bounds("vx", dop)
     if comp is not None:
         ok &= in_bounds("vx_comp", comp)
+    flagged = np.zeros(n, bool) if invalid is None else (invalid != 0) & ok
+    out.update({EXTRA + k: v for k, v in extras.items()})
+    if tally is not None:
+        tally["detections"] = tally.get("detections", 0) + n
+        tally["nan"] = tally.get("nan", 0) + int((~finite).sum())
+        tally["range"] = tally.get("range", 0) + int((finite & ~ok).sum())
+        tally["invalid"] = tally.get("invalid", 0) + int(flagged.sum())
+    ok &= ~flagged
     if not ok.all():
         out = {k: v[ok] for k, v in out.items()}
         placeholders = msgtype == ros_msgs.POINTCLOUD2 and not bool(msg.is_dense)
-        n_range = int((finite & ~ok).sum())
+        n_range = int((finite & ~ok & ~flagged).sum())
         n_nan = int((~finite).sum())
-        if report is not None and (n_range or (n_nan and not placeholders)):
+        if tally is None and report is not None and (n_range or (n_nan and not placeholders)):
             report(f"{where}: dropped {n_nan} point(s) with NaN / inf and {n_range} with values out of range "
                    f"of {n}")
     return out
+
+
+EXTRA = "extra."
+"""Prefix of a vendor field kept per detection in :func:`radar_columns`' output (``extra.SNR``)."""
+
+
+def _col(cols: Mapping[str, np.ndarray], cmap: ColumnMap, canon: str) -> np.ndarray | None:
+    name = cmap.get(canon)
+    return None if name is None else cols[name]
 
 
 def header_ns(raw: bytes | memoryview, cdr: bool) -> int:
@@ -177,7 +242,8 @@ def radar_to_world(parts: list[tuple[int, int, dict[str, np.ndarray]]], rig_from
 
     ``rig_from_sensor`` (S,4,4) per sensor; ``pose_at(t (K,))`` -> world_from_rig (K,4,4). Messages without a
     compensated doppler get doppler + the sensor's own velocity (central difference of the poses, 1 ms)
-    along the line of sight."""
+    along the line of sight. Vendor fields (``extra.<name>`` columns) become ``RadarPoints.extras``, NaN
+    for the detections of messages that lack one."""
     if not parts:
         return RadarPoints.empty()
     counts = np.asarray([len(c["doppler"]) for _, _, c in parts])
@@ -201,6 +267,14 @@ def radar_to_world(parts: list[tuple[int, int, dict[str, np.ndarray]]], rig_from
                       rcs=np.concatenate([c["rcs"] for _, _, c in parts]),
                       azimuth=np.concatenate([c["azimuth"] for _, _, c in parts]),
                       elevation=np.concatenate([c["elevation"] for _, _, c in parts]),
-                      t=msg_t[rep], sensor=msg_s[rep])
+                      t=msg_t[rep], sensor=msg_s[rep], extras=_extras(parts, counts))
     order = np.argsort(pts.t, kind="stable")
     return pts.select(order)
+
+
+def _extras(parts: list[tuple[int, int, dict[str, np.ndarray]]], counts: np.ndarray) -> dict[str, np.ndarray] | None:
+    names = list(dict.fromkeys(k for _, _, c in parts for k in c if k.startswith(EXTRA)))
+    if not names:
+        return None
+    return {k[len(EXTRA):]: np.concatenate([c[k] if k in c else np.full(n, np.nan) for (_, _, c), n in
+                                            zip(parts, counts)]).astype(np.float32) for k in names}

@@ -18,8 +18,9 @@ from core.errors import DataError, SkippedSweepWarning
 from core.sources.labelfiles import bag_sidecar
 from core.sources.poses import PoseTrack, transform_points
 from core.sources.ros import messages as ros_msgs
-from core.sources.ros.decoding import header_ns, lidar_points, radar_columns, radar_to_world
-from core.sources.ros.mapping import open_reader, read_mapping
+from core.sources.ros.decoding import VendorSpec, header_ns, lidar_points, radar_columns, radar_to_world
+from core.sources.ros.mapping import DEFAULT_FRAME_RATE_HZ, STANDARD_TYPES, open_reader, read_mapping
+from core.sources.ros.radar_topics import N_SAMPLE_MESSAGES, topic_settings, vendor_spec
 from core.sources.ros.sidecar import frame_labels
 from core.sources.ros.tf import TfTree, ego_poses, yaml_extrinsics
 from core.types import Boxes, Frame, LidarSweep, RadarPoints, SensorInfo, Sequence
@@ -69,6 +70,8 @@ class BagSequence(Sequence):
             raise DataError(f"on_bad_message must be 'skip' or 'raise', got {on_bad_message!r}")
         self.on_bad_message = on_bad_message
         self.skipped: list[str] = []
+        self.notices: list[str] = []  # what was assumed (static ego, identity extrinsic, frame rate), dropped detections
+        self.tallies: dict[str, dict[str, int]] = {}  # vendor radar topic -> detections seen / dropped (by reason)
         self._lock = threading.Lock()
         self._raw_cache: dict[int, tuple[Any, bytes]] = {}
         self._reader = open_reader(self.path)
@@ -138,8 +141,14 @@ class BagSequence(Sequence):
             if c.msgtype != ros_msgs.POINTCLOUD2:
                 raise DataError(f"LiDAR topic {c.topic} has type {c.msgtype}, expected {ros_msgs.POINTCLOUD2}",
                                 path=self.path)
+        self._settings: dict[str, dict[str, Any]] = {}
+        self._vendor = self._vendor_specs(topics.radar)
         got = self._read_pass(conns, topics)
+        self._tally_notices()
         self._ego_poses(ego, got.odo)
+        if ego.get("source") == "none":
+            self.notices.append("no /tf and no odometry used ([ego] source = \"none\"): the sensor is taken as "
+                                "static, the ego at the origin for the whole recording")
         self._yaml = self._extrinsics_file()
         sensors = self._radar_sensors(topics.radar, got)
         if got.n_radar and not got.radar:
@@ -154,11 +163,41 @@ class BagSequence(Sequence):
         self._frame_times(got.lidar_stamps_ns)
         self._labels = self._read_labels()
 
+    def _vendor_specs(self, radar_topics: list[str]) -> dict[str, VendorSpec]:
+        """The decoding of each radar topic of a vendor type (from the bag's own definition); the angle unit
+        is decided from the topic's first messages where the mapping does not declare it."""
+        out = {}
+        defs = self._reader.typestore.fielddefs
+        for topic in radar_topics:
+            conns = self._conns(topic)
+            msgtype = conns[0].msgtype
+            if msgtype in STANDARD_TYPES:
+                continue
+            settings = topic_settings(self.mapping, topic)
+            samples: list[Any] = []
+            if settings.get("angles") is None:
+                for k, (conn, _t, raw) in enumerate(self._messages(conns, f"topic {topic}")):
+                    if k >= N_SAMPLE_MESSAGES:
+                        break
+                    try:
+                        samples.append(self._reader.deserialize(raw, conn.msgtype))
+                    except Exception:
+                        continue
+            out[topic] = vendor_spec(defs, msgtype, settings, topic=topic, samples=samples, path=self.path)
+            self.tallies[topic] = {}
+        return out
+
+    def _tally_notices(self) -> None:
+        for topic, n in self.tallies.items():
+            dropped = n.get("nan", 0) + n.get("range", 0) + n.get("invalid", 0)
+            if dropped:
+                self.notices.append(f"topic {topic}: dropped {dropped} of {n.get('detections', 0)} detections "
+                                    f"({n.get('nan', 0)} with NaN / inf, {n.get('range', 0)} out of range, "
+                                    f"{n.get('invalid', 0)} flagged invalid by the sensor)")
+
     def _read_pass(self, conns: list[Any], topics: _Topics) -> _Pass:
         got = _Pass()
         radar_si = {t: i for i, t in enumerate(topics.radar)}
-        fields = dict(self.mapping["radar"].get("fields", {}))
-        filt = bool(self.mapping["radar"].get("filter_states", True))
         self._lidar_index: list[tuple[int, int]] = []  # (bag time ns, occurrence among equal bag times)
         last_t, occ = None, 0
         for conn, bag_t, raw in self._messages(conns, "messages"):
@@ -168,7 +207,7 @@ class BagSequence(Sequence):
                 self._on_lidar(conn, bag_t, raw, got)
                 self._lidar_index.append((bag_t, occ))
             elif conn.topic in radar_si:
-                self._on_radar(conn, bag_t, raw, radar_si[conn.topic], got, fields, filt)
+                self._on_radar(conn, bag_t, raw, radar_si[conn.topic], got)
             else:
                 self._on_pose(conn, bag_t, raw, conn.topic == topics.odometry, got)
         return got
@@ -186,17 +225,20 @@ class BagSequence(Sequence):
             st = bag_t
         got.lidar_stamps_ns.append(st or bag_t)
 
-    def _on_radar(self, conn: Any, bag_t: int, raw: bytes, si: int, got: _Pass, fields: dict[str, str],
-                  filt: bool) -> None:
+    def _on_radar(self, conn: Any, bag_t: int, raw: bytes, si: int, got: _Pass) -> None:
         topic = conn.topic
+        settings = self._settings.get(topic)
+        if settings is None:
+            settings = self._settings[topic] = topic_settings(self.mapping, topic)
         got.n_radar += 1
         what = f"radar message on {topic} at {bag_t / 1e9:.6f} s"
         where = f"{self.path}: topic {topic} at t={bag_t / 1e9:.6f} s"
         drops: list[str] = []
         try:
             msg = self._reader.deserialize(raw, conn.msgtype)
-            cols = radar_columns(msg, conn.msgtype, where=where, fields=fields, filter_states=filt,
-                                 report=drops.append)
+            cols = radar_columns(msg, conn.msgtype, where=where, fields=settings["fields"],
+                                 filter_states=bool(settings.get("filter_states", True)), report=drops.append,
+                                 vendor=self._vendor.get(topic), tally=self.tallies.get(topic))
         except DataError as e:
             self._skip(what, e)
             return
@@ -205,8 +247,10 @@ class BagSequence(Sequence):
             return
         for text in drops:
             self._skip(f"points of a radar message on {topic}", DataError(text))
-        got.frame_ids.setdefault(si, str(msg.header.frame_id).lstrip("/"))
-        got.radar.append((si, ros_msgs.stamp_to_ns(msg.header.stamp) or bag_t, cols))
+        header = getattr(msg, "header", None)
+        got.frame_ids.setdefault(si, str(getattr(header, "frame_id", "")).lstrip("/"))
+        stamp = ros_msgs.stamp_to_ns(header.stamp) if header is not None else 0
+        got.radar.append((si, stamp or bag_t, cols))
 
     def _on_pose(self, conn: Any, bag_t: int, raw: bytes, odometry: bool, got: _Pass) -> None:
         topic = conn.topic
@@ -260,7 +304,7 @@ class BagSequence(Sequence):
                           self._rig_from_lidar, rate_hz=rate)
 
     def _frame_times(self, stamps_ns: list[int]) -> None:
-        """Frame times: the LiDAR stamps, else 10 Hz over the radar span."""
+        """Frame times: the LiDAR stamps, else [frames] rate_hz (default 10 Hz) over the radar span."""
         if stamps_ns:
             order = np.argsort(np.asarray(stamps_ns), kind="stable")
             self._lidar_index = [self._lidar_index[i] for i in order]
@@ -270,7 +314,10 @@ class BagSequence(Sequence):
         if len(t) and t[-1] - t[0] > MAX_SPAN_S:
             raise DataError(f"radar stamps span {t[-1] - t[0]:.6g} s ({t[0]:.6f} to {t[-1]:.6f} s) and there is no "
                             f"LiDAR topic to take frame times from: a header stamp is wrong", path=self.path)
-        self.times = np.arange(t[0], t[-1] + 1e-9, 0.1) if len(t) else np.zeros(0)
+        rate = float(self.mapping.get("frames", {}).get("rate_hz", DEFAULT_FRAME_RATE_HZ))
+        self.times = np.arange(t[0], t[-1] + 1e-9, 1.0 / rate) if len(t) else np.zeros(0)
+        self.notices.append(f"no LiDAR topic: {len(self.times)} frames at {rate:g} Hz over the radar span "
+                            f"({t[-1] - t[0] if len(t) else 0.0:.1f} s; [frames] rate_hz sets the rate)")
 
     def _resolve(self, f: str) -> Path:
         p = Path(f)
@@ -282,7 +329,15 @@ class BagSequence(Sequence):
 
     def _extrinsic(self, topic: str, frame_id: str) -> np.ndarray:
         frame_id = frame_id.lstrip("/")
-        if frame_id in ("", self.base_frame):
+        if frame_id == "":  # the driver names no frame: the extrinsics YAML keyed by the topic, else identity
+            for key in (topic, topic.lstrip("/")):
+                if self._yaml is not None and key in self._yaml:
+                    return self._yaml[key]
+            self.notices.append(f"topic {topic}: empty header.frame_id and no extrinsic keyed by the topic: the "
+                                "sensor is taken to sit at the rig origin (identity); give one in an "
+                                f"[extrinsics] YAML file as \"{topic}\": {{translation: [x, y, z], rpy_deg: [r, p, y]}}")
+            return np.eye(4)
+        if frame_id == self.base_frame:
             return np.eye(4)
         if self._yaml is not None:
             for key in (frame_id, topic, topic.lstrip("/")):
