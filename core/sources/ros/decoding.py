@@ -64,8 +64,8 @@ def radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, st
 
     Points with NaN / inf or values outside :data:`core.sources.bounds.BOUNDS` are dropped; ``report`` is called
     with a sentence saying how many, unless every dropped point is a NaN placeholder of a PointCloud2 with
-    ``is_dense = false`` (see the module docstring). With ``tally`` (vendor messages) the drops are counted
-    there instead (keys ``detections``, ``nan``, ``range``, ``invalid``)."""
+    ``is_dense = false`` (see the module docstring). ``tally`` counts every message's detections and drops
+    (keys ``detections``, ``nan``, ``range``, ``invalid``); a vendor message's drops go only there."""
     with np.errstate(invalid="ignore", over="ignore"):  # NaN / inf / huge inputs: those points are dropped
         return _radar_columns(msg, msgtype, where=where, fields=fields, filter_states=filter_states, report=report,
                               vendor=vendor, tally=tally)
@@ -181,7 +181,7 @@ def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, s
         placeholders = msgtype == ros_msgs.POINTCLOUD2 and not bool(msg.is_dense)
         n_range = int((finite & ~ok & ~flagged).sum())
         n_nan = int((~finite).sum())
-        if tally is None and report is not None and (n_range or (n_nan and not placeholders)):
+        if vendor is None and report is not None and (n_range or (n_nan and not placeholders)):
             report(f"{where}: dropped {n_nan} point(s) with NaN / inf and {n_range} with values out of range "
                    f"of {n}")
     return out

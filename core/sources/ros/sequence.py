@@ -238,7 +238,7 @@ class BagSequence(Sequence):
             msg = self._reader.deserialize(raw, conn.msgtype)
             cols = radar_columns(msg, conn.msgtype, where=where, fields=settings["fields"],
                                  filter_states=bool(settings.get("filter_states", True)), report=drops.append,
-                                 vendor=self._vendor.get(topic), tally=self.tallies.get(topic))
+                                 vendor=self._vendor.get(topic), tally=self.tallies.setdefault(topic, {}))
         except DataError as e:
             self._skip(what, e)
             return
@@ -346,6 +346,12 @@ class BagSequence(Sequence):
             raise DataError(f"extrinsics YAML has no entry for frame {frame_id!r} or topic {topic}",
                             path=self._resolve(self.mapping["extrinsics"]["file"]))
         path = self._tf.path(self.base_frame, frame_id, static_only=True)
+        if path is None and not self._tf.static and self.mapping.get("ego", {}).get("source") == "none":
+            # a static sensor recorded alone (no /tf_static at all): its frame is the rig frame
+            self.notices.append(f"topic {topic}: no /tf_static in the bag for frame {frame_id!r}: the sensor is "
+                                "taken to sit at the rig origin (identity); give its extrinsic in an [extrinsics] "
+                                "YAML file keyed by the frame id or the topic")
+            return np.eye(4)
         if path is None:
             raise DataError(f"topic {topic}: no /tf_static chain {self.base_frame} -> {frame_id} (sensor extrinsic); "
                             "give an [extrinsics] YAML file", path=self.path)

@@ -95,7 +95,7 @@ def layouts(fielddefs: dict, msgtype: str) -> list[ArrayLayout]:
                 walk(desc, f"{prefix}{name}.", depth + 1)
         if len(parallel) >= 2:
             out.append(ArrayLayout(prefix.rstrip("."), "parallel", tuple(parallel)))
-        counts = [s for s in scalars if set(norm(s)) & _COUNT_KEYS]
+        counts = [s for s in scalars if any(k.endswith(c) for k in norm(s) for c in _COUNT_KEYS)]
         if counts:  # the valid count of the fixed-size arrays found at this level
             for i, lay in enumerate(out):
                 if lay.fixed and lay.count_field is None and lay.path.startswith(prefix):
