@@ -131,6 +131,8 @@ def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, s
         else:
             dop = _col(f64, cmap, "doppler")
             comp = _col(f64, cmap, "doppler_comp")
+        if not nusc:  # the driver's other fields, kept per detection
+            extras = {f: f64[f] for f in cmap.extras if f in f64}
         if dop is None:
             raise DataError(f"{where}: no doppler field (tried {', '.join(ALIASES['doppler'])}; fields: "
                             f"{', '.join(cols)})")

@@ -238,10 +238,13 @@ def proposal_notes(topics: list[TopicInfo]) -> list[str]:
                 (fed.get("azimuth") or fed.get("elevation")) else ""
             src = f", array {t.vendor.layout.name}" + (f" cut to {t.vendor.count_field}" if t.vendor.count_field
                                                         else "") if t.vendor is not None else ""
-            lines.append(f"{t.topic} [{t.msgtype.replace('/msg/', '/')}{src}]: "
-                         + ", ".join(f"{c} <- {f}" for c, f in fed.items() if c != "count") + unit)
-            if t.vendor is not None and t.vendor.columns.proxy or t.vendor is None and fed.get("rcs") and \
-                    fed.get("rcs") == resolve(t.fields).proxy:
+            items = [f"{c} <- {f}" for c, f in fed.items() if c not in ("count", "vrel_long", "vrel_lat")]
+            if "doppler" not in fed and "vrel_long" in fed:
+                items.append(f"doppler <- {fed['vrel_long']}, {fed.get('vrel_lat')} (on the line of sight)")
+            lines.append(f"{t.topic} [{t.msgtype.replace('/msg/', '/')}{src}]: " + ", ".join(items) + unit)
+            proxy = t.vendor.columns.proxy if t.vendor is not None else (
+                resolve(t.fields).proxy if t.msgtype == ros_msgs.POINTCLOUD2 else None)
+            if proxy:
                 lines.append(f"  no RCS field: {fed['rcs']} is taken as RCS ([radar.fields] rcs names another)")
             extras = t.vendor.columns.extras if t.vendor is not None else tuple(
                 f for f in t.fields if f not in fed.values())

@@ -33,7 +33,7 @@ import numpy as np
 from core.sources.ros import messages as ros_msgs
 from core.sources.ros.pointcloud import from_columns
 
-__all__ = ["VENDORS", "SampleStats", "write_vendor_bag", "MSG_TEXT", "DEFAULT_RATE_HZ", "TOPICS"]
+__all__ = ["VENDORS", "SampleStats", "write_vendor_bag", "write_vendor_bags", "MSG_TEXT", "DEFAULT_RATE_HZ", "TOPICS"]
 
 VENDORS = ("ars430", "ars408", "ars548", "ti_mmwave")
 DEFAULT_RATE_HZ = {"ars430": 58.0, "ars408": 14.0, "ars548": 20.0, "ti_mmwave": 10.0}
@@ -105,7 +105,7 @@ def _typestore(ros1: bool) -> Any:
     return ts
 
 
-def _scene(rng: np.random.Generator, t: float, rate_hz: float, nan_share: float) -> dict[str, np.ndarray]:
+def _scene(rng: np.random.Generator, t: float, _unused: float, nan_share: float) -> dict[str, np.ndarray]:
     """One sweep's detections in the sensor frame: x y z (m), vr (m/s), rcs (dBsm), snr (dB)."""
     period = 2 * 8.0 / 1.3
     ph = (t % period) / period
@@ -157,14 +157,20 @@ def write_vendor_bag(path: str | Path, vendor: str = "ars430", storage: str = "r
                      frame_id: str | None = None) -> SampleStats:
     """Write ``duration_s`` of one vendor's radar topic (see the module docstring) as a ROS 1 ``.bag``
     (``storage="ros1"``) or a ROS 2 bag folder (``"mcap"`` / ``"sqlite3"``); the path must not exist."""
-    if vendor not in VENDORS:
-        raise ValueError(f"vendor must be one of {VENDORS}, got {vendor!r}")
+    return write_vendor_bags(path, (vendor,), storage, duration_s=duration_s, rate_hz=rate_hz, seed=seed,
+                             nan_share=nan_share, frame_id=frame_id)[0]
+
+
+def write_vendor_bags(path: str | Path, vendors: tuple[str, ...], storage: str = "ros1", *, duration_s: float = 5.0,
+                      rate_hz: float | None = None, seed: int = 0, nan_share: float = 0.03,
+                      frame_id: str | None = None) -> list[SampleStats]:
+    """Several vendors' topics in one bag (each at its own rate, the same scene), one SampleStats each."""
+    for v in vendors:
+        if v not in VENDORS:
+            raise ValueError(f"vendor must be one of {VENDORS}, got {v!r}")
     ros1 = storage == "ros1"
     ts = _typestore(ros1)
-    rate = rate_hz or DEFAULT_RATE_HZ[vendor]
     rng = np.random.default_rng(seed)
-    typ, topic = TYPES[vendor], TOPICS[vendor]
-    fid = ("ti_mmwave_0" if vendor == "ti_mmwave" else "") if frame_id is None else frame_id
     ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
     if ros1:
         from rosbags.rosbag1 import Writer as W1
@@ -175,28 +181,34 @@ def write_vendor_bag(path: str | Path, vendor: str = "ars430", storage: str = "r
 
         writer = W2(Path(path), version=9, storage_plugin={"mcap": StoragePlugin.MCAP,
                                                            "sqlite3": StoragePlugin.SQLITE3}[storage])
-    n_msg = int(duration_s * rate)
-    dets = finite = flagged = nbytes = 0
     t0_ns = 1_700_000_000 * 10**9
+    out = []
     with writer:
-        conn = writer.add_connection(topic, typ, typestore=ts)
-        for k in range(n_msg):
-            t = k / rate
+        plan = []
+        for v in vendors:
+            conn = writer.add_connection(TOPICS[v], TYPES[v], typestore=ts)
+            rate = rate_hz or DEFAULT_RATE_HZ[v]
+            plan += [(k / rate, v, conn, k) for k in range(int(duration_s * rate))]
+        tally = {v: [0, 0, 0, 0, 0] for v in vendors}  # messages, detections, finite, flagged, bytes
+        for t, v, conn, k in sorted(plan, key=lambda p: p[0]):
             ns = t0_ns + int(round(t * 1e9))
-            d = _scene(rng, t, rate, nan_share)
-            n = len(d["x"])
+            d = _scene(rng, t, 0.0, nan_share)
             ok = np.isfinite(d["x"]) & np.isfinite(d["vr"])
-            if vendor != "ti_mmwave":  # TI has no RCS field (its intensity, an SNR, stays finite)
+            if v != "ti_mmwave":  # TI has no RCS field (its intensity, an SNR, stays finite)
                 ok &= np.isfinite(d["rcs"])
-            hdr = ros_msgs.header(ts, ns, fid, ros1)
-            msg, flag = _message(ts, vendor, hdr, d, k, rng)
-            raw = ser(msg, typ)
+            fid = ("ti_mmwave_0" if v == "ti_mmwave" else "") if frame_id is None else frame_id
+            msg, flag = _message(ts, v, ros_msgs.header(ts, ns, fid, ros1), d, k, rng)
+            raw = ser(msg, TYPES[v])
             writer.write(conn, ns, raw)
-            dets += n
-            finite += int(ok.sum())
-            flagged += int((flag & ok).sum())
-            nbytes += len(raw)
-    return SampleStats(topic, typ, n_msg, dets, finite, flagged, nbytes)
+            c = tally[v]
+            c[0] += 1
+            c[1] += len(d["x"])
+            c[2] += int(ok.sum())
+            c[3] += int((flag & ok).sum())
+            c[4] += len(raw)
+        for v in vendors:
+            out.append(SampleStats(TOPICS[v], TYPES[v], *tally[v]))
+    return out
 
 
 def _message(ts: Any, vendor: str, hdr: Any, d: dict[str, np.ndarray], k: int, rng: np.random.Generator
