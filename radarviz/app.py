@@ -131,6 +131,9 @@ class App:
                                      keep_state=keep_state)
             self.store, self.job_runner, self.state = services.store, services.runner, services.state
             self.notices = services.notices
+        told = list(getattr(sequence, "notices", []))  # what a recording's reader assumed (static ego, ...)
+        if told:
+            self.notices = [*self.notices, ("Read from the recording", "\n".join(told))]
         if self.state is not None:
             cfg = self.state.config
             checkpoint = self.state.checkpoint or checkpoint

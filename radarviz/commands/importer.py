@@ -68,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
         span = seq.times[-1] - seq.times[0] if len(seq) else 0.0
         summary = (f"bag {src.name}: {len(seq)} frames, {len(seq.radar_sensors)} radar topics, "
                    f"{len(seq.radar)} radar detections, {span:.1f} s")
+        summary += "".join(f"\nnote: {n}" for n in getattr(seq, "notices", []))
     name = args.name or default_name
     out = Path(args.out) if args.out else Path("sessions") / name
     _check_out(out, args.force)

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from core.sources import rosbag
+from core.sources.ros.mapping import proposal_notes
 from core.sources.ros.report import topic_rows
 
 
@@ -26,6 +27,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"\nno mapping proposed: {e}")
         return 2
     text = rosbag.mapping_toml(mapping)
+    notes = proposal_notes(topics)
+    if notes:  # which field fed each radarviz column, as comments in the proposal
+        text = "".join(f"# {line}\n" for line in notes) + "\n" + text
     print("\n# proposed mapping (radarviz import rosbag BAG --mapping FILE)\n" + text)
     if args.write_mapping:
         Path(args.write_mapping).write_text(text)

@@ -1,5 +1,6 @@
 """Accumulated radar detections: points by doppler (default, radarviz.colors.DOPPLER_MAP) / one colour /
-sensor / RCS / age, doppler arrows, cut ones greyed."""
+sensor / RCS / age / any per-detection field the recording carries (``RadarPoints.extras``: SNR,
+variances, ...), doppler arrows, cut ones greyed."""
 
 from __future__ import annotations
 
@@ -17,6 +18,13 @@ class RadarLayer(Layer):
     name, title = "radar", "Radar points"
     color_modes = ("doppler", "plain", "sensor", "rcs", "age")
     default_visible = True
+
+    def __init__(self, app) -> None:
+        # a recording's own per-detection fields (SNR, variances, ...) are colour modes too
+        radar = getattr(getattr(app, "sequence", None), "radar", None)
+        self.extra_modes = tuple((getattr(radar, "extras", None) or {}).keys())
+        self.color_modes = type(self).color_modes + self.extra_modes
+        super().__init__(app)
 
     def build_gui(self, gui) -> None:
         self.gui_cut = gui.add_checkbox("Show cut detections (grey)", False)
@@ -43,6 +51,13 @@ class RadarLayer(Layer):
                                    palette.DOPPLER_MAP, *palette.DOPPLER_RANGE_MS)
         if mode == "rcs":
             return colors.colormap(pts.rcs, "turbo", -60, 30)
+        if mode in self.extra_modes:  # the frame's 5th..95th percentile; grey where a sensor lacks the field
+            v = (pts.extras or {}).get(mode, np.full(len(pts), np.nan, np.float32))
+            ok = np.isfinite(v)
+            lo, hi = (np.percentile(v[ok], [5, 95]) if ok.any() else (0.0, 1.0))
+            rgb = colors.colormap(np.where(ok, v, lo), "viridis", float(lo), float(hi) if hi > lo else float(lo) + 1)
+            rgb[~ok] = colors.GREY
+            return rgb
         age = pts.age if pts.age is not None else np.zeros(len(pts))
         return colors.colormap(age, "magma", r.params.config.accum.window_s, 0)
 
