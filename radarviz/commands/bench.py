@@ -13,6 +13,7 @@ TARGETS: dict[str, str] = {
     "preprocess": "core.bench.preprocess",
     "model": "core.bench.model",
     "ingest": "core.bench.ingest",
+    "ingest-vendor": "core.bench.ingest_vendor",  # a 50 s, 60 Hz ARS430-like vendor bag: MB/s, detections/s
     "review": "core.bench.review",  # planted label errors: share found by the review queue, build time
     "app": "radarviz.bench.app",
     "labelling": "radarviz.bench.labelling",  # edit confirmation, responsiveness during a job

@@ -199,10 +199,12 @@ class ReviewPanel(AcceptingMixin):
             self.network_runs += 1
             return runner.run(features).candidates
 
+        from_scratch = getattr(seq, "has_labels", True) is False  # a recording with no labels at all
+
         def labels_for(i, st):
             cur = self.store.corrected(i)
-            if st.labels is None and not cur.fingerprint:
-                return None, None
+            if st.labels is None and not cur.fingerprint and not from_scratch:
+                return None, None  # a frame nobody labelled (a nuScenes sweep): nothing to review
             return cur.boxes, list(cur.keys)
 
         def progress(i: int, n: int) -> None:

@@ -26,7 +26,7 @@ _MAPPING_KEYS: dict[str, set[str]] = {
     "ego": {"source", "world_frame", "base_frame", "odometry_topic"}, "extrinsics": {"source", "file"},
     "labels": {"file"},
 }
-_MAPPING_TYPES: dict[tuple[str, str], tuple[type, str]] = {  # everything else is a string
+_MAPPING_TYPES: dict[tuple[str, str], tuple[type | tuple[type, ...], str]] = {  # everything else is a string
     ("radar", "topics"): (list, "a list of topic names"), ("radar", "filter_states"): (bool, "true or false"),
     ("radar", "fields"): (Mapping, "a table of column = \"driver field name\""),
     ("radar", "topic"): (Mapping, "a table of per-topic tables ([radar.topic.\"/name\"])"),

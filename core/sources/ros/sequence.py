@@ -370,6 +370,11 @@ class BagSequence(Sequence):
 
     # ---- Sequence API -----------------------------------------------------------------------------
 
+    @property
+    def has_labels(self) -> bool:
+        """Whether any frame has labels (False: a recording without labels, labelled from scratch)."""
+        return any(b is not None for b in self._labels)
+
     def pose_at(self, t: np.ndarray | float) -> np.ndarray:
         track = getattr(self, "_track", None)
         if track is None or track.times is not self.pose_times:

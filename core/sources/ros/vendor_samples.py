@@ -177,7 +177,8 @@ def write_vendor_bags(path: str | Path, vendors: tuple[str, ...], storage: str =
 
         writer: Any = W1(Path(path))
     else:
-        from rosbags.rosbag2 import StoragePlugin, Writer as W2
+        from rosbags.rosbag2 import StoragePlugin
+        from rosbags.rosbag2 import Writer as W2
 
         writer = W2(Path(path), version=9, storage_plugin={"mcap": StoragePlugin.MCAP,
                                                            "sqlite3": StoragePlugin.SQLITE3}[storage])
