@@ -93,6 +93,7 @@ class App:
         self.jobs_panel: JobsPanel | None = None
         self.sessions_panel: SessionsPanel | None = None
         self.notices: list[tuple[str, str]] = []  # (title, body) every tab is told when it connects
+        self.info: list[tuple[str, str]] = []  # (title, body) told to every tab too, in blue: not a problem
         self._frame = 0  # the frame and parameters asked for (what the next draw shows)
         self._params = Params()
         self._lock = threading.RLock()
@@ -132,8 +133,7 @@ class App:
             self.store, self.job_runner, self.state = services.store, services.runner, services.state
             self.notices = services.notices
         told = list(getattr(sequence, "notices", []))  # what a recording's reader assumed (static ego, ...)
-        if told:
-            self.notices = [*self.notices, ("Read from the recording", "\n".join(told))]
+        self.info = [("Read from the recording", "\n".join(told))] if told else []
         if self.state is not None:
             cfg = self.state.config
             checkpoint = self.state.checkpoint or checkpoint
@@ -176,7 +176,7 @@ class App:
         if self.state is not None:
             self.state.watch(self._snapshot)
             self.on_draw(self.state.changed)
-        tell_on_connect(self.server, self.notices)
+        tell_on_connect(self.server, self.notices, self.info)
         self.timeline.show_frame(self._frame)
 
     def _offscreen(self, panel: Any, tab: str) -> Any:

@@ -93,12 +93,18 @@ def page_url(host: str, port: int, token: str | None) -> str:
     return base + (f"?token={token}" if token else "")
 
 
-def tell_on_connect(server: viser.ViserServer, notices: list[tuple[str, str]]) -> None:
-    """Log each (title, body) and show it, until closed, in every tab that connects."""
+def tell_on_connect(server: viser.ViserServer, notices: list[tuple[str, str]],
+                    info: list[tuple[str, str]] | None = None) -> None:
+    """Log each (title, body) and show it, until closed, in every tab that connects: ``notices`` (problems)
+    in red, ``info`` (what a reader assumed, not an error) in blue."""
     for title, body in notices:
         log.warning("%s: %s", title, body)
+    for title, body in info or []:
+        log.info("%s: %s", title, body)
 
     @server.on_client_connect
     def _(client: viser.ClientHandle) -> None:
         for title, body in notices:
             client.add_notification(title, body, color="red", auto_close_seconds=None)
+        for title, body in info or []:
+            client.add_notification(title, body, color="blue", auto_close_seconds=None)

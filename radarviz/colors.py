@@ -177,6 +177,8 @@ def legend_entries(visible_layers: Iterable[str], modes: Mapping[str, str | None
                 out.append(LegendEntry(name, title + " · by sensor",
                                        swatches=tuple((f"sensor {k}", tuple(int(v) for v in c))
                                                       for k, c in enumerate(SENSOR_COLORS[:8]))))
+            elif mode not in (None, "plain"):  # a recording's own field (RadarPoints.extras), e.g. SNR
+                out.append(LegendEntry(name, f"{title} · {mode}", bar=("viridis", "frame's 5th pct", "95th pct")))
             else:
                 out.append(LegendEntry(name, title, swatches=(("detection", RADAR_PLAIN),)))
         elif name == "labels":

@@ -66,7 +66,7 @@ def test_app_opens_the_radar_only_session(session):
     a = App(Session.load(out), port=0, runner_factory=Runner, restart=lambda folder: None)
     try:
         assert a.problem is None
-        assert any("taken as static" in body for _, body in a.notices)
+        assert any("taken as static" in body for _, body in a.info) and not a.notices  # told, not an error
         a.set_params(dataclasses.replace(a.params, inference=True))  # the session's bundled model, a fake network
         a.start()
         a.set_frame(15)
