@@ -21,7 +21,7 @@ from core.sources.ros.pointcloud import to_columns
 from core.sources.ros.vendor import ArrayLayout, extract
 from core.types import RadarPoints
 
-__all__ = ["radar_columns", "VendorSpec", "EXTRA", "lidar_points", "radar_to_world", "header_ns", "in_bounds"]
+__all__ = ["radar_columns", "VendorSpec", "EXTRA", "MSG_INDEX", "lidar_points", "radar_to_world", "header_ns", "in_bounds"]
 
 _LIDAR_INTENSITY = ("intensity", "i", "reflectivity")
 _LIDAR_RING = ("ring", "channel", "laser_id", "line")
@@ -57,7 +57,8 @@ class VendorSpec:
 
 def radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, str] | None = None,
                   filter_states: bool = True, report: Callable[[str], None] | None = None,
-                  vendor: VendorSpec | None = None, tally: dict[str, int] | None = None) -> dict[str, np.ndarray]:
+                  vendor: VendorSpec | None = None, tally: dict[str, int] | None = None,
+                  extracted: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
     """One radar message -> sensor-frame columns xyz (N,3) f64, doppler, rcs, azimuth, elevation and, when the
     driver provides it, doppler_comp (key ``comp``); a vendor message's other numeric fields as
     ``extra.<field>``.
@@ -65,15 +66,18 @@ def radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, st
     Points with NaN / inf or values outside :data:`core.sources.bounds.BOUNDS` are dropped; ``report`` is called
     with a sentence saying how many, unless every dropped point is a NaN placeholder of a PointCloud2 with
     ``is_dense = false`` (see the module docstring). ``tally`` counts every message's detections and drops
-    (keys ``detections``, ``nan``, ``range``, ``invalid``); a vendor message's drops go only there."""
+    (keys ``detections``, ``nan``, ``range``, ``invalid``); a vendor message's drops go only there.
+    ``extracted``: a vendor topic's columns already taken from its messages (:func:`extract`, many messages
+    concatenated, with a :data:`MSG_INDEX` column that is returned filtered like the rest), so the
+    columns of a whole topic are assembled in one vectorised call."""
     with np.errstate(invalid="ignore", over="ignore"):  # NaN / inf / huge inputs: those points are dropped
         return _radar_columns(msg, msgtype, where=where, fields=fields, filter_states=filter_states, report=report,
-                              vendor=vendor, tally=tally)
+                              vendor=vendor, tally=tally, extracted=extracted)
 
 
 def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, str] | None,
                    filter_states: bool, report: Callable[[str], None] | None, vendor: VendorSpec | None,
-                   tally: dict[str, int] | None) -> dict[str, np.ndarray]:
+                   tally: dict[str, int] | None, extracted: dict[str, np.ndarray] | None) -> dict[str, np.ndarray]:
     fields = dict(fields or {})
     # (N,) f64 columns; None where the message does not carry one
     rng: np.ndarray | None
@@ -92,8 +96,11 @@ def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, s
         comp = None
         x = y = z = None
     elif vendor is not None:
-        cols = extract(msg, vendor.layout, vendor.names(), where=where, count_field=vendor.count_field)
+        cols = extracted if extracted is not None else \
+            extract(msg, vendor.layout, vendor.names(), where=where, count_field=vendor.count_field)
         n = len(next(iter(cols.values()))) if cols else 0
+        if MSG_INDEX in cols:
+            extras[MSG_INDEX] = cols[MSG_INDEX]
         got = {c: cols[f] for c, f in vendor.columns.fed.items() if f in cols}
         x, y, z = got.get("x"), got.get("y"), got.get("z")
         rng, az, el = got.get("range"), got.get("azimuth"), got.get("elevation")
@@ -104,7 +111,7 @@ def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, s
         rcs = None if vendor.columns.proxy else got.get("rcs")
         comp, invalid = got.get("doppler_comp"), got.get("invalid")
         dop = got.get("doppler")
-        extras = {f: cols[f] for f in vendor.columns.extras}
+        extras.update({f: cols[f] for f in vendor.columns.extras})
         if rcs is None:
             raise DataError(f"{where}: no RCS field (tried {', '.join(ALIASES['rcs'])}; fields: "
                             f"{', '.join(vendor.layout.columns)}); name one in the mapping's [radar.fields] rcs = \"...\"")
@@ -171,7 +178,7 @@ def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, s
     if comp is not None:
         ok &= in_bounds("vx_comp", comp)
     flagged = np.zeros(n, bool) if invalid is None else (invalid != 0) & ok
-    out.update({EXTRA + k: v for k, v in extras.items()})
+    out.update({(k if k == MSG_INDEX else EXTRA + k): v for k, v in extras.items()})
     if tally is not None:
         tally["detections"] = tally.get("detections", 0) + n
         tally["nan"] = tally.get("nan", 0) + int((~finite).sum())
@@ -191,6 +198,8 @@ def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, s
 
 EXTRA = "extra."
 """Prefix of a vendor field kept per detection in :func:`radar_columns`' output (``extra.SNR``)."""
+MSG_INDEX = "_message"
+"""Column of :func:`radar_columns`' ``extracted`` input: each detection's message number."""
 
 
 def _col(cols: Mapping[str, np.ndarray], cmap: ColumnMap, canon: str) -> np.ndarray | None:

@@ -18,9 +18,10 @@ from core.errors import DataError, SkippedSweepWarning
 from core.sources.labelfiles import bag_sidecar
 from core.sources.poses import PoseTrack, transform_points
 from core.sources.ros import messages as ros_msgs
-from core.sources.ros.decoding import VendorSpec, header_ns, lidar_points, radar_columns, radar_to_world
+from core.sources.ros.decoding import MSG_INDEX, VendorSpec, header_ns, lidar_points, radar_columns, radar_to_world
 from core.sources.ros.mapping import DEFAULT_FRAME_RATE_HZ, STANDARD_TYPES, open_reader, read_mapping
 from core.sources.ros.radar_topics import N_SAMPLE_MESSAGES, topic_settings, vendor_spec
+from core.sources.ros.vendor import extract
 from core.sources.ros.sidecar import frame_labels
 from core.sources.ros.tf import TfTree, ego_poses, yaml_extrinsics
 from core.types import Boxes, Frame, LidarSweep, RadarPoints, SensorInfo, Sequence
@@ -49,6 +50,8 @@ class _Pass:
     frame_ids: dict[int, str] = field(default_factory=dict)  # radar sensor -> its header frame id
     lidar_stamps_ns: list[int] = field(default_factory=list)
     lidar_frame: str | None = None
+    # vendor topic -> (sensor, stamp ns, extracted columns) per message, assembled after the pass
+    pending: dict[str, list[tuple[int, int, dict[str, np.ndarray]]]] = field(default_factory=dict)
 
 
 def load(path: str | Path, mapping: Mapping[str, Any] | str | Path | None = None,
@@ -144,6 +147,8 @@ class BagSequence(Sequence):
         self._settings: dict[str, dict[str, Any]] = {}
         self._vendor = self._vendor_specs(topics.radar)
         got = self._read_pass(conns, topics)
+        for topic, msgs in got.pending.items():
+            got.radar += self._assemble(topic, msgs)
         self._tally_notices()
         self._ego_poses(ego, got.odo)
         if ego.get("source") == "none":
@@ -186,6 +191,25 @@ class BagSequence(Sequence):
             out[topic] = vendor_spec(defs, msgtype, settings, topic=topic, samples=samples, path=self.path)
             self.tallies[topic] = {}
         return out
+
+    def _assemble(self, topic: str, msgs: list[tuple[int, int, dict[str, np.ndarray]]]
+                  ) -> list[tuple[int, int, dict[str, np.ndarray]]]:
+        """A vendor topic's extracted messages -> decoded (sensor, stamp, columns) per message, the columns
+        of all messages assembled (units, positions, drops) in one call."""
+        if not msgs:
+            return []
+        counts = np.asarray([len(next(iter(c.values()))) if c else 0 for _, _, c in msgs])
+        names = list(msgs[0][2])
+        cat = {k: np.concatenate([c[k] for _, _, c in msgs]) for k in names}
+        cat[MSG_INDEX] = np.repeat(np.arange(len(msgs)), counts)
+        settings = topic_settings(self.mapping, topic)
+        conn = self._conns(topic)[0]
+        out = radar_columns(None, conn.msgtype, where=f"{self.path}: topic {topic}", fields=settings["fields"],
+                            vendor=self._vendor[topic], tally=self.tallies.setdefault(topic, {}), extracted=cat)
+        kept = np.bincount(out.pop(MSG_INDEX).astype(np.int64), minlength=len(msgs))
+        ends = np.cumsum(kept)
+        return [(si, st, {k: v[a:b] for k, v in out.items()})
+                for (si, st, _), a, b in zip(msgs, ends - kept, ends)]
 
     def _tally_notices(self) -> None:
         for topic, n in self.tallies.items():
@@ -234,11 +258,27 @@ class BagSequence(Sequence):
         what = f"radar message on {topic} at {bag_t / 1e9:.6f} s"
         where = f"{self.path}: topic {topic} at t={bag_t / 1e9:.6f} s"
         drops: list[str] = []
+        vendor = self._vendor.get(topic)
+        if vendor is not None:  # columns taken now, assembled per topic after the pass (one vectorised call)
+            try:
+                msg = self._reader.deserialize(raw, conn.msgtype)
+                cols = extract(msg, vendor.layout, vendor.names(), where=where, count_field=vendor.count_field)
+            except DataError as e:
+                self._skip(what, e)
+                return
+            except Exception as e:
+                self._skip(what, DataError(f"{where}: cannot decode ({type(e).__name__}: {e})"))
+                return
+            header = getattr(msg, "header", None)
+            got.frame_ids.setdefault(si, str(getattr(header, "frame_id", "")).lstrip("/"))
+            stamp = ros_msgs.stamp_to_ns(header.stamp) if header is not None else 0
+            got.pending.setdefault(topic, []).append((si, stamp or bag_t, cols))
+            return
         try:
             msg = self._reader.deserialize(raw, conn.msgtype)
             cols = radar_columns(msg, conn.msgtype, where=where, fields=settings["fields"],
                                  filter_states=bool(settings.get("filter_states", True)), report=drops.append,
-                                 vendor=self._vendor.get(topic), tally=self.tallies.setdefault(topic, {}))
+                                 tally=self.tallies.setdefault(topic, {}))
         except DataError as e:
             self._skip(what, e)
             return
