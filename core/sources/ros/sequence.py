@@ -21,9 +21,9 @@ from core.sources.ros import messages as ros_msgs
 from core.sources.ros.decoding import MSG_INDEX, VendorSpec, header_ns, lidar_points, radar_columns, radar_to_world
 from core.sources.ros.mapping import DEFAULT_FRAME_RATE_HZ, STANDARD_TYPES, open_reader, read_mapping
 from core.sources.ros.radar_topics import N_SAMPLE_MESSAGES, topic_settings, vendor_spec
-from core.sources.ros.vendor import extract
 from core.sources.ros.sidecar import frame_labels
 from core.sources.ros.tf import TfTree, ego_poses, yaml_extrinsics
+from core.sources.ros.vendor import extract
 from core.types import Boxes, Frame, LidarSweep, RadarPoints, SensorInfo, Sequence
 
 __all__ = ["load", "BagSequence", "MAX_SPAN_S"]
