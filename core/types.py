@@ -91,7 +91,8 @@ class RadarPoints(_Columns):
     provenance (N,) i8 where the source knows it (the synthetic world): 0 object, 1 clutter,
     2 ghost, 3 false alarm (``PROVENANCE_NAMES``); None for recordings.
     extras: the driver's other numeric fields, ``{name: (N,) f32}`` in the driver's own units (SNR,
-    variances, ...; NaN where a sensor lacks the field), or None; rows travel with select / concat.
+    variances, ...; NaN where unknown: a sensor lacks the field or sent NaN / inf), or None; rows
+    travel with select / concat.
     """
 
     xyz: np.ndarray

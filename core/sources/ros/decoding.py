@@ -254,7 +254,8 @@ def radar_to_world(parts: list[tuple[int, int, dict[str, np.ndarray]]], rig_from
     ``rig_from_sensor`` (S,4,4) per sensor; ``pose_at(t (K,))`` -> world_from_rig (K,4,4). Messages without a
     compensated doppler get doppler + the sensor's own velocity (central difference of the poses, 1 ms)
     along the line of sight. Vendor fields (``extra.<name>`` columns) become ``RadarPoints.extras``, NaN
-    for the detections of messages that lack one."""
+    for the detections of messages that lack one and where the driver sent NaN / inf (an extra is not a
+    reason to drop a detection)."""
     if not parts:
         return RadarPoints.empty()
     counts = np.asarray([len(c["doppler"]) for _, _, c in parts])
@@ -287,5 +288,10 @@ def _extras(parts: list[tuple[int, int, dict[str, np.ndarray]]], counts: np.ndar
     names = list(dict.fromkeys(k for _, _, c in parts for k in c if k.startswith(EXTRA)))
     if not names:
         return None
-    return {k[len(EXTRA):]: np.concatenate([c[k] if k in c else np.full(n, np.nan) for (_, _, c), n in
-                                            zip(parts, counts)]).astype(np.float32) for k in names}
+    out = {}
+    for k in names:
+        v = np.concatenate([c[k] if k in c else np.full(n, np.nan) for (_, _, c), n in zip(parts, counts)])
+        with np.errstate(over="ignore", invalid="ignore"):
+            v = v.astype(np.float32)  # beyond float32 -> inf
+        out[k[len(EXTRA):]] = np.where(np.isfinite(v), v, np.float32(np.nan))  # unknown: NaN, never inf
+    return out

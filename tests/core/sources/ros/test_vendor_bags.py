@@ -190,3 +190,21 @@ def test_types_are_the_bags_own(tmp_path):
 
     for store in (ros_msgs.typestore(ros1=False), ros_msgs.typestore(ros1=True)):
         assert not set(TYPES.values()) - {ros_msgs.POINTCLOUD2} & set(store.types)
+
+
+def test_sqlite3_with_and_without_definitions(tmp_path):
+    """ROS 2 sqlite3 bags of format 8+ carry the definitions (read like mcap); an older bag carries none, and
+    the vendor topic is reported as such, not guessed."""
+    import sqlite3
+
+    path, stats = _bag(tmp_path, "ars430", "sqlite3")
+    assert len(rosbag.load(path).radar) == stats.usable
+    db = next(path.glob("*.db3"))
+    with sqlite3.connect(db) as con:
+        con.execute("DELETE FROM message_definitions")
+    (t,) = rosbag.probe(path)
+    assert not t.is_radar and "no definition of type ars430_ros_publisher/msg/RadarPacket in the bag" in t.problem
+    with pytest.raises(DataError, match=r"no radar topic found .*no definition of type ars430_ros_publisher"):
+        rosbag.detect_mapping(path)
+    with pytest.raises(DataError, match=r"topic /unfiltered_radar_packet_1: the bag carries no definition of its type"):
+        rosbag.load(path, {"radar": {"topics": [TOPICS["ars430"]]}, "ego": {"source": "none"}})
