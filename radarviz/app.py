@@ -26,7 +26,7 @@ import viser
 
 from core.errors import DataError
 from core.types import Sequence
-from radarviz.app_server import TOPDOWN_CAMERA, open_server, page_url, show_problem, tell_on_connect
+from radarviz.app_server import TOPDOWN_CAMERA, open_server, page_url, recording_info, show_problem, tell_on_connect
 from radarviz.app_session_tabs import build_session_tabs
 from radarviz.inference import ModelRunner
 from radarviz.jobs import JobRunner
@@ -93,7 +93,6 @@ class App:
         self.jobs_panel: JobsPanel | None = None
         self.sessions_panel: SessionsPanel | None = None
         self.notices: list[tuple[str, str]] = []  # (title, body) every tab is told when it connects
-        self.info: list[tuple[str, str]] = []  # (title, body) told to every tab too, in blue: not a problem
         self._frame = 0  # the frame and parameters asked for (what the next draw shows)
         self._params = Params()
         self._lock = threading.RLock()
@@ -121,6 +120,7 @@ class App:
             self.gui_problem = show_problem(self.server, self.problem or "no data")
             return
         self.sequence = sequence
+        self.info = recording_info(sequence)  # told to every tab in blue: what the reader assumed, not a problem
         return_large_frees_to_os()  # evicted frames give their memory back (see the function)
         self.pipeline = Pipeline(sequence, runner_factory=runner_factory, cache_mb=cache_mb)
         cfg = session.config if session is not None else Params().config
@@ -132,8 +132,6 @@ class App:
                                      keep_state=keep_state)
             self.store, self.job_runner, self.state = services.store, services.runner, services.state
             self.notices = services.notices
-        told = list(getattr(sequence, "notices", []))  # what a recording's reader assumed (static ego, ...)
-        self.info = [("Read from the recording", "\n".join(told))] if told else []
         if self.state is not None:
             cfg = self.state.config
             checkpoint = self.state.checkpoint or checkpoint

@@ -93,6 +93,13 @@ def page_url(host: str, port: int, token: str | None) -> str:
     return base + (f"?token={token}" if token else "")
 
 
+def recording_info(seq: object) -> list[tuple[str, str]]:
+    """What a recording's reader assumed (static ego, identity extrinsic, frame rate) and dropped, as one
+    (title, body) for :func:`tell_on_connect`'s ``info`` (none for a source that says nothing)."""
+    told = [str(n) for n in getattr(seq, "notices", [])]
+    return [("Read from the recording", "\n".join(told))] if told else []
+
+
 def tell_on_connect(server: viser.ViserServer, notices: list[tuple[str, str]],
                     info: list[tuple[str, str]] | None = None) -> None:
     """Log each (title, body) and show it, until closed, in every tab that connects: ``notices`` (problems)

@@ -75,108 +75,115 @@ def radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, st
                               vendor=vendor, tally=tally, extracted=extracted)
 
 
+Cols = dict  # canonical column ("x", "range", "doppler", "doppler_comp", "invalid", ...) -> (N,) f64
+
+
+def _scan_columns(msg: Any) -> tuple[int, Cols, Cols]:
+    rs = msg.returns
+    n = len(rs)
+    a = np.array([[r.range, r.azimuth, r.elevation, r.doppler_velocity, r.amplitude] for r in rs],
+                 dtype=np.float64).reshape(n, 5)
+    return n, dict(zip(("range", "azimuth", "elevation", "doppler", "rcs"), a.T)), {}
+
+
+def _vendor_columns(msg: Any, vendor: VendorSpec, where: str, extracted: Cols | None) -> tuple[int, Cols, Cols]:
+    cols = extracted if extracted is not None else \
+        extract(msg, vendor.layout, vendor.names(), where=where, count_field=vendor.count_field)
+    n = len(next(iter(cols.values()))) if cols else 0
+    got = {c: cols[f] for c, f in vendor.columns.fed.items() if f in cols}
+    if vendor.angles == "deg":
+        got.update({c: np.deg2rad(got[c]) for c in ("azimuth", "elevation") if c in got})
+    if vendor.columns.proxy:  # a proxy (intensity, SNR) is RCS only where the mapping says so
+        got.pop("rcs", None)
+    if "rcs" not in got:
+        raise DataError(f"{where}: no RCS field (tried {', '.join(ALIASES['rcs'])}; fields: "
+                        f"{', '.join(vendor.layout.columns)}); name one in the mapping's [radar.fields] rcs = \"...\"")
+    extras = {f: cols[f] for f in vendor.columns.extras}
+    if MSG_INDEX in cols:
+        extras[MSG_INDEX] = cols[MSG_INDEX]
+    return n, got, extras
+
+
+def _cloud_columns(msg: Any, fields: dict[str, str], filter_states: bool, where: str) -> tuple[int, Cols, Cols]:
+    cols = to_columns(msg, where=where)
+    n = int(msg.width) * int(msg.height)
+    nusc = {"vx", "vy", "vx_comp", "vy_comp"} <= set(cols) and _pick(cols, "doppler", fields) is None
+    if nusc and filter_states and {"invalid_state", "dyn_prop", "ambig_state"} <= set(cols):
+        keep = (cols["invalid_state"] == 0) & (cols["dyn_prop"] >= 0) & (cols["dyn_prop"] <= 6) \
+            & (cols["ambig_state"] == 3)
+        cols = {k: v[keep] for k, v in cols.items()}
+        n = int(keep.sum())
+    f64 = {k: np.asarray(v, dtype=np.float64) for k, v in cols.items() if v.ndim == 1}
+    cmap = resolve(list(f64), fields)
+    got = {c: f64[cmap.fed[c]] for c in ("x", "y", "z", "range", "azimuth", "elevation", "doppler", "doppler_comp",
+                                         "rcs") if c in cmap.fed}
+    if cmap.proxy and "rcs" not in fields:
+        got.pop("rcs", None)
+    extras: Cols = {}
+    if nusc:
+        r2 = np.hypot(f64["x"], f64["y"])
+        s = np.where(r2 > 0, r2, 1.0)
+        ux, uy = np.where(r2 > 0, f64["x"] / s, 1.0), np.where(r2 > 0, f64["y"] / s, 0.0)
+        got["doppler"] = f64["vx"] * ux + f64["vy"] * uy
+        got["doppler_comp"] = f64["vx_comp"] * ux + f64["vy_comp"] * uy
+    else:  # the driver's other fields, kept per detection
+        extras = {f: f64[f] for f in cmap.extras if f in f64}
+    if "doppler" not in got:
+        raise DataError(f"{where}: no doppler field (tried {', '.join(ALIASES['doppler'])}; fields: "
+                        f"{', '.join(cols)})")
+    if "rcs" not in got:
+        raise DataError(f"{where}: no RCS field (tried {', '.join(ALIASES['rcs'])}; fields: {', '.join(cols)}); "
+                        "name one in the mapping's [radar.fields] rcs = \"...\"")
+    return n, got, extras
+
+
 def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, str] | None,
                    filter_states: bool, report: Callable[[str], None] | None, vendor: VendorSpec | None,
                    tally: dict[str, int] | None, extracted: dict[str, np.ndarray] | None) -> dict[str, np.ndarray]:
-    fields = dict(fields or {})
-    # (N,) f64 columns; None where the message does not carry one
-    rng: np.ndarray | None
-    az: np.ndarray | None
-    el: np.ndarray | None
-    dop: np.ndarray | None
-    rcs: np.ndarray | None
-    extras: dict[str, np.ndarray] = {}
-    invalid: np.ndarray | None = None
     if msgtype == ros_msgs.RADARSCAN:
-        rs = msg.returns
-        n = len(rs)
-        a = np.array([[r.range, r.azimuth, r.elevation, r.doppler_velocity, r.amplitude] for r in rs],
-                     dtype=np.float64).reshape(n, 5)
-        rng, az, el, dop, rcs = a.T
-        comp = None
-        x = y = z = None
+        n, got, extras = _scan_columns(msg)
     elif vendor is not None:
-        cols = extracted if extracted is not None else \
-            extract(msg, vendor.layout, vendor.names(), where=where, count_field=vendor.count_field)
-        n = len(next(iter(cols.values()))) if cols else 0
-        if MSG_INDEX in cols:
-            extras[MSG_INDEX] = cols[MSG_INDEX]
-        got = {c: cols[f] for c, f in vendor.columns.fed.items() if f in cols}
-        x, y, z = got.get("x"), got.get("y"), got.get("z")
-        rng, az, el = got.get("range"), got.get("azimuth"), got.get("elevation")
-        if vendor.angles == "deg":
-            az = None if az is None else np.deg2rad(az)
-            el = None if el is None else np.deg2rad(el)
-        # a proxy (intensity, SNR) is RCS only where the mapping says so ([radar.fields] rcs = "...")
-        rcs = None if vendor.columns.proxy else got.get("rcs")
-        comp, invalid = got.get("doppler_comp"), got.get("invalid")
-        dop = got.get("doppler")
-        extras.update({f: cols[f] for f in vendor.columns.extras})
-        if rcs is None:
-            raise DataError(f"{where}: no RCS field (tried {', '.join(ALIASES['rcs'])}; fields: "
-                            f"{', '.join(vendor.layout.columns)}); name one in the mapping's [radar.fields] rcs = \"...\"")
+        n, got, extras = _vendor_columns(msg, vendor, where, extracted)
     elif msgtype == ros_msgs.POINTCLOUD2:
-        cols = to_columns(msg, where=where)
-        n = int(msg.width) * int(msg.height)
-        nusc = {"vx", "vy", "vx_comp", "vy_comp"} <= set(cols) and _pick(cols, "doppler", fields) is None
-        if nusc and filter_states and {"invalid_state", "dyn_prop", "ambig_state"} <= set(cols):
-            keep = (cols["invalid_state"] == 0) & (cols["dyn_prop"] >= 0) & (cols["dyn_prop"] <= 6) \
-                & (cols["ambig_state"] == 3)
-            cols = {k: v[keep] for k, v in cols.items()}
-            n = int(keep.sum())
-        f64 = {k: np.asarray(v, dtype=np.float64) for k, v in cols.items() if v.ndim == 1}
-        cmap = resolve(list(f64), fields)
-        x, y, z = (_col(f64, cmap, c) for c in ("x", "y", "z"))
-        rng, az, el = (_col(f64, cmap, c) for c in ("range", "azimuth", "elevation"))
-        rcs = f64.get(fields["rcs"]) if "rcs" in fields else (None if cmap.proxy else _col(f64, cmap, "rcs"))
-        if nusc:
-            r2 = np.hypot(f64["x"], f64["y"])
-            s = np.where(r2 > 0, r2, 1.0)
-            ux, uy = np.where(r2 > 0, f64["x"] / s, 1.0), np.where(r2 > 0, f64["y"] / s, 0.0)
-            dop = f64["vx"] * ux + f64["vy"] * uy
-            comp = f64["vx_comp"] * ux + f64["vy_comp"] * uy
-        else:
-            dop = _col(f64, cmap, "doppler")
-            comp = _col(f64, cmap, "doppler_comp")
-        if not nusc:  # the driver's other fields, kept per detection
-            extras = {f: f64[f] for f in cmap.extras if f in f64}
-        if dop is None:
-            raise DataError(f"{where}: no doppler field (tried {', '.join(ALIASES['doppler'])}; fields: "
-                            f"{', '.join(cols)})")
-        if rcs is None:
-            raise DataError(f"{where}: no RCS field (tried {', '.join(ALIASES['rcs'])}; fields: {', '.join(cols)}); "
-                            "name one in the mapping's [radar.fields] rcs = \"...\"")
+        n, got, extras = _cloud_columns(msg, dict(fields or {}), filter_states, where)
     else:
         raise DataError(f"{where}: radar topic has type {msgtype}, expected PointCloud2, radar_msgs/RadarScan or "
                         "a message with an array of detections")
+    x, y, z, rng, az, el = (got.get(c) for c in ("x", "y", "z", "range", "azimuth", "elevation"))
     if x is not None and y is not None:
-        z = np.zeros(n) if z is None else z
-        xyz = np.stack([x, y, z], 1)
+        xyz = np.stack([x, y, np.zeros(n) if z is None else z], 1)
     elif rng is not None and az is not None:
         e = np.zeros(n) if el is None else el
         xyz = np.stack([rng * np.cos(e) * np.cos(az), rng * np.cos(e) * np.sin(az), rng * np.sin(e)], 1)
     else:
         raise DataError(f"{where}: radar points need x, y[, z] or range + azimuth fields")
-    if dop is None and vendor is not None:  # vrel_long / vrel_lat on the line of sight
+    dop = got.get("doppler")
+    if dop is None:  # a vendor's vrel_long / vrel_lat on the line of sight
         vl, vt = got.get("vrel_long"), got.get("vrel_lat")
         if vl is None or vt is None:
-            raise DataError(f"{where}: no radial velocity field (fields: {', '.join(vendor.layout.columns)})")
+            raise DataError(f"{where}: no radial velocity field (fields: "
+                            f"{', '.join(vendor.layout.columns) if vendor else ', '.join(got)})")
         r3 = np.linalg.norm(xyz, axis=1)
         dop = (vl * xyz[:, 0] + vt * xyz[:, 1]) / np.where(r3 > 0, r3, 1.0)
-    if az is None:
-        az = np.arctan2(xyz[:, 1], xyz[:, 0])
-    if el is None:
-        el = np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1]))
-    assert dop is not None and rcs is not None
-    out = {"xyz": xyz, "doppler": dop, "rcs": rcs, "azimuth": az, "elevation": el}
+    out = {"xyz": xyz, "doppler": dop, "rcs": got["rcs"],
+           "azimuth": np.arctan2(xyz[:, 1], xyz[:, 0]) if az is None else az,
+           "elevation": np.arctan2(xyz[:, 2], np.hypot(xyz[:, 0], xyz[:, 1])) if el is None else el}
+    comp = got.get("doppler_comp")
     if comp is not None:
         out["comp"] = comp
+    return _drop_bad(out, n, got.get("invalid"), extras, msg=msg, msgtype=msgtype, where=where,
+                     report=None if vendor is not None else report, tally=tally)
+
+
+def _drop_bad(out: dict[str, np.ndarray], n: int, invalid: np.ndarray | None, extras: Cols, *, msg: Any, msgtype: str,
+              where: str, report: Callable[[str], None] | None, tally: dict[str, int] | None) -> dict[str, np.ndarray]:
+    """Drop detections with NaN / inf, values beyond BOUNDS or the sensor's invalid flag; count or report them."""
     finite = np.ones(n, bool)
     for v in out.values():
         finite &= np.isfinite(v).all(axis=1) if v.ndim == 2 else np.isfinite(v)
-    ok = finite & in_bounds("x", xyz) & in_bounds("rcs", rcs) & in_bounds("vx", dop)
-    if comp is not None:
-        ok &= in_bounds("vx_comp", comp)
+    ok = finite & in_bounds("x", out["xyz"]) & in_bounds("rcs", out["rcs"]) & in_bounds("vx", out["doppler"])
+    if "comp" in out:
+        ok &= in_bounds("vx_comp", out["comp"])
     flagged = np.zeros(n, bool) if invalid is None else (invalid != 0) & ok
     out.update({(k if k == MSG_INDEX else EXTRA + k): v for k, v in extras.items()})
     if tally is not None:
@@ -190,7 +197,7 @@ def _radar_columns(msg: Any, msgtype: str, *, where: str, fields: Mapping[str, s
         placeholders = msgtype == ros_msgs.POINTCLOUD2 and not bool(msg.is_dense)
         n_range = int((finite & ~ok & ~flagged).sum())
         n_nan = int((~finite).sum())
-        if vendor is None and report is not None and (n_range or (n_nan and not placeholders)):
+        if report is not None and (n_range or (n_nan and not placeholders)):
             report(f"{where}: dropped {n_nan} point(s) with NaN / inf and {n_range} with values out of range "
                    f"of {n}")
     return out
@@ -202,9 +209,6 @@ MSG_INDEX = "_message"
 """Column of :func:`radar_columns`' ``extracted`` input: each detection's message number."""
 
 
-def _col(cols: Mapping[str, np.ndarray], cmap: ColumnMap, canon: str) -> np.ndarray | None:
-    name = cmap.get(canon)
-    return None if name is None else cols[name]
 
 
 def header_ns(raw: bytes | memoryview, cdr: bool) -> int:

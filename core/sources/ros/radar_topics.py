@@ -12,16 +12,18 @@ in which the azimuth agrees with ``atan2(y, x)``; otherwise degrees when any |az
 
 from __future__ import annotations
 
-from typing import Any, Iterable, Mapping
+from typing import Any, Callable, Iterable, Iterator, Mapping
 
 import numpy as np
 
 from core.errors import DataError
+from core.sources.ros import messages as ros_msgs
 from core.sources.ros.columns import ColumnMap
-from core.sources.ros.decoding import VendorSpec
+from core.sources.ros.decoding import MSG_INDEX, VendorSpec, radar_columns
 from core.sources.ros.vendor import ArrayLayout, best_layout, extract, layouts
 
-__all__ = ["topic_settings", "vendor_spec", "decide_angles", "vendor_layouts", "N_SAMPLE_MESSAGES"]
+__all__ = ["topic_settings", "vendor_spec", "vendor_specs", "decide_angles", "vendor_layouts", "assemble",
+           "drop_notices", "extract_message", "N_SAMPLE_MESSAGES"]
 
 N_SAMPLE_MESSAGES = 50  # messages read to decide an angle unit
 
@@ -114,3 +116,71 @@ def vendor_spec(fielddefs: Mapping[str, Any], msgtype: str, settings: Mapping[st
     if angles not in ("rad", "deg"):
         raise DataError(f"topic {topic}: [radar] angles must be \"rad\" or \"deg\", got {angles!r}", path=path)
     return VendorSpec(lay, cmap, str(angles), count_field, why)
+
+
+def vendor_specs(reader: Any, mapping: Mapping[str, Any], conns: Mapping[str, list[Any]],
+                 messages: Callable[..., Iterator[tuple[Any, int, bytes]]], *, path: Any = None) -> dict[str, VendorSpec]:
+    """The decoding of each radar topic (``conns``: topic -> its connections) of a vendor type, from the bag's
+    own definitions; the angle unit from the topic's first messages where the mapping does not declare it."""
+    standard = {ros_msgs.POINTCLOUD2, ros_msgs.RADARSCAN, ros_msgs.TFMESSAGE, ros_msgs.ODOMETRY}
+    out = {}
+    for topic, cs in conns.items():
+        msgtype = cs[0].msgtype
+        if msgtype in standard:
+            continue
+        settings = topic_settings(mapping, topic)
+        samples: list[Any] = []
+        if settings.get("angles") is None:
+            for k, (conn, _t, raw) in enumerate(messages(cs, f"topic {topic}")):
+                if k >= N_SAMPLE_MESSAGES:
+                    break
+                try:
+                    samples.append(reader.deserialize(raw, conn.msgtype))
+                except Exception:  # a message that does not decode is skipped (and reported) by the main pass
+                    continue
+        out[topic] = vendor_spec(reader.typestore.fielddefs, msgtype, settings, topic=topic, samples=samples,
+                                 path=path)
+    return out
+
+
+def assemble(msgs: list[tuple[int, int, dict[str, np.ndarray]]], msgtype: str, spec: VendorSpec,
+             fields: Mapping[str, str], tally: dict[str, int], *, where: str
+             ) -> list[tuple[int, int, dict[str, np.ndarray]]]:
+    """A vendor topic's extracted messages ``(sensor, stamp ns, columns)`` -> the same with decoded columns:
+    the columns of all messages assembled (units, positions, drops) in one vectorised call."""
+    if not msgs:
+        return []
+    counts = np.asarray([len(next(iter(c.values()))) if c else 0 for _, _, c in msgs])
+    cat = {k: np.concatenate([c[k] for _, _, c in msgs]) for k in msgs[0][2]}
+    cat[MSG_INDEX] = np.repeat(np.arange(len(msgs)), counts)
+    out = radar_columns(None, msgtype, where=where, fields=fields, vendor=spec, tally=tally, extracted=cat)
+    kept = np.bincount(out.pop(MSG_INDEX).astype(np.int64), minlength=len(msgs))
+    ends = np.cumsum(kept)
+    return [(si, st, {k: v[a:b] for k, v in out.items()}) for (si, st, _), a, b in zip(msgs, ends - kept, ends)]
+
+
+def drop_notices(tallies: Mapping[str, Mapping[str, int]]) -> list[str]:
+    """One line per radar topic that lost detections: how many of how many, and why."""
+    out = []
+    for topic, n in tallies.items():
+        dropped = n.get("nan", 0) + n.get("range", 0) + n.get("invalid", 0)
+        if dropped:
+            out.append(f"topic {topic}: dropped {dropped} of {n.get('detections', 0)} detections "
+                       f"({n.get('nan', 0)} with NaN / inf, {n.get('range', 0)} out of range, "
+                       f"{n.get('invalid', 0)} flagged invalid by the sensor)")
+    return out
+
+
+def extract_message(reader: Any, conn: Any, raw: bytes, spec: VendorSpec, *, where: str
+                    ) -> tuple[str, int, dict[str, np.ndarray]]:
+    """One serialized vendor message -> (header frame id, header stamp ns or 0, its detection columns)."""
+    try:
+        msg = reader.deserialize(raw, conn.msgtype)
+        cols = extract(msg, spec.layout, spec.names(), where=where, count_field=spec.count_field)
+    except DataError:
+        raise
+    except Exception as e:
+        raise DataError(f"{where}: cannot decode ({type(e).__name__}: {e})") from None
+    header = getattr(msg, "header", None)
+    fid = str(getattr(header, "frame_id", "")).lstrip("/")
+    return fid, (ros_msgs.stamp_to_ns(header.stamp) if header is not None else 0), cols

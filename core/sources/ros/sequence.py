@@ -18,12 +18,11 @@ from core.errors import DataError, SkippedSweepWarning
 from core.sources.labelfiles import bag_sidecar
 from core.sources.poses import PoseTrack, transform_points
 from core.sources.ros import messages as ros_msgs
-from core.sources.ros.decoding import MSG_INDEX, VendorSpec, header_ns, lidar_points, radar_columns, radar_to_world
-from core.sources.ros.mapping import DEFAULT_FRAME_RATE_HZ, STANDARD_TYPES, open_reader, read_mapping
-from core.sources.ros.radar_topics import N_SAMPLE_MESSAGES, topic_settings, vendor_spec
+from core.sources.ros.decoding import header_ns, lidar_points, radar_columns, radar_to_world
+from core.sources.ros.mapping import DEFAULT_FRAME_RATE_HZ, open_reader, read_mapping
+from core.sources.ros.radar_topics import assemble, drop_notices, extract_message, topic_settings, vendor_specs
 from core.sources.ros.sidecar import frame_labels
-from core.sources.ros.tf import TfTree, ego_poses, yaml_extrinsics
-from core.sources.ros.vendor import extract
+from core.sources.ros.tf import TfTree, ego_poses, sensor_extrinsic, yaml_extrinsics
 from core.types import Boxes, Frame, LidarSweep, RadarPoints, SensorInfo, Sequence
 
 __all__ = ["load", "BagSequence", "MAX_SPAN_S"]
@@ -144,12 +143,15 @@ class BagSequence(Sequence):
             if c.msgtype != ros_msgs.POINTCLOUD2:
                 raise DataError(f"LiDAR topic {c.topic} has type {c.msgtype}, expected {ros_msgs.POINTCLOUD2}",
                                 path=self.path)
-        self._settings: dict[str, dict[str, Any]] = {}
-        self._vendor = self._vendor_specs(topics.radar)
+        self._settings = {t: topic_settings(self.mapping, t) for t in topics.radar}  # [radar] of each topic
+        self._vendor = vendor_specs(self._reader, self.mapping, {t: self._conns(t) for t in topics.radar},
+                                    self._messages, path=self.path)
         got = self._read_pass(conns, topics)
         for topic, msgs in got.pending.items():
-            got.radar += self._assemble(topic, msgs)
-        self._tally_notices()
+            got.radar += assemble(msgs, self._conns(topic)[0].msgtype, self._vendor[topic],
+                                  self._settings[topic]["fields"], self.tallies.setdefault(topic, {}),
+                                  where=f"{self.path}: topic {topic}")
+        self.notices += drop_notices(self.tallies)
         self._ego_poses(ego, got.odo)
         if ego.get("source") == "none":
             self.notices.append("no /tf and no odometry used ([ego] source = \"none\"): the sensor is taken as "
@@ -167,57 +169,6 @@ class BagSequence(Sequence):
         self.sensors = sensors
         self._frame_times(got.lidar_stamps_ns)
         self._labels = self._read_labels()
-
-    def _vendor_specs(self, radar_topics: list[str]) -> dict[str, VendorSpec]:
-        """The decoding of each radar topic of a vendor type (from the bag's own definition); the angle unit
-        is decided from the topic's first messages where the mapping does not declare it."""
-        out = {}
-        defs = self._reader.typestore.fielddefs
-        for topic in radar_topics:
-            conns = self._conns(topic)
-            msgtype = conns[0].msgtype
-            if msgtype in STANDARD_TYPES:
-                continue
-            settings = topic_settings(self.mapping, topic)
-            samples: list[Any] = []
-            if settings.get("angles") is None:
-                for k, (conn, _t, raw) in enumerate(self._messages(conns, f"topic {topic}")):
-                    if k >= N_SAMPLE_MESSAGES:
-                        break
-                    try:
-                        samples.append(self._reader.deserialize(raw, conn.msgtype))
-                    except Exception:
-                        continue
-            out[topic] = vendor_spec(defs, msgtype, settings, topic=topic, samples=samples, path=self.path)
-            self.tallies[topic] = {}
-        return out
-
-    def _assemble(self, topic: str, msgs: list[tuple[int, int, dict[str, np.ndarray]]]
-                  ) -> list[tuple[int, int, dict[str, np.ndarray]]]:
-        """A vendor topic's extracted messages -> decoded (sensor, stamp, columns) per message, the columns
-        of all messages assembled (units, positions, drops) in one call."""
-        if not msgs:
-            return []
-        counts = np.asarray([len(next(iter(c.values()))) if c else 0 for _, _, c in msgs])
-        names = list(msgs[0][2])
-        cat = {k: np.concatenate([c[k] for _, _, c in msgs]) for k in names}
-        cat[MSG_INDEX] = np.repeat(np.arange(len(msgs)), counts)
-        settings = topic_settings(self.mapping, topic)
-        conn = self._conns(topic)[0]
-        out = radar_columns(None, conn.msgtype, where=f"{self.path}: topic {topic}", fields=settings["fields"],
-                            vendor=self._vendor[topic], tally=self.tallies.setdefault(topic, {}), extracted=cat)
-        kept = np.bincount(out.pop(MSG_INDEX).astype(np.int64), minlength=len(msgs))
-        ends = np.cumsum(kept)
-        return [(si, st, {k: v[a:b] for k, v in out.items()})
-                for (si, st, _), a, b in zip(msgs, ends - kept, ends)]
-
-    def _tally_notices(self) -> None:
-        for topic, n in self.tallies.items():
-            dropped = n.get("nan", 0) + n.get("range", 0) + n.get("invalid", 0)
-            if dropped:
-                self.notices.append(f"topic {topic}: dropped {dropped} of {n.get('detections', 0)} detections "
-                                    f"({n.get('nan', 0)} with NaN / inf, {n.get('range', 0)} out of range, "
-                                    f"{n.get('invalid', 0)} flagged invalid by the sensor)")
 
     def _read_pass(self, conns: list[Any], topics: _Topics) -> _Pass:
         got = _Pass()
@@ -251,9 +202,7 @@ class BagSequence(Sequence):
 
     def _on_radar(self, conn: Any, bag_t: int, raw: bytes, si: int, got: _Pass) -> None:
         topic = conn.topic
-        settings = self._settings.get(topic)
-        if settings is None:
-            settings = self._settings[topic] = topic_settings(self.mapping, topic)
+        settings = self._settings[topic]
         got.n_radar += 1
         what = f"radar message on {topic} at {bag_t / 1e9:.6f} s"
         where = f"{self.path}: topic {topic} at t={bag_t / 1e9:.6f} s"
@@ -261,17 +210,11 @@ class BagSequence(Sequence):
         vendor = self._vendor.get(topic)
         if vendor is not None:  # columns taken now, assembled per topic after the pass (one vectorised call)
             try:
-                msg = self._reader.deserialize(raw, conn.msgtype)
-                cols = extract(msg, vendor.layout, vendor.names(), where=where, count_field=vendor.count_field)
+                fid, stamp, cols = extract_message(self._reader, conn, raw, vendor, where=where)
             except DataError as e:
                 self._skip(what, e)
                 return
-            except Exception as e:
-                self._skip(what, DataError(f"{where}: cannot decode ({type(e).__name__}: {e})"))
-                return
-            header = getattr(msg, "header", None)
-            got.frame_ids.setdefault(si, str(getattr(header, "frame_id", "")).lstrip("/"))
-            stamp = ros_msgs.stamp_to_ns(header.stamp) if header is not None else 0
+            got.frame_ids.setdefault(si, fid)
             got.pending.setdefault(topic, []).append((si, stamp or bag_t, cols))
             return
         try:
@@ -287,10 +230,8 @@ class BagSequence(Sequence):
             return
         for text in drops:
             self._skip(f"points of a radar message on {topic}", DataError(text))
-        header = getattr(msg, "header", None)
-        got.frame_ids.setdefault(si, str(getattr(header, "frame_id", "")).lstrip("/"))
-        stamp = ros_msgs.stamp_to_ns(header.stamp) if header is not None else 0
-        got.radar.append((si, stamp or bag_t, cols))
+        got.frame_ids.setdefault(si, str(msg.header.frame_id).lstrip("/"))  # PointCloud2 / RadarScan: a header
+        got.radar.append((si, ros_msgs.stamp_to_ns(msg.header.stamp) or bag_t, cols))
 
     def _on_pose(self, conn: Any, bag_t: int, raw: bytes, odometry: bool, got: _Pass) -> None:
         topic = conn.topic
@@ -368,34 +309,11 @@ class BagSequence(Sequence):
          self.base_frame) = ego_poses(self._tf, ego, odo, where=self._where, path=self.path)
 
     def _extrinsic(self, topic: str, frame_id: str) -> np.ndarray:
-        frame_id = frame_id.lstrip("/")
-        if frame_id == "":  # the driver names no frame: the extrinsics YAML keyed by the topic, else identity
-            for key in (topic, topic.lstrip("/")):
-                if self._yaml is not None and key in self._yaml:
-                    return self._yaml[key]
-            self.notices.append(f"topic {topic}: empty header.frame_id and no extrinsic keyed by the topic: the "
-                                "sensor is taken to sit at the rig origin (identity); give one in an "
-                                f"[extrinsics] YAML file as \"{topic}\": {{translation: [x, y, z], rpy_deg: [r, p, y]}}")
-            return np.eye(4)
-        if frame_id == self.base_frame:
-            return np.eye(4)
-        if self._yaml is not None:
-            for key in (frame_id, topic, topic.lstrip("/")):
-                if key in self._yaml:
-                    return self._yaml[key]
-            raise DataError(f"extrinsics YAML has no entry for frame {frame_id!r} or topic {topic}",
-                            path=self._resolve(self.mapping["extrinsics"]["file"]))
-        path = self._tf.path(self.base_frame, frame_id, static_only=True)
-        if path is None and not self._tf.static and self.mapping.get("ego", {}).get("source") == "none":
-            # a static sensor recorded alone (no /tf_static at all): its frame is the rig frame
-            self.notices.append(f"topic {topic}: no /tf_static in the bag for frame {frame_id!r}: the sensor is "
-                                "taken to sit at the rig origin (identity); give its extrinsic in an [extrinsics] "
-                                "YAML file keyed by the frame id or the topic")
-            return np.eye(4)
-        if path is None:
-            raise DataError(f"topic {topic}: no /tf_static chain {self.base_frame} -> {frame_id} (sensor extrinsic); "
-                            "give an [extrinsics] YAML file", path=self.path)
-        return self._tf.series(path)[1][0]
+        yaml_path = self._resolve(self.mapping["extrinsics"]["file"]) if self._yaml is not None else None
+        T, notice = sensor_extrinsic(self._tf, self._yaml, topic, frame_id, self.base_frame, path=self.path,
+                                     yaml_path=yaml_path, static=self.mapping.get("ego", {}).get("source") == "none")
+        self.notices += [notice] if notice else []
+        return T
 
     def _read_labels(self) -> list[Boxes | None]:
         lab = self.mapping.get("labels", {})
@@ -410,10 +328,7 @@ class BagSequence(Sequence):
 
     # ---- Sequence API -----------------------------------------------------------------------------
 
-    @property
-    def has_labels(self) -> bool:
-        """Whether any frame has labels (False: a recording without labels, labelled from scratch)."""
-        return any(b is not None for b in self._labels)
+    has_labels = property(lambda self: any(b is not None for b in self._labels), doc="Any frame labelled?")
 
     def pose_at(self, t: np.ndarray | float) -> np.ndarray:
         track = getattr(self, "_track", None)

@@ -15,7 +15,7 @@ from core.errors import DataError
 from core.sources.poses import PoseTrack
 from core.sources.ros import messages as ros_msgs
 
-__all__ = ["TfTree", "yaml_extrinsics", "ego_poses"]
+__all__ = ["TfTree", "yaml_extrinsics", "ego_poses", "sensor_extrinsic"]
 
 _BASE_CANDIDATES = ("base_link", "base_footprint", "ego_vehicle", "ego", "vehicle")
 _WORLD_CANDIDATES = ("map", "world", "odom")
@@ -207,3 +207,37 @@ def ego_poses(tf: TfTree, ego: Mapping[str, Any], odo: list[tuple[int, np.ndarra
     else:
         raise DataError(f"{where}: [ego] source must be 'tf', 'odometry' or 'none', got {source!r}")
     return times, matrices, ego.get("world_frame", "odom"), ego.get("base_frame", "base_link")
+
+
+def sensor_extrinsic(tf: TfTree, yaml: Mapping[str, np.ndarray] | None, topic: str, frame_id: str, base_frame: str, *,
+                     path: Path, yaml_path: Path | None, static: bool) -> tuple[np.ndarray, str | None]:
+    """rig_from_sensor of one topic -> (4x4, a notice when it was assumed rather than read).
+
+    An empty frame id (the driver names none): the YAML entry keyed by the topic, else identity with a
+    notice. A frame id: the YAML entry for it (or the topic), else the /tf_static chain from the base
+    frame; a static recording (``static``: no ego motion) with no /tf_static at all gets identity with
+    a notice, anything else without a chain is a DataError."""
+    frame_id = frame_id.lstrip("/")
+    if frame_id == "":
+        for key in (topic, topic.lstrip("/")):
+            if yaml is not None and key in yaml:
+                return yaml[key], None
+        return np.eye(4), (f"topic {topic}: empty header.frame_id and no extrinsic keyed by the topic: the sensor "
+                           "is taken to sit at the rig origin (identity); give one in an [extrinsics] YAML file as "
+                           f"\"{topic}\": {{translation: [x, y, z], rpy_deg: [r, p, y]}}")
+    if frame_id == base_frame:
+        return np.eye(4), None
+    if yaml is not None:
+        for key in (frame_id, topic, topic.lstrip("/")):
+            if key in yaml:
+                return yaml[key], None
+        raise DataError(f"extrinsics YAML has no entry for frame {frame_id!r} or topic {topic}", path=yaml_path)
+    chain = tf.path(base_frame, frame_id, static_only=True)
+    if chain is None and not tf.static and static:  # a static sensor recorded alone: its frame is the rig frame
+        return np.eye(4), (f"topic {topic}: no /tf_static in the bag for frame {frame_id!r}: the sensor is taken to "
+                           "sit at the rig origin (identity); give its extrinsic in an [extrinsics] YAML file keyed "
+                           "by the frame id or the topic")
+    if chain is None:
+        raise DataError(f"topic {topic}: no /tf_static chain {base_frame} -> {frame_id} (sensor extrinsic); "
+                        "give an [extrinsics] YAML file", path=path)
+    return tf.series(chain)[1][0], None
