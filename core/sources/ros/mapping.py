@@ -15,7 +15,13 @@ from core.sources.labelfiles import bag_sidecar
 from core.sources.ros import messages as ros_msgs
 from core.sources.ros.columns import ALIASES, resolve
 from core.sources.ros.decoding import VendorSpec
-from core.sources.ros.radar_topics import N_SAMPLE_MESSAGES, topic_settings, vendor_layouts, vendor_spec
+from core.sources.ros.radar_topics import (
+    N_SAMPLE_MESSAGES,
+    extract_message,
+    topic_settings,
+    vendor_layouts,
+    vendor_spec,
+)
 
 __all__ = ["ALIASES", "TopicInfo", "open_reader", "probe", "detect_mapping", "mapping_toml", "read_mapping",
            "proposal_notes", "DEFAULT_FRAME_RATE_HZ", "STANDARD_TYPES"]
@@ -100,15 +106,6 @@ class TopicInfo:
 STANDARD_TYPES = frozenset({ros_msgs.POINTCLOUD2, ros_msgs.RADARSCAN, ros_msgs.TFMESSAGE, ros_msgs.ODOMETRY})
 
 
-def _count(msg: Any, spec: VendorSpec) -> int:
-    from operator import attrgetter
-
-    arr = attrgetter(spec.layout.path)(msg) if spec.layout.path else msg
-    if spec.layout.kind == "parallel":
-        return len(getattr(arr, spec.layout.columns[0]))
-    return int(attrgetter(spec.count_field)(msg)) if spec.count_field else len(arr)
-
-
 def probe(path: str | Path, *, count_messages: bool = True, reader: Any = None,
           settings: Mapping[str, Any] | None = None) -> list[TopicInfo]:
     """Topics of a bag with type, message count, first/last time and (point clouds) the first message's fields.
@@ -147,7 +144,7 @@ def probe(path: str | Path, *, count_messages: bool = True, reader: Any = None,
                         else:
                             points = len(msg.returns)
                     elif vendor and k < N_SAMPLE_MESSAGES:
-                        samples.append(reader.deserialize(raw, conn.msgtype))
+                        samples.append((conn, raw))
                     if not count_messages and k > (N_SAMPLE_MESSAGES if vendor else 0):
                         break
             except Exception as e:
@@ -156,13 +153,14 @@ def probe(path: str | Path, *, count_messages: bool = True, reader: Any = None,
             if vendor:
                 try:
                     spec = vendor_spec(defs, msgtype, topic_settings(settings or {}, topic), topic=topic,
-                                       samples=samples)
+                                       samples=samples, reader=reader)
+                    fields = spec.layout.columns
+                    if samples:
+                        c0, raw0 = samples[0]
+                        frame_id, _, first = extract_message(reader, c0, raw0, spec, where=f"topic {topic}")
+                        points = len(next(iter(first.values()))) if first else 0
                 except DataError as e:
                     problem = str(e)
-                if spec is not None:
-                    fields = spec.layout.columns
-                    points = _count(samples[0], spec) if samples else 0
-                frame_id = str(getattr(getattr(samples[0], "header", None), "frame_id", "")) if samples else ""
             cnt = len(times) if count_messages else sum(int(getattr(c, "msgcount", 0)) for c in conns)
             out.append(TopicInfo(topic, msgtype, cnt, times[0] / 1e9 if times else 0.0,
                                  times[-1] / 1e9 if times else 0.0, fields, points, frame_id, spec, problem))

@@ -20,6 +20,7 @@ from core.errors import DataError
 from core.sources.ros import messages as ros_msgs
 from core.sources.ros.columns import ColumnMap
 from core.sources.ros.decoding import MSG_INDEX, VendorSpec, radar_columns
+from core.sources.ros.rawarray import raw_columns, raw_header
 from core.sources.ros.vendor import ArrayLayout, best_layout, extract, layouts
 
 __all__ = ["topic_settings", "vendor_spec", "vendor_specs", "decide_angles", "vendor_layouts", "assemble",
@@ -72,11 +73,11 @@ def decide_angles(cmap: ColumnMap, samples: Iterable[dict[str, np.ndarray]]) -> 
 
 
 def vendor_spec(fielddefs: Mapping[str, Any], msgtype: str, settings: Mapping[str, Any], *, topic: str,
-                samples: Iterable[Any] = (), path: Any = None) -> VendorSpec:
+                samples: Iterable[tuple[Any, bytes]] = (), reader: Any = None, path: Any = None) -> VendorSpec:
     """The decoding of a vendor topic from the bag's own message definition and the topic's settings.
 
     A type with no detection array, or whose array has no recognisable position and radial velocity, is a
-    DataError naming the topic, the type and its fields. ``samples`` (deserialized messages) decide the
+    DataError naming the topic, the type and its fields. ``samples`` ((connection, serialized message) of the topic, read through ``reader``) decide the
     angle unit unless ``settings`` declares it."""
     if msgtype not in fielddefs:
         raise DataError(f"topic {topic}: the bag carries no definition of its type {msgtype} (ROS 2 sqlite3 bags "
@@ -105,13 +106,18 @@ def vendor_spec(fielddefs: Mapping[str, Any], msgtype: str, settings: Mapping[st
     if angles is None:
         names = tuple(f for f in (cmap.get(c) for c in ("azimuth", "elevation", "x", "y")) if f is not None)
         cols = []
-        for k, msg in enumerate(samples):
+        for k, (conn, raw) in enumerate(samples):
             if k >= N_SAMPLE_MESSAGES:
                 break
-            try:
-                cols.append(extract(msg, lay, names, where=topic, count_field=count_field))
-            except (DataError, AttributeError, TypeError, ValueError):
-                continue
+            got = raw_columns(raw, fielddefs, msgtype, lay.path, names, cdr=bool(reader.is2),
+                              count_field=count_field) if lay.kind == "structs" else None
+            if got is None:
+                try:
+                    got = extract(reader.deserialize(raw, conn.msgtype), lay, names, where=topic,
+                                  count_field=count_field)
+                except Exception:  # a message that does not decode is skipped (and reported) by the main pass
+                    continue
+            cols.append(got)
         angles, why = decide_angles(cmap, cols)
     if angles not in ("rad", "deg"):
         raise DataError(f"topic {topic}: [radar] angles must be \"rad\" or \"deg\", got {angles!r}", path=path)
@@ -129,17 +135,14 @@ def vendor_specs(reader: Any, mapping: Mapping[str, Any], conns: Mapping[str, li
         if msgtype in standard:
             continue
         settings = topic_settings(mapping, topic)
-        samples: list[Any] = []
+        samples: list[tuple[Any, bytes]] = []
         if settings.get("angles") is None:
             for k, (conn, _t, raw) in enumerate(messages(cs, f"topic {topic}")):
                 if k >= N_SAMPLE_MESSAGES:
                     break
-                try:
-                    samples.append(reader.deserialize(raw, conn.msgtype))
-                except Exception:  # a message that does not decode is skipped (and reported) by the main pass
-                    continue
+                samples.append((conn, raw))
         out[topic] = vendor_spec(reader.typestore.fielddefs, msgtype, settings, topic=topic, samples=samples,
-                                 path=path)
+                                 reader=reader, path=path)
     return out
 
 
@@ -173,7 +176,15 @@ def drop_notices(tallies: Mapping[str, Mapping[str, int]]) -> list[str]:
 
 def extract_message(reader: Any, conn: Any, raw: bytes, spec: VendorSpec, *, where: str
                     ) -> tuple[str, int, dict[str, np.ndarray]]:
-    """One serialized vendor message -> (header frame id, header stamp ns or 0, its detection columns)."""
+    """One serialized vendor message -> (header frame id, header stamp ns or 0, its detection columns): read with
+    numpy straight from the bytes where :mod:`core.sources.ros.rawarray` applies, else through rosbags."""
+    defs = reader.typestore.fielddefs
+    if spec.layout.kind == "structs":
+        head = raw_header(raw, defs, conn.msgtype, cdr=bool(reader.is2))
+        cols = raw_columns(raw, defs, conn.msgtype, spec.layout.path, spec.names(), cdr=bool(reader.is2),
+                           count_field=spec.count_field) if head is not None else None
+        if head is not None and cols is not None:
+            return head[0].lstrip("/"), head[1], cols
     try:
         msg = reader.deserialize(raw, conn.msgtype)
         cols = extract(msg, spec.layout, spec.names(), where=where, count_field=spec.count_field)

@@ -208,3 +208,58 @@ def test_sqlite3_with_and_without_definitions(tmp_path):
         rosbag.detect_mapping(path)
     with pytest.raises(DataError, match=r"topic /unfiltered_radar_packet_1: the bag carries no definition of its type"):
         rosbag.load(path, {"radar": {"topics": [TOPICS["ars430"]]}, "ego": {"source": "none"}})
+
+
+@pytest.mark.parametrize("storage", ["ros1", "mcap", "sqlite3"])
+@pytest.mark.parametrize("vendor", ["ars430", "ars408", "ars548"])
+def test_numpy_fast_path_equals_rosbags(tmp_path, vendor, storage):
+    """Detection arrays read straight from the bytes (core.sources.ros.rawarray) equal rosbags' deserialized
+    messages, header included, for every message (CDR's per-element padding shifts for ARS408 / ARS548)."""
+    from core.sources.ros.mapping import open_reader
+    from core.sources.ros.rawarray import raw_columns, raw_header
+    from core.sources.ros.vendor import extract
+
+    path, _ = _bag(tmp_path, vendor, storage, nan_share=0.1)
+    (t,) = rosbag.probe(path)
+    spec = t.vendor
+    r = open_reader(path)
+    try:
+        n = 0
+        for conn, _t, raw in r.messages():
+            msg = r.deserialize(raw, conn.msgtype)
+            slow = extract(msg, spec.layout, spec.names(), where="w", count_field=spec.count_field)
+            fast = raw_columns(raw, r.typestore.fielddefs, conn.msgtype, spec.layout.path, spec.names(), cdr=r.is2,
+                               count_field=spec.count_field)
+            assert fast is not None and fast.keys() == slow.keys()
+            for k in slow:
+                np.testing.assert_array_equal(fast[k], slow[k], err_msg=k)
+            stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            assert raw_header(raw, r.typestore.fielddefs, conn.msgtype, cdr=r.is2) == (msg.header.frame_id, stamp)
+            n += 1
+        assert n > 5
+    finally:
+        r.close()
+
+
+def test_fast_path_declines_what_it_cannot_view(tmp_path):
+    """An element with a string inside: the numpy path says None and rosbags decodes it (same result)."""
+    defs = {"acme/msg/Det": "float32 x\nfloat32 y\nstring tag\nfloat32 vrel\nfloat32 rcs\n",
+            "acme/msg/Dets": "std_msgs/Header header\nDet[] dets\n"}
+
+    def make(ts, k):
+        D = ts.types["acme/msg/Det"]
+        return ts.types["acme/msg/Dets"](header=ts.types["std_msgs/msg/Header"](
+            seq=0, stamp=ts.types["builtin_interfaces/msg/Time"](sec=1, nanosec=k), frame_id=""),
+            dets=[D(x=5.0, y=1.0, tag="a" * k, vrel=-1.0, rcs=3.0), D(x=7.0, y=-1.0, tag="", vrel=0.5, rcs=9.0)])
+    p = _custom(tmp_path, defs, "acme/msg/Dets", make)
+    from core.sources.ros.mapping import open_reader
+    from core.sources.ros.rawarray import raw_columns
+
+    r = open_reader(p)
+    try:
+        conn, _t, raw = next(iter(r.messages()))
+        assert raw_columns(raw, r.typestore.fielddefs, conn.msgtype, "dets", ("x", "y"), cdr=False) is None
+    finally:
+        r.close()
+    seq = rosbag.load(p)
+    assert len(seq.radar) == 6 and np.allclose(sorted(set(seq.radar.rcs.tolist())), [3.0, 9.0])
