@@ -3,7 +3,9 @@
 in MB/s of radar message bytes and detections/s, beside the reference of reading the same messages raw
 and deserializing them with rosbags (no columns, no world transform), timed alternately in the same run.
 
-Also checks the count: detections loaded must equal the finite detections written (printed, and a
+A third row times an ARS548-like bag (10 s at 20 Hz of 800-slot fixed arrays, ~20 valid each), where
+rosbags' per-object deserializer is what a reader without the numpy path pays. Also checks the count:
+detections loaded must equal the finite (and not sensor-flagged) detections written (printed, and a
 non-zero exit when they differ).
 """
 
@@ -23,7 +25,7 @@ from core.fsio import mark_owned, remove_owned_tree
 
 
 def run_benchmark(*, duration_s: float = 50.0, rate_hz: float = 60.0, repeats: int = 3, quick: bool = False,
-                  storage: str = "ros1") -> dict[str, Any]:
+                  storage: str = "ros1", vendor: str = "ars430") -> dict[str, Any]:
     from core.sources import rosbag
     from core.sources.ros.mapping import open_reader
     from core.sources.ros.vendor_samples import write_vendor_bag
@@ -33,8 +35,9 @@ def run_benchmark(*, duration_s: float = 50.0, rate_hz: float = 60.0, repeats: i
     tmp = Path(tempfile.mkdtemp(prefix="radarviz-bench-vendor-"))
     mark_owned(tmp, "bench")
     try:
-        bag = tmp / ("ars430.bag" if storage == "ros1" else "ars430")
-        stats = write_vendor_bag(bag, "ars430", storage, duration_s=duration_s, rate_hz=rate_hz)
+        bag = tmp / (f"{vendor}.bag" if storage == "ros1" else vendor)
+        stats = write_vendor_bag(bag, vendor, storage, duration_s=duration_s, rate_hz=rate_hz)
+        array = {"ars430": "Detections", "ars548": "list_detections", "ars408": "clusters"}[vendor]
         mb = stats.bytes / 1e6
 
         def load() -> int:
@@ -48,7 +51,7 @@ def run_benchmark(*, duration_s: float = 50.0, rate_hz: float = 60.0, repeats: i
             try:
                 n = 0
                 for conn, _t, data in r.messages():
-                    n += len(r.deserialize(data, conn.msgtype).Detections)
+                    n += len(getattr(r.deserialize(data, conn.msgtype), array))
                 return n
             finally:
                 r.close()
@@ -63,8 +66,8 @@ def run_benchmark(*, duration_s: float = 50.0, rate_hz: float = 60.0, repeats: i
                 out.append(time.perf_counter() - t0)
         s, s_ref = float(np.median(t_load)), float(np.median(t_raw))
         res.update(messages=stats.messages, detections=stats.detections, finite=stats.usable, loaded=loaded,
-                   radar_mb=mb, storage=storage)
-        res["rows"].append({"case": f"{storage} ARS430-like bag, {duration_s:g} s at {rate_hz:g} Hz "
+                   radar_mb=mb, storage=storage, vendor=vendor)
+        res["rows"].append({"case": f"{storage} {vendor.upper()}-like bag, {duration_s:g} s at {rate_hz:g} Hz "
                                     f"({stats.messages} msgs, {mb:.1f} MB)",
                             "s": s, "spread_s": float(np.percentile(t_load, 90) - np.percentile(t_load, 10)),
                             "MB_s": mb / s, "det_per_s": loaded / s, "ref": "rosbags read + deserialize",
@@ -82,8 +85,10 @@ def main(args: argparse.Namespace | None = None) -> int:
     repeats = getattr(args, "repeats", None) or (1 if quick else 3)
     rc = 0
     rows, out = [], []
-    for storage in ("ros1", "mcap"):
-        res = run_benchmark(duration_s=5.0 if quick else 50.0, repeats=repeats, quick=quick, storage=storage)
+    cases = [("ars430", "ros1", 50.0, 60.0), ("ars430", "mcap", 50.0, 60.0), ("ars548", "mcap", 10.0, 20.0)]
+    for vendor, storage, duration, rate in cases:  # ARS548: 800-slot fixed arrays, of which ~20 valid
+        res = run_benchmark(duration_s=duration / 10 if quick else duration, rate_hz=rate, repeats=repeats,
+                            quick=quick, storage=storage, vendor=vendor)
         rows += res["rows"]
         out.append(res)
         if res["loaded"] != res["finite"]:
@@ -91,7 +96,7 @@ def main(args: argparse.Namespace | None = None) -> int:
     print_table(f"bench ingest-vendor (matmul {out[0]['matmul_gflops']:.0f} -> {out[-1]['matmul_gflops_after']:.0f} "
                 "GFLOP/s)", rows, ["case", "s", "spread_s", "MB_s", "det_per_s", "ref", "ref_s", "ratio"])
     for res in out:
-        print(f"{res['storage']}: detections written {res['detections']}, finite {res['finite']}, loaded "
+        print(f"{res['vendor']} {res['storage']}: detections written {res['detections']}, finite {res['finite']}, loaded "
               f"{res['loaded']} ({'equal' if res['loaded'] == res['finite'] else 'DIFFERENT'})")
     print("ratio = import / reference (lower is faster); MB = serialized radar message bytes.")
     write_json(getattr(args, "json", None), {"benchmark": "ingest-vendor", "runs": out})

@@ -7,7 +7,7 @@ Field names are matched by :data:`core.sources.ros.columns.ALIASES`; bounds are
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -49,6 +49,7 @@ class VendorSpec:
     angles: str = "rad"  # "rad" | "deg": the unit of the azimuth / elevation fields
     count_field: str | None = None
     angles_why: str = ""  # how the unit was decided, for the proposal
+    cache: dict = field(default_factory=dict, compare=False, repr=False)  # rawarray's layouts of this topic
 
     def names(self) -> tuple[str, ...]:
         return tuple(dict.fromkeys([f for c, f in self.columns.fed.items() if c != "count"]

@@ -182,7 +182,7 @@ def extract_message(reader: Any, conn: Any, raw: bytes, spec: VendorSpec, *, whe
     if spec.layout.kind == "structs":
         head = raw_header(raw, defs, conn.msgtype, cdr=bool(reader.is2))
         cols = raw_columns(raw, defs, conn.msgtype, spec.layout.path, spec.names(), cdr=bool(reader.is2),
-                           count_field=spec.count_field) if head is not None else None
+                           count_field=spec.count_field, cache=spec.cache) if head is not None else None
         if head is not None and cols is not None:
             return head[0].lstrip("/"), head[1], cols
     try:

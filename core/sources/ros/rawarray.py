@@ -31,7 +31,9 @@ class _Unsupported(Exception):
 
 
 class _Walk:
-    def __init__(self, raw: bytes | memoryview, defs: dict, cdr: bool, target: str, scalars: set[str]) -> None:
+    def __init__(self, raw: bytes | memoryview, defs: dict, cdr: bool, target: str, scalars: set[str],
+                 cache: dict) -> None:
+        self.cache = cache  # (element type, start mod 8, byte order) -> layout / dtype: the same every message
         self.raw = memoryview(raw)
         self.defs = defs
         self.cdr = cdr
@@ -92,6 +94,12 @@ class _Walk:
 
     def layout(self, typ: str, start: int) -> tuple[list[tuple[str, str, int]], int]:
         """(name, numpy type, offset from start) of a fixed-size struct placed at ``start``, and its size."""
+        key = ("layout", typ, start % 8 if self.cdr else 0)
+        if key not in self.cache:
+            self.cache[key] = self._layout(typ, start % 8 if self.cdr else 0)
+        return self.cache[key]
+
+    def _layout(self, typ: str, start: int) -> tuple[list[tuple[str, str, int]], int]:
         out: list[tuple[str, str, int]] = []
         pos = start
 
@@ -118,8 +126,11 @@ class _Walk:
         if n <= 1 or self.layout(typ, self.pos + size) == (fields, size):  # one layout for every element
             if size == 0 or self.base + self.pos + n * size > len(self.raw):
                 raise _Unsupported("short")
-            dt = np.dtype({"names": [f for f, _, _ in fields], "formats": [self.order + t for _, t, _ in fields],
-                           "offsets": [o for _, _, o in fields], "itemsize": size})
+            key = ("dtype", typ, self.pos % 8 if self.cdr else 0, self.order)
+            if key not in self.cache:
+                self.cache[key] = np.dtype({"names": [f for f, _, _ in fields], "formats": [self.order + t for _, t, _ in
+                                            fields], "offsets": [o for _, _, o in fields], "itemsize": size})
+            dt = self.cache[key]
             self.array = np.frombuffer(self.raw, dtype=dt, count=n, offset=self.base + self.pos)
             self.pos += n * size
             return
@@ -160,10 +171,11 @@ def _struct(typ: str) -> str:
 
 
 def raw_columns(raw: bytes | memoryview, fielddefs: Any, msgtype: str, array_path: str, names: tuple[str, ...], *,
-                cdr: bool, count_field: str | None = None) -> dict[str, np.ndarray] | None:
+                cdr: bool, count_field: str | None = None, cache: dict | None = None) -> dict[str, np.ndarray] | None:
     """The columns ``names`` of the struct array at ``array_path`` of one serialized message -> {name: (N,) f64},
-    cut to the valid count (``count_field``); None where the fast path does not apply (see the module docstring)."""
-    w = _Walk(raw, fielddefs, cdr, array_path, {count_field} if count_field else set())
+    cut to the valid count (``count_field``); None where the fast path does not apply (see the module docstring).
+    ``cache``: a dict kept per topic (one message definition) to reuse the element layouts across messages."""
+    w = _Walk(raw, fielddefs, cdr, array_path, {count_field} if count_field else set(), {} if cache is None else cache)
     try:
         w.message(msgtype, "")
     except (_Unsupported, struct.error, ValueError, KeyError):
