@@ -6,10 +6,16 @@
     [radar]
     topics = ["/radar/front/points", "/radar/rear/points"]  # PointCloud2 or radar_msgs/RadarScan, one sensor each
     filter_states = true            # nuScenes 18-field layout only: the devkit's state filters
+    array = "Detections"            # vendor message types: the detection array (detected when absent)
+    angles = "rad"                  # vendor message types: "rad" | "deg" (decided from the values when absent)
     [radar.fields]                  # optional: our column -> the driver's field name, beside the built-in aliases
-    rcs = "snr"
+    rcs = "snr"                     # also count (valid entries of a fixed array), invalid, vrel_long / vrel_lat
+    [radar.topic."/radar/rear/points"]  # optional: array / angles / fields / filter_states of one topic
+    array = "clusters"
     [lidar]
-    topic = "/lidar/points"         # optional; frames are LiDAR times (10 Hz over the radar span without one)
+    topic = "/lidar/points"         # optional; frames are LiDAR times, else [frames] rate_hz over the radar span
+    [frames]
+    rate_hz = 10.0                  # without a LiDAR topic (default 10)
     [ego]
     source = "tf"                   # "tf" (world_frame -> base_frame chain in /tf) | "odometry" | "none" (static)
     world_frame = "odom"
@@ -23,6 +29,13 @@
     file = "drive.labels.json"      # optional; default: <bag>.labels.json beside the bag when present
 
 Relative files resolve against the mapping file's folder (or the bag's folder for a dict).
+
+Vendor message types (any type whose definition, taken from the bag, holds an array of detection structs
+or parallel numeric arrays; :mod:`~core.sources.ros.vendor`, :mod:`~core.sources.ros.radar_topics`,
+:mod:`~core.sources.ros.rawarray`): columns by :data:`core.sources.ros.columns.ALIASES` (posX / dist_long /
+f_range, VrelRad / vrel_long + vrel_lat / f_rangerate, RCS / s_rcs, ...), the other numeric fields kept as
+``RadarPoints.extras``. ``BagSequence.notices`` says what was assumed (static ego, identity extrinsic,
+frame rate) and how many detections each topic lost.
 
 Radar columns: PointCloud2 fields by alias (x y z | range + azimuth [+ elevation]; rcs / RCS / rcs0;
 v_r / doppler / doppler_velocity / vel / v; azimuth / az; elevation / el; range / r; doppler_comp when the
