@@ -96,7 +96,8 @@ def main(args: argparse.Namespace | None = None) -> int:
     print_table(f"bench ingest-vendor (matmul {out[0]['matmul_gflops']:.0f} -> {out[-1]['matmul_gflops_after']:.0f} "
                 "GFLOP/s)", rows, ["case", "s", "spread_s", "MB_s", "det_per_s", "ref", "ref_s", "ratio"])
     for res in out:
-        print(f"{res['vendor']} {res['storage']}: detections written {res['detections']}, finite {res['finite']}, loaded "
+        print(f"{res['vendor']} {res['storage']}: detections written {res['detections']}, finite and not flagged invalid "
+              f"{res['finite']}, loaded "
               f"{res['loaded']} ({'equal' if res['loaded'] == res['finite'] else 'DIFFERENT'})")
     print("ratio = import / reference (lower is faster); MB = serialized radar message bytes.")
     write_json(getattr(args, "json", None), {"benchmark": "ingest-vendor", "runs": out})
