@@ -128,7 +128,7 @@ class App:
         ckpt = session.checkpoint_path() if session is not None else None
         checkpoint = None if ckpt is None else str(ckpt)
         if session is not None:
-            services = open_services(session.dir, self.pipeline, cfg, [(c.name, c.color_modes) for c in LAYERS],
+            services = open_services(session.dir, self.pipeline, cfg, [(c.name, c.modes_of(sequence)) for c in LAYERS],
                                      keep_state=keep_state)
             self.store, self.job_runner, self.state = services.store, services.runner, services.state
             self.notices = services.notices

@@ -45,6 +45,11 @@ class Layer:
             if h is not None:
                 h.on_update(lambda _e: self.changed())
 
+    @classmethod
+    def modes_of(cls, sequence: Any) -> tuple[str, ...]:
+        """The colour modes this layer offers for ``sequence`` (what a saved state may name)."""
+        return cls.color_modes
+
     def changed(self) -> None:
         """This layer's own look changed: redraw only it (from the result on screen)."""
         self.invalidate()

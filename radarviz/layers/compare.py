@@ -65,6 +65,10 @@ class CompareLayer(Layer):
     def color_by(self) -> str | None:
         return "boxes + RDM" if self.gui_rdm.value else "boxes"
 
+    @classmethod
+    def modes_of(cls, sequence) -> tuple[str, ...]:
+        return ("boxes", "boxes + RDM")  # what color_by says (a checkbox, no dropdown): a saved state may name them
+
     def inputs(self, r) -> tuple:
         b = r.b
         return (None, None) if b is None else (b.preds, b.rdm_pred)

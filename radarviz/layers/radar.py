@@ -19,11 +19,15 @@ class RadarLayer(Layer):
     color_modes = ("doppler", "plain", "sensor", "rcs", "age")
     default_visible = True
 
+    @classmethod
+    def modes_of(cls, sequence) -> tuple[str, ...]:
+        """The built-in modes, then a recording's own per-detection fields (SNR, variances, ...)."""
+        radar = getattr(sequence, "radar", None)
+        return cls.color_modes + tuple(k for k in (getattr(radar, "extras", None) or {}) if k not in cls.color_modes)
+
     def __init__(self, app) -> None:
-        # a recording's own per-detection fields (SNR, variances, ...) are colour modes too
-        radar = getattr(getattr(app, "sequence", None), "radar", None)
-        self.extra_modes = tuple((getattr(radar, "extras", None) or {}).keys())
-        self.color_modes = type(self).color_modes + self.extra_modes
+        self.color_modes = self.modes_of(getattr(app, "sequence", None))
+        self.extra_modes = self.color_modes[len(type(self).color_modes):]
         super().__init__(app)
 
     def build_gui(self, gui) -> None:

@@ -98,3 +98,31 @@ def test_app_opens_the_radar_only_session(session):
         assert panel.network_runs == len(a.pipeline)
     finally:
         a.stop()
+
+
+def test_restart_keeps_a_colour_mode_of_the_recordings_own_field(session):
+    """The radar layer coloured by SNR (a field only this recording has) is saved in state.toml and comes back
+    on a restart: the state's check knows the recording's modes, nothing is moved aside."""
+    from radarviz.app import App
+    from radarviz.session import Session
+
+    bag, out, _ = session
+    if not (out / "session.toml").exists():
+        assert main(["import", "rosbag", str(bag), "--out", str(out)]) == 0
+    a = App(Session.load(out), port=0, runner_factory=Runner, restart=lambda folder: None)
+    try:
+        a.start()
+        a.wait_drawn(lambda r: True, timeout=60)
+        a.layer("radar").gui_color.value = "SNR"
+        a.set_frame(3)
+        a.wait_drawn(lambda r: r.index == 3, timeout=60)
+    finally:
+        a.stop()
+    assert 'color_by = "SNR"' in (out / "state.toml").read_text()
+    b = App(Session.load(out), port=0, runner_factory=Runner, restart=lambda folder: None)
+    try:
+        assert not b.notices, b.notices  # no "state.toml moved aside"
+        assert b.layer("radar").color_by == "SNR"
+        assert not list(out.glob("state.toml.bad-*"))
+    finally:
+        b.stop()
