@@ -26,7 +26,7 @@ import viser
 
 from core.errors import DataError
 from core.types import Sequence
-from radarviz.app_server import TOPDOWN_CAMERA, open_server, page_url, show_problem, tell_on_connect
+from radarviz.app_server import TOPDOWN_CAMERA, open_server, page_url, recording_info, show_problem, tell_on_connect
 from radarviz.app_session_tabs import build_session_tabs
 from radarviz.inference import ModelRunner
 from radarviz.jobs import JobRunner
@@ -123,6 +123,7 @@ class App:
             self.gui_problem = show_problem(self.server, self.problem or "no data")
             return
         self.sequence = sequence
+        self.info = recording_info(sequence)  # told to every tab in blue: what the reader assumed, not a problem
         return_large_frees_to_os()  # evicted frames give their memory back (see the function)
         self.pipeline = Pipeline(sequence, runner_factory=runner_factory, cache_mb=cache_mb)
         cfg = session.config if session is not None else Params().config
@@ -130,7 +131,7 @@ class App:
         ckpt = session.checkpoint_path() if session is not None else None
         checkpoint = None if ckpt is None else str(ckpt)
         if session is not None:
-            services = open_services(session.dir, self.pipeline, cfg, {c.name: c.setting_types() for c in LAYERS},
+            services = open_services(session.dir, self.pipeline, cfg, {c.name: c.setting_types(sequence) for c in LAYERS},
                                      keep_state=keep_state)
             self.store, self.job_runner, self.state = services.store, services.runner, services.state
             self.notices = services.notices
@@ -178,7 +179,7 @@ class App:
             self._keep_cameras(self.state)
             self.state.watch(self._snapshot)
             self.on_draw(self.state.changed)
-        tell_on_connect(self.server, self.notices)
+        tell_on_connect(self.server, self.notices, self.info)
         self.timeline.show_frame(self._frame)
 
     def _offscreen(self, panel: Any, tab: str) -> Any:

@@ -14,6 +14,7 @@ TARGETS: dict[str, str] = {
     "model": "core.bench.model",
     "gpu": "core.bench.gpu",  # the network on a CUDA device against its own GEMM floor (exits 0 without one)
     "ingest": "core.bench.ingest",
+    "ingest-vendor": "core.bench.ingest_vendor",  # a 50 s, 60 Hz ARS430-like vendor bag: MB/s, detections/s
     "review": "core.bench.review",  # planted label errors: share found by the review queue, build time
     "review-demo": "core.bench.review_demo",  # demo queue: top rows that are pieces of labelled long vehicles
     "app": "radarviz.bench.app",

@@ -50,18 +50,24 @@ class Layer:
             if h is not None:
                 h.on_update(lambda _e: self.changed())
 
+    @classmethod
+    def modes_of(cls, sequence: Any) -> tuple[str, ...]:
+        """The colour modes this layer offers for ``sequence`` (what a saved state may name)."""
+        return cls.color_modes
+
     def changed(self) -> None:
         """This layer's own look changed: redraw only it (from the result on screen)."""
         self.invalidate()
         self.app.request_redraw(layer=self)
 
     @classmethod
-    def setting_types(cls) -> dict[str, Any]:
+    def setting_types(cls, sequence: Any = None) -> dict[str, Any]:
         """What state.toml keeps of this layer: key -> bool, float (opacity, in [0, 1]) or the tuple of
-        allowed strings (the colour modes)."""
+        allowed strings (the colour modes it offers for ``sequence``, :meth:`modes_of`)."""
         out: dict[str, Any] = {"visible": bool, "opacity": float}
-        if cls.color_modes:
-            out["color_by"] = tuple(cls.color_modes)
+        modes = cls.modes_of(sequence)
+        if modes:
+            out["color_by"] = tuple(modes)
         out.update(cls.extra_settings)
         return out
 

@@ -1,5 +1,6 @@
 """Accumulated radar detections: points by doppler (default, radarviz.colors.DOPPLER_MAP) / one colour /
-sensor / RCS / age, doppler arrows, cut ones greyed.
+sensor / RCS / age / any per-detection field the recording carries (``RadarPoints.extras``: SNR,
+variances, ...), doppler arrows, cut ones greyed.
 
 Points are sized in screen pixels ("Point size (px)"): viser's point size is in world units, so the
 layer turns the pixels into metres from the camera of the tab that moved last
@@ -27,6 +28,17 @@ class RadarLayer(Layer):
     name, title = "radar", "Radar points"
     color_modes = ("doppler", "plain", "sensor", "rcs", "age")
     default_visible = True
+
+    @classmethod
+    def modes_of(cls, sequence) -> tuple[str, ...]:
+        """The built-in modes, then a recording's own per-detection fields (SNR, variances, ...)."""
+        radar = getattr(sequence, "radar", None)
+        return cls.color_modes + tuple(k for k in (getattr(radar, "extras", None) or {}) if k not in cls.color_modes)
+
+    def __init__(self, app) -> None:
+        self.color_modes = self.modes_of(getattr(app, "sequence", None))
+        self.extra_modes = self.color_modes[len(type(self).color_modes):]
+        super().__init__(app)
 
     def build_gui(self, gui) -> None:
         self.gui_cut = gui.add_checkbox("Show cut detections (grey)", False)
@@ -62,6 +74,13 @@ class RadarLayer(Layer):
                                    palette.DOPPLER_MAP, *palette.DOPPLER_RANGE_MS)
         if mode == "rcs":
             return colors.colormap(pts.rcs, "turbo", -60, 30)
+        if mode in self.extra_modes:  # the frame's 5th..95th percentile; grey where a sensor lacks the field
+            v = (pts.extras or {}).get(mode, np.full(len(pts), np.nan, np.float32))
+            ok = np.isfinite(v)
+            lo, hi = (np.percentile(v[ok], [5, 95]) if ok.any() else (0.0, 1.0))
+            rgb = colors.colormap(np.where(ok, v, lo), "viridis", float(lo), float(hi) if hi > lo else float(lo) + 1)
+            rgb[~ok] = colors.GREY
+            return rgb
         age = pts.age if pts.age is not None else np.zeros(len(pts))
         return colors.colormap(age, "magma", r.params.config.accum.window_s, 0)
 

@@ -19,9 +19,10 @@ from core.sources.labelfiles import bag_sidecar
 from core.sources.poses import PoseTrack, transform_points
 from core.sources.ros import messages as ros_msgs
 from core.sources.ros.decoding import header_ns, lidar_points, radar_columns, radar_to_world
-from core.sources.ros.mapping import open_reader, read_mapping
+from core.sources.ros.mapping import DEFAULT_FRAME_RATE_HZ, open_reader, read_mapping
+from core.sources.ros.radar_topics import assemble, drop_notices, extract_message, topic_settings, vendor_specs
 from core.sources.ros.sidecar import frame_labels
-from core.sources.ros.tf import TfTree, ego_poses, yaml_extrinsics
+from core.sources.ros.tf import TfTree, ego_poses, sensor_extrinsic, yaml_extrinsics
 from core.types import Boxes, Frame, LidarSweep, RadarPoints, SensorInfo, Sequence
 
 __all__ = ["load", "BagSequence", "MAX_SPAN_S"]
@@ -48,6 +49,8 @@ class _Pass:
     frame_ids: dict[int, str] = field(default_factory=dict)  # radar sensor -> its header frame id
     lidar_stamps_ns: list[int] = field(default_factory=list)
     lidar_frame: str | None = None
+    # vendor topic -> (sensor, stamp ns, extracted columns) per message, assembled after the pass
+    pending: dict[str, list[tuple[int, int, dict[str, np.ndarray]]]] = field(default_factory=dict)
 
 
 def load(path: str | Path, mapping: Mapping[str, Any] | str | Path | None = None,
@@ -69,6 +72,8 @@ class BagSequence(Sequence):
             raise DataError(f"on_bad_message must be 'skip' or 'raise', got {on_bad_message!r}")
         self.on_bad_message = on_bad_message
         self.skipped: list[str] = []
+        self.notices: list[str] = []  # what was assumed (static ego, identity extrinsic, frame rate), dropped detections
+        self.tallies: dict[str, dict[str, int]] = {}  # vendor radar topic -> detections seen / dropped (by reason)
         self._lock = threading.Lock()
         self._raw_cache: dict[int, tuple[Any, bytes]] = {}
         self._reader = open_reader(self.path)
@@ -138,8 +143,19 @@ class BagSequence(Sequence):
             if c.msgtype != ros_msgs.POINTCLOUD2:
                 raise DataError(f"LiDAR topic {c.topic} has type {c.msgtype}, expected {ros_msgs.POINTCLOUD2}",
                                 path=self.path)
+        self._settings = {t: topic_settings(self.mapping, t) for t in topics.radar}  # [radar] of each topic
+        self._vendor = vendor_specs(self._reader, self.mapping, {t: self._conns(t) for t in topics.radar},
+                                    self._messages, path=self.path)
         got = self._read_pass(conns, topics)
+        for topic, msgs in got.pending.items():
+            got.radar += assemble(msgs, self._conns(topic)[0].msgtype, self._vendor[topic],
+                                  self._settings[topic]["fields"], self.tallies.setdefault(topic, {}),
+                                  where=f"{self.path}: topic {topic}")
+        self.notices += drop_notices(self.tallies)
         self._ego_poses(ego, got.odo)
+        if ego.get("source") == "none":
+            self.notices.append("no /tf and no odometry used ([ego] source = \"none\"): the sensor is taken as "
+                                "static, the ego at the origin for the whole recording")
         self._yaml = self._extrinsics_file()
         sensors = self._radar_sensors(topics.radar, got)
         if got.n_radar and not got.radar:
@@ -157,8 +173,6 @@ class BagSequence(Sequence):
     def _read_pass(self, conns: list[Any], topics: _Topics) -> _Pass:
         got = _Pass()
         radar_si = {t: i for i, t in enumerate(topics.radar)}
-        fields = dict(self.mapping["radar"].get("fields", {}))
-        filt = bool(self.mapping["radar"].get("filter_states", True))
         self._lidar_index: list[tuple[int, int]] = []  # (bag time ns, occurrence among equal bag times)
         last_t, occ = None, 0
         for conn, bag_t, raw in self._messages(conns, "messages"):
@@ -168,7 +182,7 @@ class BagSequence(Sequence):
                 self._on_lidar(conn, bag_t, raw, got)
                 self._lidar_index.append((bag_t, occ))
             elif conn.topic in radar_si:
-                self._on_radar(conn, bag_t, raw, radar_si[conn.topic], got, fields, filt)
+                self._on_radar(conn, bag_t, raw, radar_si[conn.topic], got)
             else:
                 self._on_pose(conn, bag_t, raw, conn.topic == topics.odometry, got)
         return got
@@ -186,17 +200,28 @@ class BagSequence(Sequence):
             st = bag_t
         got.lidar_stamps_ns.append(st or bag_t)
 
-    def _on_radar(self, conn: Any, bag_t: int, raw: bytes, si: int, got: _Pass, fields: dict[str, str],
-                  filt: bool) -> None:
+    def _on_radar(self, conn: Any, bag_t: int, raw: bytes, si: int, got: _Pass) -> None:
         topic = conn.topic
+        settings = self._settings[topic]
         got.n_radar += 1
         what = f"radar message on {topic} at {bag_t / 1e9:.6f} s"
         where = f"{self.path}: topic {topic} at t={bag_t / 1e9:.6f} s"
         drops: list[str] = []
+        vendor = self._vendor.get(topic)
+        if vendor is not None:  # columns taken now, assembled per topic after the pass (one vectorised call)
+            try:
+                fid, stamp, cols = extract_message(self._reader, conn, raw, vendor, where=where)
+            except DataError as e:
+                self._skip(what, e)
+                return
+            got.frame_ids.setdefault(si, fid)
+            got.pending.setdefault(topic, []).append((si, stamp or bag_t, cols))
+            return
         try:
             msg = self._reader.deserialize(raw, conn.msgtype)
-            cols = radar_columns(msg, conn.msgtype, where=where, fields=fields, filter_states=filt,
-                                 report=drops.append)
+            cols = radar_columns(msg, conn.msgtype, where=where, fields=settings["fields"],
+                                 filter_states=bool(settings.get("filter_states", True)), report=drops.append,
+                                 tally=self.tallies.setdefault(topic, {}))
         except DataError as e:
             self._skip(what, e)
             return
@@ -205,7 +230,7 @@ class BagSequence(Sequence):
             return
         for text in drops:
             self._skip(f"points of a radar message on {topic}", DataError(text))
-        got.frame_ids.setdefault(si, str(msg.header.frame_id).lstrip("/"))
+        got.frame_ids.setdefault(si, str(msg.header.frame_id).lstrip("/"))  # PointCloud2 / RadarScan: a header
         got.radar.append((si, ros_msgs.stamp_to_ns(msg.header.stamp) or bag_t, cols))
 
     def _on_pose(self, conn: Any, bag_t: int, raw: bytes, odometry: bool, got: _Pass) -> None:
@@ -260,7 +285,7 @@ class BagSequence(Sequence):
                           self._rig_from_lidar, rate_hz=rate)
 
     def _frame_times(self, stamps_ns: list[int]) -> None:
-        """Frame times: the LiDAR stamps, else 10 Hz over the radar span."""
+        """Frame times: the LiDAR stamps, else [frames] rate_hz (default 10 Hz) over the radar span."""
         if stamps_ns:
             order = np.argsort(np.asarray(stamps_ns), kind="stable")
             self._lidar_index = [self._lidar_index[i] for i in order]
@@ -270,7 +295,10 @@ class BagSequence(Sequence):
         if len(t) and t[-1] - t[0] > MAX_SPAN_S:
             raise DataError(f"radar stamps span {t[-1] - t[0]:.6g} s ({t[0]:.6f} to {t[-1]:.6f} s) and there is no "
                             f"LiDAR topic to take frame times from: a header stamp is wrong", path=self.path)
-        self.times = np.arange(t[0], t[-1] + 1e-9, 0.1) if len(t) else np.zeros(0)
+        rate = float(self.mapping.get("frames", {}).get("rate_hz", DEFAULT_FRAME_RATE_HZ))
+        self.times = np.arange(t[0], t[-1] + 1e-9, 1.0 / rate) if len(t) else np.zeros(0)
+        self.notices.append(f"no LiDAR topic: {len(self.times)} frames at {rate:g} Hz over the radar span "
+                            f"({t[-1] - t[0] if len(t) else 0.0:.1f} s; [frames] rate_hz sets the rate)")
 
     def _resolve(self, f: str) -> Path:
         p = Path(f)
@@ -281,20 +309,11 @@ class BagSequence(Sequence):
          self.base_frame) = ego_poses(self._tf, ego, odo, where=self._where, path=self.path)
 
     def _extrinsic(self, topic: str, frame_id: str) -> np.ndarray:
-        frame_id = frame_id.lstrip("/")
-        if frame_id in ("", self.base_frame):
-            return np.eye(4)
-        if self._yaml is not None:
-            for key in (frame_id, topic, topic.lstrip("/")):
-                if key in self._yaml:
-                    return self._yaml[key]
-            raise DataError(f"extrinsics YAML has no entry for frame {frame_id!r} or topic {topic}",
-                            path=self._resolve(self.mapping["extrinsics"]["file"]))
-        path = self._tf.path(self.base_frame, frame_id, static_only=True)
-        if path is None:
-            raise DataError(f"topic {topic}: no /tf_static chain {self.base_frame} -> {frame_id} (sensor extrinsic); "
-                            "give an [extrinsics] YAML file", path=self.path)
-        return self._tf.series(path)[1][0]
+        yaml_path = self._resolve(self.mapping["extrinsics"]["file"]) if self._yaml is not None else None
+        T, notice = sensor_extrinsic(self._tf, self._yaml, topic, frame_id, self.base_frame, path=self.path,
+                                     yaml_path=yaml_path, static=self.mapping.get("ego", {}).get("source") == "none")
+        self.notices += [notice] if notice else []
+        return T
 
     def _read_labels(self) -> list[Boxes | None]:
         lab = self.mapping.get("labels", {})
@@ -308,6 +327,8 @@ class BagSequence(Sequence):
                             pose_at=self.pose_at)
 
     # ---- Sequence API -----------------------------------------------------------------------------
+
+    has_labels = property(lambda self: any(b is not None for b in self._labels), doc="Any frame labelled?")
 
     def pose_at(self, t: np.ndarray | float) -> np.ndarray:
         track = getattr(self, "_track", None)
