@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +27,7 @@ import tomli_w
 
 from core.config_checks import FieldError, _f, _Section
 from core.errors import DataError
+from core.parsers import read_toml  # the one TOML reader (depth-limited); re-exported here
 
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
@@ -39,23 +39,6 @@ _T = TypeVar("_T", bound="DataclassInstance")
 # Grid coordinate conversions take scalars or arrays, each axis on its own (rc_to_xy(0, cols) -> (xs, y))
 _A = TypeVar("_A", float, np.ndarray)
 _B = TypeVar("_B", float, np.ndarray)
-
-
-def read_toml(path: str | Path, what: str = "") -> dict[str, Any]:
-    """Parse a TOML file; a missing, unreadable or malformed file raises DataError naming it.
-
-    ``what`` names the file's role in the messages ("mapping" -> "mapping is not valid TOML: ...").
-    """
-    path = Path(path)
-    label = f"{what} " if what else ""
-    try:
-        return tomllib.loads(path.read_text())
-    except FileNotFoundError as e:
-        raise DataError(f"{label}file not found", path=path) from e
-    except OSError as e:
-        raise DataError(f"cannot read {label or 'file '}({e.strerror})", path=path) from e
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise DataError(f"{label}is not valid TOML: {e}" if what else f"not valid TOML: {e}", path=path) from e
 
 
 # -------------------------------------------------------------------------------------------- sections

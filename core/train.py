@@ -44,6 +44,7 @@ from core.fsio import OWNED_MARKER, atomic_write, clean_stale_temps, is_owned, m
 from core.model.checkpoint import check_state_dict, read_checkpoint, save_checkpoint
 from core.model.loss import NVRadarNetLoss
 from core.model.net import NVRadarNet, to_channels_last
+from core.parsers import loads_json
 from core.train_loop import (
     PROGRESS_PREFIX,
     _Dist,
@@ -149,8 +150,8 @@ def _truncate_metrics(path: Path, step: int) -> None:
     kept: list[str] = []
     for line in path.read_text(errors="replace").splitlines(keepends=True):
         try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
+            rec = loads_json(line, path)
+        except DataError:
             break
         if not line.endswith("\n") or not isinstance(rec, dict) or not isinstance(rec.get("step"), int):
             break

@@ -7,8 +7,11 @@ One JSON object per line::
     {"seq": 9, "time": 1765755126.77, "kind": "redo"}
 
 ``seq`` increases by one per entry (strictly increasing is what loading checks); ``time`` is wall-clock
-seconds (UTC epoch). :meth:`Journal.append` returns only after the line is written and ``os.fsync``'ed,
-so an edit the GUI confirms survives a kill -9 or power cut. Loading replays the lines in order; a line
+seconds (UTC epoch). :meth:`Journal.append` returns only after every byte of the line is written (a
+short write is continued) and ``os.fsync``'ed, so an edit the GUI confirms survives a kill -9 or power
+cut. A write that fails part-way (a full disk: ENOSPC; a quota; EIO) is truncated back, so the file holds
+whole lines only, and the edit is refused with a message starting "not saved": it is not applied and
+the store stays writable, so the same edit can be made again once there is space. Loading replays the lines in order; a line
 that is torn (a crash mid-write), not JSON, out of sequence, not a valid edit, outside the physical
 bounds (radarviz.edits) or addressed to a frame or label that does not exist at that point is reported
 as a warning naming the file and line number and skipped; the rest loads.
@@ -24,7 +27,9 @@ editing the same box are applied in arrival order: the later one wins and nothin
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import errno
 import json
 import math
 import os
@@ -38,11 +43,13 @@ from typing import Any, Callable
 
 from core.errors import DataError, SkippedRecordWarning
 from core.fsio import fsync_dir
+from core.parsers import json_lines
 from radarviz.edits import Edit, EditError, EditModel
 
-__all__ = ["Journal", "JournalEntry", "LabelStore", "replay", "JOURNAL_NAME"]
+__all__ = ["Journal", "JournalEntry", "JournalWriteError", "LabelStore", "replay", "JOURNAL_NAME", "NOT_SAVED"]
 
 JOURNAL_NAME = "labels.journal"
+NOT_SAVED = "not saved"  # how a refused write starts its message (the GUI's notification says so)
 
 
 @dataclass(frozen=True)
@@ -79,21 +86,17 @@ class Journal:
         except OSError as e:
             raise DataError(f"cannot read journal: {e.strerror}", path=self.path) from e
         last = 0
-        lines = raw.split(b"\n")
         torn_tail = not raw.endswith(b"\n") and raw != b""
-        for n, line in enumerate(lines, start=1):
-            if not line.strip():
-                continue
+        for row in json_lines(raw):  # core.parsers: the one JSON-lines reader (depth-limited)
+            n = row.number
             where = f"{self.path}: line {n}"
-            try:
-                obj = json.loads(line.decode("utf-8"))
-            except (UnicodeDecodeError, json.JSONDecodeError) as e:
-                tail = " (torn last line: the write was cut off)" if torn_tail and n == len(lines) else ""
-                self.warnings.append(f"{where}: not valid JSON{tail}, skipped ({e.__class__.__name__})")
+            if row.error is not None:
+                tail = " (torn last line: the write was cut off)" if row.torn else ""
+                self.warnings.append(f"{where}: {row.error}{tail}, skipped")
                 continue
             try:
-                entry = dataclasses.replace(_entry_from(obj), line=n)
-            except (EditError, DataError, KeyError, TypeError, ValueError, OverflowError) as e:
+                entry = dataclasses.replace(_entry_from(row.value), line=n)
+            except (EditError, DataError, KeyError, TypeError, ValueError, OverflowError, RecursionError) as e:
                 self.warnings.append(f"{where}: {e}, skipped")
                 continue
             if entry.seq <= last:
@@ -133,16 +136,14 @@ class Journal:
             new = not self.path.exists()
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._fd = os.open(str(self.path), os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-            if getattr(self, "_torn_tail", False):
-                os.write(self._fd, b"\n")  # end the torn line so the next entry starts clean
-                self._torn_tail = False
             if new:
                 os.fsync(self._fd)
                 fsync_dir(self.path.parent)
         return self._fd
 
     def append(self, kind: str, edit: Edit | None = None) -> JournalEntry:
-        """Write one entry and fsync it; returns when it is durable."""
+        """Write one entry whole and fsync it; returns when it is durable. JournalWriteError (nothing of the
+        entry left in the file) when it cannot be."""
         if kind not in ("edit", "undo", "redo"):
             raise ValueError(f"unknown journal entry kind {kind!r}")
         with self._lock:
@@ -151,12 +152,14 @@ class Journal:
             if edit is not None:
                 obj["edit"] = edit.to_dict()
             data = (json.dumps(obj, separators=(",", ":"), allow_nan=False) + "\n").encode()
+            if getattr(self, "_torn_tail", False):
+                data = b"\n" + data  # end the torn line so this entry starts clean
             try:
                 fd = self._open()
-                os.write(fd, data)
-                os.fsync(fd)
             except OSError as e:
-                raise DataError(f"cannot write journal: {e.strerror}", path=self.path) from e
+                raise JournalWriteError(f"cannot write journal: {e.strerror}", e.errno, path=self.path) from e
+            _write_all(fd, data, self.path)
+            self._torn_tail = False
             self.next_seq += 1
             self.count += 1
             return entry
@@ -166,6 +169,48 @@ class Journal:
             if self._fd is not None:
                 os.close(self._fd)
                 self._fd = None
+
+
+#: errno values after which the disk may take the next write (full, over quota, a failing device): the
+#: edit is "not saved" and refused, the store stays writable. Other errors make it read-only.
+TRANSIENT_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EIO})
+
+
+class JournalWriteError(DataError):
+    """An entry was not written (nothing of it is left in the file where truncation could undo it).
+    ``errno`` is the OSError's; ``transient`` is True for a full disk, a quota or an I/O error."""
+
+    def __init__(self, message: str, err: int | None, *, path: str | Path | None = None) -> None:
+        super().__init__(message, path=path)
+        self.errno = err
+        self.transient = err in TRANSIENT_ERRNOS
+
+
+def _write_all(fd: int, data: bytes, path: Path) -> None:
+    """Append every byte of ``data`` and fsync, or leave the file as it was and raise JournalWriteError.
+
+    ``os.write`` may write part of a buffer (a nearly full disk writes what fits and returns the
+    count); the rest is written in a loop, and a write of 0 bytes counts as a full disk. On any error the
+    file is truncated back to its size before this entry, so a refused entry leaves no torn line."""
+    try:
+        start = os.fstat(fd).st_size
+    except OSError as e:
+        raise JournalWriteError(f"cannot write journal: {e.strerror}", e.errno, path=path) from e
+    view = memoryview(data)
+    try:
+        while view:
+            n = os.write(fd, view)
+            if n <= 0:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            view = view[n:]
+        os.fsync(fd)
+    except OSError as e:
+        with contextlib.suppress(OSError):  # take back what part of the entry reached the file
+            os.ftruncate(fd, start)
+            os.fsync(fd)
+        written = len(data) - len(view)
+        raise JournalWriteError(f"cannot write journal: {e.strerror or e} ({written} of {len(data)} bytes of "
+                                "the entry written, taken back)", e.errno, path=path) from e
 
 
 def _entry_from(obj: Any) -> JournalEntry:
@@ -298,9 +343,14 @@ class LabelStore:
         """Journal one entry; a write that fails makes the store read-only (EditError says why)."""
         try:
             self.journal.append(kind, edit)
+        except JournalWriteError as e:
+            if e.transient:  # full disk / quota / I/O error: this edit is refused, the next may fit
+                raise EditError(f"{NOT_SAVED}: {e}; the edit was not applied (free some space and redo it)") from e
+            self.readonly = f"editing is disabled: {e}"
+            raise EditError(f"{NOT_SAVED}: {self.readonly}") from e
         except DataError as e:
             self.readonly = f"editing is disabled: {e}"
-            raise EditError(self.readonly) from e
+            raise EditError(f"{NOT_SAVED}: {self.readonly}") from e
 
     # conveniences mirroring EditModel.make_*
     def add(self, frame: int, center_rig: Any, yaw_rig: float, size: Any, label: int) -> Edit:

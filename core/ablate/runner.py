@@ -39,6 +39,7 @@ from core.ablate.variants import BASELINE, VARIANTS, resized_px
 from core.config import Config, to_dict
 from core.errors import DataError
 from core.fsio import OWNED_MARKER, atomic_write, is_owned, mark_owned
+from core.parsers import loads_json
 
 __all__ = ["Plan", "run_study", "report_finished", "study_runs", "Stopped", "PROGRESS_PREFIX"]
 
@@ -182,8 +183,8 @@ def _last_step(run_dir: Path) -> int:
         return 0
     for line in reversed(tail):
         try:
-            return int(json.loads(line)["step"])
-        except (ValueError, KeyError, TypeError):
+            return int(loads_json(line, path)["step"])
+        except (ValueError, KeyError, TypeError):  # DataError is a ValueError
             continue
     return 0
 

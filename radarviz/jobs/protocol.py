@@ -12,10 +12,12 @@
 
 from __future__ import annotations
 
-import json
 import re
 from pathlib import Path
 from typing import Any
+
+from core.errors import DataError
+from core.parsers import loads_json
 
 __all__ = ["PROGRESS_PREFIX", "NOT_CURVES", "parse_progress_line", "progress_of", "readable_line", "read_metrics"]
 
@@ -35,8 +37,8 @@ def parse_progress_line(line: str) -> float | None:
     """Progress 0..1 from one log line (``step 3/10``, ``3/10``, ``progress 0.3``, ``30%``) or None."""
     if line.startswith(PROGRESS_PREFIX + "{"):  # core.train: PROGRESS {"step": .., "steps": ..}
         try:
-            obj = json.loads(line[len(PROGRESS_PREFIX):])
-        except json.JSONDecodeError:
+            obj = loads_json(line[len(PROGRESS_PREFIX):])
+        except DataError:
             obj = None
         if isinstance(obj, dict):
             return progress_of(obj)
@@ -59,8 +61,8 @@ def readable_line(line: str) -> str:
     if not line.startswith(PROGRESS_PREFIX + "{"):
         return line
     try:
-        obj = json.loads(line[len(PROGRESS_PREFIX):])
-    except json.JSONDecodeError:
+        obj = loads_json(line[len(PROGRESS_PREFIX):])
+    except DataError:
         return line
     if not isinstance(obj, dict):
         return line
@@ -102,8 +104,8 @@ def read_metrics(path: Path, start: int = 0) -> tuple[list[dict[str, Any]], int]
     out = []
     for line in data[:end].split(b"\n"):
         try:
-            obj = json.loads(line)
-        except (json.JSONDecodeError, UnicodeDecodeError):
+            obj = loads_json(line, path)
+        except DataError:
             continue
         if isinstance(obj, dict):
             out.append(obj)

@@ -30,7 +30,7 @@ import viser.transforms as vtf
 from core.types import CLASS_NAMES
 from radarviz.colors import REASON_NAMES
 from radarviz.edits import EditError, parse_key
-from radarviz.journal import LabelStore
+from radarviz.journal import NOT_SAVED, LabelStore
 from radarviz.layers.draw import SolidBoxMeshes
 from radarviz.panels.box_list import ANY, BoxListMixin, fmt_key
 from radarviz.panels.label_keys import SHORTCUTS_HTML
@@ -158,7 +158,8 @@ class LabelsPanel(BoxListMixin, LabelSceneMixin):
             else list(self.server.get_clients().values())
         for c in clients:
             try:
-                c.add_notification("Edit refused", message, color="red", auto_close_seconds=8.0)
+                title = "Not saved" if message.startswith(NOT_SAVED) else "Edit refused"
+                c.add_notification(title, message, color="red", auto_close_seconds=8.0)
             except Exception:
                 pass
 
