@@ -26,3 +26,13 @@ def run_cli(prog: str, add_arguments: Callable[[argparse.ArgumentParser], None],
     except DataError as e:
         print(f"{prog}: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:  # a file system refusal no reader turned into a DataError: still one line
+        print(f"{prog}: error: {os_error_line(e)}", file=sys.stderr)
+        return 2
+
+
+def os_error_line(e: OSError) -> str:
+    """'PATH: Read-only file system' for an OSError (the path it names, then the system's reason)."""
+    where = e.filename if e.filename is not None else ""
+    reason = e.strerror or str(e)
+    return f"{where}: {reason}" if where else reason

@@ -252,7 +252,7 @@ def _run(args: argparse.Namespace, skips: Skips) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     out = Path(args.out)
-    check_replaceable(out, args.overwrite)
+    check_replaceable(out, args.overwrite, kind="report")
     precisions = _precisions(args)
     settings = _settings(str(getattr(args, "backend", "torch") or "torch"), precisions)
     backends = list(dict.fromkeys(b for b, _ in settings))

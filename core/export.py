@@ -166,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     model, cfg, ckpt = load_model(args.checkpoint)  # DataError (exit 2) before anything is written
     out = Path(args.out) if args.out else Path("exports") / ckpt.stem
-    check_replaceable(out, args.overwrite)
+    check_replaceable(out, args.overwrite, kind="onnx")
     if args.calib_frames < 1 or args.eval_frames < 1:
         raise DataError("--calib-frames and --eval-frames must be at least 1")
     settings = _settings(args)
@@ -183,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
     report: dict = {"checkpoint": str(ckpt), "input": [1, cfg.model.in_channels, size, size], "opset": OPSET,
                     "data": src, "calib_frames": len(calib), "held_out_frames": len(held), "latency_ms": {},
                     "metrics": {}, "parity": {}}
-    with atomic_dir(out, args.overwrite) as tmp:
+    with atomic_dir(out, args.overwrite, kind="onnx") as tmp:
         onnx_path = export_onnx(model, tmp / "model.onnx", size)
         parity = check_onnx(model, onnx_path, [torch.from_numpy(f.x)[None] for f in held[:3]])
         report["onnx_parity"] = parity

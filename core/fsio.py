@@ -7,8 +7,10 @@ are named ``.<name>.<pid>.<thread>.tmp``; :func:`clean_stale_temps` removes the 
 left behind (only files of that pattern, only for a given target name).
 
 Owned folders: every folder radarviz creates as an output (report folders, exports, training runs) holds
-a marker file :data:`OWNED_MARKER`. :func:`remove_owned_tree` refuses to delete a folder without it, so
-``--overwrite`` can never remove a folder someone else made.
+a marker file :data:`OWNED_MARKER` naming its kind. :func:`remove_owned_tree` and :func:`check_replaceable`
+refuse a folder without it, a folder of another kind (a report replaces only a report), and a training
+run (kind ``run``) for every other command, so ``--overwrite`` can never remove a folder someone else
+made, nor checkpoints. File outputs follow the same rule through :func:`check_file_replaceable`.
 """
 
 from __future__ import annotations
@@ -19,13 +21,14 @@ import os
 import shutil
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from core.errors import DataError
 
 __all__ = ["atomic_write", "atomic_path", "fsync_dir", "clean_stale_temps", "OWNED_MARKER",
-           "mark_owned", "is_owned", "check_replaceable", "remove_owned_tree", "atomic_dir"]
+           "check_output_place", "make_folders", "remove_created", "mark_owned", "is_owned", "owned_kind", "RUN_KIND", "check_replaceable", "check_file_replaceable",
+           "json_format_of", "remove_owned_tree", "atomic_dir"]
 
 OWNED_MARKER = ".radarviz-output"
 
@@ -143,7 +146,57 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+# ------------------------------------------------------------------------------------ output places
+
+def check_output_place(out: str | Path) -> None:
+    """DataError (one line naming ``out``) unless ``out`` can be created: its nearest existing ancestor
+    is a folder this process may write in (a read-only file system, a file in the way and missing
+    permissions are found here, before any work starts; a full disk only when the write fails)."""
+    out = Path(out)
+    folder = out.parent
+    while not (folder.exists() or folder.is_symlink()) and folder.parent != folder:
+        folder = folder.parent
+    if not folder.is_dir():
+        raise DataError(f"cannot be created: {folder} is not a folder", path=out)
+    if not os.access(str(folder), os.W_OK | os.X_OK):
+        try:
+            ro = bool(os.statvfs(str(folder)).f_flag & os.ST_RDONLY)
+        except OSError:
+            ro = False
+        why = "is on a read-only file system" if ro else "is not writable"
+        raise DataError(f"cannot be created: the folder {folder} {why}", path=out)
+
+
+def make_folders(folder: str | Path) -> list[Path]:
+    """``mkdir -p folder``; returns the folders it created (outermost first) for
+    :func:`remove_created` to take back. DataError naming ``folder`` when one cannot be made."""
+    folder = Path(folder)
+    missing: list[Path] = []
+    p = folder
+    while not (p.exists() or p.is_symlink()) and p.parent != p:
+        missing.append(p)
+        p = p.parent
+    missing.reverse()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        remove_created(missing)
+        raise DataError(f"cannot create the folder: {e.strerror or e}", path=folder) from None
+    return missing
+
+
+def remove_created(created: list[Path]) -> None:
+    """Remove folders :func:`make_folders` created (innermost first), with what this process wrote in
+    them; a folder that was there before is never in the list."""
+    for p in reversed(created):
+        shutil.rmtree(p, ignore_errors=True)
+
+
 # ------------------------------------------------------------------------------------ owned folders
+
+#: The marker kind of a training run folder (core.train): no other command ever removes or replaces one.
+RUN_KIND = "run"
+
 
 def mark_owned(folder: str | Path, kind: str) -> Path:
     """Write the marker that says radarviz made ``folder`` (``kind``: "report", "export", "run", ...)."""
@@ -155,60 +208,145 @@ def mark_owned(folder: str | Path, kind: str) -> Path:
 def is_owned(folder: str | Path) -> bool:
     """True when ``folder`` is a real folder (not a symlink) holding radarviz's marker file."""
     folder = Path(folder)
-    return folder.is_dir() and not folder.is_symlink() and (folder / OWNED_MARKER).is_file()
+    marker = folder / OWNED_MARKER
+    return folder.is_dir() and not folder.is_symlink() and marker.is_file() and not marker.is_symlink()
 
 
-def check_replaceable(out: str | Path, overwrite: bool) -> None:
-    """Raise DataError unless ``out`` is absent, or ``overwrite`` is set and radarviz wrote ``out``.
+def owned_kind(folder: str | Path) -> str | None:
+    """The marker's kind of a folder radarviz wrote ("" when the marker names none or does not parse);
+    None when ``folder`` is not one (:func:`is_owned`)."""
+    folder = Path(folder)
+    if not is_owned(folder):
+        return None
+    from core.parsers import loads_json
+
+    try:
+        doc = loads_json((folder / OWNED_MARKER).read_bytes()[:4096], folder / OWNED_MARKER)
+    except (OSError, DataError):
+        return ""
+    kind = doc.get("kind") if isinstance(doc, dict) else None
+    return kind if isinstance(kind, str) else ""
+
+
+def _kind_refusal(folder: Path, kind: str | None, verb: str) -> DataError | None:
+    """Why ``folder`` must not be replaced / removed by an output of ``kind`` (None: it may be)."""
+    if not is_owned(folder):
+        return DataError(f"is not a folder radarviz wrote (no {OWNED_MARKER} marker); not {verb} it", path=folder)
+    have = owned_kind(folder)
+    if have == RUN_KIND and kind != RUN_KIND:
+        return DataError(f"is a training run radarviz wrote (checkpoints); no other command may {verb[:-3]}e it",
+                         path=folder)
+    if kind is not None and have != kind:
+        what = f"a {have} folder" if have else "a folder of an unknown kind"
+        return DataError(f"is {what} radarviz wrote, not a {kind} folder; not {verb} it", path=folder)
+    return None
+
+
+def check_replaceable(out: str | Path, overwrite: bool, kind: str | None = None) -> None:
+    """Raise DataError unless ``out`` is absent, or ``overwrite`` is set and radarviz wrote ``out`` as an
+    output of the same ``kind`` (the marker's; None: any kind but a training run). A training run
+    folder is never replaced by another command.
 
     Called before any work starts, so a refused ``--overwrite`` touches nothing.
     """
     out = Path(out)
     if not (out.exists() or out.is_symlink()):
+        check_output_place(out)
         return
     if not overwrite:
         raise DataError("exists (pass --overwrite to replace it)", path=out)
+    check_output_place(out)
     if out.is_symlink() or not out.is_dir():
         raise DataError("exists and is not a folder radarviz wrote; not replacing it", path=out)
-    if not is_owned(out):
-        raise DataError(f"is not a folder radarviz wrote (no {OWNED_MARKER} marker); not replacing it",
-                        path=out)
+    why = _kind_refusal(out, kind, "replacing")
+    if why is not None:
+        raise why
 
 
-def remove_owned_tree(folder: str | Path) -> None:
-    """Delete ``folder`` and everything in it, but only if radarviz wrote it (marker present)."""
+def check_file_replaceable(out: str | Path, overwrite: bool, ours: Callable[[Path], bool], what: str) -> None:
+    """The same rule for a file output: absent, or ``overwrite`` set and ``ours(out)`` (radarviz wrote
+    this kind of file there). ``what`` names the kind in the message ("review queue")."""
+    out = Path(out)
+    if not (out.exists() or out.is_symlink()):
+        check_output_place(out)
+        return
+    if out.is_dir() and not out.is_symlink():
+        raise DataError(f"is a folder; name the {what} file to write", path=out)
+    if not overwrite:
+        raise DataError("exists (pass --overwrite to replace it)", path=out)
+    if out.is_symlink() or not out.is_file() or not ours(out):
+        raise DataError(f"exists and is not a {what} radarviz wrote; not replacing it", path=out)
+    check_output_place(out)
+
+
+def json_format_of(path: str | Path, limit: int = 64 << 20) -> str | None:
+    """The ``"format"`` id of a JSON document file (None: not a JSON object with one, or too big)."""
+    from core.parsers import loads_json
+
+    path = Path(path)
+    try:
+        if path.stat().st_size > limit:
+            return None
+        doc = loads_json(path.read_bytes(), path)
+    except (OSError, DataError):
+        return None
+    fmt = doc.get("format") if isinstance(doc, dict) else None
+    return fmt if isinstance(fmt, str) else None
+
+
+def remove_owned_tree(folder: str | Path, kind: str | None = None) -> None:
+    """Delete ``folder`` and everything in it, but only if radarviz wrote it (marker present) as an
+    output of ``kind`` (None: any kind but a training run, which only its own run may remove)."""
     folder = Path(folder)
-    if not is_owned(folder):
-        raise DataError(f"is not a folder radarviz wrote (no {OWNED_MARKER} marker); not deleting it",
-                        path=folder)
+    why = _kind_refusal(folder, kind, "deleting")
+    if why is not None:
+        raise why
     shutil.rmtree(folder)
 
 
 @contextlib.contextmanager
 def atomic_dir(out: str | Path, overwrite: bool, kind: str = "report") -> Iterator[Path]:
-    """Yield a fresh temp folder beside ``out``; on success it becomes ``out`` (marked as ours).
+    """Yield a fresh temp folder beside ``out``; on success it becomes ``out`` (marked as ours, ``kind``).
 
-    ``out`` is checked with :func:`check_replaceable` before the block runs and again before it is
-    replaced, so a folder radarviz did not write is never removed. On error the temp folder goes.
+    ``out`` is checked with :func:`check_replaceable` (same kind) before the block runs and again before
+    it is replaced, so a folder radarviz did not write, or wrote as another kind, is never removed. A
+    missing or unwritable parent, a full disk: DataError naming ``out``; on error the temp folder goes.
     """
     out = Path(out)
-    check_replaceable(out, overwrite)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    check_replaceable(out, overwrite, kind)
     tmp = out.parent / f".{out.name}.{os.getpid()}.{time.monotonic_ns() % 10**9}.tmpdir"
-    tmp.mkdir()
-    mark_owned(tmp, kind)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp.mkdir()
+    except OSError as e:
+        raise DataError(f"cannot create the output folder: {e.strerror or e}", path=out) from None
+    try:
+        mark_owned(tmp, kind)
+    except DataError as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        cause = e.__cause__
+        raise DataError(f"cannot write the output folder: {getattr(cause, 'strerror', None) or e}", path=out) from None
     try:
         yield tmp
-        check_replaceable(out, overwrite)
+        check_replaceable(out, overwrite, kind)
         if out.exists():
             old = out.parent / f".{out.name}.{os.getpid()}.old"
             out.rename(old)
             tmp.rename(out)
-            remove_owned_tree(old)
+            remove_owned_tree(old, kind)
         else:
             tmp.rename(out)
         fsync_dir(out.parent)
+    except OSError as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise DataError(f"cannot write the output folder: {e.strerror or e}", path=out) from None
+    except DataError as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if e.path is not None and tmp in e.path.parents:  # a write inside the temp folder: name the output
+            cause = e.__cause__
+            why = getattr(cause, "strerror", None) or str(e).split(": ", 1)[-1]
+            raise DataError(f"cannot write the output folder: {why}", path=out) from None
+        raise
     except BaseException:
-        if is_owned(tmp):
-            shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(tmp, ignore_errors=True)
         raise

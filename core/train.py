@@ -40,7 +40,19 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler, RandomSamp
 from core.cli import run_cli
 from core.config import Config
 from core.errors import DataError
-from core.fsio import OWNED_MARKER, atomic_write, clean_stale_temps, is_owned, mark_owned
+from core.fsio import (
+    OWNED_MARKER,
+    RUN_KIND,
+    atomic_write,
+    check_output_place,
+    clean_stale_temps,
+    is_owned,
+    make_folders,
+    mark_owned,
+    owned_kind,
+    remove_created,
+    remove_owned_tree,
+)
 from core.model.checkpoint import check_state_dict, read_checkpoint, save_checkpoint
 from core.model.loss import NVRadarNetLoss
 from core.model.net import NVRadarNet, to_channels_last
@@ -120,21 +132,36 @@ def default_dataset(cfg: Config, cache_dir: Path | None, data_specs: list[dict] 
                         labels=None if labels is None else {0: labels})
 
 
+def _run_temp(name: str) -> bool:
+    """A temp file core.fsio.atomic_path leaves for one of a run's files (``.checkpoint.pt.<pid>.<tid>.tmp``)."""
+    return name.startswith(".") and name.endswith(".tmp") and any(name.startswith(f".{f}.") for f in RUN_FILES)
+
+
 def _prepare_out(out: Path) -> None:
     """Create / take over the run folder (rank 0): a new or empty folder, one radarviz marked, or an
-    unmarked one holding only a run's files gets the marker; anything else is refused (DataError), so
-    the marker never lands on a folder of someone else's. Temp files a killed run left are removed."""
-    if out.exists() and not out.is_dir():
+    unmarked one holding only a run's files gets the marker; anything else (a dot-entry such as .git,
+    a folder radarviz marked as another kind) is refused (DataError), so the marker never lands on a
+    folder of someone else's and a report folder never holds checkpoints. Temp files a killed run left are removed."""
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
         raise DataError("exists and is not a folder; choose another --out", path=out)
-    if out.is_dir() and not is_owned(out):
-        other = sorted(p.name for p in out.iterdir() if p.name not in RUN_FILES and not p.name.startswith("."))
+    kind = owned_kind(out)
+    if kind is not None and kind != RUN_KIND:
+        raise DataError(f"is a {kind or 'non-run'} folder radarviz wrote, not a training run; choose a new --out",
+                        path=out)
+    if out.is_dir() and kind is None:  # dot-entries count (a .git is someone's), except a killed run's temps
+        other = sorted(p.name for p in out.iterdir() if p.name not in RUN_FILES and not _run_temp(p.name))
         if other:
             raise DataError(f"is not a training folder radarviz wrote (no {OWNED_MARKER} marker; holds "
                             f"{', '.join(other[:3])}{' ...' if len(other) > 3 else ''}); choose a new --out",
                             path=out)
-    out.mkdir(parents=True, exist_ok=True)
-    if not is_owned(out):
-        mark_owned(out, "run")
+    check_output_place(out)
+    created = make_folders(out)
+    try:
+        if not is_owned(out):
+            mark_owned(out, RUN_KIND)
+    except DataError:
+        remove_created(created)  # a read-only or full disk leaves no empty run folder behind
+        raise
     for name in ("checkpoint.pt", "model.pt", "config.toml", "metrics.jsonl"):
         clean_stale_temps(out / name)
         legacy = out / f"{name}.tmp"  # the temp name of earlier versions
@@ -273,9 +300,15 @@ def _train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume
     start = 0 if resume is None else _resume(resume, module, opt, sched)
 
     if d.main:
+        fresh = not out.exists()
         _prepare_out(out)
         _truncate_metrics(out / "metrics.jsonl", start)
-        cfg.save(out / "config.toml")
+        try:
+            cfg.save(out / "config.toml")
+        except DataError:
+            if fresh:  # nothing but our marker in it yet
+                remove_owned_tree(out, RUN_KIND)
+            raise
     if dataset is None:
         cache = Path(cache_dir) if cache_dir is not None else out / "cache"
         dataset = _prepared_dataset(cfg, d, cache, data_specs, frame_stride, flip, crop, corrected, progress,

@@ -2,7 +2,8 @@
 
 Each subcommand lives in its own module exposing ``add_arguments(parser)`` and
 ``run(args) -> int``; only the chosen one is imported (torch is slow to import).
-Bad input anywhere (a ``core.errors.DataError``) ends with one line on stderr and exit code 2.
+Bad input anywhere (a ``core.errors.DataError``), and a file system refusal (an ``OSError``: read-only, full,
+missing), ends with one line on stderr and exit code 2.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import importlib
 import os
 import sys
 
+from core.cli import os_error_line
 from core.errors import DataError
 
 # PyTorch's CPU threads (GNU OpenMP) spin at every barrier by default; where the cores are shared (the
@@ -68,6 +70,9 @@ def main(argv: list[str] | None = None) -> int:
         return int(module.run(args) or 0)
     except DataError as e:
         print(f"radarviz {name}: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # a file system refusal no reader turned into a DataError: still one line
+        print(f"radarviz {name}: error: {os_error_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

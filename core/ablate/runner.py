@@ -38,7 +38,7 @@ from core.ablate.results import PENDING, load_result, run_dir, write_study_repor
 from core.ablate.variants import BASELINE, VARIANTS, resized_px
 from core.config import Config, to_dict
 from core.errors import DataError
-from core.fsio import OWNED_MARKER, atomic_write, is_owned, mark_owned
+from core.fsio import OWNED_MARKER, atomic_write, mark_owned, owned_kind
 from core.parsers import loads_json
 
 __all__ = ["Plan", "run_study", "report_finished", "study_runs", "Stopped", "PROGRESS_PREFIX"]
@@ -100,7 +100,7 @@ def _prepare_folder(out: Path, plan: Plan, resume: bool) -> None:
     if out.exists() or out.is_symlink():
         if not resume:
             raise DataError("exists (pass --resume to continue the study there, or choose a new --out)", path=out)
-        if not is_owned(out) or not (out / "plan.json").is_file():
+        if owned_kind(out) != "ablation" or not (out / "plan.json").is_file():
             raise DataError(f"is not an ablation study radarviz wrote (no {OWNED_MARKER} / plan.json)", path=out)
         try:
             old = json.loads((out / "plan.json").read_text())

@@ -173,7 +173,7 @@ def run_benchmark(*, duration_s: float = 20.0, repeats: int = 10,
                             "ratio": t_bag.median_ms / t_raw.median_ms, "target": ">= 50 MB/s"})
     finally:
         with contextlib.suppress(OSError):
-            remove_owned_tree(tmp)
+            remove_owned_tree(tmp, kind="bench")
     res["matmul_gflops_after"] = matmul_gflops(gemm_n)
     return res
 

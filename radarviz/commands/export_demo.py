@@ -131,7 +131,7 @@ def export_demo(session_dir: str | Path, out: str | Path, frames: str | None = N
     from radarviz.session import Session
 
     out = Path(out)
-    check_replaceable(out, overwrite)
+    check_replaceable(out, overwrite, kind="demo")
     if every < 1:
         raise DataError(f"--every must be at least 1, got {every}")
     if seconds_per_frame is not None and not (0.0 < seconds_per_frame <= 3600.0):

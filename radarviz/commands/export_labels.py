@@ -32,7 +32,8 @@ import numpy as np
 
 from core import geometry
 from core.errors import DataError
-from core.fsio import atomic_dir, atomic_write, check_replaceable
+from core.fsio import atomic_dir, atomic_write, check_output_place, check_replaceable
+from core.parsers import loads_json
 from core.sources.relabel import FrameCorrection, corrections_doc, is_corrections_doc, load_corrected_labels
 from core.types import Boxes, Sequence
 
@@ -182,8 +183,8 @@ def _is_our_file(path: Path, fmt: str) -> bool:
     """True when ``path`` is a JSON file export-labels wrote: a radarviz-label-corrections/1 document, or a
     nuScenes-like annotation table whose rows all carry ``radarviz_key``."""
     try:
-        doc = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        doc = loads_json(path.read_bytes(), path)
+    except (OSError, DataError):
         return False
     if isinstance(doc, dict):
         return is_corrections_doc(doc)
@@ -196,6 +197,7 @@ def check_output(output: str | Path, fmt: str, overwrite: bool) -> None:
     touched). A file output must be our JSON; a folder output must hold radarviz's marker."""
     output = Path(output)
     if not (output.exists() or output.is_symlink()):
+        check_output_place(output)
         return
     if not overwrite:
         raise DataError("exists (pass --overwrite to replace it)", path=output)
@@ -204,7 +206,7 @@ def check_output(output: str | Path, fmt: str, overwrite: bool) -> None:
         if output.is_symlink() or not output.is_file() or not _is_our_file(output, fmt):
             raise DataError("exists and is not a labels file radarviz wrote; not replacing it", path=output)
     else:
-        check_replaceable(output, overwrite)
+        check_replaceable(output, overwrite, kind="export")
 
 
 def write_labels(session_dir: str | Path, fmt: str, output: str | Path, overwrite: bool = False) -> Path:

@@ -7,13 +7,13 @@ once (tables / bag index) so a broken one fails here, with a one-line reason, no
 from __future__ import annotations
 
 import argparse
-import shutil
 from pathlib import Path
 from typing import Any
 
 import tomli_w
 
 from core.errors import DataError
+from core.fsio import atomic_write, check_output_place, make_folders, remove_created
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -33,6 +33,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _check_out(out: Path, force: bool) -> None:
+    check_output_place(out / "session.toml")
     if (out / "session.toml").exists() and not force:
         raise DataError("a session already exists here (use --force to overwrite its session.toml)",
                         path=out / "session.toml")
@@ -40,6 +41,8 @@ def _check_out(out: Path, force: bool) -> None:
 
 def run(args: argparse.Namespace) -> int:
     src = Path(args.path).expanduser().resolve()
+    if args.out:  # a read-only place is found before the recording is read
+        _check_out(Path(args.out), args.force)
     source: dict[str, Any]
     extra_files: dict[str, str] = {}
     if args.kind == "nuscenes":
@@ -71,14 +74,16 @@ def run(args: argparse.Namespace) -> int:
     name = args.name or default_name
     out = Path(args.out) if args.out else Path("sessions") / name
     _check_out(out, args.force)
-    out.mkdir(parents=True, exist_ok=True)
-    for fname, text in extra_files.items():
-        (out / fname).write_text(text)
+    created = make_folders(out)
     doc = {"session": {"name": name, "description": f"imported from {src}"}, "source": source,
            "model": {"checkpoint": "bundled"}}
-    tmp = out / "session.toml.tmp"
-    tmp.write_text(f"# created by radarviz import {args.kind}\n" + tomli_w.dumps(doc))
-    shutil.move(str(tmp), str(out / "session.toml"))
+    try:  # atomic writes: a read-only or full disk leaves no temp file and no empty folder
+        for fname, text in extra_files.items():
+            atomic_write(out / fname, text)
+        atomic_write(out / "session.toml", f"# created by radarviz import {args.kind}\n" + tomli_w.dumps(doc))
+    except DataError:
+        remove_created(created)
+        raise
     print(summary)
     print(f"session written: {out / 'session.toml'}  (open with: radarviz serve --session {out})")
     return 0

@@ -17,7 +17,7 @@ import json
 from pathlib import Path
 
 from core.errors import DataError
-from core.fsio import atomic_write
+from core.fsio import atomic_write, check_file_replaceable, json_format_of
 
 __all__ = ["add_arguments", "run"]
 
@@ -38,13 +38,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from core.review import to_document
+    from core.review.items import FORMAT_ID as REVIEW_FORMAT
     from core.review.run import review_data
 
     out = Path(args.out)
-    if out.is_dir():
-        raise DataError("is a folder; --out names the JSON file to write", path=out)
-    if out.exists() and not args.overwrite:
-        raise DataError("exists (pass --overwrite to replace it)", path=out)
+    check_file_replaceable(out, args.overwrite, lambda p: json_format_of(p) == REVIEW_FORMAT, "review queue")
     if args.frames is not None and args.frames < 1:
         raise DataError(f"--frames must be at least 1, got {args.frames}")
     frames = None if args.frames is None else list(range(args.frames))

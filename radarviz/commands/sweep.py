@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     out = Path(args.out)
-    check_replaceable(out, args.overwrite)
+    check_replaceable(out, args.overwrite, kind="sweep")
     if args.frames is not None and args.frames < 1:
         raise DataError(f"--frames must be at least 1, got {args.frames}")
     if args.every < 1:

@@ -9,6 +9,7 @@ be a new folder strictly inside it (:func:`under_root`); nothing is created outs
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 from pathlib import Path
@@ -17,7 +18,7 @@ from typing import Any
 import tomli_w
 
 from core.errors import DataError
-from core.fsio import fsync_dir
+from core.fsio import check_output_place, fsync_dir, make_folders, remove_created
 from radarviz.journal import JOURNAL_NAME
 from radarviz.session.folder import SESSION_NAME, read_session_toml
 from radarviz.session.state import load_state, save_state, write_atomic
@@ -66,12 +67,15 @@ def existing_session(root: str | Path, path: str | Path) -> Path:
     return d
 
 
-def _mkdir_under(root: str | Path | None, dest: Path) -> None:
-    """Create ``dest`` (and missing parents); with a ``root``, check again afterwards that nothing
-    on the way was swapped for a link out of it."""
-    dest.mkdir(parents=True, exist_ok=True)
+def _mkdir_under(root: str | Path | None, dest: Path) -> list[Path]:
+    """Create ``dest`` (and missing parents; a read-only place is one DataError); with a ``root``, check
+    again afterwards that nothing on the way was swapped for a link out of it. Returns the folders it
+    created (core.fsio.make_folders), which a failed write takes back."""
+    check_output_place(dest)
+    created = make_folders(dest)
     if root is not None:
         under_root(root, dest)
+    return created
 
 
 def rebase(value: Any, src: Path, dst: Path) -> Any:
@@ -95,7 +99,7 @@ def new_session(dest: str | Path, *, name: str | None = None, source: dict[str, 
     dest = Path(dest) if root is None else new_session_dest(root, dest)
     if (dest / SESSION_NAME).exists():
         raise DataError("a session already exists here", path=dest)
-    _mkdir_under(root, dest)
+    created = _mkdir_under(root, dest)
     doc: dict[str, Any] = {
         "session": {"name": name or dest.name},
         "source": dict(source or {"kind": "synthetic", "scenario": "urban", "seed": 0, "duration_s": 20.0,
@@ -104,7 +108,11 @@ def new_session(dest: str | Path, *, name: str | None = None, source: dict[str, 
     }
     if config:
         doc["config"] = config
-    write_atomic(dest / SESSION_NAME, tomli_w.dumps(doc))
+    try:
+        write_atomic(dest / SESSION_NAME, tomli_w.dumps(doc))
+    except DataError:
+        remove_created(created)  # a full disk leaves no empty session folder
+        raise
     return dest
 
 
@@ -119,7 +127,20 @@ def save_as(src: str | Path, dest: str | Path, *, name: str | None = None, root:
         raise DataError("a session already exists here", path=dest)
     if src.resolve() == dest.resolve():
         raise DataError("save-as needs a different folder", path=dest)
-    _mkdir_under(root, dest)
+    created = _mkdir_under(root, dest)
+    try:
+        _copy_session(src, dest, doc, name)
+    except (OSError, DataError) as e:
+        remove_created(created)
+        with contextlib.suppress(OSError):
+            (dest / (JOURNAL_NAME + ".copy")).unlink()
+        if isinstance(e, DataError):
+            raise
+        raise DataError(f"cannot copy the session: {e.strerror or e}", path=dest) from None
+    return dest
+
+
+def _copy_session(src: Path, dest: Path, doc: dict[str, Any], name: str | None) -> None:
     doc.setdefault("session", {})["name"] = name or dest.name
     for section in ("source", "model"):
         if isinstance(doc.get(section), dict):
@@ -140,7 +161,6 @@ def save_as(src: str | Path, dest: str | Path, *, name: str | None = None, root:
         shutil.copytree(src / "reports", dest / "reports", dirs_exist_ok=True)
     write_atomic(dest / SESSION_NAME, tomli_w.dumps(doc))  # last: its presence marks a complete copy
     fsync_dir(dest)
-    return dest
 
 
 def new_like(src: str | Path, dest: str | Path, name: str | None = None, root: str | Path | None = None) -> Path:

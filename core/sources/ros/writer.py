@@ -53,7 +53,7 @@ def _remove_old_bag(path: Path) -> None:
     """Remove a bag this writer is asked to replace: a ROS 2 bag folder only if radarviz wrote it (its
     core.fsio marker), a file only if it is a ROS 1 bag; anything else -> DataError, nothing touched."""
     if path.is_dir() and not path.is_symlink():
-        remove_owned_tree(path)  # DataError naming the folder when the marker is missing
+        remove_owned_tree(path, kind="bag")  # DataError naming the folder when the marker is missing
         return
     try:
         with open(path, "rb") as f:
