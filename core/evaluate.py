@@ -49,6 +49,7 @@ from core.cli import run_cli
 from core.config import Config
 from core.errors import DataError
 from core.fsio import check_replaceable
+from core.memory import check_memory
 from core.runio import (
     DEFAULT_MIN_SCORE,
     PRECISIONS,
@@ -258,6 +259,8 @@ def _run(args: argparse.Namespace, skips: Skips) -> int:
     backends = list(dict.fromkeys(b for b, _ in settings))
     corrected = _corrected_labels(args)
     models = [load_model(c) for c in args.checkpoint]  # fail early on a bad checkpoint
+    for _, cfg, path in models:  # and on one whose grid cannot fit in this machine's memory
+        check_memory(cfg, "eval", path)
     plan = _plan(args, corrected)
     total = sum(len(ix) for _, _, ix in plan) * len(models) * len(settings)
     done = 0

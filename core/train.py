@@ -53,6 +53,7 @@ from core.fsio import (
     remove_created,
     remove_owned_tree,
 )
+from core.memory import check_memory
 from core.model.checkpoint import check_state_dict, read_checkpoint, save_checkpoint
 from core.model.loss import NVRadarNetLoss
 from core.model.net import NVRadarNet, to_channels_last
@@ -382,6 +383,7 @@ def run(args: argparse.Namespace) -> int:
     from core.sources import parse_spec
 
     cfg = Config.load(args.config)
+    check_memory(cfg, "train", args.config, input_px=args.crop)  # core.memory: before any frame is prepared
     out = args.out or cfg.train.out_dir
     specs = [parse_spec(s) for s in args.data] if args.data else None
     module = train(cfg, out, steps=args.steps, resume=args.resume, cache_dir=args.cache, data_specs=specs,

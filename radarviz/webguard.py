@@ -46,12 +46,12 @@ import secrets
 import socket
 import threading
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 from urllib.parse import parse_qs, urlsplit
 
 from core.errors import DataError
 
-__all__ = ["Guard", "guarded_server", "check_bind", "is_loopback", "is_wildcard", "new_token",
+__all__ = ["Guard", "Refusal", "guarded_server", "check_bind", "is_loopback", "is_wildcard", "new_token",
            "check_token", "cookie_name", "public_host", "url_host", "exposure_warning"]
 
 TOKEN_RE = re.compile(r"^[A-Za-z0-9_-]{16,128}$")
@@ -174,13 +174,31 @@ def _split_host(value: str) -> tuple[str, int | None] | None:
         return None
 
 
+class Refusal(NamedTuple):
+    """Why a request was refused: ``reason`` is one of a fixed set of phrases (what the refusal log
+    counts, so 20 000 requests with 20 000 different Host headers make one entry, not 20 000),
+    ``detail`` the request's own values for the 403 line (never stored)."""
+
+    reason: str
+    detail: str = ""
+
+    def __str__(self) -> str:
+        return f"{self.reason}{f' ({self.detail})' if self.detail else ''}"
+
+
+def _clip(value: object, n: int = 80) -> str:
+    text = repr(value)
+    return text if len(text) <= n else text[: n - 3] + "..."
+
+
 @dataclass
 class Guard:
     """The checks for one server: ``bound`` the host it listens on, ``token`` its secret (None: none).
 
     ``process_request(connection, request)`` is the websockets hook: it returns a 403 response for a
     refused request, else viser's own response (with the token cookie added when the URL carried it),
-    or None to let a checked websocket handshake go on. ``refused`` counts refusals by reason.
+    or None to let a checked websocket handshake go on. ``refused`` counts refusals by their fixed
+    reason (:class:`Refusal`), so it cannot grow with what clients send.
     """
 
     bound: str
@@ -189,16 +207,16 @@ class Guard:
     refused: dict[str, int] = field(default_factory=dict)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
-    def refusal(self, request: Any, local_port: int) -> tuple[str | None, bool]:
+    def refusal(self, request: Any, local_port: int) -> tuple[Refusal | None, bool]:
         """(why the request is refused or None, whether its URL carried the valid token)."""
         headers = request.headers
         hosts = headers.get_all("Host")
         host = _split_host(hosts[0]) if len(hosts) == 1 else None
         if host is None or not host[0]:
-            return "no valid Host header", False
+            return Refusal("no valid Host header"), False
         host_name, host_port = host
         if is_loopback(self.bound) and not is_loopback(host_name):
-            return f"Host {host_name!r} is not this loopback server", False
+            return Refusal("the Host is not this loopback server", f"Host {_clip(host_name)}"), False
         from_url = False
         if self.token is not None:
             query = parse_qs(urlsplit(request.path).query)
@@ -206,11 +224,11 @@ class Guard:
             if given is not None and hmac.compare_digest(given.encode(), self.token.encode()):
                 from_url = True
             elif not self._cookie_ok(headers, local_port):
-                return "no valid token (open the URL with ?token=... that radarviz serve printed)", False
+                return Refusal("no valid token", "open the URL with ?token=... that radarviz serve printed"), False
         if "upgrade" in headers.get("Connection", "").lower() or "Upgrade" in headers:
             origins = headers.get_all("Origin")
             if len(origins) != 1:
-                return "a websocket without exactly one Origin header", from_url
+                return Refusal("a websocket without exactly one Origin header"), from_url
             origin = origins[0]
             why = self._origin_refusal(origin, host_name, host_port, local_port)
             if why is not None:
@@ -229,27 +247,28 @@ class Guard:
                 return True
         return False
 
-    def _origin_refusal(self, origin: str, host_name: str, host_port: int | None, local_port: int) -> str | None:
+    def _origin_refusal(self, origin: str, host_name: str, host_port: int | None, local_port: int) -> Refusal | None:
+        seen = f"Origin {_clip(origin)}"
         try:
             u = urlsplit(origin)
             o_host, o_port = u.hostname, u.port
         except ValueError:
-            return f"Origin {origin!r} does not parse"
+            return Refusal("the Origin does not parse", seen)
         if u.scheme not in ("http", "https") or not o_host:
-            return f"Origin {origin!r} is not a web page of this server"
+            return Refusal("the Origin is not a web page of this server", seen)
         o_port = o_port if o_port is not None else (443 if u.scheme == "https" else 80)
         if o_port != local_port:
-            return f"Origin {origin!r} is another port than this server's {local_port}"
+            return Refusal("the Origin is another port than this server's", f"{seen}, this server: {local_port}")
         if _canonical(o_host) != _canonical(host_name):
-            return f"Origin {origin!r} is another host than the one the client asked for ({host_name})"
+            return Refusal("the Origin is another host than the one the client asked for",
+                           f"{seen}, Host {_clip(host_name)}")
         if is_loopback(self.bound) and not is_loopback(o_host):
-            return f"Origin {origin!r} is not loopback"
+            return Refusal("the Origin is not loopback", seen)
         return None
 
-    def _count(self, why: str) -> None:
-        key = why.split(" (")[0]
+    def _count(self, why: Refusal) -> None:
         with self._lock:
-            self.refused[key] = self.refused.get(key, 0) + 1
+            self.refused[why.reason] = self.refused.get(why.reason, 0) + 1
 
     def wrap(self, inner: Callable | None) -> Callable:
         """websockets' ``process_request`` that applies the rules, then ``inner`` (viser's)."""

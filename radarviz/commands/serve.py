@@ -43,6 +43,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from core.memory import check_memory
     from radarviz.app import App
     from radarviz.session import Session
 
@@ -58,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
                         "is reachable from other machines")
     check_bind(args.host, args.port)
     session = Session.load(args.session)  # raises DataError before the server exists
+    check_memory(session.config, "app", session.toml_path)  # core.memory: a grid that cannot fit, before any work
     print(f"radarviz: opening session {session.name!r} ({session.dir}) ...", flush=True)
     app = App(session, host=args.host, port=args.port, token=token, cache_mb=args.cache_mb,
               sessions_root=args.sessions_root)

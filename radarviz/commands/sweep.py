@@ -109,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
 
     from core.evaluate import DEFAULT_MIN_SCORE, collect_skips, load_model, open_data
     from core.fsio import check_replaceable
+    from core.memory import check_memory
     from core.sweep import best_of, param, parse_values, sweep, sweep_record, value_of, write_sweep_dir
     from core.sweep.store import save_cache
 
@@ -126,6 +127,7 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 < min_score < 1.0:
         raise DataError(f"--min-score must be in (0, 1), got {min_score}")
     model, cfg, path = load_model(args.checkpoint)
+    check_memory(cfg, "eval", path)  # core.memory: before any frame is prepared
     t_start, cpu_start = time.perf_counter(), time.process_time()
     with collect_skips() as skips:
         candidates = _candidates(args, [open_data(d) for d in args.data])

@@ -99,7 +99,10 @@ class SessionsPanel:
         return "\n\n".join(lines)
 
     def _switch(self, folder: Path, what: str) -> None:
-        Session.load(folder)  # validate before anything else
+        from core.memory import check_memory
+
+        s = Session.load(folder)  # validate before anything else
+        check_memory(s.config, "app", s.toml_path)  # a session that cannot fit: said here, the app keeps running
         r = self.restart(folder)
         if r:
             self.md_result.content = f"{what} `{folder}`; the server is reopening on it…"

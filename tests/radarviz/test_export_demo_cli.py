@@ -33,3 +33,54 @@ def test_refuses_a_folder_it_did_not_write(tmp_path, capsys):
     assert (out / "page.html").read_text() == "mine"
     rc = cli(["export-demo", "sessions/demo", "--output", str(out)])
     assert rc == 2 and "--overwrite" in capsys.readouterr().err
+
+
+def test_export_demo_serves_nobody_while_it_records(tmp_path, monkeypatch, capsys):
+    """While export-demo records, its app's port refuses a client without the token (page and
+    websocket, from a page of the same host and port), the token is never printed, and the session's
+    state.toml is not written. (It was built with token=False: any local page could click Delete.)"""
+    import http.client
+
+    from fakes import FakeRunner, make_fake_sequence
+
+    import radarviz.app as app_mod
+    from radarviz.commands import export_demo as ed
+    from radarviz.session.create import new_session
+
+    folder = new_session(tmp_path / "s")
+    built, probes = [], []
+    real_app = app_mod.App
+
+    def small_app(session, **kw):
+        built.append(real_app(session, sequence=make_fake_sequence(n_frames=3), runner_factory=FakeRunner, **kw))
+        return built[-1]
+
+    def get(port: int, headers: dict) -> int:
+        c = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+        try:
+            c.request("GET", "/", headers=headers)
+            return c.getresponse().status
+        finally:
+            c.close()
+
+    real_draw = ed._draw_scene
+
+    def draw(app, i, problems):
+        if not probes:
+            port = app.server.get_port()
+            probes.append(get(port, {"Host": f"127.0.0.1:{port}"}))
+            probes.append(get(port, {"Host": f"127.0.0.1:{port}", "Origin": f"http://127.0.0.1:{port}",
+                                     "Connection": "Upgrade", "Upgrade": "websocket", "Sec-WebSocket-Version": "13",
+                                     "Sec-WebSocket-Key": "dGhlIHNhbXBsZSBub25jZQ=="}))
+        real_draw(app, i, problems)
+
+    monkeypatch.setattr(app_mod, "App", small_app)
+    monkeypatch.setattr(ed, "_draw_scene", draw)
+    rc = cli(["export-demo", str(folder), "--output", str(tmp_path / "demo"), "--frames", "0:2",
+              "--layers", "radar,labels"])
+    out = capsys.readouterr()
+    assert rc == 0, out.err
+    assert probes == [403, 403]
+    token = built[0].token
+    assert token and token not in out.out + out.err
+    assert not (folder / "state.toml").exists()

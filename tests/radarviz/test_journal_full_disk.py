@@ -31,8 +31,9 @@ def small_fs(tmp_path):
         pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip() or r.returncode}")
     try:
         yield mnt
-    finally:
-        subprocess.run(["umount", str(mnt)], check=False)
+    finally:  # lazy: a file a failed test left open must not keep the mount after the test
+        if subprocess.run(["umount", str(mnt)], capture_output=True).returncode != 0:
+            subprocess.run(["umount", "-l", str(mnt)], check=False)
 
 
 def _fill(path, leave: int) -> None:
