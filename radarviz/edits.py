@@ -197,7 +197,8 @@ class EditModel:
     def check_applicable(self, e: Edit) -> None:
         """EditError unless ``e`` fits the labels as they are now: its frame exists, its label exists on
         that frame (an added box's key must not), a track edit names that label's track, and the
-        box it places is within MAX_RANGE_M of the frame's ego. Checked before an edit is journalled
+        box it places (for a track move: where its offset takes the box) is within MAX_RANGE_M of the
+        frame's ego. Checked before an edit is journalled
         and for every edit a journal replays."""
         validate_edit(e)
         if not self.frame_exists(e.frame):
@@ -219,6 +220,15 @@ class EditModel:
             dist = float(np.linalg.norm(np.asarray(e.world["center"], np.float64) - ego))
             if not dist <= MAX_RANGE_M:
                 raise EditError(f"the box would be {dist:.0f} m from the ego (at most {MAX_RANGE_M:g} m)")
+        if e.op == "pose" and e.scope == "track" and i is not None:
+            # a track move applies its offset to the object's pose, not ``world``: check where the box
+            # actually ends up on this frame, so repeated moves cannot walk a label past the bound
+            off = np.asarray(e.delta["offset"], np.float64)  # type: ignore[index]
+            c = cur.boxes.center[i].astype(np.float64) + geometry.rot_z(float(cur.boxes.yaw[i])) @ off
+            dist = float(np.linalg.norm(c))  # rig frame: the ego is the origin
+            if not dist <= MAX_RANGE_M:
+                raise EditError(f"the track move would put the box {dist:.0f} m from the ego on frame {e.frame} "
+                                f"(at most {MAX_RANGE_M:g} m)")
 
     def edits_on(self, frame: int) -> list[Edit]:
         with self._lock:

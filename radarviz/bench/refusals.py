@@ -5,7 +5,8 @@ A child process runs a viser server behind :mod:`radarviz.webguard` (``guarded_s
 port 0, a token: the server ``radarviz serve`` starts, without a session); this process sends it
 requests over loopback and reads the child's resident set size (VmRSS, /proc) after a warm-up of 1 000
 requests, after ``N`` refused requests that all name the same foreign host, and after ``N`` more that
-each name a different one (``h<i>.example.com``). The refusal log counts by a fixed reason, so the
+each name a different one (``h<i>-xxx...example.com``, ``--host-chars`` long: 4 000 by default, half of
+what websockets accepts in a header line). The refusal log counts by a fixed reason, so the
 distinct hosts should cost no more than the same host; the issue's target is under 5 MB for 20 000.
 Run with another checkout on ``PYTHONPATH`` to measure that code the same way.
 """
@@ -63,7 +64,13 @@ def _request(port: int, host: str) -> int:
     return int(parts[1]) if len(parts) > 1 and parts[1].isdigit() else -1
 
 
-def measure(n: int) -> dict:
+def _host(name: str, length: int) -> str:
+    """``name`` padded to ``length`` characters with a long first label (a valid-looking host name)."""
+    pad = max(0, length - len(name) - len(".example.com") - 1)
+    return f"{name}-{'x' * pad}.example.com"
+
+
+def measure(n: int, host_chars: int = 4000) -> dict:
     child = subprocess.Popen([sys.executable, "-m", "radarviz.bench.refusals", "--serve"], stdin=subprocess.PIPE,
                              stdout=subprocess.PIPE, text=True)
     assert child.stdin is not None and child.stdout is not None
@@ -82,11 +89,12 @@ def measure(n: int) -> dict:
             refused = sum(c == 403 for c in codes)
             return time.perf_counter() - t0, refused
 
-        send(f"w{i}.example.com" for i in range(1000))  # warm-up: allocator, caches, the first log entries
+        send(_host(f"w{i}", host_chars) for i in range(1000))  # warm-up: allocator, caches, the first log entries
         rss0 = _rss_mb(child.pid)
-        t_same, r_same = send("same.example.com" for _ in range(n))
+        same = _host("same", host_chars)
+        t_same, r_same = send(same for _ in range(n))
         rss1 = _rss_mb(child.pid)
-        t_dist, r_dist = send(f"h{i}.example.com" for i in range(n))
+        t_dist, r_dist = send(_host(f"h{i}", host_chars) for i in range(n))
         rss2 = _rss_mb(child.pid)
         log = state()
         child.stdin.write("stop\n")
@@ -96,7 +104,7 @@ def measure(n: int) -> dict:
         if child.poll() is None:
             child.kill()
             child.wait()
-    return {"requests": n, "rss_after_warmup_mb": rss0, "same_host": {"refused": r_same, "seconds": t_same,
+    return {"requests": n, "host_chars": host_chars, "rss_after_warmup_mb": rss0, "same_host": {"refused": r_same, "seconds": t_same,
             "rss_growth_mb": rss1 - rss0}, "distinct_hosts": {"refused": r_dist, "seconds": t_dist,
             "rss_growth_mb": rss2 - rss1}, "refusal_log": log, "target_mb": 5.0}
 
@@ -104,14 +112,17 @@ def measure(n: int) -> dict:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m radarviz.bench.refusals", description=__doc__.splitlines()[0])
     p.add_argument("--requests", type=int, default=20000, metavar="N", help="refused requests per phase")
+    p.add_argument("--host-chars", type=int, default=4000, metavar="L",
+                   help="length of each Host header value (websockets accepts header lines up to 8 KiB)")
     p.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
     p.add_argument("--serve", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.serve:
         _serve()
         return 0
-    r = measure(args.requests)
-    print(f"guarded server, {r['requests']} refused requests per phase (RSS after a 1000-request warm-up: "
+    r = measure(args.requests, args.host_chars)
+    print(f"guarded server, {r['requests']} refused requests per phase, Host headers of {r['host_chars']} "
+          f"characters (RSS after a 1000-request warm-up: "
           f"{r['rss_after_warmup_mb']:.1f} MiB)")
     for name in ("same_host", "distinct_hosts"):
         row = r[name]

@@ -24,7 +24,7 @@ from typing import Any
 from core.config import Config, from_dict, read_toml
 from core.errors import DataError
 
-__all__ = ["Session", "SOURCE_KEYS", "SESSION_NAME", "read_session_toml"]
+__all__ = ["Session", "SOURCE_KEYS", "SESSION_NAME", "read_session_toml", "check_inside", "WRITTEN_HERE"]
 
 SESSION_NAME = "session.toml"
 
@@ -113,6 +113,7 @@ class Session:
                 raise DataError(f"key 'model.checkpoint': file {cp} does not exist", path=path)
             checkpoint = str(cp)
         config = from_dict(Config, data.get("config", {}), where=path, prefix="config.").validate(path)
+        check_inside(d)
         name = data.get("session", {}).get("name", d.name)
         return cls(dir=d, name=name, source=source, checkpoint=checkpoint, config=config, data_problem=problem)
 
@@ -135,6 +136,24 @@ class Session:
             return None
         p = Path(bundled_checkpoint())
         return p if p.is_file() else None
+
+
+#: What radarviz writes in a session folder: each must resolve inside it (a link out is refused).
+WRITTEN_HERE = ("labels.journal", "reports", "cache")  # (state.toml is replaced by a rename, never written through)
+
+
+def check_inside(folder: Path) -> None:
+    """DataError naming the entry when one of :data:`WRITTEN_HERE` is a link (or under one) that resolves
+    outside ``folder``: radarviz would write or copy there (the journal, kept reports, the frame cache)."""
+    root = folder.resolve()
+    for name in WRITTEN_HERE:
+        p = folder / name
+        if not (p.exists() or p.is_symlink()):
+            continue
+        target = p.resolve()
+        if target != root and root not in target.parents:
+            raise DataError(f"{name} resolves to {target}, outside the session folder; radarviz writes only "
+                            "inside it (replace the link by a file or folder of the session)", path=p)
 
 
 def read_session_toml(folder: str | Path, name: str = SESSION_NAME) -> dict[str, Any]:

@@ -4,7 +4,8 @@ A valid journal is written once by a LabelStore on a small fixed world (every ed
 scope, undo and redo). Every case mutates it (truncation, bit flips, a field set to a wrong type,
 NaN / inf / huge values, a key removed, lines repeated or swapped) and opens it again. The case must
 load with the bad lines reported (SkippedRecordWarning) or fail with a DataError; the corrected
-labels of every frame must be finite and inside the physical bounds, and the export-labels JSON
+labels of every frame must be finite and inside the physical bounds (sizes, and centres within 1 km of
+the ego however many moves the lines add up), and the export-labels JSON
 document built from them must serialise without a non-finite number.
 """
 
@@ -21,13 +22,13 @@ from hypothesis import strategies as st
 from core import geometry
 from core.types import Boxes
 from radarviz.commands.export_labels import to_json_doc
-from radarviz.edits import MAX_SIZE_M
+from radarviz.edits import MAX_RANGE_M, MAX_SIZE_M
 from radarviz.journal import JOURNAL_NAME, LabelStore
 
 SETTINGS = settings(max_examples=800, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 N_FRAMES = 3
-VALUES = [float("nan"), float("inf"), -float("inf"), 1e308, -1e308, 1e30, 0.0, -1.0, 99, 2**70, -(2**63),
+VALUES = [float("nan"), float("inf"), -float("inf"), 1e308, -1e308, 1e30, 0.0, -1.0, 99, 999.0, 2**70, -(2**63),
           "x", "", None, True, [], {}, [1.0, 2.0], [1.0, 2.0, 3.0, 4.0], "f0:b0", "n:zz", "track", "add"]
 FIELDS = ["seq", "time", "kind", "edit", "edit.op", "edit.frame", "edit.key", "edit.id", "edit.scope",
           "edit.track", "edit.size", "edit.size.0", "edit.size.2", "edit.label", "edit.world", "edit.world.center",
@@ -142,6 +143,7 @@ def _check(out) -> None:
             for name in ("center", "size", "yaw", "velocity"):
                 assert np.isfinite(getattr(b, name)).all(), (i, name)
             assert np.all(b.size > 0) and np.all(b.size <= MAX_SIZE_M), i
+            assert np.all(np.linalg.norm(b.center, axis=1) <= MAX_RANGE_M), (i, b.center)  # rig frame: ego at 0
             assert set(np.asarray(b.label).tolist()) <= {0, 1, 2}
         json.dumps(to_json_doc("s", seq, store), allow_nan=False)
     finally:
@@ -162,3 +164,18 @@ def test_unmutated_journal_loads_clean(journal, tmp_path):
     s = LabelStore(tmp_path, World(), n_frames=N_FRAMES)
     assert s.warnings == [] and len(s.model.applied) == 7
     s.close()
+
+
+@settings(SETTINGS, max_examples=60)
+@given(dx=st.floats(-1000.0, 1000.0), dy=st.floats(-1000.0, 1000.0), repeats=st.integers(1, 40))
+def test_fuzz_journal_repeated_track_moves(fuzz, tmp_path_factory, dx, dy, repeats):
+    """The same track move, within the per-edit offset bound, journalled ``repeats`` times: however far
+    they add up, no corrected box ends beyond 1 km of the ego (the moves that would are skipped)."""
+    d = tmp_path_factory.mktemp("moves", numbered=True)
+    near = {"center": [20.0, 3.0, 0.8], "yaw": 0.3}
+    lines = [json.dumps({"seq": k + 1, "time": 1.0, "kind": "edit", "edit": {
+        "op": "pose", "frame": k % N_FRAMES, "key": f"f{k % N_FRAMES}:b0", "id": f"m{k}", "scope": "track", "track": 7,
+        "world": near, "delta": {"offset": [dx, dy, 0.0], "yaw": 0.0}}}) for k in range(repeats)]
+    (d / JOURNAL_NAME).write_text("\n".join(lines) + "\n")
+    world = World()
+    fuzz("journal", lambda: (LabelStore(d, world, n_frames=N_FRAMES), Seq(world)), _check)

@@ -197,3 +197,36 @@ def test_missing_folder_is_writable_when_an_ancestor_is(tmp_path, world):
     assert s.readonly is None
     s.resize(0, "f0:b0", [5, 2, 2])
     assert (tmp_path / "new" / "session" / "labels.journal").exists()
+
+
+def test_repeated_track_moves_cannot_walk_a_label_past_the_range_bound(tmp_path, world):
+    """300 journal lines each moving track 7 by +999 m (a pose ``world`` near the ego, as a track move
+    stores it, but an offset that walks the box away): only a move that keeps the box within 1 km of
+    the ego applies, when read and when written."""
+    from radarviz.edit_record import Edit
+    from radarviz.edits import MAX_RANGE_M, EditError
+
+    near = {"center": [20.0, 3.0, 0.8], "yaw": 0.3}
+    lines = [_edit_line(k + 1, op="pose", frame=0, key="f0:b0", id=f"m{k}", scope="track", track=7, world=near,
+                        delta={"offset": [999.0, 0.0, 0.0], "yaw": 0.0}) for k in range(300)]
+    (tmp_path / "labels.journal").write_text("\n".join(lines) + "\n")
+    s = LabelStore(tmp_path, world, n_frames=world.n)
+    assert len(s.model.applied) == 0 and len(s.warnings) == 300  # the box is 20 m out: +999 m is too far
+    assert "track move would put the box" in s.warnings[0]
+    for i in range(world.n):
+        assert float(np.linalg.norm(s.corrected(i).boxes.center, axis=1).max()) <= MAX_RANGE_M
+    # and when written: the same edit through the store is refused, nothing journalled
+    n_lines = len((tmp_path / "labels.journal").read_text().splitlines())
+    edit = Edit(op="pose", frame=0, key="f0:b0", scope="track", track=7, world=near,
+                delta={"offset": [999.0, 0.0, 0.0], "yaw": 0.0})
+    with pytest.raises(EditError, match="track move would put the box"):
+        s.commit(lambda m: edit)
+    assert len((tmp_path / "labels.journal").read_text().splitlines()) == n_lines
+    # moves that stay within the bound still apply, on every frame of the track
+    s.commit(lambda m: Edit(op="pose", frame=0, key="f0:b0", scope="track", track=7, world=near,
+                            delta={"offset": [400.0, 0.0, 0.0], "yaw": 0.0}))
+    with pytest.raises(EditError, match="track move would put the box"):
+        s.commit(lambda m: Edit(op="pose", frame=1, key="f1:b0", scope="track", track=7, world=near,
+                                delta={"offset": [700.0, 0.0, 0.0], "yaw": 0.0}))
+    assert len(s.model.applied) == 1
+    s.close()

@@ -89,3 +89,25 @@ def test_missing_recording_folder_is_a_data_problem_not_an_error(tmp_path):
     assert s.data_problem is not None and "gone" in s.data_problem and "source.dataroot" in s.data_problem
     with pytest.raises(DataError, match="missing"):
         s.open_sequence()
+
+
+@pytest.mark.parametrize("name", ["labels.journal", "reports", "cache"])
+def test_journal_reports_and_cache_must_resolve_inside_the_session(tmp_path, name):
+    """A labels.journal, reports/ or cache/ that links out of the session would have edits, kept
+    reports or frame caches written elsewhere: refused when the session opens, naming the entry."""
+    from radarviz.session.create import new_session
+
+    folder = new_session(tmp_path / "s")
+    outside = tmp_path / "elsewhere"
+    if name == "labels.journal":
+        outside.write_text("")
+    else:
+        outside.mkdir()
+    (folder / name).symlink_to(outside)
+    with pytest.raises(DataError, match=f"{name}: {name} resolves to .*elsewhere, outside the session folder"):
+        Session.load(folder)
+    (folder / name).unlink()
+    inside = folder / f"real-{name}"
+    inside.mkdir() if name != "labels.journal" else inside.write_text("")
+    (folder / name).symlink_to(inside)  # a link that stays inside is fine
+    assert Session.load(folder).dir == folder.resolve()
