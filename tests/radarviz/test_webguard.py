@@ -219,3 +219,23 @@ def test_exposure_warning_is_one_line_naming_who_can_reach_it():
     assert "every network interface" in w and "8080" in w and "token" in w
     w = exposure_warning("10.1.2.3", 9000, True)
     assert "10.1.2.3" in w and "9000" in w
+
+
+def test_refusal_log_counts_by_a_fixed_reason_whatever_the_clients_send(app):
+    """500 refused requests, each with another Host or Origin (a rebinding probe, a scanner): the log
+    keeps one entry per reason, so it cannot grow with what clients send (it was keyed by a message
+    holding the host: 20 000 hosts grew the server by 83 MB). radarviz.bench.refusals measures the RSS."""
+    port = port_of(app)
+    ok = {"Cookie": f"{cookie_name(port)}={app.token}"}
+    before = dict(app.guard.refused)
+    for i in range(250):
+        assert get(f"http://127.0.0.1:{port}/", {**ok, "Host": f"h{i}-{'x' * 200}.example.com:{port}"})[0] == 403
+    for i in range(250):
+        assert refused(lambda: ws(app, origin=f"http://o{i}.example.com:{port}")) == 403
+    grew = {k: v - before.get(k, 0) for k, v in app.guard.refused.items() if v > before.get(k, 0)}
+    assert sum(grew.values()) == 500 and len(grew) <= 2, list(grew)[:3]
+    assert all("example.com" not in k for k in app.guard.refused)
+    assert len(app.guard.refused) <= 10
+    # the 403 line still says which value was refused
+    status, _, body = get(f"http://127.0.0.1:{port}/", {**ok, "Host": f"named.example.com:{port}"})
+    assert status == 403 and b"named.example.com" in body
