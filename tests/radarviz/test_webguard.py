@@ -231,7 +231,7 @@ def test_refusal_log_counts_by_a_fixed_reason_whatever_the_clients_send(app):
     for i in range(250):
         assert get(f"http://127.0.0.1:{port}/", {**ok, "Host": f"h{i}-{'x' * 200}.example.com:{port}"})[0] == 403
     for i in range(250):
-        assert refused(lambda: ws(app, origin=f"http://o{i}.example.com:{port}")) == 403
+        assert refused(lambda i=i: ws(app, origin=f"http://o{i}.example.com:{port}")) == 403
     grew = {k: v - before.get(k, 0) for k, v in app.guard.refused.items() if v > before.get(k, 0)}
     assert sum(grew.values()) == 500 and len(grew) <= 2, list(grew)[:3]
     assert all("example.com" not in k for k in app.guard.refused)
