@@ -1,5 +1,6 @@
 import json
 import tomllib
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -195,8 +196,11 @@ def test_serve_passes_sessions_root_to_the_session_tab(tmp_path, monkeypatch):
 
     import radarviz.app
     import radarviz.session
+    from core.config import Config
 
-    monkeypatch.setattr(radarviz.session.Session, "load", classmethod(lambda cls, d: SimpleNamespace(name="s", dir=d)))
+    # a loaded session has a config (serve checks its memory estimate before the app is built)
+    monkeypatch.setattr(radarviz.session.Session, "load", classmethod(
+        lambda cls, d: SimpleNamespace(name="s", dir=d, config=Config(), toml_path=Path(d) / "session.toml")))
     monkeypatch.setattr(radarviz.app, "App", FakeApp)
     with pytest.raises(KeyboardInterrupt):
         serve.run(args)
