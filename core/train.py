@@ -155,7 +155,7 @@ def _prepare_out(out: Path) -> None:
             raise DataError(f"is not a training folder radarviz wrote (no {OWNED_MARKER} marker; holds "
                             f"{', '.join(other[:3])}{' ...' if len(other) > 3 else ''}); choose a new --out",
                             path=out)
-    check_output_place(out)
+    check_output_place(out / "config.toml")  # a run writes inside its folder (which may already exist)
     created = make_folders(out)
     try:
         if not is_owned(out):

@@ -4,8 +4,7 @@
                          [--seconds-per-frame S] [--overwrite]
 
 The app is built on the session without serving a page (``radarviz.app.App`` on an ephemeral
-loopback port behind a fresh token that is never printed, so nobody can use it; no draw thread; the
-session's state.toml untouched): its own layers draw each frame A, A+K, ... < B, and viser's scene
+loopback port behind a fresh token that is never printed, so nobody can use it; no draw thread): its own layers draw each frame A, A+K, ... < B, and viser's scene
 serializer (``ViserServer.get_scene_serializer``) records the scene messages, with the time from each
 recorded frame to the next (the sequence's own frame times) inserted as sleeps; ``--seconds-per-frame``
 plays each frame for a fixed time instead (a slow renderer, e.g. software WebGL, needs more than the
@@ -141,9 +140,8 @@ def export_demo(session_dir: str | Path, out: str | Path, frames: str | None = N
     session = Session.load(session_dir)
     t0 = time.perf_counter()
     # viser has no server without a socket: loopback, port 0 and a fresh token that is never printed or
-    # stored, so no other page or process can use the app (or its Delete button) while it records;
-    # keep_state=False: the session's state.toml is neither read nor rewritten by the layer switches
-    app = App(session, host="127.0.0.1", port=0, token=new_token(), keep_state=False)
+    # stored, so no other page or process can use the app (or its Delete button) while it records
+    app = App(session, host="127.0.0.1", port=0, token=new_token())
     try:
         if app.pipeline is None:
             raise DataError(f"cannot be shown: {app.problem}", path=session_dir)

@@ -71,7 +71,7 @@ def _mkdir_under(root: str | Path | None, dest: Path) -> list[Path]:
     """Create ``dest`` (and missing parents; a read-only place is one DataError); with a ``root``, check
     again afterwards that nothing on the way was swapped for a link out of it. Returns the folders it
     created (core.fsio.make_folders), which a failed write takes back."""
-    check_output_place(dest)
+    check_output_place(dest / SESSION_NAME)  # written inside dest, which may already exist
     created = make_folders(dest)
     if root is not None:
         under_root(root, dest)

@@ -37,8 +37,8 @@ def test_refuses_a_folder_it_did_not_write(tmp_path, capsys):
 
 def test_export_demo_serves_nobody_while_it_records(tmp_path, monkeypatch, capsys):
     """While export-demo records, its app's port refuses a client without the token (page and
-    websocket, from a page of the same host and port), the token is never printed, and the session's
-    state.toml is not written. (It was built with token=False: any local page could click Delete.)"""
+    websocket, from a page of the same host and port) and the token is never printed. (It was built
+    with token=False: any local page could click Delete and write into the user's labels.journal.)"""
     import http.client
 
     from fakes import FakeRunner, make_fake_sequence
@@ -83,4 +83,4 @@ def test_export_demo_serves_nobody_while_it_records(tmp_path, monkeypatch, capsy
     assert probes == [403, 403]
     token = built[0].token
     assert token and token not in out.out + out.err
-    assert not (folder / "state.toml").exists()
+    assert not (folder / "labels.journal").exists()
