@@ -130,3 +130,21 @@ def test_atomic_dir_error_removes_temp_keeps_old(tmp_path):
             raise RuntimeError
     assert (out / "a").read_text() == "old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_marker_kind_is_read_and_a_garbled_marker_replaces_nothing_of_a_kind(tmp_path):
+    from core.fsio import json_format_of, owned_kind
+
+    ours = tmp_path / "ours"
+    ours.mkdir()
+    mark_owned(ours, "sweep")
+    assert owned_kind(ours) == "sweep" and owned_kind(tmp_path / "none") is None
+    (ours / OWNED_MARKER).write_text("[" * 5000)  # garbled (and deep): owned, of no known kind
+    assert owned_kind(ours) == ""
+    with pytest.raises(DataError, match="a folder of an unknown kind radarviz wrote, not a sweep folder"):
+        check_replaceable(ours, overwrite=True, kind="sweep")
+    doc = tmp_path / "q.json"
+    doc.write_text('{"format": "radarviz-review/1"}')
+    assert json_format_of(doc) == "radarviz-review/1"
+    doc.write_text('{"format": ' + "[" * 5000 + "]" * 5000 + "}")
+    assert json_format_of(doc) is None and json_format_of(tmp_path / "missing.json") is None
