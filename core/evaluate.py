@@ -49,6 +49,7 @@ from core.cli import run_cli
 from core.config import Config
 from core.errors import DataError
 from core.fsio import check_replaceable
+from core.memory import check_memory
 from core.runio import (
     DEFAULT_MIN_SCORE,
     PRECISIONS,
@@ -253,12 +254,14 @@ def _run(args: argparse.Namespace, skips: Skips) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     out = Path(args.out)
-    check_replaceable(out, args.overwrite)
+    check_replaceable(out, args.overwrite, kind="report")
     precisions = _precisions(args)
     by_default = args.precision is None and getattr(args, "backend", None) is None
     settings = _settings(str(getattr(args, "backend", None) or "torch"), precisions)
     corrected = _corrected_labels(args)
     models = [load_model(c) for c in args.checkpoint]  # fail early on a bad checkpoint
+    for _, cfg, path in models:  # and on one whose grid cannot fit in this machine's memory
+        check_memory(cfg, "eval", path)
     per_model = [settings] * len(models)
     if by_default:  # each checkpoint on its one default setting (core.inference.choice.default_for)
         from core.inference.choice import default_for

@@ -40,10 +40,24 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler, RandomSamp
 from core.cli import run_cli
 from core.config import Config
 from core.errors import DataError
-from core.fsio import OWNED_MARKER, atomic_write, clean_stale_temps, is_owned, mark_owned
+from core.fsio import (
+    OWNED_MARKER,
+    RUN_KIND,
+    atomic_write,
+    check_output_place,
+    clean_stale_temps,
+    is_owned,
+    make_folders,
+    mark_owned,
+    owned_kind,
+    remove_created,
+    remove_owned_tree,
+)
+from core.memory import check_memory
 from core.model.checkpoint import check_state_dict, read_checkpoint, save_checkpoint
 from core.model.loss import NVRadarNetLoss
 from core.model.net import NVRadarNet, to_channels_last
+from core.parsers import loads_json
 from core.train_loop import (
     PROGRESS_PREFIX,
     _Dist,
@@ -119,21 +133,36 @@ def default_dataset(cfg: Config, cache_dir: Path | None, data_specs: list[dict] 
                         labels=None if labels is None else {0: labels})
 
 
+def _run_temp(name: str) -> bool:
+    """A temp file core.fsio.atomic_path leaves for one of a run's files (``.checkpoint.pt.<pid>.<tid>.tmp``)."""
+    return name.startswith(".") and name.endswith(".tmp") and any(name.startswith(f".{f}.") for f in RUN_FILES)
+
+
 def _prepare_out(out: Path) -> None:
     """Create / take over the run folder (rank 0): a new or empty folder, one radarviz marked, or an
-    unmarked one holding only a run's files gets the marker; anything else is refused (DataError), so
-    the marker never lands on a folder of someone else's. Temp files a killed run left are removed."""
-    if out.exists() and not out.is_dir():
+    unmarked one holding only a run's files gets the marker; anything else (a dot-entry such as .git,
+    a folder radarviz marked as another kind) is refused (DataError), so the marker never lands on a
+    folder of someone else's and a report folder never holds checkpoints. Temp files a killed run left are removed."""
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
         raise DataError("exists and is not a folder; choose another --out", path=out)
-    if out.is_dir() and not is_owned(out):
-        other = sorted(p.name for p in out.iterdir() if p.name not in RUN_FILES and not p.name.startswith("."))
+    kind = owned_kind(out)
+    if kind is not None and kind != RUN_KIND:
+        raise DataError(f"is a {kind or 'non-run'} folder radarviz wrote, not a training run; choose a new --out",
+                        path=out)
+    if out.is_dir() and kind is None:  # dot-entries count (a .git is someone's), except a killed run's temps
+        other = sorted(p.name for p in out.iterdir() if p.name not in RUN_FILES and not _run_temp(p.name))
         if other:
             raise DataError(f"is not a training folder radarviz wrote (no {OWNED_MARKER} marker; holds "
                             f"{', '.join(other[:3])}{' ...' if len(other) > 3 else ''}); choose a new --out",
                             path=out)
-    out.mkdir(parents=True, exist_ok=True)
-    if not is_owned(out):
-        mark_owned(out, "run")
+    check_output_place(out / "config.toml")  # a run writes inside its folder (which may already exist)
+    created = make_folders(out)
+    try:
+        if not is_owned(out):
+            mark_owned(out, RUN_KIND)
+    except DataError:
+        remove_created(created)  # a read-only or full disk leaves no empty run folder behind
+        raise
     for name in ("checkpoint.pt", "model.pt", "config.toml", "metrics.jsonl"):
         clean_stale_temps(out / name)
         legacy = out / f"{name}.tmp"  # the temp name of earlier versions
@@ -149,8 +178,8 @@ def _truncate_metrics(path: Path, step: int) -> None:
     kept: list[str] = []
     for line in path.read_text(errors="replace").splitlines(keepends=True):
         try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
+            rec = loads_json(line, path)
+        except DataError:
             break
         if not line.endswith("\n") or not isinstance(rec, dict) or not isinstance(rec.get("step"), int):
             break
@@ -272,9 +301,15 @@ def _train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume
     start = 0 if resume is None else _resume(resume, module, opt, sched)
 
     if d.main:
+        fresh = not out.exists()
         _prepare_out(out)
         _truncate_metrics(out / "metrics.jsonl", start)
-        cfg.save(out / "config.toml")
+        try:
+            cfg.save(out / "config.toml")
+        except DataError:
+            if fresh:  # nothing but our marker in it yet
+                remove_owned_tree(out, RUN_KIND)
+            raise
     if dataset is None:
         cache = Path(cache_dir) if cache_dir is not None else out / "cache"
         dataset = _prepared_dataset(cfg, d, cache, data_specs, frame_stride, flip, crop, corrected, progress,
@@ -348,6 +383,7 @@ def run(args: argparse.Namespace) -> int:
     from core.sources import parse_spec
 
     cfg = Config.load(args.config)
+    check_memory(cfg, "train", args.config, input_px=args.crop)  # core.memory: before any frame is prepared
     out = args.out or cfg.train.out_dir
     specs = [parse_spec(s) for s in args.data] if args.data else None
     module = train(cfg, out, steps=args.steps, resume=args.resume, cache_dir=args.cache, data_specs=specs,

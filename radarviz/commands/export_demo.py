@@ -4,7 +4,7 @@
                          [--seconds-per-frame S] [--overwrite]
 
 The app is built on the session without serving a page (``radarviz.app.App`` on an ephemeral
-loopback port, no draw thread): its own layers draw each frame A, A+K, ... < B, and viser's scene
+loopback port behind a fresh token that is never printed, so nobody can use it; no draw thread): its own layers draw each frame A, A+K, ... < B, and viser's scene
 serializer (``ViserServer.get_scene_serializer``) records the scene messages, with the time from each
 recorded frame to the next (the sequence's own frame times) inserted as sleeps; ``--seconds-per-frame``
 plays each frame for a fixed time instead (a slow renderer, e.g. software WebGL, needs more than the
@@ -129,16 +129,19 @@ def export_demo(session_dir: str | Path, out: str | Path, frames: str | None = N
     from core.fsio import atomic_dir, check_replaceable
     from radarviz.app import App
     from radarviz.session import Session
+    from radarviz.webguard import new_token
 
     out = Path(out)
-    check_replaceable(out, overwrite)
+    check_replaceable(out, overwrite, kind="demo")
     if every < 1:
         raise DataError(f"--every must be at least 1, got {every}")
     if seconds_per_frame is not None and not (0.0 < seconds_per_frame <= 3600.0):
         raise DataError(f"--seconds-per-frame must be in (0, 3600], got {seconds_per_frame}")
     session = Session.load(session_dir)
     t0 = time.perf_counter()
-    app = App(session, host="127.0.0.1", port=0, token=False, keep_state="read")  # never writes or moves state.toml
+    # viser has no server without a socket: loopback, port 0 and a fresh token that is never printed or
+    # stored, so no other page or process can use the app (or its Delete button) while it records
+    app = App(session, host="127.0.0.1", port=0, token=new_token(), keep_state="read")  # never writes or moves state.toml
     try:
         if app.pipeline is None:
             raise DataError(f"cannot be shown: {app.problem}", path=session_dir)

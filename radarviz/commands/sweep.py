@@ -113,13 +113,14 @@ def run(args: argparse.Namespace) -> int:
 
     from core.evaluate import DEFAULT_MIN_SCORE, collect_skips, load_model, open_data
     from core.fsio import check_replaceable
+    from core.memory import check_memory
     from core.sweep import best_of, param, parse_values, sweep, sweep_record, value_of, write_sweep_dir
     from core.sweep.store import save_cache
 
     if args.threads:
         torch.set_num_threads(args.threads)
     out = Path(args.out)
-    check_replaceable(out, args.overwrite)
+    check_replaceable(out, args.overwrite, kind="sweep")
     if args.frames is not None and args.frames < 1:
         raise DataError(f"--frames must be at least 1, got {args.frames}")
     if args.every < 1:
@@ -130,6 +131,7 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 < min_score < 1.0:
         raise DataError(f"--min-score must be in (0, 1), got {min_score}")
     model, cfg, path = load_model(args.checkpoint)
+    check_memory(cfg, "eval", path)  # core.memory: before any frame is prepared
     if args.precision is None:  # the one default setting (core.inference.choice.default_for)
         from core.inference.choice import default_for
 
