@@ -49,10 +49,12 @@ from radarviz.session.services import open_services
 from radarviz.session.sync import StateSync, snapshot_of
 from radarviz.shown import ShownTracker
 from radarviz.webguard import exposure_warning
+from radarviz.workers import Workers
 
 __all__ = ["App", "TOPDOWN_CAMERA"]
 
 log = logging.getLogger("radarviz.app")
+STOP_TIMEOUT_S = 10.0  # App.stop(): what the workers and services get together before the server closes
 
 class App:
     """The app on one session. ``App(session).start()`` serves it at ``app.url``; ``stop()`` ends it.
@@ -75,6 +77,7 @@ class App:
                  keep_state: bool = True) -> None:
         self.session = session
         self.host = host
+        self.workers = Workers("radarviz app")  # every thread and service the app starts; stop() ends them
         self.server, self.guard, self.token = open_server(host, port, token, verbose=verbose)
         self.layers: list[Layer] = []
         self.panels: list[Any] = []
@@ -105,7 +108,6 @@ class App:
         self._draw_cbs: list[Callable[[FrameResult], None]] = []
         self._last_frame_drawn = -1
         self._notified: set[str] = set()
-        self._threads: list[threading.Thread] = []
         self._extra_tabs: dict[str, Any] = {}
         self._panel_tab: dict[int, str] = {}  # id(panel) -> its tab, for panels skipped while their tab is hidden
 
@@ -122,6 +124,7 @@ class App:
         self.sequence = sequence
         return_large_frees_to_os()  # evicted frames give their memory back (see the function)
         self.pipeline = Pipeline(sequence, runner_factory=runner_factory, cache_mb=cache_mb)
+        self.workers.add("pipeline", lambda t: self.pipeline.close(t) if self.pipeline is not None else None)
         cfg = session.config if session is not None else Params().config
         self.default_config = cfg
         ckpt = session.checkpoint_path() if session is not None else None
@@ -130,6 +133,7 @@ class App:
             services = open_services(session.dir, self.pipeline, cfg, [(c.name, c.color_modes) for c in LAYERS],
                                      keep_state=keep_state)
             self.store, self.job_runner, self.state = services.store, services.runner, services.state
+            self._own_services()
             self.notices = services.notices
         if self.state is not None:
             cfg = self.state.config
@@ -175,6 +179,22 @@ class App:
             self.on_draw(self.state.changed)
         tell_on_connect(self.server, self.notices)
         self.timeline.show_frame(self._frame)
+
+    def _own_services(self) -> None:
+        """Register the session folder's services with the app's workers; closed newest first on stop:
+        the state writer (a last save), then the job supervisor (kills a running job), then the journal."""
+        if self.store is not None:
+            self.workers.add("labels journal", lambda _t: self.store.close())
+        if self.job_runner is not None:
+            self.workers.add("job supervisor", lambda _t: self.job_runner.close())
+        if self.state is not None:
+            self.workers.add("state.toml writer", lambda _t: self._last_save())
+
+    def _last_save(self) -> None:
+        """The view as it is now into state.toml (also a change no draw has shown yet), then stop saving."""
+        if self.state is not None:
+            self.state.changed()
+            self.state.close()
 
     def _offscreen(self, panel: Any, tab: str) -> Any:
         """Mark ``panel`` (in ``tab``) as skipped by draws while no page shows that tab (radarviz.shown):
@@ -300,31 +320,27 @@ class App:
         if self.pipeline is not None:
             loops = ((self._draw_loop, (), "radarviz-draw"), (self.player.loop, (self._stop,), "radarviz-play"))
             for target, args, name in loops:
-                t = threading.Thread(target=target, args=args, name=name, daemon=True)
-                t.start()
-                self._threads.append(t)
+                self.workers.start(target, *args, name=name, cancel=self._stop)
             self.request_redraw()
         return self
 
-    def stop(self) -> None:
-        """End the app: its threads, jobs (killed), state saving, the journal and the server."""
+    def stop(self, timeout: float = STOP_TIMEOUT_S) -> list[str]:
+        """End the app within ``timeout`` seconds: cancel and join every worker it started (draw, playback,
+        sweep, sequence metrics, review, label refresh, setting timing), then close its services (the
+        state writer's last save, jobs (killed), the journal, the pipeline) and the server
+        (radarviz.workers). Returns the names of workers still running at the deadline (empty: all
+        ended). Calling it again does nothing."""
+        if self.workers.stopping:
+            return []
         self._stop.set()
         self._dirty.set()
-        for t in self._threads:
-            t.join(timeout=5)
         if self.labels_panel is not None:
             self.labels_panel.close()
         if self.review_panel is not None:
             self.review_panel.close()
-        if self.state is not None:
-            self.state.close()
-        if self.job_runner is not None:
-            self.job_runner.close()
-        if self.store is not None:
-            self.store.close()
-        if self.pipeline is not None:
-            self.pipeline.close()
+        left = self.workers.stop(timeout)
         self.server.stop()
+        return left
 
     def wait_drawn(self, pred: Callable[[FrameResult], bool], timeout: float = 10.0) -> FrameResult:
         """Block until a draw whose result satisfies pred (tests and the benchmark use it)."""

@@ -14,6 +14,7 @@ Latency hint, one inference request per session, static input shape (B,5,H,W) of
 from __future__ import annotations
 
 import importlib.util
+import os
 import tempfile
 import threading
 from pathlib import Path
@@ -22,6 +23,10 @@ from typing import Any
 import numpy as np
 
 from core.errors import DataError
+
+# OpenVINO's converter and NNCF start a telemetry thread that sends usage events to the internet; the app
+# never asked for that, and the thread outlives every session (nobody owns it). Opted out before import.
+os.environ.setdefault("OPENVINO_TELEMETRY_OPTOUT", "1")
 from core.inference import SessionBase
 from core.inference.deploy import output_names, write_onnx
 from core.model.net import NVRadarNet

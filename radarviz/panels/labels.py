@@ -115,7 +115,7 @@ class LabelsPanel(BoxListMixin, LabelSceneMixin):
         self.cb_add.on_update(self._on_add_mode)
         self._refresh_wanted = threading.Event()
         self._closed = threading.Event()
-        threading.Thread(target=self._refresh_loop, name="radarviz-labels-refresh", daemon=True).start()
+        app.workers.start(self._refresh_loop, name="radarviz-labels-refresh", cancel=self._closed)
         store.on_change(self._on_store_change)
         if store.warnings:
             self.md_status.content = "**Journal problems (lines skipped):**\n\n" + "\n\n".join(

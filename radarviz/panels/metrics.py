@@ -96,7 +96,7 @@ class MetricsPanel:
             self._cancel.set()
             self._cancel = cancel = threading.Event()
             self._params = p
-        threading.Thread(target=self._run, args=(p, cancel), daemon=True, name="radarviz-seq-metrics").start()
+        self.app.workers.start(self._run, p, cancel, name="radarviz-seq-metrics", cancel=cancel)
 
     def _run(self, p, cancel: threading.Event) -> None:
         if cancel.wait(0.5):  # thresholds still moving: let them settle

@@ -16,6 +16,7 @@ from pathlib import Path
 from core.inference.choice import UNTIMED
 from radarviz.inference import available_precisions, default_setting, parse_setting
 from radarviz.panels import set_content
+from radarviz.timing_child import time_settings
 
 _REPO = Path(__file__).resolve().parents[2]
 NO_B = "(none)"
@@ -149,13 +150,17 @@ class ModelPanel:
         if path is None or not self.why.startswith(UNTIMED):
             return
 
-        def run() -> None:
-            best, why = default_setting(path, measure=True)
+        def run(cancel: threading.Event) -> None:
+            got = time_settings(path, cancel)  # a child process: the app's stop kills it
+            if got is None:
+                return
+            best, why = got
             if self.checkpoints.get(self.gui_ckpt.value) == path:
                 set_content(self.gui_setting, self.gui_setting.content + f" Timed here since: **{best}** is the "
                             f"default from now on ({why}).")
 
-        threading.Thread(target=run, daemon=True, name="radarviz-time-settings").start()
+        cancel = threading.Event()
+        self.app.workers.start(run, cancel, name="radarviz-time-settings", cancel=cancel)
 
     def _show_setting(self, setting: str, why: str) -> None:
         backend, precision = parse_setting(setting)

@@ -162,9 +162,8 @@ class ReviewPanel(AcceptingMixin):
                 self._cancel.set()
                 self._thread.join(timeout=30)
             self._cancel = threading.Event()
-            self._thread = threading.Thread(target=self._run, args=(self._cancel, network), daemon=True,
-                                            name="radarviz-review")
-            self._thread.start()
+            self._thread = self.app.workers.start(self._run, self._cancel, network, name="radarviz-review",
+                                                  cancel=self._cancel).thread
 
     def wait(self, timeout: float = 600.0) -> None:
         """Block until the build under way (if any) ends (tests)."""

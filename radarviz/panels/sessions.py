@@ -1,8 +1,10 @@
 """Session panel: the folder shown, the journal's edit count and problems, "Save as" (copy to a new
 folder and keep working there after a restart), "New session" (a fresh folder with this session's data
 and no edits) and "Open": all three validate the folder and then restart the server process on it when
-the app runs under ``radarviz serve`` / ``app.py`` (``os.execv``; open tabs reconnect by themselves), or
-say which command opens it otherwise.
+the app runs under ``radarviz serve`` / ``app.py`` (``App.stop()`` first: every worker joined, state.toml
+written, the journal closed; then ``os.execv``; open tabs reconnect by themselves), or say which command
+opens it otherwise. A switch is refused while a job runs or waits in the session (a job is a child of
+this server; stopping the server would stop it), saying which job and what to do.
 
 The folder field accepts only folders under the sessions root (``serve --sessions-root``, by default
 the parent of the session the server started on; a restart passes it on): a path that escapes it
@@ -17,7 +19,6 @@ import logging
 import os
 import sys
 import threading
-import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
@@ -39,9 +40,12 @@ log = logging.getLogger(__name__)
 Restart = Callable[[Path], "str | None"]
 
 
-def _default_restart(folder: Path, root: Path | None = None) -> str | None:
-    """Re-exec this server on another session when it runs as `radarviz serve` / app.py; else None.
-    ``root`` goes on as ``--sessions-root`` so the restarted server keeps the same sessions root."""
+RESTART_DELAY_S = 0.5  # the page gets the "reopening" message before the server goes
+
+
+def restart_argv(folder: Path, root: Path | None = None) -> list[str] | None:
+    """This server's command line on session ``folder`` when it runs as `radarviz serve` / app.py (else
+    None). ``root`` goes on as ``--sessions-root`` so the restarted server keeps the same sessions root."""
     argv = list(sys.argv)
     prog = Path(argv[0]).name if argv else ""
     if not (prog in ("app.py", "radarviz") or "serve" in argv[:3] or prog == "cli.py"):
@@ -53,12 +57,28 @@ def _default_restart(folder: Path, root: Path | None = None) -> str | None:
             argv[argv.index(flag) + 1] = str(value)
         else:
             argv += [flag, str(value)]
+    return argv
 
-    def later() -> None:
-        time.sleep(0.5)
+
+def _default_restart(folder: Path, root: Path | None, app: "App") -> str | None:
+    """Re-exec this server on session ``folder`` (see :func:`restart_argv`; None when it is not a
+    server command). A worker of ``app`` waits RESTART_DELAY_S, then ends the app with ``App.stop()``
+    (its workers joined, state.toml written, the journal closed, the port freed) and only then replaces
+    the process. When the app is stopped otherwise first, nothing is exec'd."""
+    argv = restart_argv(folder, root)
+    if argv is None:
+        return None
+
+    def later(cancel: threading.Event) -> None:
+        if cancel.wait(RESTART_DELAY_S):
+            return
+        left = app.stop()
+        if left:
+            log.warning("restarting on %s with workers still running: %s", folder, ", ".join(left))
         os.execv(sys.executable, [sys.executable] + argv)
 
-    threading.Thread(target=later, daemon=True).start()
+    cancel = threading.Event()
+    app.workers.start(later, cancel, name="radarviz-session-exec", cancel=cancel)
     return "restarting"
 
 
@@ -71,7 +91,7 @@ class SessionsPanel:
         self.app, self.store = app, store
         d = app.session.dir if app.session is not None else Path(".").resolve()
         self.root = Path(root).resolve() if root is not None else d.resolve().parent
-        self.restart: Restart = restart or (lambda folder: _default_restart(folder, self.root))
+        self.restart: Restart = restart or (lambda folder: _default_restart(folder, self.root, app))
         self.before_copy = before_copy
         gui = app.server.gui
         self.md_info = gui.add_markdown(self._info())
@@ -106,8 +126,23 @@ class SessionsPanel:
         else:
             self.md_result.content = f"{what} `{folder}`. Open it with `radarviz serve --session {folder}`."
 
+    def _no_job_running(self) -> None:
+        """Refuse a switch while a job runs or waits: a job is a child of this server, and switching
+        stops the server (App.stop kills it); the new server would not know it."""
+        runner = self.app.job_runner
+        if runner is None:
+            return
+        busy = ([runner.running] if runner.running is not None else []) + runner.queued()
+        if busy:
+            j = busy[0]
+            more = f" and {len(busy) - 1} more queued" if len(busy) > 1 else ""
+            raise DataError(f"job {j.id} ({j.kind}, {j.status}, {100 * j.progress:.0f} %){more} runs in this "
+                            f"session, and switching sessions restarts the server, which would stop it: "
+                            f"cancel it in the Jobs panel or wait until it ends, then switch")
+
     def _run(self, event: Any, fn: Callable[[], None]) -> None:
         try:
+            self._no_job_running()  # before anything is copied or created
             fn()
         except DataError as e:
             self.md_result.content = f"**Refused:** {e}"

@@ -113,9 +113,8 @@ class SweepPanel:
                 self.gui_status.content = "a sweep is running (cancel it first)"
                 return None
             self._cancel = cancel = threading.Event()
-            self.thread = threading.Thread(target=self._run, args=(name, vals, self.app.params, cancel),
-                                           daemon=True, name="radarviz-sweep")
-            self.thread.start()
+            self.thread = self.app.workers.start(self._run, name, vals, self.app.params, cancel,
+                                                 name="radarviz-sweep", cancel=cancel).thread
             return self.thread
 
     def _run(self, name: str, values: list, params, cancel: threading.Event) -> None:

@@ -195,17 +195,11 @@ def test_sessions_root_passed_on_by_the_restart_argv(tmp_path, monkeypatch):
     from radarviz.panels import sessions as sp_mod
 
     monkeypatch.setattr(sp_mod.sys, "argv", ["app.py", "--session", "/x/demo"])
-    started = []
-    monkeypatch.setattr(sp_mod.threading, "Thread", lambda target, daemon: started.append(target) or
-                        type("T", (), {"start": lambda self: None})())
-    execs = []
-    monkeypatch.setattr(sp_mod.os, "execv", lambda exe, argv: execs.append(argv))
-    monkeypatch.setattr(sp_mod.time, "sleep", lambda s: None)
-    assert sp_mod._default_restart(tmp_path / "b", tmp_path) == "restarting"
-    started[0]()
-    argv = execs[0][1:]
+    argv = sp_mod.restart_argv(tmp_path / "b", tmp_path)[1:]
     assert argv[argv.index("--session") + 1] == str(tmp_path / "b")
     assert argv[argv.index("--sessions-root") + 1] == str(tmp_path)
+    monkeypatch.setattr(sp_mod.sys, "argv", ["pytest", "-q"])
+    assert sp_mod.restart_argv(tmp_path / "b", tmp_path) is None  # not a server command: nothing to re-exec
 
 
 def _start(folder):

@@ -1,0 +1,92 @@
+"""Leak check for the whole suite: a test (and a test module) must end every thread and child process it
+started.
+
+Loaded by tests/conftest.py as a pytest plugin. Two autouse fixtures compare ``threading.enumerate()`` and
+this process's children (psutil, recursive) before and after: one per test, one per module (module-scoped
+fixtures such as a started app or a browser are torn down after the module's last test). What is still
+there after a grace period fails the test with its name (thread name and target, child pid and command
+line). The terminal summary prints what was left after the whole run (the number the issue asks for).
+
+Threads and processes that exist before the first test (pytest's own, the interpreter's) and native
+threads without a Python ``Thread`` object (OpenMP, OpenVINO pools, which live as long as the process)
+are not counted; the summary prints the process's OS thread count beside for reference.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import psutil
+import pytest
+
+GRACE_S = float(os.environ.get("RADARVIZ_LEAK_GRACE_S", "3.0"))  # a thread told to stop may take a moment
+
+
+def _children() -> dict[tuple[int, float], str]:
+    """(pid, create time) -> command line of every descendant process, zombies included (not reaped)."""
+    out: dict[tuple[int, float], str] = {}
+    for p in psutil.Process().children(recursive=True):
+        try:
+            out[(p.pid, p.create_time())] = f"pid {p.pid} [{p.status()}] " + " ".join(p.cmdline()[:6])[:200]
+        except psutil.Error:  # ended between the listing and the look
+            continue
+    return out
+
+
+def _describe(t: threading.Thread) -> str:
+    target = getattr(t, "_target", None)
+    where = getattr(target, "__qualname__", None) or type(t).__name__
+    mod = getattr(target, "__module__", None)
+    return f"thread {t.name!r} ({mod + '.' if mod else ''}{where}, daemon={t.daemon})"
+
+
+def _left(threads_before: set[threading.Thread], kids_before: dict) -> list[str]:
+    deadline = time.monotonic() + GRACE_S
+    while True:
+        threads = [t for t in threading.enumerate() if t not in threads_before and t.is_alive()]
+        kids = {k: v for k, v in _children().items() if k not in kids_before}
+        if (not threads and not kids) or time.monotonic() >= deadline:
+            return [_describe(t) for t in threads] + [f"child process {v}" for v in kids.values()]
+        time.sleep(0.05)
+
+
+def _check(what: str) -> Iterator[None]:
+    threads_before, kids_before = set(threading.enumerate()), _children()
+    yield
+    left = _left(threads_before, kids_before)
+    if left:
+        pytest.fail(f"{what} left {len(left)} worker(s) running:\n  " + "\n  ".join(left), pytrace=False)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _no_leaked_workers_module(request: Any) -> Iterator[None]:
+    yield from _check(f"module {request.module.__name__}")
+
+
+@pytest.fixture(autouse=True)
+def _no_leaked_workers(request: Any) -> Iterator[None]:
+    yield from _check(f"test {request.node.nodeid}")
+
+
+_START: dict[str, Any] = {}
+
+
+def pytest_sessionstart(session: Any) -> None:
+    _START["threads"], _START["kids"] = set(threading.enumerate()), _children()
+
+
+def pytest_terminal_summary(terminalreporter: Any) -> None:
+    if not _START:
+        return
+    threads = [t for t in threading.enumerate() if t not in _START["threads"] and t.is_alive()]
+    kids = {k: v for k, v in _children().items() if k not in _START["kids"]}
+    tr = terminalreporter
+    tr.write_sep("-", "workers left after the run")
+    tr.write_line(f"python threads started during the run and still alive: {len(threads)}; child processes: "
+                  f"{len(kids)}; OS threads of this process: {psutil.Process().num_threads()}")
+    for line in [_describe(t) for t in threads] + list(kids.values()):
+        tr.write_line("  " + line)
