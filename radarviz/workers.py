@@ -62,11 +62,14 @@ class Workers:
               cancel: threading.Event | None = None) -> Worker:
         """Start ``target(*args)`` in a daemon thread named ``name``, owned here. ``cancel``: the event the
         target watches (a new one when None; pass the target's own when it takes one in ``args``).
-        Raises RuntimeError after :meth:`stop` (nothing starts on an app that is ending)."""
+        After :meth:`stop` nothing starts (a draw still finishing on an app that is ending may ask): the
+        worker comes back cancelled and never run."""
         w = Worker(threading.Thread(target=target, args=args, name=name, daemon=True), cancel or threading.Event())
         with self._lock:
             if self._stopped:
-                raise RuntimeError(f"{self.owner} is stopping: {name} not started")
+                log.debug("%s is stopping: %s not started", self.owner, name)
+                w.cancel.set()
+                return w
             self._workers = [x for x in self._workers if x.alive()]  # ended ones need no join
             self._workers.append(w)
         w.thread.start()
