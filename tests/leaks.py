@@ -44,12 +44,17 @@ def _describe(t: threading.Thread) -> str:
     return f"thread {t.name!r} ({mod + '.' if mod else ''}{where}, daemon={t.daemon})"
 
 
+_REPORTED: set[Any] = set()  # threads and child keys a test already failed for: the module does not repeat them
+
+
 def _left(threads_before: set[threading.Thread], kids_before: dict) -> list[str]:
     deadline = time.monotonic() + GRACE_S
     while True:
-        threads = [t for t in threading.enumerate() if t not in threads_before and t.is_alive()]
-        kids = {k: v for k, v in _children().items() if k not in kids_before}
+        threads = [t for t in threading.enumerate()
+                   if t not in threads_before and t not in _REPORTED and t.is_alive()]
+        kids = {k: v for k, v in _children().items() if k not in kids_before and k not in _REPORTED}
         if (not threads and not kids) or time.monotonic() >= deadline:
+            _REPORTED.update(threads, kids)
             return [_describe(t) for t in threads] + [f"child process {v}" for v in kids.values()]
         time.sleep(0.05)
 
