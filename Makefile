@@ -33,13 +33,11 @@ lint: $(VENV)/.installed-test
 	$(VENV)/bin/lint-imports
 	$(PY) -m mypy $(MYPY_ARGS)
 
-# Lint first, then one pytest process per folder that holds test modules, on that folder's own modules
-# (a subfolder gets its own process): a single process for the whole suite died with SIGSEGV in poll()
-# while waiting on a subprocess after about 850 tests; see the README's known limits.
-TEST_DIRS := $(sort $(dir $(wildcard tests/test_*.py tests/*/test_*.py tests/*/*/test_*.py tests/*/*/*/test_*.py)))
+# Lint first, then the whole suite in one pytest process (the 20 slowest tests printed at the end).
+# tests/leaks.py fails any test that leaves a thread or a child process behind; the workers such tests
+# leaked were what killed a single process with SIGSEGV late in the run (README, "Tests").
 test: lint browser-deps
-	@set -e; for part in $(TEST_DIRS); do \
-	  echo "== $$part"; $(PY) -m pytest -q $$part/test_*.py $(PYTEST_ARGS); done
+	$(PY) -m pytest -q --durations=20 $(PYTEST_ARGS)
 
 test-fast: $(VENV)/.installed-test
 	$(PY) -m pytest -q -m "not slow and not browser" $(PYTEST_ARGS)
