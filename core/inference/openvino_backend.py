@@ -29,6 +29,7 @@ from core.errors import DataError
 os.environ.setdefault("OPENVINO_TELEMETRY_OPTOUT", "1")
 from core.inference import SessionBase
 from core.inference.deploy import output_names, write_onnx
+from core.inference.signal_stack import own_signal_stack
 from core.model.net import NVRadarNet
 
 __all__ = ["OpenVINOBackend", "OpenVINOSession", "quantize_int8", "HINTS"]
@@ -63,7 +64,7 @@ class OpenVINOSession(SessionBase):
         x = np.ascontiguousarray(x, np.float32)
         if x.ndim != 4:
             raise DataError(f"network input must be (B,5,H,W), got {x.shape}")
-        with self._lock:
+        with self._lock, own_signal_stack():  # the CPU plugin's own stack must not stay on this thread
             if self._shape != x.shape:
                 self._compile(x.shape)
             res = self._request.infer({0: x})
@@ -110,7 +111,8 @@ class OpenVINOBackend:
         with tempfile.TemporaryDirectory(prefix="radarviz-ov-") as tmp:
             ov_model = ov.Core().read_model(str(write_onnx(model, Path(tmp) / "model.onnx", int(size), probs=probs)))
         if precision == "int8":
-            ov_model = quantize_int8(ov_model, calib or [])
+            with own_signal_stack():  # NNCF's calibration runs the CPU plugin on this thread
+                ov_model = quantize_int8(ov_model, calib or [])
         return OpenVINOSession(ov_model, precision, threads, probs)
 
 
