@@ -34,8 +34,8 @@ lint: $(VENV)/.installed-test
 	$(PY) -m mypy $(MYPY_ARGS)
 
 # Lint first, then the whole suite in one pytest process (the 20 slowest tests printed at the end).
-# tests/leaks.py fails any test that leaves a thread or a child process behind; the workers such tests
-# leaked were what killed a single process with SIGSEGV late in the run (README, "Tests").
+# tests/leaks.py fails any test that leaves a thread or a child process behind. The SIGSEGV that once
+# made this one process per folder was OpenVINO's signal stack left dangling (README, "Tests").
 test: lint browser-deps
 	$(PY) -m pytest -q --durations=20 $(PYTEST_ARGS)
 
