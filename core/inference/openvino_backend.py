@@ -14,15 +14,21 @@ Latency hint, one inference request per session, static input shape (B,5,H,W) of
 from __future__ import annotations
 
 import importlib.util
+import os
 import threading
 from typing import Any
 
 import numpy as np
 
 from core.errors import DataError
+
+# OpenVINO's converter and NNCF start a telemetry thread that sends usage events to the internet; the app
+# never asked for that, and the thread outlives every session (nobody owns it). Opted out before import.
+os.environ.setdefault("OPENVINO_TELEMETRY_OPTOUT", "1")
 from core.inference import SessionBase
 from core.inference.deploy import output_names
 from core.inference.onnx_cache import onnx_file
+from core.inference.signal_stack import own_signal_stack
 from core.model.net import NVRadarNet
 
 __all__ = ["OpenVINOBackend", "OpenVINOSession", "quantize_int8", "HINTS"]
@@ -57,7 +63,7 @@ class OpenVINOSession(SessionBase):
         x = np.ascontiguousarray(x, np.float32)
         if x.ndim != 4:
             raise DataError(f"network input must be (B,5,H,W), got {x.shape}")
-        with self._lock:
+        with self._lock, own_signal_stack():  # the CPU plugin's own stack must not stay on this thread
             if self._shape != x.shape:
                 self._compile(x.shape)
             res = self._request.infer({0: x})
@@ -104,7 +110,8 @@ class OpenVINOBackend:
         # the ONNX export once per weights digest, shared (the app's load and its timing thread at once)
         ov_model = ov.Core().read_model(str(onnx_file(model, int(size), probs=probs)))
         if precision == "int8":
-            ov_model = quantize_int8(ov_model, calib or [])
+            with own_signal_stack():  # NNCF's calibration runs the CPU plugin on this thread
+                ov_model = quantize_int8(ov_model, calib or [])
         return OpenVINOSession(ov_model, precision, threads, probs)
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 from core.inference.choice import UNTIMED
 from radarviz.inference import available_precisions, default_setting, keep_setting, parse_setting
 from radarviz.panels import set_content
+from radarviz.timing_child import time_settings
 
 _REPO = Path(__file__).resolve().parents[2]
 NO_B = "(none)"
@@ -149,13 +150,17 @@ class ModelPanel:
 
     def _time_here(self, path: str | Path | None) -> None:
         """Time the checkpoint's passing settings on this CPU in the background when they are not in the
-        speed cache yet (the start never waits for it). Nothing switches: the line under the setting
-        says what was measured, and the checkpoint starts on the measured fastest from then on."""
+        speed cache yet (the start never waits for it), in a child process the app's stop kills. Once decided,
+        the app switches to that default and says so, unless the user picked a setting meanwhile (then the
+        line under the setting says what the default is from now on)."""
         if path is None or not self.why.startswith(UNTIMED):
             return
 
-        def run() -> None:
-            best, why = default_setting(path, measure=True)
+        def run(cancel: threading.Event) -> None:
+            got = time_settings(path, cancel)  # a child process: the app's stop kills it
+            if got is None:
+                return
+            best, why = got
             if self.checkpoints.get(self.gui_ckpt.value) != path:
                 return
             if self.picked or best == self.gui_precision.value or best not in self.gui_precision.options:
@@ -172,7 +177,8 @@ class ModelPanel:
             app.notify("Inference setting decided", f"{best}: the default of this checkpoint on this machine "
                        f"from now on ({why}).", color="blue")
 
-        threading.Thread(target=run, daemon=True, name="radarviz-time-settings").start()
+        cancel = threading.Event()
+        self.app.workers.start(run, cancel, name="radarviz-time-settings", cancel=cancel)
 
     def _show_setting(self, setting: str, why: str) -> None:
         backend, precision = parse_setting(setting)
