@@ -133,7 +133,11 @@ class App:
             services = open_services(session.dir, self.pipeline, cfg, [(c.name, c.color_modes) for c in LAYERS],
                                      keep_state=keep_state)
             self.store, self.job_runner, self.state = services.store, services.runner, services.state
-            self._own_services()
+            for name, obj in (("labels journal", self.store), ("job supervisor", self.job_runner)):
+                if obj is not None:  # closed newest first on stop: state writer, jobs (killed), journal
+                    self.workers.add(name, lambda _t, o=obj: o.close())
+            if self.state is not None:  # the view as it is now (also a change not drawn yet), then stop
+                self.workers.add("state.toml writer", lambda _t, st=self.state: (st.changed(), st.close()))
             self.notices = services.notices
         if self.state is not None:
             cfg = self.state.config
@@ -179,22 +183,6 @@ class App:
             self.on_draw(self.state.changed)
         tell_on_connect(self.server, self.notices)
         self.timeline.show_frame(self._frame)
-
-    def _own_services(self) -> None:
-        """Register the session folder's services with the app's workers; closed newest first on stop:
-        the state writer (a last save), then the job supervisor (kills a running job), then the journal."""
-        if self.store is not None:
-            self.workers.add("labels journal", lambda _t: self.store.close())
-        if self.job_runner is not None:
-            self.workers.add("job supervisor", lambda _t: self.job_runner.close())
-        if self.state is not None:
-            self.workers.add("state.toml writer", lambda _t: self._last_save())
-
-    def _last_save(self) -> None:
-        """The view as it is now into state.toml (also a change no draw has shown yet), then stop saving."""
-        if self.state is not None:
-            self.state.changed()
-            self.state.close()
 
     def _offscreen(self, panel: Any, tab: str) -> Any:
         """Mark ``panel`` (in ``tab``) as skipped by draws while no page shows that tab (radarviz.shown):
@@ -325,11 +313,8 @@ class App:
         return self
 
     def stop(self, timeout: float = STOP_TIMEOUT_S) -> list[str]:
-        """End the app within ``timeout`` seconds: cancel and join every worker it started (draw, playback,
-        sweep, sequence metrics, review, label refresh, setting timing), then close its services (the
-        state writer's last save, jobs (killed), the journal, the pipeline) and the server
-        (radarviz.workers). Returns the names of workers still running at the deadline (empty: all
-        ended). Calling it again does nothing."""
+        """End the app within ``timeout`` s: cancel and join every worker it started, close its services
+        and the server (radarviz.workers). Returns what still ran at the deadline; a second call does nothing."""
         if self.workers.stopping:
             return []
         self._stop.set()

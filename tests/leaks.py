@@ -62,6 +62,19 @@ def _left(threads_before: set[threading.Thread], kids_before: dict, grace_s: flo
         time.sleep(0.05)
 
 
+def _end_resource_tracker() -> None:
+    """multiprocessing's resource tracker is one process per interpreter, started by the first use of the
+    spawn or forkserver start methods (torch.multiprocessing.spawn in the DDP test) and meant to live until
+    the interpreter exits; multiprocessing starts it again when it is needed. Stopped after each test (it
+    then reports semaphores or shared memory left unreleased), so it is neither blamed on a test nor left
+    at the end of the run."""
+    from multiprocessing import resource_tracker
+
+    rt = resource_tracker._resource_tracker
+    if getattr(rt, "_pid", None) is not None:
+        rt._stop()
+
+
 def _fail(what: str, left: dict[Any, str]) -> None:
     _REPORTED.update(left)
     lines = [v + (f" (appeared during {_STARTED_BY[k]})" if k in _STARTED_BY else "") for k, v in left.items()]
@@ -86,6 +99,7 @@ def _shares_a_fixture(item: Any) -> bool:
 def _no_leaked_workers_module(request: Any) -> Iterator[None]:
     threads_before, kids_before = set(threading.enumerate()), _children()
     yield
+    _end_resource_tracker()
     left = _left(threads_before, kids_before, GRACE_S)
     if left:
         _fail(f"module {request.module.__name__}", left)
@@ -95,6 +109,7 @@ def _no_leaked_workers_module(request: Any) -> Iterator[None]:
 def _no_leaked_workers(request: Any) -> Iterator[None]:
     threads_before, kids_before = set(threading.enumerate()), _children()
     yield
+    _end_resource_tracker()
     if _shares_a_fixture(request.node):
         for k in _left(threads_before, kids_before, 0.0):
             _STARTED_BY.setdefault(k, request.node.nodeid)

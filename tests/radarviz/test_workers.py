@@ -60,11 +60,12 @@ def test_a_failing_service_does_not_keep_the_others_open():
 
 def test_time_settings_child_is_killed_when_cancelled():
     cancel = threading.Event()
+    before = set(psutil.Process().children(recursive=True))
     threading.Timer(0.3, cancel.set).start()
     t0 = time.monotonic()
     got = time_settings("x.pt", cancel, argv=[sys.executable, "-c", "import time; time.sleep(60)"])
     assert got is None and time.monotonic() - t0 < 5.0
-    assert psutil.Process().children(recursive=True) == []  # killed and reaped
+    assert set(psutil.Process().children(recursive=True)) == before  # killed and reaped
 
 
 def test_time_settings_reads_the_childs_last_line_and_logs_a_failure(caplog):
