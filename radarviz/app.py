@@ -2,15 +2,14 @@
 its parameters.
 
 Threads: GUI callbacks (viser's pool) only record what changed and call ``request_redraw()``. One
-draw worker takes the newest (frame, params), asks the pipeline for that frame's result and
-rebuilds every layer and panel from that one result inside ``server.atomic()``, so a picture never
-mixes two frames or two parameter sets, however many tabs move sliders at once. A player thread
-(radarviz.playback) advances the frame while playing.
+draw worker takes the newest (frame, params), asks the pipeline for that frame's result and rebuilds
+every layer and panel from that one result inside ``server.atomic()``, so a picture never mixes two
+frames or two parameter sets, however many tabs move sliders at once. A player thread
+(radarviz.playback) advances the frame while playing; every thread is the app's (radarviz.workers).
 
 ``App(session, ...)`` builds everything in one place: the pipeline; for a session folder its label
-store, job runner and saved state (restored into the app's own parameters and layer settings before
-any panel exists); then every layer and panel. serve, the benchmarks and the tests all make it so.
-Hooks for other parts: docs/app.md.
+store, job runner and saved state (restored into its parameters and layer settings before any panel
+exists); then every layer and panel, as serve, the benchmarks and the tests do. Hooks: docs/app.md.
 """
 
 from __future__ import annotations
@@ -28,6 +27,7 @@ from core.errors import DataError
 from core.types import Sequence
 from radarviz.app_server import TOPDOWN_CAMERA, open_server, page_url, recording_info, show_problem, tell_on_connect
 from radarviz.app_session_tabs import build_session_tabs
+from radarviz.camera_keep import KeptCamera
 from radarviz.inference import ModelRunner
 from radarviz.jobs import JobRunner
 from radarviz.journal import LabelStore
@@ -59,18 +59,15 @@ STOP_TIMEOUT_S = 10.0  # App.stop(): what the workers and services get together 
 class App:
     """The app on one session. ``App(session).start()`` serves it at ``app.url``; ``stop()`` ends it.
 
-    Only the app's own page, with the token of this start, can use the server (radarviz.webguard):
-    ``token`` True makes a new one, a string is used as given, False has none (loopback hosts only).
-    ``cache_mb`` bounds every frame cache together. Raises DataError for a bad or busy host / port.
-    ``sequence`` / ``runner_factory`` let tests pass a small world and a fake network.
-
-    With a session folder the app also edits labels (labels.journal), runs jobs and has the Session tab:
-    ``sessions_root`` is where that tab may open and write sessions (default: the session's parent),
-    ``restart(folder)`` reopens the server on another session (default: re-exec ``radarviz serve``).
-    ``keep_state`` False neither restores nor saves state.toml (a shared session such as the demo);
-    "read" restores it and never writes or moves it (every builder of an App that is not the session's
-    own app, e.g. ``radarviz export-demo``, which may run beside it).
-    """
+    Only the app's own page, with this start's token, can use the server (radarviz.webguard): ``token``
+    True makes one, a string is used as given, False has none (loopback only). ``cache_mb`` bounds every
+    frame cache together; a bad or busy host / port is a DataError. ``sequence`` / ``runner_factory``:
+    a small world and a fake network for tests. With a session folder the app also edits labels
+    (labels.journal), runs jobs and has the Session tab, which opens and writes sessions under
+    ``sessions_root`` (default: the session's parent) and reopens the server on another with
+    ``restart(folder)`` (default: re-exec ``radarviz serve``). ``keep_state``: False neither restores
+    nor saves state.toml (a shared session such as the demo); "read" restores it and never writes or
+    moves it (every App that is not the session's own, e.g. ``radarviz export-demo`` beside it)."""
 
     def __init__(self, session: Session | None, *, host: str = "127.0.0.1", port: int = 8080,
                  token: str | bool = True, cache_mb: float = DEFAULT_CACHE_MB, sequence: Sequence | None = None,
@@ -112,7 +109,7 @@ class App:
         self._notified: set[str] = set()
         self._extra_tabs: dict[str, Any] = {}
         self._panel_tab: dict[int, str] = {}  # id(panel) -> its tab, for panels skipped while their tab is hidden
-        self._camera: dict[str, Any] | None = None  # the camera state.toml keeps: the last one a tab moved
+        self.camera: KeptCamera | None = None  # the camera state.toml keeps: the last one a tab moved
 
         if sequence is None and session is not None:
             try:
@@ -137,18 +134,9 @@ class App:
             services = open_services(session.dir, self.pipeline, cfg, {c.name: c.setting_types(sequence) for c in LAYERS},
                                      keep_state=keep_state)
             self.store, self.job_runner, self.state = services.store, services.runner, services.state
-            for name, obj in (("labels journal", self.store), ("job supervisor", self.job_runner)):
-                if obj is not None:  # closed newest first on stop: state writer, jobs (killed), journal
-                    self.workers.add(name, lambda _t, o=obj: o.close())
-            if self.state is not None:  # the view as it is now (also a change not drawn yet), then stop
-                self.workers.add("state.toml writer", lambda _t, st=self.state: (st.changed(), st.close()))
+            services.register(self.workers)
             self.notices = services.notices
-        if self.state is not None:
-            cfg = self.state.config
-            checkpoint = self.state.checkpoint or checkpoint
-            if self.state.frame is not None:
-                self._frame = min(max(self.state.frame, 0), len(self.pipeline) - 1)
-            self._camera = self.state.camera
+            cfg, checkpoint, self._frame = services.start_point(cfg, checkpoint, len(self.pipeline))
         self._params = Params(config=cfg, checkpoint=checkpoint)
         self._build(sessions_root, restart)
 
@@ -184,7 +172,7 @@ class App:
         if self.store is not None and self.job_runner is not None and self.session is not None:
             build_session_tabs(self, tabs, self.session, self.store, self.job_runner, sessions_root, restart)
         if self.state is not None:
-            self._keep_cameras(self.state)
+            self.camera = KeptCamera(self.server, self.state.camera, self.state.changed)
             self.state.watch(self._snapshot)
             self.on_draw(self.state.changed)
         tell_on_connect(self.server, self.notices, self.info)
@@ -197,37 +185,13 @@ class App:
         return panel
 
     def layer_settings(self, name: str) -> dict[str, Any]:
-        """The saved settings a layer starts from (``visible``, ``opacity``, ``color_by``; {} for none)."""
-        return self.state.layer(name) if self.state is not None else {}
+        return self.state.layer(name) if self.state is not None else {}  # saved visible, opacity, color_by
 
     def _snapshot(self) -> dict[str, Any]:
         """The app's model as state.toml keeps it (radarviz.session.sync.snapshot_of)."""
         p, folder = self.params, self.session.dir if self.session is not None else Path(".")
-        with self._lock:
-            camera = self._camera
+        camera = self.camera.value if self.camera is not None else None
         return snapshot_of(self.frame, p.config, p.checkpoint, self.layers, folder, camera)
-
-    def _keep_cameras(self, state: StateSync) -> None:
-        """Every tab opens at the saved camera (else the top-down default); the camera a tab moves
-        last is what state.toml keeps (rig frame, metres)."""
-        if self._camera is not None:
-            cam = self.server.initial_camera
-            cam.position, cam.look_at, cam.up = (self._camera["position"], self._camera["look_at"],
-                                                 self._camera["up"])
-
-        def moved(camera: Any) -> None:
-            new = {"position": tuple(float(x) for x in camera.position),
-                   "look_at": tuple(float(x) for x in camera.look_at),
-                   "up": tuple(float(x) for x in camera.up_direction)}
-            with self._lock:
-                if new == self._camera:
-                    return
-                self._camera = new
-            state.changed()
-
-        @self.server.on_client_connect
-        def _(client: Any) -> None:
-            client.camera.on_update(moved)
 
     def add_panel(self, factory: Callable[["App"], Any], *, tab: str = "More") -> Any:
         """Build a panel ``factory(app)`` in tab ``tab`` (made on first use, so no tab is ever empty);

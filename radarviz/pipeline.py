@@ -18,7 +18,6 @@ may ask for the same stage at once; one computes, the others wait for its value.
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import logging
 import threading
 import time
@@ -36,7 +35,8 @@ from core.tunables import stage_values
 from core.types import Boxes, Frame, RadarPoints, Sequence
 from radarviz import stages as default_stages
 from radarviz.frame_cache import ByteLRU, SmallLRU, footprint, nbytes, return_large_frees_to_os
-from radarviz.inference import SCORE_FLOOR, ModelRunner, NetResult
+from radarviz.frame_scores import eval_labels, filter_scores, frame_metrics, freespace_metrics
+from radarviz.inference import ModelRunner, NetResult
 
 log = logging.getLogger("radarviz.pipeline")
 
@@ -221,12 +221,12 @@ class Pipeline:
         net = ras + (p.checkpoint, p.precision)
         tgt = (i, c.freespace, c.grid) + lv
         prop = acc + (c.labels,) + lv
-        dec = net + _tuned(c, "decode")
-        rdm = net + _tuned(c, "rdm") + (c.eval.rdm_angles,)
+        dec = net + stage_values(c, "decode")
+        rdm = net + stage_values(c, "rdm") + (c.eval.rdm_angles,)
         return {"frame": (i,) + lv, "accumulate": acc, "rasterize": ras, "propagate": prop, "ground": (i, c.freespace),
                 "target": tgt, "network": net, "decode": dec, "rdm": rdm,
                 "rdm_target": tgt + (c.eval.rdm_angles,), "metrics": dec + prop + (c.eval,),
-                "fs_metrics": rdm + tgt + _tuned(c, "metrics") + (c.eval,)}
+                "fs_metrics": rdm + tgt + stage_values(c, "metrics") + (c.eval,)}
 
     # -- stages ------------------------------------------------------------------------------
     def source_frame(self, i: int) -> Frame:
@@ -338,12 +338,12 @@ class Pipeline:
         preds = rdm_pred = metrics = fs_metrics = None
         if net is not None:
             th = c.model.score_thresholds
-            preds = self._memo("decode", k["decode"], lambda: _filter_scores(net.candidates, th))
+            preds = self._memo("decode", k["decode"], lambda: filter_scores(net.candidates, th))
             if need_rdm:
                 _, rdm_pred = self._memo("rdm", k["rdm"], lambda: self._rdm(head, c.eval.rdm_angles, net.p_occ, c.model.p_occ))
-                fs_metrics = self._memo("fs_metrics", k["fs_metrics"], lambda: _freespace_metrics(net.p_occ, target, c))
+                fs_metrics = self._memo("fs_metrics", k["fs_metrics"], lambda: freespace_metrics(net.p_occ, target, c))
             gts = eval_labels(frame.boxes, prop)
-            metrics = self._memo("metrics", k["metrics"], lambda: _frame_metrics(net.candidates, gts, c))
+            metrics = self._memo("metrics", k["metrics"], lambda: frame_metrics(net.candidates, gts, c))
         b = self.result(i, p.b_params(), need_rdm=need_rdm) if p.compare and p.inference else None
         return FrameResult(index=i, t=float(frame.t), frame=frame, params=p, radar_all=radar_all, kept=kept,
                            radar=radar, features=features, count=count, prop=prop, ground=ground, target=target,
@@ -397,53 +397,3 @@ class Pipeline:
             if not pending:
                 return
             pending[0].wait(max(0.0, deadline - time.monotonic()))
-
-
-def _filter_scores(cands: Boxes, thresholds: tuple[float, ...]) -> Boxes:
-    th = np.asarray(thresholds, np.float32)
-    lab = np.clip(cands.label.astype(int), 0, len(th) - 1)
-    return cands.select(cands.score >= np.maximum(th[lab], SCORE_FLOOR))
-
-
-def eval_labels(boxes: Boxes | None, prop: Any) -> Boxes | None:
-    """A frame's labels as ``radarviz eval`` scores them (None for an unlabelled frame): the boxes
-    propagation (``prop``) moved to the radar time, labels it dropped (or marked ignore) ignored, boxes
-    of invalid size left out (``core.runio.prepared_frames``)."""
-    if boxes is None:
-        return None
-    moved = prop.boxes_moved if prop is not None and prop.boxes_moved is not None else boxes
-    b = Boxes(**{f: np.asarray(getattr(moved, f)) for f in ("center", "size", "yaw", "label", "track_id",
-                                                            "velocity", "ignore")})
-    kept = np.asarray(prop.kept, bool) if prop is not None else np.ones(len(b), bool)
-    b.ignore = np.asarray(b.ignore, bool) | ~kept
-    ok = np.all(np.isfinite(b.size) & (b.size > 0), axis=1) & np.all(np.isfinite(b.center), axis=1)
-    return b.select(ok)
-
-
-def _detection_evaluate():
-    try:
-        return importlib.import_module("core.metrics.detection").evaluate
-    except (ImportError, AttributeError):
-        return None
-
-
-def _tuned(c: Config, stage: str) -> tuple:
-    """The values of the tunables that feed ``stage`` (core.tunables), in the registry's order."""
-    return stage_values(c, stage)
-
-
-def _freespace_metrics(p_occ: np.ndarray, target: np.ndarray, c: Config) -> dict:
-    """The frame's free space scored as ``radarviz eval`` scores it (core.runio's FreespaceEvaluator)."""
-    from core.metrics.freespace import FreespaceEvaluator
-
-    ev = FreespaceEvaluator(c.eval, grid=c.grid.scaled(2), p_occ=c.model.p_occ, free_split=c.model.free_split)
-    ev.process(p_occ, target)
-    return ev.evaluate()
-
-
-def _frame_metrics(candidates: Boxes, gts: Boxes | None, c: Config) -> dict | None:
-    """The frame scored as ``radarviz eval`` scores it: AP over every candidate, F at the thresholds."""
-    evaluate = _detection_evaluate()
-    if evaluate is None or gts is None:
-        return None
-    return evaluate([candidates], [gts], c.eval, score_thresholds=tuple(c.model.score_thresholds))

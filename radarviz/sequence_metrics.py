@@ -15,7 +15,7 @@ holds the frame's counts at the operating point, keyed also by the class score t
 The partial results after n of N frames are exact for those n frames (``SequenceStats`` reduces the
 frames added so far). Frames are scored as ``radarviz eval`` scores them: only labelled frames,
 labels moved to the radar time by propagation, dropped or ignored labels evaluated as ignored, boxes of
-invalid size left out (``radarviz.pipeline.eval_labels``), AP over every candidate, F-score at the
+invalid size left out (``radarviz.frame_scores.eval_labels``), AP over every candidate, F-score at the
 class thresholds: the definitions of the pipeline's own per-frame ``metrics`` stage.
 """
 
@@ -29,7 +29,7 @@ from typing import Any, Callable
 
 from core.metrics.frame_stats import ApPart, OpPart, SequenceStats, ap_part, op_part
 from core.types import Boxes
-from radarviz.pipeline import eval_labels
+from radarviz.frame_scores import eval_labels
 
 __all__ = ["SequenceMetrics", "FrameInputs", "Partial", "runs_of", "with_thresholds"]
 

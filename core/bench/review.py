@@ -48,23 +48,30 @@ FOUND_M = 2.0
 KINDS = ("deleted", "shifted", "wrong_class", "split")
 
 
-def plant(seq: Sequence, cfg: Config, n_per_kind: int, rng: np.random.Generator) -> tuple[dict, list[dict]]:
-    """(radarviz-labels/1 document, planted errors) for ``seq`` (labels as the source has them)."""
+def _candidates(seq: Sequence, cfg: Config) -> tuple[list[tuple[int, int, int]], dict[int, Any]]:
+    """((frame, row, track) of every label fit to plant an error on: kept with at least 6 detections
+    within 50 m; {frame: Frame} of the labelled frames)."""
     from core.labels import propagate
     from core.preprocess import accumulate
 
-    cands = []  # (frame, row, track)
+    cands = []
     frames = {}
-    boxes_of: dict[int, Boxes] = {}  # the labels of the frames in ``frames``
     for i in range(len(seq)):
         f = seq[i]
         if f.boxes is None or not len(f.boxes):
             continue
-        frames[i], boxes_of[i] = f, f.boxes
+        frames[i] = f
         pr = propagate(f.boxes, accumulate(seq, i, cfg.accum), cfg.labels)
         dist = np.hypot(f.boxes.center[:, 0], f.boxes.center[:, 1])
         ok = np.asarray(pr.kept) & (np.asarray(pr.radar_count) >= 6) & (dist <= 50.0) & (np.asarray(pr.reason) == 0)
         cands += [(i, int(j), int(f.boxes.track_id[j])) for j in np.flatnonzero(ok)]
+    return cands, frames
+
+
+def plant(seq: Sequence, cfg: Config, n_per_kind: int, rng: np.random.Generator) -> tuple[dict, list[dict]]:
+    """(radarviz-labels/1 document, planted errors) for ``seq`` (labels as the source has them)."""
+    cands, frames = _candidates(seq, cfg)
+    boxes_of: dict[int, Boxes] = {i: f.boxes for i, f in frames.items()}  # the labels of the frames in ``frames``
     order = rng.permutation(len(cands))
     used_frames: set[int] = set()
     used_tracks: list[tuple[int, int]] = []
@@ -99,6 +106,11 @@ def plant(seq: Sequence, cfg: Config, n_per_kind: int, rng: np.random.Generator)
             split_tracks.add(tid)
         e["key"] = None if kind == "deleted" else f"f{i}:b{j}"
         planted.append(e)
+    return _document(seq, frames, boxes_of, planted), planted
+
+
+def _document(seq: Sequence, frames: dict[int, Any], boxes_of: dict[int, Boxes], planted: list[dict]) -> dict:
+    """The radarviz-labels/1 document of the frames the planted errors change, with them applied."""
     rows_of: dict[int, list[dict]] = {}  # frame -> its label rows as written, for every frame that changes
 
     def rows(i: int) -> list[dict]:
@@ -128,9 +140,8 @@ def plant(seq: Sequence, cfg: Config, n_per_kind: int, rng: np.random.Generator)
             rows(e["frame"]).pop(e["row"])
     doc_frames = [{"index": i, "t": float(frames[i].t), "world_from_rig": np.asarray(frames[i].world_from_rig).tolist(),
                    "boxes": rows_of[i]} for i in sorted(rows_of)]
-    doc = {"format": "radarviz-labels/1", "session": "bench-review", "sequence": seq.name,
-           "classes": list(CLASS_NAMES), "frames": doc_frames, "deleted": []}
-    return doc, planted
+    return {"format": "radarviz-labels/1", "session": "bench-review", "sequence": seq.name,
+            "classes": list(CLASS_NAMES), "frames": doc_frames, "deleted": []}
 
 
 def matches(row: ReviewItem, e: dict) -> bool:

@@ -15,9 +15,13 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, SupportsInt
 
-__all__ = ["Kind", "MODEL_KINDS", "ReviewItem", "FORMAT_ID", "FORMAT_IDS", "to_document", "read_document"]
+import numpy as np
+
+from core.types import CLASS_NAMES, Boxes
+
+__all__ = ["Kind", "MODEL_KINDS", "ReviewItem", "FrameEvidence", "class_name", "FORMAT_ID", "FORMAT_IDS", "to_document", "read_document"]
 
 FORMAT_ID = "radarviz-review/2"
 FORMAT_IDS = ("radarviz-review/1", FORMAT_ID)
@@ -125,3 +129,30 @@ def read_document(doc: Any, path: str | None = None) -> list[ReviewItem]:
     except (KeyError, TypeError, ValueError, IndexError) as e:
         raise DataError(f"bad review row {len(out)}: {type(e).__name__}: {e}", path=path) from None
     return out
+
+
+def class_name(label: SupportsInt) -> str:
+    """The class name of a label code ("vehicle", ...; an unknown code as its number)."""
+    c = int(label)
+    return CLASS_NAMES[c] if 0 <= c < len(CLASS_NAMES) else str(c)
+
+
+@dataclass
+class FrameEvidence:
+    """What the queue reads of one frame (rig frame at the frame time; m, m/s, rad).
+
+    labels: the labels propagation counted (``boxes_moved``); keys: one per label row; reason (M,) u8
+    :class:`core.labels.propagate.Reason`; radar_count (M,) detections in each label; candidates: network
+    boxes of every class above the score floor (score set); radar_xy (N, 2) detections after the RCS cut;
+    world_from_rig (4, 4); t: frame time (s).
+    """
+
+    index: int
+    t: float
+    world_from_rig: np.ndarray
+    labels: Boxes
+    keys: list[str]
+    reason: np.ndarray
+    radar_count: np.ndarray
+    candidates: Boxes
+    radar_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))

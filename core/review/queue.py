@@ -55,17 +55,17 @@ one thing to look at, not twenty.
 from __future__ import annotations
 
 from collections import defaultdict
-from dataclasses import dataclass, field
-from typing import Any, SupportsFloat, SupportsInt
+from typing import Any, SupportsFloat
 
 import numpy as np
 import numpy.typing as npt
 
 from core.labels.propagate import Reason
 from core.review.config import ReviewConfig
-from core.review.items import Kind, ReviewItem
+from core.review.items import FrameEvidence, Kind, ReviewItem, class_name
 from core.review.merge import group_objects, merge_items
-from core.types import CLASS_NAMES, Boxes
+from core.review.splits import split_items
+from core.types import Boxes
 
 __all__ = ["FrameEvidence", "ReviewConfig", "build_queue", "frame_items", "track_items", "merge_items",
            "group_objects", "match", "footprint_gap"]
@@ -73,27 +73,6 @@ __all__ = ["FrameEvidence", "ReviewConfig", "build_queue", "frame_items", "track
 _KEPT, _TOO_FEW, _KEPT_FAR, _IGNORED, _INVALID = (int(r) for r in (Reason.KEPT, Reason.TOO_FEW, Reason.KEPT_FAR,
                                                                    Reason.IGNORED, Reason.INVALID))
 _DEFAULT = ReviewConfig()  # a frozen dataclass: one shared default
-
-
-@dataclass
-class FrameEvidence:
-    """What the queue reads of one frame (rig frame at the frame time; m, m/s, rad).
-
-    labels: the labels propagation counted (``boxes_moved``); keys: one per label row; reason (M,) u8
-    :class:`core.labels.propagate.Reason`; radar_count (M,) detections in each label; candidates: network
-    boxes of every class above the score floor (score set); radar_xy (N, 2) detections after the RCS cut;
-    world_from_rig (4, 4); t: frame time (s).
-    """
-
-    index: int
-    t: float
-    world_from_rig: np.ndarray
-    labels: Boxes
-    keys: list[str]
-    reason: np.ndarray
-    radar_count: np.ndarray
-    candidates: Boxes
-    radar_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))
 
 
 def _support(n: SupportsFloat, half: float) -> float:
@@ -142,11 +121,6 @@ def _pxy(b: Boxes, k: int) -> tuple[float, float]:
 
 def _vec3(v: np.ndarray) -> tuple[float, float, float]:
     return float(v[0]), float(v[1]), float(v[2])
-
-
-def _cls(label: SupportsInt) -> str:
-    c = int(label)
-    return CLASS_NAMES[c] if 0 <= c < len(CLASS_NAMES) else str(c)
 
 
 def _track(b: Boxes, j: int) -> int | None:
@@ -216,7 +190,7 @@ def frame_items(ev: FrameEvidence, thresholds: npt.ArrayLike, cfg: ReviewConfig 
     used[m[m >= 0]] = True
     items: list[ReviewItem] = []
     for j in map(int, np.flatnonzero(active & (m < 0))):
-        cj, name = int(llab[j]), _cls(llab[j])
+        cj, name = int(llab[j]), class_name(llab[j])
         base: dict[str, Any] = dict(frame=ev.index, key=ev.keys[j], center=(float(lxy[j, 0]), float(lxy[j, 1])), cls=name,
                     radar_count=int(rc[j]), track=_track(L, j))
         free = ~used
@@ -227,7 +201,7 @@ def frame_items(ev: FrameEvidence, thresholds: npt.ArrayLike, cfg: ReviewConfig 
                 k = int(pick[np.argmax(C.score[pick])])
                 s = float(C.score[k]) * (1.0 if clab[k] == cj else 0.8)
                 items.append(ReviewItem(kind=Kind.DROPPED_DETECTED, score=s, **base, evidence_xy=_pxy(C, k), reason=(
-                    f"dropped by clean-up ({int(rc[j])} radar detections) but the model sees a {_cls(clab[k])} "
+                    f"dropped by clean-up ({int(rc[j])} radar detections) but the model sees a {class_name(clab[k])} "
                     f"{dc[j, k]:.1f} m away (score {C.score[k]:.2f})")))
             continue
         far_w = 0.5 if reason[j] == _KEPT_FAR else 1.0
@@ -244,7 +218,7 @@ def frame_items(ev: FrameEvidence, thresholds: npt.ArrayLike, cfg: ReviewConfig 
             own = P.score[(d_all[j] <= cfg.match_m) & (P.label == cj)]
             p_own = float(own.max()) if len(own) else 0.0
             items.append(ReviewItem(kind=Kind.CLASS_DISAGREEMENT, score=float(C.score[k]) * (1.0 - p_own) * far_w,
-                                    **base, evidence_xy=_pxy(C, k), reason=(f"labelled {name}, the model says {_cls(clab[k])} (score "
+                                    **base, evidence_xy=_pxy(C, k), reason=(f"labelled {name}, the model says {class_name(clab[k])} (score "
                                                     f"{C.score[k]:.2f}, {name} {p_own:.2f}) {dc[j, k]:.1f} m away")))
         else:
             around = P.score[d_all[j] <= cfg.match_m]
@@ -264,9 +238,9 @@ def frame_items(ev: FrameEvidence, thresholds: npt.ArrayLike, cfg: ReviewConfig 
                 j = int(np.argmin(dc[:, k]))
                 nearest = f" (nearest label {ev.keys[j]} {dc[j, k]:.1f} m away)"
             items.append(ReviewItem(
-                kind=Kind.UNLABELLED_PREDICTION, frame=ev.index, key=None, center=(x, y), cls=_cls(clab[k]),
+                kind=Kind.UNLABELLED_PREDICTION, frame=ev.index, key=None, center=(x, y), cls=class_name(clab[k]),
                 score=float(C.score[k]) * (0.4 + 0.6 * _support(n[q], 4.0)) * w, radar_count=int(n[q]),
-                reason=(f"{_cls(clab[k])} predicted with score {C.score[k]:.2f} and {int(n[q])} radar detections, "
+                reason=(f"{class_name(clab[k])} predicted with score {C.score[k]:.2f} and {int(n[q])} radar detections, "
                         f"no label overlaps it or lies within {cfg.match_m:g} m{nearest}"),
                 box=(_vec3(C.center[k]), _vec3(C.size[k]), float(C.yaw[k]))))
     return items
@@ -284,10 +258,10 @@ def _size_items(ev: FrameEvidence, cfg: ReviewConfig, active: np.ndarray) -> lis
             v = float(L.size[j, dim])
             r = max(v / hi - 1.0, lo / max(v, 1e-6) - 1.0, 0.0)
             if r > excess:
-                excess, what = r, f"{name} {v:.2f} m outside {lo:g}-{hi:g} m for a {_cls(c)}"
+                excess, what = r, f"{name} {v:.2f} m outside {lo:g}-{hi:g} m for a {class_name(c)}"
         if excess > 0:
             out.append(ReviewItem(kind=Kind.IMPLAUSIBLE_SIZE, frame=ev.index, key=ev.keys[j],
-                                  center=(float(L.center[j, 0]), float(L.center[j, 1])), cls=_cls(c),
+                                  center=(float(L.center[j, 0]), float(L.center[j, 1])), cls=class_name(c),
                                   score=min(1.0, 0.5 + 0.5 * excess), radar_count=int(ev.radar_count[j]),
                                   reason=what, track=_track(L, j)))
     return out
@@ -323,7 +297,7 @@ def track_items(frames: list[FrameEvidence], cfg: ReviewConfig = _DEFAULT) -> li
             vmax = cfg.max_speed[c] if 0 <= c < len(cfg.max_speed) else max(cfg.max_speed)
             base: dict[str, Any] = dict(frame=ev.index, key=ev.keys[j], center=(float(ev.labels.center[j, 0]),
                                                                 float(ev.labels.center[j, 1])),
-                        cls=_cls(c), radar_count=int(ev.radar_count[j]), track=tid)
+                        cls=class_name(c), radar_count=int(ev.radar_count[j]), track=tid)
             pp, pn = by_index.get(ev.index - 1), by_index.get(ev.index + 1)
             prev = (pp, rows[pp]) if pp is not None and pp in rows else None
             nxt = (pn, rows[pn]) if pn is not None and pn in rows else None
@@ -345,7 +319,7 @@ def track_items(frames: list[FrameEvidence], cfg: ReviewConfig = _DEFAULT) -> li
                 cp, cn = int(frames[prev[0]].labels.label[prev[1]]), int(frames[nxt[0]].labels.label[nxt[1]])
                 if cp == cn != c:
                     items.append(ReviewItem(kind=Kind.TRACK_CLASS, score=0.8, **base, reason=(
-                        f"track {tid} is a {_cls(cp)} in frames {ev.index - 1} and {ev.index + 1}, a {_cls(c)} here")))
+                        f"track {tid} is a {class_name(cp)} in frames {ev.index - 1} and {ev.index + 1}, a {class_name(c)} here")))
                 kept = [int(frames[x].reason[r]) != _TOO_FEW for x, r in (prev, (p, j), nxt)]
                 if kept[0] == kept[2] != kept[1]:
                     n_nb = 0.5 * (float(frames[prev[0]].radar_count[prev[1]]) + float(frames[nxt[0]].radar_count[nxt[1]]))
@@ -356,61 +330,11 @@ def track_items(frames: list[FrameEvidence], cfg: ReviewConfig = _DEFAULT) -> li
             v = float(np.hypot(*ev.labels.velocity[j]))
             if speed is None and v > vmax:
                 speed = ReviewItem(kind=Kind.IMPLAUSIBLE_SPEED, score=0.6, **base,
-                                   reason=f"labelled velocity {v:.1f} m/s, a {_cls(c)} reaches {vmax:g}")
+                                   reason=f"labelled velocity {v:.1f} m/s, a {class_name(c)} reaches {vmax:g}")
             if speed is not None:
                 items.append(speed)
-    items += _split_items(frames, world, rows_of, by_index, cfg)
+    items += split_items(frames, world, rows_of, by_index, cfg)
     return items
-
-
-def _split_items(frames: list[FrameEvidence], world: list[np.ndarray], rows_of: dict[int, dict[int, int]],
-                 by_index: dict[int, int], cfg: ReviewConfig) -> list[ReviewItem]:
-    """track_split rows: a track B whose first label (frame f) lies within ``split_m`` (world frame) of
-    where a track A of its class would be, A's last label being in frame f-1 or f-2 (A moved on by its
-    last step's velocity). The row is on B's first label; the nearest such A names it."""
-    first: dict[int, tuple[int, int]] = {}  # track -> (frame index, frame position) of its first / last label
-    last: dict[int, tuple[int, int]] = {}
-    for tid, rows in rows_of.items():
-        ps = sorted(rows, key=lambda p: frames[p].index)
-        first[tid] = (frames[ps[0]].index, ps[0])
-        last[tid] = (frames[ps[-1]].index, ps[-1])
-    ends_at: dict[int, list[int]] = defaultdict(list)
-    for tid, (f, _) in last.items():
-        ends_at[f].append(tid)
-    out: list[ReviewItem] = []
-    for tb, (fb, pb) in first.items():
-        if fb - 1 not in by_index:  # B starts with the data: nothing can have ended before it
-            continue
-        jb = rows_of[tb][pb]
-        ev = frames[pb]
-        cb = int(ev.labels.label[jb])
-        wb = world[pb][jb]
-        best: tuple[float, int, int] | None = None
-        for fa in (fb - 1, fb - 2):
-            for ta in ends_at.get(fa, ()):
-                pa = last[ta][1]
-                ja = rows_of[ta][pa]
-                if ta == tb or int(frames[pa].labels.label[ja]) != cb:
-                    continue
-                wa = world[pa][ja]
-                pprev = by_index.get(fa - 1)
-                if pprev is not None and pprev in rows_of[ta]:
-                    dt0 = frames[pa].t - frames[pprev].t
-                    vel = (wa - world[pprev][rows_of[ta][pprev]]) / dt0 if dt0 > 0 else np.zeros(2)
-                else:
-                    vel = np.zeros(2)
-                gap = float(np.hypot(*(wb - (wa + vel * (ev.t - frames[pa].t)))))
-                if gap <= cfg.split_m and (best is None or gap < best[0]):
-                    best = (gap, ta, fa)
-        if best is None:
-            continue
-        gap, ta, fa = best
-        out.append(ReviewItem(kind=Kind.TRACK_SPLIT, frame=ev.index, key=ev.keys[jb],
-                              center=(float(ev.labels.center[jb, 0]), float(ev.labels.center[jb, 1])), cls=_cls(cb),
-                              score=0.9 * (1.0 - 0.5 * gap / cfg.split_m), radar_count=int(ev.radar_count[jb]), track=tb,
-                              reason=(f"track {tb} starts here {gap:.1f} m from where track {ta} ({_cls(cb)}), last "
-                                      f"labelled in frame {fa}, would be: one object split into two tracks?")))
-    return out
 
 
 def _gap(items: list[ReviewItem], frames: list[FrameEvidence], world: list[np.ndarray], tid: int,
@@ -432,8 +356,8 @@ def _gap(items: list[ReviewItem], frames: list[FrameEvidence], world: list[np.nd
     n = int(_count(ev.radar_xy, np.array([[xy[0], xy[1], z]]), size[None], np.array([yaw]), cfg.box_margin_m)[0])
     c = int(a.labels.label[ja])
     items.append(ReviewItem(kind=Kind.TRACK_GAP, frame=ev.index, key=None, center=(float(xy[0]), float(xy[1])),
-                            cls=_cls(c), score=0.9 * _support(n, 4.0), radar_count=n, track=tid,
-                            reason=(f"track {tid} ({_cls(c)}) is labelled in frames {a.index} and {b.index} but "
+                            cls=class_name(c), score=0.9 * _support(n, 4.0), radar_count=n, track=tid,
+                            reason=(f"track {tid} ({class_name(c)}) is labelled in frames {a.index} and {b.index} but "
                                     f"not here ({n} radar detections where it would be)"),
                             box=((float(xy[0]), float(xy[1]), z), _vec3(size), yaw)))
 

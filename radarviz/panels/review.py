@@ -38,6 +38,7 @@ from core.errors import DataError
 from core.review import Kind, ReviewItem, StageCache, review_sequence, stage_key, to_document
 from radarviz.panels import keep_in_reports
 from radarviz.panels.review_accept import AcceptingMixin
+from radarviz.panels.review_modal import QueueModal, frames_text
 
 if TYPE_CHECKING:
     from radarviz.app import App
@@ -66,36 +67,10 @@ KEYS_HTML = (
 )
 
 
-MODAL_PAGE = 20  # groups per page of the full-width queue
-# the queue's modal spans the window (viser's modal is Mantine's 440 px "md" one): the page's own CSS,
-# scoped by :has() to the modal that holds the marker class
-MODAL_CSS = ('<style>.mantine-Modal-content:has(.rv-queue){flex:0 0 min(1360px,96vw)!important;'
-             'max-width:96vw!important}.mantine-Modal-content:has(.rv-queue) button{height:auto;min-height:2.2em}'
-             '.mantine-Modal-content:has(.rv-queue) button span{white-space:normal;text-align:left}'
-             '.mantine-Modal-content:has(.rv-queue) .mantine-Button-inner{justify-content:flex-start}</style>'
-             '<div class="rv-queue"></div>')
-
-
 def row_label(it: ReviewItem) -> str:
     """The dropdown text of a row (starts with its rank, unique)."""
     return (f"#{it.rank} {it.kind.value} f{it.frame} {it.cls} {it.distance_m:.0f} m "
             f"s{it.score:.2f} n{it.radar_count}")
-
-
-def frames_text(it: ReviewItem) -> str:
-    """``frame 12`` or ``frames 3-9, 15 (8 frames)`` of a group."""
-    from core.review.merge import frame_ranges
-
-    fs = list(it.frames or (it.frame,))
-    return f"frame {fs[0]}" if len(fs) == 1 else f"frames {frame_ranges(fs)} ({len(fs)} frames)"
-
-
-def group_text(it: ReviewItem) -> str:
-    """One line of the full-width queue: what, which object, where, evidence."""
-    who = f"track {it.track}" if it.track is not None else ("label " + it.key if it.key else "no label")
-    return (f"#{it.rank} · {it.kind.value.replace('_', ' ')} · {it.cls}, {who} · {frames_text(it)}, worst "
-            f"{it.frame} · {it.distance_m:.1f} m from the ego · {it.radar_count} radar detections · "
-            f"score {it.score:.2f}")
 
 
 def _table(items: list[ReviewItem], selected: ReviewItem | None) -> str:
@@ -168,7 +143,7 @@ class ReviewPanel(AcceptingMixin):
         self.btn_accept_track.on_click(lambda e: self.accept_track(e))
         self.btn_export.on_click(lambda e: self.export(getattr(e, "client", None)))
         self.btn_open.on_click(lambda e: self.open_queue(getattr(e, "client", None)))
-        self.modals: dict[int, Any] = {}  # client id -> its open queue modal
+        self.modal = QueueModal(self._pick_from_modal)  # the full-width queue, one modal per client
         store.on_change(lambda kind, edit: self._schedule_rebuild())
 
     # ---- building -------------------------------------------------------------------------------
@@ -377,44 +352,12 @@ class ReviewPanel(AcceptingMixin):
 
     # ---- the full-width queue -----------------------------------------------------------------------
     def open_queue(self, client=None, page: int = 0) -> None:
-        """The filtered queue in a modal as wide as the window, one row per group (MODAL_PAGE a page);
-        a row's button jumps to the group's worst frame and closes the modal."""
+        """The filtered queue in a modal as wide as the window (:class:`QueueModal`)."""
         clients = [client] if client is not None else list(self.server.get_clients().values())
-        shown = list(self.shown)
-        pages = max(1, -(-len(shown) // MODAL_PAGE))
-        page = max(0, min(pages - 1, page))
-        for c in clients:
-            old = self.modals.pop(c.client_id, None)
-            if old is not None:
-                old.close()
-            with c.gui.add_modal("Review queue") as modal:
-                self.modals[c.client_id] = modal
-                c.gui.add_html(MODAL_CSS)
-                if not shown:
-                    c.gui.add_markdown("The queue is empty or not computed yet (Compute review queue).")
-                else:
-                    c.gui.add_markdown(f"**{len(shown)} objects** ({self.dd_kind.value}), best first; page "
-                                       f"{page + 1} of {pages}. A row shows its worst frame.")
-                for it in shown[page * MODAL_PAGE:(page + 1) * MODAL_PAGE]:
-                    b = c.gui.add_button(group_text(it), color="gray" if it is not self.selected else "pink")
-                    b.on_click(lambda e, it=it: self._pick_from_modal(it, e))
-                    c.gui.add_markdown(f"<small>{it.reason}</small>")
-                if page > 0:
-                    c.gui.add_button("Previous page", icon=viser.Icon.ARROW_LEFT).on_click(
-                        lambda e, p=page: self.open_queue(e.client, p - 1))
-                if page < pages - 1:
-                    c.gui.add_button("Next page", icon=viser.Icon.ARROW_RIGHT).on_click(
-                        lambda e, p=page: self.open_queue(e.client, p + 1))
-                c.gui.add_button("Close", icon=viser.Icon.X).on_click(lambda e: self._close_modal(e.client))
+        self.modal.open(clients, list(self.shown), self.selected, str(self.dd_kind.value), page)
 
-    def _close_modal(self, client) -> None:
-        m = self.modals.pop(client.client_id, None) if client is not None else None
-        if m is not None:
-            m.close()
-
-    def _pick_from_modal(self, it: ReviewItem, event) -> None:
-        client = getattr(event, "client", None)
-        self._close_modal(client)
+    def _pick_from_modal(self, it: ReviewItem, client) -> None:
+        self.modal.close(client)
         self.go_to(it, client)
 
     # ---- export -----------------------------------------------------------------------------------

@@ -23,6 +23,23 @@ class SessionServices:
     state: StateSync | None  # None: state.toml neither restored nor saved
     notices: list[tuple[str, str]] = field(default_factory=list)  # (title, body)
 
+    def register(self, workers: Any) -> None:
+        """Give the app's ``workers`` (radarviz.workers) these to close, newest first on stop: the
+        state writer (the view as it is then, also a change not drawn yet), jobs (killed), the journal."""
+        for name, obj in (("labels journal", self.store), ("job supervisor", self.runner)):
+            if obj is not None:
+                workers.add(name, lambda _t, o=obj: o.close())
+        if self.state is not None:
+            workers.add("state.toml writer", lambda _t, st=self.state: (st.changed(), st.close()))
+
+    def start_point(self, config: Config, checkpoint: str | None, n_frames: int) -> tuple[Config, str | None, int]:
+        """(config, checkpoint, frame) the app starts from: the saved state's where there is one."""
+        st = self.state
+        if st is None:
+            return config, checkpoint, 0
+        frame = min(max(st.frame, 0), n_frames - 1) if st.frame is not None else 0
+        return st.config, st.checkpoint or checkpoint, frame
+
 
 def attach_labels(pipeline: Pipeline, folder: str | Path) -> LabelStore:
     """The folder's LabelStore over the pipeline's uncorrected frames, set as the pipeline's label
