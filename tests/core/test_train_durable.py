@@ -101,7 +101,9 @@ def test_sigterm_writes_a_final_checkpoint_and_exits_cleanly_then_resumes(tmp_pa
 def test_resume_after_a_kill_cleans_temps_and_logs_each_step_once(tmp_path):
     out = tmp_path / "run"
     proc = _start(tmp_path, out, 100000, ckpt_every=2)
-    _wait_until(proc, lambda: (out / "checkpoint.pt").exists() and len(_steps(out)) >= 5)
+    # killed right after an odd step is logged: checkpoints are written at even steps, so the last one
+    # is behind the log (killed at any moment, the log and the checkpoint could both have reached step 6)
+    _wait_until(proc, lambda: (out / "checkpoint.pt").exists() and len(s := _steps(out)) >= 5 and s[-1] % 2 == 1)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.communicate(timeout=60)
     logged = _steps(out)

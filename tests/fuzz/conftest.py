@@ -15,6 +15,7 @@ import time
 import warnings
 from collections import defaultdict
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -93,3 +94,19 @@ def pytest_terminal_summary(terminalreporter: Any) -> None:
         tr.write_line(f"{reader:<24} {n:6d} cases  ({c['error']} DataError, {c['skip']} reported skip, "
                       f"{c['data']} data)  {_TIME[reader]:7.1f} s")
     tr.write_line(f"{'all readers':<24} {total:6d} cases  {sum(_TIME.values()):7.1f} s")
+
+
+def mutated_bag(bag: Path, how: str, pos: float, bit: int, n: int) -> None:
+    """Damage a bag in place: its storage file (the bag itself, or the .mcap / .db3 in a ROS 2 bag
+    folder) truncated at ``pos`` (0..1 of its length), one ``bit`` flipped there, or ``n`` bytes
+    overwritten there (``how``: "truncate", "flip", "overwrite")."""
+    f = bag if bag.is_file() else next(q for q in sorted(bag.iterdir()) if q.suffix in (".mcap", ".db3"))
+    b = bytearray(f.read_bytes())
+    i = min(int(pos * len(b)), len(b) - 1)
+    if how == "truncate":
+        b = b[:i]
+    elif how == "flip":
+        b[i] ^= 1 << bit
+    else:
+        b[i:i + n] = bytes([(bit * 37 + k * 101) % 256 for k in range(len(b[i:i + n]))])
+    f.write_bytes(bytes(b))

@@ -29,6 +29,7 @@ from core.sources.ros import messages as ros_msgs
 from core.sources.ros.mapping import open_reader
 from core.sources.synthetic import make_sequence
 from core.types import Frame, SequenceView
+from tests.fuzz.conftest import mutated_bag
 
 HEALTH = [HealthCheck.function_scoped_fixture, HealthCheck.too_slow]
 PHASES = [Phase.explicit, Phase.reuse, Phase.generate]  # no shrinking: a failing case is printed as found
@@ -114,10 +115,6 @@ def _case_dir(bags: _Bags) -> Path:
     return Path(tempfile.mkdtemp(dir=next(iter(bags.values()))[0].parent))
 
 
-def _storage_file(p: Path) -> Path:
-    return p if p.is_file() else next(q for q in sorted(p.iterdir()) if q.suffix in (".mcap", ".db3"))
-
-
 @settings(max_examples=36, deadline=None, derandomize=True, suppress_health_check=HEALTH, phases=PHASES)
 @given(name=st.sampled_from(["mcap", "sqlite3", "ros1"]), how=st.sampled_from(["truncate", "flip", "overwrite"]),
        pos=st.floats(0, 1), bit=st.integers(0, 7), n=st.integers(1, 16))
@@ -127,16 +124,7 @@ def test_fuzz_bag_bytes(bags, fuzz, name, how, pos, bit, n):
     try:
         dst = case / src.name
         (shutil.copytree if src.is_dir() else shutil.copy)(src, dst)
-        f = _storage_file(dst)
-        b = bytearray(f.read_bytes())
-        i = min(int(pos * len(b)), len(b) - 1)
-        if how == "truncate":
-            b = b[:i]
-        elif how == "flip":
-            b[i] ^= 1 << bit
-        else:
-            b[i:i + n] = bytes([(bit * 37 + k * 101) % 256 for k in range(len(b[i:i + n]))])
-        f.write_bytes(bytes(b))
+        mutated_bag(dst, how, pos, bit, n)
         fuzz("rosbag", lambda: walk(rosbag.load(dst)))
         fuzz("rosbag", lambda: [(t.topic, t.count, t.t_first_s, t.t_last_s) for t in rosbag.probe(dst)])
     finally:

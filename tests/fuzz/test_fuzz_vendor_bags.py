@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from core.sources import rosbag
 from core.sources.ros.mapping import open_reader
 from core.sources.ros.vendor_samples import write_vendor_bag
-from tests.fuzz.conftest import assert_finite
+from tests.fuzz.conftest import assert_finite, mutated_bag
 
 HEALTH = [HealthCheck.function_scoped_fixture, HealthCheck.too_slow]
 PHASES = [Phase.explicit, Phase.reuse, Phase.generate]
@@ -52,10 +52,6 @@ def _walk(path: Path) -> Any:
         seq.close()
 
 
-def _storage_file(p: Path) -> Path:
-    return p if p.is_file() else next(f for f in p.iterdir() if f.suffix in (".mcap", ".db3"))
-
-
 @settings(max_examples=24, deadline=None, derandomize=True, suppress_health_check=HEALTH, phases=PHASES)
 @given(name=st.sampled_from(list(BAGS)), how=st.sampled_from(["truncate", "flip", "overwrite"]),
        pos=st.floats(0, 1), bit=st.integers(0, 7), n=st.integers(1, 16))
@@ -65,16 +61,7 @@ def test_fuzz_vendor_bag_bytes(bags, fuzz, name, how, pos, bit, n):
     try:
         dst = case / src.name
         (shutil.copytree if src.is_dir() else shutil.copy)(src, dst)
-        f = _storage_file(dst)
-        b = bytearray(f.read_bytes())
-        i = min(int(pos * len(b)), len(b) - 1)
-        if how == "truncate":
-            b = b[:i]
-        elif how == "flip":
-            b[i] ^= 1 << bit
-        else:
-            b[i:i + n] = bytes([(bit * 37 + k * 101) % 256 for k in range(len(b[i:i + n]))])
-        f.write_bytes(bytes(b))
+        mutated_bag(dst, how, pos, bit, n)
         fuzz("rosbag-vendor", lambda: _walk(dst))
     finally:
         shutil.rmtree(case)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -46,3 +47,35 @@ class FakeWorld:
 @pytest.fixture
 def world() -> FakeWorld:
     return FakeWorld()
+
+
+class FakeSeq:
+    """A sequence over the fake world: frames with its labels and poses (``export-labels`` tests)."""
+
+    def __init__(self, world):
+        self.world, self.name = world, "fake"
+
+    def __len__(self):
+        return self.world.n
+
+    def __getitem__(self, i):
+        b, T = self.world(i)
+        return SimpleNamespace(boxes=b, world_from_rig=T, t=0.1 * i)
+
+
+@pytest.fixture
+def labelled(tmp_path, world, monkeypatch):
+    """(session folder, FakeSeq) with three journal edits (a track resize, an ignore, a delete) and
+    ``export-labels`` reading that folder through them."""
+    from radarviz.commands import export_labels as ex
+    from radarviz.journal import LabelStore
+
+    seq = FakeSeq(world)
+    store = LabelStore(tmp_path, ex.frame_source(seq))
+    store.resize(1, "f1:b0", [5.0, 2.1, 1.7], scope="track")
+    store.flag("ignore", 2, "f2:b1")
+    store.flag("delete", 0, "f0:b2")
+    store.close()
+    monkeypatch.setattr(ex, "open_labels",
+                        lambda d: (SimpleNamespace(name="s"), seq, LabelStore(d, ex.frame_source(seq))))
+    return tmp_path, seq

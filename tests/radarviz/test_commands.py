@@ -10,32 +10,6 @@ from core import geometry
 from core.errors import DataError
 from radarviz import cli
 from radarviz.commands import export_labels as ex
-from radarviz.journal import LabelStore
-
-
-class FakeSeq:
-    def __init__(self, world):
-        self.world, self.name = world, "fake"
-
-    def __len__(self):
-        return self.world.n
-
-    def __getitem__(self, i):
-        b, T = self.world(i)
-        return SimpleNamespace(boxes=b, world_from_rig=T, t=0.1 * i)
-
-
-@pytest.fixture
-def labelled(tmp_path, world, monkeypatch):
-    seq = FakeSeq(world)
-    store = LabelStore(tmp_path, ex.frame_source(seq))
-    store.resize(1, "f1:b0", [5.0, 2.1, 1.7], scope="track")
-    store.flag("ignore", 2, "f2:b1")
-    store.flag("delete", 0, "f0:b2")
-    store.close()
-    monkeypatch.setattr(ex, "open_labels",
-                        lambda d: (SimpleNamespace(name="s"), seq, LabelStore(d, ex.frame_source(seq))))
-    return tmp_path, seq
 
 
 def test_export_json_roundtrip_via_cli(labelled, tmp_path):

@@ -1,7 +1,6 @@
 """``radarviz export-labels --format kitti``: label_2 files per frame that read back to the same boxes."""
 
 import json
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -13,31 +12,6 @@ from core.types import Boxes
 from radarviz import cli
 from radarviz.commands import export_labels as ex
 from radarviz.journal import LabelStore
-
-
-class FakeSeq:
-    def __init__(self, world):
-        self.world, self.name = world, "fake"
-
-    def __len__(self):
-        return self.world.n
-
-    def __getitem__(self, i):
-        b, T = self.world(i)
-        return SimpleNamespace(boxes=b, world_from_rig=T, t=0.1 * i)
-
-
-@pytest.fixture
-def labelled(tmp_path, world, monkeypatch):
-    seq = FakeSeq(world)
-    store = LabelStore(tmp_path, ex.frame_source(seq))
-    store.resize(1, "f1:b0", [5.0, 2.1, 1.7], scope="track")
-    store.flag("ignore", 2, "f2:b1")
-    store.flag("delete", 0, "f0:b2")
-    store.close()
-    monkeypatch.setattr(ex, "open_labels",
-                        lambda d: (SimpleNamespace(name="s"), seq, LabelStore(d, ex.frame_source(seq))))
-    return tmp_path, seq
 
 
 def test_kitti_export_reads_back_to_the_corrected_boxes(labelled, tmp_path):
