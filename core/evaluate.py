@@ -262,6 +262,7 @@ def _run(args: argparse.Namespace, skips: Skips) -> int:
     models = [load_model(c) for c in args.checkpoint]  # fail early on a bad checkpoint
     for _, cfg, path in models:  # and on one whose grid cannot fit in this machine's memory
         check_memory(cfg, "eval", path)
+    plan = _plan(args, corrected)  # refuses data without labels before any setting is timed
     per_model = [settings] * len(models)
     if by_default:  # each checkpoint on its one default setting (core.inference.choice.default_for)
         from core.inference.choice import default_for
@@ -273,7 +274,6 @@ def _run(args: argparse.Namespace, skips: Skips) -> int:
             per_model.append([(b, prec)])
         settings = list(dict.fromkeys(k for ks in per_model for k in ks))
     backends = list(dict.fromkeys(b for b, _ in settings))
-    plan = _plan(args, corrected)
     total = sum(len(ix) for _, _, ix in plan) * sum(len(ks) for ks in per_model)
     done = 0
     runs = []
