@@ -24,8 +24,10 @@ def test_every_draw_shows_one_consistent_result(app):
 
     def tab(seed: int) -> None:  # one browser tab moving sliders
         rng = random.Random(seed)
-        try:
-            for _ in range(40):
+        try:  # at least 40 moves, and on until draws landed between them (80 moves can end before one draw)
+            for k in range(4000):
+                if k >= 40 and len(seen) >= 2:
+                    break
                 if rng.random() < 0.5:
                     app.set_frame(rng.randrange(10))
                 else:
