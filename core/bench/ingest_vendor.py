@@ -74,7 +74,7 @@ def run_benchmark(*, duration_s: float = 50.0, rate_hz: float = 60.0, repeats: i
                             "ref_s": s_ref, "ratio": s / s_ref})
     finally:
         with contextlib.suppress(OSError):
-            remove_owned_tree(tmp)
+            remove_owned_tree(tmp, kind="bench")
     res["matmul_gflops_after"] = matmul_gflops(gemm_n)
     return res
 
