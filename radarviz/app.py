@@ -30,7 +30,7 @@ from radarviz.app_session_tabs import build_session_tabs
 from radarviz.camera_keep import KeptCamera
 from radarviz.inference import ModelRunner
 from radarviz.jobs import JobRunner
-from radarviz.journal import LabelStore
+from radarviz.labelling.journal import LabelStore
 from radarviz.layers import LAYERS
 from radarviz.layers.base import Layer
 from radarviz.layers.draw import keep_point_shader

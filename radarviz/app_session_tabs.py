@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 import viser
 
 from radarviz.jobs import JobRunner
-from radarviz.journal import LabelStore
+from radarviz.labelling.journal import LabelStore
 from radarviz.panels.jobs import JobsPanel
 from radarviz.panels.labels import LabelsPanel
 from radarviz.panels.review import ReviewPanel
@@ -30,7 +30,7 @@ def build_session_tabs(app: "App", tabs: Any, session: Session, store: LabelStor
                        sessions_root: str | Path | None, restart: Restart | None) -> None:
     """The session tabs of ``app`` in ``tabs``; ``sessions_root``: where the Session tab may open and
     write sessions (None: the session folder's parent)."""
-    from radarviz.commands.export_labels import to_json_doc
+    from radarviz.labelling.export import to_json_doc
 
     seq = app.sequence
     # two tabs, not four: the review queue is about the labels, the jobs run on the session's data and

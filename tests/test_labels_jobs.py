@@ -15,8 +15,8 @@ from core.labels.targets import make_targets
 from core.sources import open_source, parse_spec
 from core.sources.relabel import FORMAT_ID, load_corrected_labels, with_labels
 from radarviz import cli, jobs
-from radarviz.commands import export_labels as ex
-from radarviz.journal import LabelStore
+from radarviz.labelling import export as ex
+from radarviz.labelling.journal import LabelStore
 
 SPEC = "synthetic:highway:seed=1,duration_s=1.0"  # 10 frames, ~0.3 s to generate
 CFG = Config(grid=Grid(size_px=64, extent_m=32.0), model=ModelConfig(width=0.125, input_size=64),

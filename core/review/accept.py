@@ -2,7 +2,7 @@
 
 A prediction is accepted as a label box (rig frame of its frame: centre (x, y, z) m, size (l, w, h) m,
 yaw rad CCW from +x, class id). These functions only choose boxes; the app makes each one an ordinary
-journaled "add" edit (radarviz.labelling_accept).
+journaled "add" edit (radarviz.labelling.accept).
 """
 
 from __future__ import annotations

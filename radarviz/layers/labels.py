@@ -5,7 +5,7 @@ Scene text stays sparse: the selected box always carries one line (class · dist
 detections · propagation result); "Text: dropped within range" adds the detection count to labels
 dropped for too few detections; "Text: every box" labels all of them.
 
-API for the labelling tools (radarviz.edits and panels/labels.py call these; see docs/app.md):
+API for the labelling tools (radarviz.labelling.edits and panels/labels.py call these; see docs/app.md):
   ``layer.selected``            set of selected label indices (into ``result.frame.boxes``)
   ``layer.set_selection(idx)``  select (drawn in the selection colour) and redraw
   ``layer.edited_rows``         None or ``fn(result) -> (M,) bool``: rows changed in the app

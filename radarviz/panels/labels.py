@@ -10,7 +10,7 @@ distance, filtered by class and by result) to select without the mouse, class, l
 status line. Values typed into the panel are validated (NaN, size <= 0 -> refused with a
 notification, nothing written).
 
-Every edit goes through :class:`radarviz.journal.LabelStore`: appended to labels.journal with fsync,
+Every edit goes through :class:`radarviz.labelling.journal.LabelStore`: appended to labels.journal with fsync,
 then applied; only then does the status line say "saved". State is server-side and the GUI is the
 server's shared GUI, so every tab shows the same labels and selection; concurrent edits are serialised
 by the store (the later one wins, both tabs show it, each is in the journal).
@@ -29,8 +29,8 @@ import viser.transforms as vtf
 
 from core.types import CLASS_NAMES
 from radarviz.colors import REASON_NAMES
-from radarviz.edits import EditError, parse_key
-from radarviz.journal import NOT_SAVED, LabelStore
+from radarviz.labelling.edits import EditError, parse_key
+from radarviz.labelling.journal import NOT_SAVED, LabelStore
 from radarviz.layers.draw import SolidBoxMeshes
 from radarviz.panels.box_list import ANY, BoxListMixin, fmt_key
 from radarviz.panels.label_keys import SHORTCUTS_HTML

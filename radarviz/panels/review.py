@@ -14,7 +14,7 @@ does for its keys). Picking a row shows its frame, puts every tab's camera above
 45 m up), marks it in the scene (``/review/marker``) and selects its label in the Labels tab
 (:meth:`radarviz.panels.labels.LabelsPanel.select`).
 
-Accepting predictions (each an ordinary journaled add edit, :mod:`radarviz.labelling_accept`): the
+Accepting predictions (each an ordinary journaled add edit, :mod:`radarviz.labelling.accept`): the
 row's prediction ("Accept row's prediction": rows without a label that carry a box), every unlabelled
 prediction of the frame shown above a score, or the row's prediction followed along its track over
 the next N frames (negative: back). "Open queue (full width)" lists the groups in a modal as wide as the

@@ -1,14 +1,14 @@
 """Accepting the Review tab's predictions as labels: the selected row's box, every unlabelled
 prediction of the frame shown above a score, or the row's prediction followed along its track (frame
 indices; boxes in the rig frame at the frame time). Each accept is an ordinary journaled add edit
-(:mod:`radarviz.labelling_accept`).
+(:mod:`radarviz.labelling.accept`).
 """
 
 from __future__ import annotations
 
 from core.review.accept import Accepted, follow_prediction, unlabelled_predictions
 from core.types import CLASS_NAMES
-from radarviz.labelling_accept import accept
+from radarviz.labelling.accept import accept
 
 __all__ = ["AcceptingMixin"]
 

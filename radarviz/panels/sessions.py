@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any, Callable
 import viser
 
 from core.errors import DataError
-from radarviz.journal import LabelStore
+from radarviz.labelling.journal import LabelStore
 from radarviz.panels import set_content
 from radarviz.session import Session
 from radarviz.session.create import existing_session, new_like, new_session_dest, save_as

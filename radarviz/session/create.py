@@ -19,7 +19,7 @@ import tomli_w
 
 from core.errors import DataError
 from core.fsio import check_output_place, fsync_dir, make_folders, remove_created
-from radarviz.journal import JOURNAL_NAME
+from radarviz.labelling.journal import JOURNAL_NAME
 from radarviz.session.folder import SESSION_NAME, read_session_toml
 from radarviz.session.state import load_state, save_state, write_atomic
 

@@ -9,7 +9,7 @@ from typing import Any
 
 from core.config import Config
 from radarviz.jobs import JobRunner
-from radarviz.journal import LabelStore
+from radarviz.labelling.journal import LabelStore
 from radarviz.pipeline import Pipeline
 from radarviz.session.sync import StateSync
 

@@ -1,4 +1,4 @@
-"""Fuzz the label journal (radarviz.journal) with mutated files.
+"""Fuzz the label journal (radarviz.labelling.journal) with mutated files.
 
 A valid journal is written once by a LabelStore on a small fixed world (every edit kind, box and track
 scope, undo and redo). Every case mutates it (truncation, bit flips, a field set to a wrong type,
@@ -21,9 +21,9 @@ from hypothesis import strategies as st
 
 from core import geometry
 from core.types import Boxes
-from radarviz.commands.export_labels import to_json_doc
-from radarviz.edits import MAX_RANGE_M, MAX_SIZE_M
-from radarviz.journal import JOURNAL_NAME, LabelStore
+from radarviz.labelling.edits import MAX_RANGE_M, MAX_SIZE_M
+from radarviz.labelling.export import to_json_doc
+from radarviz.labelling.journal import JOURNAL_NAME, LabelStore
 
 SETTINGS = settings(max_examples=800, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])

@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from core.config import Config, to_dict
 from core.errors import DataError
 from core.parsers import MAX_DEPTH, loads_json, loads_toml
-from radarviz.journal import JOURNAL_NAME, LabelStore
+from radarviz.labelling.journal import JOURNAL_NAME, LabelStore
 from tests.fuzz.test_fuzz_journal import N_FRAMES, World
 
 SETTINGS = settings(max_examples=60, deadline=None, derandomize=True,

@@ -67,8 +67,8 @@ class FakeSeq:
 def labelled(tmp_path, world, monkeypatch):
     """(session folder, FakeSeq) with three journal edits (a track resize, an ignore, a delete) and
     ``export-labels`` reading that folder through them."""
-    from radarviz.commands import export_labels as ex
-    from radarviz.journal import LabelStore
+    from radarviz.labelling import export as ex
+    from radarviz.labelling.journal import LabelStore
 
     seq = FakeSeq(world)
     store = LabelStore(tmp_path, ex.frame_source(seq))

@@ -9,7 +9,7 @@ import pytest
 from core import geometry
 from core.errors import DataError
 from radarviz import cli
-from radarviz.commands import export_labels as ex
+from radarviz.labelling import export as ex
 
 
 def test_export_json_roundtrip_via_cli(labelled, tmp_path):

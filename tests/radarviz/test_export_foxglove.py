@@ -298,8 +298,8 @@ def test_what_the_app_opens_with_state_thresholds_and_corrected_labels(session, 
     state.toml is reported and left where it is (the app would move it aside; an export touches nothing)."""
     import shutil
 
-    from radarviz.commands.export_labels import frame_source
-    from radarviz.journal import LabelStore
+    from radarviz.labelling.export import frame_source
+    from radarviz.labelling.journal import LabelStore
     from radarviz.session import Session
 
     d = tmp_path / "s"

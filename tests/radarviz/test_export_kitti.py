@@ -10,8 +10,8 @@ from core.errors import DataError
 from core.sources.labelfiles.kitti import kitti_lines, read_kitti_labels
 from core.types import Boxes
 from radarviz import cli
-from radarviz.commands import export_labels as ex
-from radarviz.journal import LabelStore
+from radarviz.labelling import export as ex
+from radarviz.labelling.journal import LabelStore
 
 
 def test_kitti_export_reads_back_to_the_corrected_boxes(labelled, tmp_path):

@@ -13,8 +13,8 @@ import subprocess
 
 import pytest
 
-from radarviz.edits import EditError
-from radarviz.journal import JOURNAL_NAME, NOT_SAVED, LabelStore
+from radarviz.labelling.edits import EditError
+from radarviz.labelling.journal import JOURNAL_NAME, NOT_SAVED, LabelStore
 
 SIZE_KB = 64
 
@@ -84,7 +84,7 @@ def test_full_disk_loses_no_confirmed_edit(small_fs, world, capsys):
 
 def test_short_writes_are_continued(tmp_path, world, monkeypatch):
     """os.write that writes 7 bytes at a time: the entry still ends up whole."""
-    from radarviz import journal as jmod
+    from radarviz.labelling import journal as jmod
 
     real = os.write
     monkeypatch.setattr(jmod.os, "write", lambda fd, data: real(fd, bytes(data[:7])))
@@ -98,7 +98,7 @@ def test_short_writes_are_continued(tmp_path, world, monkeypatch):
 
 
 def test_eio_on_fsync_takes_the_entry_back(tmp_path, world, monkeypatch):
-    from radarviz import journal as jmod
+    from radarviz.labelling import journal as jmod
 
     store = LabelStore(tmp_path, world)
     store.resize(0, "f0:b0", [5, 2, 2])

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from core import geometry
-from radarviz.edits import Edit, EditError, EditModel, parse_key, source_key
+from radarviz.labelling.edits import Edit, EditError, EditModel, parse_key, source_key
 
 
 def world_pose(boxes, i, T):

@@ -4,8 +4,8 @@ import os
 import numpy as np
 import pytest
 
-from radarviz import journal as jmod
-from radarviz.journal import Journal, LabelStore
+from radarviz.labelling import journal as jmod
+from radarviz.labelling.journal import Journal, LabelStore
 
 
 def test_append_fsyncs_before_returning(tmp_path, world, monkeypatch):
@@ -174,7 +174,7 @@ def test_read_only_journal_disables_editing(tmp_path, world, monkeypatch):
     ro = LabelStore(tmp_path, world)
     assert ro.readonly and "Permission denied" in ro.readonly and "editing is disabled" in ro.readonly
     assert ro.corrected(0).boxes.size[0].tolist() == [5, 2, 2]  # the labels still load
-    from radarviz.edits import EditError
+    from radarviz.labelling.edits import EditError
     for act in (lambda: ro.resize(0, "f0:b1", [1, 1, 1]), ro.undo, ro.redo):
         with pytest.raises(EditError, match="editing is disabled"):
             act()
@@ -184,7 +184,7 @@ def test_read_only_journal_disables_editing(tmp_path, world, monkeypatch):
 def test_journal_becoming_unwritable_mid_session(tmp_path, world, monkeypatch):
     s = LabelStore(tmp_path, world)
     monkeypatch.setattr(jmod.os, "write", lambda fd, data: (_ for _ in ()).throw(OSError(30, "Read-only file system")))
-    from radarviz.edits import EditError
+    from radarviz.labelling.edits import EditError
     with pytest.raises(EditError, match="Read-only file system"):
         s.resize(0, "f0:b0", [5, 2, 2])
     assert s.readonly and len(s.model.applied) == 0  # not applied: never confirmed
@@ -203,8 +203,8 @@ def test_repeated_track_moves_cannot_walk_a_label_past_the_range_bound(tmp_path,
     """300 journal lines each moving track 7 by +999 m (a pose ``world`` near the ego, as a track move
     stores it, but an offset that walks the box away): only a move that keeps the box within 1 km of
     the ego applies, when read and when written."""
-    from radarviz.edit_record import Edit
-    from radarviz.edits import MAX_RANGE_M, EditError
+    from radarviz.labelling.edits import MAX_RANGE_M, EditError
+    from radarviz.labelling.records import Edit
 
     near = {"center": [20.0, 3.0, 0.8], "yaw": 0.3}
     lines = [_edit_line(k + 1, op="pose", frame=0, key="f0:b0", id=f"m{k}", scope="track", track=7, world=near,

@@ -3,7 +3,7 @@ import os
 import pytest
 
 from core.errors import DataError
-from radarviz.journal import LabelStore
+from radarviz.labelling.journal import LabelStore
 from radarviz.session import create as sc
 from radarviz.session import state as ss
 

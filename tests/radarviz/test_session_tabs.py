@@ -238,7 +238,7 @@ def test_bad_state_toml_starts_with_defaults_and_keeps_the_file(tmp_path, text, 
 
 
 def test_read_only_journal_notifies_and_disables_editing(tmp_path, monkeypatch):
-    from radarviz import journal as jmod
+    from radarviz.labelling import journal as jmod
 
     d = session_create.new_session(tmp_path / "s", source={"kind": "synthetic", "scenario": "urban", "seed": 1})
     (d / "labels.journal").write_text("")

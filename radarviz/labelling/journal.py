@@ -2,7 +2,7 @@
 
 One JSON object per line::
 
-    {"seq": 7, "time": 1765755123.41, "kind": "edit", "edit": {...radarviz.edits.Edit...}}
+    {"seq": 7, "time": 1765755123.41, "kind": "edit", "edit": {...radarviz.labelling.edits.Edit...}}
     {"seq": 8, "time": 1765755125.02, "kind": "undo"}
     {"seq": 9, "time": 1765755126.77, "kind": "redo"}
 
@@ -13,14 +13,14 @@ cut. A write that fails part-way (a full disk: ENOSPC; a quota; EIO) is truncate
 whole lines only, and the edit is refused with a message starting "not saved": it is not applied and
 the store stays writable, so the same edit can be made again once there is space. Loading replays the lines in order; a line
 that is torn (a crash mid-write), not JSON, out of sequence, not a valid edit, outside the physical
-bounds (radarviz.edits) or addressed to a frame or label that does not exist at that point is reported
+bounds (radarviz.labelling.edits) or addressed to a frame or label that does not exist at that point is reported
 as a warning naming the file and line number and skipped; the rest loads.
 
 A journal that cannot be written (read-only file or folder) is found when the store opens: the store
 is then read-only (``LabelStore.readonly`` says why; every edit is refused with that reason, nothing
 is written) and the app says so at start.
 
-:class:`LabelStore` ties an :class:`~radarviz.edits.EditModel` to a journal: build -> append (durable)
+:class:`LabelStore` ties an :class:`~radarviz.labelling.edits.EditModel` to a journal: build -> append (durable)
 -> apply -> notify listeners (the GUI broadcasts to every tab). Its lock serialises writers, so two tabs
 editing the same box are applied in arrival order: the later one wins and nothing is dropped.
 """
@@ -44,7 +44,7 @@ from typing import Any, Callable
 from core.errors import DataError, SkippedRecordWarning
 from core.fsio import fsync_dir
 from core.parsers import json_lines
-from radarviz.edits import Edit, EditError, EditModel
+from radarviz.labelling.edits import Edit, EditError, EditModel
 
 __all__ = ["Journal", "JournalEntry", "JournalWriteError", "LabelStore", "replay", "JOURNAL_NAME", "NOT_SAVED"]
 

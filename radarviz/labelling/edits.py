@@ -1,6 +1,6 @@
 """Label edits: a pure model of the user's corrections to a sequence's labels.
 
-An edit is a plain record (radarviz.edit_record.Edit, JSON-serialisable) addressed to a label by a stable key:
+An edit is a plain record (radarviz.labelling.records.Edit, JSON-serialisable) addressed to a label by a stable key:
 
 * ``"f{frame}:b{box}"`` — box ``box`` of the source labels of frame ``frame`` (the source order);
 * ``"n:{edit_id}"``     — a box the user added (the id of its ``add`` edit).
@@ -40,7 +40,7 @@ import numpy as np
 
 from core import geometry
 from core.types import CLASS_NAMES, Boxes
-from radarviz.edit_record import (
+from radarviz.labelling.records import (
     MAX_RANGE_M,
     MAX_SIZE_M,
     MAX_WORLD_M,
@@ -137,7 +137,7 @@ class EditModel:
 
     ``source(i)`` gives frame i's source labels (rig frame) and world_from_rig. ``make_*`` build a
     validated :class:`Edit` against the current corrected labels without applying it; ``push`` applies
-    it (callers journal it first, see radarviz.journal.LabelStore). ``corrected(i)`` is cached per frame
+    it (callers journal it first, see radarviz.labelling.journal.LabelStore). ``corrected(i)`` is cached per frame
     and invalidated by every change.
     """
 

@@ -2,7 +2,7 @@
 
 Which boxes to accept is :mod:`core.review.accept` (one prediction, all above a score in a frame, one
 followed along its track over frames); this module commits each as one ``add`` edit through the
-session's :class:`radarviz.journal.LabelStore` (journal line with fsync, then applied; undo / redo as
+session's :class:`radarviz.labelling.journal.LabelStore` (journal line with fsync, then applied; undo / redo as
 any edit). Boxes are in the rig frame of their frame; the box is put on the ground (z = height / 2).
 """
 
@@ -11,8 +11,8 @@ from __future__ import annotations
 from typing import Iterable
 
 from core.review.accept import Accepted
-from radarviz.edits import Edit, EditError
-from radarviz.journal import LabelStore
+from radarviz.labelling.edits import Edit, EditError
+from radarviz.labelling.journal import LabelStore
 
 __all__ = ["accept", "accept_one"]
 

@@ -1,5 +1,5 @@
 """A label edit as a record: its key scheme, its fields, its JSON form and its validation against
-the physical bounds (see radarviz.edits for what edits mean and how they apply)."""
+the physical bounds (see radarviz.labelling.edits for what edits mean and how they apply)."""
 
 from __future__ import annotations
 
