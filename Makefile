@@ -14,7 +14,7 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 $(VENV)/.installed-test: $(VENV)/.installed
-	$(PIP) install -q -e '.[test,openvino,foxglove]'
+	$(PIP) install -q -e '.[test,openvino,foxglove,ray]'
 	touch $@
 
 run: $(VENV)/.installed
