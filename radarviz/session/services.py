@@ -79,7 +79,7 @@ def startup_notices(store: LabelStore, state: StateSync | None) -> list[tuple[st
     """(title, body) of what a user must know when the session opens."""
     out = []
     if state is not None and state.problem:
-        out.append(("state.toml not used", state.problem))
+        out.append(("state.toml partly restored" if state.partly else "state.toml not used", state.problem))
     if store.readonly:
         out.append(("Labels are read-only", store.readonly))
     if store.warnings:

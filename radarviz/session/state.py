@@ -18,8 +18,9 @@ before it kept ``rdm``) are read as their new keys (:func:`upgrade_state`).
 :func:`load_state` checks the file's shape (TOML, known keys, types); :func:`check_state` checks every
 value against the app (thresholds through the core.config dataclasses, which refuse out-of-range and
 non-finite values; frame in range; layer settings), naming ``state.toml`` and the key. A bad file is
-never overwritten: :func:`keep_bad_state` moves it to ``state.toml.bad-<UTC time>`` and the app starts
-from defaults and says so.
+never overwritten: :func:`keep_bad_state` moves it to ``state.toml.bad-<UTC time>``, and
+:func:`salvage_state` restores every part of it that is good on its own (one bad value costs only
+itself); the app says what was left out.
 
 Every rewrite goes through :func:`write_atomic`: write a temp file in the same folder, fsync it,
 ``os.replace`` it over the target, fsync the folder. A crash at any point leaves either the old or the
@@ -42,7 +43,7 @@ from core.tunables import TUNABLES, with_values
 from core.types import CLASS_NAMES
 
 __all__ = ["write_atomic", "load_state", "save_state", "StateFile", "STATE_NAME", "check_state",
-           "keep_bad_state", "THRESHOLD_KEYS", "upgrade_state", "check_camera", "CAMERA_KEYS"]
+           "keep_bad_state", "THRESHOLD_KEYS", "upgrade_state", "check_camera", "CAMERA_KEYS", "salvage_state"]
 
 STATE_NAME = "state.toml"
 _STATE_KEYS = {"frame": int, "checkpoint": str, "thresholds": dict, "layers": dict, "camera": dict, "extra": dict}
@@ -176,6 +177,51 @@ def check_camera(cam: Any, path: Path) -> None:
         raise DataError("key 'camera.up': must not be zero", path=path)
     if cam["position"] == cam["look_at"]:
         raise DataError("key 'camera.position': must differ from camera.look_at", path=path)
+
+
+def salvage_state(folder: str | Path, config: Config, *, n_frames: int | None = None,
+                  layers: LayerTypes | None = None) -> tuple[dict[str, Any], Config, list[str]]:
+    """What can be kept of a state.toml that :func:`check_state` refuses: (the kept state, ``config``
+    with its kept thresholds, one message per part left out). Each part is checked on its own, so one
+    bad value costs only itself: a top-level key, ``frame``, one threshold (all of them when they are
+    valid one by one but not together), one layer setting, the whole ``[camera]``. A file that is not
+    TOML keeps nothing (DataError, as :func:`load_state`)."""
+    path = Path(folder) / STATE_NAME
+    if not path.exists():
+        return {}, config, []
+    raw = upgrade_state(read_toml(path))
+    kept: dict[str, Any] = {}
+    dropped: list[str] = []
+
+    def ok(part: dict[str, Any]) -> bool:
+        try:
+            check_state(part, path, config, n_frames=n_frames, layers=layers)
+            return True
+        except DataError as e:
+            dropped.append(str(e))
+            return False
+
+    for k, v in raw.items():
+        tp = _STATE_KEYS.get(k)
+        if tp is None or not isinstance(v, tp) or isinstance(v, bool) and tp is int:
+            dropped.append(f"{path}: key '{k}': " + ("unknown" if tp is None else f"expected {tp.__name__}"))
+        elif k == "thresholds":
+            kept[k] = {n: x for n, x in v.items() if ok({"thresholds": {n: x}})}
+        elif k == "layers":
+            kept[k] = {n: ({s: x for s, x in d.items() if ok({"layers": {n: {s: x}}})} if isinstance(d, dict) else d)
+                       for n, d in v.items() if isinstance(d, dict) or ok({"layers": {n: d}})}
+        elif k in ("frame", "camera"):
+            if ok({k: v}):
+                kept[k] = v
+        else:
+            kept[k] = v
+    try:
+        config = check_state(kept, path, config, n_frames=n_frames, layers=layers)
+    except DataError as e:  # thresholds valid one by one but not together
+        dropped.append(f"{e} (all saved thresholds left out)")
+        kept.pop("thresholds", None)
+        config = check_state(kept, path, config, n_frames=n_frames, layers=layers)
+    return kept, config, dropped
 
 
 def keep_bad_state(folder: str | Path) -> Path:

@@ -9,8 +9,9 @@ then what the app starts from); :meth:`StateSync.watch` then saves a ``snapshot(
 (atomically, coalesced to one write per ``min_interval_s``) from a background thread.
 
 A state.toml with any problem (not TOML, wrong types, a value the config dataclasses refuse, a frame
-out of range) is moved aside (``state.toml.bad-<time>``), ``problem`` says which file and key, and the
-app starts from its defaults. If it cannot be moved aside, nothing is ever saved over it.
+out of range) is moved aside (``state.toml.bad-<time>``), ``problem`` says which file and keys, and the
+app restores the parts that are good on their own (``partly``; state.salvage_state), the rest from its
+defaults. If it cannot be moved aside, nothing is ever saved over it.
 
 ``mode="read"`` (``radarviz export-demo`` and any other builder of an App that is not the session's
 own app) restores the state but never writes, moves or replaces state.toml: only the app of a
@@ -46,6 +47,7 @@ class StateSync:
             raise ValueError(f"mode {mode!r} is not 'keep' or 'read'")
         self.folder, self.min_interval_s = Path(folder), min_interval_s
         self.problem: str | None = None
+        self.partly = False  # True: a refused file of which some parts were restored (see problem)
         # True: never write state.toml (mode "read", or a bad one could not be moved aside)
         self.readonly = mode == "read"
         self.saved: dict[str, Any] = {}
@@ -58,18 +60,33 @@ class StateSync:
             self.config = state_file.check_state(saved, self.folder / state_file.STATE_NAME, config,
                                                  n_frames=n_frames, layers=layer_types)
             self.saved = saved
-        except DataError as e:  # start from defaults, say so, keep the user's file beside it
-            if self.readonly:
-                self.problem = f"{e}. Started with the defaults; the file is left as it is."
-                self._init_saving()
-                return
-            try:
-                bad = state_file.keep_bad_state(self.folder)
-                self.problem = f"{e}. Started with the defaults; your file is kept as {bad.name}."
-            except DataError as e2:
-                self.readonly = True
-                self.problem = f"{e}. Started with the defaults; {e2}, so state is not saved this session."
+        except DataError as e:  # keep what is good, say what was left out, keep the user's file beside it
+            self._salvage(e, config, n_frames, layer_types)
         self._init_saving()
+
+    def _salvage(self, error: DataError, config: Config, n_frames: int | None,
+                 layer_types: state_file.LayerTypes) -> None:
+        """Restore every part of a refused state.toml that is good on its own (state.salvage_state); the
+        file itself is moved aside untouched (mode "keep") or left as it is (mode "read")."""
+        try:
+            kept, self.config, dropped = state_file.salvage_state(self.folder, config, n_frames=n_frames,
+                                                                  layers=layer_types)
+        except DataError:
+            kept, dropped = {}, [str(error)]
+        self.saved = kept
+        self.partly = any(v not in (None, {}, []) for v in kept.values())
+        what = "; ".join(dropped) or str(error)
+        start = ("Those parts start from their defaults; the rest of the view is restored" if self.partly
+                 else "Started with the defaults")
+        if self.readonly:
+            self.problem = f"{what}. {start}; the file is left as it is."
+            return
+        try:
+            bad = state_file.keep_bad_state(self.folder)
+            self.problem = f"{what}. {start}; your file is kept as {bad.name}."
+        except DataError as e2:
+            self.readonly = True
+            self.problem = f"{what}. {start}; {e2}, so state is not saved this session."
 
     def _init_saving(self) -> None:
         self._snapshot: Callable[[], dict[str, Any]] | None = None

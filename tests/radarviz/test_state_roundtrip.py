@@ -178,3 +178,59 @@ def test_read_mode_never_writes_or_moves_the_state(tmp_path):
             a.stop()
         assert (d / "state.toml").read_text() == text
         assert not list(d.glob("state.toml.*"))
+
+
+_BAD_PARTS = [  # (where, a value the checker refuses)
+    ("frame", N_FRAMES + 5),
+    ("thresholds.model.p_occ", 7.0),
+    ("thresholds.accum.window_s", -1.0),
+    ("layers.radar.color_by", "smell"),
+    ("layers.labels.opacity", 3.0),
+    ("camera", {"position": [0, 0, 0], "look_at": [0, 0, 0], "up": [0, 0, 1]}),
+    ("nonsense", 1),
+]
+
+
+def _with_bad(state: dict, where: str, value) -> dict:
+    doc = {k: (dict(v) if isinstance(v, dict) else v) for k, v in state.items()}
+    doc["layers"] = {n: dict(d) for n, d in state["layers"].items()}
+    head, _, rest = where.partition(".")
+    if not rest:
+        doc[head] = value
+    elif head == "thresholds":
+        doc["thresholds"][rest] = value
+    else:
+        name, key = rest.split(".")
+        doc["layers"][name][key] = value
+    return doc
+
+
+@settings(max_examples=60, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(state=STATES, bad=st.sampled_from(_BAD_PARTS))
+def test_one_bad_part_costs_only_itself(tmp_path_factory, state, bad):
+    """A valid state with one part spoiled: that part starts from its default, every other part is
+    restored, the problem names the key, and the user's file is kept beside it byte for byte."""
+    where, value = bad
+    d = _session(tmp_path_factory.mktemp("bad", numbered=True))
+    doc = _with_bad(state, where, value)
+    ss.write_atomic(d / "state.toml", __import__("tomli_w").dumps(doc))
+    raw = (d / "state.toml").read_bytes()
+    sync = StateSync(d, Config(), n_frames=N_FRAMES, layer_types=LAYER_TYPES)
+    try:
+        assert sync.problem is not None and sync.partly and where.split(".")[0] in sync.problem
+        kept = list(d.glob("state.toml.bad-*"))
+        assert len(kept) == 1 and kept[0].read_bytes() == raw
+        th = dict(state["thresholds"])
+        if where.startswith("thresholds."):
+            th.pop(where.partition(".")[2])
+        assert sync.config == with_values(Config(), th)
+        assert sync.frame == (None if where == "frame" else state["frame"])
+        assert sync.camera == (None if where == "camera" else {k: tuple(v) for k, v in state["camera"].items()})
+        for name, settings_ in state["layers"].items():
+            want = dict(settings_)
+            if where.startswith(f"layers.{name}."):
+                want.pop(where.rpartition(".")[2])
+            assert sync.layer(name) == want
+    finally:
+        sync.close()
