@@ -24,13 +24,13 @@ the end: a failure or Ctrl-C leaves no partial file. An existing FILE is replace
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 from core.errors import DataError
+from core.fsio import check_file_replaceable
 
 __all__ = ["add_arguments", "run", "export_foxglove", "is_our_export", "FORMAT", "EXTRA_HINT"]
 
@@ -77,21 +77,14 @@ def is_our_export(path: str | Path) -> bool:
 
 
 def check_output(out: Path, overwrite: bool) -> None:
-    """Refuse (DataError, before any work) an output that is a folder, lies in a folder that does not
-    exist or cannot be written, or exists without ``overwrite`` or was not written by radarviz."""
-    if out.is_dir():
-        raise DataError("is a folder; --output names the .mcap file to write", path=out)
+    """Refuse (DataError, before any work) an output whose folder does not exist (an export creates no
+    folders), then as core.fsio.check_file_replaceable: a folder, a place that cannot be written, a file
+    that exists without ``overwrite`` or that radarviz export-foxglove did not write."""
     parent = out.parent if str(out.parent) else Path(".")
-    if not parent.is_dir():
+    if not parent.is_dir() and not out.is_dir():
         what = "is not a folder" if parent.exists() else "does not exist"
         raise DataError(f"cannot write: {parent} {what}", path=out)
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise DataError(f"cannot write: folder {parent} is not writable", path=out)
-    if out.exists() or out.is_symlink():
-        if not overwrite:
-            raise DataError("exists (pass --overwrite to replace it)", path=out)
-        if out.is_symlink() or not is_our_export(out):
-            raise DataError("exists and is not a file radarviz export-foxglove wrote; not replacing it", path=out)
+    check_file_replaceable(out, overwrite, is_our_export, "Foxglove export")
 
 
 def app_params(session: Any, n_frames: int, setting: str | None) -> tuple[Any, list[str]]:

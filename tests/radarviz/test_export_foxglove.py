@@ -249,7 +249,9 @@ def test_unwritable_place_and_a_failure_midway_leave_no_file(session, tmp_path, 
     with pytest.raises(KeyboardInterrupt):
         fx.export_foxglove(session, out, "0:3", setting="torch fp32", topics="/tf")
     assert list(tmp_path.iterdir()) == []
-    monkeypatch.setattr(fx.os, "access", lambda path, mode: False)  # as a non-root user in a read-only folder
+    import core.fsio
+
+    monkeypatch.setattr(core.fsio.os, "access", lambda path, mode: False)  # as a non-root user in a read-only folder
     _one_line_exit_2(capsys, ["export-foxglove", str(session), "--output", str(out)], "not writable")
     assert list(tmp_path.iterdir()) == []
 
