@@ -27,6 +27,7 @@ from core.config import Config, FeatureNorm, to_dict
 from core.errors import DataError
 from core.fsio import atomic_path, atomic_write, clean_stale_temps
 from core.labels.targets import Targets, make_targets
+from core.progress import ProgressBar
 from core.types import Boxes, Sequence
 
 __all__ = ["FrameDataset", "prepare_frame", "collate", "mirror_y", "crop_targets", "synthetic_specs", "CACHE_VERSION"]
@@ -276,27 +277,20 @@ class FrameDataset(Dataset):
         by_source: dict[int, list[int]] = {}
         for i in todo:
             by_source.setdefault(self.items[i][0], []).append(i)
-        bar = None
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=len(todo), desc="preparing frames", unit="frame")
+        bar = ProgressBar(len(todo), "preparing frames", mode=None if progress else "off")
         if workers > 1 and len(by_source) > 1 and self.cache_dir is not None:
             import multiprocessing as mp
 
             with mp.get_context("spawn").Pool(min(workers, len(by_source))) as pool:
                 for n in pool.imap_unordered(_prepare_items, [(self, idx) for idx in by_source.values()]):
-                    if bar is not None:
-                        bar.update(n)
+                    bar.update(n)
         else:
             for idx in by_source.values():
                 for i in idx:
                     self.raw(i)
-                    if bar is not None:
-                        bar.update(1)
+                    bar.update(1)
                 self._seqs.clear()  # one generated sequence in memory at a time
-        if bar is not None:
-            bar.close()
+        bar.close()
 
     # -- Dataset --------------------------------------------------------------------------------
     def __len__(self) -> int:

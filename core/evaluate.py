@@ -22,7 +22,8 @@ invalid size are left out. ``--labels FILE`` (a ``radarviz-labels/1`` file, see 
 replaces the labels of the frames it lists with the corrected ones (their ``ignore`` marks are
 evaluated as ignored); it applies to exactly one ``--data`` source (more -> DataError).
 
-Progress for the app: lines ``progress: I/N <run name>`` on stdout (I frames done of N in all runs),
+Progress: one bar per run on stderr at a terminal; for the app (stdout not a terminal) lines
+``progress: I/N <run name>`` on stdout (I frames done of N in all runs), see ``core.progress``;
 then ``report: DIR`` when the folder is in place. The folder is written with ``core.fsio.atomic_dir``
 (a temp folder beside DIR, marked as radarviz's, renamed at the end), so DIR is never half-written, and
 ``--overwrite`` replaces DIR only when radarviz wrote it (its marker file); any other DIR -> exit 2
@@ -41,7 +42,7 @@ import argparse
 import sys
 import time
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -50,6 +51,7 @@ from core.config import Config
 from core.errors import DataError
 from core.fsio import check_replaceable
 from core.memory import check_memory
+from core.progress import progress_bar
 from core.runio import (
     DEFAULT_MIN_SCORE,
     PRECISIONS,
@@ -182,8 +184,9 @@ def _print_parity(runs: list[dict]) -> None:
                  "veh AP", "dAP", "veh F", "dF", "fs IoU", "dIoU", "parity"])
 
 
-def _progress_line(i: int, n: int, name: str) -> None:
-    print(f"progress: {i}/{n} {name}", flush=True)
+def _progress_line(base: int, total: int, name: str) -> Callable[[int, int], str]:
+    """The app's record of one run: ``progress: I/N <run name>``, I frames done of N in all runs."""
+    return lambda i, _n: f"progress: {base + i}/{total} {name}"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -289,12 +292,11 @@ def _run(args: argparse.Namespace, skips: Skips) -> int:
             for seq, src, ix in plan:
                 yield from prepared_frames(seq, cfg, ix, src)
 
-        def tick(k: int, base: int = done, name: str = name) -> None:
-            _progress_line(base + k, total, name)
-
         t0 = time.perf_counter()
         forward, parity, latency = compared_forward(model, backend, precision, calib)
-        result = evaluate_frames(forward, frames(), cfg, min_score=args.min_score, progress=tick)
+        with progress_bar(sum(len(ix) for _, _, ix in plan), f"eval {name}",
+                          record=_progress_line(done, total, name)) as bar:  # one bar per run
+            result = evaluate_frames(forward, frames(), cfg, min_score=args.min_score, progress=bar.set)
         done += result["n_frames"]
         runs.append({"name": name, "checkpoint": str(path), "resolution": res, "backend": backend,
                      "precision": precision, "session": forward.session.name,

@@ -36,7 +36,7 @@ import threading
 from contextlib import contextmanager
 from typing import IO, Any, Callable, Iterator
 
-__all__ = ["MODES", "ProgressBar", "progress_bar", "progress_mode"]
+__all__ = ["MODES", "PhaseProgress", "ProgressBar", "progress_bar", "progress_mode"]
 
 MODES = ("auto", "bar", "lines", "off")
 ENV = "RADARVIZ_PROGRESS"
@@ -71,7 +71,7 @@ class ProgressBar:
         self._stderr = stderr if stderr is not None else sys.stderr
         mode = mode or progress_mode()
         show_bar = mode == "bar" or (mode == "auto" and _isatty(self._stderr))
-        self._records = record is not None and (mode == "lines" or (mode in ("auto", "bar") and not _isatty(self._stdout)))
+        self._records = mode == "lines" or (mode in ("auto", "bar") and not _isatty(self._stdout))
         self._record, self._every = record, max(1, int(every))
         self._lock = threading.Lock()
         self._bar: Any = None
@@ -87,8 +87,13 @@ class ProgressBar:
 
     @property
     def prints_records(self) -> bool:
-        """Whether the ``record`` lines go to stdout."""
+        """Whether machine-readable lines (``record``'s, :meth:`emit`'s) go to stdout."""
         return self._records
+
+    def emit(self, line: str) -> None:
+        """A machine-readable line of the command's own (``PROGRESS {json}``), on stdout when records are on."""
+        if self._records:
+            self.write(line)
 
     def update(self, n: int = 1) -> None:
         """``n`` more items done."""
@@ -146,6 +151,36 @@ class ProgressBar:
             self._bar.update(step)
         if self._records and self._record is not None and (done % self._every == 0 or done == self.total):
             print(self._record(done, self.total or 0), file=self._stdout, flush=True)
+
+
+class PhaseProgress:
+    """One bar per phase of a command whose progress arrives as (phase, done, total) reports (``radarviz
+    ablate``: preparing frames, then training runs): a new phase closes the last bar and opens its own.
+
+    :meth:`emit` / :meth:`write` go through the current bar (records on stdout as :class:`ProgressBar`'s)."""
+
+    def __init__(self, desc: str, *, units: dict[str, str] | None = None, mode: str | None = None,
+                 stdout: IO[str] | None = None, stderr: IO[str] | None = None) -> None:
+        self.desc, self._units, self._phase = desc, dict(units or {}), ""
+        self._opts: dict[str, Any] = {"mode": mode, "stdout": stdout, "stderr": stderr}
+        self.bar = ProgressBar(None, desc, **self._opts)
+
+    def set(self, phase: str, done: int, total: int | None = None) -> None:
+        """``done`` of ``total`` in ``phase`` (a phase other than the current one starts a new bar)."""
+        if phase != self._phase:
+            self.bar.close()
+            self._phase = phase
+            self.bar = ProgressBar(total, f"{self.desc} {phase}", unit=self._units.get(phase, "item"), **self._opts)
+        self.bar.set(done, total)
+
+    def emit(self, line: str) -> None:
+        self.bar.emit(line)
+
+    def write(self, line: str, file: IO[str] | None = None) -> None:
+        self.bar.write(line, file)
+
+    def close(self) -> None:
+        self.bar.close()
 
 
 _BAR_CLASS: list[type] = []

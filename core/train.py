@@ -45,6 +45,7 @@ from core.memory import check_memory
 from core.model.checkpoint import check_state_dict, read_checkpoint, save_checkpoint
 from core.model.loss import NVRadarNetLoss
 from core.model.net import NVRadarNet, to_channels_last
+from core.progress import ProgressBar
 from core.train_folder import _prepare_out, _truncate_metrics
 from core.train_loop import (
     PROGRESS_PREFIX,
@@ -246,11 +247,9 @@ def _train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume
         model = nn.parallel.DistributedDataParallel(module, device_ids=[d.local_rank] if device.type == "cuda" else None)
 
     metrics_file = open(out / "metrics.jsonl", "a") if d.main else None
-    bar = None
-    if d.main and progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, initial=start, desc="train", unit="step", file=sys.stderr, dynamic_ncols=True)
+    bar = None  # core.progress: the bar at a terminal, the PROGRESS lines for the app (also without the bar)
+    if d.main:
+        bar = ProgressBar(total, "train", unit="step", initial=start, mode=None if progress else "lines")
 
     def checkpoint(step: int) -> Path | None:
         _sync_buffers(module, d)

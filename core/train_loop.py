@@ -182,8 +182,8 @@ def _loop(cfg: Config, d: _Dist, device: torch.device, model: nn.Module, module:
                 metrics_file.flush()
                 line = dict(rec, eta_s=round((total - step) * (now - t0) / max(1, step - start), 1))
                 if bar is not None:
-                    bar.set_postfix({k: f"{rec[k]:.3g}" for k in ("loss", *TASKS, *(f"w_{t}" for t in TASKS))})
-                    bar.write(PROGRESS_PREFIX + json.dumps(line), file=sys.stdout)
+                    bar.postfix({k: f"{rec[k]:.3g}" for k in ("loss", *TASKS, *(f"w_{t}" for t in TASKS))})
+                    bar.emit(PROGRESS_PREFIX + json.dumps(line))
                 else:
                     print(PROGRESS_PREFIX + json.dumps(line), flush=True)
             if step % cfg.train.ckpt_every == 0 and step < total:

@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import shlex
 import sys
 
 from core.errors import DataError
+from core.progress import PhaseProgress
 
 QUICK_DATA = ["synthetic:urban:seed=1,duration_s=1.5"]
 QUICK_VAL = ["synthetic:urban:seed=2,duration_s=1.5"]
@@ -94,6 +96,18 @@ def build_plan(args: argparse.Namespace):
                 config_text=str(args.config))
 
 
+def _progress(bars: PhaseProgress, rec: dict) -> None:
+    """core.ablate's progress record: a bar per phase (preparing frames, training steps) and the record
+    itself, ``PROGRESS {json}``, on stdout for the app (core.progress: not at a terminal)."""
+    from core.ablate.runner import PROGRESS_PREFIX
+
+    if rec.get("event") == "prepare":
+        bars.set("prepare", int(rec.get("prepared", 0)), rec.get("frames"))
+    elif isinstance(rec.get("step"), int):
+        bars.set("run", rec["step"], rec.get("steps"))
+    bars.emit(PROGRESS_PREFIX + json.dumps(rec))
+
+
 def run(args: argparse.Namespace) -> int:
     from core.ablate import Stopped, run_study
     from core.train import STOPPED_EXIT_CODE
@@ -108,12 +122,17 @@ def run(args: argparse.Namespace) -> int:
         done = sum(summary[v]["map"]["n"] for v in plan.variants)
         print(f"ablate: report of {done} finished runs of {len(plan.variants) * plan.seeds}: {args.out}/report.md")
         return 0
+    bars = PhaseProgress("ablate", units={"prepare": "frame", "run": "step"})
     try:
-        summary = run_study(plan, args.out, resume=args.resume)
+        summary = run_study(plan, args.out, resume=args.resume, emit=lambda rec: _progress(bars, rec),
+                            log=lambda line: bars.write(line, sys.stderr))
     except Stopped:
+        bars.close()
         print(f"ablate: stopped by SIGTERM; the report lists what finished; continue with --resume "
               f"(--out {args.out})", file=sys.stderr)
         return STOPPED_EXIT_CODE
+    finally:
+        bars.close()
     base = summary["baseline"]["map"]
     print(f"ablate: baseline mAP {base['mean']:.3f} over {base['n']} seeds; report: {args.out}/report.md")
     failed = [v for v in plan.variants if summary[v]["map"]["n"] < plan.seeds]

@@ -127,6 +127,7 @@ def export_demo(session_dir: str | Path, out: str | Path, frames: str | None = N
     import viser
 
     from core.fsio import atomic_dir, check_replaceable
+    from core.progress import progress_bar
     from radarviz.app import App
     from radarviz.session import Session
     from radarviz.webguard import new_token
@@ -164,11 +165,13 @@ def export_demo(session_dir: str | Path, out: str | Path, frames: str | None = N
         times = np.asarray(app.sequence.times, np.float64)
         serializer = app.server.get_scene_serializer()
         problems: list[str] = []
-        for k, i in enumerate(idx):
-            _draw_scene(app, i, problems)
-            nxt = idx[k + 1] if k + 1 < len(idx) else None
-            dt = float(times[nxt] - times[i]) if nxt is not None else float(np.median(np.diff(times)) if len(times) > 1 else 0.1)
-            serializer.insert_sleep(max(dt, 0.0) if seconds_per_frame is None else float(seconds_per_frame))
+        with progress_bar(len(idx), "export-demo") as bar:  # a bar at a terminal (core.progress)
+            for k, i in enumerate(idx):
+                _draw_scene(app, i, problems)
+                nxt = idx[k + 1] if k + 1 < len(idx) else None
+                dt = float(times[nxt] - times[i]) if nxt is not None else float(np.median(np.diff(times)) if len(times) > 1 else 0.1)
+                serializer.insert_sleep(max(dt, 0.0) if seconds_per_frame is None else float(seconds_per_frame))
+                bar.update()
         thinned = thin_recording(serializer)
         data = serializer.serialize()
         setting = app.params.precision if app.params.inference and app.params.checkpoint else "none"

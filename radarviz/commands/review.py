@@ -7,7 +7,8 @@ SPEC as ``radarviz eval`` (``synthetic:urban:seed=101``, ``nuscenes:/path[:scene
 a session folder); CKPT a checkpoint path or ``bundled``; FILE a ``radarviz-labels/1`` file (e.g. from
 ``radarviz export-labels``) whose frames replace the source's labels. Writes
 ``{"format": "radarviz-review/2", "items": [...], "meta": {...}}``, one row per object ranked best first (docs/review.md).
-Progress lines ``progress: I/N`` on stdout. An existing FILE is replaced only with ``--overwrite``.
+Progress: one bar on stderr at a terminal; for the app, lines ``progress: I/N`` on stdout every 10 frames
+(``core.progress``; ``--quiet``: neither). An existing FILE is replaced only with ``--overwrite``.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from pathlib import Path
 
 from core.errors import DataError
 from core.fsio import atomic_write, check_file_replaceable, json_format_of
+from core.progress import progress_bar
 
 __all__ = ["add_arguments", "run"]
 
@@ -33,7 +35,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", type=int, default=None, metavar="N", help="only the first N frames")
     p.add_argument("--backend", default=None, help="torch or openvino (default: the checkpoint's parity choice)")
     p.add_argument("--precision", default=None, help="fp32, bf16 or int8 (default: the checkpoint's one default setting on this machine, as the app runs it)")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or lines")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -47,12 +49,10 @@ def run(args: argparse.Namespace) -> int:
         raise DataError(f"--frames must be at least 1, got {args.frames}")
     frames = None if args.frames is None else list(range(args.frames))
 
-    def progress(i: int, n: int) -> None:
-        if not args.quiet and (i == n or i % 10 == 0):
-            print(f"progress: {i}/{n}", flush=True)
-
-    items, meta = review_data(args.checkpoint, args.data, args.labels, backend=args.backend,
-                              precision=args.precision, frames=frames, progress=progress)
+    with progress_bar(None, "review", record=lambda i, n: f"progress: {i}/{n}", every=10,
+                      mode="off" if args.quiet else None) as bar:
+        items, meta = review_data(args.checkpoint, args.data, args.labels, backend=args.backend,
+                                  precision=args.precision, frames=frames, progress=bar.tick)
     atomic_write(out, json.dumps(to_document(items, meta), indent=1, allow_nan=False) + "\n")
     kinds: dict[str, int] = {}
     for it in items:

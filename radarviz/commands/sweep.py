@@ -2,7 +2,7 @@
 
     radarviz sweep --checkpoint CKPT --data SPEC [--data ...] --param NAME --values V1,V2,... --out DIR
                    [--overwrite] [--frames N] [--every K] [--precision fp32|bf16] [--min-score S]
-                   [--cache DIR] [--threads T]
+                   [--cache DIR] [--threads T] [--labels FILE]
 
 NAME: ``model.score_thresholds.vehicle`` (``.pedestrian``, ``.cyclist``), ``labels.min_radar_points``,
 ``labels.filter_range_m``, ``accum.rcs_min_dbsm``, ``accum.window_s``, ``model.p_occ``. CKPT and SPEC
@@ -10,14 +10,17 @@ as ``radarviz eval`` takes them; the frames are chosen the same way (labelled fr
 per source, ``--every``). Only what the parameter feeds is recomputed (see ``core.sweep.params``); with
 ``--cache DIR`` the network pass of a score-threshold or label sweep is stored there and reused by the
 next sweep of the same checkpoint, data and config. DIR receives sweep.json (``radarviz-sweep/1``,
-see ``core.sweep.output``) and sweep.png; at the checkpoint's own value the metrics equal ``radarviz
-eval``'s report.json run on the same data. Progress: ``progress: I/N`` lines on stdout, then
-``sweep: DIR``.
+see ``core.sweep.output``) and sweep.png; ``--labels FILE`` (a ``radarviz-labels/1`` file of corrected
+labels, as ``radarviz eval --labels`` and ``train --labels`` take it; one ``--data`` source) replaces the
+labels of the frames it lists before the frames are chosen, and is part of the ``--cache`` key; at the checkpoint's own value the metrics equal ``radarviz
+eval``'s report.json run on the same data. Progress: one bar on stderr at a terminal, ``progress: I/N``
+lines on stdout for the app (``core.progress``), then ``sweep: DIR``.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import sys
 import time
 from pathlib import Path
@@ -47,6 +50,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cache", default=None, metavar="DIR",
                    help="keep the network pass here for later sweeps (score thresholds, label clean-up)")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    p.add_argument("--labels", default=None, metavar="FILE",
+                   help="corrected labels (radarviz-labels/1 JSON) that replace the source's on the frames they list")
+
+
+def _labelled_sources(args, open_data):
+    """The --data sources, with the --labels file's corrected labels on them (as radarviz eval applies
+    them: the file goes with exactly one source)."""
+    if not args.labels:
+        return [open_data(d) for d in args.data]
+    from core.sources.relabel import load_corrected_labels, with_labels
+
+    corrected = load_corrected_labels(args.labels)
+    if len(args.data) != 1:
+        raise DataError(f"--labels applies to exactly one --data source, got {len(args.data)} "
+                        f"(pass the one sequence the labels were made on)", path=args.labels)
+    return [(with_labels(seq, corrected), name) for seq, name in (open_data(d) for d in args.data)]
 
 
 def _candidates(args, sources):
@@ -79,8 +98,10 @@ def _cached_pass(args, p, path, cfg, min_score, candidates):
 
     if not args.cache or p.stage not in ("decode", "labels"):
         return None, None
-    key = cache_key(path, [n for _, n, _ in candidates], [ix for _, _, ix in candidates], cfg, min_score,
-                    args.precision, args.backend)
+    data = [n for _, n, _ in candidates]
+    if args.labels:  # the stored pass holds the labels: corrected ones are another pass
+        data.append("labels:" + hashlib.sha256(Path(args.labels).read_bytes()).hexdigest())
+    key = cache_key(path, data, [ix for _, _, ix in candidates], cfg, min_score, args.precision, args.backend)
     cache = load_cache(Path(args.cache), key, needs_of(p))
     ok = cache is not None and cache.plan_frames is not None and len(cache.plan_frames) == len(candidates)
     return key, cache if ok else None
@@ -114,6 +135,7 @@ def run(args: argparse.Namespace) -> int:
     from core.evaluate import DEFAULT_MIN_SCORE, collect_skips, load_model, open_data
     from core.fsio import check_replaceable
     from core.memory import check_memory
+    from core.progress import progress_bar
     from core.sweep import best_of, param, parse_values, sweep, sweep_record, value_of, write_sweep_dir
     from core.sweep.store import save_cache
 
@@ -141,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
         args.backend = "torch"
     t_start, cpu_start = time.perf_counter(), time.process_time()
     with collect_skips() as skips:
-        candidates = _candidates(args, [open_data(d) for d in args.data])
+        candidates = _candidates(args, _labelled_sources(args, open_data))
         key, cache = _cached_pass(args, p, path, cfg, min_score, candidates)
         cached = cache is not None
         if cache is not None and cache.plan_frames is not None:  # (the stored pass has them)
@@ -164,11 +186,9 @@ def run(args: argparse.Namespace) -> int:
         # a pass from the cache needs no network: the session is loaded only when a frame is run
         info["session"] = cache.session if cache is not None and cache.session else forward.name()
 
-        def progress(i: int, n: int) -> None:
-            print(f"progress: {i}/{n}", flush=True)
-
-        runs, cache = sweep(forward, plan, cfg, args.param, values, min_score=min_score, run_info=info,
-                            cache=cache, progress=progress)
+        with progress_bar(None, f"sweep {args.param}", unit="step", record=lambda i, n: f"progress: {i}/{n}") as bar:
+            runs, cache = sweep(forward, plan, cfg, args.param, values, min_score=min_score, run_info=info,
+                                cache=cache, progress=bar.tick)
         if key is not None and cache is not None and not cached:
             cache.session, cache.plan_frames = info["session"], [ix for _, _, ix in plan]
             save_cache(Path(args.cache), key, cache)
@@ -176,7 +196,8 @@ def run(args: argparse.Namespace) -> int:
     seconds, cpu = time.perf_counter() - t_start, time.process_time() - cpu_start
     meta = {"created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "command": " ".join(sys.argv),
             "stage": p.stage, "seconds": seconds, "cpu_seconds": cpu, "base_pass_cached": cached,
-            "base_pass_seconds": None if cache is None else cache.seconds, "skipped": skips.summary()}
+            "base_pass_seconds": None if cache is None else cache.seconds, "skipped": skips.summary(),
+            "labels": args.labels}
     record = sweep_record(args.param, values, runs, best, current=value_of(cfg, args.param), meta=meta)
     write_sweep_dir(out, record, args.overwrite)
     nf = runs[0]["n_frames"] if runs else 0
