@@ -34,9 +34,14 @@ __all__ = ["RGB", "LABEL_KEPT", "LABEL_TOO_FEW", "LABEL_BEYOND", "LABEL_IGNORED"
            "PRED_CLASSES", "CLASS_COLORS", "RDM_TARGET", "RDM_PRED", "SELECTED", "COMPARE_B", "PLOT_A", "PLOT_B", "PLOT_SERIES",
            "RADAR_PLAIN", "CUT_GREY", "LIDAR_GROUND", "LIDAR_OBJECT", "DOPPLER_MAP", "DOPPLER_RANGE_MS", "P_OCC_MAP", "MAPS", "FREESPACE_STATES",
            "FREESPACE_COLORS", "SENSOR_COLORS", "LegendEntry", "legend_entries", "lut", "colormap", "css",
-           "gradient_css", "categorical"]
+           "gradient_css", "categorical", "SCENE_BACKGROUND"]
 
 RGB = tuple[int, int, int]
+
+# -- the scene's background: viser's (white); points and lines fade towards it, and "Export view"
+# composites the browser's transparent render onto it. Every line colour below stands out from it
+# (tests/radarviz/test_view_figure.py: at least 25 CIE76 delta-E; on black the RDM target is 9).
+SCENE_BACKGROUND: RGB = (255, 255, 255)
 
 # -- label boxes by propagation result (index = core.labels.Reason code; edited is the app's own) -----
 LABEL_KEPT: RGB = (0, 150, 60)  # green

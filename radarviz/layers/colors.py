@@ -11,6 +11,7 @@ from radarviz.colors import (
     FREESPACE_COLORS,
     REASON_COLORS,
     REASON_NAMES,
+    SCENE_BACKGROUND,
     SENSOR_COLORS,
     colormap,
     lut,
@@ -20,7 +21,7 @@ __all__ = ["CLASS_COLORS", "FREESPACE_COLORS", "REASON_COLORS", "REASON_NAMES", 
            "BACKGROUND", "colormap", "lut", "fade", "rgba", "colorbar"]
 
 GREY = np.array(CUT_GREY, np.uint8)
-BACKGROUND = np.array([255, 255, 255], np.float32)
+BACKGROUND = np.array(SCENE_BACKGROUND, np.float32)
 
 
 def fade(rgb: np.ndarray, opacity: float) -> np.ndarray:

@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import html
 import threading
+from typing import Any, Iterable
 
 from radarviz.colors import LegendEntry, css, gradient_css, legend_entries
 
-__all__ = ["LegendPanel", "legend_html", "PANEL_CSS"]
+__all__ = ["LegendPanel", "legend_html", "shown_entries", "PANEL_CSS"]
 
 # The tab bar is one row: tabs show their names only (no icons), in a compact size, and never wrap;
 # with more tabs than fit, the bar scrolls sideways instead of growing rows, so the panel keeps its
@@ -37,6 +38,15 @@ def _swatch(name: str, rgb) -> str:
 def _bar(cmap: str, lo: str, hi: str) -> str:
     return (f'<span style="white-space:nowrap">{html.escape(lo)} <span style="display:inline-block;width:80px;'
             f'height:9px;vertical-align:-1px;background:{gradient_css(cmap)}"></span> {html.escape(hi)}</span>')
+
+
+def shown_entries(layers: Iterable[Any]) -> list[LegendEntry]:
+    """The legend of the app's layers as shown now: one entry per visible layer (a layer may say it has
+    nothing to key right now, ``listed`` False: checkpoint B's layer without a B chosen), in their order,
+    keyed by each one's "colour by" choice. The legend panel and "Export view" both read it."""
+    layers = list(layers)
+    shown = [layer.name for layer in layers if layer.visible and getattr(layer, "listed", True)]
+    return legend_entries(shown, {layer.name: layer.color_by for layer in layers})
 
 
 def legend_html(entries: list[LegendEntry]) -> str:
@@ -75,11 +85,7 @@ class LegendPanel:
         self.refresh()
 
     def refresh(self) -> None:
-        layers = list(self.app.layers)
-        # a layer may say it has nothing to key right now (checkpoint B's layer without a B chosen)
-        shown = [layer.name for layer in layers if layer.visible and getattr(layer, "listed", True)]
-        modes = {layer.name: layer.color_by for layer in layers}
-        entries = legend_entries(shown, modes)
+        entries = shown_entries(self.app.layers)
         with self._lock:
             if entries == self.entries:
                 return

@@ -1,5 +1,6 @@
 """Views: top-down on the ego at a chosen range (default ±50 m, "Fit range"), chase camera behind the
-ego, free orbit; export the current view as PNG.
+ego, free orbit; export the current view as a PNG figure with the legend and a frame / time stamp
+(radarviz.view_figure).
 
 Camera positions are in the rig frame (x forward, y left, z up, metres). The top-down camera looks
 straight down with +x up on the screen; its height is chosen so that ±range fits the shorter side of
@@ -15,6 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from radarviz.panels import keep_in_reports
+from radarviz.panels.legend import shown_entries
+from radarviz.view_figure import ViewStamp, view_png
 
 __all__ = ["ViewsPanel", "VIEWS", "FIT_RANGES_M", "DEFAULT_RANGE_M", "DEFAULT_FOV_RAD", "topdown_camera",
            "encode_png"]
@@ -89,14 +92,27 @@ class ViewsPanel:
             cam.look_at = look
 
     def export(self, client, size: int = 1024) -> Path | None:
-        """The tab's current view as rendered by its browser -> PNG under the session's reports/, and
-        offered as a download."""
-        img = client.get_render(size, size, transport_format="png")
-        data = encode_png(img[..., :3])
+        """The tab's current view as rendered by its browser, as a figure with the legend of the layers
+        shown and a stamp (radarviz.view_figure) -> PNG under the session's reports/, and offered as a
+        download."""
+        img = client.get_render(size, size, transport_format="png")  # RGBA, transparent background
         r = self.app.last_result
+        data = view_png(img, shown_entries(self.app.layers), self.stamp(r))
         name = f"view_frame{r.index if r else 0:04d}_{time.strftime('%Y%m%d-%H%M%S')}.png"
         out = keep_in_reports(self.app.session, name, data)
         if out is not None:
             self.gui_status.content = f"saved {out}"
         client.send_file_download(name, data)
         return out
+
+    def stamp(self, r) -> ViewStamp:
+        """The stamp of the figure of result ``r`` (the frame drawn; None before the first draw)."""
+        app = self.app
+        seq = getattr(app, "sequence", None)
+        times = np.asarray(seq.times, np.float64) if seq is not None else np.zeros(0)
+        t0 = float(times[0]) if len(times) else 0.0
+        t = (float(r.t) if r is not None else t0) - t0  # s since the sequence's first frame
+        ckpt = r.params.checkpoint if r is not None and r.params.inference else None
+        session = app.session.name if getattr(app, "session", None) is not None else ""
+        return ViewStamp(session, r.index if r is not None else 0, len(times), t,
+                         Path(str(ckpt)).name if ckpt else "", time.time())
