@@ -23,7 +23,7 @@ import numpy as np
 
 from radarviz.colors import SCENE_BACKGROUND, LegendEntry, lut
 
-__all__ = ["ViewStamp", "flatten", "view_figure", "view_png"]
+__all__ = ["ViewStamp", "flatten", "legend_picture", "view_figure", "view_png"]
 
 _OUTLINE = (0.25, 0.25, 0.25)  # swatch edges: dark grey, visible around white and black keys alike
 _ROW = 0.034  # legend row height (axes fraction)
@@ -62,35 +62,58 @@ def flatten(render: np.ndarray, background: tuple[int, int, int] = SCENE_BACKGRO
     return np.clip(np.rint(out), 0, 255).astype(np.uint8)
 
 
-def _legend(ax: Any, entries: list[LegendEntry]) -> None:
-    """The legend rows, top down, in axes fraction: a title per layer, then its swatches or colour bar."""
+def _rows(entries: list[LegendEntry]) -> float:
+    """How many rows :func:`_legend` draws for ``entries`` (a layer's title takes 1.4)."""
+    return 1 + sum(1.4 + (e.bar is not None) + len(e.swatches) for e in entries) + (0 if entries else 1)
+
+
+def _legend(ax: Any, entries: list[LegendEntry], row: float = _ROW) -> None:
+    """The legend rows, top down, ``row`` (axes fraction) apart: a title per layer, then its swatches
+    or colour bar."""
     from matplotlib.patches import Rectangle
 
     ax.set_axis_off()
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1)
-    y = 1.0 - _ROW
+    y = 1.0 - row
     ax.text(0.0, y, "Legend", fontsize=11, fontweight="bold", va="center")
     if not entries:
-        ax.text(0.0, y - _ROW, "no layer shown", fontsize=9, va="center", color="0.4")
+        ax.text(0.0, y - row, "no layer shown", fontsize=9, va="center", color="0.4")
     for e in entries:
-        y -= 1.4 * _ROW
+        y -= 1.4 * row
         ax.text(0.0, y, e.title, fontsize=9.5, fontweight="bold", va="center")
         if e.bar is not None:
-            y -= _ROW
+            y -= row
             cmap, lo, hi = e.bar
-            ax.imshow(lut(cmap)[None], extent=(0.32, 0.72, y - 0.35 * _ROW, y + 0.35 * _ROW), aspect="auto",
+            ax.imshow(lut(cmap)[None], extent=(0.32, 0.72, y - 0.35 * row, y + 0.35 * row), aspect="auto",
                       interpolation="nearest", zorder=1)
-            ax.add_patch(Rectangle((0.32, y - 0.35 * _ROW), 0.40, 0.7 * _ROW, fill=False, edgecolor=_OUTLINE,
+            ax.add_patch(Rectangle((0.32, y - 0.35 * row), 0.40, 0.7 * row, fill=False, edgecolor=_OUTLINE,
                                    linewidth=0.8, zorder=2))
             ax.text(0.30, y, lo, fontsize=8.5, va="center", ha="right")
             ax.text(0.74, y, hi, fontsize=8.5, va="center", ha="left")
         for name, rgb in e.swatches:
-            y -= _ROW
-            ax.add_patch(Rectangle((0.04, y - 0.3 * _ROW), 0.07, 0.6 * _ROW, facecolor=np.asarray(rgb) / 255.0,
+            y -= row
+            ax.add_patch(Rectangle((0.04, y - 0.3 * row), 0.07, 0.6 * row, facecolor=np.asarray(rgb) / 255.0,
                                    edgecolor=_OUTLINE, linewidth=0.8))
             ax.text(0.14, y, name, fontsize=8.5, va="center")
-    ax.set_ylim(min(0.0, y - _ROW), 1)  # a long legend grows downwards rather than leaving the axes
+    ax.set_ylim(min(0.0, y - row), 1)  # a long legend grows downwards rather than leaving the axes
+
+
+def legend_picture(entries: list[LegendEntry], *, width_px: int = 300, row_px: int = 22) -> np.ndarray:
+    """(H, W, 3) uint8: the legend alone on the scene background, framed (the static demo draws it
+    into the scene, where no GUI is recorded)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    rows = _rows(entries) + 0.6
+    h = int(round(rows * row_px)) + 8
+    fig = Figure(figsize=(width_px / 100, h / 100), dpi=100, facecolor=np.asarray(SCENE_BACKGROUND) / 255.0,
+                 edgecolor=_OUTLINE, linewidth=2)
+    ax = fig.add_axes((0.05, 4 / h, 0.93, 1 - 8 / h))
+    _legend(ax, entries, row=1.0 / rows)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
 
 def view_figure(render: np.ndarray, entries: list[LegendEntry], stamp: ViewStamp | str, *,

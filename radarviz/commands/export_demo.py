@@ -9,7 +9,9 @@ serializer (``ViserServer.get_scene_serializer``) records the scene messages, wi
 recorded frame to the next (the sequence's own frame times) inserted as sleeps; ``--seconds-per-frame``
 plays each frame for a fixed time instead (a slow renderer, e.g. software WebGL, needs more than the
 0.1 s of a frame to draw one). GUI messages are not part of a scene recording, so the legend is drawn
-into the scene itself (a picture beside the BEV, listing the recorded layers' colours).
+into the scene itself: a picture of the app's own legend entries for the recorded layers (the doppler
+colour bar, the label states, the predicted classes, the RDM lines), lying by the ego, the right way
+up from the top-down start view (:func:`legend_pose`, ``LEGEND_WXYZ``).
 
 DIR holds ``recording.viser`` (zstd-compressed msgpack, viser's format), ``viewer.html`` (viser's own
 client build, copied from the installed package), ``index.html`` (opens the viewer in its playback
@@ -41,7 +43,7 @@ import numpy as np
 from core.errors import DataError
 from radarviz.commands.export_demo_record import thin_recording
 
-__all__ = ["add_arguments", "run", "parse_frames", "export_demo", "DEFAULT_LAYERS"]
+__all__ = ["add_arguments", "run", "parse_frames", "export_demo", "legend_pose", "DEFAULT_LAYERS", "LEGEND_WXYZ"]
 
 DEFAULT_LAYERS = ("radar", "labels", "pred_boxes", "rdm", "ego")
 
@@ -73,37 +75,39 @@ def parse_frames(text: str | None, n: int) -> range:
     return range(lo, hi)
 
 
-def _legend_picture(entries: list[tuple[str, tuple[int, int, int]]]) -> np.ndarray:
-    """(H, W, 3) uint8 picture: a colour swatch and a name per entry, white background."""
-    from core.metrics.plots import _plt
-
-    plt = _plt()
-    fig = plt.figure(figsize=(2.6, 0.24 * len(entries) + 0.2), dpi=100)
-    for k, (name, rgb) in enumerate(entries):
-        y = 1 - (k + 0.7) / len(entries)
-        fig.patches.append(plt.Rectangle((0.04, y - 0.03), 0.08, 0.6 / len(entries), transform=fig.transFigure,
-                                         color=np.asarray(rgb) / 255.0))
-        fig.text(0.16, y, name, fontsize=8, va="bottom")
-    fig.canvas.draw()
-    img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-    plt.close(fig)
-    return img
+# the legend's picture lies in the ground plane, so it turns with the scene; viser draws an image turned
+# by pi about its x axis (image top towards local -y, seen from below): this pose turns it back and
+# then -90 degrees about z, so that from the top-down camera (+x forward is up on the screen, +y left)
+# the picture reads the right way up: its top towards +x, its right towards -y
+LEGEND_WXYZ = (0.0, 0.5 ** 0.5, -(0.5 ** 0.5), 0.0)
+LEGEND_GAP_M = 4.0  # between the ego and the legend's nearer corner
 
 
-def _legend_entries(layers: list[str]) -> list[tuple[str, tuple[int, int, int]]]:
-    try:  # the app's one colour language, where it exists
-        from radarviz.colors import CLASS_COLORS, REASON_COLORS, REASON_NAMES
-    except ImportError:
-        from radarviz.layers.colors import CLASS_COLORS, REASON_COLORS, REASON_NAMES
-    from core.types import CLASS_NAMES
+def legend_pose(width_px: int, height_px: int, range_m: float) -> tuple[tuple[float, float, float], float, float]:
+    """(centre (rig frame, m), render width, render height) of the legend picture: beside the ego,
+    behind it and to its right as the top-down camera shows it (its top-left corner LEGEND_GAP_M from
+    the ego on both axes), 0.36 x ``range_m`` wide (the start view shows +-range_m), so it is in the
+    first view and readable."""
+    width_m = 0.36 * float(range_m)
+    height_m = width_m * height_px / width_px
+    centre = (-LEGEND_GAP_M - height_m / 2, -LEGEND_GAP_M - width_m / 2, 0.05)
+    return centre, width_m, height_m
 
-    out: list[tuple[str, tuple[int, int, int]]] = []
-    if "labels" in layers:
-        out += [(f"label: {n}", tuple(int(v) for v in REASON_COLORS[k])) for k, n in enumerate(REASON_NAMES)
-                if n != "invalid"]
-    if "pred_boxes" in layers:
-        out += [(f"predicted {c}", tuple(int(v) for v in CLASS_COLORS[k])) for k, c in enumerate(CLASS_NAMES)]
-    return out
+
+def _add_legend(app) -> None:
+    """The legend of the recorded layers (the entries the app's legend shows, doppler and RDM keys
+    included) drawn into the scene by the ego: GUI messages are not part of a recording."""
+    from radarviz.panels.legend import shown_entries
+    from radarviz.panels.views import DEFAULT_RANGE_M
+    from radarviz.view_figure import legend_picture
+
+    entries = shown_entries(app.layers)
+    if not entries:
+        return
+    pic = legend_picture(entries)
+    centre, w, h = legend_pose(pic.shape[1], pic.shape[0], DEFAULT_RANGE_M)
+    app.server.scene.add_image("/legend", pic, render_width=w, render_height=h, format="png",
+                               position=centre, wxyz=LEGEND_WXYZ)
 
 
 def _draw_scene(app, i: int, problems: list[str]) -> None:
@@ -153,15 +157,7 @@ def export_demo(session_dir: str | Path, out: str | Path, frames: str | None = N
         idx = list(parse_frames(frames, len(app.pipeline)))[::every]
         for layer in app.layers:
             layer.gui_visible.value = layer.name in layers
-        entries = _legend_entries(list(layers))
-        if entries:
-            pic = _legend_picture(entries)
-            h, w = pic.shape[:2]
-            extent = app.params.config.grid.extent_m
-            width_m = 0.3 * extent
-            # beside the BEV's top-left corner (rig frame: +x forward is up on the top-down view)
-            app.server.scene.add_image("/legend", pic, render_width=width_m, render_height=width_m * h / w,
-                                       format="png", position=(extent * 0.8, extent * 1.2, 0.05))
+        _add_legend(app)
         times = np.asarray(app.sequence.times, np.float64)
         serializer = app.server.get_scene_serializer()
         problems: list[str] = []
