@@ -6,7 +6,8 @@
 
 SOURCE is the short form of ``core.sources.parse_spec`` (``synthetic:urban:seed=101``) or a session
 folder (its session.toml ``[source]`` table). CKPT is a checkpoint path or ``bundled``.
-Each checkpoint is one *run* (one column of the report tables); all ``--data`` sources are pooled.
+Each checkpoint is one *run* (one column of the report tables, named by the checkpoint's file stem, or
+by its run id for a training run's ``<run id>/out/model.pt``: :func:`run_stem`); all ``--data`` sources are pooled.
 ``--backend`` x ``--precision`` gives one run per combination a backend offers, each through
 :func:`core.inference.load_session`, with its median forward latency and its parity against PyTorch
 fp32 eager on the same frames (per head; printed as one table beside the metric differences,
@@ -241,6 +242,22 @@ def _plan(args: argparse.Namespace, corrected: Any) -> Plan:
     return plan
 
 
+_RUN_FILES = ("model", "checkpoint")  # the file names a training run writes (core.train)
+
+
+def run_stem(checkpoint: Path) -> str:
+    """A checkpoint's name in the report's columns: its file stem, or for a training run's own file
+    (``<run id>/out/model.pt``, ``<run id>/checkpoint.pt``, every app-trained one is ``model.pt``) the
+    run id (``<run id> checkpoint`` for the last checkpoint, which is not the final model)."""
+    p = Path(checkpoint)
+    if p.stem not in _RUN_FILES:
+        return p.stem
+    run = p.parent.parent if p.parent.name == "out" else p.parent
+    if not run.name:
+        return p.stem
+    return run.name if p.stem == "model" else f"{run.name} {p.stem}"
+
+
 def _run_name(stem: str, unique: bool, mi: int, res: str, backend: str, precision: str, backends: list[str],
               several: bool) -> str:
     name = f"{stem} {res}" if unique else f"{stem}#{mi + 1} {res}"
@@ -280,7 +297,7 @@ def _run(args: argparse.Namespace, skips: Skips) -> int:
     total = sum(len(ix) for _, _, ix in plan) * sum(len(ks) for ks in per_model)
     done = 0
     runs = []
-    stems = [p.stem for _, _, p in models]
+    stems = [run_stem(p) for _, _, p in models]
     for mi, backend, precision in [(k, be, prec) for k in range(len(models)) for be, prec in per_model[k]]:
         model, cfg, path = models[mi]
         res = f"{cfg.grid.size_px}x{cfg.grid.size_px}"

@@ -14,11 +14,17 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import viser
 
 from core.sweep.evidence import count_evidence, p_occ_evidence, points_in_labels, rcs_evidence
 from core.types import CLASS_NAMES, Boxes
+from radarviz.panels.wide import WIDE_PLOT_HEIGHT, WideModal
 
 __all__ = ["EvidencePanel", "frame_evidence"]
+
+_TITLES = {"rcs": "**RCS of the accumulation** (dBsm; cutoff dashed)",
+           "count": "**Radar detections per label** (within the filter range; minimum dashed)",
+           "p_occ": "**p_occ of this frame** (RDM threshold dashed)"}  # markdown
 
 
 def frame_evidence(r) -> dict:
@@ -70,6 +76,10 @@ class _PlainFigure:
     def to_json(self) -> str:
         return json.dumps(self._spec)
 
+    def resized(self, height: int) -> "_PlainFigure":
+        """The same chart ``height`` px high (for a wide modal)."""
+        return _PlainFigure({"data": self._spec["data"], "layout": {**self._spec["layout"], "height": int(height)}})
+
 
 def _bar_figure(edges, series: dict, marker: float, marker_name: str, x_title: str) -> _PlainFigure:
     """Overlaid bars per series over histogram ``edges`` with a dashed red vertical line at ``marker``."""
@@ -95,18 +105,38 @@ class EvidencePanel:
         self.app = app
         gui = app.server.gui
         with gui.add_folder("Evidence"):
-            gui.add_markdown("**RCS of the accumulation** (dBsm; cutoff dashed)")
+            self.gui_wide = gui.add_button("Open histograms wide", icon=viser.Icon.ARROWS_MAXIMIZE)
+            gui.add_markdown(_TITLES["rcs"])
             self.gui_rcs = gui.add_plotly(go.Figure(), aspect=1.6)
             self.gui_rcs_text = gui.add_markdown("")
-            gui.add_markdown("**Radar detections per label** (within the filter range; minimum dashed)")
+            gui.add_markdown(_TITLES["count"])
             self.gui_count = gui.add_plotly(go.Figure(), aspect=1.6)
             self.gui_count_text = gui.add_markdown("")
-            gui.add_markdown("**p_occ of this frame** (RDM threshold dashed)")
+            gui.add_markdown(_TITLES["p_occ"])
             self.gui_p_occ = gui.add_plotly(go.Figure(), aspect=1.6)
         self._key = None
         self._occ_key = None
         self.evidence: dict | None = None
         self.markers: dict[str, float] = {}
+        self.figures: dict[str, _PlainFigure] = {}  # "rcs", "count", "p_occ": the charts shown
+        self.wide = WideModal("rv-evidence")
+        self.gui_wide.on_click(lambda e: self.open_wide(getattr(e, "client", None)))
+
+    def open_wide(self, client) -> None:
+        """The frame's histograms, each as wide as the window and taller, with their captions."""
+        texts = {"rcs": self.gui_rcs_text.content, "count": self.gui_count_text.content, "p_occ": ""}
+
+        def build(gui) -> None:
+            for key, title in _TITLES.items():
+                gui.add_markdown(title)
+                fig = self.figures.get(key)
+                if fig is None:
+                    gui.add_markdown("(nothing to show: no network output or no labels)")
+                    continue
+                gui.add_plotly(fig.resized(WIDE_PLOT_HEIGHT), aspect=2.6)
+                if texts[key]:
+                    gui.add_markdown(texts[key])
+        self.wide.open(client, f"Evidence of frame {self._key[0] if self._key else 0}", build)
 
     def update(self, r) -> None:
         """Redraw the charts whose inputs changed: a p_occ move redraws only the p_occ chart."""
@@ -123,20 +153,22 @@ class EvidencePanel:
             self.markers.pop("p_occ", None)
             if po is not None:
                 self.markers["p_occ"] = po["threshold"]
-                self.gui_p_occ.figure = _bar_figure(po["edges"], {"cells": po["counts"]}, po["threshold"],
-                                                    f"{po['threshold']:g}", "p_occ")
+                self.gui_p_occ.figure = self.figures["p_occ"] = _bar_figure(
+                    po["edges"], {"cells": po["counts"]}, po["threshold"], f"{po['threshold']:g}", "p_occ")
+            else:
+                self.figures.pop("p_occ", None)
 
     def _show_labels(self, ev: dict, c) -> None:
         self.evidence = {**(self.evidence or {}), **ev}
         rc = ev["rcs"]
         self.markers.update(rcs=rc["cutoff"], count=float(ev["count"]["min"]))
-        self.gui_rcs.figure = _bar_figure(rc["edges"], {"all": rc["counts"], "inside labels": rc["counts_in_labels"]},
+        self.gui_rcs.figure = self.figures["rcs"] = _bar_figure(rc["edges"], {"all": rc["counts"], "inside labels": rc["counts_in_labels"]},
                                           rc["cutoff"], f"{rc['cutoff']:g}", "RCS (dBsm)")
         per = ", ".join(f"{k} {rc['removed_in_labels'][k]}" for k in CLASS_NAMES)
         self.gui_rcs_text.content = (f"the cut at {rc['cutoff']:g} dBsm removes {rc['removed']} of "
                                      f"{int(rc['counts'].sum())} detections; inside labels: {per}")
         cn = ev["count"]
-        self.gui_count.figure = _bar_figure(cn["edges"], {"labels": cn["counts"]}, cn["min"] - 0.5,
+        self.gui_count.figure = self.figures["count"] = _bar_figure(cn["edges"], {"labels": cn["counts"]}, cn["min"] - 0.5,
                                             f"min {cn['min']}", "detections inside the label")
         self.gui_count_text.content = (f"{cn['below']} of {cn['within']} labels within "
                                        f"{c.labels.filter_range_m:g} m have fewer than {cn['min']} "

@@ -26,11 +26,12 @@ from radarviz.jobs import KINDS, PRESETS, Job, JobRequest, JobRunner, prepare, r
 from radarviz.jobs.ablate import AblationControls
 from radarviz.panels import set_content
 from radarviz.panels.model import ModelPanel
+from radarviz.panels.wide import WideModal
 
 if TYPE_CHECKING:
     from radarviz.app import App
 
-__all__ = ["JobsPanel", "loss_figure", "report_markdown"]
+__all__ = ["JobsPanel", "loss_figure", "report_markdown", "report_pngs"]
 
 log = logging.getLogger(__name__)
 
@@ -65,6 +66,21 @@ def report_markdown(report_md: Path, max_chars: int = 20000) -> str:
     lines = [l for l in text.splitlines() if not l.strip().startswith("![")]
     text = "\n".join(lines)
     return text if len(text) <= max_chars else text[:max_chars] + "\n\n*(truncated; see the report folder)*"
+
+
+def report_pngs(folder: Path, limit: int | None = None) -> list[tuple[str, np.ndarray]]:
+    """(name, (H, W, 3) uint8) of the report folder's plots, by name (an unreadable one is logged, left out)."""
+    try:
+        import imageio.v3 as iio
+    except ImportError:
+        return []
+    out = []
+    for png in sorted(folder.glob("*.png"))[:limit]:
+        try:
+            out.append((png.stem, np.asarray(iio.imread(png))[..., :3]))
+        except Exception as e:
+            log.warning("cannot show %s: %s", png, e)
+    return out
 
 
 def _ckpt_name(path: str) -> str:
@@ -138,7 +154,11 @@ class JobsPanel:
         self.ablation = AblationControls(self)
         self.fold_report = gui.add_folder("Evaluation report")
         with self.fold_report:
+            self.btn_report_wide = gui.add_button("Open report wide", icon=viser.Icon.ARROWS_MAXIMIZE, disabled=True)
             self.md_report = gui.add_markdown("No evaluation report in this session yet.")
+        self.report_folder: Path | None = None
+        self.report_wide = WideModal("rv-report")
+        self.btn_report_wide.on_click(lambda e: self.open_report_wide(getattr(e, "client", None)))
         self.btn_train.on_click(self._on_train)
         self.btn_eval.on_click(self._on_eval)
         self.btn_cancel.on_click(self._on_cancel)
@@ -270,6 +290,19 @@ class JobsPanel:
         self._show_report(dst, checkpoint=_argv_value(job.argv, "--checkpoint"))
         return dst
 
+    def open_report_wide(self, client: Any) -> None:
+        """The report shown (its tables, one column per run, and every plot of its folder) in a modal as
+        wide as the window."""
+        folder = self.report_folder
+        if folder is None:
+            return
+
+        def build(gui: Any) -> None:
+            gui.add_markdown(self.md_report.content)
+            for png in report_pngs(folder):
+                gui.add_image(png[1], label=png[0], format="png")
+        self.report_wide.open(client, f"Evaluation report {folder.name}", build)
+
     def _show_latest_report(self) -> None:
         s = self.app.session
         if s is None:
@@ -282,18 +315,12 @@ class JobsPanel:
         md = folder / "report.md"
         of = f" of checkpoint `{_ckpt_name(checkpoint)}`" if checkpoint else ""
         self.md_report.content = f"Report `{folder.name}`{of}\n\n" + report_markdown(md)
+        self.report_folder = folder
+        self.btn_report_wide.disabled = False
         for h in self.report_images:
             h.remove()
         self.report_images = []
-        try:
-            import imageio.v3 as iio
-        except ImportError:
-            return
         gui = self.server.gui
-        for png in sorted(folder.glob("*.png"))[:6]:
-            try:
-                img = np.asarray(iio.imread(png))[..., :3]
-                with self.fold_report:
-                    self.report_images.append(gui.add_image(img, label=png.stem, format="png"))
-            except Exception as e:
-                log.warning("cannot show %s: %s", png, e)
+        for name, img in report_pngs(folder, limit=6):
+            with self.fold_report:
+                self.report_images.append(gui.add_image(img, label=name, format="png"))
