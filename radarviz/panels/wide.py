@@ -24,7 +24,7 @@ def wide_css(marker: str, width_px: int = WIDE_PX) -> str:
     scope = f".mantine-Modal-content:has(.{marker})"
     return (f"<style>{scope}{{flex:0 0 min({width_px}px,96vw)!important;max-width:96vw!important}}"
             f"{scope} table{{width:100%;font-size:0.9em}}{scope} th,{scope} td{{white-space:nowrap;"
-            f"padding:2px 8px}}{scope} .rv-wide-scroll{{overflow-x:auto}}</style>"
+            f"padding:2px 8px}}{scope} img{{max-width:100%;height:auto}}</style>"
             f'<div class="{marker}"></div>')
 
 
