@@ -81,16 +81,19 @@ def parse_frames(text: str | None, n: int) -> range:
 # the picture reads the right way up: its top towards +x, its right towards -y
 LEGEND_WXYZ = (0.0, 0.5 ** 0.5, -(0.5 ** 0.5), 0.0)
 LEGEND_GAP_M = 4.0  # between the ego and the legend's nearer corner
+# above every point and box (boxes stand at most ~4 m tall), so that nothing is drawn over the legend;
+# from the start view's ~65 m height it looks ~14 % larger and farther out than at the ground
+LEGEND_Z_M = 8.0
 
 
 def legend_pose(width_px: int, height_px: int, range_m: float) -> tuple[tuple[float, float, float], float, float]:
     """(centre (rig frame, m), render width, render height) of the legend picture: beside the ego,
     behind it and to its right as the top-down camera shows it (its top-left corner LEGEND_GAP_M from
     the ego on both axes), 0.36 x ``range_m`` wide (the start view shows +-range_m), so it is in the
-    first view and readable."""
+    first view and readable, LEGEND_Z_M above the ground so that no point or box covers it."""
     width_m = 0.36 * float(range_m)
     height_m = width_m * height_px / width_px
-    centre = (-LEGEND_GAP_M - height_m / 2, -LEGEND_GAP_M - width_m / 2, 0.05)
+    centre = (-LEGEND_GAP_M - height_m / 2, -LEGEND_GAP_M - width_m / 2, LEGEND_Z_M)
     return centre, width_m, height_m
 
 

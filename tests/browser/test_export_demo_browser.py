@@ -86,3 +86,56 @@ def test_plays_from_a_static_server(chromium, static_server):
         assert max(float(v) for v in seen) > 0  # a recording with a duration, played forward
     finally:
         page.close()
+
+
+def _spot(img, rgb, tol: int = 30, near=None, min_px: int = 4):
+    """(x, y) median of the pixels within ``tol`` of ``rgb`` on every channel, only those within
+    ``near`` = (x, y, dx, dy) when given; None when fewer than min_px."""
+    import numpy as np
+
+    m = np.all(np.abs(img.astype(int) - np.asarray(rgb)) <= tol, axis=-1)
+    ys, xs = np.nonzero(m)
+    if near is not None:
+        x0, y0, dx, dy = near
+        keep = (np.abs(xs - x0) <= dx) & (np.abs(ys - y0) <= dy)
+        xs, ys = xs[keep], ys[keep]
+    return None if len(xs) < min_px else (float(np.median(xs)), float(np.median(ys)))
+
+
+def test_the_legend_shows_by_the_ego_the_right_way_up(chromium, static_server):
+    """In the first view, the legend's label-state swatches stand one under the other in their order
+    (invalid brown, edited lime, selected magenta: the picture reads top to bottom, not turned or
+    mirrored), near the ego at the canvas centre. Magenta (a selected box) appears nowhere else in the
+    demo; the other two are looked for beside it."""
+    import io
+
+    import matplotlib.image as mpimg
+    import numpy as np
+
+    from radarviz.colors import LABEL_EDITED, LABEL_INVALID, SELECTED
+
+    page = chromium.new_page(viewport={"width": 1400, "height": 1000})
+    page.set_default_timeout(120_000)
+    try:
+        page.goto(static_server)
+        page.wait_for_url("**/viewer.html?playbackPath=recording.viser&initialCamera**")
+        canvas = page.locator("canvas").first
+        canvas.wait_for()
+        spots: list = [None]
+        for _ in range(60):  # the software renderer draws the first frame in a few seconds
+            img = (mpimg.imread(io.BytesIO(canvas.screenshot()))[..., :3] * 255).round()
+            magenta = _spot(img, SELECTED)
+            if magenta is not None:
+                near = (magenta[0], magenta[1], 40, 60)
+                spots = [_spot(img, LABEL_INVALID, near=near), _spot(img, LABEL_EDITED, near=near), magenta]
+                if all(s is not None for s in spots):
+                    break
+            page.wait_for_timeout(1000)
+        assert all(s is not None for s in spots), f"legend swatches not found on the canvas: {spots}"
+        (xb, yb), (xl, yl), (xm, ym) = spots
+        assert yb < yl < ym, spots  # top to bottom: invalid, edited, selected
+        assert max(xb, xl, xm) - min(xb, xl, xm) < 0.5 * (ym - yb), spots  # one column, not one row
+        h, w = img.shape[:2]
+        assert all(np.hypot(x - w / 2, y - h / 2) < 0.45 * min(w, h) for x, y in spots), spots  # by the ego
+    finally:
+        page.close()
