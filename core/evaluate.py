@@ -6,7 +6,8 @@
 
 SOURCE is the short form of ``core.sources.parse_spec`` (``synthetic:urban:seed=101``) or a session
 folder (its session.toml ``[source]`` table). CKPT is a checkpoint path or ``bundled``.
-Each checkpoint is one *run* (one column of the report tables); all ``--data`` sources are pooled.
+Each checkpoint is one *run* (one column of the report tables, named by the checkpoint's file stem, or
+by its run id for a training run's ``<run id>/out/model.pt``: :func:`run_stem`); all ``--data`` sources are pooled.
 ``--backend`` x ``--precision`` gives one run per combination a backend offers, each through
 :func:`core.inference.load_session`, with its median forward latency and its parity against PyTorch
 fp32 eager on the same frames (per head; printed as one table beside the metric differences,
@@ -22,7 +23,8 @@ invalid size are left out. ``--labels FILE`` (a ``radarviz-labels/1`` file, see 
 replaces the labels of the frames it lists with the corrected ones (their ``ignore`` marks are
 evaluated as ignored); it applies to exactly one ``--data`` source (more -> DataError).
 
-Progress for the app: lines ``progress: I/N <run name>`` on stdout (I frames done of N in all runs),
+Progress: one bar per run on stderr at a terminal; for the app (stdout not a terminal) lines
+``progress: I/N <run name>`` on stdout (I frames done of N in all runs), see ``core.progress``;
 then ``report: DIR`` when the folder is in place. The folder is written with ``core.fsio.atomic_dir``
 (a temp folder beside DIR, marked as radarviz's, renamed at the end), so DIR is never half-written, and
 ``--overwrite`` replaces DIR only when radarviz wrote it (its marker file); any other DIR -> exit 2
@@ -41,7 +43,7 @@ import argparse
 import sys
 import time
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -50,6 +52,7 @@ from core.config import Config
 from core.errors import DataError
 from core.fsio import check_replaceable
 from core.memory import check_memory
+from core.progress import progress_bar
 from core.runio import (
     DEFAULT_MIN_SCORE,
     PRECISIONS,
@@ -182,8 +185,9 @@ def _print_parity(runs: list[dict]) -> None:
                  "veh AP", "dAP", "veh F", "dF", "fs IoU", "dIoU", "parity"])
 
 
-def _progress_line(i: int, n: int, name: str) -> None:
-    print(f"progress: {i}/{n} {name}", flush=True)
+def _progress_line(base: int, total: int, name: str) -> Callable[[int, int], str]:
+    """The app's record of one run: ``progress: I/N <run name>``, I frames done of N in all runs."""
+    return lambda i, _n: f"progress: {base + i}/{total} {name}"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -238,6 +242,22 @@ def _plan(args: argparse.Namespace, corrected: Any) -> Plan:
     return plan
 
 
+_RUN_FILES = ("model", "checkpoint")  # the file names a training run writes (core.train)
+
+
+def run_stem(checkpoint: Path) -> str:
+    """A checkpoint's name in the report's columns: its file stem, or for a training run's own file
+    (``<run id>/out/model.pt``, ``<run id>/checkpoint.pt``, every app-trained one is ``model.pt``) the
+    run id (``<run id> checkpoint`` for the last checkpoint, which is not the final model)."""
+    p = Path(checkpoint)
+    if p.stem not in _RUN_FILES:
+        return p.stem
+    run = p.parent.parent if p.parent.name == "out" else p.parent
+    if not run.name:
+        return p.stem
+    return run.name if p.stem == "model" else f"{run.name} {p.stem}"
+
+
 def _run_name(stem: str, unique: bool, mi: int, res: str, backend: str, precision: str, backends: list[str],
               several: bool) -> str:
     name = f"{stem} {res}" if unique else f"{stem}#{mi + 1} {res}"
@@ -277,7 +297,7 @@ def _run(args: argparse.Namespace, skips: Skips) -> int:
     total = sum(len(ix) for _, _, ix in plan) * sum(len(ks) for ks in per_model)
     done = 0
     runs = []
-    stems = [p.stem for _, _, p in models]
+    stems = [run_stem(p) for _, _, p in models]
     for mi, backend, precision in [(k, be, prec) for k in range(len(models)) for be, prec in per_model[k]]:
         model, cfg, path = models[mi]
         res = f"{cfg.grid.size_px}x{cfg.grid.size_px}"
@@ -289,12 +309,11 @@ def _run(args: argparse.Namespace, skips: Skips) -> int:
             for seq, src, ix in plan:
                 yield from prepared_frames(seq, cfg, ix, src)
 
-        def tick(k: int, base: int = done, name: str = name) -> None:
-            _progress_line(base + k, total, name)
-
         t0 = time.perf_counter()
         forward, parity, latency = compared_forward(model, backend, precision, calib)
-        result = evaluate_frames(forward, frames(), cfg, min_score=args.min_score, progress=tick)
+        with progress_bar(sum(len(ix) for _, _, ix in plan), f"eval {name}",
+                          record=_progress_line(done, total, name)) as bar:  # one bar per run
+            result = evaluate_frames(forward, frames(), cfg, min_score=args.min_score, progress=bar.set)
         done += result["n_frames"]
         runs.append({"name": name, "checkpoint": str(path), "resolution": res, "backend": backend,
                      "precision": precision, "session": forward.session.name,
