@@ -44,7 +44,8 @@ def study_meta(plan: "Plan", runs: list[dict], wall_s: float) -> dict:
             "crop": plan.crop, "flip": plan.flip, "frame_stride": plan.frame_stride, "val_stride": plan.val_stride,
             "data": plan.data_text or [json.dumps(d) for d in plan.data],
             "val": plan.val_text or [json.dumps(d) for d in plan.val],
-            "parallel": plan.parallel, "wall_s": round(wall_s, 1),
+            "parallel": plan.parallel, "cluster": plan.cluster.label if plan.cluster is not None else None,
+            "cpus_per_run": plan.cpus_per_run, "wall_s": round(wall_s, 1),
             "runs_done": len(done), "runs": len(runs),
             "runs_wall_s_sum": round(sum(r.get("wall_s", 0.0) for r in done), 1),
             "runs_cpu_s_sum": round(sum(r.get("cpu_s", 0.0) for r in done), 1)}

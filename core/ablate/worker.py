@@ -15,6 +15,13 @@ run counts only the time of its last start.
 Resume: a run whose ``train/model.pt`` exists is only evaluated again; one with only
 ``train/checkpoint.pt`` (killed while training) continues from that checkpoint's step.
 
+On a Ray cluster (``radarviz ablate --ray``) a run is one task, :func:`run_task`. A task whose worker
+dies is run again by Ray; that retry starts the run's training from step 0 (its ``train/`` folder
+cleared), not from the checkpoint, so the result is the one an uninterrupted run gives: resuming is
+not bit-identical (the sampler's order restarts at the checkpoint). A new start of the study
+(``--resume``) still continues from the checkpoint. ``attempt.json`` tells the two apart: the token of
+the submission that last started the run.
+
 Evaluation is ``radarviz eval``'s: frames from ``core.data.prepare_frame`` (read from the shared frame
 cache) through ``core.evaluate.evaluate_frames`` with the PyTorch fp32 session of
 ``core.evaluate.make_forward``. The network input and free-space target of a frame come from the
@@ -38,7 +45,8 @@ from core.config import Config, from_dict
 from core.errors import DataError
 from core.fsio import atomic_write
 
-__all__ = ["run_one", "reference_frames", "read_run"]
+__all__ = ["run_one", "run_task", "reference_frames", "read_run"]
+
 
 def read_run(run_dir: Path) -> dict[str, Any]:
     """The run.json of a run folder; DataError naming it when missing or damaged."""
@@ -124,6 +132,40 @@ def run_one(run_dir: str | Path, *, progress: bool = False) -> dict[str, Any]:
               "n_labels": result["detection"].get("n_labels", {})}
     atomic_write(run_dir / "result.json", json.dumps(record, indent=1))
     return record
+
+
+def run_task(run_dir: str, threads: int, token: str) -> dict[str, Any]:
+    """The Ray task of one run: ``threads`` torch threads, output appended to ``run.log``; returns the
+    result record, or ``{"status": "failed", "error": line}`` when the run raised (its traceback is in
+    run.log). ``token`` names the submission: a second attempt of the same submission (Ray's retry
+    after the worker died) restarts training from step 0."""
+    import contextlib
+    import os
+    import shutil
+    import traceback
+
+    import torch
+
+    rd = Path(run_dir)
+    torch.set_num_threads(max(1, int(threads)))
+    attempt = rd / "attempt.json"
+    try:
+        before = json.loads(attempt.read_text())
+    except (OSError, ValueError):
+        before = {}
+    retry = isinstance(before, dict) and before.get("token") == token
+    if retry and not (rd / "train" / "model.pt").is_file():
+        shutil.rmtree(rd / "train", ignore_errors=True)
+    atomic_write(attempt, json.dumps({"token": token, "pid": os.getpid(), "retry": retry}))
+    with open(rd / "run.log", "a") as logf, contextlib.redirect_stdout(logf), contextlib.redirect_stderr(logf):
+        if retry:
+            print(f"ablate run: attempt after a worker died: training restarts from step 0 (pid {os.getpid()})")
+        try:
+            return run_one(rd)
+        except Exception as e:  # the runner records it; the other runs go on
+            traceback.print_exc()
+            first = str(e).splitlines()[0][:300] if str(e) else ""
+            return {"status": "failed", "error": f"{type(e).__name__}: {first}"}
 
 
 def main(argv: list[str] | None = None) -> int:

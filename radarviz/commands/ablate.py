@@ -2,19 +2,25 @@
 
     radarviz ablate --config FILE --data SPEC... --val SPEC... [--variants NAME,...] [--steps N]
                     [--seeds K] --out DIR [--resume [--report-only]] [--quick] [--crop PX] [--no-flip]
-                    [--frame-stride K] [--val-stride K] [--parallel N]
+                    [--frame-stride K] [--val-stride K] [--parallel N | --ray auto|ADDRESS|local]
+                    [--cpus-per-run C] [--ray-cpus N]
 
 Writes DIR/report.md, DIR/report.json and PNG plots (see core.ablate). ``--quick`` runs every variant
 for a few steps on a tiny synthetic world in this process (a test of the whole path, not a result).
+``--ray`` runs every run as a Ray task of C CPUs on that cluster (``local``: one started on this machine
+for the command, at most ``--ray-cpus`` CPUs) instead of ``--parallel`` child processes: the same
+scheduler, resumable the same way (docs/ablations.md). Without it Ray is not imported.
 Bad input (unknown variant, a bad config or data spec, DIR taken) -> one line, exit 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import shlex
 import sys
+from typing import Callable, Iterator
 
 from core.errors import DataError
 
@@ -47,6 +53,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--val-stride", type=int, default=1, metavar="K", help="every K-th held-out frame")
     p.add_argument("--parallel", type=int, default=1, metavar="N",
                    help="runs at a time, each a one-thread process (0: in this process, one after another)")
+    p.add_argument("--ray", default=None, metavar="auto|ADDRESS|local",
+                   help="run each run as a Ray task on that cluster (local: one started here for the command)")
+    p.add_argument("--cpus-per-run", type=int, default=1, metavar="C",
+                   help="CPUs (torch threads) of one run: a --parallel process or a --ray task")
+    p.add_argument("--ray-cpus", type=int, default=None, metavar="N",
+                   help="with --ray local: the CPUs of the local cluster (default all of this machine's)")
 
 
 def _positive(name: str, v: int | None, low: int = 1) -> None:
@@ -66,6 +78,13 @@ def build_plan(args: argparse.Namespace):
     _positive("--frame-stride", args.frame_stride)
     _positive("--val-stride", args.val_stride)
     _positive("--parallel", args.parallel, 0)
+    _positive("--cpus-per-run", args.cpus_per_run)
+    _positive("--ray-cpus", args.ray_cpus)
+    from core.cluster.connect import parse_spec as parse_cluster
+
+    cluster = parse_cluster(args.ray, args.ray_cpus)
+    if args.ray_cpus is not None and (cluster is None or cluster.address is not None):
+        raise DataError("--ray-cpus caps the cluster of --ray local only")
     if args.crop is not None and (args.crop % 16 or not 16 <= args.crop <= cfg.grid.size_px):
         raise DataError(f"--crop {args.crop} must be a multiple of 16 between 16 and grid.size_px = {cfg.grid.size_px}")
     variants = parse_variants(args.variants)
@@ -88,10 +107,25 @@ def build_plan(args: argparse.Namespace):
     return Plan(config=cfg, variants=variants, seeds=seeds, steps=steps,
                 data=[parse_spec(s) for s in data], val=[parse_spec(s) for s in val],
                 data_text=list(data), val_text=list(val), crop=crop, flip=not args.no_flip,
-                frame_stride=frame_stride, val_stride=val_stride, parallel=parallel,
+                frame_stride=frame_stride, val_stride=val_stride, parallel=parallel, cluster=cluster,
+                cpus_per_run=args.cpus_per_run,
                 command="radarviz ablate " + " ".join(shlex.quote(a) for a in sys.argv[2:])
                 if sys.argv[1:2] == ["ablate"] else "radarviz ablate " + " ".join(sys.argv[1:]),
                 config_text=str(args.config))
+
+
+@contextlib.contextmanager
+def _runs_bar(plan) -> Iterator[Callable[[int], None] | None]:
+    """A tqdm bar of finished runs on stderr when it is a terminal (the app's jobs read PROGRESS lines)."""
+    if not sys.stderr.isatty():
+        yield None
+        return
+    from tqdm import tqdm
+
+    with tqdm(total=len(plan.variants) * plan.seeds, desc="ablate runs", unit="run", file=sys.stderr) as bar:
+        def tick(done: int) -> None:
+            bar.update(done - bar.n)
+        yield tick
 
 
 def run(args: argparse.Namespace) -> int:
@@ -109,7 +143,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"ablate: report of {done} finished runs of {len(plan.variants) * plan.seeds}: {args.out}/report.md")
         return 0
     try:
-        summary = run_study(plan, args.out, resume=args.resume)
+        with _runs_bar(plan) as tick:
+            summary = run_study(plan, args.out, resume=args.resume, tick=tick)
     except Stopped:
         print(f"ablate: stopped by SIGTERM; the report lists what finished; continue with --resume "
               f"(--out {args.out})", file=sys.stderr)

@@ -126,7 +126,9 @@ def test_quick_study_reports_a_failing_run_and_resume_redoes_only_that_one(tmp_p
 def test_a_run_killed_while_training_continues_from_its_checkpoint(tmp_path):
     import dataclasses
 
-    from core.ablate.runner import Plan, _prepare_frames, _run_dir, _write_run_json
+    from core.ablate.prepare import prepare_frames
+    from core.ablate.results import run_dir
+    from core.ablate.runner import Plan, write_run_json
     from core.config import Config
     from core.sources import parse_spec
     from radarviz.commands.ablate import QUICK_DATA, QUICK_VAL
@@ -140,9 +142,9 @@ def test_a_run_killed_while_training_continues_from_its_checkpoint(tmp_path):
                 val=[parse_spec(s) for s in QUICK_VAL], frame_stride=5, val_stride=5, parallel=0)
     out = tmp_path / "s"
     out.mkdir()
-    _prepare_frames(plan, out / "cache", lambda rec: None, 0)
-    _write_run_json(plan, out, "baseline", 0, out / "cache")
-    rd = _run_dir(out, "baseline", 0)
+    prepare_frames(plan, out / "cache", lambda rec: None, 0)
+    write_run_json(plan, out, "baseline", 0, out / "cache")
+    rd = run_dir(out, "baseline", 0)
     from core.train import train
 
     spec = json.loads((rd / "run.json").read_text())
