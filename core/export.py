@@ -3,6 +3,7 @@ backend x precision measured on the same held-out frames.
 
     radarviz export --checkpoint CKPT [--out DIR] [--calib-frames N] [--eval-frames M] [--data SOURCE]
                     [--backend torch,openvino,onnxruntime] [--precision fp32,bf16,int8]
+                    [--ray auto|ADDRESS|local]
 
 Writes into DIR (default ``exports/<checkpoint stem>``), atomically (temp folder, then rename):
 ``model.onnx`` (the inference form of :mod:`core.inference.deploy`: batch norm folded, heads as
@@ -16,6 +17,15 @@ F-score / free-space IoU on the held-out frames.
 Inputs for the parity check, calibration and held-out evaluation are *real* frames: the ``--data``
 source (default: the synthetic world, ``synthetic:urban:seed=201``) prepared as for training, the
 first N frames for calibration (inputs only), the following M labelled frames held out.
+
+``--ray``: each backend x precision is one Ray task (:func:`measure_setting`: build, INT8 calibration,
+latency, parity, metrics), the model and frames sent once through Ray's object store, the int8 files
+sent back as bytes; the folder is written by this process as without Ray. A calibration is not split
+over tasks: each backend's calibrator needs every calibration frame in one process (torch.ao's
+histogram observers re-bin as their range grows, ONNX Runtime's ``quantize_static`` and NNCF's
+``nncf.quantize`` read the whole data set through their own reader, with no merge of partial
+statistics), so a split would change the int8 model. Latencies measured in tasks that run side by side
+share the node; export.json names the cluster (``cluster``).
 """
 
 from __future__ import annotations
@@ -25,7 +35,7 @@ import json
 import sys
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any, Callable, cast
 from typing import Sequence as Seq
 
 import numpy as np
@@ -131,6 +141,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="precisions to measure where a backend offers them")
     p.add_argument("--repeats", type=int, default=10, help="timed repetitions per latency")
     p.add_argument("--threads", type=int, default=None, help="torch / OpenVINO / ONNX Runtime threads")
+    p.add_argument("--ray", default=None, metavar="auto|ADDRESS|local",
+                   help="measure each backend x precision as a Ray task there (--threads CPUs each, default 1)")
 
 
 def _time(fn: Callable[[], object], repeats: int) -> dict:
@@ -155,11 +167,9 @@ def _settings(args: argparse.Namespace) -> list[tuple[str, str]]:
 
 
 def run(args: argparse.Namespace) -> int:
-    import time
-
     from core.fsio import atomic_dir, check_replaceable
     from core.inference.choice import TOLERANCE
-    from core.runio import compared_forward, evaluate_frames, load_model, open_data, pooled_f, prepared_frames
+    from core.runio import load_model, open_data, prepared_frames
     from core.timing import matmul_gflops, print_table
 
     if args.threads:
@@ -169,6 +179,9 @@ def run(args: argparse.Namespace) -> int:
     check_replaceable(out, args.overwrite, kind="onnx")
     if args.calib_frames < 1 or args.eval_frames < 1:
         raise DataError("--calib-frames and --eval-frames must be at least 1")
+    from core.cluster.connect import parse_spec
+
+    args.cluster = parse_spec(args.ray)
     settings = _settings(args)
     seq, src = open_data(args.data)
     n_need = args.calib_frames + args.eval_frames
@@ -181,7 +194,7 @@ def run(args: argparse.Namespace) -> int:
     size = cfg.grid.size_px
     cal = [f.x[None] for f in calib]
     report: dict = {"checkpoint": str(ckpt), "input": [1, cfg.model.in_channels, size, size], "opset": OPSET,
-                    "data": src, "calib_frames": len(calib), "held_out_frames": len(held), "latency_ms": {},
+                    "data": src, "cluster": None if args.cluster is None else args.cluster.label, "calib_frames": len(calib), "held_out_frames": len(held), "latency_ms": {},
                     "metrics": {}, "parity": {}}
     with atomic_dir(out, args.overwrite, kind="onnx") as tmp:
         onnx_path = export_onnx(model, tmp / "model.onnx", size)
@@ -189,23 +202,11 @@ def run(args: argparse.Namespace) -> int:
         report["onnx_parity"] = parity
         print(f"onnx: max relative error {max(parity['max_rel_err'].values()):.2e} "
               f"({'ok' if parity['ok'] else 'ABOVE 1e-4'})", flush=True)
-        x1 = cal[0]
-        for backend, precision in settings:
-            name = f"{backend} {precision}"
-            t0 = time.perf_counter()
-            fwd, acc, _ = compared_forward(model, backend, precision, cal if precision == "int8" else None)
-            report.setdefault("build_s", {})[name] = time.perf_counter() - t0
-            session = fwd.session
-            report["latency_ms"][name] = _time(partial(session.run, x1), args.repeats)
-            with torch.inference_mode():
-                res = evaluate_frames(fwd, held, cfg)
-            report["parity"][name] = acc.result()
-            d = res["detection"]
-            report["metrics"][name] = {"vehicle_ap": d["ap"]["vehicle"], "vehicle_fscore": d["fscore"]["vehicle"],
-                                       "vehicle_f": pooled_f(d, "vehicle"), "map": d["map"],
-                                       "freespace_iou": res["freespace"]["iou"]}
-            _save_artifact(session, tmp)
-            print(f"{name}: {report['latency_ms'][name]['median_ms']:.1f} ms", flush=True)
+        for name, m in zip((f"{b} {p}" for b, p in settings), _measure_all(args, settings, model, cfg, cal, held)):
+            for key in ("build_s", "latency_ms", "parity", "metrics"):
+                report.setdefault(key, {})[name] = m[key]
+            for fname, data in m["files"].items():
+                atomic_write(tmp / fname, data)
         report["matmul_gflops"] = matmul_gflops()
         rows = _compare_rows(report)
         int8 = [k for k in report["metrics"] if k.endswith(" int8")]
@@ -228,6 +229,55 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def measure_setting(setting: tuple[str, str], *, model: NVRadarNet, cfg: Any, cal: list[np.ndarray], held: list,
+                    repeats: int, threads: int | None) -> dict:
+    """One backend x precision, whole: its session built (int8: calibrated on *all* of ``cal`` in this
+    process, as one calibration must be), the median latency of ``repeats`` forwards of ``cal[0]``,
+    its parity against PyTorch fp32 and its metrics on ``held``; the int8 files it built. The same
+    function runs in this process or as a Ray task (``--ray``): the settings are independent, so the
+    split is exact (latencies aside: tasks measured side by side share the node)."""
+    import time
+
+    from core.runio import compared_forward, evaluate_frames, pooled_f
+
+    if threads:
+        torch.set_num_threads(threads)
+    backend, precision = setting
+    t0 = time.perf_counter()
+    fwd, acc, _ = compared_forward(model, backend, precision, cal if precision == "int8" else None)
+    build_s = time.perf_counter() - t0
+    latency = _time(partial(fwd.session.run, cal[0]), repeats)
+    with torch.inference_mode():
+        res = evaluate_frames(fwd, held, cfg)
+    d = res["detection"]
+    return {"build_s": build_s, "latency_ms": latency, "parity": acc.result(),
+            "metrics": {"vehicle_ap": d["ap"]["vehicle"], "vehicle_fscore": d["fscore"]["vehicle"],
+                        "vehicle_f": pooled_f(d, "vehicle"), "map": d["map"], "freespace_iou": res["freespace"]["iou"]},
+            "files": _artifacts(fwd.session)}
+
+
+def _measure_all(args: argparse.Namespace, settings: list[tuple[str, str]], model: NVRadarNet, cfg: Any,
+                 cal: list[np.ndarray], held: list) -> list[dict]:
+    """:func:`measure_setting` of every setting, in order: here one after another, or (``--ray``) one Ray
+    task each with ``--threads`` CPUs (default 1), model and frames sent once through the object store."""
+    shared = {"model": model, "cfg": cfg, "cal": cal, "held": held, "repeats": args.repeats, "threads": args.threads}
+    if args.cluster is None:
+        out = []
+        for setting in settings:
+            out.append(measure_setting(setting, **shared))
+            print(f"{' '.join(setting)}: {out[-1]['latency_ms']['median_ms']:.1f} ms", flush=True)
+        return out
+    from core.cluster.tasks import map_tasks
+
+    shared["threads"] = args.threads or 1
+    task = cast(Callable[[tuple[str, str]], dict], measure_setting)  # map_tasks passes shared as keywords
+    out, times = map_tasks(args.cluster, task, settings, num_cpus=args.threads or 1, shared=shared,
+                           progress=lambda d, n: print(f"export: {d}/{n} settings measured on ray "
+                                                       f"{args.cluster.label}", flush=True))
+    print(f"export: {times.tasks} Ray tasks in {times.wall_s:.1f} s (latencies measured side by side)", flush=True)
+    return out
+
+
 def _compare_rows(report: dict) -> list[dict]:
     """Mark each setting's metrics as passing against torch fp32 (``passes``); -> the table rows."""
     from core.inference.choice import passes
@@ -246,19 +296,25 @@ def _compare_rows(report: dict) -> list[dict]:
     return rows
 
 
-def _save_artifact(session: InferenceSession, folder: Path) -> None:
-    """The int8 model files a session built (ONNX QDQ for TensorRT / ONNX Runtime, OpenVINO IR)."""
+def _artifacts(session: InferenceSession) -> dict[str, bytes]:
+    """The int8 model files a session built, by file name (ONNX QDQ for TensorRT / ONNX Runtime,
+    OpenVINO IR): bytes, so a Ray task can send them back to the driver that writes the folder."""
+    import tempfile
+
     from core.inference.onnxruntime_backend import OnnxRuntimeSession
     from core.inference.openvino_backend import OpenVINOSession
 
     if session.precision != "int8":
-        return
+        return {}
     if isinstance(session, OnnxRuntimeSession):
-        atomic_write(folder / "model_int8.onnx", session.onnx_bytes)
-    elif isinstance(session, OpenVINOSession):
+        return {"model_int8.onnx": session.onnx_bytes}
+    if isinstance(session, OpenVINOSession):
         import openvino as ov
 
-        ov.save_model(session.ov_model, str(folder / "model_int8_openvino.xml"))
+        with tempfile.TemporaryDirectory(prefix="radarviz-ov-") as t:
+            ov.save_model(session.ov_model, str(Path(t) / "model_int8_openvino.xml"))
+            return {p.name: p.read_bytes() for p in sorted(Path(t).iterdir())}
+    return {}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -132,7 +132,7 @@ class App:
         checkpoint = None if ckpt is None else str(ckpt)
         if session is not None:
             services = open_services(session.dir, self.pipeline, cfg, {c.name: c.setting_types(sequence) for c in LAYERS},
-                                     keep_state=keep_state)
+                                     keep_state=keep_state, cluster=session.cluster)
             self.store, self.job_runner, self.state = services.store, services.runner, services.state
             services.register(self.workers)
             self.notices = services.notices

@@ -1,4 +1,5 @@
-"""``radarviz session new DEST [...]`` and ``radarviz session save-as SRC DEST``.
+"""``radarviz session new DEST [...]``, ``radarviz session save-as SRC DEST`` and
+``radarviz session cluster DIR auto|HOST:PORT|local|none``.
 
 new: a fresh session folder with a session.toml. ``--like SESSION`` copies another session's [source],
 [model] and [config] (paths rebased) without its labels or state; otherwise a synthetic source
@@ -8,6 +9,9 @@ state.toml and reports/ to DEST (see radarviz.session.create.save_as).
 DEST must be a new folder under the sessions root: ``--sessions-root`` or, by default, the parent of
 SRC / the ``--like`` session (for a plain ``new``: DEST's parent). An existing folder, session or not,
 is refused, and nothing is created outside the root (radarviz.session.create.under_root).
+
+cluster: write the session's ``[cluster] address`` (``none`` removes it): the app's jobs that take
+``--ray`` (ablate, export, and the dataset-level commands that have it) run on that Ray cluster.
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from radarviz.session.create import new_like, new_session, save_as
+from radarviz.session.create import new_like, new_session, save_as, set_cluster
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -35,9 +39,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     s.add_argument("dest")
     s.add_argument("--name")
     s.add_argument("--sessions-root", metavar="DIR", help="DEST must be under this folder (default: SRC's parent)")
+    c = sub.add_parser("cluster", help="set the Ray cluster the session's jobs run on")
+    c.add_argument("dir", help="session folder")
+    c.add_argument("address", help="auto, HOST:PORT, ray://HOST:PORT, local, or none (this machine, no Ray)")
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.action == "cluster":
+        address = None if args.address.strip().lower() == "none" else args.address
+        set_cluster(args.dir, address)
+        print(f"session {args.dir}: jobs run on {address or 'this machine'}")
+        return 0
     args.dest = Path(args.dest).expanduser().absolute()  # a shell path: relative to the working folder
     if args.action == "new":
         if args.like:

@@ -79,6 +79,7 @@ class Job:
     curves: dict[str, list[tuple[float, float]]] = field(default_factory=dict)
     log_tail: list[str] = field(default_factory=list)
     env: dict[str, str] = field(default_factory=dict)
+    cluster: str | None = None  # the Ray cluster it runs on (--ray ADDRESS), None: this machine
     _proc: subprocess.Popen | None = field(default=None, repr=False)
     _cancel_at: float | None = field(default=None, repr=False)
     _metrics_pos: dict = field(default_factory=dict, repr=False)
@@ -97,7 +98,7 @@ class Job:
         return {"id": self.id, "kind": self.kind, "preset": self.preset, "argv": self.argv, "status": self.status,
                 "progress": self.progress, "created": self.created, "started": self.started, "ended": self.ended,
                 "returncode": self.returncode, "error": self.error, "checkpoint": self.checkpoint,
-                "report": self.report}
+                "report": self.report, "cluster": self.cluster}
 
 
 Listener = Callable[[Job], None]
@@ -112,8 +113,9 @@ class JobRunner:
     """
 
     def __init__(self, session_dir: str | Path, *, poll_s: float = 0.25, grace_s: float = 3.0,
-                 train_grace_s: float = 120.0, log_lines: int = 40) -> None:
+                 train_grace_s: float = 120.0, log_lines: int = 40, cluster: str | None = None) -> None:
         self.session_dir = Path(session_dir)
+        self.cluster = cluster  # [cluster] address: commands that take --ray get it (radarviz.jobs.cluster)
         self.jobs_dir = self.session_dir / "jobs"
         self.poll_s, self.grace_s, self.log_lines = poll_s, grace_s, log_lines
         self.train_grace_s = train_grace_s
@@ -146,10 +148,13 @@ class JobRunner:
 
     def submit(self, kind: str, argv: list[str], *, job_id: str | None = None, job_dir: Path | None = None,
                preset: str = "", env: dict[str, str] | None = None) -> Job:
+        from radarviz.jobs.cluster import with_cluster
+
         if job_id is None or job_dir is None:
             job_id, job_dir = self.new_job_dir(kind)
-        job = Job(id=job_id, kind=kind, argv=[str(a) for a in argv], dir=Path(job_dir), preset=preset,
-                  env=dict(env or {}))
+        argv, cluster = with_cluster([str(a) for a in argv], self.cluster)
+        job = Job(id=job_id, kind=kind, argv=argv, dir=Path(job_dir), preset=preset, env=dict(env or {}),
+                  cluster=cluster)
         with self._lock:
             self.jobs.append(job)
         self._save(job)

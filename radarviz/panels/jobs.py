@@ -24,6 +24,7 @@ from core.errors import DataError
 from core.fsio import atomic_dir
 from radarviz.jobs import KINDS, PRESETS, Job, JobRequest, JobRunner, prepare, readable_line
 from radarviz.jobs.ablate import AblationControls
+from radarviz.jobs.cluster import where
 from radarviz.panels import set_content
 from radarviz.panels.model import ModelPanel
 
@@ -195,7 +196,8 @@ class JobsPanel:
         with self._lock:
             shown = self.runner.running or job
             q = self.runner.queued()
-            head = f"**{shown.kind}** `{shown.id}` ({shown.preset or 'custom'}): **{shown.status}**"
+            head = (f"**{shown.kind}** `{shown.id}` ({shown.preset or 'custom'}): **{shown.status}**"
+                    f" · on {where(shown.cluster)}")
             if q:
                 head += f" · {len(q)} queued"
             if shown.status == "failed" and shown.error:

@@ -5,6 +5,7 @@ source, model and config; :func:`save_as` copies a session's session.toml + labe
 state.toml (+ reports/) to a new folder. Both rewrite relative paths in [source] / [model] (and the
 state's checkpoint) so they still point at the same files. With a sessions root, a destination must
 be a new folder strictly inside it (:func:`under_root`); nothing is created outside it.
+:func:`set_cluster` writes (or removes) a session's ``[cluster] address``: the Ray cluster its jobs run on.
 """
 
 from __future__ import annotations
@@ -20,10 +21,11 @@ import tomli_w
 from core.errors import DataError
 from core.fsio import check_output_place, fsync_dir, make_folders, remove_created
 from radarviz.labelling.journal import JOURNAL_NAME
-from radarviz.session.folder import SESSION_NAME, read_session_toml
+from radarviz.session.folder import SESSION_NAME, check_cluster, read_session_toml
 from radarviz.session.state import load_state, save_state, write_atomic
 
-__all__ = ["under_root", "new_session_dest", "existing_session", "new_session", "new_like", "save_as", "rebase"]
+__all__ = ["under_root", "new_session_dest", "existing_session", "new_session", "new_like", "save_as", "rebase",
+           "set_cluster"]
 
 
 def under_root(root: str | Path, path: str | Path) -> Path:
@@ -90,7 +92,7 @@ def rebase(value: Any, src: Path, dst: Path) -> Any:
 
 def new_session(dest: str | Path, *, name: str | None = None, source: dict[str, Any] | None = None,
                 model: dict[str, Any] | None = None, config: dict[str, Any] | None = None,
-                root: str | Path | None = None) -> Path:
+                root: str | Path | None = None, cluster: str | None = None) -> Path:
     """Create session folder ``dest`` with a session.toml (default source: synthetic urban, seed 0).
 
     Refuses an existing session folder (DataError). With ``root`` (the sessions root), ``dest`` must
@@ -108,6 +110,8 @@ def new_session(dest: str | Path, *, name: str | None = None, source: dict[str, 
     }
     if config:
         doc["config"] = config
+    if cluster is not None:
+        doc["cluster"] = {"address": check_cluster({"address": cluster}, dest / SESSION_NAME)}
     try:
         write_atomic(dest / SESSION_NAME, tomli_w.dumps(doc))
     except DataError:
@@ -174,4 +178,17 @@ def new_like(src: str | Path, dest: str | Path, name: str | None = None, root: s
         return {k: rebase(v, src, dest) for k, v in (doc.get(table) or {}).items()}
 
     return new_session(dest, name=name, source=rebased("source"), model=rebased("model") or None,
-                       config=doc.get("config"), root=root)
+                       config=doc.get("config"), root=root, cluster=(doc.get("cluster") or {}).get("address"))
+
+
+def set_cluster(folder: str | Path, address: str | None) -> None:
+    """Write ``[cluster] address = ADDRESS`` into ``folder``'s session.toml (None: remove the table, the
+    jobs run on this machine). DataError naming the file for a malformed address; the rest of the file
+    is kept as it is."""
+    path = Path(folder) / SESSION_NAME
+    doc = read_session_toml(folder)
+    if address is None:
+        doc.pop("cluster", None)
+    else:
+        doc["cluster"] = {"address": check_cluster({"address": address}, path)}
+    write_atomic(path, tomli_w.dumps(doc))

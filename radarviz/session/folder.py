@@ -7,6 +7,8 @@ Schema::
               relative paths resolve against the session folder
     [model]   checkpoint = "bundled" or a path relative to the session folder
     [config.<section>] overrides of core.config.Config sections
+    [cluster] address = "auto" | "HOST:PORT" | "ray://HOST:PORT" | "local"   (optional: the app's jobs
+              that take ``--ray`` run on that Ray cluster; absent: on this machine, without Ray)
 
 Everything wrong in the file (unknown key, wrong type, a value out of range, a string that is no
 usable path, missing checkpoint / mapping file, a [config] value the core.config dataclasses refuse)
@@ -24,7 +26,8 @@ from typing import Any
 from core.config import Config, from_dict, read_toml
 from core.errors import DataError
 
-__all__ = ["Session", "SOURCE_KEYS", "SESSION_NAME", "read_session_toml", "check_inside", "WRITTEN_HERE"]
+__all__ = ["Session", "SOURCE_KEYS", "SESSION_NAME", "read_session_toml", "check_inside", "check_cluster",
+           "WRITTEN_HERE"]
 
 SESSION_NAME = "session.toml"
 
@@ -41,7 +44,8 @@ SOURCE_KEYS: dict[str, dict[str, tuple[tuple[type, ...], bool, bool]]] = {
     },
     "rosbag": {"path": ((str,), True, True), "mapping": ((str,), False, False)},
 }
-_TABLES = {"session": {"name": (str,), "description": (str,)}, "model": {"checkpoint": (str,)}}
+_TABLES = {"session": {"name": (str,), "description": (str,)}, "model": {"checkpoint": (str,)},
+           "cluster": {"address": (str,)}}
 _SYNTH_CHOICES = {"scenario": ("urban", "highway"), "rig": ("paper8", "nuscenes5"), "lidar_beams": (32, 128)}
 # the synthetic world's own limits (core.sources.synthetic.make_sequence), checked here to name the key
 _SYNTH_RANGES = {"seed": (0, 2**32 - 1), "duration_s": (0.1, 600.0)}
@@ -67,6 +71,7 @@ class Session:
     checkpoint: str = "bundled"
     config: Config = field(default_factory=Config)
     data_problem: str | None = None
+    cluster: str | None = None  # [cluster] address (checked by core.cluster.connect.parse_spec); None: none
 
     @property
     def toml_path(self) -> Path:
@@ -88,7 +93,7 @@ class Session:
         d = path.parent.resolve()
         data = read_session_toml(path.parent, name=path.name)
 
-        known = {"session", "source", "model", "config"}
+        known = {"session", "source", "model", "config", "cluster"}
         for k, v in data.items():
             if k not in known:
                 raise DataError(f"unknown key '{k}' (known tables: {', '.join(sorted(known))})", path=path)
@@ -115,7 +120,8 @@ class Session:
         config = from_dict(Config, data.get("config", {}), where=path, prefix="config.").validate(path)
         check_inside(d)
         name = data.get("session", {}).get("name", d.name)
-        return cls(dir=d, name=name, source=source, checkpoint=checkpoint, config=config, data_problem=problem)
+        return cls(dir=d, name=name, source=source, checkpoint=checkpoint, config=config, data_problem=problem,
+                   cluster=check_cluster(data.get("cluster"), path))
 
     def open_sequence(self):
         """The session's core.types.Sequence (generated data cached under cache/). DataError when
@@ -154,6 +160,23 @@ def check_inside(folder: Path) -> None:
         if target != root and root not in target.parents:
             raise DataError(f"{name} resolves to {target}, outside the session folder; radarviz writes only "
                             "inside it (replace the link by a file or folder of the session)", path=p)
+
+
+def check_cluster(table: dict[str, Any] | None, path: Path) -> str | None:
+    """The [cluster] table's address, stripped, or None without one; DataError naming the file and the
+    key for a malformed address (the forms of ``--ray``, :func:`core.cluster.connect.parse_spec`)."""
+    if not table:
+        return None
+    if "address" not in table:
+        raise DataError("missing key 'cluster.address' (auto, HOST:PORT, ray://HOST:PORT or local)", path=path)
+    from core.cluster.connect import parse_spec
+
+    address = str(table["address"]).strip()
+    try:
+        parse_spec(address)
+    except DataError as e:
+        raise DataError(f"key 'cluster.address': {str(e).replace('--ray ', '', 1)}", path=path) from None
+    return address
 
 
 def read_session_toml(folder: str | Path, name: str = SESSION_NAME) -> dict[str, Any]:

@@ -61,17 +61,19 @@ def attach_labels(pipeline: Pipeline, folder: str | Path) -> LabelStore:
 
 
 def open_services(folder: str | Path, pipeline: Pipeline, config: Config,
-                  layer_types: dict[str, dict[str, Any]], *, keep_state: bool | str = True) -> SessionServices:
+                  layer_types: dict[str, dict[str, Any]], *, keep_state: bool | str = True,
+                  cluster: str | None = None) -> SessionServices:
     """Open what the app keeps in ``folder``; ``config``: the session's (state.toml thresholds apply
     over it); ``layer_types``: layer name -> the settings it keeps (Layer.setting_types).
     ``keep_state``: True restores and saves state.toml, "read" only restores it (never writes or moves
-    it: a builder of the App that is not the session's app), False neither."""
+    it: a builder of the App that is not the session's app), False neither. ``cluster``: the session's
+    [cluster] address, where its jobs that take ``--ray`` run."""
     store = attach_labels(pipeline, folder)
     state = None
     if keep_state:
         state = StateSync(folder, config, n_frames=len(pipeline.seq), layer_types=layer_types,
                           mode="read" if keep_state == "read" else "keep")
-    return SessionServices(store=store, runner=JobRunner(folder), state=state,
+    return SessionServices(store=store, runner=JobRunner(folder, cluster=cluster), state=state,
                            notices=startup_notices(store, state))
 
 
