@@ -17,6 +17,7 @@ Ray is imported only by :class:`RayExecutor` (through :mod:`core.cluster.connect
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import signal
 import subprocess
@@ -36,11 +37,14 @@ RunKey = tuple[str, int]  # (variant, seed)
 
 @dataclass(frozen=True)
 class Outcome:
-    """How a run ended: ``record`` (its result.json) when it finished, else None and ``error``."""
+    """How a run ended: ``record`` (its result.json) when it finished, else None and ``error``.
+    ``task_s``: wall seconds from its hand-over to its end as the executor saw them (the run's own
+    ``wall_s`` plus process or task start, imports and scheduling: the per-run overhead)."""
 
     key: RunKey
     record: dict | None
     error: str = ""
+    task_s: float = math.nan
 
 
 class Executor(Protocol):
@@ -100,11 +104,13 @@ class InlineExecutor:
             out, self._queue = [Outcome(k, None, "not run (study stopped)") for k, _ in self._queue], []
             return out
         key, rd = self._queue.pop(0)
+        t0 = time.perf_counter()
         try:  # the run's own PROGRESS lines go to its log, as a child's do
             with open(rd / "run.log", "a") as logf, contextlib.redirect_stdout(logf):
-                return [Outcome(key, worker.run_one(rd))]
+                rec = worker.run_one(rd)
         except Exception as e:  # one failing run is reported, the others go on
-            return [Outcome(key, None, _exception_line(e))]
+            return [Outcome(key, None, _exception_line(e), time.perf_counter() - t0)]
+        return [Outcome(key, rec, task_s=time.perf_counter() - t0)]
 
     def stop(self) -> None:
         self._stopped = True  # the run under way (if any) has ended: wait runs nothing more
@@ -120,6 +126,7 @@ class ProcessExecutor:
         self.slots, self.threads, self.grace_s = slots, threads, grace_s
         self.label = f"{slots} local process{'es' if slots > 1 else ''}"
         self._active: dict[RunKey, tuple[subprocess.Popen, Any, Path]] = {}
+        self._t0: dict[RunKey, float] = {}
         self._env = dict(os.environ, OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
 
     def submit(self, key: RunKey, run_dir: Path) -> None:
@@ -127,6 +134,7 @@ class ProcessExecutor:
         p = subprocess.Popen([sys.executable, "-m", "core.ablate.worker", str(run_dir), str(self.threads)],
                              stdout=logf, stderr=subprocess.STDOUT, env=self._env, cwd=os.getcwd())
         self._active[key] = (p, logf, run_dir)
+        self._t0[key] = time.perf_counter()
 
     def started(self, key: RunKey) -> bool:
         return key in self._active
@@ -142,10 +150,11 @@ class ProcessExecutor:
     def _end(self, key: RunKey) -> Outcome:
         p, logf, rd = self._active.pop(key)
         logf.close()
+        task_s = time.perf_counter() - self._t0.pop(key)
         rec = load_result(rd) if p.returncode == 0 else None
         if rec is not None:
-            return Outcome(key, rec)
-        return Outcome(key, None, f"exit {p.returncode}: {error_line(rd / 'run.log')}")
+            return Outcome(key, rec, task_s=task_s)
+        return Outcome(key, None, f"exit {p.returncode}: {error_line(rd / 'run.log')}", task_s)
 
     def stop(self) -> None:
         for p, _, _ in self._active.values():
@@ -182,15 +191,15 @@ class RayExecutor:
         self.cpus, self.retries = cpus, retries
         self._remote = self.ray.remote(num_cpus=cpus, max_retries=retries, retry_exceptions=False)(run_task)
         self._token = uuid.uuid4().hex  # this submission: a second attempt under it is Ray's retry
-        self._refs: dict[Any, tuple[RunKey, Path]] = {}
+        self._refs: dict[Any, tuple[RunKey, Path, float]] = {}
 
     def submit(self, key: RunKey, run_dir: Path) -> None:
         ref = self._remote.remote(str(Path(run_dir).resolve()), self.cpus, self._token)
-        self._refs[ref] = (key, Path(run_dir))
+        self._refs[ref] = (key, Path(run_dir), time.perf_counter())
 
     def started(self, key: RunKey) -> bool:
         """Whether the task of ``key`` has begun on a worker (it wrote this submission's attempt.json)."""
-        rd = next((rd for k, rd in self._refs.values() if k == key), None)
+        rd = next((rd for k, rd, _ in self._refs.values() if k == key), None)
         try:
             return rd is not None and self._token in (rd / "attempt.json").read_text()
         except OSError:
@@ -203,17 +212,18 @@ class RayExecutor:
         return [self._end(ref) for ref in ready]
 
     def _end(self, ref: Any) -> Outcome:
-        key, _ = self._refs.pop(ref)
+        key, _, t0 = self._refs.pop(ref)
+        task_s = time.perf_counter() - t0
         try:
             rec = self.ray.get(ref)
         except self.ray.exceptions.TaskCancelledError:
-            return Outcome(key, None, "cancelled (study stopped)")
+            return Outcome(key, None, "cancelled (study stopped)", task_s)
         except self.ray.exceptions.RayError as e:  # the worker died more often than retried
             return Outcome(key, None, f"{type(e).__name__} after {self.retries} retries: "
-                                      f"{(str(e).splitlines() or [''])[0][:250]}")
+                                      f"{(str(e).splitlines() or [''])[0][:250]}", task_s)
         if isinstance(rec, dict) and rec.get("status") == "done":
-            return Outcome(key, rec)
-        return Outcome(key, None, str(rec.get("error", "no result") if isinstance(rec, dict) else rec))
+            return Outcome(key, rec, task_s=task_s)
+        return Outcome(key, None, str(rec.get("error", "no result") if isinstance(rec, dict) else rec), task_s)
 
     def stop(self) -> None:
         for ref in self._refs:

@@ -19,6 +19,7 @@ TARGETS: dict[str, str] = {
     "review-demo": "core.bench.review_demo",  # demo queue: top rows that are pieces of labelled long vehicles
     "app": "radarviz.bench.app",
     "labelling": "radarviz.bench.labelling",  # edit confirmation, responsiveness during a job
+    "ablate": "radarviz.bench.ablate",  # a tiny study under --parallel 1/2 and --ray local (1/2 CPUs): wall, per-run overhead
     "memory": "radarviz.bench.memory",  # server RSS after playing the session twice against the cache budget
 }
 

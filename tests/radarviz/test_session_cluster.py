@@ -9,7 +9,7 @@ from core.errors import DataError
 from radarviz.jobs import JobRunner, python_argv
 from radarviz.jobs.cluster import takes_ray, where, with_cluster
 from radarviz.session import Session
-from radarviz.session.create import new_like, new_session, set_cluster
+from radarviz.session.create import new_like, new_session, save_as, set_cluster
 
 SOURCE = '[source]\nkind = "synthetic"\nseed = 3\nduration_s = 2\n'
 
@@ -65,6 +65,7 @@ def test_new_session_and_new_like_carry_the_cluster(tmp_path):
     assert Session.load(a).cluster == "auto"
     b = new_like(a, tmp_path / "b")
     assert Session.load(b).cluster == "auto"
+    assert Session.load(save_as(a, tmp_path / "c2")).cluster == "auto"
     with pytest.raises(DataError, match="cluster.address"):
         new_session(tmp_path / "c", cluster="x:y")
     assert not (tmp_path / "c" / "session.toml").exists()

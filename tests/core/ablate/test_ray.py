@@ -4,7 +4,6 @@ interrupted mid-study continues with ``--resume``."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import signal
@@ -15,9 +14,7 @@ import pytest
 
 from core.ablate.results import run_dir
 from core.ablate.runner import Plan, run_study
-from core.config import Config
-from core.sources import parse_spec
-from radarviz.commands.ablate import QUICK_DATA, QUICK_VAL
+from radarviz.bench.ablate import tiny_plan
 
 pytestmark = pytest.mark.slow
 
@@ -25,14 +22,7 @@ RUNS = [("baseline", 0), ("cleanup_8", 0)]
 
 
 def _plan(**kw) -> Plan:
-    cfg = Config()
-    cfg = cfg.replace(grid=dataclasses.replace(cfg.grid, size_px=64, extent_m=16.0),
-                      model=dataclasses.replace(cfg.model, width=0.125, input_size=64),
-                      train=dataclasses.replace(cfg.train, batch_size=1, precision="fp32", workers=0, ckpt_every=1,
-                                                log_every=1, warmup_steps=1, channels_last=False)).validate()
-    return Plan(config=cfg, variants=["baseline", "cleanup_8"], seeds=1, steps=12,
-                data=[parse_spec(s) for s in QUICK_DATA], val=[parse_spec(s) for s in QUICK_VAL],
-                frame_stride=5, val_stride=5, **kw)
+    return tiny_plan(12, **kw)  # baseline + cleanup_8, one seed, the --quick world at 64 px, 12 steps
 
 
 def _weights(rd: Path) -> dict:
