@@ -39,12 +39,14 @@ RunKey = tuple[str, int]  # (variant, seed)
 class Outcome:
     """How a run ended: ``record`` (its result.json) when it finished, else None and ``error``.
     ``task_s``: wall seconds from its hand-over to its end as the executor saw them (the run's own
-    ``wall_s`` plus process or task start, imports and scheduling: the per-run overhead)."""
+    ``wall_s`` plus process or task start, imports and scheduling: the per-run overhead), of which
+    ``queued_s`` waiting for a CPU (Ray tasks: handed over all at once, placed as CPUs free up)."""
 
     key: RunKey
     record: dict | None
     error: str = ""
     task_s: float = math.nan
+    queued_s: float = 0.0
 
 
 class Executor(Protocol):
@@ -192,10 +194,12 @@ class RayExecutor:
         self._remote = self.ray.remote(num_cpus=cpus, max_retries=retries, retry_exceptions=False)(run_task)
         self._token = uuid.uuid4().hex  # this submission: a second attempt under it is Ray's retry
         self._refs: dict[Any, tuple[RunKey, Path, float]] = {}
+        self._handed: dict[RunKey, float] = {}  # time.time() of the hand-over, to compare with the task's start
 
     def submit(self, key: RunKey, run_dir: Path) -> None:
         ref = self._remote.remote(str(Path(run_dir).resolve()), self.cpus, self._token)
         self._refs[ref] = (key, Path(run_dir), time.perf_counter())
+        self._handed[key] = time.time()
 
     def started(self, key: RunKey) -> bool:
         """Whether the task of ``key`` has begun on a worker (it wrote this submission's attempt.json)."""
@@ -213,7 +217,7 @@ class RayExecutor:
 
     def _end(self, ref: Any) -> Outcome:
         key, _, t0 = self._refs.pop(ref)
-        task_s = time.perf_counter() - t0
+        task_s, handed = time.perf_counter() - t0, self._handed.pop(key)
         try:
             rec = self.ray.get(ref)
         except self.ray.exceptions.TaskCancelledError:
@@ -221,9 +225,12 @@ class RayExecutor:
         except self.ray.exceptions.RayError as e:  # the worker died more often than retried
             return Outcome(key, None, f"{type(e).__name__} after {self.retries} retries: "
                                       f"{(str(e).splitlines() or [''])[0][:250]}", task_s)
-        if isinstance(rec, dict) and rec.get("status") == "done":
-            return Outcome(key, rec, task_s=task_s)
-        return Outcome(key, None, str(rec.get("error", "no result") if isinstance(rec, dict) else rec), task_s)
+        if not isinstance(rec, dict):
+            return Outcome(key, None, f"no result ({rec!r:.100})", task_s)
+        queued_s = max(0.0, float(rec.pop("task_started", handed)) - handed)
+        if rec.get("status") == "done":
+            return Outcome(key, rec, task_s=task_s, queued_s=queued_s)
+        return Outcome(key, None, str(rec.get("error", "no result")), task_s, queued_s)
 
     def stop(self) -> None:
         for ref in self._refs:

@@ -63,7 +63,7 @@ def _finished(log: Callable[[str], None], key: RunKey, rec: dict) -> None:
 
 def _record(state: StudyState, o: Outcome, log: Callable[[str], None]) -> None:
     if o.record is not None:  # report.json lists the run with its task time (result.json stays the run's own)
-        state.results[o.key] = dict(o.record, task_s=round(o.task_s, 2))
+        state.results[o.key] = dict(o.record, task_s=round(o.task_s, 2), queued_s=round(o.queued_s, 2))
         _finished(log, o.key, o.record)
     elif not state.stop_requested:  # a run stopped on request is "not run", not failed
         v, s = o.key

@@ -137,7 +137,8 @@ def run_one(run_dir: str | Path, *, progress: bool = False) -> dict[str, Any]:
 def run_task(run_dir: str, threads: int, token: str) -> dict[str, Any]:
     """The Ray task of one run: ``threads`` torch threads, output appended to ``run.log``; returns the
     result record, or ``{"status": "failed", "error": line}`` when the run raised (its traceback is in
-    run.log). ``token`` names the submission: a second attempt of the same submission (Ray's retry
+    run.log), with ``task_started`` (``time.time()`` when the task began: the driver tells the time the
+    task waited for a CPU from the time it cost). ``token`` names the submission: a second attempt of the same submission (Ray's retry
     after the worker died) restarts training from step 0."""
     import contextlib
     import os
@@ -146,6 +147,7 @@ def run_task(run_dir: str, threads: int, token: str) -> dict[str, Any]:
 
     import torch
 
+    t_start = time.time()  # wall clock (not perf_counter): the driver compares it with its hand-over time
     rd = Path(run_dir)
     torch.set_num_threads(max(1, int(threads)))
     attempt = rd / "attempt.json"
@@ -161,11 +163,11 @@ def run_task(run_dir: str, threads: int, token: str) -> dict[str, Any]:
         if retry:
             print(f"ablate run: attempt after a worker died: training restarts from step 0 (pid {os.getpid()})")
         try:
-            return run_one(rd)
+            return dict(run_one(rd), task_started=t_start)
         except Exception as e:  # the runner records it; the other runs go on
             traceback.print_exc()
             first = str(e).splitlines()[0][:300] if str(e) else ""
-            return {"status": "failed", "error": f"{type(e).__name__}: {first}"}
+            return {"status": "failed", "error": f"{type(e).__name__}: {first}", "task_started": t_start}
 
 
 def main(argv: list[str] | None = None) -> int:

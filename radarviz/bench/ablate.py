@@ -5,7 +5,8 @@ run task).
 
 Per form: the study's wall time (frame preparation, runs, report; the Ray cluster's start and stop
 included), the runs' own ``wall_s`` summed, and the per-run overhead: the run's time as the scheduler
-saw it (hand-over to result, ``task_s``) minus its own ``wall_s``: process start and imports for a child;
+saw it (hand-over to result, ``task_s``) minus the time it waited for a CPU (``queued_s``: Ray tasks
+are handed over at once) and minus its own ``wall_s``: process start and imports for a child;
 task scheduling, worker start, imports and the result's way back for a Ray task. Every form gives the
 same runs (tests/core/ablate/test_ray.py checks weights and metrics). The matmul GFLOP/s of the same
 run stands beside the times: the machine is shared. (In radarviz.bench, not core.bench: it runs
@@ -57,7 +58,7 @@ def _one(name: str, parallel: int, ray_cpus: int | None, steps: int, tmp: Path) 
     wall = time.perf_counter() - t0
     runs = json.loads((out / "report.json").read_text())["runs"]
     done = [r for r in runs if r["status"] == "done"]
-    over = [r["task_s"] - r["wall_s"] for r in done]
+    over = [r["task_s"] - r["queued_s"] - r["wall_s"] for r in done]
     return {"form": name, "study s": wall, "runs wall_s sum": sum(r["wall_s"] for r in done),
             "overhead s/run": sum(over) / len(over) if over else float("nan"), "runs done": f"{len(done)}/{len(runs)}",
             "fs IoU": ",".join(f"{r['metrics']['fs_iou']:.4f}" for r in done)}

@@ -98,3 +98,22 @@ def test_a_session_runner_starts_its_jobs_with_the_flag(tmp_path):
     assert "--ray" not in train.argv and train.cluster is None
     assert ablate.summary()["cluster"] == "10.0.0.5:6379"
     assert ablate.returncode == 2 and "no.toml" in (ablate.error or "")
+
+
+def test_the_app_runs_the_sessions_jobs_on_its_cluster_and_the_panel_says_so(tmp_path):
+    from radarviz.app import App
+    from radarviz.jobs import Job
+    from tests.radarviz import fakes
+
+    new_session(tmp_path / "s", source={"kind": "synthetic", "scenario": "urban", "seed": 1}, cluster="auto")
+    a = App(Session.load(tmp_path / "s"), port=0, sequence=fakes.make_fake_sequence(n_frames=6),
+            runner_factory=fakes.FakeRunner, restart=lambda folder: None)
+    a.start()
+    try:
+        assert a.job_runner.cluster == "auto"
+        a.jobs_panel._on_job_change(Job(id="j1", kind="ablate", argv=["x"], dir=tmp_path, cluster="auto"))
+        assert "on Ray cluster `auto`" in a.jobs_panel.md_job.content
+        a.jobs_panel._on_job_change(Job(id="j2", kind="train", argv=["x"], dir=tmp_path))
+        assert "on this machine" in a.jobs_panel.md_job.content
+    finally:
+        a.stop()

@@ -41,6 +41,9 @@ def _ablate(tmp_path, *extra):
     (["--val", "synthetic:urban:seed=2"], "--data: give at least one training source"),
     (["--data", "martian:x", "--val", "synthetic:urban:seed=2"], "kind must be one of"),
     (["--crop", "100", "--quick"], "--crop 100 must be a multiple of 16"),
+    (["--ray", "headnode", "--quick"], "--ray 'headnode': expected local, auto, HOST:PORT"),
+    (["--ray", "auto", "--ray-cpus", "2", "--quick"], "--ray-cpus caps the cluster of --ray local only"),
+    (["--cpus-per-run", "0", "--quick"], "--cpus-per-run must be at least 1"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, args, message):
     assert _ablate(tmp_path, *args) == 2
@@ -65,6 +68,13 @@ def test_report_only_needs_resume_and_an_existing_study(tmp_path, capsys):
     assert _ablate(tmp_path, "--quick", "--report-only", "--resume") == 2
     assert "holds no ablation study" in capsys.readouterr().err
     assert not (tmp_path / "study").exists()
+
+
+def test_without_ray_nothing_imports_it():
+    code = ("import sys, core.ablate, core.ablate.executors, core.ablate.prepare, core.export, radarviz.commands.ablate, "
+            "radarviz.jobs.cluster; assert 'ray' not in sys.modules, 'ray imported'")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
 
 
 def test_missing_config_file_is_exit_2_from_a_real_process(tmp_path):
