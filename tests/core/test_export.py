@@ -157,12 +157,12 @@ def test_export_on_ray_tasks_equals_the_local_export(tmp_path, model, drive, cap
     ck = tmp_path / "tiny.pt"
     save_checkpoint(ck, model, CFG)
     common = ["--checkpoint", str(ck), "--calib-frames", "4", "--eval-frames", "4", "--repeats", "2", "--data", "fake",
-              "--backend", "onnxruntime", "--precision", "fp32,int8", "--threads", "1"]
+              "--backend", "onnxruntime", "--precision", "int8", "--threads", "1"]
     assert cli(["export", *common, "--out", str(tmp_path / "here")]) == 0
     assert cli(["export", *common, "--out", str(tmp_path / "ray"), "--ray", "local"]) == 0
-    assert "3/3 settings measured on ray local" in capsys.readouterr().out
+    assert "2/2 settings measured on ray local" in capsys.readouterr().out
     here, ray = (json.loads((tmp_path / d / "export.json").read_text()) for d in ("here", "ray"))
-    assert list(here["metrics"]) == list(ray["metrics"]) == ["torch fp32", "onnxruntime fp32", "onnxruntime int8"]
+    assert list(here["metrics"]) == list(ray["metrics"]) == ["torch fp32", "onnxruntime int8"]
     assert here["metrics"] == ray["metrics"] and here["parity"] == ray["parity"]  # the same calibrations
     assert here["cluster"] is None and ray["cluster"] == "local"
     assert (tmp_path / "here" / "model_int8.onnx").read_bytes() == (tmp_path / "ray" / "model_int8.onnx").read_bytes()

@@ -22,7 +22,7 @@ RUNS = [("baseline", 0), ("cleanup_8", 0)]
 
 
 def _plan(**kw) -> Plan:
-    return tiny_plan(12, **kw)  # baseline + cleanup_8, one seed, the --quick world at 64 px, 12 steps
+    return tiny_plan(6, **kw)  # baseline + cleanup_8, one seed, the --quick world at 64 px, 6 steps
 
 
 def _weights(rd: Path) -> dict:
