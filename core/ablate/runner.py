@@ -152,18 +152,19 @@ def run_study(plan: Plan, out: str | Path, *, resume: bool = False, emit: Callab
     def on_sigterm(signum: int, frame: Any) -> None:
         state.stop_requested = True  # the scheduler stops the runs at its next look
 
-    previous = signal.signal(signal.SIGTERM, on_sigterm) if _main_thread() else None
-    try:
-        if pending:
-            with contextlib.closing(_executor(plan)) as ex:
+    if pending:
+        with contextlib.closing(_executor(plan)) as ex:
+            # after the executor: ray.init installs a SIGTERM handler of its own that aborts the process
+            previous = signal.signal(signal.SIGTERM, on_sigterm) if _main_thread() else None
+            try:
                 log(f"ablate: preparing frames for {len(plan.variants)} variants; runs on {ex.label}")
                 prepare_frames(plan, cache, emit, plan.parallel, plan.cluster)
                 for v, s in pending:
                     write_run_json(plan, out, v, s, cache)
                 run_pending(pending, ex, state, emit, log, tick)
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+            finally:
+                if previous is not None:
+                    signal.signal(signal.SIGTERM, previous)
 
     def missing(v: str, s: int) -> dict:
         err = state.failures.get((v, s), "not run (study stopped)" if state.stop_requested else "not run")
