@@ -41,6 +41,9 @@ def _ablate(tmp_path, *extra):
     (["--val", "synthetic:urban:seed=2"], "--data: give at least one training source"),
     (["--data", "martian:x", "--val", "synthetic:urban:seed=2"], "kind must be one of"),
     (["--crop", "100", "--quick"], "--crop 100 must be a multiple of 16"),
+    (["--ray", "headnode", "--quick"], "--ray 'headnode': expected local, auto, HOST:PORT"),
+    (["--ray", "auto", "--ray-cpus", "2", "--quick"], "--ray-cpus caps the cluster of --ray local only"),
+    (["--cpus-per-run", "0", "--quick"], "--cpus-per-run must be at least 1"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, args, message):
     assert _ablate(tmp_path, *args) == 2
@@ -65,6 +68,13 @@ def test_report_only_needs_resume_and_an_existing_study(tmp_path, capsys):
     assert _ablate(tmp_path, "--quick", "--report-only", "--resume") == 2
     assert "holds no ablation study" in capsys.readouterr().err
     assert not (tmp_path / "study").exists()
+
+
+def test_without_ray_nothing_imports_it():
+    code = ("import sys, core.ablate, core.ablate.executors, core.ablate.prepare, core.export, radarviz.commands.ablate, "
+            "radarviz.jobs.cluster; assert 'ray' not in sys.modules, 'ray imported'")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
 
 
 def test_missing_config_file_is_exit_2_from_a_real_process(tmp_path):
@@ -126,7 +136,9 @@ def test_quick_study_reports_a_failing_run_and_resume_redoes_only_that_one(tmp_p
 def test_a_run_killed_while_training_continues_from_its_checkpoint(tmp_path):
     import dataclasses
 
-    from core.ablate.runner import Plan, _prepare_frames, _run_dir, _write_run_json
+    from core.ablate.prepare import prepare_frames
+    from core.ablate.results import run_dir
+    from core.ablate.runner import Plan, write_run_json
     from core.config import Config
     from core.sources import parse_spec
     from radarviz.commands.ablate import QUICK_DATA, QUICK_VAL
@@ -140,9 +152,9 @@ def test_a_run_killed_while_training_continues_from_its_checkpoint(tmp_path):
                 val=[parse_spec(s) for s in QUICK_VAL], frame_stride=5, val_stride=5, parallel=0)
     out = tmp_path / "s"
     out.mkdir()
-    _prepare_frames(plan, out / "cache", lambda rec: None, 0)
-    _write_run_json(plan, out, "baseline", 0, out / "cache")
-    rd = _run_dir(out, "baseline", 0)
+    prepare_frames(plan, out / "cache", lambda rec: None, 0)
+    write_run_json(plan, out, "baseline", 0, out / "cache")
+    rd = run_dir(out, "baseline", 0)
     from core.train import train
 
     spec = json.loads((rd / "run.json").read_text())
