@@ -17,8 +17,8 @@ from radarviz.labelling.journal import LabelStore
 __all__ = ["accept", "accept_one"]
 
 
-def accept_one(store: LabelStore, a: Accepted) -> Edit:
-    """Commit one accepted prediction as an add edit (EditError when it cannot be applied)."""
+def accept_one(store: LabelStore, a: Accepted) -> Edit | None:
+    """Commit one accepted prediction as an add edit on a new track (EditError when it cannot be applied)."""
     size = tuple(float(v) for v in a.size)
     center = (float(a.center[0]), float(a.center[1]), size[2] / 2.0)
     return store.commit(lambda m: m.make_add(int(a.frame), center, float(a.yaw), size, int(a.label)))

@@ -40,6 +40,7 @@ import numpy as np
 
 from core import geometry
 from core.types import CLASS_NAMES, Boxes
+from radarviz.labelling import tracks as trk
 from radarviz.labelling.records import (
     MAX_RANGE_M,
     MAX_SIZE_M,
@@ -89,9 +90,14 @@ def _apply_one(e: Edit, boxes: Boxes, keys: list[str], deleted: list[str], frame
         rig_from_world = geometry.se3_inv(world_from_rig)
         c = geometry.apply(rig_from_world, np.asarray([e.world["center"]], np.float64))[0]
         yaw = _yaw_wrap(e.world["yaw"] + geometry.yaw_of(rig_from_world))
-        new = Boxes(center=c[None], size=np.asarray([e.size]), yaw=np.asarray([yaw]),
-                    label=np.asarray([e.label]), num_lidar_pts=np.asarray([-1]), num_radar_pts=np.asarray([-1]))
+        new = Boxes(center=c[None], size=np.asarray([e.size]), yaw=np.asarray([yaw]), label=np.asarray([e.label]),
+                    track_id=np.asarray([trk.added_track(e)]), num_lidar_pts=np.asarray([-1]),
+                    num_radar_pts=np.asarray([-1]))
         return Boxes.concat([boxes, new]), keys + [e.key]
+    if e.op in ("keyframe", "unkeyframe"):
+        return boxes, keys
+    if e.op in trk.TRACK_OPS:
+        return trk.apply_track_op(e, boxes, keys, frame, world_from_rig)
     if e.scope == "track":
         rows = np.flatnonzero(boxes.track_id == int(e.track))
     else:
@@ -123,6 +129,8 @@ def _apply_one(e: Edit, boxes: Boxes, keys: list[str], deleted: list[str], frame
             R = geometry.rot_z(yaw0)  # (n,3,3): object -> rig rotation
             out.center[rows] = out.center[rows] + np.einsum("nij,j->ni", R, off)
             out.yaw[rows] = geometry.wrap_angle(yaw0 + float(e.delta["yaw"]))
+        if e.size is not None:  # a fit: pose and size in one record
+            out.size[rows] = np.asarray(e.size, np.float32)
     elif e.op == "size":
         out.size[rows] = np.asarray(e.size, np.float32)
     elif e.op == "class":
@@ -149,6 +157,7 @@ class EditModel:
         self.redo_stack: list[Edit] = []
         self._cache: dict[int, Corrected] = {}
         self.version = 0  # bumps on every change
+        self.times: Any = None  # (n_frames,) s when known: interpolation is linear in time, else in frame index
 
     # ---- state changes -------------------------------------------------------------------------
     def push(self, e: Edit) -> None:
@@ -214,6 +223,14 @@ class EditModel:
                 raise EditError(f"label {e.key} does not exist on frame {e.frame} (deleted or never there)")
             if e.scope == "track" and int(cur.boxes.track_id[i]) != int(e.track):
                 raise EditError(f"label {e.key} is on track {int(cur.boxes.track_id[i])}, not {e.track}")
+        if e.op == "add" and e.track is not None and int(e.track) in set(cur.boxes.track_id.tolist()):
+            raise EditError(f"track {e.track} already has a box on frame {e.frame}")
+        for it in e.items or []:  # interp: every frame it fills exists, every box within range of its ego
+            if not self.frame_exists(int(it["frame"])):
+                raise EditError(f"interpolation fills frame {it['frame']}, which does not exist")
+            d = float(np.linalg.norm(np.asarray(it["center"]) - self.world_from_rig(int(it["frame"]))[:3, 3]))
+            if not d <= MAX_RANGE_M:
+                raise EditError(f"interpolation puts a box {d:.0f} m from the ego on frame {it['frame']}")
         if e.op in ("add", "pose") and e.world is not None:
             _, world_from_rig = self._source(e.frame)
             ego = np.asarray(world_from_rig, np.float64)[:3, 3]
@@ -246,10 +263,9 @@ class EditModel:
         boxes = Boxes.empty() if src is None else src.select(slice(None))
         keys = [source_key(frame, j) for j in range(len(boxes))]
         deleted: list[str] = []
-        tracks = set(np.asarray(boxes.track_id).tolist())
         touched: list[str] = []
-        for e in edits:
-            if e.frame == frame or (e.scope == "track" and e.track in tracks):
+        for e in edits:  # the track ids of the boxes as they are at this point of the history
+            if trk.touches(e, frame, set(np.asarray(boxes.track_id).tolist())):
                 boxes, keys = _apply_one(e, boxes, keys, deleted, frame, world_from_rig)
                 touched.append(e.id)
         out = Corrected(boxes=boxes, keys=keys, deleted=deleted, fingerprint=tuple(touched))
@@ -261,7 +277,12 @@ class EditModel:
         if not self.frame_exists(frame):
             raise EditError(f"frame {frame} does not exist")
 
-    def _current(self, frame: int, key: str) -> tuple[Corrected, int, np.ndarray]:
+    def world_from_rig(self, frame: int) -> np.ndarray:
+        """(4,4) pose of frame ``frame``."""
+        return np.asarray(self._source(frame)[1], np.float64)
+
+    def current(self, frame: int, key: str) -> tuple[Corrected, int, np.ndarray]:
+        """(corrected labels of ``frame``, row of ``key``, world_from_rig); EditError when it is not there."""
         self._need_frame(frame)
         cur = self.corrected(frame)
         i = cur.index_of(key)
@@ -279,8 +300,10 @@ class EditModel:
         return t
 
     # ---- edit builders (validated, not applied) -------------------------------------------------
-    def make_add(self, frame: int, center_rig: Any, yaw_rig: float, size: Any, label: int) -> Edit:
-        """A new box at ``center_rig`` (m, rig frame of ``frame``) with yaw (rad), size (l, w, h), class."""
+    def make_add(self, frame: int, center_rig: Any, yaw_rig: float, size: Any, label: int,
+                 track: int | None = None) -> Edit:
+        """A new box at ``center_rig`` (m, rig frame of ``frame``) with yaw (rad), size (l, w, h), class,
+        on ``track`` (None: a new track, radarviz.labelling.tracks.new_track_id)."""
         finite(list(np.ravel(center_rig)) + [yaw_rig], "position and yaw")
         self._need_frame(frame)
         _, world_from_rig = self._source(frame)
@@ -288,15 +311,18 @@ class EditModel:
         yw = _yaw_wrap(float(yaw_rig) + float(geometry.yaw_of(np.asarray(world_from_rig))))
         eid = uuid.uuid4().hex[:12]
         e = Edit(op="add", frame=int(frame), key=f"n:{eid}", id=eid,
+                 track=trk.new_track_id(self) if track is None else int(track),
                  world={"center": [float(v) for v in cw], "yaw": yw},
                  size=tuple(float(v) for v in np.ravel(size)), label=_as_label(label))
         validate_edit(e)
         return e
 
-    def make_pose(self, frame: int, key: str, center_rig: Any, yaw_rig: float, scope: str = "box") -> Edit:
-        """Move / rotate label ``key`` to ``center_rig`` (m) and ``yaw_rig`` (rad) in frame's rig frame."""
+    def make_pose(self, frame: int, key: str, center_rig: Any, yaw_rig: float, scope: str = "box",
+                  size: Any = None) -> Edit:
+        """Move / rotate label ``key`` to ``center_rig`` (m) and ``yaw_rig`` (rad) in frame's rig frame
+        (and resize it to ``size`` (l, w, h) m when given: a fit is one record)."""
         finite(list(np.ravel(center_rig)) + [yaw_rig], "position and yaw")
-        cur, i, world_from_rig = self._current(frame, key)
+        cur, i, world_from_rig = self.current(frame, key)
         c0 = cur.boxes.center[i].astype(np.float64)
         y0 = float(cur.boxes.yaw[i])
         c1 = np.asarray(center_rig, np.float64).reshape(3)
@@ -305,12 +331,13 @@ class EditModel:
         yw = _yaw_wrap(float(yaw_rig) + float(geometry.yaw_of(world_from_rig)))
         e = Edit(op="pose", frame=int(frame), key=key, scope=scope, track=self._track_of(cur, i, scope, key),
                  world={"center": [float(v) for v in cw], "yaw": yw},
-                 delta={"offset": [float(v) for v in off], "yaw": _yaw_wrap(float(yaw_rig) - y0)})
+                 delta={"offset": [float(v) for v in off], "yaw": _yaw_wrap(float(yaw_rig) - y0)},
+                 size=None if size is None else tuple(float(v) for v in np.ravel(np.asarray(size, np.float64))))
         validate_edit(e)
         return e
 
     def make_size(self, frame: int, key: str, size: Any, scope: str = "box") -> Edit:
-        cur, i, _ = self._current(frame, key)
+        cur, i, _ = self.current(frame, key)
         vals = np.ravel(np.asarray(size, dtype=np.float64))
         e = Edit(op="size", frame=int(frame), key=key, scope=scope, track=self._track_of(cur, i, scope, key),
                  size=tuple(float(v) for v in vals))
@@ -318,7 +345,7 @@ class EditModel:
         return e
 
     def make_class(self, frame: int, key: str, label: int, scope: str = "box") -> Edit:
-        cur, i, _ = self._current(frame, key)
+        cur, i, _ = self.current(frame, key)
         e = Edit(op="class", frame=int(frame), key=key, scope=scope, track=self._track_of(cur, i, scope, key),
                  label=_as_label(label))
         validate_edit(e)
@@ -328,7 +355,7 @@ class EditModel:
         """delete / ignore / unignore."""
         if op not in ("delete", "ignore", "unignore"):
             raise EditError(f"not a flag op: {op!r}")
-        cur, i, _ = self._current(frame, key)
+        cur, i, _ = self.current(frame, key)
         e = Edit(op=op, frame=int(frame), key=key, scope=scope, track=self._track_of(cur, i, scope, key))
         validate_edit(e)
         return e

@@ -45,6 +45,7 @@ from core.errors import DataError, SkippedRecordWarning
 from core.fsio import fsync_dir
 from core.parsers import json_lines
 from radarviz.labelling.edits import Edit, EditError, EditModel
+from radarviz.labelling.noop import changes_nothing
 
 __all__ = ["Journal", "JournalEntry", "JournalWriteError", "LabelStore", "replay", "JOURNAL_NAME", "NOT_SAVED"]
 
@@ -295,14 +296,18 @@ class LabelStore:
                 import logging
                 logging.getLogger(__name__).exception("label listener failed")
 
-    def commit(self, build: Callable[[EditModel], Edit], on_durable: Callable[[Edit], None] | None = None) -> Edit:
+    def commit(self, build: Callable[[EditModel], Edit],
+               on_durable: Callable[[Edit], None] | None = None) -> Edit | None:
         """``build(model) -> Edit`` under the lock (so it sees the latest state), journal, apply;
-        ``on_durable(edit)`` (the GUI's confirmation) runs next, before the listeners redraw."""
+        ``on_durable(edit)`` (the GUI's confirmation) runs next, before the listeners redraw. An edit
+        that would change nothing (radarviz.labelling.noop) is neither written nor applied: None."""
         with self._lock:
             self._check_writable()
             t0 = time.perf_counter()
             edit = build(self.model)
             self.model.check_applicable(edit)
+            if changes_nothing(self.model, edit):
+                return None
             self._append("edit", edit)
             self.model.push(edit)
             self.last_commit_s = time.perf_counter() - t0
@@ -353,19 +358,19 @@ class LabelStore:
             raise EditError(f"{NOT_SAVED}: {self.readonly}") from e
 
     # conveniences mirroring EditModel.make_*
-    def add(self, frame: int, center_rig: Any, yaw_rig: float, size: Any, label: int) -> Edit:
+    def add(self, frame: int, center_rig: Any, yaw_rig: float, size: Any, label: int) -> Edit | None:
         return self.commit(lambda m: m.make_add(frame, center_rig, yaw_rig, size, label))
 
-    def move(self, frame: int, key: str, center_rig: Any, yaw_rig: float, scope: str = "box") -> Edit:
+    def move(self, frame: int, key: str, center_rig: Any, yaw_rig: float, scope: str = "box") -> Edit | None:
         return self.commit(lambda m: m.make_pose(frame, key, center_rig, yaw_rig, scope))
 
-    def resize(self, frame: int, key: str, size: Any, scope: str = "box") -> Edit:
+    def resize(self, frame: int, key: str, size: Any, scope: str = "box") -> Edit | None:
         return self.commit(lambda m: m.make_size(frame, key, size, scope))
 
-    def set_class(self, frame: int, key: str, label: int | str, scope: str = "box") -> Edit:
+    def set_class(self, frame: int, key: str, label: int | str, scope: str = "box") -> Edit | None:
         return self.commit(lambda m: m.make_class(frame, key, label, scope))
 
-    def flag(self, op: str, frame: int, key: str, scope: str = "box") -> Edit:
+    def flag(self, op: str, frame: int, key: str, scope: str = "box") -> Edit | None:
         return self.commit(lambda m: m.make_flag(op, frame, key, scope))
 
     def corrected(self, frame: int):

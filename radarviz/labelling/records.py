@@ -22,8 +22,12 @@ MAX_RANGE_M = 1000.0  # a label farther than this from the ego is beyond any rad
 MAX_WORLD_M = 1.0e7  # |world coordinate|: fits UTM-like map frames, far below float32 trouble
 MAX_YAW = 2.0 * math.pi  # stored yaws are wrapped to [-pi, pi); a little slack for rounding
 
-OPS = ("add", "pose", "size", "class", "delete", "ignore", "unignore")
-Op = Literal["add", "pose", "size", "class", "delete", "ignore", "unignore"]
+OPS = ("add", "pose", "size", "class", "delete", "ignore", "unignore", "keyframe", "unkeyframe", "merge", "split",
+       "interp")
+Op = Literal["add", "pose", "size", "class", "delete", "ignore", "unignore", "keyframe", "unkeyframe", "merge", "split",
+             "interp"]
+TRACK_OPS = ("merge", "split", "interp")  # whole-track records (scope "track", see radarviz.labelling.tracks)
+MAX_ITEMS = 100_000  # boxes one interpolation record may place (a long drive at 20 Hz)
 
 
 class EditError(DataError):
@@ -51,11 +55,15 @@ def parse_key(key: str) -> tuple[str, Any]:
 class Edit:
     """One label edit. Units: metres, radians; ``world`` / ``size`` / ``delta`` as in the module doc.
 
-    op: add | pose | size | class | delete | ignore | unignore. frame: the frame the user edited on.
+    op: add | pose | size | class | delete | ignore | unignore | keyframe | unkeyframe | merge | split |
+    interp. frame: the frame the user edited on.
     key: the label's key (for ``add``: ``"n:" + id``). scope: "box" or "track" (track: ``track`` set).
     world: {"center": [x, y, z], "yaw": a} in the world frame (add, pose).
     delta: {"offset": [dx, dy, dz], "yaw": da} relative to the object's pose before the edit (pose).
-    size: [length, width, height] (add, size). label: class id (add, class).
+    size: [length, width, height] (add, size; pose: optional, a fit sets pose and size in one record).
+    label: class id (add, class, interp). track: the label's track (track scope; add: the new box's track,
+    a copy's source track). other: the track merged into ``track`` (merge), the new id of the part from
+    ``frame`` on (split). items: [{frame, center, yaw, size}] world poses the interpolation puts (interp).
     """
 
     op: str
@@ -68,6 +76,8 @@ class Edit:
     delta: dict | None = None
     size: tuple[float, float, float] | None = None
     label: int | None = None
+    other: int | None = None
+    items: list | None = None
 
     def to_dict(self) -> dict[str, Any]:
         d = {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
@@ -119,6 +129,53 @@ def _bounded(values: Any, limit: float, what: str, unit: str) -> None:
         raise EditError(f"{what} must be within +-{limit:g} {unit}, got {np.asarray(values).tolist()}")
 
 
+def _check_size(size: Any, what: str) -> None:
+    if not isinstance(size, (list, tuple)) or len(size) != 3:
+        raise EditError(f"{what} needs size = [length, width, height]")
+    for v in size:
+        _num(v, "length, width and height")
+    finite(size, "length, width and height")
+    if min(size) <= 0 or max(size) > MAX_SIZE_M:
+        raise EditError(f"length, width and height must be positive and at most {MAX_SIZE_M:g} m, got {list(size)}")
+
+
+def _check_pose(center: Any, yaw: Any, what: str) -> None:
+    if not isinstance(center, (list, tuple)) or len(center) != 3:
+        raise EditError(f"{what}.center must have 3 values")
+    for v in list(center) + [yaw]:
+        _num(v, "position and yaw")
+    finite(list(center) + [yaw], "position and yaw")
+    _bounded(center, MAX_WORLD_M, "world position", "m")
+    _bounded([yaw], MAX_YAW, "yaw", "rad")
+
+
+def _is_track_id(v: Any) -> bool:
+    return v is not None and not isinstance(v, bool) and isinstance(v, (int, np.integer)) and int(v) >= 0
+
+
+def _validate_track_op(e: Edit) -> None:
+    """merge / split / interp and the keyframe marks (see radarviz.labelling.tracks)."""
+    if e.op in ("keyframe", "unkeyframe") and e.scope != "box":
+        raise EditError(f"{e.op} marks one box; scope must be 'box'")
+    if e.op not in TRACK_OPS:
+        return
+    if e.scope != "track" or not _is_track_id(e.track):
+        raise EditError(f"{e.op} is a whole-track edit: it needs scope 'track' and the label's track id")
+    if e.op in ("merge", "split") and (not _is_track_id(e.other) or int(e.other) == int(e.track)):  # type: ignore[arg-type]
+        raise EditError(f"{e.op} needs another track id (other >= 0, not {e.track}), got {e.other!r}")
+    if e.op == "interp":
+        items = e.items
+        if not isinstance(items, list) or not 0 < len(items) <= MAX_ITEMS:
+            raise EditError(f"interp needs 1..{MAX_ITEMS} items [{{frame, center, yaw, size}}]")
+        for it in items:
+            if not isinstance(it, dict) or set(it) != {"frame", "center", "yaw", "size"}:
+                raise EditError("each interp item is {frame, center, yaw, size}")
+            if isinstance(it["frame"], bool) or not isinstance(it["frame"], int) or it["frame"] < 0:
+                raise EditError(f"interp item frame must be an integer >= 0, got {it['frame']!r}")
+            _check_pose(it["center"], it["yaw"], "interp item")
+            _check_size(it["size"], "interp item")
+
+
 def validate_edit(e: Edit) -> None:
     """Refuse edits that cannot make a valid box: NaN / inf, values outside the physical bounds of the
     module doc, unknown class, bad scope, frame or key. Needs no frame data (see check_applicable)."""
@@ -139,22 +196,23 @@ def validate_edit(e: Edit) -> None:
         raise EditError(f"scope must be 'box' or 'track', got {e.scope!r}")
     if e.scope == "track":
         if e.op == "add":
-            raise EditError("an added box has no track; 'add' is box scope only")
+            raise EditError("'add' is box scope only (the new box's track id goes in 'track')")
         if e.track is None or int(e.track) < 0:
             raise EditError(f"label {e.key} has no track id; cannot apply to its track")
     if e.op == "add" and kind != "added":
         raise EditError(f"an added box needs an 'n:' key, got {e.key!r}")
+    if e.op == "add" and e.track is not None and int(e.track) < 0:
+        raise EditError(f"an added box's track must be >= 0, got {e.track!r}")
+    if e.other is not None and not _is_track_id(e.other):
+        raise EditError(f"other must be a track id >= 0, got {e.other!r}")
+    if e.items is not None and e.op != "interp":
+        raise EditError(f"only interp edits carry items, not {e.op}")
+    _validate_track_op(e)
     if e.op in ("add", "pose"):
         w = e.world
         if not isinstance(w, dict) or "center" not in w or "yaw" not in w:
             raise EditError(f"{e.op} edit needs world = {{center, yaw}}")
-        if not isinstance(w["center"], (list, tuple)) or len(w["center"]) != 3:
-            raise EditError("world.center must have 3 values")
-        for v in list(w["center"]) + [w["yaw"]]:
-            _num(v, "position and yaw")
-        finite(list(w["center"]) + [w["yaw"]], "position and yaw")
-        _bounded(w["center"], MAX_WORLD_M, "world position", "m")
-        _bounded([w["yaw"]], MAX_YAW, "yaw", "rad")
+        _check_pose(w["center"], w["yaw"], "world")
     if e.op == "pose":
         d = e.delta
         if not isinstance(d, dict) or "offset" not in d or "yaw" not in d \
@@ -165,16 +223,9 @@ def validate_edit(e: Edit) -> None:
         finite(list(d["offset"]) + [d["yaw"]], "pose change")
         _bounded(d["offset"], MAX_RANGE_M, "pose offset", "m")
         _bounded([d["yaw"]], MAX_YAW, "yaw change", "rad")
-    if e.op in ("add", "size"):
-        if e.size is None or len(e.size) != 3:
-            raise EditError(f"{e.op} edit needs size = [length, width, height]")
-        for v in e.size:
-            _num(v, "length, width and height")
-        finite(e.size, "length, width and height")
-        if min(e.size) <= 0 or max(e.size) > MAX_SIZE_M:
-            raise EditError(f"length, width and height must be positive and at most {MAX_SIZE_M:g} m, "
-                            f"got {list(e.size)}")
-    if e.op in ("add", "class"):
+    if e.op in ("add", "size") or (e.op == "pose" and e.size is not None):
+        _check_size(e.size, f"{e.op} edit")
+    if e.op in ("add", "class", "interp"):
         if e.label is None or isinstance(e.label, bool) or not isinstance(e.label, (int, np.integer)) \
                 or not 0 <= int(e.label) < len(CLASS_NAMES):
             raise EditError(f"class must be 0..{len(CLASS_NAMES) - 1} ({', '.join(CLASS_NAMES)}), got {e.label!r}")

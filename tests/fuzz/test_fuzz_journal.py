@@ -23,6 +23,7 @@ from core import geometry
 from core.types import Boxes
 from radarviz.labelling.edits import MAX_RANGE_M, MAX_SIZE_M
 from radarviz.labelling.export import to_json_doc
+from radarviz.labelling import tracks as trk
 from radarviz.labelling.journal import JOURNAL_NAME, LabelStore
 
 SETTINGS = settings(max_examples=800, deadline=None, derandomize=True,
@@ -33,7 +34,8 @@ VALUES = [float("nan"), float("inf"), -float("inf"), 1e308, -1e308, 1e30, 0.0, -
 FIELDS = ["seq", "time", "kind", "edit", "edit.op", "edit.frame", "edit.key", "edit.id", "edit.scope",
           "edit.track", "edit.size", "edit.size.0", "edit.size.2", "edit.label", "edit.world", "edit.world.center",
           "edit.world.center.0", "edit.world.center.1", "edit.world.yaw", "edit.delta", "edit.delta.offset.0",
-          "edit.delta.yaw", "edit.extra"]
+          "edit.delta.yaw", "edit.extra", "edit.other", "edit.items", "edit.items.0", "edit.items.0.frame",
+          "edit.items.0.center.0", "edit.items.0.yaw", "edit.items.0.size.1", "edit.items.0.extra"]
 
 
 class World:
@@ -78,6 +80,15 @@ def journal(tmp_path_factory) -> bytes:
     s.redo()
     s.flag("delete", 0, "f0:b2")
     s.move(1, "f1:b0", [19.0, 2.0, 0.8], -0.2)
+    # the track records (issue 25): keyframes, an interpolation, a copy, a split and a merge
+    s.commit(lambda m: trk.make_keyframe(m, 0, "f0:b0"))
+    s.commit(lambda m: trk.make_keyframe(m, 2, "f2:b0"))
+    s.commit(lambda m: trk.make_keyframe(m, 1, "f1:b0", on=False))  # moved by hand: unmark it
+    s.commit(lambda m: trk.make_interpolate(m, 2, "f2:b0"))
+    s.commit(lambda m: trk.make_copy(m, 2, added.key, 1))
+    split = s.commit(lambda m: trk.make_split(m, 1, "f1:b1"))
+    s.commit(lambda m: trk.make_merge(m, 0, "f0:b1", split.other))
+    s.commit(lambda m: m.make_pose(2, "f2:b1", [29.0, -4.0, 0.9], -0.9, size=[0.9, 0.7, 1.8]))
     s.close()
     return (d / JOURNAL_NAME).read_bytes()
 
@@ -162,7 +173,7 @@ def test_fuzz_journal(fuzz, journal, tmp_path_factory, ops):
 def test_unmutated_journal_loads_clean(journal, tmp_path):
     (tmp_path / JOURNAL_NAME).write_bytes(journal)
     s = LabelStore(tmp_path, World(), n_frames=N_FRAMES)
-    assert s.warnings == [] and len(s.model.applied) == 7
+    assert s.warnings == [] and len(s.model.applied) == 15  # 7 edits, then the 8 track records
     s.close()
 
 

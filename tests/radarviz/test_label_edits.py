@@ -108,8 +108,11 @@ def test_add_box_then_edit_it(world):
     assert len(m.corrected(1).boxes) == 3  # only on its frame
     m.push(m.make_pose(2, e.key, [13.0, 5.0, 0.5], 0.0))
     np.testing.assert_allclose(m.corrected(2).boxes.center[i], [13, 5, 0.5], atol=1e-5)
-    with pytest.raises(EditError, match="no track id"):
-        m.make_size(2, e.key, [1, 1, 1], scope="track")
+    # every label has a track id (issue 25): an added box starts a new track, so track edits apply to it
+    tid = int(m.corrected(2).boxes.track_id[i])
+    assert tid >= 0 and tid not in set(m.corrected(2).boxes.track_id[:i].tolist())
+    m.push(m.make_size(2, e.key, [1, 1, 1], scope="track"))
+    np.testing.assert_allclose(m.corrected(2).boxes.size[i], [1, 1, 1])
 
 
 @pytest.mark.parametrize("size,msg", [([-1, 2, 2], "positive"), ([0, 2, 2], "positive"),
