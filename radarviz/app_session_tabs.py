@@ -15,6 +15,8 @@ import viser
 from radarviz.jobs import JobRunner
 from radarviz.labelling.journal import LabelStore
 from radarviz.panels.jobs import JobsPanel
+from radarviz.panels.label_create import LabelCreatePanel
+from radarviz.panels.label_tracks import LabelTracksPanel
 from radarviz.panels.labels import LabelsPanel
 from radarviz.panels.review import ReviewPanel
 from radarviz.panels.sessions import Restart, SessionsPanel
@@ -38,6 +40,7 @@ def build_session_tabs(app: "App", tabs: Any, session: Session, store: LabelStor
     gui = app.server.gui
     with tabs.add_tab("Labels", viser.Icon.PENCIL):
         app.labels_panel = LabelsPanel(app, store)
+        tools = [LabelCreatePanel(app, store, app.labels_panel), LabelTracksPanel(app, store, app.labels_panel)]
         with gui.add_folder("Review queue"):
             app.review_panel = ReviewPanel(app, store, app.labels_panel)
     root = (Path(sessions_root).expanduser().resolve() if sessions_root is not None
@@ -48,5 +51,5 @@ def build_session_tabs(app: "App", tabs: Any, session: Session, store: LabelStor
         with gui.add_folder("Jobs"):
             app.jobs_panel = JobsPanel(app, runner, labels_doc=lambda: to_json_doc(session.name, seq, store),
                                        model_panel=app.model_panel)
-    app.panels += [app.labels_panel, app.review_panel, app.jobs_panel, app.sessions_panel]
+    app.panels += [app.labels_panel, *tools, app.review_panel, app.jobs_panel, app.sessions_panel]
     app.labels_panel.refresh(force=True)

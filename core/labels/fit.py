@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from core import geometry
 from core.errors import DataError
@@ -52,7 +53,7 @@ def _ground_height(z: np.ndarray) -> float:
     return float(np.median(low))
 
 
-def fit_box(xyz: np.ndarray, center_xy, radius_m: float, *, ground: float | str | None = "estimate",
+def fit_box(xyz: npt.ArrayLike, center_xy: npt.ArrayLike, radius_m: float, *, ground: float | str | None = "estimate",
             clearance_m: float = 0.25, yaw_hint: float = 0.0, min_size: float = 0.2,
             default_height: float = 1.6) -> BoxFit:
     """The box around the points of ``xyz`` (N,3) within ``radius_m`` (m, bird's-eye) of ``center_xy``.

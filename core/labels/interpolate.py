@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from core import geometry
 from core.errors import DataError
@@ -29,7 +30,8 @@ class TrackBoxes:
     size: np.ndarray
 
 
-def to_world(center_rig, yaw_rig, world_from_rig) -> tuple[np.ndarray, np.ndarray]:
+def to_world(center_rig: npt.ArrayLike, yaw_rig: npt.ArrayLike,
+             world_from_rig: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Rig-frame centres (M,3) and yaws (M,) -> world, with per-box poses (M,4,4)."""
     T = np.asarray(world_from_rig, np.float64).reshape(-1, 4, 4)
     c = np.asarray(center_rig, np.float64).reshape(-1, 3)
@@ -38,7 +40,8 @@ def to_world(center_rig, yaw_rig, world_from_rig) -> tuple[np.ndarray, np.ndarra
     return cw, yw
 
 
-def to_rig(center_world, yaw_world, world_from_rig) -> tuple[np.ndarray, np.ndarray]:
+def to_rig(center_world: npt.ArrayLike, yaw_world: npt.ArrayLike,
+           world_from_rig: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """World centres (M,3) and yaws (M,) -> the rig frames of poses (M,4,4)."""
     T = np.linalg.inv(np.asarray(world_from_rig, np.float64).reshape(-1, 4, 4))  # rig_from_world
     c = np.asarray(center_world, np.float64).reshape(-1, 3)
@@ -47,7 +50,7 @@ def to_rig(center_world, yaw_world, world_from_rig) -> tuple[np.ndarray, np.ndar
     return cr, yr
 
 
-def interpolate_world(key_t, key: TrackBoxes, t) -> TrackBoxes:
+def interpolate_world(key_t: npt.ArrayLike, key: TrackBoxes, t: npt.ArrayLike) -> TrackBoxes:
     """Boxes at times ``t`` (M,) s from keyframes at ``key_t`` (K,) s (K >= 2, any order) in one frame.
 
     Each time falls between two consecutive keyframes (in time order) and is interpolated between
@@ -74,7 +77,8 @@ def interpolate_world(key_t, key: TrackBoxes, t) -> TrackBoxes:
                       size=s[j] + u * (s[j + 1] - s[j]))
 
 
-def interpolate_rig(key_t, key_rig: TrackBoxes, key_world_from_rig, t, world_from_rig) -> TrackBoxes:
+def interpolate_rig(key_t: npt.ArrayLike, key_rig: TrackBoxes, key_world_from_rig: npt.ArrayLike,
+                    t: npt.ArrayLike, world_from_rig: npt.ArrayLike) -> TrackBoxes:
     """Keyframes given in their own rig frames (poses (K,4,4)) -> boxes at times ``t`` in the rig
     frames of poses ``world_from_rig`` (M,4,4), interpolated in the world frame (ego motion removed)."""
     cw, yw = to_world(key_rig.center, key_rig.yaw, key_world_from_rig)

@@ -8,8 +8,9 @@ mid-height plane, and the box whose footprint, grown by ``PICK_MARGIN_M``, holds
 selected (the nearest centre wins), so small boxes at the default zoom are easy to hit; a click that
 meets no box says so in a short notification. The selected box gets a transform gizmo
 (``/edit/gizmo``, ``add_transform_controls``). Dragging moves the box at once; releasing the gizmo
-commits the move (the yaw is taken from the gizmo's heading, roll / pitch are dropped). With "Add box
-on click" on, a click on the ground (ray meets z = 0) adds a box of the chosen class there.
+commits the move (the yaw is taken from the gizmo's heading, roll / pitch are dropped; a release where it
+was picked up writes nothing). With "Add box on click" on, a click on the ground (ray meets z = 0) adds a
+box of the chosen class there, on a new track; a click on a box selects it.
 """
 
 from __future__ import annotations
@@ -73,7 +74,12 @@ class LabelSceneMixin:
 
     def _on_scene_click(self, ev) -> None:
         if self.cb_add.value:
-            self.add_at_ray(ev.ray_origin, ev.ray_direction, ev)
+            cur = self.store.corrected(self.frame)  # a click on a box selects it, in add mode too
+            j = None if ev.ray_origin is None else pick_row(cur.boxes, ev.ray_origin, ev.ray_direction, 0.0)
+            if j is None:
+                self.add_at_ray(ev.ray_origin, ev.ray_direction, ev)
+            else:
+                self.select(cur.keys[j], ev)
         else:
             self.pick_at_ray(ev.ray_origin, ev.ray_direction, ev)
 

@@ -1,14 +1,11 @@
 """Label editing in the browser: select, move / rotate, resize, set class, add, delete, ignore, undo / redo.
 
-Scene: pick boxes, click picking, the transform gizmo and add on click are in
-:mod:`radarviz.panels.label_scene`; the box list and its filters in :mod:`radarviz.panels.box_list`;
-the keyboard shortcuts in :mod:`radarviz.panels.label_keys`.
-
-Panel: the box list (class, distance from the ego, radar detections, propagation result; sorted by
-distance, filtered by class and by result) to select without the mouse, class, length / width / height, x / y / yaw,
-"Apply to" (this frame or the whole track), Apply, Delete, Ignore / Unignore, Undo / Redo, the
-status line. Values typed into the panel are validated (NaN, size <= 0 -> refused with a
-notification, nothing written).
+Scene (picking, gizmo, add on click): :mod:`radarviz.panels.label_scene`; box list: ``box_list``; keys:
+``label_keys``; fit to points and nudges: ``label_create``; the Tracks folder: ``label_tracks``.
+Panel: the box list, class, length / width / height, x / y / yaw, "Apply to" (this frame or the whole
+track), Apply, Delete, Ignore / Unignore, Undo / Redo, the status line. Values typed into the panel are
+validated (NaN, size <= 0 -> refused with a notification, nothing written); an edit that changes
+nothing writes nothing.
 
 Every edit goes through :class:`radarviz.labelling.journal.LabelStore`: appended to labels.journal with fsync,
 then applied; only then does the status line say "saved". State is server-side and the GUI is the
@@ -45,6 +42,7 @@ log = logging.getLogger(__name__)
 
 SCOPES = ("this frame", "whole track")
 REDRAW_DELAY_S = 0.08  # after an edit: the status line is shown first, then the frame is redrawn
+GIZMO_PX = 150  # the gizmo's size on screen (pixels), whatever the zoom
 
 
 def _deg2rad(v: float) -> float:
@@ -70,6 +68,7 @@ class LabelsPanel(BoxListMixin, LabelSceneMixin):
         self.last_confirm_ms: float | None = None  # action -> durable + status shown
         self.add_mode_handler = None
         self.editing_disabled = False
+        self.select_hooks: list = []  # fn(frame, selected key or None, Corrected) after every refresh
 
         self.md_sel = gui.add_markdown("No label selected. Click a box or pick one below.")
         self.dd_filter_class = gui.add_dropdown("List class", (ANY,) + tuple(CLASS_NAMES), initial_value=ANY)
@@ -173,7 +172,8 @@ class LabelsPanel(BoxListMixin, LabelSceneMixin):
                 f"in {self.last_confirm_ms:.1f} ms")
 
         try:
-            self.store.commit(build, on_durable=confirm)
+            if self.store.commit(build, on_durable=confirm) is None:  # radarviz.labelling.noop
+                self.md_status.content = self._status_text("nothing changed: nothing written")
         except EditError as err:
             self._error(event, str(err))
             if self.store.readonly and not self.editing_disabled:
@@ -222,11 +222,11 @@ class LabelsPanel(BoxListMixin, LabelSceneMixin):
             if not force and i == self.shown_frame and ver == self.shown_version:
                 return
             cur = self.store.corrected(i)
-            self.shown_frame, self.shown_version = i, ver
+            prev, (self.shown_frame, self.shown_version) = self.shown_frame, (i, ver)
             keys = list(cur.keys)
             with self.server.atomic():
-                if self.selected not in keys:
-                    self.selected = None
+                if self.selected not in keys:  # on another frame: the same track's box, if it has one
+                    self.selected = self._same_track(self.selected, prev, i) if prev != i else None
                 self._draw_picks(keys, cur.boxes)
                 options = ["(none)"] + self._list_options(i, cur)
                 self._syncing = True
@@ -235,6 +235,9 @@ class LabelsPanel(BoxListMixin, LabelSceneMixin):
                     self._sync_fields(cur)
                 finally:
                     self._syncing = False
+            for fn in list(self.select_hooks):  # e.g. the Tracks folder follows the selected label's track
+                fn(i, self.selected, cur)
+
     def _sync_fields(self, cur) -> None:
         """Panel fields and gizmo from the selected label (called with _syncing set)."""
         j = None if self.selected is None else cur.index_of(self.selected)
@@ -265,8 +268,9 @@ class LabelsPanel(BoxListMixin, LabelSceneMixin):
         pos = tuple(float(v) for v in b.center[j])
         wxyz = vtf.SO3.from_z_radians(float(b.yaw[j])).wxyz
         if self.gizmo is None:
-            self.gizmo = self.scene.add_transform_controls("/edit/gizmo", scale=2.5, position=pos, wxyz=wxyz,
-                                                           depth_test=False)
+            # sized in screen pixels (``fixed``), drawn over points and boxes, moves in x / y, turns about z
+            self.gizmo = self.scene.add_transform_controls("/edit/gizmo", scale=GIZMO_PX, fixed=True, position=pos,
+                                                           wxyz=wxyz, active_axes=(True, True, False), depth_test=False)
             self.gizmo.on_update(self._on_gizmo_event)
         else:
             self.gizmo.position, self.gizmo.wxyz = pos, wxyz
@@ -372,8 +376,7 @@ class LabelsPanel(BoxListMixin, LabelSceneMixin):
         prop_changed = r.prop is not getattr(self, "_prop_listed", None)
         self._result, self._prop_listed = r, r.prop
         if r.index != self.shown_frame:
-            if self.selected is not None and not self.selected.startswith("n:") \
-                    and self.store.corrected(r.index).index_of(self.selected) is None:
+            if self.selected is not None and self.store.corrected(r.index).index_of(self.selected) is None:
                 # keep a tracked object selected across frames: the same track's box in the new frame
                 self.selected = self._same_track(self.selected, self.shown_frame, r.index)
             self.refresh()
@@ -391,3 +394,5 @@ class LabelsPanel(BoxListMixin, LabelSceneMixin):
             return b.keys[int(hit[0])] if len(hit) else None
         except Exception:
             return None
+
+    commit, error, field_handles = _commit, _error, _field_handles  # used by label_create, label_tracks

@@ -21,9 +21,9 @@ from hypothesis import strategies as st
 
 from core import geometry
 from core.types import Boxes
+from radarviz.labelling import tracks as trk
 from radarviz.labelling.edits import MAX_RANGE_M, MAX_SIZE_M
 from radarviz.labelling.export import to_json_doc
-from radarviz.labelling import tracks as trk
 from radarviz.labelling.journal import JOURNAL_NAME, LabelStore
 
 SETTINGS = settings(max_examples=800, deadline=None, derandomize=True,
