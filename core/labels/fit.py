@@ -10,8 +10,10 @@ radians, yaw counter-clockwise from +x about +z::
 
 Of the points whose bird's-eye distance from ``center_xy`` is at most ``radius_m``, ground returns are
 dropped (points within ``clearance_m`` of the local ground height: given, or estimated as the median
-of the lowest tenth of the disc's points); the footprint is the minimum-area rectangle around what is
-left (``cv2.minAreaRect``): its long side is the length and gives the yaw (of the two headings that
+of the lowest tenth of the disc's points); of what is left, only the points connected to the one
+nearest ``center_xy`` count (bird's-eye gaps under ``gap_m``), so a pole, a wall or the next parked car
+inside the radius is not part of the box; the footprint is the minimum-area rectangle around them
+(``cv2.minAreaRect``): its long side is the length and gives the yaw (of the two headings that
 differ by pi, the one nearer ``yaw_hint``); the height runs from the ground to the highest point
 (98th percentile, so a stray return does not stretch it). Radar detections (nuScenes radars have
 z = 0) fit with ``ground=None``: no ground cut, and the height is ``default_height``.
@@ -55,13 +57,13 @@ def _ground_height(z: np.ndarray) -> float:
 
 def fit_box(xyz: npt.ArrayLike, center_xy: npt.ArrayLike, radius_m: float, *, ground: float | str | None = "estimate",
             clearance_m: float = 0.25, yaw_hint: float = 0.0, min_size: float = 0.2,
-            default_height: float = 1.6) -> BoxFit:
+            default_height: float = 1.6, gap_m: float | None = 0.6) -> BoxFit:
     """The box around the points of ``xyz`` (N,3) within ``radius_m`` (m, bird's-eye) of ``center_xy``.
 
     ``ground``: "estimate" (from the disc's points), a height in metres, or None (keep every point; the
     box's height is ``default_height`` and it sits on the lowest point). Sides shorter than
-    ``min_size`` m are raised to it. FitError, saying what was found, when fewer than MIN_POINTS
-    points remain."""
+    ``min_size`` m are raised to it; ``gap_m`` None keeps every point, not only the connected ones.
+    FitError, saying what was found, when fewer than MIN_POINTS points remain."""
     if not np.isfinite(radius_m) or radius_m <= 0:
         raise FitError(f"the search radius must be a positive number of metres, got {radius_m!r}")
     pts = np.asarray(xyz, np.float64).reshape(-1, 3)
@@ -79,6 +81,11 @@ def fit_box(xyz: npt.ArrayLike, center_xy: npt.ArrayLike, radius_m: float, *, gr
     if len(obj) < MIN_POINTS:
         raise FitError(f"{len(near)} points within {radius_m:g} m, {len(obj)} above the ground "
                        f"(at least {MIN_POINTS} needed); widen the search radius")
+    if gap_m is not None:
+        obj = obj[_connected_to_nearest(obj[:, :2], c, gap_m)]
+    if len(obj) < MIN_POINTS:
+        raise FitError(f"the object nearest ({c[0]:.1f}, {c[1]:.1f}) has {len(obj)} points "
+                       f"(at least {MIN_POINTS} needed); place the box on it")
     length, width, yaw, cxy = _min_area_rect(obj[:, :2], yaw_hint)
     if ground is None:
         height = float(default_height)
@@ -103,3 +110,20 @@ def _min_area_rect(xy: np.ndarray, yaw_hint: float) -> tuple[float, float, float
     if abs(float(geometry.wrap_angle(a - yaw_hint))) > np.pi / 2:
         a += np.pi
     return float(w), float(h), float(geometry.wrap_angle(a)), origin + np.array([cx, cy])
+
+
+def _connected_to_nearest(xy: np.ndarray, c: np.ndarray, gap_m: float) -> np.ndarray:
+    """(N,) bool: the points of ``xy`` (N,2) joined to the one nearest ``c`` by steps under ~``gap_m``
+    (a bird's-eye occupancy grid of gap_m / 3 cells, dilated by one cell, 8-connected components)."""
+    import cv2
+
+    cell = gap_m / 3.0
+    lo = xy.min(axis=0)
+    ij = np.floor((xy - lo) / cell).astype(np.int64) + 1  # (N,2) column, row; a border of one cell
+    img = np.zeros((int(ij[:, 1].max()) + 2, int(ij[:, 0].max()) + 2), np.uint8)
+    img[ij[:, 1], ij[:, 0]] = 1
+    grown = cv2.dilate(img, np.ones((3, 3), np.uint8))
+    _, comp = cv2.connectedComponents(grown, connectivity=8)
+    seed = int(np.argmin(np.hypot(xy[:, 0] - c[0], xy[:, 1] - c[1])))
+    mine: np.ndarray = comp[ij[:, 1], ij[:, 0]] == comp[ij[seed, 1], ij[seed, 0]]
+    return mine

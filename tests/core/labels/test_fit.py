@@ -85,3 +85,19 @@ def test_radar_detections_without_ground():
     assert abs(float(geometry.wrap_angle(fit.yaw - 1.0))) < np.deg2rad(6)
     assert fit.size[2] == pytest.approx(1.6) and fit.center[2] == pytest.approx(0.8)
     assert 3.6 < fit.size[0] < 4.5
+
+
+def test_a_neighbour_inside_the_radius_is_not_part_of_the_box():
+    """A parked car 1.5 m behind and a pole 1 m beside: only the points joined to the one nearest the
+    click make the box."""
+    c, size = np.array([10.0, 2.0, 0.0]), (4.5, 1.9, 1.5)
+    car = box_points(c, size, 0.0, seed=11)
+    behind = box_points(c + [-6.0, 0.0, 0.0], size, 0.0, seed=12)
+    rng = np.random.default_rng(4)
+    pole = np.c_[np.full(50, 10.0), np.full(50, 2.0 + 0.95 + 1.0), rng.uniform(0.3, 3.0, 50)]
+    pts = np.r_[car, behind, pole, ground_points(c, 9.0)]
+    fit = fit_box(pts, c[:2], 6.0)
+    np.testing.assert_allclose(fit.size[:2], size[:2], atol=0.15)
+    assert fit.size[2] < 1.7  # the pole's top is not the car's
+    joined = fit_box(pts, c[:2], 6.0, gap_m=None)
+    assert joined.size[0] > 7.5  # the car and the part of the one behind within 6 m
