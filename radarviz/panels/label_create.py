@@ -3,7 +3,9 @@
 A box is placed by a click on the ground ("Add box on click", :mod:`radarviz.panels.label_scene`);
 "Fit to points" then fits the selected box to the LiDAR points around it (the radar detections when the
 session has no LiDAR) within *Search radius (m)* by :func:`core.labels.fit.fit_box`: yaw and footprint
-from a minimum-area rectangle, height from the points, ground returns left out. The fit is one journal
+from a minimum-area rectangle (or the L-shape of two seen faces), height from the points, ground returns
+and other objects in the radius left out, a side of which only one face is seen grown to the class's
+default size away from the ego. The fit is one journal
 record (a ``pose`` with its ``size``), undone like any edit; a refusal (no points, only ground) says why.
 
 Nudge buttons sit beside the numeric fields (viser orders GUI elements by ``order``): x and y by
@@ -24,12 +26,13 @@ import viser
 
 from core.labels.fit import FitError, fit_box
 from radarviz.labelling.journal import LabelStore
+from radarviz.panels.label_scene import DEFAULT_SIZE
 
 __all__ = ["LabelCreatePanel", "NUDGE_M", "NUDGE_DEG", "FIT_RADIUS_M", "points_for_fit"]
 
 NUDGE_M = 0.1  # one nudge of x, y, length, width or height (m)
 NUDGE_DEG = 1.0  # one nudge of the yaw (degrees)
-FIT_RADIUS_M = 3.0  # default search radius: a car's half-length plus a margin for a rough placement
+FIT_RADIUS_M = 4.0  # default search radius: a van's half-length (3 m) plus a metre for a rough placement
 STEPS = {"x": NUDGE_M, "y": NUDGE_M, "yaw": NUDGE_DEG, "l": NUDGE_M, "w": NUDGE_M, "h": NUDGE_M}
 
 
@@ -112,7 +115,8 @@ class LabelCreatePanel:
         radius = float(self.num_radius.value or 0.0)
         try:
             f = fit_box(pts, b.center[j, :2], radius, ground="estimate" if kind == "lidar" else None,
-                        yaw_hint=float(b.yaw[j]), default_height=float(b.size[j, 2]))
+                        yaw_hint=float(b.yaw[j]), default_height=float(b.size[j, 2]),
+                        prior_size=DEFAULT_SIZE.get(int(b.label[j])))  # one face seen: grow to the class's size
         except FitError as err:
             self.labels.error(event, f"cannot fit to the {kind} points: {err}")
             return

@@ -101,3 +101,31 @@ def test_a_neighbour_inside_the_radius_is_not_part_of_the_box():
     assert fit.size[2] < 1.7  # the pole's top is not the car's
     joined = fit_box(pts, c[:2], 6.0, gap_m=None)
     assert joined.size[0] > 7.5  # the car and the part of the one behind within 6 m
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.3, -0.7])
+def test_l_shaped_view_of_two_faces(yaw):
+    """A LiDAR sees a car's front and one side only: an L, whose convex hull is a triangle; the heading
+    must still be the car's (a minimum-area rectangle may lie along the triangle's long edge)."""
+    rng = np.random.default_rng(9)
+    l, w = 5.0, 2.0
+    side = np.c_[rng.uniform(-l / 2, l / 2, 600), np.full(600, -w / 2), rng.uniform(0.3, 1.6, 600)]
+    front = np.c_[np.full(250, l / 2), rng.uniform(-w / 2, w / 2, 250), rng.uniform(0.3, 1.6, 250)]
+    local = np.r_[side, front] + rng.normal(0, 0.02, (850, 3))
+    pts = local @ geometry.rot_z(yaw).T + [15.0, 6.0, 0.0]
+    fit = fit_box(np.r_[pts, ground_points((15.0, 6.0), 6.0)], (15.0, 6.0), 4.5, yaw_hint=yaw)
+    assert abs(float(geometry.wrap_angle(fit.yaw - yaw))) < np.deg2rad(2.0)
+    np.testing.assert_allclose(fit.size[:2], [l, w], atol=0.15)
+
+
+def test_one_face_seen_grows_to_the_prior_away_from_the_sensor():
+    """Only the near side of a car at y = -6 m is hit: the box keeps that face and grows its width to
+    the prior away from the ego at the origin."""
+    rng = np.random.default_rng(10)
+    side = np.c_[rng.uniform(7.0, 12.0, 800), np.full(800, -5.6), rng.uniform(0.3, 1.8, 800)]
+    pts = np.r_[side + rng.normal(0, 0.01, side.shape), ground_points((9.5, -6.6), 6.0)]
+    bare = fit_box(pts, (9.5, -6.3), 4.0)
+    assert bare.size[1] < 0.3
+    fit = fit_box(pts, (9.5, -6.3), 4.0, prior_size=(4.5, 2.0, 1.6))
+    assert fit.size[1] == pytest.approx(2.0) and fit.size[0] == pytest.approx(5.0, abs=0.1)
+    assert fit.center[1] == pytest.approx(-6.6, abs=0.05)  # grown away from the ego, the seen face kept
