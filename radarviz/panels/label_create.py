@@ -71,6 +71,10 @@ class LabelCreatePanel:
                                       hint="yaw, footprint and height of the selected box from the points around it")
         self.btn_fit.on_click(lambda e: self.fit(e))
         self.last_fit: Any = None  # core.labels.fit.BoxFit of the last fit (tests, status)
+        if store.readonly:  # the journal cannot be written (button groups cannot be disabled: hidden)
+            self.btn_fit.disabled = True
+            for h in self.nudges.values():
+                h.visible = False
 
     def _selected_box(self, event: Any):
         key, frame = self.labels.selected, self.labels.frame

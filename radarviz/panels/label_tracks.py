@@ -67,6 +67,9 @@ class LabelTracksPanel:
         self.btn_split.on_click(lambda e: self.split(e))
         self.btn_merge.on_click(lambda e: self.merge(e))
         labels.select_hooks.append(self.on_selection)
+        if store.readonly:  # the journal cannot be written: no edit buttons (the labels panel says why)
+            for h in self.edit_handles:
+                h.disabled = True
 
     @property
     def edit_handles(self) -> list:

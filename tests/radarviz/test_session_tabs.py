@@ -256,6 +256,10 @@ def test_read_only_journal_notifies_and_disables_editing(tmp_path, monkeypatch):
         assert dict(a.notices)["Labels are read-only"].startswith("editing is disabled")
         panel = a.labels_panel
         assert all(h.disabled for h in panel.edit_handles) and "editing is disabled" in panel.md_status.content
+        from radarviz.panels.label_create import LabelCreatePanel
+        from radarviz.panels.label_tracks import LabelTracksPanel
+        tools = [p for p in a.panels if isinstance(p, (LabelCreatePanel, LabelTracksPanel))]
+        assert len(tools) == 2 and tools[0].btn_fit.disabled and all(h.disabled for h in tools[1].edit_handles)
         panel.select("f0:b0")
         panel.num_l.value = 3.0
         panel._on_apply(None)  # a click that slips through (keyboard shortcut script): refused, not a traceback
