@@ -4,7 +4,8 @@ the journal lines they write (issue 25's number; target: at most 8 actions).
 A parked vehicle in view on frames 0 and 19 with LiDAR hits is chosen on a small synthetic session and
 its source label deleted (setup, not counted), so the track is drawn from nothing: tick "Add box on
 click", click the ground beside the vehicle on frame 0, "Fit to points", go to frame 19, "Copy track
-here", "Fit to points", "Interpolate track" (the placed and the copied boxes are the two keyframes).
+here", F (the key for "Fit to points"), "Interpolate track" (the placed and the copied boxes are the
+two keyframes).
 Every frame 0..19 must then hold one box of the new track on the vehicle (centre within 0.5 m, heading
 within 5 degrees of the deleted label).
 """
@@ -124,8 +125,9 @@ def test_label_a_new_twenty_frame_track_from_scratch(chromium, track_app):
         pg.get_by_role("button", name="Copy track here").click()
         actions.append("Copy track here")
         wait_applied(pg, applied0 + 3)
-        pg.get_by_role("button", name="Fit to points").click()
-        actions.append("Fit to points")
+        pg.evaluate("document.activeElement && document.activeElement.blur()")  # keys go to the page
+        pg.keyboard.press("f")
+        actions.append("F (Fit to points)")
         wait_applied(pg, applied0 + 4)
         pg.get_by_role("button", name="Interpolate track").click()
         actions.append("Interpolate track")
