@@ -13,7 +13,7 @@ from conftest import FakeSeq, FakeWorld
 from core import geometry
 from radarviz.labelling import tracks as trk
 from radarviz.labelling.edits import EditError
-from radarviz.labelling.export import to_json_doc, to_nuscenes_table
+from radarviz.labelling.export import load_labels_json, to_json_doc, to_nuscenes_table, write_kitti
 from radarviz.labelling.journal import JOURNAL_NAME, LabelStore
 
 
@@ -134,7 +134,7 @@ def test_edit_that_changes_nothing_writes_nothing(store, tmp_path):
     assert len(lines(tmp_path)) == n + 1
 
 
-def test_exports_carry_track_ids(store):
+def test_exports_carry_track_ids(store, tmp_path):
     add = store.add(0, [15.0, -6.0, 0.8], 0.4, [4.5, 1.9, 1.6], 0)
     store.commit(lambda m: trk.make_copy(m, 0, add.key, 3))
     store.commit(lambda m: trk.make_interpolate(m, 3, store.corrected(3).keys[-1]))
@@ -146,6 +146,12 @@ def test_exports_carry_track_ids(store):
     assert tids[5]["f5:b1"] == 9 and tids[6]["f6:b1"] > trk.NEW_TRACK_BASE
     rows = [r for r in to_nuscenes_table(seq, store) if r["instance_token"].endswith(f"track-{add.track}")]
     assert len(rows) == 4 and rows[0]["next"] == rows[1]["token"]
+    (tmp_path / "labels.json").write_text(json.dumps(doc))  # read back as train / eval --labels read it
+    back = load_labels_json(tmp_path / "labels.json")
+    assert add.track in back[2].track_id and int(back[6].track_id[1]) == int(tids[6]["f6:b1"])
+    write_kitti(tmp_path / "kitti", "s", seq, store, overwrite=False)
+    kitti = json.loads((tmp_path / "kitti" / "radarviz_kitti.json").read_text())
+    assert add.track in kitti["frames"][1]["track_id"]
 
 
 def test_old_journal_add_without_track_reads_with_a_stable_id(tmp_path):
