@@ -51,6 +51,7 @@ def attach_labels(pipeline: Pipeline, folder: str | Path) -> LabelStore:
         return f.boxes, f.world_from_rig
 
     store = LabelStore(folder, source, n_frames=len(pipeline.seq))
+    store.model.times = pipeline.seq.times  # interpolation along a track is linear in time
 
     def boxes_for(i: int, f: Any) -> Any:
         cur = store.corrected(i)

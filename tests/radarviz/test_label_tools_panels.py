@@ -11,6 +11,7 @@ from fakes import FakeRunner, make_fake_sequence
 from radarviz.labelling import tracks as trk
 from radarviz.panels.label_create import LabelCreatePanel
 from radarviz.panels.label_tracks import LabelTracksPanel
+from radarviz.panels.labels import GIZMO_PX
 from radarviz.session import create as session_create
 
 
@@ -40,6 +41,8 @@ def tool(a, cls):
 def test_gizmo_release_without_a_move_writes_nothing(app):
     a, panel = app, app.labels_panel
     panel.select("f0:b2")
+    g = panel.gizmo  # sized in screen pixels, drawn over the points, x / y moves and turns about z
+    assert g.fixed and g.scale == GIZMO_PX >= 100 and not g.depth_test and tuple(g.active_axes) == (True, True, False)
     panel._on_gizmo_release(panel.gizmo)  # picked up and let go: the gizmo is where the box is
     assert journal(a) == [] and "nothing changed" in panel.md_status.content
     panel._on_apply(None)  # Apply with the values shown

@@ -185,3 +185,16 @@ def test_bad_track_records_refused(edit, msg):
     from radarviz.labelling.records import Edit
     with pytest.raises(EditError, match=msg):
         Edit.from_dict(edit)
+
+
+def test_interpolation_is_linear_in_time_when_the_times_are_known(store):
+    """Frames 0..4 at uneven times: the box of frame 1 sits where the time puts it, not the index."""
+    store.model.times = [0.0, 0.3, 0.4, 0.5, 1.0] + [1.0 + 0.1 * k for k in range(1, 6)]
+    store.commit(lambda m: trk.make_keyframe(m, 0, "f0:b0"))
+    c4 = store.corrected(4).boxes.center[0].astype(float)
+    store.move(4, "f4:b0", [c4[0] + 10.0, c4[1], c4[2]], float(store.corrected(4).boxes.yaw[0]))
+    store.commit(lambda m: trk.make_interpolate(m, 4, "f4:b0"))
+    a, _, _, _ = world_of(store, 0, "f0:b0")
+    b, _, _, _ = world_of(store, 4, "f4:b0")
+    c1, _, _, _ = world_of(store, 1, "f1:b0")
+    np.testing.assert_allclose(c1, a + 0.3 * (b - a), atol=1e-3)
