@@ -5,10 +5,10 @@ journal line, undoable, exported with its track ids; an edit that changes nothin
 from __future__ import annotations
 
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from conftest import FakeSeq, FakeWorld
 
 from core import geometry
 from radarviz.labelling import tracks as trk
@@ -35,9 +35,28 @@ def keys_of_track(store, frame, track):
     return [k for k, t in zip(cur.keys, cur.boxes.track_id) if int(t) == track]
 
 
+class Seq:
+    """A sequence over a fake world (conftest's FakeWorld): frames with its labels and poses."""
+
+    def __init__(self, world) -> None:
+        self.world, self.name = world, "fake"
+
+    def __len__(self) -> int:
+        return self.world.n
+
+    def __getitem__(self, i: int):
+        b, T = self.world(i)
+        return SimpleNamespace(boxes=b, world_from_rig=T, t=0.1 * i)
+
+
 @pytest.fixture
-def store(tmp_path):
-    s = LabelStore(tmp_path, FakeWorld(n=10), n_frames=10)
+def world10(world):
+    return type(world)(n=10)  # conftest's FakeWorld: the ego drives and turns, tracks 7 and 9 fixed in the world
+
+
+@pytest.fixture
+def store(tmp_path, world10):
+    s = LabelStore(tmp_path, world10, n_frames=10)
     yield s
     s.close()
 
@@ -134,12 +153,12 @@ def test_edit_that_changes_nothing_writes_nothing(store, tmp_path):
     assert len(lines(tmp_path)) == n + 1
 
 
-def test_exports_carry_track_ids(store, tmp_path):
+def test_exports_carry_track_ids(store, tmp_path, world10):
     add = store.add(0, [15.0, -6.0, 0.8], 0.4, [4.5, 1.9, 1.6], 0)
     store.commit(lambda m: trk.make_copy(m, 0, add.key, 3))
     store.commit(lambda m: trk.make_interpolate(m, 3, store.corrected(3).keys[-1]))
     store.commit(lambda m: trk.make_split(m, 6, "f6:b1"))
-    seq = FakeSeq(FakeWorld(n=10))  # the store's world (deterministic)
+    seq = Seq(world10)
     doc = to_json_doc("s", seq, store)
     tids = [{b["key"]: b["track_id"] for b in fr["boxes"]} for fr in doc["frames"]]
     assert all(t[k] == add.track for t in tids[:4] for k in t if k.startswith("n:"))
@@ -154,14 +173,14 @@ def test_exports_carry_track_ids(store, tmp_path):
     assert add.track in kitti["frames"][1]["track_id"]
 
 
-def test_old_journal_add_without_track_reads_with_a_stable_id(tmp_path):
+def test_old_journal_add_without_track_reads_with_a_stable_id(tmp_path, world):
     line = {"seq": 1, "time": 1.0, "kind": "edit",
             "edit": {"op": "add", "frame": 1, "key": "n:abc123", "id": "abc123", "scope": "box",
                      "world": {"center": [12.0, 2.0, 0.8], "yaw": 0.1}, "size": [4.0, 2.0, 1.5], "label": 0}}
     (tmp_path / JOURNAL_NAME).write_text(json.dumps(line) + "\n")
     ids = []
     for _ in range(2):
-        s = LabelStore(tmp_path, FakeWorld(), n_frames=4)
+        s = LabelStore(tmp_path, world, n_frames=4)
         assert s.warnings == []
         cur = s.corrected(1)
         ids.append(int(cur.boxes.track_id[cur.index_of("n:abc123")]))
