@@ -15,6 +15,11 @@ frame: x along its heading, y to its left, z up; yaw change). A box-scope pose e
 absolute world pose; a track-scope pose edit applies ``delta`` to the object's pose in every frame of
 the track, so a correction follows the object as it moves.
 
+Every label has a track id: an ``add`` carries the new box's (radarviz.labelling.tracks); the track
+records (copy = an ``add`` with the source's track, keyframe marks, ``interp``, ``merge``, ``split``) are
+defined and applied there. An edit that would change nothing is not journalled
+(radarviz.labelling.noop).
+
 Edits apply in their order; later edits see earlier ones (last write wins). Undo / redo move edits
 between the applied list and a redo stack; a new edit clears the redo stack.
 
