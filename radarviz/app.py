@@ -10,6 +10,7 @@ frames or two parameter sets, however many tabs move sliders at once. A player t
 ``App(session, ...)`` builds everything in one place: the pipeline; for a session folder its label
 store, job runner and saved state (restored into its parameters and layer settings before any panel
 exists); then every layer and panel, as serve, the benchmarks and the tests do. Hooks: docs/app.md.
+Panels and layers see it as a radarviz.context.AppContext and talk through ``events`` (radarviz.events).
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ from core.types import Sequence
 from radarviz.app_server import TOPDOWN_CAMERA, open_server, page_url, recording_info, show_problem, tell_on_connect
 from radarviz.app_session_tabs import build_session_tabs
 from radarviz.camera_keep import KeptCamera
+from radarviz.context import AppContext
+from radarviz.events import DRAWN, FRAME_CHANGED, INFERENCE_FAILED, EventBus
 from radarviz.inference import ModelRunner
 from radarviz.jobs import JobRunner
 from radarviz.labelling.journal import LabelStore
@@ -77,6 +80,8 @@ class App:
         self.session = session
         self.host = host
         self.workers = Workers("radarviz app")  # every thread and service the app starts; stop() ends them
+        # how panels and layers talk (radarviz.events); a handler that fails is logged and said, once
+        self.events = EventBus(on_error=lambda ev, e: self.notify("Internal error", f"{ev.name}: {e!r}", once=True))
         self.server, self.guard, self.token = open_server(host, port, token, verbose=verbose)
         self.layers: list[Layer] = []
         self.panels: list[Any] = []
@@ -103,8 +108,6 @@ class App:
         self._full = True
         self._dirty_layers: set[Layer] = set()
         self._stop = threading.Event()
-        self._frame_cbs: list[Callable[[FrameResult], None]] = []
-        self._draw_cbs: list[Callable[[FrameResult], None]] = []
         self._last_frame_drawn = -1
         self._notified: set[str] = set()
         self._extra_tabs: dict[str, Any] = {}
@@ -170,7 +173,10 @@ class App:
                             metrics.MetricsPanel(self)]
         self.shown.on_tabs(self.request_redraw)  # a page opened a tab: its panels catch up
         if self.store is not None and self.job_runner is not None and self.session is not None:
-            build_session_tabs(self, tabs, self.session, self.store, self.job_runner, sessions_root, restart)
+            made = build_session_tabs(self, tabs, self.session, self.store, self.job_runner, sessions_root, restart,
+                                      stop=self.stop, state=self.state, labels_layer=self.layer("labels"))
+            self.labels_panel, self.review_panel, self.jobs_panel, self.sessions_panel = made
+            self.panels += list(made)
         if self.state is not None:
             self.camera = KeptCamera(self.server, self.state.camera, self.state.changed)
             self.state.watch(self._snapshot)
@@ -193,7 +199,7 @@ class App:
         camera = self.camera.value if self.camera is not None else None
         return snapshot_of(self.frame, p.config, p.checkpoint, self.layers, folder, camera)
 
-    def add_panel(self, factory: Callable[["App"], Any], *, tab: str = "More") -> Any:
+    def add_panel(self, factory: Callable[[AppContext], Any], *, tab: str = "More") -> Any:
         """Build a panel ``factory(app)`` in tab ``tab`` (made on first use, so no tab is ever empty);
         if it has ``update(result)`` it is called on every draw inside the atomic update. Returns the panel."""
         if self.pipeline is None:
@@ -211,13 +217,13 @@ class App:
         """The layer whose scene root is /name (e.g. "labels", "radar")."""
         return next(l for l in self.layers if l.name == name)
 
-    def on_frame_change(self, cb: Callable[[FrameResult], None]) -> None:
-        """cb(result) after a draw that shows a different frame than the one before."""
-        self._frame_cbs.append(cb)
+    def on_frame_change(self, cb: Callable[[FrameResult], None]) -> Callable[[], None]:
+        """cb(result) after a draw that shows a different frame than the one before (FRAME_CHANGED)."""
+        return self.events.subscribe(FRAME_CHANGED, cb)
 
-    def on_draw(self, cb: Callable[[FrameResult], None]) -> None:
-        """cb(result) after every draw (frame or parameter change)."""
-        self._draw_cbs.append(cb)
+    def on_draw(self, cb: Callable[[FrameResult], None]) -> Callable[[], None]:
+        """cb(result) after every draw, frame or parameter change (DRAWN)."""
+        return self.events.subscribe(DRAWN, cb)
 
     # -- state -------------------------------------------------------------------------------------
     @property
@@ -238,11 +244,6 @@ class App:
     def play_times(self) -> list[float]:
         """perf_counter seconds of each frame drawn while playing (radarviz.playback.Player)."""
         return self.player.play_times
-
-    @property
-    def played(self) -> list[int]:
-        """Frame indices drawn while playing, oldest first (the last 64)."""
-        return self.player.played
 
     def set_frame(self, i: int, *, from_gui: bool = False) -> None:
         n = len(self.pipeline)
@@ -372,7 +373,7 @@ class App:
                 if current:
                     self._params = dataclasses.replace(p, inference=False)
             if current:
-                self.model_panel.inference_failed(r.net_error)
+                self.events.publish(INFERENCE_FAILED, r.net_error)  # the Model tab says why
         shown = self.shown.tabs_shown() if self.shown is not None else None  # None: every panel counts as shown
         with self._lock:
             layers = list(self.layers)
@@ -392,9 +393,7 @@ class App:
             self.draw_count += 1
             self.player.drawn(r.index)
             self._drawn.notify_all()
-        for cb in self._draw_cbs + (self._frame_cbs if changed else []):
-            try:
-                cb(r)
-            except Exception:
-                log.exception("callback failed")
+        self.events.publish(DRAWN, r)
+        if changed:
+            self.events.publish(FRAME_CHANGED, r)
         return r

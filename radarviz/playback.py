@@ -5,17 +5,35 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import TYPE_CHECKING
+from typing import Any, Callable, Protocol
 
 from radarviz.shown import MAX_LAG, lag
 
-if TYPE_CHECKING:
-    from radarviz.app import App
-
-__all__ = ["Player"]
+__all__ = ["Player", "PlayHost"]
 
 PREFETCH = 4  # frames the pipeline prepares ahead while playing
 BASE_PERIOD_S = 0.1  # seconds a frame at speed 1 (the 10 Hz of the recordings)
+
+
+class PlayHost(Protocol):
+    """What the player needs of the app (radarviz.app.App is one): the frame and parameters asked for,
+    the pipeline to prefetch from, what the tabs have shown, and a way to set and wait for a frame."""
+
+    @property
+    def frame(self) -> int: ...
+
+    @property
+    def params(self) -> Any: ...
+
+    @property
+    def pipeline(self) -> Any: ...
+
+    @property
+    def shown(self) -> Any: ...
+
+    def set_frame(self, i: int, *, from_gui: bool = False) -> None: ...
+
+    def wait_drawn(self, pred: Callable[[Any], bool], timeout: float = 10.0) -> Any: ...
 
 
 class Player:
@@ -25,7 +43,7 @@ class Player:
     indices, oldest first (the last 64). Both restart with each ``set(True, ...)``.
     """
 
-    def __init__(self, app: "App") -> None:
+    def __init__(self, app: PlayHost) -> None:
         self.app = app
         self._lock = threading.Lock()
         self.playing = False

@@ -2,7 +2,7 @@
 
 Measures, on the demo session (800x800 grid), in a 1280x860 window:
   - frame change with every layer on and predictions cached, timed inside the page
-    (radarviz.browser.latency_in_page): from the input event of the typed frame number until the new
+    (radarviz.bench.browser.latency_in_page): from the input event of the typed frame number until the new
     frame's marker is in the page, every image it brought has loaded, and two animation frames have
     run after that (server compute + transfer + render). The same span timed from Python is printed
     too ("wall"): it adds playwright's round trips through a busy renderer;
@@ -34,16 +34,14 @@ import dataclasses
 import tempfile
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from core.bench.common import Timing, matmul_gflops, print_table, write_json
-from radarviz import browser as web
-
-if TYPE_CHECKING:
-    from radarviz.app import App
-    from radarviz.session import Session
+from radarviz.app import App  # a benchmark starts the app, like serve: an entry point of the composition
+from radarviz.bench import browser as web
+from radarviz.session import Session
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -185,9 +183,6 @@ def _checkpoint(session: Session, tmp: Path) -> tuple[str, str]:
 
 def main(args: argparse.Namespace) -> int:  # long: one benchmark run, its steps in the order they happen
     from playwright.sync_api import sync_playwright
-
-    from radarviz.app import App
-    from radarviz.session import Session
 
     quick = bool(getattr(args, "quick", False))
     repeats = args.repeats or (5 if quick else 20)

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from core.bench.common import print_table, run_standalone, write_json
-from radarviz import browser as web
+from radarviz.bench import browser as web
 from radarviz.session import create as session_create
 
 

@@ -53,12 +53,12 @@ def play_once(app: Any, timeout_s: float, frames: int | None = None) -> float:
     app.set_playing(False)
     app.set_frame(0)
     app.wait_drawn(lambda r: r.index == 0, timeout=300)
-    app.on_frame_change(on_frame)
+    unsubscribe = app.on_frame_change(on_frame)
     t0 = time.perf_counter()
     app.set_playing(True, 1000.0)
     ok = done.wait(timeout_s)
     app.set_playing(False)
-    app._frame_cbs.remove(on_frame)
+    unsubscribe()
     if not ok:
         raise SystemExit(f"bench memory: played {len(seen)} of {n} frames in {timeout_s:.0f} s")
     return time.perf_counter() - t0

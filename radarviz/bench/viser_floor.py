@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from core.timing import Timing
-from radarviz import browser as web
+from radarviz.bench import browser as web
 
 FRAMES = 200
 

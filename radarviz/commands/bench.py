@@ -6,6 +6,7 @@ import argparse
 import importlib
 
 from core.bench.common import add_bench_arguments
+from core.errors import DataError
 
 TARGETS: dict[str, str] = {
     "frame": "core.bench.frame",  # default: one frame end to end (accumulate -> RDM)
@@ -29,5 +30,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    module = importlib.import_module(TARGETS[args.target])
+    name = TARGETS[args.target]
+    try:
+        module = importlib.import_module(name)
+    except ModuleNotFoundError as e:
+        if e.name is None or not name.startswith(e.name):
+            raise
+        # radarviz.bench is not in the wheel: the app benchmarks need the repository (sessions/, models/)
+        raise DataError(f"radarviz bench {args.target}: {name} is not installed; run it from a source "
+                        f"checkout (pip install -e .)") from None
     return int(module.main(args) or 0)

@@ -151,8 +151,8 @@ def export_foxglove(session_dir: str | Path, output: str | Path, frames: str | N
 
     from core.fsio import atomic_path
     from core.sources.ros.writer import ros_time_offset_s
-    from radarviz.commands.export_demo import parse_frames
     from radarviz.foxglove_messages import frame_messages
+    from radarviz.frame_range import parse_frames
     from radarviz.pipeline import Pipeline
     from radarviz.session import Session
     from radarviz.session.services import attach_labels

@@ -1,5 +1,5 @@
-"""The ablation job kind of the Jobs panel: launch ``radarviz ablate`` on the session's data and show
-its table when it is done.
+"""The ablation job kind: launch ``radarviz ablate`` on the session's data (GUI-free; the Jobs tab's
+"Ablation" folder, radarviz.panels.ablation, starts it and shows its table when it is done).
 
 The job folder (``<session>/jobs/<id>/``) holds the job's config.toml and log; the study itself goes to
 ``<session>/ablations/<id>/`` so the runs' own ``metrics.jsonl`` files do not stand in for the study's
@@ -15,17 +15,11 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-import viser
-
-from core.errors import DataError
 from radarviz.jobs import Job, JobError, JobRunner, python_argv, source_spec_text
 
-if TYPE_CHECKING:
-    from radarviz.panels.jobs import JobsPanel
-
-__all__ = ["ABLATE_PRESETS", "prepare_ablate", "study_dir", "held_out_spec", "AblationControls"]
+__all__ = ["ABLATE_PRESETS", "KIND", "prepare_ablate", "study_dir", "held_out_spec"]
 
 ABLATE_PRESETS = ("quick test", "small study")
 KIND = "ablate"
@@ -83,43 +77,3 @@ def study_dir(job: Job) -> Path | None:
     if "--out" in job.argv[:-1]:
         return Path(job.argv[job.argv.index("--out") + 1])
     return None
-
-
-class AblationControls:
-    """The "Ablation" folder of the Jobs tab: preset, variants, held-out data, start; the table of a
-    finished study shows in the panel's report folder."""
-
-    def __init__(self, panel: "JobsPanel") -> None:
-        self.panel = panel
-        gui = panel.server.gui
-        session = panel.app.session
-        val = held_out_spec(session.source) if session is not None else ""
-        with gui.add_folder("Ablation"):
-            self.dd_preset = gui.add_dropdown("Ablation preset", ABLATE_PRESETS, initial_value=ABLATE_PRESETS[0])
-            self.txt_variants = gui.add_text("Variants", initial_value="",
-                                             hint="comma list; empty: every variant (see docs/ablations.md)")
-            self.txt_val = gui.add_text("Held-out data", initial_value=val)
-            self.btn_start = gui.add_button("Start ablation", icon=viser.Icon.TABLE)
-        self.btn_start.on_click(self._on_start)
-
-    def _on_start(self, event) -> None:
-        try:
-            s = self.panel.app.session
-            if s is None:
-                raise DataError("no session folder: jobs need one")
-            job = prepare_ablate(self.panel.runner, base_config=self.panel.app.params.config, source=s.source,
-                                 val=str(self.txt_val.value), preset=str(self.dd_preset.value),
-                                 variants=str(self.txt_variants.value))
-        except DataError as e:
-            self.panel._refuse(event, str(e))
-            return
-        self.panel._on_job_change(job)
-
-    def finished(self, job: Job) -> bool:
-        """Show a finished ablation's table (True when ``job`` was one)."""
-        if job.kind != KIND:
-            return False
-        folder = study_dir(job)
-        if folder is not None and (folder / "report.md").is_file():
-            self.panel._show_report(folder)
-        return True

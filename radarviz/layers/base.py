@@ -1,7 +1,7 @@
 """Layer base: one overlay with its own GUI folder (visibility, colour-by, opacity) and scene root.
 
 A layer draws only what the pipeline computed (``draw(result)``); its controls just record the
-choice and ask the app for a redraw. What a session keeps of a layer (state.toml ``[layers.<name>]``)
+choice and ask the app for a redraw. A layer sees the app as a :class:`radarviz.context.LayerContext`. What a session keeps of a layer (state.toml ``[layers.<name>]``)
 is declared once, by :meth:`Layer.setting_types`; :meth:`Layer.settings` writes exactly those keys and
 the state check reads them, so what the app writes it reads back. All of a layer's scene nodes live under ``/<name>`` so hiding
 the root hides everything it drew.
@@ -11,8 +11,10 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
+from radarviz.context import LayerContext
+from radarviz.events import LAYER_CHANGED
+
 if TYPE_CHECKING:
-    from radarviz.app import App
     from radarviz.pipeline import FrameResult
 
 __all__ = ["Layer"]
@@ -28,7 +30,7 @@ class Layer:
     # more kept settings: key -> bool (a checkbox ``gui_<key>`` the layer builds in build_gui)
     extra_settings: dict[str, type] = {}
 
-    def __init__(self, app: "App") -> None:
+    def __init__(self, app: LayerContext) -> None:
         self.app = app
         self.server = app.server
         self.scene = app.server.scene
@@ -56,9 +58,11 @@ class Layer:
         return cls.color_modes
 
     def changed(self) -> None:
-        """This layer's own look changed: redraw only it (from the result on screen)."""
+        """This layer's own look changed: redraw only it (from the result on screen); the legend hears
+        of it (LAYER_CHANGED)."""
         self.invalidate()
         self.app.request_redraw(layer=self)
+        self.app.events.publish(LAYER_CHANGED, self)
 
     @classmethod
     def setting_types(cls, sequence: Any = None) -> dict[str, Any]:

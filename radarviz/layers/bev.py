@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from radarviz.colors import DOPPLER_MAP
+from radarviz.handles import set_content
 from radarviz.layers import colors
 from radarviz.layers.base import Layer
-from radarviz.panels import set_content
 
 CHANNELS = ("doppler", "elevation", "rcs", "azimuth", "age", "count")
 _CMAP = {"doppler": DOPPLER_MAP, "elevation": "viridis", "rcs": "turbo", "azimuth": "turbo", "age": "magma",

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from radarviz import colors as palette
+from radarviz.events import COMPARE_CHOSEN
 from radarviz.layers import colors
 from radarviz.layers.base import Layer
 from radarviz.layers.draw import EdgeMeshes, box_segments, polyline_segments, update_ribbon
@@ -47,16 +48,15 @@ class CompareLayer(Layer):
     def build_gui(self, gui) -> None:
         self.gui_rdm = gui.add_checkbox("B's RDM", bool(self.saved.get("rdm", False)),
                                         hint="B's free-space boundary (p_occ at its threshold)")
-        self.gui_rdm.on_update(lambda _e: self._rdm_toggled())
+        self.gui_rdm.on_update(lambda _e: self.changed())  # the legend follows (LAYER_CHANGED)
+        self.app.events.subscribe(COMPARE_CHOSEN, self._compare_chosen)
         self.edges = EdgeMeshes(self.scene, f"/{self.name}/boxes", 0.2)
         self.ribbon = None
         self.n_drawn = 0
 
-    def _rdm_toggled(self) -> None:
-        self.changed()
-        legend = getattr(self.app, "legend", None)
-        if legend is not None:
-            legend.refresh()
+    def _compare_chosen(self, compare: tuple[str, str] | None) -> None:
+        """The Model tab picked a checkpoint B (shown) or dropped it (hidden)."""
+        self.gui_visible.value = compare is not None
 
     @property
     def listed(self) -> bool:

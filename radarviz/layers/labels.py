@@ -5,7 +5,8 @@ Scene text stays sparse: the selected box always carries one line (class · dist
 detections · propagation result); "Text: dropped within range" adds the detection count to labels
 dropped for too few detections; "Text: every box" labels all of them.
 
-API for the labelling tools (radarviz.labelling.edits and panels/labels.py call these; see docs/app.md):
+API for the labelling tools (see docs/app.md); the Labels panel selects through the SELECTION_CHANGED
+event (radarviz.events), the app's composition sets ``edited_rows``:
   ``layer.selected``            set of selected label indices (into ``result.frame.boxes``)
   ``layer.set_selection(idx)``  select (drawn in the selection colour) and redraw
   ``layer.edited_rows``         None or ``fn(result) -> (M,) bool``: rows changed in the app
@@ -23,6 +24,7 @@ import numpy as np
 from core.labels.propagate import Reason
 from core.types import CLASS_NAMES
 from radarviz import colors as palette
+from radarviz.events import SELECTION_CHANGED
 from radarviz.layers import colors
 from radarviz.layers.base import Layer
 from radarviz.layers.draw import EdgeMeshes, LabelPool, box_segments
@@ -55,7 +57,8 @@ class LabelLayer(Layer):
         self.pool = LabelPool(self.scene, f"/{self.name}/counts")
         self.selected: set[int] = set()
         self.renderers: list[Callable] = []
-        self.edited_rows: Callable | None = None
+        self.edited_rows: Callable | None = None  # set by the app's composition (radarviz.app_session_tabs)
+        self.app.events.subscribe(SELECTION_CHANGED, self._selection_changed)
         self.last_boxes = None
         self.edges = EdgeMeshes(self.scene, f"/{self.name}/boxes", EDGE_WIDTH_M)
         self.n_drawn = 0
@@ -68,6 +71,11 @@ class LabelLayer(Layer):
     def set_selection(self, indices) -> None:
         self.selected = {int(i) for i in indices}
         self.changed()
+
+    def _selection_changed(self, rows: list[int]) -> None:
+        """The Labels panel selected these rows of the frame's labels (SELECTION_CHANGED)."""
+        if set(rows) != self.selected:
+            self.set_selection(rows)
 
     def box_colors(self, r) -> np.ndarray:
         boxes = r.labels

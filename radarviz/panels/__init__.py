@@ -1,11 +1,11 @@
 """GUI panels, one module each. A panel builds its controls in ``__init__(app)``; its callbacks only
-record changes through the app; ``update(result)`` (optional) refreshes what it shows on each draw."""
+record changes through the app; ``update(result)`` (optional) refreshes what it shows on each draw.
+A panel sees the app as a :class:`radarviz.context.AppContext` and hears from the others through its
+events (radarviz.events)."""
 
+from radarviz.handles import set_content
 
-def set_content(handle, text: str) -> None:
-    """Markdown content, sent only when it changed (every GUI update re-renders the panel in the browser)."""
-    if handle.content != text:
-        handle.content = text
+__all__ = ["set_content", "keep_in_reports"]
 
 
 def keep_in_reports(session, name: str, data: str | bytes):

@@ -15,20 +15,18 @@ import shutil
 import threading
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import Any, Callable
 
 import numpy as np
 import viser
 
 from core.errors import DataError
 from core.fsio import atomic_dir
+from radarviz.context import AppContext
+from radarviz.events import CHECKPOINT_CHOSEN, CHECKPOINT_OFFERED, CheckpointOffer
 from radarviz.jobs import KINDS, PRESETS, Job, JobRequest, JobRunner, prepare, readable_line
-from radarviz.jobs.ablate import AblationControls
 from radarviz.panels import set_content
-from radarviz.panels.model import ModelPanel
-
-if TYPE_CHECKING:
-    from radarviz.app import App
+from radarviz.panels.ablation import AblationControls
 
 __all__ = ["JobsPanel", "loss_figure", "report_markdown"]
 
@@ -100,11 +98,11 @@ def _fmt_eta(s: float | None) -> str:
 class JobsPanel:
     """The job panels of a session (one runner: one job at a time, queue beyond)."""
 
-    def __init__(self, app: "App", runner: JobRunner, *, labels_doc: Callable[[], dict[str, Any]] | None = None,
-                 model_panel: ModelPanel | None = None) -> None:
-        """``labels_doc()``: the corrected labels a job gets; ``model_panel``: where new checkpoints go."""
+    def __init__(self, app: AppContext, runner: JobRunner, *,
+                 labels_doc: Callable[[], dict[str, Any]] | None = None) -> None:
+        """``labels_doc()``: the corrected labels a job gets. New checkpoints go to the Model tab as
+        CHECKPOINT_OFFERED events, "Use this checkpoint" as CHECKPOINT_CHOSEN (radarviz.events)."""
         self.app, self.runner, self.labels_doc = app, runner, labels_doc
-        self.model_panel = model_panel
         self.new_checkpoint: str | None = None  # dropdown name of the last trained checkpoint
         self.server: viser.ViserServer = app.server
         gui = self.server.gui
@@ -143,12 +141,13 @@ class JobsPanel:
         self.btn_eval.on_click(self._on_eval)
         self.btn_cancel.on_click(self._on_cancel)
         self.btn_use.on_click(self._on_use)
-        runner.on_change(self._on_job_change)
+        runner.on_change(self.job_changed)
         runner.on_finish(self._on_job_finish)
         self._show_latest_report()
 
     # ---- actions --------------------------------------------------------------------------------
-    def _refuse(self, event: Any, message: str) -> None:
+    def refuse(self, event: Any, message: str) -> None:
+        """Say why a job was not started: in the Job folder and as a notification (to ``event``'s tab)."""
         self.md_job.content = f"**Refused:** {message}"
         clients = [event.client] if event is not None and getattr(event, "client", None) is not None \
             else list(self.server.get_clients().values())
@@ -174,9 +173,9 @@ class JobsPanel:
         try:
             job = prepare(kind, self._request(preset))
         except DataError as e:
-            self._refuse(event, str(e))
+            self.refuse(event, str(e))
             return None
-        self._on_job_change(job)
+        self.job_changed(job)
         return job
 
     def _on_train(self, event: Any) -> None:
@@ -191,7 +190,8 @@ class JobsPanel:
             self.runner.cancel(job.id)
 
     # ---- monitor thread -> GUI -------------------------------------------------------------------
-    def _on_job_change(self, job: Job) -> None:
+    def job_changed(self, job: Job) -> None:
+        """Show ``job`` (or the one running) in the Job folder; the runner's monitor thread calls it too."""
         with self._lock:
             shown = self.runner.running or job
             q = self.runner.queued()
@@ -227,17 +227,16 @@ class JobsPanel:
 
     def add_checkpoint(self, path: str, name: str, numbers: str = "") -> None:
         """Offer a checkpoint in the Model tab's dropdown; it is used only once the user says so."""
-        if self.model_panel is not None:
-            self.model_panel.offer(name, str(path))
+        self.app.events.publish(CHECKPOINT_OFFERED, CheckpointOffer(name, str(path)))
         self.new_checkpoint = name
         self.md_new_ckpt.content = (f"New checkpoint **{name}**" + (f": {numbers}" if numbers else "")
                                     + ". The model in use is unchanged.")
-        self.btn_use.disabled = self.model_panel is None
+        self.btn_use.disabled = not self.app.events.has_subscribers(CHECKPOINT_CHOSEN)  # no Model tab to use it
 
     def _on_use(self, _event: Any) -> None:
-        if self.model_panel is None or self.new_checkpoint is None:
+        if self.new_checkpoint is None:
             return
-        self.model_panel.use(self.new_checkpoint)
+        self.app.events.publish(CHECKPOINT_CHOSEN, self.new_checkpoint)
         self.md_eval_ckpt.content = self._eval_target_text()
 
     def _eval_target_text(self) -> str:
@@ -256,7 +255,7 @@ class JobsPanel:
         s = self.app.session
         src = Path(job.report).parent
         if s is None:
-            self._show_report(src, checkpoint=_argv_value(job.argv, "--checkpoint"))
+            self.show_report(src, checkpoint=_argv_value(job.argv, "--checkpoint"))
             return None
         dst = s.dir / "reports" / job.id
         try:
@@ -267,7 +266,7 @@ class JobsPanel:
             log.warning("cannot keep report: %s", e)
             self.app.notify("Report not kept", f"{e}; showing it from the job folder")
             dst = src
-        self._show_report(dst, checkpoint=_argv_value(job.argv, "--checkpoint"))
+        self.show_report(dst, checkpoint=_argv_value(job.argv, "--checkpoint"))
         return dst
 
     def _show_latest_report(self) -> None:
@@ -276,9 +275,10 @@ class JobsPanel:
             return
         reports = sorted((s.dir / "reports").glob("*/report.md"), key=lambda p: p.stat().st_mtime)
         if reports:
-            self._show_report(reports[-1].parent)
+            self.show_report(reports[-1].parent)
 
-    def _show_report(self, folder: Path, checkpoint: str | None = None) -> None:
+    def show_report(self, folder: Path, checkpoint: str | None = None) -> None:
+        """Show the report in ``folder`` (report.md and up to six of its pictures) in the report folder."""
         md = folder / "report.md"
         of = f" of checkpoint `{_ckpt_name(checkpoint)}`" if checkpoint else ""
         self.md_report.content = f"Report `{folder.name}`{of}\n\n" + report_markdown(md)

@@ -14,6 +14,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from core.inference.choice import UNTIMED
+from radarviz.context import AppContext
+from radarviz.events import CHECKPOINT_CHOSEN, CHECKPOINT_OFFERED, COMPARE_CHOSEN, INFERENCE_FAILED
 from radarviz.inference import available_precisions, default_setting, keep_setting, parse_setting
 from radarviz.panels import set_content
 from radarviz.timing_child import time_settings
@@ -41,7 +43,7 @@ def find_checkpoints(app) -> dict[str, str]:
 
 
 class ModelPanel:
-    def __init__(self, app) -> None:
+    def __init__(self, app: AppContext) -> None:
         self.app = app
         self._quiet = False
         self.picked = False  # the user picked a setting in this panel (a timing does not switch it then)
@@ -96,6 +98,9 @@ class ModelPanel:
 
         for h in (self.gui_ckpt, self.gui_precision, self.gui_live):
             h.on_update(changed)
+        app.events.subscribe(INFERENCE_FAILED, self.inference_failed)
+        app.events.subscribe(CHECKPOINT_OFFERED, lambda o: self.offer(o.name, o.path))
+        app.events.subscribe(CHECKPOINT_CHOSEN, self.use)
 
     def _b_changed(self, e) -> None:
         """B picked (or its setting): each checkpoint starts on its own best setting, as A does."""
@@ -111,7 +116,7 @@ class ModelPanel:
         self.app.pipeline.forget_failures()
         self.gui_b_status.content = ""
         self.app.set_params(dataclasses.replace(self.app.params, compare=compare))
-        self.app.layer("compare").gui_visible.value = compare is not None  # picking B shows it, dropping B hides it
+        self.app.events.publish(COMPARE_CHOSEN, compare)  # picking B shows its layer, dropping B hides it
 
     def offer(self, name: str, path: str) -> None:
         """Add a checkpoint to the dropdowns (A and B) without selecting it (what is in use stays in use)."""

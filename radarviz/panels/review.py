@@ -12,7 +12,7 @@ dropdown, filtered by kind, stepped with Previous / Next row (keys ``[`` and ``]
 key-event API, so a small script in an ``add_html`` element clicks those buttons, as the Labels tab
 does for its keys). Picking a row shows its frame, puts every tab's camera above the object (top-down,
 45 m up), marks it in the scene (``/review/marker``) and selects its label in the Labels tab
-(:meth:`radarviz.panels.labels.LabelsPanel.select`).
+(a LABEL_PICKED event, radarviz.events).
 
 Accepting predictions (each an ordinary journaled add edit, :mod:`radarviz.labelling.accept`): the
 row's prediction ("Accept row's prediction": rows without a label that carry a box), every unlabelled
@@ -30,18 +30,17 @@ import logging
 import threading
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import viser
 
 from core.errors import DataError
 from core.review import Kind, ReviewItem, StageCache, review_sequence, stage_key, to_document
+from radarviz.context import AppContext
+from radarviz.events import LABEL_PICKED
 from radarviz.panels import keep_in_reports
 from radarviz.panels.review_accept import AcceptingMixin
 from radarviz.panels.review_modal import QueueModal, frames_text
-
-if TYPE_CHECKING:
-    from radarviz.app import App
 
 __all__ = ["ReviewPanel", "row_label", "KEYS_HTML"]
 
@@ -90,11 +89,11 @@ def _table(items: list[ReviewItem], selected: ReviewItem | None) -> str:
 
 
 class ReviewPanel(AcceptingMixin):
-    """The Review tab of an :class:`radarviz.app.App`; ``store`` holds the label edits, ``labels`` is
-    the Labels tab (its ``select(key)`` is called for a picked row)."""
+    """The Review tab of the app; ``store`` holds the label edits. A picked row's label key goes out as a
+    LABEL_PICKED event (the Labels tab selects it)."""
 
-    def __init__(self, app: "App", store, labels=None) -> None:
-        self.app, self.store, self.labels = app, store, labels
+    def __init__(self, app: AppContext, store) -> None:
+        self.app, self.store = app, store
         self.server: viser.ViserServer = app.server
         gui = self.server.gui
         self.cache = StageCache()
@@ -346,8 +345,7 @@ class ReviewPanel(AcceptingMixin):
                                                     wireframe=True, position=(x, y, dims[2] / 2))
         else:
             self.marker.dimensions, self.marker.position, self.marker.visible = dims, (x, y, dims[2] / 2), True
-        if self.labels is not None:
-            self.labels.select(it.key)
+        self.app.events.publish(LABEL_PICKED, it.key)
         self._show_row_text()
 
     # ---- the full-width queue -----------------------------------------------------------------------

@@ -20,18 +20,17 @@ import os
 import sys
 import threading
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import Any, Callable
 
 import viser
 
 from core.errors import DataError
+from radarviz.context import AppContext
+from radarviz.jobs import JobRunner
 from radarviz.labelling.journal import LabelStore
 from radarviz.panels import set_content
 from radarviz.session import Session
 from radarviz.session.create import existing_session, new_like, new_session_dest, save_as
-
-if TYPE_CHECKING:
-    from radarviz.app import App
 
 __all__ = ["SessionsPanel"]
 
@@ -60,10 +59,10 @@ def restart_argv(folder: Path, root: Path | None = None) -> list[str] | None:
     return argv
 
 
-def _default_restart(folder: Path, root: Path | None, app: "App") -> str | None:
+def _default_restart(folder: Path, root: Path | None, app: AppContext, stop: Callable[[], list[str]]) -> str | None:
     """Re-exec this server on session ``folder`` (see :func:`restart_argv`; None when it is not a
-    server command). A worker of ``app`` waits RESTART_DELAY_S, then ends the app with ``App.stop()``
-    (its workers joined, state.toml written, the journal closed, the port freed) and only then replaces
+    server command). A worker of ``app`` waits RESTART_DELAY_S, then ends the app with ``stop()`` (``App.stop``:
+    its workers joined, state.toml written, the journal closed, the port freed) and only then replaces
     the process. When the app is stopped otherwise first, nothing is exec'd."""
     argv = restart_argv(folder, root)
     if argv is None:
@@ -72,7 +71,7 @@ def _default_restart(folder: Path, root: Path | None, app: "App") -> str | None:
     def later(cancel: threading.Event) -> None:
         if cancel.wait(RESTART_DELAY_S):
             return
-        left = app.stop()
+        left = stop()
         if left:
             log.warning("restarting on %s with workers still running: %s", folder, ", ".join(left))
         os.execv(sys.executable, [sys.executable] + argv)
@@ -85,13 +84,15 @@ def _default_restart(folder: Path, root: Path | None, app: "App") -> str | None:
 class SessionsPanel:
     """Save as / new / open, only for folders under ``root`` (the sessions root, an absolute path)."""
 
-    def __init__(self, app: "App", store: LabelStore, *, restart: Restart | None = None,
-                 root: Path | None = None, before_copy: Callable[[], None] | None = None) -> None:
-        """``before_copy``: called before "Save as" copies the folder (the app flushes its state)."""
-        self.app, self.store = app, store
+    def __init__(self, app: AppContext, store: LabelStore, *, restart: Restart | None = None,
+                 root: Path | None = None, before_copy: Callable[[], None] | None = None,
+                 runner: JobRunner | None = None, stop: Callable[[], list[str]]) -> None:
+        """``before_copy``: called before "Save as" copies the folder (the app flushes its state);
+        ``runner``: the session's jobs (no switch while one runs); ``stop``: ends the app before a re-exec."""
+        self.app, self.store, self.runner = app, store, runner
         d = app.session.dir if app.session is not None else Path(".").resolve()
         self.root = Path(root).resolve() if root is not None else d.resolve().parent
-        self.restart: Restart = restart or (lambda folder: _default_restart(folder, self.root, app))
+        self.restart: Restart = restart or (lambda folder: _default_restart(folder, self.root, app, stop))
         self.before_copy = before_copy
         gui = app.server.gui
         self.md_info = gui.add_markdown(self._info())
@@ -132,7 +133,7 @@ class SessionsPanel:
     def _no_job_running(self) -> None:
         """Refuse a switch while a job runs or waits: a job is a child of this server, and switching
         stops the server (App.stop kills it); the new server would not know it."""
-        runner = self.app.job_runner
+        runner = self.runner
         if runner is None:
             return
         busy = ([runner.running] if runner.running is not None else []) + runner.queued()

@@ -5,42 +5,39 @@ frames, the checkpoint in use at fp32): a score threshold, label or p_occ sweep 
 and then only re-decodes / re-propagates / re-scores; its base pass is kept per config (``_caches``),
 so the next sweep of another class or value list at the same config runs without the network, and a
 finished sweep is kept per (config, parameter, values). Progress bar and Cancel; the plot marks the
-current value (dashed) and the best one (red); "Apply best" moves the thresholds panel's slider for
-that parameter (its callback updates the config, so the frame is redrawn), or sets the config
-directly when no such slider exists.
+current value (dashed) and the best one (red); "Apply best" sets that parameter in the app's config
+(so the frame is redrawn) and says so with a THRESHOLDS_CHANGED event (the Thresholds panel's slider
+follows).
 """
 
 from __future__ import annotations
 
 import threading
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+from core.errors import DataError
 from core.sweep import PARAMS, best_of, config_with, param, parse_values, sweep, value_of
 from core.sweep.curves import curves
 from core.sweep.engine import base_key, needs_of
 from core.sweep.params import default_values
+from radarviz.context import AppContext
+from radarviz.events import THRESHOLDS_CHANGED
 
-if TYPE_CHECKING:
-    from radarviz.app import App
-
-__all__ = ["SweepPanel", "DEFAULT_VALUES", "slider_for", "apply_value"]
+__all__ = ["SweepPanel", "DEFAULT_VALUES", "apply_value"]
 
 DEFAULT_VALUES = {name: default_values(name) for name in PARAMS}  # core.tunables' sweep values
 
 
-def slider_for(app: App, name: str) -> Any | None:
-    """The thresholds panel's slider handle for parameter ``name`` (None when there is none)."""
-    return app.thresholds_panel.slider(name) if app.thresholds_panel is not None else None
-
-
-def apply_value(app, name: str, value) -> None:
-    """Set parameter ``name`` to ``value`` in the app: through its slider where there is one."""
-    p = param(name)
-    h = slider_for(app, name)
-    if h is not None:
-        h.value = p.kind(value)
+def apply_value(app: AppContext, name: str, value: Any) -> None:
+    """Set parameter ``name`` to ``value`` in the app's config; THRESHOLDS_CHANGED tells the Thresholds
+    panel (its slider follows). A value the config refuses is said in a notification."""
+    try:
+        new = config_with(app.params.config, name, param(name).kind(value))
+    except DataError as e:
+        app.notify("Threshold not set", str(e))
         return
-    app.set_config(config_with(app.params.config, name, value))
+    app.set_config(new)
+    app.events.publish(THRESHOLDS_CHANGED, new)
 
 
 def _figure(record: dict):
@@ -61,7 +58,7 @@ def _figure(record: dict):
 
 
 class SweepPanel:
-    def __init__(self, app, *, forward_factory=None) -> None:
+    def __init__(self, app: AppContext, *, forward_factory=None) -> None:
         self.app = app
         self._forward_factory = forward_factory or _checkpoint_forward
         gui = app.server.gui
@@ -120,7 +117,7 @@ class SweepPanel:
             if key in self._done:
                 record = self._done[key]
             else:
-                seq = self.app.sequence
+                seq = self.app.pipeline.seq
                 plan = [(seq, "session", [i for i in range(len(seq)) if seq[i].boxes is not None])]
                 ckey = (base_key(cfg), params.checkpoint, needs_of(param(name)))
                 from core.evaluate import DEFAULT_MIN_SCORE

@@ -2,23 +2,23 @@
 window, minimum detections per label, filter range, p_occ, the free / occupied split, per-class score
 thresholds), in the registry's folders and order; reset to the paper's defaults.
 
-A slider's callback sets its tunable in the app's config (``core.tunables.config_with``); a value the
+Anything else that sets a tunable publishes THRESHOLDS_CHANGED (radarviz.events) and the sliders
+follow. A slider's callback sets its tunable in the app's config (``core.tunables.config_with``); a value the
 config refuses (the split's free entry above its occupied one) is put back and said so."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from core.config import Config
 from core.errors import DataError
 from core.tunables import TUNABLES, config_with, value_of, values_of, with_values
-
-if TYPE_CHECKING:
-    from radarviz.app import App
+from radarviz.context import AppContext
+from radarviz.events import THRESHOLDS_CHANGED
 
 
 class ThresholdsPanel:
-    def __init__(self, app: App) -> None:
+    def __init__(self, app: AppContext) -> None:
         self.app = app
         gui = app.server.gui
         c = app.params.config
@@ -36,6 +36,7 @@ class ThresholdsPanel:
         for name, h in self.sliders.items():
             h.on_update(lambda _e, name=name: self._moved(name))
         self.gui_reset.on_click(lambda _e: self.reset())
+        app.events.subscribe(THRESHOLDS_CHANGED, self.show)  # set elsewhere (the sweep's "Apply best")
 
     def _moved(self, name: str) -> None:
         h = self.sliders[name]
@@ -60,6 +61,11 @@ class ThresholdsPanel:
         """Paper values (core.config defaults) as one config change; the sliders follow."""
         d = Config()
         self.app.set_config(with_values(self.app.params.config, values_of(d)))
+        self.show(d)
+
+    def show(self, config: Config) -> None:
+        """Move every slider to ``config``'s value (clamped to its range); for a value within the range the
+        slider's callback finds the app's config already there and sets nothing."""
         for name, h in self.sliders.items():
             t = TUNABLES[name]
-            h.value = min(max(value_of(d, name), t.lo), t.hi)
+            h.value = min(max(value_of(config, name), t.lo), t.hi)

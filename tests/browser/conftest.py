@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from radarviz.browser import CHROMIUM, slider_box  # noqa: F401  (slider_box re-exported to the tests)
-from radarviz.browser import launch as launch_browser
+from radarviz.bench.browser import CHROMIUM, slider_box  # noqa: F401  (slider_box re-exported to the tests)
+from radarviz.bench.browser import launch as launch_browser
 
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "test-artifacts"

@@ -182,10 +182,10 @@ def test_the_page_acknowledges_shown_frames_and_playback_waits_for_it(page, app)
         app.set_playing(True, 1000.0)  # as fast as it can
         deadline = time.time() + 120
         while time.time() < deadline and not (  # played restarts at set_playing(True)
-                len(app.played) >= 4 and any(f in app.played for f in app.shown.active().values())):
+                len(app.player.played) >= 4 and any(f in app.player.played for f in app.shown.active().values())):
             time.sleep(0.1)
         app.set_playing(False)
-        played, shown = list(app.played), app.shown.active()
+        played, shown = list(app.player.played), app.shown.active()
     finally:
         app.shown.wait_s, app.shown.active_s = wait_s, active_s
     assert len(played) >= 3 and shown

@@ -9,7 +9,7 @@ import time
 import pytest
 from browser_util import Server, make_session, open_tab
 
-from radarviz.browser import slider_box
+from radarviz.bench.browser import slider_box
 from radarviz.panels.views import VIEWS
 from radarviz.session import state as ss
 

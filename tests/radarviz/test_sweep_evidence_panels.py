@@ -9,7 +9,7 @@ import pytest
 from fakes import FakeRunner, fake_forward_factory, started_app
 
 from radarviz.panels.evidence import EvidencePanel
-from radarviz.panels.sweep import SweepPanel, slider_for
+from radarviz.panels.sweep import SweepPanel
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +51,7 @@ def test_sweep_apply_best_moves_the_slider(app):
     best = panel.record["best"]["value"]
     assert best in (0.2, 0.6, 0.9) and not panel.gui_apply.disabled and panel.gui_plot.visible
     panel.apply_best()
-    assert slider_for(app, name).value == pytest.approx(best)
+    assert app.thresholds_panel.slider(name).value == pytest.approx(best)  # the slider followed (THRESHOLDS_CHANGED)
     r = app.wait_drawn(lambda r: r.params.config.model.score_thresholds[0] == pytest.approx(best), timeout=60)
     assert r.preds is not None
     # another class at the same config: the cached base pass, no network

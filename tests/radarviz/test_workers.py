@@ -143,7 +143,7 @@ def test_session_switch_stops_the_app_before_exec(session_app, tmp_path, monkeyp
 
     monkeypatch.setattr(sp_mod.os, "execv", fake_execv)
     sp = app.sessions_panel
-    sp.restart = lambda folder: sp_mod._default_restart(folder, sp.root, app)  # the panel's default
+    sp.restart = lambda folder: sp_mod._default_restart(folder, sp.root, app, app.stop)  # the panel's default
     app.set_frame(3)
     sp.txt_path.value = str(other)
     sp._on_open(None)
