@@ -40,6 +40,7 @@ import numpy as np
 
 from core.errors import DataError
 from radarviz.commands.export_demo_record import thin_recording
+from radarviz.frame_range import parse_frames
 
 __all__ = ["add_arguments", "run", "parse_frames", "export_demo", "DEFAULT_LAYERS"]
 
@@ -56,21 +57,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seconds-per-frame", type=float, default=None, metavar="S",
                    help="playback time of each recorded frame (default: the sequence's own frame times)")
     p.add_argument("--overwrite", action="store_true", help="replace a folder export-demo wrote")
-
-
-def parse_frames(text: str | None, n: int) -> range:
-    """"A:B" -> range(A, B) inside [0, n); None -> every frame. DataError for a bad or empty range."""
-    if text is None:
-        return range(n)
-    a, sep, b = str(text).partition(":")
-    try:
-        lo = int(a) if a.strip() else 0
-        hi = int(b) if b.strip() else n
-    except ValueError:
-        raise DataError(f"--frames {text!r}: expected A:B with integers") from None
-    if not sep or lo < 0 or hi > n or lo >= hi:
-        raise DataError(f"--frames {text!r}: need 0 <= A < B <= {n} (the session has {n} frames)")
-    return range(lo, hi)
 
 
 def _legend_picture(entries: list[tuple[str, tuple[int, int, int]]]) -> np.ndarray:

@@ -21,6 +21,7 @@ import viser.transforms as vtf
 
 from core import geometry
 from core.types import CLASS_NAMES, Boxes
+from radarviz.events import SELECTION_CHANGED
 
 __all__ = ["DEFAULT_SIZE", "PICK_MARGIN_M", "LabelSceneMixin", "pick_row"]
 
@@ -126,12 +127,7 @@ class LabelSceneMixin:
                 self.pick_sel.visible = True
 
     def _highlight(self, rows: list[int]) -> None:
-        try:
-            layer = self.app.layer("labels")
-        except StopIteration:
-            return
-        if set(rows) != getattr(layer, "selected", set()):
-            layer.set_selection(rows)
+        self.app.events.publish(SELECTION_CHANGED, list(rows))  # the labels layer draws them selected
 
     def _on_gizmo_event(self, event) -> None:
         """viser 1.1.1: one callback per drag phase (start / update / end)."""

@@ -21,7 +21,6 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import TYPE_CHECKING
 
 import numpy as np
 import viser
@@ -29,15 +28,14 @@ import viser.transforms as vtf
 
 from core.types import CLASS_NAMES
 from radarviz.colors import REASON_NAMES
+from radarviz.context import AppContext
+from radarviz.events import LABEL_PICKED
 from radarviz.labelling.edits import EditError, parse_key
 from radarviz.labelling.journal import NOT_SAVED, LabelStore
 from radarviz.layers.draw import SolidBoxMeshes
 from radarviz.panels.box_list import ANY, BoxListMixin, fmt_key
 from radarviz.panels.label_keys import SHORTCUTS_HTML
 from radarviz.panels.label_scene import DEFAULT_SIZE, PICK_MARGIN_M, LabelSceneMixin, pick_row
-
-if TYPE_CHECKING:
-    from radarviz.app import App
 
 __all__ = ["LabelsPanel", "SHORTCUTS_HTML", "DEFAULT_SIZE", "PICK_MARGIN_M", "pick_row"]
 
@@ -54,7 +52,7 @@ def _deg2rad(v: float) -> float:
 class LabelsPanel(BoxListMixin, LabelSceneMixin):
     """The labelling panel of an :class:`radarviz.app.App`; ``store`` holds the durable edits."""
 
-    def __init__(self, app: "App", store: LabelStore) -> None:
+    def __init__(self, app: AppContext, store: LabelStore) -> None:
         self.app, self.store = app, store
         self.server: viser.ViserServer = app.server
         self.scene = self.server.scene
@@ -101,10 +99,7 @@ class LabelsPanel(BoxListMixin, LabelSceneMixin):
             h.on_update(lambda _e: self.refresh(force=True))
         self.last_pick: tuple[str, str | None] | None = None  # (what happened, key) of the last scene click
         self.scene.on_click()(self._on_scene_click)
-        try:
-            app.layer("labels").edited_rows = self.edited_rows
-        except StopIteration:
-            pass
+        app.events.subscribe(LABEL_PICKED, self.select)  # the review queue picked a label
         self.btn_apply.on_click(self._on_apply)
         self.btn_delete.on_click(lambda e: self._flag("delete", e))
         self.btn_ignore.on_click(lambda e: self._flag("ignore", e))

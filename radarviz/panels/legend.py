@@ -1,7 +1,7 @@
 """The legend: always visible above the tabs, one row per layer shown (exactly those; a layer with a
 ``listed`` property only while it is true), with its colour
-swatches or colour bar (radarviz.colors.legend_entries). It follows each layer's visibility and
-"colour by" controls directly, so a toggle updates it without a full redraw.
+swatches or colour bar (radarviz.colors.legend_entries). It hears of each layer's visibility and
+"colour by" changes directly (the LAYER_CHANGED event), so a toggle updates it without a full redraw.
 
 Each row is ``<div data-layer="NAME">``; the whole legend is ``<div data-rv-legend>`` (browser tests
 read the layers listed from these attributes).
@@ -13,6 +13,8 @@ import html
 import threading
 
 from radarviz.colors import LegendEntry, css, gradient_css, legend_entries
+from radarviz.context import AppContext
+from radarviz.events import LAYER_CHANGED
 
 __all__ = ["LegendPanel", "legend_html", "PANEL_CSS"]
 
@@ -53,25 +55,18 @@ def legend_html(entries: list[LegendEntry]) -> str:
 
 
 class LegendPanel:
-    """Built where the legend should appear (above the tab group); follows ``app.layers``."""
+    """Built where the legend should appear (above the tab group); follows ``app.layers`` (LAYER_CHANGED)."""
 
-    def __init__(self, app) -> None:
+    def __init__(self, app: AppContext) -> None:
         self.app = app
         self._lock = threading.Lock()
         self.gui_html = app.server.gui.add_html(legend_html([]))
         self.entries: list[LegendEntry] = []
-        self._hooked: set[int] = set()
+        app.events.subscribe(LAYER_CHANGED, lambda _layer: self.refresh())
         self.hook_layers()
 
     def hook_layers(self) -> None:
-        """Follow the visibility / colour-by controls of every layer (call again after adding layers)."""
-        for layer in self.app.layers:
-            if id(layer) in self._hooked:
-                continue
-            self._hooked.add(id(layer))
-            for h in (layer.gui_visible, layer.gui_color):
-                if h is not None:
-                    h.on_update(lambda _e: self.refresh())
+        """Show the layers there are now (call again after adding layers; their changes arrive as events)."""
         self.refresh()
 
     def refresh(self) -> None:
