@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from radarviz import colors as palette
+from radarviz.context import LayerContext
 from radarviz.layers import colors
 from radarviz.layers.base import Layer
 from radarviz.layers.draw import update_points
@@ -35,8 +36,8 @@ class RadarLayer(Layer):
         radar = getattr(sequence, "radar", None)
         return cls.color_modes + tuple(k for k in (getattr(radar, "extras", None) or {}) if k not in cls.color_modes)
 
-    def __init__(self, app) -> None:
-        self.color_modes = self.modes_of(getattr(app, "sequence", None))
+    def __init__(self, app: LayerContext) -> None:
+        self.color_modes = self.modes_of(app.pipeline.seq if app.pipeline is not None else None)
         self.extra_modes = self.color_modes[len(type(self).color_modes):]
         super().__init__(app)
 

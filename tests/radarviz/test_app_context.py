@@ -148,12 +148,15 @@ def test_no_import_circle_on_the_app_side(graph, squash):
     assert not app_side, app_side
 
 
-REACH = re.compile(r"\bapp\.(\w+_panel\b|layer\(|legend\b|thresholds_panel|ground\.flush|panels\b|_\w+)")
+# App's own attributes outside the protocol, and getattr(app, ...) probing for them
+REACH = re.compile(r"\bapp\.(\w+_panel\b|layer\(|legend\b|sequence\b|shown\b|state\b|store\b|job_runner\b|"
+                   r"timeline\b|ground\.flush|panels\b|_\w+)|getattr\((self\.)?app\s*,")
 
 
 def test_no_panel_or_layer_reaches_into_another():
     """A panel or layer asks the app only through the protocol: no ``app.<x>_panel``, ``app.layer(...)``,
-    ``app.legend`` or private names of the app."""
+    ``app.legend``, ``app.sequence`` (``app.pipeline.seq`` is the protocol's), other App attributes or
+    private names of the app."""
     found = []
     for folder in ("panels", "layers"):
         for p in sorted((REPO / "radarviz" / folder).glob("*.py")):
