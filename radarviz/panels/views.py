@@ -108,11 +108,11 @@ class ViewsPanel:
     def stamp(self, r) -> ViewStamp:
         """The stamp of the figure of result ``r`` (the frame drawn; None before the first draw)."""
         app = self.app
-        seq = getattr(app, "sequence", None)
+        seq = app.pipeline.seq if app.pipeline is not None else None
         times = np.asarray(seq.times, np.float64) if seq is not None else np.zeros(0)
         t0 = float(times[0]) if len(times) else 0.0
         t = (float(r.t) if r is not None else t0) - t0  # s since the sequence's first frame
         ckpt = r.params.checkpoint if r is not None and r.params.inference else None
-        session = app.session.name if getattr(app, "session", None) is not None else ""
+        session = app.session.name if app.session is not None else ""
         return ViewStamp(session, r.index if r is not None else 0, len(times), t,
                          Path(str(ckpt)).name if ckpt else "", time.time())

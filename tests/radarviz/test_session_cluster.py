@@ -111,9 +111,9 @@ def test_the_app_runs_the_sessions_jobs_on_its_cluster_and_the_panel_says_so(tmp
     a.start()
     try:
         assert a.job_runner.cluster == "auto"
-        a.jobs_panel._on_job_change(Job(id="j1", kind="ablate", argv=["x"], dir=tmp_path, cluster="auto"))
+        a.jobs_panel.job_changed(Job(id="j1", kind="ablate", argv=["x"], dir=tmp_path, cluster="auto"))
         assert "on Ray cluster `auto`" in a.jobs_panel.md_job.content
-        a.jobs_panel._on_job_change(Job(id="j2", kind="train", argv=["x"], dir=tmp_path))
+        a.jobs_panel.job_changed(Job(id="j2", kind="train", argv=["x"], dir=tmp_path))
         assert "on this machine" in a.jobs_panel.md_job.content
     finally:
         a.stop()

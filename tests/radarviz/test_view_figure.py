@@ -114,7 +114,7 @@ class _Layer:
 def test_export_writes_the_figure_of_the_layers_shown(tmp_path):
     layers = [_Layer("radar", color_by="doppler"), _Layer("labels", visible=False), _Layer("rdm")]
     params = SimpleNamespace(checkpoint="/models/demo.pt", inference=True)
-    app = SimpleNamespace(layers=layers, sequence=SimpleNamespace(times=np.arange(100.0, 110.0, 0.5)),
+    app = SimpleNamespace(layers=layers, pipeline=SimpleNamespace(seq=SimpleNamespace(times=np.arange(100.0, 110.0, 0.5))),
                           session=SimpleNamespace(name="demo", reports_dir=Path(tmp_path) / "reports"),
                           last_result=SimpleNamespace(index=4, t=102.0, params=params))
     downloads = []

@@ -115,7 +115,7 @@ def _jobs_panel() -> JobsPanel:
 def test_the_report_opens_wide_with_every_plot(report):
     panel = _jobs_panel()
     panel.open_report_wide(_client())  # nothing shown yet: nothing opens
-    panel._show_report(report)
+    panel.show_report(report)
     assert panel.btn_report_wide.disabled is False
     client = _client()
     panel.open_report_wide(client)
