@@ -3,6 +3,7 @@
     radarviz eval --checkpoint CKPT [--checkpoint CKPT2 ...] --data SOURCE [--data ...] --out DIR
                   [--overwrite] [--frames N] [--frame-stride K] [--precision fp32|bf16|int8[,...]] [--labels FILE]
                   [--backend torch|openvino|onnxruntime[,...]] [--parity-out FILE]
+                  [--ray local|auto|ADDRESS [--ray-cpus N] [--ray-chunk N]]
 
 SOURCE is the short form of ``core.sources.parse_spec`` (``synthetic:urban:seed=101``) or a session
 folder (its session.toml ``[source]`` table). CKPT is a checkpoint path or ``bundled``.
@@ -29,6 +30,10 @@ then ``report: DIR`` when the folder is in place. The folder is written with ``c
 naming it, nothing touched. Bad input (no frames, no labelled frames, DIR exists without
 ``--overwrite``, a checkpoint that does not load, a bad source) -> DataError (exit 2 from the CLI)
 before anything is written.
+
+``--ray``: the frames run as Ray tasks (``core.evaluate_ray``: one per run, source and chunk of
+``--ray-chunk`` frames), merged into the same report.json (report.json then names the cluster and
+the task count under ``cluster``; docs/cluster.md).
 
 Records the readers skipped (``core.errors.SkippedRecordWarning``, e.g. a sweep that cannot be read)
 are collected while the data is read and listed in report.json (``skipped``) and report.md, counted
@@ -65,6 +70,7 @@ from core.runio import (
     prepared_frames,
     write_report_dir,
 )
+from core.cluster.work import add_ray_arguments, spec_of
 from core.timing import print_table
 from core.types import Sequence
 
@@ -115,6 +121,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="corrected labels (radarviz-labels/1 JSON, e.g. from radarviz export-labels) of the one "
                         "--data source; they replace its labels on the frames they list")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    add_ray_arguments(p)
 
 
 def _settings(text: str, precisions: list[str]) -> list[tuple[str, str]]:
@@ -259,6 +266,7 @@ def _run(args: argparse.Namespace, skips: Skips) -> int:
     by_default = args.precision is None and getattr(args, "backend", None) is None
     settings = _settings(str(getattr(args, "backend", None) or "torch"), precisions)
     corrected = _corrected_labels(args)
+    spec_of(args)  # a bad --ray fails before anything is loaded
     models = [load_model(c) for c in args.checkpoint]  # fail early on a bad checkpoint
     for _, cfg, path in models:  # and on one whose grid cannot fit in this machine's memory
         check_memory(cfg, "eval", path)
@@ -274,16 +282,48 @@ def _run(args: argparse.Namespace, skips: Skips) -> int:
             per_model.append([(b, prec)])
         settings = list(dict.fromkeys(k for ks in per_model for k in ks))
     backends = list(dict.fromkeys(b for b, _ in settings))
-    total = sum(len(ix) for _, _, ix in plan) * sum(len(ks) for ks in per_model)
-    done = 0
-    runs = []
     stems = [p.stem for _, _, p in models]
+    jobs = []  # (model index, backend, precision, run name, calibration inputs, calibration note)
     for mi, backend, precision in [(k, be, prec) for k in range(len(models)) for be, prec in per_model[k]]:
-        model, cfg, path = models[mi]
+        cfg = models[mi][1]
         res = f"{cfg.grid.size_px}x{cfg.grid.size_px}"
         name = _run_name(stems[mi], stems.count(stems[mi]) == 1, mi, res, backend, precision, backends,
                          len(per_model[mi]) > 1)
         calib, calib_note = _calibration(plan, cfg, args.calib_frames) if precision == "int8" else (None, "")
+        jobs.append((mi, backend, precision, name, calib, calib_note))
+    spec = spec_of(args)
+    if spec is None:
+        outcomes, cluster = _local_outcomes(jobs, models, plan, args.min_score), None
+    else:
+        outcomes, cluster = _cluster_outcomes(spec, jobs, models, plan, args)
+    runs = []
+    for (mi, backend, precision, name, _, calib_note), o in zip(jobs, outcomes):
+        _, cfg, path = models[mi]
+        runs.append({"name": name, "checkpoint": str(path), "resolution": f"{cfg.grid.size_px}x{cfg.grid.size_px}",
+                     "backend": backend, "precision": precision, "session": o["session"],
+                     "data": [n for _, n, _ in plan], "frames": {n: ix for _, n, ix in plan},
+                     "n_frames": o["n_frames"], "seconds": o["seconds"],
+                     "latency_ms": float(np.median(o["latency_ms"])) if o["latency_ms"] else float("nan"),
+                     "parity": o["parity"], "calibration": calib_note,
+                     "score_thresholds": list(cfg.model.score_thresholds), "min_score": args.min_score,
+                     "detection": o["detection"], "freespace": o["freespace"]})
+    meta: dict[str, Any] = {"created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "command": " ".join(sys.argv),
+            "skipped": skips.summary()}
+    if cluster is not None:
+        meta["cluster"] = cluster
+    write_report_dir(out, runs, args.overwrite, meta)
+    _print_summary(runs, skips)
+    if getattr(args, "parity_out", None):
+        _write_parity_records(Path(args.parity_out), models, runs, meta["created_utc"], [n for _, n, _ in plan])
+    print(f"report: {out}", flush=True)
+    return 0
+
+
+def _local_outcomes(jobs: list[tuple], models: list[Any], plan: Plan, min_score: float) -> list[dict[str, Any]]:
+    """Each run's metrics in this process, frame after frame ("progress: I/N name" lines)."""
+    total, done, out = sum(len(ix) for _, _, ix in plan) * len(jobs), 0, []
+    for mi, backend, precision, name, calib, _ in jobs:
+        model, cfg, _ = models[mi]
 
         def frames(cfg: Config = cfg) -> Iterator[PreparedFrame]:
             for seq, src, ix in plan:
@@ -294,24 +334,28 @@ def _run(args: argparse.Namespace, skips: Skips) -> int:
 
         t0 = time.perf_counter()
         forward, parity, latency = compared_forward(model, backend, precision, calib)
-        result = evaluate_frames(forward, frames(), cfg, min_score=args.min_score, progress=tick)
+        result = evaluate_frames(forward, frames(), cfg, min_score=min_score, progress=tick)
         done += result["n_frames"]
-        runs.append({"name": name, "checkpoint": str(path), "resolution": res, "backend": backend,
-                     "precision": precision, "session": forward.session.name,
-                     "data": [n for _, n, _ in plan], "frames": {n: ix for _, n, ix in plan},
-                     "n_frames": result["n_frames"], "seconds": time.perf_counter() - t0,
-                     "latency_ms": float(np.median(latency)) if latency else float("nan"),
-                     "parity": parity.result(), "calibration": calib_note,
-                     "score_thresholds": list(cfg.model.score_thresholds), "min_score": args.min_score,
-                     "detection": result["detection"], "freespace": result["freespace"]})
-    meta: dict[str, Any] = {"created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "command": " ".join(sys.argv),
-            "skipped": skips.summary()}
-    write_report_dir(out, runs, args.overwrite, meta)
-    _print_summary(runs, skips)
-    if getattr(args, "parity_out", None):
-        _write_parity_records(Path(args.parity_out), models, runs, meta["created_utc"], [n for _, n, _ in plan])
-    print(f"report: {out}", flush=True)
-    return 0
+        out.append({**result, "parity": parity.result(), "latency_ms": latency, "session": forward.session.name,
+                    "seconds": time.perf_counter() - t0})
+    return out
+
+
+def _cluster_outcomes(spec: Any, jobs: list[tuple], models: list[Any], plan: Plan,
+                      args: argparse.Namespace) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Each run's metrics from Ray tasks (core.evaluate_ray), equal to :func:`_local_outcomes`'."""
+    import torch
+
+    from core.evaluate_ray import EvalContext, RunSetting, evaluate_on_cluster
+
+    ctx = EvalContext(models=[m for m, _, _ in models], cfgs=[c for _, c, _ in models],
+                      sources=[seq for seq, _, _ in plan], names=[n for _, n, _ in plan],
+                      settings=[RunSetting(mi, b, p, calib) for mi, b, p, _, calib, _ in jobs],
+                      min_score=args.min_score, threads=torch.get_num_threads())
+    outcomes, cluster = evaluate_on_cluster(spec, ctx, [ix for _, _, ix in plan], args.ray_chunk,
+                                            lambda i, n: _progress_line(i, n, f"tasks on ray {spec.label}"))
+    print(f"ray: {cluster['tasks']} tasks on {cluster['address']} in {cluster['wall_s']:.1f} s", flush=True)
+    return outcomes, cluster
 
 
 def _print_summary(runs: list[dict[str, Any]], skips: Skips) -> None:

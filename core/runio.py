@@ -25,10 +25,12 @@ if TYPE_CHECKING:
 
     from core.inference import InferenceSession
     from core.inference.parity import ParityAccumulator
+    from core.metrics.detection import DetectionEvaluator
+    from core.metrics.freespace import FreespaceEvaluator
     from core.model.net import NVRadarNet
 
 __all__ = ["PRECISIONS", "DEFAULT_MIN_SCORE", "PreparedFrame", "open_data", "load_model", "prepared_frames",
-           "make_forward", "compared_forward", "evaluate_frames", "pooled_f", "Skips", "collect_skips",
+           "make_forward", "compared_forward", "evaluate_frames", "process_frames", "pooled_f", "Skips", "collect_skips",
            "write_report_dir", "SessionForward"]
 
 PRECISIONS = ("fp32", "bf16", "int8")
@@ -135,6 +137,15 @@ def make_forward(model: NVRadarNet, precision: str = "fp32", calib: list[np.ndar
 def evaluate_frames(forward: Callable, frames: Iterable[PreparedFrame], cfg: Config, *,
                     min_score: float = DEFAULT_MIN_SCORE, progress: Callable[[int], None] | None = None) -> dict:
     """Run ``forward`` over prepared frames; {"detection": ..., "freespace": ..., "n_frames": N}."""
+    det, fs, n = process_frames(forward, frames, cfg, min_score=min_score, progress=progress)
+    return {"detection": det.evaluate(), "freespace": fs.evaluate(), "n_frames": n}
+
+
+def process_frames(forward: Callable, frames: Iterable[PreparedFrame], cfg: Config, *,
+                   min_score: float = DEFAULT_MIN_SCORE, progress: Callable[[int], None] | None = None,
+                   mergeable: bool = False) -> tuple[DetectionEvaluator, FreespaceEvaluator, int]:
+    """The evaluators of :func:`evaluate_frames` after every frame, not yet reduced, and the frame count;
+    ``mergeable``: the free-space evaluator keeps what its ``state()`` needs (a Ray task's part)."""
     import torch
 
     from core.metrics.detection import DetectionEvaluator
@@ -143,7 +154,7 @@ def evaluate_frames(forward: Callable, frames: Iterable[PreparedFrame], cfg: Con
 
     det = DetectionEvaluator(cfg.eval, score_thresholds=tuple(cfg.model.score_thresholds))
     fs = FreespaceEvaluator(cfg.eval, grid=cfg.grid.scaled(2), p_occ=cfg.model.p_occ,
-                                free_split=cfg.model.free_split)
+                            free_split=cfg.model.free_split, mergeable=mergeable)
     floor = (float(min_score),) * cfg.model.num_classes
     n = 0
     for f in frames:
@@ -155,7 +166,7 @@ def evaluate_frames(forward: Callable, frames: Iterable[PreparedFrame], cfg: Con
         n += 1
         if progress:
             progress(n)
-    return {"detection": det.evaluate(), "freespace": fs.evaluate(), "n_frames": n}
+    return det, fs, n
 
 
 class Skips:
@@ -205,15 +216,17 @@ def write_report_dir(out: Path, runs: list[dict], overwrite: bool = False, meta:
     return out
 
 
-def compared_forward(model: NVRadarNet, backend: str, precision: str, calib: list[np.ndarray] | None
-                     ) -> tuple[SessionForward, ParityAccumulator, list[float]]:
-    """(forward for evaluate_frames, ParityAccumulator against PyTorch fp32 eager, latencies in ms)."""
+def compared_forward(model: NVRadarNet, backend: str, precision: str, calib: list[np.ndarray] | None,
+                     session: InferenceSession | None = None) -> tuple[SessionForward, ParityAccumulator, list[float]]:
+    """(forward for evaluate_frames, ParityAccumulator against PyTorch fp32 eager, latencies in ms);
+    ``session``: one loaded before for the same model and setting (a Ray worker's), reused."""
     import torch
 
     from core.inference import load_session
     from core.inference.parity import ParityAccumulator
 
-    session = load_session(model, backend=backend, precision=precision, calib=calib)
+    if session is None:
+        session = load_session(model, backend=backend, precision=precision, calib=calib)
     acc = ParityAccumulator()
     latency: list[float] = []
 

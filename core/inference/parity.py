@@ -30,14 +30,33 @@ class ParityAccumulator:
         self.prob_max_abs = 0.0
         self.p_occ_max_abs = 0.0
         self.n = 0
+        self.frame_sums: list[dict[str, float]] = []  # per frame: sum |got - ref| per head (for merge)
+
+    def merge(self, other: "ParityAccumulator") -> None:
+        """Add the frames of ``other`` (another part of the same frames, e.g. a Ray task's) after these:
+        maxima and counts combine, the float sums are re-added frame by frame, so merging consecutive
+        parts in order gives the one-pass result exactly."""
+        for k in OUTPUTS:
+            self.max_abs[k] = max(self.max_abs[k], other.max_abs[k])
+            self.ref_max[k] = max(self.ref_max[k], other.ref_max[k])
+            self.count[k] += other.count[k]
+        for sums in other.frame_sums:
+            for k in OUTPUTS:
+                self.sum_abs[k] += sums[k]
+        self.frame_sums.extend(other.frame_sums)
+        self.prob_max_abs = max(self.prob_max_abs, other.prob_max_abs)
+        self.p_occ_max_abs = max(self.p_occ_max_abs, other.p_occ_max_abs)
+        self.n += other.n
 
     def process(self, ref: dict[str, np.ndarray], got: dict[str, np.ndarray]) -> None:
+        sums: dict[str, float] = {}
         for k in OUTPUTS:
             r, g = np.asarray(ref[k], np.float32), np.asarray(got[k], np.float32)
             d = np.abs(g - r)
             self.max_abs[k] = max(self.max_abs[k], float(d.max()))
             self.ref_max[k] = max(self.ref_max[k], float(np.abs(r).max()))
-            self.sum_abs[k] += float(d.sum(dtype=np.float64))
+            sums[k] = float(d.sum(dtype=np.float64))
+            self.sum_abs[k] += sums[k]
             self.count[k] += d.size
         pr = softmax(np.asarray(ref["cls"], np.float32), axis=1)[:, 1:]
         pg = softmax(np.asarray(got["cls"], np.float32), axis=1)[:, 1:]
@@ -47,6 +66,7 @@ class ParityAccumulator:
         po_g = 1.0 / (1.0 + np.exp(occ_g[:, 0] - occ_g[:, 1]))
         self.p_occ_max_abs = max(self.p_occ_max_abs, float(np.abs(po_g - po_r).max()))
         self.n += 1
+        self.frame_sums.append(sums)
 
     def result(self) -> dict:
         heads = {k: {"max_abs": self.max_abs[k], "rel": self.max_abs[k] / max(self.ref_max[k], 1e-12),

@@ -42,7 +42,7 @@ import numpy as np
 from core.config import EvalConfig
 from core.types import CLASS_NAMES, Boxes
 
-__all__ = ["DetectionEvaluator", "evaluate", "match_frame", "average_precision", "bin_names", "precision_recall_f",
+__all__ = ["DetectionEvaluator", "DetectionState", "evaluate", "match_frame", "average_precision", "bin_names", "precision_recall_f",
            "N_RECALL_POINTS"]
 
 N_RECALL_POINTS = 101
@@ -132,6 +132,18 @@ class _ClassAcc:
     n_pos: int = 0
 
 
+@dataclass(frozen=True)
+class DetectionState:
+    """What :class:`DetectionEvaluator` has accumulated (``state()``), per class index: the frames' score
+    and match-status arrays (in frame order), the label count and the TP / FP / FN counts per range bin.
+    Plain data, so a part of a dataset can be evaluated elsewhere (a Ray task) and ``merge``d exactly."""
+
+    scores: dict[int, list[np.ndarray]]
+    status: dict[int, list[np.ndarray]]
+    n_pos: dict[int, int]
+    counts: dict[int, dict[str, np.ndarray]]
+    n_frames: int
+
 
 def precision_recall_f(tp: int, fp: int, fn: int) -> tuple[float, float, float]:
     """(precision, recall, F-score) of match counts; nan where a ratio has no denominator."""
@@ -167,6 +179,26 @@ class DetectionEvaluator:
         self._counts = {c: {k: np.zeros(nb, np.int64) for k in ("tp", "fp", "fn")}
                         for c in range(len(self.class_names))}
         self.n_frames = 0
+
+    def state(self) -> DetectionState:
+        """The accumulated statistics as plain data (see :class:`DetectionState`)."""
+        return DetectionState(scores={c: list(a.scores) for c, a in self._acc.items()},
+                              status={c: list(a.status) for c, a in self._acc.items()},
+                              n_pos={c: a.n_pos for c, a in self._acc.items()},
+                              counts={c: {k: v.copy() for k, v in cnt.items()} for c, cnt in self._counts.items()},
+                              n_frames=self.n_frames)
+
+    def merge(self, st: DetectionState) -> None:
+        """Add the frames of ``st`` after the frames seen so far: merging the states of consecutive parts
+        of a dataset in order gives exactly the evaluator that processed every frame (integer counts,
+        per-frame arrays concatenated in the same order)."""
+        for c, acc in self._acc.items():
+            acc.scores.extend(st.scores[c])
+            acc.status.extend(st.status[c])
+            acc.n_pos += int(st.n_pos[c])
+            for k, v in st.counts[c].items():
+                self._counts[c][k] += v
+        self.n_frames += int(st.n_frames)
 
     def _bin(self, xy: np.ndarray) -> np.ndarray:
         """Bin index of each position's distance from the ego (-1 outside the bins)."""

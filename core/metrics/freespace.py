@@ -32,6 +32,7 @@ NaN marks a value with nothing to measure (e.g. no observed cell at all).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any, Callable, Iterable
 
 import numpy as np
@@ -39,7 +40,7 @@ import numpy as np
 from core.config import EvalConfig, Grid, ModelConfig
 from core.rdm import RadialDistanceMap, target_rdm
 
-__all__ = ["FreespaceEvaluator", "evaluate", "rdm_iou", "occnet_box_mask", "FREE", "OCCUPIED",
+__all__ = ["FreespaceEvaluator", "FreespaceState", "evaluate", "rdm_iou", "occnet_box_mask", "FREE", "OCCUPIED",
            "UNOBSERVED", "PARTIAL", "RdmFn"]
 
 RdmFn = Callable[[np.ndarray, float], np.ndarray]
@@ -72,6 +73,24 @@ def occnet_box_mask(grid: Grid, box_m: tuple[float, float] = (86.0, 10.0)) -> np
     return mask
 
 
+@dataclass(frozen=True)
+class FreespaceState:
+    """What a ``mergeable`` :class:`FreespaceEvaluator` has accumulated: the integer cell counts, and per
+    frame (in frame order) the RDM error (n_angles,) in metres and the RDM IoU (NaN: skipped). The float
+    sums are rebuilt by ``merge`` frame by frame, so merged parts give the one-pass result bit for bit."""
+
+    n_frames: int
+    n_obs: int
+    correct: int
+    inter: int
+    union: int
+    occ_inter: np.ndarray
+    occ_union: np.ndarray
+    rdm_errors: list[np.ndarray]
+    rdm_ious: list[float]
+    shape: tuple[int, int] | None  # (H, W) of the maps, None before the first frame
+
+
 class FreespaceEvaluator:
     """Streaming free-space evaluation: ``reset()``, ``process(p_occ, target)`` per frame, ``evaluate()``.
 
@@ -79,13 +98,15 @@ class FreespaceEvaluator:
     rdm_factory(grid, n_angles) -> callable (p_occ, threshold) -> (n_angles,) metres with
     ``.angles``; None uses ``core.rdm.RadialDistanceMap``. ``p_occ``: the RDM threshold and
     ``free_split``: the three-class split (free below, occupied above), both the model config's
-    (``cfg.model.p_occ``, ``cfg.model.free_split``; defaults: ModelConfig's).
+    (``cfg.model.p_occ``, ``cfg.model.free_split``; defaults: ModelConfig's). ``mergeable``: also keep
+    each frame's RDM error, so ``state()`` can travel and be ``merge``d (n_angles floats per frame).
     """
 
     def __init__(self, cfg: EvalConfig | None = None, grid: Grid | None = None,
                  rdm_factory: Callable[[Grid, int], RdmFn] | None = None, *, p_occ: float | None = None,
-                 free_split: tuple[float, float] | None = None) -> None:
+                 free_split: tuple[float, float] | None = None, mergeable: bool = False) -> None:
         self.cfg = cfg or EvalConfig()
+        self.mergeable = bool(mergeable)
         self.p_occ = ModelConfig().p_occ if p_occ is None else float(p_occ)
         self.free_split = tuple(ModelConfig().free_split if free_split is None else free_split)
         self.grid = grid
@@ -103,6 +124,44 @@ class FreespaceEvaluator:
         self._rdm_signed_sum: np.ndarray | None = None
         self._rdm_ious: list[float] = []
         self._angles: np.ndarray | None = None
+        self._rdm_errors: list[np.ndarray] = []
+        self._frame_ious: list[float] = []
+
+    def state(self) -> FreespaceState:
+        """The accumulated statistics (a ``mergeable`` evaluator only; see :class:`FreespaceState`)."""
+        if not self.mergeable:
+            raise ValueError("FreespaceEvaluator.state() needs mergeable=True (it keeps the per-frame RDM errors)")
+        shape = None if self.grid is None else (self.grid.size_px, self.grid.size_px)
+        return FreespaceState(self.n_frames, self._n_obs, self._correct, self._inter, self._union,
+                              self._occ_inter.copy(), self._occ_union.copy(), list(self._rdm_errors),
+                              list(self._frame_ious), shape)
+
+    def merge(self, st: FreespaceState) -> None:
+        """Add the frames of ``st`` after those seen so far (exactly as if this evaluator had processed them)."""
+        if st.n_frames and st.shape is not None:
+            self._setup(st.shape)  # the RDM's angles, as a frame of that shape sets them
+        self.n_frames += st.n_frames
+        self._n_obs += st.n_obs
+        self._correct += st.correct
+        self._inter += st.inter
+        self._union += st.union
+        self._occ_inter += st.occ_inter
+        self._occ_union += st.occ_union
+        for err, iou in zip(st.rdm_errors, st.rdm_ious):
+            self._add_rdm(err, iou)
+
+    def _add_rdm(self, err: np.ndarray, iou: float) -> None:
+        """One frame's RDM error (n_angles,) m and IoU into the sums (kept per frame when mergeable)."""
+        if self._rdm_abs_sum is None or self._rdm_signed_sum is None:
+            self._rdm_abs_sum = np.zeros_like(err)
+            self._rdm_signed_sum = np.zeros_like(err)
+        self._rdm_abs_sum += np.abs(err)
+        self._rdm_signed_sum += err
+        if not math.isnan(iou):
+            self._rdm_ious.append(iou)
+        if self.mergeable:
+            self._rdm_errors.append(err)
+            self._frame_ious.append(float(iou))
 
     def _setup(self, shape: tuple[int, ...]) -> tuple[RdmFn, np.ndarray]:
         """Check the map shape against the grid; the RDM function and the OccupancyNet box mask (H,W)."""
@@ -138,15 +197,7 @@ class FreespaceEvaluator:
         # RDMs
         d_pred = np.asarray(rdm(p, self.p_occ), np.float64)
         d_tgt = np.asarray(target_rdm(rdm, t), np.float64)
-        err = d_pred - d_tgt
-        if self._rdm_abs_sum is None or self._rdm_signed_sum is None:
-            self._rdm_abs_sum = np.zeros_like(err)
-            self._rdm_signed_sum = np.zeros_like(err)
-        self._rdm_abs_sum += np.abs(err)
-        self._rdm_signed_sum += err
-        iou = rdm_iou(d_pred, d_tgt)
-        if not math.isnan(iou):
-            self._rdm_ious.append(iou)
+        self._add_rdm(d_pred - d_tgt, rdm_iou(d_pred, d_tgt))
         # OccupancyNet three classes in the box
         lo, hi = self.free_split
         pb = p[box]

@@ -1,0 +1,105 @@
+"""What the commands' Ray code shares: the ``--ray`` arguments, frame chunks, the context a worker
+fetches once, the CPUs a task asks for, and one progress bar counting finished tasks.
+
+A command puts one *context* object (models, opened sources, configs) in Ray's object store and sends
+tasks that carry only its reference and a few indices; :func:`worker_context` fetches it once per
+worker process and keeps it (with whatever the task body caches on it, e.g. inference sessions).
+Ray is imported only inside these functions, and only when a command was given ``--ray``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+from collections import OrderedDict
+from typing import Any, Callable, Iterator
+
+from core.cluster.connect import ClusterSpec, parse_spec
+from core.cluster.tasks import Progress, TaskTimes
+from core.errors import DataError
+
+__all__ = ["add_ray_arguments", "spec_of", "frame_chunks", "worker_context", "task_cpus", "task_bar",
+           "cluster_meta", "DEFAULT_CHUNK"]
+
+DEFAULT_CHUNK = 8  # frames per task: large enough that the per-task cost (a few ms) is small beside it
+_KEEP = 2  # contexts a worker process keeps (one command's, and the one before)
+_CONTEXTS: OrderedDict[str, Any] = OrderedDict()
+
+
+def add_ray_arguments(p: argparse.ArgumentParser) -> None:
+    """``--ray local|auto|ADDRESS``, ``--ray-cpus N`` (local cluster) and ``--ray-chunk N`` (frames per task)."""
+    p.add_argument("--ray", default=None, metavar="local|auto|ADDRESS",
+                   help="run the frames as Ray tasks: 'local' (a cluster of this machine on 127.0.0.1), 'auto' "
+                        "(the cluster of `ray start` here) or HOST:PORT / ray://HOST:PORT (pip install radarviz[ray]); "
+                        "the results equal the local run's with the same --threads")
+    p.add_argument("--ray-cpus", type=int, default=None, metavar="N", help="CPUs of the --ray local cluster "
+                   "(default: all of this machine's)")
+    p.add_argument("--ray-chunk", type=int, default=DEFAULT_CHUNK, metavar="N",
+                   help=f"frames per Ray task (default {DEFAULT_CHUNK})")
+
+
+def spec_of(args: argparse.Namespace) -> ClusterSpec | None:
+    """The cluster of the parsed ``--ray`` arguments (None: run here, in-process); DataError on bad values."""
+    cpus, chunk = getattr(args, "ray_cpus", None), getattr(args, "ray_chunk", DEFAULT_CHUNK)
+    if cpus is not None and cpus < 1:
+        raise DataError(f"--ray-cpus must be at least 1, got {cpus}")
+    if chunk < 1:
+        raise DataError(f"--ray-chunk must be at least 1, got {chunk}")
+    return parse_spec(getattr(args, "ray", None), cpus)
+
+
+def frame_chunks(frames: list[list[int]], size: int) -> list[tuple[int, list[int]]]:
+    """(source index, frame indices) pieces of at most ``size`` frames each, in plan order: merging the
+    pieces' results in this order is merging the frames in the order the local run takes them."""
+    return [(s, ix[k:k + size]) for s, ix in enumerate(frames) for k in range(0, len(ix), size)]
+
+
+def worker_context(ref: Any) -> Any:
+    """The object behind an object-store reference, fetched once per worker process (the last two kept)."""
+    import ray
+
+    key = ref.hex()
+    if key not in _CONTEXTS:
+        _CONTEXTS[key] = ray.get(ref)
+        while len(_CONTEXTS) > _KEEP:
+            _CONTEXTS.popitem(last=False)
+    _CONTEXTS.move_to_end(key)
+    return _CONTEXTS[key]
+
+
+def task_cpus(ray: Any, threads: int) -> int:
+    """CPUs one task asks for: the torch threads it runs (so the scheduler never oversubscribes a node),
+    at most the CPUs of the cluster's largest node (a task that fits no node would wait for ever)."""
+    per_node = [n.get("Resources", {}).get("CPU", 0) for n in ray.nodes() if n.get("Alive")]
+    most = int(max(per_node, default=1))
+    return max(1, min(int(threads), most))
+
+
+@contextlib.contextmanager
+def task_bar(desc: str, line: Callable[[int, int], None] | None = None) -> Iterator[Progress]:
+    """A progress callback (tasks done, tasks in all) that draws one tqdm bar on stderr (no monitor
+    thread) and calls ``line`` too (the ``progress:`` lines the app reads); the bar closes on exit."""
+    from tqdm import tqdm
+
+    bar: Any = None
+
+    def update(done: int, total: int) -> None:
+        nonlocal bar
+        if bar is None:
+            tqdm.monitor_interval = 0  # no monitor thread left behind
+            bar = tqdm(total=total, desc=desc, unit="task", file=sys.stderr, dynamic_ncols=True)
+        bar.update(done - bar.n)
+        if line is not None:
+            line(done, total)
+
+    try:
+        yield update
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def cluster_meta(spec: ClusterSpec, times: TaskTimes, cpus_per_task: int) -> dict[str, Any]:
+    """How a report names where it ran: {"address": "local" | the address, "tasks", "cpus_per_task", "wall_s"}."""
+    return {"address": spec.label, "tasks": times.tasks, "cpus_per_task": cpus_per_task, "wall_s": times.wall_s}
