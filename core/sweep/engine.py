@@ -23,7 +23,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, Iterator
+from typing import TYPE_CHECKING, Callable, Iterable, Iterator
 
 import numpy as np
 
@@ -32,11 +32,18 @@ from core.errors import DataError
 from core.sweep.params import Param, config_with, param, value_of
 from core.types import Boxes, Sequence
 
-__all__ = ["Plan", "FrameCache", "Cancelled", "base_pass", "base_key", "needs_of", "sweep", "best_of",
+if TYPE_CHECKING:
+    from core.metrics.detection import DetectionEvaluator
+    from core.metrics.freespace import FreespaceEvaluator
+
+__all__ = ["Plan", "Passes", "FrameCache", "run_pass", "Cancelled", "base_pass", "base_key", "needs_of", "sweep", "best_of",
            "labels_from"]
 
 Plan = list[tuple[Sequence, str, list[int]]]
 """(sequence, source name, labelled frame indices) per data source, as ``radarviz eval`` plans them."""
+
+Passes = Callable[[list[Config], frozenset[str]], list["FrameCache"]]
+"""(configs, what to keep) -> one finished evaluation pass (FrameCache with results) per config."""
 
 
 class Cancelled(Exception):
@@ -90,6 +97,19 @@ def _evaluate_pass(forward: Callable, plan: Plan, cfg: Config, min_score: float,
                    progress: Callable[[int, int], None] | None = None, cancel: Callable[[], bool] | None = None,
                    done0: int = 0, total: int = 0) -> FrameCache:
     """One evaluation pass over the plan (as ``core.evaluate.evaluate_frames``), keeping ``keep``."""
+    t0 = time.perf_counter()
+    cache, det, fs = run_pass(forward, plan, cfg, min_score, keep, progress, cancel, done0, total)
+    cache.detection, cache.freespace = det.evaluate(), fs.evaluate()
+    cache.seconds = time.perf_counter() - t0
+    return cache
+
+
+def run_pass(forward: Callable, plan: Plan, cfg: Config, min_score: float, keep: Iterable[str],
+             progress: Callable[[int, int], None] | None = None, cancel: Callable[[], bool] | None = None,
+             done0: int = 0, total: int = 0, mergeable: bool = False
+             ) -> tuple[FrameCache, DetectionEvaluator, FreespaceEvaluator]:
+    """The frames of an evaluation pass: the cache (without results) and the evaluators, not yet reduced
+    (``mergeable``: with the free-space evaluator's per-frame state, for a pass split into Ray tasks)."""
     import torch
 
     from core.metrics.detection import DetectionEvaluator
@@ -101,10 +121,9 @@ def _evaluate_pass(forward: Callable, plan: Plan, cfg: Config, min_score: float,
     cache = FrameCache(needs=keep)
     det = DetectionEvaluator(cfg.eval, score_thresholds=tuple(cfg.model.score_thresholds))
     fs = FreespaceEvaluator(cfg.eval, grid=cfg.grid.scaled(2), p_occ=cfg.model.p_occ,
-                                free_split=cfg.model.free_split)
+                            free_split=cfg.model.free_split, mergeable=mergeable)
     floor = (float(min_score),) * cfg.model.num_classes
     seqs = {src: seq for seq, src, _ in plan}
-    t0 = time.perf_counter()
     for k, f in enumerate(_frames(plan, cfg)):
         _tick(progress, cancel, done0 + k, total)
         t1 = time.perf_counter()
@@ -126,9 +145,7 @@ def _evaluate_pass(forward: Callable, plan: Plan, cfg: Config, min_score: float,
             b = seq[f.index].boxes
             cache.raw_boxes.append(b if b is not None else Boxes.empty())
     _tick(progress, cancel, done0 + len(cache), total)
-    cache.detection, cache.freespace = det.evaluate(), fs.evaluate()
-    cache.seconds = time.perf_counter() - t0
-    return cache
+    return cache, det, fs
 
 
 def base_key(cfg: Config) -> Config:
@@ -212,13 +229,15 @@ def _value_result(cache: FrameCache, cfg: Config, p: Param) -> dict:
 
 def sweep(forward: Callable, plan: Plan, cfg: Config, name: str, values: list, *,
           min_score: float, run_info: dict | None = None, cache: FrameCache | None = None,
-          progress: Callable[[int, int], None] | None = None,
-          cancel: Callable[[], bool] | None = None) -> tuple[list[dict], FrameCache | None]:
+          progress: Callable[[int, int], None] | None = None, cancel: Callable[[], bool] | None = None,
+          passes: Passes | None = None) -> tuple[list[dict], FrameCache | None]:
     """One run dict per value (see the module docstring) and the base cache (None for stage "input").
 
     forward: x (1,5,H,W) tensor -> logits dict (``core.evaluate.make_forward``). run_info: the keys
     every run dict starts from (name, checkpoint, ...). cache: a base pass made earlier with the same
     ``base_key(cfg)`` and data (reused as is). progress(done, total) counts frames of network passes and values.
+    passes(configs, keep): the evaluation passes with those configs, made elsewhere (``core.sweep.cluster``
+    on Ray; each equal to this process's pass); None: here, frame after frame.
     """
     p = param(name)
     info = dict(run_info or {})
@@ -228,14 +247,17 @@ def sweep(forward: Callable, plan: Plan, cfg: Config, name: str, values: list, *
     runs: list[dict] = []
     if p.stage == "input":
         total = nf * len(values)
-        for vi, v in enumerate(values):
-            cv = config_with(cfg, name, v)
-            c = _evaluate_pass(forward, plan, cv, min_score, (), progress, cancel, vi * nf, total)
+        cvs = [config_with(cfg, name, v) for v in values]
+        caches = (passes(cvs, frozenset()) if passes is not None else
+                  (_evaluate_pass(forward, plan, cv, min_score, (), progress, cancel, vi * nf, total)
+                   for vi, cv in enumerate(cvs)))
+        for v, cv, c in zip(values, cvs, caches):
             runs.append(_run_dict(info, cv, v, c.detection, c.freespace, c, c.seconds, min_score))
         return runs, None
     total = (0 if cache is not None else nf) + len(values)
     if cache is None or not needs_of(p) <= cache.needs:
-        cache = _evaluate_pass(forward, plan, cfg, min_score, needs_of(p), progress, cancel, 0, total)
+        cache = (passes([cfg], needs_of(p))[0] if passes is not None else
+                 _evaluate_pass(forward, plan, cfg, min_score, needs_of(p), progress, cancel, 0, total))
         done = nf
     else:
         done = 0

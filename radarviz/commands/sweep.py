@@ -2,7 +2,7 @@
 
     radarviz sweep --checkpoint CKPT --data SPEC [--data ...] --param NAME --values V1,V2,... --out DIR
                    [--overwrite] [--frames N] [--every K] [--precision fp32|bf16] [--min-score S]
-                   [--cache DIR] [--threads T]
+                   [--cache DIR] [--threads T] [--ray local|auto|ADDRESS [--ray-cpus N] [--ray-chunk N]]
 
 NAME: ``model.score_thresholds.vehicle`` (``.pedestrian``, ``.cyclist``), ``labels.min_radar_points``,
 ``labels.filter_range_m``, ``accum.rcs_min_dbsm``, ``accum.window_s``, ``model.p_occ``. CKPT and SPEC
@@ -12,7 +12,9 @@ per source, ``--every``). Only what the parameter feeds is recomputed (see ``cor
 next sweep of the same checkpoint, data and config. DIR receives sweep.json (``radarviz-sweep/1``,
 see ``core.sweep.output``) and sweep.png; at the checkpoint's own value the metrics equal ``radarviz
 eval``'s report.json run on the same data. Progress: ``progress: I/N`` lines on stdout, then
-``sweep: DIR``.
+``sweep: DIR``. ``--ray``: the network passes run as Ray tasks (``core.sweep.cluster``, one per value,
+source and chunk of frames for an input parameter; the base pass otherwise), the same sweep.json
+(its meta then names the cluster and the task count; docs/cluster.md).
 """
 
 from __future__ import annotations
@@ -47,6 +49,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cache", default=None, metavar="DIR",
                    help="keep the network pass here for later sweeps (score thresholds, label clean-up)")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    from core.cluster.work import add_ray_arguments
+
+    add_ray_arguments(p)
 
 
 def _candidates(args, sources):
@@ -108,6 +113,20 @@ class _Forward:
         return self._get()(x)
 
 
+def _cluster_passes(args, spec, model, plan, calib, min_score):
+    """core.sweep.cluster.ClusterPasses for --ray (None without it): the passes as Ray tasks."""
+    if spec is None:
+        return None
+    import torch
+
+    from core.sweep.cluster import ClusterPasses
+
+    return ClusterPasses(spec, model, plan, backend=args.backend, precision=args.precision,
+                         calib=calib() if args.precision == "int8" else None, min_score=min_score,
+                         threads=torch.get_num_threads(), chunk=args.ray_chunk,
+                         line=lambda i, n: print(f"progress: {i}/{n} tasks on ray {spec.label}", flush=True))
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
@@ -121,6 +140,9 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     out = Path(args.out)
     check_replaceable(out, args.overwrite, kind="sweep")
+    from core.cluster.work import spec_of
+
+    spec = spec_of(args)
     if args.frames is not None and args.frames < 1:
         raise DataError(f"--frames must be at least 1, got {args.frames}")
     if args.every < 1:
@@ -167,8 +189,9 @@ def run(args: argparse.Namespace) -> int:
         def progress(i: int, n: int) -> None:
             print(f"progress: {i}/{n}", flush=True)
 
+        passes = _cluster_passes(args, spec, model, plan, calib, min_score)
         runs, cache = sweep(forward, plan, cfg, args.param, values, min_score=min_score, run_info=info,
-                            cache=cache, progress=progress)
+                            cache=cache, progress=progress, passes=passes)
         if key is not None and cache is not None and not cached:
             cache.session, cache.plan_frames = info["session"], [ix for _, _, ix in plan]
             save_cache(Path(args.cache), key, cache)
@@ -177,6 +200,8 @@ def run(args: argparse.Namespace) -> int:
     meta = {"created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "command": " ".join(sys.argv),
             "stage": p.stage, "seconds": seconds, "cpu_seconds": cpu, "base_pass_cached": cached,
             "base_pass_seconds": None if cache is None else cache.seconds, "skipped": skips.summary()}
+    if passes is not None and passes.meta is not None:
+        meta["cluster"] = passes.meta
     record = sweep_record(args.param, values, runs, best, current=value_of(cfg, args.param), meta=meta)
     write_sweep_dir(out, record, args.overwrite)
     nf = runs[0]["n_frames"] if runs else 0
