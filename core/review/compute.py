@@ -19,7 +19,7 @@ import json
 import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import TYPE_CHECKING, Callable, Iterable
 
 import numpy as np
 
@@ -30,8 +30,11 @@ from core.review.items import ReviewItem
 from core.review.queue import FrameEvidence, ReviewConfig, build_queue
 from core.types import Boxes, Sequence
 
+if TYPE_CHECKING:
+    from core.model.net import NVRadarNet
+
 __all__ = ["NetStage", "StageCache", "stage_key", "compute_stage", "evidence", "review_sequence",
-           "checkpoint_forward", "SCORE_FLOOR", "MAX_CANDIDATES", "Forward", "source_keys"]
+           "checkpoint_forward", "model_forward", "SCORE_FLOOR", "MAX_CANDIDATES", "Forward", "source_keys"]
 
 SCORE_FLOOR = 0.05  # candidates kept per class probability (thresholds then only filter)
 MAX_CANDIDATES = 4000
@@ -181,11 +184,18 @@ def checkpoint_forward(path: str | Path, cfg: Config, backend: str = "torch", pr
                        calib: list[np.ndarray] | None = None) -> tuple[Forward, str]:
     """(forward, setting label) for a checkpoint on one backend / precision (core.inference); the
     candidates are its class probabilities above :data:`SCORE_FLOOR` (at most MAX_CANDIDATES)."""
-    from core.inference import load_session
-    from core.inference.outputs import reduce
     from core.runio import load_model
 
     model, _, _ = load_model(str(path))
+    return model_forward(model, cfg, backend, precision, calib)
+
+
+def model_forward(model: NVRadarNet, cfg: Config, backend: str = "torch", precision: str = "fp32",
+                  calib: list[np.ndarray] | None = None) -> tuple[Forward, str]:
+    """:func:`checkpoint_forward` of a loaded model (a Ray worker's, from the object store)."""
+    from core.inference import load_session
+    from core.inference.outputs import reduce
+
     model.eval()
     session = load_session(model, backend=backend, precision=precision, calib=calib, probs=True)
     lock = threading.Lock()

@@ -13,27 +13,39 @@ does. The inference setting defaults to the fastest one that passes parity in th
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Any, Callable, Iterable
 
 import numpy as np
 
 from core.config import Config
 from core.errors import DataError
-from core.review.compute import Forward, StageCache, checkpoint_forward, review_sequence, stage_key
+from core.review.compute import Forward, StageCache, model_forward, review_sequence, stage_key
 from core.review.items import ReviewItem
 from core.types import Sequence
 
-__all__ = ["review_data", "open_review_data", "choose_setting", "Prepared"]
+__all__ = ["review_data", "open_review_data", "choose_setting", "Prepared", "ForwardSetting"]
+
+
+@dataclass(frozen=True)
+class ForwardSetting:
+    """How the forward of a :class:`Prepared` was made: the model, the setting and the int8 calibration
+    inputs (what a Ray worker needs to make the same one)."""
+
+    model: Any
+    backend: str
+    precision: str
+    calib: list[np.ndarray] | None
 
 
 class Prepared:
     """A checkpoint on a setting over one opened source: what repeated builds share (the cache too)."""
 
     def __init__(self, seq: Sequence, name: str, cfg: Config, checkpoint: Path, setting: str,
-                 forward: Forward, sha256: str) -> None:
+                 forward: Forward, sha256: str, made: ForwardSetting | None = None) -> None:
         self.seq, self.name, self.cfg, self.checkpoint, self.setting = seq, name, cfg, checkpoint, setting
-        self.forward, self.sha256 = forward, sha256
+        self.forward, self.sha256, self.made = forward, sha256, made
         self.key = stage_key(cfg, sha256, setting, name)
         self.cache = StageCache()
 
@@ -74,7 +86,7 @@ def open_review_data(checkpoint: str, data: str, labels: str | None = None, *, b
     from core.inference.choice import checkpoint_digest
     from core.runio import load_model, open_data
 
-    _, cfg, path = load_model(checkpoint)
+    model, cfg, path = load_model(checkpoint)
     corrected = None
     if labels:
         from core.sources.relabel import load_corrected_labels
@@ -96,25 +108,36 @@ def open_review_data(checkpoint: str, data: str, labels: str | None = None, *, b
         for i in dict.fromkeys(np.linspace(0, len(seq) - 1, 4).astype(int).tolist()):
             x, _ = rasterize(accumulate(seq, i, cfg.accum), cfg.grid, cfg.norm, doppler=cfg.accum.doppler)
             calib.append(x)
-    forward, setting = checkpoint_forward(path, cfg, b, p, calib)
-    return Prepared(seq, name, cfg, Path(path), setting, forward, checkpoint_digest(path))
+    forward, setting = model_forward(model, cfg, b, p, calib)
+    return Prepared(seq, name, cfg, Path(path), setting, forward, checkpoint_digest(path),
+                    ForwardSetting(model, b, p, calib))
 
 
 def review_data(checkpoint: str, data: str, labels: str | None = None, *, backend: str | None = None,
                 precision: str | None = None, frames: list[int] | None = None,
-                progress: Callable[[int, int], None] | None = None) -> tuple[list[ReviewItem], dict]:
+                progress: Callable[[int, int], None] | None = None, cluster: Any = None,
+                chunk: int = 8) -> tuple[list[ReviewItem], dict]:
     """(ranked items, meta) for one source; meta names the checkpoint, its digest, the setting, the
-    source, the labels file, the frame count and the seconds the build took."""
+    source, the labels file, the frame count and the seconds the build took. ``cluster``: a
+    ``core.cluster.ClusterSpec``: the network stages of ``chunk`` frames per Ray task
+    (``core.review.cluster``), the same queue; meta["cluster"] then names it and the task count."""
     prep = open_review_data(checkpoint, data, labels, backend=backend, precision=precision)
     if frames is not None:
         frames = [i for i in frames if 0 <= i < len(prep.seq)]
     t0 = time.perf_counter()
+    where = None
+    if cluster is not None:
+        from core.review.cluster import stages_on_cluster
+
+        where = stages_on_cluster(cluster, prep, frames, chunk)
     items = prep.build(frames=frames, progress=progress)
     if prep.labelled_frames(frames) == 0:
         raise DataError("none of the frames has labels (nothing to review)", path=prep.name)
     meta = {"checkpoint": str(prep.checkpoint), "checkpoint_sha256": prep.sha256, "setting": prep.setting,
             "data": prep.name, "labels": labels, "frames": len(frames) if frames is not None else len(prep.seq),
             "score_thresholds": list(prep.cfg.model.score_thresholds), "seconds": round(time.perf_counter() - t0, 2)}
+    if where is not None:
+        meta["cluster"] = where
     return items, meta
 
 

@@ -2,12 +2,14 @@
 
     radarviz review --checkpoint CKPT --data SPEC [--labels FILE] --out FILE.json
                     [--backend B --precision P] [--frames N] [--overwrite]
+                    [--ray local|auto|ADDRESS [--ray-cpus N] [--ray-chunk N]]
 
 SPEC as ``radarviz eval`` (``synthetic:urban:seed=101``, ``nuscenes:/path[:scene]``, ``rosbag:/path`` or
 a session folder); CKPT a checkpoint path or ``bundled``; FILE a ``radarviz-labels/1`` file (e.g. from
 ``radarviz export-labels``) whose frames replace the source's labels. Writes
 ``{"format": "radarviz-review/2", "items": [...], "meta": {...}}``, one row per object ranked best first (docs/review.md).
-Progress lines ``progress: I/N`` on stdout. An existing FILE is replaced only with ``--overwrite``.
+Progress lines ``progress: I/N`` on stdout. ``--ray``: the network stage of every
+``--ray-chunk`` frames is one Ray task (``core.review.cluster``); the same queue, and meta names the cluster. An existing FILE is replaced only with ``--overwrite``.
 """
 
 from __future__ import annotations
@@ -34,6 +36,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backend", default=None, help="torch or openvino (default: the checkpoint's parity choice)")
     p.add_argument("--precision", default=None, help="fp32, bf16 or int8 (default: the checkpoint's one default setting on this machine, as the app runs it)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    from core.cluster.work import add_ray_arguments
+
+    add_ray_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -41,6 +47,10 @@ def run(args: argparse.Namespace) -> int:
     from core.review.items import FORMAT_ID as REVIEW_FORMAT
     from core.review.run import review_data
 
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
     out = Path(args.out)
     check_file_replaceable(out, args.overwrite, lambda p: json_format_of(p) == REVIEW_FORMAT, "review queue")
     if args.frames is not None and args.frames < 1:
@@ -51,8 +61,11 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet and (i == n or i % 10 == 0):
             print(f"progress: {i}/{n}", flush=True)
 
+    from core.cluster.work import spec_of
+
     items, meta = review_data(args.checkpoint, args.data, args.labels, backend=args.backend,
-                              precision=args.precision, frames=frames, progress=progress)
+                              precision=args.precision, frames=frames, progress=progress, cluster=spec_of(args),
+                              chunk=args.ray_chunk)
     atomic_write(out, json.dumps(to_document(items, meta), indent=1, allow_nan=False) + "\n")
     kinds: dict[str, int] = {}
     for it in items:
