@@ -51,6 +51,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from core.cli import run_cli
+from core.cluster.work import add_ray_arguments, spec_of
 from core.config import Config
 from core.errors import DataError
 from core.fsio import check_replaceable
@@ -70,7 +71,6 @@ from core.runio import (
     prepared_frames,
     write_report_dir,
 )
-from core.cluster.work import add_ray_arguments, spec_of
 from core.timing import print_table
 from core.types import Sequence
 

@@ -133,7 +133,7 @@ def review_data(checkpoint: str, data: str, labels: str | None = None, *, backen
     items = prep.build(frames=frames, progress=progress)
     if prep.labelled_frames(frames) == 0:
         raise DataError("none of the frames has labels (nothing to review)", path=prep.name)
-    meta = {"checkpoint": str(prep.checkpoint), "checkpoint_sha256": prep.sha256, "setting": prep.setting,
+    meta: dict[str, Any] = {"checkpoint": str(prep.checkpoint), "checkpoint_sha256": prep.sha256, "setting": prep.setting,
             "data": prep.name, "labels": labels, "frames": len(frames) if frames is not None else len(prep.seq),
             "score_thresholds": list(prep.cfg.model.score_thresholds), "seconds": round(time.perf_counter() - t0, 2)}
     if where is not None:

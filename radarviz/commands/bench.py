@@ -17,6 +17,7 @@ TARGETS: dict[str, str] = {
     "ingest-vendor": "core.bench.ingest_vendor",  # a 50 s, 60 Hz ARS430-like vendor bag: MB/s, detections/s
     "review": "core.bench.review",  # planted label errors: share found by the review queue, build time
     "review-demo": "core.bench.review_demo",  # demo queue: top rows that are pieces of labelled long vehicles
+    "ray": "core.bench.ray",  # eval and the RCS sweep on 1 and 2 Ray workers against the local run; task cost
     "app": "radarviz.bench.app",
     "labelling": "radarviz.bench.labelling",  # edit confirmation, responsiveness during a job
     "memory": "radarviz.bench.memory",  # server RSS after playing the session twice against the cache budget
