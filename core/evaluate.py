@@ -121,7 +121,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="corrected labels (radarviz-labels/1 JSON, e.g. from radarviz export-labels) of the one "
                         "--data source; they replace its labels on the frames they list")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
-    add_ray_arguments(p)
+    add_ray_arguments(p, resume=True)
 
 
 def _settings(text: str, precisions: list[str]) -> list[tuple[str, str]]:
@@ -312,6 +312,10 @@ def _run(args: argparse.Namespace, skips: Skips) -> int:
     if cluster is not None:
         meta["cluster"] = cluster
     write_report_dir(out, runs, args.overwrite, meta)
+    if cluster is not None:
+        from core.cluster.work import ChunkStore
+
+        ChunkStore(out, False).clear()  # the finished tasks were kept for --resume only
     _print_summary(runs, skips)
     if getattr(args, "parity_out", None):
         _write_parity_records(Path(args.parity_out), models, runs, meta["created_utc"], [n for _, n, _ in plan])
@@ -346,15 +350,20 @@ def _cluster_outcomes(spec: Any, jobs: list[tuple], models: list[Any], plan: Pla
     """Each run's metrics from Ray tasks (core.evaluate_ray), equal to :func:`_local_outcomes`'."""
     import torch
 
+    from core.cluster.work import ChunkStore
     from core.evaluate_ray import EvalContext, RunSetting, evaluate_on_cluster
+    from core.inference.choice import checkpoint_digest
 
     ctx = EvalContext(models=[m for m, _, _ in models], cfgs=[c for _, c, _ in models],
                       sources=[seq for seq, _, _ in plan], names=[n for _, n, _ in plan],
                       settings=[RunSetting(mi, b, p, calib) for mi, b, p, _, calib, _ in jobs],
                       min_score=args.min_score, threads=torch.get_num_threads())
     outcomes, cluster = evaluate_on_cluster(spec, ctx, [ix for _, _, ix in plan], args.ray_chunk,
-                                            lambda i, n: _progress_line(i, n, f"tasks on ray {spec.label}"))
-    print(f"ray: {cluster['tasks']} tasks on {cluster['address']} in {cluster['wall_s']:.1f} s", flush=True)
+                                            lambda i, n: _progress_line(i, n, f"tasks on ray {spec.label}"),
+                                            ChunkStore(Path(args.out), bool(args.resume)),
+                                            [checkpoint_digest(p) for _, _, p in models])
+    print(f"ray: {cluster['tasks']} tasks on {cluster['address']} ({cluster['resumed']} kept from an interrupted "
+          f"run) in {cluster['wall_s']:.1f} s", flush=True)
     return outcomes, cluster
 
 

@@ -10,6 +10,7 @@ the opened sources and the calibration frames travel once through Ray's object s
 
 from __future__ import annotations
 
+import hashlib
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -17,16 +18,15 @@ from typing import Any, Callable
 import numpy as np
 
 from core.cluster.connect import ClusterSpec, ray_cluster
-from core.cluster.tasks import map_tasks
-from core.cluster.work import cluster_meta, frame_chunks, task_bar, task_cpus, worker_context
-from core.config import Config
+from core.cluster.work import ChunkStore, cluster_meta, frame_chunks, map_stored, task_bar, task_cpus, worker_context
+from core.config import Config, to_dict
 from core.inference.parity import ParityAccumulator
 from core.metrics.detection import DetectionEvaluator, DetectionState
 from core.metrics.freespace import FreespaceEvaluator, FreespaceState
 from core.model.net import NVRadarNet
 from core.types import Sequence
 
-__all__ = ["RunSetting", "EvalContext", "EvalTask", "ChunkResult", "eval_chunk", "evaluate_on_cluster"]
+__all__ = ["RunSetting", "EvalContext", "EvalTask", "ChunkResult", "eval_chunk", "evaluate_on_cluster", "task_key"]
 
 
 @dataclass(frozen=True)
@@ -93,17 +93,37 @@ def eval_chunk(task: EvalTask) -> ChunkResult:
     return ChunkResult(det.state(), fs.state(), parity, latency, n, forward.session.name, time.perf_counter() - t0)
 
 
+def _digest(arrays: list[np.ndarray] | None) -> str:
+    h = hashlib.sha256()
+    for a in arrays or []:
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:16]
+
+
+def task_key(ctx: EvalContext, tags: list[str], task: EvalTask) -> str:
+    """What one task's result depends on (the ChunkStore key): the checkpoint's digest (``tags`` per
+    model), the setting and its calibration inputs, the config, the source, the frames, the score floor
+    and the torch threads."""
+    s = ctx.settings[task.run]
+    return ChunkStore.key("eval", tags[s.model], s.backend, s.precision, _digest(s.calib), to_dict(ctx.cfgs[s.model]),
+                          ctx.names[task.source], task.frames, ctx.min_score, ctx.threads)
+
+
 def evaluate_on_cluster(spec: ClusterSpec, ctx: EvalContext, frames: list[list[int]], chunk: int,
-                        line: Callable[[int, int], None] | None = None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+                        line: Callable[[int, int], None] | None = None, store: ChunkStore | None = None,
+                        tags: list[str] | None = None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Per run of ``ctx.settings``: {"detection", "freespace", "n_frames", "parity", "latency_ms", "session",
     "seconds"} merged from its tasks, and the cluster record for the report (address, task count).
-    ``frames``: the labelled frames of each source; ``line(done, total)``: progress in tasks."""
+    ``frames``: the labelled frames of each source; ``line(done, total)``: progress in tasks; ``store``:
+    keeps each finished task (and gives back those a resumed run kept), keyed with ``tags``, one
+    digest per model."""
     pieces = frame_chunks(frames, chunk)
     with ray_cluster(spec) as ray, task_bar(f"eval on ray {spec.label}", line) as bar:
         ref = ray.put(ctx)
         cpus = task_cpus(ray, ctx.threads)
         items = [EvalTask(ref, r, s, tuple(ix)) for r in range(len(ctx.settings)) for s, ix in pieces]
-        results, times = map_tasks(spec, eval_chunk, items, num_cpus=cpus, progress=bar)
+        keys = [task_key(ctx, tags or [str(k) for k in range(len(ctx.models))], it) for it in items]
+        results, times, resumed = map_stored(spec, eval_chunk, items, keys, store, num_cpus=cpus, progress=bar)
     out = []
     for r, s in enumerate(ctx.settings):
         cfg = ctx.cfgs[s.model]
@@ -121,4 +141,4 @@ def evaluate_on_cluster(spec: ClusterSpec, ctx: EvalContext, frames: list[list[i
             n, seconds, session = n + res.n_frames, seconds + res.seconds, res.session
         out.append({"detection": det.evaluate(), "freespace": fs.evaluate(), "n_frames": n,
                     "parity": parity.result(), "latency_ms": latency, "session": session, "seconds": seconds})
-    return out, cluster_meta(spec, times, cpus)
+    return out, {**cluster_meta(spec, times, cpus), "tasks": len(items), "resumed": resumed}

@@ -22,3 +22,12 @@ def die_once(item: Any, *, target: str, marker: str, **shared: Any) -> Any:
     os.write(fd, str(os.getpid()).encode())
     os.close(fd)
     os._exit(1)
+
+
+def fail_for_source(item: Any, *, target: str, source: int, **shared: Any) -> Any:
+    """``target`` ("module:function") on ``item``, except for the items of ``source`` (``item.source``):
+    those raise, as an interrupted driver would leave them unfinished."""
+    if item.source == source:
+        raise RuntimeError(f"stopped at source {source}")
+    mod, name = target.split(":")
+    return getattr(importlib.import_module(mod), name)(item, **shared)

@@ -30,11 +30,13 @@ class TaskTimes:
 
 def map_tasks(spec: ClusterSpec, fn: Callable[[T], R], items: Sequence[T], *, num_cpus: float = 1,
               retries: int = 3, progress: Progress | None = None,
-              shared: dict[str, Any] | None = None) -> tuple[list[R], TaskTimes]:
+              shared: dict[str, Any] | None = None,
+              on_result: Callable[[int, R], None] | None = None) -> tuple[list[R], TaskTimes]:
     """``[fn(item) for item in items]`` as Ray tasks on the cluster ``spec`` (joined for the call unless
     one is initialised already). ``shared`` values are put in Ray's object store once and passed to
     every call as keyword arguments (``fn(item, **shared)``). ``progress(done, total)`` is called on
-    the driver as tasks finish. The first task error is raised on the driver after the others are
+    the driver as tasks finish, ``on_result(index, result)`` too, before it (to keep finished results,
+    e.g. for ``--resume``). The first task error is raised on the driver after the others are
     cancelled."""
     with ray_cluster(spec) as ray:
         remote = ray.remote(num_cpus=num_cpus, max_retries=retries, retry_exceptions=False)(_call)
@@ -51,6 +53,8 @@ def map_tasks(spec: ClusterSpec, fn: Callable[[T], R], items: Sequence[T], *, nu
                 for ref in ready:
                     out[index[ref]] = ray.get(ref)
                     done += 1
+                    if on_result is not None:
+                        on_result(index[ref], out[index[ref]])
                 if progress is not None:
                     progress(done, len(refs))
         except BaseException:

@@ -11,15 +11,21 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import hashlib
+import json
+import pickle
+import shutil
 import sys
 from collections import OrderedDict
-from typing import Any, Callable, Iterator
+from pathlib import Path
+from typing import Any, Callable, Iterator, Sequence
 
 from core.cluster.connect import ClusterSpec, parse_spec
-from core.cluster.tasks import Progress, TaskTimes
+from core.cluster.tasks import Progress, TaskTimes, map_tasks
 from core.errors import DataError
+from core.fsio import atomic_write
 
-__all__ = ["add_ray_arguments", "spec_of", "frame_chunks", "worker_context", "task_cpus", "task_bar",
+__all__ = ["add_ray_arguments", "spec_of", "ChunkStore", "map_stored", "frame_chunks", "worker_context", "task_cpus", "task_bar",
            "cluster_meta", "DEFAULT_CHUNK"]
 
 DEFAULT_CHUNK = 8  # frames per task: large enough that the per-task cost (a few ms) is small beside it
@@ -27,8 +33,9 @@ _KEEP = 2  # contexts a worker process keeps (one command's, and the one before)
 _CONTEXTS: OrderedDict[str, Any] = OrderedDict()
 
 
-def add_ray_arguments(p: argparse.ArgumentParser) -> None:
-    """``--ray local|auto|ADDRESS``, ``--ray-cpus N`` (local cluster) and ``--ray-chunk N`` (frames per task)."""
+def add_ray_arguments(p: argparse.ArgumentParser, resume: bool = False) -> None:
+    """``--ray local|auto|ADDRESS``, ``--ray-cpus N`` (local cluster) and ``--ray-chunk N`` (frames per task);
+    ``resume``: also ``--resume`` (reuse the finished tasks an interrupted ``--ray`` run kept)."""
     p.add_argument("--ray", default=None, metavar="local|auto|ADDRESS",
                    help="run the frames as Ray tasks: 'local' (a cluster of this machine on 127.0.0.1), 'auto' "
                         "(the cluster of `ray start` here) or HOST:PORT / ray://HOST:PORT (pip install radarviz[ray]); "
@@ -37,6 +44,10 @@ def add_ray_arguments(p: argparse.ArgumentParser) -> None:
                    "(default: all of this machine's)")
     p.add_argument("--ray-chunk", type=int, default=DEFAULT_CHUNK, metavar="N",
                    help=f"frames per Ray task (default {DEFAULT_CHUNK})")
+    if resume:
+        p.add_argument("--resume", action="store_true",
+                       help="with --ray: reuse the tasks an interrupted run of the same command finished "
+                            "(kept beside the output in .<name>.ray-chunks/ until the output is written)")
 
 
 def spec_of(args: argparse.Namespace) -> ClusterSpec | None:
@@ -103,3 +114,59 @@ def task_bar(desc: str, line: Callable[[int, int], None] | None = None) -> Itera
 def cluster_meta(spec: ClusterSpec, times: TaskTimes, cpus_per_task: int) -> dict[str, Any]:
     """How a report names where it ran: {"address": "local" | the address, "tasks", "cpus_per_task", "wall_s"}."""
     return {"address": spec.label, "tasks": times.tasks, "cpus_per_task": cpus_per_task, "wall_s": times.wall_s}
+
+
+class ChunkStore:
+    """Finished task results of a ``--ray`` run, kept beside its output (``.<name>.ray-chunks/``) until
+    the output is written: one pickle per task, named by the digest of everything the task reads, so
+    an entry from another checkpoint, config or frame list is never taken. Written by this program
+    only (pickle: never point ``--resume`` at a folder someone else can write)."""
+
+    def __init__(self, output: Path, resume: bool) -> None:
+        self.folder = output.parent / f".{output.name}.ray-chunks"
+        self.resume = resume
+
+    @staticmethod
+    def key(*parts: Any) -> str:
+        return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:32]
+
+    def get(self, key: str) -> Any | None:
+        """The kept result (only with ``resume``), None when absent or unreadable."""
+        path = self.folder / f"{key}.pkl"
+        if not self.resume or not path.is_file():
+            return None
+        try:
+            return pickle.loads(path.read_bytes())
+        except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError):
+            return None
+
+    def put(self, key: str, value: Any) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        atomic_write(self.folder / f"{key}.pkl", pickle.dumps(value), fsync=False)
+
+    def clear(self) -> None:
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+
+def map_stored(spec: ClusterSpec, fn: Callable[[Any], Any], items: Sequence[Any], keys: Sequence[str],
+               store: ChunkStore | None, *, num_cpus: float, progress: Progress | None = None
+               ) -> tuple[list[Any], TaskTimes, int]:
+    """:func:`core.cluster.tasks.map_tasks` that keeps each result in ``store`` as it arrives and, with
+    ``store.resume``, takes the results kept there instead of running their tasks again. Returns the
+    results in item order, the run's times and how many results came from the store."""
+    kept = [store.get(k) for k in keys] if store is not None else [None] * len(items)
+    todo = [i for i, r in enumerate(kept) if r is None]
+
+    def keep(j: int, result: Any) -> None:
+        if store is not None:
+            store.put(keys[todo[j]], result)
+
+    def shifted(done: int, total: int) -> None:
+        if progress is not None:
+            progress(len(items) - len(todo) + done, len(items))
+
+    ran, times = map_tasks(spec, fn, [items[i] for i in todo], num_cpus=num_cpus, progress=shifted,
+                           on_result=keep)
+    for i, r in zip(todo, ran):
+        kept[i] = r
+    return kept, times, len(items) - len(todo)

@@ -11,6 +11,7 @@ once through Ray's object store.
 
 from __future__ import annotations
 
+import hashlib
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -18,9 +19,8 @@ from typing import Any, Callable
 import numpy as np
 
 from core.cluster.connect import ClusterSpec, ray_cluster
-from core.cluster.tasks import map_tasks
-from core.cluster.work import cluster_meta, frame_chunks, task_bar, task_cpus, worker_context
-from core.config import Config
+from core.cluster.work import ChunkStore, cluster_meta, frame_chunks, map_stored, task_bar, task_cpus, worker_context
+from core.config import Config, to_dict
 from core.metrics.detection import DetectionEvaluator, DetectionState
 from core.metrics.freespace import FreespaceEvaluator, FreespaceState
 from core.sweep.engine import FrameCache, Plan, run_pass
@@ -102,10 +102,17 @@ class ClusterPasses:
 
     def __init__(self, spec: ClusterSpec, model: Any, plan: Plan, *, backend: str, precision: str,
                  calib: list[np.ndarray] | None, min_score: float, threads: int, chunk: int,
-                 line: Callable[[int, int], None] | None = None) -> None:
+                 line: Callable[[int, int], None] | None = None, store: ChunkStore | None = None,
+                 tag: str = "") -> None:
         self.spec, self.model, self.plan, self.backend, self.precision = spec, model, plan, backend, precision
         self.calib, self.min_score, self.threads, self.chunk, self.line = calib, min_score, threads, chunk, line
+        self.store, self.tag = store, tag  # finished tasks kept for --resume, keyed with the checkpoint's digest
         self.meta: dict[str, Any] | None = None
+
+    def _key(self, ctx: SweepContext, task: SweepTask) -> str:
+        calib = [hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()[:16] for a in self.calib or []]
+        return ChunkStore.key("sweep", self.tag, self.backend, self.precision, calib, to_dict(ctx.configs[task.config]),
+                              sorted(ctx.keep), ctx.names[task.source], task.frames, self.min_score, self.threads)
 
     def __call__(self, configs: list[Config], keep: frozenset[str]) -> list[FrameCache]:
         ctx = SweepContext(self.model, self.backend, self.precision, self.calib, [s for s, _, _ in self.plan],
@@ -115,7 +122,9 @@ class ClusterPasses:
             ref = ray.put(ctx)
             cpus = task_cpus(ray, self.threads)
             items = [SweepTask(ref, k, s, tuple(ix)) for k in range(len(configs)) for s, ix in pieces]
-            results, times = map_tasks(self.spec, pass_chunk, items, num_cpus=cpus, progress=bar)
-        self.meta = cluster_meta(self.spec, times, cpus)
+            keys = [self._key(ctx, it) for it in items]
+            results, times, resumed = map_stored(self.spec, pass_chunk, items, keys, self.store, num_cpus=cpus,
+                                                 progress=bar)
+        self.meta = {**cluster_meta(self.spec, times, cpus), "tasks": len(items), "resumed": resumed}
         return [join_parts([r for it, r in zip(items, results) if it.config == k], cfg, frozenset(keep))
                 for k, cfg in enumerate(configs)]

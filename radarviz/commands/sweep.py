@@ -51,7 +51,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     from core.cluster.work import add_ray_arguments
 
-    add_ray_arguments(p)
+    add_ray_arguments(p, resume=True)
 
 
 def _candidates(args, sources):
@@ -113,18 +113,21 @@ class _Forward:
         return self._get()(x)
 
 
-def _cluster_passes(args, spec, model, plan, calib, min_score):
+def _cluster_passes(args, spec, model, path, plan, calib, min_score):
     """core.sweep.cluster.ClusterPasses for --ray (None without it): the passes as Ray tasks."""
     if spec is None:
         return None
     import torch
 
+    from core.cluster.work import ChunkStore
+    from core.inference.choice import checkpoint_digest
     from core.sweep.cluster import ClusterPasses
 
     return ClusterPasses(spec, model, plan, backend=args.backend, precision=args.precision,
                          calib=calib() if args.precision == "int8" else None, min_score=min_score,
                          threads=torch.get_num_threads(), chunk=args.ray_chunk,
-                         line=lambda i, n: print(f"progress: {i}/{n} tasks on ray {spec.label}", flush=True))
+                         line=lambda i, n: print(f"progress: {i}/{n} tasks on ray {spec.label}", flush=True),
+                         store=ChunkStore(Path(args.out), bool(args.resume)), tag=checkpoint_digest(path))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -189,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
         def progress(i: int, n: int) -> None:
             print(f"progress: {i}/{n}", flush=True)
 
-        passes = _cluster_passes(args, spec, model, plan, calib, min_score)
+        passes = _cluster_passes(args, spec, model, path, plan, calib, min_score)
         runs, cache = sweep(forward, plan, cfg, args.param, values, min_score=min_score, run_info=info,
                             cache=cache, progress=progress, passes=passes)
         if key is not None and cache is not None and not cached:
@@ -204,6 +207,8 @@ def run(args: argparse.Namespace) -> int:
         meta["cluster"] = passes.meta
     record = sweep_record(args.param, values, runs, best, current=value_of(cfg, args.param), meta=meta)
     write_sweep_dir(out, record, args.overwrite)
+    if passes is not None and passes.store is not None:
+        passes.store.clear()  # the finished tasks were kept for --resume only
     nf = runs[0]["n_frames"] if runs else 0
     for r in runs:
         print(f"{args.param} = {r['value']:g}: {best['metric_name']} {p.metric(r):.4f}")

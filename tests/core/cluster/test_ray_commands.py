@@ -144,6 +144,25 @@ def test_a_killed_worker_is_retried_and_the_report_is_unchanged(world, monkeypat
     assert _strip(on_ray) == _strip(local)
 
 
+def test_resume_takes_the_finished_tasks_of_an_interrupted_run(world, monkeypatch):
+    ckpt, tmp = world
+    faults = __import__("tests.ray_faults", fromlist=["fail_for_source"])
+    with monkeypatch.context() as mp:  # the tasks of the last drive never finish: the run ends midway
+        mp.setattr(evr, "eval_chunk", functools.partial(faults.fail_for_source, target="core.evaluate_ray:eval_chunk",
+                                                        source=3))
+        with pytest.raises(Exception, match="stopped at source 3"):
+            _eval(ckpt, tmp / "ev-resumed", *RAY)
+    kept = tmp / ".ev-resumed.ray-chunks"
+    n_kept = len(list(kept.glob("*.pkl")))
+    assert not (tmp / "ev-resumed").exists() and n_kept <= 6  # the two tasks of drive 3 were never kept
+    on_ray = _eval(ckpt, tmp / "ev-resumed", *RAY, "--resume")
+    assert on_ray["cluster"]["resumed"] == n_kept and on_ray["cluster"]["tasks"] == 8
+    assert not kept.exists()  # cleared once the report is in place
+    local = json.loads((tmp / "ev-local" / "report.json").read_text()) if (tmp / "ev-local").is_dir() \
+        else _eval(ckpt, tmp / "ev-local")
+    assert _strip(on_ray) == _strip(local)
+
+
 def test_bad_ray_address_is_one_line_exit_2(world, capsys):
     ckpt, tmp = world
     assert cli(["eval", "--checkpoint", str(ckpt), "--data", DRIVES[0], "--out", str(tmp / "bad"),
