@@ -24,6 +24,7 @@ import sys
 import time
 from pathlib import Path
 
+from core.cluster.work import spec_of
 from core.errors import DataError
 
 __all__ = ["add_arguments", "run"]
@@ -143,8 +144,6 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     out = Path(args.out)
     check_replaceable(out, args.overwrite, kind="sweep")
-    from core.cluster.work import spec_of
-
     spec = spec_of(args)
     if args.frames is not None and args.frames < 1:
         raise DataError(f"--frames must be at least 1, got {args.frames}")
@@ -209,11 +208,15 @@ def run(args: argparse.Namespace) -> int:
     write_sweep_dir(out, record, args.overwrite)
     if passes is not None and passes.store is not None:
         passes.store.clear()  # the finished tasks were kept for --resume only
-    nf = runs[0]["n_frames"] if runs else 0
-    for r in runs:
-        print(f"{args.param} = {r['value']:g}: {best['metric_name']} {p.metric(r):.4f}")
-    bv = "none" if best["value"] is None else f"{best['value']:g}"
-    print(f"best {args.param} = {bv} ({best['metric_name']} {best['metric']:.4f}); {len(values)} values over "
-          f"{nf} frames in {seconds:.1f} s ({cpu:.1f} s CPU)" + (" (network pass from the cache)" if cached else ""))
+    _print_result(args.param, p, runs, best, seconds, cpu, cached)
     print(f"sweep: {out}", flush=True)
     return 0
+
+
+def _print_result(name, p, runs, best, seconds, cpu, cached):
+    nf = runs[0]["n_frames"] if runs else 0
+    for r in runs:
+        print(f"{name} = {r['value']:g}: {best['metric_name']} {p.metric(r):.4f}")
+    bv = "none" if best["value"] is None else f"{best['value']:g}"
+    print(f"best {name} = {bv} ({best['metric_name']} {best['metric']:.4f}); {len(runs)} values over "
+          f"{nf} frames in {seconds:.1f} s ({cpu:.1f} s CPU)" + (" (network pass from the cache)" if cached else ""))
