@@ -121,15 +121,18 @@ def _on_cluster(k: int, model: Any, cfg: Any, plan: list, values: list[float], c
     return out
 
 
-def _estimate(t_frame: float, t_task_s: float, eff: float, start_s: float, chunk: int) -> list[dict[str, Any]]:
-    """Hours for eval and an 8-value RCS sweep over NUSCENES_FRAMES on N nodes of c cores (docs/cluster.md)."""
+def _estimate(t_eval: float, t_frame: float, t_task_s: float, eff: float, start_s: float,
+              chunk: int) -> list[dict[str, Any]]:
+    """Hours for eval and an 8-value RCS sweep over NUSCENES_FRAMES on N nodes of c cores (docs/cluster.md);
+    t_eval / t_frame: one worker's seconds per frame of eval (with its parity forward) / of a sweep pass."""
     rows = []
     for cores in (2, 32):
         for nodes in (1, 4, 16, 64):
             row: dict[str, Any] = {"nodes": nodes, "cores_per_node": cores}
-            for what, frames in (("eval_h", NUSCENES_FRAMES), ("rcs_sweep_h", NUSCENES_FRAMES * SWEEP_VALUES)):
+            for what, frames, t_one in (("eval_h", NUSCENES_FRAMES, t_eval),
+                                        ("rcs_sweep_h", NUSCENES_FRAMES * SWEEP_VALUES, t_frame)):
                 tasks = math.ceil(frames / chunk)
-                row[what] = (start_s + (frames * t_frame + tasks * t_task_s) / (nodes * cores * eff)) / 3600.0
+                row[what] = (start_s + (frames * t_one + tasks * t_task_s) / (nodes * cores * eff)) / 3600.0
             rows.append(row)
     return rows
 
@@ -172,16 +175,17 @@ def main(args: argparse.Namespace) -> int:  # long: one benchmark, its cases and
     e12 = ray1["eval_s"] / ray2["eval_s"]
     t_task = ray1["chunk_cost_ms"] / 1000.0
     t_frame = max((ray1["sweep_s"] - ray1["eval_tasks"] * len(values) * t_task) / (n_frames * len(values)), 1e-6)
+    t_eval = max((ray1["eval_s"] - ray1["eval_tasks"] * t_task) / n_frames, 1e-6)
     print(f"\n1 -> 2 workers: eval x{e12:.2f}, sweep x{s12:.2f}; trivial task round trip {ray1['round_trip_ms']:.1f} ms; "
-          f"fixed cost per eval chunk {ray1['chunk_cost_ms']:.0f} ms; t_frame {t_frame:.3f} s per frame per worker "
-          f"(matmul {gflops:.1f} GFLOP/s)")
+          f"fixed cost per eval chunk {ray1['chunk_cost_ms']:.0f} ms; per frame per worker: eval {t_eval:.3f} s, "
+          f"sweep pass {t_frame:.3f} s (matmul {gflops:.1f} GFLOP/s)")
     eff = min(max(s12 / 2.0, 0.05), 1.0)
-    est = _estimate(t_frame, t_task, eff, ray1["start_s"], 16)
+    est = _estimate(t_eval, t_frame, t_task, eff, ray1["start_s"], 16)
     print_table(f"estimate: {NUSCENES_FRAMES} nuScenes frames (850 scenes x 40), chunk 16, efficiency {eff:.2f}, "
                 "this machine's per-core speed, hours", est, ["nodes", "cores_per_node", "eval_h", "rcs_sweep_h"])
     write_json(getattr(args, "json", None), {"matmul_gflops": gflops, "frames": n_frames, "values": values,
                                              "runs": rows, "round_trip_ms": ray1["round_trip_ms"],
-                                             "chunk_cost_ms": ray1["chunk_cost_ms"], "t_frame_s": t_frame,
+                                             "chunk_cost_ms": ray1["chunk_cost_ms"], "t_frame_s": t_frame, "t_eval_s": t_eval,
                                              "efficiency": eff, "estimate": est, "quick": quick})
     return 0
 
