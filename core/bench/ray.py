@@ -4,8 +4,9 @@ local run (same frames, same results), the cost of a task, and the estimate for 
 Data: ``--drives`` synthetic urban drives (seeds 0..), the first ``--frames`` labelled frames of each,
 the bundled checkpoint (800 x 800 input) on PyTorch fp32 with one torch thread per worker (the local
 reference runs with one thread too, so its numbers are the Ray runs' bit for bit; the local run with
-torch's default threads is timed beside). Times are wall clock in this process, each a single run
-(a run is seconds long; the matmul figure of the same run says how loaded the machine was).
+torch's default threads is timed beside). Times are wall clock in this process, each the fastest of
+``--repeats`` runs (default 1; the matmul figure and the load average of the same run say how loaded
+the machine was).
 
 Task cost: a trivial task's round trip on a warm one-CPU cluster (``round_trip_ms``), and the fixed
 cost of an eval chunk, from the same frames in chunks of 1 and of ``--chunk`` frames on one worker:
@@ -86,12 +87,18 @@ def _sweep(model: Any, cfg: Any, plan: list, values: list[float], spec: Any, chu
     return time.perf_counter() - t0, keep
 
 
+def _best(repeats: int, fn: Any, *a: Any) -> Any:
+    """fn(*a) ``repeats`` times; the result of the fastest run (its time first): other jobs' load on a
+    shared machine only ever adds time."""
+    return min((fn(*a) for _ in range(max(1, repeats))), key=lambda r: r[0])
+
+
 def _same(a: Any, b: Any) -> bool:
     return json.dumps(a, sort_keys=True, default=str) == json.dumps(b, sort_keys=True, default=str)
 
 
 def _on_cluster(k: int, model: Any, cfg: Any, plan: list, values: list[float], chunk: int,
-                overheads: bool) -> dict[str, Any]:
+                overheads: bool, repeats: int) -> dict[str, Any]:
     """Start a local cluster of k CPUs, warm its workers, time eval and the sweep (and, for k = 1, the task costs)."""
     import ray
 
@@ -110,12 +117,12 @@ def _on_cluster(k: int, model: Any, cfg: Any, plan: list, values: list[float], c
             n = 40
             _, times = map_tasks(spec, abs, list(range(n)))
             out["round_trip_ms"] = 1000.0 * times.wall_s / n
-        out["eval_s"], out["eval"], cluster = _ray_eval(spec, model, cfg, plan, chunk)
+        out["eval_s"], out["eval"], cluster = _best(repeats, _ray_eval, spec, model, cfg, plan, chunk)
         out["eval_tasks"] = cluster["tasks"]
         if overheads:
-            t1, _, c1 = _ray_eval(spec, model, cfg, plan, 1)
+            t1, _, c1 = _best(repeats, _ray_eval, spec, model, cfg, plan, 1)
             out["chunk_cost_ms"] = 1000.0 * (t1 - out["eval_s"]) / max(c1["tasks"] - cluster["tasks"], 1)
-        out["sweep_s"], out["sweep"] = _sweep(model, cfg, plan, values, spec, chunk)
+        out["sweep_s"], out["sweep"] = _best(repeats, _sweep, model, cfg, plan, values, spec, chunk)
     finally:
         ray.shutdown()
     return out
@@ -152,12 +159,14 @@ def main(args: argparse.Namespace) -> int:  # long: one benchmark, its cases and
           f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     model, cfg, plan = _setup(drives, frames)
     n_frames = sum(len(ix) for _, _, ix in plan)
-    print(f"{drives} drives x {frames} frames = {n_frames} frames, {len(values)} RCS values, chunk {chunk}")
-    loc1_s, loc1 = _local_eval(model, cfg, plan, 1)
-    loc2_s, _ = _local_eval(model, cfg, plan, torch_default_threads())
-    sw_loc_s, sw_loc = _sweep(model, cfg, plan, values, None, chunk)
-    ray1 = _on_cluster(1, model, cfg, plan, values, chunk, overheads=True)
-    ray2 = _on_cluster(2, model, cfg, plan, values, chunk, overheads=False)
+    repeats = int(getattr(args, "repeats", None) or 1)
+    print(f"{drives} drives x {frames} frames = {n_frames} frames, {len(values)} RCS values, chunk {chunk}; "
+          f"each time the fastest of {repeats} run(s)")
+    loc1_s, loc1 = _best(repeats, _local_eval, model, cfg, plan, 1)
+    loc2_s, _ = _best(repeats, _local_eval, model, cfg, plan, torch_default_threads())
+    sw_loc_s, sw_loc = _best(repeats, _sweep, model, cfg, plan, values, None, chunk)
+    ray1 = _on_cluster(1, model, cfg, plan, values, chunk, True, repeats)
+    ray2 = _on_cluster(2, model, cfg, plan, values, chunk, False, repeats)
     rows: list[dict[str, Any]] = [{"run": "local, 1 thread", "eval_s": loc1_s, "sweep_s": sw_loc_s, "same": "reference"},
             {"run": f"local, {torch_default_threads()} threads", "eval_s": loc2_s, "sweep_s": None, "same": "-"}]
     for r in (ray1, ray2):
