@@ -112,7 +112,7 @@ def _on_cluster(k: int, model: Any, cfg: Any, plan: list, values: list[float], c
              configure_logging=False)
     out: dict[str, Any] = {"workers": k, "start_s": time.perf_counter() - t0}
     try:
-        _ray_eval(spec, model, cfg, [(s, n, ix[:1]) for s, n, ix in plan][:k], 1)  # warm: workers import torch, core
+        _ray_eval(spec, model, cfg, plan, 1)  # warm: one task per frame, so every worker has imported torch and core
         if overheads:
             n = 40
             _, times = map_tasks(spec, abs, list(range(n)))
