@@ -3,7 +3,7 @@
     radarviz eval --checkpoint CKPT [--checkpoint CKPT2 ...] --data SOURCE [--data ...] --out DIR
                   [--overwrite] [--frames N] [--frame-stride K] [--precision fp32|bf16|int8[,...]] [--labels FILE]
                   [--backend torch|openvino|onnxruntime[,...]] [--parity-out FILE]
-                  [--ray local|auto|ADDRESS [--ray-cpus N] [--ray-chunk N]]
+                  [--ray local|auto|ADDRESS [--ray-cpus N] [--ray-chunk N] [--resume]]
 
 SOURCE is the short form of ``core.sources.parse_spec`` (``synthetic:urban:seed=101``) or a session
 folder (its session.toml ``[source]`` table). CKPT is a checkpoint path or ``bundled``.

@@ -60,8 +60,19 @@ def map_tasks(spec: ClusterSpec, fn: Callable[[T], R], items: Sequence[T], *, nu
         except BaseException:
             for ref in pending:
                 ray.cancel(ref, force=True)
+            _drain(ray, pending)
             raise
         return out, TaskTimes(time.perf_counter() - t0, len(refs))
+
+
+def _drain(ray: Any, refs: list[Any]) -> None:
+    """Collect the outcome of cancelled tasks (their errors dropped): an error no one fetched is reported
+    by Ray later, from one of its native threads (a stray thread in this process, and noise on stderr)."""
+    for ref in refs:
+        try:
+            ray.get(ref, timeout=30)
+        except Exception:  # cancelled, failed, or still running after the wait: nothing more to do
+            pass
 
 
 def _call(fn: Callable[..., Any], item: Any, shared: dict[str, Any]) -> Any:

@@ -57,6 +57,8 @@ def spec_of(args: argparse.Namespace) -> ClusterSpec | None:
         raise DataError(f"--ray-cpus must be at least 1, got {cpus}")
     if chunk < 1:
         raise DataError(f"--ray-chunk must be at least 1, got {chunk}")
+    if getattr(args, "resume", False) and getattr(args, "ray", None) is None:
+        raise DataError("--resume continues an interrupted --ray run: give the same --ray too")
     return parse_spec(getattr(args, "ray", None), cpus)
 
 

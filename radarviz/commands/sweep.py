@@ -2,7 +2,7 @@
 
     radarviz sweep --checkpoint CKPT --data SPEC [--data ...] --param NAME --values V1,V2,... --out DIR
                    [--overwrite] [--frames N] [--every K] [--precision fp32|bf16] [--min-score S]
-                   [--cache DIR] [--threads T] [--ray local|auto|ADDRESS [--ray-cpus N] [--ray-chunk N]]
+                   [--cache DIR] [--threads T] [--ray local|auto|ADDRESS [--ray-cpus N] [--ray-chunk N] [--resume]]
 
 NAME: ``model.score_thresholds.vehicle`` (``.pedestrian``, ``.cyclist``), ``labels.min_radar_points``,
 ``labels.filter_range_m``, ``accum.rcs_min_dbsm``, ``accum.window_s``, ``model.p_occ``. CKPT and SPEC

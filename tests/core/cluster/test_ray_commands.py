@@ -17,6 +17,7 @@ import torch
 import core.evaluate as ev
 import core.evaluate_ray as evr
 import core.runio as runio
+import core.sweep.cluster as swc
 from core.config import Config, Grid, ModelConfig
 from core.errors import DataError
 from core.model import NVRadarNet, save_checkpoint
@@ -163,11 +164,32 @@ def test_resume_takes_the_finished_tasks_of_an_interrupted_run(world, monkeypatc
     assert _strip(on_ray) == _strip(local)
 
 
+def test_an_interrupted_sweep_resumes(world, monkeypatch):
+    ckpt, tmp = world
+    faults = __import__("tests.ray_faults", fromlist=["fail_for_source"])
+    data = [a for d in DRIVES for a in ("--data", d)]
+    args = ["sweep", "--checkpoint", str(ckpt), *data, "--param", "accum.rcs_min_dbsm", "--values=-40,15",
+            "--frames", FRAMES, "--threads", "1"]
+    with monkeypatch.context() as mp:
+        mp.setattr(swc, "pass_chunk", functools.partial(faults.fail_for_source, target="core.sweep.cluster:pass_chunk",
+                                                        source=0))
+        with pytest.raises(Exception, match="stopped at source 0"):
+            cli([*args, "--out", str(tmp / "sw-resumed"), *RAY])
+    assert cli([*args, "--out", str(tmp / "sw-resumed"), *RAY, "--resume"]) == 0
+    rec = json.loads((tmp / "sw-resumed" / "sweep.json").read_text())
+    assert rec["meta"]["cluster"]["tasks"] == 16 and rec["meta"]["cluster"]["resumed"] <= 12
+    assert not (tmp / ".sw-resumed.ray-chunks").exists()
+    assert cli([*args, "--out", str(tmp / "sw-local2")]) == 0
+    assert _strip(rec) == _strip(json.loads((tmp / "sw-local2" / "sweep.json").read_text()))
+
+
 def test_bad_ray_address_is_one_line_exit_2(world, capsys):
     ckpt, tmp = world
     assert cli(["eval", "--checkpoint", str(ckpt), "--data", DRIVES[0], "--out", str(tmp / "bad"),
                 "--ray", "nohost"]) == 2
     assert "--ray 'nohost'" in capsys.readouterr().err
+    assert cli(["eval", "--checkpoint", str(ckpt), "--data", DRIVES[0], "--out", str(tmp / "bad"), "--resume"]) == 2
+    assert "give the same --ray too" in capsys.readouterr().err
 
 
 NO_RAY = """
