@@ -35,7 +35,7 @@ import json
 import sys
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, cast
+from typing import TYPE_CHECKING, Any, Callable
 from typing import Sequence as Seq
 
 import numpy as np
@@ -270,8 +270,7 @@ def _measure_all(args: argparse.Namespace, settings: list[tuple[str, str]], mode
     from core.cluster.tasks import map_tasks
 
     shared["threads"] = args.threads or 1
-    task = cast(Callable[[tuple[str, str]], dict], measure_setting)  # map_tasks passes shared as keywords
-    out, times = map_tasks(args.cluster, task, settings, num_cpus=args.threads or 1, shared=shared,
+    out, times = map_tasks(args.cluster, measure_setting, settings, num_cpus=args.threads or 1, shared=shared,
                            progress=lambda d, n: print(f"export: {d}/{n} settings measured on ray "
                                                        f"{args.cluster.label}", flush=True))
     print(f"export: {times.tasks} Ray tasks in {times.wall_s:.1f} s (latencies measured side by side)", flush=True)

@@ -2,13 +2,16 @@
 
     radarviz review --checkpoint CKPT --data SPEC [--labels FILE] --out FILE.json
                     [--backend B --precision P] [--frames N] [--overwrite]
+                    [--ray local|auto|ADDRESS [--ray-cpus N] [--ray-chunk N]]
 
 SPEC as ``radarviz eval`` (``synthetic:urban:seed=101``, ``nuscenes:/path[:scene]``, ``rosbag:/path`` or
 a session folder); CKPT a checkpoint path or ``bundled``; FILE a ``radarviz-labels/1`` file (e.g. from
 ``radarviz export-labels``) whose frames replace the source's labels. Writes
 ``{"format": "radarviz-review/2", "items": [...], "meta": {...}}``, one row per object ranked best first (docs/review.md).
 Progress: one bar on stderr at a terminal; for the app, lines ``progress: I/N`` on stdout every 10 frames
-(``core.progress``; ``--quiet``: neither). An existing FILE is replaced only with ``--overwrite``.
+(``core.progress``; ``--quiet``: neither). ``--ray``: the network stage of every ``--ray-chunk`` frames
+is one Ray task (``core.review.cluster``); the same queue, and meta names the cluster. An existing FILE
+is replaced only with ``--overwrite``.
 """
 
 from __future__ import annotations
@@ -36,6 +39,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backend", default=None, help="torch or openvino (default: the checkpoint's parity choice)")
     p.add_argument("--precision", default=None, help="fp32, bf16 or int8 (default: the checkpoint's one default setting on this machine, as the app runs it)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or lines")
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    from core.cluster.work import add_ray_arguments
+
+    add_ray_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -43,16 +50,23 @@ def run(args: argparse.Namespace) -> int:
     from core.review.items import FORMAT_ID as REVIEW_FORMAT
     from core.review.run import review_data
 
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
     out = Path(args.out)
     check_file_replaceable(out, args.overwrite, lambda p: json_format_of(p) == REVIEW_FORMAT, "review queue")
     if args.frames is not None and args.frames < 1:
         raise DataError(f"--frames must be at least 1, got {args.frames}")
     frames = None if args.frames is None else list(range(args.frames))
 
+    from core.cluster.work import spec_of
+
     with progress_bar(None, "review", record=lambda i, n: f"progress: {i}/{n}", every=10,
                       mode="off" if args.quiet else None) as bar:
         items, meta = review_data(args.checkpoint, args.data, args.labels, backend=args.backend,
-                                  precision=args.precision, frames=frames, progress=bar.tick)
+                                  precision=args.precision, frames=frames, progress=bar.tick,
+                                  cluster=spec_of(args), chunk=args.ray_chunk)
     atomic_write(out, json.dumps(to_document(items, meta), indent=1, allow_nan=False) + "\n")
     kinds: dict[str, int] = {}
     for it in items:

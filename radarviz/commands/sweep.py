@@ -3,6 +3,7 @@
     radarviz sweep --checkpoint CKPT --data SPEC [--data ...] --param NAME --values V1,V2,... --out DIR
                    [--overwrite] [--frames N] [--every K] [--precision fp32|bf16] [--min-score S]
                    [--cache DIR] [--threads T] [--labels FILE]
+                   [--ray local|auto|ADDRESS [--ray-cpus N] [--ray-chunk N] [--resume]]
 
 NAME: ``model.score_thresholds.vehicle`` (``.pedestrian``, ``.cyclist``), ``labels.min_radar_points``,
 ``labels.filter_range_m``, ``accum.rcs_min_dbsm``, ``accum.window_s``, ``model.p_occ``. CKPT and SPEC
@@ -12,9 +13,12 @@ per source, ``--every``). Only what the parameter feeds is recomputed (see ``cor
 next sweep of the same checkpoint, data and config. DIR receives sweep.json (``radarviz-sweep/1``,
 see ``core.sweep.output``) and sweep.png; ``--labels FILE`` (a ``radarviz-labels/1`` file of corrected
 labels, as ``radarviz eval --labels`` and ``train --labels`` take it; one ``--data`` source) replaces the
-labels of the frames it lists before the frames are chosen, and is part of the ``--cache`` key; at the checkpoint's own value the metrics equal ``radarviz
-eval``'s report.json run on the same data. Progress: one bar on stderr at a terminal, ``progress: I/N``
-lines on stdout for the app (``core.progress``), then ``sweep: DIR``.
+labels of the frames it lists before the frames are chosen, and is part of the ``--cache`` key; at the
+checkpoint's own value the metrics equal ``radarviz eval``'s report.json run on the same data. Progress:
+one bar on stderr at a terminal, ``progress: I/N`` lines on stdout for the app (``core.progress``), then
+``sweep: DIR``. ``--ray``: the network passes run as Ray tasks (``core.sweep.cluster``, one per value,
+source and chunk of frames for an input parameter; the base pass otherwise), the same sweep.json
+(its meta then names the cluster and the task count; docs/cluster.md).
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ import sys
 import time
 from pathlib import Path
 
+from core.cluster.work import spec_of
 from core.errors import DataError
 
 __all__ = ["add_arguments", "run"]
@@ -52,6 +57,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     p.add_argument("--labels", default=None, metavar="FILE",
                    help="corrected labels (radarviz-labels/1 JSON) that replace the source's on the frames they list")
+    from core.cluster.work import add_ray_arguments
+
+    add_ray_arguments(p, resume=True)
 
 
 def _labelled_sources(args, open_data):
@@ -129,6 +137,24 @@ class _Forward:
         return self._get()(x)
 
 
+def _cluster_passes(args, spec, model, path, plan, calib, min_score):
+    """core.sweep.cluster.ClusterPasses for --ray (None without it): the passes as Ray tasks."""
+    if spec is None:
+        return None
+    import torch
+
+    from core.cluster.work import ChunkStore
+    from core.inference.choice import checkpoint_digest
+    from core.sweep.cluster import ClusterPasses
+
+    return ClusterPasses(spec, model, plan, backend=args.backend, precision=args.precision,
+                         calib=calib() if args.precision == "int8" else None, min_score=min_score,
+                         threads=torch.get_num_threads(), chunk=args.ray_chunk,
+                         line=lambda i, n: f"progress: {i}/{n} tasks on ray {spec.label}",
+                         store=ChunkStore(Path(args.out), bool(args.resume)),
+                         tag=checkpoint_digest(path) + (f" labels {checkpoint_digest(args.labels)}" if args.labels else ""))
+
+
 def run(args: argparse.Namespace) -> int:
     import torch
 
@@ -143,6 +169,7 @@ def run(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     out = Path(args.out)
     check_replaceable(out, args.overwrite, kind="sweep")
+    spec = spec_of(args)
     if args.frames is not None and args.frames < 1:
         raise DataError(f"--frames must be at least 1, got {args.frames}")
     if args.every < 1:
@@ -186,9 +213,10 @@ def run(args: argparse.Namespace) -> int:
         # a pass from the cache needs no network: the session is loaded only when a frame is run
         info["session"] = cache.session if cache is not None and cache.session else forward.name()
 
+        passes = _cluster_passes(args, spec, model, path, plan, calib, min_score)
         with progress_bar(None, f"sweep {args.param}", unit="step", record=lambda i, n: f"progress: {i}/{n}") as bar:
             runs, cache = sweep(forward, plan, cfg, args.param, values, min_score=min_score, run_info=info,
-                                cache=cache, progress=bar.tick)
+                                cache=cache, progress=bar.tick, passes=passes)
         if key is not None and cache is not None and not cached:
             cache.session, cache.plan_frames = info["session"], [ix for _, _, ix in plan]
             save_cache(Path(args.cache), key, cache)
@@ -198,13 +226,21 @@ def run(args: argparse.Namespace) -> int:
             "stage": p.stage, "seconds": seconds, "cpu_seconds": cpu, "base_pass_cached": cached,
             "base_pass_seconds": None if cache is None else cache.seconds, "skipped": skips.summary(),
             "labels": args.labels}
+    if passes is not None and passes.meta is not None:
+        meta["cluster"] = passes.meta
     record = sweep_record(args.param, values, runs, best, current=value_of(cfg, args.param), meta=meta)
     write_sweep_dir(out, record, args.overwrite)
-    nf = runs[0]["n_frames"] if runs else 0
-    for r in runs:
-        print(f"{args.param} = {r['value']:g}: {best['metric_name']} {p.metric(r):.4f}")
-    bv = "none" if best["value"] is None else f"{best['value']:g}"
-    print(f"best {args.param} = {bv} ({best['metric_name']} {best['metric']:.4f}); {len(values)} values over "
-          f"{nf} frames in {seconds:.1f} s ({cpu:.1f} s CPU)" + (" (network pass from the cache)" if cached else ""))
+    if passes is not None and passes.store is not None:
+        passes.store.clear()  # the finished tasks were kept for --resume only
+    _print_result(args.param, p, runs, best, seconds, cpu, cached)
     print(f"sweep: {out}", flush=True)
     return 0
+
+
+def _print_result(name, p, runs, best, seconds, cpu, cached):
+    nf = runs[0]["n_frames"] if runs else 0
+    for r in runs:
+        print(f"{name} = {r['value']:g}: {best['metric_name']} {p.metric(r):.4f}")
+    bv = "none" if best["value"] is None else f"{best['value']:g}"
+    print(f"best {name} = {bv} ({best['metric_name']} {best['metric']:.4f}); {len(runs)} values over "
+          f"{nf} frames in {seconds:.1f} s ({cpu:.1f} s CPU)" + (" (network pass from the cache)" if cached else ""))
