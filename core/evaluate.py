@@ -20,7 +20,7 @@ head grid), the network, ``core.model.decode`` with a low score floor (``--min-s
 the whole precision-recall curve; the F-score tables use the checkpoint's ``model.score_thresholds``)
 and p_occ = softmax(occ)[:, 1]. Labels that propagation drops (fewer than 4 detections within 70 m,
 or marked ignored) are evaluated as *ignored* (neither misses nor false positives); boxes with
-invalid size are left out. ``--labels FILE`` (a ``radarviz-labels/1`` file, see ``core.sources.relabel``)
+invalid size are left out. ``--labels FILE`` (a ``radarviz-label-corrections/1`` file, see ``core.sources.relabel``)
 replaces the labels of the frames it lists with the corrected ones (their ``ignore`` marks are
 evaluated as ignored); it applies to exactly one ``--data`` source (more -> DataError).
 
@@ -121,7 +121,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--min-score", type=float, default=DEFAULT_MIN_SCORE,
                    help="score floor of the decoded boxes for AP (F-score uses the checkpoint's thresholds)")
     p.add_argument("--labels", default=None, metavar="FILE",
-                   help="corrected labels (radarviz-labels/1 JSON, e.g. from radarviz export-labels) of the one "
+                   help="corrected labels (radarviz-label-corrections/1 JSON, e.g. from radarviz export-labels) of the one "
                         "--data source; they replace its labels on the frames they list")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     add_ray_arguments(p, resume=True)

@@ -128,7 +128,7 @@ def train(cfg: Config, out_dir: str | Path, *, steps: int | None = None, resume:
     SIGTERM stops it at the next step boundary with ``checkpoint.pt`` written; the module then has
     ``stopped = True`` and ``step`` the step reached (see the module docstring).
 
-    labels: a ``radarviz-labels/1`` file (``core.sources.relabel``) of corrected labels for the one
+    labels: a ``radarviz-label-corrections/1`` file (``core.sources.relabel``) of corrected labels for the one
     data source; its ignored boxes become ignore regions of the targets.
     """
     with _flush_denormals():
@@ -299,7 +299,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--prepare-workers", type=int, default=1, metavar="N",
                    help="processes that fill the frame cache before training (one source each at a time)")
     p.add_argument("--labels", default=None, metavar="FILE",
-                   help="corrected labels (radarviz-labels/1 JSON, e.g. from radarviz export-labels) of the one "
+                   help="corrected labels (radarviz-label-corrections/1 JSON, e.g. from radarviz export-labels) of the one "
                         "--data source; they replace its labels on the frames they list")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (PROGRESS lines still printed)")
 

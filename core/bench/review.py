@@ -10,7 +10,7 @@ at least 6 radar detections within 50 m:
 * wrong class: the label gets another class;
 * split: from its frame on, the track's labels carry a new track id (one object, two tracks).
 
-They are written as a ``radarviz-labels/1`` file and the queue is built from it with the bundled
+They are written as a ``radarviz-label-corrections/1`` file and the queue is built from it with the bundled
 model (models/demo.pt), exactly as ``radarviz review --labels FILE`` does (:func:`core.review.run`).
 Reported: the share of planted errors found in the top 2M rows (M = 4N planted errors, two rows per
 error; a row is a group of findings about one object, and it finds an error when any of its findings
@@ -69,7 +69,7 @@ def _candidates(seq: Sequence, cfg: Config) -> tuple[list[tuple[int, int, int]],
 
 
 def plant(seq: Sequence, cfg: Config, n_per_kind: int, rng: np.random.Generator) -> tuple[dict, list[dict]]:
-    """(radarviz-labels/1 document, planted errors) for ``seq`` (labels as the source has them)."""
+    """(radarviz-label-corrections/1 document, planted errors) for ``seq`` (labels as the source has them)."""
     cands, frames = _candidates(seq, cfg)
     boxes_of: dict[int, Boxes] = {i: f.boxes for i, f in frames.items()}  # the labels of the frames in ``frames``
     order = rng.permutation(len(cands))
@@ -110,7 +110,7 @@ def plant(seq: Sequence, cfg: Config, n_per_kind: int, rng: np.random.Generator)
 
 
 def _document(seq: Sequence, frames: dict[int, Any], boxes_of: dict[int, Boxes], planted: list[dict]) -> dict:
-    """The radarviz-labels/1 document of the frames the planted errors change, with them applied."""
+    """The radarviz-label-corrections/1 document of the frames the planted errors change, with them applied."""
     rows_of: dict[int, list[dict]] = {}  # frame -> its label rows as written, for every frame that changes
 
     def rows(i: int) -> list[dict]:
@@ -140,7 +140,9 @@ def _document(seq: Sequence, frames: dict[int, Any], boxes_of: dict[int, Boxes],
             rows(e["frame"]).pop(e["row"])
     doc_frames = [{"index": i, "t": float(frames[i].t), "world_from_rig": np.asarray(frames[i].world_from_rig).tolist(),
                    "boxes": rows_of[i]} for i in sorted(rows_of)]
-    return {"format": "radarviz-labels/1", "session": "bench-review", "sequence": seq.name,
+    from core.sources.labelfiles import CORRECTIONS_ID
+
+    return {"format": CORRECTIONS_ID, "session": "bench-review", "sequence": seq.name,
             "classes": list(CLASS_NAMES), "frames": doc_frames, "deleted": []}
 
 

@@ -4,7 +4,7 @@
 
 Data specs are those of ``radarviz eval`` (:func:`core.evaluate.open_data`: ``synthetic:urban:seed=3``,
 ``nuscenes:/path[:scene]``, ``rosbag:/path`` or a session folder); ``labels`` is a
-``radarviz-labels/1`` file (:mod:`core.sources.relabel`) whose frames replace the source's labels.
+``radarviz-label-corrections/1`` file (:mod:`core.sources.relabel`) whose frames replace the source's labels.
 The checkpoint's own Config (grid, norm, accum, labels, model thresholds) is used throughout, as eval
 does. The inference setting defaults to the fastest one that passes parity in the checkpoint's record
 (:func:`core.inference.choice.choose`), PyTorch fp32 without one.

@@ -5,7 +5,7 @@
                     [--ray local|auto|ADDRESS [--ray-cpus N] [--ray-chunk N]]
 
 SPEC as ``radarviz eval`` (``synthetic:urban:seed=101``, ``nuscenes:/path[:scene]``, ``rosbag:/path`` or
-a session folder); CKPT a checkpoint path or ``bundled``; FILE a ``radarviz-labels/1`` file (e.g. from
+a session folder); CKPT a checkpoint path or ``bundled``; FILE a ``radarviz-label-corrections/1`` file (e.g. from
 ``radarviz export-labels``) whose frames replace the source's labels. Writes
 ``{"format": "radarviz-review/2", "items": [...], "meta": {...}}``, one row per object ranked best first (docs/review.md).
 Progress: one bar on stderr at a terminal; for the app, lines ``progress: I/N`` on stdout every 10 frames
@@ -32,7 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, metavar="SPEC",
                    help="synthetic:urban:seed=101, nuscenes:/path[:scene], rosbag:/path, or a session folder")
     p.add_argument("--labels", default=None, metavar="FILE",
-                   help="corrected labels (radarviz-labels/1 JSON) that replace the source's on the frames they list")
+                   help="corrected labels (radarviz-label-corrections/1 JSON) that replace the source's on the frames they list")
     p.add_argument("--out", required=True, metavar="FILE.json", help="the queue to write")
     p.add_argument("--overwrite", action="store_true", help="replace an existing FILE")
     p.add_argument("--frames", type=int, default=None, metavar="N", help="only the first N frames")

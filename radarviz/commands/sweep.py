@@ -11,7 +11,7 @@ as ``radarviz eval`` takes them; the frames are chosen the same way (labelled fr
 per source, ``--every``). Only what the parameter feeds is recomputed (see ``core.sweep.params``); with
 ``--cache DIR`` the network pass of a score-threshold or label sweep is stored there and reused by the
 next sweep of the same checkpoint, data and config. DIR receives sweep.json (``radarviz-sweep/1``,
-see ``core.sweep.output``) and sweep.png; ``--labels FILE`` (a ``radarviz-labels/1`` file of corrected
+see ``core.sweep.output``) and sweep.png; ``--labels FILE`` (a ``radarviz-label-corrections/1`` file of corrected
 labels, as ``radarviz eval --labels`` and ``train --labels`` take it; one ``--data`` source) replaces the
 labels of the frames it lists before the frames are chosen, and is part of the ``--cache`` key; at the
 checkpoint's own value the metrics equal ``radarviz eval``'s report.json run on the same data. Progress:
@@ -56,7 +56,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="keep the network pass here for later sweeps (score thresholds, label clean-up)")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     p.add_argument("--labels", default=None, metavar="FILE",
-                   help="corrected labels (radarviz-labels/1 JSON) that replace the source's on the frames they list")
+                   help="corrected labels (radarviz-label-corrections/1 JSON) that replace the source's on the frames they list")
     from core.cluster.work import add_ray_arguments
 
     add_ray_arguments(p, resume=True)
