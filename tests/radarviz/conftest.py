@@ -79,3 +79,4 @@ def labelled(tmp_path, world, monkeypatch):
     monkeypatch.setattr(ex, "open_labels",
                         lambda d: (SimpleNamespace(name="s"), seq, LabelStore(d, ex.frame_source(seq))))
     return tmp_path, seq
+

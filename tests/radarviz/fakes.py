@@ -124,3 +124,21 @@ def started_app(runner_factory, checkpoint: str, n_frames: int, timeout_s: float
     app.start()
     app.wait_drawn(lambda r: r.net is not None and r.params.checkpoint == checkpoint, timeout=timeout_s)
     return app
+
+
+def serve_fake_source(monkeypatch, spec: str = "fake:a"):
+    """``radarviz eval`` / ``sweep`` read ``--data spec`` as a 1 s tiny synthetic drive (seed 4); any
+    other spec is a DataError. Returns that sequence."""
+    import core.evaluate as ev
+    from core.errors import DataError
+    from core.sources.synthetic.tiny import tiny_sequence
+
+    seq = tiny_sequence(1.0, seed=4)
+
+    def open_data(given):
+        if given != spec:
+            raise DataError("unknown test source", path=given)
+        return seq, given
+
+    monkeypatch.setattr(ev, "open_data", open_data)
+    return seq

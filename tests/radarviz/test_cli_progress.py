@@ -10,12 +10,10 @@ import sys
 
 import pytest
 import torch
+from fakes import serve_fake_source
 
-import core.evaluate as ev
 from core.config import Config, Grid, ModelConfig
-from core.errors import DataError
 from core.model import NVRadarNet, save_checkpoint
-from core.sources.synthetic.tiny import tiny_sequence
 from radarviz.cli import main as cli
 from radarviz.jobs.protocol import parse_progress_line
 
@@ -38,13 +36,7 @@ def ckpt(tmp_path_factory):
 
 @pytest.fixture
 def fake_data(monkeypatch):
-    seq = tiny_sequence(1.0, seed=4)
-
-    def open_data(spec):
-        if spec != "fake:a":
-            raise DataError("unknown test source", path=spec)
-        return seq, spec
-    monkeypatch.setattr(ev, "open_data", open_data)
+    serve_fake_source(monkeypatch)
 
 
 def _run(monkeypatch, argv, out, err):

@@ -9,12 +9,10 @@ import math
 
 import pytest
 import torch
+from fakes import serve_fake_source
 
-import core.evaluate as ev
 from core.config import Config, Grid, ModelConfig
-from core.errors import DataError
 from core.model import NVRadarNet, save_checkpoint
-from core.sources.synthetic.tiny import tiny_sequence
 from core.sweep import PARAMS
 from core.sweep import value_of as sweep_value_of
 from core.tunables import TUNABLES, value_of, with_values
@@ -59,14 +57,7 @@ def test_every_threshold_moved_in_the_app_equals_radarviz_eval(tmp_path, monkeyp
         net.cls_head.weight.mul_(30.0)
     ckpt = tmp_path / "moved.pt"
     save_checkpoint(ckpt, net, moved)  # eval reads its thresholds from the checkpoint's config
-    seq = tiny_sequence(1.0, seed=4)
-
-    def open_data(spec):
-        if spec != "fake:a":
-            raise DataError("unknown test source", path=spec)
-        return seq, spec
-
-    monkeypatch.setattr(ev, "open_data", open_data)
+    seq = serve_fake_source(monkeypatch)
     out = tmp_path / "rep"
     assert cli(["eval", "--checkpoint", str(ckpt), "--data", "fake:a", "--frames", "1", "--out", str(out)]) == 0
     run = json.loads((out / "report.json").read_text())["runs"][0]

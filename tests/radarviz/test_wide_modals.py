@@ -11,14 +11,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
-from fakes import FakeRunner, started_app
+from fakes import FakeRunner, serve_fake_source, started_app
 
-import core.evaluate as ev
 from core.config import Config, Grid, ModelConfig
-from core.errors import DataError
 from core.evaluate import run_stem
 from core.model import NVRadarNet, save_checkpoint
-from core.sources.synthetic.tiny import tiny_sequence
 from radarviz.cli import main as cli
 from radarviz.panels.evidence import EvidencePanel
 from radarviz.panels.jobs import JobsPanel
@@ -76,13 +73,7 @@ def test_run_stem_names_a_training_run_by_its_id():
 @pytest.fixture
 def report(tmp_path, monkeypatch):
     """radarviz eval of two app-trained checkpoints (both ``model.pt``, in their run folders)."""
-    seq = tiny_sequence(1.0, seed=4)
-
-    def open_data(spec):
-        if spec != "fake:a":
-            raise DataError("unknown test source", path=spec)
-        return seq, spec
-    monkeypatch.setattr(ev, "open_data", open_data)
+    serve_fake_source(monkeypatch)
     ckpts = []
     for k, run in enumerate(("20261224-101500-train", "20261224-113000-train")):
         torch.manual_seed(k)
