@@ -315,7 +315,9 @@ def _run(args: argparse.Namespace, skips: Skips) -> int:
     if spec is None:
         outcomes, cluster = _local_outcomes(jobs, models, plan, args.min_score), None
     else:
-        outcomes, cluster = _cluster_outcomes(spec, jobs, models, plan, args)
+        from core.evaluate_ray import cluster_outcomes
+
+        outcomes, cluster = cluster_outcomes(spec, jobs, models, plan, args)
     runs = []
     for (mi, backend, precision, name, _, calib_note), o in zip(jobs, outcomes):
         _, cfg, path = models[mi]
@@ -362,28 +364,6 @@ def _local_outcomes(jobs: list[tuple], models: list[Any], plan: Plan, min_score:
         out.append({**result, "parity": parity.result(), "latency_ms": latency, "session": forward.session.name,
                     "seconds": time.perf_counter() - t0})
     return out
-
-
-def _cluster_outcomes(spec: Any, jobs: list[tuple], models: list[Any], plan: Plan,
-                      args: argparse.Namespace) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """Each run's metrics from Ray tasks (core.evaluate_ray), equal to :func:`_local_outcomes`'."""
-    import torch
-
-    from core.cluster.work import ChunkStore
-    from core.evaluate_ray import EvalContext, RunSetting, evaluate_on_cluster
-    from core.inference.choice import checkpoint_digest
-
-    ctx = EvalContext(models=[m for m, _, _ in models], cfgs=[c for _, c, _ in models],
-                      sources=[seq for seq, _, _ in plan], names=[n for _, n, _ in plan],
-                      settings=[RunSetting(mi, b, p, calib) for mi, b, p, _, calib, _ in jobs],
-                      min_score=args.min_score, threads=torch.get_num_threads())
-    outcomes, cluster = evaluate_on_cluster(spec, ctx, [ix for _, _, ix in plan], args.ray_chunk,
-                                            lambda i, n: f"progress: {i}/{n} tasks on ray {spec.label}",
-                                            ChunkStore(Path(args.out), bool(args.resume)),
-                                            [checkpoint_digest(p) for _, _, p in models])
-    print(f"ray: {cluster['tasks']} tasks on {cluster['address']} ({cluster['resumed']} kept from an interrupted "
-          f"run) in {cluster['wall_s']:.1f} s", flush=True)
-    return outcomes, cluster
 
 
 def _print_summary(runs: list[dict[str, Any]], skips: Skips) -> None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
@@ -142,3 +143,26 @@ def evaluate_on_cluster(spec: ClusterSpec, ctx: EvalContext, frames: list[list[i
         out.append({"detection": det.evaluate(), "freespace": fs.evaluate(), "n_frames": n,
                     "parity": parity.result(), "latency_ms": latency, "session": session, "seconds": seconds})
     return out, {**cluster_meta(spec, times, cpus), "tasks": len(items), "resumed": resumed}
+
+
+def cluster_outcomes(spec: ClusterSpec, jobs: list[tuple], models: list[Any], plan: list[tuple],
+                     args: Any) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """``radarviz eval --ray``: each run's metrics from Ray tasks, equal to those of core.evaluate's local
+    loop, and the report's ``cluster`` record. ``jobs``: (model index, backend, precision, run name,
+    calibration inputs, note) per run; ``models``: (model, config, path); ``plan``: (sequence, name,
+    frame indices) per source."""
+    import torch
+
+    from core.inference.choice import checkpoint_digest
+
+    ctx = EvalContext(models=[m for m, _, _ in models], cfgs=[c for _, c, _ in models],
+                      sources=[seq for seq, _, _ in plan], names=[n for _, n, _ in plan],
+                      settings=[RunSetting(mi, b, p, calib) for mi, b, p, _, calib, _ in jobs],
+                      min_score=args.min_score, threads=torch.get_num_threads())
+    outcomes, cluster = evaluate_on_cluster(spec, ctx, [ix for _, _, ix in plan], args.ray_chunk,
+                                            lambda i, n: f"progress: {i}/{n} tasks on ray {spec.label}",
+                                            ChunkStore(Path(args.out), bool(args.resume)),
+                                            [checkpoint_digest(p) for _, _, p in models])
+    print(f"ray: {cluster['tasks']} tasks on {cluster['address']} ({cluster['resumed']} kept from an interrupted "
+          f"run) in {cluster['wall_s']:.1f} s", flush=True)
+    return outcomes, cluster
