@@ -50,6 +50,25 @@ def parse_spec(value: str | None, num_cpus: int | None = None) -> ClusterSpec | 
     return ClusterSpec(v, num_cpus)
 
 
+def check_reachable(spec: ClusterSpec, timeout_s: float = 5.0) -> None:
+    """For ``HOST:PORT`` / ``ray://HOST:PORT``: DataError unless something accepts a TCP connection
+    there within ``timeout_s``, so that a wrong address fails in seconds with one line (ray.init would
+    retry it for ever, printing a warning every few seconds). ``local`` and ``auto``: nothing to check
+    (``auto`` with no cluster on this machine fails at once in ray.init)."""
+    import socket
+
+    if spec.address is None or spec.address == "auto":
+        return
+    host, _, port = spec.address.removeprefix("ray://").rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as e:
+        why = "no answer" if isinstance(e, TimeoutError) else (e.strerror or type(e).__name__)
+        raise DataError(f"--ray {spec.label}: no Ray head answers there ({why}); start one with "
+                        f"`ray start --head` or give another address") from None
+
+
 def import_ray() -> Any:
     """The ray module, or a DataError saying how to install it."""
     try:
@@ -69,6 +88,7 @@ def ray_cluster(spec: ClusterSpec) -> Iterator[Any]:
     if ray.is_initialized():
         yield ray
         return
+    check_reachable(spec)
     kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
                               "configure_logging": False}
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")

@@ -19,7 +19,7 @@ from collections import OrderedDict
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
-from core.cluster.connect import ClusterSpec, parse_spec
+from core.cluster.connect import ClusterSpec, check_reachable, parse_spec
 from core.cluster.tasks import Progress, TaskTimes, map_tasks
 from core.errors import DataError
 from core.fsio import atomic_write
@@ -58,7 +58,10 @@ def spec_of(args: argparse.Namespace) -> ClusterSpec | None:
         raise DataError(f"--ray-chunk must be at least 1, got {chunk}")
     if getattr(args, "resume", False) and getattr(args, "ray", None) is None:
         raise DataError("--resume continues an interrupted --ray run: give the same --ray too")
-    return parse_spec(getattr(args, "ray", None), cpus)
+    spec = parse_spec(getattr(args, "ray", None), cpus)
+    if spec is not None:
+        check_reachable(spec)  # before any work: a wrong address is one line, not an endless retry
+    return spec
 
 
 def frame_chunks(frames: list[list[int]], size: int) -> list[tuple[int, list[int]]]:

@@ -30,3 +30,25 @@ def test_map_tasks_in_item_order_with_shared_values() -> None:
     assert out == [x ** 3 for x in range(7)]
     assert times.tasks == 7 and seen[-1] == (7, 7)
     assert [d for d, _ in seen] == sorted(d for d, _ in seen)
+
+
+@pytest.mark.timeout(300)  # without the check this hangs: ray.init retries such an address for ever
+def test_an_address_where_nothing_listens_is_one_line_at_once(tmp_path, capsys) -> None:
+    """ray.init retries an address with no head for ever; the command says so in one line, exit 2,
+    before it loads anything."""
+    import socket
+
+    from core.cluster.connect import check_reachable
+    from radarviz.cli import main as cli
+
+    with socket.socket() as s:  # a port that was free a moment ago: nothing listens on it
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(DataError, match="no Ray head answers"):
+        check_reachable(parse_spec(f"127.0.0.1:{port}"))
+    check_reachable(parse_spec("local"))  # nothing to check
+    rc = cli(["eval", "--checkpoint", "bundled", "--data", "synthetic:urban:seed=3,duration_s=1",
+              "--out", str(tmp_path / "rep"), "--ray", f"ray://127.0.0.1:{port}"])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "no Ray head answers" in err, err
+    assert not (tmp_path / "rep").exists()
