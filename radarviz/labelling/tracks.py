@@ -7,7 +7,9 @@ journal without ``track`` gets :func:`added_track` of its id, so old journals re
 Each action below is ONE journal record (undo takes it back whole):
 
 * copy to another frame: an ``add`` on the target frame with the source box's track, class, size and
-  world pose (a parked car stays where it is; move or fit a moving one afterwards);
+  world pose (a parked car stays where it is); a copy to the next / previous frame of a track that
+  also has a box on the frame beyond the source (the one before it, going forward) carries the
+  track's motion on: constant velocity in the world frame from those two boxes (:func:`copy_center`);
 * keyframes: a box placed, copied, moved, resized or fitted by hand (box scope) is a keyframe of its
   track, as in CVAT; ``keyframe`` / ``unkeyframe`` records mark or unmark one explicitly;
 * ``interp`` (scope track): the boxes between the track's keyframes, interpolated in the world frame by
@@ -37,7 +39,7 @@ if TYPE_CHECKING:
     from radarviz.labelling.edits import EditModel
 
 __all__ = ["NEW_TRACK_BASE", "added_track", "new_track_id", "touches", "apply_track_op", "keyframes",
-           "is_keyframe", "track_frames", "make_copy", "make_keyframe", "make_interpolate", "make_merge",
+           "is_keyframe", "track_frames", "make_copy", "copy_center", "make_keyframe", "make_interpolate", "make_merge",
            "make_split", "HAND_OPS", "TRACK_OPS"]
 
 NEW_TRACK_BASE = 1_000_000_000  # tracks the user starts (source ids are far below: nuScenes / synthetic)
@@ -160,7 +162,8 @@ def _need_track(track: int, key: str) -> None:
 
 
 def make_copy(model: "EditModel", frame: int, key: str, to_frame: int) -> Edit:
-    """An ``add`` on ``to_frame``: label ``key`` of ``frame`` at the same world pose, same track."""
+    """An ``add`` on ``to_frame``: label ``key`` of ``frame`` at the same world yaw and, for a copy to the
+    adjacent frame of a moving track, moved on at its velocity (:func:`copy_center`), same track."""
     b, j, T, track = _box(model, frame, key)
     _need_track(track, key)
     if to_frame == frame:
@@ -170,12 +173,34 @@ def make_copy(model: "EditModel", frame: int, key: str, to_frame: int) -> Edit:
     if track_frames(model, track, [to_frame]):
         raise EditError(f"track {track} already has a box on frame {to_frame}")
     cw, yw = to_world(b.center[j][None], [b.yaw[j]], T[None])
+    cw = copy_center(model, track, frame, to_frame, cw[0])[None]
     eid = uuid.uuid4().hex[:12]
     e = Edit(op="add", frame=int(to_frame), key=f"n:{eid}", id=eid, track=track,
              world={"center": [float(v) for v in cw[0]], "yaw": float(yw[0])},
              size=tuple(float(v) for v in b.size[j]), label=int(b.label[j]))
     validate_edit(e)
     return e
+
+
+def copy_center(model: "EditModel", track: int, frame: int, to_frame: int, center_w: np.ndarray) -> np.ndarray:
+    """World centre (m) of a copy of ``track``'s box from ``frame`` (at ``center_w``) to ``to_frame``:
+    for a copy to the adjacent frame, the box moved on at the velocity the track had between the frame
+    behind the source and the source (times: ``model.times`` when set, else the frame index); the same
+    centre otherwise (a farther copy, or no box behind the source)."""
+    step = to_frame - frame
+    behind = frame - step
+    if abs(step) != 1 or not model.frame_exists(behind):
+        return center_w
+    cur = model.corrected(behind)
+    hit = np.flatnonzero(np.asarray(cur.boxes.track_id) == int(track))
+    if len(hit) != 1:
+        return center_w
+    (pw,), _ = to_world(cur.boxes.center[hit][:1], [cur.boxes.yaw[hit[0]]], model.world_from_rig(behind)[None])
+    t = (lambda f: float(model.times[f])) if model.times is not None else float
+    dt_seen, dt_next = t(frame) - t(behind), t(to_frame) - t(frame)
+    if dt_seen == 0.0:
+        return center_w
+    return center_w + (center_w - pw) * (dt_next / dt_seen)
 
 
 def make_keyframe(model: "EditModel", frame: int, key: str, on: bool = True) -> Edit:

@@ -217,3 +217,34 @@ def test_interpolation_is_linear_in_time_when_the_times_are_known(store):
     b, _, _, _ = world_of(store, 4, "f4:b0")
     c1, _, _, _ = world_of(store, 1, "f1:b0")
     np.testing.assert_allclose(c1, a + 0.3 * (b - a), atol=1e-3)
+
+
+def test_copy_to_the_next_frame_carries_the_tracks_motion_on(store):
+    """A box placed on frame 0 and copied to 1 stays at its world pose (nothing behind it to say it
+    moves); moved 1.2 m along world x there and copied to 2, it lands 1.2 m further on. A copy two
+    frames away keeps the world pose. A copy to the previous frame runs the motion backwards."""
+    add = store.add(0, [15.0, -6.0, 0.8], 0.4, [4.5, 1.9, 1.6], 0)
+    c0, _, _, _ = world_of(store, 0, add.key)
+    one = store.commit(lambda m: trk.make_copy(m, 0, add.key, 1))
+    c1, y1, _, _ = world_of(store, 1, one.key)
+    np.testing.assert_allclose(c1, c0, atol=1e-4)  # a single box: no motion known
+    T1 = store.model.world_from_rig(1)
+    want1 = c0 + np.array([1.2, 0.0, 0.0])
+    rig1 = geometry.apply(np.linalg.inv(T1), want1[None])[0]
+    store.move(1, one.key, [float(v) for v in rig1], float(store.corrected(1).boxes.yaw[store.corrected(1).index_of(one.key)]))
+    two = store.commit(lambda m: trk.make_copy(m, 1, one.key, 2))
+    c2, _, _, _ = world_of(store, 2, two.key)
+    np.testing.assert_allclose(c2, want1 + np.array([1.2, 0.0, 0.0]), atol=1e-3)  # constant velocity
+    far = store.commit(lambda m: trk.make_copy(m, 2, two.key, 4))
+    c4, _, _, _ = world_of(store, 4, far.key)
+    np.testing.assert_allclose(c4, c2, atol=1e-3)  # not adjacent: the same world pose
+    back = store.add(6, [12.0, 4.0, 0.8], 0.0, [4.5, 1.9, 1.6], 0)  # another track, copied backwards
+    b6, _, _, _ = world_of(store, 6, back.key)
+    seven = store.commit(lambda m: trk.make_copy(m, 6, back.key, 7))
+    T7 = store.model.world_from_rig(7)
+    rig7 = geometry.apply(np.linalg.inv(T7), (b6 + np.array([0.0, 2.0, 0.0]))[None])[0]
+    store.move(7, seven.key, [float(v) for v in rig7],
+               float(store.corrected(7).boxes.yaw[store.corrected(7).index_of(seven.key)]))
+    five = store.commit(lambda m: trk.make_copy(m, 6, back.key, 5))
+    w5, _, _, _ = world_of(store, 5, five.key)
+    np.testing.assert_allclose(w5, b6 - np.array([0.0, 2.0, 0.0]), atol=1e-3)  # going back: the motion reversed
