@@ -50,23 +50,36 @@ def parse_spec(value: str | None, num_cpus: int | None = None) -> ClusterSpec | 
     return ClusterSpec(v, num_cpus)
 
 
+_H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"  # + empty SETTINGS
+
+
 def check_reachable(spec: ClusterSpec, timeout_s: float = 5.0) -> None:
-    """For ``HOST:PORT`` / ``ray://HOST:PORT``: DataError unless something accepts a TCP connection
-    there within ``timeout_s``, so that a wrong address fails in seconds with one line (ray.init would
-    retry it for ever, printing a warning every few seconds). ``local`` and ``auto``: nothing to check
-    (``auto`` with no cluster on this machine fails at once in ray.init)."""
+    """For ``HOST:PORT`` / ``ray://HOST:PORT``: DataError unless a gRPC server answers there within
+    ``timeout_s`` (a Ray head's GCS and its Ray Client server are gRPC: to the HTTP/2 preface they
+    reply with a SETTINGS frame), so that a wrong address fails in seconds with one line -- ray.init
+    would retry it for ever, printing a warning every few seconds. ``local`` and ``auto``: nothing to
+    check (``auto`` with no cluster on this machine fails at once in ray.init)."""
     import socket
 
     if spec.address is None or spec.address == "auto":
         return
     host, _, port = spec.address.removeprefix("ray://").rpartition(":")
+    hint = "start one with `ray start --head` or give another address"
     try:
-        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
-            pass
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s) as s:
+            s.settimeout(timeout_s)
+            s.sendall(_H2_PREFACE)
+            head = b""
+            while len(head) < 9 and (chunk := s.recv(9 - len(head))):
+                head += chunk
+    except TimeoutError:
+        raise DataError(f"--ray {spec.label}: something is there but it does not answer as a Ray head; "
+                        f"{hint}") from None
     except OSError as e:
-        why = "no answer" if isinstance(e, TimeoutError) else (e.strerror or type(e).__name__)
-        raise DataError(f"--ray {spec.label}: no Ray head answers there ({why}); start one with "
-                        f"`ray start --head` or give another address") from None
+        raise DataError(f"--ray {spec.label}: no Ray head answers there ({e.strerror or type(e).__name__}); "
+                        f"{hint}") from None
+    if len(head) < 9 or head[3] != 0x04:  # an HTTP/2 frame header whose type is SETTINGS
+        raise DataError(f"--ray {spec.label}: the server there is not a Ray head (no gRPC reply); {hint}")
 
 
 def import_ray() -> Any:

@@ -52,3 +52,36 @@ def test_an_address_where_nothing_listens_is_one_line_at_once(tmp_path, capsys) 
     err = capsys.readouterr().err
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "no Ray head answers" in err, err
     assert not (tmp_path / "rep").exists()
+
+
+def test_a_server_that_is_not_a_ray_head_is_refused_and_a_real_head_passes() -> None:
+    """check_reachable speaks the first bytes of gRPC: an HTTP server there is refused, a silent one
+    too (after the timeout), and the GCS of a real local Ray cluster passes."""
+    import http.server
+    import socket
+    import threading
+
+    from core.cluster.connect import check_reachable
+
+    srv = http.server.HTTPServer(("127.0.0.1", 0), http.server.BaseHTTPRequestHandler)
+    srv.RequestHandlerClass.log_message = lambda *a: None  # type: ignore[method-assign]
+    t = threading.Thread(target=srv.serve_forever, daemon=True)
+    t.start()
+    try:
+        with pytest.raises(DataError, match="not a Ray head"):
+            check_reachable(parse_spec(f"127.0.0.1:{srv.server_address[1]}"))
+    finally:
+        srv.shutdown()
+        srv.server_close()
+        t.join()
+    with socket.socket() as quiet:  # accepts (the kernel's backlog) and never says a word
+        quiet.bind(("127.0.0.1", 0))
+        quiet.listen(1)
+        with pytest.raises(DataError, match="does not answer as a Ray head"):
+            check_reachable(parse_spec(f"127.0.0.1:{quiet.getsockname()[1]}"), timeout_s=1.0)
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=1, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
+    try:
+        check_reachable(parse_spec(ray.get_runtime_context().gcs_address))
+    finally:
+        ray.shutdown()
