@@ -24,7 +24,6 @@ source and chunk of frames for an input parameter; the base pass otherwise), the
 from __future__ import annotations
 
 import argparse
-import hashlib
 import sys
 import time
 from pathlib import Path
@@ -98,6 +97,13 @@ def _plan(candidates):
     return plan
 
 
+def _labels_digest(args) -> str:
+    """SHA-256 of the --labels file: the corrected labels are part of every key a pass is kept under."""
+    from core.inference.choice import checkpoint_digest  # a file's SHA-256
+
+    return checkpoint_digest(args.labels)
+
+
 def _cached_pass(args, p, path, cfg, min_score, candidates):
     """(key, stored pass) for --cache; the key is made of the candidate frames, and the stored pass
     says which of them are labelled, so a pass from the cache reads no frame of the data."""
@@ -108,7 +114,7 @@ def _cached_pass(args, p, path, cfg, min_score, candidates):
         return None, None
     data = [n for _, n, _ in candidates]
     if args.labels:  # the stored pass holds the labels: corrected ones are another pass
-        data.append("labels:" + hashlib.sha256(Path(args.labels).read_bytes()).hexdigest())
+        data.append("labels:" + _labels_digest(args))
     key = cache_key(path, data, [ix for _, _, ix in candidates], cfg, min_score, args.precision, args.backend)
     cache = load_cache(Path(args.cache), key, needs_of(p))
     ok = cache is not None and cache.plan_frames is not None and len(cache.plan_frames) == len(candidates)
@@ -152,7 +158,7 @@ def _cluster_passes(args, spec, model, path, plan, calib, min_score):
                          threads=torch.get_num_threads(), chunk=args.ray_chunk,
                          line=lambda i, n: f"progress: {i}/{n} tasks on ray {spec.label}",
                          store=ChunkStore(Path(args.out), bool(args.resume)),
-                         tag=checkpoint_digest(path) + (f" labels {checkpoint_digest(args.labels)}" if args.labels else ""))
+                         tag=checkpoint_digest(path) + (f" labels {_labels_digest(args)}" if args.labels else ""))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -19,8 +19,7 @@ from radarviz.panels import keep_in_reports
 from radarviz.panels.legend import shown_entries
 from radarviz.view_figure import ViewStamp, view_png
 
-__all__ = ["ViewsPanel", "VIEWS", "FIT_RANGES_M", "DEFAULT_RANGE_M", "DEFAULT_FOV_RAD", "topdown_camera",
-           "encode_png"]
+__all__ = ["ViewsPanel", "VIEWS", "FIT_RANGES_M", "DEFAULT_RANGE_M", "DEFAULT_FOV_RAD", "topdown_camera"]
 
 FIT_RANGES_M = (25, 50, 75, 100)
 DEFAULT_RANGE_M = 50
@@ -40,13 +39,6 @@ VIEWS = {
     "Chase": ((-18.0, 0.0, 8.0), (15.0, 0.0, 0.0)),
     "Orbit": ((-45.0, -45.0, 40.0), (0.0, 0.0, 0.0)),
 }
-
-
-def encode_png(img: np.ndarray) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(img[..., ::-1]))
-    return buf.tobytes()
 
 
 class ViewsPanel:
