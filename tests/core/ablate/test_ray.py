@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import threading
 import time
 from pathlib import Path
 
@@ -72,19 +73,27 @@ def test_ray_study_equals_the_local_one_and_survives_a_worker_killed_while_train
     killed: list[int] = []
     events: list[dict] = []
 
-    def emit(rec: dict) -> None:  # on the driver, between waits: kill the baseline's worker once it trains
-        events.append(rec)
-        if killed or not (victim / "attempt.json").is_file():
-            return
-        for _ in range(600):  # until its first logged step (its checkpoint.pt is written every step)
-            if (victim / "train" / "metrics.jsonl").is_file():
-                break
-            time.sleep(0.05)
-        pid = json.loads((victim / "attempt.json").read_text())["pid"]
-        os.kill(pid, signal.SIGKILL)
-        killed.append(pid)
+    done = threading.Event()
 
-    summary = run_study(_plan(cluster=ClusterSpec(None), parallel=2), out, emit=emit, log=lambda s: None)
+    def emit(rec: dict) -> None:
+        events.append(rec)
+
+    def killer() -> None:  # kill the baseline's worker right after its first logged step, while it trains
+        while not done.is_set():  # (the driver's progress records come too seldom: a quick run ended first)
+            if (victim / "attempt.json").is_file() and (victim / "train" / "metrics.jsonl").is_file():
+                pid = json.loads((victim / "attempt.json").read_text())["pid"]
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+                return
+            time.sleep(0.005)
+
+    watcher = threading.Thread(target=killer, name="test-killer")
+    watcher.start()
+    try:
+        summary = run_study(_plan(cluster=ClusterSpec(None), parallel=2), out, emit=emit, log=lambda s: None)
+    finally:
+        done.set()
+        watcher.join()
     assert killed, "the baseline's worker was never seen training"
     attempt = json.loads((victim / "attempt.json").read_text())
     assert attempt["retry"] is True and attempt["pid"] != killed[0]
